@@ -1,0 +1,10 @@
+"""DEM engine for convex polyhedral rubble ice: geometry, contact, forces, integration, scenes.
+
+Knows nothing of FMI or co-simulation.
+"""
+
+from dem_core.mass import MassProperties, batched_mass_properties, mass_properties
+from dem_core.rubble import RubblePiece, RubbleSet, generate_rubble
+
+__all__ = ["MassProperties", "RubblePiece", "RubbleSet", "batched_mass_properties",
+           "generate_rubble", "mass_properties"]

@@ -1,0 +1,223 @@
+"""Modelica-style component base: connectors, ports, parameters and a step.
+
+A component is a plain Python class that declares
+
+* ``ports`` — named connections, each either a scalar :class:`Variable` or a
+  :class:`Connector` (a group of variables, like a Modelica connector class such
+  as a rigid-body state bus or a wrench), with causality ``"input"`` or ``"output"``;
+* ``parameters`` — named, unit-carrying, range-checked constants;
+* ``initialize(t0)`` and ``step(t, dt)``.
+
+Signals are addressed by flat names: ``"<port>.<variable>"`` for connector ports
+(FMI structured naming), ``"<port>"`` for scalar ports.  The same class runs in the
+monolithic system and, through ``fmu_ridge``/``models.fmu`` adapters, inside its FMU.
+
+Causality (Modelica ``GenerationOfFMUs`` recipe): the ship rigid body owns the
+states (forces in, pose/velocity/acceleration out); every other component is a
+force element (pose/velocity in, force/moment out).  A force element computes its
+outputs from the inputs present when ``step`` is called.
+"""
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One real-valued signal. ``unit`` is an SI unit string (FMI ``unit`` attribute)."""
+
+    name: str
+    unit: str = ""
+    description: str = ""
+    start: float = 0.0
+
+
+@dataclass(frozen=True)
+class Connector:
+    """A named group of variables that always travel together (Modelica connector)."""
+
+    name: str
+    variables: tuple[Variable, ...]
+    description: str = ""
+
+
+def _v(name, unit, description):
+    return Variable(name, unit, description)
+
+
+#: Rigid-body state bus: pose of the CG in the world frame (x along course, z up),
+#: Tait-Bryan angles (roll about x, pitch about y, yaw about z; z-y-x order), velocities
+#: of the CG in the world frame, angular velocity in the world frame, and accelerations.
+RIGID_BODY_STATE = Connector(
+    "RigidBodyState",
+    (
+        _v("x", "m", "CG position x (world)"),
+        _v("y", "m", "CG position y (world)"),
+        _v("z", "m", "CG position z (world, up)"),
+        _v("roll", "rad", "roll angle about x"),
+        _v("pitch", "rad", "pitch angle about y (bow down positive, right-hand rule about +y)"),
+        _v("yaw", "rad", "yaw angle about z"),
+        _v("vx", "m/s", "CG velocity x (world)"),
+        _v("vy", "m/s", "CG velocity y (world)"),
+        _v("vz", "m/s", "CG velocity z (world)"),
+        _v("wx", "rad/s", "angular velocity x (world)"),
+        _v("wy", "rad/s", "angular velocity y (world)"),
+        _v("wz", "rad/s", "angular velocity z (world)"),
+        _v("ax", "m/s2", "CG acceleration x (world)"),
+        _v("ay", "m/s2", "CG acceleration y (world)"),
+        _v("az", "m/s2", "CG acceleration z (world)"),
+        _v("alpha_x", "rad/s2", "angular acceleration x (world)"),
+        _v("alpha_y", "rad/s2", "angular acceleration y (world)"),
+        _v("alpha_z", "rad/s2", "angular acceleration z (world)"),
+    ),
+    "pose, velocity and acceleration of a rigid body's centre of gravity",
+)
+
+#: Force and moment acting on a rigid body: force in world axes, moment about the
+#: body's CG in world axes.
+WRENCH = Connector(
+    "Wrench",
+    (
+        _v("fx", "N", "force x (world)"),
+        _v("fy", "N", "force y (world)"),
+        _v("fz", "N", "force z (world)"),
+        _v("mx", "N.m", "moment about the CG, x (world)"),
+        _v("my", "N.m", "moment about the CG, y (world)"),
+        _v("mz", "N.m", "moment about the CG, z (world)"),
+    ),
+    "force and moment about the centre of gravity, world axes",
+)
+
+
+@dataclass(frozen=True)
+class Port:
+    name: str
+    kind: Variable | Connector
+    causality: str  # "input" | "output"
+    description: str = ""
+
+    def __post_init__(self):
+        if self.causality not in ("input", "output"):
+            raise ValueError(f"port {self.name!r}: causality must be 'input' or 'output'")
+
+    def signal_names(self) -> list[str]:
+        if isinstance(self.kind, Connector):
+            return [f"{self.name}.{v.name}" for v in self.kind.variables]
+        return [self.name]
+
+    def signals(self) -> list[tuple[str, Variable]]:
+        if isinstance(self.kind, Connector):
+            return [(f"{self.name}.{v.name}", v) for v in self.kind.variables]
+        return [(self.name, self.kind)]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A constant set before initialisation. ``low``/``high`` bound the allowed range
+    (inclusive); ``type`` is ``float``, ``int``, ``bool`` or ``str`` (e.g. a file path)."""
+
+    name: str
+    default: float | int | bool | str
+    unit: str = ""
+    description: str = ""
+    low: float = -math.inf
+    high: float = math.inf
+    type: type = float
+
+    def validate(self, value):
+        if self.type is str:
+            if not isinstance(value, str):
+                raise ValueError(f"parameter {self.name!r} must be a string, got {value!r}")
+            return value
+        if self.type is bool:
+            if not isinstance(value, (bool, int)):
+                raise ValueError(f"parameter {self.name!r} must be true/false, got {value!r}")
+            return bool(value)
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameter {self.name!r} [{self.unit}] must be a number, got {value!r}") from None
+        if not math.isfinite(number) or not (self.low <= number <= self.high):
+            raise ValueError(
+                f"parameter {self.name!r} [{self.unit}] = {value!r} is outside the allowed range "
+                f"[{self.low}, {self.high}]"
+            )
+        if self.type is int:
+            if number != int(number):
+                raise ValueError(f"parameter {self.name!r} must be an integer, got {value!r}")
+            return int(number)
+        return number
+
+
+class Component(abc.ABC):
+    """Base class. Subclasses set ``ports``/``parameters`` and implement ``step``."""
+
+    ports: ClassVar[tuple[Port, ...]] = ()
+    parameters: ClassVar[tuple[Parameter, ...]] = ()
+    description: ClassVar[str] = ""
+
+    def __init__(self, **params):
+        known = {p.name: p for p in self.parameters}
+        unknown = sorted(set(params) - set(known))
+        if unknown:
+            raise ValueError(
+                f"{type(self).__name__}: unknown parameter(s) {unknown}; known: {sorted(known)}"
+            )
+        self.p = {name: par.validate(params.get(name, par.default)) for name, par in known.items()}
+        self.values: dict[str, float] = {}
+        for port in self.ports:
+            for name, var in port.signals():
+                self.values[name] = float(var.start)
+        self.time = 0.0
+
+    # -- signal access ---------------------------------------------------------------
+    @classmethod
+    def signals(cls, causality: str | None = None) -> list[tuple[str, Variable]]:
+        out = []
+        for port in cls.ports:
+            if causality is None or port.causality == causality:
+                out.extend(port.signals())
+        return out
+
+    @classmethod
+    def input_names(cls) -> list[str]:
+        return [n for n, _ in cls.signals("input")]
+
+    @classmethod
+    def output_names(cls) -> list[str]:
+        return [n for n, _ in cls.signals("output")]
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    def __setitem__(self, name: str, value: float) -> None:
+        if name not in self.values:
+            raise KeyError(f"{type(self).__name__} has no signal {name!r}")
+        self.values[name] = float(value)
+
+    def set_inputs(self, **values: float) -> None:
+        """Set inputs by flat name; dots may be written as double underscores."""
+        for key, value in values.items():
+            self[key.replace("__", ".")] = value
+
+    def get_port(self, port: str) -> dict[str, float]:
+        """All variables of one connector port as {variable: value}."""
+        prefix = port + "."
+        return {k[len(prefix):]: v for k, v in self.values.items() if k.startswith(prefix)}
+
+    def set_port(self, port: str, values: dict[str, float]) -> None:
+        for k, v in values.items():
+            self[f"{port}.{k}"] = v
+
+    # -- behaviour -------------------------------------------------------------------
+    def initialize(self, t0: float = 0.0) -> None:
+        """Prepare for a run starting at ``t0`` and compute the initial outputs."""
+        self.time = t0
+
+    @abc.abstractmethod
+    def step(self, t: float, dt: float) -> bool:
+        """Advance from ``t`` to ``t + dt`` using the current inputs; update outputs.
+        Return False to refuse the step (the FMU reports fmi2Discard)."""

@@ -1,0 +1,5 @@
+import sys
+
+from ridge_cli.main import main
+
+sys.exit(main())
