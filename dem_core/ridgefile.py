@@ -1,0 +1,260 @@
+"""Ridge files: the state of a built ridge, saved once and reused by many punch / ship runs.
+
+A ridge file is a NumPy ``.npz`` archive (SPEC §3) read with ``allow_pickle=False``. It holds
+
+- ``format``          0-d unicode array, :data:`FORMAT_NAME`
+- ``format_version``  0-d int64 array, :data:`FORMAT_VERSION`
+- ``metadata``        0-d unicode array, a JSON object: at least ``scene`` (name) and ``seed``;
+                      ``code_version`` is filled in on save; anything else JSON-serialisable
+                      (e.g. ``creation``: achieved keel depth, porosity, simulated time).
+- ``checksum``        0-d unicode array, sha256 (hex) over every other entry (name, dtype, shape,
+                      bytes, in sorted name order), so a file changed after writing is refused.
+- the per-body arrays of :data:`REQUIRED_ARRAYS` (N bodies) and optionally those of
+  :data:`OPTIONAL_ARRAYS`. Geometry is flat, as in ``dem_core.geometry``: body i owns
+  ``vertices[vert_offset[i]:vert_offset[i+1]]`` (body frame, centroid at the origin) and
+  ``triangles[tri_offset[i]:tri_offset[i+1]]`` (global vertex indices, outward).
+
+Quaternions are (w, x, y, z), unit, body-to-world. ``inertia`` holds the principal moments about
+the centroid, kg m², in the body frame. Writes are atomic; reading validates everything and stops
+with one :class:`RidgeFileError` (a ValueError) naming the problem.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from dem_core.atomic import atomic_path
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "OPTIONAL_ARRAYS", "REQUIRED_ARRAYS", "RidgeData",
+           "RidgeFileError", "load_ridge", "save_ridge"]
+
+FORMAT_NAME = "ice-ridge-dem ridge"
+FORMAT_VERSION = 1
+
+# name: (dtype kind "f" float64 / "i" int64, shape with symbols N bodies, NV vertices,
+#        NT triangles, N1 = N + 1; description with unit)
+REQUIRED_ARRAYS: dict[str, tuple[str, tuple, str]] = {
+    "position": ("f", ("N", 3), "centroid position, world frame, m"),
+    "quaternion": ("f", ("N", 4), "orientation (w, x, y, z), unit, body to world"),
+    "velocity": ("f", ("N", 3), "centroid velocity, m/s"),
+    "angular_velocity": ("f", ("N", 3), "angular velocity, world frame, rad/s"),
+    "mass": ("f", ("N",), "mass, kg"),
+    "inertia": ("f", ("N", 3), "principal moments of inertia about the centroid, kg m^2"),
+    "vert_offset": ("i", ("N1",), "start of each body's vertices in `vertices`"),
+    "vertices": ("f", ("NV", 3), "vertices, body frame, centroid at the origin, m"),
+    "tri_offset": ("i", ("N1",), "start of each body's triangles in `triangles`"),
+    "triangles": ("i", ("NT", 3), "outward triangles, global vertex indices"),
+    "density": ("f", ("N",), "material density, kg/m^3"),
+    "young_modulus": ("f", ("N",), "Young's modulus, Pa"),
+}
+OPTIONAL_ARRAYS: dict[str, tuple[str, tuple, str]] = {
+    "acceleration": ("f", ("N", 3), "centroid acceleration, m/s^2"),
+    "angular_acceleration": ("f", ("N", 3), "angular acceleration, rad/s^2"),
+    "n_edges": ("i", ("N",), "polygon edge count of each rubble piece"),
+    "aabb": ("f", ("N", 3), "body-frame AABB size (x width, y length, z thickness), m"),
+}
+_HEADER = ("format", "format_version", "metadata", "checksum")
+_POSITIVE = ("mass", "density", "young_modulus")
+
+
+class RidgeFileError(ValueError):
+    """A ridge file that cannot be used: the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class RidgeData:
+    """Contents of a ridge file: ``arrays`` by name (read-only) and ``metadata`` (dict)."""
+
+    arrays: Mapping[str, np.ndarray]
+    metadata: dict = field(default_factory=dict)
+    format_version: int = FORMAT_VERSION
+
+    @property
+    def n_bodies(self) -> int:
+        return int(self.arrays["mass"].shape[0])
+
+    def __getattr__(self, name):
+        arrays = object.__getattribute__(self, "arrays")
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    def body_vertices(self, i: int) -> np.ndarray:
+        """Vertices (k, 3) of body i, body frame, m."""
+        off = self.arrays["vert_offset"]
+        return self.arrays["vertices"][off[i]:off[i + 1]]
+
+    def body_triangles(self, i: int) -> np.ndarray:
+        """Triangles of body i as indices into :meth:`body_vertices`."""
+        off = self.arrays["tri_offset"]
+        return self.arrays["triangles"][off[i]:off[i + 1]] - self.arrays["vert_offset"][i]
+
+
+def _code_version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("ice-ridge-dem")
+    except Exception:  # not installed (running from a source tree)
+        return "unknown"
+
+
+def _checksum(entries: Mapping[str, np.ndarray]) -> str:
+    digest = hashlib.sha256()
+    for name in sorted(entries):
+        arr = np.ascontiguousarray(entries[name])
+        digest.update(name.encode())
+        digest.update(b"\0" + arr.dtype.str.encode() + b"\0" + repr(arr.shape).encode() + b"\0")
+        digest.update(arr.tobytes())
+    return digest.hexdigest()
+
+
+def _validate_arrays(arrays: Mapping[str, np.ndarray], where: str) -> None:
+    """Check names, dtypes, shapes and the geometry index structure; raise RidgeFileError."""
+    missing = [n for n in REQUIRED_ARRAYS if n not in arrays]
+    if missing:
+        raise RidgeFileError(f"{where}: missing array(s) {', '.join(missing)}")
+    known = {**REQUIRED_ARRAYS, **OPTIONAL_ARRAYS}
+    unknown = sorted(set(arrays) - set(known))
+    if unknown:
+        raise RidgeFileError(f"{where}: unknown array(s) {', '.join(unknown)}; allowed: "
+                             f"{', '.join(known)}")
+    mass = arrays["mass"]
+    if mass.ndim != 1:
+        raise RidgeFileError(f"{where}: array 'mass' must have shape (N,), got {mass.shape}")
+    sizes = {"N": mass.shape[0], "N1": mass.shape[0] + 1,
+             "NV": arrays["vertices"].shape[0] if arrays["vertices"].ndim == 2 else -1,
+             "NT": arrays["triangles"].shape[0] if arrays["triangles"].ndim == 2 else -1}
+    for name, arr in arrays.items():
+        kind, shape_sym, _ = known[name]
+        expected_dtype = np.dtype(np.float64 if kind == "f" else np.int64)
+        if arr.dtype != expected_dtype:
+            raise RidgeFileError(f"{where}: array {name!r} has dtype {arr.dtype}, expected "
+                                 f"{expected_dtype}")
+        expected_shape = tuple(sizes[s] if isinstance(s, str) else s for s in shape_sym)
+        if arr.shape != expected_shape:
+            sym = "(" + ", ".join(map(str, shape_sym)) + ("," if len(shape_sym) == 1 else "") + ")"
+            raise RidgeFileError(f"{where}: array {name!r} has shape {arr.shape}, expected {sym} "
+                                 f"= {expected_shape} for N = {sizes['N']} bodies")
+        if kind == "f" and not np.all(np.isfinite(arr)):
+            raise RidgeFileError(f"{where}: array {name!r} contains non-finite values")
+    for name in _POSITIVE:
+        if np.any(arrays[name] <= 0):
+            raise RidgeFileError(f"{where}: array {name!r} must be > 0 for every body")
+    if np.any(arrays["inertia"] <= 0):
+        raise RidgeFileError(f"{where}: array 'inertia' must be > 0 (principal moments)")
+    norms = np.linalg.norm(arrays["quaternion"], axis=1)
+    if np.any(np.abs(norms - 1.0) > 1e-9):
+        worst = int(np.argmax(np.abs(norms - 1.0)))
+        raise RidgeFileError(f"{where}: array 'quaternion' must hold unit quaternions; body "
+                             f"{worst} has norm {norms[worst]:.12g}")
+    for off_name, data_name in (("vert_offset", "vertices"), ("tri_offset", "triangles")):
+        off = arrays[off_name]
+        total = arrays[data_name].shape[0]
+        if off[0] != 0 or off[-1] != total or np.any(np.diff(off) <= 0):
+            raise RidgeFileError(f"{where}: array {off_name!r} must rise strictly from 0 to "
+                                 f"{total} (len({data_name}))")
+    vo, to, tri = arrays["vert_offset"], arrays["tri_offset"], arrays["triangles"]
+    owner = np.repeat(np.arange(mass.shape[0]), np.diff(to))  # body of each triangle
+    lo, hi = vo[owner][:, None], vo[owner + 1][:, None]
+    if tri.size and (np.any(tri < lo) or np.any(tri >= hi)):
+        bad = int(np.nonzero(np.any((tri < lo) | (tri >= hi), axis=1))[0][0])
+        raise RidgeFileError(f"{where}: triangle {bad} of body {int(owner[bad])} uses a vertex "
+                             "outside that body's vertex range")
+
+
+def save_ridge(path, arrays: Mapping[str, np.ndarray], metadata: Mapping | None = None) -> Path:
+    """Write a ridge file atomically; returns its path.
+
+    ``arrays``: the :data:`REQUIRED_ARRAYS` (+ any :data:`OPTIONAL_ARRAYS`); float arrays are
+    stored as float64 and index arrays as int64 (a lossless cast is required).
+    ``metadata``: JSON-serialisable mapping with at least ``scene`` (str) and ``seed`` (int).
+    """
+    path = Path(path)
+    stored = {}
+    known = {**REQUIRED_ARRAYS, **OPTIONAL_ARRAYS}
+    for name, value in arrays.items():
+        arr = np.asarray(value)
+        if name in known:
+            target = np.dtype(np.float64 if known[name][0] == "f" else np.int64)
+            if not np.can_cast(arr.dtype, target, casting="safe"):
+                raise RidgeFileError(f"save_ridge: array {name!r} has dtype {arr.dtype}, which "
+                                     f"does not convert losslessly to {target}")
+            arr = arr.astype(target, copy=False)
+        stored[name] = np.ascontiguousarray(arr)
+    _validate_arrays(stored, "save_ridge")
+    meta = dict(metadata or {})
+    if not isinstance(meta.get("scene"), str) or not meta["scene"]:
+        raise RidgeFileError("save_ridge: metadata['scene'] must be the scene name (string)")
+    seed = meta.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise RidgeFileError(f"save_ridge: metadata['seed'] must be an integer >= 0, got {seed!r}")
+    meta.setdefault("code_version", _code_version())
+    try:
+        meta_json = json.dumps(meta, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise RidgeFileError(f"save_ridge: metadata is not JSON-serialisable: {exc}") from None
+    stored["format"] = np.array(FORMAT_NAME)
+    stored["format_version"] = np.array(FORMAT_VERSION, dtype=np.int64)
+    stored["metadata"] = np.array(meta_json)
+    stored["checksum"] = np.array(_checksum(stored))
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:  # a file object: np.savez would append ".npz" to a name
+            np.savez_compressed(fh, **stored)
+            fh.flush()
+            os.fsync(fh.fileno())
+    return path
+
+
+def _scalar(entries, name, kind, where):
+    arr = entries.get(name)
+    if arr is None:
+        raise RidgeFileError(f"{where}: missing entry {name!r}; not a ridge file")
+    if arr.shape != () or arr.dtype.kind != kind:
+        raise RidgeFileError(f"{where}: entry {name!r} is malformed (dtype {arr.dtype}, shape "
+                             f"{arr.shape})")
+    return arr[()]
+
+
+def load_ridge(path) -> RidgeData:
+    """Read and fully validate a ridge file (``allow_pickle=False``)."""
+    path = Path(path)
+    where = f"ridge file {str(path)!r}"
+    if not path.is_file():
+        raise RidgeFileError(f"{where}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            entries = {name: npz[name] for name in npz.files}
+    except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, ValueError, ...
+        # truncated archive, flipped bytes (zip CRC), object arrays (pickle refused), ...
+        raise RidgeFileError(f"{where}: unreadable or corrupted ({type(exc).__name__}: {exc})"
+                             ) from None
+    name = str(_scalar(entries, "format", "U", where))
+    if name != FORMAT_NAME:
+        raise RidgeFileError(f"{where}: format is {name!r}, expected {FORMAT_NAME!r}")
+    version = int(_scalar(entries, "format_version", "i", where))
+    if version != FORMAT_VERSION:
+        raise RidgeFileError(f"{where}: format_version {version} found, expected "
+                             f"{FORMAT_VERSION} (written by another version of the code)")
+    stored_sum = str(_scalar(entries, "checksum", "U", where))
+    meta_json = str(_scalar(entries, "metadata", "U", where))
+    arrays = {k: v for k, v in entries.items() if k not in _HEADER}
+    _validate_arrays(arrays, where)  # specific messages first (missing array, shape, dtype)
+    body = {k: v for k, v in entries.items() if k != "checksum"}
+    if _checksum(body) != stored_sum:
+        raise RidgeFileError(f"{where}: checksum mismatch, the file was changed or damaged "
+                             "after it was written")
+    try:
+        metadata = json.loads(meta_json)
+    except json.JSONDecodeError as exc:
+        raise RidgeFileError(f"{where}: metadata is not valid JSON ({exc})") from None
+    if not isinstance(metadata, dict):
+        raise RidgeFileError(f"{where}: metadata must be a JSON object")
+    for arr in arrays.values():
+        arr.setflags(write=False)
+    return RidgeData(arrays=arrays, metadata=metadata, format_version=version)

@@ -1,0 +1,58 @@
+"""Progress helper: silent off a terminal or with --quiet; on a terminal it shows simulated time,
+steps/s and the remaining time."""
+from __future__ import annotations
+
+import argparse
+import io
+import math
+
+import pytest
+
+from ridge_cli.progress import SimulationProgress, add_quiet_argument
+
+
+class FakeTerminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_silent_when_not_a_terminal():
+    stream = io.StringIO()
+    with SimulationProgress(10.0, stream=stream) as bar:
+        for k in range(1, 101):
+            bar.update(0.1 * k, 10 * k)
+    assert not bar.enabled and stream.getvalue() == ""
+    assert bar.sim_time == pytest.approx(10.0) and bar.steps == 1000
+
+
+def test_silent_with_quiet_on_a_terminal():
+    stream = FakeTerminal()
+    with SimulationProgress(10.0, quiet=True, stream=stream) as bar:
+        bar.update(5.0, 50)
+    assert not bar.enabled and stream.getvalue() == ""
+
+
+def test_terminal_shows_time_rate_and_eta():
+    stream = FakeTerminal()
+    with SimulationProgress(4.0, stream=stream, desc="build", min_interval=0.0) as bar:
+        bar.update(1.0, 250)
+        assert math.isfinite(bar.eta_seconds()) and bar.eta_seconds() >= 0
+        bar.update(2.0, 500)
+    text = stream.getvalue()
+    assert "build" in text and "steps/s" in text
+    assert "2/4 s" in text  # simulated time / end time
+    assert bar.steps_per_second > 0
+
+
+def test_eta_unknown_before_progress_and_bad_end_time():
+    with SimulationProgress(1.0, stream=io.StringIO()) as bar:
+        assert bar.eta_seconds() == math.inf
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="end_time"):
+            SimulationProgress(bad)
+
+
+def test_quiet_flag():
+    parser = argparse.ArgumentParser()
+    add_quiet_argument(parser)
+    assert parser.parse_args(["--quiet"]).quiet and not parser.parse_args([]).quiet
