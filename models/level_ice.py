@@ -1,0 +1,338 @@
+"""Level-ice and open-water resistance of a ship: the Lindqvist (1989) model, the Table 9 fitted
+curve, and the ITTC-1957 friction line.
+
+Sign convention (all three force elements and :func:`lindqvist`): a *resistance* ``R`` is
+positive when it opposes forward motion (``v > 0``); it is the resistance magnitude at ``|v|``
+times a smooth sign of ``v``,
+
+    R(v) = R_mag(|v|) * tanh(v / v_eps),
+
+so ``R(-v) = -R(v)``: going astern, the resistance points forward (+x).  The regularisation
+``tanh(v / v_eps)`` makes the force continuous through ``v = 0`` (where it is zero) instead of
+jumping by ``2 R_mag(0)``; with the default ``v_eps = 0.01 m/s`` it equals 1 to better than
+1e-15 above 0.2 m/s.  The surge force on the hull is ``fx = -R``.  The velocity-dependent
+factors use ``|v|``.  The force is taken horizontal (world x) and applied at the CG height, so
+the moments are zero: the source study (§2.5.1) gives only the resistance, not its point of
+application, so the ice-load lever arm about the CG is not modelled.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from models import table9
+from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port, Variable
+
+#: Default velocity scale of the sign regularisation tanh(v / v_eps) [m/s].
+DEFAULT_V_EPS = 0.01
+
+
+def smooth_sign(v: float, v_eps: float) -> float:
+    """tanh(v / v_eps): a continuous sign of ``v`` [-] (``v_eps`` > 0 in m/s)."""
+    return math.tanh(v / v_eps)
+
+
+@dataclass(frozen=True)
+class LindqvistResult:
+    """Lindqvist resistance components [N] and the angle psi [rad]; also readable as a mapping.
+
+    ``R_c``, ``R_b``, ``R_s`` are the (velocity-independent, non-negative) crushing, bending and
+    submersion terms; ``R_ice`` is eq. 19 at ``|v|`` times ``tanh(v / v_eps)`` (positive when it
+    opposes forward motion); ``R_ice_magnitude`` is eq. 19 at ``|v|``; ``fx`` = ``-R_ice`` is the
+    surge force on the hull.
+    """
+
+    psi: float
+    R_c: float
+    R_b: float
+    R_s: float
+    R_ice: float
+    R_ice_magnitude: float
+    fx: float
+
+    def __getitem__(self, key: str) -> float:
+        if key not in self.__dataclass_fields__:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def keys(self):
+        return self.__dataclass_fields__.keys()
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def _require(name: str, value: float, low: float, high: float, unit: str,
+             low_open: bool = False, high_open: bool = False) -> float:
+    value = float(value)
+    ok = math.isfinite(value) and (value > low if low_open else value >= low) and (
+        value < high if high_open else value <= high)
+    if not ok:
+        lo = "(" if low_open else "["
+        hi = ")" if high_open else "]"
+        raise ValueError(f"{name} = {value!r} [{unit}] must lie in {lo}{low}, {high}{hi}")
+    return value
+
+
+def lindqvist(L, B, T, phi, alpha, h, v, sigma_b, E, nu, mu, rho_w, rho_i, g=9.81,
+              v_eps=DEFAULT_V_EPS) -> LindqvistResult:
+    """Lindqvist (1989) level-ice resistance, source study eq. 19 with SPEC §2's R_c, R_b, R_s.
+
+    Parameters (SI): ``L`` waterline length [m], ``B`` beam [m], ``T`` draft [m], ``phi`` stem
+    angle [rad], ``alpha`` waterline entrance angle [rad], ``h`` ice thickness [m], ``v`` ship
+    speed [m/s] (any sign), ``sigma_b`` ice bending strength [Pa], ``E`` ice Young's modulus [Pa],
+    ``nu`` ice Poisson ratio [-], ``mu`` ice–hull friction coefficient [-], ``rho_w`` water and
+    ``rho_i`` ice density [kg/m³], ``g`` [m/s²], ``v_eps`` sign-regularisation speed [m/s].
+
+        psi = atan(tan phi / sin alpha)
+        R_c = ½ σ_b h² (tan φ + μ cos φ / cos ψ) / (1 − μ sin φ / cos ψ)
+        R_b = 27/64 σ_b B h^1.5 / sqrt(E / (12 (1−ν²) ρ_w g)) (tan ψ + μ cos φ/(sin α cos ψ)) (1 + 1/cos ψ)
+        R_s = (ρ_w − ρ_i) g h B [T(B+T)/(B+2T) + μ(0.7 L − T/tan φ − B/(4 tan α)
+              + T cos φ cos ψ sqrt(1/sin²φ + 1/tan²α))]
+        R_ice = [(R_c + R_b)(1 + 1.4 |v|/sqrt(g h)) + R_s (1 + 9.4 |v|/sqrt(g L))] tanh(v/v_eps)
+    """
+    L = _require("L", L, 0.0, math.inf, "m", low_open=True)
+    B = _require("B", B, 0.0, math.inf, "m", low_open=True)
+    T = _require("T", T, 0.0, math.inf, "m", low_open=True)
+    phi = _require("phi", phi, 0.0, math.pi / 2, "rad", low_open=True, high_open=True)
+    alpha = _require("alpha", alpha, 0.0, math.pi / 2, "rad", low_open=True)
+    h = _require("h", h, 0.0, math.inf, "m", low_open=True)
+    v = _require("v", v, -math.inf, math.inf, "m/s")
+    sigma_b = _require("sigma_b", sigma_b, 0.0, math.inf, "Pa")
+    E = _require("E", E, 0.0, math.inf, "Pa", low_open=True)
+    nu = _require("nu", nu, 0.0, 0.5, "-", high_open=True)
+    mu = _require("mu", mu, 0.0, math.inf, "-")
+    rho_w = _require("rho_w", rho_w, 0.0, math.inf, "kg/m3", low_open=True)
+    rho_i = _require("rho_i", rho_i, 0.0, rho_w, "kg/m3 (at most rho_w)")
+    g = _require("g", g, 0.0, math.inf, "m/s2", low_open=True)
+    v_eps = _require("v_eps", v_eps, 0.0, math.inf, "m/s", low_open=True)
+
+    psi = math.atan(math.tan(phi) / math.sin(alpha))
+    cos_psi = math.cos(psi)
+    crushing_denominator = 1.0 - mu * math.sin(phi) / cos_psi
+    if crushing_denominator <= 0.0:
+        raise ValueError(
+            f"mu = {mu} is too large for phi = {phi} rad, alpha = {alpha} rad: the crushing term "
+            f"needs mu < cos(psi)/sin(phi) = {cos_psi / math.sin(phi):.6g}")
+    R_c = 0.5 * sigma_b * h**2 * (math.tan(phi) + mu * math.cos(phi) / cos_psi) / crushing_denominator
+    flexural = math.sqrt(E / (12.0 * (1.0 - nu**2) * rho_w * g))
+    R_b = (27.0 / 64.0) * sigma_b * B * h**1.5 / flexural * (
+        math.tan(psi) + mu * math.cos(phi) / (math.sin(alpha) * cos_psi)) * (1.0 + 1.0 / cos_psi)
+    R_s = (rho_w - rho_i) * g * h * B * (
+        T * (B + T) / (B + 2.0 * T)
+        + mu * (0.7 * L - T / math.tan(phi) - B / (4.0 * math.tan(alpha))
+                + T * math.cos(phi) * cos_psi
+                * math.sqrt(1.0 / math.sin(phi)**2 + 1.0 / math.tan(alpha)**2)))
+    speed = abs(v)
+    magnitude = (R_c + R_b) * (1.0 + 1.4 * speed / math.sqrt(g * h)) + R_s * (
+        1.0 + 9.4 * speed / math.sqrt(g * L))
+    R_ice = magnitude * smooth_sign(v, v_eps)
+    return LindqvistResult(psi=psi, R_c=R_c, R_b=R_b, R_s=R_s, R_ice=R_ice,
+                           R_ice_magnitude=magnitude, fx=-R_ice)
+
+
+def ittc1957_friction_coefficient(reynolds: float) -> float:
+    """ITTC-1957 model-ship correlation line C_F = 0.075 / (log10 Re − 2)² [-] (Re > 100)."""
+    if not (math.isfinite(reynolds) and reynolds > 100.0):
+        raise ValueError(f"reynolds = {reynolds!r} must be a finite number > 100")
+    return 0.075 / (math.log10(reynolds) - 2.0) ** 2
+
+
+# -- components ----------------------------------------------------------------------------
+
+_HULL_PORT = Port("hull", RIGID_BODY_STATE, "input", "state of the ship's CG (world frame)")
+_FORCE_PORT = Port("force", WRENCH, "output",
+                   "resistance force on the hull: fx only, applied at the CG (moments zero)")
+_V_EPS = Parameter("v_eps", DEFAULT_V_EPS, "m/s",
+                   "speed scale of the smooth sign tanh(v/v_eps) that makes the force continuous "
+                   "through v = 0", low=1e-9)
+
+
+class _SurgeResistance(Component):
+    """Shared behaviour: resistance R(vx) → wrench fx = -R, other entries zero."""
+
+    def resistance(self, v: float) -> float:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _compute(self) -> bool:
+        vx = self.values["hull.vx"]
+        if not math.isfinite(vx):
+            return False
+        R = self.resistance(vx)
+        if not math.isfinite(R):
+            return False
+        self.values["resistance"] = R
+        self.values["force.fx"] = -R  # resistance opposes motion; see module docstring
+        for name in ("fy", "fz", "mx", "my", "mz"):
+            self.values[f"force.{name}"] = 0.0
+        return True
+
+    def initialize(self, t0: float = 0.0) -> None:
+        super().initialize(t0)
+        if not self._compute():
+            raise ValueError(f"{type(self).__name__}: non-finite input hull.vx at t0 = {t0}")
+
+    def step(self, t: float, dt: float) -> bool:
+        ok = self._compute()
+        if ok:
+            self.time = t + dt
+        return ok
+
+
+_RESISTANCE_OUT = Port("resistance", Variable("resistance", "N",
+                                               "resistance, positive when opposing forward motion"),
+                       "output")
+
+
+class LevelIceResistance(_SurgeResistance):
+    """Lindqvist (1989) level-ice resistance (eq. 19) as a force element.
+
+    ``force.fx = -R_ice(hull.vx)``; see :func:`lindqvist` and the module docstring for the sign
+    convention and regularisation. Defaults (models.table9): the Table 9 hull (L_wl, beam, draft
+    from KG and the initial CG, hull friction 0.2) and the Table 10 ice (density, bending
+    strength, Poisson ratio, thickness = rubble thickness) with a model-ice E of 50 MPa.
+    """
+
+    description = "Lindqvist (1989) level-ice resistance, source eq. 19"
+    ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
+    parameters = (
+        Parameter("length", table9.WATERLINE_LENGTH, "m", "waterline length L", low=1e-6),
+        Parameter("beam", table9.BEAM, "m", "waterline beam B", low=1e-6),
+        Parameter("draft", table9.DRAFT_ESTIMATE, "m", "draft T", low=1e-6),
+        Parameter("stem_angle", math.radians(table9.STEM_ANGLE_DEG), "rad", "stem angle phi",
+                  low=1e-6, high=math.pi / 2 - 1e-6),
+        Parameter("entrance_angle", math.radians(table9.ENTRANCE_ANGLE_DEG), "rad",
+                  "waterline entrance angle alpha", low=1e-6, high=math.pi / 2),
+        Parameter("ice_thickness", table9.LEVEL_ICE_THICKNESS, "m", "level-ice thickness h", low=1e-6),
+        Parameter("bending_strength", table9.ICE_BENDING_STRENGTH, "Pa", "ice flexural strength sigma_b",
+                  low=0.0),
+        Parameter("ice_youngs_modulus", table9.LEVEL_ICE_YOUNGS_MODULUS, "Pa", "ice Young's modulus E",
+                  low=1.0),
+        Parameter("ice_poisson_ratio", table9.ICE_POISSON_RATIO, "1", "ice Poisson ratio nu", low=0.0,
+                  high=0.4999),
+        Parameter("friction", table9.HULL_FRICTION, "1", "ice-hull friction coefficient mu", low=0.0),
+        Parameter("water_density", table9.WATER_DENSITY, "kg/m3", "water density rho_w", low=1.0),
+        Parameter("ice_density", table9.ICE_DENSITY, "kg/m3", "ice density rho_i", low=1.0),
+        Parameter("g", table9.G, "m/s2", "gravitational acceleration", low=1e-6),
+        _V_EPS,
+    )
+
+    def __init__(self, **params):
+        super().__init__(**params)
+        p = self.p
+        # Validate the whole parameter set once (e.g. mu too large for the angles).
+        lindqvist(p["length"], p["beam"], p["draft"], p["stem_angle"], p["entrance_angle"],
+                  p["ice_thickness"], 0.0, p["bending_strength"], p["ice_youngs_modulus"],
+                  p["ice_poisson_ratio"], p["friction"], p["water_density"], p["ice_density"],
+                  p["g"], p["v_eps"])
+
+    def resistance(self, v: float) -> float:
+        p = self.p
+        return lindqvist(p["length"], p["beam"], p["draft"], p["stem_angle"], p["entrance_angle"],
+                         p["ice_thickness"], v, p["bending_strength"], p["ice_youngs_modulus"],
+                         p["ice_poisson_ratio"], p["friction"], p["water_density"],
+                         p["ice_density"], p["g"], p["v_eps"]).R_ice
+
+
+class FittedIceResistance(_SurgeResistance):
+    """Linear fitted ice resistance R = slope·|v| + intercept (Table 9: 264.32·v + 140.60 N),
+    times tanh(v/v_eps) so it opposes motion and is continuous at v = 0.  The Table 9 curve
+    includes open-water resistance (SPEC §2)."""
+
+    description = "fitted level-ice resistance curve R = a|v| + b opposing motion (Table 9)"
+    ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
+    parameters = (
+        Parameter("slope", table9.ICE_RESISTANCE_SLOPE, "N.s/m", "a in R = a|v| + b (Table 9)",
+                  low=0.0),
+        Parameter("intercept", table9.ICE_RESISTANCE_INTERCEPT, "N", "b in R = a|v| + b (Table 9)",
+                  low=0.0),
+        _V_EPS,
+    )
+
+    def resistance(self, v: float) -> float:
+        return (self.p["slope"] * abs(v) + self.p["intercept"]) * smooth_sign(v, self.p["v_eps"])
+
+
+def load_resistance_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a CSV of ``v,R`` rows (speed ≥ 0 strictly increasing [m/s], resistance ≥ 0 [N]);
+    a first row that is not numeric is taken as a header."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"curve_csv: file {str(path)!r} does not exist")
+    rows = []
+    with open(path, newline="") as fh:
+        for i, row in enumerate(csv.reader(fh)):
+            if not row or all(not c.strip() for c in row):
+                continue
+            try:
+                rows.append([float(c) for c in row[:2]])
+            except ValueError:
+                if i == 0:
+                    continue
+                raise ValueError(f"curve_csv {path}: row {i + 1} is not two numbers: {row}") from None
+    data = np.asarray(rows, dtype=float)
+    if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != 2:
+        raise ValueError(f"curve_csv {path}: need at least two rows of v,R")
+    v, R = data[:, 0], data[:, 1]
+    if not (np.all(np.isfinite(data)) and v[0] >= 0.0 and np.all(np.diff(v) > 0) and np.all(R >= 0)):
+        raise ValueError(f"curve_csv {path}: v must be >= 0 and strictly increasing [m/s], R >= 0 [N]")
+    return v, R
+
+
+class OpenWaterResistance(_SurgeResistance):
+    """Open-water (calm-water) resistance.
+
+    Default: ITTC-1957 friction line with a form factor,
+    ``R = ½ ρ S (1+k) C_F(Re) v|v|``, ``C_F = 0.075/(log10 Re − 2)²``, ``Re = |v| L / ν``.
+    The line is singular at Re = 100 and meaningless in laminar flow, so C_F is evaluated at
+    ``max(Re, reynolds_min)``; because R ∝ v|v| the force is continuous and smooth at v = 0
+    without further regularisation.  ``wetted_surface`` S comes from the hull mesh at the
+    floating draft (models.hull); the default is the Table 9 estimate (models.table9).
+
+    With ``curve_csv`` set, R(|v|) is read from a ``v,R`` table instead: linear interpolation,
+    R(0) = 0 assumed when the table starts above 0, beyond the last point R ∝ v² through the
+    last point; the sign follows tanh(v/v_eps).
+    """
+
+    description = "ITTC-1957 open-water resistance with form factor, or a user v,R curve"
+    ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
+    parameters = (
+        Parameter("wetted_surface", table9.WETTED_SURFACE_ESTIMATE, "m2",
+                  "wetted surface S at the floating draft", low=0.0),
+        Parameter("length", table9.WATERLINE_LENGTH, "m", "waterline length for the Reynolds number", low=1e-6),
+        Parameter("form_factor", table9.FORM_FACTOR, "1", "form factor k in (1+k) C_F", low=0.0),
+        Parameter("water_density", table9.WATER_DENSITY, "kg/m3", "water density rho", low=1.0),
+        Parameter("kinematic_viscosity", 1.79e-6, "m2/s",
+                  "water kinematic viscosity (1.79e-6: fresh water at 0 °C, ice basin)", low=1e-9),
+        Parameter("reynolds_min", 1e5, "1", "C_F is evaluated at max(Re, reynolds_min)",
+                  low=1e3),
+        Parameter("curve_csv", "", "", "optional v,R CSV replacing the ITTC line", type=str),
+        _V_EPS,
+    )
+
+    def __init__(self, **params):
+        super().__init__(**params)
+        self._curve = None
+        if self.p["curve_csv"]:
+            v, R = load_resistance_curve(self.p["curve_csv"])
+            if v[0] > 0.0:
+                v, R = np.concatenate(([0.0], v)), np.concatenate(([0.0], R))
+            self._curve = (v, R)
+
+    def resistance(self, v: float) -> float:
+        p = self.p
+        speed = abs(v)
+        if self._curve is not None:
+            vs, Rs = self._curve
+            if speed <= vs[-1]:
+                magnitude = float(np.interp(speed, vs, Rs))
+            else:
+                magnitude = float(Rs[-1] * (speed / vs[-1]) ** 2)
+            return magnitude * smooth_sign(v, p["v_eps"])
+        reynolds = max(speed * p["length"] / p["kinematic_viscosity"], p["reynolds_min"])
+        c_f = ittc1957_friction_coefficient(reynolds)
+        return 0.5 * p["water_density"] * p["wetted_surface"] * (1.0 + p["form_factor"]) * c_f * v * speed
