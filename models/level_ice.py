@@ -301,7 +301,7 @@ class OpenWaterResistance(_SurgeResistance):
     description = "ITTC-1957 open-water resistance with form factor, or a user v,R curve"
     ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
     parameters = (
-        Parameter("wetted_surface", table9.WETTED_SURFACE_ESTIMATE, "m2",
+        Parameter("wetted_surface", table9.WETTED_SURFACE, "m2",
                   "wetted surface S at the floating draft", low=0.0),
         Parameter("length", table9.WATERLINE_LENGTH, "m", "waterline length for the Reynolds number", low=1e-6),
         Parameter("form_factor", table9.FORM_FACTOR, "1", "form factor k in (1+k) C_F", low=0.0),

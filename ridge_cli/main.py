@@ -15,6 +15,7 @@ import sys
 COMMANDS = [
     "demo",
     "rubble",
+    "fmus",
 ]
 
 

@@ -312,3 +312,15 @@ def test_single_roll_node_table_clips_other_rolls_exactly(hull, table):
     assert small.volume_moments(z, pitch, 0.0) == pytest.approx(table.volume_moments(z, pitch, 0.0),
                                                                 rel=1e-4, abs=1e-6)
     assert small.volume_moments(z, pitch, 0.05) == small.exact(z, pitch, 0.05)
+
+
+def test_table9_wetted_surface_constant_is_the_mesh_value():
+    """models.table9.WETTED_SURFACE (used by the ITTC open-water resistance) is the default hull's
+    wetted surface at its floating equilibrium, to the 4 digits it is written with."""
+    from models import table9
+    from models.hull import default_hull_dir, load_hull
+    from models.hydrostatics import default_table, equilibrium, wetted_surface
+
+    eq = equilibrium(default_table(), table9.MASS)
+    s = wetted_surface(load_hull(default_hull_dir()), eq.z, eq.pitch, 0.0)
+    assert abs(s - table9.WETTED_SURFACE) <= 5e-4

@@ -21,7 +21,7 @@ def net_thrust(v, n):
     return b_series(J, 1.0, 0.55, 4)[0] * RHO * n * n * D**4 * (1 - T_DED)
 
 
-def ittc_resistance(v, S=table9.WETTED_SURFACE_ESTIMATE, L=5.754, k=0.1, nu=1.79e-6):
+def ittc_resistance(v, S=table9.WETTED_SURFACE, L=5.754, k=0.1, nu=1.79e-6):
     Re = v * L / nu
     return 0.5 * RHO * S * v * v * (1 + k) * 0.075 / (math.log10(Re) - 2) ** 2
 

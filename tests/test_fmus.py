@@ -1,0 +1,426 @@
+"""FMI 2.0 co-simulation FMUs of the ship components (models.fmu_adapter, ridge fmus).
+
+Each catalog component is built into an FMU, validated with fmpy, and run through FMI side by
+side with the plain Python component: the FMU is a thin shell, so for the same parameters and
+input sequence its outputs must equal the component's bit for bit.  The LinearSpringDamper
+FMU is also checked against its closed-form wrench, and one FMU is stepped in libcosim (OSP).
+"""
+from __future__ import annotations
+
+import math
+import zipfile
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from models.fmu_adapter import base_unit_exponents, build_fmu, fmu_names, load_component
+from models.fmu_catalog import SHIP_COMPONENTS
+
+COMPONENT_IDS = [fmu_names(path).model_identifier for path in SHIP_COMPONENTS]
+
+# Non-default, in-range parameters per component: the FMU must apply them exactly as the
+# component does, and they must change the outputs (otherwise the check would be vacuous).
+PARAMETER_OVERRIDES = {
+    "LinearSpringDamper": {"stiffness_x": 2.0e4, "damping_x": 3.0e3, "stiffness_pitch": 5.0e5,
+                           "damping_wy": 1.0e4, "anchor_z": -0.5},
+    "Propeller": {"diameter": 0.3, "blades": 5, "pitch_ratio": 1.1},
+    "ShipRigidBody": {"mass": 1.5e3, "heave_damping": 2.0e3, "free_pitch": False},
+    "Hydrostatics": {"rho_water": 1025.0},
+    "LevelIceResistance": {"ice_thickness": 0.05, "friction": 0.15},
+    "FittedIceResistance": {"slope": 300.0, "intercept": 100.0},
+    "OpenWaterResistance": {"form_factor": 0.3},
+}
+
+_AMPLITUDE_BY_UNIT = {"N": 2.0e4, "N.m": 5.0e4, "m": 0.2, "rad": 0.02, "m/s": 0.3,
+                      "rad/s": 0.02, "m/s2": 0.1, "rad/s2": 0.01, "1/s": 1.0}
+_OFFSET_BY_SIGNAL = {"vx": 1.5, "n": 6.0}  # a ship going ahead with a turning propeller
+
+
+def input_sequence(component_cls, n_steps: int) -> list[dict[str, float]]:
+    """Deterministic, smoothly varying, physically plausible inputs (one dict per step)."""
+    sequence = []
+    for k in range(n_steps):
+        values = {}
+        for i, (name, var) in enumerate(component_cls.signals("input")):
+            amplitude = _AMPLITUDE_BY_UNIT.get(var.unit, 0.05)
+            offset = _OFFSET_BY_SIGNAL.get(name.split(".")[-1], float(var.start))
+            values[name] = offset + amplitude * math.sin(0.7 * k + 1.3 * i + 0.4)
+        sequence.append(values)
+    return sequence
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fmus")
+    for path in SHIP_COMPONENTS:
+        build_fmu(path, out)
+    return out
+
+
+class FmuRun:
+    """One FMU instance driven through fmpy's low-level FMI 2.0 API."""
+
+    def __init__(self, fmu_path, instance_name="instance", extract_dir=None):
+        self.md = read_model_description(str(fmu_path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.dir = extract_dir or extract(str(fmu_path))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=instance_name)
+        self.fmu.instantiate(loggingOn=True)
+        self.fmu.setupExperiment(startTime=0.0)
+
+    def set(self, values: dict):
+        for name, value in values.items():
+            kind = self.variables[name].type
+            vr = [self.vr[name]]
+            if kind == "Real":
+                self.fmu.setReal(vr, [float(value)])
+            elif kind == "Integer":
+                self.fmu.setInteger(vr, [int(value)])
+            elif kind == "Boolean":
+                self.fmu.setBoolean(vr, [bool(value)])
+            else:
+                self.fmu.setString(vr, [str(value)])
+
+    def get(self, names):
+        return dict(zip(names, self.fmu.getReal([self.vr[n] for n in names])))
+
+    def initialize(self, parameters=None, inputs=None):
+        self.set(parameters or {})
+        self.fmu.enterInitializationMode()
+        self.set(inputs or {})
+        self.fmu.exitInitializationMode()
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def run_plain(component_cls, parameters, sequence, dt):
+    component = component_cls(**parameters)
+    for name, value in sequence[0].items():
+        component[name] = value
+    component.initialize(0.0)
+    rows = [({n: component[n] for n in component_cls.output_names()}, True)]
+    for k, inputs in enumerate(sequence[1:]):
+        for name, value in inputs.items():
+            component[name] = value
+        ok = component.step(k * dt, dt)
+        rows.append(({n: component[n] for n in component_cls.output_names()}, ok))
+        if not ok:
+            break
+    return rows
+
+
+def run_fmu(fmu_path, component_cls, parameters, sequence, dt, name="x"):
+    run = FmuRun(fmu_path, name)
+    outputs = component_cls.output_names()
+    try:
+        run.initialize(parameters, sequence[0])
+        rows = [(run.get(outputs), True)]
+        for k, inputs in enumerate(sequence[1:]):
+            run.set(inputs)
+            try:
+                run.fmu.doStep(currentCommunicationPoint=k * dt, communicationStepSize=dt)
+                ok = True
+            except FMICallException as exc:
+                assert exc.status == 2, f"expected fmi2Discard, got status {exc.status}"
+                ok = False
+            rows.append((run.get(outputs), ok))
+            if not ok:
+                break
+    finally:
+        run.close()
+    return rows
+
+
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_fmu_builds_and_validates(fmu_dir, component_path):
+    names = fmu_names(component_path)
+    path = fmu_dir / names.fmu_file
+    assert validate_fmu(str(path)) == []
+    with zipfile.ZipFile(path) as archive:
+        files = set(archive.namelist())
+        script = archive.read(f"resources/{names.module}.py").decode()
+    assert "binaries/linux64/" + names.model_identifier + ".so" in files
+    assert f'component_path = "{component_path}"' in script
+    assert not any(f.startswith("resources/models/") for f in files), "models must not be embedded"
+
+
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_model_description_mirrors_component(fmu_dir, component_path):
+    cls = load_component(component_path)
+    md = read_model_description(str(fmu_dir / fmu_names(component_path).fmu_file))
+    variables = {v.name: v for v in md.modelVariables}
+    expected = {n: ("input", var) for n, var in cls.signals("input")}
+    expected.update({n: ("output", var) for n, var in cls.signals("output")})
+    expected.update({p.name: ("parameter", p) for p in cls.parameters})
+    assert set(variables) == set(expected)
+    unit_names = {u.name for u in md.unitDefinitions}
+    for name, (causality, spec) in expected.items():
+        v = variables[name]
+        assert v.causality == causality
+        if causality == "input":
+            assert (v.type, v.variability, float(v.start)) == ("Real", "continuous", spec.start)
+        elif causality == "output":
+            assert (v.type, v.variability, v.initial, v.start) == ("Real", "continuous", "calculated", None)
+        else:
+            assert (v.variability, v.initial) == ("fixed", "exact")
+            assert v.type == {float: "Real", int: "Integer", bool: "Boolean", str: "String"}[spec.type]
+            start = {"Real": float, "Integer": int, "Boolean": lambda s: s in (True, "true", "1"),
+                     "String": str}[v.type](v.start)
+            assert start == spec.default
+        if v.type == "Real":
+            assert (v.unit or "") == spec.unit
+            if spec.unit:
+                assert spec.unit in unit_names
+    assert {u.variable.name for u in md.initialUnknowns} == set(cls.output_names())
+
+
+def test_base_unit_exponents_against_si_definitions():
+    assert base_unit_exponents("N.m") == {"kg": 1, "m": 2, "s": -2}
+    assert base_unit_exponents("N.m.s/rad") == {"kg": 1, "m": 2, "s": -1, "rad": -1}
+    assert base_unit_exponents("m/s2") == {"m": 1, "s": -2}
+    assert base_unit_exponents("kg/m3") == {"kg": 1, "m": -3}
+    assert base_unit_exponents("1/s") == {"s": -1}
+    assert base_unit_exponents("1") == {}
+    assert base_unit_exponents("furlong") is None
+
+
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_fmu_outputs_equal_component_outputs(fmu_dir, component_path):
+    cls = load_component(component_path)
+    parameters = PARAMETER_OVERRIDES.get(cls.__name__, {})
+    dt, n_steps = 0.05, 12
+    sequence = input_sequence(cls, n_steps)
+    plain = run_plain(cls, parameters, sequence, dt)
+    fmu = run_fmu(fmu_dir / fmu_names(component_path).fmu_file, cls, parameters, sequence, dt)
+    assert [ok for _, ok in fmu] == [ok for _, ok in plain]
+    for (fmu_out, ok), (plain_out, _) in zip(fmu, plain):
+        if ok:  # after a refused step the FMU keeps its last valid outputs
+            assert fmu_out == plain_out  # same class, same floats: bit-identical
+    if parameters:  # the overridden parameters really reach the component inside the FMU
+        defaults = run_fmu(fmu_dir / fmu_names(component_path).fmu_file, cls, {}, sequence, dt, "d")
+        assert any(a != b for (a, _), (b, _) in zip(defaults, fmu))
+
+
+def test_spring_damper_fmu_matches_closed_form(fmu_dir):
+    k, c, k_pitch, c_wy, z0 = 2.0e4, 3.0e3, 5.0e5, 1.0e4, -0.5
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "closed_form")
+    try:
+        run.initialize({"stiffness_x": k, "damping_x": c, "stiffness_z": k, "anchor_z": z0,
+                        "stiffness_pitch": k_pitch, "damping_wy": c_wy},
+                       {"body.x": 0.3, "body.vx": -1.2, "body.z": -0.1})
+        assert run.get(["wrench.fx", "wrench.fz"]) == {"wrench.fx": -k * 0.3 + c * 1.2,
+                                                      "wrench.fz": -k * (-0.1 - z0)}
+        run.set({"body.x": -0.05, "body.vx": 0.4, "body.pitch": 0.01, "body.wy": -0.2})
+        run.fmu.doStep(0.0, 0.1)
+        out = run.get(["wrench.fx", "wrench.my", "wrench.fy", "wrench.mx"])
+        assert out["wrench.fx"] == pytest.approx(k * 0.05 - c * 0.4, rel=1e-15)
+        assert out["wrench.my"] == pytest.approx(-k_pitch * 0.01 + c_wy * 0.2, rel=1e-15)
+        assert out["wrench.fy"] == 0.0 and out["wrench.mx"] == 0.0
+    finally:
+        run.close()
+
+
+def test_spring_damper_boolean_parameter_releases_the_element(fmu_dir):
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "released")
+    try:
+        run.initialize({"stiffness_x": 1.0e4, "enabled": False}, {"body.x": 1.0})
+        run.fmu.doStep(0.0, 0.1)
+        assert run.get(["wrench.fx", "wrench.my"]) == {"wrench.fx": 0.0, "wrench.my": 0.0}
+    finally:
+        run.close()
+
+
+def test_refused_step_gives_discard_and_keeps_last_outputs(fmu_dir, capsys):
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "discard")
+    try:
+        run.initialize({"stiffness_x": 100.0}, {"body.x": 0.5})
+        run.fmu.doStep(0.0, 0.1)
+        assert run.get(["wrench.fx"]) == {"wrench.fx": -50.0}
+        run.set({"body.x": math.nan})
+        with pytest.raises(FMICallException) as info:
+            run.fmu.doStep(0.1, 0.1)
+        assert info.value.status == 2  # fmi2Discard
+        assert run.get(["wrench.fx"]) == {"wrench.fx": -50.0}
+        assert "refused" in capsys.readouterr().out
+    finally:
+        run.close()
+
+
+def _assert_failed_instance(run, capsys, reason):
+    """A failed instance logs the reason as an error, discards every step, outputs NaN."""
+    printed = capsys.readouterr().out
+    assert "[ERROR]" in printed and reason in printed
+    with pytest.raises(FMICallException) as info:
+        run.fmu.doStep(0.0, 0.1)
+    assert info.value.status == 2  # fmi2Discard: pythonfmu 0.7.0 cannot return fmi2Error here
+    assert reason in capsys.readouterr().out
+    assert math.isnan(run.get(["wrench.fx"])["wrench.fx"])
+
+
+def test_out_of_range_parameter_fails_the_instance_with_reason(fmu_dir, capsys):
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "bad_parameter")
+    try:
+        run.initialize({"stiffness_x": -1.0}, {"body.x": 1.0})
+        _assert_failed_instance(run, capsys, "'stiffness_x' [N/m] = -1.0 is outside the allowed range")
+    finally:
+        run.close()
+
+
+def test_parameter_change_after_initialisation_fails_the_instance(fmu_dir, capsys):
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "late_parameter")
+    try:
+        run.initialize({"stiffness_x": 10.0}, {"body.x": 1.0})
+        run.fmu.doStep(0.0, 0.1)
+        assert run.get(["wrench.fx"]) == {"wrench.fx": -10.0}
+        run.set({"stiffness_x": 20.0})
+        _assert_failed_instance(run, capsys, "cannot be changed after initialisation")
+    finally:
+        run.close()
+
+
+def test_initialisation_error_of_the_component_fails_the_instance(fmu_dir, capsys):
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "nan_at_start")
+    try:
+        run.initialize({}, {"body.z": math.inf})
+        _assert_failed_instance(run, capsys, "initialisation failed")
+    finally:
+        run.close()
+
+
+def test_several_instances_of_one_fmu_in_one_process(fmu_dir):
+    """pythonfmu 0.7.0 drops a reference to the script globals per instantiation; the
+    adapter compensates (hold_script_globals). Without it the second instance segfaults."""
+    path = fmu_dir / "LinearSpringDamper.fmu"
+    directory = extract(str(path))
+    runs = [FmuRun(path, f"spring{i}", directory) for i in range(4)]
+    try:
+        for i, run in enumerate(runs):
+            run.initialize({"stiffness_x": 10.0 * (i + 1)}, {"body.x": 1.0})
+        for run in runs:
+            run.fmu.doStep(0.0, 0.1)
+        assert [r.get(["wrench.fx"])["wrench.fx"] for r in runs] == [-10.0, -20.0, -30.0, -40.0]
+    finally:
+        for run in runs:
+            run.close()
+    again = FmuRun(path, "after_free", directory)
+    again.close()
+
+
+def test_fmu_runs_in_libcosim(fmu_dir):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    from models.examples import LinearSpringDamper
+
+    path = fmu_dir / "LinearSpringDamper.fmu"
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    execution = CosimExecution.from_step_size(int(0.1e9))  # ns
+    slave = execution.add_local_slave(CosimLocalSlave(fmu_path=str(path), instance_name="spring"))
+    assert execution.real_initial_value(slave, vr["stiffness_x"], 2.0e4)
+    assert execution.real_initial_value(slave, vr["damping_x"], 3.0e3)
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    manipulator = CosimManipulator.create_override()
+    execution.add_manipulator(manipulator)
+    assert manipulator.slave_real_values(slave, [vr["body.x"], vr["body.vx"]], [0.25, 1.5])
+    assert execution.step()
+    fx = observer.last_real_values(slave, [vr["wrench.fx"]])[0]
+
+    plain = LinearSpringDamper(stiffness_x=2.0e4, damping_x=3.0e3)
+    plain.set_inputs(body__x=0.25, body__vx=1.5)
+    plain.initialize(0.0)
+    assert plain.step(0.0, 0.1)
+    assert fx == plain["wrench.fx"] == -2.0e4 * 0.25 - 3.0e3 * 1.5
+
+
+def test_ridge_fmus_command_builds_validates_and_reports(tmp_path, capsys):
+    from ridge_cli.cmd_fmus import run
+    import argparse
+
+    out = tmp_path / "fmus"
+    status = run(argparse.Namespace(output=str(out), only=None, no_progress=True))
+    printed = capsys.readouterr().out
+    assert status == 0
+    for name in COMPONENT_IDS:
+        assert (out / f"{name}.fmu").is_file()
+        assert name in printed
+    assert f"{len(COMPONENT_IDS)} FMU(s), 0 with problems" in printed
+    assert not [p for p in out.iterdir() if p.name.startswith(".")], "no temp files left behind"
+
+
+def test_ridge_fmus_rejects_unknown_component_and_file_as_output(tmp_path):
+    import argparse
+
+    from ridge_cli.cmd_fmus import run
+    from ridge_cli.main import CliError
+
+    with pytest.raises(CliError, match="--only"):
+        run(argparse.Namespace(output=str(tmp_path), only=["NoSuchThing"], no_progress=True))
+    target = tmp_path / "file"
+    target.write_text("x")
+    with pytest.raises(CliError, match="not a directory"):
+        run(argparse.Namespace(output=str(target), only=None, no_progress=True))
+
+
+def test_bad_component_path_is_a_value_error(tmp_path):
+    with pytest.raises(ValueError, match="component_path"):
+        build_fmu("models.examples.LinearSpringDamper", tmp_path)
+    with pytest.raises(ValueError, match="Component subclass"):
+        build_fmu("models.component:Port", tmp_path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_string_parameter_reaches_the_component(fmu_dir, tmp_path):
+    """OpenWaterResistance's curve_csv (FMI String): R(|v|) by linear interpolation, sign by
+    tanh(v/v_eps) (= 1 to 1e-15 at these speeds), fx = -R."""
+    curve = tmp_path / "curve.csv"
+    curve.write_text("v,R\n0.0,0.0\n1.0,100.0\n3.0,900.0\n")
+    run = FmuRun(fmu_dir / "OpenWaterResistance.fmu", "curve")
+    try:
+        run.initialize({"curve_csv": str(curve)}, {"hull.vx": 2.0})
+        run.fmu.doStep(0.0, 0.1)
+        assert run.get(["force.fx"])["force.fx"] == pytest.approx(-500.0, rel=1e-14)
+    finally:
+        run.close()
+
+
+def test_failed_build_leaves_the_previous_fmu_and_no_temp_file(tmp_path, monkeypatch):
+    from pythonfmu.builder import FmuBuilder
+
+    good = build_fmu("models.examples:LinearSpringDamper", tmp_path)
+    content = good.read_bytes()
+
+    def broken_build(script_file, dest=".", **kwargs):
+        open(dest, "wb").write(b"partial")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(FmuBuilder, "build_FMU", staticmethod(broken_build))
+    with pytest.raises(RuntimeError, match="disk full"):
+        build_fmu("models.examples:LinearSpringDamper", tmp_path)
+    assert good.read_bytes() == content
+    assert [p.name for p in tmp_path.iterdir()] == [good.name]
+
+
+def test_build_all_fmus_reports_each_and_refuses_duplicate_names(tmp_path):
+    from models.fmu_adapter import build_all_fmus
+
+    built = []
+    paths = build_all_fmus(tmp_path, ["models.examples:LinearSpringDamper"],
+                           on_built=lambda component, path: built.append((component, path)))
+    assert paths == [tmp_path / "LinearSpringDamper.fmu"]
+    assert built == [("models.examples:LinearSpringDamper", paths[0])]
+    with pytest.raises(ValueError, match="unique"):
+        build_all_fmus(tmp_path / "dup", ["models.examples:LinearSpringDamper"] * 2)
+    assert not (tmp_path / "dup").exists()
