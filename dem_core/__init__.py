@@ -8,3 +8,8 @@ from dem_core.rubble import RubblePiece, RubbleSet, generate_rubble
 
 __all__ = ["MassProperties", "RubblePiece", "RubbleSet", "batched_mass_properties",
            "generate_rubble", "mass_properties"]
+
+from dem_core.geometry import ConvexGeometry, pack_polyhedra  # noqa: E402
+from dem_core.overlap import OverlapResult, overlap  # noqa: E402
+
+__all__ += ["ConvexGeometry", "OverlapResult", "overlap", "pack_polyhedra"]

@@ -1,0 +1,648 @@
+"""Exact intersection of two convex polyhedra (narrow phase, source study ch. 2.2) and half-space
+clipping (buoyancy, static planes), numba kernels over the flat arrays of dem_core.geometry.
+
+Method. The boundary of A∩B is A's faces clipped by every plane of B plus B's faces clipped by
+every plane of A (Sutherland–Hodgman on each convex face polygon). From these facets, with a
+reference point r on the intersection, the divergence theorem (tetrahedra r-p0-pk-pk+1) gives the
+overlap volume V and its centroid (the contact point). The contact normal is the normalised sum
+S = Σ n_f·area_f over the facets lying on A's boundary; it equals −∂V/∂(translation of b), so
+moving b along the normal reduces V and the elastic force Y·V/Lc derives from a potential
+(SPEC §2). The contact area A0 = |S| (the projected area of the overlap's A-side boundary).
+
+Early exits: AABB test; separating-plane test on all face planes of both bodies (also catches
+face-face touching); per face, bitmasks of "vertex outside plane j" give the faces wholly
+outside some plane (culled) and the planes that cut a face (only those clip it); a face whose
+box misses the other body's box is skipped; planes of faces that miss the other body are left
+out (valid when A∩B is not empty, checked afterwards on the centroid, else redone in full).
+
+Tolerances (pair length scale L = largest AABB extent of the two bodies, plus the largest
+absolute coordinate, so that round-off in world coordinates is covered):
+    eps   = 1e-12·(L + max|x|)   a point with n·x − d <= eps is inside a plane;
+    eps_c = 8·eps                coplanar-face tolerance.
+Coplanar rule: a face F_A of A and a face F_B of B with the same orientation (n_A·n_B > 0) are
+coplanar when all loop vertices of F_A are within eps_c of F_B's plane, or all of F_B's are
+within eps_c of F_A's plane (tested both ways, so the rule is symmetric). Then the shared facet
+is taken once, from A (F_A is not clipped by F_B's plane; F_B is dropped), and it enters the
+normal sum S with weight ½: that is the central (two-sided average) derivative of V, which
+makes normal(a, b) = −normal(b, a) exactly. Opposite-oriented coplanar faces mean touching:
+the separating-plane test returns volume 0.
+Results thinner than the tolerance (V <= eps·L²) are reported as volume 0 (all outputs 0).
+When S vanishes (one body inside the other) normal = (0, 0, 0) and area = 0.
+
+Signatures (engine-facing; all numba njit, cache=True; world-frame arrays from
+geometry.update_world_geometry; vert_offset is needed in addition to the contracts' list):
+
+    make_overlap_scratch(geometry) -> (poly, masks, words, flags)           one pair at a time
+        poly (2, M, 4) float64, masks (2, 2, NVmax, W) int64, words (3, W) int64,
+        flags (3, NFmax) int64; M = 2·(max face vertices + NFmax) + 4, W = ceil(NFmax/64).
+        One set per thread: never share a set between concurrent calls.
+    make_batch_scratch(geometry, n_chunks) -> same four with a leading (n_chunks,) axis
+    convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
+                          loop_vertex, vert_offset, poly, masks, words, flags)
+        -> (volume, cx, cy, cz, nx, ny, nz, area)       scalars: m^3, m, unit (a into b), m^2
+    overlap_batch_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offset,
+                         loop_offset, loop_vertex, vert_offset, poly_c, masks_c, words_c,
+                         flags_c, out_volume (P,), out_centroid (P,3), out_normal (P,3),
+                         out_area (P,)) -> None           parallel over n_chunks static chunks
+    halfspace_clip_kernel(body, plane_n (3,), plane_d, vertices, face_normal, face_d,
+                          face_offset, loop_offset, loop_vertex, vert_offset, poly)
+        -> (volume, cx, cy, cz, cut_area)   part of body with plane_n·x <= plane_d (plane_n unit)
+    halfspace_batch_kernel(bodies (K,), plane_n, plane_d, vertices, face_normal, face_d,
+                           face_offset, loop_offset, loop_vertex, vert_offset, poly_c,
+                           out_volume (K,), out_centroid (K,3), out_cut_area (K,)) -> None
+    overlap(vertices_a, vertices_b) -> OverlapResult (.volume .centroid .normal .area, and
+                                       result["volume"] etc.)    public, SPEC §3
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from dem_core.geometry import ConvexGeometry, pack_polyhedra
+
+_EPS_REL = 1e-12
+_COPLANAR_FACTOR = 8.0
+
+
+# ------------------------------------------------------------------------------ scratch
+
+def _scratch_shapes(geometry: ConvexGeometry):
+    max_faces = max(geometry.max_faces, 1)
+    n_words = (max_faces + 63) // 64
+    # Clipping a convex polygon by one plane adds at most one vertex; margin for round-off.
+    poly_len = 2 * (geometry.max_face_vertices + max_faces) + 4
+    return poly_len, geometry.max_vertices, max_faces, n_words
+
+
+def make_overlap_scratch(geometry: ConvexGeometry):
+    """Scratch for convex_overlap_kernel / halfspace_clip_kernel sized for ``geometry``."""
+    poly_len, max_verts, max_faces, n_words = _scratch_shapes(geometry)
+    return (np.zeros((2, poly_len, 4)), np.zeros((2, 2, max_verts, n_words), dtype=np.int64),
+            np.zeros((3, n_words), dtype=np.int64), np.zeros((3, max_faces), dtype=np.int64))
+
+
+def make_batch_scratch(geometry: ConvexGeometry, n_chunks: int):
+    """One scratch set per static chunk of the batch kernels (results independent of threads)."""
+    if int(n_chunks) < 1:
+        raise ValueError(f"n_chunks must be >= 1, got {n_chunks}")
+    n_chunks = int(n_chunks)
+    poly_len, max_verts, max_faces, n_words = _scratch_shapes(geometry)
+    return (np.zeros((n_chunks, 2, poly_len, 4)),
+            np.zeros((n_chunks, 2, 2, max_verts, n_words), dtype=np.int64),
+            np.zeros((n_chunks, 3, n_words), dtype=np.int64),
+            np.zeros((n_chunks, 3, max_faces), dtype=np.int64))
+
+
+# ------------------------------------------------------------------------------ kernels
+
+@nb.njit(cache=True, inline="always")
+def _bit(j):
+    return np.int64(1) << np.int64(j & 63)
+
+
+@nb.njit(cache=True, inline="always")
+def _clip_polygon(poly, src, n_src, nx, ny, nz, d, eps):
+    """Sutherland–Hodgman: the part of convex polygon poly[src, :n_src] with n·x <= d (+eps).
+
+    Returns (buffer holding the result, its vertex count). When no vertex is outside, nothing
+    is copied and the result stays in ``src``; when all are, the count is 0.
+    """
+    n_out = 0
+    for k in range(n_src):
+        dist = nx * poly[src, k, 0] + ny * poly[src, k, 1] + nz * poly[src, k, 2] - d
+        poly[src, k, 3] = dist
+        if dist > eps:
+            n_out += 1
+    if n_out == 0:
+        return src, n_src
+    if n_out == n_src:
+        return src, 0
+    dst = 1 - src
+    cap = poly.shape[1]
+    n_dst = 0
+    s = n_src - 1
+    for e in range(n_src):
+        ds = poly[src, s, 3]
+        de = poly[src, e, 3]
+        e_in = de <= eps
+        s_in = ds <= eps
+        if e_in != s_in and n_dst < cap:
+            # de - ds is nonzero: one side <= eps < the other
+            t = ds / (ds - de)
+            poly[dst, n_dst, 0] = poly[src, s, 0] + t * (poly[src, e, 0] - poly[src, s, 0])
+            poly[dst, n_dst, 1] = poly[src, s, 1] + t * (poly[src, e, 1] - poly[src, s, 1])
+            poly[dst, n_dst, 2] = poly[src, s, 2] + t * (poly[src, e, 2] - poly[src, s, 2])
+            n_dst += 1
+        if e_in and n_dst < cap:
+            poly[dst, n_dst, 0] = poly[src, e, 0]
+            poly[dst, n_dst, 1] = poly[src, e, 1]
+            poly[dst, n_dst, 2] = poly[src, e, 2]
+            n_dst += 1
+        s = e
+    return dst, n_dst
+
+
+@nb.njit(cache=True, inline="always")
+def _facet_moments(poly, src, n, rx, ry, rz, fnx, fny, fnz):
+    """(6·volume, 24·first moment about r (3), area) of the cones r→polygon poly[src, :n]."""
+    p0x = poly[src, 0, 0] - rx
+    p0y = poly[src, 0, 1] - ry
+    p0z = poly[src, 0, 2] - rz
+    vol6 = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    area2 = 0.0
+    for k in range(1, n - 1):
+        p1x = poly[src, k, 0] - rx
+        p1y = poly[src, k, 1] - ry
+        p1z = poly[src, k, 2] - rz
+        p2x = poly[src, k + 1, 0] - rx
+        p2y = poly[src, k + 1, 1] - ry
+        p2z = poly[src, k + 1, 2] - rz
+        cx = p1y * p2z - p1z * p2y
+        cy = p1z * p2x - p1x * p2z
+        cz = p1x * p2y - p1y * p2x
+        det = p0x * cx + p0y * cy + p0z * cz
+        vol6 += det
+        mx += det * (p0x + p1x + p2x)
+        my += det * (p0y + p1y + p2y)
+        mz += det * (p0z + p1z + p2z)
+        # triangle area about the face normal: n·((p1-p0)×(p2-p0)) / 2
+        ax = p1x - p0x
+        ay = p1y - p0y
+        az = p1z - p0z
+        bx = p2x - p0x
+        by = p2y - p0y
+        bz = p2z - p0z
+        area2 += fnx * (ay * bz - az * by) + fny * (az * bx - ax * bz) + fnz * (ax * by - ay * bx)
+    return vol6, mx, my, mz, 0.5 * area2
+
+
+@nb.njit(cache=True)
+def _vertex_masks(v0, v1, vertices, p0, p1, face_normal, face_d, eps, eps_c, masks, side):
+    """Bit j of masks[side,0,i]: vertex i outside plane j; masks[side,1,i]: within eps_c.
+
+    Returns (separated, any_near): separated when some plane has every vertex on or outside it
+    (apart or touching); any_near when some vertex is within eps_c of some plane.
+    """
+    n_words = masks.shape[3]
+    n_planes = p1 - p0
+    any_near = np.int64(0)
+    for w in range(n_words):
+        j0 = w * 64
+        j1 = min(j0 + 64, n_planes)
+        not_inside = np.int64(-1)  # AND over vertices of "dist >= -eps" (register accumulators)
+        for i in range(v1 - v0):
+            x = vertices[v0 + i, 0]
+            y = vertices[v0 + i, 1]
+            z = vertices[v0 + i, 2]
+            outside = np.int64(0)
+            near = np.int64(0)
+            inside = np.int64(0)
+            for j in range(j0, j1):
+                f = p0 + j
+                dist = (face_normal[f, 0] * x + face_normal[f, 1] * y + face_normal[f, 2] * z
+                        - face_d[f])
+                bit = _bit(j)
+                if dist > eps:
+                    outside |= bit
+                elif dist < -eps:
+                    inside |= bit
+                if abs(dist) <= eps_c:
+                    near |= bit
+            masks[side, 0, i, w] = outside
+            masks[side, 1, i, w] = near
+            any_near |= near
+            not_inside &= ~inside
+        if j1 - j0 < 64:
+            not_inside &= (np.int64(1) << np.int64(j1 - j0)) - 1
+        if j1 > j0 and not_inside != 0:
+            return True, True
+    return False, any_near != 0
+
+
+@nb.njit(cache=True, inline="always")
+def _face_masks(f, loop_offset, loop_vertex, v0, masks, side, words):
+    """words[0] = AND of outside bits, words[1] = OR of outside bits, words[2] = AND of near bits
+    over the loop of face f. Returns True when the face lies wholly outside some plane."""
+    n_words = masks.shape[3]
+    l0 = loop_offset[f]
+    l1 = loop_offset[f + 1]
+    culled = False
+    for w in range(n_words):
+        a_out = np.int64(-1)
+        o_out = np.int64(0)
+        a_near = np.int64(-1)
+        for l in range(l0, l1):
+            i = loop_vertex[l] - v0
+            m = masks[side, 0, i, w]
+            a_out &= m
+            o_out |= m
+            a_near &= masks[side, 1, i, w]
+        words[0, w] = a_out
+        words[1, w] = o_out
+        words[2, w] = a_near
+        if a_out != 0:
+            culled = True
+    return culled
+
+
+@nb.njit(cache=True)
+def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
+                          loop_vertex, vert_offset, poly, masks, words, flags):
+    """Intersection of convex bodies a and b (world-frame arrays).
+
+    Returns (volume m^3, centroid x, y, z m, normal x, y, z unit from a into b, area m^2);
+    all zeros when apart or touching.
+    """
+    va0 = vert_offset[a]
+    va1 = vert_offset[a + 1]
+    vb0 = vert_offset[b]
+    vb1 = vert_offset[b + 1]
+    fa0 = face_offset[a]
+    fa1 = face_offset[a + 1]
+    fb0 = face_offset[b]
+    fb1 = face_offset[b + 1]
+
+    # AABBs and the pair's length scale
+    alo0 = np.inf
+    alo1 = np.inf
+    alo2 = np.inf
+    ahi0 = -np.inf
+    ahi1 = -np.inf
+    ahi2 = -np.inf
+    for v in range(va0, va1):
+        alo0 = min(alo0, vertices[v, 0])
+        alo1 = min(alo1, vertices[v, 1])
+        alo2 = min(alo2, vertices[v, 2])
+        ahi0 = max(ahi0, vertices[v, 0])
+        ahi1 = max(ahi1, vertices[v, 1])
+        ahi2 = max(ahi2, vertices[v, 2])
+    blo0 = np.inf
+    blo1 = np.inf
+    blo2 = np.inf
+    bhi0 = -np.inf
+    bhi1 = -np.inf
+    bhi2 = -np.inf
+    for v in range(vb0, vb1):
+        blo0 = min(blo0, vertices[v, 0])
+        blo1 = min(blo1, vertices[v, 1])
+        blo2 = min(blo2, vertices[v, 2])
+        bhi0 = max(bhi0, vertices[v, 0])
+        bhi1 = max(bhi1, vertices[v, 1])
+        bhi2 = max(bhi2, vertices[v, 2])
+    if alo0 > bhi0 or blo0 > ahi0 or alo1 > bhi1 or blo1 > ahi1 or alo2 > bhi2 or blo2 > ahi2:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    length = max(ahi0 - alo0, ahi1 - alo1, ahi2 - alo2, bhi0 - blo0, bhi1 - blo1, bhi2 - blo2)
+    magnitude = max(abs(alo0), abs(alo1), abs(alo2), abs(ahi0), abs(ahi1), abs(ahi2),
+                    abs(blo0), abs(blo1), abs(blo2), abs(bhi0), abs(bhi1), abs(bhi2))
+    eps = _EPS_REL * (length + magnitude)
+    eps_c = _COPLANAR_FACTOR * eps
+
+    # Separating face planes (touching counts as apart), vertex-vs-plane bitmasks.
+    separated, near_a = _vertex_masks(va0, va1, vertices, fb0, fb1, face_normal, face_d, eps,
+                                      eps_c, masks, 0)
+    if separated:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    separated, near_b = _vertex_masks(vb0, vb1, vertices, fa0, fa1, face_normal, face_d, eps,
+                                      eps_c, masks, 1)
+    if separated:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+    n_fa = fa1 - fa0
+    n_fb = fb1 - fb0
+    # flags[0, i]: 1 + index of the B face coplanar with A face i (0: none); flags[1, j]: B face
+    # j is dropped, 1: coplanar with an A face, 2: culled; flags[2, i]: A face i gave a facet.
+    for i in range(n_fa):
+        flags[0, i] = 0
+    for j in range(n_fb):
+        flags[1, j] = 0
+    # Cull B's faces; coplanar detection seen from B's faces (A's side is done in the face loop
+    # below), only possible when some B vertex is near some A plane.
+    for j in range(n_fb):
+        fb = fb0 + j
+        if _face_masks(fb, loop_offset, loop_vertex, vb0, masks, 1, words):
+            flags[1, j] = 2  # wholly outside some plane of A
+            continue
+        if not near_b:
+            continue
+        for i in range(n_fa):
+            if (words[2, i >> 6] & _bit(i)) != 0:
+                fa = fa0 + i
+                if (face_normal[fa, 0] * face_normal[fb, 0] + face_normal[fa, 1] *
+                        face_normal[fb, 1] + face_normal[fa, 2] * face_normal[fb, 2]) > 0.0:
+                    flags[0, i] = j + 1
+                    flags[1, j] = 1
+
+    # Two passes. Pass 0 ("reduced") clips A's faces only by planes of B faces that survived
+    # culling, and B's faces only by planes of A faces that gave a facet: when A∩B is not empty,
+    # a plane whose face misses the other body is redundant (a path inside A from A∩B to beyond
+    # that plane would cross the face). If A∩B is empty the reduced result is spurious; its
+    # centroid then lies outside some plane, and pass 1 redoes the pair with every plane.
+    for attempt in range(2):
+        reduced = attempt == 0
+        for i in range(n_fa):
+            flags[2, i] = 0
+        have_ref = False
+        rx = 0.0
+        ry = 0.0
+        rz = 0.0
+        vol6 = 0.0
+        mx = 0.0
+        my = 0.0
+        mz = 0.0
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        area_abs = 0.0
+
+        for side in range(2):
+            if side == 0:
+                own0, own1, own_v0 = fa0, fa1, va0
+                oth0, oth1 = fb0, fb1
+            else:
+                own0, own1, own_v0 = fb0, fb1, vb0
+                oth0, oth1 = fa0, fa1
+            for k in range(own1 - own0):
+                f = own0 + k
+                if side == 1 and flags[1, k] != 0:
+                    continue
+                if _face_masks(f, loop_offset, loop_vertex, own_v0, masks, side, words):
+                    continue
+                fnx = face_normal[f, 0]
+                fny = face_normal[f, 1]
+                fnz = face_normal[f, 2]
+                partner = -1
+                if side == 0:
+                    partner = flags[0, k] - 1
+                    if partner < 0 and near_a:
+                        for j in range(oth1 - oth0):
+                            if (words[2, j >> 6] & _bit(j)) != 0:
+                                g = oth0 + j
+                                if (fnx * face_normal[g, 0] + fny * face_normal[g, 1] +
+                                        fnz * face_normal[g, 2]) > 0.0:
+                                    partner = j
+                                    flags[1, j] = 1
+                                    break
+                # the face polygon
+                n = 0
+                flo0 = np.inf
+                flo1 = np.inf
+                flo2 = np.inf
+                fhi0 = -np.inf
+                fhi1 = -np.inf
+                fhi2 = -np.inf
+                for l in range(loop_offset[f], loop_offset[f + 1]):
+                    v = loop_vertex[l]
+                    x = vertices[v, 0]
+                    y = vertices[v, 1]
+                    z = vertices[v, 2]
+                    poly[0, n, 0] = x
+                    poly[0, n, 1] = y
+                    poly[0, n, 2] = z
+                    flo0 = min(flo0, x)
+                    flo1 = min(flo1, y)
+                    flo2 = min(flo2, z)
+                    fhi0 = max(fhi0, x)
+                    fhi1 = max(fhi1, y)
+                    fhi2 = max(fhi2, z)
+                    n += 1
+                # the face's box clear of the other body's box (beyond eps): nothing of it inside
+                if side == 0:
+                    olo0, olo1, olo2, ohi0, ohi1, ohi2 = blo0, blo1, blo2, bhi0, bhi1, bhi2
+                else:
+                    olo0, olo1, olo2, ohi0, ohi1, ohi2 = alo0, alo1, alo2, ahi0, ahi1, ahi2
+                if (flo0 > ohi0 + eps or fhi0 < olo0 - eps or flo1 > ohi1 + eps or
+                        fhi1 < olo1 - eps or flo2 > ohi2 + eps or fhi2 < olo2 - eps):
+                    continue
+                src = 0
+                for j in range(oth1 - oth0):
+                    if j == partner or (words[1, j >> 6] & _bit(j)) == 0:
+                        continue
+                    if reduced and ((side == 0 and flags[1, j] == 2) or
+                                    (side == 1 and flags[2, j] == 0)):
+                        continue
+                    g = oth0 + j
+                    src, n = _clip_polygon(poly, src, n, face_normal[g, 0], face_normal[g, 1],
+                                           face_normal[g, 2], face_d[g], eps)
+                    if n < 3:
+                        break
+                if n < 3:
+                    continue
+                if side == 0:
+                    flags[2, k] = 1  # A face k bounds the intersection
+                if not have_ref:
+                    rx = poly[src, 0, 0]
+                    ry = poly[src, 0, 1]
+                    rz = poly[src, 0, 2]
+                    have_ref = True
+                f6, fmx, fmy, fmz, farea = _facet_moments(poly, src, n, rx, ry, rz, fnx, fny, fnz)
+                vol6 += f6
+                mx += fmx
+                my += fmy
+                mz += fmz
+                if side == 0:
+                    weight = 0.5 if partner >= 0 else 1.0
+                    sx += weight * farea * fnx
+                    sy += weight * farea * fny
+                    sz += weight * farea * fnz
+                    area_abs += abs(farea)
+
+        volume = vol6 / 6.0
+        if not have_ref or volume <= eps * length * length:
+            return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        cx = rx + mx / (4.0 * vol6)
+        cy = ry + my / (4.0 * vol6)
+        cz = rz + mz / (4.0 * vol6)
+        if reduced:
+            outside = False
+            for g in range(fa0, fa1):
+                if (face_normal[g, 0] * cx + face_normal[g, 1] * cy + face_normal[g, 2] * cz
+                        - face_d[g]) > eps_c:
+                    outside = True
+            for g in range(fb0, fb1):
+                if (face_normal[g, 0] * cx + face_normal[g, 1] * cy + face_normal[g, 2] * cz
+                        - face_d[g]) > eps_c:
+                    outside = True
+            if outside:
+                continue
+        s_norm = np.sqrt(sx * sx + sy * sy + sz * sz)
+        if s_norm <= 1e-9 * area_abs:
+            return volume, cx, cy, cz, 0.0, 0.0, 0.0, 0.0
+        return volume, cx, cy, cz, sx / s_norm, sy / s_norm, sz / s_norm, s_norm
+    return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # not reached: pass 1 always returns
+
+
+@nb.njit(cache=True, parallel=True)
+def overlap_batch_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offset, loop_offset,
+                         loop_vertex, vert_offset, poly_c, masks_c, words_c, flags_c,
+                         out_volume, out_centroid, out_normal, out_area):
+    """convex_overlap_kernel over pairs (pair_a[p], pair_b[p]); static chunks, one scratch each."""
+    n_pairs = pair_a.shape[0]
+    n_chunks = poly_c.shape[0]
+    for c in nb.prange(n_chunks):
+        start = (c * n_pairs) // n_chunks
+        stop = ((c + 1) * n_pairs) // n_chunks
+        poly = poly_c[c]
+        masks = masks_c[c]
+        words = words_c[c]
+        flags = flags_c[c]
+        for p in range(start, stop):
+            vol, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
+                pair_a[p], pair_b[p], vertices, face_normal, face_d, face_offset, loop_offset,
+                loop_vertex, vert_offset, poly, masks, words, flags)
+            out_volume[p] = vol
+            out_centroid[p, 0] = cx
+            out_centroid[p, 1] = cy
+            out_centroid[p, 2] = cz
+            out_normal[p, 0] = nx
+            out_normal[p, 1] = ny
+            out_normal[p, 2] = nz
+            out_area[p] = area
+
+
+@nb.njit(cache=True)
+def halfspace_clip_kernel(body, plane_n, plane_d, vertices, face_normal, face_d, face_offset,
+                          loop_offset, loop_vertex, vert_offset, poly):
+    """Part of ``body`` with plane_n·x <= plane_d (plane_n unit, plane_d m).
+
+    Returns (volume m^3, centroid x, y, z m, cut_area m^2); zeros when wholly outside. The cut
+    face is not built: the reference point r lies on the plane, so its cones have zero volume,
+    and its area follows from the closed surface, cut_area = −plane_n·Σ n_f·area_f.
+    """
+    nx = plane_n[0]
+    ny = plane_n[1]
+    nz = plane_n[2]
+    v0 = vert_offset[body]
+    v1 = vert_offset[body + 1]
+    length = 0.0
+    magnitude = 0.0
+    n_out = 0
+    n_in = 0
+    for v in range(v0, v1):
+        magnitude = max(magnitude, abs(vertices[v, 0]), abs(vertices[v, 1]), abs(vertices[v, 2]))
+        for c in range(3):
+            length = max(length, abs(vertices[v, c] - vertices[v0, c]))
+    eps = _EPS_REL * (length + magnitude + abs(plane_d))
+    for v in range(v0, v1):
+        dist = nx * vertices[v, 0] + ny * vertices[v, 1] + nz * vertices[v, 2] - plane_d
+        if dist > eps:
+            n_out += 1
+        elif dist < -eps:
+            n_in += 1
+    if n_in == 0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    cut = n_out > 0
+    if cut:
+        d0 = nx * vertices[v0, 0] + ny * vertices[v0, 1] + nz * vertices[v0, 2] - plane_d
+        rx = vertices[v0, 0] - d0 * nx
+        ry = vertices[v0, 1] - d0 * ny
+        rz = vertices[v0, 2] - d0 * nz
+    else:
+        rx = vertices[v0, 0]
+        ry = vertices[v0, 1]
+        rz = vertices[v0, 2]
+    vol6 = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for f in range(face_offset[body], face_offset[body + 1]):
+        n = 0
+        for l in range(loop_offset[f], loop_offset[f + 1]):
+            v = loop_vertex[l]
+            poly[0, n, 0] = vertices[v, 0]
+            poly[0, n, 1] = vertices[v, 1]
+            poly[0, n, 2] = vertices[v, 2]
+            n += 1
+        src = 0
+        if cut:
+            src, n = _clip_polygon(poly, 0, n, nx, ny, nz, plane_d, eps)
+        if n < 3:
+            continue
+        fnx = face_normal[f, 0]
+        fny = face_normal[f, 1]
+        fnz = face_normal[f, 2]
+        f6, fmx, fmy, fmz, farea = _facet_moments(poly, src, n, rx, ry, rz, fnx, fny, fnz)
+        vol6 += f6
+        mx += fmx
+        my += fmy
+        mz += fmz
+        sx += farea * fnx
+        sy += farea * fny
+        sz += farea * fnz
+    if vol6 <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    cut_area = -(nx * sx + ny * sy + nz * sz) if cut else 0.0
+    return (vol6 / 6.0, rx + mx / (4.0 * vol6), ry + my / (4.0 * vol6), rz + mz / (4.0 * vol6),
+            max(cut_area, 0.0))
+
+
+@nb.njit(cache=True, parallel=True)
+def halfspace_batch_kernel(bodies, plane_n, plane_d, vertices, face_normal, face_d, face_offset,
+                           loop_offset, loop_vertex, vert_offset, poly_c, out_volume,
+                           out_centroid, out_cut_area):
+    """halfspace_clip_kernel for bodies[k] (e.g. buoyancy: plane_n = (0,0,1), plane_d = 0)."""
+    n_bodies = bodies.shape[0]
+    n_chunks = poly_c.shape[0]
+    for c in nb.prange(n_chunks):
+        start = (c * n_bodies) // n_chunks
+        stop = ((c + 1) * n_bodies) // n_chunks
+        poly = poly_c[c]
+        for k in range(start, stop):
+            vol, cx, cy, cz, area = halfspace_clip_kernel(
+                bodies[k], plane_n, plane_d, vertices, face_normal, face_d, face_offset,
+                loop_offset, loop_vertex, vert_offset, poly)
+            out_volume[k] = vol
+            out_centroid[k, 0] = cx
+            out_centroid[k, 1] = cy
+            out_centroid[k, 2] = cz
+            out_cut_area[k] = area
+
+
+# ------------------------------------------------------------------------------ public API
+
+@dataclass(frozen=True)
+class OverlapResult:
+    """Overlap of two convex polyhedra: volume (m^3), centroid (3,) m, normal (3,) unit from a
+    into b, area (m^2). Also readable as a mapping: result["volume"]."""
+
+    volume: float
+    centroid: np.ndarray
+    normal: np.ndarray
+    area: float
+
+    def keys(self):
+        return ("volume", "centroid", "normal", "area")
+
+    def __getitem__(self, key):
+        if key not in self.keys():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self):
+        return iter(self.keys())
+
+    def __len__(self):
+        return 4
+
+
+def overlap(vertices_a, vertices_b) -> OverlapResult:
+    """Exact overlap of two convex polyhedra given by their vertices (k, 3) in one frame (m)."""
+    try:
+        geometry = pack_polyhedra([vertices_a, vertices_b])
+    except ValueError as exc:
+        msg = str(exc).replace("list_of_vertex_arrays[0]", "vertices_a")
+        raise ValueError(msg.replace("list_of_vertex_arrays[1]", "vertices_b")) from None
+    poly, masks, words, flags = make_overlap_scratch(geometry)
+    vol, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
+        0, 1, geometry.vertices, geometry.face_normal, geometry.face_d, geometry.face_offset,
+        geometry.loop_offset, geometry.loop_vertex, geometry.vert_offset, poly, masks, words,
+        flags)
+    return OverlapResult(volume=float(vol), centroid=np.array([cx, cy, cz]),
+                         normal=np.array([nx, ny, nz]), area=float(area))
