@@ -17,7 +17,6 @@ application, so the ice-load lever arm about the CG is not modelled.
 """
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from models import table9
+from models.curves import read_numeric_csv
 from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port, Variable
 
 #: Default velocity scale of the sign regularisation tanh(v / v_eps) [m/s].
@@ -260,25 +260,9 @@ class FittedIceResistance(_SurgeResistance):
 def load_resistance_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a CSV of ``v,R`` rows (speed ≥ 0 strictly increasing [m/s], resistance ≥ 0 [N]);
     a first row that is not numeric is taken as a header."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"curve_csv: file {str(path)!r} does not exist")
-    rows = []
-    with open(path, newline="") as fh:
-        for i, row in enumerate(csv.reader(fh)):
-            if not row or all(not c.strip() for c in row):
-                continue
-            try:
-                rows.append([float(c) for c in row[:2]])
-            except ValueError:
-                if i == 0:
-                    continue
-                raise ValueError(f"curve_csv {path}: row {i + 1} is not two numbers: {row}") from None
-    data = np.asarray(rows, dtype=float)
-    if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != 2:
-        raise ValueError(f"curve_csv {path}: need at least two rows of v,R")
+    data = read_numeric_csv(path, ("v", "R"))
     v, R = data[:, 0], data[:, 1]
-    if not (np.all(np.isfinite(data)) and v[0] >= 0.0 and np.all(np.diff(v) > 0) and np.all(R >= 0)):
+    if not (v[0] >= 0.0 and np.all(R >= 0)):
         raise ValueError(f"curve_csv {path}: v must be >= 0 and strictly increasing [m/s], R >= 0 [N]")
     return v, R
 

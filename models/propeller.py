@@ -23,7 +23,6 @@ zero (a stopped propeller's drag is not modelled).  Bollard pull (``v_a = 0``) i
 """
 from __future__ import annotations
 
-import csv
 import math
 from functools import lru_cache
 from importlib import resources
@@ -34,6 +33,7 @@ from scipy.interpolate import PchipInterpolator
 from scipy.optimize import brentq
 
 from models import table9
+from models.curves import read_numeric_csv
 from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port, Variable
 
 B_SERIES_RESOURCE = "wageningen_b_series.txt"
@@ -175,26 +175,8 @@ def b_series(J, pitch_ratio, area_ratio, blades) -> tuple[float, float]:
 def load_open_water_csv(path: str | Path) -> OpenWaterCurve:
     """User open-water curve: CSV rows ``J, KT, KQ`` (header row allowed), J strictly increasing,
     at least two rows; PCHIP inside, linear end tangents outside."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"curve_csv: file {str(path)!r} does not exist")
-    rows = []
-    with open(path, newline="") as fh:
-        for i, row in enumerate(csv.reader(fh)):
-            if not row or all(not c.strip() for c in row):
-                continue
-            try:
-                rows.append([float(c) for c in row[:3]])
-            except ValueError:
-                if not rows and i == 0:
-                    continue  # header
-                raise ValueError(f"curve_csv {path}: row {i + 1} is not three numbers J,KT,KQ: {row}") from None
-    data = np.asarray(rows, dtype=float)
-    if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != 3 or not np.all(np.isfinite(data)):
-        raise ValueError(f"curve_csv {path}: need at least two finite rows J,KT,KQ")
+    data = read_numeric_csv(path, ("J", "KT", "KQ"))
     J = data[:, 0]
-    if not np.all(np.diff(J) > 0):
-        raise ValueError(f"curve_csv {path}: J must be strictly increasing")
     kt = PchipInterpolator(J, data[:, 1], extrapolate=True)
     kq = PchipInterpolator(J, data[:, 2], extrapolate=True)
     dkt, dkq = kt.derivative(), kq.derivative()
