@@ -13,3 +13,9 @@ from dem_core.geometry import ConvexGeometry, pack_polyhedra  # noqa: E402
 from dem_core.overlap import OverlapResult, overlap  # noqa: E402
 
 __all__ += ["ConvexGeometry", "OverlapResult", "overlap", "pack_polyhedra"]
+
+from dem_core.errors import SimulationError  # noqa: E402
+from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402
+from dem_core.world import World, WorldBuilder  # noqa: E402
+
+__all__ += ["Simulation", "SimulationError", "SimulationParameters", "World", "WorldBuilder"]

@@ -1,0 +1,168 @@
+"""Throughput of the DEM engine on a dense, keel-like pack of rubble.
+
+    python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle 0.2] [--seed 0]
+
+N rubble pieces (20 mm thick, dem_core.generate_rubble) are shelf-packed without overlap in a
+box whose footprint grows with N (constant pack depth, so the cost per particle is comparable
+across N). Wet (default): the box is full of water under a lid, the level-ice underside plane at
+z = 0; buoyancy presses the pieces up into a dense pack. --dry: the same pieces are dropped on
+the floor of a dry box (gravity, walls, no water). Source Table 8 ice parameters.
+
+The settling (--settle seconds of simulated time) and numba compilation are excluded from the
+timing; then --steps steps of the packed state are timed. Prints one JSON line with n, steps,
+wall_s, particle_steps_per_s, contacts, and the per-kernel time shares.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "2")
+
+from dem_core import generate_rubble  # noqa: E402
+from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402
+from dem_core.world import WorldBuilder  # noqa: E402
+
+THICKNESS = 0.02          # m
+ICE_DENSITY = 900.0       # kg/m^3, Table 8
+YOUNG = 90900.0           # Pa, Table 8
+FRICTION = 1.0            # Table 8
+PACK_DEPTH = 0.12         # m of shelf-packed layers
+GAP = 0.001               # m between neighbours in a layer at placement
+
+
+def shelf_positions(aabb, side, z_first, dz, direction):
+    """Place AABBs (n,3) row by row in a side x side footprint, layer after layer (no overlap).
+
+    Layer k is at z_first + direction * k * dz. Returns centroid positions (n,3) — the rubble
+    centroid is the origin of its AABB-centred frame only approximately, so the rows use the
+    full AABB extents plus GAP as spacing."""
+    n = len(aabb)
+    pos = np.empty((n, 3))
+    x = y = 0.0
+    row_depth = 0.0
+    layer = 0
+    for i in range(n):
+        w, l = aabb[i, 0] + GAP, aabb[i, 1] + GAP
+        if x + w > side:
+            x = 0.0
+            y += row_depth
+            row_depth = 0.0
+        if y + l > side:
+            x = y = 0.0
+            row_depth = 0.0
+            layer += 1
+        pos[i] = (x + w / 2 - side / 2, y + l / 2 - side / 2, z_first + direction * layer * dz)
+        x += w
+        row_depth = max(row_depth, l)
+    return pos
+
+
+def build(n, dry, seed, broadphase="grid"):
+    rubble = generate_rubble(n, THICKNESS, seed=seed)
+    footprint = np.sum(rubble.aabb[:, 0] * rubble.aabb[:, 1]) * (THICKNESS + GAP) / PACK_DEPTH
+    side = float(np.sqrt(footprint / 0.7))  # shelf packing fills ~70 % of each layer
+    # the AABB of a centred piece is not centred on the centroid: shift by the AABB centre
+    centre = np.array([0.5 * (rubble.flat_vertices[a:b].min(0) + rubble.flat_vertices[a:b].max(0))
+                       for a, b in zip(rubble.vert_offset[:-1], rubble.vert_offset[1:])])
+    dz = THICKNESS  # layers placed face to face (touching): the pack is dense from the start
+    if dry:
+        pos = shelf_positions(rubble.aabb, side, THICKNESS / 2, dz, +1.0)
+    else:
+        pos = shelf_positions(rubble.aabb, side, -THICKNESS / 2, dz, -1.0)
+    pos -= centre
+    wb = WorldBuilder()
+    wb.add_rubble(rubble, pos, density=ICE_DENSITY, young_modulus=YOUNG, friction=FRICTION)
+    if dry:
+        wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=YOUNG, friction=FRICTION)
+    else:
+        wb.add_plane(normal=(0, 0, -1), point=(0, 0, 0), young_modulus=YOUNG, friction=FRICTION)
+        wb.add_plane(normal=(0, 0, 1), point=(0, 0, -2.0), young_modulus=YOUNG,
+                     friction=FRICTION)
+    half = side / 2 + 0.01
+    for nx, ny in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        wb.add_plane(normal=(nx, ny, 0), point=(-nx * half, -ny * half, 0),
+                     young_modulus=YOUNG, friction=FRICTION)
+    world = wb.build()
+    effects = ("gravity", "damping", "friction", "cohesion") if dry else \
+        ("gravity", "buoyancy", "drag", "damping", "friction", "cohesion")
+    params = SimulationParameters(frac=0.1, normal_damping=0.2, tangential_damping=0.2,
+                                  drag_coefficient=2.0, cohesion_modulus=1e-4 * YOUNG,
+                                  broadphase=broadphase)
+    return Simulation(world, params, effects=effects)
+
+
+def time_broadphases(sim, repeats=10):
+    """Wall time (ms) of one pair-list build on the current inflated AABBs, per method (the
+    sweep and prune is warm: its order from the previous call is reused, as in a run)."""
+    from dem_core import broadphase as bp
+
+    aabb = sim._inflated
+    passive = sim.world.kinematic
+    sap = bp.SweepAndPrune()
+    out = {}
+    methods = (("grid", lambda: bp.grid_pairs(aabb, passive)), ("sap", lambda: sap(aabb, passive)))
+    for name, fn in methods:
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            pa, _ = fn()
+        out[name] = round(1e3 * (time.perf_counter() - t0) / repeats, 3)
+        out[name + "_pairs"] = int(pa.size)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=2000, help="number of rubble pieces (>= 2)")
+    ap.add_argument("--steps", type=int, default=200, help="timed steps (>= 1)")
+    ap.add_argument("--settle", type=float, default=0.05, help="settling time, s (untimed)")
+    ap.add_argument("--dry", action="store_true", help="dry box, pieces dropped on the floor")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
+                    help="broad-phase method used by the run (both are timed at the end)")
+    args = ap.parse_args(argv)
+    if args.n < 2 or args.steps < 1 or args.settle < 0:
+        ap.error("need --n >= 2, --steps >= 1, --settle >= 0")
+    t_build = time.perf_counter()
+    sim = build(args.n, args.dry, args.seed, args.broadphase)
+    t_build = time.perf_counter() - t_build
+    t0 = time.perf_counter()
+    sim.step(2)  # compile / load the kernels
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sim.step(max(int(args.settle / sim.dt), 0))
+    t_settle = time.perf_counter() - t0
+    sim.timers.clear()
+    rebuilds0 = sim.rebuild_count
+    t0 = time.perf_counter()
+    sim.step(args.steps)
+    wall = time.perf_counter() - t0
+    out = {
+        "n": args.n,
+        "steps": args.steps,
+        "wall_s": round(wall, 4),
+        "particle_steps_per_s": round(args.n * args.steps / wall),
+        "contacts": sim.contact_count,
+        "candidate_pairs": int(sim.pair_a.size),
+        "rebuilds": sim.rebuild_count - rebuilds0,
+        "dt": sim.dt,
+        "kinetic_energy_J": sim.kinetic_energy(),
+        "dry": args.dry,
+        "build_s": round(t_build, 2),
+        "compile_s": round(t_compile, 2),
+        "settle_s": round(t_settle, 2),
+        "shares": {k: round(v, 3) for k, v in sorted(sim.time_shares().items())},
+        "broadphase_ms": time_broadphases(sim),
+    }
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

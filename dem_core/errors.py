@@ -1,0 +1,30 @@
+"""Errors raised by the DEM engine."""
+from __future__ import annotations
+
+__all__ = ["SimulationError"]
+
+
+class SimulationError(RuntimeError):
+    """The simulation state became invalid; the run stops instead of producing garbage.
+
+    Attributes
+    ----------
+    particle : int
+        Index of the offending body (-1 when no single body is to blame).
+    time : float
+        Simulated time in s at which the problem was detected.
+    cause : str
+        Short machine-friendly cause: ``"non-finite state"`` or ``"deep overlap"``.
+    detail : str
+        Human-readable detail (value found, limit).
+    """
+
+    def __init__(self, particle: int, time: float, cause: str, detail: str = ""):
+        self.particle = int(particle)
+        self.time = float(time)
+        self.cause = cause
+        self.detail = detail
+        message = f"particle {self.particle} at t = {self.time:.6g} s: {cause}"
+        if detail:
+            message += f" ({detail})"
+        super().__init__(message)

@@ -1,0 +1,490 @@
+"""Force laws of the DEM (source study §2.3-2.4, eq. 6-18), one numba kernel per effect.
+
+Only the pair-contact kernel (the narrow phase, ~80 % of a step) runs in parallel; the per-body
+kernels are cheap and serial, because every parallel region costs a thread wake-up that is
+large on a loaded machine (measured: with 2 threads on a busy 2-core box each region cost
+milliseconds).
+
+Sign and frame conventions: forces in N and torques in N m, world frame, torques about each
+body's centroid. For a body pair (a, b) the overlap normal n points from a into b; the pair
+force f acts on b and -f on a (eq. 17-18: τ_a = r_a × (-f), τ_b = r_b × f, r from the centroid
+to the overlap centroid, the contact point).
+
+Normal force (eq. 6-9), scalar along n, for overlap volume V, contact area A0:
+    F_e   = Y V / Lc                                  (eq. 7, Y = smaller modulus of the pair)
+    F_dn  = γ_n sqrt(Y m_red / Lc³) dV/dt             (eq. 8)
+    F_coh = Y_coh A0  (rubble-rubble only)            (eq. 9)
+    F_n   = max(F_e + F_dn, 0) - F_coh
+- dV/dt is evaluated kinematically, dV/dt = -A0 (u·n) with u the velocity of b relative to a at
+  the contact point (u includes rotation). Because n A0 is the gradient of V with respect to b's
+  translation this is the exact rate for translation, needs no stored volume, and has no
+  first-contact spike (a stored-volume difference would jump from 0 to V/dt on the first step).
+- Damping can slow separation but never pulls (the max(., 0)): no artificial stickiness.
+- Cohesion ATTRACTS: the source writes it inside F_n, but a cohesive bond must hold pieces
+  together, so it is subtracted from the repulsion. It acts only while the pieces overlap
+  (A0 > 0) and vanishes continuously with A0 when they part, so it does no net work over a
+  closed contact cycle.
+
+Tangential force (eq. 10-13), Cundall-Strack with history per pair:
+    s ← |s| s_p/|s_p|, s_p = s - (s·n) n              (eq. 11-12, projection and rescaling)
+    s ← s - k_t u_t dt,  k_t = Y_t Lc, Y_t = tangential_stiffness_ratio · Y
+    F_dt = -γ_t sqrt(Y_t m_red Lc) u_t                 (eq. 13)
+    F_t = s + F_dt, capped at μ |F_n| (Coulomb); when capped, the spring s is set to the capped
+    F_t, so a sliding contact carries exactly μ|F_n|.
+  μ of a pair is the smaller of the two bodies' friction coefficients. The spring is zeroed when
+  the contact opens.
+
+Characteristic length Lc (not defined in the source): ``Lc = lc_factor · r_a r_b / (r_a + r_b)``
+with r the volume-equivalent sphere radius (3V/4π)^(1/3); lc_factor = 4 by default, so two equal
+pieces have Lc = 2r (their centre distance as spheres) and a piece against a plane or a large
+structure has Lc → 4 r_a. Setting ``lc_fixed`` > 0 uses that constant for every contact.
+
+Reduced mass m_red = 1/(1/m_a + 1/m_b); kinematic structures and planes count as infinite mass.
+
+Buoyancy (eq. 14): F_b = -ρ_w V_sub g, V_sub the exact part of the polyhedron below the
+waterline (half-space clip), applied at the centre of buoyancy (gives the righting torque).
+Gravity (eq. 15) at the centroid.
+Drag (eq. 16): F_d = -½ ρ_w C_d A_av |v| v · (V_sub/V), with A_av = S/4 (mean projected area of a
+convex body, Cauchy's formula, S its surface area); rotational drag (not in the source, needed so
+that rotations damp in water): τ_d = -½ ρ_w C_d A_av r³ |ω| ω · (V_sub/V), r the
+volume-equivalent radius (a surface at lever r moving at ωr).
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .geometry import quat_rotate_xyz
+from .overlap import convex_overlap_kernel, halfspace_clip_kernel
+
+__all__ = [
+    "characteristic_length",
+    "pair_contact_kernel",
+    "plane_contact_kernel",
+    "submersion_kernel",
+    "buoyancy_kernel",
+    "gravity_kernel",
+    "drag_kernel",
+    "gather_kernel",
+    "structure_wrench_kernel",
+    "guard_kernel",
+]
+
+
+def characteristic_length(radius_a, radius_b, lc_factor=4.0, lc_fixed=0.0):
+    """Lc (m) of a contact between bodies of volume-equivalent radii radius_a, radius_b (m);
+    radius_b = inf for a plane. See the module docstring for the rule."""
+    if lc_fixed > 0.0:
+        return float(lc_fixed)
+    if math.isinf(radius_b):
+        return lc_factor * radius_a
+    return lc_factor * radius_a * radius_b / (radius_a + radius_b)
+
+
+@nb.njit(cache=True, inline="always")
+def _contact_law(volume, area, nx, ny, nz, ux, uy, uz, young, lc, m_red, mu, coh_modulus,
+                 gamma_n, gamma_t, yt_ratio, dt, spring, p):
+    """Force (fx, fy, fz) on b for one overlapping contact; updates the spring row spring[p]."""
+    un = ux * nx + uy * ny + uz * nz
+    dvdt = -area * un
+    f_el = young * volume / lc
+    f_damp = gamma_n * math.sqrt(young * m_red / (lc * lc * lc)) * dvdt
+    f_n = max(f_el + f_damp, 0.0) - coh_modulus * area
+    # tangential relative velocity
+    tx = ux - un * nx
+    ty = uy - un * ny
+    tz = uz - un * nz
+    # eq. 11-12: project the old spring onto the new tangent plane, keep its magnitude
+    sx = spring[p, 0]
+    sy = spring[p, 1]
+    sz = spring[p, 2]
+    s_mag = math.sqrt(sx * sx + sy * sy + sz * sz)
+    sn = sx * nx + sy * ny + sz * nz
+    px = sx - sn * nx
+    py = sy - sn * ny
+    pz = sz - sn * nz
+    p_mag = math.sqrt(px * px + py * py + pz * pz)
+    if p_mag > 1e-300:
+        scale = s_mag / p_mag
+        sx = px * scale
+        sy = py * scale
+        sz = pz * scale
+    else:
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+    young_t = yt_ratio * young
+    k_t = young_t * lc
+    sx -= k_t * tx * dt
+    sy -= k_t * ty * dt
+    sz -= k_t * tz * dt
+    c_t = gamma_t * math.sqrt(young_t * m_red * lc)
+    ftx = sx - c_t * tx
+    fty = sy - c_t * ty
+    ftz = sz - c_t * tz
+    ft_mag = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+    cap = mu * abs(f_n)
+    if ft_mag > cap:
+        scale = cap / ft_mag
+        ftx *= scale
+        fty *= scale
+        ftz *= scale
+        sx = ftx
+        sy = fty
+        sz = ftz
+    spring[p, 0] = sx
+    spring[p, 1] = sy
+    spring[p, 2] = sz
+    return f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz
+
+
+@nb.njit(cache=True, inline="always")
+def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body):
+    """World velocity of the material point (px, py, pz) of ``body``."""
+    wx, wy, wz = quat_rotate_xyz(quaternion[body, 0], quaternion[body, 1], quaternion[body, 2],
+                                 quaternion[body, 3], omega_body[body, 0], omega_body[body, 1],
+                                 omega_body[body, 2])
+    rx = px - position[body, 0]
+    ry = py - position[body, 1]
+    rz = pz - position[body, 2]
+    return (velocity[body, 0] + wy * rz - wz * ry,
+            velocity[body, 1] + wz * rx - wx * rz,
+            velocity[body, 2] + wx * ry - wy * rx)
+
+
+@nb.njit(cache=True, parallel=True)
+def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offset, loop_offset,
+                        loop_vertex, vert_offset, world_aabb, poly_c, masks_c, words_c, flags_c,
+                        position, velocity, quaternion, omega_body, inverse_mass, young,
+                        friction, is_rubble, lc_radius,
+                        gamma_n, gamma_t, yt_ratio, coh_modulus, lc_factor, lc_fixed, dt,
+                        spring, pair_force, pair_torque_a, pair_torque_b, pair_volume):
+    """Contact forces of all candidate pairs (eq. 6-13, 17-18), static chunks of pairs, one
+    overlap scratch per chunk (results do not depend on the thread schedule).
+
+    Writes per pair p: pair_force[p] (force on b, N), pair_torque_a/b[p] (N m),
+    pair_volume[p] (overlap volume m^3, 0 when apart); spring[p] is the tangential history.
+    """
+    n_pairs = pair_a.shape[0]
+    n_chunks = poly_c.shape[0]
+    for chunk in nb.prange(n_chunks):
+        start = (chunk * n_pairs) // n_chunks
+        stop = ((chunk + 1) * n_pairs) // n_chunks
+        poly = poly_c[chunk]
+        masks = masks_c[chunk]
+        words = words_c[chunk]
+        flags = flags_c[chunk]
+        for p in range(start, stop):
+            a = pair_a[p]
+            b = pair_b[p]
+            volume = 0.0
+            cx = cy = cz = nx = ny = nz = area = 0.0
+            if (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
+                    and world_aabb[a, 1] <= world_aabb[b, 4]
+                    and world_aabb[b, 1] <= world_aabb[a, 4]
+                    and world_aabb[a, 2] <= world_aabb[b, 5]
+                    and world_aabb[b, 2] <= world_aabb[a, 5]):
+                volume, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
+                    a, b, vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex,
+                    vert_offset, poly, masks, words, flags)
+            if volume <= 0.0 or area <= 0.0:
+                pair_volume[p] = volume
+                for c in range(3):
+                    spring[p, c] = 0.0
+                    pair_force[p, c] = 0.0
+                    pair_torque_a[p, c] = 0.0
+                    pair_torque_b[p, c] = 0.0
+                continue
+            pair_volume[p] = volume
+            vax, vay, vaz = _point_velocity(a, cx, cy, cz, position, velocity, quaternion,
+                                            omega_body)
+            vbx, vby, vbz = _point_velocity(b, cx, cy, cz, position, velocity, quaternion,
+                                            omega_body)
+            y_pair = min(young[a], young[b])
+            if lc_fixed > 0.0:
+                lc = lc_fixed
+            else:
+                lc = lc_factor * lc_radius[a] * lc_radius[b] / (lc_radius[a] + lc_radius[b])
+            m_red = 1.0 / (inverse_mass[a] + inverse_mass[b])
+            mu = min(friction[a], friction[b])
+            coh = coh_modulus if (is_rubble[a] and is_rubble[b]) else 0.0
+            fx, fy, fz = _contact_law(volume, area, nx, ny, nz, vbx - vax, vby - vay, vbz - vaz,
+                                      y_pair, lc, m_red, mu, coh, gamma_n, gamma_t, yt_ratio,
+                                      dt, spring, p)
+            pair_force[p, 0] = fx
+            pair_force[p, 1] = fy
+            pair_force[p, 2] = fz
+            rax = cx - position[a, 0]
+            ray = cy - position[a, 1]
+            raz = cz - position[a, 2]
+            rbx = cx - position[b, 0]
+            rby = cy - position[b, 1]
+            rbz = cz - position[b, 2]
+            pair_torque_a[p, 0] = -(ray * fz - raz * fy)
+            pair_torque_a[p, 1] = -(raz * fx - rax * fz)
+            pair_torque_a[p, 2] = -(rax * fy - ray * fx)
+            pair_torque_b[p, 0] = rby * fz - rbz * fy
+            pair_torque_b[p, 1] = rbz * fx - rbx * fz
+            pair_torque_b[p, 2] = rbx * fy - rby * fx
+
+
+@nb.njit(cache=True)
+def plane_contact_kernel(bodies, plane_normal, plane_offset, plane_velocity, plane_young,
+                         plane_friction, plane_active, vertices, face_normal, face_d, face_offset,
+                         loop_offset, loop_vertex, vert_offset, bounding_radius, poly_c,
+                         position, velocity, quaternion, omega_body, inverse_mass, young,
+                         friction, lc_radius, gamma_n, gamma_t, yt_ratio, lc_factor, lc_fixed,
+                         dt, plane_spring, ext_force, ext_torque, plane_body_force,
+                         plane_overlap):
+    """Contacts of bodies with the static/moving planes.
+
+    A plane is the solid half-space n·x <= d (n unit, pointing out of the solid into the free
+    region, d m); the overlap is the exact clipped part of the body inside the solid, the force
+    acts along +n at its centroid, and the contact area is the cut area. Same laws as the pairs
+    (no cohesion), plane = infinite mass, Lc = lc_factor · r_body (or lc_fixed).
+    Adds to ext_force/ext_torque[body]; plane_body_force[k, q] is the force of plane q on
+    bodies[k] (its reaction is minus that); plane_overlap[body] the summed overlap (m^3).
+    plane_spring (len(bodies), P, 3) is the tangential history per body slot and plane.
+    """
+    n_bodies = bodies.shape[0]
+    n_planes = plane_normal.shape[0]
+    n_chunks = poly_c.shape[0]
+    for chunk in nb.prange(n_chunks):
+        start = (chunk * n_bodies) // n_chunks
+        stop = ((chunk + 1) * n_bodies) // n_chunks
+        poly = poly_c[chunk]
+        for k in range(start, stop):
+            body = bodies[k]
+            plane_overlap[body] = 0.0
+            for q in range(n_planes):
+                for c in range(3):
+                    plane_body_force[k, q, c] = 0.0
+                nx = plane_normal[q, 0]
+                ny = plane_normal[q, 1]
+                nz = plane_normal[q, 2]
+                height = (nx * position[body, 0] + ny * position[body, 1]
+                          + nz * position[body, 2] - plane_offset[q])
+                volume = 0.0
+                cx = cy = cz = area = 0.0
+                if plane_active[q] and height < bounding_radius[body]:
+                    volume, cx, cy, cz, area = halfspace_clip_kernel(
+                        body, plane_normal[q], plane_offset[q], vertices, face_normal, face_d,
+                        face_offset, loop_offset, loop_vertex, vert_offset, poly)
+                if volume <= 0.0 or area <= 0.0:
+                    for c in range(3):
+                        plane_spring[k, q, c] = 0.0
+                    continue
+                plane_overlap[body] += volume
+                vx, vy, vz = _point_velocity(body, cx, cy, cz, position, velocity, quaternion,
+                                             omega_body)
+                # b = the body, a = the plane: u = v_body - v_plane, normal from plane into body
+                y_pair = min(young[body], plane_young[q])
+                lc = lc_fixed if lc_fixed > 0.0 else lc_factor * lc_radius[body]
+                m_red = 1.0 / inverse_mass[body]
+                mu = min(friction[body], plane_friction[q])
+                spring_row = plane_spring[k]
+                fx, fy, fz = _contact_law(volume, area, nx, ny, nz, vx - plane_velocity[q, 0],
+                                          vy - plane_velocity[q, 1], vz - plane_velocity[q, 2],
+                                          y_pair, lc, m_red, mu, 0.0, gamma_n, gamma_t,
+                                          yt_ratio, dt, spring_row, q)
+                plane_body_force[k, q, 0] = fx
+                plane_body_force[k, q, 1] = fy
+                plane_body_force[k, q, 2] = fz
+                rx = cx - position[body, 0]
+                ry = cy - position[body, 1]
+                rz = cz - position[body, 2]
+                ext_force[body, 0] += fx
+                ext_force[body, 1] += fy
+                ext_force[body, 2] += fz
+                ext_torque[body, 0] += ry * fz - rz * fy
+                ext_torque[body, 1] += rz * fx - rx * fz
+                ext_torque[body, 2] += rx * fy - ry * fx
+
+
+@nb.njit(cache=True)
+def submersion_kernel(bodies, water_level, vertices, face_normal, face_d, face_offset,
+                      loop_offset, loop_vertex, vert_offset, bounding_radius, body_volume,
+                      poly_c, position, sub_volume, sub_centroid):
+    """Submerged volume (m^3) and centre of buoyancy (m) of each body below z = water_level.
+
+    Bodies whose bounding sphere lies wholly below (above) the waterline are fully (not)
+    submerged without clipping; the others are clipped exactly.
+    """
+    n_bodies = bodies.shape[0]
+    n_chunks = poly_c.shape[0]
+    up = np.array([0.0, 0.0, 1.0])
+    for chunk in nb.prange(n_chunks):
+        start = (chunk * n_bodies) // n_chunks
+        stop = ((chunk + 1) * n_bodies) // n_chunks
+        poly = poly_c[chunk]
+        for k in range(start, stop):
+            body = bodies[k]
+            z = position[body, 2] - water_level
+            if z >= bounding_radius[body]:
+                sub_volume[body] = 0.0
+                for c in range(3):
+                    sub_centroid[body, c] = position[body, c]
+            elif z <= -bounding_radius[body]:
+                sub_volume[body] = body_volume[body]
+                for c in range(3):
+                    sub_centroid[body, c] = position[body, c]
+            else:
+                vol, cx, cy, cz, _ = halfspace_clip_kernel(
+                    body, up, water_level, vertices, face_normal, face_d, face_offset,
+                    loop_offset, loop_vertex, vert_offset, poly)
+                sub_volume[body] = vol
+                sub_centroid[body, 0] = cx
+                sub_centroid[body, 1] = cy
+                sub_centroid[body, 2] = cz
+
+
+@nb.njit(cache=True)
+def buoyancy_kernel(bodies, water_density, gravity, position, sub_volume, sub_centroid,
+                    ext_force, ext_torque):
+    """Buoyancy -ρ_w V_sub g at the centre of buoyancy (eq. 14); gravity (3,) m/s^2."""
+    for k in nb.prange(bodies.shape[0]):
+        body = bodies[k]
+        scale = -water_density * sub_volume[body]
+        fx = scale * gravity[0]
+        fy = scale * gravity[1]
+        fz = scale * gravity[2]
+        rx = sub_centroid[body, 0] - position[body, 0]
+        ry = sub_centroid[body, 1] - position[body, 1]
+        rz = sub_centroid[body, 2] - position[body, 2]
+        ext_force[body, 0] += fx
+        ext_force[body, 1] += fy
+        ext_force[body, 2] += fz
+        ext_torque[body, 0] += ry * fz - rz * fy
+        ext_torque[body, 1] += rz * fx - rx * fz
+        ext_torque[body, 2] += rx * fy - ry * fx
+
+
+@nb.njit(cache=True)
+def gravity_kernel(bodies, gravity, inverse_mass, ext_force):
+    """Weight m g at the centroid (eq. 15)."""
+    for k in nb.prange(bodies.shape[0]):
+        body = bodies[k]
+        m = 1.0 / inverse_mass[body]
+        ext_force[body, 0] += m * gravity[0]
+        ext_force[body, 1] += m * gravity[1]
+        ext_force[body, 2] += m * gravity[2]
+
+
+@nb.njit(cache=True)
+def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, body_volume,
+                sub_volume, velocity, quaternion, omega_body, ext_force, ext_torque):
+    """Quadratic drag (eq. 16) and rotational drag, scaled by the submerged fraction."""
+    for k in nb.prange(bodies.shape[0]):
+        body = bodies[k]
+        fraction = sub_volume[body] / body_volume[body]
+        coef = 0.5 * water_density * drag_coefficient * mean_area[body] * fraction
+        vx = velocity[body, 0]
+        vy = velocity[body, 1]
+        vz = velocity[body, 2]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        ext_force[body, 0] -= coef * speed * vx
+        ext_force[body, 1] -= coef * speed * vy
+        ext_force[body, 2] -= coef * speed * vz
+        wx, wy, wz = quat_rotate_xyz(quaternion[body, 0], quaternion[body, 1],
+                                     quaternion[body, 2], quaternion[body, 3],
+                                     omega_body[body, 0], omega_body[body, 1],
+                                     omega_body[body, 2])
+        rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+        r = lc_radius[body]
+        rot = coef * r * r * r * rate
+        ext_torque[body, 0] -= rot * wx
+        ext_torque[body, 1] -= rot * wy
+        ext_torque[body, 2] -= rot * wz
+
+
+@nb.njit(cache=True)
+def gather_kernel(body_pair_offset, body_pair_index, pair_a, pair_force, pair_torque_a,
+                  pair_torque_b, ext_force, ext_torque, force, torque):
+    """force/torque[i] = ext[i] + the pair contributions of body i, summed in the fixed order of
+    its CSR list (deterministic, no races)."""
+    n = force.shape[0]
+    for i in nb.prange(n):
+        fx = ext_force[i, 0]
+        fy = ext_force[i, 1]
+        fz = ext_force[i, 2]
+        tx = ext_torque[i, 0]
+        ty = ext_torque[i, 1]
+        tz = ext_torque[i, 2]
+        for m in range(body_pair_offset[i], body_pair_offset[i + 1]):
+            p = body_pair_index[m]
+            if pair_a[p] == i:
+                fx -= pair_force[p, 0]
+                fy -= pair_force[p, 1]
+                fz -= pair_force[p, 2]
+                tx += pair_torque_a[p, 0]
+                ty += pair_torque_a[p, 1]
+                tz += pair_torque_a[p, 2]
+            else:
+                fx += pair_force[p, 0]
+                fy += pair_force[p, 1]
+                fz += pair_force[p, 2]
+                tx += pair_torque_b[p, 0]
+                ty += pair_torque_b[p, 1]
+                tz += pair_torque_b[p, 2]
+        force[i, 0] = fx
+        force[i, 1] = fy
+        force[i, 2] = fz
+        torque[i, 0] = tx
+        torque[i, 1] = ty
+        torque[i, 2] = tz
+
+
+@nb.njit(cache=True)
+def structure_wrench_kernel(kinematic_bodies, body_struct, struct_position, position, force,
+                            torque, struct_force, struct_moment, struct_force_sum,
+                            struct_moment_sum):
+    """Force (N) and moment (N m, about the structure's pose point, world axes) on each
+    structure from the forces on its parts; also added to the *_sum accumulators."""
+    for s in range(struct_force.shape[0]):
+        for c in range(3):
+            struct_force[s, c] = 0.0
+            struct_moment[s, c] = 0.0
+    for k in range(kinematic_bodies.shape[0]):
+        b = kinematic_bodies[k]
+        s = body_struct[b]
+        rx = position[b, 0] - struct_position[s, 0]
+        ry = position[b, 1] - struct_position[s, 1]
+        rz = position[b, 2] - struct_position[s, 2]
+        fx = force[b, 0]
+        fy = force[b, 1]
+        fz = force[b, 2]
+        struct_force[s, 0] += fx
+        struct_force[s, 1] += fy
+        struct_force[s, 2] += fz
+        struct_moment[s, 0] += torque[b, 0] + ry * fz - rz * fy
+        struct_moment[s, 1] += torque[b, 1] + rz * fx - rx * fz
+        struct_moment[s, 2] += torque[b, 2] + rx * fy - ry * fx
+    for s in range(struct_force.shape[0]):
+        for c in range(3):
+            struct_force_sum[s, c] += struct_force[s, c]
+            struct_moment_sum[s, c] += struct_moment[s, c]
+
+
+@nb.njit(cache=True)
+def guard_kernel(dynamic_bodies, position, quaternion, velocity, omega_body, body_pair_offset,
+                 body_pair_index, pair_volume, plane_overlap, body_volume, max_overlap_fraction):
+    """First problem found, as (code, body, value): code 0 none, 1 non-finite state (value: the
+    offending sum), 2 the body's total overlap volume (with all other bodies and planes) above
+    ``max_overlap_fraction`` of its own volume (value: that fraction)."""
+    for k in range(dynamic_bodies.shape[0]):
+        b = dynamic_bodies[k]
+        total = 0.0
+        for c in range(3):
+            total += position[b, c] + velocity[b, c] + omega_body[b, c]
+        total += quaternion[b, 0] + quaternion[b, 1] + quaternion[b, 2] + quaternion[b, 3]
+        overlap = plane_overlap[b]
+        for m in range(body_pair_offset[b], body_pair_offset[b + 1]):
+            overlap += pair_volume[body_pair_index[m]]
+        if not math.isfinite(total + overlap):
+            return 1, b, total + overlap
+        fraction = overlap / body_volume[b]
+        if fraction > max_overlap_fraction:
+            return 2, b, fraction
+    return 0, -1, 0.0

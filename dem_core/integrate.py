@@ -1,0 +1,266 @@
+"""Explicit rigid-body integration: velocity Verlet for translation, a symplectic splitting for
+rotation (source study eq. 42-43), prescribed motion of kinematic structures and planes, and the
+time-step rule.
+
+State convention (see :mod:`dem_core.world`):
+
+- ``position`` (B,3) m, world frame, body centroid.
+- ``quaternion`` (B,4) unit (w, x, y, z), body-to-world rotation; the body frame is the
+  principal frame, so the inertia is the diagonal ``inertia`` (B,3) kg m^2 (eq. 42-43: "initial
+  orientation equal to principal axes").
+- ``velocity`` (B,3) m/s world frame.
+- ``omega_body`` (B,3) rad/s angular velocity in the BODY (principal) frame.
+- ``force`` (B,3) N and ``torque`` (B,3) N m, both in the WORLD frame, torque about the centroid.
+
+Scheme, one step of length dt (kick-drift-kick, second order, time reversible):
+
+1. half kick   v += dt/2 F/m;  L_b += dt/2 R^T tau    (L_b = J omega_body, body angular momentum)
+2. drift       x += dt v;  free rigid-body rotation for dt with the current L (below)
+3. new forces F, tau at the new pose; velocity-dependent forces (damping, friction, drag) see
+   the half-step velocities, so they are first-order accurate in dt (the conservative ones are
+   second order)
+4. half kick   as in 1.
+
+The free rotation is Euler's equation J dω/dt = Jω × ω + τ (eq. 43; equivalently
+dL/dt = τ - ω × Jω in the body frame, with L = Jω, eq. 42) with τ = 0, integrated by the
+Dullweber-Reich-Leimkuhler splitting: exact rotations about the principal axes x(dt/2),
+y(dt/2), z(dt), y(dt/2), x(dt/2). Each sub-rotation by θ = dt L_k / J_k about body axis k updates
+q ← q ⊗ (cos θ/2, sin θ/2 e_k) and rotates L_b by -θ about e_k. The world angular momentum is
+conserved exactly and the energy error stays bounded (no drift), which is what the torque-free and
+intermediate-axis tests check. The quaternion update is therefore the exact rotation of each
+sub-step, renormalised to guard against round-off.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .geometry import quat_rotate_xyz
+
+__all__ = [
+    "kick_drift_kernel",
+    "kick_kernel",
+    "advance_structures_kernel",
+    "advance_planes_kernel",
+    "stable_time_step",
+]
+
+
+@nb.njit(cache=True, inline="always")
+def _quat_mul_axis(q0, q1, q2, q3, axis, half_angle):
+    """q ⊗ (cos h, sin h e_axis) for unit quaternion q, rotation about a body axis."""
+    c = math.cos(half_angle)
+    s = math.sin(half_angle)
+    if axis == 0:
+        return (q0 * c - q1 * s, q1 * c + q0 * s, q2 * c + q3 * s, q3 * c - q2 * s)
+    elif axis == 1:
+        return (q0 * c - q2 * s, q1 * c - q3 * s, q2 * c + q0 * s, q3 * c + q1 * s)
+    return (q0 * c - q3 * s, q1 * c + q2 * s, q2 * c - q1 * s, q3 * c + q0 * s)
+
+
+@nb.njit(cache=True, inline="always")
+def _rotate_axis(lx, ly, lz, axis, angle):
+    """Vector (lx, ly, lz) rotated by ``angle`` about coordinate axis ``axis``."""
+    c = math.cos(angle)
+    s = math.sin(angle)
+    if axis == 0:
+        return lx, c * ly - s * lz, s * ly + c * lz
+    elif axis == 1:
+        return c * lx + s * lz, ly, -s * lx + c * lz
+    return c * lx - s * ly, s * lx + c * ly, lz
+
+
+@nb.njit(cache=True)
+def _free_rotation(q, lb, inertia_diag, dt):
+    """DRL splitting of the torque-free rotation; q (4,) and lb (3,) updated in place."""
+    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
+    lx, ly, lz = lb[0], lb[1], lb[2]
+    for sub in range(5):
+        if sub == 0 or sub == 4:
+            axis = 0
+            h = 0.5 * dt
+        elif sub == 1 or sub == 3:
+            axis = 1
+            h = 0.5 * dt
+        else:
+            axis = 2
+            h = dt
+        if axis == 0:
+            theta = h * lx / inertia_diag[0]
+        elif axis == 1:
+            theta = h * ly / inertia_diag[1]
+        else:
+            theta = h * lz / inertia_diag[2]
+        q0, q1, q2, q3 = _quat_mul_axis(q0, q1, q2, q3, axis, 0.5 * theta)
+        lx, ly, lz = _rotate_axis(lx, ly, lz, axis, -theta)
+    norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    q[0] = q0 / norm
+    q[1] = q1 / norm
+    q[2] = q2 / norm
+    q[3] = q3 / norm
+    lb[0] = lx
+    lb[1] = ly
+    lb[2] = lz
+
+
+@nb.njit(cache=True, inline="always")
+def _half_kick(body, velocity, omega_body, quaternion, inverse_mass, inertia, force, torque,
+               half_dt):
+    velocity[body, 0] += half_dt * force[body, 0] * inverse_mass[body]
+    velocity[body, 1] += half_dt * force[body, 1] * inverse_mass[body]
+    velocity[body, 2] += half_dt * force[body, 2] * inverse_mass[body]
+    # world torque into the body frame: R^T tau = rotation by the conjugate quaternion
+    tx, ty, tz = quat_rotate_xyz(quaternion[body, 0], -quaternion[body, 1], -quaternion[body, 2],
+                                 -quaternion[body, 3], torque[body, 0], torque[body, 1],
+                                 torque[body, 2])
+    omega_body[body, 0] += half_dt * tx / inertia[body, 0]
+    omega_body[body, 1] += half_dt * ty / inertia[body, 1]
+    omega_body[body, 2] += half_dt * tz / inertia[body, 2]
+
+
+@nb.njit(cache=True)
+def kick_drift_kernel(dynamic_bodies, position, quaternion, velocity, omega_body, inverse_mass,
+                      inertia, force, torque, dt):
+    """Steps 1-2 of the scheme for the bodies listed in ``dynamic_bodies`` (int64 indices)."""
+    half_dt = 0.5 * dt
+    for k in nb.prange(dynamic_bodies.shape[0]):
+        body = dynamic_bodies[k]
+        _half_kick(body, velocity, omega_body, quaternion, inverse_mass, inertia, force, torque,
+                   half_dt)
+        position[body, 0] += dt * velocity[body, 0]
+        position[body, 1] += dt * velocity[body, 1]
+        position[body, 2] += dt * velocity[body, 2]
+        q = np.empty(4)
+        lb = np.empty(3)
+        for c in range(4):
+            q[c] = quaternion[body, c]
+        for c in range(3):
+            lb[c] = inertia[body, c] * omega_body[body, c]
+        _free_rotation(q, lb, inertia[body], dt)
+        for c in range(4):
+            quaternion[body, c] = q[c]
+        for c in range(3):
+            omega_body[body, c] = lb[c] / inertia[body, c]
+
+
+@nb.njit(cache=True)
+def kick_kernel(dynamic_bodies, quaternion, velocity, omega_body, inverse_mass, inertia, force,
+                torque, dt):
+    """Step 4 of the scheme: the closing half kick with the new forces."""
+    half_dt = 0.5 * dt
+    for k in nb.prange(dynamic_bodies.shape[0]):
+        body = dynamic_bodies[k]
+        _half_kick(body, velocity, omega_body, quaternion, inverse_mass, inertia, force, torque,
+                   half_dt)
+
+
+@nb.njit(cache=True)
+def _quat_mul(a, b, out):
+    """out = a ⊗ b (Hamilton product, wxyz)."""
+    w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    x = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    y = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    out[0] = w
+    out[1] = x
+    out[2] = y
+    out[3] = z
+
+
+@nb.njit(cache=True)
+def advance_structures_kernel(struct_position, struct_quaternion, struct_velocity, struct_omega,
+                              dt, body_struct, body_rel_position, body_rel_quaternion,
+                              kinematic_bodies, position, quaternion, velocity, omega_body):
+    """Move prescribed-motion structures by dt and place their subpart bodies.
+
+    A structure s has a pose (struct_position (S,3) m, struct_quaternion (S,4)) and a world
+    velocity / angular velocity (struct_velocity, struct_omega, (S,3)) held constant over the step:
+    X += V dt, Q ← exp(ω dt) ⊗ Q (exact rotation). With dt = 0 it only places the subparts.
+    Subpart body b: x_b = X + R(Q) r_b, q_b = Q ⊗ q_rel_b, v_b = V + ω × (x_b - X),
+    omega_body_b = R(q_b)^T ω.
+    """
+    dq = np.empty(4)
+    tmp = np.empty(4)
+    for s in range(struct_position.shape[0]):
+        struct_position[s, 0] += dt * struct_velocity[s, 0]
+        struct_position[s, 1] += dt * struct_velocity[s, 1]
+        struct_position[s, 2] += dt * struct_velocity[s, 2]
+        wx, wy, wz = struct_omega[s, 0], struct_omega[s, 1], struct_omega[s, 2]
+        rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if rate * dt > 0.0:
+            half = 0.5 * rate * dt
+            sh = math.sin(half) / rate
+            dq[0] = math.cos(half)
+            dq[1] = sh * wx
+            dq[2] = sh * wy
+            dq[3] = sh * wz
+            _quat_mul(dq, struct_quaternion[s], tmp)
+            norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
+            for c in range(4):
+                struct_quaternion[s, c] = tmp[c] / norm
+    for k in range(kinematic_bodies.shape[0]):
+        b = kinematic_bodies[k]
+        s = body_struct[b]
+        Q = struct_quaternion[s]
+        rx, ry, rz = quat_rotate_xyz(Q[0], Q[1], Q[2], Q[3], body_rel_position[b, 0],
+                                     body_rel_position[b, 1], body_rel_position[b, 2])
+        position[b, 0] = struct_position[s, 0] + rx
+        position[b, 1] = struct_position[s, 1] + ry
+        position[b, 2] = struct_position[s, 2] + rz
+        _quat_mul(Q, body_rel_quaternion[b], tmp)
+        for c in range(4):
+            quaternion[b, c] = tmp[c]
+        wx, wy, wz = struct_omega[s, 0], struct_omega[s, 1], struct_omega[s, 2]
+        velocity[b, 0] = struct_velocity[s, 0] + wy * rz - wz * ry
+        velocity[b, 1] = struct_velocity[s, 1] + wz * rx - wx * rz
+        velocity[b, 2] = struct_velocity[s, 2] + wx * ry - wy * rx
+        ox, oy, oz = quat_rotate_xyz(tmp[0], -tmp[1], -tmp[2], -tmp[3], wx, wy, wz)
+        omega_body[b, 0] = ox
+        omega_body[b, 1] = oy
+        omega_body[b, 2] = oz
+
+
+@nb.njit(cache=True)
+def advance_planes_kernel(plane_normal, plane_offset, plane_velocity, dt):
+    """Planes n·x = d move with their prescribed velocity: d += dt n·v."""
+    for p in range(plane_normal.shape[0]):
+        plane_offset[p] += dt * (plane_normal[p, 0] * plane_velocity[p, 0]
+                                 + plane_normal[p, 1] * plane_velocity[p, 1]
+                                 + plane_normal[p, 2] * plane_velocity[p, 2])
+
+
+def stable_time_step(frac, dynamic_mass, dynamic_young, dynamic_max_face_area, dynamic_radius,
+                     lc_factor, lc_fixed, tangential_stiffness_ratio, partner_young_max):
+    """Time step dt = frac · sqrt(m_min / k_max) (SPEC §2; frac = 0.1 in Tables 8 and 10).
+
+    Exact rule: m_min is the smallest dynamic-body mass; k_max is the stiffest contact any
+    dynamic body i can form,
+
+        k_n,i = Y_i' · A_i / Lc(r_i, r_min)         (normal, k = Y·A/Lc, from eq. 7)
+        k_t,i = ratio · Y_i' · Lc(r_i, ∞)           (tangential spring k_t = Y_t·Lc, eq. 13)
+
+    with Y_i' = min(Y_i, largest Young's modulus of any partner) (eq. 7 takes the pair's smaller
+    modulus), A_i the largest face area of body i (the flat face-to-face contact), r_min the
+    smallest dynamic body radius (the shortest Lc the body can meet), and Lc the rule of
+    :func:`dem_core.forces.characteristic_length`. k_max = max over i of both.
+    """
+    if not (0.0 < frac <= 1.0):
+        raise ValueError(f"frac must be in (0, 1]; got {frac!r}")
+    m = np.asarray(dynamic_mass, dtype=float)
+    if m.size == 0:
+        raise ValueError("stable_time_step: no dynamic bodies")
+    young = np.minimum(np.asarray(dynamic_young, dtype=float), partner_young_max)
+    radius = np.asarray(dynamic_radius, dtype=float)
+    r_min = float(np.min(radius))
+    if lc_fixed > 0.0:
+        lc_short = np.full_like(radius, lc_fixed)
+        lc_long = lc_short
+    else:
+        lc_short = lc_factor * radius * r_min / (radius + r_min)
+        lc_long = lc_factor * radius
+    k_normal = young * np.asarray(dynamic_max_face_area, dtype=float) / lc_short
+    k_tangential = tangential_stiffness_ratio * young * lc_long
+    k_max = float(max(np.max(k_normal), np.max(k_tangential)))
+    return frac * math.sqrt(float(np.min(m)) / k_max)

@@ -1,0 +1,495 @@
+"""The DEM engine: ties world state, broad phase, force kernels and integrator together.
+
+Usage::
+
+    from dem_core.world import WorldBuilder
+    from dem_core.simulation import Simulation, SimulationParameters
+
+    world = builder.build()
+    sim = Simulation(world, SimulationParameters(frac=0.1, normal_damping=0.2),
+                     effects=("gravity", "buoyancy", "drag", "damping", "friction",
+                              "cohesion", "ridge_contact"))
+    sim.set_structure_motion(0, position=cg, velocity=v)   # prescribed motion (per call)
+    sim.step(100)                                           # 100 steps of sim.dt
+    force, moment = sim.structure_wrench(0)                 # last step, N and N m
+    force_mean, moment_mean = sim.structure_wrench(0, mean=True)   # mean over the last call
+
+One step (see :mod:`dem_core.integrate` for the scheme) is a fixed handful of numba kernel calls;
+no Python loop runs over bodies or contacts. Each kernel group's wall time is accumulated in
+:attr:`Simulation.timers` (seconds by name); :meth:`time_shares` gives fractions.
+
+Effects (names shared with :data:`dem_core.scene.EFFECTS`): ``gravity``, ``buoyancy``, ``drag``,
+``damping`` (γ_n and γ_t; absent = both 0), ``cohesion`` (absent = Y_coh 0), ``friction``
+(absent = μ 0, no tangential force), ``ridge_contact`` (contacts between structures and bodies;
+absent = structures pass through). Body-body and body-plane normal contact is always on.
+Component-level effects (level_ice, propeller, hydrostatics, open_water_resistance) are accepted
+and ignored here: they are not DEM forces (the level ice is a plane the scene adds).
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from . import broadphase as bp
+from . import forces as fk
+from .errors import SimulationError
+from .geometry import update_world_geometry
+from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
+                        kick_kernel, stable_time_step)
+from .overlap import make_batch_scratch
+from .world import World
+
+__all__ = ["Simulation", "SimulationParameters", "DEM_EFFECTS", "KNOWN_EFFECTS"]
+
+DEM_EFFECTS = ("gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact")
+KNOWN_EFFECTS = DEM_EFFECTS + ("level_ice", "propeller", "hydrostatics", "open_water_resistance")
+
+
+@dataclass
+class SimulationParameters:
+    """Engine parameters (SI). Defaults follow Tables 8/10 of the source where it gives them.
+
+    frac: time-step fraction, dt = frac·sqrt(m_min/k_max) (Tables 8, 10: 0.1).
+    dt: explicit time step in s; None = the rule above.
+    gravity: (3,) m/s^2. water_density kg/m^3. water_level m (z of the free surface).
+    drag_coefficient: C_d of eq. 16 (Tables 8/10 "viscous damping coefficient" 2.0).
+    normal_damping: γ_n (eq. 8, Tables 8/10: 0.2). tangential_damping: γ_t (eq. 13: 0.2).
+    tangential_stiffness_ratio: Y_t / Y, the tangential spring k_t = Y_t·Lc (assumed 0.25).
+    cohesion_modulus: Y_coh in Pa, F_coh = Y_coh·A0 (eq. 9).
+    lc_factor, lc_fixed: characteristic length rule, see :mod:`dem_core.forces`.
+    max_overlap_fraction: guard, a dynamic body's total overlap volume (all its contacts, bodies
+        and planes) / its own volume, above which the run stops with SimulationError.
+    verlet_skin: m, AABB inflation of the pair list; None = 0.1 x the median dynamic body
+        volume-equivalent radius.
+    broadphase: "grid" (cell list) or "sap" (sweep and prune with temporal coherence).
+    n_chunks: static work chunks of the parallel contact kernels (None = 8 x threads); the
+        results do not depend on it or on the thread schedule.
+    """
+
+    frac: float = 0.1
+    dt: float | None = None
+    gravity: tuple = (0.0, 0.0, -9.81)
+    water_density: float = 1000.0
+    water_level: float = 0.0
+    drag_coefficient: float = 2.0
+    normal_damping: float = 0.2
+    tangential_damping: float = 0.2
+    tangential_stiffness_ratio: float = 0.25
+    cohesion_modulus: float = 0.0
+    lc_factor: float = 4.0
+    lc_fixed: float = 0.0
+    max_overlap_fraction: float = 0.5
+    verlet_skin: float | None = None
+    broadphase: str = "grid"
+    n_chunks: int | None = None
+
+    def validate(self):
+        def nonneg(name, low_open=False):
+            v = getattr(self, name)
+            ok = (isinstance(v, (int, float)) and math.isfinite(v)
+                  and (v > 0 if low_open else v >= 0))
+            if not ok:
+                raise ValueError(f"{name}: must be a finite number {'>' if low_open else '>='} 0, "
+                                 f"got {v!r}")
+        if not (isinstance(self.frac, (int, float)) and 0.0 < self.frac <= 1.0):
+            raise ValueError(f"frac: must be in (0, 1], got {self.frac!r}")
+        if self.dt is not None:
+            nonneg("dt", low_open=True)
+        for name in ("water_density", "drag_coefficient", "normal_damping", "tangential_damping",
+                     "tangential_stiffness_ratio", "cohesion_modulus", "lc_fixed"):
+            nonneg(name)
+        nonneg("lc_factor", low_open=True)
+        nonneg("max_overlap_fraction", low_open=True)
+        if self.verlet_skin is not None:
+            nonneg("verlet_skin", low_open=True)
+        g = np.asarray(self.gravity, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ValueError(f"gravity: expected 3 finite numbers in m/s^2, got {self.gravity!r}")
+        if not math.isfinite(self.water_level):
+            raise ValueError("water_level: must be finite (m)")
+        if self.broadphase not in ("grid", "sap"):
+            raise ValueError(f"broadphase: must be 'grid' or 'sap', got {self.broadphase!r}")
+        if self.n_chunks is not None and (int(self.n_chunks) != self.n_chunks or self.n_chunks < 1):
+            raise ValueError(f"n_chunks: must be an integer >= 1, got {self.n_chunks!r}")
+
+
+class Simulation:
+    """Explicit DEM time stepping of a :class:`~dem_core.world.World`.
+
+    The World's arrays are the live state (read them, or use :meth:`save_state` /
+    :meth:`restore_state`). ``time`` s and ``step_count`` advance with :meth:`step`.
+    """
+
+    def __init__(self, world: World, params: SimulationParameters | None = None,
+                 effects=DEM_EFFECTS):
+        self.world = world
+        self.params = params if params is not None else SimulationParameters()
+        self.params.validate()
+        effects = tuple(effects)
+        for e in effects:
+            if e not in KNOWN_EFFECTS:
+                raise ValueError(f"effects: unknown effect {e!r}; known: "
+                                 f"{', '.join(KNOWN_EFFECTS)}")
+        self.effects = frozenset(effects)
+        w = world
+        g = w.geometry
+        self.time = 0.0
+        self.step_count = 0
+        self.timers: dict[str, float] = {}
+        self._gravity = np.asarray(self.params.gravity, dtype=float)
+        self._dynamic = w.dynamic_bodies
+        self._kinematic_ids = w.kinematic_bodies
+        if self._dynamic.size == 0:
+            raise ValueError("world: needs at least one dynamic body")
+        has = self.effects.__contains__
+        self._gamma_n = self.params.normal_damping if has("damping") else 0.0
+        self._gamma_t = self.params.tangential_damping if has("damping") else 0.0
+        self._cohesion = self.params.cohesion_modulus if has("cohesion") else 0.0
+        self._friction = w.friction if has("friction") else np.zeros_like(w.friction)
+        self._plane_friction = (w.plane_friction if has("friction")
+                                else np.zeros_like(w.plane_friction))
+        young_max = float(max(np.max(w.young), np.max(w.plane_young, initial=0.0)))
+        d = self._dynamic
+        self.dt = float(self.params.dt) if self.params.dt is not None else stable_time_step(
+            self.params.frac, 1.0 / w.inverse_mass[d], w.young[d], w.max_face_area[d],
+            w.lc_radius[d], self.params.lc_factor, self.params.lc_fixed,
+            self.params.tangential_stiffness_ratio, young_max)
+        self._skin = (self.params.verlet_skin if self.params.verlet_skin is not None
+                      else 0.1 * float(np.median(w.lc_radius[d])))
+        n_chunks = self.params.n_chunks or 8 * nb.get_num_threads()
+        self._scratch = make_batch_scratch(g, n_chunks)
+        (self.world_vertices, self.world_face_normal, self.world_face_d,
+         self.world_aabb) = g.world_arrays()
+        n = w.n_bodies
+        n_p = w.plane_normal.shape[0]
+        self.force = np.zeros((n, 3))
+        self.torque = np.zeros((n, 3))
+        self._ext_force = np.zeros((n, 3))
+        self._ext_torque = np.zeros((n, 3))
+        self.sub_volume = np.zeros(n)
+        self.sub_centroid = np.zeros((n, 3))
+        self._plane_spring = np.zeros((d.size, n_p, 3))
+        self._plane_body_force = np.zeros((d.size, n_p, 3))
+        self._plane_overlap = np.zeros(n)
+        n_s = w.struct_position.shape[0]
+        self._struct_force = np.zeros((n_s, 3))
+        self._struct_moment = np.zeros((n_s, 3))
+        self._struct_force_sum = np.zeros((n_s, 3))
+        self._struct_moment_sum = np.zeros((n_s, 3))
+        self._sum_steps = 0
+        self._inflated = np.zeros((n, 6))
+        self._ref_position = np.zeros((n, 3))
+        self._ref_quaternion = np.zeros((n, 4))
+        self._sap = bp.SweepAndPrune()
+        self.rebuild_count = 0
+        self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
+        self._place_structures(0.0)
+        self._forces_valid = False
+
+    # ------------------------------------------------------------------ internals
+    def _tick(self, name, t0):
+        t1 = _time.perf_counter()
+        self.timers[name] = self.timers.get(name, 0.0) + (t1 - t0)
+        return t1
+
+    def _place_structures(self, dt):
+        w = self.world
+        advance_structures_kernel(w.struct_position, w.struct_quaternion, w.struct_velocity,
+                                  w.struct_omega, dt, w.body_struct, w.body_rel_position,
+                                  w.body_rel_quaternion, self._kinematic_ids, w.position,
+                                  w.quaternion, w.velocity, w.omega_body)
+
+    def _set_pairs(self, pa, pb, old_keys=None, old_spring=None):
+        n = self.world.n_bodies
+        self.pair_a = np.ascontiguousarray(pa, dtype=np.int64)
+        self.pair_b = np.ascontiguousarray(pb, dtype=np.int64)
+        m = self.pair_a.size
+        keys = self.pair_a * n + self.pair_b
+        spring = np.zeros((m, 3))
+        if old_keys is not None and old_keys.size and m:
+            idx = np.searchsorted(old_keys, keys)
+            idx_c = np.minimum(idx, old_keys.size - 1)
+            hit = old_keys[idx_c] == keys
+            spring[hit] = old_spring[idx_c[hit]]
+        self._pair_keys = keys
+        self.pair_spring = spring
+        self.pair_force = np.zeros((m, 3))
+        self._pair_torque_a = np.zeros((m, 3))
+        self._pair_torque_b = np.zeros((m, 3))
+        self.pair_volume = np.zeros(m)
+        # CSR: each body's pairs in increasing pair index (fixed summation order)
+        owner = np.concatenate([self.pair_a, self.pair_b])
+        pidx = np.concatenate([np.arange(m), np.arange(m)]).astype(np.int64)
+        order = np.lexsort((pidx, owner))
+        self._body_pair_index = np.ascontiguousarray(pidx[order])
+        offset = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(owner, minlength=n), out=offset[1:])
+        self._body_pair_offset = offset
+
+    def _rebuild(self):
+        w = self.world
+        bp.inflate_aabb(self.world_aabb, self._skin, self._inflated)
+        if self.params.broadphase == "grid":
+            pa, pb = bp.grid_pairs(self._inflated, w.kinematic)
+        else:
+            pa, pb = self._sap(self._inflated, w.kinematic)
+        if "ridge_contact" not in self.effects and self._kinematic_ids.size:
+            keep = ~(w.kinematic[pa] | w.kinematic[pb])
+            pa, pb = pa[keep], pb[keep]
+        self._set_pairs(pa, pb, self._pair_keys, self.pair_spring)
+        self._ref_position[...] = w.position
+        self._ref_quaternion[...] = w.quaternion
+        self.rebuild_count += 1
+
+    def _update_geometry(self):
+        w = self.world
+        g = w.geometry
+        update_world_geometry(w.position, w.quaternion, g.vert_offset, g.vertices, g.face_offset,
+                              g.face_normal, g.face_d, self.world_vertices,
+                              self.world_face_normal, self.world_face_d, self.world_aabb)
+
+    def _compute_forces(self, t0):
+        """Geometry, pair list, all enabled force kernels, gather; returns the timer clock."""
+        w = self.world
+        g = w.geometry
+        p = self.params
+        self._update_geometry()
+        t0 = self._tick("geometry", t0)
+        if self.rebuild_count == 0 or bp.needs_rebuild(w.position, w.quaternion,
+                                                       self._ref_position, self._ref_quaternion,
+                                                       g.bounding_radius, self._skin):
+            self._rebuild()
+        t0 = self._tick("broadphase", t0)
+        poly_c, masks_c, words_c, flags_c = self._scratch
+        d = self._dynamic
+        self._ext_force.fill(0.0)
+        self._ext_torque.fill(0.0)
+        if "gravity" in self.effects:
+            fk.gravity_kernel(d, self._gravity, w.inverse_mass, self._ext_force)
+        if "buoyancy" in self.effects or "drag" in self.effects:
+            fk.submersion_kernel(d, p.water_level, self.world_vertices, self.world_face_normal,
+                                 self.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex,
+                                 g.vert_offset, g.bounding_radius, w.volume, poly_c, w.position,
+                                 self.sub_volume, self.sub_centroid)
+        if "buoyancy" in self.effects:
+            fk.buoyancy_kernel(d, p.water_density, self._gravity, w.position, self.sub_volume,
+                               self.sub_centroid, self._ext_force, self._ext_torque)
+        if "drag" in self.effects:
+            fk.drag_kernel(d, p.water_density, p.drag_coefficient, w.mean_area, w.lc_radius,
+                           w.volume, self.sub_volume, w.velocity, w.quaternion, w.omega_body,
+                           self._ext_force, self._ext_torque)
+        t0 = self._tick("body_forces", t0)
+        if w.plane_normal.shape[0]:
+            fk.plane_contact_kernel(
+                d, w.plane_normal, w.plane_offset, w.plane_velocity, w.plane_young,
+                self._plane_friction, w.plane_active, self.world_vertices,
+                self.world_face_normal, self.world_face_d, g.face_offset, g.loop_offset,
+                g.loop_vertex, g.vert_offset, g.bounding_radius, poly_c, w.position, w.velocity,
+                w.quaternion, w.omega_body, w.inverse_mass, w.young, self._friction, w.lc_radius,
+                self._gamma_n, self._gamma_t, p.tangential_stiffness_ratio, p.lc_factor,
+                p.lc_fixed, self.dt, self._plane_spring, self._ext_force, self._ext_torque,
+                self._plane_body_force, self._plane_overlap)
+        t0 = self._tick("planes", t0)
+        if self.pair_a.size:
+            fk.pair_contact_kernel(
+                self.pair_a, self.pair_b, self.world_vertices, self.world_face_normal,
+                self.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset,
+                self.world_aabb, poly_c, masks_c, words_c, flags_c, w.position, w.velocity,
+                w.quaternion, w.omega_body, w.inverse_mass, w.young, self._friction,
+                w.is_rubble, w.lc_radius, self._gamma_n, self._gamma_t,
+                p.tangential_stiffness_ratio, self._cohesion, p.lc_factor, p.lc_fixed, self.dt,
+                self.pair_spring, self.pair_force, self._pair_torque_a, self._pair_torque_b,
+                self.pair_volume)
+        t0 = self._tick("contacts", t0)
+        fk.gather_kernel(self._body_pair_offset, self._body_pair_index, self.pair_a,
+                         self.pair_force, self._pair_torque_a, self._pair_torque_b,
+                         self._ext_force, self._ext_torque, self.force, self.torque)
+        if self._struct_force.shape[0]:
+            fk.structure_wrench_kernel(self._kinematic_ids, w.body_struct, w.struct_position,
+                                       w.position, self.force, self.torque, self._struct_force,
+                                       self._struct_moment, self._struct_force_sum,
+                                       self._struct_moment_sum)
+        self._forces_valid = True
+        return self._tick("gather", t0)
+
+    def _guard(self):
+        w = self.world
+        code, body, value = fk.guard_kernel(self._dynamic, w.position, w.quaternion, w.velocity,
+                                            w.omega_body, self._body_pair_offset,
+                                            self._body_pair_index, self.pair_volume,
+                                            self._plane_overlap, w.volume,
+                                            self.params.max_overlap_fraction)
+        if code == 0:
+            return
+        if code == 1:
+            raise SimulationError(body, self.time, "non-finite state",
+                                  "position, velocity, angular velocity or orientation is NaN/inf")
+        raise SimulationError(body, self.time, "deep overlap",
+                              f"its overlap with other bodies and planes is {value:.3g} of its "
+                              f"volume, limit {self.params.max_overlap_fraction:g}")
+
+    # ------------------------------------------------------------------ public API
+    def step(self, n: int = 1):
+        """Advance ``n`` steps of ``dt``. Raises SimulationError if the state goes bad."""
+        if int(n) != n or n < 0:
+            raise ValueError(f"n: must be an integer >= 0, got {n!r}")
+        w = self.world
+        d = self._dynamic
+        t0 = _time.perf_counter()
+        if not self._forces_valid:
+            t0 = self._compute_forces(t0)
+            self._guard()
+        self._struct_force_sum.fill(0.0)
+        self._struct_moment_sum.fill(0.0)
+        self._sum_steps = 0
+        dt = self.dt
+        for _ in range(int(n)):
+            kick_drift_kernel(d, w.position, w.quaternion, w.velocity, w.omega_body,
+                              w.inverse_mass, w.inertia, self.force, self.torque, dt)
+            if self._kinematic_ids.size:
+                self._place_structures(dt)
+            if w.plane_normal.shape[0]:
+                advance_planes_kernel(w.plane_normal, w.plane_offset, w.plane_velocity, dt)
+            t0 = self._tick("integrate", t0)
+            t0 = self._compute_forces(t0)
+            kick_kernel(d, w.quaternion, w.velocity, w.omega_body, w.inverse_mass, w.inertia,
+                        self.force, self.torque, dt)
+            t0 = self._tick("integrate", t0)
+            self.time += dt
+            self.step_count += 1
+            self._sum_steps += 1
+            self._guard()
+            t0 = self._tick("guard", t0)
+
+    def refresh(self):
+        """Recompute forces at the current state (call after editing state arrays by hand;
+        done automatically after restore_state and set_structure_motion)."""
+        self._forces_valid = False
+
+    def set_structure_motion(self, structure: int, *, position=None, orientation=None,
+                             velocity=None, angular_velocity=None):
+        """Prescribe the pose (m, quaternion wxyz) and velocity (m/s, rad/s world frame) of a
+        structure; its parts move with this velocity during the next step() call."""
+        w = self.world
+        if not 0 <= structure < w.struct_position.shape[0]:
+            raise ValueError(f"structure: index in [0, {w.struct_position.shape[0]}), got "
+                             f"{structure!r}")
+        for name, value, target, size in (("position", position, w.struct_position, 3),
+                                          ("orientation", orientation, w.struct_quaternion, 4),
+                                          ("velocity", velocity, w.struct_velocity, 3),
+                                          ("angular_velocity", angular_velocity, w.struct_omega,
+                                           3)):
+            if value is None:
+                continue
+            v = np.asarray(value, dtype=float).reshape(-1)
+            if v.shape != (size,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"{name}: expected {size} finite numbers, got {value!r}")
+            if size == 4:
+                v = v / np.linalg.norm(v)
+            target[structure] = v
+        self._place_structures(0.0)
+        self._forces_valid = False
+
+    def structure_wrench(self, structure: int, mean: bool = False):
+        """(force (3,) N, moment (3,) N m about the structure's pose point, world axes) exerted
+        by the bodies on the structure: at the last step, or with ``mean`` averaged over the
+        steps of the last step() call."""
+        if mean:
+            k = max(self._sum_steps, 1)
+            return (self._struct_force_sum[structure] / k).copy(), \
+                (self._struct_moment_sum[structure] / k).copy()
+        return self._struct_force[structure].copy(), self._struct_moment[structure].copy()
+
+    def plane_reactions(self) -> np.ndarray:
+        """(P,3) N: force the bodies exert on each plane at the last step (minus the sum of the
+        plane's contact forces on the bodies)."""
+        return -self._plane_body_force.sum(axis=0)
+
+    def set_plane(self, plane: int, *, velocity=None, active=None, offset=None):
+        """Change a plane's prescribed velocity (m/s), active flag, or offset d (m)."""
+        w = self.world
+        if not 0 <= plane < w.plane_normal.shape[0]:
+            raise ValueError(f"plane: index in [0, {w.plane_normal.shape[0]}), got {plane!r}")
+        if velocity is not None:
+            w.plane_velocity[plane] = np.asarray(velocity, dtype=float)
+        if active is not None:
+            w.plane_active[plane] = bool(active)
+        if offset is not None:
+            w.plane_offset[plane] = float(offset)
+        self._forces_valid = False
+
+    @property
+    def contact_count(self) -> int:
+        """Body-body pairs with positive overlap plus body-plane contacts, at the last step."""
+        return int(np.count_nonzero(self.pair_volume > 0.0)
+                   + np.count_nonzero(np.any(self._plane_body_force != 0.0, axis=2)))
+
+    def kinetic_energy(self) -> float:
+        """Translational + rotational kinetic energy of the dynamic bodies, J."""
+        w = self.world
+        d = self._dynamic
+        m = 1.0 / w.inverse_mass[d]
+        return float(0.5 * np.sum(m * np.sum(w.velocity[d] ** 2, axis=1))
+                     + 0.5 * np.sum(w.inertia[d] * w.omega_body[d] ** 2))
+
+    def potential_energy(self) -> dict:
+        """Gravitational and hydrostatic potential energy of the dynamic bodies, J.
+
+        gravity = -Σ m g·x; buoyancy = ρ_w Σ V_sub g·(c_b - water_level ẑ) (its derivative is
+        minus the buoyant force). Contact elastic energy is not included (zero when no body
+        overlaps)."""
+        w = self.world
+        g = w.geometry
+        d = self._dynamic
+        m = 1.0 / w.inverse_mass[d]
+        out = {"gravity": float(-np.sum(m * (w.position[d] @ self._gravity)))}
+        self._update_geometry()
+        fk.submersion_kernel(d, self.params.water_level, self.world_vertices,
+                             self.world_face_normal, self.world_face_d, g.face_offset,
+                             g.loop_offset, g.loop_vertex, g.vert_offset, g.bounding_radius,
+                             w.volume, self._scratch[0], w.position, self.sub_volume,
+                             self.sub_centroid)
+        rel = self.sub_centroid[d].copy()
+        rel[:, 2] -= self.params.water_level
+        buoy = self.params.water_density * np.sum(self.sub_volume[d] * (rel @ self._gravity))
+        out["buoyancy"] = float(buoy) if "buoyancy" in self.effects else 0.0
+        return out
+
+    def time_shares(self) -> dict:
+        """Fraction of the accumulated kernel wall time per kernel group."""
+        total = sum(self.timers.values())
+        return {k: (v / total if total > 0 else 0.0) for k, v in self.timers.items()}
+
+    def save_state(self) -> dict:
+        """Everything needed to continue the run bit-for-bit: world state arrays, time, contact
+        history (pair keys and tangential springs, plane springs). Plain arrays (np.savez)."""
+        state = self.world.state()
+        state.update(time=np.float64(self.time), step_count=np.int64(self.step_count),
+                     pair_a=self.pair_a.copy(), pair_b=self.pair_b.copy(),
+                     pair_spring=self.pair_spring.copy(), plane_spring=self._plane_spring.copy(),
+                     ref_position=self._ref_position.copy(),
+                     ref_quaternion=self._ref_quaternion.copy(), dt=np.float64(self.dt),
+                     force=self.force.copy(), torque=self.torque.copy(),
+                     forces_valid=np.bool_(self._forces_valid))
+        return state
+
+    def restore_state(self, state: dict):
+        """Inverse of :meth:`save_state` (same world layout)."""
+        self.world.set_state(state)
+        self.time = float(state["time"])
+        self.step_count = int(state["step_count"])
+        self._set_pairs(np.asarray(state["pair_a"]), np.asarray(state["pair_b"]))
+        self.pair_spring[...] = state["pair_spring"]
+        self._plane_spring[...] = state["plane_spring"]
+        self._ref_position[...] = state["ref_position"]
+        self._ref_quaternion[...] = state["ref_quaternion"]
+        self.rebuild_count = max(self.rebuild_count, 1)
+        # the saved forces belong to the saved state: reuse them, so the tangential springs are
+        # not advanced twice and the continuation is bit-for-bit
+        self.force[...] = state["force"]
+        self.torque[...] = state["torque"]
+        self._forces_valid = bool(state["forces_valid"])

@@ -1,0 +1,365 @@
+"""DEM engine physics against closed forms and conservation laws (small, fast cases)."""
+import math
+
+import numpy as np
+import pytest
+
+from dem_core.errors import SimulationError
+from dem_core.simulation import Simulation, SimulationParameters
+from dem_core.world import WorldBuilder, quaternion_to_matrix
+
+G = 9.81
+
+
+def box(a, b, c):
+    """Vertices of an a x b x c box centred at the origin (m)."""
+    return np.array([[x, y, z] for x in (-a / 2, a / 2) for y in (-b / 2, b / 2)
+                     for z in (-c / 2, c / 2)])
+
+
+def test_floating_block_draft_and_heave_period():
+    a, t, rho_i, rho_w = 0.1, 0.05, 900.0, 1000.0
+    draft = rho_i / rho_w * t
+    z_eq = t / 2 - draft
+    wb = WorldBuilder()
+    wb.add_body(box(a, a, t), position=(0, 0, z_eq + 0.002), density=rho_i, young_modulus=1e5,
+                friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(dt=1e-3, water_density=rho_w),
+                     effects=("gravity", "buoyancy"))  # no drag, no damping
+    z = np.empty(1400)
+    for k in range(z.size):
+        sim.step(1)
+        z[k] = world.position[0, 2]
+    times = sim.dt * np.arange(1, z.size + 1)
+    # centre of the undamped linear oscillation = hydrostatic equilibrium
+    assert (z.max() + z.min()) / 2 == pytest.approx(z_eq, abs=1e-5 * t)
+    assert t / 2 - (z.max() + z.min()) / 2 == pytest.approx(draft, rel=1e-4)
+    # period from upward zero crossings of z - z_eq
+    s = z - z_eq
+    up = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
+    crossings = times[up] - s[up] * sim.dt / (s[up + 1] - s[up])
+    assert len(crossings) >= 3
+    period = np.mean(np.diff(crossings))
+    mass = rho_i * a * a * t
+    expected = 2 * math.pi * math.sqrt(mass / (rho_w * G * a * a))
+    assert period == pytest.approx(expected, rel=1e-3)
+
+
+def test_block_at_rest_on_plane_carries_its_weight():
+    wb = WorldBuilder()
+    size = (0.1, 0.1, 0.02)
+    wb.add_body(box(*size), position=(0.0, 0.0, 0.01), density=900.0, young_modulus=1e5,
+                friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=1e5, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
+                     effects=("gravity", "damping", "friction"))
+    sim.step(int(0.4 / sim.dt))
+    weight = 900.0 * np.prod(size) * G
+    reaction = sim.plane_reactions()[0]
+    assert reaction[2] == pytest.approx(-weight, rel=1e-6)
+    assert np.all(np.abs(reaction[:2]) < 1e-9 * weight)
+
+
+def test_frictionless_undamped_collision_conserves_energy_and_momentum():
+    wb = WorldBuilder()
+    yaw = math.radians(25.0)
+    q_b = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    wb.add_body(box(0.1, 0.08, 0.02), position=(0.0, 0.0, 0.0), density=900.0,
+                young_modulus=1e5, friction=0.5, velocity=(0.2, 0.0, 0.0))
+    wb.add_body(box(0.12, 0.06, 0.02), position=(0.125, 0.02, 0.0), orientation=q_b,
+                density=900.0, young_modulus=1e5, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(), effects=())  # no damping, no friction
+    mass = 1.0 / world.inverse_mass
+
+    def momentum():
+        p = (mass[:, None] * world.velocity).sum(axis=0)
+        r = quaternion_to_matrix(world.quaternion)
+        l_spin = np.einsum("bij,bj->bi", r, world.inertia * world.omega_body)
+        l_orb = np.cross(world.position, mass[:, None] * world.velocity)
+        return p, (l_spin + l_orb).sum(axis=0)
+
+    e0 = sim.kinetic_energy()
+    p0, l0 = momentum()
+    touched = False
+    for _ in range(2000):
+        sim.step(5)
+        touched |= bool(np.any(sim.pair_volume > 0))
+        if touched and not np.any(sim.pair_volume > 0):
+            break
+    assert touched and not np.any(sim.pair_volume > 0)
+    assert np.linalg.norm(world.velocity[1]) > 0.05  # a real collision happened
+    assert abs(np.linalg.norm(world.omega_body[1])) > 0.01  # off-centre: B spins
+    p1, l1 = momentum()
+    assert sim.kinetic_energy() == pytest.approx(e0, rel=5e-3)
+    assert np.linalg.norm(p1 - p0) < 5e-3 * np.linalg.norm(p0)
+    assert np.linalg.norm(l1 - l0) < 5e-3 * np.linalg.norm(l0) + 1e-12
+
+
+def _block_on_incline(theta_deg, mu, duration):
+    theta = math.radians(theta_deg)
+    normal = np.array([-math.sin(theta), 0.0, math.cos(theta)])
+    size = (0.1, 0.1, 0.02)
+    wb = WorldBuilder()
+    q = (math.cos(-theta / 2), 0.0, math.sin(-theta / 2), 0.0)  # body z -> plane normal
+    wb.add_body(box(*size), position=tuple(normal * size[2] / 2), orientation=q, density=900.0,
+                young_modulus=1e5, friction=mu)
+    wb.add_plane(normal=normal, point=(0, 0, 0), young_modulus=1e5, friction=mu)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=0.2),
+                     effects=("gravity", "damping", "friction"))
+    down = np.array([-math.cos(theta), 0.0, -math.sin(theta)])
+    n_steps = int(duration / sim.dt)
+    samples = []
+    for _ in range(10):
+        sim.step(n_steps // 10)
+        samples.append((sim.time, float(world.velocity[0] @ down),
+                        float(world.position[0] @ down)))
+    return np.array(samples)
+
+
+def test_block_on_incline_sticks_below_friction_angle():
+    mu = 0.5
+    samples = _block_on_incline(20.0, mu, 0.5)  # tan 20° = 0.36 < mu
+    assert abs(samples[-1, 1]) < 1e-3
+    assert abs(samples[-1, 2] - samples[2, 2]) < 5e-4  # only elastic creep of the spring
+
+
+def test_block_on_incline_slides_above_friction_angle_with_coulomb_acceleration():
+    mu, theta = 0.5, 35.0
+    samples = _block_on_incline(theta, mu, 0.5)
+    t, v = samples[3:, 0], samples[3:, 1]
+    accel = np.polyfit(t, v, 1)[0]
+    th = math.radians(theta)
+    assert accel == pytest.approx(G * (math.sin(th) - mu * math.cos(th)), rel=1e-2)
+
+
+def _free_spin(omega_world, steps=4000, dt=1e-3):
+    wb = WorldBuilder()
+    wb.add_body(box(0.1, 0.06, 0.02), position=(0, 0, 0), density=900.0, young_modulus=1e5,
+                friction=0.5, angular_velocity=omega_world)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(dt=dt), effects=())
+    r = quaternion_to_matrix(world.quaternion[0])
+    axis_body = r.T @ (np.asarray(omega_world) / np.linalg.norm(omega_world))
+    main = int(np.argmax(np.abs(axis_body)))
+    sign = np.sign(axis_body[main])
+
+    def ang_mom():
+        return quaternion_to_matrix(world.quaternion[0]) @ (world.inertia[0] * world.omega_body[0])
+
+    l0, e0 = ang_mom(), sim.kinetic_energy()
+    along = []
+    for _ in range(100):
+        sim.step(steps // 100)
+        along.append(sign * world.omega_body[0, main] / np.linalg.norm(world.omega_body[0]))
+    return np.array(along), l0, ang_mom(), e0, sim.kinetic_energy()
+
+
+def test_torque_free_body_conserves_and_flips_about_intermediate_axis():
+    # box 0.1 x 0.06 x 0.02: I_x < I_y < I_z, so y is the intermediate axis
+    along, l0, l1, e0, e1 = _free_spin((1e-3, 10.0, 1e-3))
+    assert np.linalg.norm(l1 - l0) < 1e-9 * np.linalg.norm(l0)
+    assert e1 == pytest.approx(e0, rel=1e-4)
+    assert along.min() < -0.9  # the spin axis flipped
+    for omega in ((10.0, 1e-3, 1e-3), (1e-3, 1e-3, 10.0)):
+        along, l0, l1, e0, e1 = _free_spin(omega)
+        assert along.min() > 0.999  # stable about the minor and the major axis
+        assert np.linalg.norm(l1 - l0) < 1e-9 * np.linalg.norm(l0)
+        assert e1 == pytest.approx(e0, rel=1e-4)
+
+
+def test_rubble_pile_comes_to_rest():
+    from dem_core import generate_rubble
+
+    rubble = generate_rubble(200, 0.02, seed=3)
+    # two layers on a grid spaced by the largest piece diagonal (no initial overlap), 5 mm apart
+    spacing = float(np.max(np.hypot(rubble.aabb[:, 0], rubble.aabb[:, 1]))) + 0.005
+    per_row = 10
+    side = spacing * per_row
+    idx = np.arange(200)
+    layer, cell = idx // (per_row * per_row), idx % (per_row * per_row)
+    pos = np.column_stack([(cell % per_row + 0.5) * spacing - side / 2,
+                           (cell // per_row + 0.5) * spacing - side / 2,
+                           0.0105 + 0.025 * layer])
+    young = 9.09e4  # Table 8 ice
+    wb = WorldBuilder()
+    wb.add_rubble(rubble, pos, density=900.0, young_modulus=young, friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=young, friction=0.5)
+    for nx, ny in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        wb.add_plane(normal=(nx, ny, 0), point=(-nx * side / 2, -ny * side / 2, 0),
+                     young_modulus=young, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
+                     effects=("gravity", "damping", "friction"))
+    mass = 1.0 / world.inverse_mass
+    potential_scale = float(np.sum(mass[100:]) * G * 0.005)  # the upper layer's 5 mm drop
+    sim.step(int(0.05 / sim.dt))
+    ke_early = sim.kinetic_energy()
+    sim.step(int(0.35 / sim.dt))
+    assert np.count_nonzero(sim.pair_volume > 0) > 50  # upper pieces rest on lower ones
+    ke = sim.kinetic_energy()
+    assert ke < 1e-3 * potential_scale
+    assert ke < 1e-2 * ke_early
+    assert np.all(world.position[:, 2] > 0.0)
+
+
+def test_guard_stops_on_nan_with_particle_and_time():
+    wb = WorldBuilder()
+    for x in (0.0, 0.3):
+        wb.add_body(box(0.1, 0.1, 0.02), position=(x, 0, 0), density=900.0, young_modulus=1e5,
+                    friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(dt=1e-3), effects=("gravity",))
+    sim.step(3)
+    world.velocity[1, 2] = np.nan
+    with pytest.raises(SimulationError) as info:
+        sim.step(5)
+    err = info.value
+    assert err.particle == 1 and err.cause == "non-finite state"
+    assert err.time == pytest.approx(4e-3)
+    assert "particle 1" in str(err)
+
+
+def test_guard_stops_on_deep_overlap():
+    wb = WorldBuilder()
+    wb.add_body(box(0.1, 0.1, 0.02), position=(0, 0, 0), density=900.0, young_modulus=1e5,
+                friction=0.5)
+    wb.add_body(box(0.05, 0.05, 0.02), position=(0.03, 0, 0), density=900.0, young_modulus=1e5,
+                friction=0.5)  # 80 % of the small box inside the big one
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(max_overlap_fraction=0.3), effects=())
+    with pytest.raises(SimulationError) as info:
+        sim.step(1)
+    err = info.value
+    assert err.particle == 1 and err.cause == "deep overlap" and err.time == 0.0
+
+
+def test_prescribed_structure_force_equals_extra_buoyancy_and_moment_arm():
+    """A kinematic plate pushes a floating block down at constant slow speed: the force on the
+    plate is the extra buoyancy rho_w g A (z_eq - z), the moment about its pose point r x F."""
+    a, t, rho_i, rho_w = 0.1, 0.05, 900.0, 1000.0
+    z_eq = t / 2 - rho_i / rho_w * t
+    offset = 0.02  # block centre is 2 cm from the plate's pose point along x
+    wb = WorldBuilder()
+    wb.add_body(box(a, a, t), position=(offset, 0, z_eq), density=rho_i, young_modulus=1e6,
+                friction=0.5)
+    plate = wb.add_structure([box(0.3, 0.3, 0.02)], position=(0, 0, z_eq + t / 2 + 0.01),
+                             young_modulus=200e9, friction=0.5, velocity=(0, 0, -0.01),
+                             name="plate")
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0,
+                                                 water_density=rho_w),
+                     effects=("gravity", "buoyancy", "damping", "friction", "ridge_contact"))
+    sim.step(int(0.3 / sim.dt))  # ~2 mm of push after first contact, steady motion
+    z_block = world.position[0, 2]
+    assert z_block < z_eq - 1e-3
+    force, moment = sim.structure_wrench(plate)
+    extra_buoyancy = rho_w * G * a * a * (z_eq - z_block)
+    assert force[2] == pytest.approx(extra_buoyancy, rel=1e-2)
+    assert np.all(np.abs(force[:2]) < 1e-6 * extra_buoyancy)
+    # moment about the plate's pose point: the reaction acts over the block's top face centre
+    arm = world.position[0] - world.struct_position[plate]
+    assert moment[1] == pytest.approx(-arm[0] * force[2], rel=2e-2)
+    mean_force, _ = sim.structure_wrench(plate, mean=True)
+    assert 0.0 < mean_force[2] < force[2] * 1.01  # the push grew during the call
+    # the plate itself followed its prescribed motion exactly
+    assert world.struct_position[plate, 2] == pytest.approx(z_eq + t / 2 + 0.01 - 0.01 * sim.time,
+                                                            abs=1e-12)
+
+
+def test_save_restore_continues_bit_for_bit():
+    samples = []
+    wb = WorldBuilder()
+    wb.add_body(box(0.1, 0.1, 0.02), position=(0, 0, 0.0099), density=900.0, young_modulus=1e5,
+                friction=0.5, velocity=(0.05, 0.0, 0.0))
+    wb.add_body(box(0.05, 0.05, 0.02), position=(0.01, 0.0, 0.0297), density=900.0,
+                young_modulus=1e5, friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=1e5, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(), effects=("gravity", "damping", "friction"))
+    sim.step(100)
+    assert np.any(sim.pair_volume > 0) and np.any(sim.pair_spring != 0)
+    saved = sim.save_state()
+    for _ in range(2):
+        sim.restore_state(saved)
+        sim.step(100)
+        samples.append((world.position.copy(), world.omega_body.copy(), sim.pair_spring.copy()))
+    for first, second in zip(*samples):
+        assert np.array_equal(first, second)
+
+
+def _two_block_scene():
+    wb = WorldBuilder()
+    wb.add_body(box(0.1, 0.1, 0.02), position=(0, 0, 0.0099), density=900.0, young_modulus=1e5,
+                friction=0.5, velocity=(0.05, 0.0, 0.0), angular_velocity=(0.0, 0.0, 1.0))
+    wb.add_body(box(0.05, 0.05, 0.02), position=(0.01, 0.0, 0.0297), density=900.0,
+                young_modulus=1e5, friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=1e5, friction=0.5)
+    return wb.build()
+
+
+def test_results_do_not_depend_on_thread_count_or_file_round_trip():
+    import io
+
+    import numba
+
+    reference = _two_block_scene()
+    buffer = io.BytesIO()
+    np.savez(buffer, **reference.to_arrays())
+    buffer.seek(0)
+    with np.load(buffer, allow_pickle=False) as data:
+        loaded = type(reference).from_arrays(dict(data))
+    results = []
+    saved_threads = numba.get_num_threads()
+    try:
+        for world, threads in ((reference, 1), (loaded, min(2, numba.config.NUMBA_NUM_THREADS))):
+            numba.set_num_threads(threads)
+            sim = Simulation(world, SimulationParameters(n_chunks=3 * threads),
+                             effects=("gravity", "damping", "friction"))
+            sim.step(150)
+            results.append((world.position.copy(), world.quaternion.copy(), sim.force.copy()))
+    finally:
+        numba.set_num_threads(saved_threads)
+    for first, second in zip(*results):
+        assert np.array_equal(first, second)
+
+
+def test_submerged_block_reaches_drag_terminal_velocity_and_spin_decays():
+    a, t, rho_i, rho_w, cd = 0.1, 0.02, 900.0, 1000.0, 2.0
+    wb = WorldBuilder()
+    wb.add_body(box(a, a, t), position=(0, 0, -0.6), density=rho_i, young_modulus=1e5,
+                friction=0.5, angular_velocity=(0.0, 0.0, 5.0))
+    world = wb.build()
+    # velocity-dependent forces see the half-step velocity (first order in them): dt well
+    # below the spin-down time I / (c ω0) ~ 0.18 s
+    sim = Simulation(world, SimulationParameters(dt=2.5e-4, water_density=rho_w,
+                                                 drag_coefficient=cd),
+                     effects=("gravity", "buoyancy", "drag"))
+    sim.step(6000)
+    volume = a * a * t
+    mean_area = (2 * a * a + 4 * a * t) / 4  # Cauchy: mean projected area = surface / 4
+    terminal = math.sqrt((rho_w - rho_i) * volume * G / (0.5 * rho_w * cd * mean_area))
+    assert world.position[0, 2] < -0.1  # still fully submerged
+    assert world.velocity[0, 2] == pytest.approx(terminal, rel=1e-3)
+    # rotational drag: I dω/dt = -c ω², c = ½ ρ_w C_d A_av r³  ->  ω = ω0 / (1 + c ω0 t / I)
+    r = (3 * volume / (4 * math.pi)) ** (1 / 3)
+    c = 0.5 * rho_w * cd * mean_area * r ** 3
+    inertia_z = rho_i * volume * (a * a + a * a) / 12
+    expected = 5.0 / (1 + c * 5.0 * sim.time / inertia_z)
+    assert np.linalg.norm(world.omega_world()[0]) == pytest.approx(expected, rel=1e-3)
+
+
+def test_guard_stops_on_deep_overlap_with_a_plane():
+    wb = WorldBuilder()
+    wb.add_body(box(0.1, 0.1, 0.02), position=(0.5, 0, 0.0), density=900.0, young_modulus=1e5,
+                friction=0.5)  # centred on the floor plane: half of it inside the solid
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=1e5, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(max_overlap_fraction=0.3), effects=())
+    with pytest.raises(SimulationError) as info:
+        sim.step(1)
+    assert info.value.particle == 0 and info.value.cause == "deep overlap"
+    assert "0.5" in info.value.detail
