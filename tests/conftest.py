@@ -1,5 +1,14 @@
-"""Test-session settings: caches go to a temporary folder, never the user's home."""
+"""Test-session settings: caches go to a temporary folder (removed afterwards), never the home."""
 import os
+import shutil
 import tempfile
 
-os.environ.setdefault("RIDGE_CACHE_DIR", tempfile.mkdtemp(prefix="ridge-test-cache-"))
+_CACHE_DIR = None
+if "RIDGE_CACHE_DIR" not in os.environ:
+    _CACHE_DIR = tempfile.mkdtemp(prefix="ridge-test-cache-")
+    os.environ["RIDGE_CACHE_DIR"] = _CACHE_DIR
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _CACHE_DIR is not None:
+        shutil.rmtree(_CACHE_DIR, ignore_errors=True)
