@@ -15,6 +15,8 @@ import sys
 COMMANDS = [
     "demo",
     "rubble",
+    "build",
+    "punch",
     "fmus",
 ]
 

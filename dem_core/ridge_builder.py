@@ -1,0 +1,506 @@
+"""Ridge creation (source study §4.1): rubble placed on a grid, floated up against the level ice,
+compacted by two auxiliary planes to the trapezoid keel profile; the result is a ridge file.
+
+Procedure (every choice the source leaves open is marked "assumed"):
+
+1. Particle count: :meth:`dem_core.scene.Scene.particle_count` = (1 - void) x keel volume / mean
+   piece volume. Pieces from :func:`dem_core.generate_rubble` with the scene seed.
+2. Grid placement (eq. 44, Fig. 32): d_max = the largest AABB diagonal of all pieces. Rows of
+   cells along x within the ridge width at the waterline, then rows along y over the ridge length,
+   then layers downward in z, the first layer just below the level-ice underside. Each piece's
+   AABB centre sits on its cell centre, so every piece lies inside a sphere of diameter d_max
+   about the cell centre; the cells are spread evenly over the ridge width and length (pitch =
+   width / floor(width / cell) >= cell). ``orientation="random"``: uniformly random
+   orientation, cells d_max in x, y and z (eq. 44 as written, no overlap in any orientation). ``orientation="aligned"``
+   (default, assumed): pieces flat as generated (thickness along z), cells d_max in x and y and
+   the largest piece thickness in z (no overlap either, and a grid ~d_max/t times shallower, so
+   the float-up takes seconds instead of minutes of simulated time). Cell sizes are multiplied
+   by ``creation.grid_spacing_factor`` and by 1.001 (a gap: no contact at t = 0). Aligned
+   pieces are moved by a random offset within their cell's free space in x and y (assumed: no
+   aligned columns, which jam when compacted; still no overlap: the offset stays within the
+   pitch minus the piece's extent).
+   All pieces start submerged and at rest.
+3. Planes during creation (a plane is the solid half-space n·x <= d, n pointing into the free
+   region): the level-ice underside (n = -z, at z = -rho_i/rho_w h), end walls at y = 0 (n = +y)
+   and y = ridge.length (n = -y), and two auxiliary planes with the keel's side slopes, normals
+   (±1, 0, s)/|.|, s = (width_waterline - keel_width) / (2 keel_height), so their trace on the
+   x-z plane is the trapezoid's side line.
+4. Phase "float-up": the auxiliary planes are inactive; the rubble rises under buoyancy against
+   the level ice. It ends (assumed rule) when 95 % of the pieces move slower than half the
+   plane speed (0.5 x creation.plane_speed), or after a cap of 4 x (grid depth / terminal rise speed
+   estimate) + 1 s (assumed).
+5. Phase "compaction": the auxiliary planes are activated just clear of the rubble (each placed
+   so that the outermost rubble vertex lies a gap outside its solid side) and move inward at
+   creation.plane_speed each (horizontal speed of their waterline trace). A plane whose
+   reaction exceeds 4 (1 + mu) times the net buoyancy of all the rubble,
+   4 (1 + mu) (rho_w - rho_i) g V_solid (enough to slide the packing against its friction mu
+   with margin), or which any piece overlaps by more than 10 % of its volume (exact clip; the
+   engine stops at 30 %), holds still until the rubble has rearranged (checked every 50 steps;
+   assumed: rigid planes pushing a jammed packing would crush pieces into deep overlaps instead
+   of compacting them).
+6. When their distance at the waterline equals ridge.width_waterline, they reverse (move
+   outward at the same speed; §4.1, Fig. 34). They also reverse when the rubble has held them
+   for 0.5 s (a jam: the packing is as compact as the planes can make it; assumed;
+   ``reversal_cause`` = "width" or "jam"). The run ends creation.reversal_duration (2 s)
+   after the reversal, or at creation.max_time (then ``terminated_by = "max_time"``).
+
+Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
+
+- keel depth: the 95th percentile of the depth of each piece's lowest vertex, over the pieces
+  whose centroid lies in the central strip |x - center_x| <= max(keel_width, d_max)/2 (robust
+  to single stray pieces). Also recorded, ``keel_depth_columns``: that strip cut into columns
+  along y as wide as the mean piece bounding diameter, the median of the columns' deepest
+  vertex depths (the rough bottom surface's median; biased deep by about a piece's tilt).
+- waterline width: x extent (2.5th to 97.5th percentile) of the vertices within one rubble
+  thickness below the level-ice underside; keel width: the same for the vertices within one
+  rubble thickness above the measured keel bottom.
+- porosity: 1 - (total rubble volume) / (achieved profile volume), the achieved profile being
+  the trapezoid of the measured waterline width, keel width and keel depth, from the level-ice
+  underside (the rubble cannot rise above it) to the keel bottom, times the ridge length.
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .ridgefile import save_ridge
+from .scene import Scene
+from .world import World, WorldBuilder, quaternion_to_matrix
+
+__all__ = ["RidgeBuild", "build_ridge", "grid_placement", "ridge_arrays",
+           "ridge_profile_statistics", "simulation_parameters", "save_built_ridge",
+           "ORIENTATIONS"]
+
+ORIENTATIONS = ("aligned", "random")
+_GRID_GAP = 1.001            # cell size factor: pieces start apart, never touching
+_PLANE_GAP_FRACTION = 0.05   # auxiliary planes start this fraction of d_max clear of the rubble
+_CHECK_STEPS = 200           # steps between phase checks
+_JAM_TIME = 0.5              # s: planes held this long by the rubble = a jam, reverse (assumed)
+_HOLD_OVERLAP_FRACTION = 0.10  # planes hold while a piece overlaps one by more (assumed)
+
+
+def simulation_parameters(scene: Scene):
+    """Engine parameters of a ridge/punch scene (Table 8 names → engine names)."""
+    from .simulation import SimulationParameters
+    r = scene.ridge
+    return SimulationParameters(
+        frac=r.frac, gravity=(0.0, 0.0, -scene.scene.gravity), water_density=scene.water.density,
+        water_level=0.0, drag_coefficient=r.viscous_damping_coefficient,
+        normal_damping=r.normal_damping_coefficient,
+        tangential_damping=r.tangential_dissipation_coefficient,
+        cohesion_modulus=r.cohesion_coefficient)
+
+
+def dem_effects(scene: Scene) -> tuple:
+    """The scene's effects that the DEM engine evaluates."""
+    from .simulation import KNOWN_EFFECTS
+    return tuple(e for e in scene.effects if e in KNOWN_EFFECTS)
+
+
+def _random_quaternions(rng, n):
+    """Uniformly distributed unit quaternions (w, x, y, z) (Shoemake)."""
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1.0 - u1), np.sqrt(u1)
+    q = np.column_stack([b * np.cos(2 * np.pi * u3), a * np.sin(2 * np.pi * u2),
+                         a * np.cos(2 * np.pi * u2), b * np.sin(2 * np.pi * u3)])
+    return q / np.linalg.norm(q, axis=1)[:, None]
+
+
+def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: int | None = None):
+    """Centroid positions (n,3) m and orientations (n,4) on the eq. 44 grid (module docstring).
+
+    Returns (positions, quaternions, info) with info = dict(d_max, cell (3,), per_row, rows,
+    layers, grid_depth) in m.
+    """
+    if orientation not in ORIENTATIONS:
+        raise ValueError(f"orientation: must be one of {', '.join(ORIENTATIONS)}, got "
+                         f"{orientation!r}")
+    r = scene.ridge
+    n = len(rubble.volume)
+    vo = rubble.vert_offset
+    v = rubble.flat_vertices
+    lo = np.minimum.reduceat(v, vo[:-1], axis=0)
+    hi = np.maximum.reduceat(v, vo[:-1], axis=0)
+    extent = hi - lo
+    box_centre = 0.5 * (lo + hi)                     # AABB centre in the body frame
+    d_max = float(np.max(np.linalg.norm(extent, axis=1)))   # eq. 44
+    factor = scene.creation.grid_spacing_factor * _GRID_GAP
+    if orientation == "random":
+        cell = np.full(3, d_max * factor)
+    else:
+        cell = np.array([d_max, d_max, float(np.max(extent[:, 2]))]) * factor
+    per_row = max(1, int(math.floor(r.width_waterline / cell[0])))
+    rows = max(1, int(math.floor(r.length / cell[1])))
+    if rows * cell[1] > r.length + 1e-12:
+        raise ValueError(f"ridge.length: {r.length:g} m is shorter than one grid cell "
+                         f"({cell[1]:.4g} m = d_max of the rubble); make the ridge longer")
+    per_layer = per_row * rows
+    layers = int(math.ceil(n / per_layer))
+    k = np.arange(n)
+    ix, iy, iz = k % per_row, (k // per_row) % rows, k // per_layer
+    # the cells' pitch stretches the rows over the full ridge width and length (pitch >= cell):
+    # the floated-up rubble then spans the waterline width the planes compact it to
+    pitch = np.array([r.width_waterline / per_row, r.length / rows, cell[2]])
+    x = r.center_x + (ix - 0.5 * (per_row - 1)) * pitch[0]
+    y = 0.5 * r.length + (iy - 0.5 * (rows - 1)) * pitch[1]
+    z_top = r.level_ice_underside(scene.water.density)
+    z = z_top - (iz + 0.5) * cell[2]
+    centres = np.column_stack([x, y, z])
+    rng = np.random.default_rng(np.random.SeedSequence(scene.seed if seed is None
+                                                       else seed).spawn(1)[0])
+    if orientation == "random":
+        quats = _random_quaternions(rng, n)
+    else:
+        quats = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        # jitter each flat piece within its cell's free space (x, y), so the pieces do not rise
+        # in aligned columns (which jam when compacted); never outside the cell: no overlap
+        free = np.maximum(pitch[None, :2] - extent[:, :2], 0.0)
+        centres[:, :2] += (rng.random((n, 2)) - 0.5) * free
+    rot = quaternion_to_matrix(quats)
+    positions = centres - np.einsum("nij,nj->ni", rot, box_centre)
+    info = dict(d_max=d_max, cell=cell.tolist(), pitch=pitch.tolist(), per_row=per_row,
+                rows=rows, layers=layers,
+                grid_depth=float(layers * cell[2]))
+    return positions, quats, info
+
+
+def _side_normals(scene: Scene):
+    r = scene.ridge
+    s = (r.width_waterline - r.keel_width) / (2.0 * r.keel_height)
+    norm = math.hypot(1.0, s)
+    return np.array([1.0, 0.0, s]) / norm, np.array([-1.0, 0.0, s]) / norm
+
+
+def add_static_planes(builder: WorldBuilder, scene: Scene, *, level_ice: bool) -> dict:
+    """Level-ice underside (optional) and the two ridge-length end walls; returns indices."""
+    r = scene.ridge
+    young, mu = r.young_modulus, r.friction_coefficient
+    planes = {}
+    if level_ice:
+        planes["level_ice"] = builder.add_plane((0, 0, -1), (0, 0, r.level_ice_underside(
+            scene.water.density)), young_modulus=young, friction=mu)
+    planes["wall_y0"] = builder.add_plane((0, 1, 0), (0, 0, 0), young_modulus=young, friction=mu)
+    planes["wall_y1"] = builder.add_plane((0, -1, 0), (0, r.length, 0), young_modulus=young,
+                                          friction=mu)
+    return planes
+
+
+@dataclass
+class RidgeBuild:
+    """Outcome of :func:`build_ridge`: the live ``world`` / ``sim`` and the figures."""
+
+    world: World
+    sim: object
+    stats: dict
+    metadata: dict
+    arrays: dict = field(default_factory=dict)
+
+
+def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "aligned",
+                max_time: float | None = None, progress=None, vtk_series=None,
+                vtk_every: int = 0, n_particles: int | None = None, log=None) -> RidgeBuild:
+    """Run the ridge creation of ``scene`` (module docstring); returns a :class:`RidgeBuild`.
+
+    seed: overrides scene.seed (rubble shapes and random orientations). max_time s: overrides
+    creation.max_time. progress: a :class:`ridge_cli.progress.SimulationProgress` (or None).
+    vtk_series: a :class:`dem_core.vtk.VtkSeries` written every ``vtk_every`` steps (0 = never).
+    n_particles: override of the particle count (tests); None = scene.particle_count().
+    log: optional callable(str) told about each phase change.
+    """
+    from .overlap import make_overlap_scratch
+    from .rubble import generate_rubble
+    from .simulation import Simulation
+
+    wall_start = _time.perf_counter()
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    seed = scene.seed if seed is None else seed
+    c = scene.creation
+    r = scene.ridge
+    max_time = c.max_time if max_time is None else float(max_time)
+    if not (math.isfinite(max_time) and max_time > 0):
+        raise ValueError(f"max_time: must be > 0 s, got {max_time!r}")
+    n = scene.particle_count() if n_particles is None else int(n_particles)
+    if n < 1:
+        raise ValueError(f"n_particles: must be >= 1, got {n}")
+    kwargs = scene.rubble_kwargs()
+    kwargs["seed"] = seed
+    thickness = kwargs.pop("thickness")
+    rubble = generate_rubble(n, thickness, **kwargs)
+    positions, quats, grid = grid_placement(rubble, scene, orientation=orientation, seed=seed)
+
+    builder = WorldBuilder()
+    builder.add_rubble(rubble, positions, density=r.ice_density, young_modulus=r.young_modulus,
+                       friction=r.friction_coefficient, orientations=quats)
+    planes = add_static_planes(builder, scene, level_ice=True)
+    n_left, n_right = _side_normals(scene)
+    # placeholders; placed and activated when the float-up is over
+    planes["aux_left"] = builder.add_plane(n_left, (r.center_x - 10 * r.width_waterline, 0, 0),
+                                           young_modulus=r.young_modulus,
+                                           friction=r.friction_coefficient, active=False)
+    planes["aux_right"] = builder.add_plane(n_right, (r.center_x + 10 * r.width_waterline, 0, 0),
+                                            young_modulus=r.young_modulus,
+                                            friction=r.friction_coefficient, active=False)
+    world = builder.build()
+    sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
+    dt = sim.dt
+    left, right = planes["aux_left"], planes["aux_right"]
+    clip_scratch = make_overlap_scratch(world.geometry)[0]
+
+    # float-up cap from the terminal rise speed of a flat piece rising face first, with the
+    # engine's drag area = surface / 4 ~ face area / 2: Δρ g t A = ½ ρ_w C_d (A/2) v² (assumed)
+    rho_w = scene.water.density
+    c_d = max(r.viscous_damping_coefficient, 1e-3)
+    rise_speed = math.sqrt(2.0 * (rho_w - r.ice_density) * scene.scene.gravity * thickness
+                           / (rho_w * c_d * 0.5))
+    float_cap = min(max_time, 4.0 * grid["grid_depth"] / rise_speed + 1.0)
+
+    # net buoyancy of all the rubble, N: the load the planes may push against (assumed limit)
+    # times 4 (1 + mu): sliding the packing against its friction (assumed)
+    force_limit = (4.0 * (1.0 + r.friction_coefficient) * (rho_w - r.ice_density)
+                   * scene.scene.gravity * float(np.sum(rubble.volume)))
+    planes_held = False
+    hold_count = 0
+    t_hold = 0.0
+    reversal_cause = "width"
+    phase = "float_up"
+    t_float_end = t_reverse = None
+    terminated_by = "max_time"
+    last_vtk = -1
+
+    def write_vtk():
+        if vtk_series is None:
+            return
+        g = world.geometry
+        vtk_series.write_frame(sim.time, particles=dict(
+            vertices=g.vertices, vert_offset=g.vert_offset, triangles=g.triangles,
+            tri_offset=g.tri_offset, position=world.position, quaternion=world.quaternion,
+            velocity=world.velocity))
+
+    def waterline_distance():
+        xl = world.plane_offset[left] / world.plane_normal[left, 0]
+        xr = world.plane_offset[right] / world.plane_normal[right, 0]
+        return xr - xl
+
+    write_vtk()
+    while sim.time < max_time - 0.5 * dt:
+        n_steps = min(_CHECK_STEPS, max(1, int(round((max_time - sim.time) / dt))))
+        if phase == "compaction":
+            # step exactly to the reversal point (distance closes at 2 x plane_speed)
+            if not planes_held:
+                remaining = (waterline_distance() - r.width_waterline) / (2.0 * c.plane_speed
+                                                                         * dt)
+                n_steps = min(n_steps, max(1, int(math.ceil(remaining - 1e-9))))
+            n_steps = min(n_steps, _CHECK_STEPS // 4)
+        elif phase == "reversed":
+            left_steps = int(round((t_reverse + c.reversal_duration - sim.time) / dt))
+            n_steps = min(n_steps, max(1, left_steps))
+        if vtk_series is not None and vtk_every > 0:
+            n_steps = min(n_steps, vtk_every - sim.step_count % vtk_every)
+        sim.step(n_steps)
+        if vtk_series is not None and vtk_every > 0 and sim.step_count % vtk_every == 0 \
+                and sim.step_count != last_vtk:
+            write_vtk()
+            last_vtk = sim.step_count
+        if progress is not None:
+            progress.update(sim.time, sim.step_count)
+        if phase == "float_up":
+            # 95th percentile: a few pieces rattling at the surface do not hold up the run
+            v_max = float(np.percentile(np.linalg.norm(world.velocity, axis=1), 95.0))
+            settled = v_max < 0.5 * c.plane_speed and sim.time > 10 * _CHECK_STEPS * dt
+            if settled or sim.time >= float_cap:
+                _activate_aux_planes(sim, world, scene, left, right, grid["d_max"])
+                phase, t_float_end = "compaction", sim.time
+                if log:
+                    log(f"t = {sim.time:.3f} s: float-up over (95 % of speeds < {v_max:.3g} m/s); "
+                        f"auxiliary planes {waterline_distance():.3f} m apart at the waterline")
+        elif phase == "compaction":
+            # hold the planes while the rubble pushes back harder than the limit
+            # (a jam: rigid planes would crush pieces instead of letting them rearrange)
+            reaction = np.linalg.norm(sim.plane_reactions()[[left, right]], axis=1)
+            crushed = max(_plane_overlap_fraction(sim, world, left, clip_scratch),
+                          _plane_overlap_fraction(sim, world, right, clip_scratch))
+            held = bool(np.any(reaction > force_limit)) or crushed > _HOLD_OVERLAP_FRACTION
+            if held != planes_held:
+                speed = 0.0 if held else c.plane_speed
+                sim.set_plane(left, velocity=(speed, 0.0, 0.0))
+                sim.set_plane(right, velocity=(-speed, 0.0, 0.0))
+                planes_held = held
+                hold_count += held
+                t_hold = sim.time
+            at_width = waterline_distance() <= r.width_waterline + 1e-9
+            jammed = planes_held and sim.time - t_hold >= _JAM_TIME
+            if jammed or at_width:
+                reversal_cause = "width" if at_width else "jam"
+                sim.set_plane(left, velocity=(-c.plane_speed, 0.0, 0.0))
+                sim.set_plane(right, velocity=(c.plane_speed, 0.0, 0.0))
+                phase, t_reverse = "reversed", sim.time
+                if log:
+                    log(f"t = {sim.time:.3f} s: planes reversing ({reversal_cause}: "
+                        f"{waterline_distance():.3f} m apart at the waterline)")
+        elif phase == "reversed":
+            if sim.time >= t_reverse + c.reversal_duration - 0.5 * dt:
+                terminated_by = "reversal"
+                break
+    if vtk_series is not None and last_vtk != sim.step_count:
+        write_vtk()
+
+    stats = ridge_profile_statistics(world, scene, d_max=grid["d_max"])
+    stats.update(
+        n_particles=n, seed=seed, orientation=orientation, d_max=grid["d_max"],
+        grid_cell=grid["cell"], grid_per_row=grid["per_row"], grid_rows=grid["rows"],
+        grid_layers=grid["layers"], grid_depth=grid["grid_depth"], dt=dt,
+        simulated_time=sim.time, steps=sim.step_count, float_up_end_time=t_float_end,
+        reversal_time=t_reverse, terminated_by=terminated_by, plane_hold_count=hold_count,
+        reversal_cause=reversal_cause if t_reverse is not None else None,
+        plane_force_limit=force_limit,
+        final_plane_distance_waterline=(waterline_distance() if t_float_end is not None
+                                        else None),
+        wall_time=_time.perf_counter() - wall_start,
+        target_keel_depth=r.keel_height, target_width_waterline=r.width_waterline,
+        target_keel_width=r.keel_width, target_porosity=r.void_fraction)
+    metadata = dict(scene=scene.name, seed=int(seed), creation=_json_clean(stats),
+                    scene_settings=_json_clean(scene.to_dict()))
+    result = RidgeBuild(world=world, sim=sim, stats=stats, metadata=metadata)
+    result.arrays = ridge_arrays(world, sim, rubble)
+    return result
+
+
+def _plane_overlap_fraction(sim, world: World, plane: int, poly) -> float:
+    """Largest overlap volume / body volume of any body with ``plane`` (exact clip of the
+    world-frame polyhedra, dem_core.overlap.halfspace_clip_kernel), at the last step."""
+    from .overlap import halfspace_clip_kernel
+    g = world.geometry
+    n = world.plane_normal[plane]
+    d = world.plane_offset[plane]
+    near = np.flatnonzero(world.position @ n - d < g.bounding_radius)
+    if near.size == 0:
+        return 0.0
+    worst = 0.0
+    for body in near:
+        vol = halfspace_clip_kernel(int(body), n, float(d), sim.world_vertices,
+                                    sim.world_face_normal, sim.world_face_d, g.face_offset,
+                                    g.loop_offset, g.loop_vertex, g.vert_offset, poly)[0]
+        worst = max(worst, vol / world.volume[body])
+    return worst
+
+
+def _activate_aux_planes(sim, world, scene, left, right, d_max):
+    """Place both auxiliary planes just clear of the rubble and start them moving inward."""
+    c = scene.creation
+    gap = _PLANE_GAP_FRACTION * d_max
+    verts = _world_vertices(world)
+    for plane, sign in ((left, 1.0), (right, -1.0)):
+        normal = world.plane_normal[plane]
+        offset = float(np.min(verts @ normal)) - gap   # every vertex on the free side
+        sim.set_plane(plane, offset=offset, velocity=(sign * c.plane_speed, 0.0, 0.0),
+                      active=True)
+
+
+def _world_vertices(world: World) -> np.ndarray:
+    g = world.geometry
+    rot = quaternion_to_matrix(world.quaternion)
+    owner = np.repeat(np.arange(world.n_bodies), np.diff(g.vert_offset))
+    return np.einsum("nij,nj->ni", rot[owner], g.vertices) + world.position[owner]
+
+
+def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dict:
+    """Achieved keel depth, waterline width, keel width (m) and porosity (module docstring)."""
+    r = scene.ridge
+    rubble = np.flatnonzero(world.is_rubble)
+    g = world.geometry
+    verts_all = _world_vertices(world)
+    owner = np.repeat(np.arange(world.n_bodies), np.diff(g.vert_offset))
+    verts = verts_all[np.isin(owner, rubble)]
+    x, y, z = verts[:, 0], verts[:, 1], verts[:, 2]
+    z_top = r.level_ice_underside(scene.water.density)
+    t = r.rubble_thickness
+    # keel depth: median over y-columns of the deepest vertex in the central strip
+    half_strip = 0.5 * max(r.keel_width, d_max)
+    central = np.abs(x - r.center_x) <= half_strip
+    mean_length = float(np.mean(world.geometry.bounding_radius[rubble])) * 2.0
+    n_cols = max(1, int(r.length // max(mean_length, 1e-9)))
+    col = np.clip((y[central] / r.length * n_cols).astype(int), 0, n_cols - 1)
+    depth = -z[central]
+    col_depth = np.full(n_cols, np.nan)
+    for k in range(n_cols):
+        sel = depth[col == k]
+        if sel.size:
+            col_depth[k] = sel.max()
+    keel_depth_columns = (float(np.nanmedian(col_depth)) if np.any(np.isfinite(col_depth))
+                          else 0.0)
+    # primary: 95th percentile of the pieces' lowest-vertex depths in the central strip
+    lowest = -np.minimum.reduceat(verts_all[:, 2], g.vert_offset[:-1])[rubble]
+    strip_pieces = np.abs(world.position[rubble, 0] - r.center_x) <= half_strip
+    keel_depth = float(np.percentile(lowest[strip_pieces], 95.0)) if np.any(strip_pieces) \
+        else float(np.percentile(lowest, 95.0))
+
+    def width_between(z_lo, z_hi):
+        sel = (z >= z_lo) & (z <= z_hi)
+        if np.count_nonzero(sel) < 2:
+            return 0.0
+        lo, hi = np.percentile(x[sel], [2.5, 97.5])
+        return float(hi - lo)
+
+    width_waterline = width_between(z_top - t, z_top + 1e-9)
+    keel_width = width_between(-keel_depth, -keel_depth + t)
+    height = keel_depth + z_top          # from the level-ice underside down
+    profile_volume = 0.5 * (width_waterline + keel_width) * max(height, 0.0) * r.length
+    solid_volume = float(np.sum(world.volume[rubble]))
+    porosity = 1.0 - solid_volume / profile_volume if profile_volume > 0 else float("nan")
+    below_keel = float(np.mean(world.position[rubble, 2] < -r.keel_height))
+    return dict(keel_depth=keel_depth, width_waterline=width_waterline, keel_width=keel_width,
+                porosity=porosity, solid_volume=solid_volume,
+                achieved_profile_volume=profile_volume,
+                target_profile_volume=r.keel_volume,
+                fraction_of_centroids_below_target_keel=below_keel,
+                max_depth=float(-z.min()), keel_depth_columns=keel_depth_columns,
+                keel_depth_rule="95th percentile of the lowest-vertex depth of the pieces whose "
+                "centroid lies in |x - center_x| <= max(keel_width, d_max)/2",
+                keel_depth_columns_rule="median over y-columns (mean piece bounding diameter "
+                "wide) of the deepest rubble vertex in that strip")
+
+
+def ridge_arrays(world: World, sim, rubble=None) -> dict:
+    """The ridge-file arrays (dem_core.ridgefile.REQUIRED_ARRAYS + some optional) of the rubble."""
+    idx = np.flatnonzero(world.is_rubble)
+    if idx.size != world.n_bodies or not np.array_equal(idx, np.arange(idx.size)):
+        raise ValueError("world: a ridge file holds rubble only, bodies 0..N-1")
+    g = world.geometry
+    mass = 1.0 / world.inverse_mass[idx]
+    arrays = dict(
+        position=world.position.copy(), quaternion=world.quaternion.copy(),
+        velocity=world.velocity.copy(), angular_velocity=world.omega_world(),
+        mass=mass, inertia=world.inertia.copy(), vert_offset=g.vert_offset.copy(),
+        vertices=g.vertices.copy(), tri_offset=g.tri_offset.copy(),
+        triangles=g.triangles.copy(), density=world.density.copy(),
+        young_modulus=world.young.copy())
+    if sim is not None and sim.step_count > 0:   # forces of the last step's state
+        arrays["acceleration"] = sim.force[idx] / mass[:, None]
+    if rubble is not None:
+        arrays["n_edges"] = np.asarray(rubble.n_edges, dtype=np.int64)
+        arrays["aabb"] = np.asarray(rubble.aabb, dtype=float)
+    return arrays
+
+
+def save_built_ridge(path, build: RidgeBuild):
+    """Write ``build`` as a ridge file (atomic); returns the path."""
+    return save_ridge(path, build.arrays, build.metadata)
+
+
+def _json_clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj

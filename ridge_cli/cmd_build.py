@@ -1,0 +1,127 @@
+"""`ridge build`: ridge creation (source study §4.1) from a scene file to a ridge file."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ridge_cli.progress import add_quiet_argument
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "build",
+        help="create a ridge (float-up and compaction to the keel profile) -> ridge file",
+        description=(
+            "Ridge creation (source study §4.1): generates the scene's rubble (particle count "
+            "from the keel profile and void fraction), places it on a grid spaced by d_max "
+            "(eq. 44) below the level ice, lets it float up against the level-ice underside, "
+            "compacts it with two auxiliary planes tilted to the keel's side slopes until their "
+            "distance at the waterline equals the ridge width, reverses them and stops "
+            "creation.reversal_duration later (or at creation.max_time). Prints the achieved "
+            "keel depth, widths and porosity against the target and writes the ridge file "
+            "(.npz, format-versioned, creation figures in its metadata). Writes only the files "
+            "named by -o and --vtk; nothing when the scene is invalid."),
+    )
+    parser.add_argument("scene", type=Path, metavar="SCENE.toml",
+                        help="scene file (kind ridge or punch; its [ridge] and [creation])")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="RIDGE.npz",
+                        help="ridge file to write (.npz)")
+    add_common_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def add_common_arguments(parser) -> None:
+    """--seed, --vtk/--vtk-every, -q shared by build and punch."""
+    parser.add_argument("--seed", type=int, default=None, metavar="N",
+                        help="random seed >= 0 overriding scene.seed (rubble shapes, placement); "
+                             "the same seed gives the same ridge")
+    parser.add_argument("--orientation", choices=("aligned", "random"), default="aligned",
+                        help="initial orientation of the pieces on the grid when the ridge is "
+                             "built: aligned = flat, cells d_max x d_max x max thickness "
+                             "(default); random = uniform random, cells d_max in x, y and z "
+                             "(eq. 44 as written; a ~d_max/t times deeper grid)")
+    parser.add_argument("--vtk", type=Path, default=None, metavar="DIR",
+                        help="write VTK frames (.vtp + a .pvd time series for ParaView) to DIR")
+    parser.add_argument("--vtk-every", type=int, default=None, metavar="N",
+                        help="steps between VTK frames (default: the scene's output.vtk_every, "
+                             "or 1000 if that is 0); needs --vtk")
+    add_quiet_argument(parser)
+
+
+def check_common(args) -> int:
+    """Validate --seed / --vtk-every; returns the VTK interval in steps (0 = no VTK)."""
+    from ridge_cli.main import CliError
+    if args.seed is not None and args.seed < 0:
+        raise CliError(f"--seed: must be an integer >= 0, got {args.seed}")
+    if args.vtk_every is not None:
+        if args.vtk is None:
+            raise CliError("--vtk-every: needs --vtk DIR")
+        if args.vtk_every < 1:
+            raise CliError(f"--vtk-every: must be an integer >= 1 (steps), got {args.vtk_every}")
+    return 0
+
+
+def vtk_interval(args, scene) -> int:
+    if args.vtk is None:
+        return 0
+    if args.vtk_every is not None:
+        return args.vtk_every
+    return scene.output.vtk_every or 1000
+
+
+def load_scene_checked(path, kinds):
+    from dem_core.scene import load_scene
+    from ridge_cli.main import CliError
+    scene = load_scene(path)
+    if scene.kind not in kinds:
+        raise CliError(f"scene.kind: {scene.kind!r} in {str(path)!r}; this command needs "
+                       f"{' or '.join(repr(k) for k in kinds)}")
+    return scene
+
+
+def build(scene, args, *, label="build"):
+    """Run the creation with a progress bar; returns the RidgeBuild."""
+    import sys
+
+    from dem_core.ridge_builder import build_ridge
+    from dem_core.vtk import VtkSeries
+    from ridge_cli.progress import SimulationProgress
+
+    every = vtk_interval(args, scene)
+    series = VtkSeries(args.vtk, f"{scene.name}_build") if every else None
+    log = None if args.quiet else (lambda msg: print(f"{label}: {msg}", file=sys.stderr))
+    with SimulationProgress(scene.creation.max_time, quiet=args.quiet, desc=label) as bar:
+        result = build_ridge(scene, seed=args.seed, orientation=args.orientation,
+                             progress=bar, vtk_series=series, vtk_every=every, log=log)
+    return result
+
+
+def summary(stats) -> str:
+    rows = [("keel depth", "keel_depth", "target_keel_depth", "m"),
+            ("waterline width", "width_waterline", "target_width_waterline", "m"),
+            ("keel width", "keel_width", "target_keel_width", "m"),
+            ("porosity", "porosity", "target_porosity", "-")]
+    lines = [f"{stats['n_particles']} pieces, {stats['steps']} steps of {stats['dt']:.3g} s, "
+             f"{stats['simulated_time']:.3g} s simulated, {stats['wall_time']:.1f} s wall, "
+             f"ended by {stats['terminated_by']}"]
+    for label, key, target, unit in rows:
+        got, want = stats[key], stats[target]
+        rel = f"{100 * (got - want) / want:+.1f} %" if want else ""
+        lines.append(f"  {label:16s} {got:.4g} {unit}  (target {want:.4g} {unit}, {rel})")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dem_core.ridge_builder import save_built_ridge
+    from ridge_cli.main import CliError
+
+    check_common(args)
+    if args.output.suffix != ".npz":
+        raise CliError(f"-o/--output: a ridge file ends in .npz, got {str(args.output)!r}")
+    scene = load_scene_checked(args.scene, ("ridge", "punch", "ship"))
+    result = build(scene, args)
+    save_built_ridge(args.output, result)
+    if not args.quiet:
+        print(summary(result.stats))
+        print(f"wrote {args.output}")
+    return 0

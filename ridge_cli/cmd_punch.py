@@ -1,0 +1,89 @@
+"""`ridge punch`: punch test through a ridge (source study §4.2, eq. 45) -> CSV (+ plot)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ridge_cli.cmd_build import add_common_arguments, check_common, load_scene_checked
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "punch",
+        help="punch test through a ridge, minus the open-water run (eq. 45) -> CSV",
+        description=(
+            "Punch test (source study §4.2): the scene's cylinder (a facet_count-gon prism of "
+            "the cylinder's cross-section area, Table 7 mass) is lowered at punch.speed from "
+            "punch.start_height above the level ice until its base is "
+            "punch.stop_depth_below_keel below the keel; the same descent in open water is "
+            "subtracted (eq. 45). Without --ridge the ridge is built first (as `ridge build`). "
+            "CSV columns: time (s), depth (m, punch base below the waterline, positive down), "
+            "force (N, load of the punch on its rod, positive downward: weight - buoyancy - "
+            "ridge contact - drag), force_open_water (N, same in open water), force_net = "
+            "force - force_open_water (N, negative while the ridge resists), resistance = "
+            "-force_net (N), force_contact (N, upward contact force of the rubble), buoyancy "
+            "(N). Each row is the mean over output.csv_every steps. Writes only the files "
+            "named by -o, --plot and --vtk; nothing when an input is invalid. --seed applies "
+            "to the ridge built here and is refused together with --ridge."),
+    )
+    parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="punch scene file")
+    parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
+                        help="ridge file from `ridge build` (default: build the ridge first)")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.csv",
+                        help="CSV file to write")
+    parser.add_argument("--plot", type=Path, default=None, metavar="OUT.png",
+                        help="also write a plot of force and ridge resistance against depth "
+                             "(.png/.pdf/.svg)")
+    add_common_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from dem_core.punch import plot_punch, run_punch, write_punch_csv
+    from dem_core.ridgefile import load_ridge
+    from ridge_cli.cmd_build import build, summary, vtk_interval
+    from ridge_cli.main import CliError
+    from ridge_cli.progress import SimulationProgress
+
+    check_common(args)
+    if args.output.suffix.lower() != ".csv":
+        raise CliError(f"-o/--output: the punch output is a .csv file, got {str(args.output)!r}")
+    if args.plot is not None and args.plot.suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise CliError(f"--plot: figure file must end in .png, .pdf or .svg, got "
+                       f"{str(args.plot)!r}")
+    scene = load_scene_checked(args.scene, ("punch",))
+    if args.ridge is not None:
+        ridge = load_ridge(args.ridge)          # RidgeFileError (ValueError) -> exit 2
+        if args.seed is not None:
+            raise CliError("--seed: only applies when the ridge is built here (no --ridge); "
+                           f"{args.ridge} was built with seed {ridge.metadata.get('seed')}")
+    else:
+        built = build(scene, args, label="build")
+        if not args.quiet:
+            print(summary(built.stats), file=sys.stderr)
+        from dem_core.ridgefile import RidgeData
+        ridge = RidgeData(arrays=built.arrays, metadata=built.metadata)
+    from dem_core.punch import punch_schedule
+    schedule = punch_schedule(scene, ridge)
+    every = vtk_interval(args, scene)
+    series = None
+    if every:
+        from dem_core.vtk import VtkSeries
+        series = VtkSeries(args.vtk, f"{scene.name}_punch")
+    with SimulationProgress(schedule.end_time, quiet=args.quiet, desc="punch") as bar:
+        result = run_punch(scene, ridge, progress=bar, vtk_series=series, vtk_every=every)
+    comment = (f"ridge punch {scene.name}: force = load on the rod, positive down (N); "
+               f"force_net = force - force_open_water (eq. 45); depth of the base below the "
+               f"waterline (m); keel depth {schedule.keel_depth:.4g} m")
+    write_punch_csv(args.output, result, header_comment=comment)
+    if args.plot is not None:
+        plot_punch(args.plot, result, title=scene.name, keel_depth=schedule.keel_depth)
+    if not args.quiet:
+        c = result.columns
+        peak = float(c["resistance"].max()) if c["resistance"].size else 0.0
+        print(f"{result.info['n_particles']} pieces, {result.info['steps']} steps, "
+              f"{result.info['wall_time']:.1f} s wall; peak ridge resistance {peak:.4g} N")
+        print(f"wrote {args.output}" + (f" and {args.plot}" if args.plot else ""))
+    return 0

@@ -1,0 +1,179 @@
+"""`ridge build` and `ridge punch`: files written, bad input refused with the field named and no
+output file, damaged / wrong-version ridge files refused, --help, VTK output."""
+from __future__ import annotations
+
+import zipfile
+
+import numpy as np
+import pytest
+
+from dem_core.ridgefile import load_ridge
+from ridge_cli import main as cli
+
+# a short creation (stops at max_time) and a fast punch: plumbing, not physics
+SCENE = """
+[scene]
+name = "cli_tiny"
+kind = "punch"
+seed = 4
+effects = ["gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact",
+           "level_ice"]
+
+[ridge]
+width_waterline = 0.50
+keel_width = 0.35
+keel_height = 0.08
+length = 0.25
+void_fraction = 0.62
+rubble_thickness = 0.03
+rubble_shape = "box"
+box_length = 0.08
+box_width = 0.08
+ice_density = 900.0
+young_modulus = 90900.0
+bending_strength = 50000.0
+poisson_ratio = 0.3
+cohesion_coefficient = 0.0001
+viscous_damping_coefficient = 2.0
+normal_damping_coefficient = 0.2
+tangential_dissipation_coefficient = 0.2
+friction_coefficient = 1.0
+frac = 0.2
+level_ice_thickness = 0.005
+
+[creation]
+plane_speed = 0.05
+reversal_duration = 0.5
+max_time = 0.6
+
+[punch]
+diameter = 0.06
+height = 0.4
+mass = 2.0
+speed = 0.2
+start_height = 0.01
+stop_depth_below_keel = 0.02
+facet_count = 12
+
+[output]
+csv_every = 25
+"""
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cli") / "tiny.toml"
+    path.write_text(SCENE)
+    return path
+
+
+@pytest.fixture(scope="module")
+def ridge_file(scene_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ridge") / "ridge.npz"
+    assert cli.main(["build", str(scene_file), "-o", str(out), "-q"]) == 0
+    return out
+
+
+def test_build_writes_a_valid_ridge_file(ridge_file):
+    ridge = load_ridge(ridge_file)
+    assert ridge.metadata["scene"] == "cli_tiny" and ridge.metadata["seed"] == 4
+    creation = ridge.metadata["creation"]
+    assert creation["terminated_by"] == "max_time"
+    assert creation["n_particles"] == ridge.n_bodies > 0
+    assert creation["simulated_time"] == pytest.approx(0.6, abs=2 * creation["dt"])
+    assert sorted(p.name for p in ridge_file.parent.iterdir()) == ["ridge.npz"]
+
+
+def test_punch_with_ridge_writes_csv_and_plot(scene_file, ridge_file, tmp_path, capsys):
+    csv, png = tmp_path / "out.csv", tmp_path / "out.png"
+    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(csv),
+                     "--plot", str(png)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    lines = [ln for ln in csv.read_text().splitlines() if not ln.startswith("#")]
+    header = lines[0].split(",")
+    assert header[:5] == ["time", "depth", "force", "force_open_water", "force_net"]
+    data = np.loadtxt(lines[1:], delimiter=",")
+    assert data.shape[0] > 10 and np.all(np.isfinite(data))
+    np.testing.assert_allclose(data[:, 4], data[:, 2] - data[:, 3], rtol=1e-8, atol=1e-8)
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv", "out.png"]
+
+
+def test_punch_without_ridge_builds_first_and_writes_vtk(scene_file, tmp_path):
+    csv, vtk = tmp_path / "o.csv", tmp_path / "vtk"
+    assert cli.main(["punch", str(scene_file), "-o", str(csv), "--vtk", str(vtk),
+                     "--vtk-every", "400", "-q"]) == 0
+    assert csv.is_file()
+    names = sorted(p.name for p in vtk.iterdir())
+    assert "cli_tiny_build.pvd" in names and "cli_tiny_punch.pvd" in names
+    assert any(n.startswith("cli_tiny_punch_punch_") and n.endswith(".vtp") for n in names)
+    assert any(n.startswith("cli_tiny_punch_particles_") for n in names)
+
+
+def test_damaged_and_wrong_version_ridge_files_are_refused(scene_file, ridge_file, tmp_path,
+                                                           capsys):
+    damaged = tmp_path / "damaged.npz"
+    raw = bytearray(ridge_file.read_bytes())
+    mid = len(raw) // 2
+    raw[mid:mid + 16] = bytes(b ^ 0xFF for b in raw[mid:mid + 16])
+    damaged.write_bytes(bytes(raw))
+    out = tmp_path / "x.csv"
+    assert cli.main(["punch", str(scene_file), "--ridge", str(damaged), "-o", str(out),
+                     "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "damaged.npz" in err and ("corrupted" in err or "checksum" in err)
+    assert not out.exists()
+
+    old = tmp_path / "old.npz"
+    with np.load(ridge_file, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    entries["format_version"] = np.array(99, dtype=np.int64)
+    with zipfile.ZipFile(old, "w") as zf:   # same layout as np.savez
+        for name, arr in entries.items():
+            with zf.open(name + ".npy", "w") as fh:
+                np.lib.format.write_array(fh, arr, allow_pickle=False)
+    assert cli.main(["punch", str(scene_file), "--ridge", str(old), "-o", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "format_version 99" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["build", "punch"])
+@pytest.mark.parametrize("edit, field", [
+    (("keel_height = 0.08", "keel_height = -0.08"), "ridge.keel_height"),
+    (("void_fraction = 0.62", "void_fraction = 1.5"), "ridge.void_fraction"),
+    (("mass = 2.0", "mass = nan"), "punch.mass"),
+    (("frac = 0.2", "frac = 0.2\nfrac_typo = 1"), "ridge.frac_typo"),
+])
+def test_bad_scene_exits_nonzero_naming_the_field_and_writes_nothing(command, edit, field,
+                                                                     tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SCENE.replace(*edit))
+    out = tmp_path / ("r.npz" if command == "build" else "o.csv")
+    assert cli.main([command, str(bad), "-o", str(out), "-q"]) == 2
+    assert field in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_bad_options_refused(scene_file, tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    assert cli.main(["build", str(scene_file), "-o", str(out), "--seed", "-1", "-q"]) == 2
+    assert "--seed" in capsys.readouterr().err
+    assert cli.main(["build", str(scene_file), "-o", str(out), "--vtk-every", "5", "-q"]) == 2
+    assert "--vtk" in capsys.readouterr().err
+    assert cli.main(["punch", str(scene_file), "-o", str(tmp_path / "o.txt"), "-q"]) == 2
+    assert ".csv" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command, words", [
+    ("build", ["d_max", "RIDGE.npz", "--seed", "--vtk"]),
+    ("punch", ["force_open_water", "force_net", "--ridge", "--plot", "eq. 45"]),
+])
+def test_help_is_truthful(command, words, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main([command, "--help"])
+    assert exc.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for word in words:
+        assert word in text

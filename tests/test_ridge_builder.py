@@ -1,0 +1,166 @@
+"""Ridge creation (§4.1): grid placement without overlap, the built keel reaches the target
+profile, same seed -> same ridge, ridge file round trip of a built ridge."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import scenes
+from dem_core.ridge_builder import build_ridge, grid_placement, save_built_ridge
+from dem_core.ridgefile import load_ridge
+from dem_core.rubble import generate_rubble
+from dem_core.scene import load_scene
+from dem_core.world import quaternion_to_matrix
+
+# A tiny ridge of box plates (8 x 8 x 3 cm, ~30 pieces) so a full creation runs in seconds. Its
+# void fraction 0.62 is the loose packing such plates reach by float-up and compaction (a target
+# asking for a denser keel gets a deeper one). Thin level ice: the keel hangs from z = 0.
+TINY_SCENE = """
+[scene]
+name = "tiny_ridge"
+kind = "punch"
+seed = 3
+effects = ["gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact",
+           "level_ice"]
+
+[ridge]
+width_waterline = 0.50
+keel_width = 0.35
+keel_height = 0.12
+length = 0.30
+void_fraction = 0.62
+rubble_thickness = 0.03
+rubble_shape = "box"
+box_length = 0.08
+box_width = 0.08
+box_length_variation = 0.1
+box_width_variation = 0.1
+box_thickness_variation = 0.05
+ice_density = 900.0
+young_modulus = 90900.0
+bending_strength = 50000.0
+poisson_ratio = 0.3
+cohesion_coefficient = 0.0001
+viscous_damping_coefficient = 2.0
+normal_damping_coefficient = 0.2
+tangential_dissipation_coefficient = 0.2
+friction_coefficient = 1.0
+frac = 0.2
+level_ice_thickness = 0.005
+
+[creation]
+plane_speed = 0.05
+reversal_duration = 0.5
+max_time = 8.0
+
+[punch]
+diameter = 0.06
+height = 0.4
+mass = 2.0
+speed = 0.05
+start_height = 0.01
+stop_depth_below_keel = 0.03
+facet_count = 16
+
+[output]
+csv_every = 20
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_scene(tmp_path_factory):
+    path = tmp_path_factory.mktemp("tiny") / "tiny.toml"
+    path.write_text(TINY_SCENE)
+    return load_scene(path)
+
+
+@pytest.fixture(scope="module")
+def built(tiny_scene):
+    return build_ridge(tiny_scene)
+
+
+def _world_vertices(rubble, positions, quats):
+    rot = quaternion_to_matrix(quats)
+    owner = np.repeat(np.arange(len(rubble.volume)), np.diff(rubble.vert_offset))
+    return np.einsum("nij,nj->ni", rot[owner], rubble.flat_vertices) + positions[owner]
+
+
+@pytest.mark.parametrize("orientation", ["aligned", "random"])
+def test_grid_placement_is_overlap_free_submerged_and_within_the_width(orientation):
+    scene = load_scene(scenes.scene_path("punch_small.toml"))
+    n = scene.particle_count()
+    kw = scene.rubble_kwargs()
+    rubble = generate_rubble(n, kw.pop("thickness"), **kw)
+    pos, quat, info = grid_placement(rubble, scene, orientation=orientation)
+    verts = _world_vertices(rubble, pos, quat)
+    vo = rubble.vert_offset
+    lo = np.minimum.reduceat(verts, vo[:-1], axis=0)
+    hi = np.maximum.reduceat(verts, vo[:-1], axis=0)
+    # independent no-overlap certificate: disjoint world AABBs (aligned) or disjoint spheres of
+    # diameter d_max (eq. 44) about the AABB centres (any orientation)
+    i, j = np.triu_indices(n, 1)
+    if orientation == "aligned":
+        apart = np.any((hi[i] < lo[j]) | (hi[j] < lo[i]), axis=1)
+        assert np.all(apart)
+    else:
+        body_lo = np.minimum.reduceat(rubble.flat_vertices, vo[:-1], axis=0)
+        body_hi = np.maximum.reduceat(rubble.flat_vertices, vo[:-1], axis=0)
+        centre = pos + np.einsum("nij,nj->ni", quaternion_to_matrix(quat),
+                                 0.5 * (body_lo + body_hi))
+        owner = np.repeat(np.arange(n), np.diff(vo))
+        radius = np.zeros(n)
+        np.maximum.at(radius, owner, np.linalg.norm(verts - centre[owner], axis=1))
+        assert np.all(radius <= 0.5 * info["d_max"] * (1 + 1e-12))
+        assert np.all(np.linalg.norm(centre[i] - centre[j], axis=1) > radius[i] + radius[j])
+    z_ice = scene.ridge.level_ice_underside(scene.water.density)
+    assert verts[:, 2].max() < z_ice                                   # all submerged
+    r = scene.ridge
+    assert verts[:, 1].min() > 0.0 and verts[:, 1].max() < r.length    # between the end walls
+    centre_x = 0.5 * (lo[:, 0] + hi[:, 0])
+    assert np.all(np.abs(centre_x - r.center_x) <= 0.5 * r.width_waterline)
+    assert info["per_row"] == int(r.width_waterline // info["cell"][0])
+
+
+def test_built_tiny_ridge_reaches_the_target_profile(built, tiny_scene):
+    st = built.stats
+    r = tiny_scene.ridge
+    assert st["n_particles"] == tiny_scene.particle_count() == built.world.n_bodies
+    assert st["terminated_by"] == "reversal"
+    assert st["simulated_time"] == pytest.approx(st["reversal_time"]
+                                                 + tiny_scene.creation.reversal_duration,
+                                                 abs=2 * st["dt"])
+    assert abs(st["keel_depth"] - r.keel_height) <= 0.10 * r.keel_height
+    assert abs(st["porosity"] - r.void_fraction) <= 0.10 * r.void_fraction
+    # the rubble floated up against the level ice: every centroid below its underside, the top
+    # layer within one rubble thickness of it (volume-based contacts let a tilted piece's corner
+    # poke deeper into a plane, so vertices are not a fair test)
+    z_ice = r.level_ice_underside(tiny_scene.water.density)
+    world = built.world
+    assert world.position[:, 2].max() < z_ice
+    assert world.position[:, 2].max() > z_ice - r.rubble_thickness
+    assert np.all(world.position[:, 2] > -(r.keel_height + 2 * r.rubble_thickness))
+    # solid volume bookkeeping against the generator's own volumes
+    assert st["solid_volume"] == pytest.approx(float(np.sum(world.volume)), rel=1e-12)
+
+
+def test_same_seed_same_ridge_and_other_seed_differs(tiny_scene):
+    a = build_ridge(tiny_scene, max_time=0.3).arrays
+    b = build_ridge(tiny_scene, max_time=0.3).arrays
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    c = build_ridge(tiny_scene, max_time=0.3, seed=tiny_scene.seed + 1).arrays
+    assert not np.array_equal(a["vertices"], c["vertices"])
+
+
+def test_built_ridge_file_round_trip_is_exact(built, tiny_scene, tmp_path):
+    path = save_built_ridge(tmp_path / "tiny.npz", built)
+    back = load_ridge(path)
+    for name, arr in built.arrays.items():
+        np.testing.assert_array_equal(back.arrays[name], arr, err_msg=name)
+    meta = back.metadata
+    assert meta["scene"] == "tiny_ridge" and meta["seed"] == tiny_scene.seed
+    assert meta["creation"]["keel_depth"] == built.stats["keel_depth"]
+    assert meta["creation"]["porosity"] == built.stats["porosity"]
+    # the mass in the file is density x the body's own (Tonon) volume
+    np.testing.assert_allclose(back.mass, back.density * built.world.volume, rtol=1e-12)
