@@ -231,36 +231,59 @@ def advance_planes_kernel(plane_normal, plane_offset, plane_velocity, dt):
                                  + plane_normal[p, 2] * plane_velocity[p, 2])
 
 
+@nb.njit(cache=True)
+def _stiffest_body_pair(mass, young, face_area, radius, lc_factor, lc_fixed, yt_ratio):
+    """min over body pairs i < j of m_red/k (s^2): all pairs, O(B^2) once per simulation."""
+    best = np.inf
+    n = mass.size
+    for i in range(n):
+        for j in range(i + 1, n):
+            y = min(young[i], young[j])
+            area = min(face_area[i], face_area[j])
+            lc = lc_fixed if lc_fixed > 0.0 else (
+                lc_factor * radius[i] * radius[j] / (radius[i] + radius[j]))
+            k = max(y * area / lc, yt_ratio * y * lc)
+            m_red = mass[i] * mass[j] / (mass[i] + mass[j])
+            if m_red / k < best:
+                best = m_red / k
+    return best
+
+
 def stable_time_step(frac, dynamic_mass, dynamic_young, dynamic_max_face_area, dynamic_radius,
                      lc_factor, lc_fixed, tangential_stiffness_ratio, partner_young_max):
-    """Time step dt = frac · sqrt(m_min / k_max) (SPEC §2; frac = 0.1 in Tables 8 and 10).
+    """Time step dt = frac · sqrt(m / k) of the stiffest possible contact (SPEC §2; frac = 0.1 in
+    Tables 8 and 10; frac also covers a body touching several partners at once, source §4.2.1).
 
-    Exact rule: m_min is the smallest dynamic-body mass; k_max is the stiffest contact any
-    dynamic body i can form,
+    Exact rule: the minimum over every possible contact of m_red / k, where
 
-        k_n,i = Y_i' · A_i / Lc(r_i, r_min)         (normal, k = Y·A/Lc, from eq. 7)
-        k_t,i = ratio · Y_i' · Lc(r_i, ∞)           (tangential spring k_t = Y_t·Lc, eq. 13)
+        k_n = Y · A / Lc            (normal, k = Y·A/Lc from eq. 7)
+        k_t = ratio · Y · Lc         (tangential spring k_t = Y_t·Lc, eq. 13)
+        k   = max(k_n, k_t)
 
-    with Y_i' = min(Y_i, largest Young's modulus of any partner) (eq. 7 takes the pair's smaller
-    modulus), A_i the largest face area of body i (the flat face-to-face contact), r_min the
-    smallest dynamic body radius (the shortest Lc the body can meet), and Lc the rule of
-    :func:`dem_core.forces.characteristic_length`. k_max = max over i of both.
+    - body pair i, j: Y = min(Y_i, Y_j) (eq. 7 takes the pair's smaller modulus), A the smaller of
+      the two bodies' largest face areas (a flat face-to-face contact cannot be larger than the
+      smaller face), Lc = Lc(r_i, r_j), m_red = m_i m_j / (m_i + m_j);
+    - body i against a plane or a prescribed structure (infinite mass): Y = min(Y_i, largest
+      partner modulus), A = A_i, Lc = Lc(r_i, ∞), m_red = m_i;
+
+    Lc is the rule of :func:`dem_core.forces.characteristic_length`. Pairing the smallest mass with
+    the largest face of another body (m_min / k_max) would be 5–10 times more restrictive for
+    beta-distributed rubble, with no contact that stiff and that light existing.
     """
     if not (0.0 < frac <= 1.0):
         raise ValueError(f"frac must be in (0, 1]; got {frac!r}")
-    m = np.asarray(dynamic_mass, dtype=float)
+    m = np.ascontiguousarray(dynamic_mass, dtype=float)
     if m.size == 0:
         raise ValueError("stable_time_step: no dynamic bodies")
-    young = np.minimum(np.asarray(dynamic_young, dtype=float), partner_young_max)
-    radius = np.asarray(dynamic_radius, dtype=float)
-    r_min = float(np.min(radius))
-    if lc_fixed > 0.0:
-        lc_short = np.full_like(radius, lc_fixed)
-        lc_long = lc_short
-    else:
-        lc_short = lc_factor * radius * r_min / (radius + r_min)
-        lc_long = lc_factor * radius
-    k_normal = young * np.asarray(dynamic_max_face_area, dtype=float) / lc_short
-    k_tangential = tangential_stiffness_ratio * young * lc_long
-    k_max = float(max(np.max(k_normal), np.max(k_tangential)))
-    return frac * math.sqrt(float(np.min(m)) / k_max)
+    young = np.ascontiguousarray(dynamic_young, dtype=float)
+    area = np.ascontiguousarray(dynamic_max_face_area, dtype=float)
+    radius = np.ascontiguousarray(dynamic_radius, dtype=float)
+    # against a plane / structure of infinite mass
+    y_wall = np.minimum(young, partner_young_max)
+    lc_wall = np.full_like(radius, lc_fixed) if lc_fixed > 0.0 else lc_factor * radius
+    k_wall = np.maximum(y_wall * area / lc_wall, tangential_stiffness_ratio * y_wall * lc_wall)
+    ratio = float(np.min(m / k_wall))
+    if m.size > 1:
+        ratio = min(ratio, _stiffest_body_pair(m, young, area, radius, float(lc_factor),
+                                               float(lc_fixed), float(tangential_stiffness_ratio)))
+    return frac * math.sqrt(ratio)

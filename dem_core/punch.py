@@ -13,8 +13,9 @@ Set-up (choices the source leaves open are marked "assumed"):
   ``stop_depth_below_keel`` below the keel bottom (the keel depth recorded in the ridge file by
   the creation; the scene's keel_height if absent), or at punch.max_time.
 - "Consolidated layer absent" (Table 8 experiment): there is no layer the punch must break and
-  no freeze bond (only the tiny Table 8 cohesion Y_coh A0). Planes act on rubble only, never on
-  the punch. When the scene lists ``level_ice``, the level-ice underside plane of the creation
+  no freeze bond (only the Table 8 cohesion Y_coh A0, Y_coh = cohesion_coefficient x Y =
+  9.09 Pa, dem_core.ridge_builder.cohesion_modulus). Planes act on rubble only, never on the
+  punch. When the scene lists ``level_ice``, the level-ice underside plane of the creation
   stays (assumed: it stands for the surrounding level ice, holds the keel's net buoyancy exactly
   as in the built ridge, and keeps displaced rubble from rising above the ice underside);
   without ``level_ice`` the rubble floats against the free surface, held by buoyancy alone.

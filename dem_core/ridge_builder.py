@@ -3,57 +3,80 @@ compacted by two auxiliary planes to the trapezoid keel profile; the result is a
 
 Procedure (every choice the source leaves open is marked "assumed"):
 
-1. Particle count: :meth:`dem_core.scene.Scene.particle_count` = (1 - void) x keel volume / mean
-   piece volume. Pieces from :func:`dem_core.generate_rubble` with the scene seed.
+1. Rubble: the profile the rubble fills is the scene's trapezoid between the level-ice underside
+   (z = -rho_i/rho_w h: the rubble cannot rise above the ice) and the keel bottom z =
+   -keel_height (measured from the waterline, as the keel depth of the ridge file and the punch
+   schedule). Its solid volume (1 - void) x that profile's volume
+   (:meth:`dem_core.scene.RidgeParams.solid_volume`) is matched by the first pieces of one seeded
+   :func:`dem_core.generate_rubble` draw whose total volume is nearest to it
+   (:func:`creation_rubble`); :meth:`dem_core.scene.Scene.particle_count` is the expected count.
 2. Grid placement (eq. 44, Fig. 32): d_max = the largest AABB diagonal of all pieces. Rows of
    cells along x within the ridge width at the waterline, then rows along y over the ridge length,
    then layers downward in z, the first layer just below the level-ice underside. Each piece's
    AABB centre sits on its cell centre, so every piece lies inside a sphere of diameter d_max
    about the cell centre; the cells are spread evenly over the ridge width and length (pitch =
    width / floor(width / cell) >= cell). ``orientation="random"``: uniformly random
-   orientation, cells d_max in x, y and z (eq. 44 as written, no overlap in any orientation). ``orientation="aligned"``
-   (default, assumed): pieces flat as generated (thickness along z), cells d_max in x and y and
-   the largest piece thickness in z (no overlap either, and a grid ~d_max/t times shallower, so
-   the float-up takes seconds instead of minutes of simulated time). Cell sizes are multiplied
-   by ``creation.grid_spacing_factor`` and by 1.001 (a gap: no contact at t = 0). Aligned
-   pieces are moved by a random offset within their cell's free space in x and y (assumed: no
-   aligned columns, which jam when compacted; still no overlap: the offset stays within the
-   pitch minus the piece's extent).
-   All pieces start submerged and at rest.
+   orientation, cells d_max in x, y and z (eq. 44 as written, no overlap in any orientation).
+   ``orientation="aligned"`` (default, assumed): pieces flat as generated (thickness along z),
+   cells d_max in x and y and the largest piece thickness in z (no overlap either, and a grid
+   ~d_max/t times shallower, so the float-up takes seconds instead of minutes of simulated
+   time). Cell sizes are multiplied by ``creation.grid_spacing_factor`` and by 1.001 (a gap: no
+   contact at t = 0). Aligned pieces are moved by a random offset within their cell's free
+   space in x and y (assumed: no aligned columns, which jam when compacted; still no overlap:
+   the offset stays within the pitch minus the piece's extent). All pieces start submerged and
+   at rest.
 3. Planes during creation (a plane is the solid half-space n·x <= d, n pointing into the free
    region): the level-ice underside (n = -z, at z = -rho_i/rho_w h), end walls at y = 0 (n = +y)
    and y = ridge.length (n = -y), and two auxiliary planes with the keel's side slopes, normals
    (±1, 0, s)/|.|, s = (width_waterline - keel_width) / (2 keel_height), so their trace on the
-   x-z plane is the trapezoid's side line.
+   x-z plane is the trapezoid's side line. Their normal force on the rubble points inward and
+   UP (the keel widens upward); their friction (the scene's mu) drags the rubble they slide
+   along down the slope, since a plane moving inward moves down along its own surface relative
+   to the rubble: with mu = 1 and s = 1 a sliding contact's force is purely horizontal.
 4. Phase "float-up": the auxiliary planes are inactive; the rubble rises under buoyancy against
    the level ice. It ends (assumed rule) when 95 % of the pieces move slower than half the
-   plane speed (0.5 x creation.plane_speed), or after a cap of 4 x (grid depth / terminal rise speed
-   estimate) + 1 s (assumed).
+   plane speed (0.5 x creation.plane_speed), or after a cap of 4 x (grid depth / terminal rise
+   speed estimate) + 1 s (assumed).
 5. Phase "compaction": the auxiliary planes are activated just clear of the rubble (each placed
-   so that the outermost rubble vertex lies a gap outside its solid side) and move inward at
-   creation.plane_speed each (horizontal speed of their waterline trace). A plane whose
-   reaction exceeds 4 (1 + mu) times the net buoyancy of all the rubble,
-   4 (1 + mu) (rho_w - rho_i) g V_solid (enough to slide the packing against its friction mu
-   with margin), or which any piece overlaps by more than 10 % of its volume (exact clip; the
-   engine stops at 30 %), holds still until the rubble has rearranged (checked every 50 steps;
-   assumed: rigid planes pushing a jammed packing would crush pieces into deep overlaps instead
-   of compacting them).
+   so that the outermost rubble vertex lies a gap outside its solid side) and move inward,
+   force-limited (assumed): each plane's speed is creation.plane_speed (horizontal speed of its
+   waterline trace) times clip((1 - R/R_max) / 0.5, 0, 1), R the rubble's push along the plane
+   normal and R_max = 4 (1 + mu) (rho_w - rho_i) g V_solid; a plane stops while any piece
+   overlaps it by more than 20 % of its volume (exact clip; the engine stops at 50 %). The
+   speeds are updated every 25 steps. Creation-only device (assumed, measured to be needed):
+   while the rubble holds both planes back (mean speed factor < 0.5), the friction coefficient
+   of the rubble (pairs, level ice, end walls; not the auxiliary planes) eases off, e-folding in
+   0.5 s, floor 0.1 x mu, so the packing rearranges with as much friction as still lets the
+   planes advance; it is never raised again during the compaction, and it is the scene's value
+   from the reversal on (the final 2 s settle with the scene's friction).
+   Measured on punch_small (seed 7, 178-piece draw): the former stop/jam rule with frictional
+   planes and a 10 % overlap hold reversed on a jam at 1.07 m (keel 0.21 m deep); frictionless
+   planes with friction ramped 0.1 -> 1 x mu stalled at 0.97 m (0.17 m); a fixed 0.1 mu
+   reached the width but densified the packing to porosity ~0.42 (0.16 m); with the rules
+   above (frictional planes, 20 % hold, force-limited speed) seeds 7 and 1 reached the width
+   (keel 0.237 / 0.240 m of 0.25, porosity 0.571 / 0.602 of 0.55) without easing the friction;
+   seed 2 stopped with a deep-overlap SimulationError during compaction (open problem).
 6. When their distance at the waterline equals ridge.width_waterline, they reverse (move
-   outward at the same speed; §4.1, Fig. 34). They also reverse when the rubble has held them
-   for 0.5 s (a jam: the packing is as compact as the planes can make it; assumed;
-   ``reversal_cause`` = "width" or "jam"). The run ends creation.reversal_duration (2 s)
-   after the reversal, or at creation.max_time (then ``terminated_by = "max_time"``).
+   outward at creation.plane_speed; §4.1, Fig. 34). Fallback (assumed): both planes stalled
+   (speed factor < 0.05) for 1 s also reverse them (``reversal_cause`` = "width" or "stall").
+   The run ends creation.reversal_duration (2 s) after the reversal, or at creation.max_time
+   (then ``terminated_by = "max_time"``). The profile at the reversal is recorded too
+   (``profile_at_reversal``).
 
 Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
 
-- keel depth: the 95th percentile of the depth of each piece's lowest vertex, over the pieces
-  whose centroid lies in the central strip |x - center_x| <= max(keel_width, d_max)/2 (robust
-  to single stray pieces). Also recorded, ``keel_depth_columns``: that strip cut into columns
-  along y as wide as the mean piece bounding diameter, the median of the columns' deepest
-  vertex depths (the rough bottom surface's median; biased deep by about a piece's tilt).
-- waterline width: x extent (2.5th to 97.5th percentile) of the vertices within one rubble
-  thickness below the level-ice underside; keel width: the same for the vertices within one
-  rubble thickness above the measured keel bottom.
+- keel depth: from P95, the 95th percentile of the depth of each piece's lowest vertex over the
+  pieces whose centroid lies in the central strip |x - center_x| <= max(keel_width, d_max)/2
+  (robust to single stray pieces): the strip lies inside the keel's bottom width, so its pieces
+  fill the depth range from the ice underside (depth z_u) to the bottom uniformly, P95 sits at
+  95 % of it, and keel depth = z_u + (P95 - z_u) / 0.95 (``keel_depth_p95`` keeps P95). Also
+  recorded, ``keel_depth_columns``: that strip cut into columns along y as wide as the mean
+  piece bounding diameter, the median of the columns' deepest vertex depths (the rough bottom
+  surface's median; biased deep by about a piece's tilt).
+- waterline width: x extent of the vertices within one rubble thickness below the level-ice
+  underside, (P97.5 - P2.5) / 0.95 (the full extent of a uniform band, robust to strays); keel
+  width: the same for the vertices within one rubble thickness above the measured keel bottom.
+  Compare them with the profile's width at the ice underside and at the bottom.
 - porosity: 1 - (total rubble volume) / (achieved profile volume), the achieved profile being
   the trapezoid of the measured waterline width, keel width and keel depth, from the level-ice
   underside (the rubble cannot rise above it) to the keel bottom, times the ridge length.
@@ -78,8 +101,16 @@ ORIENTATIONS = ("aligned", "random")
 _GRID_GAP = 1.001            # cell size factor: pieces start apart, never touching
 _PLANE_GAP_FRACTION = 0.05   # auxiliary planes start this fraction of d_max clear of the rubble
 _CHECK_STEPS = 200           # steps between phase checks
-_JAM_TIME = 0.5              # s: planes held this long by the rubble = a jam, reverse (assumed)
-_HOLD_OVERLAP_FRACTION = 0.10  # planes hold while a piece overlaps one by more (assumed)
+_COMPACTION_CHECK_STEPS = 25  # steps between plane-speed updates while compacting
+_HOLD_OVERLAP_FRACTION = 0.20  # a plane stops while a piece overlaps it by more (assumed)
+_FORCE_LIMIT_FACTOR = 4.0    # plane force limit in units of (1 + mu) x net rubble buoyancy
+_SLOWDOWN_START = 0.5        # planes slow down above this fraction of the force limit
+_STALL_SPEED_FACTOR = 0.05   # both planes slower than this fraction of plane_speed = stalled
+_STALL_TIME = 1.0            # s: planes stalled this long reverse (assumed fallback)
+_AUX_PLANE_FRICTION = 1.0    # auxiliary-plane friction / the scene's mu
+_FRICTION_FLOOR = 0.1        # lowest friction fraction while compacting (assumed)
+_FRICTION_EASE_TIME = 0.5    # s: e-folding time of the friction while the planes are held
+_PROFILE_KEYS = ("keel_depth", "width_waterline", "keel_width", "porosity")
 
 
 def simulation_parameters(scene: Scene):
@@ -91,7 +122,14 @@ def simulation_parameters(scene: Scene):
         water_level=0.0, drag_coefficient=r.viscous_damping_coefficient,
         normal_damping=r.normal_damping_coefficient,
         tangential_damping=r.tangential_dissipation_coefficient,
-        cohesion_modulus=r.cohesion_coefficient)
+        # Table 8/10 "cohesion coefficient" is dimensionless (team decision): Y_coh = c Y, Pa
+        cohesion_modulus=cohesion_modulus(scene))
+
+
+def cohesion_modulus(scene: Scene) -> float:
+    """Y_coh in Pa of eq. 9: the dimensionless Table 8/10 cohesion coefficient times the ice
+    Young's modulus (Table 8: 1e-4 x 90.9 kPa = 9.09 Pa)."""
+    return scene.ridge.cohesion_coefficient * scene.ridge.young_modulus
 
 
 def dem_effects(scene: Scene) -> tuple:
@@ -211,7 +249,6 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     log: optional callable(str) told about each phase change.
     """
     from .overlap import make_overlap_scratch
-    from .rubble import generate_rubble
     from .simulation import Simulation
 
     wall_start = _time.perf_counter()
@@ -223,13 +260,10 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     max_time = c.max_time if max_time is None else float(max_time)
     if not (math.isfinite(max_time) and max_time > 0):
         raise ValueError(f"max_time: must be > 0 s, got {max_time!r}")
-    n = scene.particle_count() if n_particles is None else int(n_particles)
-    if n < 1:
-        raise ValueError(f"n_particles: must be >= 1, got {n}")
-    kwargs = scene.rubble_kwargs()
-    kwargs["seed"] = seed
-    thickness = kwargs.pop("thickness")
-    rubble = generate_rubble(n, thickness, **kwargs)
+    if n_particles is not None and int(n_particles) < 1:
+        raise ValueError(f"n_particles: must be >= 1, got {n_particles}")
+    rubble = creation_rubble(scene, seed, n_particles)
+    n = len(rubble.volume)
     positions, quats, grid = grid_placement(rubble, scene, orientation=orientation, seed=seed)
 
     builder = WorldBuilder()
@@ -237,37 +271,45 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                        friction=r.friction_coefficient, orientations=quats)
     planes = add_static_planes(builder, scene, level_ice=True)
     n_left, n_right = _side_normals(scene)
-    # placeholders; placed and activated when the float-up is over
+    # placeholders; placed and activated when the float-up is over (friction: docstring, 3.)
     planes["aux_left"] = builder.add_plane(n_left, (r.center_x - 10 * r.width_waterline, 0, 0),
                                            young_modulus=r.young_modulus,
-                                           friction=r.friction_coefficient, active=False)
+                                           friction=_AUX_PLANE_FRICTION * r.friction_coefficient,
+                                           active=False)
     planes["aux_right"] = builder.add_plane(n_right, (r.center_x + 10 * r.width_waterline, 0, 0),
                                             young_modulus=r.young_modulus,
-                                            friction=r.friction_coefficient, active=False)
+                                            friction=_AUX_PLANE_FRICTION * r.friction_coefficient,
+                                           active=False)
     world = builder.build()
     sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
     dt = sim.dt
     left, right = planes["aux_left"], planes["aux_right"]
     clip_scratch = make_overlap_scratch(world.geometry)[0]
+    # the scene's friction coefficients; the creation lowers them during the compaction only
+    body_friction = world.friction.copy()
+    plane_friction = world.plane_friction.copy()
 
     # float-up cap from the terminal rise speed of a flat piece rising face first, with the
     # engine's drag area = surface / 4 ~ face area / 2: Δρ g t A = ½ ρ_w C_d (A/2) v² (assumed)
     rho_w = scene.water.density
     c_d = max(r.viscous_damping_coefficient, 1e-3)
+    thickness = r.rubble_thickness
     rise_speed = math.sqrt(2.0 * (rho_w - r.ice_density) * scene.scene.gravity * thickness
                            / (rho_w * c_d * 0.5))
     float_cap = min(max_time, 4.0 * grid["grid_depth"] / rise_speed + 1.0)
 
-    # net buoyancy of all the rubble, N: the load the planes may push against (assumed limit)
-    # times 4 (1 + mu): sliding the packing against its friction (assumed)
-    force_limit = (4.0 * (1.0 + r.friction_coefficient) * (rho_w - r.ice_density)
-                   * scene.scene.gravity * float(np.sum(rubble.volume)))
-    planes_held = False
-    hold_count = 0
-    t_hold = 0.0
-    reversal_cause = "width"
+    # plane force limit, N (module docstring, step 5)
+    force_limit = _plane_force_limit(scene, float(np.sum(rubble.volume)))
+    speed_factor = np.ones(2)
+    t_stalled = None
+    stall_count = 0
+    max_reaction = 0.0
+    reversal_cause = None
     phase = "float_up"
     t_float_end = t_reverse = None
+    start_distance = None
+    min_friction_fraction = 1.0
+    profile_at_reversal = None
     terminated_by = "max_time"
     last_vtk = -1
 
@@ -285,16 +327,28 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         xr = world.plane_offset[right] / world.plane_normal[right, 0]
         return xr - xl
 
+    def set_friction(fraction):
+        world.friction[:] = body_friction * fraction
+        world.plane_friction[:] = plane_friction * fraction
+        # the auxiliary planes keep their friction: sliding along a plane moving inward drags
+        # the rubble down its slope, so the plane pushes inward instead of inward and up
+        world.plane_friction[[left, right]] = plane_friction[[left, right]]
+        # no sim.refresh(): the engine reads the friction arrays at the next force evaluation
+        # (a recomputation at the same state would advance the tangential springs twice)
+
+    def set_plane_speeds(factors, direction=1.0):
+        sim.set_plane(left, velocity=(direction * factors[0] * c.plane_speed, 0.0, 0.0))
+        sim.set_plane(right, velocity=(-direction * factors[1] * c.plane_speed, 0.0, 0.0))
+
     write_vtk()
     while sim.time < max_time - 0.5 * dt:
         n_steps = min(_CHECK_STEPS, max(1, int(round((max_time - sim.time) / dt))))
         if phase == "compaction":
-            # step exactly to the reversal point (distance closes at 2 x plane_speed)
-            if not planes_held:
-                remaining = (waterline_distance() - r.width_waterline) / (2.0 * c.plane_speed
-                                                                         * dt)
-                n_steps = min(n_steps, max(1, int(math.ceil(remaining - 1e-9))))
-            n_steps = min(n_steps, _CHECK_STEPS // 4)
+            # step exactly to the reversal point (the distance closes at most at 2 plane_speed)
+            remaining = (waterline_distance() - r.width_waterline) / (
+                float(np.sum(speed_factor)) * c.plane_speed * dt + 1e-300)
+            n_steps = min(n_steps, _COMPACTION_CHECK_STEPS,
+                          max(1, int(math.ceil(remaining - 1e-9))))
         elif phase == "reversed":
             left_steps = int(round((t_reverse + c.reversal_duration - sim.time) / dt))
             n_steps = min(n_steps, max(1, left_steps))
@@ -314,37 +368,64 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
             if settled or sim.time >= float_cap:
                 _activate_aux_planes(sim, world, scene, left, right, grid["d_max"])
                 phase, t_float_end = "compaction", sim.time
+                start_distance = waterline_distance()
+                friction_fraction = 1.0
+                t_check = sim.time
                 if log:
                     log(f"t = {sim.time:.3f} s: float-up over (95 % of speeds < {v_max:.3g} m/s); "
-                        f"auxiliary planes {waterline_distance():.3f} m apart at the waterline")
+                        f"auxiliary planes {start_distance:.3f} m apart at the waterline")
         elif phase == "compaction":
-            # hold the planes while the rubble pushes back harder than the limit
-            # (a jam: rigid planes would crush pieces instead of letting them rearrange)
-            reaction = np.linalg.norm(sim.plane_reactions()[[left, right]], axis=1)
-            crushed = max(_plane_overlap_fraction(sim, world, left, clip_scratch),
-                          _plane_overlap_fraction(sim, world, right, clip_scratch))
-            held = bool(np.any(reaction > force_limit)) or crushed > _HOLD_OVERLAP_FRACTION
-            if held != planes_held:
-                speed = 0.0 if held else c.plane_speed
-                sim.set_plane(left, velocity=(speed, 0.0, 0.0))
-                sim.set_plane(right, velocity=(-speed, 0.0, 0.0))
-                planes_held = held
-                hold_count += held
-                t_hold = sim.time
-            at_width = waterline_distance() <= r.width_waterline + 1e-9
-            jammed = planes_held and sim.time - t_hold >= _JAM_TIME
-            if jammed or at_width:
-                reversal_cause = "width" if at_width else "jam"
-                sim.set_plane(left, velocity=(-c.plane_speed, 0.0, 0.0))
-                sim.set_plane(right, velocity=(c.plane_speed, 0.0, 0.0))
+            # force-limited plane motion: each plane slows down smoothly as the rubble's push
+            # on it approaches the limit, and stops while a piece is crushed into it
+            check_time = sim.time - t_check
+            t_check = sim.time
+            reaction = -np.einsum("ij,ij->i", sim.plane_reactions()[[left, right]],
+                                  world.plane_normal[[left, right]])
+            max_reaction = max(max_reaction, float(reaction.max()))
+            crushed = np.array([_plane_overlap_fraction(sim, world, q, clip_scratch)
+                                for q in (left, right)])
+            new_factor = np.clip((1.0 - reaction / force_limit) / (1.0 - _SLOWDOWN_START),
+                                 0.0, 1.0)
+            # in steps of 1/20: set_plane makes the engine recompute the forces at the same
+            # state (advancing the tangential springs once more), so only on a real change
+            new_factor = np.round(new_factor * 20.0) / 20.0
+            new_factor[crushed > _HOLD_OVERLAP_FRACTION] = 0.0
+            if not np.array_equal(new_factor, speed_factor):
+                speed_factor = new_factor
+                set_plane_speeds(speed_factor)
+            distance = waterline_distance()
+            # friction eases off only while the rubble holds both planes back (creation-only
+            # device), so the packing keeps as much of its friction as still lets the planes
+            # advance; it is the scene value again from the reversal on
+            if np.mean(speed_factor) < 0.5:
+                friction_fraction = max(_FRICTION_FLOOR, friction_fraction
+                                        * math.exp(-check_time / _FRICTION_EASE_TIME))
+                set_friction(friction_fraction)
+                min_friction_fraction = min(min_friction_fraction, friction_fraction)
+            if np.all(speed_factor < _STALL_SPEED_FACTOR):
+                if t_stalled is None:
+                    t_stalled = sim.time
+                    stall_count += 1
+            else:
+                t_stalled = None
+            at_width = distance <= r.width_waterline + 1e-9
+            stalled = t_stalled is not None and sim.time - t_stalled >= _STALL_TIME
+            if at_width or stalled:
+                reversal_cause = "width" if at_width else "stall"
+                set_friction(1.0)
+                speed_factor = np.ones(2)
+                set_plane_speeds(speed_factor, direction=-1.0)
                 phase, t_reverse = "reversed", sim.time
+                profile_at_reversal = ridge_profile_statistics(world, scene, d_max=grid["d_max"])
                 if log:
                     log(f"t = {sim.time:.3f} s: planes reversing ({reversal_cause}: "
-                        f"{waterline_distance():.3f} m apart at the waterline)")
+                        f"{distance:.3f} m apart at the waterline; largest plane reaction "
+                        f"{max_reaction:.3g} N of limit {force_limit:.3g} N)")
         elif phase == "reversed":
             if sim.time >= t_reverse + c.reversal_duration - 0.5 * dt:
                 terminated_by = "reversal"
                 break
+    set_friction(1.0)
     if vtk_series is not None and last_vtk != sim.step_count:
         write_vtk()
 
@@ -354,9 +435,12 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         grid_cell=grid["cell"], grid_per_row=grid["per_row"], grid_rows=grid["rows"],
         grid_layers=grid["layers"], grid_depth=grid["grid_depth"], dt=dt,
         simulated_time=sim.time, steps=sim.step_count, float_up_end_time=t_float_end,
-        reversal_time=t_reverse, terminated_by=terminated_by, plane_hold_count=hold_count,
-        reversal_cause=reversal_cause if t_reverse is not None else None,
-        plane_force_limit=force_limit,
+        reversal_time=t_reverse, terminated_by=terminated_by, plane_stall_count=stall_count,
+        reversal_cause=reversal_cause,
+        plane_force_limit=force_limit, max_plane_reaction=max_reaction,
+        min_compaction_friction=min_friction_fraction * r.friction_coefficient,
+        profile_at_reversal=({k: profile_at_reversal[k] for k in _PROFILE_KEYS}
+                             if profile_at_reversal is not None else None),
         final_plane_distance_waterline=(waterline_distance() if t_float_end is not None
                                         else None),
         wall_time=_time.perf_counter() - wall_start,
@@ -367,6 +451,52 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     result = RidgeBuild(world=world, sim=sim, stats=stats, metadata=metadata)
     result.arrays = ridge_arrays(world, sim, rubble)
     return result
+
+
+def creation_rubble(scene: Scene, seed: int, n_particles: int | None = None):
+    """The rubble of the creation: ``n_particles`` pieces, or (None) the first pieces of one
+    seeded draw whose total volume is nearest to the scene's solid volume (1 - void) x profile
+    volume below the level-ice underside (:meth:`dem_core.scene.RidgeParams.solid_volume`).
+    The piece volumes scatter (coefficient of variation ~0.6), so a fixed count
+    (:meth:`dem_core.scene.Scene.particle_count`) would miss the solid volume by several per
+    cent from seed to seed (seed 7 of punch_small: -13 %)."""
+    from .rubble import generate_rubble
+    kwargs = scene.rubble_kwargs()
+    kwargs["seed"] = seed
+    thickness = kwargs.pop("thickness")
+    if n_particles is not None:
+        return generate_rubble(int(n_particles), thickness, **kwargs)
+    target = scene.ridge.solid_volume(scene.water.density)
+    n_draw = int(math.ceil(1.5 * scene.particle_count())) + 10
+    while True:
+        rubble = generate_rubble(n_draw, thickness, **kwargs)
+        total = np.cumsum(rubble.volume)
+        if total[-1] >= target:
+            break
+        n_draw *= 2
+    k = int(np.searchsorted(total, target))          # total[k] >= target
+    if k > 0 and target - total[k - 1] < total[k] - target:
+        k -= 1
+    return _first_pieces(rubble, k + 1)
+
+
+def _first_pieces(rubble, k: int):
+    """The RubbleSet of the first ``k`` pieces (a prefix of the flat arrays)."""
+    import dataclasses
+    vo, fo = rubble.vert_offset, rubble.face_offset
+    return dataclasses.replace(
+        rubble, n_edges=rubble.n_edges[:k].copy(), aabb=rubble.aabb[:k].copy(),
+        vert_offset=vo[:k + 1].copy(), flat_vertices=rubble.flat_vertices[:vo[k]].copy(),
+        face_offset=fo[:k + 1].copy(), flat_faces=rubble.flat_faces[:fo[k]].copy(),
+        volume=rubble.volume[:k].copy(), area=rubble.area[:k].copy(),
+        inertia=rubble.inertia[:k].copy())
+
+
+def _plane_force_limit(scene: Scene, solid_volume: float) -> float:
+    """Largest push, N, an auxiliary plane exerts (module docstring, step 5)."""
+    r = scene.ridge
+    return (_FORCE_LIMIT_FACTOR * (1.0 + r.friction_coefficient)
+            * (scene.water.density - r.ice_density) * scene.scene.gravity * solid_volume)
 
 
 def _plane_overlap_fraction(sim, world: World, plane: int, poly) -> float:
@@ -435,15 +565,18 @@ def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dic
     # primary: 95th percentile of the pieces' lowest-vertex depths in the central strip
     lowest = -np.minimum.reduceat(verts_all[:, 2], g.vert_offset[:-1])[rubble]
     strip_pieces = np.abs(world.position[rubble, 0] - r.center_x) <= half_strip
-    keel_depth = float(np.percentile(lowest[strip_pieces], 95.0)) if np.any(strip_pieces) \
-        else float(np.percentile(lowest, 95.0))
+    depths = lowest[strip_pieces] if np.any(strip_pieces) else lowest
+    keel_depth_p95 = float(np.percentile(depths, 95.0))
+    # the strip lies inside the keel width, so its pieces fill the depth range from the ice
+    # underside to the bottom uniformly: the 95th percentile sits at 95 % of that range
+    keel_depth = -z_top + (keel_depth_p95 + z_top) / 0.95
 
     def width_between(z_lo, z_hi):
         sel = (z >= z_lo) & (z <= z_hi)
         if np.count_nonzero(sel) < 2:
             return 0.0
         lo, hi = np.percentile(x[sel], [2.5, 97.5])
-        return float(hi - lo)
+        return float(hi - lo) / 0.95     # a uniform band's full extent (robust to strays)
 
     width_waterline = width_between(z_top - t, z_top + 1e-9)
     keel_width = width_between(-keel_depth, -keel_depth + t)
@@ -455,11 +588,13 @@ def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dic
     return dict(keel_depth=keel_depth, width_waterline=width_waterline, keel_width=keel_width,
                 porosity=porosity, solid_volume=solid_volume,
                 achieved_profile_volume=profile_volume,
-                target_profile_volume=r.keel_volume,
+                target_profile_volume=r.rubble_profile_volume(scene.water.density),
                 fraction_of_centroids_below_target_keel=below_keel,
                 max_depth=float(-z.min()), keel_depth_columns=keel_depth_columns,
-                keel_depth_rule="95th percentile of the lowest-vertex depth of the pieces whose "
-                "centroid lies in |x - center_x| <= max(keel_width, d_max)/2",
+                keel_depth_p95=keel_depth_p95,
+                keel_depth_rule="underside depth + (P95 - underside depth) / 0.95, P95 the 95th "
+                "percentile of the lowest-vertex depths of the pieces whose centroid lies in "
+                "|x - center_x| <= max(keel_width, d_max)/2",
                 keel_depth_columns_rule="median over y-columns (mean piece bounding diameter "
                 "wide) of the deepest rubble vertex in that strip")
 

@@ -233,8 +233,9 @@ SCENE_FIELDS: tuple[FieldSpec, ...] = (
        "ice bending strength sigma_b (Lindqvist level-ice resistance)", **POS),
     _f("ridge", "poisson_ratio", "-", _REQUIRED, "ice Poisson's ratio nu", low=0.0, high=0.5,
        high_open=True),
-    _f("ridge", "cohesion_coefficient", "Pa", _REQUIRED,
-       "cohesive modulus Y_coh, F_coh = Y_coh * A0 (eq. 9)", **NONNEG),
+    _f("ridge", "cohesion_coefficient", "-", _REQUIRED,
+       "cohesion coefficient c (Tables 8/10), dimensionless: Y_coh = c * young_modulus (Pa), "
+       "F_coh = Y_coh * A0 (eq. 9)", **NONNEG),
     _f("ridge", "viscous_damping_coefficient", "-", _REQUIRED,
        "water drag coefficient C_d of rubble pieces (eq. 16)", **NONNEG),
     _f("ridge", "normal_damping_coefficient", "-", _REQUIRED,
@@ -420,18 +421,32 @@ class RidgeParams:
 
     @property
     def profile_area(self) -> float:
-        """Keel cross-section (trapezoid below the waterline), m²."""
+        """Full trapezoid cross-section from the waterline (z = 0) to the keel bottom, m²."""
         return 0.5 * (self.width_waterline + self.keel_width) * self.keel_height
 
     @property
     def keel_volume(self) -> float:
-        """Keel volume including voids, m³."""
+        """Full trapezoid from the waterline down, including voids, m³ (the rubble fills only
+        the part below the level-ice underside: :meth:`rubble_profile_volume`)."""
         return self.profile_area * self.length
 
-    @property
-    def solid_volume(self) -> float:
-        """Ice volume in the keel, (1 - void_fraction) * keel volume, m³."""
-        return (1.0 - self.void_fraction) * self.keel_volume
+    def rubble_profile_area(self, water_density: float) -> float:
+        """Cross-section of the trapezoid between the level-ice underside and the keel bottom
+        z = -keel_height, m²: the part the rubble can fill (it cannot rise above the ice)."""
+        z_top = self.level_ice_underside(water_density)
+        height = self.keel_height + z_top
+        if height <= 0.0:
+            raise ValueError(f"ridge.keel_height: {self.keel_height:g} m must exceed the "
+                             f"level-ice draft {-z_top:g} m")
+        return (self.half_width_at(z_top) + 0.5 * self.keel_width) * height
+
+    def rubble_profile_volume(self, water_density: float) -> float:
+        """:meth:`rubble_profile_area` x length, m³ (voids included)."""
+        return self.rubble_profile_area(water_density) * self.length
+
+    def solid_volume(self, water_density: float) -> float:
+        """Ice volume in the keel, (1 - void_fraction) x rubble profile volume, m³."""
+        return (1.0 - self.void_fraction) * self.rubble_profile_volume(water_density)
 
     def half_width_at(self, z: float) -> float:
         """Half width of the keel profile at height z (z in [-keel_height, 0]), m."""
@@ -587,8 +602,11 @@ class Scene:
         return POLYGON_AREA_FILL_MEASURED * mean_width * mean_length * r.rubble_thickness
 
     def particle_count(self, method: str = "auto") -> int:
-        """Number of rubble pieces filling the keel: round((1 - void) * V_keel / mean volume)."""
-        return max(1, int(round(self.ridge.solid_volume / self.mean_piece_volume(method))))
+        """Number of rubble pieces filling the keel: round((1 - void) x V / mean volume), V the
+        trapezoid between the level-ice underside and z = -keel_height (the rubble cannot rise
+        above the ice; the same profile the creation's porosity is measured on)."""
+        solid = self.ridge.solid_volume(self.water.density)
+        return max(1, int(round(solid / self.mean_piece_volume(method))))
 
     def to_dict(self) -> dict:
         """Plain dict of all values (paths as strings), e.g. for ridge-file metadata."""

@@ -107,12 +107,23 @@ def test_keel_volume_matches_trimesh_prism():
     assert r.keel_volume == pytest.approx(prism.volume, rel=1e-12)
     assert r.half_width_at(-r.keel_height) == pytest.approx(r.keel_width / 2)
     assert r.half_width_at(0.0) == pytest.approx(r.width_waterline / 2)
+    z_top = -r.ice_density / scene.water.density * r.level_ice_thickness
+    # the part the rubble fills: the prism's half-spaces and z <= z_top (scipy)
+    from scipy.spatial import ConvexHull, HalfspaceIntersection
+    halfspaces = np.vstack([ConvexHull(np.array(corners)).equations, [0.0, 0.0, 1.0, -z_top]])
+    inside = np.array([0.0, 0.5 * r.length, 0.5 * (z_top - r.keel_height)])
+    below = ConvexHull(HalfspaceIntersection(halfspaces, inside).intersections).volume
+    assert r.rubble_profile_volume(scene.water.density) == pytest.approx(below, rel=1e-9)
+    assert r.solid_volume(scene.water.density) == pytest.approx(0.45 * below, rel=1e-9)
 
 
 def test_table_8_particle_count_from_beta_means():
     """(1 - void) V_keel / (0.65 E[w] E[l] t) with the scipy beta means: ~3.7 thousand pieces."""
     scene = load_scene(scene_path("punch_180.toml"))
-    keel = 0.5 * (1.50 + 0.313) * 0.375 * 2.00
+    # trapezoid below the level-ice underside z = -0.9 x 0.02 m: width 1.50 - 2 x 0.018 x
+    # (1.50 - 0.313) / (2 x 0.375) there
+    z_top = 0.9 * 0.02
+    keel = 0.5 * (1.50 - z_top * (1.50 - 0.313) / 0.375 + 0.313) * (0.375 - z_top) * 2.00
     mean_w = stats.beta(6.22, 72.09).mean()
     mean_l = stats.beta(6.47, 73.89).mean()
     expected = round(0.45 * keel / (0.65 * mean_w * mean_l * 0.02))
@@ -126,14 +137,18 @@ def test_sampled_particle_count_is_bounded_by_construction():
     scene = load_scene(scene_path("punch_180.toml"))
     box = stats.beta(6.22, 72.09).mean() * stats.beta(6.47, 73.89).mean() * 0.02
     count = scene.particle_count("sample")
-    assert scene.ridge.solid_volume / box < count < scene.ridge.solid_volume / (0.5 * box)
+    solid = scene.ridge.solid_volume(scene.water.density)
+    assert solid / box < count < solid / (0.5 * box)
 
 
 def test_box_particle_count_is_exact():
     data = _base()
     data["ridge"].update(rubble_shape="box", box_length=0.1, box_width=0.05)
     scene = parse_scene(data)
-    expected = round((1 - 0.55) * 0.5 * (0.8 + 0.3) * 0.25 * 0.3 / (0.1 * 0.05 * 0.02))
+    # punch_small: level-ice underside at z = -0.9 x 0.02 = -0.018 m, where the trapezoid is
+    # 0.8 - 0.018 x (0.8 - 0.3) / 0.25 = 0.764 m wide
+    expected = round((1 - 0.55) * 0.5 * (0.764 + 0.3) * (0.25 - 0.018) * 0.3
+                     / (0.1 * 0.05 * 0.02))
     assert scene.particle_count() == expected
 
 
