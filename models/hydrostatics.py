@@ -316,7 +316,7 @@ def default_table() -> HydrostaticTable:
     try:
         table.save(cache)
     except OSError:
-        pass
+        pass  # an unwritable cache folder is not an error: the table stays in memory
     _DEFAULT_TABLE = table
     return table
 

@@ -17,6 +17,7 @@ application, so the ice-load lever arm about the CG is not modelled.
 """
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -155,8 +156,9 @@ _V_EPS = Parameter("v_eps", DEFAULT_V_EPS, "m/s",
 class _SurgeResistance(Component):
     """Shared behaviour: resistance R(vx) → wrench fx = -R, other entries zero."""
 
-    def resistance(self, v: float) -> float:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def resistance(self, v: float) -> float:
+        """Resistance R (N) at surge speed v (m/s), positive when it opposes forward motion."""
 
     def _compute(self) -> bool:
         vx = self.values["hull.vx"]
