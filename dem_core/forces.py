@@ -84,6 +84,21 @@ def characteristic_length(radius_a, radius_b, lc_factor=4.0, lc_fixed=0.0):
 
 
 @nb.njit(cache=True, inline="always")
+def _add_force_at(body, fx, fy, fz, px, py, pz, position, ext_force, ext_torque):
+    """Add force f (N, world) applied at point p (m, world) to the body's force and to its torque
+    about the centroid, r × f (eq. 17)."""
+    rx = px - position[body, 0]
+    ry = py - position[body, 1]
+    rz = pz - position[body, 2]
+    ext_force[body, 0] += fx
+    ext_force[body, 1] += fy
+    ext_force[body, 2] += fz
+    ext_torque[body, 0] += ry * fz - rz * fy
+    ext_torque[body, 1] += rz * fx - rx * fz
+    ext_torque[body, 2] += rx * fy - ry * fx
+
+
+@nb.njit(cache=True, inline="always")
 def _contact_law(volume, area, nx, ny, nz, ux, uy, uz, young, lc, m_red, mu, coh_modulus,
                  gamma_n, gamma_t, yt_ratio, dt, spring, p):
     """Force (fx, fy, fz) on b for one overlapping contact; updates the spring row spring[p]."""
@@ -292,15 +307,7 @@ def plane_contact_kernel(bodies, plane_normal, plane_offset, plane_velocity, pla
                 plane_body_force[k, q, 0] = fx
                 plane_body_force[k, q, 1] = fy
                 plane_body_force[k, q, 2] = fz
-                rx = cx - position[body, 0]
-                ry = cy - position[body, 1]
-                rz = cz - position[body, 2]
-                ext_force[body, 0] += fx
-                ext_force[body, 1] += fy
-                ext_force[body, 2] += fz
-                ext_torque[body, 0] += ry * fz - rz * fy
-                ext_torque[body, 1] += rz * fx - rx * fz
-                ext_torque[body, 2] += rx * fy - ry * fx
+                _add_force_at(body, fx, fy, fz, cx, cy, cz, position, ext_force, ext_torque)
 
 
 @nb.njit(cache=True)
@@ -350,15 +357,8 @@ def buoyancy_kernel(bodies, water_density, gravity, position, sub_volume, sub_ce
         fx = scale * gravity[0]
         fy = scale * gravity[1]
         fz = scale * gravity[2]
-        rx = sub_centroid[body, 0] - position[body, 0]
-        ry = sub_centroid[body, 1] - position[body, 1]
-        rz = sub_centroid[body, 2] - position[body, 2]
-        ext_force[body, 0] += fx
-        ext_force[body, 1] += fy
-        ext_force[body, 2] += fz
-        ext_torque[body, 0] += ry * fz - rz * fy
-        ext_torque[body, 1] += rz * fx - rx * fz
-        ext_torque[body, 2] += rx * fy - ry * fx
+        _add_force_at(body, fx, fy, fz, sub_centroid[body, 0], sub_centroid[body, 1],
+                      sub_centroid[body, 2], position, ext_force, ext_torque)
 
 
 @nb.njit(cache=True)

@@ -250,6 +250,21 @@ def _face_masks(f, loop_offset, loop_vertex, v0, masks, side, words):
     return culled
 
 
+@nb.njit(cache=True, inline="always")
+def _vertex_range_aabb(v0, v1, vertices):
+    """AABB (xmin, ymin, zmin, xmax, ymax, zmax) of vertices[v0:v1]."""
+    lo0 = lo1 = lo2 = np.inf
+    hi0 = hi1 = hi2 = -np.inf
+    for v in range(v0, v1):
+        lo0 = min(lo0, vertices[v, 0])
+        lo1 = min(lo1, vertices[v, 1])
+        lo2 = min(lo2, vertices[v, 2])
+        hi0 = max(hi0, vertices[v, 0])
+        hi1 = max(hi1, vertices[v, 1])
+        hi2 = max(hi2, vertices[v, 2])
+    return lo0, lo1, lo2, hi0, hi1, hi2
+
+
 @nb.njit(cache=True)
 def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
                           loop_vertex, vert_offset, poly, masks, words, flags):
@@ -268,32 +283,8 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
     fb1 = face_offset[b + 1]
 
     # AABBs and the pair's length scale
-    alo0 = np.inf
-    alo1 = np.inf
-    alo2 = np.inf
-    ahi0 = -np.inf
-    ahi1 = -np.inf
-    ahi2 = -np.inf
-    for v in range(va0, va1):
-        alo0 = min(alo0, vertices[v, 0])
-        alo1 = min(alo1, vertices[v, 1])
-        alo2 = min(alo2, vertices[v, 2])
-        ahi0 = max(ahi0, vertices[v, 0])
-        ahi1 = max(ahi1, vertices[v, 1])
-        ahi2 = max(ahi2, vertices[v, 2])
-    blo0 = np.inf
-    blo1 = np.inf
-    blo2 = np.inf
-    bhi0 = -np.inf
-    bhi1 = -np.inf
-    bhi2 = -np.inf
-    for v in range(vb0, vb1):
-        blo0 = min(blo0, vertices[v, 0])
-        blo1 = min(blo1, vertices[v, 1])
-        blo2 = min(blo2, vertices[v, 2])
-        bhi0 = max(bhi0, vertices[v, 0])
-        bhi1 = max(bhi1, vertices[v, 1])
-        bhi2 = max(bhi2, vertices[v, 2])
+    alo0, alo1, alo2, ahi0, ahi1, ahi2 = _vertex_range_aabb(va0, va1, vertices)
+    blo0, blo1, blo2, bhi0, bhi1, bhi2 = _vertex_range_aabb(vb0, vb1, vertices)
     if alo0 > bhi0 or blo0 > ahi0 or alo1 > bhi1 or blo1 > ahi1 or alo2 > bhi2 or blo2 > ahi2:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     length = max(ahi0 - alo0, ahi1 - alo1, ahi2 - alo2, bhi0 - blo0, bhi1 - blo1, bhi2 - blo2)
