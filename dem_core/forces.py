@@ -57,7 +57,7 @@ import numba as nb
 import numpy as np
 
 from .geometry import quat_rotate_xyz
-from .overlap import convex_overlap_kernel, halfspace_clip_kernel
+from .overlap import convex_overlap_kernel, halfspace_clip_kernel, separating_face
 
 __all__ = [
     "characteristic_length",
@@ -175,12 +175,17 @@ def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offs
                         position, velocity, quaternion, omega_body, inverse_mass, young,
                         friction, is_rubble, lc_radius,
                         gamma_n, gamma_t, yt_ratio, coh_modulus, lc_factor, lc_fixed, dt,
-                        spring, pair_force, pair_torque_a, pair_torque_b, pair_volume):
+                        spring, pair_force, pair_torque_a, pair_torque_b, pair_volume,
+                        pair_separator):
     """Contact forces of all candidate pairs (eq. 6-13, 17-18), static chunks of pairs, one
     overlap scratch per chunk (results do not depend on the thread schedule).
 
     Writes per pair p: pair_force[p] (force on b, N), pair_torque_a/b[p] (N m),
     pair_volume[p] (overlap volume m^3, 0 when apart); spring[p] is the tangential history.
+    pair_separator[p] caches a separating face (global index, -1: none) of a pair that was apart
+    at the previous step (pair_volume[p] read before it is overwritten): in a dense pack about
+    40 % of the pairs with overlapping boxes are apart, and the cached plane settles most of
+    them at the cost of one plane test (see :func:`dem_core.overlap.separating_face`).
     """
     n_pairs = pair_a.shape[0]
     n_chunks = poly_c.shape[0]
@@ -201,9 +206,15 @@ def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offs
                     and world_aabb[b, 1] <= world_aabb[a, 4]
                     and world_aabb[a, 2] <= world_aabb[b, 5]
                     and world_aabb[b, 2] <= world_aabb[a, 5]):
-                volume, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
-                    a, b, vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex,
-                    vert_offset, poly, masks, words, flags)
+                separator = -1
+                if pair_volume[p] <= 0.0:
+                    separator = separating_face(a, b, pair_separator[p], vertices, face_normal,
+                                                face_d, face_offset, vert_offset)
+                pair_separator[p] = separator
+                if separator < 0:
+                    volume, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
+                        a, b, vertices, face_normal, face_d, face_offset, loop_offset,
+                        loop_vertex, vert_offset, poly, masks, words, flags)
             if volume <= 0.0 or area <= 0.0:
                 pair_volume[p] = volume
                 for c in range(3):
@@ -245,7 +256,7 @@ def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offs
             pair_torque_b[p, 2] = rbx * fy - rby * fx
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def plane_contact_kernel(bodies, plane_normal, plane_offset, plane_velocity, plane_young,
                          plane_friction, plane_active, vertices, face_normal, face_d, face_offset,
                          loop_offset, loop_vertex, vert_offset, bounding_radius, poly_c,
@@ -310,7 +321,7 @@ def plane_contact_kernel(bodies, plane_normal, plane_offset, plane_velocity, pla
                 _add_force_at(body, fx, fy, fz, cx, cy, cz, position, ext_force, ext_torque)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def submersion_kernel(bodies, water_level, vertices, face_normal, face_d, face_offset,
                       loop_offset, loop_vertex, vert_offset, bounding_radius, body_volume,
                       poly_c, position, sub_volume, sub_centroid):
@@ -372,7 +383,7 @@ def gravity_kernel(bodies, gravity, inverse_mass, ext_force):
         ext_force[body, 2] += m * gravity[2]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, body_volume,
                 sub_volume, velocity, quaternion, omega_body, ext_force, ext_torque):
     """Quadratic drag (eq. 16) and rotational drag, scaled by the submerged fraction."""
@@ -399,7 +410,7 @@ def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, b
         ext_torque[body, 2] -= rot * wz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def gather_kernel(body_pair_offset, body_pair_index, pair_a, pair_force, pair_torque_a,
                   pair_torque_b, ext_force, ext_torque, force, torque):
     """force/torque[i] = ext[i] + the pair contributions of body i, summed in the fixed order of

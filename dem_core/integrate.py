@@ -49,60 +49,41 @@ __all__ = [
 
 
 @nb.njit(cache=True, inline="always")
-def _quat_mul_axis(q0, q1, q2, q3, axis, half_angle):
-    """q ⊗ (cos h, sin h e_axis) for unit quaternion q, rotation about a body axis."""
-    c = math.cos(half_angle)
-    s = math.sin(half_angle)
+def _rotation_about_axis(q0, q1, q2, q3, lx, ly, lz, axis, theta):
+    """One DRL sub-rotation by ``theta`` (rad) about body axis ``axis``.
+
+    Returns (q ⊗ (cos θ/2, sin θ/2 e_axis), L rotated by -θ about e_axis); cos θ and sin θ come
+    from the half angle (double-angle formulas): two trigonometric calls per sub-rotation.
+    """
+    c = math.cos(0.5 * theta)
+    s = math.sin(0.5 * theta)
+    cf = c * c - s * s
+    sf = 2.0 * s * c
     if axis == 0:
-        return (q0 * c - q1 * s, q1 * c + q0 * s, q2 * c + q3 * s, q3 * c - q2 * s)
+        return (q0 * c - q1 * s, q1 * c + q0 * s, q2 * c + q3 * s, q3 * c - q2 * s,
+                lx, cf * ly + sf * lz, -sf * ly + cf * lz)
     elif axis == 1:
-        return (q0 * c - q2 * s, q1 * c - q3 * s, q2 * c + q0 * s, q3 * c + q1 * s)
-    return (q0 * c - q3 * s, q1 * c + q2 * s, q2 * c - q1 * s, q3 * c + q0 * s)
+        return (q0 * c - q2 * s, q1 * c - q3 * s, q2 * c + q0 * s, q3 * c + q1 * s,
+                cf * lx - sf * lz, ly, sf * lx + cf * lz)
+    return (q0 * c - q3 * s, q1 * c + q2 * s, q2 * c - q1 * s, q3 * c + q0 * s,
+            cf * lx + sf * ly, -sf * lx + cf * ly, lz)
 
 
 @nb.njit(cache=True, inline="always")
-def _rotate_axis(lx, ly, lz, axis, angle):
-    """Vector (lx, ly, lz) rotated by ``angle`` about coordinate axis ``axis``."""
-    c = math.cos(angle)
-    s = math.sin(angle)
-    if axis == 0:
-        return lx, c * ly - s * lz, s * ly + c * lz
-    elif axis == 1:
-        return c * lx + s * lz, ly, -s * lx + c * lz
-    return c * lx - s * ly, s * lx + c * ly, lz
+def _free_rotation(q0, q1, q2, q3, lx, ly, lz, jx, jy, jz, dt):
+    """DRL splitting of the torque-free rotation: x(dt/2), y(dt/2), z(dt), y(dt/2), x(dt/2).
 
-
-@nb.njit(cache=True)
-def _free_rotation(q, lb, inertia_diag, dt):
-    """DRL splitting of the torque-free rotation; q (4,) and lb (3,) updated in place."""
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    lx, ly, lz = lb[0], lb[1], lb[2]
-    for sub in range(5):
-        if sub == 0 or sub == 4:
-            axis = 0
-            h = 0.5 * dt
-        elif sub == 1 or sub == 3:
-            axis = 1
-            h = 0.5 * dt
-        else:
-            axis = 2
-            h = dt
-        if axis == 0:
-            theta = h * lx / inertia_diag[0]
-        elif axis == 1:
-            theta = h * ly / inertia_diag[1]
-        else:
-            theta = h * lz / inertia_diag[2]
-        q0, q1, q2, q3 = _quat_mul_axis(q0, q1, q2, q3, axis, 0.5 * theta)
-        lx, ly, lz = _rotate_axis(lx, ly, lz, axis, -theta)
+    (q, body angular momentum L_b, principal inertia J) in, (q renormalised, L_b) out; scalars
+    only, so the per-body loop allocates nothing.
+    """
+    h = 0.5 * dt
+    q0, q1, q2, q3, lx, ly, lz = _rotation_about_axis(q0, q1, q2, q3, lx, ly, lz, 0, h * lx / jx)
+    q0, q1, q2, q3, lx, ly, lz = _rotation_about_axis(q0, q1, q2, q3, lx, ly, lz, 1, h * ly / jy)
+    q0, q1, q2, q3, lx, ly, lz = _rotation_about_axis(q0, q1, q2, q3, lx, ly, lz, 2, dt * lz / jz)
+    q0, q1, q2, q3, lx, ly, lz = _rotation_about_axis(q0, q1, q2, q3, lx, ly, lz, 1, h * ly / jy)
+    q0, q1, q2, q3, lx, ly, lz = _rotation_about_axis(q0, q1, q2, q3, lx, ly, lz, 0, h * lx / jx)
     norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    q[0] = q0 / norm
-    q[1] = q1 / norm
-    q[2] = q2 / norm
-    q[3] = q3 / norm
-    lb[0] = lx
-    lb[1] = ly
-    lb[2] = lz
+    return q0 / norm, q1 / norm, q2 / norm, q3 / norm, lx, ly, lz
 
 
 @nb.njit(cache=True, inline="always")
@@ -120,7 +101,7 @@ def _half_kick(body, velocity, omega_body, quaternion, inverse_mass, inertia, fo
     omega_body[body, 2] += half_dt * tz / inertia[body, 2]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def kick_drift_kernel(dynamic_bodies, position, quaternion, velocity, omega_body, inverse_mass,
                       inertia, force, torque, dt):
     """Steps 1-2 of the scheme for the bodies listed in ``dynamic_bodies`` (int64 indices)."""
@@ -132,20 +113,23 @@ def kick_drift_kernel(dynamic_bodies, position, quaternion, velocity, omega_body
         position[body, 0] += dt * velocity[body, 0]
         position[body, 1] += dt * velocity[body, 1]
         position[body, 2] += dt * velocity[body, 2]
-        q = np.empty(4)
-        lb = np.empty(3)
-        for c in range(4):
-            q[c] = quaternion[body, c]
-        for c in range(3):
-            lb[c] = inertia[body, c] * omega_body[body, c]
-        _free_rotation(q, lb, inertia[body], dt)
-        for c in range(4):
-            quaternion[body, c] = q[c]
-        for c in range(3):
-            omega_body[body, c] = lb[c] / inertia[body, c]
+        jx = inertia[body, 0]
+        jy = inertia[body, 1]
+        jz = inertia[body, 2]
+        q0, q1, q2, q3, lx, ly, lz = _free_rotation(
+            quaternion[body, 0], quaternion[body, 1], quaternion[body, 2], quaternion[body, 3],
+            jx * omega_body[body, 0], jy * omega_body[body, 1], jz * omega_body[body, 2],
+            jx, jy, jz, dt)
+        quaternion[body, 0] = q0
+        quaternion[body, 1] = q1
+        quaternion[body, 2] = q2
+        quaternion[body, 3] = q3
+        omega_body[body, 0] = lx / jx
+        omega_body[body, 1] = ly / jy
+        omega_body[body, 2] = lz / jz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def kick_kernel(dynamic_bodies, quaternion, velocity, omega_body, inverse_mass, inertia, force,
                 torque, dt):
     """Step 4 of the scheme: the closing half kick with the new forces."""

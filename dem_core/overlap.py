@@ -265,6 +265,53 @@ def _vertex_range_aabb(v0, v1, vertices):
     return lo0, lo1, lo2, hi0, hi1, hi2
 
 
+@nb.njit(cache=True, inline="always")
+def _plane_separates(f, v0, v1, vertices, face_normal, face_d):
+    """True when every vertex v0..v1-1 lies on or outside the plane of face f (n·x >= d)."""
+    nx = face_normal[f, 0]
+    ny = face_normal[f, 1]
+    nz = face_normal[f, 2]
+    d = face_d[f]
+    for v in range(v0, v1):
+        if nx * vertices[v, 0] + ny * vertices[v, 1] + nz * vertices[v, 2] - d < 0.0:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def separating_face(a, b, hint, vertices, face_normal, face_d, face_offset, vert_offset):
+    """A face of a or b whose plane has the other body wholly on or outside it, or -1.
+
+    ``hint`` (a global face index of a or b, or -1) is tried first: the plane that separated the
+    pair at the previous step usually still does (temporal coherence), and then the test costs
+    one plane against one body's vertices instead of the full narrow phase. A plane found here
+    also separates the pair in :func:`convex_overlap_kernel` (its test accepts dist >= -eps), so
+    skipping that kernel changes no result. Edge-edge separations are not found (returns -1).
+    """
+    fa0 = face_offset[a]
+    fa1 = face_offset[a + 1]
+    fb0 = face_offset[b]
+    fb1 = face_offset[b + 1]
+    va0 = vert_offset[a]
+    va1 = vert_offset[a + 1]
+    vb0 = vert_offset[b]
+    vb1 = vert_offset[b + 1]
+    if hint >= 0:
+        if fb0 <= hint < fb1:
+            if _plane_separates(hint, va0, va1, vertices, face_normal, face_d):
+                return hint
+        elif fa0 <= hint < fa1:
+            if _plane_separates(hint, vb0, vb1, vertices, face_normal, face_d):
+                return hint
+    for f in range(fb0, fb1):
+        if f != hint and _plane_separates(f, va0, va1, vertices, face_normal, face_d):
+            return f
+    for f in range(fa0, fa1):
+        if f != hint and _plane_separates(f, vb0, vb1, vertices, face_normal, face_d):
+            return f
+    return -1
+
+
 @nb.njit(cache=True)
 def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
                           loop_vertex, vert_offset, poly, masks, words, flags):

@@ -210,13 +210,16 @@ class Simulation:
         m = self.pair_a.size
         keys = self.pair_a * n + self.pair_b
         spring = np.zeros((m, 3))
+        separator = np.full(m, -1, dtype=np.int64)
         if old_keys is not None and old_keys.size and m:
             idx = np.searchsorted(old_keys, keys)
             idx_c = np.minimum(idx, old_keys.size - 1)
             hit = old_keys[idx_c] == keys
             spring[hit] = old_spring[idx_c[hit]]
+            separator[hit] = self._pair_separator[idx_c[hit]]
         self._pair_keys = keys
         self.pair_spring = spring
+        self._pair_separator = separator  # speed-up cache only: results do not depend on it
         self.pair_force = np.zeros((m, 3))
         self._pair_torque_a = np.zeros((m, 3))
         self._pair_torque_b = np.zeros((m, 3))
@@ -303,7 +306,7 @@ class Simulation:
                 w.is_rubble, w.lc_radius, self._gamma_n, self._gamma_t,
                 p.tangential_stiffness_ratio, self._cohesion, p.lc_factor, p.lc_fixed, self.dt,
                 self.pair_spring, self.pair_force, self._pair_torque_a, self._pair_torque_b,
-                self.pair_volume)
+                self.pair_volume, self._pair_separator)
         t0 = self._tick("contacts", t0)
         fk.gather_kernel(self._body_pair_offset, self._body_pair_index, self.pair_a,
                          self.pair_force, self._pair_torque_a, self._pair_torque_b,

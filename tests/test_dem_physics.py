@@ -206,6 +206,50 @@ def test_rubble_pile_comes_to_rest():
     assert np.all(world.position[:, 2] > 0.0)
 
 
+def test_cached_separating_planes_change_no_contact():
+    """The engine settles most apart pairs by a separating plane cached from the previous step
+    (temporal coherence). During a short run of a two-layer pile whose upper layer is shifted by
+    a quarter of the grid pitch (each upper piece rests on one lower piece, and its box overlaps
+    neighbours it does not touch), the contact volumes must equal the full narrow phase run
+    afresh on the same state, and the cache must have been used."""
+    from dem_core import generate_rubble
+    from dem_core.overlap import make_batch_scratch, overlap_batch_kernel
+
+    rubble = generate_rubble(72, 0.02, seed=5)
+    spacing = float(np.max(rubble.aabb[:, :2])) + 0.002  # AABB-aligned as generated: no overlap
+    per_row = 6
+    side = spacing * (per_row + 0.5)
+    idx = np.arange(72)
+    layer, cell = idx // 36, idx % 36
+    pos = np.column_stack([(cell % per_row + 0.5 + 0.25 * layer) * spacing - side / 2,
+                           (cell // per_row + 0.5 + 0.25 * layer) * spacing - side / 2,
+                           0.0105 + 0.021 * layer])
+    young = 9.09e4
+    wb = WorldBuilder()
+    wb.add_rubble(rubble, pos, density=900.0, young_modulus=young, friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=young, friction=0.5)
+    for nx, ny in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        wb.add_plane(normal=(nx, ny, 0), point=(-nx * side / 2, -ny * side / 2, 0),
+                     young_modulus=young, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
+                     effects=("gravity", "damping", "friction"))
+    g = world.geometry
+    cached = touching = 0
+    for _ in range(4):
+        sim.step(int(0.05 / sim.dt))
+        m = sim.pair_a.size
+        out = np.zeros(m), np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+        overlap_batch_kernel(sim.pair_a, sim.pair_b, sim.world_vertices, sim.world_face_normal,
+                             sim.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex,
+                             g.vert_offset, *make_batch_scratch(g, 2), *out)
+        np.testing.assert_array_equal(np.where(out[3] > 0.0, out[0], 0.0),
+                                      np.where(sim.pair_volume > 0.0, sim.pair_volume, 0.0))
+        cached += np.count_nonzero(sim._pair_separator >= 0)
+        touching += np.count_nonzero(sim.pair_volume > 0)
+    assert cached >= 10 and touching >= 80, (cached, touching)
+
+
 def test_guard_stops_on_nan_with_particle_and_time():
     wb = WorldBuilder()
     for x in (0.0, 0.3):

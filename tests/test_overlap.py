@@ -15,7 +15,7 @@ import dem_core
 from dem_core.geometry import pack_polyhedra
 from dem_core.overlap import (convex_overlap_kernel, halfspace_batch_kernel,
                               halfspace_clip_kernel, make_batch_scratch, make_overlap_scratch,
-                              overlap_batch_kernel)
+                              overlap_batch_kernel, separating_face)
 
 VOLUME_RTOL = 1e-9
 CENTROID_TOL = 1e-9  # relative to the bodies' size (~1 m here)
@@ -217,6 +217,41 @@ def test_touching_faces_and_apart_give_exactly_zero():
         pairs.append((a, b + gap * direction))
     volume, centroid, normal, area = batch_overlap(pairs)
     assert np.all(volume == 0.0) and np.all(area == 0.0) and np.all(normal == 0.0)
+
+
+def test_separating_face_only_for_separated_pairs_and_hint_first():
+    """The cached separating plane of the engine's narrow phase: a face returned by
+    separating_face really has the other body wholly on its outer side (checked on the raw
+    vertices), such pairs have no common interior (scipy LP) and overlap exactly 0; pairs with an
+    interior get -1; a still-valid hint is returned as is; edge-edge separation gives -1."""
+    rng = np.random.default_rng(17)
+    pairs = [(random_polyhedron(rng), random_polyhedron(rng) + 1.6 * rng.normal(size=3))
+             for _ in range(400)]
+    geom = pack_polyhedra([v for pair in pairs for v in pair])
+    args = (geom.vertices, geom.face_normal, geom.face_d, geom.face_offset, geom.vert_offset)
+    volume = batch_overlap(pairs)[0]
+    found = 0
+    for k, (a, b) in enumerate(pairs):
+        f = separating_face(2 * k, 2 * k + 1, -1, *args)
+        ref_v, _ = scipy_intersection(a, b)
+        if f < 0:
+            continue
+        found += 1
+        other = b if f < geom.face_offset[2 * k + 1] else a
+        assert np.all(other @ geom.face_normal[f] - geom.face_d[f] >= 0.0)
+        assert ref_v == 0.0 and volume[k] == 0.0
+        # the hint is tested first and kept while it separates; a wrong hint is not trusted
+        assert separating_face(2 * k, 2 * k + 1, f, *args) == f
+    assert found >= 150
+    for k in np.nonzero(volume > 0)[0]:
+        for hint in (-1, geom.face_offset[2 * k], geom.face_offset[2 * k + 1]):
+            assert separating_face(2 * k, 2 * k + 1, hint, *args) == -1
+    # crossed ridges just apart along z: no face plane separates them, only the edge-edge axis
+    a, b = crossed_edges(rng, -1e-3)
+    g2 = pack_polyhedra([a, b])
+    assert separating_face(0, 1, -1, g2.vertices, g2.face_normal, g2.face_d, g2.face_offset,
+                           g2.vert_offset) == -1
+    assert dem_core.overlap(a, b).volume == 0.0
 
 
 # ------------------------------------------------------------------ normal = -grad V, |grad| = A0
