@@ -55,8 +55,8 @@ from .scene import Scene
 from .world import WorldBuilder
 
 __all__ = ["PunchResult", "CSV_COLUMNS", "punch_prism", "punch_schedule", "open_water_force",
-           "run_punch", "write_punch_csv", "plot_punch", "plot_punch_comparison",
-           "read_punch_csv"]
+           "punch_fingerprint", "run_punch", "write_punch_csv", "plot_punch",
+           "plot_punch_comparison", "read_punch_csv"]
 
 CSV_COLUMNS = ("time", "depth", "force", "force_open_water", "force_net", "resistance",
                "force_contact", "buoyancy")
@@ -200,10 +200,28 @@ def _punch_world(scene: Scene, ridge: RidgeData, schedule: PunchSchedule):
     return builder.build(), structure, planes, verts
 
 
+_ROWS = ("time", "depth", "force_contact", "buoyancy", "drag", "force")
+
+
+def punch_fingerprint(scene: Scene, ridge: RidgeData) -> str:
+    """sha256 of the punch run's inputs (every scene value, every ridge array): a checkpoint is
+    continued only by the same run."""
+    from .checkpoint import fingerprint
+    return fingerprint("punch", scene, *(ridge.arrays[k] for k in sorted(ridge.arrays)))
+
+
 def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
-              vtk_every: int = 0, max_time: float | None = None) -> PunchResult:
+              vtk_every: int = 0, max_time: float | None = None, checkpoint=None,
+              checkpoint_interval: float = 600.0) -> PunchResult:
     """Run the punch test of ``scene`` through ``ridge`` (module docstring); returns the CSV
-    columns. max_time s: optional cap below the schedule's end time (tests)."""
+    columns. max_time s: optional cap below the schedule's end time (tests).
+
+    checkpoint: path of a checkpoint file (:mod:`dem_core.checkpoint`). If it exists the run
+    continues from it (bit for bit the same run; CheckpointError if it belongs to other inputs);
+    the state is saved there every ``checkpoint_interval`` s of wall time (at an output row) and
+    at the end. The caller removes it once the results are safely written.
+    """
+    from .checkpoint import load_checkpoint, save_checkpoint
     from .simulation import Simulation
 
     wall_start = _time.perf_counter()
@@ -216,7 +234,24 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     weight = _weight(scene)
     g = world.geometry
     punch_body = int(world.kinematic_bodies[0])
-    rows = {k: [] for k in ("time", "depth", "force_contact", "buoyancy", "drag", "force")}
+    rows = {k: [] for k in _ROWS}
+    resumed_from = None
+    wall_before = 0.0
+    if checkpoint is not None:
+        from pathlib import Path
+        key = punch_fingerprint(scene, ridge)
+        if Path(checkpoint).exists():
+            state, run = load_checkpoint(checkpoint, "punch", key)
+            sim.restore_state(state)
+            rows = {k: [float(x) for x in run[k]] for k in _ROWS}
+            wall_before = float(run["wall_time"])
+            resumed_from = sim.time
+
+    def save():
+        if checkpoint is not None:
+            run = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+            run["wall_time"] = np.float64(wall_before + _time.perf_counter() - wall_start)
+            save_checkpoint(checkpoint, "punch", key, sim.save_state(), run)
 
     def write_vtk():
         if vtk_series is None:
@@ -237,9 +272,13 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
             velocity=world.velocity[:n]),
             structures={"punch": (pv, g.triangles[t0:t1] - v0)})
 
-    write_vtk()
-    next_vtk = vtk_every if vtk_every > 0 else None
+    if resumed_from is None:
+        write_vtk()
+    next_vtk = None
+    if vtk_every > 0:
+        next_vtk = (sim.step_count // vtk_every + 1) * vtk_every
     total_steps = int(math.floor(end_time / dt + 1e-9))
+    last_save = _time.perf_counter()
     while sim.step_count < total_steps:
         n_steps = min(every, total_steps - sim.step_count)
         t_before = sim.time
@@ -259,6 +298,10 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
         if next_vtk is not None and sim.step_count >= next_vtk:
             write_vtk()
             next_vtk += vtk_every
+        if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
+            save()
+            last_save = _time.perf_counter()
+    save()
     columns = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
     # open-water run (eq. 45): same descent, same output times, no rubble
     ow_depth, ow_force = open_water_force(scene, columns["time"], schedule)
@@ -269,7 +312,8 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     info = dict(scene=scene.name, dt=dt, steps=sim.step_count, simulated_time=sim.time,
                 n_particles=int(world.dynamic_bodies.size), keel_depth=schedule.keel_depth,
                 start_z=schedule.start_z, end_depth=schedule.end_depth,
-                wall_time=_time.perf_counter() - wall_start, weight=weight,
+                wall_time=wall_before + _time.perf_counter() - wall_start, weight=weight,
+                resumed_from=resumed_from,
                 planes=sorted(planes), time_shares=sim.time_shares())
     return PunchResult(columns=columns, info=info)
 

@@ -99,6 +99,27 @@ def test_punch_with_ridge_writes_csv_and_plot(scene_file, ridge_file, tmp_path, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv", "out.png"]
 
 
+def test_punch_checkpoint_is_removed_after_the_csv_and_bad_options_refused(
+        scene_file, ridge_file, tmp_path, capsys):
+    csv, ckpt = tmp_path / "c.csv", tmp_path / "state.npz"
+    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(csv),
+                     "--checkpoint", str(ckpt), "--checkpoint-every", "0.001", "-q"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.csv"]
+    for args, word in ((["--checkpoint", str(tmp_path / "s.txt")], ".npz"),
+                       (["--checkpoint", str(ckpt), "--checkpoint-every", "0"],
+                        "--checkpoint-every"),
+                       (["--checkpoint", str(ckpt), "--checkpoint-every", "nan"],
+                        "--checkpoint-every")):
+        assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
+                         str(tmp_path / "x.csv"), "-q", *args]) == 2
+        assert word in capsys.readouterr().err
+    ckpt.write_bytes(b"not a checkpoint")
+    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
+                     str(tmp_path / "x.csv"), "-q", "--checkpoint", str(ckpt)]) == 2
+    assert "state.npz" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.csv", "state.npz"]
+
+
 def test_punch_without_ridge_builds_first_and_writes_vtk(scene_file, tmp_path):
     csv, vtk = tmp_path / "o.csv", tmp_path / "vtk"
     assert cli.main(["punch", str(scene_file), "-o", str(csv), "--vtk", str(vtk),
@@ -168,7 +189,8 @@ def test_bad_options_refused(scene_file, tmp_path, capsys):
 
 @pytest.mark.parametrize("command, words", [
     ("build", ["d_max", "RIDGE.npz", "--seed", "--vtk"]),
-    ("punch", ["force_open_water", "force_net", "--ridge", "--plot", "eq. 45"]),
+    ("punch", ["force_open_water", "force_net", "--ridge", "--plot", "eq. 45", "--checkpoint",
+               "continue from it"]),
 ])
 def test_help_is_truthful(command, words, capsys):
     with pytest.raises(SystemExit) as exc:

@@ -194,3 +194,41 @@ def test_steady_push_of_the_plate_column_equals_its_net_buoyancy_plus_drag(punch
     below = c["depth"] > keel_depth + 0.01
     assert below.sum() >= 5
     np.testing.assert_allclose(c["resistance"][below], expected, rtol=0.02)
+
+
+def test_checkpoint_continues_bit_for_bit_and_refuses_other_inputs(punched, scene, tmp_path):
+    """A punch run stopped part way and continued from its checkpoint gives exactly the rows of
+    the uninterrupted run; a checkpoint of other inputs, or a damaged file, is refused."""
+    import dataclasses
+
+    from dem_core.checkpoint import CheckpointError
+
+    class Interrupt:
+        """Progress callback that stops the run (as Ctrl-C or a killed job would) at row 90."""
+        rows = 0
+
+        def update(self, sim_time, steps):
+            self.rows += 1
+            if self.rows == 90:
+                self.stopped_at = sim_time
+                raise KeyboardInterrupt
+
+    full, _ = punched
+    ridge, _ = _plate_keel(scene)
+    ckpt = tmp_path / "punch_ckpt.npz"
+    interrupt = Interrupt()
+    with pytest.raises(KeyboardInterrupt):
+        run_punch(scene, ridge, progress=interrupt, checkpoint=ckpt, checkpoint_interval=0.0)
+    assert ckpt.exists() and full.columns["time"].size > 90
+    rest = run_punch(scene, ridge, checkpoint=ckpt)
+    # the last checkpoint is the one written after row 89
+    assert 0 < rest.info["resumed_from"] < interrupt.stopped_at
+    for name in CSV_COLUMNS:
+        np.testing.assert_array_equal(rest.columns[name], full.columns[name], err_msg=name)
+    faster = dataclasses.replace(scene, punch=dataclasses.replace(scene.punch,
+                                                                  speed=2 * scene.punch.speed))
+    with pytest.raises(CheckpointError, match="other inputs"):
+        run_punch(faster, ridge, checkpoint=ckpt)
+    ckpt.write_bytes(ckpt.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match="punch_ckpt.npz"):
+        run_punch(scene, ridge, checkpoint=ckpt)

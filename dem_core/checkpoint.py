@@ -1,0 +1,90 @@
+"""Checkpoints of long runs: the whole engine state plus the run's own progress, so that a run
+stopped by a crash, a time limit or Ctrl-C continues bit for bit instead of starting over.
+
+File: a NumPy ``.npz`` without pickles, written atomically (:mod:`dem_core.atomic`), entries
+
+    format           "ice-ridge-dem checkpoint"
+    format_version   1
+    kind             what run it belongs to ("punch", ...)
+    fingerprint      sha256 (hex) of the run's inputs (scene and ridge); a checkpoint is only
+                     continued by the run with the same inputs
+    sim.<name>       :meth:`dem_core.simulation.Simulation.save_state` entries
+    run.<name>       the run's own arrays (output rows so far, counters)
+
+Checkpoints carry no physics of their own: a continued run is the same run.
+"""
+from __future__ import annotations
+
+import hashlib
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+
+__all__ = ["CheckpointError", "fingerprint", "save_checkpoint", "load_checkpoint"]
+
+FORMAT = "ice-ridge-dem checkpoint"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be continued: the message names the file and the reason."""
+
+
+def fingerprint(*parts) -> str:
+    """sha256 (hex) over the ``repr`` of each part (str, numbers, dataclasses) and the bytes of
+    each array part: equal inputs give equal fingerprints."""
+    digest = hashlib.sha256()
+    for part in parts:
+        if isinstance(part, np.ndarray):
+            arr = np.ascontiguousarray(part)
+            digest.update(arr.dtype.str.encode() + repr(arr.shape).encode() + arr.tobytes())
+        else:
+            digest.update(repr(part).encode())
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+def save_checkpoint(path, kind: str, inputs_fingerprint: str, sim_state: dict,
+                    run_arrays: dict) -> Path:
+    """Write the checkpoint atomically (a crash while writing keeps the previous one)."""
+    entries = {"format": np.array(FORMAT), "format_version": np.array(FORMAT_VERSION),
+               "kind": np.array(kind), "fingerprint": np.array(inputs_fingerprint)}
+    entries.update({f"sim.{k}": np.asarray(v) for k, v in sim_state.items()})
+    entries.update({f"run.{k}": np.asarray(v) for k, v in run_arrays.items()})
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **entries)
+    return path
+
+
+def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dict]:
+    """(sim_state, run_arrays) of a checkpoint written by :func:`save_checkpoint`.
+
+    Raises CheckpointError naming the file when it is not a checkpoint, is damaged, has another
+    format version, belongs to another kind of run, or to other inputs (scene or ridge changed).
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            entries = {k: data[k] for k in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({exc})") from None
+    if str(entries.get("format", "")) != FORMAT:
+        raise CheckpointError(f"{path}: not an ice-ridge-dem checkpoint")
+    version = int(entries.get("format_version", -1))
+    if version != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint format version {version}, this program "
+                              f"reads version {FORMAT_VERSION}")
+    if str(entries["kind"]) != kind:
+        raise CheckpointError(f"{path}: checkpoint of a {str(entries['kind'])!r} run, not of a "
+                              f"{kind!r} run")
+    if str(entries["fingerprint"]) != inputs_fingerprint:
+        raise CheckpointError(f"{path}: checkpoint of a run with other inputs (the scene or "
+                              "the ridge changed since it was written); delete it to start over")
+    sim_state = {k[4:]: v for k, v in entries.items() if k.startswith("sim.")}
+    run_arrays = {k[4:]: v for k, v in entries.items() if k.startswith("run.")}
+    return sim_state, run_arrays
