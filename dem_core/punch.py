@@ -246,6 +246,8 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
             rows = {k: [float(x) for x in run[k]] for k in _ROWS}
             wall_before = float(run["wall_time"])
             resumed_from = sim.time
+            if progress is not None and hasattr(progress, "continued_from"):
+                progress.continued_from(sim.time, sim.step_count)
 
     def save():
         if checkpoint is not None:

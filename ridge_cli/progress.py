@@ -7,9 +7,12 @@ Usage::
             ...
             bar.update(sim_time, steps)   # absolute simulated time (s) and total step count
 
-The bar is drawn by tqdm on stderr, only when stderr is a terminal and ``quiet`` is false;
-otherwise every call is a cheap no-op (no output in logs, pipes or tests). Updates are
-throttled (``min_interval`` s) so calling it every step costs little.
+The bar is drawn by tqdm on stderr when stderr is a terminal and ``quiet`` is false. When
+stderr is a log file or a pipe (a run under nohup or a batch system) a plain line with the same
+figures is written every ``log_interval`` s of wall time instead (default 60 s; a run shorter
+than that writes nothing). Updates are throttled (``min_interval`` s) so calling it every step
+costs little. Rates and the ETA count from the first update, so a run continued from a
+checkpoint (:meth:`SimulationProgress.continued_from`) shows its own speed.
 """
 from __future__ import annotations
 
@@ -40,23 +43,30 @@ class SimulationProgress:
         Where to draw; the bar is enabled only if ``stream.isatty()``.
     min_interval : float >= 0, s
         Minimum wall time between redraws.
+    log_interval : float >= 0, s
+        Wall time between plain progress lines when the stream is not a terminal.
     """
 
     def __init__(self, end_time: float, *, quiet: bool = False, desc: str = "simulating",
-                 stream=None, min_interval: float = 0.2):
+                 stream=None, min_interval: float = 0.2, log_interval: float = 60.0):
         end_time = float(end_time)
         if not math.isfinite(end_time) or end_time <= 0:
             raise ValueError(f"end_time: must be a finite number > 0 (s), got {end_time}")
         if min_interval < 0:
             raise ValueError(f"min_interval: must be >= 0 (s), got {min_interval}")
+        if not log_interval >= 0:
+            raise ValueError(f"log_interval: must be >= 0 (s), got {log_interval}")
         self.end_time = end_time
         self.desc = desc
         self.stream = sys.stderr if stream is None else stream
         isatty = getattr(self.stream, "isatty", None)
         self.enabled = (not quiet) and bool(isatty and isatty())
+        self.logging = (not quiet) and not self.enabled
         self.min_interval = float(min_interval)
+        self.log_interval = float(log_interval)
         self.sim_time = 0.0
         self.steps = 0
+        self._first = None      # (wall, sim_time, steps) at the first update
         self._bar = None
         self._start = None
         self._last_draw = -math.inf
@@ -77,36 +87,67 @@ class SimulationProgress:
         """Report the current simulated time (s, absolute) and total number of steps taken."""
         self.sim_time = float(sim_time)
         self.steps = int(steps)
-        if self._bar is None:
-            return
         now = _time.perf_counter()
-        if now - self._last_draw < self.min_interval:
-            return
-        self._last_draw = now
-        self._draw(now)
+        if self._first is None:
+            self._first = (self._start if self._start is not None else now, 0.0, 0)
+        if self._bar is not None:
+            if now - self._last_draw < self.min_interval:
+                return
+            self._last_draw = now
+            self._draw(now)
+        elif self.logging:
+            if self._last_draw == -math.inf:
+                self._last_draw = self._start if self._start is not None else now
+            if now - self._last_draw >= self.log_interval:
+                self._last_draw = now
+                self._log_line()
+
+    def continued_from(self, sim_time: float, steps: int) -> None:
+        """The run continues from a checkpoint at ``sim_time`` s after ``steps`` steps: rates
+        and the ETA count from here, not from t = 0."""
+        self.sim_time = float(sim_time)
+        self.steps = int(steps)
+        self._first = (_time.perf_counter(), self.sim_time, self.steps)
 
     def _draw(self, now: float) -> None:
-        elapsed = max(now - self._start, 1e-12)
         shown = min(max(self.sim_time, 0.0), self.end_time)
         self._bar.n = shown
-        self._bar.set_postfix_str(f"{self.steps / elapsed:,.0f} steps/s", refresh=False)
+        self._bar.set_postfix_str(f"{self.steps_per_second:,.0f} steps/s", refresh=False)
         self._bar.refresh()
+
+    def _log_line(self) -> None:
+        eta = self.eta_seconds()
+        eta_text = "?" if not math.isfinite(eta) else (
+            f"{eta / 60:.1f} min" if eta < 7200 else f"{eta / 3600:.1f} h")
+        percent = 100.0 * min(max(self.sim_time, 0.0), self.end_time) / self.end_time
+        print(f"{self.desc}: {self.sim_time:.4g}/{self.end_time:.4g} s simulated ({percent:.0f} %), "
+              f"{self.steps} steps, {self.steps_per_second:,.0f} steps/s, ETA {eta_text}",
+              file=self.stream, flush=True)
+
+    def _since_first(self):
+        if self._first is None:
+            return 0.0, 0.0, 0
+        wall0, sim0, steps0 = self._first
+        return (max(_time.perf_counter() - wall0, 1e-12), self.sim_time - sim0,
+                self.steps - steps0)
 
     @property
     def steps_per_second(self) -> float:
-        """Steps per wall-clock second since entering (0 before the first update)."""
-        if self._start is None:
-            return 0.0
-        return self.steps / max(_time.perf_counter() - self._start, 1e-12)
+        """Steps per wall-clock second of this run (0 before the first update)."""
+        elapsed, _, steps = self._since_first()
+        return steps / elapsed if elapsed > 0 else 0.0
 
     def eta_seconds(self) -> float:
         """Estimated wall time left (s), from the simulated-time rate so far; inf if unknown."""
-        if self._start is None or self.sim_time <= 0:
+        elapsed, advanced, _ = self._since_first()
+        if advanced <= 0:
             return math.inf
-        elapsed = _time.perf_counter() - self._start
-        return max(self.end_time - self.sim_time, 0.0) * elapsed / self.sim_time
+        return max(self.end_time - self.sim_time, 0.0) * elapsed / advanced
 
     def __exit__(self, exc_type, exc, tb):
+        if self.logging and self._first is not None and self._last_draw != -math.inf \
+                and _time.perf_counter() - self._start >= self.log_interval:
+            self._log_line()    # a closing line for runs long enough to have logged
         if self._bar is not None:
             self._draw(_time.perf_counter())
             self._bar.close()

@@ -25,6 +25,26 @@ def test_silent_when_not_a_terminal():
     assert bar.sim_time == pytest.approx(10.0) and bar.steps == 1000
 
 
+def test_log_lines_off_a_terminal_and_rates_after_a_continuation(monkeypatch):
+    """A run in a log file gets a plain line every log_interval s of wall time; after
+    continued_from the rate and ETA count from the continuation point."""
+    import ridge_cli.progress as progress
+
+    clock = [0.0]
+    monkeypatch.setattr(progress._time, "perf_counter", lambda: clock[0])
+    stream = io.StringIO()
+    with SimulationProgress(100.0, stream=stream, desc="punch", log_interval=60.0) as bar:
+        bar.continued_from(50.0, 5000)          # an earlier run did half
+        for k in range(1, 6):
+            clock[0] += 30.0                    # 30 s wall per update, 1 s simulated, 100 steps
+            bar.update(50.0 + k, 5000 + 100 * k)
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 3                      # at 60 s, 120 s, and the closing line
+    assert lines[0].startswith("punch: 52/100 s simulated (52 %)")
+    assert "3 steps/s" in lines[0]              # 200 steps in 60 s, not 5200
+    assert bar.eta_seconds() == pytest.approx((100 - 55) * 30.0)   # 30 s wall per sim second
+
+
 def test_silent_with_quiet_on_a_terminal():
     stream = FakeTerminal()
     with SimulationProgress(10.0, quiet=True, stream=stream) as bar:
