@@ -33,6 +33,8 @@ Procedure (every choice the source leaves open is marked "assumed"):
    UP (the keel widens upward); their friction (the scene's mu) drags the rubble they slide
    along down the slope, since a plane moving inward moves down along its own surface relative
    to the rubble: with mu = 1 and s = 1 a sliding contact's force is purely horizontal.
+   Creation-only (assumed): a keel floor, the half-space z <= -keel_height (n = +z, the scene's
+   mu), active while the planes compact (step 5).
 4. Phase "float-up": the auxiliary planes are inactive; the rubble rises under buoyancy against
    the level ice. It ends (assumed rule) when 95 % of the pieces move slower than half the
    plane speed (0.5 x creation.plane_speed), or after a cap of 4 x (grid depth / terminal rise
@@ -41,45 +43,104 @@ Procedure (every choice the source leaves open is marked "assumed"):
    so that the outermost rubble vertex lies a gap outside its solid side) and move inward,
    force-limited (assumed): each plane's speed is creation.plane_speed (horizontal speed of its
    waterline trace) times clip((1 - R/R_max) / 0.5, 0, 1), R the rubble's push along the plane
-   normal and R_max = 4 (1 + mu) (rho_w - rho_i) g V_solid; a plane stops while any piece
-   overlaps it by more than 20 % of its volume (exact clip; the engine stops at 50 %). The
-   speeds are updated every 25 steps. Creation-only device (assumed, measured to be needed):
-   while the rubble holds both planes back (mean speed factor < 0.5), the friction coefficient
-   of the rubble (pairs, level ice, end walls; not the auxiliary planes) eases off, e-folding in
-   0.5 s, floor 0.1 x mu, so the packing rearranges with as much friction as still lets the
-   planes advance; it is never raised again during the compaction, and it is the scene's value
-   from the reversal on (the final 2 s settle with the scene's friction).
-   Measured on punch_small (seed 7, 178-piece draw): the former stop/jam rule with frictional
-   planes and a 10 % overlap hold reversed on a jam at 1.07 m (keel 0.21 m deep); frictionless
-   planes with friction ramped 0.1 -> 1 x mu stalled at 0.97 m (0.17 m); a fixed 0.1 mu
-   reached the width but densified the packing to porosity ~0.42 (0.16 m); with the rules
-   above (frictional planes, 20 % hold, force-limited speed) seeds 7 and 1 reached the width
-   (keel 0.237 / 0.240 m of 0.25, porosity 0.571 / 0.602 of 0.55) without easing the friction;
-   seed 2 stopped with a deep-overlap SimulationError during compaction (open problem).
+   normal and R_max = 2 (1 + mu) (rho_w - rho_i) g V_solid; a plane stops while any piece
+   overlaps it by more than 20 % of its volume (exact clip). Crush hold (assumed): both planes
+   stop while any piece's total overlap (with all pieces and planes: the quantity of the
+   engine's guard, which stops the run at 50 % of the piece's volume) exceeds 60 % of the guard
+   limit, and back off at 0.2 x plane_speed above 80 % of it. The speeds are updated every 25
+   steps. The keel floor is placed at z = -keel_height (or just below the lowest rubble vertex,
+   rising to -keel_height at plane_speed, held by the crush hold): the squeeze cannot extrude the
+   keel's middle below the bottom, so the rubble fills the trapezoid's bottom corners instead.
+   Creation-only device (assumed, measured to be needed): while the rubble holds both planes
+   back (mean speed factor < 0.5), the friction coefficient of the rubble (pairs, level ice,
+   end walls, floor; not the auxiliary planes) eases off, e-folding in 0.5 s, floor 0.1 x mu, so
+   the packing rearranges with as much friction as still lets the planes advance; it is never
+   raised again during the compaction, and it is the scene's value from the reversal on (the
+   final 2 s settle with the scene's friction); changed through
+   :meth:`dem_core.simulation.Simulation.set_friction`.
+   Measured history on punch_small (seed 7, 178-piece draw): the former stop/jam rule with
+   frictional planes and a 10 % overlap hold reversed on a jam at 1.07 m (keel 0.21 m deep);
+   frictionless planes with friction ramped 0.1 -> 1 x mu stalled at 0.97 m (0.17 m); a fixed
+   0.1 mu reached the width but densified the packing to porosity ~0.42 (0.16 m).
+   Why the crush hold: punch_small seed 2 (R_max with factor 4, no crush hold) stopped with a
+   deep-overlap SimulationError at t = 10.35 s, 0.02 m before the width, both planes at full
+   speed (push 48 / 66 N of the 131 N limit): a small piece (7.7e-6 m^3, a twelfth of the mean)
+   standing on edge between the end wall y = 0 and a large piece lying flat against that wall,
+   its overlap (wall 0.29 + that piece 0.21 of its volume) growing steadily for 1.5 s. The
+   20 % rule watched the auxiliary planes only, and a small piece's overlap fraction under a
+   given force is largest (F = Y V/Lc, Lc ~ V^(1/3): the fraction grows as V^(-2/3)).
+   Why factor 2 and the floor (tiny test scene of tests/test_ridge_builder.py): with factor 4
+   and no floor (seeds 1-5, the former depth estimator below) the keel read -2..+17 %: the
+   squeeze extruded the middle below the bottom (a rounded V). After the reversal the pack
+   rebounds downward (seed 3, factor 4, with the floor: 1 cm within 0.4 s; the level ice
+   carried 9.5 N at the reversal against the pack's 1.7 N net buoyancy, 2.9 N 2 s later). The
+   floor holds the bottom until the reversal and the halved limit halves the stored push
+   (largest plane push 5.5-6.5 N instead of 7.4-12.6 N): seeds 1-10, P95 keel depth
+   -3..+7 %, porosity -12..+6 % (seed 6 -12 %, the others within +-7 %); factor 4 with the floor
+   gave -8..+10 % and -8..+10 %. On punch_small the rubble stays above the floor (it packs
+   denser than the void fraction rather than extruding: porosity 0.50-0.52 at the reversal) and
+   the crush hold acts in seeds 1 and 4 (and at one check in seed 3).
 6. When their distance at the waterline equals ridge.width_waterline, they reverse (move
-   outward at creation.plane_speed; §4.1, Fig. 34). Fallback (assumed): both planes stalled
-   (speed factor < 0.05) for 1 s also reverse them (``reversal_cause`` = "width" or "stall").
-   The run ends creation.reversal_duration (2 s) after the reversal, or at creation.max_time
-   (then ``terminated_by = "max_time"``). The profile at the reversal is recorded too
-   (``profile_at_reversal``).
+   outward at creation.plane_speed; §4.1, Fig. 34) and the floor moves down at plane_speed.
+   Fallback (assumed): both planes stalled (speed factor < 0.05) for 1 s also reverse them
+   (``reversal_cause`` = "width" or "stall"). The run ends creation.reversal_duration (2 s)
+   after the reversal, or at creation.max_time (then ``terminated_by = "max_time"``). The
+   profile at the reversal is recorded too (``profile_at_reversal``).
 
 Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
 
-- keel depth: from P95, the 95th percentile of the depth of each piece's lowest vertex over the
+- keel depth: P95, the 95th percentile of the depth of each piece's lowest vertex over the
   pieces whose centroid lies in the central strip |x - center_x| <= max(keel_width, d_max)/2
-  (robust to single stray pieces): the strip lies inside the keel's bottom width, so its pieces
-  fill the depth range from the ice underside (depth z_u) to the bottom uniformly, P95 sits at
-  95 % of it, and keel depth = z_u + (P95 - z_u) / 0.95 (``keel_depth_p95`` keeps P95). Also
-  recorded, ``keel_depth_columns``: that strip cut into columns along y as wide as the mean
-  piece bounding diameter, the median of the columns' deepest vertex depths (the rough bottom
-  surface's median; biased deep by about a piece's tilt).
-- waterline width: x extent of the vertices within one rubble thickness below the level-ice
-  underside, (P97.5 - P2.5) / 0.95 (the full extent of a uniform band, robust to strays); keel
-  width: the same for the vertices within one rubble thickness above the measured keel bottom.
-  Compare them with the profile's width at the ice underside and at the bottom.
+  (robust to single stray pieces; ``keel_depth_p95`` is the same number). A packing against a
+  flat bottom has its bottom layer's lowest vertices at the bottom (about 1/layers of the
+  strip's pieces, > 5 % for fewer than 20 layers), so P95 is the bottom there. The former
+  extrapolation z_u + (P95 - z_u) / 0.95 (lowest vertices spread uniformly from the ice to the
+  bottom) read 3-7 % deeper than the keel floor at z = -0.12 m that held the rubble at the
+  reversal (tiny test scene). Also recorded, ``keel_depth_columns``: that strip cut into
+  columns along y as wide as the mean piece bounding diameter, the median of the columns'
+  deepest vertex depths (the rough bottom surface's median; biased deep by about a piece's
+  tilt), and ``max_depth``.
+- widths: (P97.5 - P2.5) / 0.95 of the vertex x (the full extent of a uniform band, robust to
+  strays) in a band one rubble thickness t deep under the level-ice underside
+  (``width_top_band``) and above the measured keel bottom (``width_bottom_band``). A band of a
+  trapezoid spans the widths W(z_lo)..W(z_hi), so these are the widths at the band middles
+  (for punch_small's target profile 0.744 and 0.32 m, not 0.764 and 0.30 m). The achieved
+  trapezoid is the straight side line through the two (``side_slope``, half-width per unit
+  height) read at the ice underside (``width_ice_underside``, compared with the profile's
+  width there, ``target_width_ice_underside``; the rubble cannot rise above the ice, so not
+  with width_waterline at z = 0) and at the keel bottom (``keel_width``).
 - porosity: 1 - (total rubble volume) / (achieved profile volume), the achieved profile being
-  the trapezoid of the measured waterline width, keel width and keel depth, from the level-ice
-  underside (the rubble cannot rise above it) to the keel bottom, times the ridge length.
+  that trapezoid from the level-ice underside to the keel bottom, times the ridge length (the
+  same volume as with the band-middle widths: the side line is straight).
+
+Measured (this procedure, 1 numba thread on a shared 2-core machine; depth = P95, in brackets
+the column median; widths at the ice underside / keel bottom; the runs are chaotic, so any
+change of the engine's floating-point order reshuffles the individual numbers):
+
+=================  =====  ===============  =========  ===========  =====  ========  ======
+scene, seed        n      keel depth m     porosity   widths m     t_rev  reversal  wall s
+=================  =====  ===============  =========  ===========  =====  ========  ======
+punch_small 1      188    0.230 (0.249)    0.546      0.772 0.385  11.9   width     93
+punch_small 2      189    0.209 (0.227)    0.548      0.776 0.512  11.3   width     91
+punch_small 3      172    0.233 (0.259)    0.564      0.791 0.393  11.2   width     75
+punch_small 4      172    0.215 (0.251)    0.554      0.800 0.460  11.8   width     80
+punch_small 7      194    0.218 (0.254)    0.563      0.778 0.491  13.2   width     95
+tiny 1             89     0.126 (0.131)    0.524      0.335 0.081  4.5    width     14
+tiny 2             88     0.118 (0.120)    0.549      0.325 0.141  6.7    width     16
+tiny 3             89     0.122 (0.124)    0.537      0.338 0.106  7.0    width     15
+=================  =====  ===============  =========  ===========  =====  ========  ======
+
+Targets: punch_small 0.25 m, 0.55, 0.764 m at the ice underside, 0.30 m; tiny 0.12 m, 0.55,
+0.342 m, 0.12 m. punch_small's keel stays 7-17 % short of the depth (P95; -9..+4 % by the
+column median): at the reversal it is 0.211-0.234 m deep at porosity 0.50-0.52, and the keel
+bottom there is as wide as the planes' trapezoid at that depth (0.32-0.40 m), i.e. the rubble
+fills the planes' profile down to where it packs, not to the bottom. In the 2 s after the
+reversal the lower sides follow the retreating planes outward (keel width +0.05..+0.12 m,
+the side slope steepens from 1 to 0.7-0.9) while the depth changes by < 0.006 m; that widening
+is the release of the compacted pack (the source's reversal), not a measuring artefact (the
+former band reading added s t = 0.02 m more). At the reversal of the tiny scene (floor at
+0.12 m) P95 read 0.118-0.123 m, the deepest vertex 0.121-0.124 m, and the former
+extrapolation 0.124-0.129 m: deeper than any vertex.
 """
 from __future__ import annotations
 
@@ -87,8 +148,10 @@ import math
 import time as _time
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 
+from .overlap import halfspace_clip_kernel
 from .ridgefile import save_ridge
 from .scene import Scene
 from .world import World, WorldBuilder, quaternion_to_matrix
@@ -103,14 +166,19 @@ _PLANE_GAP_FRACTION = 0.05   # auxiliary planes start this fraction of d_max cle
 _CHECK_STEPS = 200           # steps between phase checks
 _COMPACTION_CHECK_STEPS = 25  # steps between plane-speed updates while compacting
 _HOLD_OVERLAP_FRACTION = 0.20  # a plane stops while a piece overlaps it by more (assumed)
-_FORCE_LIMIT_FACTOR = 4.0    # plane force limit in units of (1 + mu) x net rubble buoyancy
+_CRUSH_HOLD = 0.6            # both planes stop while a piece's total overlap (all its contacts)
+                             # exceeds this fraction of the engine's guard limit (assumed)
+_CRUSH_RETREAT = 0.8         # ... and back off above this fraction (assumed)
+_RETREAT_SPEED_FACTOR = 0.2  # backing-off speed / plane_speed
+_FORCE_LIMIT_FACTOR = 2.0    # plane force limit in units of (1 + mu) x net rubble buoyancy
 _SLOWDOWN_START = 0.5        # planes slow down above this fraction of the force limit
 _STALL_SPEED_FACTOR = 0.05   # both planes slower than this fraction of plane_speed = stalled
 _STALL_TIME = 1.0            # s: planes stalled this long reverse (assumed fallback)
 _AUX_PLANE_FRICTION = 1.0    # auxiliary-plane friction / the scene's mu
 _FRICTION_FLOOR = 0.1        # lowest friction fraction while compacting (assumed)
 _FRICTION_EASE_TIME = 0.5    # s: e-folding time of the friction while the planes are held
-_PROFILE_KEYS = ("keel_depth", "width_waterline", "keel_width", "porosity")
+_PROFILE_KEYS = ("keel_depth", "width_ice_underside", "keel_width", "porosity",
+                 "width_top_band", "width_bottom_band", "keel_depth_columns", "max_depth")
 
 
 def simulation_parameters(scene: Scene):
@@ -280,11 +348,19 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                                             young_modulus=r.young_modulus,
                                             friction=_AUX_PLANE_FRICTION * r.friction_coefficient,
                                            active=False)
+    # keel floor (creation-only, assumed): the solid half-space below the keel bottom while the
+    # planes compact (docstring, 5.)
+    planes["keel_floor"] = builder.add_plane((0, 0, 1), (r.center_x, 0, -r.keel_height),
+                                             young_modulus=r.young_modulus,
+                                             friction=r.friction_coefficient, active=False)
     world = builder.build()
     sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
     dt = sim.dt
-    left, right = planes["aux_left"], planes["aux_right"]
+    left, right, floor = planes["aux_left"], planes["aux_right"], planes["keel_floor"]
+    floor_rising = False
     clip_scratch = make_overlap_scratch(world.geometry)[0]
+    overlap_scratch = np.zeros(world.n_bodies)
+    guard_limit = sim.params.max_overlap_fraction
     # the scene's friction coefficients; the creation lowers them during the compaction only
     body_friction = world.friction.copy()
     plane_friction = world.plane_friction.copy()
@@ -304,6 +380,8 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     t_stalled = None
     stall_count = 0
     max_reaction = 0.0
+    max_total_overlap = 0.0
+    crush_hold_count = 0
     reversal_cause = None
     phase = "float_up"
     t_float_end = t_reverse = None
@@ -328,13 +406,13 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         return xr - xl
 
     def set_friction(fraction):
-        world.friction[:] = body_friction * fraction
-        world.plane_friction[:] = plane_friction * fraction
+        planes_mu = plane_friction * fraction
         # the auxiliary planes keep their friction: sliding along a plane moving inward drags
         # the rubble down its slope, so the plane pushes inward instead of inward and up
-        world.plane_friction[[left, right]] = plane_friction[[left, right]]
-        # no sim.refresh(): the engine reads the friction arrays at the next force evaluation
-        # (a recomputation at the same state would advance the tangential springs twice)
+        planes_mu[[left, right]] = plane_friction[[left, right]]
+        # effective from the next step (Simulation.set_friction); with the scene's "friction"
+        # effect off the engine stays frictionless
+        sim.set_friction(body_friction=body_friction * fraction, plane_friction=planes_mu)
 
     def set_plane_speeds(factors, direction=1.0):
         sim.set_plane(left, velocity=(direction * factors[0] * c.plane_speed, 0.0, 0.0))
@@ -346,7 +424,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         if phase == "compaction":
             # step exactly to the reversal point (the distance closes at most at 2 plane_speed)
             remaining = (waterline_distance() - r.width_waterline) / (
-                float(np.sum(speed_factor)) * c.plane_speed * dt + 1e-300)
+                max(float(np.sum(speed_factor)), 0.0) * c.plane_speed * dt + 1e-300)
             n_steps = min(n_steps, _COMPACTION_CHECK_STEPS,
                           max(1, int(math.ceil(remaining - 1e-9))))
         elif phase == "reversed":
@@ -367,6 +445,14 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
             settled = v_max < 0.5 * c.plane_speed and sim.time > 10 * _CHECK_STEPS * dt
             if settled or sim.time >= float_cap:
                 _activate_aux_planes(sim, world, scene, left, right, grid["d_max"])
+                # the floor starts clear of the rubble and rises to the keel bottom if needed
+                z_low = float(np.min(_world_vertices(world)[:, 2]))
+                sim.set_plane(floor, offset=min(-r.keel_height,
+                                                z_low - _PLANE_GAP_FRACTION * grid["d_max"]),
+                              active=True)
+                floor_rising = bool(world.plane_offset[floor] < -r.keel_height)
+                if floor_rising:
+                    sim.set_plane(floor, velocity=(0.0, 0.0, c.plane_speed))
                 phase, t_float_end = "compaction", sim.time
                 start_distance = waterline_distance()
                 friction_fraction = 1.0
@@ -390,9 +476,25 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
             # state (advancing the tangential springs once more), so only on a real change
             new_factor = np.round(new_factor * 20.0) / 20.0
             new_factor[crushed > _HOLD_OVERLAP_FRACTION] = 0.0
+            # a piece crushed anywhere (between pieces, against the level ice or an end wall,
+            # e.g. a small piece pinned by a large one) holds both planes, and near the guard
+            # limit they back off, so the packing relaxes instead of the run stopping
+            worst = float(np.max(_total_overlap_fractions(sim, world, clip_scratch,
+                                                          overlap_scratch)))
+            max_total_overlap = max(max_total_overlap, worst)
+            crush_held = worst > _CRUSH_HOLD * guard_limit
+            if crush_held:
+                crush_hold_count += 1
+                new_factor[:] = (-_RETREAT_SPEED_FACTOR if worst > _CRUSH_RETREAT * guard_limit
+                                 else 0.0)
             if not np.array_equal(new_factor, speed_factor):
                 speed_factor = new_factor
                 set_plane_speeds(speed_factor)
+            if floor_rising and world.plane_offset[floor] >= -r.keel_height:
+                sim.set_plane(floor, offset=-r.keel_height, velocity=(0.0, 0.0, 0.0))
+                floor_rising = False
+            elif floor_rising and crush_held != bool(world.plane_velocity[floor, 2] == 0.0):
+                sim.set_plane(floor, velocity=(0.0, 0.0, 0.0 if crush_held else c.plane_speed))
             distance = waterline_distance()
             # friction eases off only while the rubble holds both planes back (creation-only
             # device), so the packing keeps as much of its friction as still lets the planes
@@ -415,6 +517,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                 set_friction(1.0)
                 speed_factor = np.ones(2)
                 set_plane_speeds(speed_factor, direction=-1.0)
+                sim.set_plane(floor, velocity=(0.0, 0.0, -c.plane_speed))   # moves away too
                 phase, t_reverse = "reversed", sim.time
                 profile_at_reversal = ridge_profile_statistics(world, scene, d_max=grid["d_max"])
                 if log:
@@ -438,6 +541,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         reversal_time=t_reverse, terminated_by=terminated_by, plane_stall_count=stall_count,
         reversal_cause=reversal_cause,
         plane_force_limit=force_limit, max_plane_reaction=max_reaction,
+        max_compaction_overlap_fraction=max_total_overlap, crush_hold_checks=crush_hold_count,
         min_compaction_friction=min_friction_fraction * r.friction_coefficient,
         profile_at_reversal=({k: profile_at_reversal[k] for k in _PROFILE_KEYS}
                              if profile_at_reversal is not None else None),
@@ -445,6 +549,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                                         else None),
         wall_time=_time.perf_counter() - wall_start,
         target_keel_depth=r.keel_height, target_width_waterline=r.width_waterline,
+        target_width_ice_underside=2.0 * r.half_width_at(r.level_ice_underside(rho_w)),
         target_keel_width=r.keel_width, target_porosity=r.void_fraction)
     metadata = dict(scene=scene.name, seed=int(seed), creation=_json_clean(stats),
                     scene_settings=_json_clean(scene.to_dict()))
@@ -499,10 +604,45 @@ def _plane_force_limit(scene: Scene, solid_volume: float) -> float:
             * (scene.water.density - r.ice_density) * scene.scene.gravity * solid_volume)
 
 
+@nb.njit(cache=True)
+def _total_overlap_kernel(pair_a, pair_b, pair_volume, plane_normal, plane_offset, plane_active,
+                          position, bounding_radius, vertices, face_normal, face_d, face_offset,
+                          loop_offset, loop_vertex, vert_offset, volume, poly, out):
+    """out[b] = (overlap volume of body b with all other bodies and active planes) / its
+    volume: the quantity the engine's deep-overlap guard checks (forces.guard_kernel)."""
+    n = out.shape[0]
+    for b in range(n):
+        out[b] = 0.0
+    for m in range(pair_a.shape[0]):
+        out[pair_a[m]] += pair_volume[m]
+        out[pair_b[m]] += pair_volume[m]
+    for b in range(n):
+        for q in range(plane_normal.shape[0]):
+            if not plane_active[q]:
+                continue
+            height = (plane_normal[q, 0] * position[b, 0] + plane_normal[q, 1] * position[b, 1]
+                      + plane_normal[q, 2] * position[b, 2] - plane_offset[q])
+            if height < bounding_radius[b]:
+                out[b] += halfspace_clip_kernel(b, plane_normal[q], plane_offset[q], vertices,
+                                                face_normal, face_d, face_offset, loop_offset,
+                                                loop_vertex, vert_offset, poly)[0]
+        out[b] /= volume[b]
+
+
+def _total_overlap_fractions(sim, world: World, poly, out) -> np.ndarray:
+    """Each body's total overlap / its volume at the last step (see _total_overlap_kernel)."""
+    g = world.geometry
+    _total_overlap_kernel(sim.pair_a, sim.pair_b, sim.pair_volume, world.plane_normal,
+                          world.plane_offset, world.plane_active, world.position,
+                          g.bounding_radius, sim.world_vertices, sim.world_face_normal,
+                          sim.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex,
+                          g.vert_offset, world.volume, poly, out)
+    return out
+
+
 def _plane_overlap_fraction(sim, world: World, plane: int, poly) -> float:
     """Largest overlap volume / body volume of any body with ``plane`` (exact clip of the
     world-frame polyhedra, dem_core.overlap.halfspace_clip_kernel), at the last step."""
-    from .overlap import halfspace_clip_kernel
     g = world.geometry
     n = world.plane_normal[plane]
     d = world.plane_offset[plane]
@@ -567,9 +707,11 @@ def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dic
     strip_pieces = np.abs(world.position[rubble, 0] - r.center_x) <= half_strip
     depths = lowest[strip_pieces] if np.any(strip_pieces) else lowest
     keel_depth_p95 = float(np.percentile(depths, 95.0))
-    # the strip lies inside the keel width, so its pieces fill the depth range from the ice
-    # underside to the bottom uniformly: the 95th percentile sits at 95 % of that range
-    keel_depth = -z_top + (keel_depth_p95 + z_top) / 0.95
+    # a packing against a flat bottom has its bottom layer's lowest vertices AT the bottom (about
+    # 1/layers of the strip's pieces, > 5 % for fewer than 20 layers), so P95 is the bottom; the
+    # former extrapolation z_u + (P95 - z_u)/0.95 (lowest vertices spread uniformly from the ice
+    # to the bottom) read 5 % of the height too deep there (measured, docstring)
+    keel_depth = keel_depth_p95
 
     def width_between(z_lo, z_hi):
         sel = (z >= z_lo) & (z <= z_hi)
@@ -578,25 +720,37 @@ def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dic
         lo, hi = np.percentile(x[sel], [2.5, 97.5])
         return float(hi - lo) / 0.95     # a uniform band's full extent (robust to strays)
 
-    width_waterline = width_between(z_top - t, z_top + 1e-9)
-    keel_width = width_between(-keel_depth, -keel_depth + t)
+    # the two bands, one rubble thickness deep, measure the profile's width at their middles
+    # (a band of a trapezoid spans the widths W(z_lo)..W(z_hi)); the achieved trapezoid is the
+    # straight side line through them, read at the ice underside and at the keel bottom
+    width_top_band = width_between(z_top - t, z_top + 1e-9)
+    width_bottom_band = width_between(-keel_depth, -keel_depth + t)
     height = keel_depth + z_top          # from the level-ice underside down
-    profile_volume = 0.5 * (width_waterline + keel_width) * max(height, 0.0) * r.length
+    band_distance = height - t           # between the two band middles
+    slope = ((width_top_band - width_bottom_band) / (2.0 * band_distance)
+             if band_distance >= t else 0.0)     # bands overlapping: no slope read
+    width_ice_underside = width_top_band + slope * t
+    keel_width = max(width_bottom_band - slope * t, 0.0)
+    profile_volume = (0.5 * (width_ice_underside + keel_width) * max(height, 0.0) * r.length)
     solid_volume = float(np.sum(world.volume[rubble]))
     porosity = 1.0 - solid_volume / profile_volume if profile_volume > 0 else float("nan")
     below_keel = float(np.mean(world.position[rubble, 2] < -r.keel_height))
-    return dict(keel_depth=keel_depth, width_waterline=width_waterline, keel_width=keel_width,
-                porosity=porosity, solid_volume=solid_volume,
+    return dict(keel_depth=keel_depth, width_ice_underside=width_ice_underside,
+                keel_width=keel_width, porosity=porosity, width_top_band=width_top_band,
+                width_bottom_band=width_bottom_band, side_slope=slope,
+                solid_volume=solid_volume,
                 achieved_profile_volume=profile_volume,
                 target_profile_volume=r.rubble_profile_volume(scene.water.density),
                 fraction_of_centroids_below_target_keel=below_keel,
                 max_depth=float(-z.min()), keel_depth_columns=keel_depth_columns,
                 keel_depth_p95=keel_depth_p95,
-                keel_depth_rule="underside depth + (P95 - underside depth) / 0.95, P95 the 95th "
-                "percentile of the lowest-vertex depths of the pieces whose centroid lies in "
-                "|x - center_x| <= max(keel_width, d_max)/2",
+                keel_depth_rule="P95, the 95th percentile of the lowest-vertex depths of the "
+                "pieces whose centroid lies in |x - center_x| <= max(keel_width, d_max)/2",
                 keel_depth_columns_rule="median over y-columns (mean piece bounding diameter "
-                "wide) of the deepest rubble vertex in that strip")
+                "wide) of the deepest rubble vertex in that strip",
+                width_rule="(P97.5 - P2.5)/0.95 of the vertex x in the bands z_u - t..z_u and "
+                "-keel_depth..-keel_depth + t (t the rubble thickness), i.e. the widths at the "
+                "band middles; the side line through them read at z_u and -keel_depth")
 
 
 def ridge_arrays(world: World, sim, rubble=None) -> dict:

@@ -425,6 +425,45 @@ class Simulation:
             w.plane_offset[plane] = float(offset)
         self._forces_valid = False
 
+    def set_friction(self, body_friction=None, plane_friction=None):
+        """Change the friction coefficients μ (-) of the bodies and/or the planes.
+
+        body_friction: a number (every body) or an array of shape (n_bodies,); plane_friction: a
+        number (every plane) or an array of shape (n_planes,); None leaves that set unchanged.
+        Values must be finite and >= 0; invalid input raises ValueError and changes nothing.
+        The values are written into ``world.friction`` / ``world.plane_friction`` (the scene's
+        coefficients; a pair uses the smaller of its two). While the ``friction`` effect is off
+        the engine keeps computing with μ = 0: the new values are stored but do not enable it.
+        They take effect at the next force evaluation, i.e. from the next step on; the forces
+        of the current state are not recomputed (that would advance the tangential springs a
+        second time at the same state).
+        """
+        w = self.world
+        updates = []
+        for name, value, target in (("body_friction", body_friction, w.friction),
+                                    ("plane_friction", plane_friction, w.plane_friction)):
+            if value is None:
+                continue
+            if isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name}: expected a number or an array of {target.shape[0]} "
+                                 f"numbers >= 0, got {value!r}")
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}: expected a number or an array of {target.shape[0]} "
+                                 f"numbers >= 0, got {value!r}") from None
+            if arr.ndim == 0:
+                arr = np.full(target.shape, float(arr))
+            if arr.shape != target.shape:
+                raise ValueError(f"{name}: expected a number or an array of shape "
+                                 f"{target.shape}, got shape {arr.shape}")
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+                raise ValueError(f"{name}: friction coefficients must be finite and >= 0, got "
+                                 f"min {np.min(arr) if arr.size else 0.0!r}")
+            updates.append((target, arr))
+        for target, arr in updates:
+            target[...] = arr       # in place: the engine reads these arrays (effect on)
+
     @property
     def contact_count(self) -> int:
         """Body-body pairs with positive overlap plus body-plane contacts, at the last step."""

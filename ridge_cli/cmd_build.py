@@ -97,17 +97,23 @@ def build(scene, args, *, label="build"):
 
 
 def summary(stats) -> str:
+    """The build's figures against the scene's profile (the rubble fills the trapezoid from the
+    level-ice underside down: its top width is compared at the ice underside, not at z = 0)."""
     rows = [("keel depth", "keel_depth", "target_keel_depth", "m"),
-            ("waterline width", "width_waterline", "target_width_waterline", "m"),
-            ("keel width", "keel_width", "target_keel_width", "m"),
+            ("width at ice underside", "width_ice_underside", "target_width_ice_underside", "m"),
+            ("keel width (bottom)", "keel_width", "target_keel_width", "m"),
             ("porosity", "porosity", "target_porosity", "-")]
     lines = [f"{stats['n_particles']} pieces, {stats['steps']} steps of {stats['dt']:.3g} s, "
              f"{stats['simulated_time']:.3g} s simulated, {stats['wall_time']:.1f} s wall, "
              f"ended by {stats['terminated_by']}"]
     for label, key, target, unit in rows:
         got, want = stats[key], stats[target]
-        rel = f"{100 * (got - want) / want:+.1f} %" if want else ""
-        lines.append(f"  {label:16s} {got:.4g} {unit}  (target {want:.4g} {unit}, {rel})")
+        rel = f", {100 * (got - want) / want:+.1f} %" if want else ""
+        lines.append(f"  {label:22s} {got:.4g} {unit}  (target {want:.4g} {unit}{rel})")
+    lines.append("  widths: on the side line through the rubble bands one thickness deep under "
+                 "the ice and above the keel bottom")
+    lines.append(f"  (the profile is {stats['target_width_waterline']:.4g} m wide at the "
+                 "waterline z = 0; the rubble cannot rise above the ice underside)")
     return "\n".join(lines)
 
 

@@ -84,6 +84,19 @@ def test_build_writes_a_valid_ridge_file(ridge_file):
     assert sorted(p.name for p in ridge_file.parent.iterdir()) == ["ridge.npz"]
 
 
+def test_build_summary_compares_the_top_width_at_the_ice_underside(ridge_file):
+    from ridge_cli.cmd_build import summary
+    creation = load_ridge(ridge_file).metadata["creation"]
+    # the rubble fills the profile from the ice underside z_u = -rho_i/rho_w h = -4.5 mm down:
+    # the profile's width there is 0.50 + (4.5 / 80) (0.35 - 0.50) m, not the 0.50 m at z = 0
+    width_underside = 0.50 + 0.0045 / 0.08 * (0.35 - 0.50)
+    assert creation["target_width_ice_underside"] == pytest.approx(width_underside, rel=1e-12)
+    text = summary(creation)
+    assert f"width at ice underside {creation['width_ice_underside']:.4g} m  (target " \
+           f"{width_underside:.4g} m" in text
+    assert "waterline width" not in text
+
+
 def test_punch_with_ridge_writes_csv_and_plot(scene_file, ridge_file, tmp_path, capsys):
     csv, png = tmp_path / "out.csv", tmp_path / "out.png"
     assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(csv),

@@ -15,10 +15,8 @@ from dem_core.world import quaternion_to_matrix
 # A small ridge of box plates (5 x 4 x 1 cm +-50/10/5 %, ~90 pieces) so a full creation runs in
 # seconds; Table 8 materials, the punch_small profile shape (45-degree sides) scaled down, the
 # Table 8 void fraction, §4.1's 2 s after the reversal. Built for SEEDS; each must reach the
-# profile within 10 %. Known open problem (issue 4): seed 2 reaches the depth (+6.8 %) but packs
-# to porosity 0.465 (-15 %), and punch_small seed 2 stops with a deep-overlap SimulationError
-# during compaction; creation does not yet hit the void fraction for every seed.
-SEEDS = (1,)
+# profile (keel depth and porosity) within 10 % of the scene's target.
+SEEDS = (1, 2, 3)
 TINY_SCENE = """
 [scene]
 name = "small_ridge"
