@@ -2,15 +2,13 @@
 
 Knows nothing of FMI or co-simulation.
 
-Threads: a time step runs about ten short numba parallel regions (OpenMP layer). OpenMP's default
-"active" wait makes idle threads spin, and when the cores are shared with any other busy process
-the spinning and the preempted threads stall every region (measured on 2 cores with one other
-busy process: 27 000 instead of 181 000 particle-steps/s). So this package sets
-OMP_WAIT_POLICY=PASSIVE before the thread pool starts, unless the user has set it.
+Threads: the kernels run on NUMBA_NUM_THREADS threads (default: all cores) with numba's OpenMP
+layer, whose threads spin briefly between the ~10 parallel regions of a step. That is fastest on
+cores of its own (dense pack, N = 2000, 2 cores: 301 000 particle-steps/s; 189 000 on one
+thread; 195 000 with OMP_WAIT_POLICY=PASSIVE, where every region waits for sleeping threads to
+wake). When another busy process shares the cores, spinning threads stall each other (75 000):
+then set NUMBA_NUM_THREADS to the number of free cores.
 """
-import os as _os
-
-_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from dem_core.mass import MassProperties, batched_mass_properties, mass_properties
 from dem_core.rubble import RubblePiece, RubbleSet, generate_rubble
