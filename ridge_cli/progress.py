@@ -11,8 +11,9 @@ The bar is drawn by tqdm on stderr when stderr is a terminal and ``quiet`` is fa
 stderr is a log file or a pipe (a run under nohup or a batch system) a plain line with the same
 figures is written every ``log_interval`` s of wall time instead (default 60 s; a run shorter
 than that writes nothing). Updates are throttled (``min_interval`` s) so calling it every step
-costs little. Rates and the ETA count from the first update, so a run continued from a
-checkpoint (:meth:`SimulationProgress.continued_from`) shows its own speed.
+costs little. Rates and the ETA count from the first update (not from the set-up and
+compilation before it), and from the continuation point of a run continued from a checkpoint
+(:meth:`SimulationProgress.continued_from`).
 """
 from __future__ import annotations
 
@@ -67,6 +68,8 @@ class SimulationProgress:
         self.sim_time = 0.0
         self.steps = 0
         self._first = None      # (wall, sim_time, steps) at the first update
+        self._updates = 0
+        self._continued = False
         self._bar = None
         self._start = None
         self._last_draw = -math.inf
@@ -88,8 +91,11 @@ class SimulationProgress:
         self.sim_time = float(sim_time)
         self.steps = int(steps)
         now = _time.perf_counter()
+        self._updates += 1
         if self._first is None:
-            self._first = (self._start if self._start is not None else now, 0.0, 0)
+            # rates count from the first update: the set-up and compilation before it (a minute
+            # on a large scene) would make the first ETA hours too long
+            self._first = (now, self.sim_time, self.steps)
         if self._bar is not None:
             if now - self._last_draw < self.min_interval:
                 return
@@ -108,6 +114,7 @@ class SimulationProgress:
         self.sim_time = float(sim_time)
         self.steps = int(steps)
         self._first = (_time.perf_counter(), self.sim_time, self.steps)
+        self._continued = True
 
     def _draw(self, now: float) -> None:
         shown = min(max(self.sim_time, 0.0), self.end_time)
@@ -128,6 +135,9 @@ class SimulationProgress:
         if self._first is None:
             return 0.0, 0.0, 0
         wall0, sim0, steps0 = self._first
+        if self._updates < 2 and not self._continued:
+            if self._start is not None:     # one update only: count from the start
+                wall0, sim0, steps0 = self._start, 0.0, 0
         return (max(_time.perf_counter() - wall0, 1e-12), self.sim_time - sim0,
                 self.steps - steps0)
 

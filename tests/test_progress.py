@@ -43,6 +43,14 @@ def test_log_lines_off_a_terminal_and_rates_after_a_continuation(monkeypatch):
     assert lines[0].startswith("punch: 52/100 s simulated (52 %)")
     assert "3 steps/s" in lines[0]              # 200 steps in 60 s, not 5200
     assert bar.eta_seconds() == pytest.approx((100 - 55) * 30.0)   # 30 s wall per sim second
+    # set-up and compilation before the first update do not count in the rate
+    with SimulationProgress(10.0, stream=io.StringIO(), log_interval=1e9) as bar:
+        clock[0] += 100.0
+        bar.update(1.0, 100)
+        clock[0] += 10.0
+        bar.update(2.0, 200)
+        assert bar.steps_per_second == pytest.approx(10.0)
+        assert bar.eta_seconds() == pytest.approx(80.0)
 
 
 def test_silent_with_quiet_on_a_terminal():
