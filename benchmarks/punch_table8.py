@@ -8,7 +8,9 @@ rubble scenes.
     # measure steps/s of ridge creation and punch for each Table 8 scene and project wall time
     python benchmarks/punch_table8.py project [--steps 200]
 
-    # run everything through the CLI (ridge build + ridge punch) and then compare
+    # run everything through the CLI (ridge build + ridge punch) and then compare; hours:
+    # rerun the same command after a stop, it continues (skips finished files, punch
+    # checkpoints, one ridge for punch_180 and punch_250)
     python benchmarks/punch_table8.py run --out DIR
 
 Prints figures; asserts nothing (speed lives here, not in the tests).
@@ -50,6 +52,9 @@ def project(steps):
     from dem_core.simulation import Simulation
     from dem_core.world import WorldBuilder
 
+    print("steps/s is measured on the initial grid, before the pieces touch: an upper bound. "
+          "Packed ridges run ~10x slower (measured, punch_180_t50 on one thread: ~120 steps/s "
+          "building, see the issue notes).")
     print(f"{'scene':22s} {'pieces':>7s} {'dt s':>9s} {'steps/s':>8s} {'build sim s':>11s} "
           f"{'build wall h':>12s} {'punch sim s':>11s} {'punch wall h':>12s}")
     for label, name in SCENES.items():
@@ -81,20 +86,31 @@ def project(steps):
 
 
 def run_all(out: Path):
+    """Build and punch every scene through the CLI; resumable: rerun the same command after a
+    stop and it skips finished outputs, continues a punch from its checkpoint, and builds a
+    ridge once for the scenes that share it (punch_180 and punch_250: same ridge and seed)."""
     import scenes
+    from dem_core.scene import load_scene
     out.mkdir(parents=True, exist_ok=True)
     csvs = []
+    ridges = {}
     for label, name in SCENES.items():
         scene = scenes.scene_path(name)
+        sc = load_scene(scene)
         stem = Path(name).stem
-        ridge = out / f"ridge_{stem}.npz"
+        key = repr((sc.ridge, sc.creation, sc.seed))
+        ridge = ridges.setdefault(key, out / f"ridge_{stem}.npz")
         t0 = time.perf_counter()
-        subprocess.run(["ridge", "build", str(scene), "-o", str(ridge)], check=True)
+        if not ridge.exists():
+            subprocess.run(["ridge", "build", str(scene), "-o", str(ridge)], check=True)
         t1 = time.perf_counter()
         csv = out / f"{stem}.csv"
-        subprocess.run(["ridge", "punch", str(scene), "--ridge", str(ridge), "-o", str(csv),
-                        "--plot", str(out / f"{stem}.png")], check=True)
-        print(f"{name}: build {t1 - t0:.0f} s wall, punch {time.perf_counter() - t1:.0f} s wall")
+        if not csv.exists():
+            subprocess.run(["ridge", "punch", str(scene), "--ridge", str(ridge), "-o", str(csv),
+                            "--plot", str(out / f"{stem}.png"), "--checkpoint",
+                            str(out / f"checkpoint_{stem}.npz")], check=True)
+        print(f"{name}: build {t1 - t0:.0f} s wall, punch {time.perf_counter() - t1:.0f} s wall "
+              f"(0 = already done)")
         csvs.append(csv)
     compare(csvs, out / "punch_table8.png", list(SCENES))
 
