@@ -9,8 +9,8 @@ rubble scenes.
     python benchmarks/punch_table8.py project [--steps 200]
 
     # run everything through the CLI (ridge build + ridge punch) and then compare; hours:
-    # rerun the same command after a stop, it continues (skips finished files, punch
-    # checkpoints, one ridge for punch_180 and punch_250)
+    # rerun the same command after a stop, it continues (skips finished files, build and
+    # punch checkpoints, one ridge for punch_180 and punch_250)
     python benchmarks/punch_table8.py run --out DIR
 
 Prints figures; asserts nothing (speed lives here, not in the tests).
@@ -87,7 +87,7 @@ def project(steps):
 
 def run_all(out: Path):
     """Build and punch every scene through the CLI; resumable: rerun the same command after a
-    stop and it skips finished outputs, continues a punch from its checkpoint, and builds a
+    stop and it skips finished outputs, continues a build or punch from its checkpoint, builds a
     ridge once for the scenes that share it (punch_180 and punch_250: same ridge and seed)."""
     import scenes
     from dem_core.scene import load_scene
@@ -102,7 +102,8 @@ def run_all(out: Path):
         ridge = ridges.setdefault(key, out / f"ridge_{stem}.npz")
         t0 = time.perf_counter()
         if not ridge.exists():
-            subprocess.run(["ridge", "build", str(scene), "-o", str(ridge)], check=True)
+            subprocess.run(["ridge", "build", str(scene), "-o", str(ridge), "--checkpoint",
+                            str(out / f"checkpoint_{ridge.stem}.npz")], check=True)
         t1 = time.perf_counter()
         csv = out / f"{stem}.csv"
         if not csv.exists():

@@ -307,7 +307,8 @@ class RidgeBuild:
 
 def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "aligned",
                 max_time: float | None = None, progress=None, vtk_series=None,
-                vtk_every: int = 0, n_particles: int | None = None, log=None) -> RidgeBuild:
+                vtk_every: int = 0, n_particles: int | None = None, log=None,
+                checkpoint=None, checkpoint_interval: float = 600.0) -> RidgeBuild:
     """Run the ridge creation of ``scene`` (module docstring); returns a :class:`RidgeBuild`.
 
     seed: overrides scene.seed (rubble shapes and random orientations). max_time s: overrides
@@ -315,6 +316,10 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     vtk_series: a :class:`dem_core.vtk.VtkSeries` written every ``vtk_every`` steps (0 = never).
     n_particles: override of the particle count (tests); None = scene.particle_count().
     log: optional callable(str) told about each phase change.
+    checkpoint: path of a checkpoint file (:mod:`dem_core.checkpoint`): if it exists the
+    creation continues from it (bit for bit the same run; CheckpointError if it belongs to other
+    inputs); the state is saved there every ``checkpoint_interval`` s of wall time. The caller
+    removes it once the ridge file is written.
     """
     from .overlap import make_overlap_scratch
     from .simulation import Simulation
@@ -390,6 +395,76 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     profile_at_reversal = None
     terminated_by = "max_time"
     last_vtk = -1
+    friction_fraction = 1.0
+    t_check = 0.0
+    wall_before = 0.0
+
+    # checkpoint: the engine state, the friction the creation set, and the loop's own state
+    def nan_if_none(x):
+        return np.float64(np.nan if x is None else x)
+
+    def none_if_nan(x):
+        x = float(x)
+        return None if math.isnan(x) else x
+
+    def save_checkpoint_now():
+        import json
+        from .checkpoint import save_checkpoint
+        run = dict(phase=np.array(phase), speed_factor=speed_factor,
+                   t_stalled=nan_if_none(t_stalled), stall_count=np.int64(stall_count),
+                   max_reaction=np.float64(max_reaction),
+                   max_total_overlap=np.float64(max_total_overlap),
+                   crush_hold_count=np.int64(crush_hold_count),
+                   reversal_cause=np.array(reversal_cause or ""),
+                   t_float_end=nan_if_none(t_float_end), t_reverse=nan_if_none(t_reverse),
+                   start_distance=nan_if_none(start_distance),
+                   min_friction_fraction=np.float64(min_friction_fraction),
+                   profile_at_reversal=np.array(json.dumps(_json_clean(profile_at_reversal))),
+                   last_vtk=np.int64(last_vtk), floor_rising=np.bool_(floor_rising),
+                   friction_fraction=np.float64(friction_fraction),
+                   t_check=np.float64(t_check), body_friction=world.friction.copy(),
+                   plane_friction=world.plane_friction.copy(),
+                   wall_time=np.float64(wall_before + _time.perf_counter() - wall_start))
+        save_checkpoint(checkpoint, "ridge build", checkpoint_key, sim.save_state(), run)
+
+    resumed = False
+    if checkpoint is not None:
+        import json
+        from pathlib import Path
+
+        from .checkpoint import fingerprint, load_checkpoint
+        checkpoint_key = fingerprint("ridge build", scene, seed, orientation, max_time,
+                                     n_particles)
+        if Path(checkpoint).exists():
+            state, run = load_checkpoint(checkpoint, "ridge build", checkpoint_key)
+            sim.restore_state(state)
+            sim.set_friction(body_friction=run["body_friction"],
+                             plane_friction=run["plane_friction"])
+            phase = str(run["phase"])
+            speed_factor = np.array(run["speed_factor"], dtype=float)
+            t_stalled = none_if_nan(run["t_stalled"])
+            stall_count = int(run["stall_count"])
+            max_reaction = float(run["max_reaction"])
+            max_total_overlap = float(run["max_total_overlap"])
+            crush_hold_count = int(run["crush_hold_count"])
+            reversal_cause = str(run["reversal_cause"]) or None
+            t_float_end = none_if_nan(run["t_float_end"])
+            t_reverse = none_if_nan(run["t_reverse"])
+            start_distance = none_if_nan(run["start_distance"])
+            min_friction_fraction = float(run["min_friction_fraction"])
+            profile_at_reversal = json.loads(str(run["profile_at_reversal"]))
+            last_vtk = int(run["last_vtk"])
+            floor_rising = bool(run["floor_rising"])
+            friction_fraction = float(run["friction_fraction"])
+            t_check = float(run["t_check"])
+            wall_before = float(run["wall_time"])
+            resumed = True
+            if progress is not None and hasattr(progress, "continued_from"):
+                progress.continued_from(sim.time, sim.step_count)
+            if log:
+                log(f"t = {sim.time:.3f} s: continuing from checkpoint {checkpoint} "
+                    f"(phase {phase})")
+    last_save = _time.perf_counter()
 
     def write_vtk():
         if vtk_series is None:
@@ -418,7 +493,8 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         sim.set_plane(left, velocity=(direction * factors[0] * c.plane_speed, 0.0, 0.0))
         sim.set_plane(right, velocity=(-direction * factors[1] * c.plane_speed, 0.0, 0.0))
 
-    write_vtk()
+    if not resumed:
+        write_vtk()
     while sim.time < max_time - 0.5 * dt:
         n_steps = min(_CHECK_STEPS, max(1, int(round((max_time - sim.time) / dt))))
         if phase == "compaction":
@@ -528,6 +604,9 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
             if sim.time >= t_reverse + c.reversal_duration - 0.5 * dt:
                 terminated_by = "reversal"
                 break
+        if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
+            save_checkpoint_now()
+            last_save = _time.perf_counter()
     set_friction(1.0)
     if vtk_series is not None and last_vtk != sim.step_count:
         write_vtk()
@@ -547,7 +626,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                              if profile_at_reversal is not None else None),
         final_plane_distance_waterline=(waterline_distance() if t_float_end is not None
                                         else None),
-        wall_time=_time.perf_counter() - wall_start,
+        wall_time=wall_before + _time.perf_counter() - wall_start,
         target_keel_depth=r.keel_height, target_width_waterline=r.width_waterline,
         target_width_ice_underside=2.0 * r.half_width_at(r.level_ice_underside(rho_w)),
         target_keel_width=r.keel_width, target_porosity=r.void_fraction)

@@ -26,8 +26,39 @@ def add_parser(subparsers) -> None:
                         help="scene file (kind ridge or punch; its [ridge] and [creation])")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="RIDGE.npz",
                         help="ridge file to write (.npz)")
+    add_checkpoint_arguments(parser, "the creation")
     add_common_arguments(parser)
     parser.set_defaults(func=run)
+
+
+def add_checkpoint_arguments(parser, what: str, extra: str = "") -> None:
+    """--checkpoint FILE / --checkpoint-every MIN for a long run (``what`` is saved)."""
+    parser.add_argument("--checkpoint", type=Path, default=None, metavar="FILE.npz",
+                        help=f"save the state of {what} to FILE every --checkpoint-every "
+                             f"minutes; if FILE exists, continue from it (same inputs only)"
+                             f"{extra}. FILE is removed once the output is written")
+    parser.add_argument("--checkpoint-every", type=float, default=10.0, metavar="MIN",
+                        help="minutes of wall time between checkpoints (default 10)")
+
+
+def checkpoint_options(args):
+    """Validate the checkpoint options; returns (path or None, interval s, resuming)."""
+    import math
+
+    from ridge_cli.main import CliError
+    if not (math.isfinite(args.checkpoint_every) and args.checkpoint_every > 0):
+        raise CliError(f"--checkpoint-every: minutes must be a finite number > 0, got "
+                       f"{args.checkpoint_every!r}")
+    if args.checkpoint is None:
+        return None, 0.0, False
+    if args.checkpoint.suffix.lower() != ".npz":
+        raise CliError(f"--checkpoint: the checkpoint is an .npz file, got "
+                       f"{str(args.checkpoint)!r}")
+    resuming = args.checkpoint.exists()
+    if resuming and args.vtk is not None:
+        raise CliError(f"--vtk: cannot be combined with continuing from the checkpoint "
+                       f"{args.checkpoint} (the VTK series would restart); run without --vtk")
+    return args.checkpoint, 60.0 * args.checkpoint_every, resuming
 
 
 def add_common_arguments(parser) -> None:
@@ -79,7 +110,7 @@ def load_scene_checked(path, kinds):
     return scene
 
 
-def build(scene, args, *, label="build"):
+def build(scene, args, *, label="build", checkpoint=None, checkpoint_interval=600.0):
     """Run the creation with a progress bar; returns the RidgeBuild."""
     import sys
 
@@ -92,7 +123,8 @@ def build(scene, args, *, label="build"):
     log = None if args.quiet else (lambda msg: print(f"{label}: {msg}", file=sys.stderr))
     with SimulationProgress(scene.creation.max_time, quiet=args.quiet, desc=label) as bar:
         result = build_ridge(scene, seed=args.seed, orientation=args.orientation,
-                             progress=bar, vtk_series=series, vtk_every=every, log=log)
+                             progress=bar, vtk_series=series, vtk_every=every, log=log,
+                             checkpoint=checkpoint, checkpoint_interval=checkpoint_interval)
     return result
 
 
@@ -124,9 +156,17 @@ def run(args: argparse.Namespace) -> int:
     check_common(args)
     if args.output.suffix != ".npz":
         raise CliError(f"-o/--output: a ridge file ends in .npz, got {str(args.output)!r}")
+    checkpoint, interval, resuming = checkpoint_options(args)
+    if checkpoint is not None and checkpoint.resolve() == args.output.resolve():
+        raise CliError("--checkpoint: must be another file than -o/--output")
     scene = load_scene_checked(args.scene, ("ridge", "punch", "ship"))
-    result = build(scene, args)
+    if resuming and not args.quiet:
+        import sys
+        print(f"continuing from checkpoint {checkpoint}", file=sys.stderr)
+    result = build(scene, args, checkpoint=checkpoint, checkpoint_interval=interval)
     save_built_ridge(args.output, result)
+    if checkpoint is not None:
+        checkpoint.unlink(missing_ok=True)
     if not args.quiet:
         print(summary(result.stats))
         print(f"wrote {args.output}")

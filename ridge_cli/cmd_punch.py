@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ridge_cli.cmd_build import add_common_arguments, check_common, load_scene_checked
+from ridge_cli.cmd_build import (add_checkpoint_arguments, add_common_arguments,
+                                 check_common, checkpoint_options, load_scene_checked)
 
 
 def add_parser(subparsers) -> None:
@@ -34,13 +35,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--plot", type=Path, default=None, metavar="OUT.png",
                         help="also write a plot of force and ridge resistance against depth "
                              "(.png/.pdf/.svg)")
-    parser.add_argument("--checkpoint", type=Path, default=None, metavar="FILE.npz",
-                        help="save the punch run's state to FILE every --checkpoint-every "
-                             "minutes; if FILE exists, continue from it (same scene and ridge "
-                             "only; the ridge build is not checkpointed, so pass --ridge). "
-                             "FILE is removed once the CSV is written")
-    parser.add_argument("--checkpoint-every", type=float, default=10.0, metavar="MIN",
-                        help="minutes of wall time between checkpoints (default 10)")
+    add_checkpoint_arguments(parser, "the punch run",
+                             " (the ridge build is not checkpointed here: build it with `ridge "
+                             "build --checkpoint` and pass --ridge)")
     add_common_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -60,16 +57,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None and args.plot.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise CliError(f"--plot: figure file must end in .png, .pdf or .svg, got "
                        f"{str(args.plot)!r}")
-    if not (args.checkpoint_every > 0 and args.checkpoint_every < float("inf")):
-        raise CliError(f"--checkpoint-every: minutes must be a finite number > 0, got "
-                       f"{args.checkpoint_every!r}")
-    if args.checkpoint is not None and args.checkpoint.suffix.lower() != ".npz":
-        raise CliError(f"--checkpoint: the checkpoint is an .npz file, got "
-                       f"{str(args.checkpoint)!r}")
-    resuming = args.checkpoint is not None and args.checkpoint.exists()
-    if resuming and args.vtk is not None:
-        raise CliError(f"--vtk: cannot be combined with continuing from the checkpoint "
-                       f"{args.checkpoint} (the VTK series would restart); run without --vtk")
+    checkpoint, interval, resuming = checkpoint_options(args)
     scene = load_scene_checked(args.scene, ("punch",))
     if args.ridge is not None:
         ridge = load_ridge(args.ridge)          # RidgeFileError (ValueError) -> exit 2
@@ -90,19 +78,18 @@ def run(args: argparse.Namespace) -> int:
         from dem_core.vtk import VtkSeries
         series = VtkSeries(args.vtk, f"{scene.name}_punch")
     if resuming and not args.quiet:
-        print(f"continuing from checkpoint {args.checkpoint}", file=sys.stderr)
+        print(f"continuing from checkpoint {checkpoint}", file=sys.stderr)
     with SimulationProgress(schedule.end_time, quiet=args.quiet, desc="punch") as bar:
         result = run_punch(scene, ridge, progress=bar, vtk_series=series, vtk_every=every,
-                           checkpoint=args.checkpoint,
-                           checkpoint_interval=60.0 * args.checkpoint_every)
+                           checkpoint=checkpoint, checkpoint_interval=interval)
     comment = (f"ridge punch {scene.name}: force = load on the rod, positive down (N); "
                f"force_net = force - force_open_water (eq. 45); depth of the base below the "
                f"waterline (m); keel depth {schedule.keel_depth:.4g} m")
     write_punch_csv(args.output, result, header_comment=comment)
     if args.plot is not None:
         plot_punch(args.plot, result, title=scene.name, keel_depth=schedule.keel_depth)
-    if args.checkpoint is not None:
-        args.checkpoint.unlink(missing_ok=True)
+    if checkpoint is not None:
+        checkpoint.unlink(missing_ok=True)
     if not args.quiet:
         c = result.columns
         peak = float(c["resistance"].max()) if c["resistance"].size else 0.0

@@ -133,6 +133,20 @@ def test_punch_checkpoint_is_removed_after_the_csv_and_bad_options_refused(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.csv", "state.npz"]
 
 
+def test_build_checkpoint_is_removed_after_the_ridge_file(scene_file, ridge_file, tmp_path,
+                                                          capsys):
+    out, ckpt = tmp_path / "r.npz", tmp_path / "b_ckpt.npz"
+    assert cli.main(["build", str(scene_file), "-o", str(out), "--checkpoint", str(ckpt),
+                     "--checkpoint-every", "0.0001", "-q"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]
+    a, b = load_ridge(out), load_ridge(ridge_file)
+    for name in b.arrays:
+        np.testing.assert_array_equal(a.arrays[name], b.arrays[name], err_msg=name)
+    assert cli.main(["build", str(scene_file), "-o", str(out), "--checkpoint", str(out),
+                     "-q"]) == 2
+    assert "another file" in capsys.readouterr().err
+
+
 def test_punch_without_ridge_builds_first_and_writes_vtk(scene_file, tmp_path):
     csv, vtk = tmp_path / "o.csv", tmp_path / "vtk"
     assert cli.main(["punch", str(scene_file), "-o", str(csv), "--vtk", str(vtk),
@@ -201,7 +215,7 @@ def test_bad_options_refused(scene_file, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("command, words", [
-    ("build", ["d_max", "RIDGE.npz", "--seed", "--vtk"]),
+    ("build", ["d_max", "RIDGE.npz", "--seed", "--vtk", "--checkpoint", "continue from it"]),
     ("punch", ["force_open_water", "force_net", "--ridge", "--plot", "eq. 45", "--checkpoint",
                "continue from it"]),
 ])

@@ -175,3 +175,31 @@ def test_built_ridge_file_round_trip_is_exact(built, tiny_scene, tmp_path):
     assert meta["creation"]["porosity"] == built.stats["porosity"]
     # the mass in the file is density x the body's own (Tonon) volume
     np.testing.assert_allclose(back.mass, back.density * built.world.volume, rtol=1e-12)
+
+
+def test_interrupted_creation_continues_from_its_checkpoint_bit_for_bit(builds, tiny_scene,
+                                                                        tmp_path):
+    """Stopped during the compaction (as by Ctrl-C or a killed job) and continued from the
+    checkpoint, the creation gives exactly the ridge of the uninterrupted build."""
+    from dem_core.checkpoint import CheckpointError
+
+    class Interrupt:
+        def update(self, sim_time, steps):
+            if sim_time > 3.0:          # float-up ends at ~1.9 s, the reversal at ~4.5 s
+                raise KeyboardInterrupt
+
+    ckpt = tmp_path / "build_ckpt.npz"
+    seed = SEEDS[0]
+    with pytest.raises(KeyboardInterrupt):
+        build_ridge(tiny_scene, seed=seed, progress=Interrupt(), checkpoint=ckpt,
+                    checkpoint_interval=0.0)
+    assert ckpt.exists()
+    with pytest.raises(CheckpointError, match="other inputs"):
+        build_ridge(tiny_scene, seed=seed + 1, checkpoint=ckpt)
+    resumed = build_ridge(tiny_scene, seed=seed, checkpoint=ckpt)
+    full = builds[seed]
+    for name, arr in full.arrays.items():
+        np.testing.assert_array_equal(resumed.arrays[name], arr, err_msg=name)
+    for key in ("steps", "keel_depth", "porosity", "reversal_time", "float_up_end_time",
+                "max_plane_reaction", "crush_hold_checks", "profile_at_reversal"):
+        assert resumed.stats[key] == full.stats[key], key
