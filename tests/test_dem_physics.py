@@ -171,6 +171,21 @@ def test_torque_free_body_conserves_and_flips_about_intermediate_axis():
         assert e1 == pytest.approx(e0, rel=1e-4)
 
 
+def _pile_in_a_box(rubble, positions, side):
+    """Table 8 ice pieces (μ 0.5, strongly damped) on a floor in a square box of ``side`` m."""
+    young = 9.09e4  # Table 8 ice
+    wb = WorldBuilder()
+    wb.add_rubble(rubble, positions, density=900.0, young_modulus=young, friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=young, friction=0.5)
+    for nx, ny in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        wb.add_plane(normal=(nx, ny, 0), point=(-nx * side / 2, -ny * side / 2, 0),
+                     young_modulus=young, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
+                     effects=("gravity", "damping", "friction"))
+    return world, sim
+
+
 def test_rubble_pile_comes_to_rest():
     from dem_core import generate_rubble
 
@@ -184,16 +199,7 @@ def test_rubble_pile_comes_to_rest():
     pos = np.column_stack([(cell % per_row + 0.5) * spacing - side / 2,
                            (cell // per_row + 0.5) * spacing - side / 2,
                            0.0105 + 0.025 * layer])
-    young = 9.09e4  # Table 8 ice
-    wb = WorldBuilder()
-    wb.add_rubble(rubble, pos, density=900.0, young_modulus=young, friction=0.5)
-    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=young, friction=0.5)
-    for nx, ny in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-        wb.add_plane(normal=(nx, ny, 0), point=(-nx * side / 2, -ny * side / 2, 0),
-                     young_modulus=young, friction=0.5)
-    world = wb.build()
-    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
-                     effects=("gravity", "damping", "friction"))
+    world, sim = _pile_in_a_box(rubble, pos, side)
     mass = 1.0 / world.inverse_mass
     potential_scale = float(np.sum(mass[100:]) * G * 0.005)  # the upper layer's 5 mm drop
     sim.step(int(0.05 / sim.dt))
@@ -224,16 +230,7 @@ def test_cached_separating_planes_change_no_contact():
     pos = np.column_stack([(cell % per_row + 0.5 + 0.25 * layer) * spacing - side / 2,
                            (cell // per_row + 0.5 + 0.25 * layer) * spacing - side / 2,
                            0.0105 + 0.021 * layer])
-    young = 9.09e4
-    wb = WorldBuilder()
-    wb.add_rubble(rubble, pos, density=900.0, young_modulus=young, friction=0.5)
-    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=young, friction=0.5)
-    for nx, ny in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-        wb.add_plane(normal=(nx, ny, 0), point=(-nx * side / 2, -ny * side / 2, 0),
-                     young_modulus=young, friction=0.5)
-    world = wb.build()
-    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
-                     effects=("gravity", "damping", "friction"))
+    world, sim = _pile_in_a_box(rubble, pos, side)
     g = world.geometry
     cached = touching = 0
     for _ in range(4):
