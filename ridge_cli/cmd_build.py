@@ -20,7 +20,7 @@ def add_parser(subparsers) -> None:
             "creation.reversal_duration later (or at creation.max_time). Prints the achieved "
             "keel depth, widths and porosity against the target and writes the ridge file "
             "(.npz, format-versioned, creation figures in its metadata). Writes only the files "
-            "named by -o and --vtk; nothing when the scene is invalid."),
+            "named by -o, --vtk and --checkpoint; nothing when the scene is invalid."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml",
                         help="scene file (kind ridge or punch; its [ridge] and [creation])")

@@ -24,8 +24,8 @@ def add_parser(subparsers) -> None:
             "force - force_open_water (N, negative while the ridge resists), resistance = "
             "-force_net (N), force_contact (N, upward contact force of the rubble), buoyancy "
             "(N). Each row is the mean over output.csv_every steps. Writes only the files "
-            "named by -o, --plot and --vtk; nothing when an input is invalid. --seed applies "
-            "to the ridge built here and is refused together with --ridge."),
+            "named by -o, --plot, --vtk and --checkpoint; nothing when an input is invalid. "
+            "--seed applies to the ridge built here and is refused together with --ridge."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="punch scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
