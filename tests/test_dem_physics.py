@@ -98,7 +98,9 @@ def test_frictionless_undamped_collision_conserves_energy_and_momentum():
     assert np.linalg.norm(l1 - l0) < 5e-3 * np.linalg.norm(l0) + 1e-12
 
 
-def _block_on_incline(theta_deg, mu, duration):
+def incline_sim(theta_deg, mu, effects=("gravity", "damping", "friction")):
+    """A 10 x 10 x 2 cm ice block resting on a plane inclined by theta_deg (μ for both);
+    returns (sim, unit vector down the slope)."""
     theta = math.radians(theta_deg)
     normal = np.array([-math.sin(theta), 0.0, math.cos(theta)])
     size = (0.1, 0.1, 0.02)
@@ -107,10 +109,14 @@ def _block_on_incline(theta_deg, mu, duration):
     wb.add_body(box(*size), position=tuple(normal * size[2] / 2), orientation=q, density=900.0,
                 young_modulus=1e5, friction=mu)
     wb.add_plane(normal=normal, point=(0, 0, 0), young_modulus=1e5, friction=mu)
-    world = wb.build()
-    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=0.2),
-                     effects=("gravity", "damping", "friction"))
-    down = np.array([-math.cos(theta), 0.0, -math.sin(theta)])
+    sim = Simulation(wb.build(), SimulationParameters(normal_damping=2.0, tangential_damping=0.2),
+                     effects=effects)
+    return sim, np.array([-math.cos(theta), 0.0, -math.sin(theta)])
+
+
+def _block_on_incline(theta_deg, mu, duration):
+    sim, down = incline_sim(theta_deg, mu)
+    world = sim.world
     n_steps = int(duration / sim.dt)
     samples = []
     for _ in range(10):

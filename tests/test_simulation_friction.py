@@ -5,27 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from test_dem_physics import incline_sim
 
 G = 9.81
 THETA = math.radians(35.0)          # tan 35° = 0.70: slides at μ = 0.5, sticks at μ = 1
 
 
 def _block_on_incline(effects):
-    normal = np.array([-math.sin(THETA), 0.0, math.cos(THETA)])
-    a, t = 0.1, 0.02
-    verts = np.array([[x, y, z] for x in (-a / 2, a / 2) for y in (-a / 2, a / 2)
-                      for z in (-t / 2, t / 2)])
-    wb = WorldBuilder()
-    q = (math.cos(-THETA / 2), 0.0, math.sin(-THETA / 2), 0.0)   # body z -> plane normal
-    wb.add_body(verts, position=tuple(normal * t / 2), orientation=q, density=900.0,
-                young_modulus=1e5, friction=0.5)
-    wb.add_plane(normal=normal, point=(0, 0, 0), young_modulus=1e5, friction=0.5)
-    world = wb.build()
-    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=0.2),
-                     effects=effects)
-    return sim, np.array([-math.cos(THETA), 0.0, -math.sin(THETA)])
+    return incline_sim(math.degrees(THETA), 0.5, effects)
 
 
 def _downhill_acceleration(sim, down, duration=0.2):
@@ -38,7 +25,7 @@ def test_set_friction_changes_sliding_from_the_next_step():
     sim, down = _block_on_incline(("gravity", "damping", "friction"))
     sim.step(int(0.1 / sim.dt))                                     # settle and start sliding
     coulomb = G * (math.sin(THETA) - 0.5 * math.cos(THETA))
-    assert _downhill_acceleration(sim, down) == pytest.approx(coulomb, rel=0.05)
+    assert _downhill_acceleration(sim, down) == pytest.approx(coulomb, rel=5e-3)
     sim.set_friction(body_friction=1.0, plane_friction=np.array([1.0]))
     np.testing.assert_array_equal(sim.world.friction, [1.0])
     np.testing.assert_array_equal(sim.world.plane_friction, [1.0])
@@ -47,7 +34,7 @@ def test_set_friction_changes_sliding_from_the_next_step():
     sim.set_friction(plane_friction=0.0)                # a pair uses the smaller μ: now none
     assert sim.world.friction[0] == 1.0
     sim.step(int(0.05 / sim.dt))
-    assert _downhill_acceleration(sim, down) == pytest.approx(G * math.sin(THETA), rel=0.02)
+    assert _downhill_acceleration(sim, down) == pytest.approx(G * math.sin(THETA), rel=1e-9)
 
 
 def test_set_friction_does_not_enable_friction_when_the_effect_is_off():
@@ -55,7 +42,7 @@ def test_set_friction_does_not_enable_friction_when_the_effect_is_off():
     sim.set_friction(body_friction=1.0, plane_friction=1.0)
     assert sim.world.friction[0] == 1.0 and sim.world.plane_friction[0] == 1.0
     sim.step(int(0.05 / sim.dt))
-    assert _downhill_acceleration(sim, down) == pytest.approx(G * math.sin(THETA), rel=0.02)
+    assert _downhill_acceleration(sim, down) == pytest.approx(G * math.sin(THETA), rel=1e-9)
 
 
 @pytest.mark.parametrize("kwargs, words", [
