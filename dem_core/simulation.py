@@ -255,8 +255,13 @@ class Simulation:
                               g.face_normal, g.face_d, self.world_vertices,
                               self.world_face_normal, self.world_face_d, self.world_aabb)
 
-    def _compute_forces(self, t0):
-        """Geometry, pair list, all enabled force kernels, gather; returns the timer clock."""
+    def _compute_forces(self, t0, spring_dt):
+        """Geometry, pair list, all enabled force kernels, gather; returns the timer clock.
+
+        spring_dt s: the time over which the tangential springs integrate the current sliding
+        velocity (eq. 11): dt after a drift, 0 when the forces of an unchanged state are
+        re-evaluated (after set_plane, set_structure_motion, refresh, or at the first step), so
+        the spring history advances once per step and not once per evaluation."""
         w = self.world
         g = w.geometry
         p = self.params
@@ -294,7 +299,7 @@ class Simulation:
                 g.loop_vertex, g.vert_offset, g.bounding_radius, poly_c, w.position, w.velocity,
                 w.quaternion, w.omega_body, w.inverse_mass, w.young, self._friction, w.lc_radius,
                 self._gamma_n, self._gamma_t, p.tangential_stiffness_ratio, p.lc_factor,
-                p.lc_fixed, self.dt, self._plane_spring, self._ext_force, self._ext_torque,
+                p.lc_fixed, spring_dt, self._plane_spring, self._ext_force, self._ext_torque,
                 self._plane_body_force, self._plane_overlap)
         t0 = self._tick("planes", t0)
         if self.pair_a.size:
@@ -304,7 +309,7 @@ class Simulation:
                 self.world_aabb, poly_c, masks_c, words_c, flags_c, w.position, w.velocity,
                 w.quaternion, w.omega_body, w.inverse_mass, w.young, self._friction,
                 w.is_rubble, w.lc_radius, self._gamma_n, self._gamma_t,
-                p.tangential_stiffness_ratio, self._cohesion, p.lc_factor, p.lc_fixed, self.dt,
+                p.tangential_stiffness_ratio, self._cohesion, p.lc_factor, p.lc_fixed, spring_dt,
                 self.pair_spring, self.pair_force, self._pair_torque_a, self._pair_torque_b,
                 self.pair_volume, self._pair_separator)
         t0 = self._tick("contacts", t0)
@@ -344,7 +349,7 @@ class Simulation:
         d = self._dynamic
         t0 = _time.perf_counter()
         if not self._forces_valid:
-            t0 = self._compute_forces(t0)
+            t0 = self._compute_forces(t0, 0.0)
             self._guard()
         self._struct_force_sum.fill(0.0)
         self._struct_moment_sum.fill(0.0)
@@ -358,7 +363,7 @@ class Simulation:
             if w.plane_normal.shape[0]:
                 advance_planes_kernel(w.plane_normal, w.plane_offset, w.plane_velocity, dt)
             t0 = self._tick("integrate", t0)
-            t0 = self._compute_forces(t0)
+            t0 = self._compute_forces(t0, dt)
             kick_kernel(d, w.quaternion, w.velocity, w.omega_body, w.inverse_mass, w.inertia,
                         self.force, self.torque, dt)
             t0 = self._tick("integrate", t0)
@@ -435,8 +440,7 @@ class Simulation:
         coefficients; a pair uses the smaller of its two). While the ``friction`` effect is off
         the engine keeps computing with μ = 0: the new values are stored but do not enable it.
         They take effect at the next force evaluation, i.e. from the next step on; the forces
-        of the current state are not recomputed (that would advance the tangential springs a
-        second time at the same state).
+        of the current state are not recomputed (call refresh() for that).
         """
         w = self.world
         updates = []

@@ -58,3 +58,25 @@ def test_set_friction_refuses_bad_values_and_changes_nothing(kwargs, words):
         sim.set_friction(plane_friction=0.2, **kwargs) if "body_friction" in kwargs \
             else sim.set_friction(body_friction=0.2, **kwargs)
     assert sim.world.friction[0] == 0.5 and sim.world.plane_friction[0] == 0.5
+
+
+
+def test_re_evaluating_an_unchanged_state_does_not_advance_the_tangential_springs():
+    # eq. 11: the spring integrates the sliding velocity over time, once per step. Forces
+    # re-evaluated at the same positions (set_plane, set_structure_motion, refresh) must leave
+    # it alone while the contact sticks (sliding, the Coulomb cap rewrites it from the current
+    # velocity); before, every re-evaluation added another k_t u_t dt.
+    sim, down = incline_sim(20.0, 0.5)                  # tan 20° < μ = 0.5: static friction
+    sim.step(int(0.05 / sim.dt))                        # landed: sticking, still creeping
+    creeping = 0
+    for k in range(40):
+        sim.step(5)
+        spring = sim._plane_spring.copy()
+        creeping += float(np.linalg.norm(sim.world.velocity[0])) > 1e-6
+        if k % 2:
+            sim.refresh()
+        else:
+            sim.set_plane(0, velocity=(0.0, 0.0, 0.0))
+        sim.step(0)                                     # forces at the same state
+        np.testing.assert_allclose(sim._plane_spring, spring, rtol=1e-12, atol=0)  # round-off
+    assert creeping > 10
