@@ -9,15 +9,15 @@ import pytest
 
 from dem_core.ridgefile import load_ridge
 from ridge_cli import main as cli
+from scene_blocks import EFFECTS, TABLE8_ICE
 
 # a short creation (stops at max_time) and a fast punch: plumbing, not physics
-SCENE = """
+SCENE = f"""
 [scene]
 name = "cli_tiny"
 kind = "punch"
 seed = 4
-effects = ["gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact",
-           "level_ice"]
+{EFFECTS}
 
 [ridge]
 width_waterline = 0.50
@@ -29,16 +29,7 @@ rubble_thickness = 0.03
 rubble_shape = "box"
 box_length = 0.08
 box_width = 0.08
-ice_density = 900.0
-young_modulus = 90900.0
-bending_strength = 50000.0
-poisson_ratio = 0.3
-cohesion_coefficient = 0.0001
-viscous_damping_coefficient = 2.0
-normal_damping_coefficient = 0.2
-tangential_dissipation_coefficient = 0.2
-friction_coefficient = 1.0
-frac = 0.2
+{TABLE8_ICE}
 level_ice_thickness = 0.005
 
 [creation]

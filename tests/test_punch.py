@@ -13,14 +13,14 @@ from dem_core.ridge_builder import ridge_arrays
 from dem_core.ridgefile import RidgeData
 from dem_core.scene import load_scene
 from dem_core.world import WorldBuilder
+from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE
 
-SCENE = """
+SCENE = f"""
 [scene]
 name = "punch_plates"
 kind = "punch"
 seed = 1
-effects = ["gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact",
-           "level_ice"]
+{EFFECTS}
 
 [water]
 density = 1000.0
@@ -36,26 +36,10 @@ rubble_thickness = 0.03
 rubble_shape = "box"
 box_length = 0.08
 box_width = 0.08
-ice_density = 900.0
-young_modulus = 90900.0
-bending_strength = 50000.0
-poisson_ratio = 0.3
-cohesion_coefficient = 0.0001
-viscous_damping_coefficient = 2.0
-normal_damping_coefficient = 0.2
-tangential_dissipation_coefficient = 0.2
-friction_coefficient = 1.0
-frac = 0.2
+{TABLE8_ICE}
 level_ice_thickness = 0.005
 
-[punch]
-diameter = 0.06
-height = 0.4
-mass = 2.0
-speed = 0.05
-start_height = 0.01
-stop_depth_below_keel = 0.03
-facet_count = 16
+{SMALL_PUNCH}
 
 [output]
 csv_every = 20

@@ -11,19 +11,19 @@ from dem_core.ridgefile import load_ridge
 from dem_core.rubble import generate_rubble
 from dem_core.scene import load_scene
 from dem_core.world import quaternion_to_matrix
+from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE
 
 # A small ridge of box plates (5 x 4 x 1 cm +-50/10/5 %, ~90 pieces) so a full creation runs in
 # seconds; Table 8 materials, the punch_small profile shape (45-degree sides) scaled down, the
 # Table 8 void fraction, §4.1's 2 s after the reversal. Built for SEEDS; each must reach the
 # profile (keel depth and porosity) within 10 % of the scene's target.
 SEEDS = (1, 2, 3)
-TINY_SCENE = """
+TINY_SCENE = f"""
 [scene]
 name = "small_ridge"
 kind = "punch"
 seed = 1
-effects = ["gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact",
-           "level_ice"]
+{EFFECTS}
 
 [ridge]
 width_waterline = 0.36
@@ -35,16 +35,7 @@ rubble_thickness = 0.01
 rubble_shape = "box"
 box_length = 0.05
 box_width = 0.04
-ice_density = 900.0
-young_modulus = 90900.0
-bending_strength = 50000.0
-poisson_ratio = 0.3
-cohesion_coefficient = 0.0001
-viscous_damping_coefficient = 2.0
-normal_damping_coefficient = 0.2
-tangential_dissipation_coefficient = 0.2
-friction_coefficient = 1.0
-frac = 0.2
+{TABLE8_ICE}
 level_ice_thickness = 0.01
 
 [creation]
@@ -52,14 +43,7 @@ plane_speed = 0.05
 reversal_duration = 2.0
 max_time = 12.0
 
-[punch]
-diameter = 0.06
-height = 0.4
-mass = 2.0
-speed = 0.05
-start_height = 0.01
-stop_depth_below_keel = 0.03
-facet_count = 16
+{SMALL_PUNCH}
 
 [output]
 csv_every = 20
