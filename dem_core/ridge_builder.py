@@ -465,6 +465,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                 log(f"t = {sim.time:.3f} s: continuing from checkpoint {checkpoint} "
                     f"(phase {phase})")
     last_save = _time.perf_counter()
+    closing_seen = None     # (t, distance) of this process's first compaction check (progress)
 
     def write_vtk():
         if vtk_series is None:
@@ -548,8 +549,8 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                                 for q in (left, right)])
             new_factor = np.clip((1.0 - reaction / force_limit) / (1.0 - _SLOWDOWN_START),
                                  0.0, 1.0)
-            # in steps of 1/20: set_plane makes the engine recompute the forces at the same
-            # state (advancing the tangential springs once more), so only on a real change
+            # in steps of 1/20: set_plane makes the engine re-evaluate the forces at the same
+            # state (one force evaluation more), so only on a real change
             new_factor = np.round(new_factor * 20.0) / 20.0
             new_factor[crushed > _HOLD_OVERLAP_FRACTION] = 0.0
             # a piece crushed anywhere (between pieces, against the level ice or an end wall,
@@ -604,6 +605,11 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
             if sim.time >= t_reverse + c.reversal_duration - 0.5 * dt:
                 terminated_by = "reversal"
                 break
+        if progress is not None and hasattr(progress, "expect_end"):
+            closing_seen = _report_expected_end(progress, phase, sim.time, t_reverse,
+                                                c.reversal_duration, waterline_distance(),
+                                                r.width_waterline, 2.0 * c.plane_speed,
+                                                closing_seen)
         if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
             save_checkpoint_now()
             last_save = _time.perf_counter()
@@ -635,6 +641,25 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     result = RidgeBuild(world=world, sim=sim, stats=stats, metadata=metadata)
     result.arrays = ridge_arrays(world, sim, rubble)
     return result
+
+
+def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, distance, width,
+                         full_closing_speed, closing_seen):
+    """Tell the progress bar when the creation should end: the reversal_duration after the
+    planes reach the width, at the closing speed (m/s) seen so far in this process (the nominal
+    full speed until there is one, a bound: held planes close slower); unknown while floating
+    up. Returns the updated closing_seen reference (t s, distance m)."""
+    if phase == "reversed":
+        progress.expect_end(t_reverse + reversal_duration)
+    elif phase == "compaction":
+        if closing_seen is None:
+            closing_seen = (time, distance)
+        elapsed = time - closing_seen[0]
+        speed = (closing_seen[1] - distance) / elapsed if elapsed > 0 else 0.0
+        if not speed > 0.0:
+            speed = full_closing_speed
+        progress.expect_end(time + max(distance - width, 0.0) / speed + reversal_duration)
+    return closing_seen
 
 
 def creation_rubble(scene: Scene, seed: int, n_particles: int | None = None):

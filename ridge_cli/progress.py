@@ -13,7 +13,10 @@ figures is written every ``log_interval`` s of wall time instead (default 60 s; 
 than that writes nothing). Updates are throttled (``min_interval`` s) so calling it every step
 costs little. Rates and the ETA count from the first update (not from the set-up and
 compilation before it), and from the continuation point of a run continued from a checkpoint
-(:meth:`SimulationProgress.continued_from`).
+(:meth:`SimulationProgress.continued_from`). A run whose end is decided on the way (the ridge
+creation ends 2 s after its planes reverse, long before ``end_time``, its cap) can tell the bar
+its current estimate (:meth:`SimulationProgress.expect_end`): the bar's 100 % and the ETA then
+refer to that estimate, and the log line names it.
 """
 from __future__ import annotations
 
@@ -67,6 +70,7 @@ class SimulationProgress:
         self.log_interval = float(log_interval)
         self.sim_time = 0.0
         self.steps = 0
+        self.expected_end = None    # s: the run's own estimate of its end (expect_end)
         self._first = None      # (wall, sim_time, steps) at the first update
         self._updates = 0
         self._continued = False
@@ -116,8 +120,25 @@ class SimulationProgress:
         self._first = (_time.perf_counter(), self.sim_time, self.steps)
         self._continued = True
 
+    def expect_end(self, sim_time) -> None:
+        """The run now expects to end at ``sim_time`` s (<= end_time; None: back to end_time).
+        Non-finite or non-positive values are ignored (None)."""
+        if sim_time is not None:
+            sim_time = float(sim_time)
+            if not math.isfinite(sim_time) or sim_time <= 0:
+                sim_time = None
+            else:
+                sim_time = min(sim_time, self.end_time)
+        self.expected_end = sim_time
+        if self._bar is not None:
+            self._bar.total = self._end()
+
+    def _end(self) -> float:
+        return self.end_time if self.expected_end is None else max(self.expected_end,
+                                                                   self.sim_time)
+
     def _draw(self, now: float) -> None:
-        shown = min(max(self.sim_time, 0.0), self.end_time)
+        shown = min(max(self.sim_time, 0.0), self._end())
         self._bar.n = shown
         self._bar.set_postfix_str(f"{self.steps_per_second:,.0f} steps/s", refresh=False)
         self._bar.refresh()
@@ -126,8 +147,10 @@ class SimulationProgress:
         eta = self.eta_seconds()
         eta_text = "?" if not math.isfinite(eta) else (
             f"{eta / 60:.1f} min" if eta < 7200 else f"{eta / 3600:.1f} h")
-        percent = 100.0 * min(max(self.sim_time, 0.0), self.end_time) / self.end_time
-        print(f"{self.desc}: {self.sim_time:.4g}/{self.end_time:.4g} s simulated ({percent:.0f} %), "
+        end = self._end()
+        percent = 100.0 * min(max(self.sim_time, 0.0), end) / end
+        bound = "" if self.expected_end is None else f" (expected end; at most {self.end_time:.4g} s)"
+        print(f"{self.desc}: {self.sim_time:.4g}/{end:.4g} s simulated{bound} ({percent:.0f} %), "
               f"{self.steps} steps, {self.steps_per_second:,.0f} steps/s, ETA {eta_text}",
               file=self.stream, flush=True)
 
@@ -152,7 +175,7 @@ class SimulationProgress:
         elapsed, advanced, _ = self._since_first()
         if advanced <= 0:
             return math.inf
-        return max(self.end_time - self.sim_time, 0.0) * elapsed / advanced
+        return max(self._end() - self.sim_time, 0.0) * elapsed / advanced
 
     def __exit__(self, exc_type, exc, tb):
         if self.logging and self._first is not None and self._last_draw != -math.inf \

@@ -84,3 +84,32 @@ def test_quiet_flag():
     parser = argparse.ArgumentParser()
     add_quiet_argument(parser)
     assert parser.parse_args(["--quiet"]).quiet and not parser.parse_args([]).quiet
+
+
+def test_expected_end_sets_the_bar_total_eta_and_log_line(monkeypatch):
+    """A run that knows it ends before its cap (a ridge creation ends 2 s after the reversal)
+    reports that estimate: ETA and percentage refer to it, the log line names the cap too."""
+    import ridge_cli.progress as progress
+
+    clock = [0.0]
+    monkeypatch.setattr(progress._time, "perf_counter", lambda: clock[0])
+    stream = io.StringIO()
+    with SimulationProgress(120.0, stream=stream, desc="build", log_interval=60.0) as bar:
+        bar.update(0.0, 0)
+        clock[0] += 60.0
+        bar.expect_end(30.0)
+        bar.update(10.0, 1000)                   # 6 s wall per simulated second
+        assert bar.eta_seconds() == pytest.approx(20.0 * 6.0)
+        bar.expect_end(500.0)                    # never past the cap
+        assert bar.expected_end == 120.0
+        for bad in (math.nan, -1.0, None):
+            bar.expect_end(bad)
+            assert bar.expected_end is None
+        assert bar.eta_seconds() == pytest.approx(110.0 * 6.0)
+    line = stream.getvalue().splitlines()[0]
+    assert line.startswith("build: 10/30 s simulated (expected end; at most 120 s) (33 %)")
+    term = FakeTerminal()
+    with SimulationProgress(120.0, stream=term, desc="build", min_interval=0.0) as bar:
+        bar.expect_end(40.0)
+        bar.update(20.0, 100)
+    assert "20/40 s" in term.getvalue()

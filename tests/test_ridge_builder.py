@@ -57,9 +57,29 @@ def tiny_scene(tmp_path_factory):
     return load_scene(path)
 
 
+class EndRecorder:
+    """Progress stand-in recording the creation's expected end at each update."""
+
+    def __init__(self):
+        self.ends = []
+        self.expected = None
+
+    def update(self, sim_time, steps):
+        pass
+
+    def expect_end(self, sim_time):
+        self.expected = sim_time
+        self.ends.append(sim_time)
+
+
 @pytest.fixture(scope="module")
 def builds(tiny_scene):
-    return {seed: build_ridge(tiny_scene, seed=seed) for seed in SEEDS}
+    out = {}
+    for seed in SEEDS:
+        recorder = EndRecorder()
+        out[seed] = build_ridge(tiny_scene, seed=seed, progress=recorder)
+        out[seed].expected_ends = recorder.ends
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -187,3 +207,16 @@ def test_interrupted_creation_continues_from_its_checkpoint_bit_for_bit(builds, 
     for key in ("steps", "keel_depth", "porosity", "reversal_time", "float_up_end_time",
                 "max_plane_reaction", "crush_hold_checks", "profile_at_reversal"):
         assert resumed.stats[key] == full.stats[key], key
+
+
+def test_creation_tells_the_progress_bar_its_expected_end(builds, tiny_scene):
+    """During the compaction the estimate is the 2 s after the planes reach the width; from
+    the reversal on it is exact; it is never reported before the float-up ends."""
+    for build in builds.values():
+        st, ends = build.stats, build.expected_ends
+        assert ends and ends[-1] == pytest.approx(st["reversal_time"]
+                                                  + tiny_scene.creation.reversal_duration)
+        assert all(e >= st["float_up_end_time"] + tiny_scene.creation.reversal_duration
+                   for e in ends)
+        # the estimate a third of the way through was within 30 % of the true end
+        assert ends[len(ends) // 3] == pytest.approx(st["simulated_time"], rel=0.3)
