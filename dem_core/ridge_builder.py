@@ -24,7 +24,22 @@ Procedure (every choice the source leaves open is marked "assumed"):
    contact at t = 0). Aligned pieces are moved by a random offset within their cell's free
    space in x and y (assumed: no aligned columns, which jam when compacted; still no overlap:
    the offset stays within the pitch minus the piece's extent). All pieces start submerged and
-   at rest.
+   at rest. Profile fill (default, assumed; ``fill="uniform"`` gives the source's even rows):
+   each column of cells across the width takes a share of the pieces proportional to the
+   profile's mean depth under it (from the level-ice underside to the keel bottom or the side
+   line), filling layer after layer from the top while its share lasts, so the floated-up
+   rubble is already about the trapezoid (deep in the middle, thin at the sides) and the
+   planes shape it instead of having to drive it down. Why: with even rows the rubble floats
+   up into a flat layer the full width wide, and the squeeze packs it densely instead of
+   deepening it. The planes' normal force lifts the rubble by F_n (s - mu)/sqrt(1 + s^2) per
+   sliding contact; that is zero for the test scenes' s = 1, but for Table 8's s = 1.58 even
+   rows gave at full scale: punch_180 keel 0.257 m deep (target 0.375 m), porosity 0.453
+   (0.55), bottom 0.74 m wide (0.313 m); punch_180_t50 0.244 m, 0.443, 0.84 m. A proxy (50 mm
+   rubble, 1.0 m wide, 0.21 m keel width, 0.25 m deep, s = 1.58, seed 7): even rows 0.220 m
+   deep, porosity 0.576, bottom 0.47 m; profile fill 0.252 m, 0.605, 0.30 m.
+   Tried and dropped: auxiliary planes with mu_aux = max(mu, s) (no lift) under a rule that
+   let them keep it while the rubble friction eased: even denser (punch_180_t50 porosity
+   0.405, keel 0.234 m).
 3. Planes during creation (a plane is the solid half-space n·x <= d, n pointing into the free
    region): the level-ice underside (n = -z, at z = -rho_i/rho_w h), end walls at y = 0 (n = +y)
    and y = ridge.length (n = -y), and two auxiliary planes with the keel's side slopes, normals
@@ -215,15 +230,21 @@ def _random_quaternions(rng, n):
     return q / np.linalg.norm(q, axis=1)[:, None]
 
 
-def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: int | None = None):
+def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: int | None = None,
+                   fill: str = "profile"):
     """Centroid positions (n,3) m and orientations (n,4) on the eq. 44 grid (module docstring).
 
+    fill: "profile" (default) gives each column of cells across the width a share of the
+    pieces proportional to the keel profile's depth under it; "uniform" fills every column to
+    the same depth (the source's rows, Fig. 32).
     Returns (positions, quaternions, info) with info = dict(d_max, cell (3,), per_row, rows,
-    layers, grid_depth) in m.
+    layers, grid_depth, column_quota) in m (quota: pieces per column).
     """
     if orientation not in ORIENTATIONS:
         raise ValueError(f"orientation: must be one of {', '.join(ORIENTATIONS)}, got "
                          f"{orientation!r}")
+    if fill not in ("profile", "uniform"):
+        raise ValueError(f"fill: must be 'profile' or 'uniform', got {fill!r}")
     r = scene.ridge
     n = len(rubble.volume)
     vo = rubble.vert_offset
@@ -243,16 +264,19 @@ def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: 
     if rows * cell[1] > r.length + 1e-12:
         raise ValueError(f"ridge.length: {r.length:g} m is shorter than one grid cell "
                          f"({cell[1]:.4g} m = d_max of the rubble); make the ridge longer")
-    per_layer = per_row * rows
-    layers = int(math.ceil(n / per_layer))
-    k = np.arange(n)
-    ix, iy, iz = k % per_row, (k // per_row) % rows, k // per_layer
     # the cells' pitch stretches the rows over the full ridge width and length (pitch >= cell):
     # the floated-up rubble then spans the waterline width the planes compact it to
     pitch = np.array([r.width_waterline / per_row, r.length / rows, cell[2]])
-    x = r.center_x + (ix - 0.5 * (per_row - 1)) * pitch[0]
-    y = 0.5 * r.length + (iy - 0.5 * (rows - 1)) * pitch[1]
+    column_x = r.center_x + (np.arange(per_row) - 0.5 * (per_row - 1)) * pitch[0]
     z_top = r.level_ice_underside(scene.water.density)
+    if fill == "profile":
+        quota = _column_quota(n, _profile_depth_over(r, z_top, column_x, pitch[0]))
+    else:
+        quota = np.full(per_row, n)          # no limit: the rows of Fig. 32, layer by layer
+    ix, iy, iz = _fill_cells(n, rows, quota)
+    layers = int(iz.max()) + 1 if n else 0
+    x = column_x[ix]
+    y = 0.5 * r.length + (iy - 0.5 * (rows - 1)) * pitch[1]
     z = z_top - (iz + 0.5) * cell[2]
     centres = np.column_stack([x, y, z])
     rng = np.random.default_rng(np.random.SeedSequence(scene.seed if seed is None
@@ -268,9 +292,44 @@ def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: 
     rot = quaternion_to_matrix(quats)
     positions = centres - np.einsum("nij,nj->ni", rot, box_centre)
     info = dict(d_max=d_max, cell=cell.tolist(), pitch=pitch.tolist(), per_row=per_row,
-                rows=rows, layers=layers,
-                grid_depth=float(layers * cell[2]))
+                rows=rows, layers=layers, grid_depth=float(layers * cell[2]),
+                column_quota=np.bincount(ix, minlength=per_row).tolist())
     return positions, quats, info
+
+
+def _profile_depth_over(ridge, z_top, column_x, width):
+    """Mean depth (m) of the keel profile below z_top over each column [x - w/2, x + w/2]:
+    down to the keel bottom within the keel width, to the side line outside it."""
+    offsets = (np.arange(64) + 0.5) / 64 - 0.5                 # midpoint rule, 64 points
+    xs = column_x[:, None] + offsets[None, :] * width
+    s = (ridge.width_waterline - ridge.keel_width) / (2.0 * ridge.keel_height)
+    half_gap = np.maximum(np.abs(xs - ridge.center_x) - 0.5 * ridge.keel_width, 0.0)
+    z_bottom = -ridge.keel_height + half_gap / s
+    return np.maximum(z_top - z_bottom, 0.0).mean(axis=1)
+
+
+def _column_quota(n, depth):
+    """Pieces per column, proportional to depth (largest remainders; sum n)."""
+    share = depth / depth.sum() * n
+    quota = np.floor(share).astype(np.int64)
+    for i in np.argsort(-(share - quota), kind="stable")[: n - int(quota.sum())]:
+        quota[i] += 1
+    return quota
+
+
+def _fill_cells(n, rows, quota):
+    """(column, row, layer) of pieces 0..n-1: layer after layer from the top, row after row
+    along y, column after column along x, each column taking its quota of pieces."""
+    cells = []
+    layer = 0
+    while len(cells) < n:
+        for j in range(rows):
+            for i in range(quota.size):
+                if layer * rows + j < quota[i]:
+                    cells.append((i, j, layer))
+        layer += 1
+    c = np.array(cells[:n], dtype=np.int64).reshape(-1, 3)
+    return c[:, 0], c[:, 1], c[:, 2]
 
 
 def _side_normals(scene: Scene):

@@ -129,6 +129,47 @@ def test_grid_placement_is_overlap_free_submerged_and_within_the_width(orientati
     assert info["per_row"] == int(r.width_waterline // info["cell"][0])
 
 
+@pytest.mark.parametrize("name", ["punch_180.toml", "punch_small.toml"])
+def test_profile_fill_shares_the_pieces_by_the_profile_depth_under_each_column(name):
+    """Default fill: column i of the grid holds n x (mean profile depth over the column) /
+    (sum over columns) pieces, to within one (rounding); uniform fill: even columns."""
+    from scipy.integrate import quad
+
+    scene = load_scene(scenes.scene_path(name))
+    r = scene.ridge
+    kw = scene.rubble_kwargs()
+    rubble = generate_rubble(min(scene.particle_count(), 600), kw.pop("thickness"), **kw)
+    n = len(rubble.volume)
+    pos, quat, info = grid_placement(rubble, scene)
+    z_ice = r.level_ice_underside(scene.water.density)
+
+    def depth(x):       # trapezoid under the ice: keel bottom within the keel width, side lines
+        half = abs(x - r.center_x)
+        if half <= r.keel_width / 2:
+            return z_ice + r.keel_height
+        z_side = -r.keel_height * (r.width_waterline / 2 - half) / (
+            (r.width_waterline - r.keel_width) / 2)
+        return max(z_ice - z_side, 0.0)
+
+    pitch = info["pitch"][0]
+    edges = r.center_x - r.width_waterline / 2 + pitch * np.arange(info["per_row"] + 1)
+    mean_depth = np.array([quad(depth, a, b, points=[r.center_x - r.keel_width / 2,
+                                                     r.center_x + r.keel_width / 2])[0] / pitch
+                           for a, b in zip(edges[:-1], edges[1:])])
+    share = n * mean_depth / mean_depth.sum()
+    quota = np.array(info["column_quota"])
+    assert quota.sum() == n and np.all(np.abs(quota - share) < 1.0)
+    # the pieces are in the columns the quota says, the middle ones stacked deeper
+    column = np.clip(np.floor((pos[:, 0] - edges[0]) / pitch), 0, info["per_row"] - 1)
+    np.testing.assert_array_equal(np.bincount(column.astype(int), minlength=quota.size), quota)
+    deepest = column == np.argmax(quota)
+    assert pos[deepest, 2].min() < pos[~deepest, 2].min()
+    even = grid_placement(rubble, scene, fill="uniform")[2]["column_quota"]
+    assert max(even) - min(even) <= 1
+    with pytest.raises(ValueError, match="fill"):
+        grid_placement(rubble, scene, fill="heap")
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
     build = builds[seed]
