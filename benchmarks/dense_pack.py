@@ -1,12 +1,14 @@
 """Throughput of the DEM engine on a dense, keel-like pack of rubble.
 
     python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle 0.2] [--seed 0]
+        [--layer-gap 0]
 
 N rubble pieces (20 mm thick, dem_core.generate_rubble) are shelf-packed without overlap in a
 box whose footprint grows with N (constant pack depth, so the cost per particle is comparable
-across N). Wet (default): the box is full of water under a lid, the level-ice underside plane at
-z = 0; buoyancy presses the pieces up into a dense pack. --dry: the same pieces are dropped on
-the floor of a dry box (gravity, walls, no water). Source Table 8 ice parameters.
+across N), the layers face to face (--layer-gap m apart, default 0). Wet (default): the box is
+full of water under a lid, the level-ice underside plane at z = 0; buoyancy presses the pieces
+up into a dense pack. --dry: the same pieces are dropped on the floor of a dry box (gravity,
+walls, no water). Source Table 8 ice parameters.
 
 The settling (--settle seconds of simulated time) and numba compilation are excluded from the
 timing; then --steps steps of the packed state are timed. Prints one JSON line with n, steps,
@@ -63,18 +65,31 @@ def shelf_positions(aabb, side, z_first, dz, direction):
     return pos
 
 
-def build(n, dry, seed, broadphase="grid"):
+def build(n, dry, seed, broadphase="grid", layer_gap=0.0):
+    """The dense_pack scene as a Simulation (see the module docstring).
+
+    layer_gap (m, >= 0): clearance added between consecutive shelf layers, which are then
+    THICKNESS + layer_gap apart, and between the first layer and the floor (dry) or the
+    level-ice underside (wet). The default 0 places the layers exactly face to face, touching
+    each other and the floor / underside (dense_pack's own benchmark); a small gap avoids that
+    degenerate start for codes whose polyhedra intersection cannot handle exactly coplanar
+    touching faces (benchmarks/yade_compare.py)."""
+    if not layer_gap >= 0.0:
+        raise ValueError(f"layer_gap must be >= 0, got {layer_gap!r}")
     rubble = generate_rubble(n, THICKNESS, seed=seed)
     footprint = np.sum(rubble.aabb[:, 0] * rubble.aabb[:, 1]) * (THICKNESS + GAP) / PACK_DEPTH
     side = float(np.sqrt(footprint / 0.7))  # shelf packing fills ~70 % of each layer
     # the AABB of a centred piece is not centred on the centroid: shift by the AABB centre
     centre = np.array([0.5 * (rubble.flat_vertices[a:b].min(0) + rubble.flat_vertices[a:b].max(0))
                        for a, b in zip(rubble.vert_offset[:-1], rubble.vert_offset[1:])])
-    dz = THICKNESS  # layers placed face to face (touching): the pack is dense from the start
+    # layer_gap = 0: layers placed face to face (touching), the pack is dense from the start;
+    # layer_gap > 0: every layer (the first one too, off the floor / underside) that far apart
+    dz = THICKNESS + layer_gap
+    z_first = THICKNESS / 2 + layer_gap
     if dry:
-        pos = shelf_positions(rubble.aabb, side, THICKNESS / 2, dz, +1.0)
+        pos = shelf_positions(rubble.aabb, side, z_first, dz, +1.0)
     else:
-        pos = shelf_positions(rubble.aabb, side, -THICKNESS / 2, dz, -1.0)
+        pos = shelf_positions(rubble.aabb, side, -z_first, dz, -1.0)
     pos -= centre
     wb = WorldBuilder()
     wb.add_rubble(rubble, pos, density=ICE_DENSITY, young_modulus=YOUNG, friction=FRICTION)
@@ -124,13 +139,15 @@ def main(argv=None):
     ap.add_argument("--settle", type=float, default=0.05, help="settling time, s (untimed)")
     ap.add_argument("--dry", action="store_true", help="dry box, pieces dropped on the floor")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--layer-gap", type=float, default=0.0,
+                    help="m between shelf layers (and the first layer and floor/underside)")
     ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
                     help="broad-phase method used by the run (both are timed at the end)")
     args = ap.parse_args(argv)
-    if args.n < 2 or args.steps < 1 or args.settle < 0:
-        ap.error("need --n >= 2, --steps >= 1, --settle >= 0")
+    if args.n < 2 or args.steps < 1 or args.settle < 0 or not args.layer_gap >= 0:
+        ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0")
     t_build = time.perf_counter()
-    sim = build(args.n, args.dry, args.seed, args.broadphase)
+    sim = build(args.n, args.dry, args.seed, args.broadphase, layer_gap=args.layer_gap)
     t_build = time.perf_counter() - t_build
     t0 = time.perf_counter()
     sim.step(2)  # compile / load the kernels
