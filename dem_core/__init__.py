@@ -8,7 +8,19 @@ cores of its own (dense pack, N = 2000, 2 cores: 301 000 particle-steps/s; 189 0
 thread; 195 000 with OMP_WAIT_POLICY=PASSIVE, where every region waits for sleeping threads to
 wake). When another busy process shares the cores, spinning threads stall each other (75 000):
 then set NUMBA_NUM_THREADS to the number of free cores.
+
+The OpenMP layer is asked for first (then workqueue, then TBB) unless NUMBA_THREADING_LAYER or
+NUMBA_THREADING_LAYER_PRIORITY says otherwise: numba's own order puts TBB first whenever a TBB
+library is on the machine (Debian's yade package brings one), and under TBB the test suite hung
+in a parallel region here, besides running a layer nobody measured.
 """
+import os as _os
+
+import numba as _numba
+
+if not (_os.environ.get("NUMBA_THREADING_LAYER") or
+        _os.environ.get("NUMBA_THREADING_LAYER_PRIORITY")):
+    _numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 from dem_core.mass import MassProperties, batched_mass_properties, mass_properties
 from dem_core.rubble import RubblePiece, RubbleSet, generate_rubble
