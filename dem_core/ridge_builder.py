@@ -36,7 +36,13 @@ Procedure (every choice the source leaves open is marked "assumed"):
    rows gave at full scale: punch_180 keel 0.257 m deep (target 0.375 m), porosity 0.453
    (0.55), bottom 0.74 m wide (0.313 m); punch_180_t50 0.244 m, 0.443, 0.84 m. A proxy (50 mm
    rubble, 1.0 m wide, 0.21 m keel width, 0.25 m deep, s = 1.58, seed 7): even rows 0.220 m
-   deep, porosity 0.576, bottom 0.47 m; profile fill 0.252 m, 0.605, 0.30 m.
+   deep, porosity 0.576, bottom 0.47 m; profile fill 0.252 m, 0.605, 0.30 m. Full scale,
+   punch_180_t50 with the profile fill: 0.309 m (-18 %), porosity 0.475, bottom 0.445 m, width
+   at the ice underside 1.401 m (1.443 m); the planes started 1.97 m apart instead of 2.30 m,
+   and the friction still eased to 0.31 mu (crush hold at 128 checks, 9 stalls): the pack
+   densifies while it is squeezed, the remaining gap to the profile. punch_small seeds 2 and
+   7: 0.2475 / 0.227 m, porosity 0.548 / 0.49, bottom 0.295 / 0.24 m (even rows, docstring
+   table below: 7-17 % short, bottom 0.39-0.51 m).
    Tried and dropped: auxiliary planes with mu_aux = max(mu, s) (no lift) under a rule that
    let them keep it while the rubble friction eased: even denser (punch_180_t50 porosity
    0.405, keel 0.234 m).
