@@ -134,8 +134,8 @@ Achieved profile (:func:`ridge_profile_statistics`; measured on the final state)
   that trapezoid from the level-ice underside to the keel bottom, times the ridge length (the
   same volume as with the band-middle widths: the side line is straight).
 
-Measured (this procedure, 1 numba thread on a shared 2-core machine; depth = P95, in brackets
-the column median; widths at the ice underside / keel bottom; the runs are chaotic, so any
+Measured (this procedure with the former even rows, fill="uniform", before the profile fill;
+1 numba thread on a shared 2-core machine; depth = P95, in brackets the column median; widths at the ice underside / keel bottom; the runs are chaotic, so any
 change of the engine's floating-point order reshuffles the individual numbers):
 
 =================  =====  ===============  =========  ===========  =====  ========  ======
