@@ -134,9 +134,10 @@ Achieved profile (:func:`ridge_profile_statistics`; measured on the final state)
   that trapezoid from the level-ice underside to the keel bottom, times the ridge length (the
   same volume as with the band-middle widths: the side line is straight).
 
-Measured (this procedure with the former even rows, fill="uniform", before the profile fill;
-1 numba thread on a shared 2-core machine; depth = P95, in brackets the column median; widths at the ice underside / keel bottom; the runs are chaotic, so any
-change of the engine's floating-point order reshuffles the individual numbers):
+Measured (this procedure with the former even rows, fill="uniform", before the profile fill; 1
+numba thread on a shared 2-core machine; depth = P95, in brackets the column median; widths at the
+ice underside / keel bottom; the runs are chaotic, so any change of the engine's floating-point
+order reshuffles the individual numbers):
 
 =================  =====  ===============  =========  ===========  =====  ========  ======
 scene, seed        n      keel depth m     porosity   widths m     t_rev  reversal  wall s
