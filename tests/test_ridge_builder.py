@@ -62,13 +62,11 @@ class EndRecorder:
 
     def __init__(self):
         self.ends = []
-        self.expected = None
 
     def update(self, sim_time, steps):
         pass
 
     def expect_end(self, sim_time):
-        self.expected = sim_time
         self.ends.append(sim_time)
 
 
