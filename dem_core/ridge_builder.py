@@ -309,7 +309,7 @@ def _profile_depth_over(ridge, z_top, column_x, width):
     down to the keel bottom within the keel width, to the side line outside it."""
     offsets = (np.arange(64) + 0.5) / 64 - 0.5                 # midpoint rule, 64 points
     xs = column_x[:, None] + offsets[None, :] * width
-    s = (ridge.width_waterline - ridge.keel_width) / (2.0 * ridge.keel_height)
+    s = _side_slope(ridge)
     half_gap = np.maximum(np.abs(xs - ridge.center_x) - 0.5 * ridge.keel_width, 0.0)
     z_bottom = -ridge.keel_height + half_gap / s
     return np.maximum(z_top - z_bottom, 0.0).mean(axis=1)
@@ -339,9 +339,13 @@ def _fill_cells(n, rows, quota):
     return c[:, 0], c[:, 1], c[:, 2]
 
 
+def _side_slope(ridge) -> float:
+    """s: the keel's half-width increase per unit height (-), the side lines' slope."""
+    return (ridge.width_waterline - ridge.keel_width) / (2.0 * ridge.keel_height)
+
+
 def _side_normals(scene: Scene):
-    r = scene.ridge
-    s = (r.width_waterline - r.keel_width) / (2.0 * r.keel_height)
+    s = _side_slope(scene.ridge)
     norm = math.hypot(1.0, s)
     return np.array([1.0, 0.0, s]) / norm, np.array([-1.0, 0.0, s]) / norm
 
