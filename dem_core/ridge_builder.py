@@ -74,11 +74,18 @@ Procedure (every choice the source leaves open is marked "assumed"):
    keel's middle below the bottom, so the rubble fills the trapezoid's bottom corners instead.
    Creation-only device (assumed, measured to be needed): while the rubble holds both planes
    back (mean speed factor < 0.5), the friction coefficient of the rubble (pairs, level ice,
-   end walls, floor; not the auxiliary planes) eases off, e-folding in 0.5 s, floor 0.1 x mu, so
-   the packing rearranges with as much friction as still lets the planes advance; it is never
+   end walls, floor; not the auxiliary planes) eases off, e-folding in 0.5 s, down to
+   creation.friction_floor x mu (default 0.1; 1 switches the easing off), so the packing
+   rearranges with as much friction as still lets the planes advance; it is never
    raised again during the compaction, and it is the scene's value from the reversal on (the
    final 2 s settle with the scene's friction); changed through
    :meth:`dem_core.simulation.Simulation.set_friction`.
+   Why Table 8's scenes switch it off (friction_floor = 1 in punch_180_t50.toml): the easing
+   lets the squeezed pack densify instead of deepening; punch_180_t50 with the profile fill and
+   no easing came out 0.338 m deep (-10 %, eased: 0.309 m), porosity 0.5535 (eased 0.475), width
+   at the ice underside 1.52 m, bottom 0.456 m, with the planes stalling 1.658 m apart (reversal
+   on a stall, 20.7 s); 123 766 steps. The tiny test scene needs the easing (seed 1 misses its
+   10 % depth window without it).
    Measured history on punch_small (seed 7, 178-piece draw): the former stop/jam rule with
    frictional planes and a 10 % overlap hold reversed on a jam at 1.07 m (keel 0.21 m deep);
    frictionless planes with friction ramped 0.1 -> 1 x mu stalled at 0.97 m (0.17 m); a fixed
@@ -197,7 +204,6 @@ _SLOWDOWN_START = 0.5        # planes slow down above this fraction of the force
 _STALL_SPEED_FACTOR = 0.05   # both planes slower than this fraction of plane_speed = stalled
 _STALL_TIME = 1.0            # s: planes stalled this long reverse (assumed fallback)
 _AUX_PLANE_FRICTION = 1.0    # auxiliary-plane friction / the scene's mu
-_FRICTION_FLOOR = 0.1        # lowest friction fraction while compacting (assumed)
 _FRICTION_EASE_TIME = 0.5    # s: e-folding time of the friction while the planes are held
 _PROFILE_KEYS = ("keel_depth", "width_ice_underside", "keel_width", "porosity",
                  "width_top_band", "width_bottom_band", "keel_depth_columns", "max_depth")
@@ -647,7 +653,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
             # device), so the packing keeps as much of its friction as still lets the planes
             # advance; it is the scene value again from the reversal on
             if np.mean(speed_factor) < 0.5:
-                friction_fraction = max(_FRICTION_FLOOR, friction_fraction
+                friction_fraction = max(c.friction_floor, friction_fraction
                                         * math.exp(-check_time / _FRICTION_EASE_TIME))
                 set_friction(friction_fraction)
                 min_friction_fraction = min(min_friction_fraction, friction_fraction)

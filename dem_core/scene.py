@@ -256,6 +256,9 @@ SCENE_FIELDS: tuple[FieldSpec, ...] = (
     _f("creation", "max_time", "s", 120.0, "hard limit of simulated time", **POS),
     _f("creation", "grid_spacing_factor", "-", 1.0,
        "initial grid spacing in units of d_max (eq. 44)", low=1.0),
+    _f("creation", "friction_floor", "-", 0.1,
+       "lowest fraction of the rubble friction while the rubble holds the auxiliary planes back "
+       "(creation-only easing, assumed; 1 = no easing)", low=0.0, high=1.0, low_open=True),
     # [punch]  (Table 7, §4.2)
     _f("punch", "diameter", "m", _REQUIRED, "cylinder diameter", **POS),
     _f("punch", "height", "m", 1.0, "cylinder height (Table 7 thickness)", **POS),
@@ -464,6 +467,7 @@ class CreationParams:
     reversal_duration: float
     max_time: float
     grid_spacing_factor: float
+    friction_floor: float
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 output file, damaged / wrong-version ridge files refused, --help, VTK output."""
 from __future__ import annotations
 
+import struct
 import zipfile
 
 import numpy as np
@@ -153,7 +154,12 @@ def test_damaged_and_wrong_version_ridge_files_are_refused(scene_file, ridge_fil
                                                            capsys):
     damaged = tmp_path / "damaged.npz"
     raw = bytearray(ridge_file.read_bytes())
-    mid = len(raw) // 2
+    # flip bytes inside the stored data of the vertices (a fixed offset such as the file's
+    # middle can land in a zip local header's extra field, which readers ignore: no damage)
+    info = zipfile.ZipFile(ridge_file).getinfo("vertices.npy")
+    name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26:
+                                                    info.header_offset + 30])
+    mid = info.header_offset + 30 + name_len + extra_len + info.compress_size // 2
     raw[mid:mid + 16] = bytes(b ^ 0xFF for b in raw[mid:mid + 16])
     damaged.write_bytes(bytes(raw))
     out = tmp_path / "x.csv"

@@ -197,6 +197,25 @@ def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
         <= 0.5 * float(np.max(world.volume))
 
 
+def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_scene):
+    """creation.friction_floor: the eased friction never drops below floor x mu; with 1 the
+    rubble keeps the scene's mu all through the compaction (Table 8 scenes) and the keel still
+    reaches the depth and porosity within 10 % (the planes may stall short of the width)."""
+    import dataclasses
+    mu = tiny_scene.ridge.friction_coefficient
+    floor = tiny_scene.creation.friction_floor
+    eased = [b.stats["min_compaction_friction"] for b in builds.values()]
+    assert all(floor * mu - 1e-12 <= f <= mu for f in eased)
+    assert min(eased) < mu            # the default easing does act on this scene
+    no_easing = dataclasses.replace(
+        tiny_scene, creation=dataclasses.replace(tiny_scene.creation, friction_floor=1.0))
+    st = build_ridge(no_easing, seed=SEEDS[0]).stats
+    assert st["min_compaction_friction"] == mu
+    r = tiny_scene.ridge
+    assert abs(st["keel_depth"] - r.keel_height) <= 0.10 * r.keel_height
+    assert abs(st["porosity"] - r.void_fraction) <= 0.10 * r.void_fraction
+
+
 def test_same_seed_same_ridge_and_other_seed_differs(tiny_scene):
     a = build_ridge(tiny_scene, max_time=0.3).arrays
     b = build_ridge(tiny_scene, max_time=0.3).arrays

@@ -68,6 +68,8 @@ def test_thickness_variant_differs_from_table_8_only_in_thickness():
     assert thick.ridge.rubble_thickness == 0.05
     assert dataclasses.replace(thick.ridge, rubble_thickness=0.02) == base.ridge
     assert thick.punch == base.punch
+    assert dataclasses.replace(thick.creation, friction_floor=base.creation.friction_floor) \
+        == base.creation
 
 
 def test_ship_scene_carries_tables_9_and_10():
@@ -264,6 +266,10 @@ BAD = [
     ("punch_small.toml", lambda d: d["punch"].update(facet_count=3), "punch.facet_count",
      "[8, 4096]"),
     ("punch_small.toml", lambda d: d.update(ship={"mass": 1.0}), "[ship]", "not used"),
+    ("punch_small.toml", lambda d: d["creation"].update(friction_floor=0.0),
+     "creation.friction_floor", "(0, 1]"),
+    ("punch_small.toml", lambda d: d["creation"].update(friction_floor=1.5),
+     "creation.friction_floor", "out of range"),
     ("punch_small.toml", lambda d: d["output"].update(csv_every=0), "output.csv_every",
      "steps"),
     ("ship_small.toml", lambda d: d["ship"]["propeller"].update(rate=10.0),
