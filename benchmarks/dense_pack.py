@@ -1,6 +1,6 @@
 """Throughput of the DEM engine on a dense, keel-like pack of rubble.
 
-    python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle 0.2] [--seed 0]
+    python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle 0.3] [--repeat 3] [--seed 0]
         [--layer-gap 0]
 
 N rubble pieces (20 mm thick, dem_core.generate_rubble) are shelf-packed without overlap in a
@@ -10,9 +10,11 @@ full of water under a lid, the level-ice underside plane at z = 0; buoyancy pres
 up into a dense pack. --dry: the same pieces are dropped on the floor of a dry box (gravity,
 walls, no water). Source Table 8 ice parameters.
 
-The settling (--settle seconds of simulated time) and numba compilation are excluded from the
-timing; then --steps steps of the packed state are timed. Prints one JSON line with n, steps,
-wall_s, particle_steps_per_s, contacts, and the per-kernel time shares.
+The settling (--settle seconds of simulated time, default 0.3 s: the pack has then about 2
+touching pairs per piece, up from 1.5 as placed; 2.1 after 1 s) and numba compilation are
+excluded from the timing; then --repeat blocks of --steps steps of the packed state are timed.
+Prints one JSON line with n, steps, wall_s and particle_steps_per_s of the median block (best
+and worst too), contacts, and the per-kernel time shares.
 """
 from __future__ import annotations
 
@@ -136,7 +138,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000, help="number of rubble pieces (>= 2)")
     ap.add_argument("--steps", type=int, default=200, help="timed steps (>= 1)")
-    ap.add_argument("--settle", type=float, default=0.05, help="settling time, s (untimed)")
+    ap.add_argument("--settle", type=float, default=0.3, help="settling time, s (untimed)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="timed blocks of --steps steps each; the median block is reported "
+                         "(best and worst too: this VM's speed varies by +-15 %% run to run)")
     ap.add_argument("--dry", action="store_true", help="dry box, pieces dropped on the floor")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--layer-gap", type=float, default=0.0,
@@ -144,8 +149,9 @@ def main(argv=None):
     ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
                     help="broad-phase method used by the run (both are timed at the end)")
     args = ap.parse_args(argv)
-    if args.n < 2 or args.steps < 1 or args.settle < 0 or not args.layer_gap >= 0:
-        ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0")
+    if (args.n < 2 or args.steps < 1 or args.settle < 0 or not args.layer_gap >= 0
+            or args.repeat < 1):
+        ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0, --repeat >= 1")
     t_build = time.perf_counter()
     sim = build(args.n, args.dry, args.seed, args.broadphase, layer_gap=args.layer_gap)
     t_build = time.perf_counter() - t_build
@@ -157,14 +163,20 @@ def main(argv=None):
     t_settle = time.perf_counter() - t0
     sim.timers.clear()
     rebuilds0 = sim.rebuild_count
-    t0 = time.perf_counter()
-    sim.step(args.steps)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        sim.step(args.steps)
+        walls.append(time.perf_counter() - t0)
+    wall = float(np.median(walls))
     out = {
         "n": args.n,
         "steps": args.steps,
+        "repeat": args.repeat,
         "wall_s": round(wall, 4),
         "particle_steps_per_s": round(args.n * args.steps / wall),
+        "particle_steps_per_s_best": round(args.n * args.steps / min(walls)),
+        "particle_steps_per_s_worst": round(args.n * args.steps / max(walls)),
         "contacts": sim.contact_count,
         "candidate_pairs": int(sim.pair_a.size),
         "rebuilds": sim.rebuild_count - rebuilds0,
