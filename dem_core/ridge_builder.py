@@ -80,12 +80,17 @@ Procedure (every choice the source leaves open is marked "assumed"):
    raised again during the compaction, and it is the scene's value from the reversal on (the
    final 2 s settle with the scene's friction); changed through
    :meth:`dem_core.simulation.Simulation.set_friction`.
-   Why Table 8's scenes switch it off (friction_floor = 1 in punch_180_t50.toml): the easing
-   lets the squeezed pack densify instead of deepening; punch_180_t50 with the profile fill and
-   no easing came out 0.338 m deep (-10 %, eased: 0.309 m), porosity 0.5535 (eased 0.475), width
-   at the ice underside 1.52 m, bottom 0.456 m, with the planes stalling 1.658 m apart (reversal
-   on a stall, 20.7 s); 123 766 steps. The tiny test scene needs the easing (seed 1 misses its
-   10 % depth window without it).
+   Why the Table 8 scenes switch it off (friction_floor = 1): the easing lets the squeezed pack
+   densify instead of deepening. With the profile fill, no easing / eased:
+   punch_180 (3105 pieces) keel 0.3545 m (-5.5 %) / 0.3075 m (-18 %), porosity 0.564 / 0.487,
+   width at the ice underside 1.493 / 1.426 m (1.443 m), bottom 0.431 / 0.472 m (0.313 m),
+   187 695 / 195 591 steps, the planes stalling 1.568 m apart (reversal on a stall, 23.7 s);
+   punch_180_t50 (1237 pieces) 0.338 m (-10 %) / 0.309 m, porosity 0.5535 / 0.475, width
+   1.52 / 1.401 m, bottom 0.456 / 0.445 m, 123 766 / 138 978 steps, stalling 1.658 m apart.
+   A stall here is the crush hold (largest plane reaction 102-166 N of the 1110 N limit): some
+   piece stays squeezed, and without the easing nothing lets it slip. The tiny test scene needs
+   the easing to reach the width (without it all three seeds stall, though within 10 % in depth
+   and porosity), hence the default 0.1.
    Measured history on punch_small (seed 7, 178-piece draw): the former stop/jam rule with
    frictional planes and a 10 % overlap hold reversed on a jam at 1.07 m (keel 0.21 m deep);
    frictionless planes with friction ramped 0.1 -> 1 x mu stalled at 0.97 m (0.17 m); a fixed
