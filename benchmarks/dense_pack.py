@@ -1,7 +1,7 @@
 """Throughput of the DEM engine on a dense, keel-like pack of rubble.
 
-    python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle 0.3] [--repeat 3] [--seed 0]
-        [--layer-gap 0]
+    python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle 0.3] [--repeat 3]
+        [--seed 0] [--layer-gap 0]
 
 N rubble pieces (20 mm thick, dem_core.generate_rubble) are shelf-packed without overlap in a
 box whose footprint grows with N (constant pack depth, so the cost per particle is comparable
@@ -141,7 +141,8 @@ def main(argv=None):
     ap.add_argument("--settle", type=float, default=0.3, help="settling time, s (untimed)")
     ap.add_argument("--repeat", type=int, default=3,
                     help="timed blocks of --steps steps each; the median block is reported "
-                         "(best and worst too: this VM's speed varies by +-15 %% run to run)")
+                         "(best and worst too: this VM's speed drifts by up to +-20 %% "
+                         "within minutes)")
     ap.add_argument("--dry", action="store_true", help="dry box, pieces dropped on the floor")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--layer-gap", type=float, default=0.0,

@@ -2,6 +2,8 @@
 profile for several seeds, same seed -> same ridge, ridge file round trip of a built ridge."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -201,7 +203,6 @@ def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_s
     """creation.friction_floor: the eased friction never drops below floor x mu; with 1 the
     rubble keeps the scene's mu all through the compaction (Table 8 scenes) and the keel still
     reaches the depth and porosity within 10 % (the planes may stall short of the width)."""
-    import dataclasses
     mu = tiny_scene.ridge.friction_coefficient
     floor = tiny_scene.creation.friction_floor
     eased = [b.stats["min_compaction_friction"] for b in builds.values()]

@@ -72,8 +72,7 @@ def test_thickness_variant_differs_from_table_8_only_in_thickness():
     assert thick.ridge.rubble_thickness == 0.05
     assert dataclasses.replace(thick.ridge, rubble_thickness=0.02) == base.ridge
     assert thick.punch == base.punch
-    assert dataclasses.replace(thick.creation, friction_floor=base.creation.friction_floor) \
-        == base.creation
+    assert thick.creation == base.creation
 
 
 def test_ship_scene_carries_tables_9_and_10():
