@@ -170,6 +170,12 @@ def test_profile_fill_shares_the_pieces_by_the_profile_depth_under_each_column(n
         grid_placement(rubble, scene, fill="heap")
 
 
+def _assert_profile_within_10_percent(stats, ridge):
+    """Issue 4 acceptance: keel depth and porosity within 10 % of the scene's target."""
+    assert abs(stats["keel_depth"] - ridge.keel_height) <= 0.10 * ridge.keel_height
+    assert abs(stats["porosity"] - ridge.void_fraction) <= 0.10 * ridge.void_fraction
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
     build = builds[seed]
@@ -181,8 +187,7 @@ def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
     assert st["simulated_time"] == pytest.approx(st["reversal_time"]
                                                  + tiny_scene.creation.reversal_duration,
                                                  abs=2 * st["dt"])
-    assert abs(st["keel_depth"] - r.keel_height) <= 0.10 * r.keel_height
-    assert abs(st["porosity"] - r.void_fraction) <= 0.10 * r.void_fraction
+    _assert_profile_within_10_percent(st, r)
     # the rubble floated up against the level ice: every centroid below its underside, the top
     # layer within one rubble thickness of it (volume-based contacts let a tilted piece's corner
     # poke deeper into a plane, so vertices are not a fair test)
@@ -213,8 +218,7 @@ def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_s
     st = build_ridge(no_easing, seed=SEEDS[0]).stats
     assert st["min_compaction_friction"] == mu
     r = tiny_scene.ridge
-    assert abs(st["keel_depth"] - r.keel_height) <= 0.10 * r.keel_height
-    assert abs(st["porosity"] - r.void_fraction) <= 0.10 * r.void_fraction
+    _assert_profile_within_10_percent(st, r)
 
 
 def test_same_seed_same_ridge_and_other_seed_differs(tiny_scene):
