@@ -7,8 +7,12 @@ N rubble pieces (20 mm thick, dem_core.generate_rubble) are shelf-packed without
 box whose footprint grows with N (constant pack depth, so the cost per particle is comparable
 across N), the layers face to face (--layer-gap m apart, default 0). Wet (default): the box is
 full of water under a lid, the level-ice underside plane at z = 0; buoyancy presses the pieces
-up into a dense pack. --dry: the same pieces are dropped on the floor of a dry box (gravity,
-walls, no water). Source Table 8 ice parameters.
+up into a dense pack 0.12 m (six layers) deep. --dry: the same pieces are dropped on the floor
+of a dry box (gravity, walls, no water), packed 0.06 m (three layers) deep: dry, the pack
+carries its full weight, ten times the net buoyancy of the wet pack, and with Table 8's soft
+Y = 90.9 kPa six dry layers crush small pieces wedged under big tilted ones past the guard's
+overlap limit (measured at N = 500, 1000 and 2000: stopped at t = 0.08-0.12 s; three layers
+settle at N = 500 to 4000). --pack-depth overrides either. Source Table 8 ice parameters.
 
 The settling (--settle seconds of simulated time, default 0.3 s: the pack has then about 2
 touching pairs per piece, up from 1.5 as placed; 2.1 after 1 s) and numba compilation are
@@ -36,7 +40,8 @@ THICKNESS = 0.02          # m
 ICE_DENSITY = 900.0       # kg/m^3, Table 8
 YOUNG = 90900.0           # Pa, Table 8
 FRICTION = 1.0            # Table 8
-PACK_DEPTH = 0.12         # m of shelf-packed layers
+PACK_DEPTH = 0.12         # m of shelf-packed layers, wet pack
+DRY_PACK_DEPTH = 0.06     # m, dry pack (see the module docstring)
 GAP = 0.001               # m between neighbours in a layer at placement
 
 
@@ -67,7 +72,7 @@ def shelf_positions(aabb, side, z_first, dz, direction):
     return pos
 
 
-def build(n, dry, seed, broadphase="grid", layer_gap=0.0):
+def build(n, dry, seed, broadphase="grid", layer_gap=0.0, pack_depth=None):
     """The dense_pack scene as a Simulation (see the module docstring).
 
     layer_gap (m, >= 0): clearance added between consecutive shelf layers, which are then
@@ -75,11 +80,17 @@ def build(n, dry, seed, broadphase="grid", layer_gap=0.0):
     level-ice underside (wet). The default 0 places the layers exactly face to face, touching
     each other and the floor / underside (dense_pack's own benchmark); a small gap avoids that
     degenerate start for codes whose polyhedra intersection cannot handle exactly coplanar
-    touching faces (benchmarks/yade_compare.py)."""
+    touching faces (benchmarks/yade_compare.py).
+    pack_depth (m, >= THICKNESS, None = PACK_DEPTH wet, DRY_PACK_DEPTH dry): depth of the
+    shelf-packed layers; the footprint follows from it."""
     if not layer_gap >= 0.0:
         raise ValueError(f"layer_gap must be >= 0, got {layer_gap!r}")
+    if pack_depth is None:
+        pack_depth = DRY_PACK_DEPTH if dry else PACK_DEPTH
+    if not (np.isfinite(pack_depth) and pack_depth >= THICKNESS):
+        raise ValueError(f"pack_depth must be a finite depth >= {THICKNESS} m, got {pack_depth!r}")
     rubble = generate_rubble(n, THICKNESS, seed=seed)
-    footprint = np.sum(rubble.aabb[:, 0] * rubble.aabb[:, 1]) * (THICKNESS + GAP) / PACK_DEPTH
+    footprint = np.sum(rubble.aabb[:, 0] * rubble.aabb[:, 1]) * (THICKNESS + GAP) / pack_depth
     side = float(np.sqrt(footprint / 0.7))  # shelf packing fills ~70 % of each layer
     # the AABB of a centred piece is not centred on the centroid: shift by the AABB centre
     centre = np.array([0.5 * (rubble.flat_vertices[a:b].min(0) + rubble.flat_vertices[a:b].max(0))
@@ -147,14 +158,22 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--layer-gap", type=float, default=0.0,
                     help="m between shelf layers (and the first layer and floor/underside)")
+    ap.add_argument("--pack-depth", type=float, default=None,
+                    help=f"m of shelf-packed layers (default {PACK_DEPTH} wet, {DRY_PACK_DEPTH} "
+                         "dry; >= the 0.02 m thickness)")
     ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
                     help="broad-phase method used by the run (both are timed at the end)")
     args = ap.parse_args(argv)
     if (args.n < 2 or args.steps < 1 or args.settle < 0 or not args.layer_gap >= 0
-            or args.repeat < 1):
-        ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0, --repeat >= 1")
+            or args.repeat < 1
+            or not (args.pack_depth is None or args.pack_depth >= THICKNESS)):
+        ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0, --repeat >= 1, "
+                 f"--pack-depth >= {THICKNESS}")
     t_build = time.perf_counter()
-    sim = build(args.n, args.dry, args.seed, args.broadphase, layer_gap=args.layer_gap)
+    pack_depth = args.pack_depth if args.pack_depth is not None else \
+        (DRY_PACK_DEPTH if args.dry else PACK_DEPTH)
+    sim = build(args.n, args.dry, args.seed, args.broadphase, layer_gap=args.layer_gap,
+                pack_depth=pack_depth)
     t_build = time.perf_counter() - t_build
     t0 = time.perf_counter()
     sim.step(2)  # compile / load the kernels
@@ -184,6 +203,7 @@ def main(argv=None):
         "dt": sim.dt,
         "kinetic_energy_J": sim.kinetic_energy(),
         "dry": args.dry,
+        "pack_depth": pack_depth,
         "build_s": round(t_build, 2),
         "compile_s": round(t_compile, 2),
         "settle_s": round(t_settle, 2),

@@ -52,9 +52,24 @@ exit status 4 (after all lines) when a piece of either code is more than 50 % in
 YADE is not a dependency of this project: install it separately (Debian/Ubuntu: ``apt-get
 install yade``); without it the script stops with exit status 2 after saying so.
 
-Measured 2026-12-13, shared 2-core machine (other long simulations on the other core; each code
-on one core, NUMBA_NUM_THREADS=1, yade -j1), YADE 2023.02a, defaults (N = 200, 0.8 s settling =
-4764 steps, 200 timed steps, --layer-gap 0.002, YADE in 6 staged runs):
+Measured 2026-12-13 on dense_pack's dry pack of three layers (its default since then), shared
+2-core machine (one other long simulation on the other core; each code on one core,
+NUMBA_NUM_THREADS=1, yade -j1), YADE 2023.02a, defaults (N = 200, 0.8 s settling = 4764 steps,
+200 timed steps, --layer-gap 0.002, one YADE run of 652 s):
+
+                               dem_core     YADE
+    particle_steps_per_s        144 393    1 196     (ratio 121)
+    floor load / weight           0.991    1.016     (all boundaries 0.992, 1.017)
+    mean centroid height z_c   0.0285 m  0.0205 m    (median 0.0280, 0.0184; top 0.104, 0.075)
+    potential energy M g z_c     4.11 J   2.96 J
+    contacts                        474      669
+    max pair overlap / volume     0.020    0.036
+    max piece inside fraction     0.033    0.021     (no pass-through in either code)
+    mean tilt, pieces > 30 deg   17.9, 44  11.3, 21
+
+The same pattern as on the six-layer pack below: the loads agree, YADE's pile is lower and
+flatter. The six-layer pack was dense_pack's dry scene before (dense_pack --dry --pack-depth
+0.12, yade_compare --pack-depth 0.12 reproduce it); the same day, at N = 200:
 
                                dem_core     YADE
     particle_steps_per_s         97 180      884     (ratio 110)
@@ -483,6 +498,9 @@ def main(argv=None):
                     help="m between the shelf layers (and the first layer and the floor) at "
                          "t = 0, for both codes (dense_pack.build layer_gap; 0 = dense_pack's "
                          "face-to-face start, which YADE's polyhedra intersection mishandles)")
+    ap.add_argument("--pack-depth", type=float, default=dense_pack.DRY_PACK_DEPTH,
+                    help="m of shelf-packed layers at t = 0 (dense_pack.build pack_depth; "
+                         f"default {dense_pack.DRY_PACK_DEPTH}, three layers)")
     ap.add_argument("--yade", default="yade", help="YADE executable (default: yade on PATH)")
     ap.add_argument("--yade-damping", type=float, default=0.2,
                     help="NewtonIntegrator local damping of the YADE run (-)")
@@ -502,6 +520,8 @@ def main(argv=None):
         ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --avg >= 0")
     if not args.layer_gap >= 0.0:
         ap.error("--layer-gap must be >= 0")
+    if not args.pack_depth >= dense_pack.THICKNESS:
+        ap.error(f"--pack-depth must be >= the {dense_pack.THICKNESS} m thickness")
     if not 0.0 <= args.yade_damping < 1.0:
         ap.error("--yade-damping must be in [0, 1)")
     if args.yade_max_wall > 0 and not args.workdir:
@@ -513,13 +533,15 @@ def main(argv=None):
             f"of this project; install it separately (Debian/Ubuntu: apt-get install yade) or "
             f"pass --yade PATH.\n")
         return 2
-    sim = dense_pack.build(args.n, True, args.seed, layer_gap=args.layer_gap)
+    sim = dense_pack.build(args.n, True, args.seed, layer_gap=args.layer_gap,
+                           pack_depth=args.pack_depth)
     scene = scene_description(sim)
     if args.yade_verlet_dist is not None:
         scene["skin"] = float(args.yade_verlet_dist)
     n_settle = int(round(args.settle / sim.dt))
     n_avg = max(int(round(args.avg / sim.dt)), 1)
     key = {"n": args.n, "seed": args.seed, "layer_gap": args.layer_gap,
+           "pack_depth": args.pack_depth,
            "yade_verlet_dist": scene["skin"], "settle_steps": n_settle, "steps": args.steps,
            "avg_steps": n_avg, "yade_damping": args.yade_damping}
     tmp = None
@@ -578,6 +600,7 @@ def main(argv=None):
         "max_piece_inside_fraction": [ours["max_piece_inside_fraction"],
                                       theirs["max_piece_inside_fraction"]],
         "layer_gap_m": args.layer_gap,
+        "pack_depth_m": args.pack_depth,
         "yade_version": theirs.get("yade_version"),
     }))
     if not theirs["pass_through_ok"] or not ours["pass_through_ok"]:
