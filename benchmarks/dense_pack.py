@@ -30,7 +30,8 @@ import time
 
 import numpy as np
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "2")
+if __name__ == "__main__":  # the figures are for 2 cores; never change the environment of an
+    os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # importer (numba re-reads its config)
 
 from dem_core import generate_rubble  # noqa: E402
 from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402

@@ -139,7 +139,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import dense_pack  # noqa: E402  (sets NUMBA_NUM_THREADS=2 unless set: set it to the free cores)
+if __name__ == "__main__":  # 2 threads unless set: set it to the free cores
+    os.environ.setdefault("NUMBA_NUM_THREADS", "2")
+
+import dense_pack  # noqa: E402
 from dem_core.world import quaternion_to_matrix  # noqa: E402
 
 G = 9.81                  # m/s^2, dense_pack / SimulationParameters default gravity

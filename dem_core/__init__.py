@@ -12,14 +12,20 @@ then set NUMBA_NUM_THREADS to the number of free cores.
 The OpenMP layer is asked for first (then workqueue, then TBB) unless NUMBA_THREADING_LAYER or
 NUMBA_THREADING_LAYER_PRIORITY says otherwise: numba's own order puts TBB first whenever a TBB
 library is on the machine (Debian's yade package brings one), and under TBB the test suite hung
-in a parallel region here, besides running a layer nobody measured.
+in a parallel region here, besides running a layer nobody measured. The order is set in the
+environment (NUMBA_THREADING_LAYER_PRIORITY), not only in numba.config: numba re-reads its
+configuration from the environment whenever a NUMBA_* variable changes (say a script sets
+NUMBA_NUM_THREADS after this import), and that reset the order to TBB first.
+THREADING_LAYER_CHOSEN_BY_USER tells whether the user had set either variable.
 """
 import os as _os
 
 import numba as _numba
 
-if not (_os.environ.get("NUMBA_THREADING_LAYER") or
-        _os.environ.get("NUMBA_THREADING_LAYER_PRIORITY")):
+THREADING_LAYER_CHOSEN_BY_USER = bool(_os.environ.get("NUMBA_THREADING_LAYER") or
+                                      _os.environ.get("NUMBA_THREADING_LAYER_PRIORITY"))
+if not THREADING_LAYER_CHOSEN_BY_USER:
+    _os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
     _numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 from dem_core.mass import MassProperties, batched_mass_properties, mass_properties

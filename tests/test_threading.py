@@ -5,16 +5,26 @@ import os
 import numba
 import pytest
 
-import dem_core  # noqa: F401  (sets the layer priority on import)
+import dem_core  # sets the layer priority on import
 from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.world import WorldBuilder
 from test_dem_physics import box
 
 
-@pytest.mark.skipif(bool(os.environ.get("NUMBA_THREADING_LAYER")
-                         or os.environ.get("NUMBA_THREADING_LAYER_PRIORITY")),
+@pytest.mark.skipif(dem_core.THREADING_LAYER_CHOSEN_BY_USER,
                     reason="the user chose the threading layer")
 def test_parallel_kernels_use_the_openmp_layer_first():
+    assert numba.config.THREADING_LAYER_PRIORITY[0] == "omp"
+    # numba re-reads its configuration when a NUMBA_* variable changes: the order must survive
+    saved = os.environ.get("NUMBA_DEBUG_CACHE")
+    os.environ["NUMBA_DEBUG_CACHE"] = "0"
+    try:
+        numba.njit(lambda x: x + 1)(1)
+    finally:
+        if saved is None:
+            del os.environ["NUMBA_DEBUG_CACHE"]
+        else:
+            os.environ["NUMBA_DEBUG_CACHE"] = saved
     assert numba.config.THREADING_LAYER_PRIORITY[0] == "omp"
     wb = WorldBuilder()
     wb.add_body(box(0.1, 0.1, 0.02), position=(0, 0, 0.011), density=900.0, young_modulus=1e5,
