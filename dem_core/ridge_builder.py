@@ -690,7 +690,7 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
             closing_seen = _report_expected_end(progress, phase, sim.time, t_reverse,
                                                 c.reversal_duration, waterline_distance(),
                                                 r.width_waterline, 2.0 * c.plane_speed,
-                                                closing_seen)
+                                                closing_seen, t_stalled)
         if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
             save_checkpoint_now()
             last_save = _time.perf_counter()
@@ -725,11 +725,12 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
 
 
 def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, distance, width,
-                         full_closing_speed, closing_seen):
+                         full_closing_speed, closing_seen, t_stalled=None):
     """Tell the progress bar when the creation should end: the reversal_duration after the
     planes reach the width, at the closing speed (m/s) seen so far in this process (the nominal
-    full speed until there is one, a bound: held planes close slower); unknown while floating
-    up. Returns the updated closing_seen reference (t s, distance m)."""
+    full speed until there is one, a bound: held planes close slower); while both planes are
+    stalled (since t_stalled s) no later than the stall reversal, _STALL_TIME after the stall
+    began; unknown while floating up. Returns the updated closing_seen reference (t s, m)."""
     if phase == "reversed":
         progress.expect_end(t_reverse + reversal_duration)
     elif phase == "compaction":
@@ -739,7 +740,10 @@ def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, di
         speed = (closing_seen[1] - distance) / elapsed if elapsed > 0 else 0.0
         if not speed > 0.0:
             speed = full_closing_speed
-        progress.expect_end(time + max(distance - width, 0.0) / speed + reversal_duration)
+        end = time + max(distance - width, 0.0) / speed + reversal_duration
+        if t_stalled is not None:
+            end = min(end, t_stalled + _STALL_TIME + reversal_duration)
+        progress.expect_end(end)
     return closing_seen
 
 

@@ -283,3 +283,17 @@ def test_creation_tells_the_progress_bar_its_expected_end(builds, tiny_scene):
                    for e in ends)
         # the estimate a third of the way through was within 30 % of the true end
         assert ends[len(ends) // 3] == pytest.approx(st["simulated_time"], rel=0.3)
+
+
+def test_expected_end_during_a_stall_is_the_stall_reversal():
+    """A stall reverses the planes _STALL_TIME after it began: the width extrapolation (37 s
+    here, at the 0.02 m/s seen so far) overshot that end (the source of a 27.4 s estimate for a
+    build that ended at 25.7 s)."""
+    from dem_core.ridge_builder import _STALL_TIME, _report_expected_end
+    args = dict(phase="compaction", time=10.0, t_reverse=None, reversal_duration=2.0,
+                distance=2.0, width=1.5, full_closing_speed=0.04, closing_seen=(5.0, 2.1))
+    moving, stalled = EndRecorder(), EndRecorder()
+    _report_expected_end(moving, **args)
+    _report_expected_end(stalled, t_stalled=9.5, **args)
+    assert moving.ends == [pytest.approx(10.0 + 0.5 / 0.02 + 2.0)]
+    assert stalled.ends == [pytest.approx(9.5 + _STALL_TIME + 2.0)]
