@@ -14,8 +14,9 @@ Y = 90.9 kPa six dry layers crush small pieces wedged under big tilted ones past
 overlap limit (measured at N = 500, 1000 and 2000: stopped at t = 0.08-0.12 s; three layers
 settle at N = 500 to 4000). --pack-depth overrides either. Source Table 8 ice parameters.
 
-The settling (--settle seconds of simulated time, default 0.3 s: the pack has then about 2
-touching pairs per piece, up from 1.5 as placed; 2.1 after 1 s) and numba compilation are
+The settling (--settle seconds of simulated time, default 0.3 s: the wet pack has then about 2
+touching pairs per piece, up from 1.5 as placed, 2.1 after 1 s; the dry pack is still falling
+at 0.3 s, use --settle 1 for its settled state, 2.4 pairs per piece) and numba compilation are
 excluded from the timing; then --repeat blocks of --steps steps of the packed state are timed.
 Prints one JSON line with n, steps, wall_s and particle_steps_per_s of the median block (best
 and worst too), contacts, and the per-kernel time shares.
