@@ -1,6 +1,6 @@
 """Throughput of the DEM engine on a dense, keel-like pack of rubble.
 
-    python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle 0.3] [--repeat 3]
+    python benchmarks/dense_pack.py --n 2000 --steps 200 [--dry] [--settle S] [--repeat 3]
         [--seed 0] [--layer-gap 0]
 
 N rubble pieces (20 mm thick, dem_core.generate_rubble) are shelf-packed without overlap in a
@@ -14,9 +14,9 @@ Y = 90.9 kPa six dry layers crush small pieces wedged under big tilted ones past
 overlap limit (measured at N = 500, 1000 and 2000: stopped at t = 0.08-0.12 s; three layers
 settle at N = 500 to 4000). --pack-depth overrides either. Source Table 8 ice parameters.
 
-The settling (--settle seconds of simulated time, default 0.3 s: the wet pack has then about 2
-touching pairs per piece, up from 1.5 as placed, 2.1 after 1 s; the dry pack is still falling
-at 0.3 s, use --settle 1 for its settled state, 2.4 pairs per piece) and numba compilation are
+The settling (--settle seconds of simulated time; default 0.3 s wet: the pack has then about 2
+touching pairs per piece, up from 1.5 as placed, 2.1 after 1 s; default 1 s dry: at 0.3 s the
+dry pile is still falling, at 1 s it rests with 2.4 pairs per piece) and numba compilation are
 excluded from the timing; then --repeat blocks of --steps steps of the packed state are timed.
 Prints one JSON line with n, steps, wall_s and particle_steps_per_s of the median block (best
 and worst too), contacts, and the per-kernel time shares.
@@ -45,6 +45,8 @@ FRICTION = 1.0            # Table 8
 PACK_DEPTH = 0.12         # m of shelf-packed layers, wet pack
 DRY_PACK_DEPTH = 0.06     # m, dry pack (see the module docstring)
 GAP = 0.001               # m between neighbours in a layer at placement
+SETTLE_WET = 0.3          # s of settling before the timing, wet pack
+SETTLE_DRY = 1.0          # s, dry pack (see the module docstring)
 
 
 def shelf_positions(aabb, side, z_first, dz, direction):
@@ -151,7 +153,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000, help="number of rubble pieces (>= 2)")
     ap.add_argument("--steps", type=int, default=200, help="timed steps (>= 1)")
-    ap.add_argument("--settle", type=float, default=0.3, help="settling time, s (untimed)")
+    ap.add_argument("--settle", type=float, default=None,
+                    help=f"settling time, s (untimed; default {SETTLE_WET} wet, {SETTLE_DRY} dry)")
     ap.add_argument("--repeat", type=int, default=3,
                     help="timed blocks of --steps steps each; the median block is reported "
                          "(best and worst too: this VM's speed drifts by up to +-20 %% "
@@ -166,7 +169,8 @@ def main(argv=None):
     ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
                     help="broad-phase method used by the run (both are timed at the end)")
     args = ap.parse_args(argv)
-    if (args.n < 2 or args.steps < 1 or args.settle < 0 or not args.layer_gap >= 0
+    if (args.n < 2 or args.steps < 1 or not (args.settle is None or args.settle >= 0)
+            or not args.layer_gap >= 0
             or args.repeat < 1
             or not (args.pack_depth is None or args.pack_depth >= THICKNESS)):
         ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0, --repeat >= 1, "
@@ -181,7 +185,8 @@ def main(argv=None):
     sim.step(2)  # compile / load the kernels
     t_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sim.step(max(int(args.settle / sim.dt), 0))
+    settle = args.settle if args.settle is not None else (SETTLE_DRY if args.dry else SETTLE_WET)
+    sim.step(max(int(settle / sim.dt), 0))
     t_settle = time.perf_counter() - t0
     sim.timers.clear()
     rebuilds0 = sim.rebuild_count
@@ -208,6 +213,7 @@ def main(argv=None):
         "pack_depth": pack_depth,
         "build_s": round(t_build, 2),
         "compile_s": round(t_compile, 2),
+        "settle": settle,
         "settle_s": round(t_settle, 2),
         "shares": {k: round(v, 3) for k, v in sorted(sim.time_shares().items())},
         "broadphase_ms": time_broadphases(sim),
