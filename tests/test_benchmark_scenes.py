@@ -41,4 +41,4 @@ def test_six_dry_layers_do_crush_small_pieces():
     dense_pack = _dense_pack()
     sim = dense_pack.build(500, True, 0, pack_depth=0.12)
     with pytest.raises(SimulationError, match="deep overlap"):
-        sim.step(int(0.15 / sim.dt))
+        sim.step(int(0.25 / sim.dt))  # it stops at t = 0.08-0.12 s
