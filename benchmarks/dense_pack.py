@@ -76,6 +76,11 @@ def shelf_positions(aabb, side, z_first, dz, direction):
     return pos
 
 
+def default_pack_depth(dry):
+    """m: DRY_PACK_DEPTH for the dry pack, PACK_DEPTH for the wet one (module docstring)."""
+    return DRY_PACK_DEPTH if dry else PACK_DEPTH
+
+
 def build(n, dry, seed, broadphase="grid", layer_gap=0.0, pack_depth=None):
     """The dense_pack scene as a Simulation (see the module docstring).
 
@@ -90,7 +95,7 @@ def build(n, dry, seed, broadphase="grid", layer_gap=0.0, pack_depth=None):
     if not layer_gap >= 0.0:
         raise ValueError(f"layer_gap must be >= 0, got {layer_gap!r}")
     if pack_depth is None:
-        pack_depth = DRY_PACK_DEPTH if dry else PACK_DEPTH
+        pack_depth = default_pack_depth(dry)
     if not (np.isfinite(pack_depth) and pack_depth >= THICKNESS):
         raise ValueError(f"pack_depth must be a finite depth >= {THICKNESS} m, got {pack_depth!r}")
     rubble = generate_rubble(n, THICKNESS, seed=seed)
@@ -176,8 +181,7 @@ def main(argv=None):
         ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0, --repeat >= 1, "
                  f"--pack-depth >= {THICKNESS}")
     t_build = time.perf_counter()
-    pack_depth = args.pack_depth if args.pack_depth is not None else \
-        (DRY_PACK_DEPTH if args.dry else PACK_DEPTH)
+    pack_depth = args.pack_depth if args.pack_depth is not None else default_pack_depth(args.dry)
     sim = build(args.n, args.dry, args.seed, args.broadphase, layer_gap=args.layer_gap,
                 pack_depth=pack_depth)
     t_build = time.perf_counter() - t_build
