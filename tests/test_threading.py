@@ -1,6 +1,5 @@
 """The engine's parallel kernels run on numba's OpenMP layer (the one measured), not on TBB
 even where a TBB library is installed (numba's own order would pick it first)."""
-import os
 
 import numba
 import pytest
@@ -13,18 +12,11 @@ from test_dem_physics import box
 
 @pytest.mark.skipif(dem_core.THREADING_LAYER_CHOSEN_BY_USER,
                     reason="the user chose the threading layer")
-def test_parallel_kernels_use_the_openmp_layer_first():
+def test_parallel_kernels_use_the_openmp_layer_first(monkeypatch):
     assert numba.config.THREADING_LAYER_PRIORITY[0] == "omp"
     # numba re-reads its configuration when a NUMBA_* variable changes: the order must survive
-    saved = os.environ.get("NUMBA_DEBUG_CACHE")
-    os.environ["NUMBA_DEBUG_CACHE"] = "0"
-    try:
-        numba.njit(lambda x: x + 1)(1)
-    finally:
-        if saved is None:
-            del os.environ["NUMBA_DEBUG_CACHE"]
-        else:
-            os.environ["NUMBA_DEBUG_CACHE"] = saved
+    monkeypatch.setenv("NUMBA_DEBUG_CACHE", "0")
+    numba.njit(lambda x: x + 1)(1)
     assert numba.config.THREADING_LAYER_PRIORITY[0] == "omp"
     wb = WorldBuilder()
     wb.add_body(box(0.1, 0.1, 0.02), position=(0, 0, 0.011), density=900.0, young_modulus=1e5,
