@@ -4,10 +4,11 @@ Knows nothing of FMI or co-simulation.
 
 Threads: the kernels run on NUMBA_NUM_THREADS threads (default: all cores) with numba's OpenMP
 layer, whose threads spin briefly between the ~10 parallel regions of a step. That is fastest on
-cores of its own (dense pack, N = 2000, 2 cores: 301 000 particle-steps/s; 189 000 on one
-thread; 195 000 with OMP_WAIT_POLICY=PASSIVE, where every region waits for sleeping threads to
-wake). When another busy process shares the cores, spinning threads stall each other (75 000):
-then set NUMBA_NUM_THREADS to the number of free cores.
+cores of its own. Measured side by side in one run (dense pack, N = 2000, 2 cores, before later
+kernel work: README gives the current figures): 301 000 particle-steps/s with the default
+spinning, 195 000 with OMP_WAIT_POLICY=PASSIVE (every region waits for sleeping threads to
+wake), 189 000 on one thread. When another busy process shares the cores, spinning threads
+stall each other (75 000): then set NUMBA_NUM_THREADS to the number of free cores.
 
 The OpenMP layer is asked for first (then workqueue, then TBB) unless NUMBA_THREADING_LAYER or
 NUMBA_THREADING_LAYER_PRIORITY says otherwise: numba's own order puts TBB first whenever a TBB
