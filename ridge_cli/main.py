@@ -18,6 +18,7 @@ COMMANDS = [
     "build",
     "punch",
     "fmus",
+    "sweep",
 ]
 
 

@@ -1,0 +1,279 @@
+"""Summary of a sweep folder (``ridge sweep summarize DIR``): bands and distributions as CSV + PNG.
+
+Runs are grouped by the values of the varied parameters other than ``scene.seed`` (a seed-only
+ensemble is one group; seeds x speeds gives one group per speed). Per group and output:
+
+- scalar outputs (punch: peak_resistance, peak_depth, plateau_resistance; ship: min_speed,
+  mean_speed): n, mean, standard deviation (sample, ddof = 1; empty for n < 2), coefficient of
+  variation std / |mean|, the 5th, 50th and 95th percentiles (numpy's linear interpolation),
+  min and max -> ``summary.csv``;
+- curve outputs (punch: resistance against depth; ship: vx against time): every run's curve is
+  interpolated linearly onto one grid of 201 abscissae spanning all runs (a run counts only
+  inside its own range); per grid point n, mean, std, 5th and 95th percentile -> ``bands.csv``.
+
+``runs.csv`` has one row per finished task (parameters, scalar outputs, wall time) and
+``summary.png`` the bands (mean line, 5-95 % band shaded, mean +- std dashed) and the scalar
+distributions (each run a dot; mean +- std bar; 5-95 % range). All files are written atomically.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from studies.sweep import OUTPUTS, SEED_FIELD, SweepError, run_dir, task_done
+
+__all__ = ["CURVES", "GRID_POINTS", "load_results", "summarize"]
+
+GRID_POINTS = 201
+# curve output -> (x column, y column, x label, y label)
+CURVES = {
+    "resistance_curve": ("depth", "resistance", "depth of the punch base (m)",
+                         "ridge resistance -force_net (N)"),
+    "velocity_curve": ("time", "vx", "time (s)", "surge velocity vx (m/s)"),
+}
+SCALAR_STATS = ("n", "mean", "std", "cv", "p5", "p50", "p95", "min", "max")
+BAND_STATS = ("n", "mean", "std", "p5", "p95")
+
+
+def load_plan(outdir) -> dict:
+    outdir = Path(outdir)
+    plan_file = outdir / "plan.json"
+    if not outdir.is_dir():
+        raise SweepError(f"DIR: {str(outdir)!r} is not a folder")
+    if not plan_file.is_file():
+        raise SweepError(f"DIR: {str(outdir)!r} holds no sweep (no plan.json; run `ridge sweep "
+                         f"SWEEP.toml -o DIR` first)")
+    try:
+        plan = json.loads(plan_file.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SweepError(f"DIR: {str(plan_file)!r} is damaged: {exc}") from None
+    if not isinstance(plan, dict) or plan.get("kind") not in OUTPUTS or "tasks" not in plan:
+        raise SweepError(f"DIR: {str(plan_file)!r} is not a sweep plan")
+    return plan
+
+
+def load_results(outdir, plan: dict | None = None) -> list:
+    """[(task entry of the plan, result.json record, columns dict)] of the finished tasks."""
+    plan = load_plan(outdir) if plan is None else plan
+    found = []
+    for task in plan["tasks"]:
+        if not task_done(outdir, task["key"]):
+            continue
+        folder = run_dir(outdir, task["key"])
+        record = json.loads((folder / "result.json").read_text(encoding="utf-8"))
+        with np.load(folder / "result.npz", allow_pickle=False) as data:
+            columns = {k: data[k] for k in data.files}
+        found.append((task, record, columns))
+    return found
+
+
+def _scalar_stats(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    n = int(v.size)
+    if n == 0:
+        return dict(n=0, **{k: math.nan for k in SCALAR_STATS[1:]})
+    mean = float(np.mean(v))
+    std = float(np.std(v, ddof=1)) if n > 1 else math.nan
+    cv = std / abs(mean) if n > 1 and mean != 0 else math.nan
+    p5, p50, p95 = (float(x) for x in np.percentile(v, [5, 50, 95]))
+    return dict(n=n, mean=mean, std=std, cv=cv, p5=p5, p50=p50, p95=p95, min=float(v.min()),
+                max=float(v.max()))
+
+
+def _band(curves, grid) -> dict:
+    """Per grid point statistics over the runs whose curve covers it."""
+    ys = np.full((len(curves), grid.size), np.nan)
+    for i, (x, y) in enumerate(curves):
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if x.size == 0:
+            continue
+        order = np.argsort(x, kind="stable")
+        x, y = x[order], y[order]
+        inside = (grid >= x[0]) & (grid <= x[-1])
+        ys[i, inside] = np.interp(grid[inside], x, y)
+    n = np.sum(np.isfinite(ys), axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(ys, axis=0)
+        std = np.where(n > 1, np.nanstd(ys, axis=0, ddof=1), np.nan)
+        p5 = np.nanpercentile(ys, 5, axis=0)
+        p95 = np.nanpercentile(ys, 95, axis=0)
+    return dict(n=n, mean=mean, std=std, p5=p5, p95=p95)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return "" if not math.isfinite(v) else f"{float(v):.10g}"
+    if isinstance(v, list):
+        return " ".join(_fmt(x) for x in v)
+    return str(v)
+
+
+def _write_csv(path: Path, header, rows) -> None:
+    from dem_core.atomic import atomic_path
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(header)
+            for row in rows:
+                w.writerow([_fmt(v) for v in row])
+
+
+def _group_label(names, values) -> str:
+    if not names:
+        return "all"
+    return ", ".join(f"{n.split('.')[-1]}={_fmt(v)}" for n, v in zip(names, values))
+
+
+def summarize(outdir, *, plot: bool = True) -> dict:
+    """Write summary.csv, bands.csv, runs.csv (and summary.png) for the sweep in ``outdir``.
+
+    Returns dict(tasks, results, missing (keys), groups: [dict(label, params, scalars: {output:
+    stats}, bands: {output: dict(x, n, mean, std, p5, p95)})], files: [paths])."""
+    outdir = Path(outdir)
+    plan = load_plan(outdir)
+    kind = plan["kind"]
+    outputs = plan.get("outputs") or list(OUTPUTS[kind])
+    scalar_outs = [o for o in outputs if OUTPUTS[kind][o][0] == "scalar"]
+    curve_outs = [o for o in outputs if OUTPUTS[kind][o][0] == "curve"]
+    results = load_results(outdir, plan)
+    done = {t["key"] for t, _, _ in results}
+    missing = [t["key"] for t in plan["tasks"] if t["key"] not in done]
+    varied = list(plan.get("varied", []))
+    group_names = [p for p in varied if p != SEED_FIELD]
+
+    groups = {}
+    for task, record, columns in results:
+        gkey = json.dumps([task["params"][p] for p in group_names])
+        groups.setdefault(gkey, []).append((task, record, columns))
+
+    grids = {}
+    for o in curve_outs:
+        xcol = CURVES[o][0]
+        xs = [c[xcol] for _, _, c in results if c[xcol].size]
+        if xs:
+            lo = min(float(np.min(x)) for x in xs)
+            hi = max(float(np.max(x)) for x in xs)
+            grids[o] = np.linspace(lo, hi, GRID_POINTS)
+
+    summary_groups = []
+    for gkey, members in groups.items():
+        values = json.loads(gkey)
+        entry = dict(label=_group_label(group_names, values),
+                     params=dict(zip(group_names, values)), runs=len(members), scalars={},
+                     bands={})
+        for o in scalar_outs:
+            entry["scalars"][o] = _scalar_stats([r["outputs"].get(o) for _, r, _ in members])
+            entry["scalars"][o]["values"] = [r["outputs"].get(o) for _, r, _ in members]
+        for o in curve_outs:
+            if o not in grids:
+                continue
+            xcol, ycol = CURVES[o][:2]
+            band = _band([(c[xcol], c[ycol]) for _, _, c in members], grids[o])
+            band["x"] = grids[o]
+            entry["bands"][o] = band
+        summary_groups.append(entry)
+
+    files = []
+    # runs.csv
+    header = ["key", "name"] + varied + scalar_outs + ["wall_time"]
+    rows = [[t["key"], t["name"]] + [t["params"][p] for p in varied]
+            + [r["outputs"].get(o, math.nan) for o in scalar_outs] + [r.get("wall_time")]
+            for t, r, _ in results]
+    _write_csv(outdir / "runs.csv", header, rows)
+    files.append(outdir / "runs.csv")
+    # summary.csv
+    header = group_names + ["output", "unit"] + list(SCALAR_STATS)
+    rows = []
+    for g in summary_groups:
+        for o in scalar_outs:
+            s = g["scalars"][o]
+            rows.append([g["params"][p] for p in group_names] + [o, OUTPUTS[kind][o][1]]
+                        + [s[k] for k in SCALAR_STATS])
+    _write_csv(outdir / "summary.csv", header, rows)
+    files.append(outdir / "summary.csv")
+    # bands.csv
+    if curve_outs:
+        header = group_names + ["output", "x_name", "x", "unit"] + list(BAND_STATS)
+        rows = []
+        for g in summary_groups:
+            for o, band in g["bands"].items():
+                for i in range(band["x"].size):
+                    rows.append([g["params"][p] for p in group_names]
+                                + [o, CURVES[o][0], band["x"][i], OUTPUTS[kind][o][1]]
+                                + [band[k][i] for k in BAND_STATS])
+        _write_csv(outdir / "bands.csv", header, rows)
+        files.append(outdir / "bands.csv")
+    if plot and results:
+        _plot(outdir / "summary.png", plan, kind, summary_groups, scalar_outs, curve_outs)
+        files.append(outdir / "summary.png")
+    return dict(tasks=len(plan["tasks"]), results=len(results), missing=missing,
+                groups=summary_groups, files=files)
+
+
+def _plot(path, plan, kind, groups, scalar_outs, curve_outs):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dem_core.atomic import atomic_path
+
+    panels = [("curve", o) for o in curve_outs if any(o in g["bands"] for g in groups)] + \
+        [("scalar", o) for o in scalar_outs]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.0), squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (what, o) in zip(axes[0], panels):
+        if what == "curve":
+            _, _, xlabel, ylabel = CURVES[o]
+            for i, g in enumerate(groups):
+                band = g["bands"].get(o)
+                if band is None:
+                    continue
+                c = colors[i % len(colors)]
+                x = band["x"]
+                ax.fill_between(x, band["p5"], band["p95"], color=c, alpha=0.25, lw=0,
+                                label=f"{g['label']}: 5-95 %")
+                ax.plot(x, band["mean"], color=c, lw=1.6, label=f"{g['label']}: mean "
+                                                                f"(n = {g['runs']})")
+                ax.plot(x, band["mean"] - band["std"], color=c, lw=0.8, ls="--")
+                ax.plot(x, band["mean"] + band["std"], color=c, lw=0.8, ls="--")
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{o} (dashed: mean +- std)", fontsize=9)
+            ax.legend(fontsize=7)
+        else:
+            unit = OUTPUTS[kind][o][1]
+            rng = np.random.default_rng(0)
+            for i, g in enumerate(groups):
+                s = g["scalars"][o]
+                vals = np.asarray([v for v in s["values"] if v is not None], dtype=float)
+                c = colors[i % len(colors)]
+                ax.plot(i + 0.08 * rng.standard_normal(vals.size), vals, "o", color=c, ms=4,
+                        alpha=0.7)
+                if s["n"]:
+                    ax.plot([i + 0.25, i + 0.25], [s["p5"], s["p95"]], color=c, lw=5,
+                            alpha=0.35, solid_capstyle="butt")
+                    err = 0.0 if not math.isfinite(s["std"]) else s["std"]
+                    ax.errorbar([i + 0.25], [s["mean"]], yerr=[err], color=c, capsize=4,
+                                marker="_", ms=12)
+            ax.set_xticks(range(len(groups)))
+            ax.set_xticklabels([g["label"] for g in groups], rotation=20, fontsize=7)
+            ax.set_xlim(-0.6, len(groups) - 0.4)
+            ax.set_ylabel(f"{o} ({unit})")
+            ax.set_title(f"{o}: runs, mean +- std, 5-95 %", fontsize=9)
+    fig.suptitle(f"sweep {plan.get('name')} ({kind}): {sum(g['runs'] for g in groups)} of "
+                 f"{len(plan['tasks'])} tasks", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,1042 @@
+"""Ensembles and parameter sweeps on Dask (``ridge sweep``).
+
+A sweep file (TOML) names a base scene, the scene fields to vary, the kind of run and the outputs
+to collect::
+
+    [sweep]
+    name = "punch_small_seeds"            # label of the sweep (outputs, plots)
+    base_scene = "punch_small.toml"       # relative to the sweep file
+    kind = "punch"                        # "punch" = build + punch; "ship" = build + ship
+    outputs = ["resistance_curve", "peak_resistance", "plateau_resistance"]   # default: all
+    # orientation = "aligned"             # ridge build: "aligned" (default) or "random"
+    # zip = [["ship.initial_velocity", "ship.propeller.self_propulsion_speed"]]
+    # kind = "ship" only: mode = "monolithic" | "cosim" | "osp", step = 0.05 (s; default: the
+    # runner's), coupling = "gauss-seidel" | "jacobi"
+
+    [parameters]                          # any scene field by its dotted name
+    "scene.seed" = { start = 0, stop = 7 }            # integers 0..7 (step 1)
+    "punch.speed" = [0.03, 0.05]                      # a list of values
+    "ridge.void_fraction" = { start = 0.4, stop = 0.6, num = 3 }   # 0.4, 0.5, 0.6
+    "ridge.keel_height" = { start = 0.2, stop = 0.3, step = 0.05 } # 0.2, 0.25, 0.3
+    "creation.max_time" = 20.0                        # one value: a fixed override
+
+Tasks are the cartesian product of the parameters (in file order), except that the names in one
+``zip`` group vary together (equal lengths). Every task's scene is the base scene with its values
+set; all of them are validated (:func:`dem_core.scene.parse_scene`) when the file is loaded, so a
+bad sweep stops before any task starts, with a :class:`SweepError` (a ValueError) naming the
+field. A vec3 field takes a list of ``[x, y, z]`` values.
+
+Output folder DIR (it must be visible at the same path to every worker: a local folder for a
+``LocalCluster``, a shared file system for workers on other machines):
+
+- ``plan.json``, ``sweep.toml`` — the resolved tasks and a copy of the sweep file;
+- ``ridges/seed=S__HASH.npz`` — one ridge per distinct ridge input (the [scene] seed, gravity and
+  effects, [water], [ridge], [creation] and the orientation): tasks that differ only in punch or
+  ship fields share it, and it is built once;
+- ``runs/NAME__HASH/`` — one folder per task, renamed into place when complete (atomic):
+  ``result.npz`` (the run's columns), ``result.json`` (parameters, collected outputs, run
+  figures), ``scene.toml`` (the scene it ran; ``ridge punch runs/X/scene.toml --ridge
+  ridges/Y.npz`` repeats it), and ``punch.csv`` or ``ship.csv``. NAME reads the varied
+  parameters (``seed=3_speed=0.05``); HASH is a short sha256 of the resolved scene and run
+  options, so a result is reused only by the very same task;
+- ``logs/HOST-PID.log`` — one line per task start and end, per worker process;
+- ``summary.csv``, ``bands.csv``, ``runs.csv``, ``summary.png`` — :mod:`studies.summary`.
+
+A rerun skips the tasks whose folder exists (and the ridges that exist), so an interrupted sweep
+resumes where it stopped. A killed worker loses only its running task: Dask reschedules it, and
+results already written stay. Each task is seeded by its own scene (``scene.seed``), never by the
+worker, so the results do not depend on the number of workers.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import os
+import re
+import shutil
+import socket
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["KINDS", "OUTPUTS", "SweepError", "Sweep", "SweepReport", "Task", "build_task",
+           "load_sweep", "read_events", "run_sweep", "run_task", "scene_toml", "task_done"]
+
+
+class SweepError(ValueError):
+    """Invalid sweep file or output folder: one message naming the field."""
+
+
+KINDS = ("punch", "ship")
+SHIP_MODES = ("monolithic", "cosim", "osp")
+COUPLINGS = ("gauss-seidel", "jacobi")
+ORIENTATIONS = ("aligned", "random")
+# outputs per kind: name -> (kind "curve"/"scalar", unit, description)
+OUTPUTS = {
+    "punch": {
+        "resistance_curve": ("curve", "N", "ridge resistance -force_net against the depth of the "
+                                           "punch base (m)"),
+        "peak_resistance": ("scalar", "N", "largest ridge resistance of the run"),
+        "peak_depth": ("scalar", "m", "depth of the punch base at the peak resistance"),
+        "plateau_resistance": ("scalar", "N", "mean ridge resistance while the punch base is "
+                                              "below the keel (depth >= the ridge's keel depth)"),
+    },
+    "ship": {
+        "velocity_curve": ("curve", "m/s", "surge velocity vx against time (s)"),
+        "min_speed": ("scalar", "m/s", "smallest surge velocity vx of the run"),
+        "mean_speed": ("scalar", "m/s", "time mean of the surge velocity vx"),
+    },
+}
+SEED_FIELD = "scene.seed"
+_FIXED_FIELDS = ("scene.name", "scene.kind", "scene.description")   # not variable
+_SWEEP_KEYS = ("name", "base_scene", "kind", "outputs", "orientation", "zip", "mode", "step",
+               "coupling")
+_RANGE_KEYS = ("start", "stop", "num", "step")
+_MAX_TASKS = 100_000
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run of the sweep: its parameter values, the resolved scene (TOML data) and keys."""
+
+    key: str                    # folder name under runs/: NAME__HASH
+    name: str                   # readable part: seed=3_speed=0.05
+    params: dict                # dotted field -> value (all parameters, varied or not)
+    scene_data: dict            # the resolved scene as TOML data (absolute paths)
+    ridge_key: str              # file stem under ridges/
+    seed: int
+
+    def spec(self, sweep: "Sweep") -> dict:
+        """Plain-data description handed to a worker (:func:`run_task`)."""
+        return dict(key=self.key, name=self.name, params=self.params, scene=self.scene_data,
+                    kind=sweep.kind, run=dict(sweep.run), ridge=self.ridge_key,
+                    outputs=list(sweep.outputs), sweep=sweep.name)
+
+    def ridge_spec(self, sweep: "Sweep") -> dict:
+        return dict(key=self.ridge_key, scene=self.scene_data, seed=self.seed,
+                    orientation=sweep.orientation)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    kind: str
+    base_scene: Path
+    source: Path | None
+    run: dict                   # ship: mode, step, coupling; punch: {}
+    orientation: str
+    outputs: tuple
+    parameters: dict            # dotted field -> list of values (file order)
+    varied: tuple               # the parameters with more than one value
+    zip_groups: tuple
+    tasks: tuple
+    text: str = ""              # the sweep file as written
+
+    @property
+    def ridge_keys(self) -> list:
+        return list(dict.fromkeys(t.ridge_key for t in self.tasks))
+
+    def plan(self) -> dict:
+        return dict(format="ice-ridge-dem sweep plan", version=1, name=self.name, kind=self.kind,
+                    base_scene=str(self.base_scene), run=self.run, orientation=self.orientation,
+                    outputs=list(self.outputs), parameters=self.parameters,
+                    varied=list(self.varied), zip=[list(g) for g in self.zip_groups],
+                    tasks=[dict(key=t.key, name=t.name, params=t.params, ridge=t.ridge_key)
+                           for t in self.tasks])
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and validating a sweep file
+# --------------------------------------------------------------------------------------------
+def _scene_specs() -> dict:
+    from dem_core.scene import SCENE_FIELDS
+    return {spec.path: spec for spec in SCENE_FIELDS}
+
+
+def _type_name(value) -> str:
+    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array",
+            dict: "table"}.get(type(value), type(value).__name__)
+
+
+def _unknown_parameter(path: str, specs: dict) -> SweepError:
+    section = path.rsplit(".", 1)[0] if "." in path else path
+    known = [p for p in specs if p.rsplit(".", 1)[0] == section]
+    if known:
+        hint = f"[{section}] has: " + ", ".join(p.rsplit(".", 1)[1] for p in known)
+    else:
+        sections = ", ".join(dict.fromkeys(p.rsplit(".", 1)[0] for p in specs))
+        hint = f"a scene field is SECTION.KEY with SECTION one of {sections}"
+    return SweepError(f"parameters.{path}: unknown scene field; {hint}")
+
+
+def _flatten_parameters(table: dict, specs: dict, prefix: str = "") -> dict:
+    """{dotted field: raw value spec}; accepts quoted dotted keys and nested tables."""
+    out = {}
+    for key, value in table.items():
+        path = f"{prefix}{key}"
+        if path in specs:
+            if path in out:
+                raise SweepError(f"parameters.{path}: given twice")
+            out[path] = value
+        elif isinstance(value, dict) and any(p.startswith(path + ".") for p in specs):
+            for sub, val in _flatten_parameters(value, specs, path + ".").items():
+                if sub in out:
+                    raise SweepError(f"parameters.{sub}: given twice")
+                out[sub] = val
+        else:
+            raise _unknown_parameter(path, specs)
+    return out
+
+
+def _clean_float(x: float) -> float:
+    """12 significant digits: 0.1 + 2 * 0.05 is written 0.2, not 0.30000000000000004."""
+    return float(f"{x:.12g}")
+
+
+def _range_values(path: str, spec, table: dict) -> list:
+    where = f"parameters.{path}"
+    for k in table:
+        if k not in _RANGE_KEYS:
+            raise SweepError(f"{where}: unknown range key {k!r}; a range is {{ start, stop, num }}"
+                             f" or {{ start, stop, step }}")
+    if spec.kind not in ("float", "int"):
+        raise SweepError(f"{where}: a range needs a numeric field ({spec.kind} field); give a "
+                         f"list of values")
+    for k in ("start", "stop"):
+        if k not in table:
+            raise SweepError(f"{where}: bad range: missing {k!r}")
+    if "num" in table and "step" in table:
+        raise SweepError(f"{where}: bad range: give num or step, not both")
+    for k, v in table.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise SweepError(f"{where}: bad range: {k} must be a finite number, got "
+                             f"{_type_name(v)} {v!r}")
+    start, stop = table["start"], table["stop"]
+    if stop < start:
+        raise SweepError(f"{where}: bad range: stop {stop!r} < start {start!r}")
+    if "num" in table:
+        num = table["num"]
+        if not isinstance(num, int) or num < 1:
+            raise SweepError(f"{where}: bad range: num must be an integer >= 1, got {num!r}")
+        if num == 1 and stop != start:
+            raise SweepError(f"{where}: bad range: num = 1 needs start == stop")
+        if num > _MAX_TASKS:
+            raise SweepError(f"{where}: bad range: num {num} > {_MAX_TASKS}")
+        values = [start + (stop - start) * i / (num - 1) for i in range(num)] if num > 1 \
+            else [start]
+        if spec.kind == "int":
+            if not all(float(v).is_integer() for v in values):
+                raise SweepError(f"{where}: bad range: an integer field needs integer values; "
+                                 f"{start}..{stop} in {num} does not give them (use step)")
+            return [int(round(v)) for v in values]
+        return [_clean_float(float(v)) for v in values]
+    step = table.get("step", 1 if spec.kind == "int" else None)
+    if step is None:
+        raise SweepError(f"{where}: bad range: a float range needs num or step")
+    if step <= 0:
+        raise SweepError(f"{where}: bad range: step must be > 0, got {step!r}")
+    if spec.kind == "int" and not all(isinstance(table.get(k, 1), int) for k in
+                                      ("start", "stop", "step")):
+        raise SweepError(f"{where}: bad range: an integer field needs integer start, stop and "
+                         f"step")
+    count = int(math.floor((stop - start) / step + 1e-9)) + 1
+    if count > _MAX_TASKS:
+        raise SweepError(f"{where}: bad range: {count} values > {_MAX_TASKS}")
+    if spec.kind == "int":
+        return [int(start + i * step) for i in range(count)]
+    return [_clean_float(start + i * step) for i in range(count)]
+
+
+def _values(path: str, spec, raw) -> list:
+    where = f"parameters.{path}"
+    if isinstance(raw, dict):
+        values = _range_values(path, spec, raw)
+    elif spec.kind == "vec3":
+        if not (isinstance(raw, list) and raw and all(isinstance(v, list) for v in raw)):
+            raise SweepError(f"{where}: a vec3 field takes a list of [x, y, z] values, got "
+                             f"{_type_name(raw)} {raw!r}")
+        values = list(raw)
+    elif isinstance(raw, list):
+        if not raw:
+            raise SweepError(f"{where}: empty list of values")
+        values = list(raw)
+    else:
+        values = [raw]
+    seen = []
+    for v in values:
+        if v in seen:
+            raise SweepError(f"{where}: value {v!r} listed twice")
+        seen.append(v)
+    return values
+
+
+def _resolve_path_value(value, base: Path):
+    if isinstance(value, str) and value != "default":
+        p = Path(value).expanduser()
+        return str(p if p.is_absolute() else (base / p).resolve())
+    return value
+
+
+def _set_field(data: dict, path: str, value) -> None:
+    section, name = path.rsplit(".", 1)
+    table = data
+    for part in section.split("."):
+        table = table.setdefault(part, {})
+        if not isinstance(table, dict):
+            raise SweepError(f"sweep.base_scene: [{section}] is not a table")
+    table[name] = value
+
+
+def _get_table(data: dict, section: str):
+    table = data
+    for part in section.split("."):
+        if not isinstance(table, dict) or part not in table:
+            return None
+        table = table[part]
+    return table if isinstance(table, dict) else None
+
+
+def _absolute_paths(data: dict, specs: dict, base: Path) -> None:
+    """Path fields of the base scene resolved against its folder (a task's scene.toml lives
+    elsewhere)."""
+    for path, spec in specs.items():
+        if spec.kind != "path":
+            continue
+        section, name = path.rsplit(".", 1)
+        table = _get_table(data, section)
+        if table is not None and name in table:
+            table[name] = _resolve_path_value(table[name], base)
+
+
+def _digest(obj) -> str:
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def _scene_identity(scene) -> dict:
+    d = scene.to_dict()
+    d.pop("source", None)
+    d["scene"] = {k: v for k, v in d["scene"].items() if k not in ("name", "description")}
+    return d
+
+
+def _ridge_identity(scene, orientation: str) -> dict:
+    d = scene.to_dict()
+    info = d["scene"]
+    return dict(scene=dict(seed=info["seed"], gravity=info["gravity"], effects=info["effects"]),
+                water=d["water"], ridge=d["ridge"], creation=d["creation"],
+                orientation=orientation)
+
+
+def _short(value) -> str:
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, float):
+        text = f"{value:g}"
+    elif isinstance(value, list):
+        text = "_".join(_short(v) for v in value)
+    else:
+        text = str(value)
+    return re.sub(r"[^A-Za-z0-9.+-]", "-", text)
+
+
+def _labels(names) -> dict:
+    """Readable label per dotted name: the last part, or more where two would clash."""
+    labels = {}
+    for n in names:
+        parts = n.split(".")
+        for k in range(1, len(parts) + 1):
+            label = ".".join(parts[-k:])
+            if sum(1 for m in names if m.split(".")[-k:] == parts[-k:]) == 1:
+                break
+        labels[n] = label
+    return labels
+
+
+def load_sweep(path) -> Sweep:
+    """Read and validate a sweep file; resolves and validates every task's scene."""
+    path = Path(path)
+    if not path.is_file():
+        raise SweepError(f"sweep file {str(path)!r}: no such file")
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"sweep file {str(path)!r}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SweepError(f"sweep file {str(path)!r}: not UTF-8 text: {exc}") from None
+    try:
+        return parse_sweep(data, base_dir=path.resolve().parent, source=path.resolve(),
+                           text=text)
+    except SweepError as exc:
+        raise SweepError(f"sweep file {str(path)!r}: {exc}") from None
+
+
+def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: str = "") -> Sweep:
+    """Validate a sweep given as parsed TOML data (see :func:`load_sweep`)."""
+    from dem_core.scene import SceneError, parse_scene
+
+    for section in data:
+        if section not in ("sweep", "parameters"):
+            raise SweepError(f"[{section}]: unknown section; a sweep file has [sweep] and "
+                             f"[parameters]")
+    sw = data.get("sweep")
+    if not isinstance(sw, dict):
+        raise SweepError("[sweep]: missing section (needs at least base_scene and kind)")
+    for key in sw:
+        if key not in _SWEEP_KEYS:
+            raise SweepError(f"sweep.{key}: unknown key; [sweep] accepts: "
+                             + ", ".join(_SWEEP_KEYS))
+
+    def string(key, default=None, choices=None):
+        value = sw.get(key, default)
+        if value is None:
+            raise SweepError(f"sweep.{key}: missing" + (f"; one of {', '.join(choices)}"
+                                                        if choices else ""))
+        if not isinstance(value, str) or not value.strip():
+            raise SweepError(f"sweep.{key}: expected a non-empty string, got "
+                             f"{_type_name(value)} {value!r}")
+        if choices and value not in choices:
+            raise SweepError(f"sweep.{key}: {value!r}; expected one of "
+                             + ", ".join(repr(c) for c in choices))
+        return value
+
+    kind = string("kind", choices=KINDS)
+    base_text = string("base_scene")
+    base = Path(base_text).expanduser()
+    base = base if base.is_absolute() else base_dir / base
+    if not base.is_file():
+        raise SweepError(f"sweep.base_scene: {base_text!r} does not exist (looked for {base})")
+    base = base.resolve()
+    try:
+        base_data = tomllib.loads(base.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SweepError(f"sweep.base_scene: {base_text!r} is not a valid TOML scene: "
+                         f"{exc}") from None
+    try:
+        base_scene = parse_scene(copy.deepcopy(base_data), base_dir=base.parent, source=base)
+    except SceneError as exc:
+        raise SweepError(f"sweep.base_scene: {base_text!r}: {exc}") from None
+    if base_scene.kind != kind:
+        raise SweepError(f"sweep.kind: {kind!r} needs a {kind} scene; sweep.base_scene "
+                         f"{base_text!r} has scene.kind = {base_scene.kind!r}")
+    name = string("name", default=base_scene.name)
+    orientation = string("orientation", default="aligned", choices=ORIENTATIONS)
+
+    run = {}
+    if kind == "ship":
+        run["mode"] = string("mode", default="monolithic", choices=SHIP_MODES)
+        step = sw.get("step")
+        if step is not None and (isinstance(step, bool) or not isinstance(step, (int, float))
+                                 or not math.isfinite(step) or step <= 0):
+            raise SweepError(f"sweep.step: communication step must be a number > 0 s, got "
+                             f"{_type_name(step)} {step!r}")
+        run["step"] = None if step is None else float(step)
+        run["coupling"] = string("coupling", default="gauss-seidel", choices=COUPLINGS)
+    else:
+        for key in ("mode", "step", "coupling"):
+            if key in sw:
+                raise SweepError(f"sweep.{key}: only for kind = 'ship'")
+
+    known = OUTPUTS[kind]
+    outputs = sw.get("outputs", list(known))
+    if not (isinstance(outputs, list) and outputs and all(isinstance(o, str) for o in outputs)):
+        raise SweepError(f"sweep.outputs: expected a non-empty list of names from "
+                         f"{', '.join(known)}, got {_type_name(outputs)} {outputs!r}")
+    for o in outputs:
+        if o not in known:
+            raise SweepError(f"sweep.outputs: unknown output {o!r} for kind = {kind!r}; "
+                             f"known: {', '.join(known)}")
+    if len(set(outputs)) != len(outputs):
+        raise SweepError("sweep.outputs: an output is listed twice")
+
+    specs = _scene_specs()
+    table = data.get("parameters", {})
+    if not isinstance(table, dict):
+        raise SweepError(f"[parameters]: must be a table, got {_type_name(table)}")
+    raw = _flatten_parameters(table, specs)
+    parameters = {}
+    for p, value in raw.items():
+        if p in _FIXED_FIELDS:
+            raise SweepError(f"parameters.{p}: cannot be varied (the sweep sets it)")
+        values = _values(p, specs[p], value)
+        if specs[p].kind == "path":
+            values = [_resolve_path_value(v, base_dir) for v in values]
+        parameters[p] = values
+
+    zip_raw = sw.get("zip", [])
+    if not (isinstance(zip_raw, list) and all(isinstance(g, list) and g and
+                                              all(isinstance(n, str) for n in g)
+                                              for g in zip_raw)):
+        raise SweepError(f"sweep.zip: expected a list of lists of parameter names, got "
+                         f"{zip_raw!r}")
+    grouped = {}
+    for g in zip_raw:
+        for n in g:
+            if n not in parameters:
+                raise SweepError(f"sweep.zip: {n!r} is not in [parameters]")
+            if n in grouped:
+                raise SweepError(f"sweep.zip: {n!r} is in two groups")
+            grouped[n] = tuple(g)
+        lengths = {n: len(parameters[n]) for n in g}
+        if len(set(lengths.values())) != 1:
+            raise SweepError("sweep.zip: the parameters of a group need equal numbers of "
+                             "values; got " + ", ".join(f"{n}: {k}" for n, k in lengths.items()))
+    axes = []           # each axis: tuple of names varying together
+    for p in parameters:
+        if p in grouped:
+            if grouped[p][0] == p:
+                axes.append(grouped[p])
+        else:
+            axes.append((p,))
+    count = 1
+    for axis in axes:
+        count *= len(parameters[axis[0]])
+    if count > _MAX_TASKS:
+        raise SweepError(f"[parameters]: {count} tasks > {_MAX_TASKS}")
+    varied = tuple(p for p in parameters if len(parameters[p]) > 1)
+    labels = _labels(varied)
+
+    _absolute_paths(base_data, specs, base.parent)
+    tasks = []
+    keys = set()
+    combos = itertools.product(*[range(len(parameters[a[0]])) for a in axes])
+    for combo in combos:
+        params = {}
+        for axis, i in zip(axes, combo):
+            for p in axis:
+                params[p] = parameters[p][i]
+        params = {p: params[p] for p in parameters}      # file order
+        readable = "_".join(f"{labels[p]}={_short(params[p])}" for p in varied) or "base"
+        readable = readable[:80]
+        scene_data = copy.deepcopy(base_data)
+        for p, v in params.items():
+            _set_field(scene_data, p, v)
+        scene_data.setdefault("scene", {})["name"] = (
+            base_scene.name if readable == "base" else f"{base_scene.name}_{readable}")
+        try:
+            scene = parse_scene(copy.deepcopy(scene_data), base_dir=base.parent)
+        except SceneError as exc:
+            message = str(exc)
+            bad = message.split(":", 1)[0]
+            if bad in params:
+                raise SweepError(f"parameters.{bad} = {params[bad]!r}: {message}") from None
+            at = ", ".join(f"{p} = {params[p]!r}" for p in varied) or "the base scene"
+            raise SweepError(f"task {readable} ({at}): {message}") from None
+        digest = _digest(dict(kind=kind, run=run, scene=_scene_identity(scene)))
+        key = f"{readable}__{digest}"
+        if key in keys:     # cannot happen with distinct values; guards the hash
+            raise SweepError(f"[parameters]: two tasks resolve to the same scene ({readable})")
+        keys.add(key)
+        ridge_key = f"seed={scene.seed}__{_digest(_ridge_identity(scene, orientation))}"
+        tasks.append(Task(key=key, name=readable, params=params, scene_data=scene_data,
+                          ridge_key=ridge_key, seed=scene.seed))
+    return Sweep(name=name, kind=kind, base_scene=base, source=source, run=run,
+                 orientation=orientation, outputs=tuple(outputs), parameters=parameters,
+                 varied=varied, zip_groups=tuple(tuple(g) for g in zip_raw),
+                 tasks=tuple(tasks), text=text)
+
+
+# --------------------------------------------------------------------------------------------
+# Scene data -> TOML text (the scene each task ran)
+# --------------------------------------------------------------------------------------------
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"scene value {v!r} is not finite")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} to TOML")
+
+
+def scene_toml(data: dict, comment: str = "") -> str:
+    """TOML text of scene data (tables of scalars and arrays, nested [ship.propeller])."""
+    lines = [f"# {ln}" for ln in comment.splitlines()]
+
+    def table(name, tab):
+        scalars = {k: v for k, v in tab.items() if not isinstance(v, dict)}
+        lines.append(f"\n[{name}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        for k, v in tab.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for name, tab in data.items():
+        if not isinstance(tab, dict):
+            raise TypeError(f"scene data: top-level {name!r} must be a table")
+        table(name, tab)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# Task functions (run on the workers; module-level so they pickle by reference)
+# --------------------------------------------------------------------------------------------
+def _log_event(outdir: Path, event: str, key: str) -> None:
+    """One line per event in this process's own log (no two processes write one file)."""
+    logs = outdir / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    host = socket.gethostname()
+    with open(logs / f"{host}-{os.getpid()}.log", "a", encoding="utf-8") as fh:
+        fh.write(f"{_time.time():.6f} {event} {key}\n")
+
+
+def read_events(outdir) -> list:
+    """All task events of a sweep folder: (time, host-pid, event, key), in time order."""
+    events = []
+    logs = Path(outdir) / "logs"
+    for f in sorted(logs.glob("*.log")) if logs.is_dir() else []:
+        for line in f.read_text(encoding="utf-8").splitlines():
+            parts = line.split(" ", 2)
+            if len(parts) == 3:
+                events.append((float(parts[0]), f.stem, parts[1], parts[2]))
+    return sorted(events)
+
+
+def _check_outdir(outdir: Path) -> None:
+    if not outdir.is_dir():
+        raise SweepError(f"output folder {str(outdir)!r} is not visible on worker "
+                         f"{socket.gethostname()} (pid {os.getpid()}): DIR must be at the same "
+                         f"path on every worker (a shared file system)")
+
+
+def ridge_path(outdir, ridge_key: str) -> Path:
+    return Path(outdir) / "ridges" / f"{ridge_key}.npz"
+
+
+def run_dir(outdir, key: str) -> Path:
+    return Path(outdir) / "runs" / key
+
+
+def task_done(outdir, key: str) -> bool:
+    """True when the task's result folder is complete (it is renamed into place at the end)."""
+    return (run_dir(outdir, key) / "result.json").is_file()
+
+
+def build_task(spec: dict, outdir: str) -> str:
+    """Build the ridge of ``spec`` into DIR/ridges (skipped if it exists); returns its path."""
+    outdir = Path(outdir)
+    _check_outdir(outdir)
+    path = ridge_path(outdir, spec["key"])
+    if path.is_file():
+        _log_event(outdir, "ridge-found", spec["key"])
+        return str(path)
+    _log_event(outdir, "ridge-start", spec["key"])
+    from dem_core.ridge_builder import build_ridge, save_built_ridge
+    from dem_core.scene import parse_scene
+    scene = parse_scene(copy.deepcopy(spec["scene"]))
+    built = build_ridge(scene, seed=spec["seed"], orientation=spec["orientation"])
+    save_built_ridge(path, built)
+    _log_event(outdir, "ridge-done", spec["key"])
+    return str(path)
+
+
+def _json_clean(obj):
+    import numpy as np
+    if isinstance(obj, dict):
+        return {str(k): _json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_clean(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.ndarray):
+        return _json_clean(obj.tolist())
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def collect_outputs(kind: str, columns: dict, info: dict) -> dict:
+    """The scalar outputs of one run (the curves are read from its columns)."""
+    import numpy as np
+    if kind == "punch":
+        depth = np.asarray(columns["depth"], dtype=float)
+        res = np.asarray(columns["resistance"], dtype=float)
+        if res.size == 0:
+            return dict(peak_resistance=math.nan, peak_depth=math.nan,
+                        plateau_resistance=math.nan)
+        i = int(np.argmax(res))
+        below = depth >= float(info["keel_depth"])
+        plateau = float(np.mean(res[below])) if below.any() else math.nan
+        return dict(peak_resistance=float(res[i]), peak_depth=float(depth[i]),
+                    plateau_resistance=plateau)
+    t = np.asarray(columns["time"], dtype=float)
+    vx = np.asarray(columns["vx"], dtype=float)
+    if vx.size == 0:
+        return dict(min_speed=math.nan, mean_speed=math.nan)
+    if t.size > 1 and t[-1] > t[0]:
+        mean = float(np.trapezoid(vx, t) / (t[-1] - t[0]))
+    else:
+        mean = float(np.mean(vx))
+    return dict(min_speed=float(np.min(vx)), mean_speed=mean)
+
+
+def _write_columns_csv(path: Path, columns: dict, comment: str) -> None:
+    import numpy as np
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names]) \
+        if names and np.asarray(columns[names[0]]).size else np.zeros((0, len(names)))
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        for line in comment.splitlines():
+            fh.write(f"# {line}\n")
+        fh.write(",".join(names) + "\n")
+        for row in data:
+            fh.write(",".join(f"{v:.10g}" for v in row) + "\n")
+
+
+def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
+    """Run one task (punch or ship through its ridge) and write DIR/runs/KEY atomically.
+    Skipped when the result exists. Returns a small report (key, status, outputs)."""
+    import numpy as np
+
+    outdir = Path(outdir)
+    _check_outdir(outdir)
+    key = spec["key"]
+    final = run_dir(outdir, key)
+    if task_done(outdir, key):
+        _log_event(outdir, "run-found", key)
+        return dict(key=key, status="found")
+    _log_event(outdir, "run-start", key)
+    wall0 = _time.perf_counter()
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import parse_scene
+    scene = parse_scene(copy.deepcopy(spec["scene"]))
+    ridge = load_ridge(ridge_file)
+    kind = spec["kind"]
+    if kind == "punch":
+        from dem_core.punch import run_punch
+        result = run_punch(scene, ridge)
+    elif kind == "ship":
+        try:
+            from cosim.ship_run import run_ship
+        except ImportError as exc:
+            raise RuntimeError(f"kind = 'ship' needs cosim.ship_run on the worker: {exc}") \
+                from None
+        run = spec["run"]
+        result = run_ship(scene, ridge, mode=run["mode"], step=run["step"],
+                          coupling=run["coupling"], progress=None)
+    else:
+        raise ValueError(f"kind: {kind!r}")
+    columns = {k: np.asarray(v, dtype=float) for k, v in result.columns.items()}
+    info = dict(result.info)
+    outputs = collect_outputs(kind, columns, info)
+    wall = _time.perf_counter() - wall0
+    record = dict(key=key, name=spec["name"], sweep=spec["sweep"], kind=kind, run=spec["run"],
+                  params=spec["params"], ridge=Path(ridge_file).name,
+                  ridge_creation=(ridge.metadata.get("creation") or {}), outputs=outputs,
+                  info=info, wall_time=wall, host=socket.gethostname(), pid=os.getpid(),
+                  finished=_time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    runs = outdir / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    tmp = runs / f".tmp-{key}-{socket.gethostname()}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        np.savez(tmp / "result.npz", **columns)
+        comment = (f"sweep {spec['sweep']} task {key}\n"
+                   + "\n".join(f"{p} = {v!r}" for p, v in spec["params"].items()))
+        (tmp / "scene.toml").write_text(scene_toml(spec["scene"], comment), encoding="utf-8")
+        if kind == "punch":
+            from dem_core.punch import write_punch_csv
+            write_punch_csv(tmp / "punch.csv", result, header_comment=comment)
+        else:
+            _write_columns_csv(tmp / "ship.csv", columns, comment)
+        (tmp / "result.json").write_text(json.dumps(_json_clean(record), indent=1),
+                                         encoding="utf-8")
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if not task_done(outdir, key):    # not another attempt's complete result
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    _log_event(outdir, "run-done", key)
+    return dict(key=key, status="ran", wall_time=wall, outputs=outputs)
+
+
+# --------------------------------------------------------------------------------------------
+# Running a sweep
+# --------------------------------------------------------------------------------------------
+@dataclass
+class SweepReport:
+    tasks: int = 0
+    skipped: int = 0            # already done before this run
+    ran: int = 0
+    failed: dict = field(default_factory=dict)   # key -> one-line error
+    ridges_submitted: int = 0
+    wall_time: float = 0.0
+    dashboard: str | None = None
+    summary: object = None
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    from dem_core.atomic import atomic_path
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def remove_stale_temporaries(outdir) -> list:
+    """Remove what killed tasks left half-written (runs/.tmp-*, ridges/.*.npz); a sweep folder
+    is used by one sweep at a time, so none of them belongs to a live task here."""
+    outdir = Path(outdir)
+    gone = []
+    for pattern in ("runs/.tmp-*", "ridges/.*.npz"):
+        for p in outdir.glob(pattern):
+            shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
+            gone.append(p)
+    return gone
+
+
+def prepare_outdir(sweep: Sweep, outdir) -> Path:
+    """Create DIR and write plan.json / sweep.toml (a DIR of another kind of sweep is refused)."""
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise SweepError(f"-o/--output: {str(outdir)!r} exists and is not a folder")
+    plan_file = outdir / "plan.json"
+    if plan_file.is_file():
+        try:
+            old = json.loads(plan_file.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            old = None
+        if not isinstance(old, dict) or old.get("kind") != sweep.kind:
+            raise SweepError(f"-o/--output: {str(outdir)!r} holds another sweep "
+                             f"(kind {old.get('kind') if isinstance(old, dict) else '?'!r}); "
+                             f"use a new folder")
+    elif outdir.is_dir() and any(p.name not in (".", "..") for p in outdir.iterdir()):
+        raise SweepError(f"-o/--output: {str(outdir)!r} is not empty and holds no sweep "
+                         f"(plan.json); use a new folder")
+    outdir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(outdir)
+    _atomic_text(plan_file, json.dumps(_json_clean(sweep.plan()), indent=1))
+    _atomic_text(outdir / "sweep.toml", sweep.text or "")
+    return outdir
+
+
+class _TaskProgress:
+    """Bar over tasks with ETA (tqdm on a terminal; a line per finished task otherwise)."""
+
+    def __init__(self, total: int, done: int, *, quiet: bool, stream=None, desc="sweep"):
+        self.stream = sys.stderr if stream is None else stream
+        self.total, self.done0, self.quiet, self.desc = total, done, quiet, desc
+        self.count = 0
+        self.failed = 0
+        self.start = _time.perf_counter()
+        isatty = getattr(self.stream, "isatty", None)
+        self.bar = None
+        if not quiet and isatty and isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, initial=0, desc=desc, unit="task", file=self.stream,
+                            dynamic_ncols=True)
+
+    def update(self, key: str, ok: bool) -> None:
+        self.count += 1
+        self.failed += 0 if ok else 1
+        if self.bar is not None:
+            self.bar.update(1)
+            if self.failed:
+                self.bar.set_postfix_str(f"{self.failed} failed")
+        elif not self.quiet:
+            elapsed = _time.perf_counter() - self.start
+            left = (self.total - self.count) * elapsed / self.count
+            print(f"{self.desc}: {self.count}/{self.total} tasks ({self.done0} done before)"
+                  f"{f', {self.failed} failed' if self.failed else ''}, {elapsed:.0f} s, "
+                  f"ETA {_hms(left)} - {'done' if ok else 'FAILED'} {key}",
+                  file=self.stream, flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _hms(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _one_line(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}".strip()
+    return " ".join(text.split())[:500]
+
+
+def _machine_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _scheduler_has_bokeh() -> bool:
+    import importlib.util
+    return importlib.util.find_spec("bokeh") is not None
+
+
+def _dashboard_text(client) -> str:
+    try:
+        services = client.scheduler_info().get("services", {})
+    except Exception:  # pragma: no cover - scheduler gone
+        services = {}
+    if "dashboard" not in services:
+        return (f"Dask dashboard: none (the scheduler at {client.scheduler.address} serves no "
+                f"dashboard)")
+    link = client.dashboard_link
+    try:
+        bokeh = bool(client.run_on_scheduler(_scheduler_has_bokeh))
+    except Exception:  # pragma: no cover - scheduler refuses to run functions
+        bokeh = True
+    if bokeh:
+        return f"Dask dashboard: {link}"
+    base = link.rsplit("/", 1)[0]
+    return (f"Dask dashboard: {link} - the scheduler lacks bokeh >= 3.1 (pip install bokeh), so "
+            f"that page only says so; the worker list is at {base}/info/main/workers.html")
+
+
+def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: int | None = None,
+              numba_threads: int = 1, serial: bool = False, quiet: bool = False,
+              stream=None, on_result=None, summarize: bool = True,
+              dashboard_address: str | None = ":8787") -> SweepReport:
+    """Run the tasks of ``sweep`` not yet done in ``outdir``; write the summary at the end.
+
+    scheduler: address of a running Dask scheduler (``tcp://host:8786``); None starts a
+    LocalCluster of ``workers`` processes (default: the cores of this machine), one Dask thread
+    and ``numba_threads`` numba threads each. serial: run the same task functions one after the
+    other in this process, without Dask (reference runs and debugging). on_result: callable
+    (report dict) called in this process after each finished task. Failed tasks are listed in
+    the report (their folders are not written; a rerun tries them again).
+    """
+    stream = sys.stderr if stream is None else stream
+    wall0 = _time.perf_counter()
+    outdir = prepare_outdir(sweep, outdir)
+    report = SweepReport(tasks=len(sweep.tasks))
+    todo = [t for t in sweep.tasks if not task_done(outdir, t.key)]
+    report.skipped = len(sweep.tasks) - len(todo)
+    say = (lambda msg: None) if quiet else (lambda msg: print(msg, file=stream, flush=True))
+    say(f"sweep {sweep.name}: {len(sweep.tasks)} tasks ({report.skipped} done before), "
+        f"{len(sweep.ridge_keys)} ridges; results in {outdir}")
+    if todo and sweep.kind == "ship":
+        import importlib.util
+        if importlib.util.find_spec("cosim") is None or \
+                importlib.util.find_spec("cosim.ship_run") is None:
+            raise SweepError("sweep.kind = 'ship': needs cosim.ship_run (run_ship), which this "
+                             "installation lacks; no task was started")
+    if todo:
+        ridges = {}
+        for t in todo:
+            if t.ridge_key not in ridges and not ridge_path(outdir, t.ridge_key).is_file():
+                ridges[t.ridge_key] = t.ridge_spec(sweep)
+        report.ridges_submitted = len(ridges)
+        bar = _TaskProgress(len(todo), report.skipped, quiet=quiet, stream=stream)
+        try:
+            if serial:
+                _run_serial(sweep, outdir, todo, ridges, bar, report, on_result)
+            else:
+                _run_dask(sweep, outdir, todo, ridges, bar, report, on_result, say,
+                          scheduler=scheduler, workers=workers, numba_threads=numba_threads,
+                          dashboard_address=dashboard_address)
+        finally:
+            bar.close()
+    else:
+        say("nothing to run: every task is done")
+    remove_stale_temporaries(outdir)
+    report.wall_time = _time.perf_counter() - wall0
+    if summarize:
+        from studies.summary import summarize as write_summary
+        report.summary = write_summary(outdir)
+    return report
+
+
+def _finish(report, bar, key, result, error, on_result):
+    if error is None:
+        report.ran += 1 if result.get("status") == "ran" else 0
+        bar.update(key, True)
+    else:
+        report.failed[key] = _one_line(error)
+        bar.update(key, False)
+    if on_result is not None:
+        on_result(dict(key=key, result=result, error=report.failed.get(key)))
+
+
+def _run_serial(sweep, outdir, todo, ridges, bar, report, on_result):
+    paths = {}
+    for t in todo:
+        try:
+            if t.ridge_key not in paths:
+                paths[t.ridge_key] = (build_task(ridges[t.ridge_key], str(outdir))
+                                      if t.ridge_key in ridges
+                                      else str(ridge_path(outdir, t.ridge_key)))
+            result, error = run_task(t.spec(sweep), str(outdir), paths[t.ridge_key]), None
+        except Exception as exc:   # noqa: BLE001 - reported per task, like the Dask path
+            result, error = None, exc
+        _finish(report, bar, t.key, result, error, on_result)
+
+
+def _run_dask(sweep, outdir, todo, ridges, bar, report, on_result, say, *, scheduler, workers,
+              numba_threads, dashboard_address):
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"--scheduler: cannot connect to {scheduler!r}: "
+                             f"{_one_line(exc)}") from None
+    else:
+        n = _machine_cores() if workers is None else int(workers)
+        env = {"NUMBA_NUM_THREADS": str(int(numba_threads))}
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=dashboard_address, env=env)
+        client = Client(cluster)
+        say(f"local Dask cluster: {n} worker processes, 1 task and {numba_threads} numba "
+            f"thread(s) each")
+    try:
+        say(_dashboard_text(client))
+        out = str(outdir.resolve())
+        built = {}
+        for rkey, spec in ridges.items():
+            built[rkey] = client.submit(build_task, spec, out, key=f"ridge-{rkey}", pure=False)
+        futures = {}
+        for t in todo:
+            ridge = built.get(t.ridge_key, str(ridge_path(outdir, t.ridge_key).resolve()))
+            # runs first: a finished ridge's runs go before the next ridge is built
+            futures[client.submit(run_task, t.spec(sweep), out, ridge, key=f"run-{t.key}",
+                                  pure=False, priority=1)] = t.key
+        del built
+        for future in as_completed(list(futures)):
+            key = futures.pop(future)
+            try:
+                result, error = future.result(), None
+            except Exception as exc:   # noqa: BLE001 - one task's failure, reported
+                result, error = None, exc
+            future.release()
+            _finish(report, bar, key, result, error, on_result)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,353 @@
+"""`ridge sweep` (issue 16): 8 seeds of a tiny punch on a local Dask cluster of two worker
+processes, one of them killed mid-sweep, give the same results as the same tasks run serially;
+a rerun runs nothing; ridges are shared and built once; an interrupted sweep resumes; bad sweep
+files stop before any task with the field named; the summary's statistics."""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from ridge_cli import main as cli
+from scene_blocks import EFFECTS, TABLE8_ICE
+from studies.sweep import SweepError, load_sweep, read_events, run_sweep
+
+SCENES = os.path.join(os.path.dirname(__file__), os.pardir, "scenes")
+
+# a creation stopped at 0.6 s (about 15 box pieces) and a short, fast punch: ~0.5 s a task
+TINY = f"""
+[scene]
+name = "sweep_tiny"
+kind = "punch"
+seed = 4
+{EFFECTS}
+
+[ridge]
+width_waterline = 0.50
+keel_width = 0.35
+keel_height = 0.08
+length = 0.25
+void_fraction = 0.62
+rubble_thickness = 0.03
+rubble_shape = "box"
+box_length = 0.08
+box_width = 0.08
+{TABLE8_ICE}
+level_ice_thickness = 0.005
+
+[creation]
+plane_speed = 0.05
+reversal_duration = 0.5
+max_time = 0.6
+
+[punch]
+diameter = 0.06
+height = 0.4
+mass = 2.0
+speed = 0.2
+start_height = 0.01
+stop_depth_below_keel = 0.02
+facet_count = 12
+
+[output]
+csv_every = 25
+"""
+
+SEEDS = """
+[sweep]
+name = "tiny_seeds"
+base_scene = "tiny.toml"
+kind = "punch"
+
+[parameters]
+"scene.seed" = { start = 0, stop = 7 }
+"""
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sweep_files")
+    (d / "tiny.toml").write_text(TINY)
+    (d / "seeds.toml").write_text(SEEDS)
+    return d
+
+
+def _columns(folder):
+    with np.load(folder / "result.npz", allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def _starts(events):
+    return [(e, k) for _, _, e, k in events if e.endswith("-start")]
+
+
+# --------------------------------------------------------------------------------------------
+def test_example_sweep_files_resolve_their_tasks():
+    punch = load_sweep(os.path.join(SCENES, "sweep_punch_seeds.toml"))
+    assert punch.kind == "punch" and punch.varied == ("scene.seed",)
+    assert [t.params["scene.seed"] for t in punch.tasks] == list(range(8))
+    assert [t.scene_data["scene"]["seed"] for t in punch.tasks] == list(range(8))
+    assert len({t.key for t in punch.tasks}) == 8 and len(punch.ridge_keys) == 8
+    assert all(t.key.startswith(f"seed={i}__") for i, t in enumerate(punch.tasks))
+
+    ship = load_sweep(os.path.join(SCENES, "sweep_ship_speeds.toml"))
+    assert ship.kind == "ship" and ship.run["mode"] == "monolithic"
+    assert len(ship.tasks) == 12
+    for t in ship.tasks:     # zipped: the initial surge velocity follows the speed
+        assert t.params["ship.initial_velocity"][0] == \
+            t.params["ship.propeller.self_propulsion_speed"]
+        assert t.scene_data["ship"]["propeller"]["self_propulsion_speed"] == \
+            t.params["ship.propeller.self_propulsion_speed"]
+    # the ridge does not depend on the ship fields: 3 seeds, 3 ridges for 12 runs
+    assert len(ship.ridge_keys) == 3
+
+
+@pytest.mark.parametrize("sweep, field", [
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\n[parameters]\n'
+     '"ridge.void_fration" = [0.5, 0.6]\n', "parameters.ridge.void_fration"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\n[parameters]\n'
+     '"hull.length" = [1.0]\n', "parameters.hull.length"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\n[parameters]\n'
+     '"ridge.void_fraction" = { start = 0.6, stop = 0.4, num = 3 }\n',
+     "parameters.ridge.void_fraction: bad range"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\n[parameters]\n'
+     '"punch.speed" = { start = 0.1, stop = 0.2, step = 0 }\n', "parameters.punch.speed: bad "
+                                                                 "range"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\n[parameters]\n'
+     '"scene.seed" = { start = 0, stop = 3, num = 0 }\n', "parameters.scene.seed: bad range"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\n[parameters]\n'
+     '"ridge.void_fraction" = [0.5, 1.5]\n', "parameters.ridge.void_fraction = 1.5"),
+    ('[sweep]\nbase_scene = "no_such_scene.toml"\nkind = "punch"\n', "sweep.base_scene"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "ship"\n', "sweep.kind"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\noutputs = ["min_speed"]\n',
+     "sweep.outputs"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\nzip = [["scene.seed", "punch.speed"]]'
+     '\n[parameters]\n"scene.seed" = [1, 2]\n"punch.speed" = [0.1]\n', "sweep.zip"),
+    ('[sweep]\nbase_scene = "tiny.toml"\nkind = "punch"\nseeds = 8\n', "sweep.seeds"),
+], ids=lambda v: v if not v.startswith("[sweep]") else "")
+def test_bad_sweep_file_stops_before_any_task_naming_the_field(files, tmp_path, capsys, sweep,
+                                                               field):
+    path = files / f"bad_{abs(hash(sweep))}.toml"
+    path.write_text(sweep)
+    with pytest.raises(SweepError, match=None) as err:
+        load_sweep(path)
+    assert field in str(err.value)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(path), "-o", str(out), "-q"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ridge sweep: error:") and field in lines[0]
+    assert not out.exists()          # nothing written, no task started
+
+
+def test_ship_sweep_values_are_checked_against_the_ship_scene(tmp_path):
+    ship_scene = os.path.abspath(os.path.join(SCENES, "ship_small.toml"))
+    bad = tmp_path / "ship.toml"
+    bad.write_text(f'[sweep]\nbase_scene = "{ship_scene}"\nkind = "ship"\nmode = "fmu"\n')
+    with pytest.raises(SweepError, match="sweep.mode"):
+        load_sweep(bad)
+    bad.write_text(f'[sweep]\nbase_scene = "{ship_scene}"\nkind = "ship"\n[parameters]\n'
+                   f'"ship.initial_velocity" = [0.3, 0.0, 0.0]\n')
+    with pytest.raises(SweepError, match=r"parameters.ship.initial_velocity: a vec3 field"):
+        load_sweep(bad)
+    bad.write_text(f'[sweep]\nbase_scene = "{ship_scene}"\nkind = "ship"\n[parameters]\n'
+                   f'"ship.propeller.pitch_ratio" = [1.0, 2.0]\n')
+    with pytest.raises(SweepError, match=r"parameters.ship.propeller.pitch_ratio = 2.0"):
+        load_sweep(bad)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("cosim") is not None
+                    and importlib.util.find_spec("cosim.ship_run") is not None,
+                    reason="cosim.ship_run exists: the ship kind runs")
+def test_ship_sweep_without_the_ship_runner_starts_no_task(tmp_path):
+    sweep = load_sweep(os.path.join(SCENES, "sweep_ship_speeds.toml"))
+    with pytest.raises(SweepError, match="cosim.ship_run"):
+        run_sweep(sweep, tmp_path / "out", quiet=True)
+    assert not (tmp_path / "out" / "runs").exists() and not (tmp_path / "out" / "logs").exists()
+
+
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def serial(files, tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial") / "out"
+    report = run_sweep(load_sweep(files / "seeds.toml"), out, serial=True, quiet=True)
+    assert report.ran == 8 and not report.failed
+    return out
+
+
+def test_killed_worker_loses_only_its_running_task_and_results_match_serial(files, serial,
+                                                                            tmp_path):
+    out = tmp_path / "dask"
+    kills = []          # (pid, event, key) of each kill that landed on a running task
+
+    def kill_a_running_task(_):
+        if kills:
+            return
+        deadline = time.time() + 20
+        while time.time() < deadline and not kills:
+            running = {}
+            for _, proc, event, key in read_events(out):
+                what, stage = event.rsplit("-", 1)
+                if stage == "start":
+                    running[(what, key)] = proc
+                elif stage == "done":
+                    running.pop((what, key), None)
+            for (what, key), proc in running.items():
+                pid = int(proc.rsplit("-", 1)[1])
+                os.kill(pid, signal.SIGKILL)
+                time.sleep(0.2)
+                last = [e for e in read_events(out) if e[1] == proc][-1]
+                if last[2] == f"{what}-start" and last[3] == key:   # it died in that task
+                    kills.append((proc, what, key))
+                break
+            time.sleep(0.01)
+
+    report = run_sweep(load_sweep(files / "seeds.toml"), out, workers=2, quiet=True,
+                       on_result=kill_a_running_task, dashboard_address=None)
+    assert not report.failed and report.ran == 8
+    assert len(kills) == 1, "no worker was killed while running a task"
+
+    # all 8 results, bit for bit those of the serial run (same keys, same columns)
+    keys = sorted(p.name for p in (serial / "runs").iterdir())
+    assert len(keys) == 8
+    assert sorted(p.name for p in (out / "runs").iterdir()) == keys   # no leftovers
+    for key in keys:
+        a, b = _columns(serial / "runs" / key), _columns(out / "runs" / key)
+        assert a.keys() == b.keys()
+        for name in a:
+            assert np.array_equal(a[name], b[name]), (key, name)
+
+    # the killed task ran again elsewhere; nothing else ran twice
+    events = read_events(out)
+    proc, what, key = kills[0]
+    assert any(e == f"{what}-done" and k == key and p != proc for _, p, e, k in events)
+    starts = _starts(events)
+    assert len(starts) == 8 + 8 + 1                 # 8 ridges, 8 punches, the killed one again
+    twice = [s for s, n in Counter(starts).items() if n > 1]
+    assert twice == [(f"{what}-start", key)] and Counter(starts)[twice[0]] == 2
+    for stage in ("ridge-done", "run-done"):
+        done = [k for _, _, e, k in events if e == stage]
+        assert len(done) == len(set(done)) == 8     # every ridge built once, every run once
+
+    # a rerun of the finished sweep runs no task (no cluster, no event, files untouched)
+    stamps = {k: (out / "runs" / k / "result.npz").stat().st_mtime_ns for k in keys}
+    again = run_sweep(load_sweep(files / "seeds.toml"), out, workers=2, quiet=True)
+    assert again.ran == 0 and again.skipped == 8 and again.ridges_submitted == 0
+    assert read_events(out) == events
+    assert {k: (out / "runs" / k / "result.npz").stat().st_mtime_ns for k in keys} == stamps
+
+
+def test_summary_statistics_over_the_seeds(serial, capsys):
+    assert cli.main(["sweep", "summarize", str(serial)]) == 0
+    printed = capsys.readouterr().out
+    assert "8 of 8 tasks have results" in printed
+    peaks, plateaus = [], []
+    for folder in sorted((serial / "runs").iterdir()):
+        c = _columns(folder)
+        record = json.loads((folder / "result.json").read_text())
+        keel = record["info"]["keel_depth"]
+        peaks.append(c["resistance"].max())
+        plateaus.append(c["resistance"][c["depth"] >= keel].mean())
+    with open(serial / "summary.csv") as fh:
+        rows = {r["output"]: r for r in csv.DictReader(fh)}
+    for name, values in (("peak_resistance", peaks), ("plateau_resistance", plateaus)):
+        r = rows[name]
+        assert int(r["n"]) == 8 and r["unit"] == "N"
+        assert float(r["mean"]) == pytest.approx(np.mean(values), rel=1e-9)
+        assert float(r["std"]) == pytest.approx(np.std(values, ddof=1), rel=1e-9)
+        p5, p50, p95 = np.percentile(values, [5, 50, 95])
+        assert float(r["p5"]) == pytest.approx(p5, rel=1e-9, abs=1e-12)
+        assert float(r["p95"]) == pytest.approx(p95, rel=1e-9, abs=1e-12)
+        assert float(r["p50"]) == pytest.approx(p50, rel=1e-9, abs=1e-12)
+    assert float(rows["peak_resistance"]["cv"]) == pytest.approx(
+        np.std(peaks, ddof=1) / np.mean(peaks), rel=1e-9)
+    # the band of the resistance curves at one depth = the statistics of the 8 interpolations
+    with open(serial / "bands.csv") as fh:
+        band = [r for r in csv.DictReader(fh) if r["output"] == "resistance_curve"]
+    assert len(band) == 201
+    row = max(band, key=lambda r: int(r["n"]) * 1e3 + float(r["mean"] or 0))
+    x = float(row["x"])
+    at = [np.interp(x, _columns(f)["depth"], _columns(f)["resistance"])
+          for f in sorted((serial / "runs").iterdir())]
+    assert int(row["n"]) == 8
+    assert float(row["mean"]) == pytest.approx(np.mean(at), rel=1e-8)
+    assert float(row["p95"]) == pytest.approx(np.percentile(at, 95), rel=1e-8)
+    assert (serial / "summary.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_shared_ridges_built_once_resume_and_the_scene_each_task_ran(files, tmp_path, capsys):
+    from dem_core.punch import read_punch_csv
+    from dem_core.scene import load_scene, parse_scene
+    sweep_file = files / "speeds.toml"
+    sweep_file.write_text('[sweep]\nname = "tiny_speeds"\nbase_scene = "tiny.toml"\n'
+                          'kind = "punch"\n[parameters]\n"scene.seed" = [0, 1]\n'
+                          '"punch.speed" = { start = 0.2, stop = 0.25, num = 2 }\n')
+    sweep = load_sweep(sweep_file)
+    assert len(sweep.tasks) == 4 and len(sweep.ridge_keys) == 2
+    out = tmp_path / "out"
+    report = run_sweep(sweep, out, serial=True, quiet=True)
+    assert report.ran == 4 and report.ridges_submitted == 2
+    events = read_events(out)
+    assert sorted(e for _, _, e, _ in events).count("ridge-start") == 2   # shared: built once
+    assert sorted(p.name for p in (out / "ridges").iterdir()) == \
+        sorted(f"{k}.npz" for k in sweep.ridge_keys)
+
+    # interrupted sweep: one result missing -> only that task runs again, no ridge is rebuilt
+    lost = sweep.tasks[1]                  # seed 0, speed 0.25 (product in file order)
+    shutil.rmtree(out / "runs" / lost.key)
+    again = run_sweep(load_sweep(sweep_file), out, serial=True, quiet=True)
+    assert again.ran == 1 and again.skipped == 3 and again.ridges_submitted == 0
+    assert _starts(read_events(out)[len(events):]) == [("run-start", lost.key)]
+
+    # each task folder holds the scene it ran: it loads to the resolved scene, and `ridge
+    # punch` with it and the shared ridge repeats the run
+    folder = out / "runs" / lost.key
+    record = json.loads((folder / "result.json").read_text())
+    assert record["params"] == {"scene.seed": 0, "punch.speed": 0.25}
+    ran = load_scene(folder / "scene.toml").to_dict()
+    want = parse_scene(json.loads(json.dumps(lost.scene_data))).to_dict()
+    ran.pop("source"), want.pop("source")
+    assert ran == want and ran["punch"]["speed"] == 0.25 and ran["scene"]["seed"] == 0
+    csv_out = tmp_path / "again.csv"
+    assert cli.main(["punch", str(folder / "scene.toml"), "--ridge",
+                     str(out / "ridges" / f"{lost.ridge_key}.npz"), "-o", str(csv_out),
+                     "-q"]) == 0
+    a, b = read_punch_csv(folder / "punch.csv"), read_punch_csv(csv_out)
+    for name in ("depth", "force", "force_net"):
+        assert np.array_equal(a[name], b[name])
+
+    # grouped summary: one group per punch speed, two seeds each
+    with open(out / "summary.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["output"] == "peak_resistance"]
+    assert [(float(r["punch.speed"]), int(r["n"])) for r in rows] == [(0.2, 2), (0.25, 2)]
+
+
+def test_cli_help_and_usage_errors(tmp_path, capsys):
+    with pytest.raises(SystemExit) as done:
+        cli.main(["sweep", "--help"])
+    assert done.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for claim in ("ridge sweep SWEEP.toml -o DIR [--scheduler ADDRESS] [--workers N]",
+                  "ridge sweep summarize DIR", "local Dask cluster",
+                  "--numba-threads", "plan.json", "scene.toml", "summary.csv", "bands.csv",
+                  "summary.png", "resumes", "killed worker"):
+        assert claim in text, claim
+    for argv, message in (
+            (["sweep", "x.toml"], "-o/--output"),
+            (["sweep", "summarize"], "summarize: needs"),
+            (["sweep", "summarize", str(tmp_path)], "holds no sweep"),
+            (["sweep", "x.toml", "-o", str(tmp_path / "o"), "--workers", "0"], "--workers"),
+            (["sweep", "x.toml", "-o", str(tmp_path / "o"), "--scheduler", "tcp://h:1",
+              "--workers", "2"], "--workers"),
+            (["sweep", str(tmp_path / "none.toml"), "-o", str(tmp_path / "o")], "no such file")):
+        assert cli.main(argv) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (argv, lines)
+    assert not (tmp_path / "o").exists()
