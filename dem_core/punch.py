@@ -49,10 +49,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ridge_builder import add_static_planes, dem_effects, simulation_parameters
+from .assembly import dem_effects, ridge_world_builder, simulation_parameters
 from .ridgefile import RidgeData
 from .scene import Scene
-from .world import WorldBuilder
 
 __all__ = ["PunchResult", "CSV_COLUMNS", "punch_prism", "punch_schedule", "open_water_force",
            "punch_fingerprint", "run_punch", "write_punch_csv", "plot_punch",
@@ -180,16 +179,7 @@ class PunchResult:
 
 def _punch_world(scene: Scene, ridge: RidgeData, schedule: PunchSchedule):
     p, r = scene.punch, scene.ridge
-    builder = WorldBuilder()
-    a = ridge.arrays
-    n = ridge.n_bodies
-    for i in range(n):
-        builder.add_body(ridge.body_vertices(i), position=a["position"][i],
-                         orientation=a["quaternion"][i], density=float(a["density"][i]),
-                         young_modulus=float(a["young_modulus"][i]),
-                         friction=r.friction_coefficient, is_rubble=True,
-                         velocity=a["velocity"][i], angular_velocity=a["angular_velocity"][i])
-    planes = add_static_planes(builder, scene, level_ice=scene.scene.has("level_ice"))
+    builder, planes = ridge_world_builder(scene, ridge)
     x = r.center_x if p.position_x is None else p.position_x
     y = 0.5 * r.length if p.position_y is None else p.position_y
     verts = punch_prism(p.diameter, p.height, p.facet_count)

@@ -185,6 +185,7 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from .assembly import add_static_planes, cohesion_modulus, dem_effects, simulation_parameters
 from .overlap import halfspace_clip_kernel
 from .ridgefile import save_ridge
 from .scene import Scene
@@ -212,31 +213,6 @@ _AUX_PLANE_FRICTION = 1.0    # auxiliary-plane friction / the scene's mu
 _FRICTION_EASE_TIME = 0.5    # s: e-folding time of the friction while the planes are held
 _PROFILE_KEYS = ("keel_depth", "width_ice_underside", "keel_width", "porosity",
                  "width_top_band", "width_bottom_band", "keel_depth_columns", "max_depth")
-
-
-def simulation_parameters(scene: Scene):
-    """Engine parameters of a ridge/punch scene (Table 8 names → engine names)."""
-    from .simulation import SimulationParameters
-    r = scene.ridge
-    return SimulationParameters(
-        frac=r.frac, gravity=(0.0, 0.0, -scene.scene.gravity), water_density=scene.water.density,
-        water_level=0.0, drag_coefficient=r.viscous_damping_coefficient,
-        normal_damping=r.normal_damping_coefficient,
-        tangential_damping=r.tangential_dissipation_coefficient,
-        # Table 8/10 "cohesion coefficient" is dimensionless (team decision): Y_coh = c Y, Pa
-        cohesion_modulus=cohesion_modulus(scene))
-
-
-def cohesion_modulus(scene: Scene) -> float:
-    """Y_coh in Pa of eq. 9: the dimensionless Table 8/10 cohesion coefficient times the ice
-    Young's modulus (Table 8: 1e-4 x 90.9 kPa = 9.09 Pa)."""
-    return scene.ridge.cohesion_coefficient * scene.ridge.young_modulus
-
-
-def dem_effects(scene: Scene) -> tuple:
-    """The scene's effects that the DEM engine evaluates."""
-    from .simulation import KNOWN_EFFECTS
-    return tuple(e for e in scene.effects if e in KNOWN_EFFECTS)
 
 
 def _random_quaternions(rng, n):
@@ -359,20 +335,6 @@ def _side_normals(scene: Scene):
     s = _side_slope(scene.ridge)
     norm = math.hypot(1.0, s)
     return np.array([1.0, 0.0, s]) / norm, np.array([-1.0, 0.0, s]) / norm
-
-
-def add_static_planes(builder: WorldBuilder, scene: Scene, *, level_ice: bool) -> dict:
-    """Level-ice underside (optional) and the two ridge-length end walls; returns indices."""
-    r = scene.ridge
-    young, mu = r.young_modulus, r.friction_coefficient
-    planes = {}
-    if level_ice:
-        planes["level_ice"] = builder.add_plane((0, 0, -1), (0, 0, r.level_ice_underside(
-            scene.water.density)), young_modulus=young, friction=mu)
-    planes["wall_y0"] = builder.add_plane((0, 1, 0), (0, 0, 0), young_modulus=young, friction=mu)
-    planes["wall_y1"] = builder.add_plane((0, -1, 0), (0, r.length, 0), young_modulus=young,
-                                          friction=mu)
-    return planes
 
 
 @dataclass

@@ -379,9 +379,15 @@ class Simulation:
         self._forces_valid = False
 
     def set_structure_motion(self, structure: int, *, position=None, orientation=None,
-                             velocity=None, angular_velocity=None):
+                             velocity=None, angular_velocity=None, refresh: bool = True):
         """Prescribe the pose (m, quaternion wxyz) and velocity (m/s, rad/s world frame) of a
-        structure; its parts move with this velocity during the next step() call."""
+        structure; its parts move with this velocity during the next step() call.
+
+        refresh=False keeps the forces of the current state instead of re-evaluating them at the
+        new pose and velocity: for a caller that steers a structure along a path one step at a
+        time, whose new pose is where the last step ended (up to round-off), so the next step
+        starts from the forces already computed there (one force evaluation per step, not two).
+        """
         w = self.world
         if not 0 <= structure < w.struct_position.shape[0]:
             raise ValueError(f"structure: index in [0, {w.struct_position.shape[0]}), got "
@@ -400,7 +406,8 @@ class Simulation:
                 v = v / np.linalg.norm(v)
             target[structure] = v
         self._place_structures(0.0)
-        self._forces_valid = False
+        if refresh:
+            self._forces_valid = False
 
     def structure_wrench(self, structure: int, mean: bool = False):
         """(force (3,) N, moment (3,) N m about the structure's pose point, world axes) exerted

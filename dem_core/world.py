@@ -39,7 +39,8 @@ import numpy as np
 from .geometry import ConvexGeometry, pack_polyhedra
 from .mass import batched_mass_properties
 
-__all__ = ["World", "WorldBuilder", "quaternion_from_matrix", "quaternion_to_matrix"]
+__all__ = ["World", "WorldBuilder", "quaternion_from_euler_zyx", "quaternion_from_matrix",
+           "quaternion_to_matrix"]
 
 _IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -59,6 +60,18 @@ def quaternion_to_matrix(q):
     m[..., 2, 1] = 2 * (y * z + w * x)
     m[..., 2, 2] = 1 - 2 * (x * x + y * y)
     return m
+
+
+def quaternion_from_euler_zyx(roll: float, pitch: float, yaw: float = 0.0) -> np.ndarray:
+    """Unit quaternion wxyz of the body-to-world rotation R = Rz(yaw) Ry(pitch) Rx(roll) (rad;
+    Tait-Bryan z-y-x, the ship state's convention: pitch about +y, bow down positive)."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return np.array([cy * cp * cr + sy * sp * sr,
+                     cy * cp * sr - sy * sp * cr,
+                     cy * sp * cr + sy * cp * sr,
+                     sy * cp * cr - cy * sp * sr])
 
 
 def quaternion_from_matrix(m):

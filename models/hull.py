@@ -442,3 +442,28 @@ def load_hull(directory_or_parts_file: str | Path) -> Hull:
     if not parts:
         raise ValueError(f"hull parts file {parts_file} lists no parts")
     return Hull(parts, source=str(parts_file))
+
+
+def scene_hull(ship) -> Hull:
+    """The hull a ship scene asks for (``ship``: a scene's ``[ship]`` section, any object with
+    the fields ``hull``, ``waterline_length``, ``beam``, ``hull_depth``, ``kg``,
+    ``stem_angle_deg``, ``entrance_angle_deg``).
+
+    ``hull = "default"``: the shipped Table 9 hull when the scene's dimensions and angles are
+    those it was built from, otherwise the parametric hull built from them (design draft as the
+    shipped one: the Table 9 CG height puts the keel there); a path: that folder of convex OBJ
+    parts (:func:`load_hull`).
+    """
+    if str(ship.hull) != "default":
+        return load_hull(ship.hull)
+    defaults = HullParameters()
+    params = HullParameters(length_wl=float(ship.waterline_length), beam=float(ship.beam),
+                            depth=float(ship.hull_depth), kg=float(ship.kg),
+                            design_draft=defaults.design_draft,
+                            stem_angle_deg=float(ship.stem_angle_deg),
+                            entrance_angle_deg=float(ship.entrance_angle_deg))
+    same = all(getattr(params, f.name) == getattr(defaults, f.name) for f in fields(params)
+               if f.name != "lcg")  # lcg is NaN (automatic) in both
+    if same:
+        return load_hull(default_hull_dir())
+    return build_hull_parts(params)
