@@ -16,6 +16,23 @@ Causality (Modelica ``GenerationOfFMUs`` recipe): the ship rigid body owns the
 states (forces in, pose/velocity/acceleration out); every other component is a
 force element (pose/velocity in, force/moment out).  A force element computes its
 outputs from the inputs present when ``step`` is called.
+
+Contract every component keeps (the FMU adapter and co-simulation masters rely on it):
+
+* ``get_state()`` / ``set_state(state)``: the complete internal state needed to continue
+  bit-identically, as a flat dict of numpy arrays and Python scalars/strings (no objects);
+  the base class covers ``values`` (every signal) and ``time``; a component with more state
+  extends both.
+* ``evaluate()``: recompute the outputs from the current inputs without advancing time (direct
+  feedthrough).  ``direct_feedthrough`` tells whether any output depends on an input at the
+  same instant; ``output_dependencies()`` lists, per output, the inputs it depends on (FMI
+  ``ModelStructure``): by default every input for every output when ``direct_feedthrough``,
+  none otherwise.
+* ``step(t, dt)`` returning False leaves the state unchanged (``get_state()`` before and after
+  are equal), so a master may retry with a smaller step.
+* ``resource_parameters``: names of ``str`` parameters that are file paths; a relative path is
+  relative to the current directory, inside an FMU to the FMU's ``resources`` folder (the
+  adapter resolves it before constructing the component).
 """
 from __future__ import annotations
 
@@ -23,6 +40,8 @@ import abc
 import math
 from dataclasses import dataclass
 from typing import ClassVar
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -158,6 +177,12 @@ class Component(abc.ABC):
     ports: ClassVar[tuple[Port, ...]] = ()
     parameters: ClassVar[tuple[Parameter, ...]] = ()
     description: ClassVar[str] = ""
+    #: True when an output depends on an input at the same instant (force elements).
+    direct_feedthrough: ClassVar[bool] = True
+    #: Names of ``str`` parameters that are file paths.  Outside an FMU a relative path is
+    #: relative to the current directory; inside one, the FMU adapter resolves it against the
+    #: FMU's ``resources`` folder before constructing the component.
+    resource_parameters: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, **params):
         known = {p.name: p for p in self.parameters}
@@ -181,6 +206,12 @@ class Component(abc.ABC):
             if causality is None or port.causality == causality:
                 out.extend(port.signals())
         return out
+
+    @classmethod
+    def output_dependencies(cls) -> dict[str, tuple[str, ...]]:
+        """Per output, the inputs it depends on at the same instant (FMI ModelStructure)."""
+        inputs = tuple(cls.input_names()) if cls.direct_feedthrough else ()
+        return {name: inputs for name in cls.output_names()}
 
     @classmethod
     def input_names(cls) -> list[str]:
@@ -212,7 +243,27 @@ class Component(abc.ABC):
         for k, v in values.items():
             self[f"{port}.{k}"] = v
 
+    # -- state -----------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """Everything needed to continue bit-identically: here every signal value (key
+        ``"values"``, an array in ``values`` order) and ``"time"``; subclasses extend it."""
+        return {"values": np.array(list(self.values.values()), dtype=float), "time": float(self.time)}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state` (of an instance with the same parameters)."""
+        values = np.asarray(state["values"], dtype=float)
+        if values.shape != (len(self.values),):
+            raise ValueError(f"{type(self).__name__}.set_state: 'values' has shape {values.shape}, "
+                             f"expected ({len(self.values)},)")
+        for name, value in zip(self.values, values.tolist()):
+            self.values[name] = value
+        self.time = float(state["time"])
+
     # -- behaviour -------------------------------------------------------------------
+    def evaluate(self) -> None:
+        """Recompute the outputs from the current inputs without advancing time (direct
+        feedthrough).  The default does nothing (outputs depend on the state only)."""
+
     def initialize(self, t0: float = 0.0) -> None:
         """Prepare for a run starting at ``t0`` and compute the initial outputs."""
         self.time = t0
@@ -220,4 +271,5 @@ class Component(abc.ABC):
     @abc.abstractmethod
     def step(self, t: float, dt: float) -> bool:
         """Advance from ``t`` to ``t + dt`` using the current inputs; update outputs.
-        Return False to refuse the step (the FMU reports fmi2Discard)."""
+        Return False to refuse the step (the FMU reports fmi2Discard); a refused step leaves
+        the state unchanged."""

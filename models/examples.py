@@ -77,22 +77,33 @@ class LinearSpringDamper(Component):
             for name in ("fx", "fy", "fz", "mx", "my", "mz"):
                 v[f"wrench.{name}"] = 0.0
             return True
+        out = {}
         for axis in _AXES:
-            v[f"wrench.f{axis}"] = (-p[f"stiffness_{axis}"] * (v[f"body.{axis}"] - p[f"anchor_{axis}"])
-                                    - p[f"damping_{axis}"] * v[f"body.v{axis}"])
+            out[f"wrench.f{axis}"] = (-p[f"stiffness_{axis}"] * (v[f"body.{axis}"] - p[f"anchor_{axis}"])
+                                      - p[f"damping_{axis}"] * v[f"body.v{axis}"])
         for axis, angle in zip(_AXES, _ANGLES):
             error = v[f"body.{angle}"] - p[f"anchor_{angle}"]
             error = math.remainder(error, 2.0 * math.pi)  # wrap to [-pi, pi]
-            v[f"wrench.m{axis}"] = (-p[f"stiffness_{angle}"] * error
-                                    - p[f"damping_w{axis}"] * v[f"body.w{axis}"])
+            out[f"wrench.m{axis}"] = (-p[f"stiffness_{angle}"] * error
+                                      - p[f"damping_w{axis}"] * v[f"body.w{axis}"])
+        if not all(math.isfinite(x) for x in out.values()):
+            return False  # e.g. x = 1e308: the wrench overflows; keep the last one
+        v.update(out)
         return True
+
+    def evaluate(self) -> None:
+        """Wrench for the current body state (direct feedthrough); unchanged when not finite."""
+        self._compute()
 
     def initialize(self, t0: float = 0.0) -> None:
         super().initialize(t0)
         if not self._compute():
-            raise ValueError("LinearSpringDamper: initial body state contains NaN or infinite values")
+            raise ValueError("LinearSpringDamper: initial body state contains NaN or infinite "
+                             "values, or gives a non-finite wrench")
 
     def step(self, t: float, dt: float) -> bool:
+        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
+            return False
         if not self._compute():
             return False
         self.time = t + dt

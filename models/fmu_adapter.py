@@ -43,10 +43,12 @@ from __future__ import annotations
 
 import functools
 import importlib
+import io
 import logging
 import math
 import os
 import re
+import shutil
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -54,6 +56,8 @@ from pathlib import Path
 from typing import Callable, ClassVar, Iterable
 from xml.etree.ElementTree import Element, SubElement
 
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real, String
@@ -100,9 +104,17 @@ class FmuNames:
         return f"{self.model_identifier}.fmu"
 
 
-def fmu_names(component_path: str) -> FmuNames:
-    class_name = component_path.split(":")[-1]
-    return FmuNames(class_name, f"ship_{_snake(class_name)}_fmu", f"{class_name}Fmu")
+_IDENTIFIER = re.compile(r"^[A-Za-z_]\w*$")
+
+
+def fmu_names(component_path: str, model_identifier: str | None = None) -> FmuNames:
+    """Names for the FMU of ``component_path``; ``model_identifier`` (a C identifier) replaces
+    the default, the component's class name."""
+    identifier = component_path.split(":")[-1] if model_identifier is None else model_identifier
+    if not isinstance(identifier, str) or not _IDENTIFIER.match(identifier):
+        raise ValueError(f"model_identifier must be a C identifier (letters, digits, '_'), "
+                         f"got {identifier!r}")
+    return FmuNames(identifier, f"ship_{_snake(identifier)}_fmu", f"{identifier}Fmu")
 
 
 # --------------------------------------------------------------------------------------------
@@ -137,22 +149,73 @@ def base_unit_exponents(unit: str) -> dict[str, int] | None:
 # --------------------------------------------------------------------------------------------
 # the slave
 # --------------------------------------------------------------------------------------------
+#: Default experiment written into every modelDescription (the ship system's scale: 30 s runs;
+#: 0.05 s is inside the stable communication-step range of every master, see README).
+DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=30.0, step_size=0.05)
+
+#: ``_fmu_state_to_bytes`` format tag and version.
+STATE_FORMAT = "ridge-fmu-state"
+STATE_VERSION = 1
+
+
+def _time_tolerance(t: float) -> float:
+    """How far a doStep's communication point may be from the instance's time [s]."""
+    return 1e-9 * max(1.0, abs(t))
+
+
+def _from_array(value):
+    """A state entry as stored (numpy array) back to a Python scalar/str or a numpy array."""
+    array = np.asarray(value)
+    return array.item() if array.ndim == 0 else array.copy()
+
+
+_NATIVE_EXIT_REGISTERED: set[str] = set()
+
+
+def _register_native_exit(resources: str | None, model_identifier: str) -> None:
+    """Once per FMU library: let the native helper (see :data:`_HELPER_SOURCE`) finalise
+    pythonfmu's interpreter at process exit before pythonfmu's own teardown corrupts the heap."""
+    if not resources or not sys.platform.startswith("linux"):
+        return
+    binaries = Path(resources).parent / "binaries" / "linux64"
+    library = str(binaries / f"{model_identifier}.so")
+    helper = binaries / NATIVE_HELPER
+    if library in _NATIVE_EXIT_REGISTERED or not helper.is_file():
+        return
+    _NATIVE_EXIT_REGISTERED.add(library)
+    try:
+        import ctypes
+
+        ctypes.CDLL(str(helper)).ridge_fmu_register_exit(library.encode())
+    except (OSError, AttributeError) as exc:  # an FMU built without the helper's new entry
+        _LOGGER.warning("%s: could not register the exit handler of %s: %s", model_identifier,
+                        helper, exc)
+
+
 class ComponentSlave(Fmi2Slave):
-    """Generic pythonfmu slave around one Component class (set ``component_path`` in a subclass).
+    """Generic pythonfmu slave around one Component class (set ``component_path`` in a subclass;
+    optional ``model_identifier`` and ``parameter_start`` (parameter start values) too).
 
     Lifecycle: parameters and inputs may be set after instantiation and in initialisation
-    mode; ``exit_initialization_mode`` constructs the component with the parameters, copies
-    the inputs in and calls ``initialize(start_time)``; each ``do_step`` copies the inputs in,
-    calls ``step(t, dt)`` and copies the outputs out.
+    mode; ``exit_initialization_mode`` constructs the component with the parameters (file-path
+    parameters, ``Component.resource_parameters``, resolved against the FMU's resources
+    folder), copies the inputs in and calls ``initialize(start_time)``; each ``do_step`` copies
+    the inputs in, calls ``step(t, dt)`` and copies the outputs out.  Reading an output after an
+    input changed calls ``Component.evaluate`` first when the class has ``direct_feedthrough``.
+    FMU state: :meth:`_get_fmu_state` / :meth:`_set_fmu_state` (component state plus this
+    slave's bookkeeping), serialised with ``numpy.savez`` (no pickle).
     """
 
     component_path: ClassVar[str] = ""
+    model_identifier: ClassVar[str] = ""
+    parameter_start: ClassVar[dict] = {}
+    default_experiment = DEFAULT_EXPERIMENT
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         cls = load_component(type(self).component_path)
         self.component_class = cls
-        self.modelName = cls.__name__
+        self.modelName = type(self).model_identifier or cls.__name__
         doc = (cls.__doc__ or "").strip().splitlines()
         self.description = cls.description or (doc[0] if doc else cls.__name__)
         self.author = "ice-ridge-dem"
@@ -160,18 +223,24 @@ class ComponentSlave(Fmi2Slave):
         self.copyright = None
         self.license = None
 
+        _register_native_exit(self.resources, self.modelName)
         self._parameter_defs = {p.name: p for p in cls.parameters}
-        self._parameters = {p.name: p.default for p in cls.parameters}
+        start = dict(type(self).parameter_start)
+        self._parameters = {p.name: start.get(p.name, p.default) for p in cls.parameters}
         self._inputs = {name: float(var.start) for name, var in cls.signals("input")}
         self._outputs = {name: float(var.start) for name, var in cls.signals("output")}
         self._input_names = tuple(self._inputs)
         self._output_names = tuple(self._outputs)
+        self._feedthrough = bool(cls.direct_feedthrough)
         self._units: dict[str, str] = {}
+        self._bounds: dict[str, tuple[str | None, str | None]] = {}
         self._component: Component | None = None
         self._component_current = False  # True when _component reflects current params/inputs
+        self._inputs_changed = False      # an input was set since the last step/evaluation
         self._in_initialization = False
         self._initialized = False
         self._start_time = 0.0
+        self._time = 0.0                  # the instance's current communication point
         self._failure: str | None = None  # reason the instance is unusable, see _fail
 
         for name, var in cls.signals("input"):
@@ -192,15 +261,18 @@ class ComponentSlave(Fmi2Slave):
             fmi_type = types.get(par.type)
             if fmi_type is None:
                 raise ValueError(f"{cls.__name__}: parameter {par.name!r} has unsupported type {par.type}")
-            description = par.description or None
-            if par.type in (float, int) and (math.isfinite(par.low) or math.isfinite(par.high)):
-                description = f"{par.description} (allowed [{par.low}, {par.high}])".strip()
             self._register(fmi_type(par.name, causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
-                                    description=description,
+                                    description=par.description or None,
                                     getter=self._parameter_getter(par.name),
                                     setter=self._parameter_setter(par.name)),
                            par.unit if fmi_type is Real else "")
+            if par.type in (float, int):
+                fmt = (lambda x: repr(float(x))) if par.type is float else (lambda x: str(int(x)))
+                low = fmt(par.low) if math.isfinite(par.low) else None
+                high = fmt(par.high) if math.isfinite(par.high) else None
+                if low is not None or high is not None:
+                    self._bounds[par.name] = (low, high)
         self._index_reals()
 
     # -- variable plumbing (closures keep the per-call cost to one dict access) ------------
@@ -217,6 +289,7 @@ class ComponentSlave(Fmi2Slave):
         def set_input(value):
             self._inputs[name] = float(value)
             self._component_current = False
+            self._inputs_changed = True
         return set_input
 
     def _output_getter(self, name):
@@ -229,6 +302,8 @@ class ComponentSlave(Fmi2Slave):
                 self._build_and_initialize()
                 if self._failure is not None:
                     return math.nan
+            elif self._inputs_changed and self._initialized:
+                self._evaluate()
             return outputs[name]
         return get_output
 
@@ -263,15 +338,22 @@ class ComponentSlave(Fmi2Slave):
         pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and then mishandles its
         references (see :func:`_guard_fmi_call`), so foreseeable errors are not raised: the
         reason is logged with fmi2Error status, every later ``do_step`` answers fmi2Discard with
-        the reason, and the outputs read NaN.  The first reason is kept.
+        the reason (pythonfmu 0.7.0 cannot return fmi2Error from Python), every later get/set
+        logs it, and the outputs read NaN.  The first reason is kept.
         """
         if self._failure is None:
             self._failure = reason
-        message = f"{self.modelName} ({self.instance_name}): {reason}"
-        self.log(message, Fmi2Status.error)
+        self._error(f"{self.modelName} ({self.instance_name}): {reason}")
+
+    def _error(self, message: str, status: Fmi2Status = Fmi2Status.error) -> None:
+        self.log(message, status)
         # pythonfmu drops FMU log messages of instances created with loggingOn=false; the
         # Python logger still reaches stderr (or the host application's handlers).
         _LOGGER.error(message)
+
+    def _failed_call(self, call: str) -> None:
+        self._error(f"{self.modelName} ({self.instance_name}): {call} on an instance that failed "
+                    f"earlier: {self._failure}")
 
     # -- fast Real access (the co-simulation hot path; pythonfmu's generic version does a
     #    dict lookup and an isinstance check per value) ------------------------------------
@@ -287,12 +369,18 @@ class ComponentSlave(Fmi2Slave):
     def get_real(self, vrs):
         getters = self._real_getters
         try:
-            return [getters[vr]() for vr in vrs]
+            values = [getters[vr]() for vr in vrs]
         except (IndexError, TypeError):
             self._fail(f"get_real: value references {list(vrs)} are not all Real variables")
             return [math.nan] * len(vrs)
+        if self._failure is not None and self._initialized:
+            self._failed_call("fmi2GetReal (values are NaN)")
+        return values
 
     def set_real(self, vrs, values):
+        if self._failure is not None and self._initialized:
+            self._failed_call("fmi2SetReal (ignored)")
+            return
         setters = self._real_setters
         for vr, value in zip(vrs, values):
             setter = setters[vr] if 0 <= vr < len(setters) else None
@@ -304,12 +392,21 @@ class ComponentSlave(Fmi2Slave):
     # -- model description ------------------------------------------------------------------
     def to_xml(self, model_options=dict()) -> Element:
         root = super().to_xml(model_options)
+        root.set("guid", GUID_PLACEHOLDER)  # build_fmu replaces it by a digest of the content
         variables = root.find("ModelVariables")
         for scalar in variables:
-            unit = self._units.get(scalar.get("name"))
+            name = scalar.get("name")
+            unit = self._units.get(name)
             real = scalar.find("Real")
             if unit and real is not None:
                 real.set("unit", unit)
+            if name in self._bounds:
+                typed = scalar[0]
+                low, high = self._bounds[name]
+                if low is not None:
+                    typed.set("min", low)
+                if high is not None:
+                    typed.set("max", high)
         if self._units:
             definitions = Element("UnitDefinitions")
             for unit in sorted(set(self._units.values())):
@@ -322,6 +419,12 @@ class ComponentSlave(Fmi2Slave):
         structure = root.find("ModelStructure")
         outputs = structure.find("Outputs")
         if outputs is not None:
+            index = {var.name: vr + 1 for vr, var in self.vars.items()}
+            by_index = {vr + 1: var.name for vr, var in self.vars.items()}
+            dependencies = self.component_class.output_dependencies()
+            for unknown in outputs:
+                name = by_index[int(unknown.get("index"))]
+                unknown.set("dependencies", " ".join(str(index[d]) for d in dependencies[name]))
             initial_unknowns = SubElement(structure, "InitialUnknowns")
             for unknown in outputs:
                 SubElement(initial_unknowns, "Unknown", index=unknown.get("index"))
@@ -329,6 +432,9 @@ class ComponentSlave(Fmi2Slave):
 
     # -- FMI calls --------------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if not math.isfinite(start_time):
+            self._fail(f"setup_experiment: start time {start_time!r} s is not finite")
+            return
         self._start_time = float(start_time)
         self._component_current = False
 
@@ -340,10 +446,21 @@ class ComponentSlave(Fmi2Slave):
             self._build_and_initialize()
         self._in_initialization = False
         self._initialized = True
+        self._inputs_changed = False
+
+    def _component_parameters(self) -> dict:
+        """The parameters as the component gets them: relative file paths resolved against
+        the FMU's resources folder."""
+        params = dict(self._parameters)
+        for name in self.component_class.resource_parameters:
+            value = params.get(name)
+            if value and not os.path.isabs(value) and self.resources:
+                params[name] = os.path.join(self.resources, value)
+        return params
 
     def _build_and_initialize(self):
         try:
-            component = self.component_class(**self._parameters)
+            component = self.component_class(**self._component_parameters())
             for name in self._input_names:
                 component[name] = self._inputs[name]
             component.initialize(self._start_time)
@@ -351,24 +468,67 @@ class ComponentSlave(Fmi2Slave):
             self._fail(f"initialisation failed: {type(exc).__name__}: {exc}")
             return
         values = component.values
+        bad = [f"{name} = {values[name]}" for name in self._output_names
+               if not math.isfinite(values[name])]
+        if bad:
+            self._fail(f"initialisation failed: non-finite output(s) {', '.join(bad)} from the "
+                       f"parameters and initial inputs")
+            return
         for name in self._output_names:
             self._outputs[name] = values[name]
         self._component = component
         self._component_current = True
+        self._time = self._start_time
+
+    def _evaluate(self):
+        """Direct feedthrough: outputs for the inputs set since the last step or evaluation."""
+        self._inputs_changed = False
+        component = self._component
+        if component is None or not self._feedthrough:
+            return
+        values = component.values
+        inputs = self._inputs
+        for name in self._input_names:
+            values[name] = inputs[name]
+        try:
+            component.evaluate()
+        except Exception as exc:
+            self._fail(f"evaluating the outputs at t={self._time} s raised {type(exc).__name__}: {exc}")
+            return
+        outputs = self._outputs
+        bad = [name for name in self._output_names if not math.isfinite(values[name])]
+        if bad:  # the component's contract is to leave them; keep the last valid ones
+            self._error(f"{self.modelName}: the inputs at t={self._time} s give non-finite "
+                        f"output(s) {bad}; they keep their last values", Fmi2Status.warning)
+            for name in self._output_names:
+                values[name] = outputs[name]
+            return
+        for name in self._output_names:
+            outputs[name] = values[name]
 
     def do_step(self, current_time, step_size):
         if self._failure is not None:
-            self.log(f"{self.modelName}: step refused, the instance failed earlier: "
-                     f"{self._failure}", Fmi2Status.error)
+            self._failed_call(f"fmi2DoStep from t={current_time} s (refused)")
             return False
         component = self._component
         if component is None or not self._initialized:
             self._fail("do_step called before exit_initialization_mode")
             return False
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            self._error(f"{self.modelName}: doStep refused: communication step size {step_size!r} s "
+                        f"must be finite and > 0; the instance stays at t={self._time} s")
+            return False
+        if not (math.isfinite(current_time)
+                and abs(current_time - self._time) <= _time_tolerance(self._time)):
+            self._error(f"{self.modelName}: doStep refused: communication point {current_time!r} s "
+                        f"is not the instance's time {self._time!r} s (use fmi2SetFMUstate to "
+                        f"go back); the instance stays at t={self._time} s")
+            return False
         values = component.values
         inputs = self._inputs
         for name in self._input_names:
             values[name] = inputs[name]
+        self._inputs_changed = False
         try:
             accepted = component.step(current_time, step_size)
         except Exception as exc:
@@ -376,19 +536,110 @@ class ComponentSlave(Fmi2Slave):
                        f"{type(exc).__name__}: {exc}")
             return False
         if not accepted:
+            bad = [f"{name} = {inputs[name]}" for name in self._input_names
+                   if not math.isfinite(inputs[name])]
+            cause = f"non-finite input(s) {', '.join(bad)}" if bad else (
+                "inputs out of range or a non-finite result")
             self.log(f"{self.modelName}: step from t={current_time} s by {step_size} s refused "
-                     f"by the component; outputs keep their last values", Fmi2Status.discard)
+                     f"by the component ({cause}); the instance keeps its state and outputs at "
+                     f"t={self._time} s, a retry (e.g. with a smaller step) is possible",
+                     Fmi2Status.discard)
             return False
         outputs = self._outputs
-        for name in self._output_names:
-            value = values[name]
-            if not math.isfinite(value):
-                self.log(f"{self.modelName}: step from t={current_time} s gave {name} = {value}; "
-                         f"refused, outputs keep their last values", Fmi2Status.discard)
-                return False
+        bad = [f"{name} = {values[name]}" for name in self._output_names
+               if not math.isfinite(values[name])]
+        if bad:
+            self._fail(f"step from t={current_time} s by {step_size} s gave non-finite "
+                       f"output(s) {', '.join(bad)}; the component state is no longer valid")
+            return False
         for name in self._output_names:
             outputs[name] = values[name]
+        self._time = current_time + step_size
         return True
+
+    # -- FMU state ----------------------------------------------------------------------------
+    def _get_fmu_state(self):
+        """The full instance state as a flat dict of numpy arrays: ``s.*`` slave bookkeeping,
+        ``p.*`` parameters, ``c.*`` the component's :meth:`Component.get_state`."""
+        state = {
+            "s.format": STATE_FORMAT, "s.version": STATE_VERSION, "s.model": self.modelName,
+            "s.initialized": self._initialized, "s.in_initialization": self._in_initialization,
+            "s.start_time": self._start_time, "s.time": self._time,
+            "s.failure": self._failure or "", "s.failed": self._failure is not None,
+            "s.component_current": self._component_current,
+            "s.inputs_changed": self._inputs_changed,
+            "s.inputs": [self._inputs[n] for n in self._input_names],
+            "s.outputs": [self._outputs[n] for n in self._output_names],
+            "s.has_component": self._component is not None,
+        }
+        for name, value in self._parameters.items():
+            state[f"p.{name}"] = value
+        if self._component is not None:
+            for key, value in self._component.get_state().items():
+                state[f"c.{key}"] = value
+        return {key: np.array(value) for key, value in state.items()}
+
+    def _set_fmu_state(self, state):
+        try:
+            self._restore(state)
+        except Exception as exc:
+            self._fail(f"fmi2SetFMUstate: not a usable state of this FMU "
+                       f"({type(exc).__name__}: {exc})")
+
+    def _restore(self, state):
+        get = {key: _from_array(value) for key, value in state.items()}
+        if get.get("s.format") != STATE_FORMAT or get.get("s.version") != STATE_VERSION:
+            raise ValueError(get.get("s.error") or f"format {get.get('s.format')!r} "
+                             f"version {get.get('s.version')!r}, expected {STATE_FORMAT!r} "
+                             f"version {STATE_VERSION}")
+        if get["s.model"] != self.modelName:
+            raise ValueError(f"a state of {get['s.model']!r}, this is {self.modelName!r}")
+        parameters = {name: self._parameter_defs[name].validate(get[f"p.{name}"])
+                      for name in self._parameters}
+        inputs = np.asarray(get["s.inputs"], dtype=float).reshape(-1).tolist()
+        outputs = np.asarray(get["s.outputs"], dtype=float).reshape(-1).tolist()
+        if len(inputs) != len(self._input_names) or len(outputs) != len(self._output_names):
+            raise ValueError("input/output counts differ")
+        component = None
+        if get["s.has_component"]:
+            component = self._component
+            if component is None or parameters != self._parameters:
+                saved, self._parameters = self._parameters, parameters
+                try:
+                    component = self.component_class(**self._component_parameters())
+                finally:
+                    self._parameters = saved
+            component.set_state({key[2:]: value for key, value in get.items()
+                                 if key.startswith("c.")})
+        self._parameters = parameters
+        self._inputs.update(zip(self._input_names, inputs))
+        self._outputs.update(zip(self._output_names, outputs))
+        self._component = component
+        self._initialized = bool(get["s.initialized"])
+        self._in_initialization = bool(get["s.in_initialization"])
+        self._start_time = float(get["s.start_time"])
+        self._time = float(get["s.time"])
+        self._component_current = bool(get["s.component_current"])
+        self._inputs_changed = bool(get["s.inputs_changed"])
+        self._failure = str(get["s.failure"]) if get["s.failed"] else None
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        buffer = io.BytesIO()
+        np.savez(buffer, **state)
+        return buffer.getvalue()
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        # Called on the class by pythonfmu: an exception here would be fmi2Fatal and corrupt
+        # the instance (see _guard_fmi_call), so a bad buffer becomes a state that
+        # _set_fmu_state rejects with the cause.
+        try:
+            with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as archive:
+                return {key: archive[key] for key in archive.files}
+        except Exception as exc:
+            return {"s.format": np.array("invalid"),
+                    "s.error": np.array(f"unreadable serialized state ({type(exc).__name__}: {exc})")}
 
 
 #: References handed to pythonfmu's loader after a Python exception (see _guard_fmi_call).
@@ -417,7 +668,8 @@ def _guard_fmi_call(method):
 
 for _name in ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
               "do_step", "terminate", "get_real", "get_integer", "get_boolean", "get_string",
-              "set_real", "set_integer", "set_boolean", "set_string"):
+              "set_real", "set_integer", "set_boolean", "set_string", "_get_fmu_state",
+              "_set_fmu_state"):
     setattr(ComponentSlave, _name, _guard_fmi_call(getattr(ComponentSlave, _name)))
 del _name
 
@@ -435,18 +687,52 @@ def _package_version() -> str:
 # script generation and build
 # --------------------------------------------------------------------------------------------
 _SCRIPT = '''\
-"""FMI 2.0 co-simulation slave of {path} (generated by models.fmu_adapter; do not edit).
+\"\"\"FMI 2.0 co-simulation slave of {path} (generated by models.fmu_adapter; do not edit).
 
 A thin shell: it runs the very class the monolithic system runs, imported from the
-`models` package of ice-ridge-dem, which must be installed in the Python environment
-that loads this FMU.
-"""
+`models` package of ice-ridge-dem.  Where that package and its dependencies live is recorded
+at build time in {env_file} (one folder per line, each added with site.addsitedir,
+so .pth files such as an editable install's are honoured, ahead of the interpreter's own
+site-packages as in a virtual environment); the environment variable
+{env_var} (folders separated by os.pathsep) replaces that list.
+\"\"\"
+import os as _os
+import site as _site
+import sys as _sys
+
+
+def _add_environment():
+    override = _os.environ.get("{env_var}")
+    if override is not None:
+        entries = override.split(_os.pathsep)
+    else:
+        recorded = _os.path.join(_os.path.dirname(_os.path.abspath(__file__)), "{env_file}")
+        try:
+            with open(recorded, encoding="utf-8") as handle:
+                entries = handle.read().splitlines()
+        except OSError:
+            entries = []
+    before = list(_sys.path)
+    for entry in entries:
+        if entry and _os.path.isdir(entry):
+            _site.addsitedir(entry)
+    # like a venv: the recorded folders come before the interpreter's own site-packages
+    added = [path for path in _sys.path if path not in before]
+    if added:
+        rest = [path for path in _sys.path if path not in added]
+        first_site = next((i for i, path in enumerate(rest) if "site-packages" in path), len(rest))
+        _sys.path[:] = rest[:first_site] + added + rest[first_site:]
+
+
+_add_environment()
+
 try:
     import models.fmu_adapter as _fmu_adapter
 except ImportError as exc:  # pragma: no cover - only outside the project environment
     raise ImportError(
-        "the {model} FMU needs the ice-ridge-dem package (its `models` package) installed in "
-        "the Python environment that loads the FMU"
+        "the {model} FMU needs the ice-ridge-dem package (its `models` package) and its "
+        "dependencies; recorded folders are in resources/{env_file}, set {env_var} to "
+        "override them: " + repr(exc)
     ) from exc
 
 
@@ -455,7 +741,20 @@ _fmu_adapter.hold_script_globals(globals())
 
 class {slave}(_fmu_adapter.ComponentSlave):
     component_path = "{path}"
+    model_identifier = "{model}"
+    parameter_start = {parameter_start}
 '''
+
+#: Resource file listing the Python folders the FMU adds (see the generated script).
+ENVIRONMENT_FILE = "ridge_fmu_environment.txt"
+#: Environment variable that replaces the recorded folders (os.pathsep-separated).
+ENVIRONMENT_VARIABLE = "RIDGE_FMU_PYTHONPATH"
+#: The helper library that makes a non-Python host's embedded interpreter work (Linux).
+NATIVE_HELPER = "libridge_fmu_python.so"
+#: Placeholder the slave writes as guid; build_fmu replaces it by a digest of the content.
+GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
+#: Names inside resources/ that the build writes itself (user resources may not use them).
+_RESERVED_RESOURCES = ("pythonfmu", "slavemodule.txt", ENVIRONMENT_FILE)
 
 
 #: One extra reference to a slave script's module dict per execution of the script.
@@ -467,24 +766,75 @@ def hold_script_globals(namespace: dict) -> None:
 
     pythonfmu 0.7.0's loader (``findClass`` in PySlaveInstance.cpp) re-executes the script in
     the module's dict on every fmi2Instantiate and then releases one reference to that dict
-    that it never owned (``PyModule_GetDict`` returns a borrowed reference).  A script whose
-    module-level code creates no functions, like ours, then loses its globals on the second
-    instance and the process segfaults.  The generated script calls this at module level, so
-    each execution adds the one reference the loader later drops (a few bytes per instance).
+    that it never owned (``PyModule_GetDict`` returns a borrowed reference).  The script's
+    globals would then be freed on the second instance and the process would segfault.  The
+    generated script calls this at module level, so each execution adds the one reference the
+    loader later drops (a few bytes per instance).
     """
     _SCRIPT_GLOBALS_REFS.append(namespace)
 
 
-def slave_script(component_path: str) -> str:
+def _validated_parameter_start(cls: type[Component], parameter_defaults) -> dict:
+    if parameter_defaults is None:
+        return {}
+    if not isinstance(parameter_defaults, dict):
+        raise ValueError(f"parameter_defaults must be a dict {{name: value}}, got {parameter_defaults!r}")
+    known = {p.name: p for p in cls.parameters}
+    unknown = sorted(set(parameter_defaults) - set(known))
+    if unknown:
+        raise ValueError(f"parameter_defaults: {cls.__name__} has no parameter(s) {unknown}; "
+                         f"known: {sorted(known)}")
+    return {name: known[name].validate(value) for name, value in parameter_defaults.items()}
+
+
+def slave_script(component_path: str, *, model_identifier: str | None = None,
+                 parameter_defaults: dict | None = None) -> str:
     """Source of the pythonfmu script for one component (module name: ``fmu_names().module``)."""
-    load_component(component_path)
-    names = fmu_names(component_path)
-    return _SCRIPT.format(path=component_path, model=names.model_identifier, slave=names.slave_class)
+    cls = load_component(component_path)
+    names = fmu_names(component_path, model_identifier)
+    start = _validated_parameter_start(cls, parameter_defaults)
+    return _SCRIPT.format(path=component_path, model=names.model_identifier, slave=names.slave_class,
+                          parameter_start=repr(start), env_file=ENVIRONMENT_FILE,
+                          env_var=ENVIRONMENT_VARIABLE)
 
 
-def build_fmu(component_path: str, out_dir: str | Path) -> Path:
-    """Build ``<out_dir>/<ComponentClass>.fmu`` for ``component_path`` and return its path.
+def environment_folders() -> list[str]:
+    """The Python folders an FMU built now records (:data:`ENVIRONMENT_FILE`): the building
+    interpreter's site-packages (venv included; .pth files such as an editable install's are
+    processed by ``site.addsitedir``) and the folder holding the ``models`` package."""
+    import site
+    import sysconfig
 
+    folders = []
+    for folder in [sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"],
+                   *site.getsitepackages()]:
+        if folder not in folders and os.path.isdir(folder):
+            folders.append(folder)
+    source_root = str(Path(__file__).resolve().parent.parent)
+    if source_root not in folders:
+        folders.append(source_root)
+    return folders
+
+
+def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[str | Path] = (),
+              parameter_defaults: dict | None = None, model_identifier: str | None = None) -> Path:
+    """Build ``<out_dir>/<model_identifier>.fmu`` for ``component_path`` and return its path.
+
+    * ``resources``: files and folders copied into the FMU's ``resources`` folder (a folder keeps
+      its name); a relative path in a file-path parameter (``Component.resource_parameters``)
+      is resolved against that folder inside the FMU.
+    * ``parameter_defaults``: {parameter: value} replacing the ``Parameter`` defaults as the
+      FMU's start values (validated like the component's own parameters).
+    * ``model_identifier``: the FMU's model name/identifier and file stem (default: the class
+      name); two FMUs of one class with different identifiers can be loaded side by side.
+    * A component class may provide ``fmu_build_resources(directory, parameter_start) -> dict``
+      to write files it needs into the FMU's resources at build time and return parameter start
+      values pointing at them (the Hydrostatics table); explicit ``parameter_defaults`` win.
+
+    The archive is deterministic: fixed entry order and timestamps, GUID = a digest of the
+    content; only ``generationDateAndTime`` differs between builds, and it is pinned by the
+    ``SOURCE_DATE_EPOCH`` environment variable (then two builds are byte-identical).
+    On Linux the binary is made loadable by any FMI host (see :func:`_native_binding`).
     The FMU is written to a temporary file next to the target and renamed onto it only when
     the build succeeded, so a failed build leaves no partial file (and keeps an older FMU).
     """
@@ -492,22 +842,268 @@ def build_fmu(component_path: str, out_dir: str | Path) -> Path:
 
     from dem_core.atomic import atomic_path  # build-time only: keeps numba out of FMU start-up
 
-    names = fmu_names(component_path)
-    script_text = slave_script(component_path)
+    cls = load_component(component_path)
+    names = fmu_names(component_path, model_identifier)
+    start = _validated_parameter_start(cls, parameter_defaults)
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out_dir {str(out_dir)!r} exists and is not a directory")
+    resources = [Path(r) for r in ([resources] if isinstance(resources, (str, Path)) else resources)]
+    for resource in resources:
+        if not resource.exists():
+            raise ValueError(f"resources: {str(resource)!r} does not exist")
+        if resource.name in _RESERVED_RESOURCES or resource.name == f"{names.module}.py":
+            raise ValueError(f"resources: the name {resource.name!r} is reserved in the FMU")
     target = out_dir / names.fmu_file
-    with tempfile.TemporaryDirectory(prefix="ridge_fmu_src_") as src_dir:
-        script = Path(src_dir) / f"{names.module}.py"
-        script.write_text(script_text)
+    with tempfile.TemporaryDirectory(prefix="ridge_fmu_src_") as work:
+        work = Path(work)
+        extra = work / "resources"
+        extra.mkdir()
+        generated: set[str] = set()
+        hook = getattr(cls, "fmu_build_resources", None)
+        if hook is not None:
+            before = set(os.listdir(extra))
+            for name, value in hook(extra, dict(start)).items():
+                start.setdefault(name, value)
+            generated = set(os.listdir(extra)) - before
+            start = _validated_parameter_start(cls, start)
+        for resource in resources:
+            if resource.is_dir():
+                shutil.copytree(resource, extra / resource.name)
+            else:
+                shutil.copy2(resource, extra / resource.name)
+        (extra / ENVIRONMENT_FILE).write_text("\n".join(environment_folders()) + "\n",
+                                              encoding="utf-8")
+        script_dir = work / "script"
+        script_dir.mkdir()
+        script = script_dir / f"{names.module}.py"
+        script.write_text(slave_script(component_path, model_identifier=model_identifier,
+                                       parameter_defaults=start))
+        raw = work / "raw.fmu"
         try:
             with atomic_path(target) as tmp:
-                FmuBuilder.build_FMU(script, dest=tmp)
+                FmuBuilder.build_FMU(script, dest=tmp, canGetAndSetFMUstate=True,
+                                     canSerializeFMUstate=True)
+                shutil.move(tmp, raw)
+                _finalise_fmu(raw, extra, generated, names, Path(tmp), work)
                 os.chmod(tmp, 0o666 & ~_current_umask())  # the temp file is created 0600
         finally:
-            _forget_build_module(names.module, src_dir)
+            _forget_build_module(names.module, str(script_dir))
     return target
+
+
+_ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
+
+
+def _zip_date_time() -> tuple[int, ...]:
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch:
+        import time
+
+        return max(_ZIP_EPOCH, time.gmtime(int(epoch))[:6])
+    return _ZIP_EPOCH
+
+
+def _generation_date() -> str:
+    import datetime
+
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    moment = (datetime.datetime.fromtimestamp(int(epoch), datetime.timezone.utc) if epoch
+              else datetime.datetime.now(datetime.timezone.utc))
+    return moment.isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+def deterministic_zip(entries: dict[str, bytes], executable: Iterable[str] = ()) -> bytes:
+    """A zip archive of ``entries`` (name -> bytes) in sorted order with fixed timestamps
+    (``SOURCE_DATE_EPOCH`` or 1980-01-01) and permissions: the same entries give the same
+    bytes."""
+    import zipfile
+
+    executable = set(executable)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, date_time=_zip_date_time())
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = (0o755 if name in executable else 0o644) << 16
+            info.create_system = 3
+            archive.writestr(info, entries[name])
+    return buffer.getvalue()
+
+
+def _finalise_fmu(raw: Path, extra: Path, generated: set[str], names: FmuNames, dest: Path,
+                  work: Path) -> None:
+    """Rewrite pythonfmu's archive: add the resources, bind the Linux binary to this Python
+    (:func:`_native_binding`), derive the GUID from the content, write it deterministically."""
+    import hashlib
+    import uuid
+    import zipfile
+    from xml.dom.minidom import parseString
+    from xml.etree.ElementTree import fromstring, tostring
+
+    with zipfile.ZipFile(raw) as archive:
+        entries = {info.filename: archive.read(info) for info in archive.infolist()
+                   if not info.is_dir() and "__pycache__" not in info.filename}
+    for path in sorted(extra.rglob("*")):
+        if path.is_file() and "__pycache__" not in path.parts:
+            relative = path.relative_to(extra).as_posix()
+            data = path.read_bytes()
+            if relative in generated and relative.endswith(".npz"):
+                data = _normalised_zip(data)  # numpy stamps the current time into .npz members
+            entries[f"resources/{relative}"] = data
+    executable = set()
+    binary = f"binaries/linux64/{names.model_identifier}.so"
+    if binary in entries and sys.platform.startswith("linux"):
+        binding = _native_binding(entries[binary], work)
+        if binding is not None:
+            entries[binary], helper = binding
+            entries[f"binaries/linux64/{NATIVE_HELPER}"] = helper
+            executable |= {binary, f"binaries/linux64/{NATIVE_HELPER}"}
+    root = fromstring(entries.pop("modelDescription.xml"))
+    for element in root.iter():  # drop pythonfmu's pretty-printing before printing again
+        if element.text is not None and not element.text.strip():
+            element.text = None
+        if element.tail is not None and not element.tail.strip():
+            element.tail = None
+    root.set("guid", GUID_PLACEHOLDER)
+    root.attrib.pop("generationDateAndTime", None)
+    digest = hashlib.sha256(tostring(root, "UTF-8"))
+    for name in sorted(entries):
+        digest.update(name.encode() + b"\0" + hashlib.sha256(entries[name]).digest())
+    root.set("guid", "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}")
+    attributes = dict(root.attrib)
+    root.attrib.clear()
+    for key, value in attributes.items():  # keep pythonfmu's attribute order, date after tool
+        root.set(key, value)
+        if key == "generationTool":
+            root.set("generationDateAndTime", _generation_date())
+    entries["modelDescription.xml"] = parseString(tostring(root, "UTF-8")).toprettyxml(
+        indent="  ", encoding="UTF-8")
+    dest.write_bytes(deterministic_zip(entries, executable))
+
+
+def _normalised_zip(data: bytes) -> bytes:
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
+        return deterministic_zip({info.filename: archive.read(info) for info in archive.infolist()})
+
+
+_HELPER_SOURCE = r'''
+/* Generated by models.fmu_adapter.  Loaded as a dependency of the FMU binary (before any FMI
+ * call), it makes pythonfmu's embedded interpreter work in a host that is not Python:
+ * libpython's symbols become global (extension modules such as numpy's resolve them there),
+ * and the interpreter's home is the building environment's (otherwise it takes the stdlib of
+ * whichever python3 is first on PATH).  Both only when no interpreter runs yet; PYTHONHOME
+ * set in the environment wins. */
+#define _GNU_SOURCE
+#include <Python.h>
+#include <dlfcn.h>
+#include <stdlib.h>
+#include <string.h>
+#include <wchar.h>
+
+static wchar_t ridge_home[4096];
+
+__attribute__((constructor)) static void ridge_fmu_python_setup(void)
+{
+    dlopen(RIDGE_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD);
+    if (!Py_IsInitialized() && !getenv("PYTHONHOME")) {
+        if (mbstowcs(ridge_home, RIDGE_PYTHON_HOME, 4095) != (size_t)-1) Py_SetPythonHome(ridge_home);
+    }
+}
+
+/* pythonfmu 0.7.0 tears its interpreter down twice at process exit: the destructor of its
+ * static std::shared_ptr<PyState> (an exit handler registered when the FMU library loads) runs
+ * first, then its __attribute__((destructor)) finalizePythonInterpreter() assigns to that
+ * destroyed shared_ptr and frees its control block again: heap corruption, a crash at exit.
+ * ridge_fmu_register_exit(fmu_library) (called by the adapter at the first instantiation)
+ * registers an exit handler that runs before that destructor (handlers run in reverse order)
+ * and calls finalizePythonInterpreter() while the shared_ptr is alive: it empties it, so the
+ * two later calls find nothing to free.  This library is linked -z nodelete, so the handler
+ * stays valid; an FMU library unloaded meanwhile is skipped (RTLD_NOLOAD). */
+#define RIDGE_MAX_FMUS 64
+static char *ridge_fmus[RIDGE_MAX_FMUS];
+static int ridge_fmu_count;
+
+static void ridge_fmu_exit(void)
+{
+    for (int i = ridge_fmu_count - 1; i >= 0; i--) {
+        void *handle = dlopen(ridge_fmus[i], RTLD_LAZY | RTLD_NOLOAD);
+        if (handle) {
+            void (*finalize)(void) = (void (*)(void))dlsym(handle, "finalizePythonInterpreter");
+            if (finalize) finalize();
+            dlclose(handle);
+        }
+    }
+}
+
+int ridge_fmu_register_exit(const char *fmu_library)
+{
+    for (int i = 0; i < ridge_fmu_count; i++)
+        if (strcmp(ridge_fmus[i], fmu_library) == 0) return 0;
+    if (ridge_fmu_count == RIDGE_MAX_FMUS) return -1;
+    if (ridge_fmu_count == 0 && atexit(ridge_fmu_exit) != 0) return -1;
+    ridge_fmus[ridge_fmu_count] = strdup(fmu_library);
+    if (!ridge_fmus[ridge_fmu_count]) return -1;
+    ridge_fmu_count++;
+    return 1;
+}
+'''
+
+
+def _native_binding(binary: bytes, work: Path) -> tuple[bytes, bytes] | None:
+    """Make pythonfmu's Linux binary loadable by a host that is not Python.
+
+    pythonfmu 0.7.0's binary uses libpython's symbols without declaring the library, so a C
+    host's dlopen fails (``undefined symbol: _Py_NoneStruct``).  This compiles a small helper
+    library (:data:`_HELPER_SOURCE`) against this interpreter's shared libpython and, with
+    ``patchelf``, adds it as a needed library of the binary with the RUNPATH
+    ``$ORIGIN:<libpython's folder>`` (``LD_LIBRARY_PATH`` still takes precedence).  Returns
+    (patched binary, helper library), or None with a warning when this Python has no shared
+    libpython or no C compiler/patchelf is found: the FMU then runs in Python hosts only.
+    """
+    import shutil as _shutil
+    import subprocess
+    import sysconfig
+    import warnings
+
+    libdir = sysconfig.get_config_var("LIBDIR")
+    soname = sysconfig.get_config_var("INSTSONAME")
+    ldlibrary = sysconfig.get_config_var("LDLIBRARY") or ""
+    include = sysconfig.get_paths()["include"]
+    compiler = _shutil.which(os.environ.get("CC", "cc")) or _shutil.which("gcc")
+    patchelf = _shutil.which("patchelf", path=os.pathsep.join(
+        [sysconfig.get_path("scripts"), str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
+    problems = []
+    if not (sysconfig.get_config_var("Py_ENABLE_SHARED") and soname and libdir
+            and (Path(libdir) / soname).exists()):
+        problems.append("this Python has no shared libpython")
+    if compiler is None:
+        problems.append("no C compiler (cc) found")
+    if patchelf is None:
+        problems.append("patchelf not found (pip install patchelf)")
+    if not (Path(include) / "Python.h").exists():
+        problems.append(f"no Python.h in {include}")
+    if problems:
+        warnings.warn("FMU binary not bound to libpython (" + "; ".join(problems) + "): the FMU "
+                      "loads in Python hosts (fmpy, libcosimpy) only", RuntimeWarning, stacklevel=3)
+        return None
+    native = work / "native"
+    native.mkdir()
+    (native / "ridge_fmu_python.c").write_text(_HELPER_SOURCE)
+    library = ldlibrary[3:].split(".so")[0] if ldlibrary.startswith("lib") else "python3"
+    home = sys.base_prefix
+    subprocess.run(
+        [compiler, "-shared", "-fPIC", "-O2", "-Wno-deprecated-declarations", f"-I{include}",
+         f'-DRIDGE_LIBPYTHON="{soname}"', f'-DRIDGE_PYTHON_HOME="{home}"',
+         "-o", NATIVE_HELPER, "ridge_fmu_python.c", f"-L{libdir}", f"-l{library}",
+         f"-Wl,-rpath,{libdir}", "-Wl,-z,nodelete"],
+        cwd=native, check=True, capture_output=True)
+    (native / "fmu.so").write_bytes(binary)
+    subprocess.run([patchelf, "--add-needed", NATIVE_HELPER, "--set-rpath", f"$ORIGIN:{libdir}",
+                    "fmu.so"], cwd=native, check=True, capture_output=True)
+    return (native / "fmu.so").read_bytes(), (native / NATIVE_HELPER).read_bytes()
 
 
 def _current_umask() -> int:

@@ -399,32 +399,65 @@ class Hydrostatics(Component):
         Port("hull", RIGID_BODY_STATE, "input", "ship CG pose (z, roll, pitch, yaw used)"),
         Port("force", WRENCH, "output", "buoyancy force and moment about the CG"),
     )
+    resource_parameters = ("table_file",)
     parameters = (
-        Parameter("table_file", "", "", "hydrostatic table .npz; empty = the Table 9 hull (cached)",
-                  type=str),
+        Parameter("table_file", "", "",
+                  "hydrostatic table .npz; empty = the Table 9 hull (cached); in the FMU a "
+                  "relative path is relative to its resources folder (default: the Table 9 "
+                  "table precomputed there at build time)", type=str),
         Parameter("rho_water", 1000.0, "kg/m3", "water density", low=1.0, high=2000.0),
         Parameter("g", G_DEFAULT, "m/s2", "gravitational acceleration", low=0.0, high=100.0),
     )
+
+    #: Resource file name of the precomputed Table 9 table inside the FMU.
+    FMU_TABLE_FILE = "hydrostatics_table9.npz"
 
     def __init__(self, **params):
         super().__init__(**params)
         self.table: HydrostaticTable | None = None
 
+    @classmethod
+    def fmu_build_resources(cls, directory: Path, parameter_start: dict) -> dict:
+        """FMU build hook (models.fmu_adapter.build_fmu): unless a table file is given, write
+        the Table 9 table into the FMU's resources so the FMU never builds or caches one."""
+        if parameter_start.get("table_file"):
+            return {}
+        default_table().save(Path(directory) / cls.FMU_TABLE_FILE)
+        return {"table_file": cls.FMU_TABLE_FILE}
+
     def initialize(self, t0: float = 0.0) -> None:
         super().initialize(t0)
         file = self.p["table_file"]
         self.table = HydrostaticTable.load(file) if file else default_table()
-        self._update()
+        if not self._update():
+            s = self.get_port("hull")
+            raise ValueError(f"Hydrostatics: initial pose z={s['z']!r}, pitch={s['pitch']!r}, "
+                             f"roll={s['roll']!r}, yaw={s['yaw']!r} gives no finite buoyancy")
 
-    def _update(self) -> None:
+    def _update(self) -> bool:
+        """Outputs for the current pose; False (outputs unchanged) when the pose or the result
+        is not finite."""
         s = self.get_port("hull")
+        if not all(math.isfinite(s[k]) for k in ("z", "pitch", "roll", "yaw")):
+            return False
         fz, mx, my = self.table.evaluate(s["z"], s["pitch"], s["roll"], s["yaw"],
                                          rho_water=self.p["rho_water"], g=self.p["g"])
+        if not (math.isfinite(fz) and math.isfinite(mx) and math.isfinite(my)):
+            return False
         self.set_port("force", {"fx": 0.0, "fy": 0.0, "fz": fz, "mx": mx, "my": my, "mz": 0.0})
+        return True
+
+    def evaluate(self) -> None:
+        """Outputs for the current pose (direct feedthrough); unchanged when not finite."""
+        if self.table is not None:
+            self._update()
 
     def step(self, t: float, dt: float) -> bool:
+        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
+            return False
         if self.table is None:
             self.initialize(t)
-        self._update()
+        if not self._update():
+            return False
         self.time = t + dt
         return True

@@ -173,12 +173,19 @@ class _SurgeResistance(Component):
             self.values[f"force.{name}"] = 0.0
         return True
 
+    def evaluate(self) -> None:
+        """Outputs for the current input (direct feedthrough); unchanged when not finite."""
+        self._compute()
+
     def initialize(self, t0: float = 0.0) -> None:
         super().initialize(t0)
         if not self._compute():
-            raise ValueError(f"{type(self).__name__}: non-finite input hull.vx at t0 = {t0}")
+            raise ValueError(f"{type(self).__name__}: input hull.vx = {self.values['hull.vx']!r} "
+                             f"at t0 = {t0} gives no finite resistance")
 
     def step(self, t: float, dt: float) -> bool:
+        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
+            return False
         ok = self._compute()
         if ok:
             self.time = t + dt
@@ -285,6 +292,7 @@ class OpenWaterResistance(_SurgeResistance):
     """
 
     description = "ITTC-1957 open-water resistance with form factor, or a user v,R curve"
+    resource_parameters = ("curve_csv",)
     ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
     parameters = (
         Parameter("wetted_surface", table9.WETTED_SURFACE, "m2",

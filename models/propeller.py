@@ -29,8 +29,6 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
-from scipy.optimize import brentq
 
 from models import table9
 from models.curves import read_numeric_csv
@@ -106,6 +104,8 @@ def b_series_j_max(pitch_ratio, area_ratio, blades) -> float:
     if sign_change.size == 0:
         return 2.0
     i = int(sign_change[0])
+    from scipy.optimize import brentq  # lazy: importing scipy at FMU start-up crashes C hosts
+
     return float(brentq(f, grid[i], grid[i + 1], xtol=1e-14))
 
 
@@ -175,6 +175,8 @@ def b_series(J, pitch_ratio, area_ratio, blades) -> tuple[float, float]:
 def load_open_water_csv(path: str | Path) -> OpenWaterCurve:
     """User open-water curve: CSV rows ``J, KT, KQ`` (header row allowed), J strictly increasing,
     at least two rows; PCHIP inside, linear end tangents outside."""
+    from scipy.interpolate import PchipInterpolator  # lazy, see b_series_j_max
+
     data = read_numeric_csv(path, ("J", "KT", "KQ"))
     J = data[:, 0]
     kt = PchipInterpolator(J, data[:, 1], extrapolate=True)
@@ -205,6 +207,8 @@ def self_propulsion_rate(v, resistance, D, w, t, *, pitch_ratio=1.0, area_ratio=
     R = float(resistance(v) if callable(resistance) else resistance)
     if not (math.isfinite(R) and R >= 0.0):
         raise ValueError(f"resistance = {R!r} [N] must be finite and >= 0")
+    from scipy.optimize import brentq  # lazy, see b_series_j_max
+
     if curve is None:
         curve = b_series_curve(float(pitch_ratio), float(area_ratio), int(blades))
 
@@ -231,6 +235,7 @@ class Propeller(Component):
     """
 
     description = "propeller thrust and torque from KT/KQ(J) (Wageningen B-series or user CSV)"
+    resource_parameters = ("curve_csv",)
     ports = (
         Port("hull", RIGID_BODY_STATE, "input", "state of the ship's CG (world frame)"),
         Port("n", Variable("n", "1/s", "propeller rate, rev/s (>= 0)"), "input"),
@@ -272,17 +277,28 @@ class Propeller(Component):
         # lever arm in world axes (rotation about +y by pitch), moment my = r_z fx - r_x fz
         rx = p["thrust_x"] * c + p["thrust_z"] * s
         rz = -p["thrust_x"] * s + p["thrust_z"] * c
+        my = rz * fx - rx * fz
+        if not all(math.isfinite(x) for x in (fx, fz, my, T, Q)):
+            return False  # e.g. vx = 1e308: refuse rather than output inf
         v["force.fx"], v["force.fy"], v["force.fz"] = fx, 0.0, fz
-        v["force.mx"], v["force.my"], v["force.mz"] = 0.0, rz * fx - rx * fz, 0.0
+        v["force.mx"], v["force.my"], v["force.mz"] = 0.0, my, 0.0
         v["thrust"], v["torque"] = T, Q
         return True
+
+    def evaluate(self) -> None:
+        """Outputs for the current inputs (direct feedthrough); unchanged when not valid."""
+        self._compute()
 
     def initialize(self, t0: float = 0.0) -> None:
         super().initialize(t0)
         if not self._compute():
-            raise ValueError("Propeller: inputs at t0 must be finite and n >= 0 [rev/s]")
+            raise ValueError(f"Propeller: inputs at t0 (hull.vx = {self.values['hull.vx']!r}, "
+                             f"hull.pitch = {self.values['hull.pitch']!r}, n = {self.values['n']!r}) "
+                             f"must be finite with n >= 0 [rev/s] and give a finite thrust")
 
     def step(self, t: float, dt: float) -> bool:
+        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
+            return False
         ok = self._compute()
         if ok:
             self.time = t + dt

@@ -26,11 +26,20 @@ This is the two-step Adams–Bashforth method (global error O(h²)), exact for c
 linearly varying forces, with one force evaluation per step as a co-simulation needs.  The first
 step after ``initialize`` holds the force constant (``force_extrapolation = false`` always does:
 zero-order hold, first order).  Output accelerations are those of the force model at the end of
-the step, ``a_n + (a_n − a_{n−1}) h / h_prev``.
+the step, ``a_n + (a_n − a_{n−1}) h / h_prev``, until :meth:`ShipRigidBody.evaluate` (the FMU
+calls it when a master sets new forces before reading the outputs) replaces them by the
+accelerations of the current forces: the accelerations are the only outputs that depend on an
+input at the same instant (``output_dependencies``).
+
+A step is committed only when it is valid: non-finite input forces, a step that is not finite
+and positive, a start time before the body's time, or a result that is not finite (e.g. a
+1e308 N force) are refused (``step`` returns False) and the body keeps its state.
 """
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from models import table9
 from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port
@@ -48,6 +57,7 @@ class ShipRigidBody(Component):
     """
 
     owns_state = True
+    direct_feedthrough = True  # the accelerations; pose and velocities depend on the state only
     description = "ship rigid body, surge/heave/pitch, forces in, state out"
     ports = tuple(Port(name, WRENCH, "input", f"wrench from the {name} force element")
                   for name in FORCE_PORTS) + (
@@ -93,6 +103,37 @@ class ShipRigidBody(Component):
         self.acc = [0.0, 0.0, 0.0]
         self._previous_acc = None  # (time, accelerations at that time)
 
+    @classmethod
+    def output_dependencies(cls) -> dict[str, tuple[str, ...]]:
+        """ax depends on every port's fx, az on fz, alpha_y on my; pose and velocities on the
+        state only."""
+        acc = {"state.ax": "fx", "state.az": "fz", "state.alpha_y": "my"}
+        return {name: tuple(f"{port}.{acc[name]}" for port in FORCE_PORTS) if name in acc else ()
+                for name in cls.output_names()}
+
+    def get_state(self) -> dict:
+        state = super().get_state()
+        state["q"] = np.array(self.q, dtype=float)
+        state["dq"] = np.array(self.dq, dtype=float)
+        state["acc"] = np.array(self.acc, dtype=float)
+        has_previous = self._previous_acc is not None
+        state["has_previous_acc"] = has_previous
+        state["previous_acc_time"] = float(self._previous_acc[0]) if has_previous else 0.0
+        state["previous_acc"] = (np.array(self._previous_acc[1], dtype=float) if has_previous
+                                 else np.zeros(3))
+        return state
+
+    def set_state(self, state: dict) -> None:
+        super().set_state(state)
+        self.q = [float(x) for x in np.asarray(state["q"], dtype=float)]
+        self.dq = [float(x) for x in np.asarray(state["dq"], dtype=float)]
+        self.acc = [float(x) for x in np.asarray(state["acc"], dtype=float)]
+        if bool(state["has_previous_acc"]):
+            self._previous_acc = (float(state["previous_acc_time"]),
+                                  [float(x) for x in np.asarray(state["previous_acc"], dtype=float)])
+        else:
+            self._previous_acc = None
+
     def accelerations(self) -> list[float] | None:
         """Generalised accelerations (ẍ, z̈, θ̈) from the current inputs and state; None when an
         input is not finite."""
@@ -107,6 +148,8 @@ class ShipRigidBody(Component):
         fz -= p["mass"] * p["g"] + p["heave_damping"] * self.dq[1]
         my -= p["pitch_damping"] * self.dq[2]
         acc = [fx / self._inertias[0], fz / self._inertias[1], my / self._inertias[2]]
+        if not all(math.isfinite(a) for a in acc):
+            return None
         if not p["free_heave"]:
             acc[1] = 0.0
         if not p["free_pitch"]:
@@ -133,8 +176,18 @@ class ShipRigidBody(Component):
         self.acc = acc
         self._write_outputs()
 
+    def evaluate(self) -> None:
+        """Accelerations of the current forces and state (no time advance); left unchanged
+        when a force is not finite."""
+        acc = self.accelerations()
+        if acc is None:
+            return
+        self.acc = acc
+        v = self.values
+        v["state.ax"], v["state.az"], v["state.alpha_y"] = acc
+
     def step(self, t: float, dt: float) -> bool:
-        if not (math.isfinite(dt) and dt > 0.0):
+        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
             return False
         acc = self.accelerations()
         if acc is None:
@@ -144,10 +197,13 @@ class ShipRigidBody(Component):
             rate = [(a - b) / (t - t_prev) for a, b in zip(acc, acc_prev)]  # da/dt
         else:
             rate = [0.0, 0.0, 0.0]
-        for i in range(3):
-            self.q[i] += self.dq[i] * dt + 0.5 * acc[i] * dt * dt + rate[i] * dt**3 / 6.0
-            self.dq[i] += acc[i] * dt + 0.5 * rate[i] * dt * dt
-        self.acc = [a + r * dt for a, r in zip(acc, rate)]
+        q = [self.q[i] + (self.dq[i] * dt + 0.5 * acc[i] * dt * dt + rate[i] * dt**3 / 6.0)
+             for i in range(3)]
+        dq = [self.dq[i] + (acc[i] * dt + 0.5 * rate[i] * dt * dt) for i in range(3)]
+        acc_end = [a + r * dt for a, r in zip(acc, rate)]
+        if not all(math.isfinite(x) for x in q + dq + acc_end + rate):
+            return False  # e.g. a 1e308 N force: refuse and keep the last valid state
+        self.q, self.dq, self.acc = q, dq, acc_end
         self._previous_acc = (t, acc)
         self.time = t + dt
         self._write_outputs()

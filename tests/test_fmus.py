@@ -34,6 +34,9 @@ PARAMETER_OVERRIDES = {
     "OpenWaterResistance": {"form_factor": 0.3},
 }
 
+#: Start values the build sets instead of the Parameter default (a file in the FMU's resources).
+BUILD_TIME_STARTS = {"Hydrostatics": {"table_file": "hydrostatics_table9.npz"}}
+
 _AMPLITUDE_BY_UNIT = {"N": 2.0e4, "N.m": 5.0e4, "m": 0.2, "rad": 0.02, "m/s": 0.3,
                       "rad/s": 0.02, "m/s2": 0.1, "rad/s2": 0.01, "1/s": 1.0}
 _OFFSET_BY_SIGNAL = {"vx": 1.5, "n": 6.0}  # a ship going ahead with a turning propeller
@@ -175,7 +178,9 @@ def test_model_description_mirrors_component(fmu_dir, component_path):
             assert v.type == {float: "Real", int: "Integer", bool: "Boolean", str: "String"}[spec.type]
             start = {"Real": float, "Integer": int, "Boolean": lambda s: s in (True, "true", "1"),
                      "String": str}[v.type](v.start)
-            assert start == spec.default
+            # the FMU's start values are the Parameter defaults, except where the build puts a
+            # file into the FMU's resources (the hydrostatic table, issue 18)
+            assert start == BUILD_TIME_STARTS.get(cls.__name__, {}).get(name, spec.default)
         if v.type == "Real":
             assert (v.unit or "") == spec.unit
             if spec.unit:
