@@ -153,7 +153,13 @@ class System:
                 self.components[name].initialize(self.time)
         self._samples = [self._sample()]
 
-    def do_step(self) -> None:
+    def sample(self) -> list[float]:
+        """The current row: time and every recorded signal (as :meth:`results` holds them)."""
+        return self._sample()
+
+    def do_step(self, record: bool = True) -> None:
+        """One step of h; ``record=False`` leaves it out of :meth:`results` (a caller that keeps
+        its own rows with :meth:`sample`)."""
         if self._samples is None:
             raise RuntimeError("System.do_step: call initialize() first")
         t = self.time
@@ -165,7 +171,8 @@ class System:
                 raise RuntimeError(f"component {name!r} refused the step at t = {t} s "
                                    f"(non-finite or out-of-range input)")
         self.time = t + self.h
-        self._samples.append(self._sample())
+        if record:
+            self._samples.append(self._sample())
 
     def run(self, t_end: float, t0: float = 0.0) -> dict[str, np.ndarray]:
         """Initialise at t0 and step with h until t_end [s]; return the recorded signals."""

@@ -1,0 +1,405 @@
+"""A co-simulation master over FMI 2.0 co-simulation FMUs (fmpy). It knows nothing of ships or ice:
+named FMU instances, connections between their variables, constant inputs, a step rule.
+
+* ``Network``: ``add(name, fmu_path, parameters)``, ``connect("a.out", "b.in")`` (a variable
+  name may hold dots: ``"ship.state.vx"`` is instance ``ship``, variable ``state.vx``),
+  ``set_input("propeller.n", 10.0)``, ``record([...])``.
+* Coupling (:func:`Network.run`):
+
+  - ``"gauss-seidel"``: instances step one after the other in the order they were added; before
+    each ``doStep`` its inputs are set from the sources' current outputs, so an instance added
+    after its source sees the source's outputs at the step END (FMI feedthrough outputs are
+    read after the new inputs are set).
+  - ``"jacobi"``: every instance's inputs are set from the outputs at the step START, then all
+    step (the order does not matter; libcosim's fixed-step algorithm does the same).
+  - ``extrapolation=True`` (Jacobi): each connected input gets the source's value linearly
+    extrapolated to the step end from the last two communication points (from the second
+    step on), instead of the value at the step start.
+
+* Step rule: a fixed communication step ``step``, or with ``tolerance`` an error-controlled step
+  (below): a step's local error is estimated on the ``monitor`` signals; a step whose error
+  exceeds the tolerance is rejected and redone from the FMU states saved before it
+  (``fmi2GetFMUstate``/``fmi2SetFMUstate``, every FMU must support them) with a smaller step;
+  quiet stretches grow it again (at most x2 per step, at most ``max_step``).
+
+  Error estimate (an extrapolation-based estimate in the manner of Arnold, Clauß & Schierz
+  2013, "Error analysis and error estimates for co-simulation in FMI"): for each monitored
+  signal y the master extrapolates its value at the step end quadratically from the last three
+  accepted communication points (a cubic predictor in time); the difference between that
+  prediction and the computed value measures the part of the step that the previous steps
+  could not foresee, which is what a step of this size gets wrong in the coupling. The error
+  per unit time, e = |y - y_pred| / h, is compared with ``tolerance`` x ``scale`` (per signal;
+  scale: a typical magnitude, e.g. the arrival speed for a velocity). New step
+  h_new = h · clip(0.8 (tol / e)^(1/2), 0.5, 2).
+
+Results: :meth:`Network.run` returns a dict of numpy arrays, ``"time"`` plus every recorded
+signal, one row per accepted communication point, and :attr:`Network.statistics` (steps,
+rejections, FMU calls, wall time in doStep per instance).
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["CosimError", "Network", "split_signal"]
+
+
+class CosimError(RuntimeError):
+    """A co-simulation that cannot go on: a refused step that no smaller step fixes, an FMU
+    error, or a bad network."""
+
+
+def split_signal(signal: str) -> tuple[str, str]:
+    """``"instance.variable.with.dots"`` → ``("instance", "variable.with.dots")``."""
+    name, _, variable = signal.partition(".")
+    if not name or not variable:
+        raise ValueError(f"signal {signal!r}: expected '<instance>.<variable>'")
+    return name, variable
+
+
+@dataclass
+class _Instance:
+    name: str
+    path: str
+    parameters: dict
+    md: object = None
+    slave: object = None
+    vr: dict = field(default_factory=dict)
+    types: dict = field(default_factory=dict)
+    inputs: list = field(default_factory=list)      # (vr, source instance, source vr) links
+    grouped: list = field(default_factory=list)     # (source, [dst vrs], [source vrs])
+    grouped_dst: list = field(default_factory=list)
+    constants: list = field(default_factory=list)   # (vr, value)
+    step_wall: float = 0.0
+    calls: int = 0
+
+
+class Network:
+    """FMU instances and their connections; see the module docstring."""
+
+    def __init__(self):
+        self.instances: dict[str, _Instance] = {}
+        self._links: list[tuple[str, str, str, str]] = []
+        self._constants: list[tuple[str, str, float]] = []
+        self._recorded: list[str] = []
+        self.statistics: dict = {}
+
+    # -- building --------------------------------------------------------------------------
+    def add(self, name: str, fmu_path, parameters: dict | None = None) -> None:
+        if not name or "." in name or name in self.instances:
+            raise ValueError(f"instance name {name!r} must be new, non-empty and without '.'")
+        self.instances[name] = _Instance(name, str(fmu_path), dict(parameters or {}))
+
+    def connect(self, source: str, destination: str) -> None:
+        self._links.append((*split_signal(source), *split_signal(destination)))
+
+    def set_input(self, signal: str, value: float) -> None:
+        self._constants.append((*split_signal(signal), float(value)))
+
+    def record(self, signals) -> None:
+        for s in signals:
+            split_signal(s)
+            self._recorded.append(s)
+
+    # -- FMU plumbing ----------------------------------------------------------------------
+    def _load(self, instance: _Instance, unzip_dirs: dict) -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        md = read_model_description(instance.path)
+        if md.coSimulation is None:
+            raise CosimError(f"{instance.name}: {instance.path} is not a co-simulation FMU")
+        if instance.path not in unzip_dirs:
+            unzip_dirs[instance.path] = extract(instance.path)
+        instance.md = md
+        instance.vr = {v.name: v.valueReference for v in md.modelVariables}
+        instance.types = {v.name: v.type for v in md.modelVariables}
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dirs[instance.path],
+                          modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName=instance.name)
+        slave.instantiate(loggingOn=False)
+        instance.slave = slave
+
+    def _vr(self, name: str, variable: str) -> int:
+        inst = self.instances.get(name)
+        if inst is None:
+            raise ValueError(f"signal {name}.{variable}: no instance {name!r}; instances: "
+                             f"{sorted(self.instances)}")
+        if variable not in inst.vr:
+            raise ValueError(f"signal {name}.{variable}: the FMU {inst.path} has no variable "
+                             f"{variable!r}")
+        return inst.vr[variable]
+
+    def _set_parameters(self, inst: _Instance) -> None:
+        for key, value in inst.parameters.items():
+            vr = [self._vr(inst.name, key)]
+            kind = inst.types[key]
+            if kind == "Real":
+                inst.slave.setReal(vr, [float(value)])
+            elif kind == "Integer":
+                inst.slave.setInteger(vr, [int(value)])
+            elif kind == "Boolean":
+                inst.slave.setBoolean(vr, [bool(value)])
+            else:
+                inst.slave.setString(vr, [str(value)])
+
+    def _plan(self) -> None:
+        for inst in self.instances.values():
+            inst.inputs, inst.constants = [], []
+        driven = set()
+        for src, src_var, dst, dst_var in self._links:
+            key = (dst, dst_var)
+            if key in driven:
+                raise ValueError(f"input {dst}.{dst_var} is driven twice")
+            driven.add(key)
+            self.instances[dst].inputs.append((self._vr(dst, dst_var), src,
+                                               self._vr(src, src_var)))
+        for dst, dst_var, value in self._constants:
+            if (dst, dst_var) in driven:
+                raise ValueError(f"input {dst}.{dst_var} is driven twice")
+            driven.add((dst, dst_var))
+            self.instances[dst].constants.append((self._vr(dst, dst_var), value))
+        for inst in self.instances.values():
+            groups: dict = {}
+            for vr, src, svr in inst.inputs:
+                groups.setdefault(src, ([], []))
+                groups[src][0].append(vr)
+                groups[src][1].append(svr)
+            inst.grouped = [(src, d, sv) for src, (d, sv) in groups.items()]
+            inst.grouped_dst = [vr for _, d, _ in inst.grouped for vr in d]
+        self._record_vr = [(split_signal(s)[0], self._vr(*split_signal(s)))
+                           for s in self._recorded]
+        # per instance: the vrs other instances read from it
+        self._exported = {name: sorted({svr for inst in self.instances.values()
+                                        for _, src, svr in inst.inputs if src == name})
+                          for name in self.instances}
+
+    def _read_exports(self) -> dict:
+        """{instance: {vr: value}} of every output some input reads."""
+        out = {}
+        for name, vrs in self._exported.items():
+            values = self.instances[name].slave.getReal(vrs) if vrs else []
+            out[name] = dict(zip(vrs, values))
+        return out
+
+    def _push(self, inst: _Instance, sources: dict) -> None:
+        if inst.inputs:
+            inst.slave.setReal([vr for vr, _, _ in inst.inputs],
+                               [sources[src][svr] for _, src, svr in inst.inputs])
+
+    def _push_live(self, inst: _Instance) -> None:
+        """Set the inputs from the sources' outputs now (one getReal per source)."""
+        if not inst.inputs:
+            return
+        values = []
+        for src, dst_vrs, src_vrs in inst.grouped:
+            values.extend(self.instances[src].slave.getReal(src_vrs))
+        inst.slave.setReal(inst.grouped_dst, values)
+
+    def _sample(self, t: float) -> list:
+        row = [t]
+        for name, vr in self._record_vr:
+            row.append(self.instances[name].slave.getReal([vr])[0])
+        return row
+
+    # -- running ---------------------------------------------------------------------------
+    def run(self, t_end: float, step: float, *, coupling: str = "gauss-seidel",
+            extrapolation: bool = False, tolerance: float | None = None,
+            monitor: dict | None = None, min_step: float | None = None,
+            max_step: float | None = None, progress=None, stop=None,
+            t0: float = 0.0) -> dict:
+        """Initialise every FMU at ``t0`` and co-simulate to ``t_end`` (s); returns the recorded
+        signals. ``step``: the fixed step, or the first step with ``tolerance``. ``monitor``:
+        {signal: scale} of the error-controlled step. ``progress(t)`` is called after each
+        accepted step; ``stop(row)`` (row: {recorded signal: value}) after each accepted step ends
+        the run early when it returns True."""
+        if coupling not in ("gauss-seidel", "jacobi"):
+            raise ValueError(f"coupling: {coupling!r} must be 'gauss-seidel' or 'jacobi'")
+        if extrapolation and coupling != "jacobi":
+            raise ValueError("extrapolation: only with coupling='jacobi' (Gauss–Seidel passes "
+                             "the step-end values already)")
+        if not (math.isfinite(step) and step > 0):
+            raise ValueError(f"step = {step!r} s must be finite and > 0")
+        if not (math.isfinite(t_end) and t_end > t0):
+            raise ValueError(f"t_end = {t_end!r} s must be finite and > t0 = {t0}")
+        if tolerance is not None:
+            if not (math.isfinite(tolerance) and tolerance > 0):
+                raise ValueError(f"tolerance = {tolerance!r} must be finite and > 0")
+            if not monitor:
+                raise ValueError("tolerance: give the monitored signals {signal: scale}")
+        min_step = min_step if min_step is not None else step / 64
+        max_step = max_step if max_step is not None else step * 64
+        unzip_dirs: dict = {}
+        wall0 = _time.perf_counter()
+        try:
+            for inst in self.instances.values():
+                self._load(inst, unzip_dirs)
+            self._plan()
+            self._initialize(t0, t_end)
+            rows = [self._sample(t0)]
+            stats = self._loop(t0, t_end, step, coupling, extrapolation, tolerance,
+                               monitor or {}, min_step, max_step, rows, progress, stop)
+        finally:
+            for inst in self.instances.values():
+                if inst.slave is not None:
+                    try:
+                        inst.slave.terminate()
+                    except Exception:
+                        pass
+                    inst.slave.freeInstance()
+                    inst.slave = None
+            import shutil
+            for d in unzip_dirs.values():
+                shutil.rmtree(d, ignore_errors=True)
+        stats["wall_s"] = _time.perf_counter() - wall0
+        self.statistics = stats
+        data = np.asarray(rows, dtype=float)
+        return {key: data[:, i].copy() for i, key in enumerate(["time"] + self._recorded)}
+
+    def _initialize(self, t0, t_end) -> None:
+        for inst in self.instances.values():
+            inst.slave.setupExperiment(startTime=t0, stopTime=t_end)
+            self._set_parameters(inst)
+            inst.slave.enterInitializationMode()
+            for vr, value in inst.constants:
+                inst.slave.setReal([vr], [value])
+        # First sweep in order, each instance fed only by sources already swept (their outputs
+        # are computed from set inputs; reading an unswept one would initialise it from input
+        # start values, e.g. a ridge at a hull pose of 0); the second sweep feeds everyone.
+        ready: set[str] = set()
+        for inst in self.instances.values():
+            groups = [g for g in inst.grouped if g[0] in ready]
+            if groups:
+                values = []
+                for src, _, src_vrs in groups:
+                    values.extend(self.instances[src].slave.getReal(src_vrs))
+                inst.slave.setReal([vr for _, d, _ in groups for vr in d], values)
+            ready.add(inst.name)
+        for inst in self.instances.values():
+            self._push_live(inst)
+        for inst in self.instances.values():
+            inst.slave.exitInitializationMode()
+
+    def _do_step(self, inst, t, h) -> bool:
+        from fmpy.fmi1 import FMICallException
+        w = _time.perf_counter()
+        try:
+            inst.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            ok = True
+        except FMICallException as exc:
+            if exc.status != 2:  # not a Discard: the instance is gone
+                raise CosimError(f"{inst.name}: doStep from t = {t} s by {h} s failed with "
+                                 f"status {exc.status}") from None
+            ok = False
+        inst.step_wall += _time.perf_counter() - w
+        inst.calls += 1
+        return ok
+
+    def _step(self, t, h, coupling, extrapolation, history) -> bool:
+        """One communication step of every instance; False if any instance refused."""
+        if coupling == "gauss-seidel":
+            for inst in self.instances.values():
+                self._push_live(inst)
+                if not self._do_step(inst, t, h):
+                    return False
+            return True
+        sources = self._read_exports()
+        if extrapolation and len(history) >= 2:
+            (t1, prev), (t2, now) = history[-2], history[-1]
+            factor = h / (t2 - t1)
+            sources = {name: {vr: now[name][vr] + factor * (now[name][vr] - prev[name][vr])
+                              for vr in values} for name, values in sources.items()}
+        for inst in self.instances.values():
+            self._push(inst, sources)
+        for inst in self.instances.values():
+            if not self._do_step(inst, t, h):
+                return False
+        return True
+
+    def _states(self):
+        return {name: inst.slave.getFMUstate() for name, inst in self.instances.items()}
+
+    def _restore(self, states):
+        for name, inst in self.instances.items():
+            inst.slave.setFMUstate(states[name])
+
+    def _free(self, states):
+        for name, inst in self.instances.items():
+            inst.slave.freeFMUstate(states[name])
+
+    def _loop(self, t0, t_end, step, coupling, extrapolation, tolerance, monitor, min_step,
+              max_step, rows, progress, stop) -> dict:
+        t, h = t0, step
+        accepted = rejected = 0
+        history = [(t0, self._read_exports())] if extrapolation else []
+        monitor_vr = [(*split_signal(s), scale) for s, scale in monitor.items()]
+        monitor_vr = [(name, self._vr(name, var), scale) for name, var, scale in monitor_vr]
+        past: list[tuple[float, np.ndarray]] = []  # accepted (t, monitored values)
+
+        def monitored():
+            return np.array([self.instances[n].slave.getReal([vr])[0] for n, vr, _ in monitor_vr])
+
+        scales = np.array([s for *_, s in monitor_vr]) if monitor_vr else np.zeros(0)
+        if tolerance is not None:
+            past.append((t0, monitored()))
+        steps_h = []
+        while t < t_end - 1e-12 * max(1.0, abs(t_end)):
+            h = min(h, t_end - t)
+            states = self._states() if tolerance is not None else None
+            ok = self._step(t, h, coupling, extrapolation, history)
+            if tolerance is None:
+                if not ok:
+                    raise CosimError(f"an FMU refused the step from t = {t} s by {h} s "
+                                     f"(fixed step: nothing to retry with)")
+                t = t + h
+            else:
+                error = math.inf
+                if ok:
+                    values = monitored()
+                    if len(past) >= 3:
+                        (ta, ya), (tb, yb), (tc, yc) = past[-3:]
+                        tn = t + h
+                        # quadratic Lagrange extrapolation through the last three points
+                        la = (tn - tb) * (tn - tc) / ((ta - tb) * (ta - tc))
+                        lb = (tn - ta) * (tn - tc) / ((tb - ta) * (tb - tc))
+                        lc = (tn - ta) * (tn - tb) / ((tc - ta) * (tc - tb))
+                        predicted = la * ya + lb * yb + lc * yc
+                        error = float(np.max(np.abs(values - predicted) / (h * scales)))
+                    else:
+                        error = 0.0  # start-up: too few points to predict; keep the step
+                if ok and error <= tolerance:
+                    t = t + h
+                    past.append((t, values))
+                    past = past[-3:]
+                    self._free(states)
+                    grow = 2.0 if error == 0.0 else min(2.0, max(0.5, 0.8 * math.sqrt(
+                        tolerance / error)))
+                    steps_h.append(h)
+                    h = min(max_step, h * grow)
+                else:
+                    self._restore(states)
+                    self._free(states)
+                    rejected += 1
+                    if h <= min_step * (1 + 1e-9):
+                        raise CosimError(
+                            f"the step from t = {t} s was refused or too inaccurate at the "
+                            f"smallest step {min_step} s (error {error:.3g} x tolerance)")
+                    shrink = 0.5 if not math.isfinite(error) else max(
+                        0.25, min(0.5, 0.8 * math.sqrt(tolerance / error)))
+                    h = max(min_step, h * shrink)
+                    continue
+            accepted += 1
+            if extrapolation:
+                history.append((t, self._read_exports()))
+                history = history[-2:]
+            rows.append(self._sample(t))
+            if progress is not None:
+                progress(t)
+            if stop is not None and stop(dict(zip(self._recorded, rows[-1][1:]))):
+                break
+        return dict(accepted_steps=accepted, rejected_steps=rejected,
+                    fmu_calls={n: i.calls for n, i in self.instances.items()},
+                    do_step_wall_s={n: i.step_wall for n, i in self.instances.items()},
+                    mean_step=float(np.mean(steps_h)) if steps_h else step)

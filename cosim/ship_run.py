@@ -1,0 +1,350 @@
+"""The ship run of a scene (``ridge ship``): the Table 9 ship through a built ridge, run
+monolithic (the reference), co-simulated with FMUs by the fmpy master, or by OSP's libcosim.
+
+Every mode runs the same component classes with the same parameters from the same scene
+(:mod:`cosim.ship_system`):
+
+* ``monolithic``: one :class:`models.system.System` whose step is the DEM time step; the ship's
+  equations advance at every DEM step with that step's ridge wrench (no FMU boundary).
+* ``cosim``: the ship-component FMUs (``ridge fmus``) and the ridge FMU (``ridge fmu``) under
+  :class:`cosim.master.Network`, communication step ``step``, Gauss–Seidel (ship first: the
+  force elements see the ship state at the step end; the ridge FMU moves the hull on a cubic
+  Hermite between the step's end states) or Jacobi (everyone sees the step-start values; the
+  ridge FMU moves the hull with the step-start velocity, or, with ``extrapolation``, on a Hermite
+  to the linearly extrapolated end state), or an error-controlled step (``tolerance``).
+* ``osp``: the same FMUs in libcosim from an ``OspSystemStructure.xml`` (:mod:`cosim.osp`),
+  fixed step, Jacobi (libcosim's fixed-step algorithm).
+
+The run ends at ``ship.max_time`` or once the CG reaches the x at which the stern is
+``ship.end_clearance`` past the ridge (:func:`cosim.ship_system.ship_end_x`), whichever first.
+"""
+from __future__ import annotations
+
+import math
+import tempfile
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .ship_system import (component_parameters, monolithic_system, propeller_rate,
+                          ship_effects, ship_end_x)
+
+__all__ = ["CSV_COLUMNS", "MODES", "ShipResult", "plot_ship", "run_ship", "write_ship_csv"]
+
+MODES = ("monolithic", "cosim", "osp")
+COUPLINGS = ("gauss-seidel", "jacobi")
+
+#: CSV column -> (component instance, signal); SI units.
+SIGNALS = {
+    "x": ("ship", "state.x"), "z": ("ship", "state.z"), "pitch": ("ship", "state.pitch"),
+    "vx": ("ship", "state.vx"), "vz": ("ship", "state.vz"),
+    "ridge_fx": ("ridge", "force.fx"), "ridge_fz": ("ridge", "force.fz"),
+    "ridge_my": ("ridge", "force.my"), "level_ice_fx": ("level_ice", "force.fx"),
+    "thrust": ("propeller", "thrust"), "propeller_fx": ("propeller", "force.fx"),
+    "open_water_fx": ("open_water", "force.fx"), "hydrostatics_fz": ("hydrostatics", "force.fz"),
+    "touching_pairs": ("ridge", "touching_pairs"), "dem_steps": ("ridge", "dem_steps"),
+    "max_overlap_fraction": ("ridge", "max_overlap_fraction"),
+    "dem_kinetic_energy": ("ridge", "dem_kinetic_energy"),
+}
+#: Columns every ship CSV has (SPEC §3); a component the scene lacks gives zeros.
+CSV_COLUMNS = ("time",) + tuple(SIGNALS)
+
+#: Ship component classes by instance name (FMU catalog paths).
+COMPONENT_PATHS = {
+    "ship": "models.rigid_body:ShipRigidBody",
+    "hydrostatics": "models.hydrostatics:Hydrostatics",
+    "fitted": "models.level_ice:FittedIceResistance",
+    "lindqvist": "models.level_ice:LevelIceResistance",
+    "open_water": "models.level_ice:OpenWaterResistance",
+    "propeller": "models.propeller:Propeller",
+}
+
+
+@dataclass
+class ShipResult:
+    """Columns of the ship CSV (:data:`CSV_COLUMNS`) as arrays, plus run figures in ``info``."""
+
+    columns: dict
+    info: dict = field(default_factory=dict)
+
+    def __getitem__(self, name):
+        return self.columns[name]
+
+
+def _ridge_path(ridge, work: Path) -> Path:
+    if isinstance(ridge, (str, Path)):
+        return Path(ridge)
+    from dem_core.ridgefile import save_ridge
+    path = work / "ridge.npz"
+    meta = {k: v for k, v in ridge.metadata.items() if k not in ("code_version", "checksum")}
+    meta.setdefault("scene", "unknown")
+    meta.setdefault("seed", 0)
+    save_ridge(path, dict(ridge.arrays), meta)
+    return path
+
+
+def _load_ridge(ridge):
+    if isinstance(ridge, (str, Path)):
+        from dem_core.ridgefile import load_ridge
+        return load_ridge(ridge)
+    return ridge
+
+
+def _columns_from(results: dict, present: set, n: int) -> dict:
+    columns = {"time": np.asarray(results["time"], dtype=float)}
+    for column, (instance, signal) in SIGNALS.items():
+        key = f"{instance}.{signal}"
+        columns[column] = (np.asarray(results[key], dtype=float) if instance in present
+                           else np.zeros(n))
+    return columns
+
+
+def _truncate(columns: dict, end_x: float) -> dict:
+    """Cut the rows after the first one at which the CG reached end_x."""
+    past = np.flatnonzero(columns["x"] >= end_x)
+    if past.size:
+        k = past[0] + 1
+        return {key: value[:k] for key, value in columns.items()}
+    return columns
+
+
+def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None = None,
+             coupling: str = "gauss-seidel", extrapolation: bool = False,
+             tolerance: float | None = None, max_time: float | None = None, progress=None,
+             fmu_dir=None, output_every: int | None = None) -> ShipResult:
+    """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
+    when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
+    0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
+    ``update(sim_time, steps)`` (ridge_cli.progress.SimulationProgress). ``fmu_dir``: where the
+    FMUs are built (default: a temporary folder). ``output_every``: monolithic rows every so
+    many DEM steps (default ``output.csv_every``)."""
+    if mode not in MODES:
+        raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
+    if coupling not in COUPLINGS:
+        raise ValueError(f"coupling: {coupling!r} must be one of {', '.join(COUPLINGS)}")
+    if scene.ship is None:
+        raise ValueError(f"scene.kind: {scene.kind!r}; a ship run needs a ship scene")
+    effects = ship_effects(scene)
+    if "ridge" in effects and ridge is None:
+        raise ValueError("ridge: the scene lists ridge_contact; give its built ridge file "
+                         "(ridge build SCENE.toml -o RIDGE.npz)")
+    end_time = scene.ship.max_time if max_time is None else min(max_time, scene.ship.max_time)
+    if not (math.isfinite(end_time) and end_time > 0):
+        raise ValueError(f"max_time = {max_time!r} s must be > 0")
+    if mode != "monolithic":
+        step = 0.01 if step is None else float(step)
+        if not (math.isfinite(step) and 0 < step <= end_time):
+            raise ValueError(f"--step = {step!r} s must be in (0, {end_time}]")
+    from models.hull import scene_hull
+    hull = scene_hull(scene.ship)
+    end_x = ship_end_x(scene, hull)
+    wall0 = _time.perf_counter()
+    if mode == "monolithic":
+        columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
+                                        output_every)
+    else:
+        columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
+                                  tolerance, end_time, end_x, progress, fmu_dir)
+    columns = _truncate(columns, end_x)
+    info.update(scene=scene.name, mode=mode, end_x=end_x, end_time=end_time,
+                wall_time=_time.perf_counter() - wall0, passed=bool(columns["x"][-1] >= end_x))
+    vx = columns["vx"]
+    k = int(np.argmin(vx))
+    info.update(arrival_speed=float(vx[0]), min_speed=float(vx[k]),
+                min_speed_time=float(columns["time"][k]), final_speed=float(vx[-1]))
+    return ShipResult(columns, info)
+
+
+def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every):
+    from fmu_ridge.ridge_element import RidgeForceElement
+    element = None
+    if "ridge" in effects:
+        element = RidgeForceElement.from_scene(scene, _load_ridge(ridge))
+    if element is None:
+        system = monolithic_system(scene, h=0.01)
+    else:
+        system = monolithic_system(scene, element)
+    present = set(system.components)
+    recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]
+    system.record(recorded)
+    system.initialize(0.0)
+    h = system.h
+    every = max(1, int(output_every or scene.output.csv_every))
+    total = int(math.floor(end_time / h + 1e-9))
+    ship = system.components["ship"]
+    samples = [system.sample()]
+    k = 0
+    for k in range(1, total + 1):
+        system.do_step(record=False)
+        done = ship["state.x"] >= end_x
+        if k % every == 0 or k == total or done:
+            samples.append(system.sample())
+        if progress is not None and (k % 50 == 0 or done or k == total):
+            progress.update(system.time, k)
+        if done:
+            break
+    data = np.asarray(samples, dtype=float)
+    results = {key: data[:, i] for i, key in enumerate(["time"] + recorded)}
+    columns = _columns_from(results, present, data.shape[0])
+    info = dict(steps=k, dt=h, components=sorted(present))
+    if element is not None:
+        info.update(dem_dt=element.dem_dt_max, pieces=int(element.sim.world.dynamic_bodies.size),
+                    dem_time_shares=element.sim.time_shares())
+    return columns, info
+
+
+def build_ship_fmus(scene, ridge_path, out_dir, *, motion: str = "hermite") -> dict:
+    """Build the FMUs the scene's system needs into ``out_dir``: {instance: FMU path}."""
+    from models.fmu_adapter import build_fmu
+    effects = ship_effects(scene)
+    out_dir = Path(out_dir)
+    paths = {"ship": build_fmu(COMPONENT_PATHS["ship"], out_dir)}
+    if "hydrostatics" in effects:
+        paths["hydrostatics"] = build_fmu(COMPONENT_PATHS["hydrostatics"], out_dir)
+    if "level_ice" in effects:
+        paths["level_ice"] = build_fmu(COMPONENT_PATHS[scene.ship.level_ice_model], out_dir)
+    if "open_water" in effects or "level_ice" not in effects:
+        paths["open_water"] = build_fmu(COMPONENT_PATHS["open_water"], out_dir)
+    if "propeller" in effects:
+        paths["propeller"] = build_fmu(COMPONENT_PATHS["propeller"], out_dir)
+    if "ridge" in effects:
+        from fmu_ridge.build import build_ridge_fmu
+        if scene.source is None:
+            raise ValueError("scene: a co-simulation with the ridge FMU needs the scene's file "
+                             "(load it with dem_core.scene.load_scene)")
+        paths["ridge"] = build_ridge_fmu(scene.source, ridge_path, out_dir / "Ridge.fmu",
+                                         motion=motion)
+    return paths
+
+
+def fmu_parameters(scene) -> dict:
+    """FMU parameter values per instance (empty strings left at the FMU's own start values,
+    e.g. the hydrostatic table inside the Hydrostatics FMU)."""
+    params = component_parameters(scene)
+    model = params.pop("level_ice_model")
+    del model
+    out = {}
+    for name, values in params.items():
+        out[name] = {k: v for k, v in values.items() if not (isinstance(v, str) and v == "")}
+    if "hydrostatics" not in ship_effects(scene):
+        out["ship"].update(free_heave=False, free_pitch=False, g=0.0)
+    return out
+
+
+def ship_network(scene, fmu_paths: dict):
+    """The scene's system as a :class:`cosim.master.Network` over the FMUs (wired as
+    :func:`models.system.assemble_ship_system` wires the components)."""
+    from models.component import RIGID_BODY_STATE, WRENCH
+
+    from .master import Network
+    params = fmu_parameters(scene)
+    net = Network()
+    net.add("ship", fmu_paths["ship"], params["ship"])
+    for name, path in fmu_paths.items():
+        if name == "ship":
+            continue
+        net.add(name, path, params.get(name, {}))
+        for var in RIGID_BODY_STATE.variables:
+            net.connect(f"ship.state.{var.name}", f"{name}.hull.{var.name}")
+        for var in WRENCH.variables:
+            net.connect(f"{name}.force.{var.name}", f"ship.{name}.{var.name}")
+    if "propeller" in fmu_paths:
+        net.set_input("propeller.n", propeller_rate(scene))
+    return net
+
+
+def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolerance, end_time,
+              end_x, progress, fmu_dir):
+    if mode == "osp" and (coupling != "jacobi" and coupling != "gauss-seidel"):
+        raise ValueError(coupling)
+    motion = "hermite" if (mode == "cosim" and (coupling == "gauss-seidel" or extrapolation)) \
+        else "constant_velocity"
+    with tempfile.TemporaryDirectory(prefix="ridge_ship_") as work:
+        work = Path(work)
+        ridge_path = _ridge_path(ridge, work) if ridge is not None else None
+        out = Path(fmu_dir) if fmu_dir is not None else work / "fmus"
+        t_build = _time.perf_counter()
+        paths = build_ship_fmus(scene, ridge_path, out, motion=motion)
+        build_s = _time.perf_counter() - t_build
+        present = set(paths)
+        recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]
+        if mode == "osp":
+            from .osp import run_osp
+            results, stats = run_osp(scene, paths, step, end_time, recorded, work / "osp",
+                                     progress=progress)
+        else:
+            net = ship_network(scene, paths)
+            net.record(recorded)
+            monitor = {"ship.state.vx": max(abs(scene.ship.initial_velocity[0]), 1e-3)}
+            counter = {"n": 0}
+
+            def report(t):
+                counter["n"] += 1
+                if progress is not None:
+                    progress.update(t, counter["n"])
+            results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,
+                              tolerance=tolerance, monitor=monitor if tolerance else None,
+                              progress=report,
+                              stop=lambda row: row.get("ship.state.x", -math.inf) >= end_x)
+            stats = net.statistics
+    n = len(results["time"])
+    columns = _columns_from(results, present, n)
+    info = dict(step=step, coupling=coupling if mode == "cosim" else "jacobi",
+                extrapolation=extrapolation, tolerance=tolerance, fmu_build_s=build_s,
+                components=sorted(present), ridge_motion=motion, **stats)
+    if "ridge" in present and n:
+        info["dem_steps"] = int(columns["dem_steps"][-1])
+    return columns, info
+
+
+def write_ship_csv(path, result: ShipResult, *, header_comment: str | None = None) -> Path:
+    """Write the CSV (:data:`CSV_COLUMNS`, SI units) atomically; returns the path."""
+    from dem_core.atomic import atomic_path
+    path = Path(path)
+    data = np.column_stack([np.asarray(result.columns[c], dtype=float) for c in CSV_COLUMNS])
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            if header_comment:
+                for line in header_comment.splitlines():
+                    fh.write(f"# {line}\n")
+            fh.write(",".join(CSV_COLUMNS) + "\n")
+            np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+    return path
+
+
+def read_ship_csv(path) -> dict:
+    """Columns of a ship CSV as arrays (comment lines skipped)."""
+    data = np.genfromtxt(path, delimiter=",", names=True, comments="#")
+    return {name: np.atleast_1d(data[name]).astype(float) for name in data.dtype.names}
+
+
+def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:
+    """PNG of surge velocity and ridge force (x and z) against time for one or more runs
+    (``curves``: {label: columns dict}); written atomically."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dem_core.atomic import atomic_path
+    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    for label, c in curves.items():
+        axes[0].plot(c["time"], c["vx"], label=label)
+        axes[1].plot(c["time"], c["ridge_fx"], label=label)
+        axes[2].plot(c["time"], c["ridge_fz"], label=label)
+    axes[0].set_ylabel("surge velocity vx [m/s]")
+    axes[1].set_ylabel("ridge force fx [N]")
+    axes[2].set_ylabel("ridge force fz [N]")
+    axes[2].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[0].legend()
+    if title:
+        axes[0].set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,363 @@
+"""The ridge as a force element: ship state in, the ridge's wrench on the ship out.
+
+:class:`RidgeForceElement` is a :class:`models.component.Component` like the other force
+elements (input connector ``hull``: the ship CG's ``RigidBodyState``; output connector ``force``:
+the ``Wrench`` on the ship, force in world axes and moment about the CG). It owns a
+``dem_core.Simulation`` of a built ridge (the ridge file's rubble, the scene's static planes)
+with the hull's convex subparts as one prescribed-motion structure whose pose point is the CG.
+The same class runs in the monolithic system (one DEM step per system step) and inside the ridge
+FMU (``fmu_ridge.build``), where a communication step holds many DEM steps.
+
+One step ``step(t, H)``:
+
+* ``n = ceil(H / dt_max)`` DEM steps of ``dt = H / n`` (dt_max: the engine's stable step of the
+  scene, ``frac`` and ``max_dem_dt`` parameters), so the DEM lands exactly on ``t + H``.
+* Hull motion over the step, parameter ``motion``:
+
+  - ``"hermite"`` (default; Gauss–Seidel masters that step the ship first): the input is the
+    hull state at the step END, ``t + H``. The hull moves on the cubic Hermite curve between
+    the state it ended the last step in (pose and velocity) and the input state; position and
+    the Tait–Bryan angles are interpolated, angle rates from the angular velocity. The pose at
+    every communication point is exactly the master's, and the velocity is continuous.
+  - ``"constant_velocity"`` (Jacobi masters, where every FMU sees the inputs of the step
+    START): the hull is placed at the input pose at ``t`` and moves with the input velocity and
+    angular velocity over the step.
+
+  Each DEM step moves the hull along the chord between consecutive points of that path (the
+  engine's structures move with a constant velocity per step), so the end of each DEM step is on
+  the path exactly.
+* Outputs: ``force`` = impulse / H (the mean over the DEM steps of the wrench at each step's
+  end; exchanging it keeps the momentum the ridge gives the ship exact), ``force_end`` = the
+  wrench at ``t + H``, and diagnostics: ``touching_pairs`` (body pairs with positive overlap,
+  hull parts included), ``max_overlap_fraction`` (largest pair overlap volume / the smaller
+  body's volume), ``dem_steps`` (DEM steps since initialisation), ``dem_kinetic_energy`` (J, of
+  the rubble), ``dem_dt`` (s, the DEM step of the last communication step).
+* A step that fails (non-finite input, h <= 0, a time that is not the element's time, or the
+  engine's guard: non-finite state, deep overlap) returns False and leaves the element exactly
+  at its state before the step (the reason is in :attr:`refusal_reason`); a master may retry
+  with a smaller step.
+
+The outputs depend on the DEM's history, not algebraically on the inputs: no direct
+feedthrough (``direct_feedthrough = False``).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port, Variable
+
+__all__ = ["MOTIONS", "RidgeForceElement", "euler_rates"]
+
+#: Hull motion rules inside a communication step (module docstring).
+MOTIONS = ("hermite", "constant_velocity")
+
+_POSE = ("x", "y", "z", "roll", "pitch", "yaw")
+_TWIST = ("vx", "vy", "vz", "wx", "wy", "wz")
+_WRENCH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def _scalar(name, unit, description):
+    return Port(name, Variable(name, unit, description), "output", description)
+
+
+def euler_rates(angles, omega) -> np.ndarray:
+    """Rates (roll', pitch', yaw') rad/s of Tait–Bryan z-y-x angles (roll, pitch, yaw) rad for a
+    world angular velocity omega (rad/s): omega = yaw' z + pitch' Rz y + roll' Rz Ry x."""
+    _, pitch, yaw = angles
+    wx, wy, wz = omega
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cp = math.cos(pitch)
+    if abs(cp) < 1e-9:
+        raise ValueError("pitch = ±90°: Tait–Bryan angle rates are undefined (gimbal lock)")
+    roll_rate = (cy * wx + sy * wy) / cp
+    return np.array([roll_rate, -sy * wx + cy * wy, wz + math.sin(pitch) * roll_rate])
+
+
+def _hermite(p0, v0, p1, v1, h, s):
+    """Cubic Hermite point at s in [0, h] between (p0, v0) at 0 and (p1, v1) at h."""
+    u = s / h
+    h00 = (1 + 2 * u) * (1 - u) ** 2
+    h10 = u * (1 - u) ** 2
+    h01 = u * u * (3 - 2 * u)
+    h11 = u * u * (u - 1)
+    return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
+
+
+def _rotation_vector(q_from, q_to) -> np.ndarray:
+    """Rotation vector (axis × angle, rad, world frame) of q_to ⊗ q_from⁻¹ (wxyz)."""
+    w0, x0, y0, z0 = q_from
+    w1, x1, y1, z1 = q_to
+    # q_to ⊗ conj(q_from)
+    w = w1 * w0 + x1 * x0 + y1 * y0 + z1 * z0
+    x = -w1 * x0 + x1 * w0 - y1 * z0 + z1 * y0
+    y = -w1 * y0 + x1 * z0 + y1 * w0 - z1 * x0
+    z = -w1 * z0 - x1 * y0 + y1 * x0 + z1 * w0
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s == 0.0:
+        return np.zeros(3)
+    angle = 2.0 * math.atan2(s, w)
+    return np.array([x, y, z]) * (angle / s)
+
+
+class RidgeForceElement(Component):
+    """DEM ridge force element (module docstring). Build it from files with the parameters, or
+    from objects with :meth:`from_scene`."""
+
+    owns_state = False
+    direct_feedthrough: ClassVar[bool] = False
+    resource_parameters: ClassVar[tuple[str, ...]] = ("scene_file", "ridge_file", "hull_dir")
+    description = "DEM ice ridge: ship state in, ridge force and moment on the ship out"
+    ports = (
+        Port("hull", RIGID_BODY_STATE, "input",
+             "ship CG state (hermite: at the step end; constant_velocity: at the step start)"),
+        Port("force", WRENCH, "output", "ridge wrench on the ship, mean over the step (impulse/H)"),
+        Port("force_end", WRENCH, "output", "ridge wrench on the ship at the step end"),
+        _scalar("touching_pairs", "1", "body pairs with positive overlap at the step end"),
+        _scalar("max_overlap_fraction", "1",
+                "largest pair overlap volume / the smaller body's volume, step end"),
+        _scalar("dem_steps", "1", "DEM steps taken since initialisation"),
+        _scalar("dem_kinetic_energy", "J", "kinetic energy of the rubble at the step end"),
+        _scalar("dem_dt", "s", "DEM time step of the last communication step"),
+    )
+    parameters = (
+        Parameter("scene_file", "", "", "ship scene TOML (its [ridge], [water] and [ship] "
+                  "sections); a relative path is read from the FMU's resources", type=str),
+        Parameter("ridge_file", "", "", "built ridge .npz (ridge build); relative: resources",
+                  type=str),
+        Parameter("hull_dir", "", "", "folder of the hull's convex OBJ parts with "
+                  "hull_parts.txt; empty = the scene's hull", type=str),
+        Parameter("motion", "hermite", "", "hull motion in a step: 'hermite' (input = state at "
+                  "the step end) or 'constant_velocity' (input = state at the step start)",
+                  type=str),
+        Parameter("frac", 0.0, "1", "DEM time-step fraction, dt = frac sqrt(m/k); 0 = the "
+                  "scene's ridge.frac", low=0.0, high=1.0),
+        Parameter("max_dem_dt", 0.0, "s", "upper bound of the DEM time step; 0 = none",
+                  low=0.0, high=1.0),
+    )
+
+    def __init__(self, **params):
+        super().__init__(**params)
+        if self.p["motion"] not in MOTIONS:
+            raise ValueError(f"parameter 'motion' = {self.p['motion']!r} must be one of "
+                             f"{list(MOTIONS)}")
+        self._objects = None  # (scene, ridge, hull) given by from_scene
+        self.sim = None
+        self.refusal_reason: str | None = None
+
+    @classmethod
+    def from_scene(cls, scene, ridge, hull=None, **params) -> "RidgeForceElement":
+        """The element for a loaded ``scene`` (dem_core.scene.Scene of kind ship), ``ridge``
+        (dem_core.ridgefile.RidgeData) and ``hull`` (models.hull.Hull; None = the scene's)."""
+        element = cls(**params)
+        element._objects = (scene, ridge, hull)
+        return element
+
+    # -- set-up ----------------------------------------------------------------------------
+    def _load(self):
+        if self._objects is not None:
+            scene, ridge, hull = self._objects
+        else:
+            from dem_core.ridgefile import load_ridge
+            from dem_core.scene import load_scene
+            for name in ("scene_file", "ridge_file"):
+                if not self.p[name]:
+                    raise ValueError(f"parameter {name!r} is empty: the ridge element needs a "
+                                     f"ship scene and a built ridge file")
+                if not Path(self.p[name]).is_file():
+                    raise ValueError(f"parameter {name!r}: file {self.p[name]!r} not found")
+            scene = load_scene(self.p["scene_file"])
+            ridge = load_ridge(self.p["ridge_file"])
+            hull = None
+        if scene.ship is None:
+            raise ValueError(f"scene {scene.name!r} is of kind {scene.kind!r}; the ridge element "
+                             f"needs a ship scene ([ship] section)")
+        if hull is None:
+            from models.hull import load_hull, scene_hull
+            hull = load_hull(self.p["hull_dir"]) if self.p["hull_dir"] else scene_hull(scene.ship)
+        return scene, ridge, hull
+
+    def prepare(self) -> None:
+        """Build the DEM world and engine (done by :meth:`initialize` if not called before);
+        after it :attr:`dem_dt_max` is known."""
+        if self.sim is not None:
+            return
+        from dem_core.assembly import dem_effects, ridge_world_builder, simulation_parameters
+        from dem_core.simulation import Simulation
+
+        scene, ridge, hull = self._load()
+        builder, self.planes = ridge_world_builder(scene, ridge)
+        x0, y0, z0 = scene.ship.initial_position
+        self.structure = builder.add_structure(
+            [part.vertices for part in hull.parts], position=(x0, y0, z0),
+            young_modulus=scene.ship.young_modulus, friction=scene.ship.friction_coefficient,
+            name="hull")
+        world = builder.build()
+        params = simulation_parameters(scene)
+        if self.p["frac"] > 0.0:
+            params.frac = self.p["frac"]
+        sim = Simulation(world, params, effects=dem_effects(scene))
+        self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
+        self.scene, self.ridge_data, self.hull = scene, ridge, hull
+        self.sim = sim
+        self._volume = world.volume.copy()
+        self._initial_state = sim.save_state()
+
+    def initialize(self, t0: float = 0.0) -> None:
+        super().initialize(t0)
+        self.prepare()
+        sim = self.sim
+        sim.restore_state(self._initial_state)
+        sim.dt = self.dem_dt_max
+        pose, twist = self._input_state()
+        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
+            raise ValueError("RidgeForceElement: the hull input state at t0 must be finite")
+        self._place(pose, twist, refresh=True)
+        sim.step(0)  # forces of the initial state
+        self._end_pose, self._end_twist = pose, twist
+        force, moment = sim.structure_wrench(self.structure)
+        wrench = np.concatenate([force, moment])
+        self._write_outputs(wrench, wrench)
+        self.refusal_reason = None
+
+    # -- stepping --------------------------------------------------------------------------
+    def _input_state(self):
+        v = self.values
+        pose = np.array([v[f"hull.{k}"] for k in _POSE])
+        twist = np.array([v[f"hull.{k}"] for k in _TWIST])
+        return pose, twist
+
+    def _place(self, pose, twist, *, refresh, chord=None):
+        from dem_core.world import quaternion_from_euler_zyx
+        q = quaternion_from_euler_zyx(pose[3], pose[4], pose[5])
+        velocity, omega = (twist[:3], twist[3:]) if chord is None else chord
+        self.sim.set_structure_motion(self.structure, position=pose[:3], orientation=q,
+                                      velocity=velocity, angular_velocity=omega, refresh=refresh)
+        return q
+
+    def _refuse(self, reason: str) -> bool:
+        self.refusal_reason = reason
+        return False
+
+    def step(self, t: float, dt: float) -> bool:
+        self.refusal_reason = None
+        if self.sim is None:
+            return self._refuse("step before initialize")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+            return self._refuse(f"communication step h = {dt!r} s must be finite and > 0")
+        if not (math.isfinite(t) and abs(t - self.time) <= 1e-9 * max(1.0, abs(self.time))):
+            return self._refuse(f"step from t = {t!r} s, but the element is at t = {self.time!r} s "
+                                f"(steps must follow each other; roll back with the FMU state)")
+        pose_in, twist_in = self._input_state()
+        if not (np.all(np.isfinite(pose_in)) and np.all(np.isfinite(twist_in))):
+            return self._refuse("non-finite hull input state (pose or velocity NaN/inf)")
+        if self.p["motion"] == "hermite":
+            p0, v0, p1, v1 = self._end_pose, self._end_twist, pose_in, twist_in
+        else:
+            p0, v0 = pose_in, twist_in
+            p1 = np.concatenate([pose_in[:3] + twist_in[:3] * dt,
+                                 pose_in[3:] + euler_rates(pose_in[3:], twist_in[3:]) * dt])
+            v1 = twist_in
+        try:
+            rate0 = euler_rates(p0[3:], v0[3:])
+            rate1 = euler_rates(p1[3:], v1[3:])
+        except ValueError as exc:
+            return self._refuse(str(exc))
+        n = max(1, math.ceil(dt / self.dem_dt_max * (1.0 - 1e-12)))
+        sub = dt / n
+        sim = self.sim
+        before = sim.save_state()
+        previous_dt = sim.dt
+        sim.dt = sub
+        impulse = np.zeros(6)
+        # path points: position and angles as cubic Hermite curves in s in [0, dt]
+        q0 = np.concatenate([p0[:3], p0[3:]])
+        d0 = np.concatenate([v0[:3], rate0])
+        d1 = np.concatenate([v1[:3], rate1])
+        point = q0
+        from dem_core.errors import SimulationError
+        from dem_core.world import quaternion_from_euler_zyx
+        quat = quaternion_from_euler_zyx(*point[3:])
+        try:
+            for k in range(n):
+                nxt = p1 if k == n - 1 else _hermite(q0, d0, p1, d1, dt, (k + 1) * sub)
+                quat_next = quaternion_from_euler_zyx(*nxt[3:])
+                velocity = (nxt[:3] - point[:3]) / sub
+                omega = _rotation_vector(quat, quat_next) / sub
+                # the first DEM step starts where the last one ended unless the input moved it
+                refresh = k == 0 and not np.array_equal(point, self._end_pose)
+                sim.set_structure_motion(self.structure, position=point[:3], orientation=quat,
+                                         velocity=velocity, angular_velocity=omega,
+                                         refresh=refresh)
+                sim.step(1)
+                force, moment = sim.structure_wrench(self.structure)
+                impulse[:3] += force * sub
+                impulse[3:] += moment * sub
+                point, quat = nxt, quat_next
+        except SimulationError as exc:
+            sim.restore_state(before)
+            sim.dt = previous_dt
+            return self._refuse(f"DEM step failed: {exc}")
+        end = np.concatenate([force, moment])
+        mean = impulse / dt
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(end))):
+            sim.restore_state(before)
+            sim.dt = previous_dt
+            return self._refuse("the ridge wrench is not finite")
+        # the structure keeps the input velocity at rest between steps (state = master's)
+        sim.set_structure_motion(self.structure, velocity=v1[:3], angular_velocity=v1[3:],
+                                 refresh=False)
+        self._end_pose, self._end_twist = p1.copy(), v1.copy()
+        self.time = t + dt
+        self._write_outputs(mean, end)
+        return True
+
+    # -- outputs and state -----------------------------------------------------------------
+    def _write_outputs(self, mean, end) -> None:
+        v = self.values
+        for i, name in enumerate(_WRENCH_NAMES):
+            v[f"force.{name}"] = float(mean[i])
+            v[f"force_end.{name}"] = float(end[i])
+        sim = self.sim
+        volume = sim.pair_volume
+        touching = volume > 0.0
+        v["touching_pairs"] = float(np.count_nonzero(touching))
+        if touching.any():
+            smaller = np.minimum(self._volume[sim.pair_a[touching]],
+                                 self._volume[sim.pair_b[touching]])
+            v["max_overlap_fraction"] = float(np.max(volume[touching] / smaller))
+        else:
+            v["max_overlap_fraction"] = 0.0
+        v["dem_steps"] = float(sim.step_count)
+        v["dem_kinetic_energy"] = sim.kinetic_energy()
+        v["dem_dt"] = float(sim.dt)
+
+    def get_state(self) -> dict:
+        """Complete state (plain arrays and numbers): the DEM engine's state (bodies, tangential
+        springs, pair list, forces, time), the hull's end pose and velocity, the outputs, time."""
+        if self.sim is None:
+            raise RuntimeError("RidgeForceElement.get_state: not initialised")
+        state = {f"sim.{k}": np.array(v) for k, v in self.sim.save_state().items()}
+        state["element.end_pose"] = self._end_pose.copy()
+        state["element.end_twist"] = self._end_twist.copy()
+        state["element.values"] = np.array([self.values[k] for k in sorted(self.values)])
+        state["element.time"] = float(self.time)
+        state["element.dem_dt"] = float(self.sim.dt)
+        return state
+
+    def set_state(self, state: dict) -> None:
+        self.prepare()
+        sim_state = {k[4:]: np.asarray(v) for k, v in state.items() if k.startswith("sim.")}
+        self.sim.restore_state(sim_state)
+        self.sim.dt = float(state["element.dem_dt"])
+        self._end_pose = np.array(state["element.end_pose"], dtype=float)
+        self._end_twist = np.array(state["element.end_twist"], dtype=float)
+        for key, value in zip(sorted(self.values), np.asarray(state["element.values"])):
+            self.values[key] = float(value)
+        self.time = float(state["element.time"])
+        self.refusal_reason = None
