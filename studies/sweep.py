@@ -692,19 +692,6 @@ def collect_outputs(kind: str, columns: dict, info: dict) -> dict:
     return dict(min_speed=float(np.min(vx)), mean_speed=mean)
 
 
-def _write_columns_csv(path: Path, columns: dict, comment: str) -> None:
-    import numpy as np
-    names = list(columns)
-    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names]) \
-        if names and np.asarray(columns[names[0]]).size else np.zeros((0, len(names)))
-    with open(path, "w", encoding="utf-8", newline="\n") as fh:
-        for line in comment.splitlines():
-            fh.write(f"# {line}\n")
-        fh.write(",".join(names) + "\n")
-        for row in data:
-            fh.write(",".join(f"{v:.10g}" for v in row) + "\n")
-
-
 def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
     """Run one task (punch or ship through its ridge) and write DIR/runs/KEY atomically.
     Skipped when the result exists. Returns a small report (key, status, outputs)."""
@@ -762,9 +749,10 @@ def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
             from dem_core.punch import write_punch_csv
             write_punch_csv(tmp / "punch.csv", result, header_comment=comment)
         else:
-            _write_columns_csv(tmp / "ship.csv", columns, comment)
-        (tmp / "result.json").write_text(json.dumps(_json_clean(record), indent=1),
-                                         encoding="utf-8")
+            from cosim.ship_run import write_ship_csv
+            write_ship_csv(tmp / "ship.csv", result, header_comment=comment)
+        (tmp / "result.json").write_text(json.dumps(_json_clean(record), indent=1,
+                                                    default=str), encoding="utf-8")
         try:
             os.rename(tmp, final)
         except OSError:
@@ -810,8 +798,9 @@ def remove_stale_temporaries(outdir) -> list:
     return gone
 
 
-def prepare_outdir(sweep: Sweep, outdir) -> Path:
-    """Create DIR and write plan.json / sweep.toml (a DIR of another kind of sweep is refused)."""
+def check_outdir(sweep: Sweep, outdir) -> Path:
+    """Refuse a DIR that is a file, holds another kind of sweep, or holds other files; writes
+    nothing."""
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise SweepError(f"-o/--output: {str(outdir)!r} exists and is not a folder")
@@ -828,6 +817,13 @@ def prepare_outdir(sweep: Sweep, outdir) -> Path:
     elif outdir.is_dir() and any(p.name not in (".", "..") for p in outdir.iterdir()):
         raise SweepError(f"-o/--output: {str(outdir)!r} is not empty and holds no sweep "
                          f"(plan.json); use a new folder")
+    return outdir
+
+
+def prepare_outdir(sweep: Sweep, outdir) -> Path:
+    """Create DIR and write plan.json / sweep.toml (:func:`check_outdir` first)."""
+    outdir = check_outdir(sweep, outdir)
+    plan_file = outdir / "plan.json"
     outdir.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(outdir)
     _atomic_text(plan_file, json.dumps(_json_clean(sweep.plan()), indent=1))
@@ -932,7 +928,7 @@ def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: in
     """
     stream = sys.stderr if stream is None else stream
     wall0 = _time.perf_counter()
-    outdir = prepare_outdir(sweep, outdir)
+    outdir = check_outdir(sweep, outdir)
     report = SweepReport(tasks=len(sweep.tasks))
     todo = [t for t in sweep.tasks if not task_done(outdir, t.key)]
     report.skipped = len(sweep.tasks) - len(todo)
@@ -945,24 +941,32 @@ def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: in
                 importlib.util.find_spec("cosim.ship_run") is None:
             raise SweepError("sweep.kind = 'ship': needs cosim.ship_run (run_ship), which this "
                              "installation lacks; no task was started")
-    if todo:
-        ridges = {}
-        for t in todo:
-            if t.ridge_key not in ridges and not ridge_path(outdir, t.ridge_key).is_file():
-                ridges[t.ridge_key] = t.ridge_spec(sweep)
-        report.ridges_submitted = len(ridges)
-        bar = _TaskProgress(len(todo), report.skipped, quiet=quiet, stream=stream)
-        try:
-            if serial:
-                _run_serial(sweep, outdir, todo, ridges, bar, report, on_result)
-            else:
-                _run_dask(sweep, outdir, todo, ridges, bar, report, on_result, say,
-                          scheduler=scheduler, workers=workers, numba_threads=numba_threads,
-                          dashboard_address=dashboard_address)
-        finally:
-            bar.close()
-    else:
-        say("nothing to run: every task is done")
+    client = cluster = None
+    if todo and not serial:     # connect (or start the cluster) before writing anything
+        client, cluster = _client(scheduler, workers, numba_threads, dashboard_address, say)
+    try:
+        prepare_outdir(sweep, outdir)
+        if todo:
+            ridges = {}
+            for t in todo:
+                if t.ridge_key not in ridges and not ridge_path(outdir, t.ridge_key).is_file():
+                    ridges[t.ridge_key] = t.ridge_spec(sweep)
+            report.ridges_submitted = len(ridges)
+            bar = _TaskProgress(len(todo), report.skipped, quiet=quiet, stream=stream)
+            try:
+                if serial:
+                    _run_serial(sweep, outdir, todo, ridges, bar, report, on_result)
+                else:
+                    _run_dask(client, sweep, outdir, todo, ridges, bar, report, on_result)
+            finally:
+                bar.close()
+        else:
+            say("nothing to run: every task is done")
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
     remove_stale_temporaries(outdir)
     report.wall_time = _time.perf_counter() - wall0
     if summarize:
@@ -996,9 +1000,9 @@ def _run_serial(sweep, outdir, todo, ridges, bar, report, on_result):
         _finish(report, bar, t.key, result, error, on_result)
 
 
-def _run_dask(sweep, outdir, todo, ridges, bar, report, on_result, say, *, scheduler, workers,
-              numba_threads, dashboard_address):
-    from distributed import Client, LocalCluster, as_completed
+def _client(scheduler, workers, numba_threads, dashboard_address, say):
+    """(client, cluster or None): a client of the running scheduler, or of a new LocalCluster."""
+    from distributed import Client, LocalCluster
 
     cluster = None
     if scheduler is not None:
@@ -1007,6 +1011,8 @@ def _run_dask(sweep, outdir, todo, ridges, bar, report, on_result, say, *, sched
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"--scheduler: cannot connect to {scheduler!r}: "
                              f"{_one_line(exc)}") from None
+        n = len(client.scheduler_info().get("workers", {}))
+        say(f"Dask scheduler {scheduler}: {n} workers now")
     else:
         n = _machine_cores() if workers is None else int(workers)
         env = {"NUMBA_NUM_THREADS": str(int(numba_threads))}
@@ -1015,28 +1021,29 @@ def _run_dask(sweep, outdir, todo, ridges, bar, report, on_result, say, *, sched
         client = Client(cluster)
         say(f"local Dask cluster: {n} worker processes, 1 task and {numba_threads} numba "
             f"thread(s) each")
-    try:
-        say(_dashboard_text(client))
-        out = str(outdir.resolve())
-        built = {}
-        for rkey, spec in ridges.items():
-            built[rkey] = client.submit(build_task, spec, out, key=f"ridge-{rkey}", pure=False)
-        futures = {}
-        for t in todo:
-            ridge = built.get(t.ridge_key, str(ridge_path(outdir, t.ridge_key).resolve()))
-            # runs first: a finished ridge's runs go before the next ridge is built
-            futures[client.submit(run_task, t.spec(sweep), out, ridge, key=f"run-{t.key}",
-                                  pure=False, priority=1)] = t.key
-        del built
-        for future in as_completed(list(futures)):
-            key = futures.pop(future)
-            try:
-                result, error = future.result(), None
-            except Exception as exc:   # noqa: BLE001 - one task's failure, reported
-                result, error = None, exc
-            future.release()
-            _finish(report, bar, key, result, error, on_result)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    say(_dashboard_text(client))
+    return client, cluster
+
+
+def _run_dask(client, sweep, outdir, todo, ridges, bar, report, on_result):
+    from distributed import as_completed
+
+    out = str(outdir.resolve())
+    built = {}
+    for rkey, spec in ridges.items():
+        built[rkey] = client.submit(build_task, spec, out, key=f"ridge-{rkey}", pure=False)
+    futures = {}
+    for t in todo:
+        ridge = built.get(t.ridge_key, str(ridge_path(outdir, t.ridge_key).resolve()))
+        # runs first: a finished ridge's runs go before the next ridge is built
+        futures[client.submit(run_task, t.spec(sweep), out, ridge, key=f"run-{t.key}",
+                              pure=False, priority=1)] = t.key
+    del built
+    for future in as_completed(list(futures)):
+        key = futures.pop(future)
+        try:
+            result, error = future.result(), None
+        except Exception as exc:   # noqa: BLE001 - one task's failure, reported
+            result, error = None, exc
+        future.release()
+        _finish(report, bar, key, result, error, on_result)

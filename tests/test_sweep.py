@@ -170,7 +170,7 @@ def test_ship_sweep_without_the_ship_runner_starts_no_task(tmp_path):
     sweep = load_sweep(os.path.join(SCENES, "sweep_ship_speeds.toml"))
     with pytest.raises(SweepError, match="cosim.ship_run"):
         run_sweep(sweep, tmp_path / "out", quiet=True)
-    assert not (tmp_path / "out" / "runs").exists() and not (tmp_path / "out" / "logs").exists()
+    assert not (tmp_path / "out").exists()
 
 
 # --------------------------------------------------------------------------------------------
@@ -210,7 +210,7 @@ def test_killed_worker_loses_only_its_running_task_and_results_match_serial(file
             time.sleep(0.01)
 
     report = run_sweep(load_sweep(files / "seeds.toml"), out, workers=2, quiet=True,
-                       on_result=kill_a_running_task, dashboard_address=None)
+                       on_result=kill_a_running_task, dashboard_address=":0")
     assert not report.failed and report.ran == 8
     assert len(kills) == 1, "no worker was killed while running a task"
 
@@ -351,3 +351,99 @@ def test_cli_help_and_usage_errors(tmp_path, capsys):
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], (argv, lines)
     assert not (tmp_path / "o").exists()
+
+
+def test_ship_summary_velocity_band_and_minimum_speed_distribution(tmp_path):
+    """The ship kind's summary on result folders written as run_task writes them (columns of
+    ShipResult): one group per speed, the band of vx(t) and the minimum-speed statistics."""
+    from studies.summary import summarize
+    from studies.sweep import collect_outputs
+    sweep = load_sweep(os.path.join(SCENES, "sweep_ship_speeds.toml"))
+    out = tmp_path / "ship"
+    from studies.sweep import prepare_outdir
+    prepare_outdir(sweep, out)
+    rng = np.random.default_rng(3)
+    expected = {}
+    for t in sweep.tasks[:6]:                       # two speeds x three seeds
+        v0 = t.params["ship.propeller.self_propulsion_speed"]
+        time_ = np.linspace(0.0, 4.0 + rng.uniform(0, 1), 60)
+        vx = v0 - 0.1 * np.sin(np.pi * time_ / time_[-1]) * rng.uniform(0.5, 1.5)
+        columns = dict(time=time_, x=np.cumsum(vx) * 0.05, z=0 * time_, pitch=0 * time_, vx=vx,
+                       ridge_fx=-vx, ridge_fz=0 * time_, level_ice_fx=-vx, thrust=0 * time_ + 1)
+        outputs = collect_outputs("ship", columns, {})
+        assert outputs["min_speed"] == vx.min()
+        assert outputs["mean_speed"] == pytest.approx(np.trapezoid(vx, time_) / time_[-1])
+        expected.setdefault(v0, []).append(outputs["min_speed"])
+        folder = out / "runs" / t.key
+        folder.mkdir(parents=True)
+        np.savez(folder / "result.npz", **columns)
+        (folder / "result.json").write_text(json.dumps(dict(key=t.key, params=t.params,
+                                                            outputs=outputs, wall_time=1.0)))
+    summary = summarize(out)
+    assert summary["results"] == 6 and len(summary["missing"]) == 6
+    assert [g["runs"] for g in summary["groups"]] == [3, 3]
+    for g in summary["groups"]:
+        v0 = g["params"]["ship.propeller.self_propulsion_speed"]
+        s = g["scalars"]["min_speed"]
+        assert s["mean"] == pytest.approx(np.mean(expected[v0]), rel=1e-12)
+        assert s["std"] == pytest.approx(np.std(expected[v0], ddof=1), rel=1e-12)
+        band = g["bands"]["velocity_curve"]
+        assert band["n"][0] == 3 and band["mean"][0] == pytest.approx(v0)
+    with open(out / "summary.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["output"] == "min_speed"]
+    assert [float(r["ship.propeller.self_propulsion_speed"]) for r in rows] == [0.25, 0.37]
+    assert (out / "summary.png").is_file() and (out / "bands.csv").is_file()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("cosim") is None
+                    or importlib.util.find_spec("cosim.ship_run") is None,
+                    reason="the ship kind needs cosim.ship_run")
+def test_ship_sweep_runs_build_and_ship_and_collects_the_minimum_speed(tmp_path):
+    """build + ship (monolithic) at two speeds through one shared tiny ridge: fixed overrides
+    shrink the small ship scene's ridge and ride (0.3 s)."""
+    ship_scene = os.path.abspath(os.path.join(SCENES, "ship_small.toml"))
+    sweep_file = tmp_path / "ship_tiny.toml"
+    sweep_file.write_text(f"""
+[sweep]
+name = "ship_tiny"
+base_scene = "{ship_scene}"
+kind = "ship"
+mode = "monolithic"
+zip = [["ship.propeller.self_propulsion_speed", "ship.initial_velocity"]]
+
+[parameters]
+"ship.propeller.self_propulsion_speed" = [0.3, 0.4]
+"ship.initial_velocity" = [[0.3, 0.0, 0.0], [0.4, 0.0, 0.0]]
+"scene.seed" = 5
+"ship.max_time" = 0.3
+"ridge.width_waterline" = 0.5
+"ridge.keel_height" = 0.08
+"ridge.rubble_thickness" = 0.03
+"ridge.level_ice_thickness" = 0.005
+"ridge.rubble_shape" = "box"
+"ridge.box_length" = 0.08
+"ridge.box_width" = 0.08
+"ridge.frac" = 0.2
+"creation.reversal_duration" = 0.5
+"creation.max_time" = 0.6
+""")
+    sweep = load_sweep(sweep_file)
+    assert len(sweep.tasks) == 2 and len(sweep.ridge_keys) == 1
+    out = tmp_path / "out"
+    report = run_sweep(sweep, out, serial=True, quiet=True)
+    assert report.ran == 2 and not report.failed and report.ridges_submitted == 1
+    for t in sweep.tasks:
+        folder = out / "runs" / t.key
+        c = _columns(folder)
+        for name in ("time", "x", "z", "pitch", "vx", "ridge_fx", "ridge_fz", "level_ice_fx",
+                     "thrust"):
+            assert c[name].size == c["time"].size > 1, name
+        record = json.loads((folder / "result.json").read_text())
+        assert record["outputs"]["min_speed"] == c["vx"].min() == record["info"]["min_speed"]
+        assert record["info"]["mode"] == "monolithic"
+        assert (folder / "ship.csv").is_file()
+    with open(out / "summary.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["output"] == "min_speed"]
+    assert [float(r["ship.propeller.self_propulsion_speed"]) for r in rows] == [0.3, 0.4]
+    with open(out / "bands.csv") as fh:
+        assert {r["output"] for r in csv.DictReader(fh)} == {"velocity_curve"}
