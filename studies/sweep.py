@@ -24,7 +24,8 @@ Tasks are the cartesian product of the parameters (in file order), except that t
 ``zip`` group vary together (equal lengths). Every task's scene is the base scene with its values
 set; all of them are validated (:func:`dem_core.scene.parse_scene`) when the file is loaded, so a
 bad sweep stops before any task starts, with a :class:`SweepError` (a ValueError) naming the
-field. A vec3 field takes a list of ``[x, y, z]`` values.
+field. A vec3 field takes a list of ``[x, y, z]`` values. Path values (hull folders, curve files)
+are resolved against the sweep file's folder, those of the base scene against its own folder.
 
 Output folder DIR (it must be visible at the same path to every worker: a local folder for a
 ``LocalCluster``, a shared file system for workers on other machines):
@@ -35,8 +36,8 @@ Output folder DIR (it must be visible at the same path to every worker: a local 
   ship fields share it, and it is built once;
 - ``runs/NAME__HASH/`` — one folder per task, renamed into place when complete (atomic):
   ``result.npz`` (the run's columns), ``result.json`` (parameters, collected outputs, run
-  figures), ``scene.toml`` (the scene it ran; ``ridge punch runs/X/scene.toml --ridge
-  ridges/Y.npz`` repeats it), and ``punch.csv`` or ``ship.csv``. NAME reads the varied
+  figures), ``scene.toml`` (the scene it ran, absolute paths; ``ridge punch runs/X/scene.toml
+  --ridge ridges/Y.npz`` writes the same CSV again), and ``punch.csv`` or ``ship.csv``. NAME reads the varied
   parameters (``seed=3_speed=0.05``); HASH is a short sha256 of the resolved scene and run
   options, so a result is reused only by the very same task;
 - ``logs/HOST-PID.log`` — one line per task start and end, per worker process;
