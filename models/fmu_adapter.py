@@ -62,7 +62,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from models.component import Component
+from models.component import RIGID_BODY_STATE, Component, Parameter
 
 _LOGGER = logging.getLogger("models.fmu")
 _COMPONENT_PATH = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_]\w*$")
@@ -169,6 +169,38 @@ def _from_array(value):
     return array.item() if array.ndim == 0 else array.copy()
 
 
+#: FMU-only parameter of every force element with a rigid-body-state input (see
+#: :func:`adapter_parameters`).
+INPUT_EXTRAPOLATION = Parameter(
+    "input_extrapolation", True, "",
+    "true: the outputs after doStep(t, h) are those at t + h for the body state extrapolated "
+    "from its pose, velocity and acceleration inputs at t (removes a Jacobi master's one-step "
+    "lag; setting new inputs and reading the outputs gives the exact feedthrough value); "
+    "false: the outputs of the inputs at t", type=bool)
+
+
+def adapter_parameters(cls: type[Component]) -> tuple[Parameter, ...]:
+    """Parameters the FMU has beyond the component's: ``input_extrapolation`` for a component
+    with direct feedthrough and a RIGID_BODY_STATE input port (every ship force element)."""
+    if cls.direct_feedthrough and _state_input_ports(cls):
+        return (INPUT_EXTRAPOLATION,)
+    return ()
+
+
+def _state_input_ports(cls: type[Component]) -> list[str]:
+    return [port.name for port in cls.ports
+            if port.causality == "input" and port.kind == RIGID_BODY_STATE]
+
+
+#: Rigid-body-state signals extrapolated over a step: value <- (rate, rate of rate).
+_EXTRAPOLATED = {
+    "x": ("vx", "ax"), "y": ("vy", "ay"), "z": ("vz", "az"),
+    "roll": ("wx", "alpha_x"), "pitch": ("wy", "alpha_y"), "yaw": ("wz", "alpha_z"),
+    "vx": ("ax", None), "vy": ("ay", None), "vz": ("az", None),
+    "wx": ("alpha_x", None), "wy": ("alpha_y", None), "wz": ("alpha_z", None),
+}
+
+
 _NATIVE_EXIT_REGISTERED: set[str] = set()
 
 
@@ -224,9 +256,12 @@ class ComponentSlave(Fmi2Slave):
         self.license = None
 
         _register_native_exit(self.resources, self.modelName)
-        self._parameter_defs = {p.name: p for p in cls.parameters}
+        all_parameters = cls.parameters + adapter_parameters(cls)
+        self._adapter_parameter_names = {p.name for p in adapter_parameters(cls)}
+        self._state_ports = _state_input_ports(cls)
+        self._parameter_defs = {p.name: p for p in all_parameters}
         start = dict(type(self).parameter_start)
-        self._parameters = {p.name: start.get(p.name, p.default) for p in cls.parameters}
+        self._parameters = {p.name: start.get(p.name, p.default) for p in all_parameters}
         self._inputs = {name: float(var.start) for name, var in cls.signals("input")}
         self._outputs = {name: float(var.start) for name, var in cls.signals("output")}
         self._input_names = tuple(self._inputs)
@@ -257,7 +292,7 @@ class ComponentSlave(Fmi2Slave):
                                 getter=self._output_getter(name), setter=self._output_setter(name)),
                            var.unit)
         types = {float: Real, int: Integer, bool: Boolean, str: String}
-        for par in cls.parameters:
+        for par in all_parameters:
             fmi_type = types.get(par.type)
             if fmi_type is None:
                 raise ValueError(f"{cls.__name__}: parameter {par.name!r} has unsupported type {par.type}")
@@ -451,7 +486,8 @@ class ComponentSlave(Fmi2Slave):
     def _component_parameters(self) -> dict:
         """The parameters as the component gets them: relative file paths resolved against
         the FMU's resources folder."""
-        params = dict(self._parameters)
+        params = {name: value for name, value in self._parameters.items()
+                  if name not in self._adapter_parameter_names}
         for name in self.component_class.resource_parameters:
             value = params.get(name)
             if value and not os.path.isabs(value) and self.resources:
@@ -524,8 +560,15 @@ class ComponentSlave(Fmi2Slave):
                         f"is not the instance's time {self._time!r} s (use fmi2SetFMUstate to "
                         f"go back); the instance stays at t={self._time} s")
             return False
-        values = component.values
         inputs = self._inputs
+        bad = [f"{name} = {inputs[name]}" for name in self._input_names
+               if not math.isfinite(inputs[name])]
+        if bad:
+            self.log(f"{self.modelName}: step from t={current_time} s refused: non-finite "
+                     f"input(s) {', '.join(bad)}; the instance keeps its state and outputs at "
+                     f"t={self._time} s, a retry with finite inputs is possible", Fmi2Status.discard)
+            return False
+        values = component.values
         for name in self._input_names:
             values[name] = inputs[name]
         self._inputs_changed = False
@@ -536,12 +579,9 @@ class ComponentSlave(Fmi2Slave):
                        f"{type(exc).__name__}: {exc}")
             return False
         if not accepted:
-            bad = [f"{name} = {inputs[name]}" for name in self._input_names
-                   if not math.isfinite(inputs[name])]
-            cause = f"non-finite input(s) {', '.join(bad)}" if bad else (
-                "inputs out of range or a non-finite result")
             self.log(f"{self.modelName}: step from t={current_time} s by {step_size} s refused "
-                     f"by the component ({cause}); the instance keeps its state and outputs at "
+                     f"by the component (inputs out of range or a non-finite result, e.g. an "
+                     f"overflowing force); the instance keeps its state and outputs at "
                      f"t={self._time} s, a retry (e.g. with a smaller step) is possible",
                      Fmi2Status.discard)
             return False
@@ -555,7 +595,35 @@ class ComponentSlave(Fmi2Slave):
         for name in self._output_names:
             outputs[name] = values[name]
         self._time = current_time + step_size
+        if self._parameters.get("input_extrapolation"):
+            self._extrapolate_outputs(step_size)
         return True
+
+    def _extrapolate_outputs(self, h: float) -> None:
+        """Outputs at the end of the step for the rigid-body-state inputs extrapolated from t to
+        t + h (pose by velocity and acceleration, velocity by acceleration); the component's
+        inputs are put back afterwards.  Left as they are where the prediction is not finite."""
+        component = self._component
+        values = component.values
+        inputs = self._inputs
+        for port in self._state_ports:
+            for name, (rate, rate2) in _EXTRAPOLATED.items():
+                value = inputs[f"{port}.{name}"] + inputs[f"{port}.{rate}"] * h
+                if rate2 is not None:
+                    value += 0.5 * inputs[f"{port}.{rate2}"] * h * h
+                values[f"{port}.{name}"] = value
+        try:
+            component.evaluate()
+        except Exception as exc:
+            self._fail(f"evaluating the outputs at the extrapolated inputs raised "
+                       f"{type(exc).__name__}: {exc}")
+            return
+        outputs = self._outputs
+        if all(math.isfinite(values[name]) for name in self._output_names):
+            for name in self._output_names:
+                outputs[name] = values[name]
+        for name in self._input_names:
+            values[name] = inputs[name]
 
     # -- FMU state ----------------------------------------------------------------------------
     def _get_fmu_state(self):
@@ -581,12 +649,21 @@ class ComponentSlave(Fmi2Slave):
 
     def _set_fmu_state(self, state):
         try:
-            self._restore(state)
+            get = self._checked_state(state)
+        except Exception as exc:  # nothing changed yet: the instance stays as it was
+            self._error(f"{self.modelName} ({self.instance_name}): fmi2SetFMUstate ignored, "
+                        f"not a state of this FMU ({type(exc).__name__}: {exc}); the instance "
+                        f"keeps its state at t={self._time} s")
+            return
+        try:
+            self._restore(get)
         except Exception as exc:
-            self._fail(f"fmi2SetFMUstate: not a usable state of this FMU "
+            self._fail(f"fmi2SetFMUstate: restoring the component failed "
                        f"({type(exc).__name__}: {exc})")
 
-    def _restore(self, state):
+    def _checked_state(self, state) -> dict:
+        if not isinstance(state, dict):
+            raise ValueError(f"got a {type(state).__name__}")
         get = {key: _from_array(value) for key, value in state.items()}
         if get.get("s.format") != STATE_FORMAT or get.get("s.version") != STATE_VERSION:
             raise ValueError(get.get("s.error") or f"format {get.get('s.format')!r} "
@@ -600,6 +677,11 @@ class ComponentSlave(Fmi2Slave):
         outputs = np.asarray(get["s.outputs"], dtype=float).reshape(-1).tolist()
         if len(inputs) != len(self._input_names) or len(outputs) != len(self._output_names):
             raise ValueError("input/output counts differ")
+        get["s.inputs"], get["s.outputs"], get["p"] = inputs, outputs, parameters
+        return get
+
+    def _restore(self, get: dict) -> None:
+        parameters, inputs, outputs = get["p"], get["s.inputs"], get["s.outputs"]
         component = None
         if get["s.has_component"]:
             component = self._component
@@ -779,7 +861,7 @@ def _validated_parameter_start(cls: type[Component], parameter_defaults) -> dict
         return {}
     if not isinstance(parameter_defaults, dict):
         raise ValueError(f"parameter_defaults must be a dict {{name: value}}, got {parameter_defaults!r}")
-    known = {p.name: p for p in cls.parameters}
+    known = {p.name: p for p in cls.parameters + adapter_parameters(cls)}
     unknown = sorted(set(parameter_defaults) - set(known))
     if unknown:
         raise ValueError(f"parameter_defaults: {cls.__name__} has no parameter(s) {unknown}; "

@@ -164,7 +164,10 @@ class _SurgeResistance(Component):
         vx = self.values["hull.vx"]
         if not math.isfinite(vx):
             return False
-        R = self.resistance(vx)
+        try:
+            R = self.resistance(vx)
+        except ValueError:  # a speed outside the model's range, e.g. Re = inf at 1e308 m/s
+            return False
         if not math.isfinite(R):
             return False
         self.values["resistance"] = R

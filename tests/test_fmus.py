@@ -16,7 +16,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from models.fmu_adapter import base_unit_exponents, build_fmu, fmu_names, load_component
+from models.fmu_adapter import (adapter_parameters, base_unit_exponents, build_fmu, fmu_names,
+                                load_component)
 from models.fmu_catalog import SHIP_COMPONENTS
 
 COMPONENT_IDS = [fmu_names(path).model_identifier for path in SHIP_COMPONENTS]
@@ -163,7 +164,7 @@ def test_model_description_mirrors_component(fmu_dir, component_path):
     variables = {v.name: v for v in md.modelVariables}
     expected = {n: ("input", var) for n, var in cls.signals("input")}
     expected.update({n: ("output", var) for n, var in cls.signals("output")})
-    expected.update({p.name: ("parameter", p) for p in cls.parameters})
+    expected.update({p.name: ("parameter", p) for p in cls.parameters + adapter_parameters(cls)})
     assert set(variables) == set(expected)
     unit_names = {u.name for u in md.unitDefinitions}
     for name, (causality, spec) in expected.items():
@@ -205,13 +206,17 @@ def test_fmu_outputs_equal_component_outputs(fmu_dir, component_path):
     dt, n_steps = 0.05, 12
     sequence = input_sequence(cls, n_steps)
     plain = run_plain(cls, parameters, sequence, dt)
-    fmu = run_fmu(fmu_dir / fmu_names(component_path).fmu_file, cls, parameters, sequence, dt)
+    # outputs after doStep for the inputs at the step's start, as the plain step gives them
+    # (input extrapolation, issue 18, is checked in test_input_extrapolation_*)
+    shell = {p.name: False for p in adapter_parameters(cls)}
+    fmu = run_fmu(fmu_dir / fmu_names(component_path).fmu_file, cls, {**parameters, **shell},
+                  sequence, dt)
     assert [ok for _, ok in fmu] == [ok for _, ok in plain]
     for (fmu_out, ok), (plain_out, _) in zip(fmu, plain):
         if ok:  # after a refused step the FMU keeps its last valid outputs
             assert fmu_out == plain_out  # same class, same floats: bit-identical
     if parameters:  # the overridden parameters really reach the component inside the FMU
-        defaults = run_fmu(fmu_dir / fmu_names(component_path).fmu_file, cls, {}, sequence, dt, "d")
+        defaults = run_fmu(fmu_dir / fmu_names(component_path).fmu_file, cls, shell, sequence, dt, "d")
         assert any(a != b for (a, _), (b, _) in zip(defaults, fmu))
 
 
@@ -224,12 +229,19 @@ def test_spring_damper_fmu_matches_closed_form(fmu_dir):
                        {"body.x": 0.3, "body.vx": -1.2, "body.z": -0.1})
         assert run.get(["wrench.fx", "wrench.fz"]) == {"wrench.fx": -k * 0.3 + c * 1.2,
                                                       "wrench.fz": -k * (-0.1 - z0)}
-        run.set({"body.x": -0.05, "body.vx": 0.4, "body.pitch": 0.01, "body.wy": -0.2})
+        new_state = {"body.x": -0.05, "body.vx": 0.4, "body.pitch": 0.01, "body.wy": -0.2}
+        run.set(new_state)
         run.fmu.doStep(0.0, 0.1)
+        # after doStep(0, h): the wrench at t = h for the pose extrapolated with the velocities
+        # (accelerations zero): x = -0.05 + 0.4 h, pitch = 0.01 - 0.2 h (input_extrapolation)
         out = run.get(["wrench.fx", "wrench.my", "wrench.fy", "wrench.mx"])
+        assert out["wrench.fx"] == pytest.approx(-k * (-0.05 + 0.4 * 0.1) - c * 0.4, rel=1e-12)
+        assert out["wrench.my"] == pytest.approx(-k_pitch * (0.01 - 0.2 * 0.1) + c_wy * 0.2, rel=1e-12)
+        assert out["wrench.fy"] == 0.0 and out["wrench.mx"] == 0.0
+        run.set(new_state)  # the master sets the inputs of t = h: direct feedthrough, exact
+        out = run.get(["wrench.fx", "wrench.my"])
         assert out["wrench.fx"] == pytest.approx(k * 0.05 - c * 0.4, rel=1e-15)
         assert out["wrench.my"] == pytest.approx(-k_pitch * 0.01 + c_wy * 0.2, rel=1e-15)
-        assert out["wrench.fy"] == 0.0 and out["wrench.mx"] == 0.0
     finally:
         run.close()
 
@@ -343,11 +355,13 @@ def test_fmu_runs_in_libcosim(fmu_dir):
     assert execution.step()
     fx = observer.last_real_values(slave, [vr["wrench.fx"]])[0]
 
+    # the output after the step is the wrench at t = 0.1 s for the pose extrapolated with the
+    # velocity input (input_extrapolation, issue 18): x = 0.25 + 1.5 * 0.1
     plain = LinearSpringDamper(stiffness_x=2.0e4, damping_x=3.0e3)
-    plain.set_inputs(body__x=0.25, body__vx=1.5)
+    plain.set_inputs(body__x=0.25 + 1.5 * 0.1, body__vx=1.5)
     plain.initialize(0.0)
     assert plain.step(0.0, 0.1)
-    assert fx == plain["wrench.fx"] == -2.0e4 * 0.25 - 3.0e3 * 1.5
+    assert fx == plain["wrench.fx"] == pytest.approx(-2.0e4 * 0.4 - 3.0e3 * 1.5, rel=1e-15)
 
 
 def test_ridge_fmus_command_builds_validates_and_reports(tmp_path, capsys):
@@ -429,3 +443,285 @@ def test_build_all_fmus_reports_each_and_refuses_duplicate_names(tmp_path):
     with pytest.raises(ValueError, match="unique"):
         build_all_fmus(tmp_path / "dup", ["models.examples:LinearSpringDamper"] * 2)
     assert not (tmp_path / "dup").exists()
+
+
+# ------------------------------------------------------------------------------------------
+# issue 18: conventions, feedthrough, FMU state, errors a master can handle
+def _model_description_root(path):
+    import xml.etree.ElementTree as ET
+
+    with zipfile.ZipFile(path) as archive:
+        return ET.fromstring(archive.read("modelDescription.xml"))
+
+
+def test_two_builds_have_the_same_guid_and_pinned_builds_are_byte_identical(tmp_path, monkeypatch):
+    for component in ("models.examples:LinearSpringDamper", "models.hydrostatics:Hydrostatics"):
+        first = build_fmu(component, tmp_path / "a")
+        second = build_fmu(component, tmp_path / "b")
+        assert read_model_description(str(first)).guid == read_model_description(str(second)).guid
+        monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+        pinned = [build_fmu(component, tmp_path / d).read_bytes() for d in ("c", "d")]
+        monkeypatch.delenv("SOURCE_DATE_EPOCH")
+        assert pinned[0] == pinned[1]
+        root = _model_description_root(tmp_path / "c" / first.name)
+        assert root.get("generationDateAndTime") == "2023-11-14T22:13:20Z"
+    other = build_fmu("models.examples:LinearSpringDamper", tmp_path / "e",
+                      parameter_defaults={"stiffness_x": 5.0})
+    assert (read_model_description(str(other)).guid
+            != read_model_description(str(tmp_path / "a" / "LinearSpringDamper.fmu")).guid)
+
+
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_ranges_default_experiment_and_capabilities(fmu_dir, component_path):
+    cls = load_component(component_path)
+    root = _model_description_root(fmu_dir / fmu_names(component_path).fmu_file)
+    experiment = root.find("DefaultExperiment")
+    assert experiment is not None and float(experiment.get("stepSize")) > 0
+    cosim = root.find("CoSimulation")
+    assert cosim.get("canGetAndSetFMUstate") == "true" == cosim.get("canSerializeFMUstate")
+    scalars = {sv.get("name"): sv[0] for sv in root.find("ModelVariables")}
+    ranged = 0
+    for par in cls.parameters:
+        typed = scalars[par.name]
+        for bound, attribute in ((par.low, "min"), (par.high, "max")):
+            if par.type in (float, int) and math.isfinite(bound):
+                assert float(typed.get(attribute)) == bound
+                ranged += 1
+            else:
+                assert typed.get(attribute) is None
+    assert ranged > 0
+
+
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_model_structure_dependencies_are_declared_and_truthful(fmu_dir, component_path):
+    """Declared dependencies = Component.output_dependencies(); and measured: changing one
+    input and reading the outputs without doStep changes only outputs that declare it."""
+    cls = load_component(component_path)
+    path = fmu_dir / fmu_names(component_path).fmu_file
+    md = read_model_description(str(path))
+    declared = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in md.outputs}
+    assert declared == {k: set(v) for k, v in cls.output_dependencies().items()}
+    for unknown in md.outputs:  # "" (no dependencies) is written, not left out (= all inputs)
+        assert unknown.dependencies is not None
+    sequence = input_sequence(cls, 2)
+    outputs = cls.output_names()
+    run = FmuRun(path, "structure")
+    try:
+        run.initialize(PARAMETER_OVERRIDES.get(cls.__name__, {}), sequence[0])
+        base = run.get(outputs)
+        changed_by = {}
+        for name in cls.input_names():
+            run.set({name: sequence[0][name] + 0.01 * (1.0 + abs(sequence[0][name]))})
+            after = run.get(outputs)
+            changed_by[name] = {o for o in outputs if after[o] != base[o]}
+            run.set({name: sequence[0][name]})
+            assert run.get(outputs) == base
+        for name, changed in changed_by.items():
+            assert all(name in declared[o] for o in changed), (name, changed)
+        assert any(changed_by.values())  # the check is not vacuous: some output responds
+    finally:
+        run.close()
+
+
+def test_feedthrough_gives_the_closed_form_without_a_step(fmu_dir):
+    """Set an input, read the output, no doStep: the closed form of that input."""
+    import numpy as np
+
+    slope, intercept, v_eps = 300.0, 100.0, 0.01
+    ice = FmuRun(fmu_dir / "FittedIceResistance.fmu", "ice")
+    try:
+        ice.initialize({"slope": slope, "intercept": intercept}, {"hull.vx": 1.0})
+        for v in (0.37, -0.2, 0.004):
+            ice.set({"hull.vx": v})
+            assert ice.get(["force.fx"])["force.fx"] == pytest.approx(
+                -(slope * abs(v) + intercept) * np.tanh(v / v_eps), rel=1e-14)
+    finally:
+        ice.close()
+    m, g = 1500.0, 9.81
+    body = FmuRun(fmu_dir / "ShipRigidBody.fmu", "body")
+    try:
+        body.initialize({"mass": m, "added_mass_surge": 100.0, "added_mass_heave": 0.0})
+        body.set({"hydrostatics.fz": 20000.0, "propeller.fx": 320.0, "level_ice.fx": -80.0})
+        out = body.get(["state.az", "state.ax", "state.z", "state.vx"])
+        assert out["state.az"] == pytest.approx((20000.0 - m * g) / m, rel=1e-14)
+        assert out["state.ax"] == pytest.approx(240.0 / (m + 100.0), rel=1e-14)
+        assert (out["state.z"], out["state.vx"]) == (-0.12, 0.37)  # state outputs do not move
+    finally:
+        body.close()
+
+
+def test_input_extrapolation_outputs_the_end_of_step_value(fmu_dir):
+    """After doStep(t, h) a force element outputs its value for the body state at t + h
+    extrapolated from the inputs at t: x + v h + a h^2 / 2, v + a h (closed form, spring)."""
+    k, c, h = 1.0e4, 2.0e3, 0.1
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "extrapolation")
+    try:
+        run.initialize({"stiffness_z": k, "damping_z": c},
+                       {"body.z": 0.2, "body.vz": -0.5, "body.az": 3.0})
+        run.fmu.doStep(0.0, h)
+        z, vz = 0.2 - 0.5 * h + 0.5 * 3.0 * h * h, -0.5 + 3.0 * h
+        assert run.get(["wrench.fz"])["wrench.fz"] == pytest.approx(-k * z - c * vz, rel=1e-13)
+    finally:
+        run.close()
+
+
+def _outputs_over(run, cls, sequence, start, dt):
+    rows = []
+    for k, inputs in enumerate(sequence):
+        run.set(inputs)
+        run.fmu.doStep(start + k * dt, dt)
+        rows.append(run.get(cls.output_names()))
+    return rows
+
+
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_fmu_state_round_trip_is_bit_identical(fmu_dir, component_path):
+    """get/set and serialize/deserialize FMU state: redoing the steps from a restored state
+    (in the same instance and in a fresh one) repeats the outputs bit for bit."""
+    import io
+
+    import numpy as np
+
+    cls = load_component(component_path)
+    path = fmu_dir / fmu_names(component_path).fmu_file
+    dt = 0.05
+    sequence = input_sequence(cls, 9)
+    parameters = PARAMETER_OVERRIDES.get(cls.__name__, {})
+    directory = extract(str(path))
+    run = FmuRun(path, "original", directory)
+    fresh = FmuRun(path, "fresh", directory)
+    try:
+        run.initialize(parameters, sequence[0])
+        _outputs_over(run, cls, sequence[1:5], 0.0, dt)
+        state = run.fmu.getFMUstate()
+        serialized = run.fmu.serializeFMUstate(state)
+        with np.load(io.BytesIO(bytes(serialized)), allow_pickle=False) as archive:
+            assert "s.time" in archive.files  # a plain numpy archive, no pickle
+        first = _outputs_over(run, cls, sequence[5:], 4 * dt, dt)
+        run.fmu.setFMUstate(state)
+        again = _outputs_over(run, cls, sequence[5:], 4 * dt, dt)
+        fresh.fmu.setFMUstate(fresh.fmu.deSerializeFMUstate(serialized))
+        restored = _outputs_over(fresh, cls, sequence[5:], 4 * dt, dt)
+        run.fmu.freeFMUstate(state)
+        assert first == again == restored
+        assert len({tuple(r.values()) for r in first}) > 1  # the outputs do change
+    finally:
+        run.close()
+        fresh.close()
+
+
+BAD_INPUT_CASES = ("nan_input", "inf_input", "huge_input", "nan_parameter", "inf_parameter",
+                   "huge_parameter", "out_of_range_parameter", "zero_step", "negative_step",
+                   "nan_step", "time_backwards", "garbage_state", "state_of_another_fmu")
+
+
+def _first_float_parameter(cls, bounded=False):
+    return next(p for p in cls.parameters if p.type is float
+                and (not bounded or math.isfinite(p.low) or math.isfinite(p.high)))
+
+
+def _expect_discard(call):
+    with pytest.raises(FMICallException) as info:
+        call()
+    assert info.value.status == 2  # fmi2Discard
+
+
+@pytest.mark.parametrize("case", BAD_INPUT_CASES)
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_bad_input_leaves_a_usable_or_clearly_failed_instance(fmu_dir, component_path, case,
+                                                              capsys):
+    """Each bad input is answered without a crash and with a log line; afterwards the
+    instance either continues exactly as an instance that never saw the bad input (usable:
+    the refused call changed nothing) or is clearly failed (every doStep fmi2Discard with the
+    cause logged, outputs NaN)."""
+    cls = load_component(component_path)
+    path = fmu_dir / fmu_names(component_path).fmu_file
+    dt, n_valid = 0.05, 2
+    sequence = input_sequence(cls, 6)
+    parameters = dict(PARAMETER_OVERRIDES.get(cls.__name__, {}))
+    outputs = cls.output_names()
+    reference = run_fmu(path, cls, parameters, sequence, dt, "reference")
+    capsys.readouterr()
+
+    if case.endswith("_parameter"):
+        par = _first_float_parameter(cls, bounded=case == "out_of_range_parameter")
+        value = {"nan_parameter": math.nan, "inf_parameter": math.inf, "huge_parameter": 1e308,
+                 "out_of_range_parameter": (par.high + 1.0 if math.isfinite(par.high)
+                                            else par.low - 1.0)}[case]
+        run = FmuRun(path, case)
+        try:
+            run.initialize({**parameters, par.name: value}, sequence[0])
+            printed = capsys.readouterr().out
+            if "[ERROR]" in printed:  # clearly failed, with the cause
+                assert par.name in printed or "initialisation failed" in printed
+                _expect_discard(lambda: run.fmu.doStep(0.0, dt))
+                assert "failed earlier" in capsys.readouterr().out
+                assert all(math.isnan(v) for v in run.get(outputs).values())
+            else:  # 1e308 inside an unbounded range: accepted, and the instance works
+                assert case == "huge_parameter" and par.high == math.inf
+                assert all(math.isfinite(v) for v in run.get(outputs).values())
+                run.set(sequence[1])
+                try:
+                    run.fmu.doStep(0.0, dt)
+                except FMICallException as exc:
+                    assert exc.status == 2 and "refused" in capsys.readouterr().out
+                assert all(math.isfinite(v) for v in run.get(outputs).values())
+        finally:
+            run.close()
+        return
+
+    run = FmuRun(path, case)
+    try:
+        run.initialize(parameters, sequence[0])
+        for k in range(n_valid):
+            run.set(sequence[k + 1])
+            run.fmu.doStep(k * dt, dt)
+        t = n_valid * dt
+        assert run.get(outputs) == reference[n_valid][0]
+        capsys.readouterr()
+        accepted = False
+        if case in ("nan_input", "inf_input", "huge_input"):
+            bad = {"nan_input": math.nan, "inf_input": math.inf, "huge_input": 1e308}[case]
+            run.set({name: bad for name in cls.input_names()})
+            try:
+                run.fmu.doStep(t, dt)
+                accepted = True
+            except FMICallException as exc:
+                assert exc.status == 2
+        elif case.endswith("_step"):
+            h = {"zero_step": 0.0, "negative_step": -dt, "nan_step": math.nan}[case]
+            _expect_discard(lambda: run.fmu.doStep(t, h))
+        elif case == "time_backwards":
+            _expect_discard(lambda: run.fmu.doStep(t - dt, dt))
+        elif case == "garbage_state":
+            run.fmu.setFMUstate(run.fmu.deSerializeFMUstate(b"not a state" * 3))
+        elif case == "state_of_another_fmu":
+            other_path = "LinearSpringDamper" if cls.__name__ != "LinearSpringDamper" else "Propeller"
+            other = FmuRun(fmu_dir / f"{other_path}.fmu", "other")
+            try:
+                other.initialize()
+                foreign = other.fmu.serializeFMUstate(other.fmu.getFMUstate())
+            finally:
+                other.close()
+            run.fmu.setFMUstate(run.fmu.deSerializeFMUstate(foreign))
+        printed = capsys.readouterr().out
+        if accepted:  # 1e308 that does not overflow (e.g. a hull lifted out of the water)
+            assert case == "huge_input"
+            assert all(math.isfinite(v) for v in run.get(outputs).values())
+            run.set(sequence[n_valid + 1])
+            try:
+                run.fmu.doStep(t + dt, dt)
+            except FMICallException as exc:
+                assert exc.status == 2
+            assert all(math.isfinite(v) for v in run.get(outputs).values())
+            return
+        assert printed.strip(), "the refused call is logged"
+        assert "[ERROR]" in printed or "[DISCARD]" in printed or "refused" in printed
+        # usable: the same steps as the reference give the same outputs, bit for bit
+        assert run.get(outputs) == reference[n_valid][0] or case.endswith("_input")
+        for k in range(n_valid, len(sequence) - 1):
+            run.set(sequence[k + 1])
+            run.fmu.doStep(k * dt, dt)
+            assert run.get(outputs) == reference[k + 1][0]
+    finally:
+        run.close()
