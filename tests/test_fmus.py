@@ -725,3 +725,56 @@ def test_bad_input_leaves_a_usable_or_clearly_failed_instance(fmu_dir, component
             assert run.get(outputs) == reference[k + 1][0]
     finally:
         run.close()
+
+
+def test_gauss_seidel_master_with_feedthrough_equals_the_monolithic_system(fmu_dir):
+    """An fmpy Gauss-Seidel master that reads each force right after setting the new body
+    state (direct feedthrough, no doStep in between) runs the ship system exactly as the
+    monolithic System does at the same step: bit for bit, here at h = 0.1 s for 10 s."""
+    from models.system import assemble_ship_system
+    from models.table9 import self_propulsion_rate_table9
+
+    h, steps, n = 0.1, 100, self_propulsion_rate_table9()
+    system = assemble_ship_system({"hydrostatics", "level_ice", "propeller"}, {"n": n}, h=h)
+    system.record(["ship.state.vx", "ship.state.z", "ship.state.pitch"])
+    reference = system.run(steps * h)
+    state_names = [f"state.{v.name}" for v in load_component(SHIP_COMPONENTS[0]).ports[-1].kind.variables]
+    wrench = ("fx", "fy", "fz", "mx", "my", "mz")
+    body = FmuRun(fmu_dir / "ShipRigidBody.fmu", "body")
+    elements = {"hydrostatics": FmuRun(fmu_dir / "Hydrostatics.fmu", "hydrostatics"),
+                "level_ice": FmuRun(fmu_dir / "FittedIceResistance.fmu", "level_ice"),
+                "propeller": FmuRun(fmu_dir / "Propeller.fmu", "propeller")}
+    try:
+        body.initialize()
+        for name, element in elements.items():  # initialise like System: twice, in order
+            element.initialize({}, {"n": n} if name == "propeller" else {})
+        for _ in range(2):
+            state = body.get(state_names)
+            forces = {}
+            for name, element in elements.items():
+                element.set({f"hull.{k[6:]}": v for k, v in state.items()})
+                out = element.get([f"force.{c}" for c in wrench])
+                forces.update({f"{name}.{c}": out[f"force.{c}"] for c in wrench})
+            body.set(forces)
+            state = body.get(state_names)
+        vx, z = [state["state.vx"]], [state["state.z"]]
+        t = 0.0
+        for _ in range(steps):
+            body.set(forces)
+            body.fmu.doStep(t, h)
+            state = body.get(state_names)
+            forces = {}
+            for name, element in elements.items():
+                element.set({f"hull.{key[6:]}": v for key, v in state.items()})
+                out = element.get([f"force.{c}" for c in wrench])  # feedthrough: F(state(t+h))
+                forces.update({f"{name}.{c}": out[f"force.{c}"] for c in wrench})
+                element.fmu.doStep(t, h)
+            t += h  # the communication points as System accumulates them (same rounding)
+            vx.append(state["state.vx"])
+            z.append(state["state.z"])
+    finally:
+        body.close()
+        for element in elements.values():
+            element.close()
+    assert vx == list(reference["ship.state.vx"])
+    assert z == list(reference["ship.state.z"])
