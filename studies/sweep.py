@@ -1017,8 +1017,14 @@ def _client(scheduler, workers, numba_threads, dashboard_address, say):
     else:
         n = _machine_cores() if workers is None else int(workers)
         env = {"NUMBA_NUM_THREADS": str(int(numba_threads))}
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=dashboard_address, env=env)
+        import warnings
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=dashboard_address, env=env)
+        for w in caught:    # a busy dashboard port moves elsewhere: the dashboard line says where
+            if "already in use" not in str(w.message):
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         client = Client(cluster)
         say(f"local Dask cluster: {n} worker processes, 1 task and {numba_threads} numba "
             f"thread(s) each")

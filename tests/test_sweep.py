@@ -323,6 +323,20 @@ def test_shared_ridges_built_once_resume_and_the_scene_each_task_ran(files, tmp_
     for name in ("depth", "force", "force_net"):
         assert np.array_equal(a[name], b[name])
 
+    # a failing task (its ridge file damaged) is reported, writes no folder, and the others
+    # stay; once the ridge is gone, the rerun builds it again and finishes the task
+    other = sweep.tasks[3]                   # seed 1, speed 0.25
+    shutil.rmtree(out / "runs" / other.key)
+    damaged = out / "ridges" / f"{other.ridge_key}.npz"
+    damaged.write_bytes(damaged.read_bytes()[:1000])
+    failed = run_sweep(load_sweep(sweep_file), out, serial=True, quiet=True)
+    assert failed.ran == 0 and list(failed.failed) == [other.key]
+    assert "RidgeFileError" in failed.failed[other.key] and "\n" not in failed.failed[other.key]
+    assert not (out / "runs" / other.key).exists() and len(list((out / "runs").iterdir())) == 3
+    damaged.unlink()
+    fixed = run_sweep(load_sweep(sweep_file), out, serial=True, quiet=True)
+    assert fixed.ran == 1 and not fixed.failed and fixed.ridges_submitted == 1
+
     # grouped summary: one group per punch speed, two seeds each
     with open(out / "summary.csv") as fh:
         rows = [r for r in csv.DictReader(fh) if r["output"] == "peak_resistance"]
@@ -447,3 +461,27 @@ zip = [["ship.propeller.self_propulsion_speed", "ship.initial_velocity"]]
     assert [float(r["ship.propeller.self_propulsion_speed"]) for r in rows] == [0.3, 0.4]
     with open(out / "bands.csv") as fh:
         assert {r["output"] for r in csv.DictReader(fh)} == {"velocity_curve"}
+
+
+def test_interrupted_sweep_resumes_on_a_running_cluster(files, serial, tmp_path):
+    """--scheduler: the two tasks an interrupted sweep lacks go to a running cluster (which stays
+    up); the ridges already built are not rebuilt; the results equal the serial ones."""
+    from distributed import LocalCluster
+    out = tmp_path / "resume"
+    shutil.copytree(serial, out)
+    keys = sorted(p.name for p in (out / "runs").iterdir())
+    for key in keys[2:4]:
+        shutil.rmtree(out / "runs" / key)
+    before = read_events(out)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
+                      env={"NUMBA_NUM_THREADS": "1"}) as cluster:
+        report = run_sweep(load_sweep(files / "seeds.toml"), out,
+                           scheduler=cluster.scheduler_address, quiet=True)
+        assert report.ran == 2 and report.skipped == 6 and report.ridges_submitted == 0
+        assert cluster.scheduler_info["workers"]         # still running: not ours to close
+    new = read_events(out)[len(before):]
+    assert sorted(k for _, _, e, k in new if e == "run-start") == keys[2:4]
+    assert not [e for _, _, e, _ in new if e.startswith("ridge-")]
+    for key in keys:
+        a, b = _columns(serial / "runs" / key), _columns(out / "runs" / key)
+        assert all(np.array_equal(a[n], b[n]) for n in a)
