@@ -113,12 +113,14 @@ def _truncate(columns: dict, end_x: float) -> dict:
 def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None = None,
              coupling: str = "gauss-seidel", extrapolation: bool = False,
              tolerance: float | None = None, max_time: float | None = None, progress=None,
-             fmu_dir=None, output_every: int | None = None) -> ShipResult:
+             fmu_dir=None, fmus: dict | None = None,
+             output_every: int | None = None) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
     ``update(sim_time, steps)`` (ridge_cli.progress.SimulationProgress). ``fmu_dir``: where the
-    FMUs are built (default: a temporary folder). ``output_every``: monolithic rows every so
+    FMUs are built (default: a temporary folder); ``fmus``: {instance: FMU path} built before
+    (:func:`build_ship_fmus`) instead of building them. ``output_every``: monolithic rows every so
     many DEM steps (default ``output.csv_every``)."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
@@ -146,7 +148,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
                                         output_every)
     else:
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
-                                  tolerance, end_time, end_x, progress, fmu_dir)
+                                  tolerance, end_time, end_x, progress, fmu_dir, fmus)
     columns = _truncate(columns, end_x)
     info.update(scene=scene.name, mode=mode, end_x=end_x, end_time=end_time,
                 wall_time=_time.perf_counter() - wall0, passed=bool(columns["x"][-1] >= end_x))
@@ -195,7 +197,7 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     return columns, info
 
 
-def build_ship_fmus(scene, ridge_path, out_dir, *, motion: str = "hermite") -> dict:
+def build_ship_fmus(scene, ridge_path, out_dir) -> dict:
     """Build the FMUs the scene's system needs into ``out_dir``: {instance: FMU path}."""
     from models.fmu_adapter import build_fmu
     effects = ship_effects(scene)
@@ -214,8 +216,7 @@ def build_ship_fmus(scene, ridge_path, out_dir, *, motion: str = "hermite") -> d
         if scene.source is None:
             raise ValueError("scene: a co-simulation with the ridge FMU needs the scene's file "
                              "(load it with dem_core.scene.load_scene)")
-        paths["ridge"] = build_ridge_fmu(scene.source, ridge_path, out_dir / "Ridge.fmu",
-                                         motion=motion)
+        paths["ridge"] = build_ridge_fmu(scene.source, ridge_path, out_dir / "Ridge.fmu")
     return paths
 
 
@@ -233,19 +234,31 @@ def fmu_parameters(scene) -> dict:
     return out
 
 
-def ship_network(scene, fmu_paths: dict):
+def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
+                 extrapolation: bool = False):
     """The scene's system as a :class:`cosim.master.Network` over the FMUs (wired as
-    :func:`models.system.assemble_ship_system` wires the components)."""
+    :func:`models.system.assemble_ship_system` wires the components), with the FMU options
+    the coupling needs: Gauss–Seidel (ship first) hands the force elements the state at the
+    step end, so they evaluate it as it is (``input_extrapolation = false``) and the ridge moves
+    the hull on a Hermite to it; Jacobi hands them the step-start state, which they extrapolate
+    over the step (``input_extrapolation = true``, ridge ``motion = constant_velocity``), unless
+    the master extrapolates the inputs to the step end itself (``extrapolation``)."""
     from models.component import RIGID_BODY_STATE, WRENCH
 
     from .master import Network
     params = fmu_parameters(scene)
+    end_state_inputs = coupling == "gauss-seidel" or extrapolation
     net = Network()
     net.add("ship", fmu_paths["ship"], params["ship"])
     for name, path in fmu_paths.items():
         if name == "ship":
             continue
-        net.add(name, path, params.get(name, {}))
+        values = dict(params.get(name, {}))
+        if name == "ridge":
+            values["motion"] = "hermite" if end_state_inputs else "constant_velocity"
+        else:
+            values["input_extrapolation"] = not end_state_inputs
+        net.add(name, path, values)
         for var in RIGID_BODY_STATE.variables:
             net.connect(f"ship.state.{var.name}", f"{name}.hull.{var.name}")
         for var in WRENCH.variables:
@@ -256,42 +269,43 @@ def ship_network(scene, fmu_paths: dict):
 
 
 def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolerance, end_time,
-              end_x, progress, fmu_dir):
-    if mode == "osp" and (coupling != "jacobi" and coupling != "gauss-seidel"):
-        raise ValueError(coupling)
-    motion = "hermite" if (mode == "cosim" and (coupling == "gauss-seidel" or extrapolation)) \
-        else "constant_velocity"
+              end_x, progress, fmu_dir, fmus):
+    if mode == "osp":
+        coupling, extrapolation = "jacobi", False
+    motion = "hermite" if (coupling == "gauss-seidel" or extrapolation) else "constant_velocity"
     with tempfile.TemporaryDirectory(prefix="ridge_ship_") as work:
         work = Path(work)
         ridge_path = _ridge_path(ridge, work) if ridge is not None else None
         out = Path(fmu_dir) if fmu_dir is not None else work / "fmus"
         t_build = _time.perf_counter()
-        paths = build_ship_fmus(scene, ridge_path, out, motion=motion)
+        paths = dict(fmus) if fmus is not None else build_ship_fmus(scene, ridge_path, out)
         build_s = _time.perf_counter() - t_build
         present = set(paths)
         recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]
+        counter = {"n": 0}
+
+        def report(t):
+            counter["n"] += 1
+            if progress is not None:
+                progress.update(t, counter["n"])
+
+        def stop(row):
+            return row.get("ship.state.x", -math.inf) >= end_x
         if mode == "osp":
             from .osp import run_osp
             results, stats = run_osp(scene, paths, step, end_time, recorded, work / "osp",
-                                     progress=progress)
+                                     progress=report, stop=stop)
         else:
-            net = ship_network(scene, paths)
+            net = ship_network(scene, paths, coupling=coupling, extrapolation=extrapolation)
             net.record(recorded)
             monitor = {"ship.state.vx": max(abs(scene.ship.initial_velocity[0]), 1e-3)}
-            counter = {"n": 0}
-
-            def report(t):
-                counter["n"] += 1
-                if progress is not None:
-                    progress.update(t, counter["n"])
             results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,
                               tolerance=tolerance, monitor=monitor if tolerance else None,
-                              progress=report,
-                              stop=lambda row: row.get("ship.state.x", -math.inf) >= end_x)
+                              progress=report, stop=stop)
             stats = net.statistics
     n = len(results["time"])
     columns = _columns_from(results, present, n)
-    info = dict(step=step, coupling=coupling if mode == "cosim" else "jacobi",
+    info = dict(step=step, coupling=coupling,
                 extrapolation=extrapolation, tolerance=tolerance, fmu_build_s=build_s,
                 components=sorted(present), ridge_motion=motion, **stats)
     if "ridge" in present and n:
@@ -316,8 +330,12 @@ def write_ship_csv(path, result: ShipResult, *, header_comment: str | None = Non
 
 def read_ship_csv(path) -> dict:
     """Columns of a ship CSV as arrays (comment lines skipped)."""
-    data = np.genfromtxt(path, delimiter=",", names=True, comments="#")
-    return {name: np.atleast_1d(data[name]).astype(float) for name in data.dtype.names}
+    lines = [line for line in Path(path).read_text(encoding="utf-8").splitlines()
+             if line.strip() and not line.startswith("#")]
+    names = lines[0].split(",")
+    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2) if len(lines) > 1 else np.zeros(
+        (0, len(names)))
+    return {name: data[:, i].copy() for i, name in enumerate(names)}
 
 
 def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:

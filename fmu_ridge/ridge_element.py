@@ -218,7 +218,15 @@ class RidgeForceElement(Component):
         if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
             raise ValueError("RidgeForceElement: the hull input state at t0 must be finite")
         self._place(pose, twist, refresh=True)
-        sim.step(0)  # forces of the initial state
+        from dem_core.errors import SimulationError
+        try:
+            sim.step(0)  # forces of the initial state
+            self.initial_problem = None
+        except SimulationError as exc:
+            # Hosts may read outputs before they set the inputs (libcosim's initialisation
+            # does), i.e. at a hull pose of 0 inside the ridge: report the forces of that pose
+            # and let the first step's guard refuse it if the master never moves the hull.
+            self.initial_problem = str(exc)
         self._end_pose, self._end_twist = pose, twist
         force, moment = sim.structure_wrench(self.structure)
         wrench = np.concatenate([force, moment])

@@ -1,65 +1,93 @@
-"""`ridge demo`: the embedded default job.
+"""`ridge demo`: the embedded default job — the small ship–ridge scene run monolithic and
+co-simulated, compared.
 
-For now it generates one ridge's worth of rubble ice (1225 polygon pieces, the source study's
-sample size, 20 mm thick) and writes its histogram figure and a CSV of the pieces.
+The Table 9 ship (rigid body, hydrostatic table, fitted level-ice resistance, propeller at its
+self-propulsion rate) pushes its bow into the shipped ridge of ``scenes/ship_small.toml``
+(163 rubble pieces): once as the monolithic reference (one process, the ship advanced at every
+DEM step) and once through FMUs under the fmpy master (Gauss–Seidel, communication step 0.01 s).
 """
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-N_PIECES = 1225
-THICKNESS = 0.02  # m
+SCENE = "ship_small"
+STEP = 0.01  # s, communication step of the co-simulation
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "demo",
-        help="embedded default job: generate a ridge's rubble, write a histogram PNG and a CSV",
+        help="embedded default job: the small ship-ridge scene, monolithic vs co-simulated "
+             "(CSV + PNG)",
         description=(
-            f"Generate {N_PIECES} polygon rubble-ice pieces, {THICKNESS * 1000:g} mm thick, and "
-            "write OUTDIR/rubble_histogram.png (width, length, edge count against their "
-            "distributions) and OUTDIR/rubble_pieces.csv (one row per piece: edges, AABB, "
-            "volume, area and the inertia tensor about the centroid at unit density, body axes)."),
+            f"Run the shipped scene {SCENE} (Table 9 ship into a 163-piece ridge) monolithic "
+            f"(the reference: all components in one process, ship advanced at every DEM step) "
+            f"and co-simulated (the ship-component FMUs and the ridge FMU under the fmpy "
+            f"master, Gauss-Seidel, communication step {STEP} s). Writes OUTDIR/"
+            "ship_monolithic.csv, OUTDIR/ship_cosim.csv (columns as `ridge ship`) and "
+            "OUTDIR/ship_demo.png (surge velocity and ridge force of both), and prints the RMS "
+            "difference of the surge velocity and both wall times. Takes a few minutes on two "
+            "cores (numba compiles its kernels on the first run)."),
     )
     parser.add_argument("-o", "--outdir", type=Path, default=Path("ridge_demo_out"),
                         metavar="OUTDIR", help="output folder, created if missing "
                                                "(default ./ridge_demo_out)")
-    parser.add_argument("--seed", type=int, default=0, metavar="S",
-                        help="random seed, >= 0 (default 0)")
+    parser.add_argument("--max-time", type=float, default=None, metavar="T",
+                        help="simulate only T s (default: the scene's ship.max_time, 6 s)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
 
 
-def write_pieces_csv(rubble, path: Path) -> None:
-    """One row per piece (SI units), written atomically."""
+def run(args: argparse.Namespace) -> int:
+    import math
+    import os
+
     import numpy as np
 
-    from dem_core.atomic import atomic_path
+    from cosim.ship_run import plot_ship, run_ship, write_ship_csv
+    from dem_core.scene import load_scene
+    from ridge_cli.cmd_ship import shipped_ridge
+    from ridge_cli.main import CliError
+    from ridge_cli.progress import SimulationProgress
 
-    header = ("piece,n_edges,width_m,length_m,thickness_m,volume_m3,area_m2,"
-              "ixx_m5,iyy_m5,izz_m5,ixy_m5,ixz_m5,iyz_m5")
-    inertia = rubble.inertia
-    table = np.column_stack([
-        np.arange(len(rubble)), rubble.n_edges, rubble.aabb, rubble.volume, rubble.area,
-        inertia[:, 0, 0], inertia[:, 1, 1], inertia[:, 2, 2],
-        inertia[:, 0, 1], inertia[:, 0, 2], inertia[:, 1, 2]])
-    with atomic_path(path) as tmp:
-        np.savetxt(tmp, table, delimiter=",", header=header, comments="",
-                   fmt=["%d", "%d"] + ["%.10g"] * 11)
-
-
-def run(args: argparse.Namespace) -> int:
-    from dem_core import generate_rubble
-    from ridge_cli.cmd_rubble import write_histogram
-
-    if args.outdir.exists() and not args.outdir.is_dir():
-        raise ValueError(f"-o/--outdir: {str(args.outdir)!r} exists and is not a folder")
-    rubble = generate_rubble(N_PIECES, THICKNESS, shape="polygon", seed=args.seed)
-    figure = args.outdir / "rubble_histogram.png"
-    table = args.outdir / "rubble_pieces.csv"
-    write_histogram(rubble, figure)
-    write_pieces_csv(rubble, table)
-    print(f"generated {len(rubble)} rubble pieces ({THICKNESS * 1000:g} mm thick, seed {args.seed})")
+    outdir = args.outdir
+    if outdir.exists() and not outdir.is_dir():
+        raise CliError(f"-o/--outdir: {str(outdir)!r} exists and is not a folder")
+    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise CliError(f"--max-time: must be a time > 0 s, got {args.max_time}")
+    scene_path = Path(__file__).resolve().parent.parent / "scenes" / f"{SCENE}.toml"
+    scene = load_scene(scene_path)
+    ridge = shipped_ridge(scene)
+    end = scene.ship.max_time if args.max_time is None else min(args.max_time,
+                                                                 scene.ship.max_time)
+    outdir.mkdir(parents=True, exist_ok=True)
+    if not os.access(outdir, os.W_OK):
+        raise CliError(f"-o/--outdir: cannot write into {str(outdir)!r}")
+    results = {}
+    for mode in ("monolithic", "cosim"):
+        with SimulationProgress(end, quiet=args.quiet, desc=f"demo {mode}") as bar:
+            results[mode] = run_ship(scene, ridge, mode=mode,
+                                     step=STEP if mode == "cosim" else None,
+                                     max_time=end, progress=bar)
+    mono, cosim = results["monolithic"], results["cosim"]
+    write_ship_csv(outdir / "ship_monolithic.csv", mono,
+                   header_comment=f"ridge demo: {SCENE} monolithic (DEM step "
+                                  f"{mono.info['dt']:.4g} s); SI units")
+    write_ship_csv(outdir / "ship_cosim.csv", cosim,
+                   header_comment=f"ridge demo: {SCENE} co-simulated (fmpy, Gauss-Seidel, "
+                                  f"H = {STEP} s); SI units")
+    figure = plot_ship(outdir / "ship_demo.png",
+                       {"monolithic": mono.columns, f"co-simulation H = {STEP} s": cosim.columns},
+                       title=f"{SCENE}: {mono.info['pieces']} pieces")
+    reference = np.interp(cosim["time"], mono["time"], mono["vx"])
+    rms = float(np.sqrt(np.mean((cosim["vx"] - reference) ** 2)))
+    arrival = mono.info["arrival_speed"]
+    print(f"{SCENE}: {mono.info['pieces']} pieces, {end:g} s; surge velocity RMS difference "
+          f"co-simulation vs monolithic {rms:.3g} m/s ({100 * rms / arrival:.3g} % of the arrival "
+          f"speed {arrival:.3g} m/s); wall time monolithic {mono.info['wall_time']:.1f} s, "
+          f"co-simulation {cosim.info['wall_time']:.1f} s")
+    for name in ("ship_monolithic.csv", "ship_cosim.csv"):
+        print(f"wrote {outdir / name}")
     print(f"wrote {figure}")
-    print(f"wrote {table}")
     return 0

@@ -17,6 +17,8 @@ COMMANDS = [
     "rubble",
     "build",
     "punch",
+    "ship",
+    "fmu",
     "fmus",
     "sweep",
 ]
@@ -49,6 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"ridge {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        # a run that cannot go on (dem_core.SimulationError, cosim.master.CosimError): one
+        # line naming the cause, no traceback
+        if type(exc).__name__ not in ("SimulationError", "CosimError"):
+            raise
+        print(f"ridge {args.command}: error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

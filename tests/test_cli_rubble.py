@@ -17,20 +17,24 @@ def test_rubble_writes_the_figure(tmp_path, shape, capsys):
     assert str(figure) in capsys.readouterr().out
 
 
-def test_demo_writes_figure_and_csv(tmp_path, capsys):
+def test_demo_runs_monolithic_and_cosimulated_and_compares(tmp_path, capsys):
     outdir = tmp_path / "demo"
-    assert main(["demo", "-o", str(outdir)]) == 0
-    assert sorted(p.name for p in outdir.iterdir()) == ["rubble_histogram.png", "rubble_pieces.csv"]
-    assert (outdir / "rubble_histogram.png").read_bytes()[:8] == PNG_MAGIC
-    table = np.genfromtxt(outdir / "rubble_pieces.csv", delimiter=",", names=True)
-    assert len(table) == 1225
-    assert np.all((table["n_edges"] >= 4) & (table["n_edges"] <= 8))
-    assert np.all(table["thickness_m"] == 0.02)
-    # a prism's volume lies between half its AABB volume (4 edges, §3.4.2) and the full box
-    box = table["width_m"] * table["length_m"] * table["thickness_m"]
-    assert np.all((table["volume_m3"] > 0.5 * box) & (table["volume_m3"] < box))
+    assert main(["demo", "-o", str(outdir), "--max-time", "0.05", "-q"]) == 0
+    assert sorted(p.name for p in outdir.iterdir()) == ["ship_cosim.csv", "ship_demo.png",
+                                                        "ship_monolithic.csv"]
+    assert (outdir / "ship_demo.png").read_bytes()[:8] == PNG_MAGIC
+    from cosim.ship_run import read_ship_csv
+    mono = read_ship_csv(outdir / "ship_monolithic.csv")
+    cosim = read_ship_csv(outdir / "ship_cosim.csv")
+    for table in (mono, cosim):
+        for column in ("time", "x", "z", "pitch", "vx", "ridge_fx", "ridge_fz", "level_ice_fx",
+                       "thrust"):
+            assert np.all(np.isfinite(table[column]))
+    assert np.allclose(cosim["time"], np.arange(6) * 0.01)
+    # the ship keeps its Table 9 speed over 50 ms (self-propelled in level ice)
+    assert abs(cosim["vx"][-1] - 0.37) < 1e-3 and abs(mono["vx"][-1] - 0.37) < 1e-3
     out = capsys.readouterr().out
-    assert "rubble_histogram.png" in out and "rubble_pieces.csv" in out
+    assert "RMS difference" in out and "ship_demo.png" in out
 
 
 @pytest.mark.parametrize("argv", [

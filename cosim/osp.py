@@ -1,0 +1,126 @@
+"""The ship system in the Open Simulation Platform's libcosim (``libcosimpy``), from an
+``OspSystemStructure.xml`` written for the same FMUs, parameters and connections as the fmpy
+master's network (:func:`cosim.ship_run.ship_network`).
+
+libcosim's fixed-step algorithm is a Jacobi scheme: every FMU steps from the values exchanged at
+the step start. The ridge FMU therefore runs with ``motion = constant_velocity`` and the ship
+force elements with ``input_extrapolation = true`` (their outputs after a step are those at the
+step end for the extrapolated ship state).
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from xml.etree.ElementTree import Element, ElementTree, SubElement, indent
+
+import numpy as np
+
+__all__ = ["OSP_NAMESPACE", "run_osp", "write_osp_structure"]
+
+OSP_NAMESPACE = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+
+
+def _value_element(parent, value) -> None:
+    if isinstance(value, bool):
+        SubElement(parent, "Boolean", value="true" if value else "false")
+    elif isinstance(value, int):
+        SubElement(parent, "Integer", value=str(value))
+    elif isinstance(value, float):
+        SubElement(parent, "Real", value=repr(value))
+    else:
+        SubElement(parent, "String", value=str(value))
+
+
+def write_osp_structure(network, path, step: float) -> Path:
+    """Write ``OspSystemStructure.xml`` for a :class:`cosim.master.Network` (instances,
+    parameters, constant inputs, connections); FMU sources are written relative to the file's
+    folder when they lie below it. Returns the path."""
+    from dem_core.atomic import atomic_path
+    path = Path(path)
+    root = Element("OspSystemStructure", xmlns=OSP_NAMESPACE, version="0.1")
+    SubElement(root, "StartTime").text = "0.0"
+    SubElement(root, "BaseStepSize").text = repr(float(step))
+    SubElement(root, "Algorithm").text = "fixedStep"
+    simulators = SubElement(root, "Simulators")
+    constants: dict[str, list] = {}
+    for dst, var, value in network._constants:
+        constants.setdefault(dst, []).append((var, float(value)))
+    for name, inst in network.instances.items():
+        source = Path(inst.path).resolve()
+        try:
+            source_text = os.path.relpath(source, path.parent.resolve())
+        except ValueError:
+            source_text = str(source)
+        sim = SubElement(simulators, "Simulator", name=name, source=source_text,
+                         stepSize=repr(float(step)))
+        values = list(inst.parameters.items()) + constants.get(name, [])
+        if values:
+            initial = SubElement(sim, "InitialValues")
+            for variable, value in values:
+                node = SubElement(initial, "InitialValue", variable=variable)
+                _value_element(node, value)
+    connections = SubElement(root, "Connections")
+    for src, src_var, dst, dst_var in network._links:
+        conn = SubElement(connections, "VariableConnection")
+        SubElement(conn, "Variable", simulator=src, name=src_var)
+        SubElement(conn, "Variable", simulator=dst, name=dst_var)
+    indent(root)
+    with atomic_path(path) as tmp:
+        ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+    return path
+
+
+def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list[str],
+            work_dir, *, progress=None, stop=None):
+    """Run the scene's ship system in libcosim at the fixed ``step`` (s) until ``end_time`` (s);
+    returns ({"time": ..., signal: ...}, statistics). ``stop(row)`` ends the run early."""
+    import time as _time
+
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+
+    from .master import split_signal
+    from .ship_run import ship_network
+    network = ship_network(scene, fmu_paths, coupling="jacobi")
+    work_dir = Path(work_dir)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    config = write_osp_structure(network, work_dir / "OspSystemStructure.xml", step)
+    wall0 = _time.perf_counter()
+    execution = CosimExecution.from_osp_config_file(str(config))
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    index = {info.name.decode() if isinstance(info.name, bytes) else info.name: info.index
+             for info in execution.slave_infos()}
+    vrs = {}
+    for name, inst in network.instances.items():
+        md = read_model_description(inst.path)
+        vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
+    plan = [(index[n], vrs[n][v]) for n, v in (split_signal(s) for s in recorded)]
+
+    def sample(t):
+        return [t] + [observer.last_real_values(i, [vr])[0] for i, vr in plan]
+
+    steps = int(math.floor(end_time / step + 1e-9))
+    rows = []
+    for k in range(steps):
+        if not execution.step():
+            raise RuntimeError(f"libcosim: the step from t = {k * step} s failed (an FMU "
+                               f"refused it; its log names the cause)")
+        if k == 0:
+            # libcosim initialises in the first step; the observer then holds the values after
+            # it. The initial row is the values before any step: not observable here.
+            pass
+        t = (k + 1) * step
+        rows.append(sample(t))
+        if progress is not None:
+            progress(t)
+        if stop is not None and stop(dict(zip(recorded, rows[-1][1:]))):
+            break
+    wall = _time.perf_counter() - wall0
+    execution.stop()
+    data = np.asarray(rows, dtype=float)
+    results = {key: data[:, i].copy() for i, key in enumerate(["time"] + recorded)}
+    return results, dict(accepted_steps=len(rows), rejected_steps=0, wall_s=wall,
+                         osp_config=str(config))

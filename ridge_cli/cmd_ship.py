@@ -1,0 +1,134 @@
+"""`ridge ship`: the ship through a built ridge, monolithic, co-simulated (fmpy) or in libcosim."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ridge_cli.progress import add_quiet_argument
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "ship",
+        help="ship through a ridge: monolithic reference, fmpy co-simulation or OSP/libcosim -> CSV",
+        description=(
+            "The scene's ship (rigid body, hydrostatic table, level-ice resistance, propeller "
+            "at its self-propulsion rate) rams the built ridge, whose DEM force acts on the "
+            "hull's convex subparts. --mode monolithic: all components in one process, the "
+            "ship's equations advanced at every DEM step (the reference); cosim: the FMUs "
+            "(`ridge fmus` + the ridge FMU) under the fmpy master with communication step "
+            "--step, Gauss-Seidel (ship first) or Jacobi (--coupling), optional input "
+            "extrapolation, or an error-controlled step (--tolerance); osp: the same FMUs in "
+            "libcosim from a written OspSystemStructure.xml, fixed step, Jacobi. The run ends "
+            "at ship.max_time or when the stern is ship.end_clearance past the ridge. CSV "
+            "columns (SI): time, x, z, pitch, vx, vz (CG), ridge_fx, ridge_fz, ridge_my "
+            "(ridge wrench on the ship, mean over the step), level_ice_fx, thrust, "
+            "propeller_fx, open_water_fx, hydrostatics_fz, touching_pairs, dem_steps, "
+            "max_overlap_fraction, dem_kinetic_energy. Writes only -o and --plot, atomically, "
+            "after the run; the output paths are checked before it starts."),
+    )
+    parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship scene file")
+    parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
+                        help="ridge file from `ridge build` (default: the ridge shipped for the "
+                             "scene, scenes/ridges/<scene name>.npz, if there is one)")
+    parser.add_argument("--mode", choices=("monolithic", "cosim", "osp"), default="monolithic",
+                        help="monolithic (default), cosim (fmpy master) or osp (libcosim)")
+    parser.add_argument("--step", type=float, default=None, metavar="H",
+                        help="communication step in s (cosim, osp; default 0.01; with "
+                             "--tolerance the first step)")
+    parser.add_argument("--coupling", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
+                        help="cosim coupling (default gauss-seidel; osp is always jacobi)")
+    parser.add_argument("--extrapolation", action="store_true",
+                        help="cosim with jacobi: extrapolate each input linearly to the step end")
+    parser.add_argument("--tolerance", type=float, default=None, metavar="TOL",
+                        help="cosim: error-controlled step; local coupling error of the surge "
+                             "velocity per unit time, relative to the arrival speed (e.g. 0.01)")
+    parser.add_argument("--max-time", type=float, default=None, metavar="T",
+                        help="stop after T s simulated (default ship.max_time)")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.csv",
+                        help="CSV file to write")
+    parser.add_argument("--plot", type=Path, default=None, metavar="OUT.png",
+                        help="also write a plot of surge velocity and ridge force against time")
+    parser.add_argument("--fmu-dir", type=Path, default=None, metavar="DIR",
+                        help="cosim/osp: build the FMUs into DIR and keep them (default: a "
+                             "temporary folder)")
+    add_quiet_argument(parser)
+    parser.set_defaults(func=run)
+
+
+def shipped_ridge(scene) -> Path | None:
+    """The ridge file shipped with the package for a shipped scene, if any."""
+    path = Path(__file__).resolve().parent.parent / "scenes" / "ridges" / f"{scene.name}.npz"
+    return path if path.is_file() else None
+
+
+def check_output(path: Path, suffixes, flag: str) -> None:
+    """Refuse an output path that cannot be written, before any work is done."""
+    import os
+
+    from ridge_cli.main import CliError
+    if path.suffix.lower() not in suffixes:
+        raise CliError(f"{flag}: expected a file ending in {' or '.join(suffixes)}, got "
+                       f"{str(path)!r}")
+    if path.is_dir():
+        raise CliError(f"{flag}: {str(path)!r} is a folder")
+    parent = path.parent if str(path.parent) else Path(".")
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise CliError(f"{flag}: {str(path)!r} lies under {str(probe)!r}, which is a file")
+    if not os.access(probe, os.W_OK):
+        raise CliError(f"{flag}: cannot write into {str(probe)!r}")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from cosim.ship_run import plot_ship, run_ship, write_ship_csv
+    from dem_core.ridgefile import load_ridge
+    from ridge_cli.cmd_build import load_scene_checked
+    from ridge_cli.main import CliError
+    from ridge_cli.progress import SimulationProgress
+
+    check_output(args.output, (".csv",), "-o/--output")
+    if args.plot is not None:
+        check_output(args.plot, (".png", ".pdf", ".svg"), "--plot")
+    if args.mode == "monolithic" and (args.step is not None or args.tolerance is not None):
+        raise CliError("--step/--tolerance: only for --mode cosim or osp (the monolithic run "
+                       "steps with the DEM time step)")
+    if args.mode == "osp" and (args.tolerance is not None or args.extrapolation
+                               or args.coupling != "gauss-seidel"):
+        raise CliError("--mode osp: fixed step, Jacobi; --coupling/--extrapolation/--tolerance "
+                       "are for --mode cosim")
+    if args.extrapolation and args.coupling != "jacobi":
+        raise CliError("--extrapolation: only with --coupling jacobi")
+    scene = load_scene_checked(args.scene, ("ship",))
+    ridge = args.ridge if args.ridge is not None else shipped_ridge(scene)
+    if ridge is None and "ridge_contact" in scene.effects:
+        raise CliError(f"--ridge: the scene lists ridge_contact and no ridge ships for "
+                       f"{scene.name!r}; build one with `ridge build {args.scene} -o RIDGE.npz`")
+    if ridge is not None:
+        load_ridge(ridge)  # refuses a damaged file before the run
+    end = scene.ship.max_time if args.max_time is None else min(args.max_time,
+                                                                 scene.ship.max_time)
+    coupling = "jacobi" if args.mode == "osp" else args.coupling
+    with SimulationProgress(end, quiet=args.quiet, desc=f"ship {args.mode}") as bar:
+        result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
+                          extrapolation=args.extrapolation, tolerance=args.tolerance,
+                          max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir)
+    info = result.info
+    comment = (f"ridge ship {scene.name} --mode {args.mode}"
+               + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"
+                  else f" (DEM step {info.get('dt', 0):.4g} s)")
+               + "; SI units; ridge_* = ridge wrench on the ship (world axes, about the CG)")
+    write_ship_csv(args.output, result, header_comment=comment)
+    if args.plot is not None:
+        plot_ship(args.plot, {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
+    if not args.quiet:
+        print(f"{'passed the ridge' if info['passed'] else 'did not pass the ridge'} in "
+              f"{result.columns['time'][-1]:.3g} s; arrival {info['arrival_speed']:.4g} m/s, "
+              f"minimum {info['min_speed']:.4g} m/s at {info['min_speed_time']:.3g} s; "
+              f"{info['wall_time']:.1f} s wall", file=sys.stderr)
+        print(f"wrote {args.output}" + (f" and {args.plot}" if args.plot else ""))
+    return 0

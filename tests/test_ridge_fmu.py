@@ -1,0 +1,263 @@
+"""The ridge FMU (fmu_ridge.build, ridge fmu): validation, full FMU state, errors a master can
+handle, several instances in one process, and the FMU as a thin shell over the component."""
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from fmu_ridge.build import build_ridge_fmu
+from fmu_ridge.ridge_element import RidgeForceElement
+from ridge_cli.main import main
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
+RIDGE = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
+X0, Y0, Z0, VX = -2.30, 0.60, -0.12, 0.37  # the scene's initial CG state
+H = 0.004  # s: a communication step of ~23 DEM steps
+OUTPUTS = ["force.fx", "force.fz", "force.my", "force_end.fx", "force_end.fz", "touching_pairs",
+           "max_overlap_fraction", "dem_steps", "dem_kinetic_energy", "dem_dt"]
+
+
+@pytest.fixture(scope="module")
+def ridge_fmu(tmp_path_factory):
+    return build_ridge_fmu(SCENE, RIDGE, tmp_path_factory.mktemp("ridge_fmu") / "Ridge.fmu")
+
+
+class Ridge:
+    """One instance of the ridge FMU driven through fmpy's FMI 2.0 API, the hull moving along
+    x at VX (ship state at the step end: the default 'hermite' motion)."""
+
+    def __init__(self, path, name="ridge", unzip=None, parameters=None, x0=X0):
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.dir = unzip or extract(str(path))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(loggingOn=True)
+        self.fmu.setupExperiment(startTime=0.0)
+        for key, value in (parameters or {}).items():
+            self.fmu.setString([self.vr[key]], [value])
+        self.fmu.enterInitializationMode()
+        self.set_state(x0)
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+
+    def set_state(self, x, vx=VX):
+        names = ["hull.x", "hull.y", "hull.z", "hull.vx"]
+        self.fmu.setReal([self.vr[n] for n in names], [x, Y0, Z0, vx])
+
+    def step(self, x):
+        self.set_state(x)
+        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=H)
+        self.t += H
+
+    def outputs(self):
+        return self.fmu.getReal([self.vr[n] for n in OUTPUTS])
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def hull_x(k):
+    return X0 + VX * H * k
+
+
+def test_ridge_fmu_validates_and_is_self_contained(ridge_fmu):
+    assert validate_fmu(str(ridge_fmu)) == []
+    md = read_model_description(str(ridge_fmu))
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    with zipfile.ZipFile(ridge_fmu) as archive:
+        names = set(archive.namelist())
+    for resource in ("scene.toml", "ridge.npz", "hull/hull_parts.txt", "hull/bow.obj"):
+        assert f"resources/{resource}" in names
+    starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
+    assert (starts["scene_file"], starts["ridge_file"], starts["hull_dir"]) == (
+        "scene.toml", "ridge.npz", "hull")
+    # the outputs depend on the DEM history, not algebraically on the inputs
+    assert all(not u.dependencies for u in md.outputs)
+
+
+def test_ridge_fmu_outputs_equal_the_component_bit_for_bit(ridge_fmu):
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import load_scene
+    plain = RidgeForceElement.from_scene(load_scene(SCENE), load_ridge(RIDGE))
+    plain.set_inputs(hull__x=X0, hull__y=Y0, hull__z=Z0, hull__vx=VX)
+    plain.initialize(0.0)
+    fmu = Ridge(ridge_fmu)
+    try:
+        for k in range(1, 26):
+            plain["hull.x"] = hull_x(k)
+            assert plain.step((k - 1) * H, H)
+            fmu.step(hull_x(k))
+            assert fmu.outputs() == [plain[n] for n in OUTPUTS]
+        # the hull has reached the rubble: the check compared real contact forces
+        assert plain["force.fx"] < 0.0 and plain["touching_pairs"] > 0
+        assert plain["dem_steps"] == 25 * math.ceil(H / plain.dem_dt_max)
+    finally:
+        fmu.close()
+
+
+def test_restore_and_redo_is_bit_identical_through_serialised_state(ridge_fmu):
+    fmu = Ridge(ridge_fmu)
+    try:
+        for k in range(1, 11):
+            fmu.step(hull_x(k))
+        state = fmu.fmu.getFMUstate()
+        blob = fmu.fmu.serializeFMUstate(state)
+        fmu.fmu.freeFMUstate(state)
+        t_saved = fmu.t
+        first = []
+        for k in range(11, 21):
+            fmu.step(hull_x(k))
+            first.append(fmu.outputs())
+        restored = fmu.fmu.deSerializeFMUstate(blob)
+        fmu.fmu.setFMUstate(restored)
+        fmu.fmu.freeFMUstate(restored)
+        fmu.t = t_saved
+        again = []
+        for k in range(11, 21):
+            fmu.step(hull_x(k))
+            again.append(fmu.outputs())
+        assert again == first
+        assert blob[:2] == b"PK"  # numpy .npz (zip), read back with allow_pickle=False
+    finally:
+        fmu.close()
+
+
+def test_nan_input_and_bad_step_are_discarded_and_a_retry_works(ridge_fmu, capsys):
+    fmu = Ridge(ridge_fmu)
+    try:
+        for k in range(1, 4):
+            fmu.step(hull_x(k))
+        before = fmu.outputs()
+        for bad_x, bad_h in ((math.nan, H), (math.inf, H), (hull_x(4), 0.0), (hull_x(4), -H)):
+            fmu.set_state(bad_x)
+            with pytest.raises(FMICallException) as exc:
+                fmu.fmu.doStep(currentCommunicationPoint=fmu.t, communicationStepSize=bad_h)
+            assert exc.value.status in (2, 3)  # fmi2Discard / fmi2Error, never fatal
+            assert fmu.outputs() == before
+        err = capsys.readouterr()
+        text = err.out + err.err
+        assert "hull.x = nan" in text and "step size" in text
+        fmu.step(hull_x(4))  # the instance is usable: a valid retry is accepted
+        assert all(math.isfinite(v) for v in fmu.outputs())
+    finally:
+        fmu.close()
+
+
+def test_missing_ridge_file_fails_initialisation_with_its_name(ridge_fmu, tmp_path, capsys):
+    missing = str(tmp_path / "no_such_ridge.npz")
+    md = read_model_description(str(ridge_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(ridge_fmu)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bad")
+    fmu.instantiate(loggingOn=True)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.setString([vr["ridge_file"]], [missing])
+    fmu.enterInitializationMode()
+    try:
+        fmu.exitInitializationMode()
+    except FMICallException as exc:
+        assert exc.status in (2, 3)
+    with pytest.raises(FMICallException):
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=H)
+    assert math.isnan(fmu.getReal([vr["force.fx"]])[0])
+    fmu.terminate()
+    fmu.freeInstance()
+    err = capsys.readouterr()
+    assert "no_such_ridge.npz" in err.out + err.err
+
+
+def test_two_instances_in_one_process_do_not_interfere(ridge_fmu):
+    """A and B step interleaved, B's hull 0.12 m further on (in the rubble): each equals its
+    own solo run."""
+    def solo(offset):
+        fmu = Ridge(ridge_fmu, name=f"solo{offset}", x0=X0 + offset)
+        try:
+            rows = []
+            for k in range(1, 13):
+                fmu.step(hull_x(k) + offset)
+                rows.append(fmu.outputs())
+            return rows
+        finally:
+            fmu.close()
+    alone_a, alone_b = solo(0.0), solo(0.12)
+    a, b = Ridge(ridge_fmu, "a"), Ridge(ridge_fmu, "b", x0=X0 + 0.12)
+    try:
+        rows_a, rows_b = [], []
+        for k in range(1, 13):
+            a.step(hull_x(k))
+            b.step(hull_x(k) + 0.12)
+            rows_a.append(a.outputs())
+            rows_b.append(b.outputs())
+    finally:
+        a.close()
+        b.close()
+    assert rows_a == alone_a and rows_b == alone_b
+    assert rows_b[-1][0] < 0.0 and rows_a != rows_b  # B pushes rubble, A not yet
+
+
+def test_ridge_fmu_command(tmp_path, capsys):
+    target = tmp_path / "out" / "MyRidge.fmu"
+    assert main(["fmu", str(SCENE), "--ridge", str(RIDGE), "-o", str(target),
+                 "--model-identifier", "MyRidge"]) == 0
+    assert read_model_description(str(target)).coSimulation.modelIdentifier == "MyRidge"
+    assert str(target) in capsys.readouterr().out
+    # a punch scene is refused before anything is written
+    bad = tmp_path / "bad.fmu"
+    assert main(["fmu", str(REPO_ROOT / "scenes" / "punch_small.toml"), "--ridge", str(RIDGE),
+                 "-o", str(bad)]) == 2
+    assert not bad.exists()
+    assert "ship" in capsys.readouterr().err
+
+
+def test_hull_wrench_balances_the_rubble_momentum():
+    """Newton's third law and momentum: with only contact forces on (no gravity, buoyancy, drag,
+    cohesion; no level-ice plane), the rubble's momentum changes by the impulse of the hull's
+    reaction (minus the element's wrench) and of the end walls. Velocity Verlet applies each
+    step's start and end force half each, so over steps k = 1..n: dp = sum dt (F_k-1 + F_k)/2."""
+    import tomllib
+
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import parse_scene
+    data = tomllib.loads(SCENE.read_text())
+    data["scene"]["effects"] = ["ridge_contact", "friction", "damping"]
+    scene = parse_scene(data, base_dir=SCENE.parent, source=SCENE)
+    element = RidgeForceElement.from_scene(scene, load_ridge(RIDGE))
+    x = X0 + 0.15  # the bow already in the rubble
+    element.set_inputs(hull__x=x, hull__y=Y0, hull__z=Z0, hull__vx=VX)
+    element.initialize(0.0)
+    sim = element.sim
+    dyn = sim.world.dynamic_bodies
+    mass = 1.0 / sim.world.inverse_mass[dyn]
+
+    def momentum():
+        return (mass[:, None] * sim.world.velocity[dyn]).sum(axis=0)
+
+    def force_on_rubble():
+        hull = -np.array([element[f"force_end.f{c}"] for c in "xyz"])
+        return hull - sim.plane_reactions().sum(axis=0)
+
+    dt = element.dem_dt_max
+    p0, previous = momentum(), force_on_rubble()
+    impulse = np.zeros(3)
+    for k in range(200):
+        x += VX * dt
+        element["hull.x"] = x
+        assert element.step(k * dt, dt) and element["dem_dt"] == dt
+        current = force_on_rubble()
+        impulse += 0.5 * dt * (previous + current)
+        previous = current
+    change = momentum() - p0
+    assert np.linalg.norm(impulse) > 1e-4  # real contact: about 0.01 N s here
+    np.testing.assert_allclose(change, impulse, rtol=0, atol=1e-9 * np.abs(impulse).max())
