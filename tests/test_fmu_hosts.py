@@ -204,6 +204,18 @@ def test_environment_variable_replaces_the_recorded_folders(host_fmus):
     assert ENVIRONMENT_VARIABLE in str(info.value)
 
 
+def test_hydrostatics_fmu_writes_nothing_outside_its_folder(host_fmus, tmp_path):
+    """A fresh process with an empty home and cache folder: the FMU reads its bundled table
+    and leaves both empty (before issue 18 it wrote a 364 kB table to ~/.cache)."""
+    home, cache = tmp_path / "home", tmp_path / "cache"
+    home.mkdir()
+    cache.mkdir()
+    out = run_c_host(host_fmus["Hydrostatics"], {}, {"hull.z": -0.12}, 2, 0.1,
+                     env={**CLEAN_ENVIRONMENT, "HOME": str(home), "RIDGE_CACHE_DIR": str(cache)})
+    assert all(math.isfinite(v) and v > 0 for v in out["force.fz"])
+    assert list(home.iterdir()) == [] and list(cache.iterdir()) == []
+
+
 # ------------------------------------------------------------------------------------------
 _STATE = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz",
           "ax", "ay", "az", "alpha_x", "alpha_y", "alpha_z")

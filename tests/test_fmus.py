@@ -778,3 +778,61 @@ def test_gauss_seidel_master_with_feedthrough_equals_the_monolithic_system(fmu_d
             element.close()
     assert vx == list(reference["ship.state.vx"])
     assert z == list(reference["ship.state.z"])
+
+
+def test_build_options_resources_start_values_and_identifier(tmp_path):
+    """build_fmu(resources=, parameter_defaults=, model_identifier=): a file-path parameter
+    relative to the FMU's resources folder reaches the component; start values replace the
+    defaults; two identifiers of one class load side by side."""
+    curve = tmp_path / "basin_curve.csv"
+    curve.write_text("v,R\n0.0,0.0\n1.0,100.0\n3.0,900.0\n")
+    path = build_fmu("models.level_ice:OpenWaterResistance", tmp_path / "out", resources=[curve],
+                     parameter_defaults={"curve_csv": "basin_curve.csv", "v_eps": 0.02},
+                     model_identifier="BasinResistance")
+    assert path.name == "BasinResistance.fmu"
+    with zipfile.ZipFile(path) as archive:
+        assert archive.read("resources/basin_curve.csv") == curve.read_bytes()
+    md = read_model_description(str(path))
+    starts = {v.name: v.start for v in md.modelVariables}
+    assert md.coSimulation.modelIdentifier == "BasinResistance"
+    assert (starts["curve_csv"], float(starts["v_eps"])) == ("basin_curve.csv", 0.02)
+    plain = build_fmu("models.level_ice:OpenWaterResistance", tmp_path / "out")
+    basin, ittc = FmuRun(path, "basin"), FmuRun(plain, "ittc")
+    try:
+        basin.initialize({}, {"hull.vx": 2.0})
+        ittc.initialize({}, {"hull.vx": 2.0})
+        assert basin.get(["force.fx"])["force.fx"] == pytest.approx(-500.0, rel=1e-14)
+        assert ittc.get(["force.fx"])["force.fx"] != basin.get(["force.fx"])["force.fx"]
+    finally:
+        basin.close()
+        ittc.close()
+    with pytest.raises(ValueError, match="no parameter"):
+        build_fmu("models.examples:LinearSpringDamper", tmp_path, parameter_defaults={"k": 1.0})
+    with pytest.raises(ValueError, match="outside the allowed range"):
+        build_fmu("models.examples:LinearSpringDamper", tmp_path,
+                  parameter_defaults={"stiffness_x": -1.0})
+    with pytest.raises(ValueError, match="C identifier"):
+        build_fmu("models.examples:LinearSpringDamper", tmp_path, model_identifier="a-b")
+    with pytest.raises(ValueError, match="does not exist"):
+        build_fmu("models.examples:LinearSpringDamper", tmp_path, resources=[tmp_path / "nope"])
+    assert not list(tmp_path.glob("LinearSpringDamper*"))
+
+
+def test_hydrostatics_fmu_carries_its_table(fmu_dir, tmp_path):
+    """The Table 9 table is in the FMU's resources (built at build time), bit-identical to the
+    package's table; the FMU's buoyancy is the table's.  (That the FMU writes no cache file
+    is checked in a fresh process: tests/test_fmu_hosts.py.)"""
+    from models.hydrostatics import HydrostaticTable, default_table
+
+    with zipfile.ZipFile(fmu_dir / "Hydrostatics.fmu") as archive:
+        (tmp_path / "t.npz").write_bytes(archive.read("resources/hydrostatics_table9.npz"))
+    bundled, table = HydrostaticTable.load(tmp_path / "t.npz"), default_table()
+    assert (bundled.volume == table.volume).all() and (bundled.z == table.z).all()
+    run = FmuRun(fmu_dir / "Hydrostatics.fmu", "bundled_table")
+    try:
+        run.initialize({}, {"hull.z": -0.12})
+        run.fmu.doStep(0.0, 0.1)
+        fz = run.get(["force.fz"])["force.fz"]
+    finally:
+        run.close()
+    assert fz == pytest.approx(table.evaluate(-0.12, 0.0, 0.0)[0], rel=1e-12)
