@@ -152,6 +152,9 @@ def summarize(outdir, *, plot: bool = True) -> dict:
     varied = list(plan.get("varied", []))
     group_names = [p for p in varied if p != SEED_FIELD]
 
+    # labels name one parameter per zip group (the others vary with it)
+    followers = {n for g in plan.get("zip", []) for n in g[1:]}
+    label_names = [p for p in group_names if p not in followers]
     groups = {}
     for task, record, columns in results:
         gkey = json.dumps([task["params"][p] for p in group_names])
@@ -169,7 +172,9 @@ def summarize(outdir, *, plot: bool = True) -> dict:
     summary_groups = []
     for gkey, members in groups.items():
         values = json.loads(gkey)
-        entry = dict(label=_group_label(group_names, values),
+        entry = dict(label=_group_label(label_names,
+                                        [v for p, v in zip(group_names, values)
+                                         if p in label_names]),
                      params=dict(zip(group_names, values)), runs=len(members), scalars={},
                      bands={})
         for o in scalar_outs:
@@ -241,15 +246,13 @@ def _plot(path, plan, kind, groups, scalar_outs, curve_outs):
                     continue
                 c = colors[i % len(colors)]
                 x = band["x"]
-                ax.fill_between(x, band["p5"], band["p95"], color=c, alpha=0.25, lw=0,
-                                label=f"{g['label']}: 5-95 %")
-                ax.plot(x, band["mean"], color=c, lw=1.6, label=f"{g['label']}: mean "
-                                                                f"(n = {g['runs']})")
+                ax.fill_between(x, band["p5"], band["p95"], color=c, alpha=0.25, lw=0)
+                ax.plot(x, band["mean"], color=c, lw=1.6, label=f"{g['label']} (n = {g['runs']})")
                 ax.plot(x, band["mean"] - band["std"], color=c, lw=0.8, ls="--")
                 ax.plot(x, band["mean"] + band["std"], color=c, lw=0.8, ls="--")
             ax.set_xlabel(xlabel)
             ax.set_ylabel(ylabel)
-            ax.set_title(f"{o} (dashed: mean +- std)", fontsize=9)
+            ax.set_title(f"{o}: mean, mean +- std (dashed), 5-95 % (shaded)", fontsize=9)
             ax.legend(fontsize=7)
         else:
             unit = OUTPUTS[kind][o][1]

@@ -533,7 +533,8 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
                 raise SweepError(f"parameters.{bad} = {params[bad]!r}: {message}") from None
             at = ", ".join(f"{p} = {params[p]!r}" for p in varied) or "the base scene"
             raise SweepError(f"task {readable} ({at}): {message}") from None
-        digest = _digest(dict(kind=kind, run=run, scene=_scene_identity(scene)))
+        digest = _digest(dict(kind=kind, run=run, orientation=orientation,
+                                scene=_scene_identity(scene)))
         key = f"{readable}__{digest}"
         if key in keys:     # cannot happen with distinct values; guards the hash
             raise SweepError(f"[parameters]: two tasks resolve to the same scene ({readable})")
