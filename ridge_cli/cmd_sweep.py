@@ -38,9 +38,11 @@ def add_parser(subparsers) -> None:
             "sweep resumes); a killed worker loses only its running task, which Dask runs "
             "again. Results are seeded by each task's scene.seed, so they are the same on any "
             "number of workers. A progress bar over tasks (with ETA) and the Dask dashboard "
-            "address are printed on stderr. Exit status 2 with one line when the sweep file is "
-            "invalid or a task failed (the others' results are kept; a rerun retries the failed "
-            "ones). `ridge sweep summarize DIR` rewrites the summary from the results present."),
+            "address are printed on stderr. Exit status 2 with one line when the sweep file or "
+            "an option is invalid (nothing is written then), or when a task failed: one line "
+            "per failed task, then the count (the others' results are kept; a rerun retries the "
+            "failed ones). `ridge sweep summarize DIR` rewrites the summary from the results "
+            "present."),
     )
     parser.add_argument("sweep", metavar="SWEEP.toml",
                         help="sweep file, or the word summarize followed by DIR")
