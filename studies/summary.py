@@ -113,7 +113,7 @@ def _fmt(v) -> str:
     if isinstance(v, (int, np.integer)):
         return str(int(v))
     if isinstance(v, (float, np.floating)):
-        return "" if not math.isfinite(v) else f"{float(v):.10g}"
+        return "" if not math.isfinite(v) else f"{float(v) + 0.0:.10g}"    # no "-0"
     if isinstance(v, list):
         return " ".join(_fmt(x) for x in v)
     return str(v)

@@ -760,6 +760,8 @@ def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
         except OSError:
             if not task_done(outdir, key):    # not another attempt's complete result
                 raise
+            _log_event(outdir, "run-found", key)
+            return dict(key=key, status="found")
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
