@@ -22,15 +22,17 @@ named FMU instances, connections between their variables, constant inputs, a ste
   (``fmi2GetFMUstate``/``fmi2SetFMUstate``, every FMU must support them) with a smaller step;
   quiet stretches grow it again (at most x2 per step, at most ``max_step``).
 
-  Error estimate (an extrapolation-based estimate in the manner of Arnold, Clauß & Schierz
-  2013, "Error analysis and error estimates for co-simulation in FMI"): for each monitored
-  signal y the master extrapolates its value at the step end quadratically from the last three
-  accepted communication points (a cubic predictor in time); the difference between that
-  prediction and the computed value measures the part of the step that the previous steps
-  could not foresee, which is what a step of this size gets wrong in the coupling. The error
-  per unit time, e = |y - y_pred| / h, is compared with ``tolerance`` x ``scale`` (per signal;
-  scale: a typical magnitude, e.g. the arrival speed for a velocity). New step
-  h_new = h · clip(0.8 (tol / e)^(1/2), 0.5, 2).
+  Error estimate (a predictor–corrector estimate of the coupling error): after a step, every
+  instance that owns a monitored signal is stepped once more from its saved state with the
+  inputs now at the step END (the other instances' new outputs), and the monitored signals of
+  that corrector step are compared with those of the step taken (the predictor, which used the
+  step-start or extrapolated inputs). The difference is the part of the step that the coupling
+  got wrong; the step keeps the predictor (the state the other instances saw). The error per
+  unit time relative to the signal's scale, e = |y_corr - y_pred| / (h · scale), must stay
+  below ``tolerance``; as e grows like h for a first-order coupling, the next step is
+  h_new = h · clip(0.8 tol / e, 0.5, 2). ``tolerance`` is thus a drift rate: the global error
+  of a run of length T stays near ``tolerance · scale · T`` or below. Re-stepping costs one
+  extra ``doStep`` of the monitored instances only (the state owner, not the DEM).
 
 Results: :meth:`Network.run` returns a dict of numpy arrays, ``"time"`` plus every recorded
 signal, one row per accepted communication point, and :attr:`Network.statistics` (steps,
@@ -318,6 +320,29 @@ class Network:
                 return False
         return True
 
+    def _corrector_error(self, states, owners, monitor_vr, scales, t, h) -> float:
+        """Coupling error of the step just taken (module docstring): re-step the owners of the
+        monitored signals from ``states`` with the step-end inputs; the owners are left in the
+        state of the step taken."""
+        def monitored():
+            return np.array([self.instances[n].slave.getReal([vr])[0]
+                             for n, vr, _ in monitor_vr])
+        predicted = monitored()
+        taken = {name: self.instances[name].slave.getFMUstate() for name in owners}
+        try:
+            for name in owners:
+                inst = self.instances[name]
+                inst.slave.setFMUstate(states[name])
+                self._push_live(inst)
+                if not self._do_step(inst, t, h):
+                    return math.inf
+            corrected = monitored()
+        finally:
+            for name in owners:
+                self.instances[name].slave.setFMUstate(taken[name])
+                self.instances[name].slave.freeFMUstate(taken[name])
+        return float(np.max(np.abs(corrected - predicted) / (h * scales)))
+
     def _states(self):
         return {name: inst.slave.getFMUstate() for name, inst in self.instances.items()}
 
@@ -336,14 +361,8 @@ class Network:
         history = [(t0, self._read_exports())] if extrapolation else []
         monitor_vr = [(*split_signal(s), scale) for s, scale in monitor.items()]
         monitor_vr = [(name, self._vr(name, var), scale) for name, var, scale in monitor_vr]
-        past: list[tuple[float, np.ndarray]] = []  # accepted (t, monitored values)
-
-        def monitored():
-            return np.array([self.instances[n].slave.getReal([vr])[0] for n, vr, _ in monitor_vr])
-
+        owners = sorted({name for name, _, _ in monitor_vr})
         scales = np.array([s for *_, s in monitor_vr]) if monitor_vr else np.zeros(0)
-        if tolerance is not None:
-            past.append((t0, monitored()))
         steps_h = []
         while t < t_end - 1e-12 * max(1.0, abs(t_end)):
             h = min(h, t_end - t)
@@ -357,25 +376,11 @@ class Network:
             else:
                 error = math.inf
                 if ok:
-                    values = monitored()
-                    if len(past) >= 3:
-                        (ta, ya), (tb, yb), (tc, yc) = past[-3:]
-                        tn = t + h
-                        # quadratic Lagrange extrapolation through the last three points
-                        la = (tn - tb) * (tn - tc) / ((ta - tb) * (ta - tc))
-                        lb = (tn - ta) * (tn - tc) / ((tb - ta) * (tb - tc))
-                        lc = (tn - ta) * (tn - tb) / ((tc - ta) * (tc - tb))
-                        predicted = la * ya + lb * yb + lc * yc
-                        error = float(np.max(np.abs(values - predicted) / (h * scales)))
-                    else:
-                        error = 0.0  # start-up: too few points to predict; keep the step
+                    error = self._corrector_error(states, owners, monitor_vr, scales, t, h)
                 if ok and error <= tolerance:
                     t = t + h
-                    past.append((t, values))
-                    past = past[-3:]
                     self._free(states)
-                    grow = 2.0 if error == 0.0 else min(2.0, max(0.5, 0.8 * math.sqrt(
-                        tolerance / error)))
+                    grow = 2.0 if error == 0.0 else min(2.0, max(0.5, 0.8 * tolerance / error))
                     steps_h.append(h)
                     h = min(max_step, h * grow)
                 else:
@@ -385,9 +390,9 @@ class Network:
                     if h <= min_step * (1 + 1e-9):
                         raise CosimError(
                             f"the step from t = {t} s was refused or too inaccurate at the "
-                            f"smallest step {min_step} s (error {error:.3g} x tolerance)")
+                            f"smallest step {min_step} s (error {error:.3g}, tolerance {tolerance:g})")
                     shrink = 0.5 if not math.isfinite(error) else max(
-                        0.25, min(0.5, 0.8 * math.sqrt(tolerance / error)))
+                        0.25, min(0.5, 0.8 * tolerance / error))
                     h = max(min_step, h * shrink)
                     continue
             accepted += 1

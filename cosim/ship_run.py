@@ -114,14 +114,18 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              coupling: str = "gauss-seidel", extrapolation: bool = False,
              tolerance: float | None = None, max_time: float | None = None, progress=None,
              fmu_dir=None, fmus: dict | None = None,
-             output_every: int | None = None) -> ShipResult:
+             output_every: int | None = None, checkpoint=None,
+             checkpoint_interval: float = 600.0) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
     ``update(sim_time, steps)`` (ridge_cli.progress.SimulationProgress). ``fmu_dir``: where the
     FMUs are built (default: a temporary folder); ``fmus``: {instance: FMU path} built before
     (:func:`build_ship_fmus`) instead of building them. ``output_every``: monolithic rows every so
-    many DEM steps (default ``output.csv_every``)."""
+    many DEM steps (default ``output.csv_every``). ``checkpoint`` (monolithic): a checkpoint
+    file (:mod:`dem_core.checkpoint`); an existing one of the same scene and ridge is continued
+    bit for bit, and the state is saved there every ``checkpoint_interval`` s of wall time and
+    at the end (the caller removes it once the results are written)."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
     if coupling not in COUPLINGS:
@@ -145,7 +149,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     wall0 = _time.perf_counter()
     if mode == "monolithic":
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
-                                        output_every)
+                                        output_every, checkpoint, checkpoint_interval)
     else:
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
                                   tolerance, end_time, end_x, progress, fmu_dir, fmus)
@@ -159,11 +163,30 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     return ShipResult(columns, info)
 
 
-def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every):
+def _system_state(system) -> dict:
+    state = {"system.time": np.float64(system.time)}
+    for name, component in system.components.items():
+        for key, value in component.get_state().items():
+            state[f"{name}.{key}"] = value
+    return state
+
+
+def _set_system_state(system, state: dict) -> None:
+    system.time = float(state["system.time"])
+    for name, component in system.components.items():
+        prefix = f"{name}."
+        component.set_state({k[len(prefix):]: v for k, v in state.items()
+                             if k.startswith(prefix)})
+
+
+def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
+                    checkpoint=None, checkpoint_interval=600.0):
+    from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
     from fmu_ridge.ridge_element import RidgeForceElement
     element = None
+    ridge_data = _load_ridge(ridge) if ridge is not None else None
     if "ridge" in effects:
-        element = RidgeForceElement.from_scene(scene, _load_ridge(ridge))
+        element = RidgeForceElement.from_scene(scene, ridge_data)
     if element is None:
         system = monolithic_system(scene, h=0.01)
     else:
@@ -177,20 +200,51 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     total = int(math.floor(end_time / h + 1e-9))
     ship = system.components["ship"]
     samples = [system.sample()]
-    k = 0
-    for k in range(1, total + 1):
+    k0 = 0
+    wall_before = 0.0
+    wall_start = _time.perf_counter()
+    key = None
+    if checkpoint is not None:
+        arrays = [ridge_data.arrays[name] for name in sorted(ridge_data.arrays)] if ridge_data \
+            else []
+        key = fingerprint("ship", scene, every, *arrays)
+        if Path(checkpoint).exists():
+            state, run = load_checkpoint(checkpoint, "ship", key)
+            _set_system_state(system, state)
+            samples = [list(row) for row in np.asarray(run["samples"], dtype=float)]
+            k0 = int(run["steps"])
+            if k0 % every and len(samples) > 1:
+                samples.pop()  # the end row of the shorter run, off the output grid
+            wall_before = float(run["wall_time"])
+            if progress is not None and hasattr(progress, "continued_from"):
+                progress.continued_from(system.time, k0)
+
+    def save(k):
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, "ship", key, _system_state(system),
+                            {"samples": np.asarray(samples, dtype=float), "steps": np.int64(k),
+                             "wall_time": np.float64(wall_before + _time.perf_counter()
+                                                     - wall_start)})
+    last_save = _time.perf_counter()
+    k = k0
+    done = ship["state.x"] >= end_x
+    while k < total and not done:
+        k += 1
         system.do_step(record=False)
         done = ship["state.x"] >= end_x
         if k % every == 0 or k == total or done:
             samples.append(system.sample())
+            if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
+                save(k)
+                last_save = _time.perf_counter()
         if progress is not None and (k % 50 == 0 or done or k == total):
             progress.update(system.time, k)
-        if done:
-            break
+    save(k)
     data = np.asarray(samples, dtype=float)
-    results = {key: data[:, i] for i, key in enumerate(["time"] + recorded)}
+    results = {key_: data[:, i] for i, key_ in enumerate(["time"] + recorded)}
     columns = _columns_from(results, present, data.shape[0])
-    info = dict(steps=k, dt=h, components=sorted(present))
+    info = dict(steps=k, dt=h, components=sorted(present), resumed_from_step=k0 or None,
+                wall_before_resume=wall_before)
     if element is not None:
         info.update(dem_dt=element.dem_dt_max, pieces=int(element.sim.world.dynamic_bodies.size),
                     dem_time_shares=element.sim.time_shares())

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ridge_cli.cmd_build import add_checkpoint_arguments
 from ridge_cli.progress import add_quiet_argument
 
 
@@ -24,8 +25,8 @@ def add_parser(subparsers) -> None:
             "columns (SI): time, x, z, pitch, vx, vz (CG), ridge_fx, ridge_fz, ridge_my "
             "(ridge wrench on the ship, mean over the step), level_ice_fx, thrust, "
             "propeller_fx, open_water_fx, hydrostatics_fz, touching_pairs, dem_steps, "
-            "max_overlap_fraction, dem_kinetic_energy. Writes only -o and --plot, atomically, "
-            "after the run; the output paths are checked before it starts."),
+            "max_overlap_fraction, dem_kinetic_energy. Writes only -o, --plot and "
+            "--checkpoint, atomically; the output paths are checked before the run starts."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
@@ -52,7 +53,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--fmu-dir", type=Path, default=None, metavar="DIR",
                         help="cosim/osp: build the FMUs into DIR and keep them (default: a "
                              "temporary folder)")
+    add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
     add_quiet_argument(parser)
+    parser.set_defaults(vtk=None)
     parser.set_defaults(func=run)
 
 
@@ -87,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
     from cosim.ship_run import plot_ship, run_ship, write_ship_csv
     from dem_core.ridgefile import load_ridge
-    from ridge_cli.cmd_build import load_scene_checked
+    from ridge_cli.cmd_build import checkpoint_options, load_scene_checked
     from ridge_cli.main import CliError
     from ridge_cli.progress import SimulationProgress
 
@@ -103,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
                        "are for --mode cosim")
     if args.extrapolation and args.coupling != "jacobi":
         raise CliError("--extrapolation: only with --coupling jacobi")
+    checkpoint, interval, resuming = checkpoint_options(args)
+    if checkpoint is not None and args.mode != "monolithic":
+        raise CliError("--checkpoint: only for --mode monolithic (a co-simulation restarts)")
     scene = load_scene_checked(args.scene, ("ship",))
     ridge = args.ridge if args.ridge is not None else shipped_ridge(scene)
     if ridge is None and "ridge_contact" in scene.effects:
@@ -116,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
     with SimulationProgress(end, quiet=args.quiet, desc=f"ship {args.mode}") as bar:
         result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
                           extrapolation=args.extrapolation, tolerance=args.tolerance,
-                          max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir)
+                          max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
+                          checkpoint=checkpoint, checkpoint_interval=interval)
     info = result.info
     comment = (f"ridge ship {scene.name} --mode {args.mode}"
                + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"
@@ -125,6 +132,10 @@ def run(args: argparse.Namespace) -> int:
     write_ship_csv(args.output, result, header_comment=comment)
     if args.plot is not None:
         plot_ship(args.plot, {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
+    if checkpoint is not None:
+        checkpoint.unlink(missing_ok=True)
+    if resuming and not args.quiet:
+        print(f"continued from checkpoint {checkpoint}", file=sys.stderr)
     if not args.quiet:
         print(f"{'passed the ridge' if info['passed'] else 'did not pass the ridge'} in "
               f"{result.columns['time'][-1]:.3g} s; arrival {info['arrival_speed']:.4g} m/s, "

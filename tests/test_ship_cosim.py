@@ -1,0 +1,128 @@
+"""Ship–ridge co-simulation against its monolithic reference (cosim.ship_run, issue 13).
+
+The small ship scene (Table 9 ship, the shipped 163-piece ridge) for the first 0.3 s of bow
+contact: the monolithic run (ship advanced at every DEM step) is the reference; the fmpy
+master's Gauss–Seidel co-simulation must converge to it as the communication step shrinks,
+libcosim and the fmpy master must agree at the same Jacobi step, and the error-controlled
+master must meet its tolerance with fewer steps than the fixed step that meets it.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.ship_run import build_ship_fmus, run_ship
+from dem_core.scene import load_scene
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
+RIDGE = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
+T_END = 0.3  # s
+ARRIVAL = 0.37  # m/s, Table 9
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene(SCENE)
+
+
+@pytest.fixture(scope="module")
+def fmus(scene, tmp_path_factory):
+    return build_ship_fmus(scene, RIDGE, tmp_path_factory.mktemp("ship_fmus"))
+
+
+@pytest.fixture(scope="module")
+def monolithic(scene):
+    return run_ship(scene, RIDGE, mode="monolithic", max_time=T_END, output_every=1)
+
+
+def rms_vs(reference, result) -> float:
+    """RMS of the surge-velocity difference at the co-simulation's communication points."""
+    ref = np.interp(result["time"], reference["time"], reference["vx"])
+    return float(np.sqrt(np.mean((result["vx"] - ref) ** 2)))
+
+
+def test_monolithic_reference_is_the_ship_pushing_into_the_ridge(monolithic):
+    c, info = monolithic.columns, monolithic.info
+    assert info["steps"] == math.floor(T_END / info["dt"] + 1e-9)
+    assert info["pieces"] == 163
+    # the ridge resists (negative surge force), the hull touches rubble, the state is finite
+    assert c["ridge_fx"][-1] < 0.0 and c["touching_pairs"][-1] > 0
+    assert all(np.all(np.isfinite(c[k])) for k in c)
+    # and the ship, self-propelled at its level-ice equilibrium, slows only by the ridge force:
+    # d(vx)/dt = F_ridge / (m + a11) within the level-ice slope's small restoring term
+    m = 1433.13 * 1.05
+    impulse = np.trapezoid(c["ridge_fx"], c["time"])
+    dv = c["vx"][-1] - c["vx"][0]
+    assert dv < 0 and dv == pytest.approx(impulse / m, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def gauss_seidel(scene, fmus, monolithic):
+    """{H: (RMS vx error vs monolithic, communication steps)} of fixed-step Gauss-Seidel runs."""
+    out = {}
+    for h in (0.02, 0.01, 0.005):
+        run = run_ship(scene, RIDGE, mode="cosim", step=h, max_time=T_END, fmus=fmus)
+        out[h] = (rms_vs(monolithic, run), run.info["accepted_steps"])
+    return out
+
+
+def test_gauss_seidel_converges_to_the_monolithic_run(gauss_seidel):
+    steps = sorted(gauss_seidel, reverse=True)
+    errors = [gauss_seidel[h][0] for h in steps]
+    orders = [math.log2(a / b) for a, b in zip(errors, errors[1:])]
+    print(f"Gauss-Seidel RMS vx error vs monolithic at H = {steps}: {errors} m/s; "
+          f"observed orders {orders}")
+    assert errors[-1] < 0.01 * ARRIVAL
+    assert errors[0] > errors[1] > errors[2]
+    assert min(orders) >= 0.8
+
+
+def test_error_controlled_step_meets_its_tolerance_with_fewer_steps(scene, fmus, monolithic,
+                                                                    gauss_seidel):
+    tolerance = 3e-4  # drift rate of vx per second, relative to the arrival speed
+    run = run_ship(scene, RIDGE, mode="cosim", step=0.01, tolerance=tolerance, max_time=T_END,
+                   fmus=fmus)
+    error = rms_vs(monolithic, run)
+    # meets its tolerance: the global error stays below tolerance x scale x duration
+    assert error <= tolerance * ARRIVAL * T_END
+    # the step varied: small where the contact sets in, larger before and after
+    steps = np.diff(run["time"])
+    assert steps.max() > 4 * steps.min()
+    # the fixed steps as accurate as this run (same or smaller RMS error) need more steps than
+    # it took, rejected ones included
+    attempts = run.info["accepted_steps"] + run.info["rejected_steps"]
+    as_accurate = [n for h, (e, n) in gauss_seidel.items() if e <= error]
+    print(f"error-controlled: RMS {error:.3g} m/s in {run.info['accepted_steps']} steps "
+          f"(+{run.info['rejected_steps']} rejected); fixed steps: {gauss_seidel}")
+    assert as_accurate and attempts < min(as_accurate)
+
+
+def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, fmus, monolithic):
+    fmpy_run = run_ship(scene, RIDGE, mode="cosim", coupling="jacobi", step=0.02,
+                        max_time=T_END, fmus=fmus)
+    osp_run = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=T_END, fmus=fmus)
+    # libcosim reports from the first step on; compare at its points
+    ref = {"time": fmpy_run["time"], "vx": fmpy_run["vx"]}
+    difference = rms_vs(ref, osp_run)
+    assert np.allclose(osp_run["time"], fmpy_run["time"][1:])
+    assert difference < 1e-3 * ARRIVAL
+    assert np.allclose(osp_run["ridge_fx"], fmpy_run["ridge_fx"][1:], rtol=1e-9, atol=1e-9)
+    # and both are co-simulations of the same system as the reference
+    assert rms_vs(monolithic, osp_run) < 0.01 * ARRIVAL
+
+
+def test_monolithic_checkpoint_continues_bit_for_bit(scene, tmp_path):
+    whole = run_ship(scene, RIDGE, mode="monolithic", max_time=0.05, output_every=10)
+    checkpoint = tmp_path / "ship.npz"
+    run_ship(scene, RIDGE, mode="monolithic", max_time=0.02, output_every=10,
+             checkpoint=checkpoint)
+    assert checkpoint.exists()
+    continued = run_ship(scene, RIDGE, mode="monolithic", max_time=0.05, output_every=10,
+                         checkpoint=checkpoint)
+    assert continued.info["resumed_from_step"] > 0
+    for key in whole.columns:
+        assert np.array_equal(whole[key], continued[key]), key
