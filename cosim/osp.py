@@ -124,3 +124,70 @@ def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list
     results = {key: data[:, i].copy() for i, key in enumerate(["time"] + recorded)}
     return results, dict(accepted_steps=len(rows), rejected_steps=0, wall_s=wall,
                          osp_config=str(config))
+
+
+def run_ecco(scene, fmu_paths: dict, step: float, end_time: float, recorded: list[str], *,
+             tolerance: float = 1e-4, min_step: float | None = None,
+             max_step: float | None = None, progress=None, stop=None):
+    """The same system under libcosim's ECCO algorithm (energy-conservation-based coupling
+    error control, Sadjina & Pedersen 2020), with one power bond: the ship's surge velocity
+    (ship ``state.vx`` → ridge ``hull.vx``) against the ridge's surge force (ridge
+    ``force.fx`` → ship ``ridge.fx``). ``step`` is the first step; returns (results, stats)."""
+    import time as _time
+
+    from fmpy import read_model_description
+    from libcosimpy.CosimAlgorithm import CosimAlgorithm, EccoParams
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    from .master import split_signal
+    from .ship_run import ship_network
+    network = ship_network(scene, fmu_paths, coupling="jacobi")
+    params = EccoParams(step_size=step, min_step_size=min_step or step / 100,
+                        max_step_size=max_step or step * 10, abs_tolerance=tolerance,
+                        rel_tolerance=tolerance)
+    algorithm = CosimAlgorithm.create_ecco_algorithm(params)
+    execution = CosimExecution.from_algorithm(algorithm)
+    index, vrs = {}, {}
+    for name, inst in network.instances.items():
+        index[name] = execution.add_local_slave(CosimLocalSlave(fmu_path=str(inst.path),
+                                                                instance_name=name))
+        md = read_model_description(inst.path)
+        vrs[name] = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+        for variable, value in inst.parameters.items():
+            vr, kind = vrs[name][variable]
+            setter = {"Real": execution.real_initial_value,
+                      "Integer": execution.integer_initial_value,
+                      "Boolean": execution.boolean_initial_value}.get(kind,
+                                                                      execution.string_initial_value)
+            setter(index[name], vr, value)
+    for dst, var, value in network._constants:
+        execution.real_initial_value(index[dst], vrs[dst][var][0], value)
+    for src, src_var, dst, dst_var in network._links:
+        execution.connect_real_variables(index[src], vrs[src][src_var][0], index[dst],
+                                         vrs[dst][dst_var][0])
+    if "ridge" in index:
+        algorithm.add_power_bond(index["ship"], vrs["ship"]["state.vx"][0],
+                                 vrs["ship"]["ridge.fx"][0], index["ridge"],
+                                 vrs["ridge"]["force.fx"][0], vrs["ridge"]["hull.vx"][0])
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    plan = [(index[n], vrs[n][v][0]) for n, v in (split_signal(s) for s in recorded)]
+    rows = []
+    wall0 = _time.perf_counter()
+    t = 0.0
+    while t < end_time - 1e-9:
+        if not execution.step():
+            raise RuntimeError(f"libcosim ECCO: the step from t = {t} s failed")
+        t = execution.status().current_time * 1e-9
+        rows.append([t] + [observer.last_real_values(i, [vr])[0] for i, vr in plan])
+        if progress is not None:
+            progress(t)
+        if stop is not None and stop(dict(zip(recorded, rows[-1][1:]))):
+            break
+    execution.stop()
+    data = np.asarray(rows, dtype=float)
+    results = {key: data[:, i].copy() for i, key in enumerate(["time"] + recorded)}
+    return results, dict(accepted_steps=len(rows), rejected_steps=0,
+                         wall_s=_time.perf_counter() - wall0)
