@@ -261,3 +261,18 @@ def test_hull_wrench_balances_the_rubble_momentum():
     change = momentum() - p0
     assert np.linalg.norm(impulse) > 1e-4  # real contact: about 0.01 N s here
     np.testing.assert_allclose(change, impulse, rtol=0, atol=1e-9 * np.abs(impulse).max())
+
+
+def test_ridge_fmu_runs_in_a_c_host_like_in_fmpy(ridge_fmu):
+    """The ridge FMU in the plain C host (dlopen, clean environment: no PYTHONPATH, no preload)
+    gives fmpy's outputs bit for bit and the host exits 0 (numba, scipy and the DEM state
+    are torn down cleanly at interpreter finalisation)."""
+    from test_fmu_hosts import run_c_host, run_fmpy
+    steps = 8
+    inputs = {"hull.x": [X0 + 0.12 + VX * H * k for k in range(steps + 1)], "hull.y": Y0,
+              "hull.z": Z0, "hull.vx": VX}
+    outputs = ["force.fx", "force.fz", "force.my", "touching_pairs", "dem_steps"]
+    host = run_c_host(ridge_fmu, {}, inputs, steps, H, outputs=outputs, timeout=600)
+    reference = run_fmpy(ridge_fmu, {}, inputs, steps, H, outputs=outputs)
+    assert host == reference
+    assert host["force.fx"][-1] < 0.0  # in contact: real DEM forces compared
