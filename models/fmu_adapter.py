@@ -11,10 +11,11 @@ The FMU is a thin shell around the very class the monolithic system runs:
 * :func:`build_fmu` runs ``pythonfmu.builder.FmuBuilder.build_FMU`` on that script and writes
   ``<out_dir>/<ComponentClass>.fmu`` atomically.
 
-Runtime requirement: the FMU does NOT embed the ``models`` package; its script imports the
-component from the ``ice-ridge-dem`` package installed in the Python environment that loads the
-FMU (the same environment as the building one: fmpy, libcosimpy, or any FMI host that starts
-pythonfmu's embedded interpreter on that environment).  This keeps one copy of the physics.
+Runtime: the FMU does NOT embed the ``models`` package; its script imports the component from
+the ``ice-ridge-dem`` package of the Python environment that built it, whose folders are recorded
+in ``resources/ridge_fmu_environment.txt`` (``RIDGE_FMU_PYTHONPATH`` replaces them).  This keeps
+one copy of the physics.  On Linux the binary is bound to the building interpreter's libpython
+through a small helper library (:func:`_native_binding`), so C/C++ hosts load it too.
 
 FMI mapping (variable order = value references):
 
@@ -23,21 +24,30 @@ FMI mapping (variable order = value references):
   (listed in ModelStructure/InitialUnknowns): they are computed by ``Component.initialize``
   from the parameters and the inputs set during initialisation mode;
 * parameters -> ``Real``/``Integer``/``Boolean``/``String`` by ``Parameter.type``,
-  causality="parameter", variability="fixed", initial="exact", start = default.  They can be
-  set until ``exit_initialization_mode``;
+  causality="parameter", variability="fixed", initial="exact", start = default (or the
+  ``parameter_defaults`` of :func:`build_fmu`), ``min``/``max`` from the range.  They can be
+  set until ``exit_initialization_mode``.  Force elements with a rigid-body-state input also
+  get ``input_extrapolation`` (:data:`INPUT_EXTRAPOLATION`);
 * every unit is written as a ``unit`` attribute with a matching ``UnitDefinitions`` entry (with
-  SI ``BaseUnit`` exponents where the unit string is recognised).
+  SI ``BaseUnit`` exponents where the unit string is recognised);
+* ``ModelStructure/Outputs`` lists each output's ``dependencies`` from
+  ``Component.output_dependencies`` (empty for outputs that depend on no input); reading an
+  output after an input changed calls ``Component.evaluate`` (direct feedthrough);
+* ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` are true: the state is the component's
+  ``get_state()`` plus the slave's bookkeeping, serialised with ``numpy.savez`` (no pickle).
 
-Errors.  A step the component refuses (``step`` returns False), or one that would output
-NaN/inf, is answered with fmi2Discard; the outputs keep their last valid values and the reason
-is logged; the instance stays usable (a master may retry with a smaller step).  Errors that
-make the instance unusable -- a parameter outside its range, a parameter set after
-initialisation, an output set, ``initialize`` or ``step`` raising -- are logged with
-fmi2Error status naming the cause; from then on every ``do_step`` answers fmi2Discard (again
-with the cause) and the outputs read NaN.  They are not raised as Python exceptions, because
-pythonfmu 0.7.0 turns those into fmi2Fatal and then releases objects twice
-(:func:`_guard_fmi_call` keeps an unexpected exception from crashing the interpreter right away).
-pythonfmu 0.7.0 cannot return fmi2Error from a set/get call, hence the deferred Discard.
+Errors.  A step is committed only when it is valid: a step size that is not finite and
+positive, a communication point other than the instance's time, non-finite inputs, a step the
+component refuses (``step`` returns False; it then keeps its state) are answered with
+fmi2Discard and a log line; the instance keeps its last valid state and outputs, and a master
+may retry (e.g. with a smaller step).  Errors that make the instance unusable -- a parameter
+outside its range, a parameter set after initialisation, an output set, ``initialize`` or
+``step`` raising, initial outputs that are not finite -- are logged with fmi2Error status naming
+the cause; from then on every ``do_step`` answers fmi2Discard and every get/set logs the cause
+again, and the outputs read NaN.  They are not raised as Python exceptions, because pythonfmu
+0.7.0 turns those into fmi2Fatal and then releases objects twice (:func:`_guard_fmi_call` keeps
+an unexpected exception from crashing the interpreter right away); pythonfmu 0.7.0 cannot
+return fmi2Error from Python at all, hence the Discard.
 """
 from __future__ import annotations
 

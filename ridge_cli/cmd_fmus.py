@@ -14,8 +14,12 @@ def add_parser(subparsers) -> None:
             "each with fmpy's validation (modelDescription schema, variable names, model "
             "structure, start values, causality/variability, units). Prints a table of "
             "name, path and problems; exits with status 1 if any FMU has a problem. "
-            "The FMUs run Python: they import the components from the ice-ridge-dem package, "
-            "which must be installed in the Python environment that loads them."
+            "The FMUs run Python: they import the components from the ice-ridge-dem package of "
+            "the environment that built them (its folders are recorded in the FMU; "
+            "RIDGE_FMU_PYTHONPATH overrides them). On Linux the binary is bound to this "
+            "Python's libpython (needs cc, the Python headers and patchelf), so any FMI host "
+            "loads the FMUs, not only Python ones. Builds are deterministic (GUID from the "
+            "content; SOURCE_DATE_EPOCH pins the generation date)."
         ),
     )
     parser.add_argument("-o", "--output", required=True, metavar="DIR",
