@@ -610,7 +610,8 @@ def test_fmu_state_round_trip_is_bit_identical(fmu_dir, component_path):
         fresh.close()
 
 
-BAD_INPUT_CASES = ("nan_input", "inf_input", "huge_input", "nan_parameter", "inf_parameter",
+BAD_INPUT_CASES = ("nan_input", "inf_input", "huge_input", "nan_input_at_init",
+                   "huge_input_at_init", "nan_parameter", "inf_parameter",
                    "huge_parameter", "out_of_range_parameter", "zero_step", "negative_step",
                    "nan_step", "time_backwards", "garbage_state", "state_of_another_fmu")
 
@@ -642,6 +643,24 @@ def test_bad_input_leaves_a_usable_or_clearly_failed_instance(fmu_dir, component
     outputs = cls.output_names()
     reference = run_fmu(path, cls, parameters, sequence, dt, "reference")
     capsys.readouterr()
+
+    if case.endswith("_at_init"):  # non-finite initial outputs fail initialisation, with cause
+        bad = math.nan if case.startswith("nan") else 1e308
+        run = FmuRun(path, case)
+        try:
+            run.initialize(parameters, {name: bad for name in cls.input_names()})
+            printed = capsys.readouterr().out
+            values = run.get(outputs)
+            if "[ERROR]" in printed:
+                assert "initialisation failed" in printed
+                _expect_discard(lambda: run.fmu.doStep(0.0, dt))
+                assert all(math.isnan(v) for v in values.values())
+            else:  # 1e308 that gives finite outputs (a hull lifted far out of the water)
+                assert case == "huge_input_at_init"
+                assert all(math.isfinite(v) for v in values.values())
+        finally:
+            run.close()
+        return
 
     if case.endswith("_parameter"):
         par = _first_float_parameter(cls, bounded=case == "out_of_range_parameter")
