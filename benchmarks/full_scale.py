@@ -1,0 +1,100 @@
+"""Cost of a full-scale step (issue 14, "measure first"): a built ridge with its structure
+moving through it, timed per DEM step.
+
+For a ship scene the hull moves at the scene's initial velocity from a pose ``--advance`` m past
+the scene's initial position (in the rubble); for a punch scene the punch descends at its speed
+from ``--advance`` m below its start height. Prints one JSON line: ms per step, touching pairs,
+pairs in the Verlet list (tested by the narrow phase), the share of each kernel group, and the
+share of rubble bodies that moved less than ``--still`` m over the timed steps (candidates for
+sleeping) and whose speed stayed below ``--still-speed`` m/s.
+
+Usage::
+
+    python benchmarks/full_scale.py scenes/ship_ridge.toml --ridge ridge_ship.npz --steps 400
+    python benchmarks/full_scale.py scenes/punch_180.toml --ridge punch_180.npz --advance 0.05
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _ship_simulation(scene, ridge, advance):
+    from fmu_ridge.ridge_element import RidgeForceElement
+    element = RidgeForceElement.from_scene(scene, ridge)
+    x0, y0, z0 = scene.ship.initial_position
+    vx = scene.ship.initial_velocity[0]
+    element.set_inputs(hull__x=x0 + advance, hull__y=y0, hull__z=z0, hull__vx=vx)
+    element.initialize(0.0)
+    sim = element.sim
+    sim.set_structure_motion(element.structure, velocity=(vx, 0.0, 0.0))
+    return sim
+
+
+def _punch_simulation(scene, ridge, advance):
+    from dem_core.assembly import dem_effects, simulation_parameters
+    from dem_core.punch import _punch_world, punch_schedule
+    from dem_core.simulation import Simulation
+    schedule = punch_schedule(scene, ridge)
+    world, structure, _, _ = _punch_world(scene, ridge, schedule)
+    sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
+    pos = world.struct_position[structure].copy()
+    pos[2] -= advance
+    sim.set_structure_motion(structure, position=pos)
+    return sim
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("scene", type=Path)
+    parser.add_argument("--ridge", type=Path, required=True)
+    parser.add_argument("--steps", type=int, default=300, help="timed DEM steps")
+    parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
+    parser.add_argument("--advance", type=float, default=0.3,
+                        help="m the structure starts past its scene start (into the rubble)")
+    parser.add_argument("--still", type=float, default=1e-4,
+                        help="m: a body that moved less over the timed steps counts as still")
+    parser.add_argument("--still-speed", type=float, default=1e-3, help="m/s, see --still")
+    args = parser.parse_args(argv)
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import load_scene
+    scene = load_scene(args.scene)
+    ridge = load_ridge(args.ridge)
+    sim = (_ship_simulation if scene.kind == "ship" else _punch_simulation)(scene, ridge,
+                                                                           args.advance)
+    sim.step(args.warmup)
+    w = sim.world
+    dyn = w.dynamic_bodies
+    start = w.position[dyn].copy()
+    max_speed = np.zeros(dyn.size)
+    sim.timers.clear()
+    touching = []
+    wall = time.perf_counter()
+    for _ in range(args.steps):
+        sim.step(1)
+        touching.append(int(np.count_nonzero(sim.pair_volume > 0.0)))
+        max_speed = np.maximum(max_speed, np.linalg.norm(w.velocity[dyn], axis=1))
+    wall = time.perf_counter() - wall
+    moved = np.linalg.norm(w.position[dyn] - start, axis=1)
+    still = (moved < args.still) & (max_speed < args.still_speed)
+    print(json.dumps(dict(
+        scene=scene.name, pieces=int(dyn.size), dt=sim.dt, steps=args.steps,
+        threads=int(os.environ.get("NUMBA_NUM_THREADS", "0")) or None,
+        ms_per_step=round(1e3 * wall / args.steps, 3),
+        particle_steps_per_s=round(dyn.size * args.steps / wall),
+        touching_pairs=round(float(np.mean(touching)), 1),
+        pairs_in_list=int(sim.pair_a.size),
+        kernel_shares={k: round(v, 4) for k, v in sim.time_shares().items()},
+        still_share=round(float(np.mean(still)), 4),
+        moved_median_m=float(np.median(moved)))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
