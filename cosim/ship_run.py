@@ -115,7 +115,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              tolerance: float | None = None, max_time: float | None = None, progress=None,
              fmu_dir=None, fmus: dict | None = None,
              output_every: int | None = None, checkpoint=None,
-             checkpoint_interval: float = 600.0) -> ShipResult:
+             checkpoint_interval: float = 600.0, frac: float | None = None) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
@@ -125,7 +125,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     many DEM steps (default ``output.csv_every``). ``checkpoint`` (monolithic): a checkpoint
     file (:mod:`dem_core.checkpoint`); an existing one of the same scene and ridge is continued
     bit for bit, and the state is saved there every ``checkpoint_interval`` s of wall time and
-    at the end (the caller removes it once the results are written)."""
+    at the end (the caller removes it once the results are written). ``frac``: the DEM
+    time-step fraction instead of the scene's ``ridge.frac`` (an accuracy knob)."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
     if coupling not in COUPLINGS:
@@ -147,13 +148,17 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     hull = scene_hull(scene.ship)
     end_x = ship_end_x(scene, hull)
     wall0 = _time.perf_counter()
+    if frac is not None and not (isinstance(frac, (int, float)) and 0.0 < frac <= 1.0):
+        raise ValueError(f"frac: must be in (0, 1], got {frac!r}")
     if mode == "monolithic":
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
-                                        output_every, checkpoint, checkpoint_interval)
+                                        output_every, checkpoint, checkpoint_interval, frac)
     else:
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
-                                  tolerance, end_time, end_x, progress, fmu_dir, fmus)
+                                  tolerance, end_time, end_x, progress, fmu_dir, fmus, frac)
     columns = _truncate(columns, end_x)
+    if ridge is not None and "ridge" in effects:
+        info.setdefault("pieces", _load_ridge(ridge).n_bodies)
     info.update(scene=scene.name, mode=mode, end_x=end_x, end_time=end_time,
                 wall_time=_time.perf_counter() - wall0, passed=bool(columns["x"][-1] >= end_x))
     vx = columns["vx"]
@@ -180,13 +185,14 @@ def _set_system_state(system, state: dict) -> None:
 
 
 def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
-                    checkpoint=None, checkpoint_interval=600.0):
+                    checkpoint=None, checkpoint_interval=600.0, frac=None):
     from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
     from fmu_ridge.ridge_element import RidgeForceElement
     element = None
     ridge_data = _load_ridge(ridge) if ridge is not None else None
     if "ridge" in effects:
-        element = RidgeForceElement.from_scene(scene, ridge_data)
+        element = RidgeForceElement.from_scene(scene, ridge_data,
+                                               **({} if frac is None else {"frac": frac}))
     if element is None:
         system = monolithic_system(scene, h=0.01)
     else:
@@ -207,7 +213,7 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     if checkpoint is not None:
         arrays = [ridge_data.arrays[name] for name in sorted(ridge_data.arrays)] if ridge_data \
             else []
-        key = fingerprint("ship", scene, every, *arrays)
+        key = fingerprint("ship", scene, every, frac, *arrays)
         if Path(checkpoint).exists():
             state, run = load_checkpoint(checkpoint, "ship", key)
             _set_system_state(system, state)
@@ -323,7 +329,7 @@ def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
 
 
 def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolerance, end_time,
-              end_x, progress, fmu_dir, fmus):
+              end_x, progress, fmu_dir, fmus, frac=None):
     if mode == "osp":
         coupling, extrapolation = "jacobi", False
     motion = "hermite" if (coupling == "gauss-seidel" or extrapolation) else "constant_velocity"
@@ -351,6 +357,8 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
                                      progress=report, stop=stop)
         else:
             net = ship_network(scene, paths, coupling=coupling, extrapolation=extrapolation)
+            if frac is not None and "ridge" in net.instances:
+                net.instances["ridge"].parameters["frac"] = float(frac)
             net.record(recorded)
             monitor = {"ship.state.vx": max(abs(scene.ship.initial_velocity[0]), 1e-3)}
             results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,

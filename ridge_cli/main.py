@@ -20,6 +20,7 @@ COMMANDS = [
     "ship",
     "fmu",
     "fmus",
+    "study",
     "sweep",
 ]
 

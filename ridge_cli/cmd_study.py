@@ -1,0 +1,97 @@
+"""`ridge study accuracy SCENE -o DIR`: what accuracy costs in time, knob by knob."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "study",
+        help="accuracy study: error against wall time for each accuracy knob",
+        description=(
+            "`ridge study accuracy SCENE.toml -o DIR`: sweep each accuracy knob one at a time "
+            "around the scene's settings (ship scenes: step = communication step of the "
+            "Gauss-Seidel co-simulation, coupling = Jacobi / Jacobi with extrapolation / "
+            "Gauss-Seidel / error-controlled, frac = DEM time-step fraction; punch scenes: "
+            "frac, speed = punch speed x2/x1/x0.5), run every setting in parallel worker "
+            "processes (one numba thread each), and measure its wall time and its errors "
+            "against the finest setting of that knob (ship: surge-velocity curve RMS / arrival "
+            "speed, minimum speed, its time, mean ridge force; punch: force-depth curve RMS / "
+            "peak, peak, plateau). Writes DIR/study.csv, DIR/<knob>.png (error against wall "
+            "time, log axes, Pareto front) and DIR/runs/*.json (one per run; a rerun skips "
+            "finished runs, so an interrupted study resumes), and prints per knob the cheapest "
+            "setting whose first error meets --tolerance, and the combined setting with its "
+            "measured error and time."),
+    )
+    parser.add_argument("what", choices=("accuracy",), help="the study to run")
+    parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship or punch scene")
+    parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
+                        help="built ridge (default: the one shipped for the scene, if any)")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
+                        help="output folder (created; an existing study there is resumed)")
+    parser.add_argument("--tolerance", type=float, default=0.01, metavar="T",
+                        help="relative error the recommendation must meet (default 0.01)")
+    parser.add_argument("--knobs", default=None, metavar="K1,K2",
+                        help="comma-separated knobs (default: all of the scene's kind)")
+    parser.add_argument("--max-time", type=float, default=None, metavar="T",
+                        help="simulate only T s per run (ship: of the run; punch: at the base "
+                             "speed)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="parallel runs (default: the machine's cores)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import math
+    import sys
+
+    from tqdm import tqdm
+
+    from ridge_cli.cmd_build import load_scene_checked
+    from ridge_cli.cmd_ship import shipped_ridge
+    from ridge_cli.main import CliError
+    from studies.accuracy import ERRORS, plan_study, run_study
+
+    if args.output.exists() and not args.output.is_dir():
+        raise CliError(f"-o/--output: {str(args.output)!r} exists and is not a folder")
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers: must be >= 1, got {args.workers}")
+    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise CliError(f"--max-time: must be > 0 s, got {args.max_time}")
+    scene = load_scene_checked(args.scene, ("ship", "punch"))
+    knobs = [k.strip() for k in args.knobs.split(",")] if args.knobs else None
+    plan_study(scene, knobs)  # unknown knob: one line before anything runs
+    ridge = args.ridge if args.ridge is not None else shipped_ridge(scene)
+    if ridge is None:
+        raise CliError(f"--ridge: no ridge ships for {scene.name!r}; build one with "
+                       f"`ridge build {args.scene} -o RIDGE.npz`")
+    bar = tqdm(total=None, desc="study runs", unit="run", disable=args.quiet, file=sys.stderr)
+
+    def progress(done, total, setting):
+        bar.total = total
+        bar.set_postfix_str(setting.key)
+        bar.update(1)
+    try:
+        result = run_study(args.scene, ridge, args.output, tolerance=args.tolerance,
+                           knobs=knobs, max_time=args.max_time, workers=args.workers,
+                           progress=progress)
+    finally:
+        bar.close()
+    error = ERRORS[scene.kind][0]
+    print(f"{result['ran']} run(s) made, {result['planned'] - result['ran']} found in "
+          f"{args.output / 'runs'}")
+    for knob, rec in result["recommendation"].items():
+        if rec is None:
+            print(f"{knob}: no setting meets {error} <= {args.tolerance:g}")
+        else:
+            print(f"{knob}: cheapest within {error} <= {args.tolerance:g}: {rec['value']} "
+                  f"({error} {rec['error']:.3g}, {rec['wall_s']:.1f} s)")
+    combined = result["combined"]
+    if combined is not None:
+        errors = ", ".join(f"{k} {v:.3g}" for k, v in combined["errors"].items())
+        print(f"combined {combined['choice']}: {errors} against {combined['reference']}; "
+              f"{combined['wall_s']:.1f} s")
+    print(f"wrote {args.output / 'study.csv'} and one PNG per knob")
+    return 0
