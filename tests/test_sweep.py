@@ -91,14 +91,14 @@ def _starts(events):
 
 # --------------------------------------------------------------------------------------------
 def test_example_sweep_files_resolve_their_tasks():
-    punch = load_sweep(os.path.join(SCENES, "sweep_punch_seeds.toml"))
+    punch = load_sweep(os.path.join(SCENES, "sweeps", "sweep_punch_seeds.toml"))
     assert punch.kind == "punch" and punch.varied == ("scene.seed",)
     assert [t.params["scene.seed"] for t in punch.tasks] == list(range(8))
     assert [t.scene_data["scene"]["seed"] for t in punch.tasks] == list(range(8))
     assert len({t.key for t in punch.tasks}) == 8 and len(punch.ridge_keys) == 8
     assert all(t.key.startswith(f"seed={i}__") for i, t in enumerate(punch.tasks))
 
-    ship = load_sweep(os.path.join(SCENES, "sweep_ship_speeds.toml"))
+    ship = load_sweep(os.path.join(SCENES, "sweeps", "sweep_ship_speeds.toml"))
     assert ship.kind == "ship" and ship.run["mode"] == "monolithic"
     assert len(ship.tasks) == 12
     for t in ship.tasks:     # zipped: the initial surge velocity follows the speed
@@ -167,7 +167,7 @@ def test_ship_sweep_values_are_checked_against_the_ship_scene(tmp_path):
                     and importlib.util.find_spec("cosim.ship_run") is not None,
                     reason="cosim.ship_run exists: the ship kind runs")
 def test_ship_sweep_without_the_ship_runner_starts_no_task(tmp_path):
-    sweep = load_sweep(os.path.join(SCENES, "sweep_ship_speeds.toml"))
+    sweep = load_sweep(os.path.join(SCENES, "sweeps", "sweep_ship_speeds.toml"))
     with pytest.raises(SweepError, match="cosim.ship_run"):
         run_sweep(sweep, tmp_path / "out", quiet=True)
     assert not (tmp_path / "out").exists()
@@ -372,7 +372,7 @@ def test_ship_summary_velocity_band_and_minimum_speed_distribution(tmp_path):
     ShipResult): one group per speed, the band of vx(t) and the minimum-speed statistics."""
     from studies.summary import summarize
     from studies.sweep import collect_outputs
-    sweep = load_sweep(os.path.join(SCENES, "sweep_ship_speeds.toml"))
+    sweep = load_sweep(os.path.join(SCENES, "sweeps", "sweep_ship_speeds.toml"))
     out = tmp_path / "ship"
     from studies.sweep import prepare_outdir
     prepare_outdir(sweep, out)
