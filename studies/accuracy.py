@@ -18,7 +18,7 @@ punch scenes (errors of the force–depth curve against the reference run):
 
 Errors. Ship: ``rms`` = RMS of vx(t) − vx_ref(t) over the common times / the arrival speed;
 ``min_speed`` = |min vx − min vx_ref| / arrival speed; ``min_time`` = |t(min vx) − t_ref| s;
-``mean_force`` = |mean ridge fx − ref| / |ref|. Punch: ``rms`` = RMS of the resistance − the
+``mean_force`` = |time-mean ridge fx − ref| / |ref|. Punch: ``rms`` = RMS of the resistance − the
 reference resistance at the same depths / the reference peak; ``peak`` and ``plateau`` =
 relative differences of the peak and plateau (mean resistance once the base is below the keel).
 The first error named is the one ``--tolerance`` applies to.
@@ -201,7 +201,11 @@ def _errors(kind, run, reference) -> dict:
         arrival = abs(vx_ref[0]) or 1.0
         common = t <= t_ref[-1] + 1e-12
         rms = float(np.sqrt(np.mean((vx[common] - np.interp(t[common], t_ref, vx_ref)) ** 2)))
-        f, f_ref = float(np.mean(c["ridge_fx"])), float(np.mean(r["ridge_fx"]))
+        def mean_force(time, force):  # time-weighted: the steps of a run may vary
+            time, force = np.asarray(time), np.asarray(force)
+            span = time[-1] - time[0]
+            return float(np.trapezoid(force, time) / span) if span > 0 else float(force[0])
+        f, f_ref = mean_force(t, c["ridge_fx"]), mean_force(t_ref, r["ridge_fx"])
         return dict(rms=rms / arrival,
                     min_speed=abs(float(vx.min()) - float(vx_ref.min())) / arrival,
                     min_time=abs(float(t[np.argmin(vx)]) - float(t_ref[np.argmin(vx_ref)])),
@@ -368,6 +372,9 @@ def _plot_knob(path, kind, rows, knob, tolerance) -> None:
                   label="Pareto front")
     ax.axhline(tolerance, color="grey", ls="--", label=f"tolerance {tolerance:g}")
     ref = rows[0]["reference"] if rows else ""
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("wall time [s]")
     ax.set_ylabel(f"{error} error vs {knob} = {ref}")
     ax.set_title(f"accuracy knob: {knob}")
