@@ -34,6 +34,20 @@ named FMU instances, connections between their variables, constant inputs, a ste
   of a run of length T stays near ``tolerance · scale · T`` or below. Re-stepping costs one
   extra ``doStep`` of the monitored instances only (the state owner, not the DEM).
 
+Instability: ``watch`` signals ({signal: scale}, smooth states such as a body's pose and
+velocity) are checked after every accepted fixed step. Their increments are taken in windows of
+W = ``UNSTABLE_WINDOW`` steps. A signal is unstable when (a) each of the last three windows holds
+a change of sign of the increment (an oscillation of a few steps a period: barely resolved by
+the step), the largest increment grows by at least ``UNSTABLE_GROWTH`` from window to window,
+and the last exceeds 1 % of the signal's scale (no round-off chatter); or (b) the increments of
+the last window change sign twice and swing by more than the scale itself per step (an
+instability that saturated, e.g. a hull thrown out of the water). The run then stops with a
+:class:`CosimError` naming the signal, the time and the swing — a communication step beyond the
+coupling's stability limit — instead of running on into overflow. A physical oscillation
+resolved by the step (tens of steps a period) changes the sign of its increments once in half a
+period and never trips it. The error-controlled step does not stop: it rejects such steps and
+shrinks.
+
 Results: :meth:`Network.run` returns a dict of numpy arrays, ``"time"`` plus every recorded
 signal, one row per accepted communication point, and :attr:`Network.statistics` (steps,
 rejections, FMU calls, wall time in doStep per instance).
@@ -47,6 +61,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["CosimError", "Network", "split_signal"]
+
+
+#: Instability signature (module docstring): increments in a row and their growth factor.
+UNSTABLE_WINDOW = 4
+UNSTABLE_GROWTH = 1.2
 
 
 class CosimError(RuntimeError):
@@ -210,13 +229,14 @@ class Network:
     def run(self, t_end: float, step: float, *, coupling: str = "gauss-seidel",
             extrapolation: bool = False, tolerance: float | None = None,
             monitor: dict | None = None, min_step: float | None = None,
-            max_step: float | None = None, progress=None, stop=None,
+            max_step: float | None = None, progress=None, stop=None, watch=None,
             t0: float = 0.0) -> dict:
         """Initialise every FMU at ``t0`` and co-simulate to ``t_end`` (s); returns the recorded
         signals. ``step``: the fixed step, or the first step with ``tolerance``. ``monitor``:
         {signal: scale} of the error-controlled step. ``progress(t)`` is called after each
         accepted step; ``stop(row)`` (row: {recorded signal: value}) after each accepted step ends
-        the run early when it returns True."""
+        the run early when it returns True. ``watch``: {signal: scale} checked for instability
+        (module docstring)."""
         if coupling not in ("gauss-seidel", "jacobi"):
             raise ValueError(f"coupling: {coupling!r} must be 'gauss-seidel' or 'jacobi'")
         if extrapolation and coupling != "jacobi":
@@ -231,7 +251,7 @@ class Network:
                 raise ValueError(f"tolerance = {tolerance!r} must be finite and > 0")
             if not monitor:
                 raise ValueError("tolerance: give the monitored signals {signal: scale}")
-        min_step = min_step if min_step is not None else step / 64
+        min_step = min_step if min_step is not None else step / 1024
         max_step = max_step if max_step is not None else step * 64
         unzip_dirs: dict = {}
         wall0 = _time.perf_counter()
@@ -241,6 +261,8 @@ class Network:
             self._plan()
             self._initialize(t0, t_end)
             rows = [self._sample(t0)]
+            self._watch = [(s, *self._watch_vr(s), float(scale))
+                           for s, scale in dict(watch or {}).items()]
             stats = self._loop(t0, t_end, step, coupling, extrapolation, tolerance,
                                monitor or {}, min_step, max_step, rows, progress, stop)
         finally:
@@ -320,6 +342,42 @@ class Network:
                 return False
         return True
 
+    def _watch_vr(self, signal):
+        name, variable = split_signal(signal)
+        return name, self._vr(name, variable)
+
+    def _check_stability(self, history: dict, t: float) -> None:
+        """Raise CosimError when a watched signal oscillates, growing, at the step scale."""
+        w = UNSTABLE_WINDOW
+        for signal, name, vr, scale in self._watch:
+            values = history.setdefault(signal, [])
+            values.append(self.instances[name].slave.getReal([vr])[0])
+            del values[:-(3 * w + 1)]
+            if not math.isfinite(values[-1]):
+                raise CosimError(f"unstable: {signal} = {values[-1]} at t = {t:.6g} s")
+            d = np.diff(values)
+            if d.size >= w:
+                last = d[-w:]
+                if (np.count_nonzero(last[1:] * last[:-1] < 0.0) >= 2
+                        and np.abs(last).max() >= scale):
+                    raise CosimError(
+                        f"unstable: {signal} jumps back and forth by up to "
+                        f"{np.abs(last).max():.3g} per step (its scale: {scale:g}) at "
+                        f"t = {t:.6g} s: the communication step is too large for this "
+                        f"coupling (reduce it, or use the error-controlled step)")
+            if d.size < 3 * w:
+                continue
+            d = d.reshape(3, w)
+            peaks = np.abs(d).max(axis=1)
+            oscillating = all(np.any(row[1:] * row[:-1] < 0.0) for row in d)
+            growing = np.all(peaks[1:] >= UNSTABLE_GROWTH * peaks[:-1])
+            if oscillating and growing and peaks[-1] >= 0.01 * scale:
+                raise CosimError(
+                    f"unstable: {signal} oscillates within a few steps and its swing grew "
+                    f"{peaks[-1] / peaks[0]:.3g}-fold in {2 * w} steps, to {peaks[-1]:.3g} per "
+                    f"step at t = {t:.6g} s: the communication step is too large for this "
+                    f"coupling (reduce it, or use the error-controlled step)")
+
     def _corrector_error(self, states, owners, monitor_vr, scales, t, h) -> float:
         """Coupling error of the step just taken (module docstring): re-step the owners of the
         monitored signals from ``states`` with the step-end inputs; the owners are left in the
@@ -364,6 +422,7 @@ class Network:
         owners = sorted({name for name, _, _ in monitor_vr})
         scales = np.array([s for *_, s in monitor_vr]) if monitor_vr else np.zeros(0)
         steps_h = []
+        watched: dict = {}
         while t < t_end - 1e-12 * max(1.0, abs(t_end)):
             h = min(h, t_end - t)
             states = self._states() if tolerance is not None else None
@@ -396,6 +455,8 @@ class Network:
                     h = max(min_step, h * shrink)
                     continue
             accepted += 1
+            if tolerance is None:  # the error-controlled step shrinks instead
+                self._check_stability(watched, t)
             if extrapolation:
                 history.append((t, self._read_exports()))
                 history = history[-2:]

@@ -257,6 +257,14 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     return columns, info
 
 
+def ship_scales(scene) -> dict:
+    """Velocity scales of the ship's monitored states (error control, instability watch): the
+    arrival speed for surge and heave, the arrival speed over the half length for pitch."""
+    speed = max(abs(scene.ship.initial_velocity[0]), 0.05)
+    return {"ship.state.vx": speed, "ship.state.vz": speed,
+            "ship.state.wy": speed / (0.5 * scene.ship.waterline_length)}
+
+
 def build_ship_fmus(scene, ridge_path, out_dir) -> dict:
     """Build the FMUs the scene's system needs into ``out_dir``: {instance: FMU path}."""
     from models.fmu_adapter import build_fmu
@@ -360,10 +368,12 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
             if frac is not None and "ridge" in net.instances:
                 net.instances["ridge"].parameters["frac"] = float(frac)
             net.record(recorded)
-            monitor = {"ship.state.vx": max(abs(scene.ship.initial_velocity[0]), 1e-3)}
+            monitor = ship_scales(scene)
+            watch = dict(monitor, **{"ship.state.z": 0.1 * scene.ship.hull_depth,
+                                     "ship.state.pitch": 0.01})
             results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,
                               tolerance=tolerance, monitor=monitor if tolerance else None,
-                              progress=report, stop=stop)
+                              progress=report, stop=stop, watch=watch)
             stats = net.statistics
     n = len(results["time"])
     columns = _columns_from(results, present, n)

@@ -23,6 +23,7 @@ Conventions (SPEC §2; decisions the source leaves open are marked "assumed"):
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-__all__ = [
+__all__ = ["scene_toml", 
     "EFFECTS",
     "SCENE_FIELDS",
     "CreationParams",
@@ -871,3 +872,40 @@ def fields_markdown() -> str:
 
 if __name__ == "__main__":  # pragma: no cover
     print(fields_markdown())
+
+
+# -- scene data -> TOML text (a scene file written back: FMU resources, sweep tasks) ------------
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"scene value {v!r} is not finite")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} to TOML")
+
+
+def scene_toml(data: dict, comment: str = "") -> str:
+    """TOML text of scene data (tables of scalars and arrays, nested [ship.propeller])."""
+    lines = [f"# {ln}" for ln in comment.splitlines()]
+
+    def table(name, tab):
+        scalars = {k: v for k, v in tab.items() if not isinstance(v, dict)}
+        lines.append(f"\n[{name}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        for k, v in tab.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for name, tab in data.items():
+        if not isinstance(tab, dict):
+            raise TypeError(f"scene data: top-level {name!r} must be a table")
+        table(name, tab)
+    return "\n".join(lines).lstrip("\n") + "\n"

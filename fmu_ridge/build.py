@@ -16,59 +16,19 @@ host may set them to files elsewhere before initialisation. The DEM state is the
 """
 from __future__ import annotations
 
-import json
-import math
 import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["COMPONENT_PATH", "build_ridge_fmu", "scene_toml"]
+__all__ = ["COMPONENT_PATH", "build_ridge_fmu"]
 
 COMPONENT_PATH = "fmu_ridge.ridge_element:RidgeForceElement"
-_PATH_FIELDS = (("ship", "hull"), ("ship", "open_water_curve"), ("ship.propeller", "curve"))
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ValueError(f"scene value {value!r} cannot be written to TOML")
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)  # a JSON string is a valid TOML basic string
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise ValueError(f"scene value {value!r} of type {type(value).__name__} has no TOML form")
-
-
-def scene_toml(tables: dict) -> str:
-    """TOML text of a scene's tables ({section: {key: value}}, ``ship.propeller`` as a dotted
-    section name); values: numbers, booleans, strings and lists of them."""
-    lines = []
-    for section, table in tables.items():
-        lines.append(f"[{section}]")
-        for key, value in table.items():
-            lines.append(f"{key} = {_toml_value(value)}")
-        lines.append("")
-    return "\n".join(lines)
 
 
 def _scene_tables(scene_path: Path) -> dict:
     import tomllib
     with open(scene_path, "rb") as fh:
-        data = tomllib.load(fh)
-    tables = {}
-    for section, table in data.items():
-        if not isinstance(table, dict):
-            raise ValueError(f"{scene_path}: top-level key {section!r} is not a section")
-        nested = {k: v for k, v in table.items() if isinstance(v, dict)}
-        tables[section] = {k: v for k, v in table.items() if not isinstance(v, dict)}
-        for name, sub in nested.items():
-            tables[f"{section}.{name}"] = dict(sub)
-    return tables
+        return tomllib.load(fh)
 
 
 def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "Ridge",
@@ -78,7 +38,7 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
     returns the FMU path. The scene, ridge and hull are checked first (one clear error, no file
     written). ``motion`` is the start value of the element's ``motion`` parameter."""
     from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene
+    from dem_core.scene import load_scene, scene_toml
     from models.fmu_adapter import build_fmu
     from models.hull import scene_hull, write_hull
 
@@ -104,14 +64,16 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
         work = Path(work)
         write_hull(hull, work / "hull")
         tables.setdefault("ship", {})["hull"] = "hull"
-        for section, key in _PATH_FIELDS[1:]:
-            value = getattr(scene.ship if section == "ship" else scene.ship.propeller,
-                            "open_water_curve" if key == "open_water_curve" else "curve")
+        curves = ((tables["ship"], "open_water_curve", scene.ship.open_water_curve),
+                  (tables["ship"].get("propeller", {}), "curve", scene.ship.propeller.curve))
+        for table, key, value in curves:
             if value is not None:
                 (work / "curves").mkdir(exist_ok=True)
                 shutil.copy2(value, work / "curves" / Path(value).name)
-                tables[section][key] = f"curves/{Path(value).name}"
-        (work / "scene.toml").write_text(scene_toml(tables), encoding="utf-8")
+                table[key] = f"curves/{Path(value).name}"
+        (work / "scene.toml").write_text(
+            scene_toml(tables, f"scene {scene.name} for the ridge FMU (file references point "
+                               f"into the FMU's resources)"), encoding="utf-8")
         shutil.copy2(ridge_path, work / "ridge.npz")
         resources = [work / "scene.toml", work / "ridge.npz", work / "hull"]
         if (work / "curves").exists():

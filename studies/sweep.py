@@ -548,43 +548,11 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
                  tasks=tuple(tasks), text=text)
 
 
-# --------------------------------------------------------------------------------------------
-# Scene data -> TOML text (the scene each task ran)
-# --------------------------------------------------------------------------------------------
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ValueError(f"scene value {v!r} is not finite")
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} {v!r} to TOML")
-
-
 def scene_toml(data: dict, comment: str = "") -> str:
-    """TOML text of scene data (tables of scalars and arrays, nested [ship.propeller])."""
-    lines = [f"# {ln}" for ln in comment.splitlines()]
-
-    def table(name, tab):
-        scalars = {k: v for k, v in tab.items() if not isinstance(v, dict)}
-        lines.append(f"\n[{name}]")
-        for k, v in scalars.items():
-            lines.append(f"{k} = {_toml_value(v)}")
-        for k, v in tab.items():
-            if isinstance(v, dict):
-                table(f"{name}.{k}", v)
-
-    for name, tab in data.items():
-        if not isinstance(tab, dict):
-            raise TypeError(f"scene data: top-level {name!r} must be a table")
-        table(name, tab)
-    return "\n".join(lines).lstrip("\n") + "\n"
+    """TOML text of scene data (:func:`dem_core.scene.scene_toml`; imported on use, so that
+    loading this module stays free of the engine)."""
+    from dem_core.scene import scene_toml as to_toml
+    return to_toml(data, comment)
 
 
 # --------------------------------------------------------------------------------------------
