@@ -268,6 +268,9 @@ class Component(abc.ABC):
         """Prepare for a run starting at ``t0`` and compute the initial outputs."""
         self.time = t0
 
+    #: Why the last step was refused, when the component knows (the FMU adapter logs it).
+    refusal_reason: str | None = None
+
     @abc.abstractmethod
     def step(self, t: float, dt: float) -> bool:
         """Advance from ``t`` to ``t + dt`` using the current inputs; update outputs.

@@ -589,9 +589,11 @@ class ComponentSlave(Fmi2Slave):
                        f"{type(exc).__name__}: {exc}")
             return False
         if not accepted:
+            # a component may say why (Component.refusal_reason, e.g. the DEM engine's guard)
+            cause = getattr(component, "refusal_reason", None) or (
+                "inputs out of range or a non-finite result, e.g. an overflowing force")
             self.log(f"{self.modelName}: step from t={current_time} s by {step_size} s refused "
-                     f"by the component (inputs out of range or a non-finite result, e.g. an "
-                     f"overflowing force); the instance keeps its state and outputs at "
+                     f"by the component ({cause}); the instance keeps its state and outputs at "
                      f"t={self._time} s, a retry (e.g. with a smaller step) is possible",
                      Fmi2Status.discard)
             return False

@@ -276,3 +276,24 @@ def test_ridge_fmu_runs_in_a_c_host_like_in_fmpy(ridge_fmu):
     reference = run_fmpy(ridge_fmu, {}, inputs, steps, H, outputs=outputs)
     assert host == reference
     assert host["force.fx"][-1] < 0.0  # in contact: real DEM forces compared
+
+
+def test_an_unstable_dem_step_is_discarded_with_the_engine_cause(ridge_fmu, capsys):
+    """The hull thrown 0.6 m into the rubble within one 4 ms step: the engine's guard stops the
+    DEM (deep overlap); the FMU answers Discard naming that cause, keeps its state, and the
+    master's retry along the real path goes on."""
+    fmu = Ridge(ridge_fmu, x0=X0 + 0.12)
+    try:
+        fmu.step(hull_x(1) + 0.12)
+        before = fmu.outputs()
+        fmu.set_state(hull_x(2) + 0.72)
+        with pytest.raises(FMICallException) as exc:
+            fmu.fmu.doStep(currentCommunicationPoint=fmu.t, communicationStepSize=H)
+        assert exc.value.status == 2
+        assert fmu.outputs() == before
+        err = capsys.readouterr()
+        assert "DEM step failed" in err.out + err.err and "overlap" in err.out + err.err
+        fmu.step(hull_x(2) + 0.12)
+        assert all(math.isfinite(v) for v in fmu.outputs())
+    finally:
+        fmu.close()
