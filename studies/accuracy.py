@@ -23,7 +23,7 @@ reference resistance at the same depths / the reference peak; ``peak`` and ``pla
 relative differences of the peak and plateau (mean resistance once the base is below the keel).
 The first error named is the one ``--tolerance`` applies to.
 
-Outputs in DIR: ``runs/<knob>=<value>.json`` (one per run, written atomically as each finishes;
+Outputs in DIR: ``fmus/`` (ship scenes: the FMUs, built once), ``runs/<knob>=<value>.json`` (one per run, written atomically as each finishes;
 a rerun skips them, so an interrupted study resumes), ``study.csv`` (one row per run: knob,
 value, wall_s, the errors, DEM steps, pieces), ``<knob>.png`` (error against wall time, log
 axes, the Pareto front marked), and the printed recommendation: per knob the cheapest setting
@@ -94,23 +94,26 @@ def plan_study(scene, knobs=None) -> list[Setting]:
     return settings
 
 
-def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time):
-    """One run (in a worker process); returns its curve and figures."""
+def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None):
+    """One run (in a worker process; ``fmus``: the FMUs built once by the study); returns its
+    curve and figures."""
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
     wall = _time.perf_counter()
     if scene.kind == "ship":
         from cosim.ship_run import run_ship
         kwargs = dict(max_time=max_time)
+        cosim_kwargs = dict(kwargs, fmus=fmus)
         if value == "monolithic":
             result = run_ship(scene, ridge, mode="monolithic", **kwargs)
         elif knob == "step":
-            result = run_ship(scene, ridge, mode="cosim", step=float(value), **kwargs)
+            result = run_ship(scene, ridge, mode="cosim", step=float(value), **cosim_kwargs)
         elif knob == "coupling":
             options = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
                        "jacobi+extrapolation": dict(coupling="jacobi", extrapolation=True),
                        "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}[value]
-            result = run_ship(scene, ridge, mode="cosim", step=BASE_STEP, **options, **kwargs)
+            result = run_ship(scene, ridge, mode="cosim", step=BASE_STEP, **options,
+                              **cosim_kwargs)
         else:  # frac: the monolithic run with that DEM step fraction
             result = _ship_with_frac(scene, ridge, float(value), max_time)
         c = result.columns
@@ -133,7 +136,7 @@ def _ship_with_frac(scene, ridge, frac, max_time):
     return run_ship(scene, ridge, mode="monolithic", max_time=max_time, frac=frac)
 
 
-def _run_combined(scene_path: str, ridge, choice: dict, max_time):
+def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None):
     """The combined setting: every knob at its recommended value (ship: a co-simulation at the
     chosen step and coupling with the chosen frac; punch: the chosen frac and speed)."""
     import dataclasses
@@ -153,7 +156,8 @@ def _run_combined(scene_path: str, ridge, choice: dict, max_time):
             options = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
                        "jacobi+extrapolation": dict(coupling="jacobi", extrapolation=True),
                        "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}[coupling]
-            result = run_ship(scene, ridge, mode="cosim", step=float(step), **options, **kwargs)
+            result = run_ship(scene, ridge, mode="cosim", step=float(step), **options,
+                              fmus=fmus, **kwargs)
         c = result.columns
         curve = {"time": c["time"].tolist(), "vx": c["vx"].tolist(),
                  "ridge_fx": c["ridge_fx"].tolist()}
@@ -258,12 +262,17 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
     todo = [s for s in unique.values()
             if not (runs_dir / f"{_file_key(s)}.json").exists()]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    fmus = None
+    if scene.kind == "ship" and "ridge_contact" in scene.effects:
+        # built once here, loaded by every co-simulated run (a worker only extracts them)
+        from cosim.ship_run import build_ship_fmus
+        fmus = {k: str(v) for k, v in build_ship_fmus(scene, Path(ridge), outdir / "fmus").items()}
     ran = 0
     if todo:
         with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
                                  mp_context=_SPAWN) as pool:
             futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
-                                   max_time): s for s in todo}
+                                   max_time, fmus): s for s in todo}
             for future in as_completed(futures):
                 s = futures[future]
                 run = future.result()
@@ -288,7 +297,7 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
             with ProcessPoolExecutor(max_workers=1, initializer=_worker_init,
                                      mp_context=_SPAWN) as pool:
                 run = pool.submit(_run_combined, str(scene_path), ridge, choice,
-                                  max_time).result()
+                                  max_time, fmus).result()
             _atomic_json(path, run)
         # against the finest run of all: the reference of the frac knob when it was swept
         reference_setting = (Setting("frac", KNOBS[scene.kind]["frac"][-1])

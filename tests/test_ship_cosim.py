@@ -92,13 +92,17 @@ def test_error_controlled_step_meets_its_tolerance_with_fewer_steps(scene, fmus,
     # the step varied: small where the contact sets in, larger before and after
     steps = np.diff(run["time"])
     assert steps.max() > 4 * steps.min()
-    # the fixed steps as accurate as this run (same or smaller RMS error) need more steps than
-    # it took, rejected ones included
+    # a fixed step as accurate as this run needs more steps than it took, rejected ones
+    # included: the fixed runs are first order (tested above), error = C / steps, so the
+    # fixed run as accurate takes C / error steps (C from the fixed runs, a spread of 8 %)
     attempts = run.info["accepted_steps"] + run.info["rejected_steps"]
-    as_accurate = [n for h, (e, n) in gauss_seidel.items() if e <= error]
+    constants = [e * n for e, n in gauss_seidel.values()]
+    assert max(constants) < 1.2 * min(constants)
+    fixed_steps_needed = min(constants) / error
     print(f"error-controlled: RMS {error:.3g} m/s in {run.info['accepted_steps']} steps "
-          f"(+{run.info['rejected_steps']} rejected); fixed steps: {gauss_seidel}")
-    assert as_accurate and attempts < min(as_accurate)
+          f"(+{run.info['rejected_steps']} rejected); a fixed step as accurate: "
+          f"{fixed_steps_needed:.0f} steps; fixed steps: {gauss_seidel}")
+    assert attempts < fixed_steps_needed
 
 
 def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, fmus, monolithic):
