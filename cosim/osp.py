@@ -103,15 +103,12 @@ def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list
         return [t] + [observer.last_real_values(i, [vr])[0] for i, vr in plan]
 
     steps = int(math.floor(end_time / step + 1e-9))
+    # libcosim initialises in its first step, so the rows start after it (no row at t = 0)
     rows = []
     for k in range(steps):
         if not execution.step():
             raise RuntimeError(f"libcosim: the step from t = {k * step} s failed (an FMU "
                                f"refused it; its log names the cause)")
-        if k == 0:
-            # libcosim initialises in the first step; the observer then holds the values after
-            # it. The initial row is the values before any step: not observable here.
-            pass
         t = (k + 1) * step
         rows.append(sample(t))
         if progress is not None:

@@ -302,6 +302,12 @@ def fmu_parameters(scene) -> dict:
     return out
 
 
+def ridge_motion(coupling: str, extrapolation: bool) -> str:
+    """The ridge FMU's ``motion`` for a coupling: the inputs are step-end states under
+    Gauss–Seidel (ship first) or extrapolated Jacobi, step-start states under plain Jacobi."""
+    return "hermite" if coupling == "gauss-seidel" or extrapolation else "constant_velocity"
+
+
 def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
                  extrapolation: bool = False):
     """The scene's system as a :class:`cosim.master.Network` over the FMUs (wired as
@@ -315,7 +321,7 @@ def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
 
     from .master import Network
     params = fmu_parameters(scene)
-    end_state_inputs = coupling == "gauss-seidel" or extrapolation
+    motion = ridge_motion(coupling, extrapolation)
     net = Network()
     net.add("ship", fmu_paths["ship"], params["ship"])
     for name, path in fmu_paths.items():
@@ -323,9 +329,9 @@ def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
             continue
         values = dict(params.get(name, {}))
         if name == "ridge":
-            values["motion"] = "hermite" if end_state_inputs else "constant_velocity"
+            values["motion"] = motion
         else:
-            values["input_extrapolation"] = not end_state_inputs
+            values["input_extrapolation"] = motion == "constant_velocity"
         net.add(name, path, values)
         for var in RIGID_BODY_STATE.variables:
             net.connect(f"ship.state.{var.name}", f"{name}.hull.{var.name}")
@@ -340,7 +346,7 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
               end_x, progress, fmu_dir, fmus, frac=None):
     if mode == "osp":
         coupling, extrapolation = "jacobi", False
-    motion = "hermite" if (coupling == "gauss-seidel" or extrapolation) else "constant_velocity"
+    motion = ridge_motion(coupling, extrapolation)
     with tempfile.TemporaryDirectory(prefix="ridge_ship_") as work:
         work = Path(work)
         ridge_path = _ridge_path(ridge, work) if ridge is not None else None

@@ -94,106 +94,89 @@ def plan_study(scene, knobs=None) -> list[Setting]:
     return settings
 
 
-def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None):
-    """One run (in a worker process; ``fmus``: the FMUs built once by the study); returns its
-    curve and figures."""
-    from dem_core.scene import load_scene
-    scene = load_scene(scene_path)
-    wall = _time.perf_counter()
-    if scene.kind == "ship":
-        from cosim.ship_run import run_ship
-        kwargs = dict(max_time=max_time)
-        cosim_kwargs = dict(kwargs, fmus=fmus)
-        if value == "monolithic":
-            result = run_ship(scene, ridge, mode="monolithic", **kwargs)
-        elif knob == "step":
-            result = run_ship(scene, ridge, mode="cosim", step=float(value), **cosim_kwargs)
-        elif knob == "coupling":
-            options = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
-                       "jacobi+extrapolation": dict(coupling="jacobi", extrapolation=True),
-                       "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}[value]
-            result = run_ship(scene, ridge, mode="cosim", step=BASE_STEP, **options,
-                              **cosim_kwargs)
-        else:  # frac: the monolithic run with that DEM step fraction
-            result = _ship_with_frac(scene, ridge, float(value), max_time)
-        c = result.columns
+#: The coupling knob's values as run_ship options.
+COUPLING_OPTIONS = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
+                    "jacobi+extrapolation": dict(coupling="jacobi", extrapolation=True),
+                    "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}
+
+
+def _ship_run(scene, ridge, *, step, coupling, frac, max_time, fmus):
+    """A monolithic run (step or coupling "monolithic") or a co-simulation at ``step`` with
+    ``coupling``; ``frac`` None = the scene's."""
+    from cosim.ship_run import run_ship
+    kwargs = dict(max_time=max_time, frac=None if frac is None else float(frac))
+    if step == "monolithic" or coupling == "monolithic":
+        return run_ship(scene, ridge, mode="monolithic", **kwargs)
+    return run_ship(scene, ridge, mode="cosim", step=float(step), fmus=fmus,
+                    **COUPLING_OPTIONS[coupling], **kwargs)
+
+
+def _punch_run(scene, ridge, *, frac, speed_factor, max_time):
+    """The punch with ``frac`` (None = the scene's) and the speed times ``speed_factor``;
+    ``max_time`` is the time at the base speed (a slower punch gets longer)."""
+    import dataclasses
+
+    from dem_core.punch import run_punch
+    from dem_core.ridgefile import load_ridge
+    ridge_params = scene.ridge if frac is None else dataclasses.replace(scene.ridge,
+                                                                        frac=float(frac))
+    punch = dataclasses.replace(scene.punch, speed=scene.punch.speed * speed_factor)
+    scene = dataclasses.replace(scene, ridge=ridge_params, punch=punch)
+    return run_punch(scene, load_ridge(ridge),
+                     max_time=None if max_time is None else max_time / speed_factor)
+
+
+def _record(kind, result, knob, value, wall) -> dict:
+    """What a run file holds: the curve the errors are taken on and the run figures."""
+    c = result.columns
+    if kind == "ship":
         curve = {"time": c["time"].tolist(), "vx": c["vx"].tolist(),
                  "ridge_fx": c["ridge_fx"].tolist()}
         steps = int(c["dem_steps"][-1]) if len(c["dem_steps"]) else 0
         pieces = int(result.info.get("pieces") or 0)
     else:
-        result, pieces = _punch_setting(scene, ridge, knob, float(value), max_time)
-        c = result.columns
         curve = {"depth": c["depth"].tolist(), "resistance": c["resistance"].tolist(),
                  "keel_depth": result.info["keel_depth"]}
-        steps = int(result.info["steps"])
+        steps, pieces = int(result.info["steps"]), int(result.info["n_particles"])
     return dict(knob=knob, value=value, wall_s=_time.perf_counter() - wall, dem_steps=steps,
                 pieces=pieces, curve=curve)
 
 
-def _ship_with_frac(scene, ridge, frac, max_time):
-    from cosim.ship_run import run_ship
-    return run_ship(scene, ridge, mode="monolithic", max_time=max_time, frac=frac)
+def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None):
+    """One run (in a worker process; ``fmus``: the FMUs built once by the study); returns its
+    curve and figures. Ship: ``step`` = a Gauss–Seidel co-simulation at that step, ``coupling``
+    = that coupling at BASE_STEP, ``frac`` = the monolithic run with that DEM step fraction."""
+    from dem_core.scene import load_scene
+    scene = load_scene(scene_path)
+    wall = _time.perf_counter()
+    if scene.kind == "ship":
+        options = dict(step=BASE_STEP, coupling="gauss-seidel", frac=None)
+        if value == "monolithic" or knob == "frac":
+            options["step"] = "monolithic"
+        if knob in options and value != "monolithic":
+            options[knob] = value
+        result = _ship_run(scene, ridge, max_time=max_time, fmus=fmus, **options)
+    else:
+        result = _punch_run(scene, ridge, frac=value if knob == "frac" else None,
+                            speed_factor=float(value) if knob == "speed" else 1.0,
+                            max_time=max_time)
+    return _record(scene.kind, result, knob, value, wall)
 
 
 def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None):
     """The combined setting: every knob at its recommended value (ship: a co-simulation at the
     chosen step and coupling with the chosen frac; punch: the chosen frac and speed)."""
-    import dataclasses
-
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
     wall = _time.perf_counter()
     if scene.kind == "ship":
-        from cosim.ship_run import run_ship
-        step = choice.get("step", BASE_STEP)
-        coupling = choice.get("coupling", "gauss-seidel")
-        frac = choice.get("frac")
-        kwargs = dict(max_time=max_time, frac=None if frac is None else float(frac))
-        if step == "monolithic" or coupling == "monolithic":
-            result = run_ship(scene, ridge, mode="monolithic", **kwargs)
-        else:
-            options = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
-                       "jacobi+extrapolation": dict(coupling="jacobi", extrapolation=True),
-                       "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}[coupling]
-            result = run_ship(scene, ridge, mode="cosim", step=float(step), **options,
-                              fmus=fmus, **kwargs)
-        c = result.columns
-        curve = {"time": c["time"].tolist(), "vx": c["vx"].tolist(),
-                 "ridge_fx": c["ridge_fx"].tolist()}
-        steps, pieces = int(c["dem_steps"][-1]), int(result.info.get("pieces") or 0)
+        result = _ship_run(scene, ridge, step=choice.get("step", BASE_STEP),
+                           coupling=choice.get("coupling", "gauss-seidel"),
+                           frac=choice.get("frac"), max_time=max_time, fmus=fmus)
     else:
-        from dem_core.punch import run_punch
-        from dem_core.ridgefile import load_ridge
-        ridge_ = dataclasses.replace(scene.ridge, frac=float(choice.get("frac", scene.ridge.frac)))
-        speed = scene.punch.speed * float(choice.get("speed", 1.0))
-        scene = dataclasses.replace(scene, ridge=ridge_,
-                                    punch=dataclasses.replace(scene.punch, speed=speed))
-        factor = float(choice.get("speed", 1.0))
-        result = run_punch(scene, load_ridge(ridge),
-                           max_time=None if max_time is None else max_time / factor)
-        c = result.columns
-        curve = {"depth": c["depth"].tolist(), "resistance": c["resistance"].tolist(),
-                 "keel_depth": result.info["keel_depth"]}
-        steps, pieces = int(result.info["steps"]), int(result.info["n_particles"])
-    return dict(knob="combined", value=choice, wall_s=_time.perf_counter() - wall,
-                dem_steps=steps, pieces=pieces, curve=curve)
-
-
-def _punch_setting(scene, ridge, knob, value, max_time):
-    import dataclasses
-
-    from dem_core.punch import run_punch
-    from dem_core.ridgefile import load_ridge
-    ridge_data = load_ridge(ridge)
-    if knob == "frac":
-        scene = dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge, frac=value))
-    else:
-        scene = dataclasses.replace(scene, punch=dataclasses.replace(
-            scene.punch, speed=scene.punch.speed * value))
-    result = run_punch(scene, ridge_data, max_time=None if max_time is None
-                       else max_time / (value if knob == "speed" else 1.0))
-    return result, int(result.info["n_particles"])
+        result = _punch_run(scene, ridge, frac=choice.get("frac"),
+                            speed_factor=float(choice.get("speed", 1.0)), max_time=max_time)
+    return _record(scene.kind, result, "combined", choice, wall)
 
 
 def _errors(kind, run, reference) -> dict:
