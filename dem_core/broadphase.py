@@ -85,15 +85,35 @@ def _insertion_sort(values, lo, hi):
 
 @nb.njit(cache=True)
 def _grid_setup(aabb, max_cells):
-    """Cell size, grid origin and dimensions; bodies larger than a cell are 'large'."""
+    """Cell size, grid origin and dimensions; bodies larger than a cell are 'large'.
+
+    Safe for any AABB values (issue 19): a body with a non-finite extent or corner is 'large'
+    (tested against every body; a NaN box overlaps nothing), the cell count never exceeds
+    ``max_cells`` however far apart the bodies are (the grid's dimensions are computed in floating
+    point and capped), and :func:`_cell_coordinate` clamps every corner into the grid. Clamping
+    keeps the search exact: it is monotone, so two bodies whose minimum corners lie in
+    neighbouring cells still do after it."""
     n = aabb.shape[0]
     extents = np.empty(n)
+    n_finite = 0
     for i in range(n):
         e = max(aabb[i, 3] - aabb[i, 0], aabb[i, 4] - aabb[i, 1], aabb[i, 5] - aabb[i, 2])
-        extents[i] = e
+        ok = math.isfinite(e)
+        for c in range(6):
+            if not math.isfinite(aabb[i, c]):
+                ok = False
+        extents[i] = e if ok else np.inf
+        if ok:
+            n_finite += 1
     # cell edge: the 99th-percentile-ish body size, found as the max over bodies that are not
     # outliers (> 4x the median); outliers go to the large list.
-    median = np.median(extents)
+    finite = np.empty(n_finite)
+    k = 0
+    for i in range(n):
+        if math.isfinite(extents[i]):
+            finite[k] = extents[i]
+            k += 1
+    median = np.median(finite) if n_finite > 0 else 0.0
     cell = 0.0
     for i in range(n):
         if extents[i] <= 4.0 * median and extents[i] > cell:
@@ -107,16 +127,43 @@ def _grid_setup(aabb, max_cells):
             for c in range(3):
                 lo[c] = min(lo[c], aabb[i, c])
                 hi[c] = max(hi[c], aabb[i, c])
+    for c in range(3):
+        if not (lo[c] <= hi[c]):      # no small body
+            lo[c] = 0.0
+            hi[c] = 0.0
     dims = np.ones(3, dtype=np.int64)
-    while True:
-        total = 1
+    dims_f = np.ones(3)
+    for _ in range(10000):
+        total = 1.0
         for c in range(3):
-            dims[c] = max(1, int(math.floor((hi[c] - lo[c]) / cell)) + 1)
-            total *= dims[c]
+            dims_f[c] = math.floor((hi[c] - lo[c]) / cell) + 1.0
+            total *= dims_f[c]
         if total <= max_cells:
             break
         cell *= 1.25
+    side = max(1.0, math.floor(max_cells ** (1.0 / 3.0)))
+    total = 1.0
+    for c in range(3):
+        if not (dims_f[c] >= 1.0):
+            dims_f[c] = 1.0
+        total *= dims_f[c]
+    if not (total <= max_cells):      # spans so wide (inf) that no cell size helps: cap
+        for c in range(3):
+            dims_f[c] = min(dims_f[c], side)
+    for c in range(3):
+        dims[c] = int(dims_f[c])
     return cell, lo, dims, extents
+
+
+@nb.njit(cache=True, inline="always")
+def _cell_coordinate(x, lo, cell, dim):
+    """Cell index of coordinate x along one axis, clamped into [0, dim) (NaN -> 0)."""
+    k = math.floor((x - lo) / cell)
+    if not (k >= 0.0):
+        return 0
+    if k >= dim - 1:
+        return dim - 1
+    return int(k)
 
 
 @nb.njit(cache=True)
@@ -178,8 +225,7 @@ def grid_pairs(aabb, passive):
     for i in range(n):
         if extents[i] <= cell:
             for c in range(3):
-                k = int(math.floor((aabb[i, c] - lo[c]) / cell))
-                coords[i, c] = min(max(k, 0), dims[c] - 1)
+                coords[i, c] = _cell_coordinate(aabb[i, c], lo[c], cell, dims[c])
             cell_of[i] = (coords[i, 0] * dims[1] + coords[i, 1]) * dims[2] + coords[i, 2]
         else:
             n_large += 1

@@ -33,16 +33,49 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be continued: the message names the file and the reason."""
 
 
+def _path_digest(path: Path) -> str:
+    """sha256 of a file's bytes, or of a folder's files (relative names and bytes)."""
+    digest = hashlib.sha256()
+    if path.is_file():
+        digest.update(path.read_bytes())
+    elif path.is_dir():
+        for item in sorted(p for p in path.rglob("*") if p.is_file()):
+            digest.update(str(item.relative_to(path)).encode() + b"\0" + item.read_bytes())
+    else:
+        digest.update(b"missing")
+    return digest.hexdigest()
+
+
+def _canonical(obj):
+    """The content of ``obj`` for fingerprinting: dataclasses field by field (fields declared
+    ``compare=False``, such as Scene.source, the file a scene was read from, are left out), paths
+    by the content of the file or folder they name (never by where it lies), the rest by value."""
+    import dataclasses
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return (type(obj).__name__,
+                tuple((f.name, _canonical(getattr(obj, f.name)))
+                      for f in dataclasses.fields(obj) if f.compare))
+    if isinstance(obj, Path):
+        return ("file content", _path_digest(obj))
+    if isinstance(obj, (list, tuple)):
+        return tuple(_canonical(v) for v in obj)
+    if isinstance(obj, dict):
+        return tuple(sorted((repr(k), _canonical(v)) for k, v in obj.items()))
+    return repr(obj)
+
+
 def fingerprint(*parts) -> str:
-    """sha256 (hex) over the ``repr`` of each part (str, numbers, dataclasses) and the bytes of
-    each array part: equal inputs give equal fingerprints."""
+    """sha256 (hex) over the content of each part (str, numbers, dataclasses such as a Scene,
+    see :func:`_canonical`) and the bytes of each array part: equal inputs give equal
+    fingerprints, wherever their files lie (a byte-identical copy of a scene continues the
+    checkpoint of the original)."""
     digest = hashlib.sha256()
     for part in parts:
         if isinstance(part, np.ndarray):
             arr = np.ascontiguousarray(part)
             digest.update(arr.dtype.str.encode() + repr(arr.shape).encode() + arr.tobytes())
         else:
-            digest.update(repr(part).encode())
+            digest.update(repr(_canonical(part)).encode())
         digest.update(b"\0")
     return digest.hexdigest()
 

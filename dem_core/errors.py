@@ -14,7 +14,9 @@ class SimulationError(RuntimeError):
     time : float
         Simulated time in s at which the problem was detected.
     cause : str
-        Short machine-friendly cause: ``"non-finite state"`` or ``"deep overlap"``.
+        Short machine-friendly cause: ``"non-finite state"``, ``"deep overlap"``, ``"outside the
+        scene domain"`` or ``"speed beyond the loads"`` (:class:`dem_core.simulation.Simulation`'s
+        guard), or one named by the run that raised it.
     detail : str
         Human-readable detail (value found, limit).
     """

@@ -385,8 +385,17 @@ def gravity_kernel(bodies, gravity, inverse_mass, ext_force):
 
 @nb.njit(cache=True, parallel=True)
 def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, body_volume,
-                sub_volume, velocity, quaternion, omega_body, ext_force, ext_torque):
-    """Quadratic drag (eq. 16) and rotational drag, scaled by the submerged fraction."""
+                sub_volume, velocity, quaternion, omega_body, inverse_mass, inertia, dt,
+                ext_force, ext_torque):
+    """Quadratic drag (eq. 16) and rotational drag, scaled by the submerged fraction.
+
+    Unconditionally stable (issue 19): drag can only take kinetic energy away. The force is
+    F = -s v with s = ½ ρ_w C_d A f |v| (N s/m); over one step of ``dt`` it changes the velocity by
+    -dt s/m v, which overshoots (reverses v and can grow it without bound) once dt s/m > 1. s is
+    therefore capped at m/dt: the drag then stops the body's motion relative to the water within
+    the step and no more. The rotational drag's s_rot = ½ ρ_w C_d A f r³ |ω| is capped at
+    J_min/dt (J_min the smallest principal moment) for the same reason. Below the caps (every
+    normal run) the forces are the explicit ones, bit for bit."""
     for k in nb.prange(bodies.shape[0]):
         body = bodies[k]
         fraction = sub_volume[body] / body_volume[body]
@@ -395,9 +404,13 @@ def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, b
         vy = velocity[body, 1]
         vz = velocity[body, 2]
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        ext_force[body, 0] -= coef * speed * vx
-        ext_force[body, 1] -= coef * speed * vy
-        ext_force[body, 2] -= coef * speed * vz
+        lin = coef * speed
+        lin_cap = 1.0 / (inverse_mass[body] * dt)
+        if lin > lin_cap:
+            lin = lin_cap
+        ext_force[body, 0] -= lin * vx
+        ext_force[body, 1] -= lin * vy
+        ext_force[body, 2] -= lin * vz
         wx, wy, wz = quat_rotate_xyz(quaternion[body, 0], quaternion[body, 1],
                                      quaternion[body, 2], quaternion[body, 3],
                                      omega_body[body, 0], omega_body[body, 1],
@@ -405,6 +418,9 @@ def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, b
         rate = math.sqrt(wx * wx + wy * wy + wz * wz)
         r = lc_radius[body]
         rot = coef * r * r * r * rate
+        rot_cap = min(inertia[body, 0], inertia[body, 1], inertia[body, 2]) / dt
+        if rot > rot_cap:
+            rot = rot_cap
         ext_torque[body, 0] -= rot * wx
         ext_torque[body, 1] -= rot * wy
         ext_torque[body, 2] -= rot * wz
@@ -480,10 +496,13 @@ def structure_wrench_kernel(kinematic_bodies, body_struct, struct_position, posi
 
 @nb.njit(cache=True)
 def guard_kernel(dynamic_bodies, position, quaternion, velocity, omega_body, body_pair_offset,
-                 body_pair_index, pair_volume, plane_overlap, body_volume, max_overlap_fraction):
+                 body_pair_index, pair_volume, plane_overlap, body_volume, max_overlap_fraction,
+                 bounding_radius, domain_centre, domain_radius, speed_limit):
     """First problem found, as (code, body, value): code 0 none, 1 non-finite state (value: the
     offending sum), 2 the body's total overlap volume (with all other bodies and planes) above
-    ``max_overlap_fraction`` of its own volume (value: that fraction)."""
+    ``max_overlap_fraction`` of its own volume (value: that fraction), 3 the body's centroid
+    farther than ``domain_radius`` (m, max-norm) from ``domain_centre`` (value: that distance),
+    4 the body's fastest point |v| + |ω| r_bound above ``speed_limit`` m/s (value: that speed)."""
     for k in range(dynamic_bodies.shape[0]):
         b = dynamic_bodies[k]
         total = 0.0
@@ -498,4 +517,14 @@ def guard_kernel(dynamic_bodies, position, quaternion, velocity, omega_body, bod
         fraction = overlap / body_volume[b]
         if fraction > max_overlap_fraction:
             return 2, b, fraction
+        distance = 0.0
+        for c in range(3):
+            distance = max(distance, abs(position[b, c] - domain_centre[c]))
+        if distance > domain_radius:
+            return 3, b, distance
+        speed = math.sqrt(velocity[b, 0] ** 2 + velocity[b, 1] ** 2 + velocity[b, 2] ** 2) \
+            + bounding_radius[b] * math.sqrt(omega_body[b, 0] ** 2 + omega_body[b, 1] ** 2
+                                             + omega_body[b, 2] ** 2)
+        if speed > speed_limit:
+            return 4, b, speed
     return 0, -1, 0.0

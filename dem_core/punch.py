@@ -202,7 +202,7 @@ def punch_fingerprint(scene: Scene, ridge: RidgeData) -> str:
 
 def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
               vtk_every: int = 0, max_time: float | None = None, checkpoint=None,
-              checkpoint_interval: float = 600.0) -> PunchResult:
+              checkpoint_interval: float = 600.0, allow_large: bool = False) -> PunchResult:
     """Run the punch test of ``scene`` through ``ridge`` (module docstring); returns the CSV
     columns. max_time s: optional cap below the schedule's end time (tests).
 
@@ -210,8 +210,16 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     continues from it (bit for bit the same run; CheckpointError if it belongs to other inputs);
     the state is saved there every ``checkpoint_interval`` s of wall time (at an output row) and
     at the end. The caller removes it once the results are safely written.
+
+    allow_large lifts the step limit of :mod:`dem_core.limits` (RunLimitError before the run);
+    inside :func:`dem_core.limits.deferred_interrupt` Ctrl-C stops the run at the next output
+    row with :class:`dem_core.limits.RunInterrupted`, after saving the checkpoint (if any).
+    Non-finite output rows raise SimulationError.
     """
     from .checkpoint import load_checkpoint, save_checkpoint
+    from .errors import SimulationError
+    from .limits import RunInterrupted, check_steps, interrupt_requested
+    from .ridge_builder import warn_sliver
     from .simulation import Simulation
 
     wall_start = _time.perf_counter()
@@ -220,6 +228,8 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     world, s, planes, verts = _punch_world(scene, ridge, schedule)
     sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
     dt = sim.dt
+    check_steps(end_time, dt, "the punch run (travel / punch.speed)", allow_large=allow_large)
+    warn_sliver(sim)
     every = scene.output.csv_every
     weight = _weight(scene)
     g = world.geometry
@@ -293,6 +303,9 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
         if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
             save()
             last_save = _time.perf_counter()
+        if interrupt_requested():
+            save()
+            raise RunInterrupted(sim.time, checkpoint)
     save()
     columns = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
     # open-water run (eq. 45): same descent, same output times, no rubble
@@ -301,6 +314,13 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     columns["force_open_water"] = np.interp(columns["depth"], ow_depth[order], ow_force[order])
     columns["force_net"] = columns["force"] - columns["force_open_water"]
     columns["resistance"] = -columns["force_net"]
+    for name, values in columns.items():
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise SimulationError(punch_body, float(columns["time"][bad[0]]) if
+                                  np.isfinite(columns["time"][bad[0]]) else sim.time,
+                                  "non-finite output", f"column {name} = {values[bad[0]]} in "
+                                  f"row {int(bad[0])}")
     info = dict(scene=scene.name, dt=dt, steps=sim.step_count, simulated_time=sim.time,
                 n_particles=int(world.dynamic_bodies.size), keel_depth=schedule.keel_depth,
                 start_z=schedule.start_z, end_depth=schedule.end_depth,

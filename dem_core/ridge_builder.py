@@ -351,7 +351,8 @@ class RidgeBuild:
 def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "aligned",
                 max_time: float | None = None, progress=None, vtk_series=None,
                 vtk_every: int = 0, n_particles: int | None = None, log=None,
-                checkpoint=None, checkpoint_interval: float = 600.0) -> RidgeBuild:
+                checkpoint=None, checkpoint_interval: float = 600.0,
+                allow_large: bool = False) -> RidgeBuild:
     """Run the ridge creation of ``scene`` (module docstring); returns a :class:`RidgeBuild`.
 
     seed: overrides scene.seed (rubble shapes and random orientations). max_time s: overrides
@@ -363,7 +364,14 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     creation continues from it (bit for bit the same run; CheckpointError if it belongs to other
     inputs); the state is saved there every ``checkpoint_interval`` s of wall time. The caller
     removes it once the ridge file is written.
+    allow_large: lift the limits of :mod:`dem_core.limits` (pieces, steps, memory), which
+    otherwise refuse a creation that cannot finish or fit (RunLimitError, before allocating).
+    Inside :func:`dem_core.limits.deferred_interrupt`, Ctrl-C stops the creation at the next
+    check (every few steps) with :class:`dem_core.limits.RunInterrupted`, after saving the
+    checkpoint when one is asked for. Non-finite profile statistics raise SimulationError.
     """
+    from .errors import SimulationError
+    from .limits import RunInterrupted, check_pieces, check_steps, interrupt_requested
     from .overlap import make_overlap_scratch
     from .simulation import Simulation
 
@@ -378,6 +386,11 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         raise ValueError(f"max_time: must be > 0 s, got {max_time!r}")
     if n_particles is not None and int(n_particles) < 1:
         raise ValueError(f"n_particles: must be >= 1, got {n_particles}")
+    if n_particles is not None:
+        check_pieces(n_particles, "n_particles", allow_large=allow_large)
+    else:
+        check_pieces(_estimated_piece_count(scene), "ridge: the keel profile and void fraction",
+                     allow_large=allow_large)
     rubble = creation_rubble(scene, seed, n_particles)
     n = len(rubble.volume)
     positions, quats, grid = grid_placement(rubble, scene, orientation=orientation, seed=seed)
@@ -404,6 +417,8 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     world = builder.build()
     sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
     dt = sim.dt
+    check_steps(max_time, dt, "creation.max_time", allow_large=allow_large)
+    warn_sliver(sim, log)
     left, right, floor = planes["aux_left"], planes["aux_right"], planes["keel_floor"]
     floor_rising = False
     clip_scratch = make_overlap_scratch(world.geometry)[0]
@@ -656,11 +671,22 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
             save_checkpoint_now()
             last_save = _time.perf_counter()
+        if interrupt_requested():
+            if checkpoint is not None:
+                save_checkpoint_now()
+            raise RunInterrupted(sim.time, checkpoint)
+    if checkpoint is not None and terminated_by == "max_time":
+        save_checkpoint_now()   # a short creation: a rerun accepting it finishes at once
     set_friction(1.0)
     if vtk_series is not None and last_vtk != sim.step_count:
         write_vtk()
 
     stats = ridge_profile_statistics(world, scene, d_max=grid["d_max"])
+    for key in _PROFILE_KEYS:
+        if not math.isfinite(stats[key]):
+            raise SimulationError(-1, sim.time, "non-finite ridge statistics",
+                                  f"{key} = {stats[key]} after the creation: the rubble "
+                                  "left the profile (check the scene's magnitudes)")
     stats.update(
         n_particles=n, seed=seed, orientation=orientation, d_max=grid["d_max"],
         grid_cell=grid["cell"], grid_per_row=grid["per_row"], grid_rows=grid["rows"],
@@ -707,6 +733,33 @@ def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, di
             end = min(end, t_stalled + _STALL_TIME + reversal_duration)
         progress.expect_end(end)
     return closing_seen
+
+
+def _estimated_piece_count(scene: Scene) -> float:
+    """Pieces of the creation, as a float that may be huge (scene.particle_count's rule without
+    the rounding to int, so a nonsense scene is refused before anything is allocated)."""
+    solid = scene.ridge.solid_volume(scene.water.density)
+    return 1.5 * solid / scene.mean_piece_volume()
+
+
+def warn_sliver(sim, log=None) -> None:
+    """warnings.warn (TimeStepWarning) naming the body when a sliver sets the time step
+    (:func:`dem_core.limits.time_step_sliver`)."""
+    from .limits import time_step_sliver
+    found = time_step_sliver(sim)
+    if found is None:
+        return
+    import warnings
+    body, dt_body, median = found
+    warnings.warn(TimeStepWarning(
+        f"piece {body} (volume {sim.world.volume[body]:.3g} m^3) limits the time step to "
+        f"{sim.dt:.3g} s: its own stable step {dt_body:.3g} s is {median / dt_body:.3g} x "
+        f"below the median piece's {median:.3g} s (a sliver: the run takes that many times more "
+        "steps; remove it or accept the cost)"), stacklevel=2)
+
+
+class TimeStepWarning(UserWarning):
+    """One body (a sliver) cuts the global time step far below the typical body's."""
 
 
 def creation_rubble(scene: Scene, seed: int, n_particles: int | None = None):

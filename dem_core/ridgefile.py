@@ -32,7 +32,8 @@ import numpy as np
 from dem_core.atomic import atomic_path
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "OPTIONAL_ARRAYS", "REQUIRED_ARRAYS", "RidgeData",
-           "RidgeFileError", "load_ridge", "save_ridge"]
+           "RidgeFileError", "load_ridge", "save_ridge", "RidgeMismatchError",
+           "check_ridge_for_scene", "RIDGE_DEFINING_FIELDS"]
 
 FORMAT_NAME = "ice-ridge-dem ridge"
 FORMAT_VERSION = 1
@@ -258,3 +259,72 @@ def load_ridge(path) -> RidgeData:
     for arr in arrays.values():
         arr.setflags(write=False)
     return RidgeData(arrays=arrays, metadata=metadata, format_version=version)
+
+
+class RidgeMismatchError(RidgeFileError):
+    """A valid ridge file that does not belong to the scene it is used with."""
+
+
+# the scene values a ridge depends on (its geometry, material and placement): a ridge file is
+# for a scene when these agree; the punch, ship, output and creation-length settings may differ
+# (two punch scenes share one ridge)
+RIDGE_DEFINING_FIELDS = ("ridge.*", "water.density", "scene.gravity")
+
+
+def _ridge_defining_values(settings: Mapping) -> dict:
+    values = {}
+    for name in RIDGE_DEFINING_FIELDS:
+        section, key = name.split(".")
+        table = settings.get(section) or {}
+        if key == "*":
+            values.update({f"{section}.{k}": v for k, v in table.items()})
+        elif key in table:
+            values[name] = table[key]
+    return values
+
+
+def check_ridge_for_scene(scene, ridge: RidgeData, where) -> None:
+    """RidgeMismatchError naming both scenes when ``ridge`` (read from ``where``) was built for
+    another ridge than ``scene``'s (:data:`RIDGE_DEFINING_FIELDS` differ; a file without the
+    scene settings in its metadata is not compared), or when its pieces lie nowhere near the
+    structure's path: the punch's footprint (axis +- radius) outside the pieces' horizontal
+    extent, or a ship whose path (its y +- half beam) misses the ridge's y extent."""
+    import json
+    stored = ridge.metadata.get("scene_settings")
+    built_for = ridge.metadata.get("scene", "?")
+    if isinstance(stored, Mapping):
+        mine = _ridge_defining_values(json.loads(json.dumps(scene.to_dict(), default=str)))
+        theirs = _ridge_defining_values(stored)
+        differ = sorted(k for k in mine if k in theirs and mine[k] != theirs[k])
+        if differ:
+            shown = "; ".join(f"{k} = {theirs[k]!r} there, {mine[k]!r} here" for k in differ[:4])
+            more = f" (and {len(differ) - 4} more)" if len(differ) > 4 else ""
+            raise RidgeMismatchError(
+                f"{where}: ridge file of scene {built_for!r}, whose ridge differs from scene "
+                f"{scene.name!r}: {shown}{more}; refused (pass --force to use it anyway)")
+    a = ridge.arrays
+    radius = np.sqrt(np.maximum.reduceat(np.sum(a["vertices"] ** 2, axis=1),
+                                         a["vert_offset"][:-1]))
+    lo = np.min(a["position"][:, :2] - radius[:, None], axis=0)
+    hi = np.max(a["position"][:, :2] + radius[:, None], axis=0)
+    extent = (f"its {len(radius)} pieces lie in x [{lo[0]:.4g}, {hi[0]:.4g}] m, "
+              f"y [{lo[1]:.4g}, {hi[1]:.4g}] m")
+    r = scene.ridge
+    if scene.punch is not None:
+        p = scene.punch
+        x = r.center_x if p.position_x is None else p.position_x
+        y = 0.5 * r.length if p.position_y is None else p.position_y
+        half = 0.5 * p.diameter
+        if x + half < lo[0] or x - half > hi[0] or y + half < lo[1] or y - half > hi[1]:
+            raise RidgeMismatchError(
+                f"{where}: ridge file of scene {built_for!r} is nowhere near the punch of scene "
+                f"{scene.name!r}: {extent}, the punch axis is at x = {x:.4g} m, y = {y:.4g} m "
+                f"(radius {half:.4g} m); refused (pass --force to use it anyway)")
+    if scene.ship is not None:
+        y = scene.ship.initial_position[1]
+        half = 0.5 * scene.ship.beam
+        if y + half < lo[1] or y - half > hi[1]:
+            raise RidgeMismatchError(
+                f"{where}: ridge file of scene {built_for!r} is nowhere near the path of the "
+                f"ship of scene {scene.name!r}: {extent}, the ship sails along y = {y:.4g} m "
+                f"(half beam {half:.4g} m); refused (pass --force to use it anyway)")

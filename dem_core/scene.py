@@ -364,6 +364,86 @@ SCENE_FIELDS: tuple[FieldSpec, ...] = (
        high=2**31 - 1),
 )
 
+# Physical ranges (issue 19): every number gets an upper bound too (and a lower bound where 0 or a
+# tiny positive value is nonsense), wide enough for model basins and full scale alike. They keep
+# magnitudes such as gravity = 1e12, friction = 1e12, young_modulus = 1e±300 or center_x = 1e300
+# out of the engine, where they gave 0 steps, 1e152 steps or NaN statistics. (low, high) with the
+# field's own openness at 0 kept; bounds in the field's unit.
+PHYSICAL_RANGES = {
+    "scene.gravity": (0.1, 100.0),
+    "water.density": (500.0, 2000.0),
+    "water.drag_coefficient": (0.0, 10.0),
+    "ridge.width_waterline": (1e-3, 1e4),
+    "ridge.keel_width": (0.0, 1e4),
+    "ridge.keel_height": (1e-3, 100.0),
+    "ridge.length": (1e-3, 1e4),
+    "ridge.center_x": (-1e5, 1e5),
+    "ridge.rubble_thickness": (1e-4, 10.0),
+    "ridge.box_length": (1e-4, 100.0),
+    "ridge.box_width": (1e-4, 100.0),
+    "ridge.ice_density": (100.0, 2000.0),
+    "ridge.young_modulus": (10.0, 1e12),
+    "ridge.bending_strength": (1.0, 1e10),
+    "ridge.cohesion_coefficient": (0.0, 1.0),
+    "ridge.viscous_damping_coefficient": (0.0, 10.0),
+    "ridge.normal_damping_coefficient": (0.0, 10.0),
+    "ridge.tangential_dissipation_coefficient": (0.0, 10.0),
+    "ridge.friction_coefficient": (0.0, 10.0),
+    "ridge.level_ice_thickness": (1e-4, 20.0),
+    "creation.plane_speed": (1e-6, 10.0),
+    "creation.reversal_duration": (1e-3, 1e5),
+    "creation.max_time": (1e-3, 1e6),
+    "creation.grid_spacing_factor": (1.0, 100.0),
+    "punch.diameter": (1e-3, 100.0),
+    "punch.height": (1e-3, 1000.0),
+    "punch.mass": (1e-6, 1e10),
+    "punch.young_modulus": (10.0, 1e12),
+    "punch.friction_coefficient": (0.0, 10.0),
+    "punch.speed": (1e-6, 100.0),
+    "punch.start_height": (0.0, 1000.0),
+    "punch.stop_depth_below_keel": (0.0, 1000.0),
+    "punch.position_x": (-1e5, 1e5),
+    "punch.position_y": (-1e5, 1e5),
+    "punch.max_time": (1e-3, 1e6),
+    "ship.kg": (1e-3, 100.0),
+    "ship.waterline_length": (1e-2, 1000.0),
+    "ship.beam": (1e-2, 200.0),
+    "ship.hull_depth": (1e-2, 100.0),
+    "ship.mass": (1e-3, 1e10),
+    "ship.surge_added_mass_fraction": (0.0, 10.0),
+    "ship.pitch_gyration_radius": (1e-3, 1000.0),
+    "ship.roll_gyration_radius": (1e-3, 1000.0),
+    "ship.friction_coefficient": (0.0, 10.0),
+    "ship.young_modulus": (10.0, 1e12),
+    "ship.initial_position": (-1e5, 1e5),
+    "ship.initial_velocity": (-100.0, 100.0),
+    "ship.level_ice_slope": (0.0, 1e12),
+    "ship.level_ice_offset": (0.0, 1e12),
+    "ship.level_ice_young_modulus": (1e3, 1e12),
+    "ship.end_clearance": (0.0, 1e4),
+    "ship.max_time": (1e-3, 1e6),
+    "ship.propeller.diameter": (1e-3, 100.0),
+    "ship.propeller.rate": (1e-3, 1000.0),
+    "ship.propeller.self_propulsion_speed": (1e-3, 100.0),
+}
+
+
+def _with_physical_range(spec: FieldSpec) -> FieldSpec:
+    bounds = PHYSICAL_RANGES.get(spec.path)
+    if bounds is None:
+        return spec
+    low, high = bounds
+    if spec.low is not None and spec.low > low:   # never looser than the field's own bound
+        low = spec.low
+    low_open = spec.low_open and low == spec.low
+    return dataclasses.replace(spec, low=low, high=high, low_open=low_open, high_open=False)
+
+
+SCENE_FIELDS = tuple(_with_physical_range(spec) for spec in SCENE_FIELDS)
+_unbounded = [spec.path for spec in SCENE_FIELDS
+              if spec.kind in ("float", "int", "vec3") and spec.high is None]
+assert not _unbounded, f"scene fields without an upper bound: {_unbounded}"
+
 SECTIONS = ("scene", "water", "ridge", "creation", "punch", "ship", "ship.propeller", "output")
 _SECTION_KINDS = {"punch": ("punch",), "ship": ("ship",), "ship.propeller": ("ship",)}
 _FIELDS_BY_SECTION: dict[str, dict[str, FieldSpec]] = {s: {} for s in SECTIONS}
@@ -553,7 +633,8 @@ class Scene:
     output: OutputParams
     punch: PunchParams | None = None
     ship: ShipParams | None = None
-    source: Path | None = None
+    # the file the scene was read from: not part of its content (equality, fingerprints)
+    source: Path | None = dataclasses.field(default=None, compare=False)
 
     @property
     def name(self) -> str:

@@ -65,6 +65,12 @@ class SimulationParameters:
         and planes) / its own volume, above which the run stops with SimulationError.
     verlet_skin: m, AABB inflation of the pair list; None = 0.1 x the median dynamic body
         volume-equivalent radius.
+    domain_radius: m, guard: a dynamic body whose centroid gets farther than this (max-norm)
+        from the scene centre stops the run with SimulationError ("outside the scene domain");
+        None = 100 m + 10 x the scene size (:meth:`Simulation.domain`).
+    max_speed: m/s, guard: a dynamic body whose fastest point |v| + |omega| r_bound exceeds this
+        stops the run ("speed beyond the loads"); None = 20 x the largest speed any load of the
+        scene can give (:meth:`Simulation.speed_limit`).
     broadphase: "grid" (cell list) or "sap" (sweep and prune with temporal coherence).
     n_chunks: static work chunks of the parallel contact kernels (None = 8 x threads); the
         results do not depend on it or on the thread schedule.
@@ -84,6 +90,8 @@ class SimulationParameters:
     lc_fixed: float = 0.0
     max_overlap_fraction: float = 0.5
     verlet_skin: float | None = None
+    domain_radius: float | None = None
+    max_speed: float | None = None
     broadphase: str = "grid"
     n_chunks: int | None = None
 
@@ -104,8 +112,9 @@ class SimulationParameters:
             nonneg(name)
         nonneg("lc_factor", low_open=True)
         nonneg("max_overlap_fraction", low_open=True)
-        if self.verlet_skin is not None:
-            nonneg("verlet_skin", low_open=True)
+        for name in ("verlet_skin", "domain_radius", "max_speed"):
+            if getattr(self, name) is not None:
+                nonneg(name, low_open=True)
         g = np.asarray(self.gravity, dtype=float)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity: expected 3 finite numbers in m/s^2, got {self.gravity!r}")
@@ -154,10 +163,19 @@ class Simulation:
                                 else np.zeros_like(w.plane_friction))
         young_max = float(max(np.max(w.young), np.max(w.plane_young, initial=0.0)))
         d = self._dynamic
-        self.dt = float(self.params.dt) if self.params.dt is not None else stable_time_step(
+        rule_dt = stable_time_step(
             self.params.frac, 1.0 / w.inverse_mass[d], w.young[d], w.max_face_area[d],
             w.lc_radius[d], self.params.lc_factor, self.params.lc_fixed,
             self.params.tangential_stiffness_ratio, young_max)
+        if self.params.dt is not None:
+            # an explicit step beyond sqrt(m/k) of the stiffest contact (frac > 1) is unstable:
+            # bodies tunnel through each other and through planes (issue 19)
+            limit = rule_dt / self.params.frac
+            if float(self.params.dt) > limit:
+                raise ValueError(f"dt: {self.params.dt:g} s exceeds the stability limit "
+                                 f"sqrt(m/k) = {limit:.4g} s of the stiffest contact (frac = 1); "
+                                 f"use dt <= {limit:.4g} s or dt = None (the rule)")
+        self.dt = float(self.params.dt) if self.params.dt is not None else rule_dt
         self._skin = (self.params.verlet_skin if self.params.verlet_skin is not None
                       else 0.1 * float(np.median(w.lc_radius[d])))
         n_chunks = self.params.n_chunks or 8 * nb.get_num_threads()
@@ -189,8 +207,66 @@ class Simulation:
         self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
         self._place_structures(0.0)
         self._forces_valid = False
+        self._init_guard_limits()
+        self._guard()      # a body far outside the scene or faster than any load: refuse now
 
     # ------------------------------------------------------------------ internals
+    def _init_guard_limits(self):
+        """The scene domain and the speed reference of the energy guard (issue 19).
+
+        Scene size L (m): the larger of twice the interquartile range of the dynamic centroids
+        (the widest axis; robust to up to a quarter of stray bodies) and the farthest kinematic
+        body from their median (the structure's reach), at least 1 m. Domain: |x - median|_max <= 100 m + 10 L.
+        Speed reference: the largest of sqrt(2 |g| L) (a free fall across the scene), the initial
+        speeds of the dynamic bodies and the prescribed speeds of structures and planes (updated
+        at every :meth:`step` call); the limit is 20 x that reference: elastic contact, buoyancy
+        and drag cannot speed a body up beyond the energy the loads put in, so a faster body is
+        the mark of an unstable step (dt too large, a deep initial overlap of stiff bodies)."""
+        w = self.world
+        g = w.geometry
+        d = self._dynamic
+        pos = w.position[d]
+        self._domain_centre = np.ascontiguousarray(np.median(pos, axis=0))
+        spread = 2.0 * float(np.max(np.percentile(pos, 75, axis=0)
+                                    - np.percentile(pos, 25, axis=0)))
+        k = self._kinematic_ids
+        reach = 0.0
+        if k.size:
+            reach = float(np.max(np.max(np.abs(w.position[k] - self._domain_centre), axis=1)
+                                 + g.bounding_radius[k]))
+        size = max(spread, reach, 1.0)
+        self.scene_size = size
+        self._domain_radius = (float(self.params.domain_radius)
+                               if self.params.domain_radius is not None else 100.0 + 10.0 * size)
+        gravity = float(np.linalg.norm(self._gravity)) if "gravity" in self.effects else 0.0
+        speed0 = float(np.max(np.linalg.norm(w.velocity[d], axis=1)
+                              + g.bounding_radius[d] * np.linalg.norm(w.omega_body[d], axis=1)))
+        self._speed_floor = max(math.sqrt(2.0 * gravity * size), speed0)
+        self._struct_reach = 0.0
+        if k.size:
+            self._struct_reach = float(np.max(
+                np.linalg.norm(w.position[k] - w.struct_position[w.body_struct[k]], axis=1)
+                + g.bounding_radius[k]))
+        self._speed_limit = self.speed_limit()
+
+    def speed_limit(self) -> float:
+        """m/s: the guard's speed limit now (params.max_speed, or 20 x the speed reference of
+        :meth:`_init_guard_limits` with the current prescribed speeds)."""
+        if self.params.max_speed is not None:
+            return float(self.params.max_speed)
+        w = self.world
+        ref = self._speed_floor
+        if w.struct_velocity.shape[0]:
+            ref = max(ref, float(np.max(np.linalg.norm(w.struct_velocity, axis=1)
+                                        + self._struct_reach
+                                        * np.linalg.norm(w.struct_omega, axis=1))))
+        if w.plane_velocity.shape[0]:
+            ref = max(ref, float(np.max(np.linalg.norm(w.plane_velocity, axis=1))))
+        return 20.0 * ref
+
+    def domain(self) -> tuple[np.ndarray, float]:
+        """(centre (3,) m, radius m): the guard's scene domain, a cube |x - centre|_max <= r."""
+        return self._domain_centre.copy(), self._domain_radius
     def _tick(self, name, t0):
         t1 = _time.perf_counter()
         self.timers[name] = self.timers.get(name, 0.0) + (t1 - t0)
@@ -289,7 +365,7 @@ class Simulation:
         if "drag" in self.effects:
             fk.drag_kernel(d, p.water_density, p.drag_coefficient, w.mean_area, w.lc_radius,
                            w.volume, self.sub_volume, w.velocity, w.quaternion, w.omega_body,
-                           self._ext_force, self._ext_torque)
+                           w.inverse_mass, w.inertia, self.dt, self._ext_force, self._ext_torque)
         t0 = self._tick("body_forces", t0)
         if w.plane_normal.shape[0]:
             fk.plane_contact_kernel(
@@ -330,9 +406,23 @@ class Simulation:
                                             w.omega_body, self._body_pair_offset,
                                             self._body_pair_index, self.pair_volume,
                                             self._plane_overlap, w.volume,
-                                            self.params.max_overlap_fraction)
+                                            self.params.max_overlap_fraction,
+                                            w.geometry.bounding_radius, self._domain_centre,
+                                            self._domain_radius, self._speed_limit)
         if code == 0:
             return
+        if code == 3:
+            x, y, z = w.position[body]
+            raise SimulationError(body, self.time, "outside the scene domain",
+                                  f"its centroid ({x:.4g}, {y:.4g}, {z:.4g}) m is {value:.3g} m "
+                                  f"from the scene centre, limit {self._domain_radius:.4g} m "
+                                  "(SimulationParameters.domain_radius)")
+        if code == 4:
+            raise SimulationError(body, self.time, "speed beyond the loads",
+                                  f"{value:.4g} m/s, limit {self._speed_limit:.4g} m/s = 20 x the "
+                                  "fastest free fall, initial or prescribed speed of the scene: "
+                                  "an unstable step (time step too large, stiff deep overlap); "
+                                  "SimulationParameters.max_speed overrides it")
         if code == 1:
             raise SimulationError(body, self.time, "non-finite state",
                                   "position, velocity, angular velocity or orientation is NaN/inf")
@@ -354,6 +444,7 @@ class Simulation:
         self._struct_force_sum.fill(0.0)
         self._struct_moment_sum.fill(0.0)
         self._sum_steps = 0
+        self._speed_limit = self.speed_limit()
         dt = self.dt
         for _ in range(int(n)):
             kick_drift_kernel(d, w.position, w.quaternion, w.velocity, w.omega_body,

@@ -20,7 +20,14 @@ def add_parser(subparsers) -> None:
             "creation.reversal_duration later (or at creation.max_time). Prints the achieved "
             "keel depth, widths and porosity against the target and writes the ridge file "
             "(.npz, format-versioned, creation figures in its metadata). Writes only the files "
-            "named by -o, --vtk and --checkpoint; nothing when the scene is invalid."),
+            "named by -o, --vtk and --checkpoint; nothing when the scene is invalid, and the "
+            "ridge file and VTK frames are moved into place together at the end (nothing of "
+            "them after a failure; the checkpoint stays so a rerun continues). A creation "
+            "that ends at creation.max_time before the planes have reversed ended short of its "
+            "target: it exits with status 1 and writes no ridge file unless --allow-short "
+            "(with --checkpoint the final state is saved there, so rerunning with "
+            "--allow-short writes it at once). Ctrl-C stops at the next check, saves the checkpoint if one "
+            "was asked for and exits with status 130."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml",
                         help="scene file (kind ridge or punch; its [ridge] and [creation])")
@@ -28,7 +35,31 @@ def add_parser(subparsers) -> None:
                         help="ridge file to write (.npz)")
     add_checkpoint_arguments(parser, "the creation")
     add_common_arguments(parser)
+    add_short_argument(parser)
     parser.set_defaults(func=run)
+
+
+class ShortBuildError(RuntimeError):
+    """The creation stopped at creation.max_time before finishing (no --allow-short)."""
+
+
+def add_short_argument(parser) -> None:
+    parser.add_argument("--allow-short", action="store_true",
+                        help="accept a creation that stops at creation.max_time before the "
+                             "planes have reversed (short of the target profile); without it "
+                             "such a build exits with status 1 and writes no ridge")
+
+
+def check_short(stats, args, what="ridge file") -> None:
+    """ShortBuildError when the creation ended short of its target without --allow-short."""
+    if stats["terminated_by"] == "reversal" or args.allow_short:
+        return
+    got, want = stats["keel_depth"], stats["target_keel_depth"]
+    raise ShortBuildError(
+        f"the creation ended short of its target: stopped at creation.max_time = "
+        f"{stats['simulated_time']:.4g} s before the planes had reversed (keel depth {got:.4g} m, "
+        f"target {want:.4g} m, {100 * (got - want) / want:+.1f} %); no {what} written; raise "
+        f"creation.max_time, or pass --allow-short to keep it")
 
 
 def add_checkpoint_arguments(parser, what: str, extra: str = "") -> None:
@@ -76,6 +107,10 @@ def add_common_arguments(parser) -> None:
     parser.add_argument("--vtk-every", type=int, default=None, metavar="N",
                         help="steps between VTK frames (default: the scene's output.vtk_every, "
                              "or 1000 if that is 0); needs --vtk")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="lift the limits on pieces (1,000,000), time steps (1e8) and "
+                             "estimated memory (half the machine's) that otherwise refuse a run "
+                             "that cannot finish or fit, before anything is allocated")
     add_quiet_argument(parser)
 
 
@@ -110,21 +145,27 @@ def load_scene_checked(path, kinds):
     return scene
 
 
-def build(scene, args, *, label="build", checkpoint=None, checkpoint_interval=600.0):
-    """Run the creation with a progress bar; returns the RidgeBuild."""
+def build(scene, args, *, label="build", checkpoint=None, checkpoint_interval=600.0,
+          vtk_dir=None):
+    """Run the creation with a progress bar; returns the RidgeBuild. vtk_dir: where the VTK
+    frames go (the staged folder of --vtk)."""
     import sys
 
+    from dem_core.limits import deferred_interrupt
     from dem_core.ridge_builder import build_ridge
     from dem_core.vtk import VtkSeries
     from ridge_cli.progress import SimulationProgress
 
     every = vtk_interval(args, scene)
-    series = VtkSeries(args.vtk, f"{scene.name}_build") if every else None
+    series = VtkSeries(vtk_dir if vtk_dir is not None else args.vtk,
+                       f"{scene.name}_build") if every else None
     log = None if args.quiet else (lambda msg: print(f"{label}: {msg}", file=sys.stderr))
-    with SimulationProgress(scene.creation.max_time, quiet=args.quiet, desc=label) as bar:
+    with deferred_interrupt(), \
+            SimulationProgress(scene.creation.max_time, quiet=args.quiet, desc=label) as bar:
         result = build_ridge(scene, seed=args.seed, orientation=args.orientation,
                              progress=bar, vtk_series=series, vtk_every=every, log=log,
-                             checkpoint=checkpoint, checkpoint_interval=checkpoint_interval)
+                             checkpoint=checkpoint, checkpoint_interval=checkpoint_interval,
+                             allow_large=args.allow_large)
     return result
 
 
@@ -152,6 +193,7 @@ def summary(stats) -> str:
 def run(args: argparse.Namespace) -> int:
     from dem_core.ridge_builder import save_built_ridge
     from ridge_cli.main import CliError
+    from ridge_cli.outputs import Outputs
 
     check_common(args)
     if args.output.suffix != ".npz":
@@ -160,14 +202,23 @@ def run(args: argparse.Namespace) -> int:
     if checkpoint is not None and checkpoint.resolve() == args.output.resolve():
         raise CliError("--checkpoint: must be another file than -o/--output")
     scene = load_scene_checked(args.scene, ("ridge", "punch", "ship"))
-    if resuming and not args.quiet:
-        import sys
-        print(f"continuing from checkpoint {checkpoint}", file=sys.stderr)
-    result = build(scene, args, checkpoint=checkpoint, checkpoint_interval=interval)
-    save_built_ridge(args.output, result)
+    with Outputs() as out:
+        ridge_tmp = out.file(args.output, "-o/--output")
+        vtk_tmp = out.folder(args.vtk, "--vtk") if args.vtk is not None else None
+        if checkpoint is not None:
+            out.reserve(checkpoint, "--checkpoint")
+        if resuming and not args.quiet:
+            import sys
+            print(f"continuing from checkpoint {checkpoint}", file=sys.stderr)
+        result = build(scene, args, checkpoint=checkpoint, checkpoint_interval=interval,
+                       vtk_dir=vtk_tmp)
+        check_short(result.stats, args)
+        save_built_ridge(ridge_tmp, result)
+        out.commit()
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)
     if not args.quiet:
         print(summary(result.stats))
         print(f"wrote {args.output}")
     return 0
+

@@ -5,7 +5,8 @@ import argparse
 from pathlib import Path
 
 from ridge_cli.cmd_build import (add_checkpoint_arguments, add_common_arguments,
-                                 check_common, checkpoint_options, load_scene_checked)
+                                 add_short_argument, check_common, checkpoint_options,
+                                 load_scene_checked)
 
 
 def add_parser(subparsers) -> None:
@@ -24,8 +25,14 @@ def add_parser(subparsers) -> None:
             "force - force_open_water (N, negative while the ridge resists), resistance = "
             "-force_net (N), force_contact (N, upward contact force of the rubble), buoyancy "
             "(N). Each row is the mean over output.csv_every steps. Writes only the files "
-            "named by -o, --plot, --vtk and --checkpoint; nothing when an input is invalid. "
-            "--seed applies to the ridge built here and is refused together with --ridge."),
+            "named by -o, --plot, --vtk and --checkpoint; nothing when an input is invalid; "
+            "the CSV, plot and VTK frames are moved into place together at the end (none of "
+            "them after a failure; the checkpoint stays so a rerun continues). "
+            "--seed applies to the ridge built here and is refused together with --ridge. A ridge "
+            "file built for a scene whose [ridge] (or water density, gravity) differs from "
+            "this scene's, or whose pieces lie nowhere near the punch axis, is refused unless "
+            "--force. Ctrl-C stops at the next output row, saves the checkpoint if one was "
+            "asked for and exits with status 130."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="punch scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
@@ -39,6 +46,10 @@ def add_parser(subparsers) -> None:
                              " (the ridge build is not checkpointed here: build it with `ridge "
                              "build --checkpoint` and pass --ridge)")
     add_common_arguments(parser)
+    add_short_argument(parser)
+    parser.add_argument("--force", action="store_true",
+                        help="punch a --ridge file even if it was built for another ridge "
+                             "(other [ridge] values) or lies away from the punch axis")
     parser.set_defaults(func=run)
 
 
@@ -49,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from dem_core.ridgefile import load_ridge
     from ridge_cli.cmd_build import build, summary, vtk_interval
     from ridge_cli.main import CliError
+    from ridge_cli.outputs import Outputs
     from ridge_cli.progress import SimulationProgress
 
     check_common(args)
@@ -64,30 +76,45 @@ def run(args: argparse.Namespace) -> int:
         if args.seed is not None:
             raise CliError("--seed: only applies when the ridge is built here (no --ridge); "
                            f"{args.ridge} was built with seed {ridge.metadata.get('seed')}")
-    else:
-        built = build(scene, args, label="build")
-        if not args.quiet:
-            print(summary(built.stats), file=sys.stderr)
-        from dem_core.ridgefile import RidgeData
-        ridge = RidgeData(arrays=built.arrays, metadata=built.metadata)
-    from dem_core.punch import punch_schedule
-    schedule = punch_schedule(scene, ridge)
-    every = vtk_interval(args, scene)
-    series = None
-    if every:
-        from dem_core.vtk import VtkSeries
-        series = VtkSeries(args.vtk, f"{scene.name}_punch")
-    if resuming and not args.quiet:
-        print(f"continuing from checkpoint {checkpoint}", file=sys.stderr)
-    with SimulationProgress(schedule.end_time, quiet=args.quiet, desc="punch") as bar:
-        result = run_punch(scene, ridge, progress=bar, vtk_series=series, vtk_every=every,
-                           checkpoint=checkpoint, checkpoint_interval=interval)
-    comment = (f"ridge punch {scene.name}: force = load on the rod, positive down (N); "
-               f"force_net = force - force_open_water (eq. 45); depth of the base below the "
-               f"waterline (m); keel depth {schedule.keel_depth:.4g} m")
-    write_punch_csv(args.output, result, header_comment=comment)
-    if args.plot is not None:
-        plot_punch(args.plot, result, title=scene.name, keel_depth=schedule.keel_depth)
+        if not args.force:
+            from dem_core.ridgefile import check_ridge_for_scene
+            check_ridge_for_scene(scene, ridge, args.ridge)   # RidgeMismatchError -> exit 2
+    with Outputs() as out:
+        csv_tmp = out.file(args.output, "-o/--output")
+        plot_tmp = out.file(args.plot, "--plot") if args.plot is not None else None
+        vtk_tmp = out.folder(args.vtk, "--vtk") if args.vtk is not None else None
+        if checkpoint is not None:
+            out.reserve(checkpoint, "--checkpoint")
+        if args.ridge is None:
+            from ridge_cli.cmd_build import check_short
+            built = build(scene, args, label="build", vtk_dir=vtk_tmp)
+            if not args.quiet:
+                print(summary(built.stats), file=sys.stderr)
+            check_short(built.stats, args, what="punch output")
+            from dem_core.ridgefile import RidgeData
+            ridge = RidgeData(arrays=built.arrays, metadata=built.metadata)
+        from dem_core.punch import punch_schedule
+        schedule = punch_schedule(scene, ridge)
+        every = vtk_interval(args, scene)
+        series = None
+        if every:
+            from dem_core.vtk import VtkSeries
+            series = VtkSeries(vtk_tmp, f"{scene.name}_punch")
+        if resuming and not args.quiet:
+            print(f"continuing from checkpoint {checkpoint}", file=sys.stderr)
+        from dem_core.limits import deferred_interrupt
+        with deferred_interrupt(), \
+                SimulationProgress(schedule.end_time, quiet=args.quiet, desc="punch") as bar:
+            result = run_punch(scene, ridge, progress=bar, vtk_series=series, vtk_every=every,
+                               checkpoint=checkpoint, checkpoint_interval=interval,
+                               allow_large=args.allow_large)
+        comment = (f"ridge punch {scene.name}: force = load on the rod, positive down (N); "
+                   f"force_net = force - force_open_water (eq. 45); depth of the base below the "
+                   f"waterline (m); keel depth {schedule.keel_depth:.4g} m")
+        write_punch_csv(csv_tmp, result, header_comment=comment)
+        if plot_tmp is not None:
+            plot_punch(plot_tmp, result, title=scene.name, keel_depth=schedule.keel_depth)
+        out.commit()
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)
     if not args.quiet:

@@ -32,6 +32,9 @@ def add_parser(subparsers) -> None:
                         help="box shape only: nominal width (x) in m (default 0.08)")
     parser.add_argument("-o", "--output", type=Path, default=Path("rubble.png"), metavar="FIG",
                         help="figure file, .png/.pdf/.svg (default rubble.png)")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="lift the limits on the piece count (1,000,000) and the estimated "
+                             "memory (half the machine's)")
     parser.set_defaults(func=run)
 
 
@@ -124,9 +127,16 @@ def write_histogram(rubble, path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from dem_core import generate_rubble
 
+    from dem_core.limits import check_pieces
+    from ridge_cli.outputs import check_output_path
+
     if args.n < 1:
         raise ValueError(f"--n: must be >= 1 (number of pieces), got {args.n}")
+    check_pieces(args.n, "--n", allow_large=args.allow_large)
+    if not (args.thickness > 0 and args.thickness < float("inf")):
+        raise ValueError(f"--thickness: must be a finite number > 0 (m), got {args.thickness}")
     figure_format(args.output)
+    check_output_path(args.output, "-o/--output")
     rubble = generate_rubble(args.n, args.thickness, shape=args.shape, seed=args.seed,
                              **rubble_params(args))
     write_histogram(rubble, args.output)

@@ -26,12 +26,17 @@ def add_parser(subparsers) -> None:
             "(ridge wrench on the ship, mean over the step), level_ice_fx, thrust, "
             "propeller_fx, open_water_fx, hydrostatics_fz, touching_pairs, dem_steps, "
             "max_overlap_fraction, dem_kinetic_energy. Writes only -o, --plot and "
-            "--checkpoint, atomically; the output paths are checked before the run starts."),
+            "--checkpoint, atomically, the CSV and the plot together; the output paths are "
+            "checked before the run starts. A ridge file built for another ridge, or away "
+            "from the ship's path, is refused unless --force."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
                         help="ridge file from `ridge build` (default: the ridge shipped for the "
                              "scene, scenes/ridges/<scene name>.npz, if there is one)")
+    parser.add_argument("--force", action="store_true",
+                        help="use a --ridge file even if it was built for another ridge (other "
+                             "[ridge] values) or lies away from the ship's path")
     parser.add_argument("--mode", choices=("monolithic", "cosim", "osp"), default="monolithic",
                         help="monolithic (default), cosim (fmpy master) or osp (libcosim)")
     parser.add_argument("--step", type=float, default=None, metavar="H",
@@ -115,7 +120,10 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--ridge: the scene lists ridge_contact and no ridge ships for "
                        f"{scene.name!r}; build one with `ridge build {args.scene} -o RIDGE.npz`")
     if ridge is not None:
-        load_ridge(ridge)  # refuses a damaged file before the run
+        ridge_data = load_ridge(ridge)  # refuses a damaged file before the run
+        if not args.force:
+            from dem_core.ridgefile import check_ridge_for_scene
+            check_ridge_for_scene(scene, ridge_data, ridge)   # another scene's ridge: exit 2
     end = scene.ship.max_time if args.max_time is None else min(args.max_time,
                                                                  scene.ship.max_time)
     coupling = "jacobi" if args.mode == "osp" else args.coupling
@@ -129,9 +137,14 @@ def run(args: argparse.Namespace) -> int:
                + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"
                   else f" (DEM step {info.get('dt', 0):.4g} s)")
                + "; SI units; ridge_* = ridge wrench on the ship (world axes, about the CG)")
-    write_ship_csv(args.output, result, header_comment=comment)
-    if args.plot is not None:
-        plot_ship(args.plot, {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
+    from ridge_cli.outputs import Outputs
+    with Outputs() as out:      # the CSV and the plot together, or neither
+        csv_tmp = out.file(args.output, "-o/--output")
+        plot_tmp = out.file(args.plot, "--plot") if args.plot is not None else None
+        write_ship_csv(csv_tmp, result, header_comment=comment)
+        if plot_tmp is not None:
+            plot_ship(plot_tmp, {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
+        out.commit()
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)
     if resuming and not args.quiet:

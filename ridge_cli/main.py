@@ -8,8 +8,10 @@ Only commands that work are listed in COMMANDS.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
+import warnings
 
 # order = order in `ridge --help`
 COMMANDS = [
@@ -30,35 +32,89 @@ class CliError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ridge_cli.outputs import OVERWRITE_NOTE
     parser = argparse.ArgumentParser(
         prog="ridge",
         description="DEM simulation of ships and structures breaking through rubble-ice ridges.",
+        epilog=OVERWRITE_NOTE,
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
         importlib.import_module(f"ridge_cli.cmd_{name}").add_parser(sub)
+    for command in sub.choices.values():   # one overwrite policy, stated by every command
+        command.epilog = OVERWRITE_NOTE if not command.epilog else \
+            f"{command.epilog} {OVERWRITE_NOTE}"
     return parser
 
 
+def _named(exc, *names) -> bool:
+    return any(cls.__name__ in names for cls in type(exc).__mro__)
+
+
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+@contextlib.contextmanager
+def _warnings_as_lines(command: str):
+    """Warnings during a command (a sliver cutting the time step, ...) as one stderr line each."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"ridge {command}: warning: {_one_line(message)}", file=sys.stderr)
+
+    old = warnings.showwarning
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = old
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. Exit status: 0 done; 2 invalid input (scene, options, files, a run
+    refused before it starts); 1 a run that could not go on (SimulationError, CosimError, a
+    build short of its target, an output that could not be written); 130 Ctrl-C. Every error
+    is one line on stderr, never a traceback."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except CliError as exc:
-        print(f"ridge {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"ridge {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:
-        # a run that cannot go on (dem_core.SimulationError, cosim.master.CosimError): one
-        # line naming the cause, no traceback
-        if type(exc).__name__ not in ("SimulationError", "CosimError"):
-            raise
-        print(f"ridge {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+    command = args.command
+
+    def fail(message, status):
+        print(f"ridge {command}: error: {message}", file=sys.stderr)
+        return status
+
+    with _warnings_as_lines(command):
+        try:
+            return int(args.func(args) or 0)
+        except CliError as exc:
+            return fail(_one_line(exc), 2)
+        except KeyboardInterrupt as exc:
+            checkpoint = getattr(exc, "checkpoint", None)
+            at = getattr(exc, "time", None)
+            when = f" at t = {at:.6g} s" if at is not None else ""
+            if checkpoint is not None:
+                tail = (f"; state saved to the checkpoint {checkpoint}: run the same command to "
+                        "continue")
+            else:
+                tail = "; nothing written"
+            print(f"ridge {command}: interrupted{when}{tail}", file=sys.stderr)
+            return 130
+        except (ValueError, FileNotFoundError) as exc:
+            return fail(_one_line(exc), 2)
+        except ArithmeticError as exc:      # ZeroDivisionError, OverflowError, ...
+            return fail(f"the input's values are outside what the computation can handle "
+                        f"({type(exc).__name__}: {_one_line(exc)}); check the scene's magnitudes",
+                        2)
+        except MemoryError:
+            return fail("out of memory: the run is too large for this machine", 1)
+        except RuntimeError as exc:
+            # a run that cannot go on (dem_core.SimulationError, cosim.master.CosimError): one
+            # line naming the cause, no traceback
+            if not _named(exc, "SimulationError", "CosimError", "ShortBuildError"):
+                raise
+            return fail(_one_line(exc), 1)
+        except OSError as exc:              # an output that cannot be written, disk full, ...
+            return fail(_one_line(exc), 1)
 
 
 if __name__ == "__main__":

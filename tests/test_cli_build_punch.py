@@ -62,7 +62,8 @@ def scene_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def ridge_file(scene_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("ridge") / "ridge.npz"
-    assert cli.main(["build", str(scene_file), "-o", str(out), "-q"]) == 0
+    # the tiny creation stops at max_time, short of its target profile: --allow-short
+    assert cli.main(["build", str(scene_file), "-o", str(out), "-q", "--allow-short"]) == 0
     return out
 
 
@@ -129,7 +130,7 @@ def test_build_checkpoint_is_removed_after_the_ridge_file(scene_file, ridge_file
                                                           capsys):
     out, ckpt = tmp_path / "r.npz", tmp_path / "b_ckpt.npz"
     assert cli.main(["build", str(scene_file), "-o", str(out), "--checkpoint", str(ckpt),
-                     "--checkpoint-every", "0.0001", "-q"]) == 0
+                     "--checkpoint-every", "0.0001", "-q", "--allow-short"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]
     a, b = load_ridge(out), load_ridge(ridge_file)
     for name in b.arrays:
@@ -142,7 +143,7 @@ def test_build_checkpoint_is_removed_after_the_ridge_file(scene_file, ridge_file
 def test_punch_without_ridge_builds_first_and_writes_vtk(scene_file, tmp_path):
     csv, vtk = tmp_path / "o.csv", tmp_path / "vtk"
     assert cli.main(["punch", str(scene_file), "-o", str(csv), "--vtk", str(vtk),
-                     "--vtk-every", "400", "-q"]) == 0
+                     "--vtk-every", "400", "-q", "--allow-short"]) == 0
     assert csv.is_file()
     names = sorted(p.name for p in vtk.iterdir())
     assert "cli_tiny_build.pvd" in names and "cli_tiny_punch.pvd" in names

@@ -1,0 +1,131 @@
+"""A command's outputs as one transaction (issue 19): every output path is checked before the
+run starts, each output is written to a hidden temporary file (or folder) next to it, and all of
+them are moved into place together only when the whole command has succeeded; a failure or
+Ctrl-C removes the temporaries and leaves nothing behind.
+
+Overwrite policy (every command, :data:`OVERWRITE_NOTE`, shown by every command's ``--help``): an
+existing output file is replaced without asking, once the command has succeeded (never before: a
+failed run keeps the old file).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+__all__ = ["Outputs", "check_output_path", "OVERWRITE_NOTE"]
+
+OVERWRITE_NOTE = ("Overwrite policy (every ridge command): an existing output file is "
+                  "overwritten without asking, but only once the new one is complete, so a "
+                  "failed or interrupted run leaves the old file (and no temporary file); an "
+                  "output folder is added to, files of the same name replaced (study and sweep "
+                  "continue the runs already in theirs).")
+
+
+def _error(message):
+    from ridge_cli.main import CliError
+    return CliError(message)
+
+
+def _existing_ancestor(path: Path) -> Path:
+    p = path.parent
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_output_path(path: Path, option: str, *, folder: bool = False) -> Path:
+    """Refuse (CliError naming the option) an output path that cannot be written: a directory
+    where a file is wanted (or a file where a folder is), a path under a file, a place without
+    write permission. Returns the nearest existing folder (where the temporary goes)."""
+    path = Path(path)
+    if folder:
+        if path.exists() and not path.is_dir():
+            raise _error(f"{option}: {str(path)!r} is a file, not a folder")
+    elif path.is_dir():
+        raise _error(f"{option}: {str(path)!r} is a folder, not a file")
+    base = path if folder and path.is_dir() else _existing_ancestor(path)
+    if not base.is_dir():
+        raise _error(f"{option}: {str(path)!r} lies under {str(base)!r}, which is a file")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".ridge-probe.", dir=base)
+    except OSError as exc:
+        raise _error(f"{option}: cannot write to {str(base)!r} ({exc.strerror or exc})") \
+            from None
+    os.close(fd)
+    os.unlink(probe)
+    return base
+
+
+class Outputs:
+    """Use as ``with Outputs() as out: tmp = out.file(path, "-o"); ...; out.commit()``."""
+
+    def __init__(self):
+        self._staged: list[tuple[Path, Path, bool]] = []   # (temporary, target, is folder)
+        self._targets: dict[Path, str] = {}
+
+    def _claim(self, target: Path, option: str):
+        key = Path(os.path.abspath(target))
+        if key in self._targets:
+            raise _error(f"{option}: {str(target)!r} is also the {self._targets[key]} output")
+        self._targets[key] = option
+
+    def reserve(self, target, option: str) -> Path:
+        """Check a path the command writes itself (a checkpoint) without staging it."""
+        target = Path(target)
+        self._claim(target, option)
+        check_output_path(target, option)
+        return target
+
+    def file(self, target, option: str) -> Path:
+        """Check ``target`` and return the temporary file to write instead."""
+        target = Path(target)
+        self._claim(target, option)
+        base = check_output_path(target, option)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=base)
+        os.close(fd)
+        self._staged.append((Path(tmp), target, False))
+        return Path(tmp)
+
+    def folder(self, target, option: str) -> Path:
+        """Check ``target`` (a folder, may exist) and return the temporary folder to fill."""
+        target = Path(target)
+        self._claim(target, option)
+        base = check_output_path(target, option, folder=True)
+        parent = target.parent if target.is_dir() else base
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
+        self._staged.append((tmp, target, True))
+        return tmp
+
+    def commit(self):
+        """Move every staged output onto its target (parents created as needed)."""
+        for tmp, target, is_folder in self._staged:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if not is_folder:
+                umask = os.umask(0)
+                os.umask(umask)
+                os.chmod(tmp, 0o666 & ~umask)
+                os.replace(tmp, target)
+            elif not target.exists():
+                os.replace(tmp, target)
+            else:
+                for item in sorted(tmp.iterdir()):
+                    os.replace(item, target / item.name)
+                tmp.rmdir()
+        self._staged = []
+
+    def discard(self):
+        for tmp, _, is_folder in self._staged:
+            if is_folder:
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                tmp.unlink(missing_ok=True)
+        self._staged = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.discard()
+        return False
