@@ -30,8 +30,8 @@ def add_parser(subparsers) -> None:
             "them after a failure; the checkpoint stays so a rerun continues). "
             "--seed applies to the ridge built here and is refused together with --ridge. A ridge "
             "file built for a scene whose [ridge] (or water density, gravity) differs from "
-            "this scene's, or whose pieces lie nowhere near the punch axis, is refused unless "
-            "--force. Ctrl-C stops at the next output row, saves the checkpoint if one was "
+            "this scene's, or whose pieces lie nowhere near the punch axis (also a ridge built "
+            "here: punch.position_x/y outside it), is refused unless --force. Ctrl-C stops at the next output row, saves the checkpoint if one was "
             "asked for and exits with status 130."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="punch scene file")
@@ -91,8 +91,10 @@ def run(args: argparse.Namespace) -> int:
             if not args.quiet:
                 print(summary(built.stats), file=sys.stderr)
             check_short(built.stats, args, what="punch output")
-            from dem_core.ridgefile import RidgeData
+            from dem_core.ridgefile import RidgeData, check_ridge_for_scene
             ridge = RidgeData(arrays=built.arrays, metadata=built.metadata)
+            if not args.force:          # the punch axis must meet the rubble
+                check_ridge_for_scene(scene, ridge, "the ridge built here")
         from dem_core.punch import punch_schedule
         schedule = punch_schedule(scene, ridge)
         every = vtk_interval(args, scene)

@@ -469,3 +469,13 @@ def test_ship_refuses_the_ridge_of_another_scene_before_the_run(tmp_path, capsys
     one_line_error(capsys.readouterr().err, "ridge ship: error: ", "ship_small.npz",
                    "ridge.keel_height = 0.2 there, 0.25 here", "--force")
     assert listing(tmp_path) == ["ship.toml"]
+
+
+def test_punch_axis_away_from_the_ridge_built_here_is_refused(tmp_path, capsys):
+    other = tmp_path / "far.toml"
+    other.write_text(SCENE.replace("facet_count = 12", "facet_count = 12\nposition_x = 40.0"))
+    assert cli.main(["punch", str(other), "-o", str(tmp_path / "o.csv"), "-q",
+                     "--allow-short"]) == 2
+    one_line_error(capsys.readouterr().err, "ridge punch: error: the ridge built here: ",
+                   "nowhere near the punch", "x = 40 m", "--force")
+    assert listing(tmp_path) == ["far.toml"]
