@@ -211,27 +211,53 @@ _EXTRAPOLATED = {
 }
 
 
-_NATIVE_EXIT_REGISTERED: set[str] = set()
+#: FMU library path -> its native helper (ctypes), for every FMU of this process with one.
+_NATIVE_EXIT_HELPERS: dict = {}
+#: len(sys.modules) when the helpers' exit handlers were last armed.
+_NATIVE_EXIT_ARMED_AT = [-1]
 
 
 def _register_native_exit(resources: str | None, model_identifier: str) -> None:
     """Once per FMU library: let the native helper (see :data:`_HELPER_SOURCE`) finalise
-    pythonfmu's interpreter at process exit before pythonfmu's own teardown corrupts the heap."""
+    pythonfmu's interpreter at process exit before pythonfmu's own teardown corrupts the heap,
+    and before the exit-time destructors of the extension modules loaded meanwhile."""
     if not resources or not sys.platform.startswith("linux"):
         return
     binaries = Path(resources).parent / "binaries" / "linux64"
     library = str(binaries / f"{model_identifier}.so")
     helper = binaries / NATIVE_HELPER
-    if library in _NATIVE_EXIT_REGISTERED or not helper.is_file():
+    if library in _NATIVE_EXIT_HELPERS or not helper.is_file():
         return
-    _NATIVE_EXIT_REGISTERED.add(library)
     try:
         import ctypes
 
-        ctypes.CDLL(str(helper)).ridge_fmu_register_exit(library.encode())
+        native = ctypes.CDLL(str(helper))
+        native.ridge_fmu_register_exit(library.encode())
     except (OSError, AttributeError) as exc:  # an FMU built without the helper's new entry
         _LOGGER.warning("%s: could not register the exit handler of %s: %s", model_identifier,
                         helper, exc)
+        return
+    _NATIVE_EXIT_HELPERS[library] = native
+    _NATIVE_EXIT_ARMED_AT[0] = len(sys.modules)
+
+
+def _rearm_native_exit() -> None:
+    """Keep the helpers' exit handlers the last registered ones.  Exit handlers run in reverse
+    order of registration, and an extension module imported after the handler was armed (scipy
+    imports ``scipy.optimize``'s C++ modules lazily, e.g. at the first hydrostatic lookup) adds
+    C++ static destructors that would otherwise run first: finalising the interpreter after
+    them frees objects that point into destroyed statics and corrupts the heap (the
+    intermittent crash at a C host's exit).  So after any call that may have imported a module
+    the handlers are registered again; only the first to run finalises.  Costs one
+    ``len(sys.modules)`` per call."""
+    if not _NATIVE_EXIT_HELPERS or len(sys.modules) == _NATIVE_EXIT_ARMED_AT[0]:
+        return
+    _NATIVE_EXIT_ARMED_AT[0] = len(sys.modules)
+    for native in _NATIVE_EXIT_HELPERS.values():
+        try:
+            native.ridge_fmu_rearm_exit()
+        except AttributeError:  # a helper of an older build: it stays armed where it was
+            pass
 
 
 class ComponentSlave(Fmi2Slave):
@@ -389,6 +415,7 @@ class ComponentSlave(Fmi2Slave):
         if self._failure is None:
             self._failure = reason
         self._error(f"{self.modelName} ({self.instance_name}): {reason}")
+        _rearm_native_exit()  # a failing call may have imported modules too
 
     def _error(self, message: str, status: Fmi2Status = Fmi2Status.error) -> None:
         self.log(message, status)
@@ -486,12 +513,16 @@ class ComponentSlave(Fmi2Slave):
     def enter_initialization_mode(self):
         self._in_initialization = True
 
+    def terminate(self):
+        _rearm_native_exit()
+
     def exit_initialization_mode(self):
         if self._failure is None and not self._component_current:
             self._build_and_initialize()
         self._in_initialization = False
         self._initialized = True
         self._inputs_changed = False
+        _rearm_native_exit()
 
     def _component_parameters(self) -> dict:
         """The parameters as the component gets them: relative file paths resolved against
@@ -541,6 +572,7 @@ class ComponentSlave(Fmi2Slave):
         except Exception as exc:
             self._fail(f"evaluating the outputs at t={self._time} s raised {type(exc).__name__}: {exc}")
             return
+        _rearm_native_exit()
         outputs = self._outputs
         bad = [name for name in self._output_names if not math.isfinite(values[name])]
         if bad:  # the component's contract is to leave them; keep the last valid ones
@@ -609,6 +641,7 @@ class ComponentSlave(Fmi2Slave):
         self._time = current_time + step_size
         if self._parameters.get("input_extrapolation"):
             self._extrapolate_outputs(step_size)
+        _rearm_native_exit()
         return True
 
     def _extrapolate_outputs(self, h: float) -> None:
@@ -1114,14 +1147,22 @@ __attribute__((constructor)) static void ridge_fmu_python_setup(void)
  * ridge_fmu_register_exit(fmu_library) (called by the adapter at the first instantiation)
  * registers an exit handler that runs before that destructor (handlers run in reverse order)
  * and calls finalizePythonInterpreter() while the shared_ptr is alive: it empties it, so the
- * two later calls find nothing to free.  This library is linked -z nodelete, so the handler
- * stays valid; an FMU library unloaded meanwhile is skipped (RTLD_NOLOAD). */
+ * two later calls find nothing to free.  It must also run before the exit-time destructors
+ * of extension modules imported after it was registered (scipy.optimize's C++ statics, loaded
+ * lazily at a first lookup): finalising after them corrupts the heap too, intermittently, so
+ * the adapter re-arms it with ridge_fmu_rearm_exit() whenever Python imported modules.  This
+ * library is linked -z nodelete, so the handler stays valid; an FMU library unloaded meanwhile
+ * is skipped (RTLD_NOLOAD). */
 #define RIDGE_MAX_FMUS 64
 static char *ridge_fmus[RIDGE_MAX_FMUS];
 static int ridge_fmu_count;
 
+static int ridge_fmu_exit_done;
+
 static void ridge_fmu_exit(void)
 {
+    if (ridge_fmu_exit_done) return;  /* armed again later: the last armed ran first */
+    ridge_fmu_exit_done = 1;
     for (int i = ridge_fmu_count - 1; i >= 0; i--) {
         void *handle = dlopen(ridge_fmus[i], RTLD_LAZY | RTLD_NOLOAD);
         if (handle) {
@@ -1130,6 +1171,16 @@ static void ridge_fmu_exit(void)
             dlclose(handle);
         }
     }
+}
+
+/* Register the exit handler again, so that it runs before the exit-time destructors of the
+ * libraries loaded since (C++ statics of extension modules imported after the first
+ * instantiation); the adapter calls it whenever Python imported modules.  A few dozen
+ * registrations at most: one per call that grew sys.modules. */
+int ridge_fmu_rearm_exit(void)
+{
+    if (ridge_fmu_count == 0) return 0;
+    return atexit(ridge_fmu_exit) == 0 ? 1 : -1;
 }
 
 int ridge_fmu_register_exit(const char *fmu_library)

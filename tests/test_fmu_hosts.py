@@ -14,7 +14,6 @@ import os
 import shutil
 import subprocess
 import tempfile
-import warnings
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -87,20 +86,9 @@ def run_c_host(fmu_path, parameters: Mapping[str, object], inputs: Mapping[str, 
         lines += [str(variables[name].valueReference) for name in outputs]
         spec = os.path.join(work, "spec.txt")
         Path(spec).write_text("\n".join(lines) + "\n")
-        for attempt in range(2):
-            result = subprocess.run([str(compile_c_host()), spec], capture_output=True,
-                                    text=True, env=dict(CLEAN_ENVIRONMENT if env is None else env),
-                                    timeout=timeout, cwd=work)
-            complete = len([line for line in result.stdout.splitlines() if line.strip()]) == steps + 1
-            if not (result.returncode < 0 and complete and attempt == 0):
-                break
-            # Known bug, not hidden: an FMU that loaded numba (Hydrostatics through dem_core, the
-            # ridge) sometimes crashes in the interpreter teardown at host exit, after a complete
-            # run (about 1 in 10 under load; README, known limits). Said as a warning, run once
-            # more; a second crash fails the test.
-            warnings.warn(f"C host crashed at exit (signal {-result.returncode}) after a complete "
-                          f"run of {fmu_path.name}; known intermittent teardown crash, rerun once",
-                          RuntimeWarning)
+        result = subprocess.run([str(compile_c_host()), spec], capture_output=True, text=True,
+                                env=dict(CLEAN_ENVIRONMENT if env is None else env),
+                                timeout=timeout, cwd=work)
     assert result.returncode == 0, (f"C host exited with status {result.returncode}\n"
                                     f"stdout:\n{result.stdout[-2000:]}\nstderr:\n{result.stderr[-4000:]}")
     rows = [[float(x) for x in line.split()] for line in result.stdout.splitlines() if line.strip()]
