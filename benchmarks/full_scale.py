@@ -6,7 +6,10 @@ the scene's initial position (in the rubble); for a punch scene the punch descen
 from ``--advance`` m below its start height. Prints one JSON line: ms per step, touching pairs,
 pairs in the Verlet list (tested by the narrow phase), the share of each kernel group, and the
 share of rubble bodies that moved less than ``--still`` m over the timed steps (candidates for
-sleeping) and whose speed stayed below ``--still-speed`` m/s.
+sleeping) and whose speed stayed below ``--still-speed`` m/s. ``--sleep-speed V`` turns
+sleeping on (:mod:`dem_core.sleep`) and adds the share of pieces asleep at the end and the
+narrow-phased share of the pair list; give it with ``--warmup`` steps enough for the ridge to
+fall asleep (the sleep window is 50 steps), and compare the ms per step with a run without.
 
 Usage::
 
@@ -27,7 +30,7 @@ import numpy as np
 
 def _ship_simulation(scene, ridge, advance):
     from fmu_ridge.ridge_element import RidgeForceElement
-    element = RidgeForceElement.from_scene(scene, ridge)
+    element = RidgeForceElement.from_scene(scene, ridge, sleep_speed=scene.ridge.sleep_speed)
     x0, y0, z0 = scene.ship.initial_position
     vx = scene.ship.initial_velocity[0]
     element.set_inputs(hull__x=x0 + advance, hull__y=y0, hull__z=z0, hull__vx=vx)
@@ -61,10 +64,17 @@ def main(argv=None):
     parser.add_argument("--still", type=float, default=1e-4,
                         help="m: a body that moved less over the timed steps counts as still")
     parser.add_argument("--still-speed", type=float, default=1e-3, help="m/s, see --still")
+    parser.add_argument("--sleep-speed", type=float, default=None,
+                        help="m/s: sleeping on with this threshold (default: the scene's)")
     args = parser.parse_args(argv)
+    import dataclasses
+
     from dem_core.ridgefile import load_ridge
     from dem_core.scene import load_scene
     scene = load_scene(args.scene)
+    if args.sleep_speed is not None:
+        scene = dataclasses.replace(scene, ridge=dataclasses.replace(
+            scene.ridge, sleep_speed=args.sleep_speed))
     ridge = load_ridge(args.ridge)
     sim = (_ship_simulation if scene.kind == "ship" else _punch_simulation)(scene, ridge,
                                                                            args.advance)
@@ -92,6 +102,9 @@ def main(argv=None):
         pairs_in_list=int(sim.pair_a.size),
         kernel_shares={k: round(v, 4) for k, v in sim.time_shares().items()},
         still_share=round(float(np.mean(still)), 4),
+        sleep_speed=sim.params.sleep_speed,
+        asleep_share=round(sim.sleeping_count / dyn.size, 4),
+        narrow_phased_share=round(sim.narrow_phase_pair_count / max(sim.pair_a.size, 1), 4),
         moved_median_m=float(np.median(moved)))))
     return 0
 

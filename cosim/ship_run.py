@@ -115,7 +115,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              tolerance: float | None = None, max_time: float | None = None, progress=None,
              fmu_dir=None, fmus: dict | None = None,
              output_every: int | None = None, checkpoint=None,
-             checkpoint_interval: float = 600.0, frac: float | None = None) -> ShipResult:
+             checkpoint_interval: float = 600.0, frac: float | None = None,
+             sleep_speed: float | None = None) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
@@ -126,7 +127,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     file (:mod:`dem_core.checkpoint`); an existing one of the same scene and ridge is continued
     bit for bit, and the state is saved there every ``checkpoint_interval`` s of wall time and
     at the end (the caller removes it once the results are written). ``frac``: the DEM
-    time-step fraction instead of the scene's ``ridge.frac`` (an accuracy knob)."""
+    time-step fraction instead of the scene's ``ridge.frac`` (an accuracy knob);
+    ``sleep_speed`` m/s likewise for ``ridge.sleep_speed`` (sleeping pieces, 0 = off)."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
     if coupling not in COUPLINGS:
@@ -150,12 +152,18 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     wall0 = _time.perf_counter()
     if frac is not None and not (isinstance(frac, (int, float)) and 0.0 < frac <= 1.0):
         raise ValueError(f"frac: must be in (0, 1], got {frac!r}")
+    if sleep_speed is not None and not (isinstance(sleep_speed, (int, float))
+                                        and 0.0 <= sleep_speed <= 1.0):
+        raise ValueError(f"sleep_speed: must be in [0, 1] m/s, got {sleep_speed!r}")
+    overrides = {name: float(value) for name, value in (("frac", frac),
+                                                        ("sleep_speed", sleep_speed))
+                 if value is not None}
     if mode == "monolithic":
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
-                                        output_every, checkpoint, checkpoint_interval, frac)
+                                        output_every, checkpoint, checkpoint_interval, overrides)
     else:
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
-                                  tolerance, end_time, end_x, progress, fmu_dir, fmus, frac)
+                                  tolerance, end_time, end_x, progress, fmu_dir, fmus, overrides)
     columns = _truncate(columns, end_x)
     if ridge is not None and "ridge" in effects:
         info.setdefault("pieces", _load_ridge(ridge).n_bodies)
@@ -185,14 +193,13 @@ def _set_system_state(system, state: dict) -> None:
 
 
 def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
-                    checkpoint=None, checkpoint_interval=600.0, frac=None):
+                    checkpoint=None, checkpoint_interval=600.0, overrides=None):
     from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
     from fmu_ridge.ridge_element import RidgeForceElement
     element = None
     ridge_data = _load_ridge(ridge) if ridge is not None else None
     if "ridge" in effects:
-        element = RidgeForceElement.from_scene(scene, ridge_data,
-                                               **({} if frac is None else {"frac": frac}))
+        element = RidgeForceElement.from_scene(scene, ridge_data, **(overrides or {}))
     if element is None:
         system = monolithic_system(scene, h=0.01)
     else:
@@ -213,7 +220,7 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     if checkpoint is not None:
         arrays = [ridge_data.arrays[name] for name in sorted(ridge_data.arrays)] if ridge_data \
             else []
-        key = fingerprint("ship", scene, every, frac, *arrays)
+        key = fingerprint("ship", scene, every, sorted((overrides or {}).items()), *arrays)
         if Path(checkpoint).exists():
             state, run = load_checkpoint(checkpoint, "ship", key)
             _set_system_state(system, state)
@@ -343,7 +350,7 @@ def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
 
 
 def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolerance, end_time,
-              end_x, progress, fmu_dir, fmus, frac=None):
+              end_x, progress, fmu_dir, fmus, overrides=None):
     if mode == "osp":
         coupling, extrapolation = "jacobi", False
     motion = ridge_motion(coupling, extrapolation)
@@ -371,8 +378,8 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
                                      progress=report, stop=stop)
         else:
             net = ship_network(scene, paths, coupling=coupling, extrapolation=extrapolation)
-            if frac is not None and "ridge" in net.instances:
-                net.instances["ridge"].parameters["frac"] = float(frac)
+            if "ridge" in net.instances:  # the ridge element's DEM knobs (frac, sleep_speed)
+                net.instances["ridge"].parameters.update(overrides or {})
             net.record(recorded)
             monitor = ship_scales(scene)
             watch = dict(monitor, **{"ship.state.z": 0.1 * scene.ship.hull_depth,

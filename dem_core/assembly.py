@@ -23,7 +23,7 @@ def simulation_parameters(scene: Scene):
         normal_damping=r.normal_damping_coefficient,
         tangential_damping=r.tangential_dissipation_coefficient,
         # Table 8/10 "cohesion coefficient" is dimensionless (team decision): Y_coh = c Y, Pa
-        cohesion_modulus=cohesion_modulus(scene))
+        cohesion_modulus=cohesion_modulus(scene), sleep_speed=r.sleep_speed)
 
 
 def cohesion_modulus(scene: Scene) -> float:

@@ -170,15 +170,17 @@ def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body
 
 
 @nb.njit(cache=True, parallel=True)
-def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offset, loop_offset,
+def pair_contact_kernel(active, pair_a, pair_b, vertices, face_normal, face_d, face_offset, loop_offset,
                         loop_vertex, vert_offset, world_aabb, poly_c, masks_c, words_c, flags_c,
                         position, velocity, quaternion, omega_body, inverse_mass, young,
                         friction, is_rubble, lc_radius,
                         gamma_n, gamma_t, yt_ratio, coh_modulus, lc_factor, lc_fixed, dt,
                         spring, pair_force, pair_torque_a, pair_torque_b, pair_volume,
                         pair_separator):
-    """Contact forces of all candidate pairs (eq. 6-13, 17-18), static chunks of pairs, one
-    overlap scratch per chunk (results do not depend on the thread schedule).
+    """Contact forces of the candidate pairs listed in ``active`` (pair indices; all of them
+    but those between two sleeping bodies, :mod:`dem_core.sleep`) (eq. 6-13, 17-18), static
+    chunks of pairs, one overlap scratch per chunk (results do not depend on the thread
+    schedule). Pairs not listed keep their outputs.
 
     Writes per pair p: pair_force[p] (force on b, N), pair_torque_a/b[p] (N m),
     pair_volume[p] (overlap volume m^3, 0 when apart); spring[p] is the tangential history.
@@ -187,7 +189,7 @@ def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offs
     40 % of the pairs with overlapping boxes are apart, and the cached plane settles most of
     them at the cost of one plane test (see :func:`dem_core.overlap.separating_face`).
     """
-    n_pairs = pair_a.shape[0]
+    n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
         start = (chunk * n_pairs) // n_chunks
@@ -196,7 +198,8 @@ def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offs
         masks = masks_c[chunk]
         words = words_c[chunk]
         flags = flags_c[chunk]
-        for p in range(start, stop):
+        for j in range(start, stop):
+            p = active[j]
             a = pair_a[p]
             b = pair_b[p]
             volume = 0.0
@@ -257,7 +260,7 @@ def pair_contact_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offs
 
 
 @nb.njit(cache=True, parallel=True)
-def plane_contact_kernel(bodies, plane_normal, plane_offset, plane_velocity, plane_young,
+def plane_contact_kernel(bodies, slots, plane_normal, plane_offset, plane_velocity, plane_young,
                          plane_friction, plane_active, vertices, face_normal, face_d, face_offset,
                          loop_offset, loop_vertex, vert_offset, bounding_radius, poly_c,
                          position, velocity, quaternion, omega_body, inverse_mass, young,
@@ -273,15 +276,18 @@ def plane_contact_kernel(bodies, plane_normal, plane_offset, plane_velocity, pla
     Adds to ext_force/ext_torque[body]; plane_body_force[k, q] is the force of plane q on
     bodies[k] (its reaction is minus that); plane_overlap[body] the summed overlap (m^3).
     plane_spring (len(bodies), P, 3) is the tangential history per body slot and plane.
+    Only the slots listed in ``slots`` (indices into ``bodies``: the awake ones) are evaluated;
+    the others keep their outputs.
     """
-    n_bodies = bodies.shape[0]
+    n_bodies = slots.shape[0]
     n_planes = plane_normal.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
         start = (chunk * n_bodies) // n_chunks
         stop = ((chunk + 1) * n_bodies) // n_chunks
         poly = poly_c[chunk]
-        for k in range(start, stop):
+        for j in range(start, stop):
+            k = slots[j]
             body = bodies[k]
             plane_overlap[body] = 0.0
             for q in range(n_planes):

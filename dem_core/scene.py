@@ -247,6 +247,11 @@ SCENE_FIELDS: tuple[FieldSpec, ...] = (
        **NONNEG),
     _f("ridge", "frac", "-", _REQUIRED,
        "time-step fraction: dt = frac * sqrt(m_min / k_max)", low=0.0, high=1.0, low_open=True),
+    _f("ridge", "sleep_speed", "m/s", 0.0,
+       "sleeping bodies (accuracy knob): a piece slower than this, whose loads could not give "
+       "it this speed within 50 DEM steps and that touches only such pieces, is not simulated "
+       "until disturbed (dem_core.sleep); 0 = off, every piece simulated at every step",
+       low=0.0, high=1.0),
     _f("ridge", "level_ice_thickness", "m", _REQUIRED,
        "thickness h of the surrounding level ice (not given in Tables 8/10)", **POS),
     # [creation]  (§4.1)
@@ -502,6 +507,7 @@ class RidgeParams:
     friction_coefficient: float
     frac: float
     level_ice_thickness: float
+    sleep_speed: float = 0.0
 
     @property
     def profile_area(self) -> float:

@@ -41,6 +41,7 @@ from .geometry import update_world_geometry
 from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
                         kick_kernel, stable_time_step)
 from .overlap import make_batch_scratch
+from .sleep import awake_lists, quiet_kernel, sleep_decision_kernel
 from .world import World
 
 __all__ = ["Simulation", "SimulationParameters", "DEM_EFFECTS", "KNOWN_EFFECTS"]
@@ -72,6 +73,12 @@ class SimulationParameters:
         stops the run ("speed beyond the loads"); None = 20 x the largest speed any load of the
         scene can give (:meth:`Simulation.speed_limit`).
     broadphase: "grid" (cell list) or "sap" (sweep and prune with temporal coherence).
+    sleep_speed: m/s, sleeping bodies (:mod:`dem_core.sleep`): a body slower than this whose
+        loads could not give it this speed within sleep_steps steps, touching only such
+        bodies, stops being simulated until disturbed; 0 = off (the default; bit-identical to
+        an engine without sleeping).
+    sleep_steps: consecutive quiet steps before a body sleeps, and the window T = sleep_steps
+        dt of the load criterion.
     n_chunks: static work chunks of the parallel contact kernels (None = 8 x threads); the
         results do not depend on it or on the thread schedule.
     """
@@ -93,6 +100,8 @@ class SimulationParameters:
     domain_radius: float | None = None
     max_speed: float | None = None
     broadphase: str = "grid"
+    sleep_speed: float = 0.0
+    sleep_steps: int = 50
     n_chunks: int | None = None
 
     def validate(self):
@@ -122,6 +131,11 @@ class SimulationParameters:
             raise ValueError("water_level: must be finite (m)")
         if self.broadphase not in ("grid", "sap"):
             raise ValueError(f"broadphase: must be 'grid' or 'sap', got {self.broadphase!r}")
+        if not (math.isfinite(self.sleep_speed) and self.sleep_speed >= 0.0):
+            raise ValueError(f"sleep_speed: must be finite and >= 0 m/s (0 = off), got "
+                             f"{self.sleep_speed!r}")
+        if int(self.sleep_steps) != self.sleep_steps or self.sleep_steps < 1:
+            raise ValueError(f"sleep_steps: must be an integer >= 1, got {self.sleep_steps!r}")
         if self.n_chunks is not None and (int(self.n_chunks) != self.n_chunks or self.n_chunks < 1):
             raise ValueError(f"n_chunks: must be an integer >= 1, got {self.n_chunks!r}")
 
@@ -204,6 +218,15 @@ class Simulation:
         self._ref_quaternion = np.zeros((n, 4))
         self._sap = bp.SweepAndPrune()
         self.rebuild_count = 0
+        self._sleep_speed = float(self.params.sleep_speed)
+        self.sleeping = np.zeros(n, dtype=np.bool_)   # dynamic bodies asleep (dem_core.sleep)
+        self._quiet = np.zeros(n, dtype=np.bool_)
+        self._quiet_steps = np.zeros(n, dtype=np.int64)
+        self._new_sleeping = np.zeros(n, dtype=np.bool_)
+        self._frozen_ext_force = np.zeros((n, 3))      # body loads of sleeping bodies
+        self._frozen_ext_torque = np.zeros((n, 3))
+        self._awake = self._dynamic
+        self._awake_slots = np.arange(d.size, dtype=np.int64)
         self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
         self._place_structures(0.0)
         self._forces_valid = False
@@ -293,13 +316,24 @@ class Simulation:
             hit = old_keys[idx_c] == keys
             spring[hit] = old_spring[idx_c[hit]]
             separator[hit] = self._pair_separator[idx_c[hit]]
+        pair_force = np.zeros((m, 3))
+        torque_a = np.zeros((m, 3))
+        torque_b = np.zeros((m, 3))
+        volume = np.zeros(m)
+        if old_keys is not None and old_keys.size and m and self.sleeping.any():
+            # pairs between sleeping bodies are not narrow-phased: keep their last results
+            old = idx_c[hit]
+            pair_force[hit] = self.pair_force[old]
+            torque_a[hit] = self._pair_torque_a[old]
+            torque_b[hit] = self._pair_torque_b[old]
+            volume[hit] = self.pair_volume[old]
         self._pair_keys = keys
         self.pair_spring = spring
         self._pair_separator = separator  # speed-up cache only: results do not depend on it
-        self.pair_force = np.zeros((m, 3))
-        self._pair_torque_a = np.zeros((m, 3))
-        self._pair_torque_b = np.zeros((m, 3))
-        self.pair_volume = np.zeros(m)
+        self.pair_force = pair_force
+        self._pair_torque_a = torque_a
+        self._pair_torque_b = torque_b
+        self.pair_volume = volume
         # CSR: each body's pairs in increasing pair index (fixed summation order)
         owner = np.concatenate([self.pair_a, self.pair_b])
         pidx = np.concatenate([np.arange(m), np.arange(m)]).astype(np.int64)
@@ -308,6 +342,18 @@ class Simulation:
         offset = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.bincount(owner, minlength=n), out=offset[1:])
         self._body_pair_offset = offset
+        self._update_awake_lists()
+
+    def _update_awake_lists(self):
+        """Awake bodies, their slots and the pairs to narrow-phase, after the sleep state or
+        the pair list changed."""
+        if self.sleeping.any():
+            self._awake, self._awake_slots, self._active_pairs = awake_lists(
+                self._dynamic, self.sleeping, self.pair_a, self.pair_b)
+        else:
+            self._awake = self._dynamic
+            self._awake_slots = np.arange(self._dynamic.size, dtype=np.int64)
+            self._active_pairs = np.arange(self.pair_a.size, dtype=np.int64)
 
     def _rebuild(self):
         w = self.world
@@ -349,9 +395,13 @@ class Simulation:
             self._rebuild()
         t0 = self._tick("broadphase", t0)
         poly_c, masks_c, words_c, flags_c = self._scratch
-        d = self._dynamic
-        self._ext_force.fill(0.0)
-        self._ext_torque.fill(0.0)
+        d = self._awake
+        if self._awake.size == self._dynamic.size:
+            self._ext_force.fill(0.0)
+            self._ext_torque.fill(0.0)
+        else:  # sleeping bodies keep their last body loads (zero rows for the awake ones)
+            np.copyto(self._ext_force, self._frozen_ext_force)
+            np.copyto(self._ext_torque, self._frozen_ext_torque)
         if "gravity" in self.effects:
             fk.gravity_kernel(d, self._gravity, w.inverse_mass, self._ext_force)
         if "buoyancy" in self.effects or "drag" in self.effects:
@@ -369,7 +419,7 @@ class Simulation:
         t0 = self._tick("body_forces", t0)
         if w.plane_normal.shape[0]:
             fk.plane_contact_kernel(
-                d, w.plane_normal, w.plane_offset, w.plane_velocity, w.plane_young,
+                self._dynamic, self._awake_slots, w.plane_normal, w.plane_offset, w.plane_velocity, w.plane_young,
                 self._plane_friction, w.plane_active, self.world_vertices,
                 self.world_face_normal, self.world_face_d, g.face_offset, g.loop_offset,
                 g.loop_vertex, g.vert_offset, g.bounding_radius, poly_c, w.position, w.velocity,
@@ -380,7 +430,7 @@ class Simulation:
         t0 = self._tick("planes", t0)
         if self.pair_a.size:
             fk.pair_contact_kernel(
-                self.pair_a, self.pair_b, self.world_vertices, self.world_face_normal,
+                self._active_pairs, self.pair_a, self.pair_b, self.world_vertices, self.world_face_normal,
                 self.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset,
                 self.world_aabb, poly_c, masks_c, words_c, flags_c, w.position, w.velocity,
                 w.quaternion, w.omega_body, w.inverse_mass, w.young, self._friction,
@@ -436,7 +486,6 @@ class Simulation:
         if int(n) != n or n < 0:
             raise ValueError(f"n: must be an integer >= 0, got {n!r}")
         w = self.world
-        d = self._dynamic
         t0 = _time.perf_counter()
         if not self._forces_valid:
             t0 = self._compute_forces(t0, 0.0)
@@ -446,8 +495,9 @@ class Simulation:
         self._sum_steps = 0
         self._speed_limit = self.speed_limit()
         dt = self.dt
+        sleeping_on = self._sleep_speed > 0.0
         for _ in range(int(n)):
-            kick_drift_kernel(d, w.position, w.quaternion, w.velocity, w.omega_body,
+            kick_drift_kernel(self._awake, w.position, w.quaternion, w.velocity, w.omega_body,
                               w.inverse_mass, w.inertia, self.force, self.torque, dt)
             if self._kinematic_ids.size:
                 self._place_structures(dt)
@@ -455,7 +505,10 @@ class Simulation:
                 advance_planes_kernel(w.plane_normal, w.plane_offset, w.plane_velocity, dt)
             t0 = self._tick("integrate", t0)
             t0 = self._compute_forces(t0, dt)
-            kick_kernel(d, w.quaternion, w.velocity, w.omega_body, w.inverse_mass, w.inertia,
+            if sleeping_on:
+                self._update_sleep()
+                t0 = self._tick("sleep", t0)
+            kick_kernel(self._awake, w.quaternion, w.velocity, w.omega_body, w.inverse_mass, w.inertia,
                         self.force, self.torque, dt)
             t0 = self._tick("integrate", t0)
             self.time += dt
@@ -464,9 +517,65 @@ class Simulation:
             self._guard()
             t0 = self._tick("guard", t0)
 
+    def _update_sleep(self):
+        """Sleep and wake decisions at the step's forces, before its closing kick
+        (:mod:`dem_core.sleep`)."""
+        w = self.world
+        d = self._dynamic
+        if w.plane_normal.shape[0] and np.any(w.plane_active
+                                               & np.any(w.plane_velocity != 0.0, axis=1)):
+            if self.sleeping.any():  # a moving plane: nothing sleeps
+                self.wake_all()
+            self._quiet_steps[d] = 0
+            return
+        quiet_kernel(d, w.velocity, w.omega_body, self.force, self.torque, w.inverse_mass,
+                     w.inertia, w.geometry.bounding_radius, self._sleep_speed,
+                     self.params.sleep_steps * self.dt, self._quiet)
+        sleep_decision_kernel(d, self._quiet, self.sleeping, self._quiet_steps,
+                              int(self.params.sleep_steps), self._body_pair_offset,
+                              self._body_pair_index, self.pair_a, self.pair_b, self.pair_volume,
+                              w.kinematic, self._new_sleeping)
+        new = self._new_sleeping[d]
+        old = self.sleeping[d]
+        if np.array_equal(new, old):
+            return
+        fell = d[new & ~old]
+        woke = d[old & ~new]
+        w.velocity[fell] = 0.0
+        w.omega_body[fell] = 0.0
+        self._frozen_ext_force[fell] = self._ext_force[fell]
+        self._frozen_ext_torque[fell] = self._ext_torque[fell]
+        self._frozen_ext_force[woke] = 0.0
+        self._frozen_ext_torque[woke] = 0.0
+        self._quiet_steps[woke] = 0
+        self.sleeping[d] = new
+        self._update_awake_lists()
+
+    def wake_all(self):
+        """Wake every sleeping body (e.g. after editing the state by hand)."""
+        if self.sleeping.any():
+            self.sleeping[...] = False
+            self._frozen_ext_force.fill(0.0)
+            self._frozen_ext_torque.fill(0.0)
+            self._quiet_steps.fill(0)
+            self._update_awake_lists()
+
+    @property
+    def sleeping_count(self) -> int:
+        """Number of dynamic bodies asleep now."""
+        return int(np.count_nonzero(self.sleeping))
+
+    @property
+    def narrow_phase_pair_count(self) -> int:
+        """Candidate pairs the narrow phase evaluates at the next step (all but those between
+        two sleeping bodies)."""
+        return int(self._active_pairs.size)
+
     def refresh(self):
         """Recompute forces at the current state (call after editing state arrays by hand;
-        done automatically after restore_state and set_structure_motion)."""
+        done automatically after restore_state and set_structure_motion). Wakes every
+        sleeping body: hand-edited bodies must not keep frozen loads."""
+        self.wake_all()
         self._forces_valid = False
 
     def set_structure_motion(self, structure: int, *, position=None, orientation=None,
@@ -619,6 +728,16 @@ class Simulation:
                      ref_quaternion=self._ref_quaternion.copy(), dt=np.float64(self.dt),
                      force=self.force.copy(), torque=self.torque.copy(),
                      forces_valid=np.bool_(self._forces_valid))
+        if self._sleep_speed > 0.0:
+            state.update(sleeping=self.sleeping.copy(), quiet_steps=self._quiet_steps.copy(),
+                         frozen_ext_force=self._frozen_ext_force.copy(),
+                         frozen_ext_torque=self._frozen_ext_torque.copy(),
+                         pair_force=self.pair_force.copy(),
+                         pair_torque_a=self._pair_torque_a.copy(),
+                         pair_torque_b=self._pair_torque_b.copy(),
+                         pair_volume=self.pair_volume.copy(),
+                         plane_body_force=self._plane_body_force.copy(),
+                         plane_overlap=self._plane_overlap.copy())
         return state
 
     def restore_state(self, state: dict):
@@ -637,3 +756,20 @@ class Simulation:
         self.force[...] = state["force"]
         self.torque[...] = state["torque"]
         self._forces_valid = bool(state["forces_valid"])
+        self.sleeping[...] = False
+        self._frozen_ext_force.fill(0.0)
+        self._frozen_ext_torque.fill(0.0)
+        self._quiet_steps.fill(0)
+        if self._sleep_speed > 0.0 and "sleeping" in state:
+            # the forces of pairs between sleeping bodies are not recomputed: restore them
+            self.sleeping[...] = state["sleeping"]
+            self._quiet_steps[...] = state["quiet_steps"]
+            self._frozen_ext_force[...] = state["frozen_ext_force"]
+            self._frozen_ext_torque[...] = state["frozen_ext_torque"]
+            self.pair_force[...] = state["pair_force"]
+            self._pair_torque_a[...] = state["pair_torque_a"]
+            self._pair_torque_b[...] = state["pair_torque_b"]
+            self.pair_volume[...] = state["pair_volume"]
+            self._plane_body_force[...] = state["plane_body_force"]
+            self._plane_overlap[...] = state["plane_overlap"]
+        self._update_awake_lists()

@@ -137,6 +137,8 @@ class RidgeForceElement(Component):
                   type=str),
         Parameter("frac", 0.0, "1", "DEM time-step fraction, dt = frac sqrt(m/k); 0 = the "
                   "scene's ridge.frac", low=0.0, high=1.0),
+        Parameter("sleep_speed", -1.0, "m/s", "sleeping pieces (dem_core.sleep): speed "
+                  "threshold; -1 = the scene's ridge.sleep_speed, 0 = off", low=-1.0, high=1.0),
         Parameter("max_dem_dt", 0.0, "s", "upper bound of the DEM time step; 0 = none",
                   low=0.0, high=1.0),
     )
@@ -201,6 +203,8 @@ class RidgeForceElement(Component):
         params = simulation_parameters(scene)
         if self.p["frac"] > 0.0:
             params.frac = self.p["frac"]
+        if self.p["sleep_speed"] >= 0.0:
+            params.sleep_speed = self.p["sleep_speed"]
         sim = Simulation(world, params, effects=dem_effects(scene))
         self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
         self.scene, self.ridge_data, self.hull = scene, ridge, hull

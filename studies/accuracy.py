@@ -10,11 +10,14 @@ ship scenes (errors of the surge-velocity curve against the reference run):
   monolithic run (no communication step);
 * ``coupling`` — Gauss–Seidel, Jacobi, Jacobi with input extrapolation, error-controlled
   (tolerance ``coupling_tolerance``) at the base step; reference: the monolithic run;
-* ``frac`` — the DEM time-step fraction of the monolithic run; reference: the smallest.
+* ``frac`` — the DEM time-step fraction of the monolithic run; reference: the smallest;
+* ``sleep`` — the sleep speed (m/s, :mod:`dem_core.sleep`) of the monolithic run; reference: 0
+  (sleeping off, every piece simulated at every step).
 
 punch scenes (errors of the force–depth curve against the reference run):
 
-* ``frac`` — as above; ``speed`` — punch speed x 2, x 1, x 0.5 (the slowest is the reference).
+* ``frac``, ``sleep`` — as above; ``speed`` — punch speed x 2, x 1, x 0.5 (the slowest is the
+  reference).
 
 Errors. Ship: ``rms`` = RMS of vx(t) − vx_ref(t) over the common times / the arrival speed;
 ``min_speed`` = |min vx − min vx_ref| / arrival speed; ``min_time`` = |t(min vx) − t_ref| s;
@@ -55,10 +58,12 @@ KNOBS = {
         "coupling": ["jacobi", "jacobi+extrapolation", "gauss-seidel", "error-controlled",
                      "monolithic"],
         "frac": [0.2, 0.1, 0.05],
+        "sleep": [0.01, 0.003, 0.001, 0.0],
     },
     "punch": {
         "frac": [0.2, 0.1, 0.05],
         "speed": [2.0, 1.0, 0.5],
+        "sleep": [0.01, 0.003, 0.001, 0.0],
     },
 }
 ERRORS = {"ship": ("rms", "min_speed", "min_time", "mean_force"),
@@ -100,26 +105,31 @@ COUPLING_OPTIONS = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
                     "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}
 
 
-def _ship_run(scene, ridge, *, step, coupling, frac, max_time, fmus):
+def _ship_run(scene, ridge, *, step, coupling, frac, max_time, fmus, sleep=None):
     """A monolithic run (step or coupling "monolithic") or a co-simulation at ``step`` with
-    ``coupling``; ``frac`` None = the scene's."""
+    ``coupling``; ``frac`` and ``sleep`` (sleep speed) None = the scene's."""
     from cosim.ship_run import run_ship
-    kwargs = dict(max_time=max_time, frac=None if frac is None else float(frac))
+    kwargs = dict(max_time=max_time, frac=None if frac is None else float(frac),
+                  sleep_speed=None if sleep is None else float(sleep))
     if step == "monolithic" or coupling == "monolithic":
         return run_ship(scene, ridge, mode="monolithic", **kwargs)
     return run_ship(scene, ridge, mode="cosim", step=float(step), fmus=fmus,
                     **COUPLING_OPTIONS[coupling], **kwargs)
 
 
-def _punch_run(scene, ridge, *, frac, speed_factor, max_time):
-    """The punch with ``frac`` (None = the scene's) and the speed times ``speed_factor``;
-    ``max_time`` is the time at the base speed (a slower punch gets longer)."""
+def _punch_run(scene, ridge, *, frac, speed_factor, max_time, sleep=None):
+    """The punch with ``frac`` and ``sleep`` (the sleep speed; None = the scene's) and the
+    speed times ``speed_factor``; ``max_time`` is the time at the base speed (a slower punch
+    gets longer)."""
     import dataclasses
 
     from dem_core.punch import run_punch
     from dem_core.ridgefile import load_ridge
-    ridge_params = scene.ridge if frac is None else dataclasses.replace(scene.ridge,
-                                                                        frac=float(frac))
+    ridge_params = scene.ridge
+    if frac is not None:
+        ridge_params = dataclasses.replace(ridge_params, frac=float(frac))
+    if sleep is not None:
+        ridge_params = dataclasses.replace(ridge_params, sleep_speed=float(sleep))
     punch = dataclasses.replace(scene.punch, speed=scene.punch.speed * speed_factor)
     scene = dataclasses.replace(scene, ridge=ridge_params, punch=punch)
     return run_punch(scene, load_ridge(ridge),
@@ -150,8 +160,8 @@ def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time,
     scene = load_scene(scene_path)
     wall = _time.perf_counter()
     if scene.kind == "ship":
-        options = dict(step=BASE_STEP, coupling="gauss-seidel", frac=None)
-        if value == "monolithic" or knob == "frac":
+        options = dict(step=BASE_STEP, coupling="gauss-seidel", frac=None, sleep=None)
+        if value == "monolithic" or knob in ("frac", "sleep"):
             options["step"] = "monolithic"
         if knob in options and value != "monolithic":
             options[knob] = value
@@ -159,7 +169,7 @@ def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time,
     else:
         result = _punch_run(scene, ridge, frac=value if knob == "frac" else None,
                             speed_factor=float(value) if knob == "speed" else 1.0,
-                            max_time=max_time)
+                            max_time=max_time, sleep=value if knob == "sleep" else None)
     return _record(scene.kind, result, knob, value, wall)
 
 
@@ -172,10 +182,12 @@ def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None):
     if scene.kind == "ship":
         result = _ship_run(scene, ridge, step=choice.get("step", BASE_STEP),
                            coupling=choice.get("coupling", "gauss-seidel"),
-                           frac=choice.get("frac"), max_time=max_time, fmus=fmus)
+                           frac=choice.get("frac"), max_time=max_time, fmus=fmus,
+                           sleep=choice.get("sleep"))
     else:
         result = _punch_run(scene, ridge, frac=choice.get("frac"),
-                            speed_factor=float(choice.get("speed", 1.0)), max_time=max_time)
+                            speed_factor=float(choice.get("speed", 1.0)), max_time=max_time,
+                            sleep=choice.get("sleep"))
     return _record(scene.kind, result, "combined", choice, wall)
 
 
