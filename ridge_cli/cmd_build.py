@@ -26,8 +26,8 @@ def add_parser(subparsers) -> None:
             "that ends at creation.max_time before the planes have reversed ended short of its "
             "target: it exits with status 1 and writes no ridge file unless --allow-short "
             "(with --checkpoint the final state is saved there, so rerunning with "
-            "--allow-short writes it at once). Ctrl-C stops at the next check, saves the checkpoint if one "
-            "was asked for and exits with status 130."),
+            "--allow-short writes it at once). Ctrl-C stops at the next check, saves the "
+            "checkpoint if one was asked for and exits with status 130."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml",
                         help="scene file (kind ridge or punch; its [ridge] and [creation])")

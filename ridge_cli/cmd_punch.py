@@ -31,8 +31,9 @@ def add_parser(subparsers) -> None:
             "--seed applies to the ridge built here and is refused together with --ridge. A ridge "
             "file built for a scene whose [ridge] (or water density, gravity) differs from "
             "this scene's, or whose pieces lie nowhere near the punch axis (also a ridge built "
-            "here: punch.position_x/y outside it), is refused unless --force. Ctrl-C stops at the next output row, saves the checkpoint if one was "
-            "asked for and exits with status 130."),
+            "here: punch.position_x/y outside it), is refused unless --force. Ctrl-C stops "
+            "at the next output row, saves the checkpoint if one was asked for and exits with "
+            "status 130."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="punch scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
