@@ -12,19 +12,19 @@ from __future__ import annotations
 
 import math
 
+from dem_core.effects import EFFECTS
 from models.system import System, assemble_ship_system
 
 __all__ = ["component_parameters", "propeller_rate", "ship_effects", "ship_end_x",
            "monolithic_system"]
 
-_SCENE_TO_SHIP = {"gravity": "gravity", "hydrostatics": "hydrostatics", "level_ice": "level_ice",
-                  "open_water_resistance": "open_water", "propeller": "propeller",
-                  "ridge_contact": "ridge"}
-
-
 def ship_effects(scene) -> set[str]:
-    """The ship-system effects (``models.system.SHIP_EFFECTS``) a scene's effects call for."""
-    return {_SCENE_TO_SHIP[e] for e in scene.effects if e in _SCENE_TO_SHIP}
+    """The ship-system effects (``models.system.SHIP_EFFECTS``, component instance names) a
+    scene's effects call for, by the registry :data:`dem_core.effects.EFFECTS`; none for a scene
+    that is not a ship scene (a punch scene's gravity or level ice builds no ship component)."""
+    if scene.kind != "ship":
+        return set()
+    return {component for e in scene.effects for component in EFFECTS[e].ship}
 
 
 def component_parameters(scene, hydrostatic_table_file: str = "") -> dict:

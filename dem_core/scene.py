@@ -30,6 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .effects import EFFECTS as _EFFECT_REGISTRY
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
@@ -62,27 +64,10 @@ class SceneError(ValueError):
 # --------------------------------------------------------------------------------------------
 # Effects vocabulary (SPEC §2 "Effects"): a scene computes only the effects it lists.
 # --------------------------------------------------------------------------------------------
+#: name -> (description, scene kinds that may list it): a view of the one registry,
+#: :data:`dem_core.effects.EFFECTS` (which also says what each effect builds and runs).
 EFFECTS: dict[str, tuple[str, tuple[str, ...]]] = {
-    # name: (description, scene kinds that may list it)
-    "gravity": ("weight of every body, g = scene.gravity", ("ridge", "punch", "ship")),
-    "buoyancy": ("buoyancy of the submerged part of each rubble piece / the punch (clip at z = 0)",
-                 ("ridge", "punch", "ship")),
-    "drag": ("quadratic water drag on moving bodies, eq. 16", ("ridge", "punch", "ship")),
-    "damping": ("normal damping on dV/dt (eq. 8) and tangential dissipation (eq. 13)",
-                ("ridge", "punch", "ship")),
-    "cohesion": ("cohesion Y_coh * A0 between rubble pieces, eq. 9", ("ridge", "punch", "ship")),
-    "friction": ("Cundall-Strack tangential force with Coulomb cap, eq. 10-12",
-                 ("ridge", "punch", "ship")),
-    "ridge_contact": ("contact between the structure (punch, hull) and the rubble",
-                      ("punch", "ship")),
-    "level_ice": ("the level-ice sheet: the plane the rubble floats up against; for ship scenes "
-                  "also the level-ice resistance (eq. 19)", ("ridge", "punch", "ship")),
-    "propeller": ("propeller thrust from KT/KQ(J)", ("ship",)),
-    "hydrostatics": ("hull buoyancy and restoring moments from the precomputed table (§4.3)",
-                     ("ship",)),
-    "open_water_resistance": ("ITTC-1957 friction line with form factor (or a user curve)",
-                              ("ship",)),
-}
+    name: (effect.description, effect.kinds) for name, effect in _EFFECT_REGISTRY.items()}
 
 SCENE_KINDS = ("ridge", "punch", "ship")
 

@@ -36,6 +36,9 @@ import numpy as np
 
 from . import broadphase as bp
 from . import forces as fk
+from .effects import DEM_EFFECTS as _DEM_EFFECTS
+from .effects import EFFECTS as _EFFECT_REGISTRY
+from .effects import check_effects
 from .errors import SimulationError
 from .geometry import update_world_geometry
 from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
@@ -46,8 +49,9 @@ from .world import World
 
 __all__ = ["Simulation", "SimulationParameters", "DEM_EFFECTS", "KNOWN_EFFECTS"]
 
-DEM_EFFECTS = ("gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact")
-KNOWN_EFFECTS = DEM_EFFECTS + ("level_ice", "propeller", "hydrostatics", "open_water_resistance")
+#: the effects this engine evaluates, and every effect name (dem_core.effects, the registry)
+DEM_EFFECTS = _DEM_EFFECTS
+KNOWN_EFFECTS = tuple(_EFFECT_REGISTRY)
 
 
 @dataclass
@@ -152,11 +156,7 @@ class Simulation:
         self.world = world
         self.params = params if params is not None else SimulationParameters()
         self.params.validate()
-        effects = tuple(effects)
-        for e in effects:
-            if e not in KNOWN_EFFECTS:
-                raise ValueError(f"effects: unknown effect {e!r}; known: "
-                                 f"{', '.join(KNOWN_EFFECTS)}")
+        effects = check_effects(effects)
         self.effects = frozenset(effects)
         w = world
         g = w.geometry
@@ -168,12 +168,14 @@ class Simulation:
         self._kinematic_ids = w.kinematic_bodies
         if self._dynamic.size == 0:
             raise ValueError("world: needs at least one dynamic body")
-        has = self.effects.__contains__
-        self._gamma_n = self.params.normal_damping if has("damping") else 0.0
-        self._gamma_t = self.params.tangential_damping if has("damping") else 0.0
-        self._cohesion = self.params.cohesion_modulus if has("cohesion") else 0.0
-        self._friction = w.friction if has("friction") else np.zeros_like(w.friction)
-        self._plane_friction = (w.plane_friction if has("friction")
+        #: the DEM kernels and contact-law terms the listed effects enable (the registry)
+        self._kernels = frozenset(k for e in self.effects for k in _EFFECT_REGISTRY[e].dem)
+        has = self._kernels.__contains__
+        self._gamma_n = self.params.normal_damping if has("contact_law.damping") else 0.0
+        self._gamma_t = self.params.tangential_damping if has("contact_law.damping") else 0.0
+        self._cohesion = self.params.cohesion_modulus if has("contact_law.cohesion") else 0.0
+        self._friction = w.friction if has("contact_law.friction") else np.zeros_like(w.friction)
+        self._plane_friction = (w.plane_friction if has("contact_law.friction")
                                 else np.zeros_like(w.plane_friction))
         young_max = float(max(np.max(w.young), np.max(w.plane_young, initial=0.0)))
         d = self._dynamic
@@ -362,7 +364,7 @@ class Simulation:
             pa, pb = bp.grid_pairs(self._inflated, w.kinematic)
         else:
             pa, pb = self._sap(self._inflated, w.kinematic)
-        if "ridge_contact" not in self.effects and self._kinematic_ids.size:
+        if "pair_contact_kernel.structure" not in self._kernels and self._kinematic_ids.size:
             keep = ~(w.kinematic[pa] | w.kinematic[pb])
             pa, pb = pa[keep], pb[keep]
         self._set_pairs(pa, pb, self._pair_keys, self.pair_spring)
@@ -402,17 +404,17 @@ class Simulation:
         else:  # sleeping bodies keep their last body loads (zero rows for the awake ones)
             np.copyto(self._ext_force, self._frozen_ext_force)
             np.copyto(self._ext_torque, self._frozen_ext_torque)
-        if "gravity" in self.effects:
+        if "gravity_kernel" in self._kernels:
             fk.gravity_kernel(d, self._gravity, w.inverse_mass, self._ext_force)
-        if "buoyancy" in self.effects or "drag" in self.effects:
+        if "submersion_kernel" in self._kernels:
             fk.submersion_kernel(d, p.water_level, self.world_vertices, self.world_face_normal,
                                  self.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex,
                                  g.vert_offset, g.bounding_radius, w.volume, poly_c, w.position,
                                  self.sub_volume, self.sub_centroid)
-        if "buoyancy" in self.effects:
+        if "buoyancy_kernel" in self._kernels:
             fk.buoyancy_kernel(d, p.water_density, self._gravity, w.position, self.sub_volume,
                                self.sub_centroid, self._ext_force, self._ext_torque)
-        if "drag" in self.effects:
+        if "drag_kernel" in self._kernels:
             fk.drag_kernel(d, p.water_density, p.drag_coefficient, w.mean_area, w.lc_radius,
                            w.volume, self.sub_volume, w.velocity, w.quaternion, w.omega_body,
                            w.inverse_mass, w.inertia, self.dt, self._ext_force, self._ext_torque)

@@ -27,6 +27,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from dem_core.atomic import atomic_path
+from dem_core.effects import SHIP_COMPONENT_EFFECTS
 from models.component import Component, Connector
 
 
@@ -206,8 +207,9 @@ def write_csv(results: dict[str, np.ndarray], path, columns: dict[str, str] | No
 
 
 # -- the ship system ---------------------------------------------------------------------------
-#: Effects the ship assembly understands.
-SHIP_EFFECTS = frozenset({"gravity", "hydrostatics", "level_ice", "open_water", "propeller", "ridge"})
+#: Effects the ship assembly understands: its component instances, as the effects registry
+#: (:data:`dem_core.effects.EFFECTS`) names them.
+SHIP_EFFECTS = frozenset(SHIP_COMPONENT_EFFECTS)
 
 
 def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, h: float = 0.01,
