@@ -1,7 +1,8 @@
 """A command's outputs as one transaction (issue 19): every output path is checked before the
 run starts, each output is written to a hidden temporary file (or folder) next to it, and all of
 them are moved into place together only when the whole command has succeeded; a failure or
-Ctrl-C removes the temporaries and leaves nothing behind.
+Ctrl-C removes the temporaries and leaves nothing behind. The temporaries are only named before
+the run, never created: the writers create them at the end (VTK frames: as the run goes).
 
 Overwrite policy (every command, :data:`OVERWRITE_NOTE`, shown by every command's ``--help``): an
 existing output file is replaced without asking, once the command has succeeded (never before: a
@@ -10,6 +11,7 @@ failed run keeps the old file).
 from __future__ import annotations
 
 import os
+import secrets
 import shutil
 import tempfile
 from pathlib import Path
@@ -78,29 +80,43 @@ class Outputs:
         check_output_path(target, option)
         return target
 
+    def _planned(self, base: Path, target: Path) -> Path:
+        """A free hidden name next to the output; nothing is created before the writer writes
+        (so even SIGKILL during the run leaves no file behind)."""
+        while True:
+            tmp = base / f".{target.name}.{os.getpid()}-{secrets.token_hex(4)}{target.suffix}"
+            if not tmp.exists():
+                return tmp
+
     def file(self, target, option: str) -> Path:
-        """Check ``target`` and return the temporary file to write instead."""
+        """Check ``target`` and return the temporary path to write instead (not created)."""
         target = Path(target)
         self._claim(target, option)
         base = check_output_path(target, option)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=base)
-        os.close(fd)
-        self._staged.append((Path(tmp), target, False))
-        return Path(tmp)
+        tmp = self._planned(base, target)
+        self._staged.append((tmp, target, False))
+        return tmp
 
     def folder(self, target, option: str) -> Path:
-        """Check ``target`` (a folder, may exist) and return the temporary folder to fill."""
+        """Check ``target`` (a folder, may exist) and return the temporary folder to fill (not
+        created: the first file written into it creates it)."""
         target = Path(target)
         self._claim(target, option)
         base = check_output_path(target, option, folder=True)
         parent = target.parent if target.is_dir() else base
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
+        tmp = self._planned(parent, target)
         self._staged.append((tmp, target, True))
         return tmp
 
     def commit(self):
         """Move every staged output onto its target (parents created as needed)."""
+        missing = [str(target) for tmp, target, is_folder in self._staged
+                   if not is_folder and not tmp.is_file()]
+        if missing:            # checked before anything moves: all outputs or none
+            raise OSError(f"output(s) not written: {', '.join(missing)}")
         for tmp, target, is_folder in self._staged:
+            if not tmp.exists():         # a folder nothing was written into
+                continue
             target.parent.mkdir(parents=True, exist_ok=True)
             if not is_folder:
                 umask = os.umask(0)

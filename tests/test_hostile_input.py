@@ -294,9 +294,11 @@ def test_interrupt_saves_the_checkpoint_and_a_copied_scene_continues_it(
     assert out.read_text() == reference.read_text()
 
 
-def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_path):
-    """SIGINT to a running `ridge punch --checkpoint` (a ridge built in the same command):
-    exit 130, one line saying where the state is, no CSV, no temporary file."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_path, sig):
+    """SIGINT to a running `ridge build --checkpoint`: exit 130, one line saying where the state
+    is, no ridge file, no temporary file. SIGKILL: no file but the checkpoint either (the
+    outputs' temporaries are only created when they are written, at the end)."""
     slow = tmp_path / "slow.toml"
     slow.write_text(scene_file.read_text().replace("max_time = 0.6", "max_time = 30.0"))
     ckpt = tmp_path / "state.npz"
@@ -307,10 +309,13 @@ def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_
     deadline = time.time() + 60
     while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     err = proc.communicate(timeout=60)[1]
-    assert proc.returncode == 130, err
-    one_line_error(err, "ridge build: interrupted at t = ", "state saved to the checkpoint")
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130, err
+        one_line_error(err, "ridge build: interrupted at t = ", "state saved to the checkpoint")
+    else:
+        assert proc.returncode == -signal.SIGKILL
     assert listing(tmp_path) == ["slow.toml", "state.npz"]
 
 
