@@ -16,7 +16,7 @@ from xml.etree.ElementTree import Element, ElementTree, SubElement, indent
 
 import numpy as np
 
-__all__ = ["OSP_NAMESPACE", "run_osp", "write_osp_structure"]
+__all__ = ["OSP_NAMESPACE", "run_osp", "write_osp_structure", "write_ssp"]
 
 OSP_NAMESPACE = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 
@@ -68,6 +68,97 @@ def write_osp_structure(network, path, step: float) -> Path:
     indent(root)
     with atomic_path(path) as tmp:
         ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+    return path
+
+
+_SSP = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+        "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+        "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+
+
+def _ssv_value(parent, value, tag) -> None:
+    if isinstance(value, bool):
+        SubElement(parent, tag("ssv", "Boolean"), value="true" if value else "false")
+    elif isinstance(value, int):
+        SubElement(parent, tag("ssv", "Integer"), value=str(value))
+    elif isinstance(value, float):
+        SubElement(parent, tag("ssv", "Real"), value=repr(value))
+    else:
+        SubElement(parent, tag("ssv", "String"), value=str(value))
+
+
+def write_ssp(network, path, *, name: str = "system", stop_time: float | None = None) -> Path:
+    """Write an SSP 1.0 archive (``.ssp``: ``SystemStructure.ssd`` plus the FMUs under
+    ``resources/``) of a :class:`cosim.master.Network`: one component per instance with its
+    connected variables as connectors (kind and type from the FMU's model description), its
+    parameters and constant inputs as inline parameter values, the connections, and a default
+    experiment (0 to ``stop_time`` s; SSP 1.0 has no communication step: the host chooses it).
+    For SSP hosts (ecos, OMSimulator); written atomically. Returns the path.
+    """
+    import zipfile
+
+    from fmpy import read_model_description
+
+    from dem_core.atomic import atomic_path
+    path = Path(path)
+
+    def tag(prefix, local):
+        return f"{{{_SSP[prefix]}}}{local}"
+
+    from xml.etree.ElementTree import register_namespace, tostring
+    for prefix, uri in _SSP.items():
+        register_namespace(prefix, uri)
+    root = Element(tag("ssd", "SystemStructureDescription"), version="1.0", name=name)
+    system = SubElement(root, tag("ssd", "System"), name=name)
+    elements = SubElement(system, tag("ssd", "Elements"))
+    used: dict[str, set] = {n: set() for n in network.instances}
+    for src, src_var, dst, dst_var in network._links:
+        used[src].add(src_var)
+        used[dst].add(dst_var)
+    constants: dict[str, list] = {}
+    for dst, var, value in network._constants:
+        constants.setdefault(dst, []).append((var, float(value)))
+    sources = {}
+    for inst_name, inst in network.instances.items():
+        fmu = Path(inst.path)
+        source = f"resources/{fmu.name}"
+        sources[source] = fmu
+        md = read_model_description(str(fmu))
+        variables = {v.name: v for v in md.modelVariables}
+        component = SubElement(elements, tag("ssd", "Component"), name=inst_name, source=source,
+                               type="application/x-fmu-sharedlibrary")
+        connectors = SubElement(component, tag("ssd", "Connectors"))
+        for var_name in sorted(used[inst_name]):
+            var = variables[var_name]
+            connector = SubElement(connectors, tag("ssd", "Connector"), name=var_name,
+                                   kind=var.causality)
+            SubElement(connector, tag("ssc", var.type))
+        values = list(inst.parameters.items()) + constants.get(inst_name, [])
+        if values:
+            bindings = SubElement(component, tag("ssd", "ParameterBindings"))
+            binding = SubElement(bindings, tag("ssd", "ParameterBinding"))
+            holder = SubElement(binding, tag("ssd", "ParameterValues"))
+            parameter_set = SubElement(holder, tag("ssv", "ParameterSet"), version="1.0",
+                                       name=inst_name)
+            parameters = SubElement(parameter_set, tag("ssv", "Parameters"))
+            for var_name, value in values:
+                parameter = SubElement(parameters, tag("ssv", "Parameter"), name=var_name)
+                _ssv_value(parameter, value, tag)
+    connections = SubElement(system, tag("ssd", "Connections"))
+    for src, src_var, dst, dst_var in network._links:
+        SubElement(connections, tag("ssd", "Connection"), startElement=src,
+                   startConnector=src_var, endElement=dst, endConnector=dst_var)
+    experiment = {"startTime": "0.0"}
+    if stop_time is not None:
+        experiment["stopTime"] = repr(float(stop_time))
+    SubElement(root, tag("ssd", "DefaultExperiment"), **experiment)
+    indent(root)
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr("SystemStructure.ssd",
+                             b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
+            for source, fmu in sources.items():
+                archive.write(fmu, source)
     return path
 
 

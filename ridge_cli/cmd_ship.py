@@ -25,8 +25,8 @@ def add_parser(subparsers) -> None:
             "columns (SI): time, x, z, pitch, vx, vz (CG), ridge_fx, ridge_fz, ridge_my "
             "(ridge wrench on the ship, mean over the step), level_ice_fx, thrust, "
             "propeller_fx, open_water_fx, hydrostatics_fz, touching_pairs, dem_steps, "
-            "max_overlap_fraction, dem_kinetic_energy. Writes only -o, --plot and "
-            "--checkpoint, atomically, the CSV and the plot together; the output paths are "
+            "max_overlap_fraction, dem_kinetic_energy. Writes only -o, --plot, --ssp and "
+            "--checkpoint, atomically, the CSV, plot and SSP together; the output paths are "
             "checked before the run starts. A ridge file built for another ridge, or away "
             "from the ship's path, is refused unless --force."),
     )
@@ -58,6 +58,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--fmu-dir", type=Path, default=None, metavar="DIR",
                         help="cosim/osp: build the FMUs into DIR and keep them (default: a "
                              "temporary folder)")
+    parser.add_argument("--ssp", type=Path, default=None, metavar="OUT.ssp",
+                        help="cosim/osp: also write the co-simulated system as an SSP 1.0 "
+                             "archive (SystemStructure.ssd with the FMUs, their parameters "
+                             "and connections) for SSP hosts such as ecos or OMSimulator")
     add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
     add_quiet_argument(parser)
     parser.set_defaults(vtk=None)
@@ -93,7 +97,7 @@ def check_output(path: Path, suffixes, flag: str) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from cosim.ship_run import plot_ship, run_ship, write_ship_csv
+    from cosim.ship_run import run_ship
     from dem_core.ridgefile import load_ridge
     from ridge_cli.cmd_build import checkpoint_options, load_scene_checked
     from ridge_cli.main import CliError
@@ -109,6 +113,10 @@ def run(args: argparse.Namespace) -> int:
                                or args.coupling != "gauss-seidel"):
         raise CliError("--mode osp: fixed step, Jacobi; --coupling/--extrapolation/--tolerance "
                        "are for --mode cosim")
+    if args.ssp is not None:
+        if args.mode == "monolithic":
+            raise CliError("--ssp: only for --mode cosim or osp (the FMUs it holds)")
+        check_output(args.ssp, (".ssp",), "--ssp")
     if args.extrapolation and args.coupling != "jacobi":
         raise CliError("--extrapolation: only with --coupling jacobi")
     checkpoint, interval, resuming = checkpoint_options(args)
@@ -127,24 +135,19 @@ def run(args: argparse.Namespace) -> int:
     end = scene.ship.max_time if args.max_time is None else min(args.max_time,
                                                                  scene.ship.max_time)
     coupling = "jacobi" if args.mode == "osp" else args.coupling
-    with SimulationProgress(end, quiet=args.quiet, desc=f"ship {args.mode}") as bar:
-        result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
-                          extrapolation=args.extrapolation, tolerance=args.tolerance,
-                          max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
-                          checkpoint=checkpoint, checkpoint_interval=interval)
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="ridge_ship_fmus_") as fmu_work:
+        fmus = None
+        if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds
+            from cosim.ship_run import build_ship_fmus
+            fmus = build_ship_fmus(scene, ridge, args.fmu_dir or Path(fmu_work))
+        with SimulationProgress(end, quiet=args.quiet, desc=f"ship {args.mode}") as bar:
+            result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
+                              extrapolation=args.extrapolation, tolerance=args.tolerance,
+                              max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
+                              fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval)
+        _write_outputs(args, scene, result, coupling, fmus, end)
     info = result.info
-    comment = (f"ridge ship {scene.name} --mode {args.mode}"
-               + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"
-                  else f" (DEM step {info.get('dt', 0):.4g} s)")
-               + "; SI units; ridge_* = ridge wrench on the ship (world axes, about the CG)")
-    from ridge_cli.outputs import Outputs
-    with Outputs() as out:      # the CSV and the plot together, or neither
-        csv_tmp = out.file(args.output, "-o/--output")
-        plot_tmp = out.file(args.plot, "--plot") if args.plot is not None else None
-        write_ship_csv(csv_tmp, result, header_comment=comment)
-        if plot_tmp is not None:
-            plot_ship(plot_tmp, {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
-        out.commit()
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)
     if resuming and not args.quiet:
@@ -154,5 +157,31 @@ def run(args: argparse.Namespace) -> int:
               f"{result.columns['time'][-1]:.3g} s; arrival {info['arrival_speed']:.4g} m/s, "
               f"minimum {info['min_speed']:.4g} m/s at {info['min_speed_time']:.3g} s; "
               f"{info['wall_time']:.1f} s wall", file=sys.stderr)
-        print(f"wrote {args.output}" + (f" and {args.plot}" if args.plot else ""))
+        written = [str(p) for p in (args.output, args.plot, args.ssp) if p is not None]
+        print("wrote " + " and ".join(written))
     return 0
+
+
+def _write_outputs(args, scene, result, coupling, fmus, end) -> None:
+    """The CSV, the plot and the SSP together, or none of them."""
+    from cosim.ship_run import plot_ship, write_ship_csv
+    info = result.info
+    comment = (f"ridge ship {scene.name} --mode {args.mode}"
+               + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"
+                  else f" (DEM step {info.get('dt', 0):.4g} s)")
+               + "; SI units; ridge_* = ridge wrench on the ship (world axes, about the CG)")
+    from ridge_cli.outputs import Outputs
+    with Outputs() as out:      # the CSV, the plot and the SSP together, or none
+        csv_tmp = out.file(args.output, "-o/--output")
+        plot_tmp = out.file(args.plot, "--plot") if args.plot is not None else None
+        ssp_tmp = out.file(args.ssp, "--ssp") if args.ssp is not None else None
+        write_ship_csv(csv_tmp, result, header_comment=comment)
+        if plot_tmp is not None:
+            plot_ship(plot_tmp, {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
+        if ssp_tmp is not None:
+            from cosim.osp import write_ssp
+            from cosim.ship_run import ship_network
+            network = ship_network(scene, fmus, coupling=coupling,
+                                   extrapolation=args.extrapolation)
+            write_ssp(network, ssp_tmp, name=scene.name, stop_time=end)
+        out.commit()

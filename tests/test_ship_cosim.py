@@ -119,6 +119,37 @@ def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, fmus, monolithic
     assert rms_vs(monolithic, osp_run) < 0.01 * ARRIVAL
 
 
+def test_ssp_archive_holds_the_same_system_and_validates_against_the_ssp_schema(scene, fmus,
+                                                                               tmp_path):
+    import zipfile
+
+    from fmpy import read_model_description
+    from fmpy.ssp.ssd import read_ssd
+
+    from cosim.osp import write_ssp
+    from cosim.ship_run import ship_network
+    network = ship_network(scene, fmus, coupling="jacobi")
+    path = write_ssp(network, tmp_path / "ship.ssp", name=scene.name, stop_time=6.0)
+    ssd = read_ssd(str(path))          # validates SystemStructure.ssd against the SSP 1.0 XSD
+    components = {c.name: c for c in ssd.system.elements}
+    assert set(components) == set(network.instances)
+    links = {(c.startElement, c.startConnector, c.endElement, c.endConnector)
+             for c in ssd.system.connections}
+    assert links == set(network._links)
+    with zipfile.ZipFile(path) as archive:
+        for name, inst in network.instances.items():
+            source = components[name].source
+            assert archive.read(source) == Path(inst.path).read_bytes()
+            values = {p.name: p.value for b in components[name].parameterBindings
+                      for ps in b.parameterValues for p in ps.parameters}
+            for key, value in inst.parameters.items():
+                assert str(value).lower() == values[key].lower() or \
+                    float(values[key]) == pytest.approx(float(value), rel=1e-15)
+            kinds = {v.name: v.causality for v in read_model_description(inst.path).modelVariables}
+            for connector in components[name].connectors:
+                assert connector.kind == kinds[connector.name]
+
+
 def test_monolithic_checkpoint_continues_bit_for_bit(scene, tmp_path):
     whole = run_ship(scene, RIDGE, mode="monolithic", max_time=0.05, output_every=10)
     checkpoint = tmp_path / "ship.npz"
