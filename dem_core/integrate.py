@@ -234,7 +234,9 @@ def _stiffest_body_pair(mass, young, face_area, radius, lc_factor, lc_fixed, yt_
 
 
 def stable_time_step(frac, dynamic_mass, dynamic_young, dynamic_max_face_area, dynamic_radius,
-                     lc_factor, lc_fixed, tangential_stiffness_ratio, partner_young_max):
+                     lc_factor, lc_fixed, tangential_stiffness_ratio, partner_young_max,
+                     structure_young=None, structure_max_face_area=None,
+                     structure_radius=None):
     """Time step dt = frac · sqrt(m / k) of the stiffest possible contact (SPEC §2; frac = 0.1 in
     Tables 8 and 10; frac also covers a body touching several partners at once, source §4.2.1).
 
@@ -247,8 +249,13 @@ def stable_time_step(frac, dynamic_mass, dynamic_young, dynamic_max_face_area, d
     - body pair i, j: Y = min(Y_i, Y_j) (eq. 7 takes the pair's smaller modulus), A the smaller of
       the two bodies' largest face areas (a flat face-to-face contact cannot be larger than the
       smaller face), Lc = Lc(r_i, r_j), m_red = m_i m_j / (m_i + m_j);
-    - body i against a plane or a prescribed structure (infinite mass): Y = min(Y_i, largest
-      partner modulus), A = A_i, Lc = Lc(r_i, ∞), m_red = m_i;
+    - body i against a plane (infinite mass): Y = min(Y_i, largest partner modulus), A = A_i,
+      Lc = Lc(r_i, ∞), m_red = m_i;
+    - body i against each part j of a prescribed structure (infinite mass; ``structure_*``, the
+      parts' moduli, largest face areas and radii): Y = min(Y_i, Y_j), A = min(A_i, A_j),
+      Lc = Lc(r_i, r_j) as the contact kernel takes it, m_red = m_i. A part of finite size
+      gives a shorter Lc than a plane, so a stiffer normal contact (a block on a plate its own
+      size: twice the plane's k_n);
 
     Lc is the rule of :func:`dem_core.forces.characteristic_length`. Pairing the smallest mass with
     the largest face of another body (m_min / k_max) would be 5–10 times more restrictive for
@@ -267,6 +274,15 @@ def stable_time_step(frac, dynamic_mass, dynamic_young, dynamic_max_face_area, d
     lc_wall = np.full_like(radius, lc_fixed) if lc_fixed > 0.0 else lc_factor * radius
     k_wall = np.maximum(y_wall * area / lc_wall, tangential_stiffness_ratio * y_wall * lc_wall)
     ratio = float(np.min(m / k_wall))
+    if structure_radius is not None:
+        for y_part, a_part, r_part in zip(np.asarray(structure_young, dtype=float),
+                                          np.asarray(structure_max_face_area, dtype=float),
+                                          np.asarray(structure_radius, dtype=float)):
+            y = np.minimum(young, y_part)
+            lc = (np.full_like(radius, lc_fixed) if lc_fixed > 0.0
+                  else lc_factor * radius * r_part / (radius + r_part))
+            k = np.maximum(y * np.minimum(area, a_part) / lc, tangential_stiffness_ratio * y * lc)
+            ratio = min(ratio, float(np.min(m / k)))
     if m.size > 1:
         ratio = min(ratio, _stiffest_body_pair(m, young, area, radius, float(lc_factor),
                                                float(lc_fixed), float(tangential_stiffness_ratio)))

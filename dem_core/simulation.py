@@ -45,6 +45,7 @@ from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_d
                         kick_kernel, stable_time_step)
 from .overlap import make_batch_scratch
 from .sleep import awake_lists, quiet_kernel, sleep_decision_kernel
+from .threads import thread_tuner
 from .world import World
 
 __all__ = ["Simulation", "SimulationParameters", "DEM_EFFECTS", "KNOWN_EFFECTS"]
@@ -85,6 +86,10 @@ class SimulationParameters:
         dt of the load criterion.
     n_chunks: static work chunks of the parallel contact kernels (None = 8 x threads); the
         results do not depend on it or on the thread schedule.
+    threads: numba threads of the kernels; None = chosen by timing steps every few thousand
+        steps (:mod:`dem_core.threads`; cores shared with other work), unless NUMBA_NUM_THREADS
+        is set or the process lowered numba's count before (then that count). Results do not
+        depend on it.
     """
 
     frac: float = 0.1
@@ -107,6 +112,7 @@ class SimulationParameters:
     sleep_speed: float = 0.0
     sleep_steps: int = 50
     n_chunks: int | None = None
+    threads: int | None = None
 
     def validate(self):
         def nonneg(name, low_open=False):
@@ -140,6 +146,11 @@ class SimulationParameters:
                              f"{self.sleep_speed!r}")
         if int(self.sleep_steps) != self.sleep_steps or self.sleep_steps < 1:
             raise ValueError(f"sleep_steps: must be an integer >= 1, got {self.sleep_steps!r}")
+        if self.threads is not None and (int(self.threads) != self.threads
+                                         or not 1 <= self.threads <= nb.config.NUMBA_NUM_THREADS):
+            raise ValueError(f"threads: must be an integer in [1, "
+                             f"{nb.config.NUMBA_NUM_THREADS}] (NUMBA_NUM_THREADS), got "
+                             f"{self.threads!r}")
         if self.n_chunks is not None and (int(self.n_chunks) != self.n_chunks or self.n_chunks < 1):
             raise ValueError(f"n_chunks: must be an integer >= 1, got {self.n_chunks!r}")
 
@@ -182,7 +193,9 @@ class Simulation:
         rule_dt = stable_time_step(
             self.params.frac, 1.0 / w.inverse_mass[d], w.young[d], w.max_face_area[d],
             w.lc_radius[d], self.params.lc_factor, self.params.lc_fixed,
-            self.params.tangential_stiffness_ratio, young_max)
+            self.params.tangential_stiffness_ratio, young_max,
+            w.young[self._kinematic_ids], w.max_face_area[self._kinematic_ids],
+            w.lc_radius[self._kinematic_ids])
         if self.params.dt is not None:
             # an explicit step beyond sqrt(m/k) of the stiffest contact (frac > 1) is unstable:
             # bodies tunnel through each other and through planes (issue 19)
@@ -194,7 +207,11 @@ class Simulation:
         self.dt = float(self.params.dt) if self.params.dt is not None else rule_dt
         self._skin = (self.params.verlet_skin if self.params.verlet_skin is not None
                       else 0.1 * float(np.median(w.lc_radius[d])))
-        n_chunks = self.params.n_chunks or 8 * nb.get_num_threads()
+        self._thread_tuner = None
+        if self.params.threads is None:
+            if nb.get_num_threads() == nb.config.NUMBA_NUM_THREADS:  # not lowered by the caller
+                self._thread_tuner = thread_tuner()
+        n_chunks = self.params.n_chunks or 8 * nb.config.NUMBA_NUM_THREADS
         self._scratch = make_batch_scratch(g, n_chunks)
         (self.world_vertices, self.world_face_normal, self.world_face_d,
          self.world_aabb) = g.world_arrays()
@@ -498,7 +515,22 @@ class Simulation:
         self._speed_limit = self.speed_limit()
         dt = self.dt
         sleeping_on = self._sleep_speed > 0.0
-        for _ in range(int(n)):
+        tuner = self._thread_tuner
+        saved_threads = nb.get_num_threads()
+        if self.params.threads is not None:
+            nb.set_num_threads(int(self.params.threads))
+        try:
+            self._step_loop(int(n), tuner, sleeping_on, t0)
+        finally:
+            if nb.get_num_threads() != saved_threads:
+                nb.set_num_threads(saved_threads)
+
+    def _step_loop(self, n, tuner, sleeping_on, t0):
+        w = self.world
+        dt = self.dt
+        for _ in range(n):
+            if tuner is not None:
+                tuner.before_step()
             kick_drift_kernel(self._awake, w.position, w.quaternion, w.velocity, w.omega_body,
                               w.inverse_mass, w.inertia, self.force, self.torque, dt)
             if self._kinematic_ids.size:
@@ -518,6 +550,8 @@ class Simulation:
             self._sum_steps += 1
             self._guard()
             t0 = self._tick("guard", t0)
+            if tuner is not None:
+                tuner.after_step()
 
     def _update_sleep(self):
         """Sleep and wake decisions at the step's forces, before its closing kick

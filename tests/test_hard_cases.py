@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 
 from cosim.master import CosimError
+from dem_core.errors import SimulationError
+from dem_core.simulation import Simulation, SimulationParameters
+from dem_core.world import WorldBuilder
 from cosim.ship_run import run_ship
 from dem_core.scene import parse_scene
 
@@ -103,3 +106,150 @@ def test_ship_ramming_at_2_m_s_gains_no_energy_beyond_the_work_done():
     gain = energy() - e0
     assert work > 0.0
     assert gain <= work * (1 + 1e-3) + 1e-9, (gain, work)
+
+
+# ---------------------------------------------------------------- DEM engine hard cases
+# Tiny worlds of Table 8 ice (Y = 90.9 kPa, 900 kg/m^3, μ 0.5) unless said otherwise; every
+# case asserts a finite state, an energy bound and the physical sign against a closed form.
+
+YOUNG_ICE = 9.09e4  # Table 8
+RHO_ICE = 900.0
+G = 9.81
+
+
+def box(a, b, c):
+    """Vertices of an a x b x c box centred at the origin (m)."""
+    return np.array([[x, y, z] for x in (-a / 2, a / 2) for y in (-b / 2, b / 2)
+                     for z in (-c / 2, c / 2)])
+
+
+def rotation_taking(u, v):
+    """Rotation matrix taking the unit vector u onto the unit vector v (u != -v)."""
+    u = np.asarray(u, float) / np.linalg.norm(u)
+    v = np.asarray(v, float) / np.linalg.norm(v)
+    axis, c = np.cross(u, v), float(u @ v)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + k + k @ k / (1.0 + c)
+
+
+def finite_state(world):
+    return all(np.all(np.isfinite(a)) for a in (world.position, world.velocity,
+                                                 world.quaternion, world.omega_body))
+
+
+def wall_lc(world, body):
+    """Lc of ``body`` against a plane (forces.characteristic_length, lc_factor 4)."""
+    return 4.0 * world.lc_radius[body]
+
+
+@pytest.mark.parametrize("fraction", [0.1, 0.3, 0.5])
+@pytest.mark.parametrize("damped", [False, True])
+def test_pieces_created_overlapping_separate_with_at_most_their_elastic_energy(fraction, damped):
+    """Two 10 x 10 x 2 cm ice boxes created overlapping by ``fraction`` of their volume along x
+    (free fall, so only the contact acts on their relative motion). The elastic force
+    F = Y V / Lc with V = A s (A the 10 x 2 cm face, s the depth) derives from the potential
+    U0 = Y A s0^2 / (2 Lc): undamped they leave with exactly U0 as kinetic energy (energy
+    conservation of the contact law), damped with less; never more, at any overlap up to half."""
+    a, depth = 0.1, 0.1 * fraction
+    wb = WorldBuilder()
+    for x in (0.0, a - depth):
+        wb.add_body(box(a, 0.1, 0.02), position=(x, 0.0, 0.0), density=RHO_ICE,
+                    young_modulus=YOUNG_ICE, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(),
+                     effects=("gravity", "damping") if damped else ("gravity",))
+    r = world.lc_radius[0]
+    lc = 4.0 * r * r / (r + r)
+    u0 = YOUNG_ICE * (0.1 * 0.02) * depth ** 2 / (2.0 * lc)
+
+    def energy():  # kinetic + gravity; the contact's elastic energy is U0 at the start
+        return sim.kinetic_energy() + sim.potential_energy()["gravity"]
+    e0 = energy()
+    steps = 0
+    while np.any(sim.pair_volume > 0.0) or steps == 0:
+        sim.step(5)
+        steps += 5
+        assert steps < 500 and finite_state(world)
+    released = energy() - e0
+    assert world.velocity[0, 0] < 0.0 < world.velocity[1, 0]  # pushed apart along x
+    assert world.velocity[0, 0] == pytest.approx(-world.velocity[1, 0], rel=1e-12)  # momentum
+    assert np.all(np.abs(world.velocity[:, 1]) < 1e-12) and np.all(np.abs(world.omega_body) < 1e-9)
+    assert released <= u0
+    if damped:
+        assert 0.5 * u0 < released < 0.95 * u0
+    else:
+        assert released == pytest.approx(u0, rel=1e-3)
+
+
+def test_overlap_beyond_half_the_volume_is_refused_naming_the_cause():
+    wb = WorldBuilder()
+    for x in (0.0, 0.045):  # 55 % of each box
+        wb.add_body(box(0.1, 0.1, 0.02), position=(x, 0.0, 0.0), density=RHO_ICE,
+                    young_modulus=YOUNG_ICE, friction=0.5)
+    with pytest.raises(SimulationError, match=r"particle 0 at t = 0 s: deep overlap \(its "
+                                              r"overlap .* is 0\.55 of its volume, limit 0\.5\)"):
+        Simulation(wb.build(), SimulationParameters(), effects=("gravity",)).step(1)
+
+
+@pytest.mark.parametrize("young", [YOUNG_ICE, 5e9])
+def test_ice_block_on_and_under_steel_plates_carries_its_weight_and_the_ice_sets_dt(young):
+    """A 10 x 10 x 2 cm ice block (Table 8 ice, and a stiff 5 GPa variant) lands on a steel plate
+    (200 GPa structure), then a second steel plate comes down and presses it. The pair takes
+    the smaller modulus, so the ice sets dt: dt = frac sqrt(m / k), k = Y_ice A / Lc with Lc of
+    the block and the plate (forces.characteristic_length), sqrt(200 GPa / Y) times the
+    steel's step. At rest the plate carries the weight and the block sinks s = m g Lc / (Y A) into
+    it; pressed, kinetic + gravity + elastic energy never exceeds the work of the top plate."""
+    size, plate = (0.1, 0.1, 0.02), box(0.4, 0.4, 0.05)
+    wb = WorldBuilder()
+    wb.add_body(box(*size), position=(0.0, 0.0, 0.01), density=RHO_ICE, young_modulus=young,
+                friction=0.5)
+    low = wb.add_structure([plate], position=(0.0, 0.0, -0.025), young_modulus=200e9,
+                           friction=0.2)
+    top = wb.add_structure([plate], position=(0.0, 0.0, 0.2), young_modulus=200e9,
+                           friction=0.2)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
+                     effects=("gravity", "damping", "friction", "ridge_contact"))
+    mass, area = RHO_ICE * np.prod(size), size[0] * size[1]
+    r_block, r_plate = world.lc_radius[0], world.lc_radius[1]
+    lc = 4.0 * r_block * r_plate / (r_block + r_plate)
+    k = max(young * area / lc, 0.25 * young * lc)
+    assert sim.dt == pytest.approx(0.1 * np.sqrt(mass / k), rel=1e-12)
+    assert sim.dt > 2 * 0.1 * np.sqrt(mass * lc / (200e9 * area))  # not the steel's step
+
+    def elastic():  # flat face contacts: U = Y V^2 / (2 A Lc)
+        return young * float(np.sum(sim.pair_volume ** 2)) / (2.0 * area * lc)
+
+    def energy():
+        return sim.kinetic_energy() + sim.potential_energy()["gravity"] + elastic()
+    e0 = energy()
+    peak = -np.inf
+    for _ in range(40):
+        sim.step(15)
+        peak = max(peak, energy() - e0)
+    weight = mass * G
+    force, _ = sim.structure_wrench(low)
+    assert force[2] == pytest.approx(-weight, rel=1e-9) and np.all(np.abs(force[:2]) < 1e-9)
+    sink = mass * G * lc / (young * area)
+    assert 0.01 - world.position[0, 2] == pytest.approx(sink, rel=1e-6)
+    assert peak <= 1e-12 * weight * 0.01 and finite_state(world)
+    # the top plate comes down at the speed that presses 4 sink depths within 20 periods
+    speed = 4.0 * sink / (20 * 2 * np.pi * sim.dt / 0.1)
+    gap = 0.2 - 0.025 - (world.position[0, 2] + 0.01)
+    sim.set_structure_motion(top, position=(0.0, 0.0, 0.2 - gap), velocity=(0.0, 0.0, -speed))
+    e0, work, power, worst = energy(), 0.0, 0.0, -np.inf
+    for _ in range(800):
+        sim.step(1)
+        now = sim.structure_wrench(top)[0][2] * speed  # the plate's power on the block
+        work += 0.5 * sim.dt * (power + now)
+        power = now
+        gain = energy() - e0
+        worst = max(worst, gain - work)
+    assert worst <= 1e-12 * weight * sink and finite_state(world)
+    # quasi-static press: both contacts take half the travel beyond the rest state, and the
+    # top one the damping of eq. 8 at the relative speed speed/2
+    travel = speed * 800 * sim.dt
+    damping = 2.0 * np.sqrt(young * mass / lc ** 3) * area * speed / 2
+    press = sim.structure_wrench(top)[0][2]  # the block pushes the top plate up
+    assert press == pytest.approx(young * area / lc * travel / 2 + damping, rel=1e-3)
+    assert sim.structure_wrench(low)[0][2] == pytest.approx(-(press + weight), rel=1e-3)
