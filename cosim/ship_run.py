@@ -195,6 +195,7 @@ def _set_system_state(system, state: dict) -> None:
 def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
                     checkpoint=None, checkpoint_interval=600.0, overrides=None):
     from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
+    from dem_core.limits import RunInterrupted, interrupt_requested
     from fmu_ridge.ridge_element import RidgeForceElement
     element = None
     ridge_data = _load_ridge(ridge) if ridge is not None else None
@@ -250,6 +251,9 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
             if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
                 save(k)
                 last_save = _time.perf_counter()
+            if interrupt_requested():   # Ctrl-C inside dem_core.limits.deferred_interrupt
+                save(k)
+                raise RunInterrupted(system.time, checkpoint)
         if progress is not None and (k % 50 == 0 or done or k == total):
             progress.update(system.time, k)
     save(k)

@@ -141,7 +141,14 @@ def run(args: argparse.Namespace) -> int:
         if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds
             from cosim.ship_run import build_ship_fmus
             fmus = build_ship_fmus(scene, ridge, args.fmu_dir or Path(fmu_work))
-        with SimulationProgress(end, quiet=args.quiet, desc=f"ship {args.mode}") as bar:
+        # monolithic: Ctrl-C is taken at the next output row (the checkpoint saved there); the
+        # co-simulation masters do not poll it, so there it interrupts at once
+        import contextlib
+
+        from dem_core.limits import deferred_interrupt
+        deferred = (deferred_interrupt() if args.mode == "monolithic"
+                    else contextlib.nullcontext())
+        with deferred, SimulationProgress(end, quiet=args.quiet, desc=f"ship {args.mode}") as bar:
             result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
                               extrapolation=args.extrapolation, tolerance=args.tolerance,
                               max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,

@@ -484,3 +484,16 @@ def test_punch_axis_away_from_the_ridge_built_here_is_refused(tmp_path, capsys):
     one_line_error(capsys.readouterr().err, "ridge punch: error: the ridge built here: ",
                    "nowhere near the punch", "x = 40 m", "--force")
     assert listing(tmp_path) == ["far.toml"]
+
+
+def test_ship_interrupt_saves_the_checkpoint(tmp_path, capsys, monkeypatch):
+    """`ridge ship --mode monolithic --checkpoint`: Ctrl-C (at the next output row) saves the
+    state, one line, exit 130, no CSV (continuing a ship checkpoint bit for bit is
+    tests/test_ship_cosim.py's)."""
+    import dem_core.limits as limits
+    monkeypatch.setattr(limits, "interrupt_requested", lambda: True)
+    ckpt, out = tmp_path / "state.npz", tmp_path / "o.csv"
+    assert cli.main(["ship", str(REPO_ROOT / "scenes" / "ship_small.toml"), "--max-time", "0.05",
+                     "-o", str(out), "-q", "--checkpoint", str(ckpt)]) == 130
+    one_line_error(capsys.readouterr().err, "ridge ship: interrupted at t = ", str(ckpt))
+    assert listing(tmp_path) == ["state.npz"]
