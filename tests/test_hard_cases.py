@@ -12,7 +12,7 @@ import pytest
 from cosim.master import CosimError
 from dem_core.errors import SimulationError
 from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from dem_core.world import WorldBuilder, quaternion_to_matrix
 from cosim.ship_run import run_ship
 from dem_core.scene import parse_scene
 
@@ -253,3 +253,193 @@ def test_ice_block_on_and_under_steel_plates_carries_its_weight_and_the_ice_sets
     press = sim.structure_wrench(top)[0][2]  # the block pushes the top plate up
     assert press == pytest.approx(young * area / lc * travel / 2 + damping, rel=1e-3)
     assert sim.structure_wrench(low)[0][2] == pytest.approx(-(press + weight), rel=1e-3)
+
+
+def test_piece_exactly_on_the_waterline_has_continuous_buoyancy_and_floats_at_its_draft():
+    """Submerged volume of a box with its bottom or its top face exactly on the waterline and a
+    hair either side is the prism A x depth (0 and V exactly at the faces), and of a tilted
+    rubble polygon with a vertex exactly on it the convex hull (scipy) of its part below z = 0. Dropped
+    from rest with its bottom face on the waterline, undamped, a 5 cm ice box sinks until the
+    buoyancy work equals the weight's (fully submerged on the way: bottom depth
+    D = ρ_w t / (2 (ρ_w - ρ_i)) = 0.25 m), comes back exactly to the waterline, and with drag
+    settles at the draft ρ_i/ρ_w t."""
+    import trimesh
+    from scipy.spatial import ConvexHull
+    from dem_core import generate_rubble
+    a, t = 0.1, 0.05
+    wb = WorldBuilder()
+    wb.add_body(box(a, a, t), position=(0.0, 0.0, t / 2), density=RHO_ICE,
+                young_modulus=YOUNG_ICE, friction=0.5)
+    piece = generate_rubble(1, 0.0415, seed=2).pieces[0]
+    tilt = rotation_taking((0.2, -0.3, 1.0), (0.0, 0.0, 1.0))
+    tilted = piece.vertices @ tilt.T
+    wb.add_body(tilted, position=(1.0, 0.0, 0.0), density=RHO_ICE, young_modulus=YOUNG_ICE,
+                friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(), effects=("gravity", "buoyancy"))
+    base = world.position.copy()
+    for bottom in (0.0, 1e-12, -1e-12, -0.02, -t + 1e-12, -t, -t - 1e-12):
+        world.position[0, 2] = bottom + t / 2
+        sim.potential_energy()  # evaluates the submerged volumes
+        assert sim.sub_volume[0] == pytest.approx(a * a * min(max(-bottom, 0.0), t),
+                                                  rel=1e-9, abs=1e-15)
+        if bottom in (0.0, -t):
+            assert sim.sub_volume[0] == (0.0 if bottom == 0.0 else world.volume[0])
+    edges = trimesh.Trimesh(tilted, piece.faces).edges_unique
+    low = float(tilted[:, 2].min())
+    for shift in (-low, -low - 0.004, -low - 0.02):  # lowest vertex on the line, below it
+        world.position[1] = (1.0, 0.0, shift)
+        sim.potential_energy()
+        v = tilted + (0.0, 0.0, shift)
+        # the part below z = 0: hull of the vertices below and the edges' crossings
+        p, q = v[edges[:, 0]], v[edges[:, 1]]
+        cross = (p[:, 2] < 0) != (q[:, 2] < 0)
+        s = p[cross, 2] / (p[cross, 2] - q[cross, 2])
+        points = np.vstack([v[v[:, 2] <= 0], p[cross] + s[:, None] * (q[cross] - p[cross])])
+        expected = ConvexHull(points).volume if len(points) > 3 and np.ptp(points[:, 2]) > 0 \
+            else 0.0
+        assert sim.sub_volume[1] == pytest.approx(expected, rel=1e-9, abs=1e-18)
+    world.position[...] = base
+
+    # dropped from the waterline, undamped: turning depth and return from the energy balance
+    wb = WorldBuilder()
+    wb.add_body(box(a, a, t), position=(0.0, 0.0, t / 2), density=RHO_ICE,
+                young_modulus=YOUNG_ICE, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(), effects=("gravity", "buoyancy"))
+
+    def energy():
+        p = sim.potential_energy()
+        return sim.kinetic_energy() + p["gravity"] + p["buoyancy"]
+    e0, deepest, drop = energy(), 0.0, RHO_ICE * a * a * t * G * 0.25
+    for _ in range(1600):
+        sim.step(1)
+        deepest = min(deepest, world.position[0, 2] - t / 2)
+        assert abs(energy() - e0) < 1e-4 * drop
+        if world.velocity[0, 2] > 0 and world.position[0, 2] - t / 2 > -1e-3:
+            break
+    assert deepest == pytest.approx(-1000.0 * t / (2 * (1000.0 - RHO_ICE)), rel=1e-3)
+    highest = -np.inf
+    for _ in range(int(0.2 / sim.dt)):  # over the top: back to the waterline and no higher
+        sim.step(1)
+        highest = max(highest, world.position[0, 2] - t / 2)
+    assert abs(highest) < 1e-4 * t and finite_state(world)
+
+
+def test_floating_from_the_waterline_with_drag_settles_at_the_draft():
+    a, t = 0.1, 0.05
+    wb = WorldBuilder()
+    wb.add_body(box(a, a, t), position=(0.0, 0.0, t / 2), density=RHO_ICE,
+                young_modulus=YOUNG_ICE, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(), effects=("gravity", "buoyancy", "drag"))
+    z = []
+    for _ in range(8000):
+        sim.step(1)
+        z.append(world.position[0, 2])
+    z = np.array(z[-450:])  # the last 0.45 s, one heave period (0.43 s), amplitude ~1 mm
+    assert (z.max() + z.min()) / 2 == pytest.approx(t / 2 - RHO_ICE / 1000.0 * t, abs=1e-3 * t)
+
+
+def test_pieces_exactly_face_to_face_overlap_continuously_along_the_face_normal():
+    """Degenerate clipping: two 10 x 10 x 2 cm boxes face to face with all four side faces
+    coplanar. The overlap at depth s is the prism A s (A = 10 x 2 cm) down to s = 0 exactly,
+    with the face normal and area A; touching exactly is a clean zero; in a simulation the
+    touching pair at rest stays put with zero force and no NaN, and pressed by s = 1 µm it is
+    pushed apart along x only."""
+    from dem_core import overlap
+    a = box(0.1, 0.1, 0.02)
+    area = 0.1 * 0.02
+    for depth in (0.0, 1e-13, 1e-9, 1e-6, 1e-3, 0.05):
+        r = overlap(a, a + (0.1 - depth, 0.0, 0.0))
+        assert np.isfinite(r.volume) and np.all(np.isfinite(r.normal))
+        assert abs(r.volume - area * depth) <= 1e-12 * area * 0.1 + 1e-9 * area * depth
+        if r.volume > 0.0:
+            assert np.array_equal(r.normal, [1.0, 0.0, 0.0])
+            assert r.area == pytest.approx(area, rel=1e-9)
+            assert r.centroid == pytest.approx([0.05 - depth / 2, 0.0, 0.0], abs=1e-12)
+        else:
+            assert r.area == 0.0
+    for depth, young in ((0.0, YOUNG_ICE), (1e-6, YOUNG_ICE)):
+        wb = WorldBuilder()
+        for x in (0.0, 0.1 - depth):
+            wb.add_body(a, position=(x, 0.0, 0.0), density=RHO_ICE, young_modulus=young,
+                        friction=0.5)
+        world = wb.build()
+        # free fall: the relative motion is the contact's alone (the guard's speed reference
+        # needs a load: with no gravity and bodies at rest its limit is 0 m/s)
+        sim = Simulation(world, SimulationParameters(), effects=("gravity", "damping",
+                                                                  "friction"))
+        sim.step(20)
+        assert finite_state(world)
+        v = world.velocity - world.velocity.mean(axis=0)  # relative to the free fall
+        if depth == 0.0:
+            assert np.all(v == 0.0) and np.all(sim.pair_force == 0.0)
+        else:
+            assert v[0, 0] < 0.0 < v[1, 0]
+            assert np.all(np.abs(v[:, 1:]) < 1e-15) and np.all(np.abs(world.omega_body) < 1e-12)
+            mass = RHO_ICE * 0.1 * 0.1 * 0.02
+            relative = 0.5 * mass * np.sum(v ** 2)
+            assert 0.0 < relative <= young * area * depth ** 2 / (2 * 2 * world.lc_radius[0])
+
+
+def cube_on_point(kind, side=0.05):
+    """Vertices of a steel cube standing on a vertex (body diagonal vertical) or on an edge
+    (edge along x), its lowest point at the origin."""
+    v = box(side, side, side)
+    if kind == "vertex":
+        v = v @ rotation_taking((1, 1, 1), (0, 0, -1)).T
+    else:
+        c = s = np.sqrt(0.5)
+        v = v @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]]).T
+    return v - (0.0, 0.0, v[:, 2].min())
+
+
+@pytest.mark.parametrize("kind", ["vertex", "edge"])
+def test_piece_touching_a_structure_vertex_or_edge_only(kind):
+    """A steel cube (5 cm, 200 GPa) pressing a vertex or an edge into the top face of an ice
+    block: overlap volume of the cut corner (√3/2 s^3) or wedge (L s^2), normal the block's face
+    normal, contact area the cut triangle (3√3/2 s^2) or strip (2 L s). Then the block falls
+    under gravity onto the same cube held vertex/edge up, 1 cm off centre: the force on the
+    cube stays finite and points down (never pulls), the block tips off the point, and kinetic
+    + gravity energy never exceeds the start (the contact's elastic energy is >= 0, damping and
+    friction only remove energy)."""
+    from dem_core import overlap
+    block = box(0.1, 0.1, 0.02)
+    cube = cube_on_point(kind)
+    length = 0.05
+    for depth in (0.0, 1e-9, 1e-4, 1e-3, 4e-3):
+        r = overlap(block, cube + (0.011, -0.007, 0.01 - depth))
+        if kind == "vertex":
+            volume, area = np.sqrt(3) / 2 * depth ** 3, 3 * np.sqrt(3) / 2 * depth ** 2
+        else:
+            volume, area = length * depth ** 2, 2 * length * depth
+        assert r.volume == pytest.approx(volume, rel=1e-9, abs=1e-18)  # 0 below s ~ 1e-9 m
+        if depth >= 1e-4:
+            assert r.area == pytest.approx(area, rel=1e-9)
+            assert r.normal == pytest.approx([0.0, 0.0, 1.0], abs=1e-12)
+    # the block dropped on the point, 1 cm off its centre in x and y
+    wb = WorldBuilder()
+    wb.add_body(block, position=(0.01, 0.01, 0.0105), density=RHO_ICE, young_modulus=YOUNG_ICE,
+                friction=0.5)
+    flipped = cube * (1.0, 1.0, -1.0)  # point up at z = 0
+    s = wb.add_structure([flipped], position=(0.0, 0.0, 0.0), young_modulus=200e9,
+                         friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(),
+                     effects=("gravity", "damping", "friction", "ridge_contact"))
+
+    def energy():
+        return sim.kinetic_energy() + sim.potential_energy()["gravity"]
+    e0, worst, touched = energy(), -np.inf, 0
+    for _ in range(600):
+        sim.step(1)
+        worst = max(worst, energy() - e0)
+        force = sim.structure_wrench(s)[0]
+        assert np.all(np.isfinite(force))
+        assert force[2] <= 0.0  # never pulls (damping only cancels the elastic force)
+        touched += force[2] < 0.0  # the block pushes the cube down
+    assert touched > 50 and finite_state(world)
+    assert worst <= 1e-9 * e0
+    tilt = np.degrees(np.arccos(min(1.0, abs(quaternion_to_matrix(world.quaternion[0])[2, 2]))))
+    assert tilt > 5.0  # tipped off the point, away from the centre
