@@ -443,3 +443,54 @@ def test_piece_touching_a_structure_vertex_or_edge_only(kind):
     assert worst <= 1e-9 * e0
     tilt = np.degrees(np.arccos(min(1.0, abs(quaternion_to_matrix(world.quaternion[0])[2, 2]))))
     assert tilt > 5.0  # tipped off the point, away from the centre
+
+
+def test_tiny_rubble_and_slivers_set_the_time_step_and_rest_finite_on_the_floor():
+    """The smallest and the largest of 1000 Table 10 polygon pieces (the beta tails), a median
+    one, a 1:50 needle (10 x 0.2 x 0.2 cm) and a 1:50 plate (10 x 10 x 0.2 cm) dropped 1 mm onto
+    a floor, the tiny piece onto the big one. The step is at most frac sqrt(m/k) of each body
+    against the floor, m and the face area from trimesh (independent of the engine's mass
+    code), k = max(Y A / Lc, 0.25 Y Lc), Lc = 4 r; the needle sets it. At rest the floor
+    carries the total weight, and kinetic + gravity energy never exceeds the start."""
+    import trimesh
+    from dem_core import generate_rubble
+    from dem_core.limits import time_step_sliver
+    rubble = generate_rubble(1000, 0.0415, seed=5)
+    order = np.argsort(rubble.volume)
+    shapes = [rubble.pieces[i].vertices for i in (order[-1], order[500], order[0])]
+    shapes += [box(0.1, 0.002, 0.002), box(0.1, 0.1, 0.002)]
+    half = [float(-v[:, 2].min()) for v in shapes]
+    places = [(0.0, 0.0, half[0] + 1e-3), (0.3, 0.0, half[1] + 1e-3),
+              (0.0, 0.0, 2 * half[0] + half[2] + 2e-3), (0.0, 0.3, half[3] + 1e-3),
+              (0.3, 0.3, half[4] + 1e-3)]
+    wb = WorldBuilder()
+    for v, at in zip(shapes, places):
+        wb.add_body(v, position=at, density=RHO_ICE, young_modulus=YOUNG_ICE, friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=YOUNG_ICE, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(normal_damping=2.0, tangential_damping=1.0),
+                     effects=("gravity", "damping", "friction"))
+    own = []
+    for v in shapes:
+        mesh = trimesh.convex.convex_hull(v)
+        mass = RHO_ICE * mesh.volume
+        normals = np.round(mesh.face_normals, 9)
+        faces = {}
+        for n, a in zip(map(tuple, normals), mesh.area_faces):
+            faces[n] = faces.get(n, 0.0) + a  # the polygon faces of the triangulation
+        lc = 4.0 * (3.0 * mesh.volume / (4.0 * np.pi)) ** (1 / 3)
+        k = max(YOUNG_ICE * max(faces.values()) / lc, 0.25 * YOUNG_ICE * lc)
+        own.append(0.1 * np.sqrt(mass / k))
+    assert sim.dt <= min(own) * (1 + 1e-9)
+    assert int(np.argmin(own)) == 3 and own[0] / own[3] > 5  # the needle, well below the big
+    assert time_step_sliver(sim) is None  # within the 100x of the sliver warning
+    e0, worst = sim.kinetic_energy() + sim.potential_energy()["gravity"], -np.inf
+    for _ in range(200):
+        sim.step(30)
+        worst = max(worst, sim.kinetic_energy() + sim.potential_energy()["gravity"] - e0)
+        assert finite_state(world)
+    weight = G * np.sum(1.0 / world.inverse_mass)
+    assert worst <= 1e-12 * weight
+    assert -sim.plane_reactions()[0][2] == pytest.approx(weight, rel=1e-4)
+    assert sim.kinetic_energy() < 1e-9 * weight * 1e-3  # at rest
+    assert np.all(world.position[:, 2] > 0.0)  # nobody went through the floor
