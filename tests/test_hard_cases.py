@@ -3,6 +3,7 @@ as unstable with its cause and the error-controlled master recovers; a ship goin
 ship ramming the ridge at 2 m/s stays finite and gains no energy beyond the work done."""
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -494,3 +495,30 @@ def test_tiny_rubble_and_slivers_set_the_time_step_and_rest_finite_on_the_floor(
     assert -sim.plane_reactions()[0][2] == pytest.approx(weight, rel=1e-4)
     assert sim.kinetic_energy() < 1e-9 * weight * 1e-3  # at rest
     assert np.all(world.position[:, 2] > 0.0)  # nobody went through the floor
+
+
+def test_ridge_element_refuses_every_non_finite_hull_input_and_goes_on():
+    """tests/test_ridge_fmu.py sends NaN/inf in hull.x through the FMU; here every one of the
+    twelve hull inputs, NaN and inf, at the force element the FMU wraps: the step is refused
+    with the cause, nothing changes, and a valid retry is accepted."""
+    from dem_core.ridgefile import load_ridge
+    from fmu_ridge.ridge_element import RidgeForceElement
+    element = RidgeForceElement.from_scene(small_ship(), load_ridge(RIDGE))
+    element.set_inputs(hull__x=-2.3, hull__y=0.6, hull__z=-0.12, hull__vx=0.37)
+    element.initialize(0.0)
+    dt = element.dem_dt_max
+    assert element.step(0.0, dt)
+    good = {name: element[f"hull.{name}"] for name in
+            ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz")}
+    before = (element.sim.save_state(), element["force.fx"], element.time)
+    for name in good:
+        for bad in (math.nan, math.inf, -math.inf):
+            element[f"hull.{name}"] = bad
+            assert not element.step(element.time, dt)
+            assert "non-finite hull input state" in element.refusal_reason
+            element[f"hull.{name}"] = good[name]
+    state, fx, t = before
+    assert element.time == t and element["force.fx"] == fx
+    assert all(np.array_equal(a, element.sim.save_state()[k]) for k, a in state.items()
+               if isinstance(a, np.ndarray))
+    assert element.step(element.time, dt) and np.isfinite(element["force.fx"])
