@@ -211,7 +211,7 @@ class Simulation:
         if self.params.threads is None:
             if nb.get_num_threads() == nb.config.NUMBA_NUM_THREADS:  # not lowered by the caller
                 self._thread_tuner = thread_tuner()
-        n_chunks = self.params.n_chunks or 8 * nb.config.NUMBA_NUM_THREADS
+        n_chunks = self.params.n_chunks or 8 * nb.get_num_threads()
         self._scratch = make_batch_scratch(g, n_chunks)
         (self.world_vertices, self.world_face_normal, self.world_face_d,
          self.world_aabb) = g.world_arrays()
@@ -504,7 +504,6 @@ class Simulation:
         """Advance ``n`` steps of ``dt``. Raises SimulationError if the state goes bad."""
         if int(n) != n or n < 0:
             raise ValueError(f"n: must be an integer >= 0, got {n!r}")
-        w = self.world
         t0 = _time.perf_counter()
         if not self._forces_valid:
             t0 = self._compute_forces(t0, 0.0)
@@ -513,7 +512,6 @@ class Simulation:
         self._struct_moment_sum.fill(0.0)
         self._sum_steps = 0
         self._speed_limit = self.speed_limit()
-        dt = self.dt
         sleeping_on = self._sleep_speed > 0.0
         tuner = self._thread_tuner
         saved_threads = nb.get_num_threads()
@@ -542,8 +540,8 @@ class Simulation:
             if sleeping_on:
                 self._update_sleep()
                 t0 = self._tick("sleep", t0)
-            kick_kernel(self._awake, w.quaternion, w.velocity, w.omega_body, w.inverse_mass, w.inertia,
-                        self.force, self.torque, dt)
+            kick_kernel(self._awake, w.quaternion, w.velocity, w.omega_body, w.inverse_mass,
+                        w.inertia, self.force, self.torque, dt)
             t0 = self._tick("integrate", t0)
             self.time += dt
             self.step_count += 1

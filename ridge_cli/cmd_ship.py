@@ -58,6 +58,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--fmu-dir", type=Path, default=None, metavar="DIR",
                         help="cosim/osp: build the FMUs into DIR and keep them (default: a "
                              "temporary folder)")
+    parser.add_argument("--sleep-speed", type=float, default=None, metavar="V",
+                        help="m/s: sleeping rubble pieces with this threshold instead of the "
+                             "scene's ridge.sleep_speed (0 = off; an accuracy knob, see "
+                             "`ridge study accuracy --knobs sleep`)")
     parser.add_argument("--ssp", type=Path, default=None, metavar="OUT.ssp",
                         help="cosim/osp: also write the co-simulated system as an SSP 1.0 "
                              "archive (SystemStructure.ssd with the FMUs, their parameters "
@@ -152,7 +156,8 @@ def run(args: argparse.Namespace) -> int:
             result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
                               extrapolation=args.extrapolation, tolerance=args.tolerance,
                               max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
-                              fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval)
+                              fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
+                              sleep_speed=args.sleep_speed)
         _write_outputs(args, scene, result, coupling, fmus, end)
     info = result.info
     if checkpoint is not None:
