@@ -1,6 +1,11 @@
-"""Hard cases of the ship system (issue 15 §2): a communication step far too large is reported
-as unstable with its cause and the error-controlled master recovers; a ship going astern; a
-ship ramming the ridge at 2 m/s stays finite and gains no energy beyond the work done."""
+"""Hard cases (issue 15 §2). Ship system: a communication step far too large is reported as
+unstable with its cause and the error-controlled master recovers; a ship going astern; a ship
+ramming the ridge at 2 m/s stays finite and gains no energy beyond the work done; the ridge
+element refuses non-finite hull inputs. DEM engine (tiny worlds, closed forms): pieces created
+overlapping up to half their volume, steel plates on soft and stiff ice, a piece exactly on the
+waterline, pieces exactly face to face, a piece on a structure's vertex or edge, tiny rubble and
+1:50 slivers. The long variants (and the ship stopping in the ridge, ~1 min) are in
+benchmarks/hard_cases.py."""
 from __future__ import annotations
 
 import math
@@ -138,11 +143,6 @@ def finite_state(world):
                                                  world.quaternion, world.omega_body))
 
 
-def wall_lc(world, body):
-    """Lc of ``body`` against a plane (forces.characteristic_length, lc_factor 4)."""
-    return 4.0 * world.lc_radius[body]
-
-
 @pytest.mark.parametrize("fraction", [0.1, 0.3, 0.5])
 @pytest.mark.parametrize("damped", [False, True])
 def test_pieces_created_overlapping_separate_with_at_most_their_elastic_energy(fraction, damped):
@@ -150,7 +150,8 @@ def test_pieces_created_overlapping_separate_with_at_most_their_elastic_energy(f
     (free fall, so only the contact acts on their relative motion). The elastic force
     F = Y V / Lc with V = A s (A the 10 x 2 cm face, s the depth) derives from the potential
     U0 = Y A s0^2 / (2 Lc): undamped they leave with exactly U0 as kinetic energy (energy
-    conservation of the contact law), damped with less; never more, at any overlap up to half."""
+    conservation of the contact law), damped (eq. 8, γ_n 0.2) with what the 1-DOF law
+    integrated by scipy gives, less; never more, at any overlap up to half."""
     a, depth = 0.1, 0.1 * fraction
     wb = WorldBuilder()
     for x in (0.0, a - depth):
@@ -176,8 +177,20 @@ def test_pieces_created_overlapping_separate_with_at_most_their_elastic_energy(f
     assert world.velocity[0, 0] == pytest.approx(-world.velocity[1, 0], rel=1e-12)  # momentum
     assert np.all(np.abs(world.velocity[:, 1]) < 1e-12) and np.all(np.abs(world.omega_body) < 1e-9)
     assert released <= u0
-    if damped:
-        assert 0.5 * u0 < released < 0.95 * u0
+    if damped:  # the 1-DOF contact law integrated by scipy: m_red s'' = -max(k s + c s', 0)
+        from scipy.integrate import solve_ivp
+        m_red = RHO_ICE * a * 0.1 * 0.02 / 2
+        k = YOUNG_ICE * 0.1 * 0.02 / lc
+        c = 0.2 * np.sqrt(YOUNG_ICE * m_red / lc ** 3) * 0.1 * 0.02  # eq. 8, dV/dt = A s'
+
+        def apart(_, y):
+            return y[0]
+        apart.terminal = True
+        ode = solve_ivp(lambda _, y: [y[1], -max(k * y[0] + c * y[1], 0.0) / m_red], (0, 1),
+                        [depth, 0.0], events=apart, rtol=1e-11, atol=1e-14)
+        expected = 0.5 * m_red * ode.y_events[0][0][1] ** 2
+        # explicit damping on the step's velocity is first order in ω dt = frac = 0.1: 0.24 %
+        assert released == pytest.approx(expected, rel=5e-3) and expected < 0.9 * u0
     else:
         assert released == pytest.approx(u0, rel=1e-3)
 
