@@ -58,6 +58,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--fmu-dir", type=Path, default=None, metavar="DIR",
                         help="cosim/osp: build the FMUs into DIR and keep them (default: a "
                              "temporary folder)")
+    parser.add_argument("--frac", type=float, default=None, metavar="F",
+                        help="DEM time-step fraction instead of the scene's ridge.frac "
+                             "(dt = F sqrt(m/k); an accuracy knob, see `ridge study accuracy "
+                             "--knobs frac`)")
     parser.add_argument("--sleep-speed", type=float, default=None, metavar="V",
                         help="m/s: sleeping rubble pieces with this threshold instead of the "
                              "scene's ridge.sleep_speed (0 = off; an accuracy knob, see "
@@ -157,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
                               extrapolation=args.extrapolation, tolerance=args.tolerance,
                               max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
                               fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
-                              sleep_speed=args.sleep_speed)
+                              frac=args.frac, sleep_speed=args.sleep_speed)
         _write_outputs(args, scene, result, coupling, fmus, end)
     info = result.info
     if checkpoint is not None:

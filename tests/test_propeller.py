@@ -10,7 +10,11 @@ from models import Propeller, b_series, self_propulsion_rate
 from models.propeller import (b_series_j_max, b_series_polynomial, b_series_table_text,
                               load_open_water_csv, propeller_thrust_torque)
 
-SHARED_REFERENCE = Path("/work/shared/reference/wageningen-b-series.txt")
+#: the project's shared reference folder sits next to the repository (../shared); the sha256 of
+#: its B-series table, so the check runs on a clone without that folder too
+SHARED_REFERENCE = (Path(__file__).resolve().parent.parent.parent / "shared" / "reference"
+                    / "wageningen-b-series.txt")
+REFERENCE_SHA256 = "737db6d86edaf3c6d48df2e9ea5307063ec3cf51b064abb03bb698a7c2a3a466"
 CHECK_LINE = re.compile(r"#\s*J=([\d.]+)\s+P/D=([\d.]+)\s+Ae/Ao=([\d.]+)\s+Z=(\d+)\s*:\s*"
                         r"KT=([\d.]+)\s+10KQ=([\d.]+)\s+eta0=([\d.]+)")
 
@@ -22,9 +26,11 @@ def check_values():
 
 
 def test_packaged_table_is_the_reference():
-    if not SHARED_REFERENCE.exists():
-        pytest.skip("shared reference folder not present on this machine")
-    assert b_series_table_text() == SHARED_REFERENCE.read_text()
+    import hashlib
+    packaged = b_series_table_text()
+    assert hashlib.sha256(packaged.encode()).hexdigest() == REFERENCE_SHA256
+    if SHARED_REFERENCE.exists():
+        assert packaged == SHARED_REFERENCE.read_text()
 
 
 @pytest.mark.parametrize("row", check_values())
