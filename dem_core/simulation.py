@@ -50,6 +50,8 @@ from .world import World
 
 __all__ = ["Simulation", "SimulationParameters", "DEM_EFFECTS", "KNOWN_EFFECTS"]
 
+STANDARD_GRAVITY = 9.80665  # m/s^2, the guard's reference acceleration when gravity is off
+
 #: the effects this engine evaluates, and every effect name (dem_core.effects, the registry)
 DEM_EFFECTS = _DEM_EFFECTS
 KNOWN_EFFECTS = tuple(_EFFECT_REGISTRY)
@@ -259,7 +261,8 @@ class Simulation:
         Scene size L (m): the larger of twice the interquartile range of the dynamic centroids
         (the widest axis; robust to up to a quarter of stray bodies) and the farthest kinematic
         body from their median (the structure's reach), at least 1 m. Domain: |x - median|_max <= 100 m + 10 L.
-        Speed reference: the largest of sqrt(2 |g| L) (a free fall across the scene), the initial
+        Speed reference: the largest of sqrt(2 |g| L) (a free fall across the scene; standard
+        gravity when the scene has none), the initial
         speeds of the dynamic bodies and the prescribed speeds of structures and planes (updated
         at every :meth:`step` call); the limit is 20 x that reference: elastic contact, buoyancy
         and drag cannot speed a body up beyond the energy the loads put in, so a faster body is
@@ -280,7 +283,11 @@ class Simulation:
         self.scene_size = size
         self._domain_radius = (float(self.params.domain_radius)
                                if self.params.domain_radius is not None else 100.0 + 10.0 * size)
-        gravity = float(np.linalg.norm(self._gravity)) if "gravity" in self.effects else 0.0
+        # without gravity the free fall of standard gravity still sets the reference: a world at
+        # rest with no weight (pieces created overlapping in a dry, weightless test) must not
+        # get a speed limit of 0 m/s
+        gravity = (float(np.linalg.norm(self._gravity)) if "gravity" in self.effects
+                   else STANDARD_GRAVITY)
         speed0 = float(np.max(np.linalg.norm(w.velocity[d], axis=1)
                               + g.bounding_radius[d] * np.linalg.norm(w.omega_body[d], axis=1)))
         self._speed_floor = max(math.sqrt(2.0 * gravity * size), speed0)

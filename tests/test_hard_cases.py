@@ -195,6 +195,22 @@ def test_pieces_created_overlapping_separate_with_at_most_their_elastic_energy(f
         assert released == pytest.approx(u0, rel=1e-3)
 
 
+def test_pieces_created_overlapping_in_a_weightless_world_separate_without_a_refusal():
+    """No gravity, at rest: the guard's speed reference is standard gravity's free fall across
+    the scene (not 0 m/s), so the contact may push the pieces apart; momentum stays zero."""
+    wb = WorldBuilder()
+    for x in (0.0, 0.07):                      # 30 % overlap
+        wb.add_body(box(0.1, 0.1, 0.02), position=(x, 0.0, 0.0), density=RHO_ICE,
+                    young_modulus=YOUNG_ICE, friction=0.5)
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(), effects=("damping",))
+    assert sim.speed_limit() > 20.0 * np.sqrt(2 * 9.8 * 1.0) * 0.99
+    sim.step(400)
+    assert not np.any(sim.pair_volume > 0.0) and finite_state(world)
+    assert world.velocity[0, 0] < 0.0 < world.velocity[1, 0]
+    assert world.velocity[0, 0] == pytest.approx(-world.velocity[1, 0], rel=1e-12)
+
+
 def test_overlap_beyond_half_the_volume_is_refused_naming_the_cause():
     wb = WorldBuilder()
     for x in (0.0, 0.045):  # 55 % of each box
