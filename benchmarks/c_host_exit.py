@@ -8,7 +8,7 @@ and the wall time per run; exits non-zero if any run did not exit 0.
 The crash this guards against was intermittent (about 1 in 50 to 1 in 10 runs, more under load):
 scipy's C++ extension modules imported lazily after the FMU's native exit handler was armed had
 their exit-time destructors run before the interpreter's finalisation (see
-``models.fmu_adapter._rearm_native_exit``). A single test run cannot show that it is gone; this
+``models.fmu_runtime._rearm_native_exit``). A single test run cannot show that it is gone; this
 does, with a count.
 
 Usage: ``python benchmarks/c_host_exit.py [--runs 50] [--only Hydrostatics,Ridge]``

@@ -64,6 +64,10 @@ def main(argv=None):
     parser.add_argument("--still", type=float, default=1e-4,
                         help="m: a body that moved less over the timed steps counts as still")
     parser.add_argument("--still-speed", type=float, default=1e-3, help="m/s, see --still")
+    parser.add_argument("--preroll", type=float, default=0.0,
+                        help="s: move the structure at its speed this long before the warm-up "
+                             "(from --advance), so it is in the rubble with the rubble pushed "
+                             "aside, not placed onto it")
     parser.add_argument("--sleep-speed", type=float, default=None,
                         help="m/s: sleeping on with this threshold (default: the scene's)")
     args = parser.parse_args(argv)
@@ -78,6 +82,8 @@ def main(argv=None):
     ridge = load_ridge(args.ridge)
     sim = (_ship_simulation if scene.kind == "ship" else _punch_simulation)(scene, ridge,
                                                                            args.advance)
+    if args.preroll > 0.0:
+        sim.step(int(round(args.preroll / sim.dt)))
     sim.step(args.warmup)
     w = sim.world
     dyn = w.dynamic_bodies
@@ -95,6 +101,7 @@ def main(argv=None):
     still = (moved < args.still) & (max_speed < args.still_speed)
     print(json.dumps(dict(
         scene=scene.name, pieces=int(dyn.size), dt=sim.dt, steps=args.steps,
+        structure_time_s=round(sim.time, 4),
         threads=int(os.environ.get("NUMBA_NUM_THREADS", "0")) or None,
         ms_per_step=round(1e3 * wall / args.steps, 3),
         particle_steps_per_s=round(dyn.size * args.steps / wall),

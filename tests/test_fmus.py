@@ -855,3 +855,21 @@ def test_hydrostatics_fmu_carries_its_table(fmu_dir, tmp_path):
     finally:
         run.close()
     assert fz == pytest.approx(table.evaluate(-0.12, 0.0, 0.0)[0], rel=1e-12)
+
+
+def test_an_fmu_imports_the_runtime_only_not_the_builder():
+    """Issue 17 §4: the slave script and the module it imports carry nothing of our build
+    (script generation, zip, native binding): a host loading an FMU imports the runtime.
+    (pythonfmu's own package imports its builder; that is not ours to drop.)"""
+    import subprocess
+    import sys
+
+    from models.fmu_build import slave_script
+    script = slave_script(SHIP_COMPONENTS[0])
+    assert "import models.fmu_runtime" in script and "fmu_build" not in script.split('"""')[-1]
+    probe = ("import sys, models.fmu_runtime; "
+             "bad = [m for m in ('models.fmu_build', 'models.fmu_adapter') if m in sys.modules]; "
+             "print(bad)")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]", out
