@@ -23,7 +23,8 @@ import numpy as np
 
 from .atomic import atomic_path
 
-__all__ = ["CheckpointError", "fingerprint", "save_checkpoint", "load_checkpoint"]
+__all__ = ["CheckpointError", "fingerprint", "save_checkpoint", "load_checkpoint",
+           "remove_stale_temporaries"]
 
 FORMAT = "ice-ridge-dem checkpoint"
 FORMAT_VERSION = 1
@@ -88,10 +89,25 @@ def save_checkpoint(path, kind: str, inputs_fingerprint: str, sim_state: dict,
     entries.update({f"sim.{k}": np.asarray(v) for k, v in sim_state.items()})
     entries.update({f"run.{k}": np.asarray(v) for k, v in run_arrays.items()})
     path = Path(path)
+    remove_stale_temporaries(path)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **entries)
     return path
+
+
+def remove_stale_temporaries(path) -> list[Path]:
+    """Remove the temporaries of ``path`` that an earlier writer killed mid-write left behind
+    (``.<name>.XXXX<suffix>`` of :func:`dem_core.atomic.atomic_path`; SIGKILL cannot be caught,
+    so such a file can remain, while the checkpoint itself is intact: it is only ever replaced
+    whole). One run writes a checkpoint, so any other temporary of it is stale. Returns them."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    stale = [p for p in path.parent.glob(f".{path.name}.*{path.suffix}") if p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
 
 
 def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dict]:

@@ -314,9 +314,30 @@ def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_
     if sig == signal.SIGINT:
         assert proc.returncode == 130, err
         one_line_error(err, "ridge build: interrupted at t = ", "state saved to the checkpoint")
+        assert listing(tmp_path) == ["slow.toml", "state.npz"]
     else:
         assert proc.returncode == -signal.SIGKILL
-    assert listing(tmp_path) == ["slow.toml", "state.npz"]
+        # a kill during a checkpoint write may leave that write's temporary (it cannot be
+        # caught); the checkpoint itself is whole, and the next save removes the temporary
+        files = listing(tmp_path)
+        stale = [name for name in files if name.startswith(".state.npz.")]
+        assert [name for name in files if name not in stale] == ["slow.toml", "state.npz"]
+        with np.load(ckpt, allow_pickle=False) as data:
+            assert str(data["kind"]) == "ridge build"
+        from dem_core.checkpoint import remove_stale_temporaries
+        assert sorted(p.name for p in remove_stale_temporaries(ckpt)) == sorted(stale)
+        assert listing(tmp_path) == ["slow.toml", "state.npz"]
+
+
+def test_the_next_checkpoint_save_removes_a_killed_writers_temporary(tmp_path):
+    from dem_core.checkpoint import load_checkpoint, save_checkpoint
+    path = tmp_path / "state.npz"
+    (tmp_path / ".state.npz.k1ll3d.npz").write_bytes(b"half a checkpoint")
+    (tmp_path / ".other.npz.k1ll3d.npz").write_bytes(b"not ours")
+    save_checkpoint(path, "punch", "f" * 64, {"x": np.arange(3.0)}, {"steps": np.int64(4)})
+    assert listing(tmp_path) == [".other.npz.k1ll3d.npz", "state.npz"]
+    state, run = load_checkpoint(path, "punch", "f" * 64)
+    assert np.array_equal(state["x"], np.arange(3.0)) and int(run["steps"]) == 4
 
 
 # ------------------------------------------------------------ 4. runs that cannot finish
