@@ -191,6 +191,11 @@ _NATIVE_EXIT_HELPERS: dict = {}
 _NATIVE_EXIT_ARMED_AT = [-1]
 
 
+def _non_finite(names, values) -> list[str]:
+    """``"name = value"`` for each of ``names`` whose value is not finite."""
+    return [f"{name} = {values[name]}" for name in names if not math.isfinite(values[name])]
+
+
 def _register_native_exit(resources: str | None, model_identifier: str) -> None:
     """Once per FMU library: let the native helper (see :data:`_HELPER_SOURCE`) finalise
     pythonfmu's interpreter at process exit before pythonfmu's own teardown corrupts the heap,
@@ -519,8 +524,7 @@ class ComponentSlave(Fmi2Slave):
             self._fail(f"initialisation failed: {type(exc).__name__}: {exc}")
             return
         values = component.values
-        bad = [f"{name} = {values[name]}" for name in self._output_names
-               if not math.isfinite(values[name])]
+        bad = _non_finite(self._output_names, values)
         if bad:
             self._fail(f"initialisation failed: non-finite output(s) {', '.join(bad)} from the "
                        f"parameters and initial inputs")
@@ -577,8 +581,7 @@ class ComponentSlave(Fmi2Slave):
                         f"go back); the instance stays at t={self._time} s")
             return False
         inputs = self._inputs
-        bad = [f"{name} = {inputs[name]}" for name in self._input_names
-               if not math.isfinite(inputs[name])]
+        bad = _non_finite(self._input_names, inputs)
         if bad:
             self.log(f"{self.modelName}: step from t={current_time} s refused: non-finite "
                      f"input(s) {', '.join(bad)}; the instance keeps its state and outputs at "
@@ -604,8 +607,7 @@ class ComponentSlave(Fmi2Slave):
                      Fmi2Status.discard)
             return False
         outputs = self._outputs
-        bad = [f"{name} = {values[name]}" for name in self._output_names
-               if not math.isfinite(values[name])]
+        bad = _non_finite(self._output_names, values)
         if bad:
             self._fail(f"step from t={current_time} s by {step_size} s gave non-finite "
                        f"output(s) {', '.join(bad)}; the component state is no longer valid")
