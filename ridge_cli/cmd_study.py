@@ -15,26 +15,40 @@ def add_parser(subparsers) -> None:
             "Gauss-Seidel co-simulation, coupling = Jacobi / Jacobi with extrapolation / "
             "Gauss-Seidel / error-controlled, frac = DEM time-step fraction, sleep = sleep "
             "speed of the pieces (0 = off); punch scenes: frac, sleep, speed = punch speed "
-            "x2/x1/x0.5), run every setting in parallel worker processes (one numba thread "
-            "each), and measure its wall time and its errors against the finest setting of "
-            "that knob (ship: surge-velocity curve RMS / arrival speed, minimum speed, its "
-            "time, mean ridge force; punch: force-depth curve RMS / "
-            "peak, peak, plateau). Writes DIR/study.csv, DIR/<knob>.png (error against wall "
-            "time, log axes, Pareto front) and DIR/runs/*.json (one per run; a rerun skips "
-            "finished runs, so an interrupted study resumes), and prints per knob the cheapest "
+            "x2/x1/x0.5; both: shape = box / polygon rubble, the boxes as large as the "
+            "polygon pieces on average (same mean plan area and volume), thickness = rubble "
+            "thickness x1.5/x1.25/x1 of the scene's (fewer pieces when thicker); the "
+            "reference of each knob is its last value), run every setting in parallel worker "
+            "processes (one numba thread each), and measure its wall time and its errors "
+            "against the finest setting of that knob (ship: surge-velocity curve RMS / "
+            "arrival speed, minimum speed, its time, mean ridge force; punch: force-depth "
+            "curve RMS / peak, peak, plateau). shape and thickness change the ridge: each of "
+            "their settings is run on a ridge the study builds for it (as `ridge build` does, "
+            "the scene's seed and creation) into DIR/ridges/<knob>=<value>.npz, once (the "
+            "scene's own rubble: DIR/ridges/reference=scene.npz); a new ridge is a new random "
+            "sample, so their errors include the sample-to-sample spread. Settings that are "
+            "the same run (e.g. ship sleep 0 and the monolithic reference) are run once. "
+            "Writes DIR/study.csv (one row per setting; build_s = the ridge's build time, "
+            "apart from wall_s), DIR/<knob>.png (error against wall time, log axes, Pareto "
+            "front) and DIR/runs/*.json (one per run; a rerun skips finished runs and built "
+            "ridges, so an interrupted study resumes), and prints per knob the cheapest "
             "setting whose first error meets --tolerance, and the combined setting with its "
             "measured error and time."),
     )
     parser.add_argument("what", choices=("accuracy",), help="the study to run")
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship or punch scene")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
-                        help="built ridge (default: the one shipped for the scene, if any)")
+                        help="built ridge of the knobs other than shape and thickness "
+                             "(default: the one shipped for the scene, if any; not needed when "
+                             "only shape and thickness are studied)")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
                         help="output folder (created; an existing study there is resumed)")
     parser.add_argument("--tolerance", type=float, default=0.01, metavar="T",
                         help="relative error the recommendation must meet (default 0.01)")
     parser.add_argument("--knobs", default=None, metavar="K1,K2",
-                        help="comma-separated knobs (default: all of the scene's kind)")
+                        help="comma-separated knobs (default: all of the scene's kind): "
+                             "ship step, coupling, frac, sleep, shape, thickness; punch frac, "
+                             "speed, sleep, shape, thickness")
     parser.add_argument("--max-time", type=float, default=None, metavar="T",
                         help="simulate only T s per run (ship: of the run; punch: at the base "
                              "speed)")
@@ -53,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from ridge_cli.cmd_build import load_scene_checked
     from ridge_cli.cmd_ship import shipped_ridge
     from ridge_cli.main import CliError
-    from studies.accuracy import ERRORS, plan_study, run_study
+    from studies.accuracy import ERRORS, RIDGE_KNOBS, plan_study, run_study
 
     if args.output.exists() and not args.output.is_dir():
         raise CliError(f"-o/--output: {str(args.output)!r} exists and is not a folder")
@@ -65,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     knobs = [k.strip() for k in args.knobs.split(",")] if args.knobs else None
     plan_study(scene, knobs)  # unknown knob: one line before anything runs
     ridge = args.ridge if args.ridge is not None else shipped_ridge(scene)
-    if ridge is None:
+    ridge_knobs_only = knobs is not None and all(k in RIDGE_KNOBS for k in knobs)
+    if ridge is None and not ridge_knobs_only:
         raise CliError(f"--ridge: no ridge ships for {scene.name!r}; build one with "
                        f"`ridge build {args.scene} -o RIDGE.npz`")
     bar = tqdm(total=None, desc="study runs", unit="run", disable=args.quiet, file=sys.stderr)
@@ -83,6 +98,9 @@ def run(args: argparse.Namespace) -> int:
     error = ERRORS[scene.kind][0]
     print(f"{result['ran']} run(s) made, {result['planned'] - result['ran']} found in "
           f"{args.output / 'runs'}")
+    if result["built"]:
+        print(f"{len(result['built'])} ridge(s) built in {args.output / 'ridges'}: "
+              f"{', '.join(result['built'])}")
     for knob, rec in result["recommendation"].items():
         if rec is None:
             print(f"{knob}: no setting meets {error} <= {args.tolerance:g}")

@@ -12,12 +12,43 @@ ship scenes (errors of the surge-velocity curve against the reference run):
   (tolerance ``coupling_tolerance``) at the base step; reference: the monolithic run;
 * ``frac`` — the DEM time-step fraction of the monolithic run; reference: the smallest;
 * ``sleep`` — the sleep speed (m/s, :mod:`dem_core.sleep`) of the monolithic run; reference: 0
-  (sleeping off, every piece simulated at every step).
+  (sleeping off, every piece simulated at every step);
+* ``shape``, ``thickness`` — ridge knobs, below (monolithic runs).
 
 punch scenes (errors of the force–depth curve against the reference run):
 
 * ``frac``, ``sleep`` — as above; ``speed`` — punch speed x 2, x 1, x 0.5 (the slowest is the
-  reference).
+  reference); ``shape``, ``thickness`` — ridge knobs.
+
+Ridge knobs change the rubble, so each of their settings gets its own ridge, built by the study
+(:func:`dem_core.ridge_builder.build_ridge` on the scene with that setting, as ``ridge build``
+does, the scene's seed and creation) into ``ridges/<knob>=<value>.npz``; every other knob runs
+on the study's ``ridge`` (``--ridge``).
+
+* ``shape`` — ``box`` against ``polygon`` (the reference). The box pieces are made as large as
+  the polygon pieces on average: the box's mean plan area L x W is the polygon pieces' mean
+  plan area (their mean volume / thickness, sampled as :meth:`dem_core.scene.Scene.
+  mean_piece_volume` samples it: 2000 pieces, fixed seed), and L / W is
+  the ratio of the polygons' mean AABB length to width (beta means). The box's ±50 / 10 / 5 %
+  variations are symmetric and independent, so the mean box volume L x W x T equals the mean
+  polygon volume: the same solid volume takes about the same number of pieces, and the
+  comparison is shape against shape at equal piece count and size (see :func:`matched_box`).
+* ``thickness`` — the rubble thickness as a factor of the scene's, 1.5, 1.25, 1 (the reference:
+  the scene's own thickness). The piece count goes as 1 / thickness (the keel's solid volume is
+  fixed by the profile and void fraction); the reference is the scene's own because the
+  thickness is a property of the ice the scene describes (Tables 8 and 10): thicker rubble is a
+  cheaper, coarser stand-in for it (fewer pieces, a longer time step), thinner rubble would be
+  another ice, and dearer. The level ice keeps the scene's thickness.
+
+A ridge knob's error includes the sample-to-sample spread: another ridge is another random
+sample of pieces and paths, even at the reference setting (seed sweep of punch_small: the peak's
+coefficient of variation is 0.25), so only an error well above that spread is the knob's.
+
+Runs that are the same run (the same options after the scene's values are filled in) are made
+once and shared: on a ship scene ``sleep`` 0 and ``frac`` = the scene's frac are the monolithic
+reference, ``coupling`` gauss-seidel is ``step`` 0.01 s; on a punch scene ``frac`` = the
+scene's, ``speed`` x 1 and ``sleep`` 0 are one run; ``shape`` polygon and ``thickness`` 1 share
+one ridge and run (``ridges/reference=scene.npz``) when the scene's rubble is polygon.
 
 Errors. Ship: ``rms`` = RMS of vx(t) − vx_ref(t) over the common times / the arrival speed;
 ``min_speed`` = |min vx − min vx_ref| / arrival speed; ``min_time`` = |t(min vx) − t_ref| s;
@@ -26,11 +57,16 @@ reference resistance at the same depths / the reference peak; ``peak`` and ``pla
 relative differences of the peak and plateau (mean resistance once the base is below the keel).
 The first error named is the one ``--tolerance`` applies to.
 
-Outputs in DIR: ``fmus/`` (ship scenes: the FMUs, built once), ``runs/<knob>=<value>.json`` (one per run, written atomically as each finishes;
-a rerun skips them, so an interrupted study resumes), ``study.csv`` (one row per run: knob,
-value, wall_s, the errors, DEM steps, pieces), ``<knob>.png`` (error against wall time, log
-axes, the Pareto front marked), and the printed recommendation: per knob the cheapest setting
-whose error meets the tolerance, and the combined setting of those, run and measured.
+Outputs in DIR: ``fmus/`` (ship scenes with co-simulated runs: the FMUs, built once),
+``ridges/<knob>=<value>.npz`` (the ridge knobs' ridges, each written atomically once it is
+built, its build time in its metadata; a rerun reuses them), ``runs/<knob>=<value>.json`` (one
+per distinct run, written atomically as each finishes; a rerun skips them, so an interrupted
+study resumes), ``study.csv`` (one row per setting: knob, value, wall_s, the errors, DEM steps,
+pieces, build_s = the wall time of building that setting's ridge, empty for the knobs run on the
+given ridge), ``<knob>.png`` (error against wall time, log axes, the Pareto front marked), and
+the printed recommendation: per knob the cheapest setting (by run wall time; a ridge is built
+once for many runs) whose error meets the tolerance, and the combined setting of those, run and
+measured (on a ridge built with the chosen shape and thickness when those are not the scene's).
 
 Runs go in parallel over ``workers`` processes (default: the machine's cores), each with
 NUMBA_NUM_THREADS = 1.
@@ -49,7 +85,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["KNOBS", "Setting", "plan_study", "run_study"]
+__all__ = ["KNOBS", "RIDGE_KNOBS", "Setting", "matched_box", "plan_study", "run_study"]
 
 #: knob -> (scene kinds, values coarse -> fine; the last is the reference)
 KNOBS = {
@@ -59,13 +95,19 @@ KNOBS = {
                      "monolithic"],
         "frac": [0.2, 0.1, 0.05],
         "sleep": [0.01, 0.003, 0.001, 0.0],
+        "shape": ["box", "polygon"],
+        "thickness": [1.5, 1.25, 1.0],
     },
     "punch": {
         "frac": [0.2, 0.1, 0.05],
         "speed": [2.0, 1.0, 0.5],
         "sleep": [0.01, 0.003, 0.001, 0.0],
+        "shape": ["box", "polygon"],
+        "thickness": [1.5, 1.25, 1.0],
     },
 }
+#: Knobs that change the ridge (each setting is run on a ridge built for it).
+RIDGE_KNOBS = ("shape", "thickness")
 ERRORS = {"ship": ("rms", "min_speed", "min_time", "mean_force"),
           "punch": ("rms", "peak", "plateau")}
 BASE_STEP = 0.01  # s, communication step of the ship knobs other than ``step``
@@ -83,7 +125,8 @@ class Setting:
 
 
 def plan_study(scene, knobs=None) -> list[Setting]:
-    """The settings of the study (every value of every chosen knob; shared references once)."""
+    """The settings of the study: every value of every chosen knob, one row each (settings
+    that are the same run share its file, :func:`run_files`)."""
     kind = scene.kind
     if kind not in KNOBS:
         raise ValueError(f"scene.kind: {kind!r}; the accuracy study takes ship or punch scenes")
@@ -152,43 +195,192 @@ def _record(kind, result, knob, value, wall) -> dict:
                 pieces=pieces, curve=curve)
 
 
-def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None):
+def matched_box(scene) -> tuple[float, float]:
+    """(box_length, box_width) m of box pieces as large as the scene's polygon pieces: L x W =
+    the polygons' mean plan area (mean volume / thickness, the sample of
+    :meth:`dem_core.scene.Scene.mean_piece_volume`), L / W = mean AABB length / mean AABB width
+    (the beta means of :data:`dem_core.rubble.DEFAULT_PARAMS`). The box variations are
+    symmetric and independent, so the mean box volume L x W x T is the mean polygon volume."""
+    import dataclasses
+
+    from dem_core.rubble import DEFAULT_PARAMS
+    polygon = dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge,
+                                                                   rubble_shape="polygon"))
+    area = polygon.mean_piece_volume("sample") / scene.ridge.rubble_thickness
+    (aw, bw), (al, bl) = DEFAULT_PARAMS["width_beta"], DEFAULT_PARAMS["length_beta"]
+    ratio = (al / (al + bl)) / (aw / (aw + bw))
+    width = math.sqrt(area / ratio)
+    return ratio * width, width
+
+
+def _ridge_overrides(scene, choice) -> dict:
+    """The scene fields ({"ridge.name": value}) that the ridge-knob settings in ``choice``
+    ({knob: value}) change; {} = the scene's own ridge."""
+    r = scene.ridge
+    out = {}
+    if "shape" in choice:
+        if choice["shape"] == "box":
+            length, width = matched_box(scene)
+            out.update({"ridge.rubble_shape": "box", "ridge.box_length": length,
+                        "ridge.box_width": width})
+        elif r.rubble_shape != "polygon":
+            out["ridge.rubble_shape"] = "polygon"
+    if "thickness" in choice and float(choice["thickness"]) != 1.0:
+        out["ridge.rubble_thickness"] = float(choice["thickness"]) * r.rubble_thickness
+    return out
+
+
+def _changes_ridge(scene, knob, value) -> bool:
+    """Whether ``knob = value`` gives another ridge than the scene's own (without sampling)."""
+    if knob == "shape":
+        return value == "box" or scene.ridge.rubble_shape != "polygon"
+    return knob == "thickness" and float(value) != 1.0
+
+
+def _ridge_key(scene, choice) -> str | None:
+    """The ridge file name (no suffix) of the ridge-knob settings in ``choice``: None when
+    ``choice`` has no ridge knob (the study's given ridge), "reference=scene" for the scene's own
+    ridge built by the study, else "knob=value[,knob=value]"."""
+    knobs = [k for k in RIDGE_KNOBS if k in choice]
+    if not knobs:
+        return None
+    changed = [f"{k}={choice[k]}" for k in knobs if _changes_ridge(scene, k, choice[k])]
+    return ",".join(changed) if changed else "reference=scene"
+
+
+def _scene_with(scene_path, overrides: dict):
+    """The scene file with ``overrides`` ({"section.name": value}) applied, validated as a
+    scene file is (:func:`dem_core.scene.parse_scene`)."""
+    from dem_core.scene import load_scene, parse_scene
+    if not overrides:
+        return load_scene(scene_path)
+    try:
+        import tomllib
+    except ImportError:  # Python < 3.11
+        import tomli as tomllib
+    path = Path(scene_path).resolve()
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    for name, value in overrides.items():
+        section, key = name.split(".")
+        data.setdefault(section, {})[key] = value
+    return parse_scene(data, base_dir=path.parent, source=path)
+
+
+def _run_options(scene, knob, value) -> dict:
+    """The run a setting stands for, with the scene's values filled in: ship {mode, step,
+    coupling, frac, sleep, ridge}; punch {frac, speed, sleep, ridge}; ``ridge`` = the ridge key
+    (None: the given ridge). Two settings with equal options are one run."""
+    ridge = _ridge_key(scene, {knob: value}) if knob in RIDGE_KNOBS else None
+    frac = float(value) if knob == "frac" else float(scene.ridge.frac)
+    sleep = float(value) if knob == "sleep" else float(scene.ridge.sleep_speed)
+    if scene.kind == "ship":
+        cosim = knob in ("step", "coupling") and value != "monolithic"
+        return dict(mode="cosim" if cosim else "monolithic",
+                    step=(float(value) if knob == "step" else BASE_STEP) if cosim else None,
+                    coupling=(value if knob == "coupling" else "gauss-seidel") if cosim else None,
+                    frac=frac, sleep=sleep, ridge=ridge)
+    return dict(frac=frac, speed=float(value) if knob == "speed" else 1.0, sleep=sleep,
+                ridge=ridge)
+
+
+def run_files(scene, settings) -> dict:
+    """{setting: run file name (no suffix)}: settings that stand for the same run
+    (:func:`_run_options`) share one file, named after the first of them in the order of
+    :data:`KNOBS` whichever knobs are chosen (so a study of other knobs in the same folder
+    finds it); the monolithic reference is "reference=monolithic"."""
+    def spec(s):
+        return tuple(sorted(_run_options(scene, s.knob, s.value).items()))
+    first = {}
+    for s in [Setting(k, v) for k, values in KNOBS[scene.kind].items() for v in values]:
+        first.setdefault(spec(s), s)
+    out = {}
+    for s in settings:
+        name = first.setdefault(spec(s), s)
+        out[s] = "reference=monolithic" if name.value == "monolithic" else name.key
+    return out
+
+
+def _ensure_ridge(scene_path, outdir, scene, choice) -> tuple[str | None, dict | None]:
+    """The ridge of the ridge-knob settings in ``choice``: built into DIR/ridges/<key>.npz
+    (atomically) unless it is there; returns (path, build record) or (None, None) when
+    ``choice`` has no ridge knob. The record (also in the file's metadata, key "study"):
+    build_s, built (whether this call built it), pieces, terminated_by."""
+    key = _ridge_key(scene, choice)
+    if key is None:
+        return None, None
+    path = Path(outdir) / "ridges" / f"{key}.npz"
+    if path.is_file():
+        from dem_core.ridgefile import load_ridge
+        record = dict(load_ridge(path).metadata["study"], built=False)
+        return str(path), record
+    from dem_core.ridge_builder import build_ridge
+    from dem_core.ridgefile import save_ridge
+    overrides = _ridge_overrides(scene, {k: choice[k] for k in RIDGE_KNOBS if k in choice})
+    ridge_scene = _scene_with(scene_path, overrides)
+    wall = _time.perf_counter()
+    built = build_ridge(ridge_scene)
+    record = dict(build_s=_time.perf_counter() - wall, pieces=int(built.stats["n_particles"]),
+                  terminated_by=str(built.stats["terminated_by"]), overrides=overrides)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_ridge(path, built.arrays, {**built.metadata, "study": record})
+    return str(path), dict(record, built=True)
+
+
+def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None,
+                 outdir=None):
     """One run (in a worker process; ``fmus``: the FMUs built once by the study); returns its
     curve and figures. Ship: ``step`` = a Gauss–Seidel co-simulation at that step, ``coupling``
-    = that coupling at BASE_STEP, ``frac`` = the monolithic run with that DEM step fraction."""
+    = that coupling at BASE_STEP, the other knobs monolithic runs. A ridge knob's run is made on
+    its own ridge (:func:`_ensure_ridge`: built into ``outdir``/ridges first unless it is
+    there); its build time is not in the run's wall time."""
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
-    wall = _time.perf_counter()
-    if scene.kind == "ship":
-        options = dict(step=BASE_STEP, coupling="gauss-seidel", frac=None, sleep=None)
-        if value == "monolithic" or knob in ("frac", "sleep"):
-            options["step"] = "monolithic"
-        if knob in options and value != "monolithic":
-            options[knob] = value
-        result = _ship_run(scene, ridge, max_time=max_time, fmus=fmus, **options)
-    else:
-        result = _punch_run(scene, ridge, frac=value if knob == "frac" else None,
-                            speed_factor=float(value) if knob == "speed" else 1.0,
-                            max_time=max_time, sleep=value if knob == "sleep" else None)
-    return _record(scene.kind, result, knob, value, wall)
+    return _run_choice(scene_path, scene, ridge, {knob: value}, max_time, fmus, outdir, knob,
+                       value)
 
 
-def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None):
+def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, outdir=None):
     """The combined setting: every knob at its recommended value (ship: a co-simulation at the
-    chosen step and coupling with the chosen frac; punch: the chosen frac and speed)."""
+    chosen step and coupling, BASE_STEP and Gauss–Seidel when not chosen, with the chosen frac
+    and sleep; punch: the chosen frac, speed and sleep; both: on the ridge of the chosen shape
+    and thickness, whose ridge FMU is then built for it)."""
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
+    return _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, "combined",
+                       choice)
+
+
+def _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, knob, value):
+    built_ridge, build = _ensure_ridge(scene_path, outdir, scene, choice)
+    if built_ridge is not None:
+        ridge = built_ridge
+        scene = _scene_with(scene_path, build["overrides"])
+    if scene.kind == "ship":
+        if knob == "combined":
+            step, coupling = choice.get("step", BASE_STEP), choice.get("coupling", "gauss-seidel")
+        else:  # one knob: a co-simulation for step and coupling, else monolithic
+            cosim = knob in ("step", "coupling") and value != "monolithic"
+            step = (value if knob == "step" else BASE_STEP) if cosim else "monolithic"
+            coupling = value if knob == "coupling" and cosim else "gauss-seidel"
+        if step != "monolithic" and coupling != "monolithic" and built_ridge is not None:
+            # the ridge FMU carries its ridge: build the FMUs for this one
+            from cosim.ship_run import build_ship_fmus
+            fmus = {k: str(v) for k, v in build_ship_fmus(
+                scene, Path(ridge), Path(outdir) / "fmus" / Path(ridge).stem).items()}
     wall = _time.perf_counter()
     if scene.kind == "ship":
-        result = _ship_run(scene, ridge, step=choice.get("step", BASE_STEP),
-                           coupling=choice.get("coupling", "gauss-seidel"),
-                           frac=choice.get("frac"), max_time=max_time, fmus=fmus,
-                           sleep=choice.get("sleep"))
+        result = _ship_run(scene, ridge, step=step, coupling=coupling,
+                           frac=choice.get("frac"), sleep=choice.get("sleep"),
+                           max_time=max_time, fmus=fmus)
     else:
         result = _punch_run(scene, ridge, frac=choice.get("frac"),
                             speed_factor=float(choice.get("speed", 1.0)), max_time=max_time,
                             sleep=choice.get("sleep"))
-    return _record(scene.kind, result, "combined", choice, wall)
+    run = _record(scene.kind, result, knob, value, wall)
+    if build is not None:
+        run["build"] = {k: build[k] for k in ("build_s", "built", "pieces", "terminated_by")}
+    return run
 
 
 def _errors(kind, run, reference) -> dict:
@@ -253,29 +445,41 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
     runs_dir = outdir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     ridge = str(Path(ridge).resolve()) if ridge is not None else None
-    unique = {(s.knob if s.value != "monolithic" else "*", s.value): s for s in settings}
-    todo = [s for s in unique.values()
-            if not (runs_dir / f"{_file_key(s)}.json").exists()]
+    files = run_files(scene, settings)
+    unique = {}  # run file -> the first setting of the plan that it is
+    for s in settings:
+        unique.setdefault(files[s], s)
+    todo = [s for f, s in unique.items() if not (runs_dir / f"{f}.json").exists()]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
-    fmus = None
-    if scene.kind == "ship" and "ridge_contact" in scene.effects:
-        # built once here, loaded by every co-simulated run (a worker only extracts them)
-        from cosim.ship_run import build_ship_fmus
-        fmus = {k: str(v) for k, v in build_ship_fmus(scene, Path(ridge), outdir / "fmus").items()}
+    fmus = {}
+
+    def ship_fmus():
+        """The FMUs of the given ridge, built once here when a co-simulated run needs them
+        (a worker only extracts them)."""
+        if not fmus and scene.kind == "ship" and "ridge_contact" in scene.effects:
+            from cosim.ship_run import build_ship_fmus
+            fmus.update({k: str(v) for k, v in
+                         build_ship_fmus(scene, Path(ridge), outdir / "fmus").items()})
+        return fmus or None
+    if any(_run_options(scene, s.knob, s.value).get("mode") == "cosim" for s in todo):
+        ship_fmus()
     ran = 0
+    built = []
     if todo:
         with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
                                  mp_context=_SPAWN) as pool:
             futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
-                                   max_time, fmus): s for s in todo}
+                                   max_time, fmus or None, str(outdir)): s for s in todo}
             for future in as_completed(futures):
                 s = futures[future]
                 run = future.result()
-                _atomic_json(runs_dir / f"{_file_key(s)}.json", run)
+                _atomic_json(runs_dir / f"{files[s]}.json", run)
                 ran += 1
+                if run.get("build", {}).get("built"):
+                    built.append(_ridge_key(scene, {s.knob: s.value}))
                 if progress is not None:
                     progress(ran, len(todo), s)
-    rows = _table(scene.kind, settings, runs_dir)
+    rows = _table(scene.kind, settings, runs_dir, files)
     _write_csv(outdir / "study.csv", scene.kind, rows)
     for knob in dict.fromkeys(s.knob for s in settings):
         _plot_knob(outdir / f"{knob}.png", scene.kind, [r for r in rows if r["knob"] == knob],
@@ -289,24 +493,28 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
         if path.exists():
             run = json.loads(path.read_text())
         else:
+            combined_fmus = ship_fmus() if scene.kind == "ship" and ridge is not None else None
             with ProcessPoolExecutor(max_workers=1, initializer=_worker_init,
                                      mp_context=_SPAWN) as pool:
                 run = pool.submit(_run_combined, str(scene_path), ridge, choice,
-                                  max_time, fmus).result()
+                                  max_time, combined_fmus, str(outdir)).result()
             _atomic_json(path, run)
+            if run.get("build", {}).get("built"):
+                built.append(_ridge_key(scene, choice))
         # against the finest run of all: the reference of the frac knob when it was swept
         reference_setting = (Setting("frac", KNOBS[scene.kind]["frac"][-1])
                              if "frac" in choice or scene.kind == "punch" else
                              Setting("step", "monolithic"))
-        ref_file = runs_dir / f"{_file_key(reference_setting)}.json"
+        references = run_files(scene, [reference_setting, Setting("step", "monolithic")])
+        ref_file = runs_dir / f"{references[reference_setting]}.json"
         if not ref_file.exists():
-            ref_file = runs_dir / f"{_file_key(Setting('step', 'monolithic'))}.json"
+            ref_file = runs_dir / f"{references[Setting('step', 'monolithic')]}.json"
         if ref_file.exists():
             errors = _errors(scene.kind, run, json.loads(ref_file.read_text()))
             combined = dict(choice=choice, wall_s=run["wall_s"], errors=errors,
                             reference=reference_setting.key)
     return dict(rows=rows, recommendation=recommendation, combined=combined, ran=ran,
-                planned=len(unique))
+                planned=len(unique), built=built)
 
 
 def _parse_value(text: str):
@@ -316,20 +524,18 @@ def _parse_value(text: str):
         return text
 
 
-def _file_key(s: Setting) -> str:
-    return "reference=monolithic" if s.value == "monolithic" else s.key
-
-
-def _table(kind, settings, runs_dir) -> list[dict]:
-    runs = {s.key: json.loads((runs_dir / f"{_file_key(s)}.json").read_text()) for s in settings}
+def _table(kind, settings, runs_dir, files) -> list[dict]:
+    runs = {s: json.loads((runs_dir / f"{files[s]}.json").read_text()) for s in settings}
     rows = []
     for s in settings:
         knob_values = [v for v in KNOBS[kind][s.knob]]
-        reference = runs[Setting(s.knob, knob_values[-1]).key]
-        run = runs[s.key]
+        reference = runs[Setting(s.knob, knob_values[-1])]
+        run = runs[s]
+        build = run.get("build")
         row = dict(knob=s.knob, value=str(s.value), wall_s=run["wall_s"],
                    dem_steps=run["dem_steps"], pieces=run["pieces"],
-                   reference=str(knob_values[-1]))
+                   build_s=None if build is None else build["build_s"],
+                   reference=str(knob_values[-1]), run=files[s])
         row.update(_errors(kind, run, reference))
         rows.append(row)
     return rows
@@ -337,7 +543,8 @@ def _table(kind, settings, runs_dir) -> list[dict]:
 
 def _write_csv(path, kind, rows) -> None:
     from dem_core.atomic import atomic_path
-    columns = ["knob", "value", "wall_s", *ERRORS[kind], "dem_steps", "pieces", "reference"]
+    columns = ["knob", "value", "wall_s", *ERRORS[kind], "dem_steps", "pieces", "build_s",
+               "reference", "run"]
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=columns)

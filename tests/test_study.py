@@ -8,7 +8,9 @@ from pathlib import Path
 import pytest
 
 import studies.accuracy as accuracy
+from dem_core.scene import load_scene
 from ridge_cli.main import main
+from scene_blocks import EFFECTS, TABLE8_ICE
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
@@ -54,3 +56,156 @@ def test_unknown_knob_is_refused_before_any_run(tmp_path, capsys):
     assert main(["study", "accuracy", str(SCENE), "-o", str(out), "--knobs", "speed"]) == 2
     assert "'speed' is not a knob of a ship scene" in capsys.readouterr().err
     assert not out.exists()
+
+
+# ---------------------------------------------------------------- ridge knobs: shape, thickness
+
+# a 0.6 s creation of about 20 polygon pieces and a fast punch, 0.1 s of it per run
+TINY = f"""
+[scene]
+name = "study_tiny"
+kind = "punch"
+seed = 4
+{EFFECTS}
+
+[ridge]
+width_waterline = 0.50
+keel_width = 0.35
+keel_height = 0.08
+length = 0.25
+void_fraction = 0.62
+rubble_thickness = 0.03
+rubble_shape = "polygon"
+{TABLE8_ICE}
+level_ice_thickness = 0.005
+
+[creation]
+plane_speed = 0.05
+reversal_duration = 0.5
+max_time = 0.6
+
+[punch]
+diameter = 0.06
+height = 0.4
+mass = 2.0
+speed = 0.2
+start_height = 0.01
+stop_depth_below_keel = 0.02
+facet_count = 12
+
+[output]
+csv_every = 25
+"""
+
+
+def test_plan_has_the_ridge_knobs_and_each_run_once():
+    for name in ("ship_small", "punch_small"):
+        scene = load_scene(REPO_ROOT / "scenes" / f"{name}.toml")
+        plan = accuracy.plan_study(scene)
+        keys = [s.key for s in plan]
+        assert keys[-5:] == ["shape=box", "shape=polygon", "thickness=1.5", "thickness=1.25",
+                             "thickness=1.0"]
+        files = accuracy.run_files(scene, plan)
+        shared = {}
+        for s in plan:
+            shared.setdefault(files[s], []).append(s.key)
+        shared = {f: ks for f, ks in shared.items() if len(ks) > 1}
+        # the scenes' frac is 0.1 and their sleeping is off: the runs that are the same run
+        if name == "ship_small":
+            assert shared == {
+                "reference=monolithic": ["step=monolithic", "coupling=monolithic", "frac=0.1",
+                                         "sleep=0.0"],
+                "step=0.01": ["step=0.01", "coupling=gauss-seidel"],
+                "shape=polygon": ["shape=polygon", "thickness=1.0"]}
+        else:
+            assert shared == {"frac=0.1": ["frac=0.1", "speed=1.0", "sleep=0.0"],
+                              "shape=polygon": ["shape=polygon", "thickness=1.0"]}
+        # every other file is a run of its own, with options of its own
+        options = {f: accuracy._run_options(scene, s.knob, s.value) for s, f in files.items()}
+        assert len({tuple(sorted(o.items())) for o in options.values()}) == len(options)
+
+
+def test_box_pieces_match_the_polygon_pieces_volume_and_aspect():
+    from dem_core import generate_rubble
+    from dem_core.rubble import DEFAULT_PARAMS
+    scene = load_scene(REPO_ROOT / "scenes" / "punch_small.toml")
+    length, width = accuracy.matched_box(scene)
+    (aw, bw), (al, bl) = DEFAULT_PARAMS["width_beta"], DEFAULT_PARAMS["length_beta"]
+    assert length / width == pytest.approx((al / (al + bl)) / (aw / (aw + bw)), rel=1e-12)
+    t = scene.ridge.rubble_thickness
+    # other samples than matched_box's: the mean volumes agree within their sampling error
+    polygon = generate_rubble(4000, t, shape="polygon", seed=1).volume.mean()
+    box = generate_rubble(4000, t, shape="box", seed=2, box_length=length,
+                          box_width=width).volume.mean()
+    assert box == pytest.approx(polygon, rel=0.05)
+
+
+def test_unknown_knob_names_the_valid_ones_and_help_lists_them(tmp_path, capsys):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    assert main(["study", "accuracy", str(scene), "-o", str(tmp_path / "s"), "--ridge",
+                 str(scene), "--knobs", "shape,hull"]) == 2
+    assert ("'hull' is not a knob of a punch scene; knobs: frac, speed, sleep, shape, "
+            "thickness") in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["study", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for kind, knobs in accuracy.KNOBS.items():
+        assert f"{kind} {', '.join(knobs)}" in text
+    for claim in ("x1.5/x1.25/x1", "DIR/ridges/<knob>=<value>.npz", "build_s"):
+        assert claim in text
+
+
+def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, capsys):
+    from dem_core.ridge_builder import build_ridge
+    from dem_core.ridgefile import save_ridge
+    scene_file = tmp_path / "tiny.toml"
+    scene_file.write_text(TINY)
+    built = build_ridge(load_scene(scene_file))
+    given = save_ridge(tmp_path / "given.npz", built.arrays, built.metadata)
+    # speed x1 and sleep 0 are the same run (the scene's own settings on the given ridge)
+    monkeypatch.setitem(accuracy.KNOBS["punch"], "speed", [2.0, 1.0])
+    monkeypatch.setitem(accuracy.KNOBS["punch"], "sleep", [0.01, 0.0])
+    out = tmp_path / "study"
+    argv = ["study", "accuracy", str(scene_file), "--ridge", str(given), "-o", str(out),
+            "--knobs", "shape,thickness,speed,sleep", "--max-time", "0.1", "--tolerance",
+            "1e-9", "--workers", "1", "-q"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    # 9 settings, 7 runs: thickness 1 is shape polygon, sleep 0 is speed x1
+    assert "7 run(s) made, 0 found" in text
+    assert ("4 ridge(s) built in " in text and "shape=box, reference=scene, thickness=1.5, "
+            "thickness=1.25" in text)
+    ridges = sorted(p.name for p in (out / "ridges").iterdir())
+    assert ridges == ["reference=scene.npz", "shape=box.npz", "thickness=1.25.npz",
+                      "thickness=1.5.npz"]
+    with open(out / "study.csv") as fh:
+        rows = {(r["knob"], r["value"]): r for r in csv.DictReader(fh)}
+    assert len(rows) == 9 and len(list((out / "runs").glob("[!c]*.json"))) == 7
+    pieces = {k: int(r["pieces"]) for k, r in rows.items()}
+    # thinner rubble, more pieces; boxes as large as the polygons: about as many
+    assert pieces["thickness", "1.5"] < pieces["thickness", "1.25"] < pieces["thickness", "1.0"]
+    assert abs(pieces["shape", "box"] - pieces["shape", "polygon"]) <= 0.2 * pieces["shape",
+                                                                                   "polygon"]
+    # the reference ridge is the scene's own rubble: as many pieces as the given ridge
+    assert pieces["thickness", "1.0"] == pieces["shape", "polygon"] == len(built.arrays["mass"])
+    assert rows["thickness", "1.0"]["run"] == rows["shape", "polygon"]["run"] == "shape=polygon"
+    assert rows["sleep", "0.0"]["run"] == rows["speed", "1.0"]["run"]
+    for (knob, _), r in rows.items():
+        assert (float(r["build_s"]) > 0) if knob in accuracy.RIDGE_KNOBS else r["build_s"] == ""
+        assert float(r["wall_s"]) > 0
+    assert float(rows["shape", "polygon"]["rms"]) == 0.0 < float(rows["shape", "box"]["rms"])
+    stamps = {p.name: p.stat().st_mtime_ns for p in (out / "ridges").iterdir()}
+    # a rerun runs and builds nothing; a lost run is made again on the ridge already built
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "0 run(s) made, 7 found" in text and "built" not in text
+    (out / "runs" / "thickness=1.5.json").unlink()
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "1 run(s) made, 6 found" in text and "built" not in text
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "ridges").iterdir()} == stamps
+    with open(out / "study.csv") as fh:
+        again = {(r["knob"], r["value"]): r for r in csv.DictReader(fh)}
+    assert again["thickness", "1.5"]["build_s"] == rows["thickness", "1.5"]["build_s"]
+    assert again["thickness", "1.5"]["pieces"] == rows["thickness", "1.5"]["pieces"]
