@@ -54,7 +54,8 @@ sys.path.insert(0, str(ROOT))
 from dem_core import generate_rubble, overlap  # noqa: E402
 from dem_core.errors import SimulationError  # noqa: E402
 from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402
-from dem_core.world import WorldBuilder, quaternion_to_matrix  # noqa: E402
+from dem_core.quaternion import quaternion_to_matrix  # noqa: E402
+from dem_core.world import WorldBuilder  # noqa: E402
 
 YOUNG = 9.09e4   # Table 8
 RHO = 900.0

@@ -143,7 +143,7 @@ if __name__ == "__main__":  # 2 threads unless set: set it to the free cores
     os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 
 import dense_pack  # noqa: E402
-from dem_core.world import quaternion_to_matrix  # noqa: E402
+from dem_core.quaternion import quaternion_to_matrix  # noqa: E402
 
 G = 9.81                  # m/s^2, dense_pack / SimulationParameters default gravity
 WALL_THICKNESS = 0.05     # m, YADE boxes standing in for our half-space planes

@@ -1,45 +1,18 @@
 """Force laws of the DEM (source study §2.3-2.4, eq. 6-18), one numba kernel per effect.
 
-Only the pair-contact kernel (the narrow phase, ~80 % of a step) runs in parallel; the per-body
-kernels are cheap and serial, because every parallel region costs a thread wake-up that is
-large on a loaded machine (measured: with 2 threads on a busy 2-core box each region cost
-milliseconds).
+The kernels that clip polyhedra or loop over many pairs run in parallel (pair contacts, the
+narrow phase at ~80 % of a step; plane contacts; submersion; drag; gather); gravity, buoyancy,
+the structure wrench and the guard are a few flops per body and serial, because every parallel
+region costs a thread wake-up, which is large on a loaded machine (dem_core.threads chooses the
+thread count from timings for that reason).
 
 Sign and frame conventions: forces in N and torques in N m, world frame, torques about each
 body's centroid. For a body pair (a, b) the overlap normal n points from a into b; the pair
 force f acts on b and -f on a (eq. 17-18: τ_a = r_a × (-f), τ_b = r_b × f, r from the centroid
 to the overlap centroid, the contact point).
 
-Normal force (eq. 6-9), scalar along n, for overlap volume V, contact area A0:
-    F_e   = Y V / Lc                                  (eq. 7, Y = smaller modulus of the pair)
-    F_dn  = γ_n sqrt(Y m_red / Lc³) dV/dt             (eq. 8)
-    F_coh = Y_coh A0  (rubble-rubble only)            (eq. 9)
-    F_n   = max(F_e + F_dn, 0) - F_coh
-- dV/dt is evaluated kinematically, dV/dt = -A0 (u·n) with u the velocity of b relative to a at
-  the contact point (u includes rotation). Because n A0 is the gradient of V with respect to b's
-  translation this is the exact rate for translation, needs no stored volume, and has no
-  first-contact spike (a stored-volume difference would jump from 0 to V/dt on the first step).
-- Damping can slow separation but never pulls (the max(., 0)): no artificial stickiness.
-- Cohesion ATTRACTS: the source writes it inside F_n, but a cohesive bond must hold pieces
-  together, so it is subtracted from the repulsion. It acts only while the pieces overlap
-  (A0 > 0) and vanishes continuously with A0 when they part, so it does no net work over a
-  closed contact cycle.
-
-Tangential force (eq. 10-13), Cundall-Strack with history per pair:
-    s ← |s| s_p/|s_p|, s_p = s - (s·n) n              (eq. 11-12, projection and rescaling)
-    s ← s - k_t u_t dt,  k_t = Y_t Lc, Y_t = tangential_stiffness_ratio · Y
-    F_dt = -γ_t sqrt(Y_t m_red Lc) u_t                 (eq. 13)
-    F_t = s + F_dt, capped at μ |F_n| (Coulomb); when capped, the spring s is set to the capped
-    F_t, so a sliding contact carries exactly μ|F_n|.
-  μ of a pair is the smaller of the two bodies' friction coefficients. The spring is zeroed when
-  the contact opens.
-
-Characteristic length Lc (not defined in the source): ``Lc = lc_factor · r_a r_b / (r_a + r_b)``
-with r the volume-equivalent sphere radius (3V/4π)^(1/3); lc_factor = 4 by default, so two equal
-pieces have Lc = 2r (their centre distance as spheres) and a piece against a plane or a large
-structure has Lc → 4 r_a. Setting ``lc_fixed`` > 0 uses that constant for every contact.
-
-Reduced mass m_red = 1/(1/m_a + 1/m_b); kinematic structures and planes count as infinite mass.
+The contact law (normal, tangential, Lc, eq. 6-13) is dem_core.contact_law, the one place to
+change it; the pair and plane kernels here call it.
 
 Buoyancy (eq. 14): F_b = -ρ_w V_sub g, V_sub the exact part of the polyhedron below the
 waterline (half-space clip), applied at the centre of buoyancy (gives the righting torque).
@@ -52,14 +25,40 @@ volume-equivalent radius (a surface at lever r moving at ωr).
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numba as nb
 import numpy as np
 
-from .geometry import quat_rotate_xyz
+from .contact_law import characteristic_length, contact_force, contact_length  # noqa: F401
+from .quaternion import quat_rotate_xyz
+
+#: World-frame polyhedra of the narrow phase (dem_core.geometry's flat arrays; vertices (NV, 3) m,
+#: face_normal (NF, 3), face_d (NF,) m, offsets int64).
+Polyhedra = namedtuple("Polyhedra", "vertices face_normal face_d face_offset loop_offset "
+                                    "loop_vertex vert_offset")
+#: The overlap kernels' scratch, one set per static chunk (dem_core.overlap.make_batch_scratch).
+OverlapScratch = namedtuple("OverlapScratch", "poly masks words flags")
+#: Per-body state and material the contact kernels read: position (B, 3) m, velocity (B, 3) m/s,
+#: quaternion (B, 4), omega_body (B, 3) rad/s, inverse_mass (B,) 1/kg (0: kinematic), young (B,)
+#: Pa, friction (B,), lc_radius (B,) m (volume-equivalent radius).
+BodyArrays = namedtuple("BodyArrays", "position velocity quaternion omega_body inverse_mass "
+                                      "young friction lc_radius")
+#: Per-pair outputs and history: spring (P, 3) N, force (P, 3) N on b, torque_a/b (P, 3) N m,
+#: volume (P,) m^3, separator (P,) int64 cached separating face (-1: none).
+PairArrays = namedtuple("PairArrays", "spring force torque_a torque_b volume separator")
+#: The scene's planes: normal (Q, 3) unit (out of the solid), offset (Q,) m, velocity (Q, 3) m/s,
+#: young (Q,) Pa, friction (Q,), active (Q,) bool.
+PlaneArrays = namedtuple("PlaneArrays", "normal offset velocity young friction active")
+#: Plane-contact outputs: spring (D, Q, 3) N per body slot and plane, ext_force / ext_torque
+#: (B, 3) added to, body_force (D, Q, 3) N, overlap (B,) m^3.
+PlaneContactArrays = namedtuple("PlaneContactArrays", "spring ext_force ext_torque body_force "
+                                                      "overlap")
 from .overlap import convex_overlap_kernel, halfspace_clip_kernel, separating_face
 
 __all__ = [
+    "BodyArrays", "OverlapScratch", "PairArrays", "PlaneArrays", "PlaneContactArrays",
+    "Polyhedra",
     "characteristic_length",
     "pair_contact_kernel",
     "plane_contact_kernel",
@@ -71,16 +70,6 @@ __all__ = [
     "structure_wrench_kernel",
     "guard_kernel",
 ]
-
-
-def characteristic_length(radius_a, radius_b, lc_factor=4.0, lc_fixed=0.0):
-    """Lc (m) of a contact between bodies of volume-equivalent radii radius_a, radius_b (m);
-    radius_b = inf for a plane. See the module docstring for the rule."""
-    if lc_fixed > 0.0:
-        return float(lc_fixed)
-    if math.isinf(radius_b):
-        return lc_factor * radius_a
-    return lc_factor * radius_a * radius_b / (radius_a + radius_b)
 
 
 @nb.njit(cache=True, inline="always")
@@ -99,63 +88,6 @@ def _add_force_at(body, fx, fy, fz, px, py, pz, position, ext_force, ext_torque)
 
 
 @nb.njit(cache=True, inline="always")
-def _contact_law(volume, area, nx, ny, nz, ux, uy, uz, young, lc, m_red, mu, coh_modulus,
-                 gamma_n, gamma_t, yt_ratio, dt, spring, p):
-    """Force (fx, fy, fz) on b for one overlapping contact; updates the spring row spring[p]."""
-    un = ux * nx + uy * ny + uz * nz
-    dvdt = -area * un
-    f_el = young * volume / lc
-    f_damp = gamma_n * math.sqrt(young * m_red / (lc * lc * lc)) * dvdt
-    f_n = max(f_el + f_damp, 0.0) - coh_modulus * area
-    # tangential relative velocity
-    tx = ux - un * nx
-    ty = uy - un * ny
-    tz = uz - un * nz
-    # eq. 11-12: project the old spring onto the new tangent plane, keep its magnitude
-    sx = spring[p, 0]
-    sy = spring[p, 1]
-    sz = spring[p, 2]
-    s_mag = math.sqrt(sx * sx + sy * sy + sz * sz)
-    sn = sx * nx + sy * ny + sz * nz
-    px = sx - sn * nx
-    py = sy - sn * ny
-    pz = sz - sn * nz
-    p_mag = math.sqrt(px * px + py * py + pz * pz)
-    if p_mag > 1e-300:
-        scale = s_mag / p_mag
-        sx = px * scale
-        sy = py * scale
-        sz = pz * scale
-    else:
-        sx = 0.0
-        sy = 0.0
-        sz = 0.0
-    young_t = yt_ratio * young
-    k_t = young_t * lc
-    sx -= k_t * tx * dt
-    sy -= k_t * ty * dt
-    sz -= k_t * tz * dt
-    c_t = gamma_t * math.sqrt(young_t * m_red * lc)
-    ftx = sx - c_t * tx
-    fty = sy - c_t * ty
-    ftz = sz - c_t * tz
-    ft_mag = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
-    cap = mu * abs(f_n)
-    if ft_mag > cap:
-        scale = cap / ft_mag
-        ftx *= scale
-        fty *= scale
-        ftz *= scale
-        sx = ftx
-        sy = fty
-        sz = ftz
-    spring[p, 0] = sx
-    spring[p, 1] = sy
-    spring[p, 2] = sz
-    return f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz
-
-
-@nb.njit(cache=True, inline="always")
 def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body):
     """World velocity of the material point (px, py, pz) of ``body``."""
     wx, wy, wz = quat_rotate_xyz(quaternion[body, 0], quaternion[body, 1], quaternion[body, 2],
@@ -170,25 +102,28 @@ def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body
 
 
 @nb.njit(cache=True, parallel=True)
-def pair_contact_kernel(active, pair_a, pair_b, vertices, face_normal, face_d, face_offset, loop_offset,
-                        loop_vertex, vert_offset, world_aabb, poly_c, masks_c, words_c, flags_c,
-                        position, velocity, quaternion, omega_body, inverse_mass, young,
-                        friction, is_rubble, lc_radius,
-                        gamma_n, gamma_t, yt_ratio, coh_modulus, lc_factor, lc_fixed, dt,
-                        spring, pair_force, pair_torque_a, pair_torque_b, pair_volume,
-                        pair_separator):
+def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies, is_rubble,
+                        law, dt, pairs):
     """Contact forces of the candidate pairs listed in ``active`` (pair indices; all of them
     but those between two sleeping bodies, :mod:`dem_core.sleep`) (eq. 6-13, 17-18), static
     chunks of pairs, one overlap scratch per chunk (results do not depend on the thread
-    schedule). Pairs not listed keep their outputs.
+    schedule). Pairs not listed keep their outputs. Records: polyhedra (:class:`Polyhedra`, world
+    frame), world_aabb (B, 6), scratch (:class:`OverlapScratch`, one set per chunk), bodies
+    (:class:`BodyArrays`), is_rubble (B,) bool (cohesion acts between rubble only), law
+    (:class:`~dem_core.contact_law.ContactLaw`), dt s (the springs' time), pairs
+    (:class:`PairArrays`, written).
 
-    Writes per pair p: pair_force[p] (force on b, N), pair_torque_a/b[p] (N m),
-    pair_volume[p] (overlap volume m^3, 0 when apart); spring[p] is the tangential history.
-    pair_separator[p] caches a separating face (global index, -1: none) of a pair that was apart
-    at the previous step (pair_volume[p] read before it is overwritten): in a dense pack about
+    Writes per pair p: force[p] (force on b, N), torque_a/b[p] (N m),
+    volume[p] (overlap volume m^3, 0 when apart); spring[p] is the tangential history.
+    separator[p] caches a separating face (global index, -1: none) of a pair that was apart
+    at the previous step (volume[p] read before it is overwritten): in a dense pack about
     40 % of the pairs with overlapping boxes are apart, and the cached plane settles most of
     them at the cost of one plane test (see :func:`dem_core.overlap.separating_face`).
     """
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
+    poly_c, masks_c, words_c, flags_c = scratch
+    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
+    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
@@ -232,16 +167,13 @@ def pair_contact_kernel(active, pair_a, pair_b, vertices, face_normal, face_d, f
             vbx, vby, vbz = _point_velocity(b, cx, cy, cz, position, velocity, quaternion,
                                             omega_body)
             y_pair = min(young[a], young[b])
-            if lc_fixed > 0.0:
-                lc = lc_fixed
-            else:
-                lc = lc_factor * lc_radius[a] * lc_radius[b] / (lc_radius[a] + lc_radius[b])
+            lc = contact_length(lc_radius[a], lc_radius[b], law.lc_factor, law.lc_fixed)
             m_red = 1.0 / (inverse_mass[a] + inverse_mass[b])
             mu = min(friction[a], friction[b])
-            coh = coh_modulus if (is_rubble[a] and is_rubble[b]) else 0.0
-            fx, fy, fz = _contact_law(volume, area, nx, ny, nz, vbx - vax, vby - vay, vbz - vaz,
-                                      y_pair, lc, m_red, mu, coh, gamma_n, gamma_t, yt_ratio,
-                                      dt, spring, p)
+            coh = law.coh_modulus if (is_rubble[a] and is_rubble[b]) else 0.0
+            fx, fy, fz = contact_force(volume, area, nx, ny, nz, vbx - vax, vby - vay, vbz - vaz,
+                                       y_pair, lc, m_red, mu, coh, law.gamma_n, law.gamma_t,
+                                       law.yt_ratio, dt, spring, p)
             pair_force[p, 0] = fx
             pair_force[p, 1] = fy
             pair_force[p, 2] = fz
@@ -260,25 +192,28 @@ def pair_contact_kernel(active, pair_a, pair_b, vertices, face_normal, face_d, f
 
 
 @nb.njit(cache=True, parallel=True)
-def plane_contact_kernel(bodies, slots, plane_normal, plane_offset, plane_velocity, plane_young,
-                         plane_friction, plane_active, vertices, face_normal, face_d, face_offset,
-                         loop_offset, loop_vertex, vert_offset, bounding_radius, poly_c,
-                         position, velocity, quaternion, omega_body, inverse_mass, young,
-                         friction, lc_radius, gamma_n, gamma_t, yt_ratio, lc_factor, lc_fixed,
-                         dt, plane_spring, ext_force, ext_torque, plane_body_force,
-                         plane_overlap):
+def plane_contact_kernel(dynamic, slots, planes, polyhedra, bounding_radius, poly_c, bodies, law,
+                         dt, contacts):
     """Contacts of bodies with the static/moving planes.
 
     A plane is the solid half-space n·x <= d (n unit, pointing out of the solid into the free
     region, d m); the overlap is the exact clipped part of the body inside the solid, the force
     acts along +n at its centroid, and the contact area is the cut area. Same laws as the pairs
     (no cohesion), plane = infinite mass, Lc = lc_factor · r_body (or lc_fixed).
-    Adds to ext_force/ext_torque[body]; plane_body_force[k, q] is the force of plane q on
-    bodies[k] (its reaction is minus that); plane_overlap[body] the summed overlap (m^3).
-    plane_spring (len(bodies), P, 3) is the tangential history per body slot and plane.
-    Only the slots listed in ``slots`` (indices into ``bodies``: the awake ones) are evaluated;
+    Records: planes (:class:`PlaneArrays`), polyhedra (:class:`Polyhedra`, world frame),
+    bounding_radius (B,) m, poly_c (chunks, 2, M, 4) clipping scratch, bodies
+    (:class:`BodyArrays`), law (:class:`~dem_core.contact_law.ContactLaw`, cohesion unused),
+    dt s, contacts (:class:`PlaneContactArrays`, written).
+    Adds to ext_force/ext_torque[body]; body_force[k, q] is the force of plane q on
+    dynamic[k] (its reaction is minus that); overlap[body] the summed overlap (m^3).
+    spring (len(dynamic), P, 3) is the tangential history per body slot and plane.
+    Only the slots listed in ``slots`` (indices into ``dynamic``: the awake ones) are evaluated;
     the others keep their outputs.
     """
+    plane_normal, plane_offset, plane_velocity, plane_young, plane_friction, plane_active = planes
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
+    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
+    plane_spring, ext_force, ext_torque, plane_body_force, plane_overlap = contacts
     n_bodies = slots.shape[0]
     n_planes = plane_normal.shape[0]
     n_chunks = poly_c.shape[0]
@@ -288,7 +223,7 @@ def plane_contact_kernel(bodies, slots, plane_normal, plane_offset, plane_veloci
         poly = poly_c[chunk]
         for j in range(start, stop):
             k = slots[j]
-            body = bodies[k]
+            body = dynamic[k]
             plane_overlap[body] = 0.0
             for q in range(n_planes):
                 for c in range(3):
@@ -313,14 +248,14 @@ def plane_contact_kernel(bodies, slots, plane_normal, plane_offset, plane_veloci
                                              omega_body)
                 # b = the body, a = the plane: u = v_body - v_plane, normal from plane into body
                 y_pair = min(young[body], plane_young[q])
-                lc = lc_fixed if lc_fixed > 0.0 else lc_factor * lc_radius[body]
+                lc = contact_length(lc_radius[body], np.inf, law.lc_factor, law.lc_fixed)
                 m_red = 1.0 / inverse_mass[body]
                 mu = min(friction[body], plane_friction[q])
                 spring_row = plane_spring[k]
-                fx, fy, fz = _contact_law(volume, area, nx, ny, nz, vx - plane_velocity[q, 0],
-                                          vy - plane_velocity[q, 1], vz - plane_velocity[q, 2],
-                                          y_pair, lc, m_red, mu, 0.0, gamma_n, gamma_t,
-                                          yt_ratio, dt, spring_row, q)
+                fx, fy, fz = contact_force(volume, area, nx, ny, nz, vx - plane_velocity[q, 0],
+                                           vy - plane_velocity[q, 1], vz - plane_velocity[q, 2],
+                                           y_pair, lc, m_red, mu, 0.0, law.gamma_n, law.gamma_t,
+                                           law.yt_ratio, dt, spring_row, q)
                 plane_body_force[k, q, 0] = fx
                 plane_body_force[k, q, 1] = fy
                 plane_body_force[k, q, 2] = fz

@@ -27,10 +27,7 @@ body-to-world rotation):
         Writes x_w = R q x_b + p, n_w = R n_b, d_w = d_b + n_w.p, aabb rows
         (xmin, ymin, zmin, xmax, ymax, zmax).
 
-    Quaternion helpers (njit, cache=True, usable from other kernels):
-        quat_to_matrix(q) -> (3,3)             quat_to_matrix_into(q, out33) -> None
-        quat_rotate(q, v) -> (3,)              quat_rotate_into(q, v, out3) -> None
-        quat_rotate_xyz(w, x, y, z, vx, vy, vz) -> (rx, ry, rz)   (scalars, allocation-free)
+    Quaternion helpers: dem_core.quaternion (re-exported here).
 """
 from __future__ import annotations
 
@@ -39,6 +36,10 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
+
+# the quaternion helpers' one home is dem_core.quaternion; kept importable from here
+from .quaternion import (quat_rotate, quat_rotate_into, quat_rotate_xyz,  # noqa: F401
+                         quat_to_matrix, quat_to_matrix_into)
 
 # Relative tolerances (times the body's size): a hull point closer than this to a face plane
 # lies on the face; hull facets whose planes agree to this are merged into one polygon face.
@@ -209,60 +210,6 @@ def pack_polyhedra(list_of_vertex_arrays) -> ConvexGeometry:
         triangles=np.asarray(tris, dtype=np.int64).reshape(-1, 3),
         bounding_radius=np.asarray(radii, dtype=np.float64),
     )
-
-
-# ---------------------------------------------------------------- quaternions (w, x, y, z)
-
-@nb.njit(cache=True, inline="always")
-def quat_rotate_xyz(w, x, y, z, vx, vy, vz):
-    """Rotate vector (vx, vy, vz) by unit quaternion (w, x, y, z); returns three scalars."""
-    # v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
-
-
-@nb.njit(cache=True)
-def quat_rotate_into(q, v, out):
-    """out = R(q) v for unit quaternion q (4,) wxyz and vector v (3,)."""
-    rx, ry, rz = quat_rotate_xyz(q[0], q[1], q[2], q[3], v[0], v[1], v[2])
-    out[0] = rx
-    out[1] = ry
-    out[2] = rz
-
-
-@nb.njit(cache=True)
-def quat_rotate(q, v):
-    """R(q) v as a new (3,) array."""
-    out = np.empty(3)
-    quat_rotate_into(q, v, out)
-    return out
-
-
-@nb.njit(cache=True)
-def quat_to_matrix_into(q, out):
-    """Rotation matrix (3,3) of unit quaternion q (w, x, y, z), body-to-world, into out."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    out[0, 1] = 2.0 * (x * y - w * z)
-    out[0, 2] = 2.0 * (x * z + w * y)
-    out[1, 0] = 2.0 * (x * y + w * z)
-    out[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    out[1, 2] = 2.0 * (y * z - w * x)
-    out[2, 0] = 2.0 * (x * z - w * y)
-    out[2, 1] = 2.0 * (y * z + w * x)
-    out[2, 2] = 1.0 - 2.0 * (x * x + y * y)
-
-
-@nb.njit(cache=True)
-def quat_to_matrix(q):
-    """Rotation matrix (3,3) of unit quaternion q (w, x, y, z) as a new array."""
-    out = np.empty((3, 3))
-    quat_to_matrix_into(q, out)
-    return out
 
 
 @nb.njit(cache=True, parallel=True)

@@ -37,7 +37,8 @@ import math
 import numba as nb
 import numpy as np
 
-from .geometry import quat_rotate_xyz
+from .contact_law import characteristic_length, contact_length, contact_stiffness, stiffness
+from .quaternion import quat_multiply_into, quat_rotate_xyz
 
 __all__ = [
     "kick_drift_kernel",
@@ -141,19 +142,6 @@ def kick_kernel(dynamic_bodies, quaternion, velocity, omega_body, inverse_mass, 
 
 
 @nb.njit(cache=True)
-def _quat_mul(a, b, out):
-    """out = a ⊗ b (Hamilton product, wxyz)."""
-    w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    x = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    y = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
-    out[0] = w
-    out[1] = x
-    out[2] = y
-    out[3] = z
-
-
-@nb.njit(cache=True)
 def advance_structures_kernel(struct_position, struct_quaternion, struct_velocity, struct_omega,
                               dt, body_struct, body_rel_position, body_rel_quaternion,
                               kinematic_bodies, position, quaternion, velocity, omega_body):
@@ -180,7 +168,7 @@ def advance_structures_kernel(struct_position, struct_quaternion, struct_velocit
             dq[1] = sh * wx
             dq[2] = sh * wy
             dq[3] = sh * wz
-            _quat_mul(dq, struct_quaternion[s], tmp)
+            quat_multiply_into(dq, struct_quaternion[s], tmp)
             norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
             for c in range(4):
                 struct_quaternion[s, c] = tmp[c] / norm
@@ -193,7 +181,7 @@ def advance_structures_kernel(struct_position, struct_quaternion, struct_velocit
         position[b, 0] = struct_position[s, 0] + rx
         position[b, 1] = struct_position[s, 1] + ry
         position[b, 2] = struct_position[s, 2] + rz
-        _quat_mul(Q, body_rel_quaternion[b], tmp)
+        quat_multiply_into(Q, body_rel_quaternion[b], tmp)
         for c in range(4):
             quaternion[b, c] = tmp[c]
         wx, wy, wz = struct_omega[s, 0], struct_omega[s, 1], struct_omega[s, 2]
@@ -224,9 +212,8 @@ def _stiffest_body_pair(mass, young, face_area, radius, lc_factor, lc_fixed, yt_
         for j in range(i + 1, n):
             y = min(young[i], young[j])
             area = min(face_area[i], face_area[j])
-            lc = lc_fixed if lc_fixed > 0.0 else (
-                lc_factor * radius[i] * radius[j] / (radius[i] + radius[j]))
-            k = max(y * area / lc, yt_ratio * y * lc)
+            lc = contact_length(radius[i], radius[j], lc_factor, lc_fixed)
+            k = contact_stiffness(y, area, lc, yt_ratio)
             m_red = mass[i] * mass[j] / (mass[i] + mass[j])
             if m_red / k < best:
                 best = m_red / k
@@ -257,7 +244,7 @@ def stable_time_step(frac, dynamic_mass, dynamic_young, dynamic_max_face_area, d
       gives a shorter Lc than a plane, so a stiffer normal contact (a block on a plate its own
       size: twice the plane's k_n);
 
-    Lc is the rule of :func:`dem_core.forces.characteristic_length`. Pairing the smallest mass with
+    Lc and k are the rules of :mod:`dem_core.contact_law`. Pairing the smallest mass with
     the largest face of another body (m_min / k_max) would be 5–10 times more restrictive for
     beta-distributed rubble, with no contact that stiff and that light existing.
     """
@@ -271,17 +258,16 @@ def stable_time_step(frac, dynamic_mass, dynamic_young, dynamic_max_face_area, d
     radius = np.ascontiguousarray(dynamic_radius, dtype=float)
     # against a plane / structure of infinite mass
     y_wall = np.minimum(young, partner_young_max)
-    lc_wall = np.full_like(radius, lc_fixed) if lc_fixed > 0.0 else lc_factor * radius
-    k_wall = np.maximum(y_wall * area / lc_wall, tangential_stiffness_ratio * y_wall * lc_wall)
+    lc_wall = characteristic_length(radius, np.inf, lc_factor, lc_fixed)
+    k_wall = stiffness(y_wall, area, lc_wall, tangential_stiffness_ratio)
     ratio = float(np.min(m / k_wall))
     if structure_radius is not None:
         for y_part, a_part, r_part in zip(np.asarray(structure_young, dtype=float),
                                           np.asarray(structure_max_face_area, dtype=float),
                                           np.asarray(structure_radius, dtype=float)):
             y = np.minimum(young, y_part)
-            lc = (np.full_like(radius, lc_fixed) if lc_fixed > 0.0
-                  else lc_factor * radius * r_part / (radius + r_part))
-            k = np.maximum(y * np.minimum(area, a_part) / lc, tangential_stiffness_ratio * y * lc)
+            lc = characteristic_length(radius, r_part, lc_factor, lc_fixed)
+            k = stiffness(y, np.minimum(area, a_part), lc, tangential_stiffness_ratio)
             ratio = min(ratio, float(np.min(m / k)))
     if m.size > 1:
         ratio = min(ratio, _stiffest_body_pair(m, young, area, radius, float(lc_factor),

@@ -80,6 +80,8 @@ def time_step_sliver(sim):
     None. Per body: dt_b = frac sqrt(m_b / k_b) against a rigid wall (the rule of
     :func:`dem_core.integrate.stable_time_step`)."""
     import numpy as np
+
+    from .contact_law import characteristic_length, stiffness
     w = sim.world
     p = sim.params
     d = sim._dynamic
@@ -87,8 +89,8 @@ def time_step_sliver(sim):
         return None
     m = 1.0 / w.inverse_mass[d]
     young = w.young[d]
-    lc = (np.full(d.size, p.lc_fixed) if p.lc_fixed > 0.0 else p.lc_factor * w.lc_radius[d])
-    k = np.maximum(young * w.max_face_area[d] / lc, p.tangential_stiffness_ratio * young * lc)
+    lc = characteristic_length(w.lc_radius[d], np.inf, p.lc_factor, p.lc_fixed)
+    k = stiffness(young, w.max_face_area[d], lc, p.tangential_stiffness_ratio)
     dt_body = p.frac * np.sqrt(m / k)
     i = int(np.argmin(dt_body))
     median = float(np.median(dt_body))

@@ -38,6 +38,7 @@ from . import broadphase as bp
 from . import forces as fk
 from .effects import DEM_EFFECTS as _DEM_EFFECTS
 from .effects import EFFECTS as _EFFECT_REGISTRY
+from .contact_law import ContactLaw
 from .effects import check_effects
 from .errors import SimulationError
 from .geometry import update_world_geometry
@@ -68,7 +69,7 @@ class SimulationParameters:
     normal_damping: γ_n (eq. 8, Tables 8/10: 0.2). tangential_damping: γ_t (eq. 13: 0.2).
     tangential_stiffness_ratio: Y_t / Y, the tangential spring k_t = Y_t·Lc (assumed 0.25).
     cohesion_modulus: Y_coh in Pa, F_coh = Y_coh·A0 (eq. 9).
-    lc_factor, lc_fixed: characteristic length rule, see :mod:`dem_core.forces`.
+    lc_factor, lc_fixed: characteristic length rule, see :mod:`dem_core.contact_law`.
     max_overlap_fraction: guard, a dynamic body's total overlap volume (all its contacts, bodies
         and planes) / its own volume, above which the run stops with SimulationError.
     verlet_skin: m, AABB inflation of the pair list; None = 0.1 x the median dynamic body
@@ -187,6 +188,9 @@ class Simulation:
         self._gamma_n = self.params.normal_damping if has("contact_law.damping") else 0.0
         self._gamma_t = self.params.tangential_damping if has("contact_law.damping") else 0.0
         self._cohesion = self.params.cohesion_modulus if has("contact_law.cohesion") else 0.0
+        self._law = ContactLaw(*(float(v) for v in (
+            self._gamma_n, self._gamma_t, self.params.tangential_stiffness_ratio,
+            self._cohesion, self.params.lc_factor, self.params.lc_fixed)))
         self._friction = w.friction if has("contact_law.friction") else np.zeros_like(w.friction)
         self._plane_friction = (w.plane_friction if has("contact_law.friction")
                                 else np.zeros_like(w.plane_friction))
@@ -443,27 +447,27 @@ class Simulation:
                            w.volume, self.sub_volume, w.velocity, w.quaternion, w.omega_body,
                            w.inverse_mass, w.inertia, self.dt, self._ext_force, self._ext_torque)
         t0 = self._tick("body_forces", t0)
+        polyhedra = fk.Polyhedra(self.world_vertices, self.world_face_normal, self.world_face_d,
+                                 g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset)
+        bodies = fk.BodyArrays(w.position, w.velocity, w.quaternion, w.omega_body,
+                               w.inverse_mass, w.young, self._friction, w.lc_radius)
+        law = self._law
         if w.plane_normal.shape[0]:
             fk.plane_contact_kernel(
-                self._dynamic, self._awake_slots, w.plane_normal, w.plane_offset, w.plane_velocity, w.plane_young,
-                self._plane_friction, w.plane_active, self.world_vertices,
-                self.world_face_normal, self.world_face_d, g.face_offset, g.loop_offset,
-                g.loop_vertex, g.vert_offset, g.bounding_radius, poly_c, w.position, w.velocity,
-                w.quaternion, w.omega_body, w.inverse_mass, w.young, self._friction, w.lc_radius,
-                self._gamma_n, self._gamma_t, p.tangential_stiffness_ratio, p.lc_factor,
-                p.lc_fixed, spring_dt, self._plane_spring, self._ext_force, self._ext_torque,
-                self._plane_body_force, self._plane_overlap)
+                self._dynamic, self._awake_slots,
+                fk.PlaneArrays(w.plane_normal, w.plane_offset, w.plane_velocity, w.plane_young,
+                               self._plane_friction, w.plane_active),
+                polyhedra, g.bounding_radius, poly_c, bodies, law, spring_dt,
+                fk.PlaneContactArrays(self._plane_spring, self._ext_force, self._ext_torque,
+                                      self._plane_body_force, self._plane_overlap))
         t0 = self._tick("planes", t0)
         if self.pair_a.size:
             fk.pair_contact_kernel(
-                self._active_pairs, self.pair_a, self.pair_b, self.world_vertices, self.world_face_normal,
-                self.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset,
-                self.world_aabb, poly_c, masks_c, words_c, flags_c, w.position, w.velocity,
-                w.quaternion, w.omega_body, w.inverse_mass, w.young, self._friction,
-                w.is_rubble, w.lc_radius, self._gamma_n, self._gamma_t,
-                p.tangential_stiffness_ratio, self._cohesion, p.lc_factor, p.lc_fixed, spring_dt,
-                self.pair_spring, self.pair_force, self._pair_torque_a, self._pair_torque_b,
-                self.pair_volume, self._pair_separator)
+                self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
+                fk.OverlapScratch(poly_c, masks_c, words_c, flags_c), bodies, w.is_rubble, law,
+                spring_dt,
+                fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
+                              self._pair_torque_b, self.pair_volume, self._pair_separator))
         t0 = self._tick("contacts", t0)
         fk.gather_kernel(self._body_pair_offset, self._body_pair_index, self.pair_a,
                          self.pair_force, self._pair_torque_a, self._pair_torque_b,

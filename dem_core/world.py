@@ -38,81 +38,13 @@ import numpy as np
 
 from .geometry import ConvexGeometry, pack_polyhedra
 from .mass import batched_mass_properties
+from .quaternion import (quaternion_from_euler_zyx, quaternion_from_matrix,  # noqa: F401
+                         quaternion_multiply, quaternion_to_matrix)
 
 __all__ = ["World", "WorldBuilder", "quaternion_from_euler_zyx", "quaternion_from_matrix",
            "quaternion_to_matrix"]
 
 _IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
-
-
-def quaternion_to_matrix(q):
-    """Rotation matrix of unit quaternion(s) q (..., 4) wxyz."""
-    q = np.asarray(q, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    m = np.empty(q.shape[:-1] + (3, 3))
-    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    m[..., 0, 1] = 2 * (x * y - w * z)
-    m[..., 0, 2] = 2 * (x * z + w * y)
-    m[..., 1, 0] = 2 * (x * y + w * z)
-    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    m[..., 1, 2] = 2 * (y * z - w * x)
-    m[..., 2, 0] = 2 * (x * z - w * y)
-    m[..., 2, 1] = 2 * (y * z + w * x)
-    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return m
-
-
-def quaternion_from_euler_zyx(roll: float, pitch: float, yaw: float = 0.0) -> np.ndarray:
-    """Unit quaternion wxyz of the body-to-world rotation R = Rz(yaw) Ry(pitch) Rx(roll) (rad;
-    Tait-Bryan z-y-x, the ship state's convention: pitch about +y, bow down positive)."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return np.array([cy * cp * cr + sy * sp * sr,
-                     cy * cp * sr - sy * sp * cr,
-                     cy * sp * cr + sy * cp * sr,
-                     sy * cp * cr - cy * sp * sr])
-
-
-def quaternion_from_matrix(m):
-    """Unit quaternion(s) wxyz (w >= 0) of rotation matrix(es) m (..., 3, 3) (Shepperd)."""
-    m = np.asarray(m, dtype=float)
-    flat = m.reshape(-1, 3, 3)
-    out = np.empty((flat.shape[0], 4))
-    for k, r in enumerate(flat):
-        tr = r[0, 0] + r[1, 1] + r[2, 2]
-        if tr > 0:
-            s = 2.0 * math.sqrt(tr + 1.0)
-            q = [0.25 * s, (r[2, 1] - r[1, 2]) / s,
-                 (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-        elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-            s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-            q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s,
-                 (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
-        elif r[1, 1] > r[2, 2]:
-            s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-            q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s,
-                 0.25 * s, (r[1, 2] + r[2, 1]) / s]
-        else:
-            s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-            q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s,
-                 (r[1, 2] + r[2, 1]) / s, 0.25 * s]
-        q = np.asarray(q)
-        q /= np.linalg.norm(q)
-        out[k] = q if q[0] >= 0 else -q
-    return out.reshape(m.shape[:-2] + (4,))
-
-
-def _quat_mul(a, b):
-    """Hamilton product a ⊗ b of quaternion arrays (..., 4)."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
 
 
 def _vec3(name, value):
@@ -446,7 +378,7 @@ class WorldBuilder:
         position = np.asarray(self._position)
         r_orient = quaternion_to_matrix(orientation)
         world_centroid = position + np.einsum("bij,bj->bi", r_orient, centroid)
-        quaternion = _quat_mul(orientation, q_principal)
+        quaternion = quaternion_multiply(orientation, q_principal)
         inverse_mass = np.where(kinematic, 0.0, 1.0 / (density * vol))
         inertia_diag = np.where(kinematic[:, None], 1.0, density[:, None] * evals)
         if np.any(inertia_diag <= 0.0) or np.any(vol <= 0.0):

@@ -245,7 +245,7 @@ class RidgeForceElement(Component):
         return pose, twist
 
     def _place(self, pose, twist, *, refresh, chord=None):
-        from dem_core.world import quaternion_from_euler_zyx
+        from dem_core.quaternion import quaternion_from_euler_zyx
         q = quaternion_from_euler_zyx(pose[3], pose[4], pose[5])
         velocity, omega = (twist[:3], twist[3:]) if chord is None else chord
         self.sim.set_structure_motion(self.structure, position=pose[:3], orientation=q,
@@ -293,7 +293,7 @@ class RidgeForceElement(Component):
         d1 = np.concatenate([v1[:3], rate1])
         point = q0
         from dem_core.errors import SimulationError
-        from dem_core.world import quaternion_from_euler_zyx
+        from dem_core.quaternion import quaternion_from_euler_zyx
         quat = quaternion_from_euler_zyx(*point[3:])
         try:
             for k in range(n):

@@ -6,7 +6,8 @@ import pytest
 
 from dem_core.errors import SimulationError
 from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder, quaternion_to_matrix
+from dem_core.quaternion import quaternion_to_matrix
+from dem_core.world import WorldBuilder
 
 G = 9.81
 
@@ -348,8 +349,36 @@ def _two_block_scene():
     return wb.build()
 
 
-def test_results_do_not_depend_on_thread_count_or_file_round_trip():
+def _two_block_run(world, threads):
+    """150 steps of the two-block scene at ``threads`` numba threads (3 chunks per thread)."""
+    import numba
+
+    saved = numba.get_num_threads()
+    try:
+        numba.set_num_threads(threads)
+        sim = Simulation(world, SimulationParameters(n_chunks=3 * threads),
+                         effects=("gravity", "damping", "friction"))
+        sim.step(150)
+        return world.position.copy(), world.quaternion.copy(), sim.force.copy()
+    finally:
+        numba.set_num_threads(saved)
+
+
+_TWO_THREAD_SCRIPT = """
+import importlib.util, sys
+import numpy as np
+spec = importlib.util.spec_from_file_location("physics_tests", sys.argv[1])
+module = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(module)
+np.savez(sys.argv[2], *module._two_block_run(module._two_block_scene(), 2))
+"""
+
+
+def test_results_do_not_depend_on_thread_count_or_file_round_trip(tmp_path):
     import io
+    import os
+    import subprocess
+    import sys
 
     import numba
 
@@ -359,18 +388,17 @@ def test_results_do_not_depend_on_thread_count_or_file_round_trip():
     buffer.seek(0)
     with np.load(buffer, allow_pickle=False) as data:
         loaded = type(reference).from_arrays(dict(data))
-    results = []
-    saved_threads = numba.get_num_threads()
-    try:
-        for world, threads in ((reference, 1), (loaded, min(2, numba.config.NUMBA_NUM_THREADS))):
-            numba.set_num_threads(threads)
-            sim = Simulation(world, SimulationParameters(n_chunks=3 * threads),
-                             effects=("gravity", "damping", "friction"))
-            sim.step(150)
-            results.append((world.position.copy(), world.quaternion.copy(), sim.force.copy()))
-    finally:
-        numba.set_num_threads(saved_threads)
-    for first, second in zip(*results):
+    one_thread = _two_block_run(reference, 1)
+    if numba.config.NUMBA_NUM_THREADS >= 2:
+        two_threads = _two_block_run(loaded, 2)
+    else:  # this process was limited to one thread: run the two-thread case in a child
+        out = tmp_path / "two_threads.npz"
+        env = dict(os.environ, NUMBA_NUM_THREADS="2")
+        subprocess.run([sys.executable, "-c", _TWO_THREAD_SCRIPT, __file__, str(out)], env=env,
+                       check=True, timeout=600)
+        with np.load(out) as data:
+            two_threads = tuple(data[f"arr_{k}"] for k in range(3))
+    for first, second in zip(one_thread, two_threads):
         assert np.array_equal(first, second)
 
 

@@ -17,8 +17,9 @@ import pytest
 
 from cosim.master import CosimError
 from dem_core.errors import SimulationError
+from dem_core.quaternion import quaternion_to_matrix
 from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder, quaternion_to_matrix
+from dem_core.world import WorldBuilder
 from cosim.ship_run import run_ship
 from dem_core.scene import parse_scene
 
@@ -226,7 +227,7 @@ def test_ice_block_on_and_under_steel_plates_carries_its_weight_and_the_ice_sets
     """A 10 x 10 x 2 cm ice block (Table 8 ice, and a stiff 5 GPa variant) lands on a steel plate
     (200 GPa structure), then a second steel plate comes down and presses it. The pair takes
     the smaller modulus, so the ice sets dt: dt = frac sqrt(m / k), k = Y_ice A / Lc with Lc of
-    the block and the plate (forces.characteristic_length), sqrt(200 GPa / Y) times the
+    the block and the plate (contact_law.characteristic_length), sqrt(200 GPa / Y) times the
     steel's step. At rest the plate carries the weight and the block sinks s = m g Lc / (Y A) into
     it; pressed, kinetic + gravity + elastic energy never exceeds the work of the top plate."""
     size, plate = (0.1, 0.1, 0.02), box(0.4, 0.4, 0.05)
