@@ -57,7 +57,7 @@ COMPONENT_PATHS = {
     "hydrostatics": "models.hydrostatics:Hydrostatics",
     "fitted": "models.level_ice:FittedIceResistance",
     "lindqvist": "models.level_ice:LevelIceResistance",
-    "open_water": "models.level_ice:OpenWaterResistance",
+    "open_water": "models.open_water:OpenWaterResistance",
     "propeller": "models.propeller:Propeller",
 }
 

@@ -75,7 +75,8 @@ def propeller_rate(scene, params: dict | None = None) -> float:
     speed = prop.self_propulsion_speed
     if speed is None:
         raise ValueError("ship.propeller: give rate or self_propulsion_speed")
-    from models.level_ice import FittedIceResistance, LevelIceResistance, OpenWaterResistance
+    from models.level_ice import FittedIceResistance, LevelIceResistance
+    from models.open_water import OpenWaterResistance
     from models.propeller import b_series_curve, load_open_water_csv, self_propulsion_rate
     params = params or component_parameters(scene)
     effects = ship_effects(scene)

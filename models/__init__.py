@@ -18,7 +18,7 @@ from models.component import (  # noqa: F401
 _LAZY = {
     "FittedIceResistance": "models.level_ice",
     "LevelIceResistance": "models.level_ice",
-    "OpenWaterResistance": "models.level_ice",
+    "OpenWaterResistance": "models.open_water",
     "lindqvist": "models.level_ice",
     "Propeller": "models.propeller",
     "b_series": "models.propeller",
@@ -29,6 +29,8 @@ _LAZY = {
     "Hydrostatics": "models.hydrostatics",
     "HydrostaticTable": "models.hydrostatics",
     "load_hull": "models.hull",
+    "SurgeResistance": "models.interfaces",
+    "LinearSpringDamper": "models.spring_damper",
 }
 
 __all__ = ["RIGID_BODY_STATE", "WRENCH", "Component", "Connector", "Parameter", "Port",

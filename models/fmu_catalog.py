@@ -10,7 +10,7 @@ SHIP_COMPONENTS: tuple[str, ...] = (
     "models.hydrostatics:Hydrostatics",
     "models.level_ice:LevelIceResistance",
     "models.level_ice:FittedIceResistance",
-    "models.level_ice:OpenWaterResistance",
+    "models.open_water:OpenWaterResistance",
     "models.propeller:Propeller",
-    "models.examples:LinearSpringDamper",
+    "models.spring_damper:LinearSpringDamper",
 )

@@ -1,5 +1,6 @@
-"""Level-ice and open-water resistance of a ship: the Lindqvist (1989) model, the Table 9 fitted
-curve, and the ITTC-1957 friction line.
+"""Level-ice resistance of a ship: the Lindqvist (1989) model and the Table 9 fitted curve (the
+open-water resistance and the ITTC-1957 line are :mod:`models.open_water`; the partial base and
+ports are :mod:`models.interfaces`).
 
 Sign convention (all three force elements and :func:`lindqvist`): a *resistance* ``R`` is
 positive when it opposes forward motion (``v > 0``); it is the resistance magnitude at ``|v|``
@@ -17,24 +18,16 @@ application, so the ice-load lever arm about the CG is not modelled.
 """
 from __future__ import annotations
 
-import abc
 import math
 from dataclasses import asdict, dataclass
-from pathlib import Path
-
-import numpy as np
 
 from models import table9
-from models.curves import read_numeric_csv
-from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port, Variable
-
-#: Default velocity scale of the sign regularisation tanh(v / v_eps) [m/s].
-DEFAULT_V_EPS = 0.01
-
-
-def smooth_sign(v: float, v_eps: float) -> float:
-    """tanh(v / v_eps): a continuous sign of ``v`` [-] (``v_eps`` > 0 in m/s)."""
-    return math.tanh(v / v_eps)
+from models.component import Parameter
+from models.interfaces import (DEFAULT_V_EPS, HULL_STATE_PORT, RESISTANCE_FORCE_PORT,  # noqa: F401
+                               RESISTANCE_PORT, V_EPS_PARAMETER, SurgeResistance, smooth_sign)
+# moved to models.open_water; importable from here for existing code
+from models.open_water import (OpenWaterResistance, ittc1957_friction_coefficient,  # noqa: F401
+                               load_resistance_curve)
 
 
 @dataclass(frozen=True)
@@ -136,71 +129,9 @@ def lindqvist(L, B, T, phi, alpha, h, v, sigma_b, E, nu, mu, rho_w, rho_i, g=9.8
                            R_ice_magnitude=magnitude, fx=-R_ice)
 
 
-def ittc1957_friction_coefficient(reynolds: float) -> float:
-    """ITTC-1957 model-ship correlation line C_F = 0.075 / (log10 Re − 2)² [-] (Re > 100)."""
-    if not (math.isfinite(reynolds) and reynolds > 100.0):
-        raise ValueError(f"reynolds = {reynolds!r} must be a finite number > 100")
-    return 0.075 / (math.log10(reynolds) - 2.0) ** 2
-
-
 # -- components ----------------------------------------------------------------------------
 
-_HULL_PORT = Port("hull", RIGID_BODY_STATE, "input", "state of the ship's CG (world frame)")
-_FORCE_PORT = Port("force", WRENCH, "output",
-                   "resistance force on the hull: fx only, applied at the CG (moments zero)")
-_V_EPS = Parameter("v_eps", DEFAULT_V_EPS, "m/s",
-                   "speed scale of the smooth sign tanh(v/v_eps) that makes the force continuous "
-                   "through v = 0", low=1e-9)
-
-
-class _SurgeResistance(Component):
-    """Shared behaviour: resistance R(vx) → wrench fx = -R, other entries zero."""
-
-    @abc.abstractmethod
-    def resistance(self, v: float) -> float:
-        """Resistance R (N) at surge speed v (m/s), positive when it opposes forward motion."""
-
-    def _compute(self) -> bool:
-        vx = self.values["hull.vx"]
-        if not math.isfinite(vx):
-            return False
-        try:
-            R = self.resistance(vx)
-        except ValueError:  # a speed outside the model's range, e.g. Re = inf at 1e308 m/s
-            return False
-        if not math.isfinite(R):
-            return False
-        self.values["resistance"] = R
-        self.values["force.fx"] = -R  # resistance opposes motion; see module docstring
-        for name in ("fy", "fz", "mx", "my", "mz"):
-            self.values[f"force.{name}"] = 0.0
-        return True
-
-    def evaluate(self) -> None:
-        """Outputs for the current input (direct feedthrough); unchanged when not finite."""
-        self._compute()
-
-    def initialize(self, t0: float = 0.0) -> None:
-        super().initialize(t0)
-        if not self._compute():
-            raise ValueError(f"{type(self).__name__}: input hull.vx = {self.values['hull.vx']!r} "
-                             f"at t0 = {t0} gives no finite resistance")
-
-    def step(self, t: float, dt: float) -> bool:
-        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
-            return False
-        ok = self._compute()
-        if ok:
-            self.time = t + dt
-        return ok
-
-
-_RESISTANCE_OUT = Port("resistance", Variable("resistance", "N",
-                                               "resistance, positive when opposing forward motion"),
-                       "output")
-
-
-class LevelIceResistance(_SurgeResistance):
+class LevelIceResistance(SurgeResistance):
     """Lindqvist (1989) level-ice resistance (eq. 19) as a force element.
 
     ``force.fx = -R_ice(hull.vx)``; see :func:`lindqvist` and the module docstring for the sign
@@ -210,7 +141,7 @@ class LevelIceResistance(_SurgeResistance):
     """
 
     description = "Lindqvist (1989) level-ice resistance, source eq. 19"
-    ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
+    ports = (HULL_STATE_PORT, RESISTANCE_FORCE_PORT, RESISTANCE_PORT)
     parameters = (
         Parameter("length", table9.WATERLINE_LENGTH, "m", "waterline length L", low=1e-6),
         Parameter("beam", table9.BEAM, "m", "waterline beam B", low=1e-6),
@@ -230,7 +161,7 @@ class LevelIceResistance(_SurgeResistance):
         Parameter("water_density", table9.WATER_DENSITY, "kg/m3", "water density rho_w", low=1.0),
         Parameter("ice_density", table9.ICE_DENSITY, "kg/m3", "ice density rho_i", low=1.0),
         Parameter("g", table9.G, "m/s2", "gravitational acceleration", low=1e-6),
-        _V_EPS,
+        V_EPS_PARAMETER,
     )
 
     def __init__(self, **params):
@@ -250,86 +181,20 @@ class LevelIceResistance(_SurgeResistance):
                          p["ice_density"], p["g"], p["v_eps"]).R_ice
 
 
-class FittedIceResistance(_SurgeResistance):
+class FittedIceResistance(SurgeResistance):
     """Linear fitted ice resistance R = slope·|v| + intercept (Table 9: 264.32·v + 140.60 N),
     times tanh(v/v_eps) so it opposes motion and is continuous at v = 0.  The Table 9 curve
     includes open-water resistance (SPEC §2)."""
 
     description = "fitted level-ice resistance curve R = a|v| + b opposing motion (Table 9)"
-    ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
+    ports = (HULL_STATE_PORT, RESISTANCE_FORCE_PORT, RESISTANCE_PORT)
     parameters = (
         Parameter("slope", table9.ICE_RESISTANCE_SLOPE, "N.s/m", "a in R = a|v| + b (Table 9)",
                   low=0.0),
         Parameter("intercept", table9.ICE_RESISTANCE_INTERCEPT, "N", "b in R = a|v| + b (Table 9)",
                   low=0.0),
-        _V_EPS,
+        V_EPS_PARAMETER,
     )
 
     def resistance(self, v: float) -> float:
         return (self.p["slope"] * abs(v) + self.p["intercept"]) * smooth_sign(v, self.p["v_eps"])
-
-
-def load_resistance_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a CSV of ``v,R`` rows (speed ≥ 0 strictly increasing [m/s], resistance ≥ 0 [N]);
-    a first row that is not numeric is taken as a header."""
-    data = read_numeric_csv(path, ("v", "R"))
-    v, R = data[:, 0], data[:, 1]
-    if not (v[0] >= 0.0 and np.all(R >= 0)):
-        raise ValueError(f"curve_csv {path}: v must be >= 0 and strictly increasing [m/s], R >= 0 [N]")
-    return v, R
-
-
-class OpenWaterResistance(_SurgeResistance):
-    """Open-water (calm-water) resistance.
-
-    Default: ITTC-1957 friction line with a form factor,
-    ``R = ½ ρ S (1+k) C_F(Re) v|v|``, ``C_F = 0.075/(log10 Re − 2)²``, ``Re = |v| L / ν``.
-    The line is singular at Re = 100 and meaningless in laminar flow, so C_F is evaluated at
-    ``max(Re, reynolds_min)``; because R ∝ v|v| the force is continuous and smooth at v = 0
-    without further regularisation.  ``wetted_surface`` S comes from the hull mesh at the
-    floating draft (models.hull); the default is the Table 9 estimate (models.table9).
-
-    With ``curve_csv`` set, R(|v|) is read from a ``v,R`` table instead: linear interpolation,
-    R(0) = 0 assumed when the table starts above 0, beyond the last point R ∝ v² through the
-    last point; the sign follows tanh(v/v_eps).
-    """
-
-    description = "ITTC-1957 open-water resistance with form factor, or a user v,R curve"
-    resource_parameters = ("curve_csv",)
-    ports = (_HULL_PORT, _FORCE_PORT, _RESISTANCE_OUT)
-    parameters = (
-        Parameter("wetted_surface", table9.WETTED_SURFACE, "m2",
-                  "wetted surface S at the floating draft", low=0.0),
-        Parameter("length", table9.WATERLINE_LENGTH, "m", "waterline length for the Reynolds number", low=1e-6),
-        Parameter("form_factor", table9.FORM_FACTOR, "1", "form factor k in (1+k) C_F", low=0.0),
-        Parameter("water_density", table9.WATER_DENSITY, "kg/m3", "water density rho", low=1.0),
-        Parameter("kinematic_viscosity", 1.79e-6, "m2/s",
-                  "water kinematic viscosity (1.79e-6: fresh water at 0 °C, ice basin)", low=1e-9),
-        Parameter("reynolds_min", 1e5, "1", "C_F is evaluated at max(Re, reynolds_min)",
-                  low=1e3),
-        Parameter("curve_csv", "", "", "optional v,R CSV replacing the ITTC line", type=str),
-        _V_EPS,
-    )
-
-    def __init__(self, **params):
-        super().__init__(**params)
-        self._curve = None
-        if self.p["curve_csv"]:
-            v, R = load_resistance_curve(self.p["curve_csv"])
-            if v[0] > 0.0:
-                v, R = np.concatenate(([0.0], v)), np.concatenate(([0.0], R))
-            self._curve = (v, R)
-
-    def resistance(self, v: float) -> float:
-        p = self.p
-        speed = abs(v)
-        if self._curve is not None:
-            vs, Rs = self._curve
-            if speed <= vs[-1]:
-                magnitude = float(np.interp(speed, vs, Rs))
-            else:
-                magnitude = float(Rs[-1] * (speed / vs[-1]) ** 2)
-            return magnitude * smooth_sign(v, p["v_eps"])
-        reynolds = max(speed * p["length"] / p["kinematic_viscosity"], p["reynolds_min"])
-        c_f = ittc1957_friction_coefficient(reynolds)
-        return 0.5 * p["water_density"] * p["wetted_surface"] * (1.0 + p["form_factor"]) * c_f * v * speed

@@ -224,7 +224,7 @@ def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, 
     * ``hydrostatics``: ``models.hydrostatics.Hydrostatics`` (hull engineer's component).
     * ``level_ice``: :class:`~models.level_ice.FittedIceResistance` (Table 9 default) or, with
       ``params["level_ice_model"] = "lindqvist"``, :class:`~models.level_ice.LevelIceResistance`.
-    * ``open_water``: :class:`~models.level_ice.OpenWaterResistance`, used when ``level_ice`` is
+    * ``open_water``: :class:`~models.open_water.OpenWaterResistance`, used when ``level_ice`` is
       off (the fitted curve already includes open water) or when ``open_water`` is listed.
     * ``propeller``: :class:`~models.propeller.Propeller`; its rate ``params["n"]`` [rev/s]
       (default: the Table 9 self-propulsion rate at 0.37 m/s) drives input ``propeller.n``.
@@ -234,7 +234,8 @@ def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, 
     ``params`` maps an instance name to its constructor parameters (``{"ship": {...}}``);
     ``components`` supplies ready instances that replace the default ones.
     """
-    from models.level_ice import FittedIceResistance, LevelIceResistance, OpenWaterResistance
+    from models.level_ice import FittedIceResistance, LevelIceResistance
+    from models.open_water import OpenWaterResistance
     from models.propeller import Propeller
     from models.rigid_body import ShipRigidBody
 

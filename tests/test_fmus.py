@@ -338,7 +338,7 @@ def test_fmu_runs_in_libcosim(fmu_dir):
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    from models.examples import LinearSpringDamper
+    from models.spring_damper import LinearSpringDamper
 
     path = fmu_dir / "LinearSpringDamper.fmu"
     md = read_model_description(str(path))
@@ -395,7 +395,7 @@ def test_ridge_fmus_rejects_unknown_component_and_file_as_output(tmp_path):
 
 def test_bad_component_path_is_a_value_error(tmp_path):
     with pytest.raises(ValueError, match="component_path"):
-        build_fmu("models.examples.LinearSpringDamper", tmp_path)
+        build_fmu("models.spring_damper.LinearSpringDamper", tmp_path)
     with pytest.raises(ValueError, match="Component subclass"):
         build_fmu("models.component:Port", tmp_path)
     assert list(tmp_path.iterdir()) == []
@@ -418,7 +418,7 @@ def test_string_parameter_reaches_the_component(fmu_dir, tmp_path):
 def test_failed_build_leaves_the_previous_fmu_and_no_temp_file(tmp_path, monkeypatch):
     from pythonfmu.builder import FmuBuilder
 
-    good = build_fmu("models.examples:LinearSpringDamper", tmp_path)
+    good = build_fmu("models.spring_damper:LinearSpringDamper", tmp_path)
     content = good.read_bytes()
 
     def broken_build(script_file, dest=".", **kwargs):
@@ -427,7 +427,7 @@ def test_failed_build_leaves_the_previous_fmu_and_no_temp_file(tmp_path, monkeyp
 
     monkeypatch.setattr(FmuBuilder, "build_FMU", staticmethod(broken_build))
     with pytest.raises(RuntimeError, match="disk full"):
-        build_fmu("models.examples:LinearSpringDamper", tmp_path)
+        build_fmu("models.spring_damper:LinearSpringDamper", tmp_path)
     assert good.read_bytes() == content
     assert [p.name for p in tmp_path.iterdir()] == [good.name]
 
@@ -436,12 +436,12 @@ def test_build_all_fmus_reports_each_and_refuses_duplicate_names(tmp_path):
     from models.fmu_adapter import build_all_fmus
 
     built = []
-    paths = build_all_fmus(tmp_path, ["models.examples:LinearSpringDamper"],
+    paths = build_all_fmus(tmp_path, ["models.spring_damper:LinearSpringDamper"],
                            on_built=lambda component, path: built.append((component, path)))
     assert paths == [tmp_path / "LinearSpringDamper.fmu"]
-    assert built == [("models.examples:LinearSpringDamper", paths[0])]
+    assert built == [("models.spring_damper:LinearSpringDamper", paths[0])]
     with pytest.raises(ValueError, match="unique"):
-        build_all_fmus(tmp_path / "dup", ["models.examples:LinearSpringDamper"] * 2)
+        build_all_fmus(tmp_path / "dup", ["models.spring_damper:LinearSpringDamper"] * 2)
     assert not (tmp_path / "dup").exists()
 
 
@@ -455,7 +455,7 @@ def _model_description_root(path):
 
 
 def test_two_builds_have_the_same_guid_and_pinned_builds_are_byte_identical(tmp_path, monkeypatch):
-    for component in ("models.examples:LinearSpringDamper", "models.hydrostatics:Hydrostatics"):
+    for component in ("models.spring_damper:LinearSpringDamper", "models.hydrostatics:Hydrostatics"):
         first = build_fmu(component, tmp_path / "a")
         second = build_fmu(component, tmp_path / "b")
         assert read_model_description(str(first)).guid == read_model_description(str(second)).guid
@@ -465,7 +465,7 @@ def test_two_builds_have_the_same_guid_and_pinned_builds_are_byte_identical(tmp_
         assert pinned[0] == pinned[1]
         root = _model_description_root(tmp_path / "c" / first.name)
         assert root.get("generationDateAndTime") == "2023-11-14T22:13:20Z"
-    other = build_fmu("models.examples:LinearSpringDamper", tmp_path / "e",
+    other = build_fmu("models.spring_damper:LinearSpringDamper", tmp_path / "e",
                       parameter_defaults={"stiffness_x": 5.0})
     assert (read_model_description(str(other)).guid
             != read_model_description(str(tmp_path / "a" / "LinearSpringDamper.fmu")).guid)
@@ -805,7 +805,7 @@ def test_build_options_resources_start_values_and_identifier(tmp_path):
     defaults; two identifiers of one class load side by side."""
     curve = tmp_path / "basin_curve.csv"
     curve.write_text("v,R\n0.0,0.0\n1.0,100.0\n3.0,900.0\n")
-    path = build_fmu("models.level_ice:OpenWaterResistance", tmp_path / "out", resources=[curve],
+    path = build_fmu("models.open_water:OpenWaterResistance", tmp_path / "out", resources=[curve],
                      parameter_defaults={"curve_csv": "basin_curve.csv", "v_eps": 0.02},
                      model_identifier="BasinResistance")
     assert path.name == "BasinResistance.fmu"
@@ -815,7 +815,7 @@ def test_build_options_resources_start_values_and_identifier(tmp_path):
     starts = {v.name: v.start for v in md.modelVariables}
     assert md.coSimulation.modelIdentifier == "BasinResistance"
     assert (starts["curve_csv"], float(starts["v_eps"])) == ("basin_curve.csv", 0.02)
-    plain = build_fmu("models.level_ice:OpenWaterResistance", tmp_path / "out")
+    plain = build_fmu("models.open_water:OpenWaterResistance", tmp_path / "out")
     basin, ittc = FmuRun(path, "basin"), FmuRun(plain, "ittc")
     try:
         basin.initialize({}, {"hull.vx": 2.0})
@@ -826,14 +826,14 @@ def test_build_options_resources_start_values_and_identifier(tmp_path):
         basin.close()
         ittc.close()
     with pytest.raises(ValueError, match="no parameter"):
-        build_fmu("models.examples:LinearSpringDamper", tmp_path, parameter_defaults={"k": 1.0})
+        build_fmu("models.spring_damper:LinearSpringDamper", tmp_path, parameter_defaults={"k": 1.0})
     with pytest.raises(ValueError, match="outside the allowed range"):
-        build_fmu("models.examples:LinearSpringDamper", tmp_path,
+        build_fmu("models.spring_damper:LinearSpringDamper", tmp_path,
                   parameter_defaults={"stiffness_x": -1.0})
     with pytest.raises(ValueError, match="C identifier"):
-        build_fmu("models.examples:LinearSpringDamper", tmp_path, model_identifier="a-b")
+        build_fmu("models.spring_damper:LinearSpringDamper", tmp_path, model_identifier="a-b")
     with pytest.raises(ValueError, match="does not exist"):
-        build_fmu("models.examples:LinearSpringDamper", tmp_path, resources=[tmp_path / "nope"])
+        build_fmu("models.spring_damper:LinearSpringDamper", tmp_path, resources=[tmp_path / "nope"])
     assert not list(tmp_path.glob("LinearSpringDamper*"))
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from models import ShipRigidBody, System
-from models.examples import LinearSpringDamper
+from models.spring_damper import LinearSpringDamper
 
 
 def test_constant_force_gives_exact_kinematics():
