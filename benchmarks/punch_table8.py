@@ -45,12 +45,11 @@ def project(steps):
 
     import scenes
     from dem_core.punch import punch_schedule
-    from dem_core.ridge_builder import (add_static_planes, dem_effects, grid_placement,
-                                        simulation_parameters)
+    from dem_core.assembly import dem_effects, rubble_world_builder, simulation_parameters
+    from dem_core.ridge_profile import grid_placement
     from dem_core.rubble import generate_rubble
     from dem_core.scene import load_scene
     from dem_core.simulation import Simulation
-    from dem_core.world import WorldBuilder
 
     print("steps/s is measured on the initial grid, before the pieces touch: an upper bound. "
           "Packed ridges run ~10x slower (measured, punch_180_t50 on one thread: ~120 steps/s "
@@ -63,11 +62,8 @@ def project(steps):
         kw = sc.rubble_kwargs()
         rubble = generate_rubble(n, kw.pop("thickness"), **kw)
         pos, quat, grid = grid_placement(rubble, sc)
-        wb = WorldBuilder()
+        wb, _ = rubble_world_builder(sc, rubble, pos, quat)
         r = sc.ridge
-        wb.add_rubble(rubble, pos, density=r.ice_density, young_modulus=r.young_modulus,
-                      friction=r.friction_coefficient, orientations=quat)
-        add_static_planes(wb, sc, level_ice=True)
         sim = Simulation(wb.build(), simulation_parameters(sc), effects=dem_effects(sc))
         sim.step(5)                                     # compile / warm caches
         t0 = time.perf_counter()

@@ -1,5 +1,6 @@
 """Scene-to-engine assembly shared by the structure scenes (ridge creation, punch, ship): the
-engine parameters and effects of a scene, the static planes, and a world holding a built ridge.
+engine parameters and effects of a scene, the static planes, a world holding the rubble of a
+creation or a built ridge, and the time-step sliver warning of every run.
 
 Knows scenes and ridge files, nothing of FMI or of the structure that moves through the ridge.
 """
@@ -9,8 +10,8 @@ from .ridgefile import RidgeData
 from .scene import Scene
 from .world import WorldBuilder
 
-__all__ = ["add_static_planes", "cohesion_modulus", "dem_effects", "ridge_world_builder",
-           "simulation_parameters"]
+__all__ = ["TimeStepWarning", "add_static_planes", "cohesion_modulus", "dem_effects",
+           "ridge_world_builder", "rubble_world_builder", "simulation_parameters", "warn_sliver"]
 
 
 def simulation_parameters(scene: Scene):
@@ -52,6 +53,20 @@ def add_static_planes(builder: WorldBuilder, scene: Scene, *, level_ice: bool) -
     return planes
 
 
+def rubble_world_builder(scene: Scene, rubble, positions,
+                         orientations) -> tuple[WorldBuilder, dict]:
+    """A WorldBuilder holding ``rubble`` (a :class:`dem_core.rubble.RubbleSet`) at ``positions``
+    (n, 3) m with ``orientations`` (n, 4), in the scene ridge's ice material, and the static
+    planes of a creation: the level-ice underside and the ridge-length end walls. Returns
+    (builder, planes)."""
+    r = scene.ridge
+    builder = WorldBuilder()
+    builder.add_rubble(rubble, positions, density=r.ice_density, young_modulus=r.young_modulus,
+                       friction=r.friction_coefficient, orientations=orientations)
+    planes = add_static_planes(builder, scene, level_ice=True)
+    return builder, planes
+
+
 def ridge_world_builder(scene: Scene, ridge: RidgeData) -> tuple[WorldBuilder, dict]:
     """A WorldBuilder holding the built ridge's rubble (bodies 0..n-1, in the file's order, with
     its velocities) and the static planes of a structure run: the level-ice underside when the
@@ -69,3 +84,23 @@ def ridge_world_builder(scene: Scene, ridge: RidgeData) -> tuple[WorldBuilder, d
                          velocity=a["velocity"][i], angular_velocity=a["angular_velocity"][i])
     planes = add_static_planes(builder, scene, level_ice=scene.scene.has("level_ice"))
     return builder, planes
+
+
+def warn_sliver(sim, log=None) -> None:
+    """warnings.warn (TimeStepWarning) naming the body when a sliver sets the time step
+    (:func:`dem_core.limits.time_step_sliver`)."""
+    from .limits import time_step_sliver
+    found = time_step_sliver(sim)
+    if found is None:
+        return
+    import warnings
+    body, dt_body, median = found
+    warnings.warn(TimeStepWarning(
+        f"piece {body} (volume {sim.world.volume[body]:.3g} m^3) limits the time step to "
+        f"{sim.dt:.3g} s: its own stable step {dt_body:.3g} s is {median / dt_body:.3g} x "
+        f"below the median piece's {median:.3g} s (a sliver: the run takes that many times more "
+        "steps; remove it or accept the cost)"), stacklevel=2)
+
+
+class TimeStepWarning(UserWarning):
+    """One body (a sliver) cuts the global time step far below the typical body's."""

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .assembly import dem_effects, ridge_world_builder, simulation_parameters
+from .assembly import dem_effects, ridge_world_builder, simulation_parameters, warn_sliver
 from .ridgefile import RidgeData
 from .scene import Scene
 
@@ -219,7 +219,6 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     from .checkpoint import load_checkpoint, save_checkpoint
     from .errors import SimulationError
     from .limits import RunInterrupted, check_steps, interrupt_requested
-    from .ridge_builder import warn_sliver
     from .simulation import Simulation
 
     wall_start = _time.perf_counter()

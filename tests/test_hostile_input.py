@@ -423,12 +423,12 @@ def test_short_build_exits_nonzero_and_a_rerun_accepting_it_finishes(scene_file,
 
 
 def test_non_finite_ridge_statistics_are_refused(scene_file, tmp_path, capsys, monkeypatch):
-    import dem_core.ridge_builder as rb
-    real = rb.ridge_profile_statistics
+    import dem_core.ridge_creation as rc      # where the creation measures its profile
+    real = rc.ridge_profile_statistics
 
     def nan_porosity(*args, **kwargs):
         return dict(real(*args, **kwargs), porosity=float("nan"))
-    monkeypatch.setattr(rb, "ridge_profile_statistics", nan_porosity)
+    monkeypatch.setattr(rc, "ridge_profile_statistics", nan_porosity)
     assert cli.main(["build", str(scene_file), "-o", str(tmp_path / "r.npz"), "-q",
                      "--allow-short"]) == 1
     one_line_error(capsys.readouterr().err, "ridge build: error: ", "non-finite ridge "

@@ -1,0 +1,375 @@
+"""Ridge creation, the rubble and its profile (source study §4.1, steps 1-2 of the procedure;
+the creation loop, steps 3-6: :mod:`dem_core.ridge_creation`): the rubble of a creation, its
+grid placement, and the achieved profile measured on a built ridge.
+
+Procedure (every choice the source leaves open is marked "assumed"):
+
+1. Rubble: the profile the rubble fills is the scene's trapezoid between the level-ice underside
+   (z = -rho_i/rho_w h: the rubble cannot rise above the ice) and the keel bottom z =
+   -keel_height (measured from the waterline, as the keel depth of the ridge file and the punch
+   schedule). Its solid volume (1 - void) x that profile's volume
+   (:meth:`dem_core.scene.RidgeParams.solid_volume`) is matched by the first pieces of one seeded
+   :func:`dem_core.generate_rubble` draw whose total volume is nearest to it
+   (:func:`creation_rubble`); :meth:`dem_core.scene.Scene.particle_count` is the expected count.
+2. Grid placement (eq. 44, Fig. 32): d_max = the largest AABB diagonal of all pieces. Rows of
+   cells along x within the ridge width at the waterline, then rows along y over the ridge length,
+   then layers downward in z, the first layer just below the level-ice underside. Each piece's
+   AABB centre sits on its cell centre, so every piece lies inside a sphere of diameter d_max
+   about the cell centre; the cells are spread evenly over the ridge width and length (pitch =
+   width / floor(width / cell) >= cell). ``orientation="random"``: uniformly random
+   orientation, cells d_max in x, y and z (eq. 44 as written, no overlap in any orientation).
+   ``orientation="aligned"`` (default, assumed): pieces flat as generated (thickness along z),
+   cells d_max in x and y and the largest piece thickness in z (no overlap either, and a grid
+   ~d_max/t times shallower, so the float-up takes seconds instead of minutes of simulated
+   time). Cell sizes are multiplied by ``creation.grid_spacing_factor`` and by 1.001 (a gap: no
+   contact at t = 0). Aligned pieces are moved by a random offset within their cell's free
+   space in x and y (assumed: no aligned columns, which jam when compacted; still no overlap:
+   the offset stays within the pitch minus the piece's extent). All pieces start submerged and
+   at rest. Profile fill (default, assumed; ``fill="uniform"`` gives the source's even rows):
+   each column of cells across the width takes a share of the pieces proportional to the
+   profile's mean depth under it (from the level-ice underside to the keel bottom or the side
+   line), filling layer after layer from the top while its share lasts, so the floated-up
+   rubble is already about the trapezoid (deep in the middle, thin at the sides) and the
+   planes shape it instead of having to drive it down. Why: with even rows the rubble floats
+   up into a flat layer the full width wide, and the squeeze packs it densely instead of
+   deepening it. The planes' normal force lifts the rubble by F_n (s - mu)/sqrt(1 + s^2) per
+   sliding contact; that is zero for the test scenes' s = 1, but for Table 8's s = 1.58 even
+   rows gave at full scale: punch_180 keel 0.257 m deep (target 0.375 m), porosity 0.453
+   (0.55), bottom 0.74 m wide (0.313 m); punch_180_t50 0.244 m, 0.443, 0.84 m. A proxy (50 mm
+   rubble, 1.0 m wide, 0.21 m keel width, 0.25 m deep, s = 1.58, seed 7): even rows 0.220 m
+   deep, porosity 0.576, bottom 0.47 m; profile fill 0.252 m, 0.605, 0.30 m. Full scale,
+   punch_180_t50 with the profile fill: 0.309 m (-18 %), porosity 0.475, bottom 0.445 m, width
+   at the ice underside 1.401 m (1.443 m); the planes started 1.97 m apart instead of 2.30 m,
+   and the friction still eased to 0.31 mu (crush hold at 128 checks, 9 stalls): the pack
+   densifies while it is squeezed, the remaining gap to the profile. punch_small seeds 2 and
+   7: 0.2475 / 0.227 m, porosity 0.548 / 0.49, bottom 0.295 / 0.24 m (even rows, docstring
+   table below: 7-17 % short, bottom 0.39-0.51 m).
+   Tried and dropped: auxiliary planes with mu_aux = max(mu, s) (no lift) under a rule that
+   let them keep it while the rubble friction eased: even denser (punch_180_t50 porosity
+   0.405, keel 0.234 m).
+
+Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
+
+- keel depth: P95, the 95th percentile of the depth of each piece's lowest vertex over the
+  pieces whose centroid lies in the central strip |x - center_x| <= max(keel_width, d_max)/2
+  (robust to single stray pieces; ``keel_depth_p95`` is the same number). A packing against a
+  flat bottom has its bottom layer's lowest vertices at the bottom (about 1/layers of the
+  strip's pieces, > 5 % for fewer than 20 layers), so P95 is the bottom there. The former
+  extrapolation z_u + (P95 - z_u) / 0.95 (lowest vertices spread uniformly from the ice to the
+  bottom) read 3-7 % deeper than the keel floor at z = -0.12 m that held the rubble at the
+  reversal (tiny test scene). Also recorded, ``keel_depth_columns``: that strip cut into
+  columns along y as wide as the mean piece bounding diameter, the median of the columns'
+  deepest vertex depths (the rough bottom surface's median; biased deep by about a piece's
+  tilt), and ``max_depth``.
+- widths: (P97.5 - P2.5) / 0.95 of the vertex x (the full extent of a uniform band, robust to
+  strays) in a band one rubble thickness t deep under the level-ice underside
+  (``width_top_band``) and above the measured keel bottom (``width_bottom_band``). A band of a
+  trapezoid spans the widths W(z_lo)..W(z_hi), so these are the widths at the band middles
+  (for punch_small's target profile 0.744 and 0.32 m, not 0.764 and 0.30 m). The achieved
+  trapezoid is the straight side line through the two (``side_slope``, half-width per unit
+  height) read at the ice underside (``width_ice_underside``, compared with the profile's
+  width there, ``target_width_ice_underside``; the rubble cannot rise above the ice, so not
+  with width_waterline at z = 0) and at the keel bottom (``keel_width``).
+- porosity: 1 - (total rubble volume) / (achieved profile volume), the achieved profile being
+  that trapezoid from the level-ice underside to the keel bottom, times the ridge length (the
+  same volume as with the band-middle widths: the side line is straight).
+
+Measured (this procedure with the former even rows, fill="uniform", before the profile fill; 1
+numba thread on a shared 2-core machine; depth = P95, in brackets the column median; widths at the
+ice underside / keel bottom; the runs are chaotic, so any change of the engine's floating-point
+order reshuffles the individual numbers):
+
+=================  =====  ===============  =========  ===========  =====  ========  ======
+scene, seed        n      keel depth m     porosity   widths m     t_rev  reversal  wall s
+=================  =====  ===============  =========  ===========  =====  ========  ======
+punch_small 1      188    0.230 (0.249)    0.546      0.772 0.385  11.9   width     93
+punch_small 2      189    0.209 (0.227)    0.548      0.776 0.512  11.3   width     91
+punch_small 3      172    0.233 (0.259)    0.564      0.791 0.393  11.2   width     75
+punch_small 4      172    0.215 (0.251)    0.554      0.800 0.460  11.8   width     80
+punch_small 7      194    0.218 (0.254)    0.563      0.778 0.491  13.2   width     95
+tiny 1             89     0.126 (0.131)    0.524      0.335 0.081  4.5    width     14
+tiny 2             88     0.118 (0.120)    0.549      0.325 0.141  6.7    width     16
+tiny 3             89     0.122 (0.124)    0.537      0.338 0.106  7.0    width     15
+=================  =====  ===============  =========  ===========  =====  ========  ======
+
+Targets: punch_small 0.25 m, 0.55, 0.764 m at the ice underside, 0.30 m; tiny 0.12 m, 0.55,
+0.342 m, 0.12 m. punch_small's keel stays 7-17 % short of the depth (P95; -9..+4 % by the
+column median): at the reversal it is 0.211-0.234 m deep at porosity 0.50-0.52, and the keel
+bottom there is as wide as the planes' trapezoid at that depth (0.32-0.40 m), i.e. the rubble
+fills the planes' profile down to where it packs, not to the bottom. In the 2 s after the
+reversal the lower sides follow the retreating planes outward (keel width +0.05..+0.12 m,
+the side slope steepens from 1 to 0.7-0.9) while the depth changes by < 0.006 m; that widening
+is the release of the compacted pack (the source's reversal), not a measuring artefact (the
+former band reading added s t = 0.02 m more). At the reversal of the tiny scene (floor at
+0.12 m) P95 read 0.118-0.123 m, the deepest vertex 0.121-0.124 m, and the former
+extrapolation 0.124-0.129 m: deeper than any vertex.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .scene import Scene
+from .world import World, quaternion_to_matrix
+
+__all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "estimated_piece_count",
+           "grid_placement", "ridge_profile_statistics", "side_normals", "side_slope",
+           "world_vertices"]
+
+ORIENTATIONS = ("aligned", "random")
+_GRID_GAP = 1.001            # cell size factor: pieces start apart, never touching
+#: the profile figures of :func:`ridge_profile_statistics` that must be finite after a creation
+PROFILE_KEYS = ("keel_depth", "width_ice_underside", "keel_width", "porosity",
+                "width_top_band", "width_bottom_band", "keel_depth_columns", "max_depth")
+
+
+def estimated_piece_count(scene: Scene) -> float:
+    """Pieces of the creation, as a float that may be huge (scene.particle_count's rule without
+    the rounding to int, so a nonsense scene is refused before anything is allocated)."""
+    solid = scene.ridge.solid_volume(scene.water.density)
+    return 1.5 * solid / scene.mean_piece_volume()
+
+
+def creation_rubble(scene: Scene, seed: int, n_particles: int | None = None):
+    """The rubble of the creation: ``n_particles`` pieces, or (None) the first pieces of one
+    seeded draw whose total volume is nearest to the scene's solid volume (1 - void) x profile
+    volume below the level-ice underside (:meth:`dem_core.scene.RidgeParams.solid_volume`).
+    The piece volumes scatter (coefficient of variation ~0.6), so a fixed count
+    (:meth:`dem_core.scene.Scene.particle_count`) would miss the solid volume by several per
+    cent from seed to seed (seed 7 of punch_small: -13 %)."""
+    from .rubble import generate_rubble
+    kwargs = scene.rubble_kwargs()
+    kwargs["seed"] = seed
+    thickness = kwargs.pop("thickness")
+    if n_particles is not None:
+        return generate_rubble(int(n_particles), thickness, **kwargs)
+    target = scene.ridge.solid_volume(scene.water.density)
+    n_draw = int(math.ceil(1.5 * scene.particle_count())) + 10
+    while True:
+        rubble = generate_rubble(n_draw, thickness, **kwargs)
+        total = np.cumsum(rubble.volume)
+        if total[-1] >= target:
+            break
+        n_draw *= 2
+    k = int(np.searchsorted(total, target))          # total[k] >= target
+    if k > 0 and target - total[k - 1] < total[k] - target:
+        k -= 1
+    return _first_pieces(rubble, k + 1)
+
+
+def _first_pieces(rubble, k: int):
+    """The RubbleSet of the first ``k`` pieces (a prefix of the flat arrays)."""
+    import dataclasses
+    vo, fo = rubble.vert_offset, rubble.face_offset
+    return dataclasses.replace(
+        rubble, n_edges=rubble.n_edges[:k].copy(), aabb=rubble.aabb[:k].copy(),
+        vert_offset=vo[:k + 1].copy(), flat_vertices=rubble.flat_vertices[:vo[k]].copy(),
+        face_offset=fo[:k + 1].copy(), flat_faces=rubble.flat_faces[:fo[k]].copy(),
+        volume=rubble.volume[:k].copy(), area=rubble.area[:k].copy(),
+        inertia=rubble.inertia[:k].copy())
+
+
+def _random_quaternions(rng, n):
+    """Uniformly distributed unit quaternions (w, x, y, z) (Shoemake)."""
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1.0 - u1), np.sqrt(u1)
+    q = np.column_stack([b * np.cos(2 * np.pi * u3), a * np.sin(2 * np.pi * u2),
+                         a * np.cos(2 * np.pi * u2), b * np.sin(2 * np.pi * u3)])
+    return q / np.linalg.norm(q, axis=1)[:, None]
+
+
+def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: int | None = None,
+                   fill: str = "profile"):
+    """Centroid positions (n,3) m and orientations (n,4) on the eq. 44 grid (module docstring).
+
+    fill: "profile" (default) gives each column of cells across the width a share of the
+    pieces proportional to the keel profile's depth under it; "uniform" fills every column to
+    the same depth (the source's rows, Fig. 32).
+    Returns (positions, quaternions, info) with info = dict(d_max, cell (3,), per_row, rows,
+    layers, grid_depth, column_quota) in m (quota: pieces per column).
+    """
+    if orientation not in ORIENTATIONS:
+        raise ValueError(f"orientation: must be one of {', '.join(ORIENTATIONS)}, got "
+                         f"{orientation!r}")
+    if fill not in ("profile", "uniform"):
+        raise ValueError(f"fill: must be 'profile' or 'uniform', got {fill!r}")
+    r = scene.ridge
+    n = len(rubble.volume)
+    vo = rubble.vert_offset
+    v = rubble.flat_vertices
+    lo = np.minimum.reduceat(v, vo[:-1], axis=0)
+    hi = np.maximum.reduceat(v, vo[:-1], axis=0)
+    extent = hi - lo
+    box_centre = 0.5 * (lo + hi)                     # AABB centre in the body frame
+    d_max = float(np.max(np.linalg.norm(extent, axis=1)))   # eq. 44
+    factor = scene.creation.grid_spacing_factor * _GRID_GAP
+    if orientation == "random":
+        cell = np.full(3, d_max * factor)
+    else:
+        cell = np.array([d_max, d_max, float(np.max(extent[:, 2]))]) * factor
+    per_row = max(1, int(math.floor(r.width_waterline / cell[0])))
+    rows = max(1, int(math.floor(r.length / cell[1])))
+    if rows * cell[1] > r.length + 1e-12:
+        raise ValueError(f"ridge.length: {r.length:g} m is shorter than one grid cell "
+                         f"({cell[1]:.4g} m = d_max of the rubble); make the ridge longer")
+    # the cells' pitch stretches the rows over the full ridge width and length (pitch >= cell):
+    # the floated-up rubble then spans the waterline width the planes compact it to
+    pitch = np.array([r.width_waterline / per_row, r.length / rows, cell[2]])
+    column_x = r.center_x + (np.arange(per_row) - 0.5 * (per_row - 1)) * pitch[0]
+    z_top = r.level_ice_underside(scene.water.density)
+    if fill == "profile":
+        quota = _column_quota(n, _profile_depth_over(r, z_top, column_x, pitch[0]))
+    else:
+        quota = np.full(per_row, n)          # no limit: the rows of Fig. 32, layer by layer
+    ix, iy, iz = _fill_cells(n, rows, quota)
+    layers = int(iz.max()) + 1 if n else 0
+    x = column_x[ix]
+    y = 0.5 * r.length + (iy - 0.5 * (rows - 1)) * pitch[1]
+    z = z_top - (iz + 0.5) * cell[2]
+    centres = np.column_stack([x, y, z])
+    rng = np.random.default_rng(np.random.SeedSequence(scene.seed if seed is None
+                                                       else seed).spawn(1)[0])
+    if orientation == "random":
+        quats = _random_quaternions(rng, n)
+    else:
+        quats = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        # jitter each flat piece within its cell's free space (x, y), so the pieces do not rise
+        # in aligned columns (which jam when compacted); never outside the cell: no overlap
+        free = np.maximum(pitch[None, :2] - extent[:, :2], 0.0)
+        centres[:, :2] += (rng.random((n, 2)) - 0.5) * free
+    rot = quaternion_to_matrix(quats)
+    positions = centres - np.einsum("nij,nj->ni", rot, box_centre)
+    info = dict(d_max=d_max, cell=cell.tolist(), pitch=pitch.tolist(), per_row=per_row,
+                rows=rows, layers=layers, grid_depth=float(layers * cell[2]),
+                column_quota=np.bincount(ix, minlength=per_row).tolist())
+    return positions, quats, info
+
+
+def _profile_depth_over(ridge, z_top, column_x, width):
+    """Mean depth (m) of the keel profile below z_top over each column [x - w/2, x + w/2]:
+    down to the keel bottom within the keel width, to the side line outside it."""
+    offsets = (np.arange(64) + 0.5) / 64 - 0.5                 # midpoint rule, 64 points
+    xs = column_x[:, None] + offsets[None, :] * width
+    s = side_slope(ridge)
+    half_gap = np.maximum(np.abs(xs - ridge.center_x) - 0.5 * ridge.keel_width, 0.0)
+    z_bottom = -ridge.keel_height + half_gap / s
+    return np.maximum(z_top - z_bottom, 0.0).mean(axis=1)
+
+
+def _column_quota(n, depth):
+    """Pieces per column, proportional to depth (largest remainders; sum n)."""
+    share = depth / depth.sum() * n
+    quota = np.floor(share).astype(np.int64)
+    for i in np.argsort(-(share - quota), kind="stable")[: n - int(quota.sum())]:
+        quota[i] += 1
+    return quota
+
+
+def _fill_cells(n, rows, quota):
+    """(column, row, layer) of pieces 0..n-1: layer after layer from the top, row after row
+    along y, column after column along x, each column taking its quota of pieces."""
+    cells = []
+    layer = 0
+    while len(cells) < n:
+        for j in range(rows):
+            for i in range(quota.size):
+                if layer * rows + j < quota[i]:
+                    cells.append((i, j, layer))
+        layer += 1
+    c = np.array(cells[:n], dtype=np.int64).reshape(-1, 3)
+    return c[:, 0], c[:, 1], c[:, 2]
+
+
+def side_slope(ridge) -> float:
+    """s: the keel's half-width increase per unit height (-), the side lines' slope."""
+    return (ridge.width_waterline - ridge.keel_width) / (2.0 * ridge.keel_height)
+
+
+def side_normals(scene: Scene):
+    s = side_slope(scene.ridge)
+    norm = math.hypot(1.0, s)
+    return np.array([1.0, 0.0, s]) / norm, np.array([-1.0, 0.0, s]) / norm
+
+
+def world_vertices(world: World) -> np.ndarray:
+    g = world.geometry
+    rot = quaternion_to_matrix(world.quaternion)
+    owner = np.repeat(np.arange(world.n_bodies), np.diff(g.vert_offset))
+    return np.einsum("nij,nj->ni", rot[owner], g.vertices) + world.position[owner]
+
+
+def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dict:
+    """Achieved keel depth, waterline width, keel width (m) and porosity (module docstring)."""
+    r = scene.ridge
+    rubble = np.flatnonzero(world.is_rubble)
+    g = world.geometry
+    verts_all = world_vertices(world)
+    owner = np.repeat(np.arange(world.n_bodies), np.diff(g.vert_offset))
+    verts = verts_all[np.isin(owner, rubble)]
+    x, y, z = verts[:, 0], verts[:, 1], verts[:, 2]
+    z_top = r.level_ice_underside(scene.water.density)
+    t = r.rubble_thickness
+    # keel depth: median over y-columns of the deepest vertex in the central strip
+    half_strip = 0.5 * max(r.keel_width, d_max)
+    central = np.abs(x - r.center_x) <= half_strip
+    mean_length = float(np.mean(world.geometry.bounding_radius[rubble])) * 2.0
+    n_cols = max(1, int(r.length // max(mean_length, 1e-9)))
+    col = np.clip((y[central] / r.length * n_cols).astype(int), 0, n_cols - 1)
+    depth = -z[central]
+    col_depth = np.full(n_cols, np.nan)
+    for k in range(n_cols):
+        sel = depth[col == k]
+        if sel.size:
+            col_depth[k] = sel.max()
+    keel_depth_columns = (float(np.nanmedian(col_depth)) if np.any(np.isfinite(col_depth))
+                          else 0.0)
+    # primary: 95th percentile of the pieces' lowest-vertex depths in the central strip
+    lowest = -np.minimum.reduceat(verts_all[:, 2], g.vert_offset[:-1])[rubble]
+    strip_pieces = np.abs(world.position[rubble, 0] - r.center_x) <= half_strip
+    depths = lowest[strip_pieces] if np.any(strip_pieces) else lowest
+    keel_depth_p95 = float(np.percentile(depths, 95.0))
+    # a packing against a flat bottom has its bottom layer's lowest vertices AT the bottom (about
+    # 1/layers of the strip's pieces, > 5 % for fewer than 20 layers), so P95 is the bottom; the
+    # former extrapolation z_u + (P95 - z_u)/0.95 (lowest vertices spread uniformly from the ice
+    # to the bottom) read 5 % of the height too deep there (measured, docstring)
+    keel_depth = keel_depth_p95
+
+    def width_between(z_lo, z_hi):
+        sel = (z >= z_lo) & (z <= z_hi)
+        if np.count_nonzero(sel) < 2:
+            return 0.0
+        lo, hi = np.percentile(x[sel], [2.5, 97.5])
+        return float(hi - lo) / 0.95     # a uniform band's full extent (robust to strays)
+
+    # the two bands, one rubble thickness deep, measure the profile's width at their middles
+    # (a band of a trapezoid spans the widths W(z_lo)..W(z_hi)); the achieved trapezoid is the
+    # straight side line through them, read at the ice underside and at the keel bottom
+    width_top_band = width_between(z_top - t, z_top + 1e-9)
+    width_bottom_band = width_between(-keel_depth, -keel_depth + t)
+    height = keel_depth + z_top          # from the level-ice underside down
+    band_distance = height - t           # between the two band middles
+    slope = ((width_top_band - width_bottom_band) / (2.0 * band_distance)
+             if band_distance >= t else 0.0)     # bands overlapping: no slope read
+    width_ice_underside = width_top_band + slope * t
+    keel_width = max(width_bottom_band - slope * t, 0.0)
+    profile_volume = (0.5 * (width_ice_underside + keel_width) * max(height, 0.0) * r.length)
+    solid_volume = float(np.sum(world.volume[rubble]))
+    porosity = 1.0 - solid_volume / profile_volume if profile_volume > 0 else float("nan")
+    below_keel = float(np.mean(world.position[rubble, 2] < -r.keel_height))
+    return dict(keel_depth=keel_depth, width_ice_underside=width_ice_underside,
+                keel_width=keel_width, porosity=porosity, width_top_band=width_top_band,
+                width_bottom_band=width_bottom_band, side_slope=slope,
+                solid_volume=solid_volume,
+                achieved_profile_volume=profile_volume,
+                target_profile_volume=r.rubble_profile_volume(scene.water.density),
+                fraction_of_centroids_below_target_keel=below_keel,
+                max_depth=float(-z.min()), keel_depth_columns=keel_depth_columns,
+                keel_depth_p95=keel_depth_p95,
+                keel_depth_rule="P95, the 95th percentile of the lowest-vertex depths of the "
+                "pieces whose centroid lies in |x - center_x| <= max(keel_width, d_max)/2",
+                keel_depth_columns_rule="median over y-columns (mean piece bounding diameter "
+                "wide) of the deepest rubble vertex in that strip",
+                width_rule="(P97.5 - P2.5)/0.95 of the vertex x in the bands z_u - t..z_u and "
+                "-keel_depth..-keel_depth + t (t the rubble thickness), i.e. the widths at the "
+                "band middles; the side line through them read at z_u and -keel_depth")
