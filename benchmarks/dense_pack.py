@@ -34,6 +34,8 @@ import numpy as np
 if __name__ == "__main__":  # the figures are for 2 cores; never change the environment of an
     os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # importer (numba re-reads its config)
 
+import numba as nb  # noqa: E402
+
 from dem_core import generate_rubble  # noqa: E402
 from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402
 from dem_core.world import WorldBuilder  # noqa: E402
@@ -171,6 +173,11 @@ def main(argv=None):
     ap.add_argument("--pack-depth", type=float, default=None,
                     help=f"m of shelf-packed layers (default {PACK_DEPTH} wet, {DRY_PACK_DEPTH} "
                          "dry; >= the 0.02 m thickness)")
+    ap.add_argument("--alternate-threads", default=None, metavar="N1,N2,...",
+                    help="time the --repeat blocks at each listed thread count in turn on the "
+                         "same state (e.g. 2,1: one block at 2 threads, one at 1, ...), so the "
+                         "counts see the same pack and the same VM drift; reports each count's "
+                         "median rate")
     ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
                     help="broad-phase method used by the run (both are timed at the end)")
     args = ap.parse_args(argv)
@@ -180,6 +187,15 @@ def main(argv=None):
             or not (args.pack_depth is None or args.pack_depth >= THICKNESS)):
         ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --layer-gap >= 0, --repeat >= 1, "
                  f"--pack-depth >= {THICKNESS}")
+    counts = None
+    if args.alternate_threads:
+        try:
+            counts = [int(c) for c in args.alternate_threads.split(",")]
+        except ValueError:
+            counts = []
+        if not counts or min(counts) < 1 or max(counts) > nb.config.NUMBA_NUM_THREADS:
+            ap.error(f"--alternate-threads: thread counts between 1 and "
+                     f"{nb.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS), comma-separated")
     t_build = time.perf_counter()
     pack_depth = args.pack_depth if args.pack_depth is not None else default_pack_depth(args.dry)
     sim = build(args.n, args.dry, args.seed, args.broadphase, layer_gap=args.layer_gap,
@@ -195,10 +211,16 @@ def main(argv=None):
     sim.timers.clear()
     rebuilds0 = sim.rebuild_count
     walls = []
+    by_count = {c: [] for c in counts or ()}
     for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        sim.step(args.steps)
-        walls.append(time.perf_counter() - t0)
+        for c in counts or (None,):
+            if c is not None:
+                nb.set_num_threads(c)
+            t0 = time.perf_counter()
+            sim.step(args.steps)
+            (by_count[c] if c is not None else walls).append(time.perf_counter() - t0)
+    if counts:
+        walls = [w for ws in by_count.values() for w in ws]
     wall = float(np.median(walls))
     out = {
         "n": args.n,
@@ -222,6 +244,9 @@ def main(argv=None):
         "shares": {k: round(v, 3) for k, v in sorted(sim.time_shares().items())},
         "broadphase_ms": time_broadphases(sim),
     }
+    if counts:  # per thread count, blocks interleaved on the same state
+        out["particle_steps_per_s_by_threads"] = {
+            str(c): round(args.n * args.steps / float(np.median(ws))) for c, ws in by_count.items()}
     print(json.dumps(out))
     return 0
 

@@ -52,49 +52,8 @@ exit status 4 (after all lines) when a piece of either code is more than 50 % in
 YADE is not a dependency of this project: install it separately (Debian/Ubuntu: ``apt-get
 install yade``); without it the script stops with exit status 2 after saying so.
 
-Measured 2026-12-13 on dense_pack's dry pack of three layers (its default since then), shared
-2-core machine (one other long simulation on the other core; each code on one core,
-NUMBA_NUM_THREADS=1, yade -j1), YADE 2023.02a, defaults (N = 200, 0.8 s settling = 4764 steps,
-200 timed steps, --layer-gap 0.002, one YADE run of 652 s):
-
-                               dem_core     YADE
-    particle_steps_per_s        144 393    1 196     (ratio 121)
-    floor load / weight           0.991    1.016     (all boundaries 0.992, 1.017)
-    mean centroid height z_c   0.0285 m  0.0205 m    (median 0.0280, 0.0184; top 0.104, 0.075)
-    potential energy M g z_c     4.11 J   2.96 J
-    contacts                        474      669
-    max pair overlap / volume     0.020    0.036
-    max piece inside fraction     0.033    0.021     (no pass-through in either code)
-    mean tilt, pieces > 30 deg   17.9, 44  11.3, 21
-
-The same pattern as on the six-layer pack below: the loads agree, YADE's pile is lower and
-flatter. The six-layer pack was dense_pack's dry scene before (dense_pack --dry --pack-depth
-0.12, yade_compare --pack-depth 0.12 reproduce it); the same day, at N = 200:
-
-                               dem_core     YADE
-    particle_steps_per_s         97 180      884     (ratio 110)
-    floor load / weight           1.009    0.999     (all boundaries 1.021, 1.001)
-    mean centroid height z_c   0.0484 m  0.0355 m    (median 0.0434, 0.0294; top 0.158, 0.128)
-    potential energy M g z_c     6.99 J   5.13 J
-    contacts                        574      818
-    max pair overlap / volume     0.067    0.098
-    max piece inside fraction     0.081    0.065     (no pass-through in either code)
-    mean tilt, pieces > 30 deg   27.4, 73  18.9, 44
-
-The loads agree; the pile heights do not, and the cause is not pass-through: the 50-piece
-diagnostic (--n 50 --settle 0.3 --steps 50 --yade-verlet-dist 0) has no piece more than 7.5 %
-inside others in YADE with --layer-gap 0 (5.8 %) or 0.002 (7.5 %); the earlier "overlap 1.0" was
-YADE's no-contact marker above. YADE's pile is flatter (fewer tilted pieces) and matches ours
-with friction lowered to mu = 0.1 (z_c 0.0365 m, top 0.126 m, tilt 20.7 deg, 47 > 30 deg; ours
-at mu = 1.0 / 0.5 / 0.3 / 0: 0.0484 / 0.0459 / 0.0424 / 0.0371 m), while our cohesion (off:
-0.0484 m), our cohesion and contact damping (both off: 0.0479 m) and YADE's local damping (0.05
-instead of 0.2 at N = 50: 0.0410 instead of 0.0425 m) change it little: YADE's effective
-friction in this scene is far below its nominal tan(frictionAngle) = 1. A likely reason is its
-shear spring, which is reset to zero whenever a contact's intersection is empty or fails for a
-step (isShearNew), but this was not verified. (At N = 50, t = 0.33 s, z_c is 0.0554 vs 0.0419 m
-with --layer-gap 0 and 0.0582 vs 0.0425 m with 0.002.) Earlier figures, --layer-gap 0 (previous
-run, same day): 70 493 vs 1 002 particle-steps/s, z_c 0.0498 vs 0.0349 m, floor load 0.998 vs
-0.989.
+Measured figures and the investigation of the pile heights: docs/yade_compare.md (the README
+quotes its first table).
 
 Mapping of the contact model onto YADE (SI units). YADE's Law2_PolyhedraGeom_PolyhedraPhys_
 Volumetric: F_n = k_n V (V the overlap volume, m^3; k_n in N/m^3), k_n = K_a K_b / (K_a + K_b)
