@@ -12,19 +12,8 @@ import argparse
 
 import numpy as np
 import trimesh
-from scipy.spatial import ConvexHull
 
 from dem_core import generate_rubble, mass_properties
-
-
-def _outward_triangles(points):
-    hull = ConvexHull(points)
-    interior = points[hull.vertices].mean(axis=0)
-    faces = hull.simplices.copy()
-    p0, p1, p2 = (points[faces[:, i]] for i in range(3))
-    inward = np.einsum("ij,ij->i", np.cross(p1 - p0, p2 - p0), p0 - interior) < 0
-    faces[inward] = faces[inward][:, ::-1]
-    return faces
 
 
 def main(argv=None):
@@ -36,9 +25,10 @@ def main(argv=None):
     worst = dict(volume=0.0, area=0.0, centroid=0.0, inertia=0.0)
     for piece in generate_rubble(args.n, args.thickness, seed=args.seed).pieces:
         v = np.asarray(piece.vertices, dtype=float)
-        faces = _outward_triangles(v)
+        faces = np.asarray(piece.faces)   # the generator's outward triangles
         props = mass_properties(v, faces)
         mesh = trimesh.Trimesh(vertices=v, faces=faces, process=False)
+        assert mesh.is_watertight and mesh.is_winding_consistent
         size = np.ptp(v, axis=0).max()
         worst["volume"] = max(worst["volume"], abs(props.volume / mesh.volume - 1))
         worst["area"] = max(worst["area"], abs(props.area / mesh.area - 1))
