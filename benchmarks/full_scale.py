@@ -5,7 +5,9 @@ For a ship scene the hull moves at the scene's initial velocity from a pose ``--
 the scene's initial position (in the rubble); for a punch scene the punch descends at its speed
 from ``--advance`` m below its start height. Prints one JSON line: ms per step, touching pairs,
 pairs in the Verlet list (tested by the narrow phase), the share of each kernel group, and the
-share of rubble bodies that moved less than ``--still`` m over the timed steps (candidates for
+how the last step settled the listed pairs (boxes apart, a cached separating face, touching: the
+exact intersection, apart after the full test), the share of rubble bodies that moved less than
+``--still`` m over the timed steps (candidates for
 sleeping) and whose speed stayed below ``--still-speed`` m/s. ``--sleep-speed V`` turns
 sleeping on (:mod:`dem_core.sleep`) and adds the share of pieces asleep at the end and the
 narrow-phased share of the pair list; give it with ``--warmup`` steps enough for the ridge to
@@ -99,6 +101,15 @@ def main(argv=None):
     wall = time.perf_counter() - wall
     moved = np.linalg.norm(w.position[dyn] - start, axis=1)
     still = (moved < args.still) & (max_speed < args.still_speed)
+    # how the last step settled the pairs of the list: boxes apart, a cached separating face,
+    # touching (the exact intersection), or apart after the full test (no face separates them)
+    aabb, pa, pb = sim.world_aabb, sim.pair_a, sim.pair_b
+    boxes_meet = np.all((aabb[pa, :3] <= aabb[pb, 3:]) & (aabb[pb, :3] <= aabb[pa, 3:]), axis=1)
+    apart = sim.pair_volume <= 0.0
+    settled_by = dict(boxes_apart=int(np.sum(~boxes_meet)),
+                      separating_face=int(np.sum(boxes_meet & apart & (sim._pair_separator >= 0))),
+                      touching=int(np.sum(~apart)),
+                      full_test_apart=int(np.sum(boxes_meet & apart & (sim._pair_separator < 0))))
     print(json.dumps(dict(
         scene=scene.name, pieces=int(dyn.size), dt=sim.dt, steps=args.steps,
         structure_time_s=round(sim.time, 4),
@@ -107,6 +118,7 @@ def main(argv=None):
         particle_steps_per_s=round(dyn.size * args.steps / wall),
         touching_pairs=round(float(np.mean(touching)), 1),
         pairs_in_list=int(sim.pair_a.size),
+        pairs_settled_by=settled_by,
         kernel_shares={k: round(v, 4) for k, v in sim.time_shares().items()},
         still_share=round(float(np.mean(still)), 4),
         sleep_speed=sim.params.sleep_speed,
