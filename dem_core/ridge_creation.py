@@ -95,8 +95,9 @@ import numba as nb
 import numpy as np
 
 from .assembly import dem_effects, rubble_world_builder, simulation_parameters, warn_sliver
+from .keel import estimated_piece_count
 from .overlap import halfspace_clip_kernel
-from .ridge_profile import (PROFILE_KEYS, creation_rubble, estimated_piece_count, grid_placement,
+from .ridge_profile import (PROFILE_KEYS, creation_rubble, grid_placement,
                             ridge_profile_statistics, side_normals, world_vertices)
 from .scene import Scene
 from .world import World

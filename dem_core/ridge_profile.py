@@ -113,22 +113,14 @@ import numpy as np
 from .scene import Scene
 from .world import World, quaternion_to_matrix
 
-__all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "estimated_piece_count",
-           "grid_placement", "ridge_profile_statistics", "side_normals", "side_slope",
-           "world_vertices"]
+__all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "grid_placement",
+           "ridge_profile_statistics", "side_normals", "side_slope", "world_vertices"]
 
 ORIENTATIONS = ("aligned", "random")
 _GRID_GAP = 1.001            # cell size factor: pieces start apart, never touching
 #: the profile figures of :func:`ridge_profile_statistics` that must be finite after a creation
 PROFILE_KEYS = ("keel_depth", "width_ice_underside", "keel_width", "porosity",
                 "width_top_band", "width_bottom_band", "keel_depth_columns", "max_depth")
-
-
-def estimated_piece_count(scene: Scene) -> float:
-    """Pieces of the creation, as a float that may be huge (scene.particle_count's rule without
-    the rounding to int, so a nonsense scene is refused before anything is allocated)."""
-    solid = scene.ridge.solid_volume(scene.water.density)
-    return 1.5 * solid / scene.mean_piece_volume()
 
 
 def creation_rubble(scene: Scene, seed: int, n_particles: int | None = None):

@@ -2,9 +2,12 @@
 
 A scene file has the sections ``[scene]``, ``[water]``, ``[ridge]``, ``[creation]``, ``[punch]``
 (punch scenes only), ``[ship]`` and ``[ship.propeller]`` (ship scenes only) and ``[output]``.
-Every accepted key is listed once in :data:`SCENE_FIELDS` (name, type, SI unit, allowed range,
-default, description). That one table drives both validation in :func:`load_scene` and the
-reference text of :func:`fields_markdown` (``python -m dem_core.scene`` prints it).
+Every accepted key is declared once, as a field of its section's dataclass below (name, type,
+SI unit, allowed range with its physical range, default, description; the vocabulary:
+:mod:`dem_core.scene_fields`). :data:`SCENE_FIELDS` collects those declarations; they drive both
+validation in :func:`load_scene` and the reference text of :func:`fields_markdown` (``python -m
+dem_core.scene`` prints it). A new key is one line in its section. Keel geometry and the piece
+counts: :mod:`dem_core.keel` (offered here as methods).
 
 Validation is strict: an unknown section or key, a wrong type, a non-finite number, a value out of
 range, an unknown effect or a missing referenced file stops with ONE :class:`SceneError` that
@@ -28,16 +31,24 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
+from . import keel
 from .effects import EFFECTS as _EFFECT_REGISTRY
+from .keel import (POLYGON_AREA_FILL_MEASURED, RUBBLE_EDGES_BETA,  # noqa: F401 (re-exported)
+                   RUBBLE_LENGTH_BETA, RUBBLE_WIDTH_BETA)
+from .scene_fields import (NONNEG, POS, REQUIRED, FieldSpec, SceneError, choice, effect_list,
+                           filepath, flag, integer, real, section, string, vec3)
+from .scene_fields import fail as _fail
+from .scene_fields import fmt as _fmt
+from .scene_fields import section_values as _values
+from .scene_fields import type_name as _type_name
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-__all__ = ["scene_toml", 
+__all__ = ["scene_toml",
     "EFFECTS",
     "SCENE_FIELDS",
     "CreationParams",
@@ -57,10 +68,6 @@ __all__ = ["scene_toml",
 ]
 
 
-class SceneError(ValueError):
-    """Invalid scene file: the message names the field path, its unit and the allowed range."""
-
-
 # --------------------------------------------------------------------------------------------
 # Effects vocabulary (SPEC §2 "Effects"): a scene computes only the effects it lists.
 # --------------------------------------------------------------------------------------------
@@ -71,387 +78,27 @@ EFFECTS: dict[str, tuple[str, tuple[str, ...]]] = {
 
 SCENE_KINDS = ("ridge", "punch", "ship")
 
-# Rubble distributions (source §3.4.1, SPEC §2): AABB width/length in metres ~ Beta(a, b);
-# edge count = round(10 * Beta(a, b)) clamped to [4, 8].
-RUBBLE_WIDTH_BETA = (6.22, 72.09)
-RUBBLE_LENGTH_BETA = (6.47, 73.89)
-RUBBLE_EDGES_BETA = (14.16, 12.23)
-# Measured mean ratio of piece area to its AABB area from the basin images (§3.4.2: "on
-# average ... 65%"). Used for the particle count only when dem_core.rubble is unavailable.
-POLYGON_AREA_FILL_MEASURED = 0.65
-
-_REQUIRED = object()  # default marker: the key must be given
-
-
-@dataclass(frozen=True)
-class FieldSpec:
-    """One accepted scene key.
-
-    kind: "float", "int", "str", "bool", "choice", "vec3", "effects", "path".
-    low/high: numeric bounds (None = unbounded); low_open/high_open: bound excluded.
-    For "path" fields the value "default" is kept as is; other strings are resolved against the
-    scene file's folder and must exist.
-    """
-
-    section: str
-    name: str
-    kind: str
-    unit: str
-    default: Any
-    description: str
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    high_open: bool = False
-    choices: tuple = ()
-    optional: bool = False  # default None = "not given" (meaning in the description)
-
-    @property
-    def path(self) -> str:
-        return f"{self.section}.{self.name}"
-
-    @property
-    def required(self) -> bool:
-        return self.default is _REQUIRED
-
-    def range_text(self) -> str:
-        if self.kind == "choice":
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        if self.kind == "effects":
-            return "list of distinct names from: " + ", ".join(EFFECTS)
-        if self.kind == "bool":
-            return "true or false"
-        if self.kind == "path":
-            return '"default" or an existing path (relative to the scene file)'
-        if self.kind == "str":
-            return "non-empty string"
-        if self.low is None and self.high is None:
-            return "any finite number"
-        lo = "-inf" if self.low is None else _fmt(self.low)
-        hi = "inf" if self.high is None else _fmt(self.high)
-        left = "(" if (self.low is None or self.low_open) else "["
-        right = ")" if (self.high is None or self.high_open) else "]"
-        text = f"{left}{lo}, {hi}{right}"
-        return ("each component in " + text) if self.kind == "vec3" else text
-
-    def default_text(self) -> str:
-        if self.required:
-            return "required"
-        if self.default is None:
-            return "not set"
-        if isinstance(self.default, str):
-            return repr(self.default)
-        if isinstance(self.default, (tuple, list)):
-            return "[" + ", ".join(_fmt(v) if not isinstance(v, str) else repr(v)
-                                   for v in self.default) + "]"
-        return _fmt(self.default)
-
-
-def _fmt(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return f"{value:g}"
-    return str(value)
-
-
-def _f(section, name, unit, default, description, low=None, high=None, low_open=False,
-       high_open=False, optional=False):
-    return FieldSpec(section, name, "float", unit, default, description, low, high, low_open,
-                     high_open, optional=optional)
-
-
-def _i(section, name, unit, default, description, low=None, high=None):
-    return FieldSpec(section, name, "int", unit, default, description, low, high)
-
-
-POS = dict(low=0.0, low_open=True)   # > 0
-NONNEG = dict(low=0.0)               # >= 0
-UNIT = dict(low=0.0, high=1.0)       # [0, 1]
-
-# The one declarative table of scene keys. Order = order in the generated reference.
-SCENE_FIELDS: tuple[FieldSpec, ...] = (
-    # [scene]
-    FieldSpec("scene", "name", "str", "-", _REQUIRED, "scene name, written into outputs"),
-    FieldSpec("scene", "kind", "choice", "-", _REQUIRED,
-              "which simulation the scene describes", choices=SCENE_KINDS),
-    _i("scene", "seed", "-", 0, "seed of the one random generator (rubble shapes, placement)",
-       low=0, high=2**63 - 1),
-    FieldSpec("scene", "effects", "effects", "-", _REQUIRED,
-              "effects computed in this scene; anything not listed is off"),
-    FieldSpec("scene", "description", "str", "-", None, "free text", optional=True),
-    _f("scene", "gravity", "m/s^2", 9.81, "gravitational acceleration", **POS),
-    # [water]
-    _f("water", "density", "kg/m^3", 1000.0, "water density rho_w (model basin: fresh water)",
-       **POS),
-    _f("water", "drag_coefficient", "-", 1.0,
-       "quadratic drag coefficient C_d (eq. 16) of structures moving in water (punch); "
-       "rubble uses ridge.viscous_damping_coefficient (assumed)", **NONNEG),
-    # [ridge]  (Tables 8 and 10)
-    _f("ridge", "width_waterline", "m", _REQUIRED,
-       "ridge width at the waterline = top width of the keel trapezoid", **POS),
-    _f("ridge", "keel_width", "m", _REQUIRED,
-       "keel width at the keel bottom (0 = triangular keel); at most width_waterline", **NONNEG),
-    _f("ridge", "keel_height", "m", _REQUIRED, "keel depth below the waterline", **POS),
-    _f("ridge", "length", "m", _REQUIRED, "ridge length along y", **POS),
-    _f("ridge", "center_x", "m", 0.0, "x of the ridge centre line (profile symmetric about it)"),
-    _f("ridge", "void_fraction", "-", _REQUIRED, "keel porosity (void volume / keel volume)",
-       low=0.0, high=1.0, high_open=True),
-    _f("ridge", "rubble_thickness", "m", _REQUIRED, "rubble piece thickness t", **POS),
-    FieldSpec("ridge", "rubble_shape", "choice", "-", "polygon",
-              "polygon (beta-distributed §3.4) or legacy box pieces", choices=("polygon", "box")),
-    _f("ridge", "box_length", "m", None, "box shape: mean piece length (required for box)",
-       optional=True, **POS),
-    _f("ridge", "box_width", "m", None, "box shape: mean piece width (required for box)",
-       optional=True, **POS),
-    _f("ridge", "box_length_variation", "-", 0.5,
-       "box shape: uniform relative variation of the length (+-, §3.4)", low=0.0, high=1.0,
-       high_open=True),
-    _f("ridge", "box_width_variation", "-", 0.1,
-       "box shape: uniform relative variation of the width (+-, §3.4)", low=0.0, high=1.0,
-       high_open=True),
-    _f("ridge", "box_thickness_variation", "-", 0.05,
-       "box shape: uniform relative variation of the thickness (+-, §3.4)", low=0.0, high=1.0,
-       high_open=True),
-    _f("ridge", "ice_density", "kg/m^3", _REQUIRED, "rubble and level-ice density", **POS),
-    _f("ridge", "young_modulus", "Pa", _REQUIRED, "ice Young's modulus Y (eq. 7)", **POS),
-    _f("ridge", "bending_strength", "Pa", _REQUIRED,
-       "ice bending strength sigma_b (Lindqvist level-ice resistance)", **POS),
-    _f("ridge", "poisson_ratio", "-", _REQUIRED, "ice Poisson's ratio nu", low=0.0, high=0.5,
-       high_open=True),
-    _f("ridge", "cohesion_coefficient", "-", _REQUIRED,
-       "cohesion coefficient c (Tables 8/10), dimensionless: Y_coh = c * young_modulus (Pa), "
-       "F_coh = Y_coh * A0 (eq. 9)", **NONNEG),
-    _f("ridge", "viscous_damping_coefficient", "-", _REQUIRED,
-       "water drag coefficient C_d of rubble pieces (eq. 16)", **NONNEG),
-    _f("ridge", "normal_damping_coefficient", "-", _REQUIRED,
-       "normal damping gamma_n (eq. 8)", **NONNEG),
-    _f("ridge", "tangential_dissipation_coefficient", "-", _REQUIRED,
-       "tangential dissipation gamma_t (eq. 13)", **NONNEG),
-    _f("ridge", "friction_coefficient", "-", _REQUIRED, "ice-ice Coulomb friction mu",
-       **NONNEG),
-    _f("ridge", "frac", "-", _REQUIRED,
-       "time-step fraction: dt = frac * sqrt(m_min / k_max)", low=0.0, high=1.0, low_open=True),
-    _f("ridge", "sleep_speed", "m/s", 0.0,
-       "sleeping bodies (accuracy knob): a piece slower than this, whose loads could not give "
-       "it this speed within 50 DEM steps and that touches only such pieces, is not simulated "
-       "until disturbed (dem_core.sleep); 0 = off, every piece simulated at every step",
-       low=0.0, high=1.0),
-    _f("ridge", "level_ice_thickness", "m", _REQUIRED,
-       "thickness h of the surrounding level ice (not given in Tables 8/10)", **POS),
-    # [creation]  (§4.1)
-    _f("creation", "plane_speed", "m/s", 0.02,
-       "speed of each auxiliary plane while compacting the keel (assumed)", **POS),
-    _f("creation", "reversal_duration", "s", 2.0,
-       "run ends after the planes have been reversing this long (§4.1)", **POS),
-    _f("creation", "max_time", "s", 120.0, "hard limit of simulated time", **POS),
-    _f("creation", "grid_spacing_factor", "-", 1.0,
-       "initial grid spacing in units of d_max (eq. 44)", low=1.0),
-    _f("creation", "friction_floor", "-", 0.1,
-       "lowest fraction of the rubble friction while the rubble holds the auxiliary planes back "
-       "(creation-only easing, assumed; 1 = no easing)", low=0.0, high=1.0, low_open=True),
-    # [punch]  (Table 7, §4.2)
-    _f("punch", "diameter", "m", _REQUIRED, "cylinder diameter", **POS),
-    _f("punch", "height", "m", 1.0, "cylinder height (Table 7 thickness)", **POS),
-    _f("punch", "mass", "kg", _REQUIRED, "cylinder mass", **POS),
-    _f("punch", "young_modulus", "Pa", 200e9, "punch Young's modulus (steel ASTM-A36)", **POS),
-    _f("punch", "friction_coefficient", "-", 0.2,
-       "steel-ice friction (assumed = Table 9 hull value)", **NONNEG),
-    _f("punch", "speed", "m/s", 0.007, "constant downward speed", **POS),
-    _f("punch", "start_height", "m", 0.05,
-       "initial height of the punch base above the level-ice top surface (assumed)", **NONNEG),
-    _f("punch", "stop_depth_below_keel", "m", 0.20,
-       "run ends when the base is this far below the keel bottom", **NONNEG),
-    _i("punch", "facet_count", "-", 32, "number of side facets of the cylinder mesh", low=8,
-       high=4096),
-    _f("punch", "position_x", "m", None, "x of the punch axis (not set: ridge.center_x)",
-       optional=True),
-    _f("punch", "position_y", "m", None,
-       "y of the punch axis (not set: ridge centre line, ridge.length / 2)", optional=True),
-    FieldSpec("punch", "open_water_reference", "bool", "-", True,
-              "also run the punch in open water and subtract it (eq. 45)"),
-    _f("punch", "max_time", "s", None,
-       "hard limit of simulated time (not set: travel distance / speed + 10 %)", optional=True,
-       **POS),
-    # [ship]  (Table 9, SPEC §2 "Ship")
-    _i("ship", "subpart_count", "-", 5, "number of convex hull subparts", low=1, high=1000),
-    _f("ship", "kg", "m", _REQUIRED, "height of the CG above the keel", **POS),
-    _f("ship", "waterline_length", "m", _REQUIRED, "waterline length L_wl", **POS),
-    _f("ship", "beam", "m", _REQUIRED, "beam B", **POS),
-    _f("ship", "hull_depth", "m", _REQUIRED,
-       "hull depth (Table 9 lists it as 'draft'; SPEC §2: it is the depth)", **POS),
-    _f("ship", "mass", "kg", _REQUIRED, "ship mass", **POS),
-    _f("ship", "surge_added_mass_fraction", "-", 0.05,
-       "surge added mass / mass (assumed)", **NONNEG),
-    _f("ship", "pitch_gyration_radius", "m", None,
-       "pitch radius of gyration (not set: 0.25 * waterline_length)", optional=True, **POS),
-    _f("ship", "roll_gyration_radius", "m", None,
-       "roll radius of gyration (not set: 0.35 * beam)", optional=True, **POS),
-    FieldSpec("ship", "hull", "path", "-", "default",
-              '"default" = parametric icebreaking hull, or a folder of convex-subpart OBJ files'),
-    _f("ship", "stem_angle_deg", "deg", 30.0,
-       "parametric hull: stem angle phi to the waterline (assumed)", low=5.0, high=90.0),
-    _f("ship", "entrance_angle_deg", "deg", 30.0,
-       "parametric hull: half waterline entrance angle alpha (assumed)", low=5.0, high=90.0),
-    _f("ship", "friction_coefficient", "-", _REQUIRED, "hull-ice friction", **NONNEG),
-    _f("ship", "young_modulus", "Pa", _REQUIRED, "hull Young's modulus", **POS),
-    FieldSpec("ship", "initial_position", "vec3", "m", _REQUIRED, "initial CG position [x, y, z]"),
-    FieldSpec("ship", "initial_velocity", "vec3", "m/s", _REQUIRED,
-              "initial CG velocity [vx, vy, vz]"),
-    FieldSpec("ship", "level_ice_model", "choice", "-", "fitted",
-              "level-ice resistance: fitted line R = a v + b (eq. 19), or full Lindqvist",
-              choices=("fitted", "lindqvist")),
-    _f("ship", "level_ice_slope", "N s/m", 264.32, "fitted level-ice resistance slope a",
-       **NONNEG),
-    _f("ship", "level_ice_offset", "N", 140.60, "fitted level-ice resistance offset b",
-       **NONNEG),
-    _f("ship", "level_ice_young_modulus", "Pa", 50e6,
-       "Young's modulus of the level-ice plate in the Lindqvist bending term (Table 10's "
-       "90.9 kPa is the DEM contact modulus; assumed)", **POS),
-    _f("ship", "open_water_form_factor", "-", 0.1,
-       "form factor k of R = 1/2 rho S v^2 (1 + k) C_F (assumed)", low=0.0, high=2.0),
-    FieldSpec("ship", "open_water_curve", "path", "-", None,
-              "CSV of v [m/s], R [N] replacing the ITTC-1957 estimate (not set: ITTC)",
-              optional=True),
-    _i("ship", "hydrostatic_draft_points", "-", 21, "hydrostatic table: draft samples", low=2,
-       high=1000),
-    _i("ship", "hydrostatic_pitch_points", "-", 13, "hydrostatic table: pitch samples", low=1,
-       high=1000),
-    _f("ship", "hydrostatic_pitch_range_deg", "deg", 6.0,
-       "hydrostatic table: pitch in [-range, range]", low=0.0, high=45.0),
-    _i("ship", "hydrostatic_roll_points", "-", 1, "hydrostatic table: roll samples", low=1,
-       high=1000),
-    _f("ship", "hydrostatic_roll_range_deg", "deg", 0.0,
-       "hydrostatic table: roll in [-range, range]", low=0.0, high=45.0),
-    _f("ship", "end_clearance", "m", 0.5,
-       "run ends when the ship's minimum x is this far past the ridge (§4.3)", **NONNEG),
-    _f("ship", "max_time", "s", 60.0, "hard limit of simulated time", **POS),
-    # [ship.propeller]
-    _i("ship.propeller", "count", "-", 1, "number of propellers", low=1, high=8),
-    _f("ship.propeller", "diameter", "m", _REQUIRED, "propeller diameter D", **POS),
-    _f("ship.propeller", "pitch_ratio", "-", _REQUIRED, "pitch ratio P/D (B-series 0.5-1.4)",
-       low=0.5, high=1.4),
-    _f("ship.propeller", "area_ratio", "-", _REQUIRED,
-       "expanded blade area ratio Ae/A0 (B-series 0.3-1.05)", low=0.3, high=1.05),
-    _i("ship.propeller", "blade_count", "-", _REQUIRED, "number of blades Z (B-series 2-7)",
-       low=2, high=7),
-    _f("ship.propeller", "wake_fraction", "-", _REQUIRED, "Taylor wake fraction w", low=0.0,
-       high=1.0, high_open=True),
-    _f("ship.propeller", "thrust_deduction", "-", _REQUIRED, "thrust deduction t", low=0.0,
-       high=1.0, high_open=True),
-    _f("ship.propeller", "rate", "1/s", None,
-       "fixed rotation rate n; give exactly one of rate / self_propulsion_speed", optional=True,
-       **POS),
-    _f("ship.propeller", "self_propulsion_speed", "m/s", None,
-       "choose n so that T(1-t) = level-ice resistance at this speed", optional=True, **POS),
-    FieldSpec("ship.propeller", "curve", "path", "-", None,
-              "CSV of J, KT, KQ replacing the B-series polynomials (not set: B-series)",
-              optional=True),
-    # [output]
-    _i("output", "vtk_every", "steps", 0, "write a VTK frame every N steps (0 = none)", low=0,
-       high=2**31 - 1),
-    _i("output", "csv_every", "steps", 10, "write a CSV row every N steps", low=1,
-       high=2**31 - 1),
-)
-
-# Physical ranges (issue 19): every number gets an upper bound too (and a lower bound where 0 or a
-# tiny positive value is nonsense), wide enough for model basins and full scale alike. They keep
-# magnitudes such as gravity = 1e12, friction = 1e12, young_modulus = 1e±300 or center_x = 1e300
-# out of the engine, where they gave 0 steps, 1e152 steps or NaN statistics. (low, high) with the
-# field's own openness at 0 kept; bounds in the field's unit.
-PHYSICAL_RANGES = {
-    "scene.gravity": (0.1, 100.0),
-    "water.density": (500.0, 2000.0),
-    "water.drag_coefficient": (0.0, 10.0),
-    "ridge.width_waterline": (1e-3, 1e4),
-    "ridge.keel_width": (0.0, 1e4),
-    "ridge.keel_height": (1e-3, 100.0),
-    "ridge.length": (1e-3, 1e4),
-    "ridge.center_x": (-1e5, 1e5),
-    "ridge.rubble_thickness": (1e-4, 10.0),
-    "ridge.box_length": (1e-4, 100.0),
-    "ridge.box_width": (1e-4, 100.0),
-    "ridge.ice_density": (100.0, 2000.0),
-    "ridge.young_modulus": (10.0, 1e12),
-    "ridge.bending_strength": (1.0, 1e10),
-    "ridge.cohesion_coefficient": (0.0, 1.0),
-    "ridge.viscous_damping_coefficient": (0.0, 10.0),
-    "ridge.normal_damping_coefficient": (0.0, 10.0),
-    "ridge.tangential_dissipation_coefficient": (0.0, 10.0),
-    "ridge.friction_coefficient": (0.0, 10.0),
-    "ridge.level_ice_thickness": (1e-4, 20.0),
-    "creation.plane_speed": (1e-6, 10.0),
-    "creation.reversal_duration": (1e-3, 1e5),
-    "creation.max_time": (1e-3, 1e6),
-    "creation.grid_spacing_factor": (1.0, 100.0),
-    "punch.diameter": (1e-3, 100.0),
-    "punch.height": (1e-3, 1000.0),
-    "punch.mass": (1e-6, 1e10),
-    "punch.young_modulus": (10.0, 1e12),
-    "punch.friction_coefficient": (0.0, 10.0),
-    "punch.speed": (1e-6, 100.0),
-    "punch.start_height": (0.0, 1000.0),
-    "punch.stop_depth_below_keel": (0.0, 1000.0),
-    "punch.position_x": (-1e5, 1e5),
-    "punch.position_y": (-1e5, 1e5),
-    "punch.max_time": (1e-3, 1e6),
-    "ship.kg": (1e-3, 100.0),
-    "ship.waterline_length": (1e-2, 1000.0),
-    "ship.beam": (1e-2, 200.0),
-    "ship.hull_depth": (1e-2, 100.0),
-    "ship.mass": (1e-3, 1e10),
-    "ship.surge_added_mass_fraction": (0.0, 10.0),
-    "ship.pitch_gyration_radius": (1e-3, 1000.0),
-    "ship.roll_gyration_radius": (1e-3, 1000.0),
-    "ship.friction_coefficient": (0.0, 10.0),
-    "ship.young_modulus": (10.0, 1e12),
-    "ship.initial_position": (-1e5, 1e5),
-    "ship.initial_velocity": (-100.0, 100.0),
-    "ship.level_ice_slope": (0.0, 1e12),
-    "ship.level_ice_offset": (0.0, 1e12),
-    "ship.level_ice_young_modulus": (1e3, 1e12),
-    "ship.end_clearance": (0.0, 1e4),
-    "ship.max_time": (1e-3, 1e6),
-    "ship.propeller.diameter": (1e-3, 100.0),
-    "ship.propeller.rate": (1e-3, 1000.0),
-    "ship.propeller.self_propulsion_speed": (1e-3, 100.0),
-}
-
-
-def _with_physical_range(spec: FieldSpec) -> FieldSpec:
-    bounds = PHYSICAL_RANGES.get(spec.path)
-    if bounds is None:
-        return spec
-    low, high = bounds
-    if spec.low is not None and spec.low > low:   # never looser than the field's own bound
-        low = spec.low
-    low_open = spec.low_open and low == spec.low
-    return dataclasses.replace(spec, low=low, high=high, low_open=low_open, high_open=False)
-
-
-SCENE_FIELDS = tuple(_with_physical_range(spec) for spec in SCENE_FIELDS)
-_unbounded = [spec.path for spec in SCENE_FIELDS
-              if spec.kind in ("float", "int", "vec3") and spec.high is None]
-assert not _unbounded, f"scene fields without an upper bound: {_unbounded}"
-
-SECTIONS = ("scene", "water", "ridge", "creation", "punch", "ship", "ship.propeller", "output")
-_SECTION_KINDS = {"punch": ("punch",), "ship": ("ship",), "ship.propeller": ("ship",)}
-_FIELDS_BY_SECTION: dict[str, dict[str, FieldSpec]] = {s: {} for s in SECTIONS}
-for _spec in SCENE_FIELDS:
-    _FIELDS_BY_SECTION[_spec.section][_spec.name] = _spec
-
 
 # --------------------------------------------------------------------------------------------
-# Parsed scene: frozen dataclasses, one per section (field names = TOML keys).
+# The sections: one frozen dataclass each, one declaration per key (field names = TOML keys,
+# declaration order = order in the generated reference). Each number has an upper bound, and a
+# lower bound where 0 or a tiny positive value is nonsense: ``physical`` (issue 19), wide enough
+# for model basins and full scale alike. It keeps magnitudes such as gravity = 1e12, friction =
+# 1e12, young_modulus = 1e±300 or center_x = 1e300 out of the engine, where they gave 0 steps,
+# 1e152 steps or NaN statistics; it tightens the field's own bound (the openness at 0 kept).
 # --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
+@section("scene")
 class SceneInfo:
-    name: str
-    kind: str
-    seed: int
-    effects: tuple[str, ...]
-    description: str | None
-    gravity: float
+    name: str = string(REQUIRED, "scene name, written into outputs")
+    kind: str = choice(REQUIRED, "which simulation the scene describes",
+        ("ridge", "punch", "ship"))
+    seed: int = integer("-", 0, "seed of the one random generator (rubble shapes, placement)",
+        low=0, high=2**63 - 1)
+    effects: tuple[str, ...] = effect_list("effects computed in this scene; anything not listed "
+        "is off")
+    description: str | None = string(None, "free text", optional=True)
+    gravity: float = real("m/s^2", 9.81, "gravitational acceleration", **POS,
+        physical=(0.1, 100.0))
 
     def has(self, effect: str) -> bool:
         """True when ``effect`` is listed (unknown names raise, to catch typos in code)."""
@@ -460,157 +107,291 @@ class SceneInfo:
         return effect in self.effects
 
 
-@dataclass(frozen=True)
+@section("water")
 class WaterParams:
-    density: float
-    drag_coefficient: float
+    density: float = real("kg/m^3", 1000.0, "water density rho_w (model basin: fresh water)",
+        **POS, physical=(500.0, 2000.0))
+    drag_coefficient: float = real("-", 1.0,
+        "quadratic drag coefficient C_d (eq. 16) of structures moving in water (punch); "
+        "rubble uses ridge.viscous_damping_coefficient (assumed)",
+        **NONNEG, physical=(0.0, 10.0))
 
 
-@dataclass(frozen=True)
+# sleep_speed came last into the dataclass: it keeps that place (scene fingerprints of existing
+# checkpoints) and is listed after frac
+_RIDGE_LISTED = (
+    "width_waterline", "keel_width", "keel_height", "length", "center_x", "void_fraction",
+    "rubble_thickness", "rubble_shape", "box_length", "box_width", "box_length_variation",
+    "box_width_variation", "box_thickness_variation", "ice_density", "young_modulus",
+    "bending_strength", "poisson_ratio", "cohesion_coefficient", "viscous_damping_coefficient",
+    "normal_damping_coefficient", "tangential_dissipation_coefficient", "friction_coefficient",
+    "frac", "sleep_speed", "level_ice_thickness")
+
+
+@section("ridge", listed=_RIDGE_LISTED)
 class RidgeParams:
-    width_waterline: float
-    keel_width: float
-    keel_height: float
-    length: float
-    center_x: float
-    void_fraction: float
-    rubble_thickness: float
-    rubble_shape: str
-    box_length: float | None
-    box_width: float | None
-    box_length_variation: float
-    box_width_variation: float
-    box_thickness_variation: float
-    ice_density: float
-    young_modulus: float
-    bending_strength: float
-    poisson_ratio: float
-    cohesion_coefficient: float
-    viscous_damping_coefficient: float
-    normal_damping_coefficient: float
-    tangential_dissipation_coefficient: float
-    friction_coefficient: float
-    frac: float
-    level_ice_thickness: float
-    sleep_speed: float = 0.0
+    """Tables 8 and 10. Keel geometry: :mod:`dem_core.keel`."""
+
+    width_waterline: float = real("m", REQUIRED,
+        "ridge width at the waterline = top width of the keel trapezoid", **POS,
+        physical=(1e-3, 1e4))
+    keel_width: float = real("m", REQUIRED,
+        "keel width at the keel bottom (0 = triangular keel); at most width_waterline", **NONNEG,
+        physical=(0.0, 1e4))
+    keel_height: float = real("m", REQUIRED, "keel depth below the waterline", **POS,
+        physical=(1e-3, 100.0))
+    length: float = real("m", REQUIRED, "ridge length along y", **POS, physical=(1e-3, 1e4))
+    center_x: float = real("m", 0.0, "x of the ridge centre line (profile symmetric about it)",
+        physical=(-1e5, 1e5))
+    void_fraction: float = real("-", REQUIRED, "keel porosity (void volume / keel volume)",
+        low=0.0, high=1.0, high_open=True)
+    rubble_thickness: float = real("m", REQUIRED, "rubble piece thickness t", **POS,
+        physical=(1e-4, 10.0))
+    rubble_shape: str = choice("polygon", "polygon (beta-distributed §3.4) or legacy box pieces",
+        ("polygon", "box"))
+    box_length: float | None = real("m", None, "box shape: mean piece length (required for box)",
+        **POS, optional=True, physical=(1e-4, 100.0))
+    box_width: float | None = real("m", None, "box shape: mean piece width (required for box)",
+        **POS, optional=True, physical=(1e-4, 100.0))
+    box_length_variation: float = real("-", 0.5,
+        "box shape: uniform relative variation of the length (+-, §3.4)", low=0.0, high=1.0,
+        high_open=True)
+    box_width_variation: float = real("-", 0.1,
+        "box shape: uniform relative variation of the width (+-, §3.4)", low=0.0, high=1.0,
+        high_open=True)
+    box_thickness_variation: float = real("-", 0.05,
+        "box shape: uniform relative variation of the thickness (+-, §3.4)", low=0.0, high=1.0,
+        high_open=True)
+    ice_density: float = real("kg/m^3", REQUIRED, "rubble and level-ice density", **POS,
+        physical=(100.0, 2000.0))
+    young_modulus: float = real("Pa", REQUIRED, "ice Young's modulus Y (eq. 7)", **POS,
+        physical=(10.0, 1e12))
+    bending_strength: float = real("Pa", REQUIRED,
+        "ice bending strength sigma_b (Lindqvist level-ice resistance)", **POS,
+        physical=(1.0, 1e10))
+    poisson_ratio: float = real("-", REQUIRED, "ice Poisson's ratio nu", low=0.0, high=0.5,
+        high_open=True)
+    cohesion_coefficient: float = real("-", REQUIRED,
+        "cohesion coefficient c (Tables 8/10), dimensionless: Y_coh = c * young_modulus (Pa), "
+        "F_coh = Y_coh * A0 (eq. 9)",
+        **NONNEG, physical=(0.0, 1.0))
+    viscous_damping_coefficient: float = real("-", REQUIRED,
+        "water drag coefficient C_d of rubble pieces (eq. 16)", **NONNEG, physical=(0.0, 10.0))
+    normal_damping_coefficient: float = real("-", REQUIRED, "normal damping gamma_n (eq. 8)",
+        **NONNEG, physical=(0.0, 10.0))
+    tangential_dissipation_coefficient: float = real("-", REQUIRED,
+        "tangential dissipation gamma_t (eq. 13)", **NONNEG, physical=(0.0, 10.0))
+    friction_coefficient: float = real("-", REQUIRED, "ice-ice Coulomb friction mu", **NONNEG,
+        physical=(0.0, 10.0))
+    frac: float = real("-", REQUIRED, "time-step fraction: dt = frac * sqrt(m_min / k_max)",
+        low=0.0, high=1.0, low_open=True)
+    level_ice_thickness: float = real("m", REQUIRED,
+        "thickness h of the surrounding level ice (not given in Tables 8/10)", **POS,
+        physical=(1e-4, 20.0))
+    sleep_speed: float = real("m/s", 0.0,
+        "sleeping bodies (accuracy knob): a piece slower than this, whose loads could not give "
+        "it this speed within 50 DEM steps and that touches only such pieces, is not simulated "
+        "until disturbed (dem_core.sleep); 0 = off, every piece simulated at every step",
+        low=0.0, high=1.0)
 
     @property
     def profile_area(self) -> float:
-        """Full trapezoid cross-section from the waterline (z = 0) to the keel bottom, m²."""
-        return 0.5 * (self.width_waterline + self.keel_width) * self.keel_height
+        """:func:`dem_core.keel.profile_area` (m²)."""
+        return keel.profile_area(self)
 
     @property
     def keel_volume(self) -> float:
-        """Full trapezoid from the waterline down, including voids, m³ (the rubble fills only
-        the part below the level-ice underside: :meth:`rubble_profile_volume`)."""
-        return self.profile_area * self.length
+        """:func:`dem_core.keel.keel_volume` (m³)."""
+        return keel.keel_volume(self)
 
     def rubble_profile_area(self, water_density: float) -> float:
-        """Cross-section of the trapezoid between the level-ice underside and the keel bottom
-        z = -keel_height, m²: the part the rubble can fill (it cannot rise above the ice)."""
-        z_top = self.level_ice_underside(water_density)
-        height = self.keel_height + z_top
-        if height <= 0.0:
-            raise ValueError(f"ridge.keel_height: {self.keel_height:g} m must exceed the "
-                             f"level-ice draft {-z_top:g} m")
-        return (self.half_width_at(z_top) + 0.5 * self.keel_width) * height
+        """:func:`dem_core.keel.rubble_profile_area` (m²)."""
+        return keel.rubble_profile_area(self, water_density)
 
     def rubble_profile_volume(self, water_density: float) -> float:
-        """:meth:`rubble_profile_area` x length, m³ (voids included)."""
-        return self.rubble_profile_area(water_density) * self.length
+        """:func:`dem_core.keel.rubble_profile_volume` (m³)."""
+        return keel.rubble_profile_volume(self, water_density)
 
     def solid_volume(self, water_density: float) -> float:
-        """Ice volume in the keel, (1 - void_fraction) x rubble profile volume, m³."""
-        return (1.0 - self.void_fraction) * self.rubble_profile_volume(water_density)
+        """:func:`dem_core.keel.solid_volume`: ice volume in the keel, m³."""
+        return keel.solid_volume(self, water_density)
 
     def half_width_at(self, z: float) -> float:
-        """Half width of the keel profile at height z (z in [-keel_height, 0]), m."""
-        s = min(max(-z / self.keel_height, 0.0), 1.0)
-        return 0.5 * (self.width_waterline + s * (self.keel_width - self.width_waterline))
+        """:func:`dem_core.keel.half_width_at` (m)."""
+        return keel.half_width_at(self, z)
 
     def level_ice_underside(self, water_density: float) -> float:
-        """z of the freely floating level ice's underside, m."""
-        return -self.ice_density / water_density * self.level_ice_thickness
+        """:func:`dem_core.keel.level_ice_underside`: z of the level ice's underside, m."""
+        return keel.level_ice_underside(self, water_density)
 
 
-@dataclass(frozen=True)
+@section("creation")
 class CreationParams:
-    plane_speed: float
-    reversal_duration: float
-    max_time: float
-    grid_spacing_factor: float
-    friction_floor: float
+    """§4.1."""
+
+    plane_speed: float = real("m/s", 0.02,
+        "speed of each auxiliary plane while compacting the keel (assumed)", **POS,
+        physical=(1e-6, 10.0))
+    reversal_duration: float = real("s", 2.0,
+        "run ends after the planes have been reversing this long (§4.1)", **POS,
+        physical=(1e-3, 1e5))
+    max_time: float = real("s", 120.0, "hard limit of simulated time", **POS, physical=(1e-3, 1e6))
+    grid_spacing_factor: float = real("-", 1.0, "initial grid spacing in units of d_max (eq. 44)",
+        low=1.0, physical=(1.0, 100.0))
+    friction_floor: float = real("-", 0.1,
+        "lowest fraction of the rubble friction while the rubble holds the auxiliary planes "
+        "back (creation-only easing, assumed; 1 = no easing)",
+        low=0.0, high=1.0, low_open=True)
 
 
-@dataclass(frozen=True)
+@section("punch")
 class PunchParams:
-    diameter: float
-    height: float
-    mass: float
-    young_modulus: float
-    friction_coefficient: float
-    speed: float
-    start_height: float
-    stop_depth_below_keel: float
-    facet_count: int
-    position_x: float | None
-    position_y: float | None
-    open_water_reference: bool
-    max_time: float | None
+    """Table 7, §4.2."""
+
+    diameter: float = real("m", REQUIRED, "cylinder diameter", **POS, physical=(1e-3, 100.0))
+    height: float = real("m", 1.0, "cylinder height (Table 7 thickness)", **POS,
+        physical=(1e-3, 1000.0))
+    mass: float = real("kg", REQUIRED, "cylinder mass", **POS, physical=(1e-6, 1e10))
+    young_modulus: float = real("Pa", 200e9, "punch Young's modulus (steel ASTM-A36)", **POS,
+        physical=(10.0, 1e12))
+    friction_coefficient: float = real("-", 0.2,
+        "steel-ice friction (assumed = Table 9 hull value)", **NONNEG, physical=(0.0, 10.0))
+    speed: float = real("m/s", 0.007, "constant downward speed", **POS, physical=(1e-6, 100.0))
+    start_height: float = real("m", 0.05,
+        "initial height of the punch base above the level-ice top surface (assumed)", **NONNEG,
+        physical=(0.0, 1000.0))
+    stop_depth_below_keel: float = real("m", 0.2,
+        "run ends when the base is this far below the keel bottom", **NONNEG,
+        physical=(0.0, 1000.0))
+    facet_count: int = integer("-", 32, "number of side facets of the cylinder mesh", low=8,
+        high=4096)
+    position_x: float | None = real("m", None, "x of the punch axis (not set: ridge.center_x)",
+        optional=True, physical=(-1e5, 1e5))
+    position_y: float | None = real("m", None,
+        "y of the punch axis (not set: ridge centre line, ridge.length / 2)", optional=True,
+        physical=(-1e5, 1e5))
+    open_water_reference: bool = flag(True,
+        "also run the punch in open water and subtract it (eq. 45)")
+    max_time: float | None = real("s", None,
+        "hard limit of simulated time (not set: travel distance / speed + 10 %)", **POS,
+        optional=True, physical=(1e-3, 1e6))
 
 
-@dataclass(frozen=True)
+@section("ship.propeller")
 class PropellerParams:
-    count: int
-    diameter: float
-    pitch_ratio: float
-    area_ratio: float
-    blade_count: int
-    wake_fraction: float
-    thrust_deduction: float
-    rate: float | None
-    self_propulsion_speed: float | None
-    curve: Path | None
+    count: int = integer("-", 1, "number of propellers", low=1, high=8)
+    diameter: float = real("m", REQUIRED, "propeller diameter D", **POS, physical=(1e-3, 100.0))
+    pitch_ratio: float = real("-", REQUIRED, "pitch ratio P/D (B-series 0.5-1.4)", low=0.5,
+        high=1.4)
+    area_ratio: float = real("-", REQUIRED, "expanded blade area ratio Ae/A0 (B-series 0.3-1.05)",
+        low=0.3, high=1.05)
+    blade_count: int = integer("-", REQUIRED, "number of blades Z (B-series 2-7)", low=2, high=7)
+    wake_fraction: float = real("-", REQUIRED, "Taylor wake fraction w", low=0.0, high=1.0,
+        high_open=True)
+    thrust_deduction: float = real("-", REQUIRED, "thrust deduction t", low=0.0, high=1.0,
+        high_open=True)
+    rate: float | None = real("1/s", None,
+        "fixed rotation rate n; give exactly one of rate / self_propulsion_speed", **POS,
+        optional=True, physical=(1e-3, 1000.0))
+    self_propulsion_speed: float | None = real("m/s", None,
+        "choose n so that T(1-t) = level-ice resistance at this speed", **POS, optional=True,
+        physical=(1e-3, 100.0))
+    curve: Path | None = filepath(None,
+        "CSV of J, KT, KQ replacing the B-series polynomials (not set: B-series)", optional=True)
 
 
-@dataclass(frozen=True)
+@section("ship")
 class ShipParams:
-    subpart_count: int
-    kg: float
-    waterline_length: float
-    beam: float
-    hull_depth: float
-    mass: float
-    surge_added_mass_fraction: float
-    pitch_gyration_radius: float | None
-    roll_gyration_radius: float | None
-    hull: str | Path
-    stem_angle_deg: float
-    entrance_angle_deg: float
-    friction_coefficient: float
-    young_modulus: float
-    initial_position: tuple[float, float, float]
-    initial_velocity: tuple[float, float, float]
-    level_ice_model: str
-    level_ice_slope: float
-    level_ice_offset: float
-    level_ice_young_modulus: float
-    open_water_form_factor: float
-    open_water_curve: Path | None
-    hydrostatic_draft_points: int
-    hydrostatic_pitch_points: int
-    hydrostatic_pitch_range_deg: float
-    hydrostatic_roll_points: int
-    hydrostatic_roll_range_deg: float
-    end_clearance: float
-    max_time: float
-    propeller: PropellerParams
+    """Table 9, SPEC §2 "Ship"."""
+
+    subpart_count: int = integer("-", 5, "number of convex hull subparts", low=1, high=1000)
+    kg: float = real("m", REQUIRED, "height of the CG above the keel", **POS,
+        physical=(1e-3, 100.0))
+    waterline_length: float = real("m", REQUIRED, "waterline length L_wl", **POS,
+        physical=(1e-2, 1000.0))
+    beam: float = real("m", REQUIRED, "beam B", **POS, physical=(1e-2, 200.0))
+    hull_depth: float = real("m", REQUIRED,
+        "hull depth (Table 9 lists it as 'draft'; SPEC §2: it is the depth)", **POS,
+        physical=(1e-2, 100.0))
+    mass: float = real("kg", REQUIRED, "ship mass", **POS, physical=(1e-3, 1e10))
+    surge_added_mass_fraction: float = real("-", 0.05, "surge added mass / mass (assumed)",
+        **NONNEG, physical=(0.0, 10.0))
+    pitch_gyration_radius: float | None = real("m", None,
+        "pitch radius of gyration (not set: 0.25 * waterline_length)", **POS, optional=True,
+        physical=(1e-3, 1000.0))
+    roll_gyration_radius: float | None = real("m", None,
+        "roll radius of gyration (not set: 0.35 * beam)", **POS, optional=True,
+        physical=(1e-3, 1000.0))
+    hull: str | Path = filepath("default",
+        '"default" = parametric icebreaking hull, or a folder of convex-subpart OBJ files')
+    stem_angle_deg: float = real("deg", 30.0,
+        "parametric hull: stem angle phi to the waterline (assumed)", low=5.0, high=90.0)
+    entrance_angle_deg: float = real("deg", 30.0,
+        "parametric hull: half waterline entrance angle alpha (assumed)", low=5.0, high=90.0)
+    friction_coefficient: float = real("-", REQUIRED, "hull-ice friction", **NONNEG,
+        physical=(0.0, 10.0))
+    young_modulus: float = real("Pa", REQUIRED, "hull Young's modulus", **POS,
+        physical=(10.0, 1e12))
+    initial_position: tuple[float, float, float] = vec3("m", REQUIRED,
+        "initial CG position [x, y, z]", physical=(-1e5, 1e5))
+    initial_velocity: tuple[float, float, float] = vec3("m/s", REQUIRED,
+        "initial CG velocity [vx, vy, vz]", physical=(-100.0, 100.0))
+    level_ice_model: str = choice("fitted",
+        "level-ice resistance: fitted line R = a v + b (eq. 19), or full Lindqvist",
+        ("fitted", "lindqvist"))
+    level_ice_slope: float = real("N s/m", 264.32, "fitted level-ice resistance slope a", **NONNEG,
+        physical=(0.0, 1e12))
+    level_ice_offset: float = real("N", 140.6, "fitted level-ice resistance offset b", **NONNEG,
+        physical=(0.0, 1e12))
+    level_ice_young_modulus: float = real("Pa", 50e6,
+        "Young's modulus of the level-ice plate in the Lindqvist bending term (Table 10's "
+        "90.9 kPa is the DEM contact modulus; assumed)",
+        **POS, physical=(1e3, 1e12))
+    open_water_form_factor: float = real("-", 0.1,
+        "form factor k of R = 1/2 rho S v^2 (1 + k) C_F (assumed)", low=0.0, high=2.0)
+    open_water_curve: Path | None = filepath(None,
+        "CSV of v [m/s], R [N] replacing the ITTC-1957 estimate (not set: ITTC)", optional=True)
+    hydrostatic_draft_points: int = integer("-", 21, "hydrostatic table: draft samples", low=2,
+        high=1000)
+    hydrostatic_pitch_points: int = integer("-", 13, "hydrostatic table: pitch samples", low=1,
+        high=1000)
+    hydrostatic_pitch_range_deg: float = real("deg", 6.0,
+        "hydrostatic table: pitch in [-range, range]", low=0.0, high=45.0)
+    hydrostatic_roll_points: int = integer("-", 1, "hydrostatic table: roll samples", low=1,
+        high=1000)
+    hydrostatic_roll_range_deg: float = real("deg", 0.0,
+        "hydrostatic table: roll in [-range, range]", low=0.0, high=45.0)
+    end_clearance: float = real("m", 0.5,
+        "run ends when the ship's minimum x is this far past the ridge (§4.3)", **NONNEG,
+        physical=(0.0, 1e4))
+    max_time: float = real("s", 60.0, "hard limit of simulated time", **POS, physical=(1e-3, 1e6))
+    propeller: PropellerParams      # the [ship.propeller] section (not a key of [ship])
 
 
-@dataclass(frozen=True)
+@section("output")
 class OutputParams:
-    vtk_every: int
-    csv_every: int
+    vtk_every: int = integer("steps", 0, "write a VTK frame every N steps (0 = none)", low=0,
+        high=2**31 - 1)
+    csv_every: int = integer("steps", 10, "write a CSV row every N steps", low=1, high=2**31 - 1)
+
+
+#: every section's declarations, in reference order
+SECTION_CLASSES = (SceneInfo, WaterParams, RidgeParams, CreationParams, PunchParams, ShipParams,
+                   PropellerParams, OutputParams)
+SECTIONS = tuple(cls.SECTION for cls in SECTION_CLASSES)
+#: the accepted keys (FieldSpec: name, type, SI unit, allowed range, default, description),
+#: generated from the declarations above; order = order in the generated reference
+SCENE_FIELDS: tuple[FieldSpec, ...] = tuple(spec for cls in SECTION_CLASSES for spec in cls.FIELDS)
+#: path -> declared physical range (low, high) (a view of the declarations)
+PHYSICAL_RANGES = {spec.path: spec.physical for spec in SCENE_FIELDS
+                   if spec.physical is not None}
+_unbounded = [spec.path for spec in SCENE_FIELDS
+              if spec.kind in ("float", "int", "vec3") and spec.high is None]
+assert not _unbounded, f"scene fields without an upper bound: {_unbounded}"
+
+_SECTION_KINDS = {"punch": ("punch",), "ship": ("ship",), "ship.propeller": ("ship",)}
+_FIELDS_BY_SECTION: dict[str, dict[str, FieldSpec]] = {
+    cls.SECTION: {spec.name: spec for spec in cls.FIELDS} for cls in SECTION_CLASSES}
 
 
 @dataclass(frozen=True)
@@ -655,35 +436,12 @@ class Scene:
         return kwargs
 
     def mean_piece_volume(self, method: str = "auto") -> float:
-        """Mean rubble-piece volume in m³.
-
-        box: exact, L * W * T (the ± variations are symmetric and independent).
-        polygon, method "sample": mean volume of 2000 pieces from ``dem_core.generate_rubble``
-        (fixed seed, so the count is reproducible); method "analytic": E[width] * E[length] *
-        thickness * 0.65 (beta means; 0.65 = measured area / AABB area, §3.4.2); "auto" samples
-        when dem_core.rubble is importable, else analytic.
-        """
-        r = self.ridge
-        if r.rubble_shape == "box":
-            return r.box_length * r.box_width * r.rubble_thickness
-        if method not in ("auto", "sample", "analytic"):
-            raise ValueError(f"method must be 'auto', 'sample' or 'analytic'; got {method!r}")
-        if method in ("auto", "sample"):
-            volume = _sampled_polygon_volume(r.rubble_thickness)
-            if volume is not None:
-                return volume
-            if method == "sample":
-                raise ValueError("method='sample' needs dem_core.generate_rubble (dem_core.rubble)")
-        mean_width = RUBBLE_WIDTH_BETA[0] / sum(RUBBLE_WIDTH_BETA)
-        mean_length = RUBBLE_LENGTH_BETA[0] / sum(RUBBLE_LENGTH_BETA)
-        return POLYGON_AREA_FILL_MEASURED * mean_width * mean_length * r.rubble_thickness
+        """Mean rubble-piece volume in m³ (:func:`dem_core.keel.mean_piece_volume`)."""
+        return keel.mean_piece_volume(self, method)
 
     def particle_count(self, method: str = "auto") -> int:
-        """Number of rubble pieces filling the keel: round((1 - void) x V / mean volume), V the
-        trapezoid between the level-ice underside and z = -keel_height (the rubble cannot rise
-        above the ice; the same profile the creation's porosity is measured on)."""
-        solid = self.ridge.solid_volume(self.water.density)
-        return max(1, int(round(solid / self.mean_piece_volume(method))))
+        """Number of rubble pieces filling the keel (:func:`dem_core.keel.particle_count`)."""
+        return keel.particle_count(self, method)
 
     def to_dict(self) -> dict:
         """Plain dict of all values (paths as strings), e.g. for ridge-file metadata."""
@@ -698,118 +456,11 @@ class Scene:
         return convert(self)
 
 
-_SAMPLE_CACHE: dict[float, float] = {}
-
-
-def _sampled_polygon_volume(thickness: float) -> float | None:
-    if thickness in _SAMPLE_CACHE:
-        return _SAMPLE_CACHE[thickness]
-    try:
-        from dem_core.rubble import generate_rubble
-    except ImportError:
-        return None
-    pieces = generate_rubble(2000, thickness, shape="polygon", seed=20260101)
-    import numpy as np
-    volume = float(np.mean(np.asarray(pieces.volume, dtype=float)))
-    _SAMPLE_CACHE[thickness] = volume
-    return volume
-
-
 # --------------------------------------------------------------------------------------------
-# Parsing and validation
+# Parsing and validation (the values: dem_core.scene_fields; here what spans fields)
 # --------------------------------------------------------------------------------------------
-def _type_name(value) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array",
-            dict: "table"}.get(type(value), type(value).__name__)
-
-
-def _fail(spec: FieldSpec, problem: str) -> SceneError:
-    unit = "" if spec.unit == "-" else f" {spec.unit}"
-    what = {"float": "a number", "int": "an integer", "vec3": "an array of 3 numbers",
-            "bool": "a boolean", "str": "a string", "choice": "a string", "path": "a string",
-            "effects": "an array of strings"}[spec.kind]
-    return SceneError(f"{spec.path}: {problem}; expected {what} in {spec.range_text()}"
-                      f"{unit} ({spec.description})")
-
-
-def _check_number(spec: FieldSpec, value, shown=None) -> float:
-    shown = spec.path if shown is None else shown
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(spec, f"got {_type_name(value)} {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise _fail(spec, f"got non-finite value {value}")
-    lo, hi = spec.low, spec.high
-    if (lo is not None and (value < lo or (spec.low_open and value == lo))) or \
-       (hi is not None and (value > hi or (spec.high_open and value == hi))):
-        raise _fail(spec, f"{_fmt(value)} is out of range")
-    return value
-
-
-def _convert(spec: FieldSpec, value, base_dir: Path | None):
-    kind = spec.kind
-    if kind == "float":
-        return _check_number(spec, value)
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _fail(spec, f"got {_type_name(value)} {value!r}")
-        _check_number(spec, value)
-        return int(value)
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise _fail(spec, f"got {_type_name(value)} {value!r}")
-        return value
-    if kind == "str":
-        if not isinstance(value, str) or not value.strip():
-            raise _fail(spec, f"got {_type_name(value)} {value!r}")
-        return value
-    if kind == "choice":
-        if not isinstance(value, str) or value not in spec.choices:
-            raise _fail(spec, f"got {_type_name(value)} {value!r}")
-        return value
-    if kind == "vec3":
-        if not isinstance(value, list) or len(value) != 3:
-            raise _fail(spec, f"got {_type_name(value)} {value!r}")
-        return tuple(_check_number(spec, v) for v in value)
-    if kind == "effects":
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise _fail(spec, f"got {_type_name(value)} {value!r}")
-        for v in value:
-            if v not in EFFECTS:
-                raise _fail(spec, f"unknown effect {v!r}")
-        if len(set(value)) != len(value):
-            dup = sorted({v for v in value if value.count(v) > 1})
-            raise _fail(spec, f"effect listed twice: {', '.join(dup)}")
-        return tuple(value)
-    if kind == "path":
-        if not isinstance(value, str) or not value.strip():
-            raise _fail(spec, f"got {_type_name(value)} {value!r}")
-        if value == "default" and spec.default == "default":
-            return value
-        path = Path(value).expanduser()
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
-        if not path.exists():
-            raise _fail(spec, f"{value!r} does not exist (looked for {path})")
-        return path.resolve()
-    raise AssertionError(kind)  # pragma: no cover
-
-
 def _section_values(section: str, table: dict, base_dir: Path | None) -> dict:
-    specs = _FIELDS_BY_SECTION[section]
-    for key in table:
-        if key not in specs:
-            known = ", ".join(specs)
-            raise SceneError(f"{section}.{key}: unknown key; [{section}] accepts: {known}")
-    values = {}
-    for name, spec in specs.items():
-        if name in table:
-            values[name] = _convert(spec, table[name], base_dir)
-        elif spec.required:
-            raise _fail(spec, "missing")
-        else:
-            values[name] = spec.default
-    return values
+    return _values(_FIELDS_BY_SECTION[section], section, table, base_dir)
 
 
 def _spec(path: str) -> FieldSpec:
@@ -942,9 +593,6 @@ def fields_markdown() -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":  # pragma: no cover
-    print(fields_markdown())
-
 
 # -- scene data -> TOML text (a scene file written back: FMU resources, sweep tasks) ------------
 def _toml_value(v) -> str:
@@ -981,3 +629,7 @@ def scene_toml(data: dict, comment: str = "") -> str:
             raise TypeError(f"scene data: top-level {name!r} must be a table")
         table(name, tab)
     return "\n".join(lines).lstrip("\n") + "\n"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(fields_markdown())
