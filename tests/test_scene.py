@@ -60,8 +60,8 @@ def test_punch_scenes_carry_tables_7_and_8(name):
     assert scene.punch.speed == 0.007 and scene.punch.stop_depth_below_keel == 0.20
     assert scene.water.density == 1000.0
     assert scene.creation.reversal_duration == 2.0
-    # Table 8 ridges build without the friction easing (ridge_builder docstring, step 5); the
-    # two punches share one ridge, so their creation must be the same
+    # Table 8 ridges build without the friction easing (dem_core.ridge_creation docstring, step
+    # 5); the two punches share one ridge, so their creation must be the same
     assert scene.creation.friction_floor == 1.0
     assert scene.creation == load_scene(scene_path("punch_180.toml")).creation
 
