@@ -1,5 +1,7 @@
 """Ridge creation (§4.1): grid placement without overlap, the built keel reaches the target
-profile for several seeds, same seed -> same ridge, ridge file round trip of a built ridge."""
+profile (keel depth and porosity recomputed here from the bodies, with scipy rotations and
+trimesh volumes), same seed -> same ridge, ridge file round trip of a built ridge. The suite
+builds one seed; `python benchmarks/ridge_acceptance.py` runs the acceptance for seeds 1-3."""
 from __future__ import annotations
 
 import dataclasses
@@ -18,8 +20,10 @@ from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE
 # A small ridge of box plates (5 x 4 x 1 cm +-50/10/5 %, ~90 pieces) so a full creation runs in
 # seconds; Table 8 materials, the punch_small profile shape (45-degree sides) scaled down, the
 # Table 8 void fraction, §4.1's 2 s after the reversal. Built for SEEDS; each must reach the
-# profile (keel depth and porosity) within 10 % of the scene's target.
-SEEDS = (1, 2, 3)
+# profile (keel depth and porosity) within 10 % of the scene's target. One seed in the suite;
+# benchmarks/ridge_acceptance.py builds seeds 1-3 (ACCEPTANCE_SEEDS).
+SEEDS = (1,)
+ACCEPTANCE_SEEDS = (1, 2, 3)
 TINY_SCENE = f"""
 [scene]
 name = "small_ridge"
@@ -176,6 +180,42 @@ def _assert_profile_within_10_percent(stats, ridge):
     assert abs(stats["porosity"] - ridge.void_fraction) <= 0.10 * ridge.void_fraction
 
 
+def independent_profile(world, scene, d_max):
+    """Keel depth and porosity of a built ridge recomputed from its bodies, without the
+    builder's code: world vertices by scipy rotations, piece volumes by trimesh convex hulls,
+    the rules of dem_core.ridge_profile's docstring (keel depth: P95 of the lowest-vertex depths
+    of the pieces in the central strip; porosity: 1 - solid / the trapezoid through the widths
+    of the top and bottom bands, from the ice underside to the keel depth)."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    r, g = scene.ridge, world.geometry
+    rubble = np.flatnonzero(world.is_rubble)
+    z_top = -r.ice_density / scene.water.density * r.level_ice_thickness
+    pieces, volume = [], 0.0
+    for b in rubble:
+        local = g.vertices[g.vert_offset[b]:g.vert_offset[b + 1]]
+        w, x, y, z = world.quaternion[b]
+        pieces.append(local @ Rotation.from_quat([x, y, z, w]).as_matrix().T + world.position[b])
+        volume += trimesh.convex.convex_hull(local).volume
+    lowest = np.array([-p[:, 2].min() for p in pieces])
+    strip = np.abs(world.position[rubble, 0] - r.center_x) <= 0.5 * max(r.keel_width, d_max)
+    keel_depth = float(np.percentile(lowest[strip], 95.0))
+    verts = np.vstack(pieces)
+    t = r.rubble_thickness
+
+    def band_width(z_lo, z_hi):
+        x = verts[(verts[:, 2] >= z_lo) & (verts[:, 2] <= z_hi), 0]
+        lo, hi = np.percentile(x, [2.5, 97.5])
+        return (hi - lo) / 0.95
+
+    top, bottom = band_width(z_top - t, z_top + 1e-9), band_width(-keel_depth, -keel_depth + t)
+    height = keel_depth + z_top
+    slope = (top - bottom) / (2.0 * (height - t))
+    area = 0.5 * ((top + slope * t) + max(bottom - slope * t, 0.0)) * height
+    return dict(keel_depth=keel_depth, porosity=1.0 - volume / (area * r.length))
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
     build = builds[seed]
@@ -188,6 +228,10 @@ def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
                                                  + tiny_scene.creation.reversal_duration,
                                                  abs=2 * st["dt"])
     _assert_profile_within_10_percent(st, r)
+    mine = independent_profile(build.world, tiny_scene, st["d_max"])
+    _assert_profile_within_10_percent(mine, r)
+    assert mine["keel_depth"] == pytest.approx(st["keel_depth"], rel=1e-9)
+    assert mine["porosity"] == pytest.approx(st["porosity"], rel=1e-9)
     # the rubble floated up against the level ice: every centroid below its underside, the top
     # layer within one rubble thickness of it (volume-based contacts let a tilted piece's corner
     # poke deeper into a plane, so vertices are not a fair test)
