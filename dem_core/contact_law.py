@@ -6,6 +6,12 @@ the law's parameters as one :class:`ContactLaw` record; the time-step rule
 (:func:`dem_core.limits.time_step_sliver`) take Lc and the contact stiffness from
 :func:`contact_length` and :func:`contact_stiffness` here.
 
+Why the kernels call this one function instead of taking the law as an argument: a numba kernel
+specialised on a function argument is not served from numba's cache (measured with numba's
+``cache=True``: the kernel recompiles in every new process, 3-4 s for a three-line kernel), and
+the suite and every FMU load start new processes. Another law is a change of
+:func:`contact_force` (and of :class:`ContactLaw` for new parameters), nowhere else.
+
 Normal force (eq. 6-9), scalar along n, for overlap volume V, contact area A0:
     F_e   = Y V / Lc                                  (eq. 7, Y = smaller modulus of the pair)
     F_dn  = γ_n sqrt(Y m_red / Lc³) dV/dt             (eq. 8)
