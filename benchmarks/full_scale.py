@@ -43,12 +43,11 @@ def _ship_simulation(scene, ridge, advance):
 
 
 def _punch_simulation(scene, ridge, advance):
-    from dem_core.assembly import dem_effects, simulation_parameters
+    from dem_core.assembly import scene_simulation
     from dem_core.punch import _punch_world, punch_schedule
-    from dem_core.simulation import Simulation
     schedule = punch_schedule(scene, ridge)
     world, structure, _, _ = _punch_world(scene, ridge, schedule)
-    sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
+    sim = scene_simulation(scene, world)
     pos = world.struct_position[structure].copy()
     pos[2] -= advance
     sim.set_structure_motion(structure, position=pos)

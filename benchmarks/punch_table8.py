@@ -45,11 +45,10 @@ def project(steps):
 
     import scenes
     from dem_core.punch import punch_schedule
-    from dem_core.assembly import dem_effects, rubble_world_builder, simulation_parameters
+    from dem_core.assembly import rubble_world_builder, scene_simulation
     from dem_core.ridge_profile import grid_placement
     from dem_core.rubble import generate_rubble
     from dem_core.scene import load_scene
-    from dem_core.simulation import Simulation
 
     print("steps/s is measured on the initial grid, before the pieces touch: an upper bound. "
           "Packed ridges run ~10x slower (measured, punch_180_t50 on one thread: ~120 steps/s "
@@ -64,7 +63,7 @@ def project(steps):
         pos, quat, grid = grid_placement(rubble, sc)
         wb, _ = rubble_world_builder(sc, rubble, pos, quat)
         r = sc.ridge
-        sim = Simulation(wb.build(), simulation_parameters(sc), effects=dem_effects(sc))
+        sim = scene_simulation(sc, wb.build())
         sim.step(5)                                     # compile / warm caches
         t0 = time.perf_counter()
         sim.step(steps)

@@ -11,7 +11,8 @@ from .scene import Scene
 from .world import WorldBuilder
 
 __all__ = ["TimeStepWarning", "add_static_planes", "cohesion_modulus", "dem_effects",
-           "ridge_world_builder", "rubble_world_builder", "simulation_parameters", "warn_sliver"]
+           "ridge_world_builder", "rubble_world_builder", "scene_simulation",
+           "simulation_parameters", "warn_sliver"]
 
 
 def simulation_parameters(scene: Scene):
@@ -25,6 +26,16 @@ def simulation_parameters(scene: Scene):
         tangential_damping=r.tangential_dissipation_coefficient,
         # Table 8/10 "cohesion coefficient" is dimensionless (team decision): Y_coh = c Y, Pa
         cohesion_modulus=cohesion_modulus(scene), sleep_speed=r.sleep_speed)
+
+
+def scene_simulation(scene: Scene, world, **overrides):
+    """The engine for ``world`` with the scene's parameters and DEM effects; ``overrides``
+    replace SimulationParameters fields (e.g. frac=0.2, sleep_speed=0.003)."""
+    import dataclasses
+
+    from .simulation import Simulation
+    params = dataclasses.replace(simulation_parameters(scene), **overrides)
+    return Simulation(world, params, effects=dem_effects(scene))
 
 
 def cohesion_modulus(scene: Scene) -> float:

@@ -14,7 +14,7 @@ Set-up (choices the source leaves open are marked "assumed"):
   the creation; the scene's keel_height if absent), or at punch.max_time.
 - "Consolidated layer absent" (Table 8 experiment): there is no layer the punch must break and
   no freeze bond (only the Table 8 cohesion Y_coh A0, Y_coh = cohesion_coefficient x Y =
-  9.09 Pa, dem_core.ridge_builder.cohesion_modulus). Planes act on rubble only, never on the
+  9.09 Pa, dem_core.assembly.cohesion_modulus). Planes act on rubble only, never on the
   punch. When the scene lists ``level_ice``, the level-ice underside plane of the creation
   stays (assumed: it stands for the surrounding level ice, holds the keel's net buoyancy exactly
   as in the built ridge, and keeps displaced rubble from rising above the ice underside);
@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .assembly import dem_effects, ridge_world_builder, simulation_parameters, warn_sliver
+from .assembly import ridge_world_builder, scene_simulation, warn_sliver
 from .ridgefile import RidgeData
 from .scene import Scene
 
@@ -219,13 +219,12 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     from .checkpoint import load_checkpoint, save_checkpoint
     from .errors import SimulationError
     from .limits import RunInterrupted, check_steps, interrupt_requested
-    from .simulation import Simulation
 
     wall_start = _time.perf_counter()
     schedule = punch_schedule(scene, ridge)
     end_time = schedule.end_time if max_time is None else min(schedule.end_time, max_time)
     world, s, planes, verts = _punch_world(scene, ridge, schedule)
-    sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
+    sim = scene_simulation(scene, world)
     dt = sim.dt
     check_steps(end_time, dt, "the punch run (travel / punch.speed)", allow_large=allow_large)
     warn_sliver(sim)

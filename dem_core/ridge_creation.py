@@ -94,7 +94,7 @@ from dataclasses import dataclass, field, fields
 import numba as nb
 import numpy as np
 
-from .assembly import dem_effects, rubble_world_builder, simulation_parameters, warn_sliver
+from .assembly import rubble_world_builder, scene_simulation, warn_sliver
 from .keel import estimated_piece_count
 from .overlap import halfspace_clip_kernel
 from .ridge_profile import (PROFILE_KEYS, creation_rubble, grid_placement,
@@ -265,7 +265,6 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
     :mod:`dem_core.limits` are checked before anything large is allocated."""
     from .limits import check_pieces, check_steps
     from .overlap import make_overlap_scratch
-    from .simulation import Simulation
 
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
@@ -302,7 +301,7 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
                                              young_modulus=r.young_modulus,
                                              friction=r.friction_coefficient, active=False)
     world = builder.build()
-    sim = Simulation(world, simulation_parameters(scene), effects=dem_effects(scene))
+    sim = scene_simulation(scene, world)
     dt = sim.dt
     check_steps(max_time, dt, "creation.max_time", allow_large=allow_large)
     warn_sliver(sim, log)

@@ -189,8 +189,7 @@ class RidgeForceElement(Component):
         after it :attr:`dem_dt_max` is known."""
         if self.sim is not None:
             return
-        from dem_core.assembly import dem_effects, ridge_world_builder, simulation_parameters
-        from dem_core.simulation import Simulation
+        from dem_core.assembly import ridge_world_builder, scene_simulation
 
         scene, ridge, hull = self._load()
         builder, self.planes = ridge_world_builder(scene, ridge)
@@ -200,12 +199,12 @@ class RidgeForceElement(Component):
             young_modulus=scene.ship.young_modulus, friction=scene.ship.friction_coefficient,
             name="hull")
         world = builder.build()
-        params = simulation_parameters(scene)
+        overrides = {}
         if self.p["frac"] > 0.0:
-            params.frac = self.p["frac"]
+            overrides["frac"] = self.p["frac"]
         if self.p["sleep_speed"] >= 0.0:
-            params.sleep_speed = self.p["sleep_speed"]
-        sim = Simulation(world, params, effects=dem_effects(scene))
+            overrides["sleep_speed"] = self.p["sleep_speed"]
+        sim = scene_simulation(scene, world, **overrides)
         self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
         self.scene, self.ridge_data, self.hull = scene, ridge, hull
         self.sim = sim
