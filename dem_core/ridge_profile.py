@@ -32,21 +32,7 @@ Procedure (every choice the source leaves open is marked "assumed"):
    rubble is already about the trapezoid (deep in the middle, thin at the sides) and the
    planes shape it instead of having to drive it down. Why: with even rows the rubble floats
    up into a flat layer the full width wide, and the squeeze packs it densely instead of
-   deepening it. The planes' normal force lifts the rubble by F_n (s - mu)/sqrt(1 + s^2) per
-   sliding contact; that is zero for the test scenes' s = 1, but for Table 8's s = 1.58 even
-   rows gave at full scale: punch_180 keel 0.257 m deep (target 0.375 m), porosity 0.453
-   (0.55), bottom 0.74 m wide (0.313 m); punch_180_t50 0.244 m, 0.443, 0.84 m. A proxy (50 mm
-   rubble, 1.0 m wide, 0.21 m keel width, 0.25 m deep, s = 1.58, seed 7): even rows 0.220 m
-   deep, porosity 0.576, bottom 0.47 m; profile fill 0.252 m, 0.605, 0.30 m. Full scale,
-   punch_180_t50 with the profile fill: 0.309 m (-18 %), porosity 0.475, bottom 0.445 m, width
-   at the ice underside 1.401 m (1.443 m); the planes started 1.97 m apart instead of 2.30 m,
-   and the friction still eased to 0.31 mu (crush hold at 128 checks, 9 stalls): the pack
-   densifies while it is squeezed, the remaining gap to the profile. punch_small seeds 2 and
-   7: 0.2475 / 0.227 m, porosity 0.548 / 0.49, bottom 0.295 / 0.24 m (even rows, docstring
-   table below: 7-17 % short, bottom 0.39-0.51 m).
-   Tried and dropped: auxiliary planes with mu_aux = max(mu, s) (no lift) under a rule that
-   let them keep it while the rubble friction eased: even denser (punch_180_t50 porosity
-   0.405, keel 0.234 m).
+   deepening it. Measured figures: docs/ridge_creation.md.
 
 Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
 
@@ -74,35 +60,8 @@ Achieved profile (:func:`ridge_profile_statistics`; measured on the final state)
   that trapezoid from the level-ice underside to the keel bottom, times the ridge length (the
   same volume as with the band-middle widths: the side line is straight).
 
-Measured (this procedure with the former even rows, fill="uniform", before the profile fill; 1
-numba thread on a shared 2-core machine; depth = P95, in brackets the column median; widths at the
-ice underside / keel bottom; the runs are chaotic, so any change of the engine's floating-point
-order reshuffles the individual numbers):
-
-=================  =====  ===============  =========  ===========  =====  ========  ======
-scene, seed        n      keel depth m     porosity   widths m     t_rev  reversal  wall s
-=================  =====  ===============  =========  ===========  =====  ========  ======
-punch_small 1      188    0.230 (0.249)    0.546      0.772 0.385  11.9   width     93
-punch_small 2      189    0.209 (0.227)    0.548      0.776 0.512  11.3   width     91
-punch_small 3      172    0.233 (0.259)    0.564      0.791 0.393  11.2   width     75
-punch_small 4      172    0.215 (0.251)    0.554      0.800 0.460  11.8   width     80
-punch_small 7      194    0.218 (0.254)    0.563      0.778 0.491  13.2   width     95
-tiny 1             89     0.126 (0.131)    0.524      0.335 0.081  4.5    width     14
-tiny 2             88     0.118 (0.120)    0.549      0.325 0.141  6.7    width     16
-tiny 3             89     0.122 (0.124)    0.537      0.338 0.106  7.0    width     15
-=================  =====  ===============  =========  ===========  =====  ========  ======
-
-Targets: punch_small 0.25 m, 0.55, 0.764 m at the ice underside, 0.30 m; tiny 0.12 m, 0.55,
-0.342 m, 0.12 m. punch_small's keel stays 7-17 % short of the depth (P95; -9..+4 % by the
-column median): at the reversal it is 0.211-0.234 m deep at porosity 0.50-0.52, and the keel
-bottom there is as wide as the planes' trapezoid at that depth (0.32-0.40 m), i.e. the rubble
-fills the planes' profile down to where it packs, not to the bottom. In the 2 s after the
-reversal the lower sides follow the retreating planes outward (keel width +0.05..+0.12 m,
-the side slope steepens from 1 to 0.7-0.9) while the depth changes by < 0.006 m; that widening
-is the release of the compacted pack (the source's reversal), not a measuring artefact (the
-former band reading added s t = 0.02 m more). At the reversal of the tiny scene (floor at
-0.12 m) P95 read 0.118-0.123 m, the deepest vertex 0.121-0.124 m, and the former
-extrapolation 0.124-0.129 m: deeper than any vertex.
+The measured figures behind these choices (even rows against the profile fill, full scale and
+small; the former keel-depth extrapolation) are in docs/ridge_creation.md.
 """
 from __future__ import annotations
 
@@ -111,7 +70,8 @@ import math
 import numpy as np
 
 from .scene import Scene
-from .world import World, quaternion_to_matrix
+from .quaternion import quaternion_to_matrix
+from .world import World
 
 __all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "grid_placement",
            "ridge_profile_statistics", "side_normals", "side_slope", "world_vertices"]
