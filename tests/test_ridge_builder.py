@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import scenes
+from dem_core.quaternion import quaternion_to_matrix
 from dem_core.ridge_builder import build_ridge, grid_placement, save_built_ridge
 from dem_core.ridgefile import load_ridge
 from dem_core.rubble import generate_rubble
 from dem_core.scene import load_scene
-from dem_core.quaternion import quaternion_to_matrix
 from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE
 
 # A small ridge of box plates (5 x 4 x 1 cm +-50/10/5 %, ~90 pieces) so a full creation runs in
