@@ -27,8 +27,7 @@ on the study's ``ridge`` (``--ridge``).
 
 * ``shape`` — ``box`` against ``polygon`` (the reference). The box pieces are made as large as
   the polygon pieces on average: the box's mean plan area L x W is the polygon pieces' mean
-  plan area (their mean volume / thickness, sampled as :meth:`dem_core.scene.Scene.
-  mean_piece_volume` samples it: 2000 pieces, fixed seed), and L / W is
+  plan area (the mean volume / thickness of 20 000 sampled pieces, fixed seed), and L / W is
   the ratio of the polygons' mean AABB length to width (beta means). The box's ±50 / 10 / 5 %
   variations are symmetric and independent, so the mean box volume L x W x T equals the mean
   polygon volume: the same solid volume takes about the same number of pieces, and the
@@ -195,18 +194,23 @@ def _record(kind, result, knob, value, wall) -> dict:
                 pieces=pieces, curve=curve)
 
 
+#: Polygon pieces sampled to size the boxes of the shape knob (standard error of their mean
+#: volume 0.4 %; the 2000 of Scene.mean_piece_volume would miss it by a few per cent).
+MATCH_SAMPLE = 20000
+MATCH_SEED = 20260101
+
+
 def matched_box(scene) -> tuple[float, float]:
     """(box_length, box_width) m of box pieces as large as the scene's polygon pieces: L x W =
-    the polygons' mean plan area (mean volume / thickness, the sample of
-    :meth:`dem_core.scene.Scene.mean_piece_volume`), L / W = mean AABB length / mean AABB width
-    (the beta means of :data:`dem_core.rubble.DEFAULT_PARAMS`). The box variations are
-    symmetric and independent, so the mean box volume L x W x T is the mean polygon volume."""
-    import dataclasses
-
-    from dem_core.rubble import DEFAULT_PARAMS
-    polygon = dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge,
-                                                                   rubble_shape="polygon"))
-    area = polygon.mean_piece_volume("sample") / scene.ridge.rubble_thickness
+    the polygons' mean plan area (the mean volume / thickness of MATCH_SAMPLE polygon pieces of
+    :func:`dem_core.generate_rubble`, fixed seed: the same boxes on every call), L / W = mean
+    AABB length / mean AABB width (the beta means of :data:`dem_core.rubble.DEFAULT_PARAMS`).
+    The box variations are symmetric and independent, so the mean box volume L x W x T is the
+    mean polygon volume."""
+    from dem_core.rubble import DEFAULT_PARAMS, generate_rubble
+    t = scene.ridge.rubble_thickness
+    area = float(np.mean(generate_rubble(MATCH_SAMPLE, t, shape="polygon",
+                                         seed=MATCH_SEED).volume)) / t
     (aw, bw), (al, bl) = DEFAULT_PARAMS["width_beta"], DEFAULT_PARAMS["length_beta"]
     ratio = (al / (al + bl)) / (aw / (aw + bw))
     width = math.sqrt(area / ratio)
@@ -501,18 +505,20 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
             _atomic_json(path, run)
             if run.get("build", {}).get("built"):
                 built.append(_ridge_key(scene, choice))
-        # against the finest run of all: the reference of the frac knob when it was swept
-        reference_setting = (Setting("frac", KNOBS[scene.kind]["frac"][-1])
-                             if "frac" in choice or scene.kind == "punch" else
-                             Setting("step", "monolithic"))
-        references = run_files(scene, [reference_setting, Setting("step", "monolithic")])
-        ref_file = runs_dir / f"{references[reference_setting]}.json"
-        if not ref_file.exists():
-            ref_file = runs_dir / f"{references[Setting('step', 'monolithic')]}.json"
-        if ref_file.exists():
-            errors = _errors(scene.kind, run, json.loads(ref_file.read_text()))
+        # against the finest run of all that was made: the reference of the frac knob, else
+        # (ship) the monolithic run, else the reference ridge's run of a chosen ridge knob
+        kind = scene.kind
+        candidates = ([Setting("frac", KNOBS[kind]["frac"][-1])]
+                      if "frac" in choice or kind == "punch" else [])
+        candidates += [Setting("step", "monolithic")] if kind == "ship" else []
+        candidates += [Setting(k, KNOBS[kind][k][-1]) for k in RIDGE_KNOBS if k in choice]
+        references = run_files(scene, candidates)
+        found = [s for s in candidates if (runs_dir / f"{references[s]}.json").exists()]
+        if found:
+            ref_file = runs_dir / f"{references[found[0]]}.json"
+            errors = _errors(kind, run, json.loads(ref_file.read_text()))
             combined = dict(choice=choice, wall_s=run["wall_s"], errors=errors,
-                            reference=reference_setting.key)
+                            reference=found[0].key)
     return dict(rows=rows, recommendation=recommendation, combined=combined, ran=ran,
                 planned=len(unique), built=built)
 

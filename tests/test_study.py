@@ -133,11 +133,12 @@ def test_box_pieces_match_the_polygon_pieces_volume_and_aspect():
     (aw, bw), (al, bl) = DEFAULT_PARAMS["width_beta"], DEFAULT_PARAMS["length_beta"]
     assert length / width == pytest.approx((al / (al + bl)) / (aw / (aw + bw)), rel=1e-12)
     t = scene.ridge.rubble_thickness
-    # other samples than matched_box's: the mean volumes agree within their sampling error
-    polygon = generate_rubble(4000, t, shape="polygon", seed=1).volume.mean()
-    box = generate_rubble(4000, t, shape="box", seed=2, box_length=length,
+    # other samples than matched_box's: the mean volumes agree within 4 standard errors (the
+    # piece volumes' coefficients of variation are 0.58 and 0.30)
+    polygon = generate_rubble(20000, t, shape="polygon", seed=1).volume.mean()
+    box = generate_rubble(20000, t, shape="box", seed=2, box_length=length,
                           box_width=width).volume.mean()
-    assert box == pytest.approx(polygon, rel=0.05)
+    assert box == pytest.approx(polygon, rel=0.02)
 
 
 def test_unknown_knob_names_the_valid_ones_and_help_lists_them(tmp_path, capsys):
