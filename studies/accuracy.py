@@ -497,7 +497,10 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
         if path.exists():
             run = json.loads(path.read_text())
         else:
-            combined_fmus = ship_fmus() if scene.kind == "ship" and ridge is not None else None
+            # the given ridge's FMUs, unless the choice runs on a ridge of its own (whose FMUs
+            # the run builds)
+            combined_fmus = (ship_fmus() if scene.kind == "ship" and ridge is not None
+                             and _ridge_key(scene, choice) is None else None)
             with ProcessPoolExecutor(max_workers=1, initializer=_worker_init,
                                      mp_context=_SPAWN) as pool:
                 run = pool.submit(_run_combined, str(scene_path), ridge, choice,
