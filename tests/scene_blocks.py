@@ -26,3 +26,37 @@ speed = 0.05
 start_height = 0.01
 stop_depth_below_keel = 0.03
 facet_count = 16"""
+
+# a short creation and a fast 6 cm punch (20 cm/s to 2 cm below the keel): the quick CLI, study
+# and sweep scenes
+QUICK_PUNCH_RUN = """[creation]
+plane_speed = 0.05
+reversal_duration = 0.5
+max_time = 0.6
+
+[punch]
+diameter = 0.06
+height = 0.4
+mass = 2.0
+speed = 0.2
+start_height = 0.01
+stop_depth_below_keel = 0.02
+facet_count = 12
+
+[output]
+csv_every = 25"""
+
+# the tiny ridge of the creation tests: ~90 box plates (5 x 4 x 1 cm), Table 8 ice, 45-degree
+# sides (the punch_small profile scaled down)
+TINY_RIDGE = """[ridge]
+width_waterline = 0.36
+keel_width = 0.12
+keel_height = 0.12
+length = 0.15
+void_fraction = 0.55
+rubble_thickness = 0.01
+rubble_shape = "box"
+box_length = 0.05
+box_width = 0.04
+""" + TABLE8_ICE + """
+level_ice_thickness = 0.01"""

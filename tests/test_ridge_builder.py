@@ -15,7 +15,7 @@ from dem_core.ridge_builder import build_ridge, grid_placement, save_built_ridge
 from dem_core.ridgefile import load_ridge
 from dem_core.rubble import generate_rubble
 from dem_core.scene import load_scene
-from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE
+from scene_blocks import EFFECTS, SMALL_PUNCH, TINY_RIDGE
 
 # A small ridge of box plates (5 x 4 x 1 cm +-50/10/5 %, ~90 pieces) so a full creation runs in
 # seconds; Table 8 materials, the punch_small profile shape (45-degree sides) scaled down, the
@@ -31,18 +31,7 @@ kind = "punch"
 seed = 1
 {EFFECTS}
 
-[ridge]
-width_waterline = 0.36
-keel_width = 0.12
-keel_height = 0.12
-length = 0.15
-void_fraction = 0.55
-rubble_thickness = 0.01
-rubble_shape = "box"
-box_length = 0.05
-box_width = 0.04
-{TABLE8_ICE}
-level_ice_thickness = 0.01
+{TINY_RIDGE}
 
 [creation]
 plane_speed = 0.05

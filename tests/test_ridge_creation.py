@@ -10,7 +10,7 @@ import numpy as np
 from dem_core.ridge_creation import (CreationState, creation_checkpoint, creation_done,
                                      creation_init, creation_restore, creation_step)
 from dem_core.scene import parse_scene
-from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE
+from scene_blocks import EFFECTS, SMALL_PUNCH, TINY_RIDGE
 
 try:
     import tomllib
@@ -24,18 +24,7 @@ kind = "punch"
 seed = 3
 {EFFECTS}
 
-[ridge]
-width_waterline = 0.36
-keel_width = 0.12
-keel_height = 0.12
-length = 0.15
-void_fraction = 0.55
-rubble_thickness = 0.01
-rubble_shape = "box"
-box_length = 0.05
-box_width = 0.04
-{TABLE8_ICE}
-level_ice_thickness = 0.01
+{TINY_RIDGE}
 
 [creation]
 plane_speed = 0.05

@@ -10,7 +10,7 @@ import pytest
 import studies.accuracy as accuracy
 from dem_core.scene import load_scene
 from ridge_cli.main import main
-from scene_blocks import EFFECTS, TABLE8_ICE
+from scene_blocks import EFFECTS, QUICK_PUNCH_RUN, TABLE8_ICE
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
@@ -79,22 +79,7 @@ rubble_shape = "polygon"
 {TABLE8_ICE}
 level_ice_thickness = 0.005
 
-[creation]
-plane_speed = 0.05
-reversal_duration = 0.5
-max_time = 0.6
-
-[punch]
-diameter = 0.06
-height = 0.4
-mass = 2.0
-speed = 0.2
-start_height = 0.01
-stop_depth_below_keel = 0.02
-facet_count = 12
-
-[output]
-csv_every = 25
+{QUICK_PUNCH_RUN}
 """
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from ridge_cli import main as cli
-from scene_blocks import EFFECTS, TABLE8_ICE
+from scene_blocks import EFFECTS, QUICK_PUNCH_RUN, TABLE8_ICE
 from studies.sweep import SweepError, load_sweep, read_events, run_sweep
 
 SCENES = os.path.join(os.path.dirname(__file__), os.pardir, "scenes")
@@ -43,22 +43,7 @@ box_width = 0.08
 {TABLE8_ICE}
 level_ice_thickness = 0.005
 
-[creation]
-plane_speed = 0.05
-reversal_duration = 0.5
-max_time = 0.6
-
-[punch]
-diameter = 0.06
-height = 0.4
-mass = 2.0
-speed = 0.2
-start_height = 0.01
-stop_depth_below_keel = 0.02
-facet_count = 12
-
-[output]
-csv_every = 25
+{QUICK_PUNCH_RUN}
 """
 
 SEEDS = """
