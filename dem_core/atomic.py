@@ -26,3 +26,28 @@ def atomic_path(target: str | os.PathLike):
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def json_clean(obj):
+    """``obj`` ready for json.dumps: numpy scalars and arrays as Python numbers and lists, paths
+    as strings, non-finite floats as None (JSON has no NaN)."""
+    import math
+    from pathlib import Path
+
+    import numpy as np
+    if isinstance(obj, dict):
+        return {str(k): json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_clean(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.ndarray):
+        return json_clean(obj.tolist())
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj

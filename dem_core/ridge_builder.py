@@ -27,7 +27,7 @@ from .assembly import (TimeStepWarning, add_static_planes, cohesion_modulus,  # 
 from .ridge_creation import (_STALL_TIME, _report_expected_end, creation_checkpoint,  # noqa: F401
                              creation_done, creation_init, creation_restore, creation_stats,
                              creation_step)
-from .ridge_creation import json_clean as _json_clean
+from .atomic import json_clean as _json_clean
 from .ridge_profile import (ORIENTATIONS, creation_rubble, grid_placement,  # noqa: F401
                             ridge_profile_statistics)
 from .ridgefile import save_ridge

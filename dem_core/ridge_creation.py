@@ -95,6 +95,7 @@ import numba as nb
 import numpy as np
 
 from .assembly import rubble_world_builder, scene_simulation, warn_sliver
+from .atomic import json_clean
 from .keel import estimated_piece_count
 from .overlap import halfspace_clip_kernel
 from .ridge_profile import (PROFILE_KEYS, creation_rubble, grid_placement,
@@ -235,22 +236,6 @@ _DECODE = {
     "bool": bool, "optional": lambda v: None if math.isnan(float(v)) else float(v),
     "optional_str": lambda v: str(v) or None, "json": lambda v: json.loads(str(v)),
 }
-
-
-def json_clean(obj):
-    """``obj`` with numpy scalars as Python numbers and non-finite floats as None (JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 # --------------------------------------------------------------------------------------------

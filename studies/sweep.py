@@ -617,26 +617,6 @@ def build_task(spec: dict, outdir: str) -> str:
     return str(path)
 
 
-def _json_clean(obj):
-    import numpy as np
-    if isinstance(obj, dict):
-        return {str(k): _json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_clean(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.ndarray):
-        return _json_clean(obj.tolist())
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def collect_outputs(kind: str, columns: dict, info: dict) -> dict:
     """The scalar outputs of one run (the curves are read from its columns)."""
     import numpy as np
@@ -721,7 +701,8 @@ def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
         else:
             from cosim.ship_run import write_ship_csv
             write_ship_csv(tmp / "ship.csv", result, header_comment=comment)
-        (tmp / "result.json").write_text(json.dumps(_json_clean(record), indent=1,
+        from dem_core.atomic import json_clean
+        (tmp / "result.json").write_text(json.dumps(json_clean(record), indent=1,
                                                     default=str), encoding="utf-8")
         try:
             os.rename(tmp, final)
@@ -798,7 +779,8 @@ def prepare_outdir(sweep: Sweep, outdir) -> Path:
     plan_file = outdir / "plan.json"
     outdir.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(outdir)
-    _atomic_text(plan_file, json.dumps(_json_clean(sweep.plan()), indent=1))
+    from dem_core.atomic import json_clean
+    _atomic_text(plan_file, json.dumps(json_clean(sweep.plan()), indent=1))
     _atomic_text(outdir / "sweep.toml", sweep.text or "")
     return outdir
 
