@@ -30,3 +30,8 @@ class SimulationError(RuntimeError):
         if detail:
             message += f" ({detail})"
         super().__init__(message)
+
+    def __reduce__(self):
+        # rebuilt from its fields: a study worker's or a Dask worker's error crosses to the
+        # parent process by pickle (the default would call __init__ with the message alone)
+        return (type(self), (self.particle, self.time, self.cause, self.detail))

@@ -518,3 +518,24 @@ def test_ship_interrupt_saves_the_checkpoint(tmp_path, capsys, monkeypatch):
                      "-o", str(out), "-q", "--checkpoint", str(ckpt)]) == 130
     one_line_error(capsys.readouterr().err, "ridge ship: interrupted at t = ", str(ckpt))
     assert listing(tmp_path) == ["state.npz"]
+
+
+def _raise_simulation_error():
+    from dem_core.errors import SimulationError
+    raise SimulationError(7, 0.25, "deep overlap", "overlap 0.6 of the volume")
+
+
+def test_simulation_error_crosses_a_process_boundary_whole():
+    """Study and sweep workers are processes: their SimulationError reaches the parent by
+    pickle, and must arrive as itself (the CLI turns it into one line), not as a TypeError."""
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+
+    from dem_core.errors import SimulationError
+    error = pickle.loads(pickle.dumps(SimulationError(3, 1.5, "non-finite state", "vx = nan")))
+    assert (error.particle, error.time, error.cause, error.detail) == (3, 1.5, "non-finite state",
+                                                                       "vx = nan")
+    assert str(error) == "particle 3 at t = 1.5 s: non-finite state (vx = nan)"
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        with pytest.raises(SimulationError, match="particle 7 at t = 0.25 s: deep overlap"):
+            pool.submit(_raise_simulation_error).result()
