@@ -31,8 +31,9 @@ import time
 
 import numpy as np
 
-if __name__ == "__main__":  # the figures are for 2 cores; never change the environment of an
-    os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # importer (numba re-reads its config)
+if __name__ == "__main__" and "--tuner" not in sys.argv:  # the figures are for 2 cores; never
+    os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # change an importer's environment (numba
+    # re-reads its config); --tuner leaves the count to dem_core.threads (NUMBA_NUM_THREADS unset)
 
 import numba as nb  # noqa: E402
 
@@ -178,6 +179,9 @@ def main(argv=None):
                          "same state (e.g. 2,1: one block at 2 threads, one at 1, ...), so the "
                          "counts see the same pack and the same VM drift; reports each count's "
                          "median rate")
+    ap.add_argument("--tuner", action="store_true",
+                    help="leave the thread count to the engine's tuner (dem_core.threads; "
+                         "needs NUMBA_NUM_THREADS unset) instead of 2 threads")
     ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
                     help="broad-phase method used by the run (both are timed at the end)")
     args = ap.parse_args(argv)
