@@ -32,7 +32,8 @@ import numpy as np
 
 from models import table9
 from models.curves import read_numeric_csv
-from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port, Variable
+from models.component import RIGID_BODY_STATE, WRENCH, Parameter, Port, Variable
+from models.interfaces import ForceElement
 
 B_SERIES_RESOURCE = "wageningen_b_series.txt"
 
@@ -222,7 +223,7 @@ def self_propulsion_rate(v, resistance, D, w, t, *, pitch_ratio=1.0, area_ratio=
     return float(brentq(net_excess, 0.0, n_max, xtol=1e-12, rtol=1e-14))
 
 
-class Propeller(Component):
+class Propeller(ForceElement):
     """Propeller force element: open-water KT/KQ with wake fraction and thrust deduction.
 
     Inputs: ``hull`` (RIGID_BODY_STATE; the surge velocity ``vx`` and ``pitch`` are used) and the
@@ -285,21 +286,7 @@ class Propeller(Component):
         v["thrust"], v["torque"] = T, Q
         return True
 
-    def evaluate(self) -> None:
-        """Outputs for the current inputs (direct feedthrough); unchanged when not valid."""
-        self._compute()
-
-    def initialize(self, t0: float = 0.0) -> None:
-        super().initialize(t0)
-        if not self._compute():
-            raise ValueError(f"Propeller: inputs at t0 (hull.vx = {self.values['hull.vx']!r}, "
-                             f"hull.pitch = {self.values['hull.pitch']!r}, n = {self.values['n']!r}) "
-                             f"must be finite with n >= 0 [rev/s] and give a finite thrust")
-
-    def step(self, t: float, dt: float) -> bool:
-        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
-            return False
-        ok = self._compute()
-        if ok:
-            self.time = t + dt
-        return ok
+    def _initial_error(self, t0: float) -> str:
+        return (f"Propeller: inputs at t0 (hull.vx = {self.values['hull.vx']!r}, "
+                f"hull.pitch = {self.values['hull.pitch']!r}, n = {self.values['n']!r}) "
+                f"must be finite with n >= 0 [rev/s] and give a finite thrust")

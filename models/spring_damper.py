@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port
+from models.component import RIGID_BODY_STATE, WRENCH, Parameter, Port
+from models.interfaces import ForceElement
 
 _AXES = ("x", "y", "z")
 _ANGLES = ("roll", "pitch", "yaw")
@@ -43,7 +44,7 @@ def _parameters() -> tuple[Parameter, ...]:
     return tuple(pars)
 
 
-class LinearSpringDamper(Component):
+class LinearSpringDamper(ForceElement):
     """Linear spring-damper from a rigid body's CG to a fixed anchor pose (world frame).
 
     Wrench on the body (world axes, moment about its CG)::
@@ -91,20 +92,6 @@ class LinearSpringDamper(Component):
         v.update(out)
         return True
 
-    def evaluate(self) -> None:
-        """Wrench for the current body state (direct feedthrough); unchanged when not finite."""
-        self._compute()
-
-    def initialize(self, t0: float = 0.0) -> None:
-        super().initialize(t0)
-        if not self._compute():
-            raise ValueError("LinearSpringDamper: initial body state contains NaN or infinite "
-                             "values, or gives a non-finite wrench")
-
-    def step(self, t: float, dt: float) -> bool:
-        if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
-            return False
-        if not self._compute():
-            return False
-        self.time = t + dt
-        return True
+    def _initial_error(self, t0: float) -> str:
+        return ("LinearSpringDamper: initial body state contains NaN or infinite values, or "
+                "gives a non-finite wrench")
