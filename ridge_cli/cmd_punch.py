@@ -51,6 +51,14 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--force", action="store_true",
                         help="punch a --ridge file even if it was built for another ridge "
                              "(other [ridge] values) or lies away from the punch axis")
+    parser.add_argument("--frac", type=float, default=None, metavar="F",
+                        help="DEM time-step fraction of the punch run instead of the scene's "
+                             "ridge.frac (0 < F <= 1; an accuracy knob, see `ridge study accuracy "
+                             "--knobs frac`; a ridge built here keeps the scene's)")
+    parser.add_argument("--sleep-speed", type=float, default=None, metavar="V",
+                        help="m/s: sleeping rubble pieces in the punch run with this threshold "
+                             "instead of the scene's ridge.sleep_speed (0 = off, at most 1; an "
+                             "accuracy knob, `--knobs sleep`)")
     parser.set_defaults(func=run)
 
 
@@ -70,6 +78,12 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None and args.plot.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise CliError(f"--plot: figure file must end in .png, .pdf or .svg, got "
                        f"{str(args.plot)!r}")
+    import math
+    if args.frac is not None and not (math.isfinite(args.frac) and 0.0 < args.frac <= 1.0):
+        raise CliError(f"--frac: must be in (0, 1], got {args.frac}")
+    if args.sleep_speed is not None and not (math.isfinite(args.sleep_speed)
+                                             and 0.0 <= args.sleep_speed <= 1.0):
+        raise CliError(f"--sleep-speed: must be in [0, 1] m/s, got {args.sleep_speed}")
     checkpoint, interval, resuming = checkpoint_options(args)
     scene = load_scene_checked(args.scene, ("punch",))
     if args.ridge is not None:
@@ -96,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
             ridge = RidgeData(arrays=built.arrays, metadata=built.metadata)
             if not args.force:          # the punch axis must meet the rubble
                 check_ridge_for_scene(scene, ridge, "the ridge built here")
+        scene = _with_run_knobs(scene, args)     # after the ridge checks and any build here
         from dem_core.punch import punch_schedule
         schedule = punch_schedule(scene, ridge)
         every = vtk_interval(args, scene)
@@ -127,3 +142,14 @@ def run(args: argparse.Namespace) -> int:
               f"{result.info['wall_time']:.1f} s wall; peak ridge resistance {peak:.4g} N")
         print(f"wrote {args.output}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+def _with_run_knobs(scene, args):
+    """The scene with --frac / --sleep-speed applied to its [ridge] engine settings."""
+    import dataclasses
+    changes = {name: value for name, value in (("frac", args.frac),
+                                                ("sleep_speed", args.sleep_speed))
+               if value is not None}
+    if not changes:
+        return scene
+    return dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge, **changes))

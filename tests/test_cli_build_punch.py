@@ -209,3 +209,38 @@ def test_help_is_truthful(command, words, capsys):
     text = " ".join(capsys.readouterr().out.split())
     for word in words:
         assert word in text
+
+
+def test_punch_frac_and_sleep_speed_options(scene_file, ridge_file, tmp_path, capsys,
+                                             monkeypatch):
+    """--frac scales the DEM step (dt = frac sqrt(m/k)), so the rows, each the mean over
+    output.csv_every steps, are spaced in proportion to it; --sleep-speed reaches the engine's
+    scene; bad values are refused in one line."""
+    from dem_core import punch as punch_module
+    from dem_core.punch import read_punch_csv
+
+    def spacing(csv):
+        return float(np.median(np.diff(read_punch_csv(csv)["time"])))
+
+    plain, coarse = tmp_path / "plain.csv", tmp_path / "coarse.csv"
+    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(plain),
+                     "-q"]) == 0
+    seen = []
+    real = punch_module.run_punch
+
+    def spy(scene, *args, **kwargs):
+        seen.append((scene.ridge.frac, scene.ridge.sleep_speed))
+        return real(scene, *args, **kwargs)
+    monkeypatch.setattr(punch_module, "run_punch", spy)
+    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(coarse),
+                     "--frac", "0.3", "--sleep-speed", "0.01", "-q"]) == 0
+    assert seen == [(0.3, 0.01)]
+    assert spacing(coarse) / spacing(plain) == pytest.approx(0.3 / 0.2, rel=1e-6)  # scene: 0.2
+    capsys.readouterr()
+    for option, value in (("--frac", "0"), ("--frac", "1.5"), ("--sleep-speed", "-1"),
+                          ("--sleep-speed", "nan")):
+        assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
+                         str(tmp_path / "bad.csv"), option, value, "-q"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and option in err
+    assert not (tmp_path / "bad.csv").exists()
