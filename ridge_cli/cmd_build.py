@@ -92,6 +92,31 @@ def checkpoint_options(args):
     return args.checkpoint, 60.0 * args.checkpoint_every, resuming
 
 
+def add_run_knob_arguments(parser, note: str = "") -> None:
+    """--frac and --sleep-speed (the accuracy knobs of one run), shared by punch and ship;
+    ``note`` ends both help texts."""
+    parser.add_argument("--frac", type=float, default=None, metavar="F",
+                        help="DEM time-step fraction instead of the scene's ridge.frac "
+                             "(dt = F sqrt(m/k), 0 < F <= 1; an accuracy knob, see `ridge study "
+                             "accuracy --knobs frac`)" + note)
+    parser.add_argument("--sleep-speed", type=float, default=None, metavar="V",
+                        help="m/s: sleeping rubble pieces with this threshold instead of the "
+                             "scene's ridge.sleep_speed (0 = off, at most 1; an accuracy knob, "
+                             "see `ridge study accuracy --knobs sleep`)" + note)
+
+
+def check_run_knobs(args) -> None:
+    """CliError (exit 2, one line) for --frac outside (0, 1] or --sleep-speed outside [0, 1]."""
+    import math
+
+    from ridge_cli.main import CliError
+    if args.frac is not None and not (math.isfinite(args.frac) and 0.0 < args.frac <= 1.0):
+        raise CliError(f"--frac: must be in (0, 1], got {args.frac}")
+    if args.sleep_speed is not None and not (math.isfinite(args.sleep_speed)
+                                             and 0.0 <= args.sleep_speed <= 1.0):
+        raise CliError(f"--sleep-speed: must be in [0, 1] m/s, got {args.sleep_speed}")
+
+
 def add_common_arguments(parser) -> None:
     """--seed, --vtk/--vtk-every, -q shared by build and punch."""
     parser.add_argument("--seed", type=int, default=None, metavar="N",

@@ -5,8 +5,8 @@ import argparse
 from pathlib import Path
 
 from ridge_cli.cmd_build import (add_checkpoint_arguments, add_common_arguments,
-                                 add_short_argument, check_common, checkpoint_options,
-                                 load_scene_checked)
+                                 add_run_knob_arguments, add_short_argument, check_common,
+                                 check_run_knobs, checkpoint_options, load_scene_checked)
 
 
 def add_parser(subparsers) -> None:
@@ -51,14 +51,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--force", action="store_true",
                         help="punch a --ridge file even if it was built for another ridge "
                              "(other [ridge] values) or lies away from the punch axis")
-    parser.add_argument("--frac", type=float, default=None, metavar="F",
-                        help="DEM time-step fraction of the punch run instead of the scene's "
-                             "ridge.frac (0 < F <= 1; an accuracy knob, see `ridge study accuracy "
-                             "--knobs frac`; a ridge built here keeps the scene's)")
-    parser.add_argument("--sleep-speed", type=float, default=None, metavar="V",
-                        help="m/s: sleeping rubble pieces in the punch run with this threshold "
-                             "instead of the scene's ridge.sleep_speed (0 = off, at most 1; an "
-                             "accuracy knob, `--knobs sleep`)")
+    add_run_knob_arguments(parser, "; the punch run only: a ridge built here keeps the scene's")
     parser.set_defaults(func=run)
 
 
@@ -78,12 +71,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None and args.plot.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise CliError(f"--plot: figure file must end in .png, .pdf or .svg, got "
                        f"{str(args.plot)!r}")
-    import math
-    if args.frac is not None and not (math.isfinite(args.frac) and 0.0 < args.frac <= 1.0):
-        raise CliError(f"--frac: must be in (0, 1], got {args.frac}")
-    if args.sleep_speed is not None and not (math.isfinite(args.sleep_speed)
-                                             and 0.0 <= args.sleep_speed <= 1.0):
-        raise CliError(f"--sleep-speed: must be in [0, 1] m/s, got {args.sleep_speed}")
+    check_run_knobs(args)
     checkpoint, interval, resuming = checkpoint_options(args)
     scene = load_scene_checked(args.scene, ("punch",))
     if args.ridge is not None:

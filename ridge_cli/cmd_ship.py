@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ridge_cli.cmd_build import add_checkpoint_arguments
+from ridge_cli.cmd_build import add_checkpoint_arguments, add_run_knob_arguments
 from ridge_cli.progress import add_quiet_argument
 
 
@@ -58,14 +58,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--fmu-dir", type=Path, default=None, metavar="DIR",
                         help="cosim/osp: build the FMUs into DIR and keep them (default: a "
                              "temporary folder)")
-    parser.add_argument("--frac", type=float, default=None, metavar="F",
-                        help="DEM time-step fraction instead of the scene's ridge.frac "
-                             "(dt = F sqrt(m/k); an accuracy knob, see `ridge study accuracy "
-                             "--knobs frac`)")
-    parser.add_argument("--sleep-speed", type=float, default=None, metavar="V",
-                        help="m/s: sleeping rubble pieces with this threshold instead of the "
-                             "scene's ridge.sleep_speed (0 = off; an accuracy knob, see "
-                             "`ridge study accuracy --knobs sleep`)")
+    add_run_knob_arguments(parser)
     parser.add_argument("--ssp", type=Path, default=None, metavar="OUT.ssp",
                         help="cosim/osp: also write the co-simulated system as an SSP 1.0 "
                              "archive (SystemStructure.ssd with the FMUs, their parameters "
@@ -107,10 +100,11 @@ def run(args: argparse.Namespace) -> int:
 
     from cosim.ship_run import run_ship
     from dem_core.ridgefile import load_ridge
-    from ridge_cli.cmd_build import checkpoint_options, load_scene_checked
+    from ridge_cli.cmd_build import check_run_knobs, checkpoint_options, load_scene_checked
     from ridge_cli.main import CliError
     from ridge_cli.progress import SimulationProgress
 
+    check_run_knobs(args)
     check_output(args.output, (".csv",), "-o/--output")
     if args.plot is not None:
         check_output(args.plot, (".png", ".pdf", ".svg"), "--plot")
