@@ -24,6 +24,7 @@ import numpy as np
 from .atomic import atomic_path
 
 __all__ = ["CheckpointError", "fingerprint", "save_checkpoint", "load_checkpoint",
+           "read_run_arrays",
            "remove_stale_temporaries"]
 
 FORMAT = "ice-ridge-dem checkpoint"
@@ -110,13 +111,8 @@ def remove_stale_temporaries(path) -> list[Path]:
     return stale
 
 
-def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dict]:
-    """(sim_state, run_arrays) of a checkpoint written by :func:`save_checkpoint`.
-
-    Raises CheckpointError naming the file when it is not a checkpoint, is damaged, has another
-    format version, belongs to another kind of run, or to other inputs (scene or ridge changed).
-    """
-    path = Path(path)
+def _checked_entries(path: Path, kind: str) -> dict:
+    """Every entry of a readable checkpoint of this format, version and kind."""
     try:
         with np.load(path, allow_pickle=False) as data:
             entries = {k: data[k] for k in data.files}
@@ -131,6 +127,24 @@ def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dic
     if str(entries["kind"]) != kind:
         raise CheckpointError(f"{path}: checkpoint of a {str(entries['kind'])!r} run, not of a "
                               f"{kind!r} run")
+    return entries
+
+
+def read_run_arrays(path, kind: str) -> dict:
+    """The run's own arrays (output rows so far, counters) of a checkpoint of ``kind``, without
+    the inputs' check: for looking at a run in progress, not for continuing it."""
+    entries = _checked_entries(Path(path), kind)
+    return {k[4:]: v for k, v in entries.items() if k.startswith("run.")}
+
+
+def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dict]:
+    """(sim_state, run_arrays) of a checkpoint written by :func:`save_checkpoint`.
+
+    Raises CheckpointError naming the file when it is not a checkpoint, is damaged, has another
+    format version, belongs to another kind of run, or to other inputs (scene or ridge changed).
+    """
+    path = Path(path)
+    entries = _checked_entries(path, kind)
     if str(entries["fingerprint"]) != inputs_fingerprint:
         raise CheckpointError(f"{path}: checkpoint of a run with other inputs (the scene or "
                               "the ridge changed since it was written); delete it to start over")

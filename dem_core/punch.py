@@ -54,6 +54,7 @@ from .ridgefile import RidgeData
 from .scene import Scene
 
 __all__ = ["PunchResult", "CSV_COLUMNS", "punch_prism", "punch_schedule", "open_water_force",
+           "net_force_columns", "read_punch_checkpoint",
            "punch_fingerprint", "run_punch", "write_punch_csv", "plot_punch",
            "plot_punch_comparison", "read_punch_csv"]
 
@@ -200,6 +201,30 @@ def punch_fingerprint(scene: Scene, ridge: RidgeData) -> str:
     return fingerprint("punch", scene, *(ridge.arrays[k] for k in sorted(ridge.arrays)))
 
 
+def net_force_columns(scene: Scene, schedule: PunchSchedule, rows: dict) -> dict:
+    """The CSV columns (:data:`CSV_COLUMNS`) from a run's rows (time s, depth m, force N, ...):
+    adds the open-water run's force on the same output times (eq. 45: same descent, no rubble),
+    force_net = force - force_open_water and resistance = -force_net (N)."""
+    columns = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+    ow_depth, ow_force = open_water_force(scene, columns["time"], schedule)
+    order = np.argsort(ow_depth)
+    columns["force_open_water"] = np.interp(columns["depth"], ow_depth[order], ow_force[order])
+    columns["force_net"] = columns["force"] - columns["force_open_water"]
+    columns["resistance"] = -columns["force_net"]
+    return columns
+
+
+def read_punch_checkpoint(path, scene: Scene) -> dict:
+    """The CSV columns of the rows a punch run's checkpoint holds so far (a run still going,
+    or one stopped part way): the curve up to the depth reached, as :func:`read_punch_csv`
+    gives a finished run's. Raises CheckpointError naming the file when it is not a readable
+    punch checkpoint. The inputs' fingerprint is not checked: ``scene`` only supplies the
+    open-water run (give the run's own scene)."""
+    from .checkpoint import read_run_arrays
+    run = read_run_arrays(path, "punch")
+    return net_force_columns(scene, punch_schedule(scene), {k: run[k] for k in _ROWS})
+
+
 def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
               vtk_every: int = 0, max_time: float | None = None, checkpoint=None,
               checkpoint_interval: float = 600.0, allow_large: bool = False) -> PunchResult:
@@ -305,13 +330,7 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
             save()
             raise RunInterrupted(sim.time, checkpoint)
     save()
-    columns = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
-    # open-water run (eq. 45): same descent, same output times, no rubble
-    ow_depth, ow_force = open_water_force(scene, columns["time"], schedule)
-    order = np.argsort(ow_depth)
-    columns["force_open_water"] = np.interp(columns["depth"], ow_depth[order], ow_force[order])
-    columns["force_net"] = columns["force"] - columns["force_open_water"]
-    columns["resistance"] = -columns["force_net"]
+    columns = net_force_columns(scene, schedule, rows)
     for name, values in columns.items():
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:

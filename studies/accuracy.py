@@ -84,7 +84,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["KNOBS", "RIDGE_KNOBS", "Setting", "matched_box", "plan_study", "run_study"]
+__all__ = ["KNOBS", "RIDGE_KNOBS", "Setting", "matched_box", "plan_study", "punch_errors",
+           "punch_plateau", "run_study"]
 
 #: knob -> (scene kinds, values coarse -> fine; the last is the reference)
 KNOBS = {
@@ -405,21 +406,33 @@ def _errors(kind, run, reference) -> dict:
                     min_speed=abs(float(vx.min()) - float(vx_ref.min())) / arrival,
                     min_time=abs(float(t[np.argmin(vx)]) - float(t_ref[np.argmin(vx_ref)])),
                     mean_force=abs(f - f_ref) / max(abs(f_ref), 1e-12))
-    d, res = np.asarray(c["depth"]), np.asarray(c["resistance"])
-    d_ref, res_ref = np.asarray(r["depth"]), np.asarray(r["resistance"])
+    return punch_errors(c, r)
+
+
+def punch_errors(curve: dict, reference: dict) -> dict:
+    """Errors of a punch curve against the reference curve, each a dict of ``depth`` (m),
+    ``resistance`` (N) and ``keel_depth`` (m): ``rms`` = RMS of the resistance minus the
+    reference's at the same depths (over the depths both reached) / the reference peak;
+    ``peak`` and ``plateau`` = relative differences of the peak and of the plateau (the mean
+    resistance once the base is below the keel; NaN when the reference has no such row)."""
+    d, res = np.asarray(curve["depth"]), np.asarray(curve["resistance"])
+    d_ref, res_ref = np.asarray(reference["depth"]), np.asarray(reference["resistance"])
     order = np.argsort(d_ref)
     peak_ref = float(res_ref.max()) or 1.0
     inside = (d >= d_ref.min()) & (d <= d_ref.max())
     rms = float(np.sqrt(np.mean((res[inside] - np.interp(d[inside], d_ref[order],
                                                           res_ref[order])) ** 2)))
-
-    def plateau(depth, resistance, keel):
-        below = depth > keel
-        return float(np.mean(resistance[below])) if below.any() else float("nan")
-    p, p_ref = plateau(d, res, c["keel_depth"]), plateau(d_ref, res_ref, r["keel_depth"])
+    p, p_ref = (punch_plateau(d, res, curve["keel_depth"]),
+                punch_plateau(d_ref, res_ref, reference["keel_depth"]))
     return dict(rms=rms / peak_ref, peak=abs(float(res.max()) - peak_ref) / peak_ref,
                 plateau=abs(p - p_ref) / abs(p_ref) if math.isfinite(p_ref) and p_ref else
                 float("nan"))
+
+
+def punch_plateau(depth, resistance, keel_depth: float) -> float:
+    """Mean resistance (N) of the rows with the base below the keel (NaN when there are none)."""
+    below = np.asarray(depth) > keel_depth
+    return float(np.mean(np.asarray(resistance)[below])) if below.any() else float("nan")
 
 
 def _atomic_json(path: Path, data) -> None:

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from dem_core.punch import (CSV_COLUMNS, open_water_force, plot_punch, punch_prism,
-                            punch_schedule, read_punch_csv, run_punch, write_punch_csv)
+                            punch_schedule, read_punch_checkpoint, read_punch_csv, run_punch,
+                            write_punch_csv)
 from dem_core.ridge_builder import ridge_arrays
 from dem_core.ridgefile import RidgeData
 from dem_core.scene import load_scene
@@ -180,6 +181,11 @@ def test_steady_push_of_the_plate_column_equals_its_net_buoyancy_plus_drag(punch
     np.testing.assert_allclose(c["resistance"][below], expected, rtol=0.02)
 
 
+def _other_kind_checkpoint(tmp_path):
+    from dem_core.checkpoint import save_checkpoint
+    return save_checkpoint(tmp_path / "build_ckpt.npz", "build", "0" * 64, {}, {"x": [1.0]})
+
+
 def test_checkpoint_continues_bit_for_bit_and_refuses_other_inputs(punched, scene, tmp_path):
     """A punch run stopped part way and continued from its checkpoint gives exactly the rows of
     the uninterrupted run; a checkpoint of other inputs, or a damaged file, is refused."""
@@ -204,6 +210,13 @@ def test_checkpoint_continues_bit_for_bit_and_refuses_other_inputs(punched, scen
     with pytest.raises(KeyboardInterrupt):
         run_punch(scene, ridge, progress=interrupt, checkpoint=ckpt, checkpoint_interval=0.0)
     assert ckpt.exists() and full.columns["time"].size > 90
+    # the curve so far, read from the checkpoint, is the uninterrupted run's first 89 rows
+    so_far = read_punch_checkpoint(ckpt, scene)
+    assert so_far["time"].size == 89
+    for name in CSV_COLUMNS:
+        np.testing.assert_array_equal(so_far[name], full.columns[name][:89], err_msg=name)
+    with pytest.raises(CheckpointError, match="not of a 'punch' run"):
+        read_punch_checkpoint(_other_kind_checkpoint(tmp_path), scene)
     rest = run_punch(scene, ridge, checkpoint=ckpt)
     # the last checkpoint is the one written after row 89
     assert 0 < rest.info["resumed_from"] < interrupt.stopped_at
