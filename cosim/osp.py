@@ -162,6 +162,13 @@ def write_ssp(network, path, *, name: str = "system", stop_time: float | None = 
     return path
 
 
+def _quiet_libcosim() -> None:
+    """libcosim logs every FMU load and FMI call at debug level to stdout by default (mixed into
+    the CLI's output); keep its warnings and errors (an FMU refusing a step names the cause)."""
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    log_output_level(CosimLogLevel.WARNING)
+
+
 def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list[str],
             work_dir, *, progress=None, stop=None):
     """Run the scene's ship system in libcosim at the fixed ``step`` (s) until ``end_time`` (s);
@@ -179,6 +186,7 @@ def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list
     work_dir.mkdir(parents=True, exist_ok=True)
     config = write_osp_structure(network, work_dir / "OspSystemStructure.xml", step)
     wall0 = _time.perf_counter()
+    _quiet_libcosim()
     execution = CosimExecution.from_osp_config_file(str(config))
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer)
@@ -236,6 +244,7 @@ def run_ecco(scene, fmu_paths: dict, step: float, end_time: float, recorded: lis
                         max_step_size=max_step or step * 10, abs_tolerance=tolerance,
                         rel_tolerance=tolerance)
     algorithm = CosimAlgorithm.create_ecco_algorithm(params)
+    _quiet_libcosim()
     execution = CosimExecution.from_algorithm(algorithm)
     index, vrs = {}, {}
     for name, inst in network.instances.items():

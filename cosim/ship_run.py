@@ -368,11 +368,17 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
         present = set(paths)
         recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]
         counter = {"n": 0}
+        from dem_core.limits import RunInterrupted, interrupt_requested
 
         def report(t):
             counter["n"] += 1
             if progress is not None:
                 progress.update(t, counter["n"])
+            # Ctrl-C inside dem_core.limits.deferred_interrupt: taken between communication
+            # steps, where the master frees its FMUs (an exception inside an FMU's call would
+            # make it fmi2Fatal instead); a co-simulation has no checkpoint
+            if interrupt_requested():
+                raise RunInterrupted(t, None)
 
         def stop(row):
             return row.get("ship.state.x", -math.inf) >= end_x

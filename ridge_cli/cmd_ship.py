@@ -28,7 +28,9 @@ def add_parser(subparsers) -> None:
             "max_overlap_fraction, dem_kinetic_energy. Writes only -o, --plot, --ssp and "
             "--checkpoint, atomically, the CSV, plot and SSP together; the output paths are "
             "checked before the run starts. A ridge file built for another ridge, or away "
-            "from the ship's path, is refused unless --force."),
+            "from the ship's path, is refused unless --force. Ctrl-C stops at the next output "
+            "row (monolithic; the checkpoint saved if one was asked for) or communication step "
+            "(cosim, osp; nothing written) and exits with status 130."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
@@ -143,14 +145,11 @@ def run(args: argparse.Namespace) -> int:
         if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds
             from cosim.ship_run import build_ship_fmus
             fmus = build_ship_fmus(scene, ridge, args.fmu_dir or Path(fmu_work))
-        # monolithic: Ctrl-C is taken at the next output row (the checkpoint saved there); the
-        # co-simulation masters do not poll it, so there it interrupts at once
-        import contextlib
-
+        # Ctrl-C is taken at the next output row (monolithic: the checkpoint saved there) or
+        # the next communication step (co-simulation)
         from dem_core.limits import deferred_interrupt
-        deferred = (deferred_interrupt() if args.mode == "monolithic"
-                    else contextlib.nullcontext())
-        with deferred, SimulationProgress(end, quiet=args.quiet, desc=f"ship {args.mode}") as bar:
+        with deferred_interrupt(), SimulationProgress(end, quiet=args.quiet,
+                                                      desc=f"ship {args.mode}") as bar:
             result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
                               extrapolation=args.extrapolation, tolerance=args.tolerance,
                               max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,

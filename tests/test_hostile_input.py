@@ -520,6 +520,29 @@ def test_ship_interrupt_saves_the_checkpoint(tmp_path, capsys, monkeypatch):
     assert listing(tmp_path) == ["state.npz"]
 
 
+@pytest.mark.parametrize("mode", ["cosim", "osp"])
+def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
+    """SIGINT to `ridge ship --mode cosim|osp`: taken between communication steps (not inside
+    an FMU's call, which made the ridge FMU fatal: "doStep ... failed with status 4"), exit 130,
+    one line, nothing on stdout (libcosim's debug log), no CSV."""
+    fmus, out = tmp_path / "fmus", tmp_path / "o.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "ridge_cli", "ship",
+                             str(REPO_ROOT / "scenes" / "ship_small.toml"), "--mode", mode,
+                             "--max-time", "1.0", "--fmu-dir", str(fmus), "-o", str(out), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO_ROOT)
+    deadline = time.time() + 120
+    while not (fmus / "Ridge.fmu").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(3.0)   # into the master's loop: FMUs loaded, the ridge world built
+    proc.send_signal(signal.SIGINT)
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    one_line_error(err, "ridge ship: interrupted at t = ", "nothing written")
+    assert stdout == ""   # libcosim logs each FMU load and FMI call to stdout at debug level
+    assert not out.exists()
+
+
 def _raise_simulation_error():
     from dem_core.errors import SimulationError
     raise SimulationError(7, 0.25, "deep overlap", "overlap 0.6 of the volume")
