@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -101,6 +102,11 @@ def run(args: argparse.Namespace) -> int:
     if result["built"]:
         print(f"{len(result['built'])} ridge(s) built in {args.output / 'ridges'}: "
               f"{', '.join(result['built'])}")
+    if result["short_ridges"]:
+        print(f"ridge study: warning: the ridge of {', '.join(result['short_ridges'])} ended at "
+              "creation.max_time before the planes reversed (short of its target profile; "
+              "column ridge_ended_by): raise creation.max_time for a like-for-like comparison",
+              file=sys.stderr)
     for knob, rec in result["recommendation"].items():
         if rec is None:
             print(f"{knob}: no setting meets {error} <= {args.tolerance:g}")

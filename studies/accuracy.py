@@ -62,7 +62,9 @@ built, its build time in its metadata; a rerun reuses them), ``runs/<knob>=<valu
 per distinct run, written atomically as each finishes; a rerun skips them, so an interrupted
 study resumes), ``study.csv`` (one row per setting: knob, value, wall_s, the errors, DEM steps,
 pieces, build_s = the wall time of building that setting's ridge, empty for the knobs run on the
-given ridge), ``<knob>.png`` (error against wall time, log axes, the Pareto front marked), and
+given ridge, ridge_ended_by = how that ridge's creation ended: ``reversal`` as planned,
+``max_time`` when creation.max_time stopped it short of its target profile, which the CLI
+reports in a warning line), ``<knob>.png`` (error against wall time, log axes, the Pareto front marked), and
 the printed recommendation: per knob the cheapest setting (by run wall time; a ridge is built
 once for many runs) whose error meets the tolerance, and the combined setting of those, run and
 measured (on a ridge built with the chosen shape and thickness when those are not the scene's).
@@ -535,8 +537,10 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
             errors = _errors(kind, run, json.loads(ref_file.read_text()))
             combined = dict(choice=choice, wall_s=run["wall_s"], errors=errors,
                             reference=found[0].key)
+    short = sorted({f"{r['knob']}={r['value']}" for r in rows
+                    if r["ridge_ended_by"] == "max_time"})
     return dict(rows=rows, recommendation=recommendation, combined=combined, ran=ran,
-                planned=len(unique), built=built)
+                planned=len(unique), built=built, short_ridges=short)
 
 
 def _parse_value(text: str):
@@ -557,6 +561,7 @@ def _table(kind, settings, runs_dir, files) -> list[dict]:
         row = dict(knob=s.knob, value=str(s.value), wall_s=run["wall_s"],
                    dem_steps=run["dem_steps"], pieces=run["pieces"],
                    build_s=None if build is None else build["build_s"],
+                   ridge_ended_by="" if build is None else build["terminated_by"],
                    reference=str(knob_values[-1]), run=files[s])
         row.update(_errors(kind, run, reference))
         rows.append(row)
@@ -566,7 +571,7 @@ def _table(kind, settings, runs_dir, files) -> list[dict]:
 def _write_csv(path, kind, rows) -> None:
     from dem_core.atomic import atomic_path
     columns = ["knob", "value", "wall_s", *ERRORS[kind], "dem_steps", "pieces", "build_s",
-               "reference", "run"]
+               "ridge_ended_by", "reference", "run"]
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=columns)

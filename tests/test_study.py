@@ -157,7 +157,7 @@ def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, cap
             "--knobs", "shape,thickness,speed,sleep", "--max-time", "0.1", "--tolerance",
             "1e-9", "--workers", "1", "-q"]
     assert main(argv) == 0
-    text = capsys.readouterr().out
+    text, first_err = capsys.readouterr()
     # 9 settings, 7 runs: thickness 1 is shape polygon, sleep 0 is speed x1
     assert "7 run(s) made, 0 found" in text
     assert ("4 ridge(s) built in " in text and "shape=box, reference=scene, thickness=1.5, "
@@ -177,9 +177,24 @@ def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, cap
     assert pieces["thickness", "1.0"] == pieces["shape", "polygon"] == len(built.arrays["mass"])
     assert rows["thickness", "1.0"]["run"] == rows["shape", "polygon"]["run"] == "shape=polygon"
     assert rows["sleep", "0.0"]["run"] == rows["speed", "1.0"]["run"]
-    for (knob, _), r in rows.items():
+    from dem_core.ridgefile import load_ridge
+    for (knob, value), r in rows.items():
         assert (float(r["build_s"]) > 0) if knob in accuracy.RIDGE_KNOBS else r["build_s"] == ""
         assert float(r["wall_s"]) > 0
+        # how each study ridge's creation ended, as the ridge file's own creation record says
+        if knob in accuracy.RIDGE_KNOBS:
+            name = "reference=scene" if value in ("1.0", "polygon") else f"{knob}={value}"
+            creation = load_ridge(out / "ridges" / f"{name}.npz").metadata["creation"]
+            assert r["ridge_ended_by"] == creation["terminated_by"]
+        else:
+            assert r["ridge_ended_by"] == ""
+    short = sorted(f"{k}={v}" for (k, v), r in rows.items() if r["ridge_ended_by"] == "max_time")
+    warned = [ln for ln in first_err.splitlines() if "ridge study: warning" in ln]
+    assert warned == ([f"ridge study: warning: the ridge of {', '.join(short)} ended at "
+                       "creation.max_time before the planes reversed (short of its target "
+                       "profile; column ridge_ended_by): raise creation.max_time for a "
+                       "like-for-like comparison"] if short else [])
+    print("ridges ended by:", {k: r["ridge_ended_by"] for k, r in rows.items()})
     assert float(rows["shape", "polygon"]["rms"]) == 0.0 < float(rows["shape", "box"]["rms"])
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "ridges").iterdir()}
     # a rerun runs and builds nothing; a lost run is made again on the ridge already built
