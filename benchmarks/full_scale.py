@@ -13,10 +13,15 @@ sleeping on (:mod:`dem_core.sleep`) and adds the share of pieces asleep at the e
 narrow-phased share of the pair list; give it with ``--warmup`` steps enough for the ridge to
 fall asleep (the sleep window is 50 steps), and compare the ms per step with a run without.
 
+``--checkpoint CKPT`` (punch scenes) starts from the state of a real punch run part way down
+(`ridge punch --checkpoint CKPT`), the rubble as that run left it.
+
 Usage::
 
     python benchmarks/full_scale.py scenes/ship_ridge.toml --ridge ridge_ship.npz --steps 400
     python benchmarks/full_scale.py scenes/punch_180.toml --ridge punch_180.npz --advance 0.05
+    python benchmarks/full_scale.py scenes/punch_180.toml --ridge punch_180.npz \
+        --checkpoint punch_ckpt.npz --sleep-speed 0.003 --warmup 200
 """
 from __future__ import annotations
 
@@ -71,6 +76,11 @@ def main(argv=None):
                              "aside, not placed onto it")
     parser.add_argument("--sleep-speed", type=float, default=None,
                         help="m/s: sleeping on with this threshold (default: the scene's)")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="punch scenes: start from the state in this `ridge punch "
+                             "--checkpoint` file (a real run, part way down) instead of "
+                             "--advance/--preroll; its run's frac and sleep settings need not "
+                             "be this run's (sleeping starts with every piece awake)")
     args = parser.parse_args(argv)
     import dataclasses
 
@@ -81,8 +91,14 @@ def main(argv=None):
         scene = dataclasses.replace(scene, ridge=dataclasses.replace(
             scene.ridge, sleep_speed=args.sleep_speed))
     ridge = load_ridge(args.ridge)
-    sim = (_ship_simulation if scene.kind == "ship" else _punch_simulation)(scene, ridge,
-                                                                           args.advance)
+    if args.checkpoint is not None and scene.kind != "punch":
+        parser.error("--checkpoint: punch scenes only (a ship run: --advance and --preroll)")
+    sim = (_ship_simulation if scene.kind == "ship" else _punch_simulation)(
+        scene, ridge, 0.0 if args.checkpoint is not None else args.advance)
+    if args.checkpoint is not None:
+        from dem_core.checkpoint import read_checkpoint
+        state, _ = read_checkpoint(args.checkpoint, "punch")
+        sim.restore_state(state)
     if args.preroll > 0.0:
         sim.step(int(round(args.preroll / sim.dt)))
     sim.step(args.warmup)
@@ -109,9 +125,15 @@ def main(argv=None):
                       separating_face=int(np.sum(boxes_meet & apart & (sim._pair_separator >= 0))),
                       touching=int(np.sum(~apart)),
                       full_test_apart=int(np.sum(boxes_meet & apart & (sim._pair_separator < 0))))
+    where = {}
+    if scene.kind == "punch":   # the base's depth below the waterline, m (as the punch CSV's)
+        from dem_core.punch import punch_schedule
+        schedule = punch_schedule(scene, ridge)
+        offset = 0.0 if args.checkpoint is not None else args.advance
+        where = dict(base_depth_m=round(schedule.speed * sim.time - schedule.start_z + offset, 4))
     print(json.dumps(dict(
         scene=scene.name, pieces=int(dyn.size), dt=sim.dt, steps=args.steps,
-        structure_time_s=round(sim.time, 4),
+        structure_time_s=round(sim.time, 4), **where,
         threads=int(os.environ.get("NUMBA_NUM_THREADS", "0")) or None,
         ms_per_step=round(1e3 * wall / args.steps, 3),
         particle_steps_per_s=round(dyn.size * args.steps / wall),

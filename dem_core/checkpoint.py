@@ -24,7 +24,7 @@ import numpy as np
 from .atomic import atomic_path
 
 __all__ = ["CheckpointError", "fingerprint", "save_checkpoint", "load_checkpoint",
-           "read_run_arrays",
+           "read_checkpoint",
            "remove_stale_temporaries"]
 
 FORMAT = "ice-ridge-dem checkpoint"
@@ -130,11 +130,16 @@ def _checked_entries(path: Path, kind: str) -> dict:
     return entries
 
 
-def read_run_arrays(path, kind: str) -> dict:
-    """The run's own arrays (output rows so far, counters) of a checkpoint of ``kind``, without
-    the inputs' check: for looking at a run in progress, not for continuing it."""
-    entries = _checked_entries(Path(path), kind)
-    return {k[4:]: v for k, v in entries.items() if k.startswith("run.")}
+def read_checkpoint(path, kind: str) -> tuple[dict, dict]:
+    """(sim_state, run_arrays) of a checkpoint of ``kind`` without the inputs' check: for
+    looking at a run in progress (its rows so far, its state), not for continuing it."""
+    return _split(_checked_entries(Path(path), kind))
+
+
+def _split(entries: dict) -> tuple[dict, dict]:
+    sim_state = {k[4:]: v for k, v in entries.items() if k.startswith("sim.")}
+    run_arrays = {k[4:]: v for k, v in entries.items() if k.startswith("run.")}
+    return sim_state, run_arrays
 
 
 def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dict]:
@@ -148,6 +153,4 @@ def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dic
     if str(entries["fingerprint"]) != inputs_fingerprint:
         raise CheckpointError(f"{path}: checkpoint of a run with other inputs (the scene or "
                               "the ridge changed since it was written); delete it to start over")
-    sim_state = {k[4:]: v for k, v in entries.items() if k.startswith("sim.")}
-    run_arrays = {k[4:]: v for k, v in entries.items() if k.startswith("run.")}
-    return sim_state, run_arrays
+    return _split(entries)

@@ -220,8 +220,8 @@ def read_punch_checkpoint(path, scene: Scene) -> dict:
     gives a finished run's. Raises CheckpointError naming the file when it is not a readable
     punch checkpoint. The inputs' fingerprint is not checked: ``scene`` only supplies the
     open-water run (give the run's own scene)."""
-    from .checkpoint import read_run_arrays
-    run = read_run_arrays(path, "punch")
+    from .checkpoint import read_checkpoint
+    _, run = read_checkpoint(path, "punch")
     return net_force_columns(scene, punch_schedule(scene), {k: run[k] for k in _ROWS})
 
 

@@ -12,6 +12,7 @@ import contextlib
 import importlib
 import sys
 import warnings
+from pathlib import Path
 
 # order = order in `ridge --help`
 COMMANDS = [
@@ -92,9 +93,14 @@ def main(argv: list[str] | None = None) -> int:
             checkpoint = getattr(exc, "checkpoint", None)
             at = getattr(exc, "time", None)
             when = f" at t = {at:.6g} s" if at is not None else ""
+            earlier = getattr(args, "checkpoint", None)
             if checkpoint is not None:
                 tail = (f"; state saved to the checkpoint {checkpoint}: run the same command to "
                         "continue")
+            elif earlier is not None and Path(earlier).is_file():
+                # a second Ctrl-C (or one before the run's loop): no save now, but an earlier one
+                tail = (f"; the checkpoint {earlier} holds the last saved state: run the same "
+                        "command to continue from there")
             else:
                 tail = "; nothing written"
             print(f"ridge {command}: interrupted{when}{tail}", file=sys.stderr)

@@ -520,6 +520,26 @@ def test_ship_interrupt_saves_the_checkpoint(tmp_path, capsys, monkeypatch):
     assert listing(tmp_path) == ["state.npz"]
 
 
+def test_a_second_ctrl_c_names_the_checkpoint_of_the_last_save(scene_file, tmp_path, capsys,
+                                                               monkeypatch):
+    """A second Ctrl-C interrupts at once, without a save: the line names the checkpoint
+    that an earlier save left (so the user knows the run can still continue), not "nothing
+    written"; without such a file it says nothing was written."""
+    import ridge_cli.cmd_build as cmd_build
+
+    def interrupted_at_once(args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(cmd_build, "run", interrupted_at_once)
+    ckpt = tmp_path / "state.npz"
+    argv = ["build", str(scene_file), "-o", str(tmp_path / "r.npz"), "--checkpoint", str(ckpt)]
+    assert cli.main(argv) == 130
+    one_line_error(capsys.readouterr().err, "ridge build: interrupted; nothing written")
+    ckpt.write_bytes(b"saved earlier")
+    assert cli.main(argv) == 130
+    one_line_error(capsys.readouterr().err, f"the checkpoint {ckpt} holds the last saved state",
+                   "run the same command to continue from there")
+
+
 @pytest.mark.parametrize("mode", ["cosim", "osp"])
 def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
     """SIGINT to `ridge ship --mode cosim|osp`: taken between communication steps (not inside
