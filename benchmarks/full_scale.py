@@ -130,7 +130,7 @@ def main(argv=None):
         from dem_core.punch import punch_schedule
         schedule = punch_schedule(scene, ridge)
         offset = 0.0 if args.checkpoint is not None else args.advance
-        where = dict(base_depth_m=round(schedule.speed * sim.time - schedule.start_z + offset, 4))
+        where = dict(base_depth_m=round(offset - schedule.base_z(sim.time), 4))
     print(json.dumps(dict(
         scene=scene.name, pieces=int(dyn.size), dt=sim.dt, steps=args.steps,
         structure_time_s=round(sim.time, 4), **where,

@@ -24,8 +24,7 @@ import numpy as np
 from .atomic import atomic_path
 
 __all__ = ["CheckpointError", "fingerprint", "save_checkpoint", "load_checkpoint",
-           "read_checkpoint",
-           "remove_stale_temporaries"]
+           "read_checkpoint", "remove_stale_temporaries"]
 
 FORMAT = "ice-ridge-dem checkpoint"
 FORMAT_VERSION = 1

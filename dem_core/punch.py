@@ -54,9 +54,8 @@ from .ridgefile import RidgeData
 from .scene import Scene
 
 __all__ = ["PunchResult", "CSV_COLUMNS", "punch_prism", "punch_schedule", "open_water_force",
-           "net_force_columns", "read_punch_checkpoint",
-           "punch_fingerprint", "run_punch", "write_punch_csv", "plot_punch",
-           "plot_punch_comparison", "read_punch_csv"]
+           "net_force_columns", "read_punch_checkpoint", "punch_fingerprint", "run_punch",
+           "write_punch_csv", "plot_punch", "plot_punch_comparison", "read_punch_csv"]
 
 CSV_COLUMNS = ("time", "depth", "force", "force_open_water", "force_net", "resistance",
                "force_contact", "buoyancy")
@@ -113,6 +112,10 @@ class PunchSchedule:
     end_time: float
     keel_depth: float
 
+    def base_z(self, t):
+        """Height of the base (m, z up; negative below the waterline) at time(s) t (s)."""
+        return self.start_z - self.speed * t
+
 
 def punch_schedule(scene: Scene, ridge: RidgeData | None = None) -> PunchSchedule:
     """Start height, end depth and duration of the descent (module docstring)."""
@@ -158,7 +161,7 @@ def open_water_force(scene: Scene, times, schedule: PunchSchedule | None = None)
     p = scene.punch
     verts = punch_prism(p.diameter, p.height, p.facet_count)
     times = np.asarray(times, dtype=float)
-    depth = -(schedule.start_z - schedule.speed * times)
+    depth = -schedule.base_z(times)
     force = np.empty_like(depth)
     weight = _weight(scene)
     for i, d in enumerate(depth):
@@ -310,7 +313,7 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
         sim.step(n_steps)
         force, _ = sim.structure_wrench(s, mean=True)
         t_mean = t_before + 0.5 * (n_steps + 1) * dt     # mean time of the steps' end states
-        base_z = schedule.start_z - schedule.speed * t_mean
+        base_z = schedule.base_z(t_mean)
         b, f_d = _hydro_force(scene, verts, base_z)
         rows["time"].append(t_mean)
         rows["depth"].append(-base_z)

@@ -194,7 +194,6 @@ def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, cap
                        "creation.max_time before the planes reversed (short of its target "
                        "profile; column ridge_ended_by): raise creation.max_time for a "
                        "like-for-like comparison"] if short else [])
-    print("ridges ended by:", {k: r["ridge_ended_by"] for k, r in rows.items()})
     assert float(rows["shape", "polygon"]["rms"]) == 0.0 < float(rows["shape", "box"]["rms"])
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "ridges").iterdir()}
     # a rerun runs and builds nothing; a lost run is made again on the ridge already built
