@@ -37,7 +37,8 @@ import numpy as np
 
 def _ship_simulation(scene, ridge, advance):
     from fmu_ridge.ridge_element import RidgeForceElement
-    element = RidgeForceElement.from_scene(scene, ridge, sleep_speed=scene.ridge.sleep_speed)
+    element = RidgeForceElement.from_scene(scene, ridge, sleep_speed=scene.ridge.sleep_speed,
+                                           contact_reuse=scene.ridge.contact_reuse)
     x0, y0, z0 = scene.ship.initial_position
     vx = scene.ship.initial_velocity[0]
     element.set_inputs(hull__x=x0 + advance, hull__y=y0, hull__z=z0, hull__vx=vx)
@@ -81,6 +82,8 @@ def main(argv=None):
                              "--checkpoint` file (a real run, part way down) instead of "
                              "--advance/--preroll; its run's frac and sleep settings need not "
                              "be this run's (sleeping starts with every piece awake)")
+    parser.add_argument("--contact-reuse", type=float, default=None,
+                        help="contact reuse tolerance (default: the scene's ridge.contact_reuse)")
     args = parser.parse_args(argv)
     import dataclasses
 
@@ -90,6 +93,9 @@ def main(argv=None):
     if args.sleep_speed is not None:
         scene = dataclasses.replace(scene, ridge=dataclasses.replace(
             scene.ridge, sleep_speed=args.sleep_speed))
+    if args.contact_reuse is not None:
+        scene = dataclasses.replace(scene, ridge=dataclasses.replace(
+            scene.ridge, contact_reuse=args.contact_reuse))
     ridge = load_ridge(args.ridge)
     if args.checkpoint is not None and scene.kind != "punch":
         parser.error("--checkpoint: punch scenes only (a ship run: --advance and --preroll)")
@@ -142,7 +148,8 @@ def main(argv=None):
         pairs_settled_by=settled_by,
         kernel_shares={k: round(v, 4) for k, v in sim.time_shares().items()},
         still_share=round(float(np.mean(still)), 4),
-        sleep_speed=sim.params.sleep_speed,
+        sleep_speed=sim.params.sleep_speed, contact_reuse=sim.params.contact_reuse,
+        reuse_share=round(float(np.mean(sim._reuse_valid)), 4) if sim._reuse_valid.size else 0.0,
         asleep_share=round(sim.sleeping_count / dyn.size, 4),
         narrow_phased_share=round(sim.narrow_phase_pair_count / max(sim.pair_a.size, 1), 4),
         moved_median_m=float(np.median(moved)))))

@@ -170,9 +170,10 @@ def _quiet_libcosim() -> None:
 
 
 def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list[str],
-            work_dir, *, progress=None, stop=None):
+            work_dir, *, progress=None, stop=None, ridge_parameters=None):
     """Run the scene's ship system in libcosim at the fixed ``step`` (s) until ``end_time`` (s);
-    returns ({"time": ..., signal: ...}, statistics). ``stop(row)`` ends the run early."""
+    returns ({"time": ..., signal: ...}, statistics). ``stop(row)`` ends the run early.
+    ``ridge_parameters``: {name: value} set on the ridge FMU (its DEM knobs: frac, ...)."""
     import time as _time
 
     from fmpy import read_model_description
@@ -182,6 +183,8 @@ def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list
     from .master import split_signal
     from .ship_run import ship_network
     network = ship_network(scene, fmu_paths, coupling="jacobi")
+    if ridge_parameters and "ridge" in network.instances:
+        network.instances["ridge"].parameters.update(ridge_parameters)
     work_dir = Path(work_dir)
     work_dir.mkdir(parents=True, exist_ok=True)
     config = write_osp_structure(network, work_dir / "OspSystemStructure.xml", step)

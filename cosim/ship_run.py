@@ -116,7 +116,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              fmu_dir=None, fmus: dict | None = None,
              output_every: int | None = None, checkpoint=None,
              checkpoint_interval: float = 600.0, frac: float | None = None,
-             sleep_speed: float | None = None) -> ShipResult:
+             sleep_speed: float | None = None,
+             contact_reuse: float | None = None) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
@@ -128,7 +129,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     bit for bit, and the state is saved there every ``checkpoint_interval`` s of wall time and
     at the end (the caller removes it once the results are written). ``frac``: the DEM
     time-step fraction instead of the scene's ``ridge.frac`` (an accuracy knob);
-    ``sleep_speed`` m/s likewise for ``ridge.sleep_speed`` (sleeping pieces, 0 = off)."""
+    ``sleep_speed`` m/s likewise for ``ridge.sleep_speed`` (sleeping pieces, 0 = off), and
+    ``contact_reuse`` for ``ridge.contact_reuse`` (contact reuse tolerance, 0 = off)."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
     if coupling not in COUPLINGS:
@@ -155,8 +157,12 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     if sleep_speed is not None and not (isinstance(sleep_speed, (int, float))
                                         and 0.0 <= sleep_speed <= 1.0):
         raise ValueError(f"sleep_speed: must be in [0, 1] m/s, got {sleep_speed!r}")
+    if contact_reuse is not None and not (isinstance(contact_reuse, (int, float))
+                                          and 0.0 <= contact_reuse <= 1.0):
+        raise ValueError(f"contact_reuse: must be in [0, 1], got {contact_reuse!r}")
     overrides = {name: float(value) for name, value in (("frac", frac),
-                                                        ("sleep_speed", sleep_speed))
+                                                        ("sleep_speed", sleep_speed),
+                                                        ("contact_reuse", contact_reuse))
                  if value is not None}
     if mode == "monolithic":
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
@@ -385,10 +391,10 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
         if mode == "osp":
             from .osp import run_osp
             results, stats = run_osp(scene, paths, step, end_time, recorded, work / "osp",
-                                     progress=report, stop=stop)
+                                     progress=report, stop=stop, ridge_parameters=overrides)
         else:
             net = ship_network(scene, paths, coupling=coupling, extrapolation=extrapolation)
-            if "ridge" in net.instances:  # the ridge element's DEM knobs (frac, sleep_speed)
+            if "ridge" in net.instances:  # the ridge element's DEM knobs (frac, ...)
                 net.instances["ridge"].parameters.update(overrides or {})
             net.record(recorded)
             monitor = ship_scales(scene)

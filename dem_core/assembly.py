@@ -25,7 +25,8 @@ def simulation_parameters(scene: Scene):
         normal_damping=r.normal_damping_coefficient,
         tangential_damping=r.tangential_dissipation_coefficient,
         # Table 8/10 "cohesion coefficient" is dimensionless (team decision): Y_coh = c Y, Pa
-        cohesion_modulus=cohesion_modulus(scene), sleep_speed=r.sleep_speed)
+        cohesion_modulus=cohesion_modulus(scene), sleep_speed=r.sleep_speed,
+        contact_reuse=r.contact_reuse)
 
 
 def scene_simulation(scene: Scene, world, **overrides):

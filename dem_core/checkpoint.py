@@ -49,13 +49,16 @@ def _path_digest(path: Path) -> str:
 
 def _canonical(obj):
     """The content of ``obj`` for fingerprinting: dataclasses field by field (fields declared
-    ``compare=False``, such as Scene.source, the file a scene was read from, are left out), paths
+    ``compare=False``, such as Scene.source, the file a scene was read from, are left out, and
+    so are scene keys added later while at their default), paths
     by the content of the file or folder they name (never by where it lies), the rest by value."""
     import dataclasses
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return (type(obj).__name__,
                 tuple((f.name, _canonical(getattr(obj, f.name)))
-                      for f in dataclasses.fields(obj) if f.compare))
+                      for f in dataclasses.fields(obj) if f.compare
+                      and not (f.metadata.get("fingerprint_omits_default")
+                               and getattr(obj, f.name) == f.default)))
     if isinstance(obj, Path):
         return ("file content", _path_digest(obj))
     if isinstance(obj, (list, tuple)):

@@ -61,6 +61,7 @@ __all__ = [
     "Polyhedra",
     "characteristic_length",
     "pair_contact_kernel",
+    "pair_contact_reuse_kernel",
     "plane_contact_kernel",
     "submersion_kernel",
     "buoyancy_kernel",
@@ -101,6 +102,75 @@ def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body
             velocity[body, 2] + wx * ry - wy * rx)
 
 
+@nb.njit(cache=True, inline="always")
+def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity, quaternion,
+                 omega_body, inverse_mass, young, friction, lc_radius, is_rubble, law, dt,
+                 spring, pair_force, pair_torque_a, pair_torque_b, pair_volume):
+    """Pair p's outputs from its overlap (volume m^3, centroid m, unit normal a into b, area
+    m^2): force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
+    spring reset) when apart."""
+    pair_volume[p] = volume
+    if volume <= 0.0 or area <= 0.0:
+        for c in range(3):
+            spring[p, c] = 0.0
+            pair_force[p, c] = 0.0
+            pair_torque_a[p, c] = 0.0
+            pair_torque_b[p, c] = 0.0
+        return
+    vax, vay, vaz = _point_velocity(a, cx, cy, cz, position, velocity, quaternion,
+                                    omega_body)
+    vbx, vby, vbz = _point_velocity(b, cx, cy, cz, position, velocity, quaternion,
+                                    omega_body)
+    y_pair = min(young[a], young[b])
+    lc = contact_length(lc_radius[a], lc_radius[b], law.lc_factor, law.lc_fixed)
+    m_red = 1.0 / (inverse_mass[a] + inverse_mass[b])
+    mu = min(friction[a], friction[b])
+    coh = law.coh_modulus if (is_rubble[a] and is_rubble[b]) else 0.0
+    fx, fy, fz = contact_force(volume, area, nx, ny, nz, vbx - vax, vby - vay, vbz - vaz,
+                               y_pair, lc, m_red, mu, coh, law.gamma_n, law.gamma_t,
+                               law.yt_ratio, dt, spring, p)
+    pair_force[p, 0] = fx
+    pair_force[p, 1] = fy
+    pair_force[p, 2] = fz
+    rax = cx - position[a, 0]
+    ray = cy - position[a, 1]
+    raz = cz - position[a, 2]
+    rbx = cx - position[b, 0]
+    rby = cy - position[b, 1]
+    rbz = cz - position[b, 2]
+    pair_torque_a[p, 0] = -(ray * fz - raz * fy)
+    pair_torque_a[p, 1] = -(raz * fx - rax * fz)
+    pair_torque_a[p, 2] = -(rax * fy - ray * fx)
+    pair_torque_b[p, 0] = rby * fz - rbz * fy
+    pair_torque_b[p, 1] = rbz * fx - rbx * fz
+    pair_torque_b[p, 2] = rbx * fy - rby * fx
+
+
+@nb.njit(cache=True, inline="always")
+def _exact_overlap(p, a, b, polyhedra, world_aabb, pair_volume, pair_separator, poly, masks,
+                   words, flags):
+    """The exact overlap of pair p (dem_core.overlap), after its box test and its cached
+    separating face; updates that cache (reads pair_volume[p], the previous step's volume)."""
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
+    volume = 0.0
+    cx = cy = cz = nx = ny = nz = area = 0.0
+    if (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
+            and world_aabb[a, 1] <= world_aabb[b, 4]
+            and world_aabb[b, 1] <= world_aabb[a, 4]
+            and world_aabb[a, 2] <= world_aabb[b, 5]
+            and world_aabb[b, 2] <= world_aabb[a, 5]):
+        separator = -1
+        if pair_volume[p] <= 0.0:
+            separator = separating_face(a, b, pair_separator[p], vertices, face_normal,
+                                        face_d, face_offset, vert_offset)
+        pair_separator[p] = separator
+        if separator < 0:
+            volume, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
+                a, b, vertices, face_normal, face_d, face_offset, loop_offset,
+                loop_vertex, vert_offset, poly, masks, words, flags)
+    return volume, cx, cy, cz, nx, ny, nz, area
+
+
 @nb.njit(cache=True, parallel=True)
 def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies, is_rubble,
                         law, dt, pairs):
@@ -120,7 +190,74 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
     40 % of the pairs with overlapping boxes are apart, and the cached plane settles most of
     them at the cost of one plane test (see :func:`dem_core.overlap.separating_face`).
     """
-    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
+    poly_c, masks_c, words_c, flags_c = scratch
+    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
+    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator = pairs
+    n_pairs = active.shape[0]
+    n_chunks = poly_c.shape[0]
+    for chunk in nb.prange(n_chunks):
+        start = (chunk * n_pairs) // n_chunks
+        stop = ((chunk + 1) * n_pairs) // n_chunks
+        poly = poly_c[chunk]
+        masks = masks_c[chunk]
+        words = words_c[chunk]
+        flags = flags_c[chunk]
+        for j in range(start, stop):
+            p = active[j]
+            a = pair_a[p]
+            b = pair_b[p]
+            volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
+                p, a, b, polyhedra, world_aabb, pair_volume, pair_separator, poly, masks, words,
+                flags)
+            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
+                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
+                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
+                         pair_volume)
+
+
+@nb.njit(cache=True, inline="always")
+def _conj_rotate(q, body, vx, vy, vz):
+    """R(q[body])^T v: a world vector into the body's frame."""
+    return quat_rotate_xyz(q[body, 0], -q[body, 1], -q[body, 2], -q[body, 3], vx, vy, vz)
+
+
+@nb.njit(cache=True, inline="always")
+def _relative_quaternion(q, a, b):
+    """conj(q_a) ⊗ q_b: b's orientation in a's frame."""
+    aw = q[a, 0]
+    ax = -q[a, 1]
+    ay = -q[a, 2]
+    az = -q[a, 3]
+    bw = q[b, 0]
+    bx = q[b, 1]
+    by = q[b, 2]
+    bz = q[b, 3]
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+@nb.njit(cache=True, parallel=True)
+def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies,
+                              is_rubble, law, dt, pairs, reuse_geometry, reuse_valid,
+                              reused, tolerance):
+    """:func:`pair_contact_kernel` with contact reuse (the accuracy knob
+    SimulationParameters.contact_reuse):
+    a touching pair whose relative pose moved little since its last exact overlap takes the
+    overlap to first order from that one instead of intersecting the polyhedra again.
+
+    With S = A0 n0 = -dV/d(translation of b) (dem_core.overlap), the overlap after b moved by
+    delta relative to a (at the contact point, both bodies' material points) is
+    V = V0 - A0 n·delta + O(|delta|^2); n, the centroid and the area move with the pair. Used
+    while |delta| <= tolerance·h and theta·sqrt(A0) <= tolerance·h, h = V0/A0 the overlap's
+    depth and theta the relative rotation angle since the exact overlap; otherwise (and when
+    the first-order volume is not positive) the exact overlap is taken and becomes the new
+    reference. reuse_geometry (P, 15): V0 m^3, A0 m^2, the normal in a's frame (3), the
+    contact point in a's and in b's frame (3 + 3, m), b's orientation in a's frame (4);
+    reuse_valid (P,) bool; reused (P,) bool, written for the listed pairs: the overlap was
+    reused at this evaluation. Per-pair decisions from per-pair data: thread-count independent.
+    """
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
     spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator = pairs
@@ -139,56 +276,63 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
             b = pair_b[p]
             volume = 0.0
             cx = cy = cz = nx = ny = nz = area = 0.0
-            if (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
-                    and world_aabb[a, 1] <= world_aabb[b, 4]
-                    and world_aabb[b, 1] <= world_aabb[a, 4]
-                    and world_aabb[a, 2] <= world_aabb[b, 5]
-                    and world_aabb[b, 2] <= world_aabb[a, 5]):
-                separator = -1
-                if pair_volume[p] <= 0.0:
-                    separator = separating_face(a, b, pair_separator[p], vertices, face_normal,
-                                                face_d, face_offset, vert_offset)
-                pair_separator[p] = separator
-                if separator < 0:
-                    volume, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
-                        a, b, vertices, face_normal, face_d, face_offset, loop_offset,
-                        loop_vertex, vert_offset, poly, masks, words, flags)
-            if volume <= 0.0 or area <= 0.0:
-                pair_volume[p] = volume
-                for c in range(3):
-                    spring[p, c] = 0.0
-                    pair_force[p, c] = 0.0
-                    pair_torque_a[p, c] = 0.0
-                    pair_torque_b[p, c] = 0.0
-                continue
-            pair_volume[p] = volume
-            vax, vay, vaz = _point_velocity(a, cx, cy, cz, position, velocity, quaternion,
-                                            omega_body)
-            vbx, vby, vbz = _point_velocity(b, cx, cy, cz, position, velocity, quaternion,
-                                            omega_body)
-            y_pair = min(young[a], young[b])
-            lc = contact_length(lc_radius[a], lc_radius[b], law.lc_factor, law.lc_fixed)
-            m_red = 1.0 / (inverse_mass[a] + inverse_mass[b])
-            mu = min(friction[a], friction[b])
-            coh = law.coh_modulus if (is_rubble[a] and is_rubble[b]) else 0.0
-            fx, fy, fz = contact_force(volume, area, nx, ny, nz, vbx - vax, vby - vay, vbz - vaz,
-                                       y_pair, lc, m_red, mu, coh, law.gamma_n, law.gamma_t,
-                                       law.yt_ratio, dt, spring, p)
-            pair_force[p, 0] = fx
-            pair_force[p, 1] = fy
-            pair_force[p, 2] = fz
-            rax = cx - position[a, 0]
-            ray = cy - position[a, 1]
-            raz = cz - position[a, 2]
-            rbx = cx - position[b, 0]
-            rby = cy - position[b, 1]
-            rbz = cz - position[b, 2]
-            pair_torque_a[p, 0] = -(ray * fz - raz * fy)
-            pair_torque_a[p, 1] = -(raz * fx - rax * fz)
-            pair_torque_a[p, 2] = -(rax * fy - ray * fx)
-            pair_torque_b[p, 0] = rby * fz - rbz * fy
-            pair_torque_b[p, 1] = rbz * fx - rbx * fz
-            pair_torque_b[p, 2] = rbx * fy - rby * fx
+            was_reused = False
+            if reuse_valid[p]:
+                g = reuse_geometry[p]
+                v0 = g[0]
+                a0 = g[1]
+                depth = v0 / a0
+                pax, pay, paz = quat_rotate_xyz(quaternion[a, 0], quaternion[a, 1],
+                                                quaternion[a, 2], quaternion[a, 3],
+                                                g[5], g[6], g[7])
+                pbx, pby, pbz = quat_rotate_xyz(quaternion[b, 0], quaternion[b, 1],
+                                                quaternion[b, 2], quaternion[b, 3],
+                                                g[8], g[9], g[10])
+                pax += position[a, 0]
+                pay += position[a, 1]
+                paz += position[a, 2]
+                pbx += position[b, 0]
+                pby += position[b, 1]
+                pbz += position[b, 2]
+                dx = pbx - pax
+                dy = pby - pay
+                dz = pbz - paz
+                limit = tolerance * depth
+                if dx * dx + dy * dy + dz * dz <= limit * limit:
+                    rw, rx, ry, rz = _relative_quaternion(quaternion, a, b)
+                    cos_half = abs(rw * g[11] + rx * g[12] + ry * g[13] + rz * g[14])
+                    theta = 2.0 * math.acos(min(cos_half, 1.0))
+                    if theta * math.sqrt(a0) <= limit:
+                        nx, ny, nz = quat_rotate_xyz(quaternion[a, 0], quaternion[a, 1],
+                                                     quaternion[a, 2], quaternion[a, 3],
+                                                     g[2], g[3], g[4])
+                        volume = v0 - a0 * (nx * dx + ny * dy + nz * dz)
+                        if volume > 0.0:
+                            was_reused = True
+                            area = a0
+                            cx = 0.5 * (pax + pbx)
+                            cy = 0.5 * (pay + pby)
+                            cz = 0.5 * (paz + pbz)
+            reused[p] = was_reused
+            if not was_reused:
+                volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
+                    p, a, b, polyhedra, world_aabb, pair_volume, pair_separator, poly, masks,
+                    words, flags)
+                reuse_valid[p] = volume > 0.0 and area > 0.0
+                if reuse_valid[p]:
+                    g = reuse_geometry[p]
+                    g[0] = volume
+                    g[1] = area
+                    g[2], g[3], g[4] = _conj_rotate(quaternion, a, nx, ny, nz)
+                    g[5], g[6], g[7] = _conj_rotate(quaternion, a, cx - position[a, 0],
+                                                    cy - position[a, 1], cz - position[a, 2])
+                    g[8], g[9], g[10] = _conj_rotate(quaternion, b, cx - position[b, 0],
+                                                     cy - position[b, 1], cz - position[b, 2])
+                    g[11], g[12], g[13], g[14] = _relative_quaternion(quaternion, a, b)
+            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
+                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
+                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
+                         pair_volume)
 
 
 @nb.njit(cache=True, parallel=True)

@@ -117,15 +117,15 @@ class WaterParams:
         **NONNEG, physical=(0.0, 10.0))
 
 
-# sleep_speed came last into the dataclass: it keeps that place (scene fingerprints of existing
-# checkpoints) and is listed after frac
+# sleep_speed and contact_reuse came last into the dataclass: they keep that place (scene
+# fingerprints of existing checkpoints) and are listed after frac
 _RIDGE_LISTED = (
     "width_waterline", "keel_width", "keel_height", "length", "center_x", "void_fraction",
     "rubble_thickness", "rubble_shape", "box_length", "box_width", "box_length_variation",
     "box_width_variation", "box_thickness_variation", "ice_density", "young_modulus",
     "bending_strength", "poisson_ratio", "cohesion_coefficient", "viscous_damping_coefficient",
     "normal_damping_coefficient", "tangential_dissipation_coefficient", "friction_coefficient",
-    "frac", "sleep_speed", "level_ice_thickness")
+    "frac", "sleep_speed", "contact_reuse", "level_ice_thickness")
 
 
 @section("ridge", listed=_RIDGE_LISTED)
@@ -193,6 +193,12 @@ class RidgeParams:
         "it this speed within 50 DEM steps and that touches only such pieces, is not simulated "
         "until disturbed (dem_core.sleep); 0 = off, every piece simulated at every step",
         low=0.0, high=1.0)
+    contact_reuse: float = real("-", 0.0,
+        "contact reuse (accuracy knob): a touching pair whose contact point moved less than "
+        "this fraction of its overlap depth since its last exact intersection takes its overlap "
+        "to first order from that one (dem_core.forces.pair_contact_reuse_kernel); 0 = off, "
+        "every touching pair intersected exactly at every step",
+        low=0.0, high=1.0, added_later=True)
 
     @property
     def profile_area(self) -> float:

@@ -113,20 +113,26 @@ def fmt(value) -> str:
 
 
 # -- declarations: one call per field -----------------------------------------------------------
-def _declare(kind, unit, default, description, **spec):
-    """A dataclass field carrying the key's declaration (completed by :func:`section`)."""
+def _declare(kind, unit, default, description, *, added_later=False, **spec):
+    """A dataclass field carrying the key's declaration (completed by :func:`section`).
+
+    ``added_later``: a key added after checkpoints existed; at its default it is left out of
+    scene fingerprints (dem_core.checkpoint), so those checkpoints stay valid."""
     meta = {"scene_field": dict(kind=kind, unit=unit, default=default, description=description,
                                 **spec)}
+    if added_later:
+        meta["fingerprint_omits_default"] = True
     if default is REQUIRED:
         return dataclasses.field(metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
 def real(unit, default, description, *, low=None, high=None, low_open=False, high_open=False,
-         optional=False, physical=None):
+         optional=False, physical=None, added_later=False):
     """A number (TOML float or integer, stored as float)."""
     return _declare("float", unit, default, description, low=low, high=high, low_open=low_open,
-                    high_open=high_open, optional=optional, physical=physical)
+                    high_open=high_open, optional=optional, physical=physical,
+                    added_later=added_later)
 
 
 def integer(unit, default, description, *, low=None, high=None):

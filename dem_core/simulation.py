@@ -87,6 +87,12 @@ class SimulationParameters:
         an engine without sleeping).
     sleep_steps: consecutive quiet steps before a body sleeps, and the window T = sleep_steps
         dt of the load criterion.
+    contact_reuse: -, contact reuse tolerance epsilon (accuracy knob,
+        :func:`dem_core.forces.pair_contact_reuse_kernel`): a touching pair whose contact
+        point moved (relative to each other) less than epsilon times the overlap's depth
+        V/A0, and turned less than that over its contact patch, since its last exact
+        intersection takes its overlap to first order from that intersection; 0 = off (the
+        default; every touching pair intersected exactly at every step).
     n_chunks: static work chunks of the parallel contact kernels (None = 8 x threads); the
         results do not depend on it or on the thread schedule.
     threads: numba threads of the kernels; None = chosen by timing steps every few thousand
@@ -114,6 +120,7 @@ class SimulationParameters:
     broadphase: str = "grid"
     sleep_speed: float = 0.0
     sleep_steps: int = 50
+    contact_reuse: float = 0.0
     n_chunks: int | None = None
     threads: int | None = None
 
@@ -147,6 +154,10 @@ class SimulationParameters:
         if not (math.isfinite(self.sleep_speed) and self.sleep_speed >= 0.0):
             raise ValueError(f"sleep_speed: must be finite and >= 0 m/s (0 = off), got "
                              f"{self.sleep_speed!r}")
+        if not (isinstance(self.contact_reuse, (int, float))
+                and math.isfinite(self.contact_reuse) and 0.0 <= self.contact_reuse <= 1.0):
+            raise ValueError(f"contact_reuse: must be in [0, 1] (0 = off), got "
+                             f"{self.contact_reuse!r}")
         if int(self.sleep_steps) != self.sleep_steps or self.sleep_steps < 1:
             raise ValueError(f"sleep_steps: must be an integer >= 1, got {self.sleep_steps!r}")
         if self.threads is not None and (int(self.threads) != self.threads
@@ -244,6 +255,7 @@ class Simulation:
         self._sap = bp.SweepAndPrune()
         self.rebuild_count = 0
         self._sleep_speed = float(self.params.sleep_speed)
+        self._contact_reuse = float(self.params.contact_reuse)
         self.sleeping = np.zeros(n, dtype=np.bool_)   # dynamic bodies asleep (dem_core.sleep)
         self._quiet = np.zeros(n, dtype=np.bool_)
         self._quiet_steps = np.zeros(n, dtype=np.int64)
@@ -340,12 +352,18 @@ class Simulation:
         keys = self.pair_a * n + self.pair_b
         spring = np.zeros((m, 3))
         separator = np.full(m, -1, dtype=np.int64)
+        reuse_geometry = np.zeros((m, 15) if self._contact_reuse > 0.0 else (0, 15))
+        reuse_valid = np.zeros(m if self._contact_reuse > 0.0 else 0, dtype=np.bool_)
+        self._reused = np.zeros_like(reuse_valid)
         if old_keys is not None and old_keys.size and m:
             idx = np.searchsorted(old_keys, keys)
             idx_c = np.minimum(idx, old_keys.size - 1)
             hit = old_keys[idx_c] == keys
             spring[hit] = old_spring[idx_c[hit]]
             separator[hit] = self._pair_separator[idx_c[hit]]
+            if self._contact_reuse > 0.0:
+                reuse_geometry[hit] = self._reuse_geometry[idx_c[hit]]
+                reuse_valid[hit] = self._reuse_valid[idx_c[hit]]
         pair_force = np.zeros((m, 3))
         torque_a = np.zeros((m, 3))
         torque_b = np.zeros((m, 3))
@@ -360,6 +378,8 @@ class Simulation:
         self._pair_keys = keys
         self.pair_spring = spring
         self._pair_separator = separator  # speed-up cache only: results do not depend on it
+        self._reuse_geometry = reuse_geometry   # contact reuse references (results depend on it)
+        self._reuse_valid = reuse_valid
         self.pair_force = pair_force
         self._pair_torque_a = torque_a
         self._pair_torque_b = torque_b
@@ -462,12 +482,18 @@ class Simulation:
                                       self._plane_body_force, self._plane_overlap))
         t0 = self._tick("planes", t0)
         if self.pair_a.size:
-            fk.pair_contact_kernel(
-                self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
-                fk.OverlapScratch(poly_c, masks_c, words_c, flags_c), bodies, w.is_rubble, law,
-                spring_dt,
-                fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
-                              self._pair_torque_b, self.pair_volume, self._pair_separator))
+            pairs = fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
+                                  self._pair_torque_b, self.pair_volume, self._pair_separator)
+            scratch = fk.OverlapScratch(poly_c, masks_c, words_c, flags_c)
+            if self._contact_reuse > 0.0:
+                fk.pair_contact_reuse_kernel(
+                    self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
+                    scratch, bodies, w.is_rubble, law, spring_dt, pairs, self._reuse_geometry,
+                    self._reuse_valid, self._reused, self._contact_reuse)
+            else:
+                fk.pair_contact_kernel(
+                    self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
+                    scratch, bodies, w.is_rubble, law, spring_dt, pairs)
         t0 = self._tick("contacts", t0)
         fk.gather_kernel(self._body_pair_offset, self._body_pair_index, self.pair_a,
                          self.pair_force, self._pair_torque_a, self._pair_torque_b,
@@ -604,6 +630,14 @@ class Simulation:
             self._frozen_ext_torque.fill(0.0)
             self._quiet_steps.fill(0)
             self._update_awake_lists()
+
+    @property
+    def reused_pair_count(self) -> int:
+        """Pairs whose overlap the last force evaluation took from contact reuse (0 when
+        ``contact_reuse`` is off)."""
+        if not self._reused.size:
+            return 0
+        return int(np.count_nonzero(self._reused[self._active_pairs]))
 
     @property
     def sleeping_count(self) -> int:
@@ -773,6 +807,9 @@ class Simulation:
                      ref_quaternion=self._ref_quaternion.copy(), dt=np.float64(self.dt),
                      force=self.force.copy(), torque=self.torque.copy(),
                      forces_valid=np.bool_(self._forces_valid))
+        if self._contact_reuse > 0.0:
+            state.update(reuse_geometry=self._reuse_geometry.copy(),
+                         reuse_valid=self._reuse_valid.copy())
         if self._sleep_speed > 0.0:
             state.update(sleeping=self.sleeping.copy(), quiet_steps=self._quiet_steps.copy(),
                          frozen_ext_force=self._frozen_ext_force.copy(),
@@ -795,6 +832,9 @@ class Simulation:
         self._plane_spring[...] = state["plane_spring"]
         self._ref_position[...] = state["ref_position"]
         self._ref_quaternion[...] = state["ref_quaternion"]
+        if self._contact_reuse > 0.0 and "reuse_geometry" in state:
+            self._reuse_geometry[...] = state["reuse_geometry"]
+            self._reuse_valid[...] = state["reuse_valid"]
         self.rebuild_count = max(self.rebuild_count, 1)
         # the saved forces belong to the saved state: reuse them, so the tangential springs are
         # not advanced twice and the continuation is bit-for-bit

@@ -139,6 +139,9 @@ class RidgeForceElement(Component):
                   "scene's ridge.frac", low=0.0, high=1.0),
         Parameter("sleep_speed", -1.0, "m/s", "sleeping pieces (dem_core.sleep): speed "
                   "threshold; -1 = the scene's ridge.sleep_speed, 0 = off", low=-1.0, high=1.0),
+        Parameter("contact_reuse", -1.0, "1", "contact reuse tolerance (fraction of a contact's "
+                  "overlap depth, dem_core.forces.pair_contact_reuse_kernel); -1 = the scene's "
+                  "ridge.contact_reuse, 0 = off", low=-1.0, high=1.0),
         Parameter("max_dem_dt", 0.0, "s", "upper bound of the DEM time step; 0 = none",
                   low=0.0, high=1.0),
     )
@@ -204,6 +207,8 @@ class RidgeForceElement(Component):
             overrides["frac"] = self.p["frac"]
         if self.p["sleep_speed"] >= 0.0:
             overrides["sleep_speed"] = self.p["sleep_speed"]
+        if self.p["contact_reuse"] >= 0.0:
+            overrides["contact_reuse"] = self.p["contact_reuse"]
         sim = scene_simulation(scene, world, **overrides)
         self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
         self.scene, self.ridge_data, self.hull = scene, ridge, hull

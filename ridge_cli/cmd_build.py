@@ -93,8 +93,8 @@ def checkpoint_options(args):
 
 
 def add_run_knob_arguments(parser, note: str = "") -> None:
-    """--frac and --sleep-speed (the accuracy knobs of one run), shared by punch and ship;
-    ``note`` ends both help texts."""
+    """--frac, --sleep-speed and --contact-reuse (the accuracy knobs of one run), shared by
+    punch and ship; ``note`` ends their help texts."""
     parser.add_argument("--frac", type=float, default=None, metavar="F",
                         help="DEM time-step fraction instead of the scene's ridge.frac "
                              "(dt = F sqrt(m/k), 0 < F <= 1; an accuracy knob, see `ridge study "
@@ -103,10 +103,17 @@ def add_run_knob_arguments(parser, note: str = "") -> None:
                         help="m/s: sleeping rubble pieces with this threshold instead of the "
                              "scene's ridge.sleep_speed (0 = off, at most 1; an accuracy knob, "
                              "see `ridge study accuracy --knobs sleep`)" + note)
+    parser.add_argument("--contact-reuse", type=float, default=None, metavar="E",
+                        help="contact reuse tolerance instead of the scene's "
+                             "ridge.contact_reuse: a touching pair that moved less than E times "
+                             "its overlap depth since its last exact intersection takes its "
+                             "overlap to first order from it (0 = off, at most 1; an accuracy "
+                             "knob)" + note)
 
 
 def check_run_knobs(args) -> None:
-    """CliError (exit 2, one line) for --frac outside (0, 1] or --sleep-speed outside [0, 1]."""
+    """CliError (exit 2, one line) for --frac outside (0, 1], --sleep-speed or --contact-reuse
+    outside [0, 1]."""
     import math
 
     from ridge_cli.main import CliError
@@ -115,6 +122,9 @@ def check_run_knobs(args) -> None:
     if args.sleep_speed is not None and not (math.isfinite(args.sleep_speed)
                                              and 0.0 <= args.sleep_speed <= 1.0):
         raise CliError(f"--sleep-speed: must be in [0, 1] m/s, got {args.sleep_speed}")
+    if args.contact_reuse is not None and not (math.isfinite(args.contact_reuse)
+                                               and 0.0 <= args.contact_reuse <= 1.0):
+        raise CliError(f"--contact-reuse: must be in [0, 1], got {args.contact_reuse}")
 
 
 def add_common_arguments(parser) -> None:

@@ -133,10 +133,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _with_run_knobs(scene, args):
-    """The scene with --frac / --sleep-speed applied to its [ridge] engine settings."""
+    """The scene with --frac / --sleep-speed / --contact-reuse applied to its [ridge] engine
+    settings."""
     import dataclasses
     changes = {name: value for name, value in (("frac", args.frac),
-                                                ("sleep_speed", args.sleep_speed))
+                                                ("sleep_speed", args.sleep_speed),
+                                                ("contact_reuse", args.contact_reuse))
                if value is not None}
     if not changes:
         return scene

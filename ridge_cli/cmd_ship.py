@@ -154,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
                               extrapolation=args.extrapolation, tolerance=args.tolerance,
                               max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
                               fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
-                              frac=args.frac, sleep_speed=args.sleep_speed)
+                              frac=args.frac, sleep_speed=args.sleep_speed,
+                              contact_reuse=args.contact_reuse)
         _write_outputs(args, scene, result, coupling, fmus, end)
     info = result.info
     if checkpoint is not None:

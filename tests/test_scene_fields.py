@@ -41,7 +41,22 @@ def test_scene_fields_come_from_the_section_declarations():
     for cls in scene.SECTION_CLASSES:
         names = {f.name for f in dataclasses.fields(cls)} - {"propeller"}
         assert names == {s.name for s in cls.FIELDS}, cls.__name__
-    # the reference lists ridge.sleep_speed after frac; the dataclass keeps it last (fingerprints)
+    # the reference lists ridge.sleep_speed and contact_reuse after frac; the dataclass keeps
+    # them last, in the order they came (fingerprints of existing checkpoints)
     ridge = [s.name for s in scene.RidgeParams.FIELDS]
     assert ridge.index("sleep_speed") == ridge.index("frac") + 1
-    assert dataclasses.fields(scene.RidgeParams)[-1].name == "sleep_speed"
+    assert ridge.index("contact_reuse") == ridge.index("frac") + 2
+    assert [f.name for f in dataclasses.fields(scene.RidgeParams)[-2:]] == ["sleep_speed",
+                                                                           "contact_reuse"]
+
+
+def test_a_key_added_later_enters_fingerprints_only_off_its_default():
+    from dem_core.checkpoint import _canonical, fingerprint
+    from pathlib import Path
+    s = scene.load_scene(Path(__file__).parents[1] / "scenes" / "punch_small.toml")
+    assert s.ridge.contact_reuse == 0.0
+    assert "contact_reuse" not in repr(_canonical(s))      # checkpoints of before stay valid
+    assert "sleep_speed" in repr(_canonical(s))            # a key from the start always enters
+    on = dataclasses.replace(s, ridge=dataclasses.replace(s.ridge, contact_reuse=0.05))
+    assert "contact_reuse" in repr(_canonical(on))
+    assert fingerprint(on) != fingerprint(s)

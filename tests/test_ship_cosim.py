@@ -161,3 +161,21 @@ def test_monolithic_checkpoint_continues_bit_for_bit(scene, tmp_path):
     assert continued.info["resumed_from_step"] > 0
     for key in whole.columns:
         assert np.array_equal(whole[key], continued[key]), key
+
+
+def test_the_dem_knobs_reach_the_ridge_fmu_in_every_mode(scene, fmus):
+    # --frac, --sleep-speed and --contact-reuse set the ridge FMU's parameters in cosim and in
+    # osp alike (libcosim once ran its FMUs at the scene's settings whatever was asked)
+    t_end = 0.04
+    steps = {}
+    for mode in ("monolithic", "cosim", "osp"):
+        run = run_ship(scene, RIDGE, mode=mode, step=0.02, max_time=t_end, fmus=fmus,
+                       frac=0.05, contact_reuse=0.05)
+        steps[mode] = int(run["dem_steps"][-1])
+    default = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=t_end, fmus=fmus)
+    half = int(default["dem_steps"][-1])
+    assert steps["cosim"] == steps["osp"]        # the same FMUs, steps and parameters
+    # frac 0.05 against the scene's 0.1: twice the DEM steps (the co-simulations round each
+    # communication step up to whole DEM steps, the monolithic run does not)
+    for mode in steps:
+        assert steps[mode] == pytest.approx(2 * half, abs=3), mode
