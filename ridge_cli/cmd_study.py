@@ -15,7 +15,8 @@ def add_parser(subparsers) -> None:
             "around the scene's settings (ship scenes: step = communication step of the "
             "Gauss-Seidel co-simulation, coupling = Jacobi / Jacobi with extrapolation / "
             "Gauss-Seidel / error-controlled, frac = DEM time-step fraction, sleep = sleep "
-            "speed of the pieces (0 = off); punch scenes: frac, sleep, speed = punch speed "
+            "speed of the pieces (0 = off), reuse = contact reuse tolerance (0 = off); punch "
+            "scenes: frac, sleep, reuse, speed = punch speed "
             "x2/x1/x0.5; both: shape = box / polygon rubble, the boxes as large as the "
             "polygon pieces on average (same mean plan area and volume), thickness = rubble "
             "thickness x1.5/x1.25/x1 of the scene's (fewer pieces when thicker); the "
@@ -48,8 +49,8 @@ def add_parser(subparsers) -> None:
                         help="relative error the recommendation must meet (default 0.01)")
     parser.add_argument("--knobs", default=None, metavar="K1,K2",
                         help="comma-separated knobs (default: all of the scene's kind): "
-                             "ship step, coupling, frac, sleep, shape, thickness; punch frac, "
-                             "speed, sleep, shape, thickness")
+                             "ship step, coupling, frac, sleep, reuse, shape, thickness; punch "
+                             "frac, speed, sleep, reuse, shape, thickness")
     parser.add_argument("--max-time", type=float, default=None, metavar="T",
                         help="simulate only T s per run (ship: of the run; punch: at the base "
                              "speed)")

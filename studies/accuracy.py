@@ -13,11 +13,14 @@ ship scenes (errors of the surge-velocity curve against the reference run):
 * ``frac`` — the DEM time-step fraction of the monolithic run; reference: the smallest;
 * ``sleep`` — the sleep speed (m/s, :mod:`dem_core.sleep`) of the monolithic run; reference: 0
   (sleeping off, every piece simulated at every step);
+* ``reuse`` — the contact reuse tolerance (``ridge.contact_reuse``,
+  :func:`dem_core.forces.pair_contact_reuse_kernel`) of the monolithic run; reference: 0 (every
+  touching pair intersected exactly at every step);
 * ``shape``, ``thickness`` — ridge knobs, below (monolithic runs).
 
 punch scenes (errors of the force–depth curve against the reference run):
 
-* ``frac``, ``sleep`` — as above; ``speed`` — punch speed x 2, x 1, x 0.5 (the slowest is the
+* ``frac``, ``sleep``, ``reuse`` — as above; ``speed`` — punch speed x 2, x 1, x 0.5 (the slowest is the
   reference); ``shape``, ``thickness`` — ridge knobs.
 
 Ridge knobs change the rubble, so each of their settings gets its own ridge, built by the study
@@ -97,6 +100,7 @@ KNOBS = {
                      "monolithic"],
         "frac": [0.2, 0.1, 0.05],
         "sleep": [0.01, 0.003, 0.001, 0.0],
+        "reuse": [0.2, 0.05, 0.01, 0.0],
         "shape": ["box", "polygon"],
         "thickness": [1.5, 1.25, 1.0],
     },
@@ -104,6 +108,7 @@ KNOBS = {
         "frac": [0.2, 0.1, 0.05],
         "speed": [2.0, 1.0, 0.5],
         "sleep": [0.01, 0.003, 0.001, 0.0],
+        "reuse": [0.2, 0.05, 0.01, 0.0],
         "shape": ["box", "polygon"],
         "thickness": [1.5, 1.25, 1.0],
     },
@@ -150,20 +155,23 @@ COUPLING_OPTIONS = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
                     "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}
 
 
-def _ship_run(scene, ridge, *, step, coupling, frac, max_time, fmus, sleep=None):
+def _ship_run(scene, ridge, *, step, coupling, frac, max_time, fmus, sleep=None, reuse=None):
     """A monolithic run (step or coupling "monolithic") or a co-simulation at ``step`` with
-    ``coupling``; ``frac`` and ``sleep`` (sleep speed) None = the scene's."""
+    ``coupling``; ``frac``, ``sleep`` (sleep speed) and ``reuse`` (contact reuse tolerance)
+    None = the scene's."""
     from cosim.ship_run import run_ship
     kwargs = dict(max_time=max_time, frac=None if frac is None else float(frac),
-                  sleep_speed=None if sleep is None else float(sleep))
+                  sleep_speed=None if sleep is None else float(sleep),
+                  contact_reuse=None if reuse is None else float(reuse))
     if step == "monolithic" or coupling == "monolithic":
         return run_ship(scene, ridge, mode="monolithic", **kwargs)
     return run_ship(scene, ridge, mode="cosim", step=float(step), fmus=fmus,
                     **COUPLING_OPTIONS[coupling], **kwargs)
 
 
-def _punch_run(scene, ridge, *, frac, speed_factor, max_time, sleep=None):
-    """The punch with ``frac`` and ``sleep`` (the sleep speed; None = the scene's) and the
+def _punch_run(scene, ridge, *, frac, speed_factor, max_time, sleep=None, reuse=None):
+    """The punch with ``frac``, ``sleep`` (the sleep speed) and ``reuse`` (the contact reuse
+    tolerance; None = the scene's) and the
     speed times ``speed_factor``; ``max_time`` is the time at the base speed (a slower punch
     gets longer)."""
     import dataclasses
@@ -175,6 +183,8 @@ def _punch_run(scene, ridge, *, frac, speed_factor, max_time, sleep=None):
         ridge_params = dataclasses.replace(ridge_params, frac=float(frac))
     if sleep is not None:
         ridge_params = dataclasses.replace(ridge_params, sleep_speed=float(sleep))
+    if reuse is not None:
+        ridge_params = dataclasses.replace(ridge_params, contact_reuse=float(reuse))
     punch = dataclasses.replace(scene.punch, speed=scene.punch.speed * speed_factor)
     scene = dataclasses.replace(scene, ridge=ridge_params, punch=punch)
     return run_punch(scene, load_ridge(ridge),
@@ -276,19 +286,20 @@ def _scene_with(scene_path, overrides: dict):
 
 def _run_options(scene, knob, value) -> dict:
     """The run a setting stands for, with the scene's values filled in: ship {mode, step,
-    coupling, frac, sleep, ridge}; punch {frac, speed, sleep, ridge}; ``ridge`` = the ridge key
+    coupling, frac, sleep, reuse, ridge}; punch {frac, speed, sleep, reuse, ridge}; ``ridge`` = the ridge key
     (None: the given ridge). Two settings with equal options are one run."""
     ridge = _ridge_key(scene, {knob: value}) if knob in RIDGE_KNOBS else None
     frac = float(value) if knob == "frac" else float(scene.ridge.frac)
     sleep = float(value) if knob == "sleep" else float(scene.ridge.sleep_speed)
+    reuse = float(value) if knob == "reuse" else float(scene.ridge.contact_reuse)
     if scene.kind == "ship":
         cosim = knob in ("step", "coupling") and value != "monolithic"
         return dict(mode="cosim" if cosim else "monolithic",
                     step=(float(value) if knob == "step" else BASE_STEP) if cosim else None,
                     coupling=(value if knob == "coupling" else "gauss-seidel") if cosim else None,
-                    frac=frac, sleep=sleep, ridge=ridge)
+                    frac=frac, sleep=sleep, reuse=reuse, ridge=ridge)
     return dict(frac=frac, speed=float(value) if knob == "speed" else 1.0, sleep=sleep,
-                ridge=ridge)
+                reuse=reuse, ridge=ridge)
 
 
 def run_files(scene, settings) -> dict:
@@ -379,11 +390,11 @@ def _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, knob, 
     if scene.kind == "ship":
         result = _ship_run(scene, ridge, step=step, coupling=coupling,
                            frac=choice.get("frac"), sleep=choice.get("sleep"),
-                           max_time=max_time, fmus=fmus)
+                           reuse=choice.get("reuse"), max_time=max_time, fmus=fmus)
     else:
         result = _punch_run(scene, ridge, frac=choice.get("frac"),
                             speed_factor=float(choice.get("speed", 1.0)), max_time=max_time,
-                            sleep=choice.get("sleep"))
+                            sleep=choice.get("sleep"), reuse=choice.get("reuse"))
     run = _record(scene.kind, result, knob, value, wall)
     if build is not None:
         run["build"] = {k: build[k] for k in ("build_s", "built", "pieces", "terminated_by")}

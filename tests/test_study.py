@@ -99,11 +99,11 @@ def test_plan_has_the_ridge_knobs_and_each_run_once():
         if name == "ship_small":
             assert shared == {
                 "reference=monolithic": ["step=monolithic", "coupling=monolithic", "frac=0.1",
-                                         "sleep=0.0"],
+                                         "sleep=0.0", "reuse=0.0"],
                 "step=0.01": ["step=0.01", "coupling=gauss-seidel"],
                 "shape=polygon": ["shape=polygon", "thickness=1.0"]}
         else:
-            assert shared == {"frac=0.1": ["frac=0.1", "speed=1.0", "sleep=0.0"],
+            assert shared == {"frac=0.1": ["frac=0.1", "speed=1.0", "sleep=0.0", "reuse=0.0"],
                               "shape=polygon": ["shape=polygon", "thickness=1.0"]}
         # every other file is a run of its own, with options of its own
         options = {f: accuracy._run_options(scene, s.knob, s.value) for s, f in files.items()}
@@ -131,7 +131,7 @@ def test_unknown_knob_names_the_valid_ones_and_help_lists_them(tmp_path, capsys)
     scene.write_text(TINY)
     assert main(["study", "accuracy", str(scene), "-o", str(tmp_path / "s"), "--ridge",
                  str(scene), "--knobs", "shape,hull"]) == 2
-    assert ("'hull' is not a knob of a punch scene; knobs: frac, speed, sleep, shape, "
+    assert ("'hull' is not a knob of a punch scene; knobs: frac, speed, sleep, reuse, shape, "
             "thickness") in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["study", "--help"])
