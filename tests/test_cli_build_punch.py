@@ -215,7 +215,7 @@ def test_punch_frac_and_sleep_speed_options(scene_file, ridge_file, tmp_path, ca
                                              monkeypatch):
     """--frac scales the DEM step (dt = frac sqrt(m/k)), so the rows, each the mean over
     output.csv_every steps, are spaced in proportion to it; --sleep-speed reaches the engine's
-    scene; bad values are refused in one line."""
+    scene, and so does --contact-reuse; bad values are refused in one line."""
     from dem_core import punch as punch_module
     from dem_core.punch import read_punch_csv
 
@@ -229,16 +229,18 @@ def test_punch_frac_and_sleep_speed_options(scene_file, ridge_file, tmp_path, ca
     real = punch_module.run_punch
 
     def spy(scene, *args, **kwargs):
-        seen.append((scene.ridge.frac, scene.ridge.sleep_speed))
+        seen.append((scene.ridge.frac, scene.ridge.sleep_speed, scene.ridge.contact_reuse))
         return real(scene, *args, **kwargs)
     monkeypatch.setattr(punch_module, "run_punch", spy)
     assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(coarse),
-                     "--frac", "0.3", "--sleep-speed", "0.01", "-q"]) == 0
-    assert seen == [(0.3, 0.01)]
+                     "--frac", "0.3", "--sleep-speed", "0.01", "--contact-reuse", "0.05",
+                     "-q"]) == 0
+    assert seen == [(0.3, 0.01, 0.05)]
     assert spacing(coarse) / spacing(plain) == pytest.approx(0.3 / 0.2, rel=1e-6)  # scene: 0.2
     capsys.readouterr()
     for option, value in (("--frac", "0"), ("--frac", "1.5"), ("--sleep-speed", "-1"),
-                          ("--sleep-speed", "nan")):
+                          ("--sleep-speed", "nan"), ("--contact-reuse", "2"),
+                          ("--contact-reuse", "-0.1")):
         assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
                          str(tmp_path / "bad.csv"), option, value, "-q"]) == 2
         err = capsys.readouterr().err.strip()
