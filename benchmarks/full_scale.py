@@ -149,7 +149,7 @@ def main(argv=None):
         kernel_shares={k: round(v, 4) for k, v in sim.time_shares().items()},
         still_share=round(float(np.mean(still)), 4),
         sleep_speed=sim.params.sleep_speed, contact_reuse=sim.params.contact_reuse,
-        reuse_share=round(float(np.mean(sim._reuse_valid)), 4) if sim._reuse_valid.size else 0.0,
+        reuse_share=round(sim.reuse_reference_count / max(sim.pair_a.size, 1), 4),
         asleep_share=round(sim.sleeping_count / dyn.size, 4),
         narrow_phased_share=round(sim.narrow_phase_pair_count / max(sim.pair_a.size, 1), 4),
         moved_median_m=float(np.median(moved)))))

@@ -238,10 +238,47 @@ def _relative_quaternion(q, a, b):
             aw * bz + ax * by - ay * bx + az * bw)
 
 
+@nb.njit(cache=True, inline="always")
+def _reused_overlap(g, a, b, position, quaternion, tolerance):
+    """(reused, volume, cx, cy, cz, nx, ny, nz, area) of a pair from its reuse reference g
+    (see :func:`pair_contact_reuse_kernel`): reused False (and zeros) when it has no reference
+    (V0 = 0), moved or turned beyond the tolerance, or the first-order volume is not positive."""
+    v0 = g[0]
+    a0 = g[1]
+    if v0 <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    limit = tolerance * (v0 / a0)       # tolerance x the overlap's depth h = V0/A0
+    pax, pay, paz = quat_rotate_xyz(quaternion[a, 0], quaternion[a, 1], quaternion[a, 2],
+                                    quaternion[a, 3], g[5], g[6], g[7])
+    pbx, pby, pbz = quat_rotate_xyz(quaternion[b, 0], quaternion[b, 1], quaternion[b, 2],
+                                    quaternion[b, 3], g[8], g[9], g[10])
+    pax += position[a, 0]
+    pay += position[a, 1]
+    paz += position[a, 2]
+    pbx += position[b, 0]
+    pby += position[b, 1]
+    pbz += position[b, 2]
+    dx = pbx - pax
+    dy = pby - pay
+    dz = pbz - paz
+    if not dx * dx + dy * dy + dz * dz <= limit * limit:   # (a NaN is not reused)
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    rw, rx, ry, rz = _relative_quaternion(quaternion, a, b)
+    cos_half = abs(rw * g[11] + rx * g[12] + ry * g[13] + rz * g[14])
+    if not 2.0 * math.acos(min(cos_half, 1.0)) * math.sqrt(a0) <= limit:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    nx, ny, nz = quat_rotate_xyz(quaternion[a, 0], quaternion[a, 1], quaternion[a, 2],
+                                 quaternion[a, 3], g[2], g[3], g[4])
+    volume = v0 - a0 * (nx * dx + ny * dy + nz * dz)
+    if not volume > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    return (True, volume, 0.5 * (pax + pbx), 0.5 * (pay + pby), 0.5 * (paz + pbz), nx, ny, nz,
+            a0)
+
+
 @nb.njit(cache=True, parallel=True)
 def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies,
-                              is_rubble, law, dt, pairs, reuse_geometry, reuse_valid,
-                              reused, tolerance):
+                              is_rubble, law, dt, pairs, reuse_geometry, reused, tolerance):
     """:func:`pair_contact_kernel` with contact reuse (the accuracy knob
     SimulationParameters.contact_reuse):
     a touching pair whose relative pose moved little since its last exact overlap takes the
@@ -253,10 +290,10 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
     while |delta| <= tolerance·h and theta·sqrt(A0) <= tolerance·h, h = V0/A0 the overlap's
     depth and theta the relative rotation angle since the exact overlap; otherwise (and when
     the first-order volume is not positive) the exact overlap is taken and becomes the new
-    reference. reuse_geometry (P, 15): V0 m^3, A0 m^2, the normal in a's frame (3), the
-    contact point in a's and in b's frame (3 + 3, m), b's orientation in a's frame (4);
-    reuse_valid (P,) bool; reused (P,) bool, written for the listed pairs: the overlap was
-    reused at this evaluation. Per-pair decisions from per-pair data: thread-count independent.
+    reference. reuse_geometry (P, 15): V0 m^3 (0: no reference, the pair was apart at its
+    last exact overlap), A0 m^2, the normal in a's frame (3), the contact point in a's and in
+    b's frame (3 + 3, m), b's orientation in a's frame (4); reused (P,) bool, written for the
+    listed pairs: the overlap was reused at this evaluation. Per-pair decisions from per-pair data: thread-count independent.
     """
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
@@ -274,53 +311,16 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
             p = active[j]
             a = pair_a[p]
             b = pair_b[p]
-            volume = 0.0
-            cx = cy = cz = nx = ny = nz = area = 0.0
-            was_reused = False
-            if reuse_valid[p]:
-                g = reuse_geometry[p]
-                v0 = g[0]
-                a0 = g[1]
-                depth = v0 / a0
-                pax, pay, paz = quat_rotate_xyz(quaternion[a, 0], quaternion[a, 1],
-                                                quaternion[a, 2], quaternion[a, 3],
-                                                g[5], g[6], g[7])
-                pbx, pby, pbz = quat_rotate_xyz(quaternion[b, 0], quaternion[b, 1],
-                                                quaternion[b, 2], quaternion[b, 3],
-                                                g[8], g[9], g[10])
-                pax += position[a, 0]
-                pay += position[a, 1]
-                paz += position[a, 2]
-                pbx += position[b, 0]
-                pby += position[b, 1]
-                pbz += position[b, 2]
-                dx = pbx - pax
-                dy = pby - pay
-                dz = pbz - paz
-                limit = tolerance * depth
-                if dx * dx + dy * dy + dz * dz <= limit * limit:
-                    rw, rx, ry, rz = _relative_quaternion(quaternion, a, b)
-                    cos_half = abs(rw * g[11] + rx * g[12] + ry * g[13] + rz * g[14])
-                    theta = 2.0 * math.acos(min(cos_half, 1.0))
-                    if theta * math.sqrt(a0) <= limit:
-                        nx, ny, nz = quat_rotate_xyz(quaternion[a, 0], quaternion[a, 1],
-                                                     quaternion[a, 2], quaternion[a, 3],
-                                                     g[2], g[3], g[4])
-                        volume = v0 - a0 * (nx * dx + ny * dy + nz * dz)
-                        if volume > 0.0:
-                            was_reused = True
-                            area = a0
-                            cx = 0.5 * (pax + pbx)
-                            cy = 0.5 * (pay + pby)
-                            cz = 0.5 * (paz + pbz)
+            was_reused, volume, cx, cy, cz, nx, ny, nz, area = _reused_overlap(
+                reuse_geometry[p], a, b, position, quaternion, tolerance)
             reused[p] = was_reused
             if not was_reused:
                 volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
                     p, a, b, polyhedra, world_aabb, pair_volume, pair_separator, poly, masks,
                     words, flags)
-                reuse_valid[p] = volume > 0.0 and area > 0.0
-                if reuse_valid[p]:
-                    g = reuse_geometry[p]
+                g = reuse_geometry[p]
+                g[0] = 0.0                     # no reference (V0 = 0) unless touching
+                if volume > 0.0 and area > 0.0:
                     g[0] = volume
                     g[1] = area
                     g[2], g[3], g[4] = _conj_rotate(quaternion, a, nx, ny, nz)

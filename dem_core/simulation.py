@@ -352,9 +352,8 @@ class Simulation:
         keys = self.pair_a * n + self.pair_b
         spring = np.zeros((m, 3))
         separator = np.full(m, -1, dtype=np.int64)
-        reuse_geometry = np.zeros((m, 15) if self._contact_reuse > 0.0 else (0, 15))
-        reuse_valid = np.zeros(m if self._contact_reuse > 0.0 else 0, dtype=np.bool_)
-        self._reused = np.zeros_like(reuse_valid)
+        reuse_geometry = np.zeros((m if self._contact_reuse > 0.0 else 0, 15))
+        self._reused = np.zeros(reuse_geometry.shape[0], dtype=np.bool_)
         if old_keys is not None and old_keys.size and m:
             idx = np.searchsorted(old_keys, keys)
             idx_c = np.minimum(idx, old_keys.size - 1)
@@ -363,7 +362,6 @@ class Simulation:
             separator[hit] = self._pair_separator[idx_c[hit]]
             if self._contact_reuse > 0.0:
                 reuse_geometry[hit] = self._reuse_geometry[idx_c[hit]]
-                reuse_valid[hit] = self._reuse_valid[idx_c[hit]]
         pair_force = np.zeros((m, 3))
         torque_a = np.zeros((m, 3))
         torque_b = np.zeros((m, 3))
@@ -379,7 +377,6 @@ class Simulation:
         self.pair_spring = spring
         self._pair_separator = separator  # speed-up cache only: results do not depend on it
         self._reuse_geometry = reuse_geometry   # contact reuse references (results depend on it)
-        self._reuse_valid = reuse_valid
         self.pair_force = pair_force
         self._pair_torque_a = torque_a
         self._pair_torque_b = torque_b
@@ -489,7 +486,7 @@ class Simulation:
                 fk.pair_contact_reuse_kernel(
                     self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
                     scratch, bodies, w.is_rubble, law, spring_dt, pairs, self._reuse_geometry,
-                    self._reuse_valid, self._reused, self._contact_reuse)
+                    self._reused, self._contact_reuse)
             else:
                 fk.pair_contact_kernel(
                     self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
@@ -638,6 +635,11 @@ class Simulation:
         if not self._reused.size:
             return 0
         return int(np.count_nonzero(self._reused[self._active_pairs]))
+
+    @property
+    def reuse_reference_count(self) -> int:
+        """Pairs holding a contact reuse reference (touching at their last exact overlap)."""
+        return int(np.count_nonzero(self._reuse_geometry[:, 0] > 0.0))
 
     @property
     def sleeping_count(self) -> int:
@@ -808,8 +810,7 @@ class Simulation:
                      force=self.force.copy(), torque=self.torque.copy(),
                      forces_valid=np.bool_(self._forces_valid))
         if self._contact_reuse > 0.0:
-            state.update(reuse_geometry=self._reuse_geometry.copy(),
-                         reuse_valid=self._reuse_valid.copy())
+            state.update(reuse_geometry=self._reuse_geometry.copy())
         if self._sleep_speed > 0.0:
             state.update(sleeping=self.sleeping.copy(), quiet_steps=self._quiet_steps.copy(),
                          frozen_ext_force=self._frozen_ext_force.copy(),
@@ -834,7 +835,6 @@ class Simulation:
         self._ref_quaternion[...] = state["ref_quaternion"]
         if self._contact_reuse > 0.0 and "reuse_geometry" in state:
             self._reuse_geometry[...] = state["reuse_geometry"]
-            self._reuse_valid[...] = state["reuse_valid"]
         self.rebuild_count = max(self.rebuild_count, 1)
         # the saved forces belong to the saved state: reuse them, so the tangential springs are
         # not advanced twice and the continuation is bit-for-bit

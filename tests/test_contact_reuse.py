@@ -47,7 +47,7 @@ def test_the_reused_overlap_is_the_exact_one_to_first_order_in_the_motion():
     # the forces of the initial pose were intersected exactly: the reference
     v0 = overlap(_world_vertices(sim, 0), _world_vertices(sim, 1)).volume
     sim.step(1)
-    assert sim._reuse_valid[0] and v0 > 0.0
+    assert sim.reuse_reference_count == 1 and v0 > 0.0
     direction = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
     errors = []
     for step in (4e-5, 2e-5, 1e-5):               # m, well inside the 2 mm overlap depth
@@ -84,11 +84,7 @@ def test_beyond_the_tolerance_the_pair_is_intersected_exactly():
 
 def test_a_tolerance_nothing_meets_is_bit_identical_to_reuse_off():
     _, off = pile(0.0)
-    _, never = pile(0.0)
-    never_params = SimulationParameters(normal_damping=2.0, tangential_damping=1.0,
-                                        contact_reuse=1e-300)
-    never = Simulation(never.world, never_params, effects=("gravity", "damping", "friction",
-                                                           "ridge_contact"))
+    _, never = pile(0.0, contact_reuse=1e-300)
     off.step(1500)
     never.step(1500)
     assert never.reused_pair_count == 0
@@ -96,17 +92,9 @@ def test_a_tolerance_nothing_meets_is_bit_identical_to_reuse_off():
         assert np.array_equal(a, b)
 
 
-def _reuse_pile(tolerance, threads=None):
-    world, sim = pile(0.0)
-    params = SimulationParameters(normal_damping=2.0, tangential_damping=1.0,
-                                  contact_reuse=tolerance, threads=threads)
-    return world, Simulation(world, params, effects=("gravity", "damping", "friction",
-                                                     "ridge_contact"))
-
-
 def test_a_plate_pressing_a_pile_with_reuse_meets_the_same_resistance():
-    _, exact = _reuse_pile(0.0)
-    _, reuse = _reuse_pile(0.05)
+    _, exact = pile(0.0)
+    _, reuse = pile(0.0, contact_reuse=0.05)
     t_exact, f_exact = _press(exact)
     t_reuse, f_reuse = _press(reuse)
     np.testing.assert_array_equal(t_exact, t_reuse)
@@ -116,21 +104,30 @@ def test_a_plate_pressing_a_pile_with_reuse_meets_the_same_resistance():
     assert rms < 0.01 * peak
 
 
-@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
-def test_reuse_is_thread_count_independent_and_survives_save_restore_bit_for_bit():
-    _, one = _reuse_pile(0.05, threads=1)
-    _, two = _reuse_pile(0.05, threads=2)
-    for sim in (one, two):
-        sim.step(int(0.4 / sim.dt))
-        sim.set_structure_motion(0, velocity=(0.0, 0.0, -0.05))
-        sim.step(int(0.6 / sim.dt))           # the plate is in the pile
-    assert one.reused_pair_count > 0
-    for a, b in zip(_state_arrays(one), _state_arrays(two)):
-        assert np.array_equal(a, b)
-    state = {k: np.copy(v) for k, v in one.save_state().items()}
-    one.step(300)
-    _, again = _reuse_pile(0.05, threads=2)
+def _plate_in_the_pile(sim):
+    sim.step(int(0.4 / sim.dt))
+    sim.set_structure_motion(0, velocity=(0.0, 0.0, -0.05))
+    sim.step(int(0.6 / sim.dt))           # the plate is in the pile
+    assert sim.reused_pair_count > 0
+
+
+def test_save_and_restore_with_reuse_continue_bit_for_bit():
+    _, sim = pile(0.0, contact_reuse=0.05)
+    _plate_in_the_pile(sim)
+    state = {k: np.copy(v) for k, v in sim.save_state().items()}
+    sim.step(300)
+    _, again = pile(0.0, contact_reuse=0.05)
     again.restore_state(state)
     again.step(300)
-    for a, b in zip(_state_arrays(one), _state_arrays(again)):
+    for a, b in zip(_state_arrays(sim), _state_arrays(again)):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
+def test_reuse_is_thread_count_independent():
+    _, one = pile(0.0, contact_reuse=0.05, threads=1)
+    _, two = pile(0.0, contact_reuse=0.05, threads=2)
+    _plate_in_the_pile(one)
+    _plate_in_the_pile(two)
+    for a, b in zip(_state_arrays(one), _state_arrays(two)):
         assert np.array_equal(a, b)

@@ -18,9 +18,10 @@ def cube(a):
                      for z in (-a / 2, a / 2)])
 
 
-def pile(sleep_speed, *, with_plate=True):
+def pile(sleep_speed, *, with_plate=True, contact_reuse=0.0, threads=None):
     """2 x 2 x 2 ice cubes dropped onto a floor (dry, strongly damped), and a steel-free
-    kinematic plate 2 cm above the pile's top, at rest."""
+    kinematic plate 2 cm above the pile's top, at rest; ``contact_reuse`` and ``threads`` are
+    the engine's (SimulationParameters)."""
     wb = WorldBuilder()
     for k in range(2):
         for j in range(2):
@@ -36,7 +37,8 @@ def pile(sleep_speed, *, with_plate=True):
                          position=(0.0, 0.0, top + 0.02), young_modulus=YOUNG, friction=0.5)
     world = wb.build()
     params = SimulationParameters(normal_damping=2.0, tangential_damping=1.0,
-                                  sleep_speed=sleep_speed)
+                                  sleep_speed=sleep_speed, contact_reuse=contact_reuse,
+                                  threads=threads)
     return world, Simulation(world, params, effects=("gravity", "damping", "friction",
                                                      "ridge_contact"))
 
