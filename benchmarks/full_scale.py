@@ -4,10 +4,10 @@ moving through it, timed per DEM step.
 For a ship scene the hull moves at the scene's initial velocity from a pose ``--advance`` m past
 the scene's initial position (in the rubble); for a punch scene the punch descends at its speed
 from ``--advance`` m below its start height. Prints one JSON line: ms per step, touching pairs,
-pairs in the Verlet list (tested by the narrow phase), the share of each kernel group, and the
-how the last step settled the listed pairs (boxes apart, a cached separating face, touching: the
-exact intersection, apart after the full test), the share of rubble bodies that moved less than
-``--still`` m over the timed steps (candidates for
+pairs in the Verlet list (tested by the narrow phase), the share of each kernel group, how the
+last step settled the listed pairs (boxes apart, a cached separating face, a separating axis
+where no face separates, touching: the exact intersection, apart after the full test), and the
+share of rubble bodies that moved less than ``--still`` m over the timed steps (candidates for
 sleeping) and whose speed stayed below ``--still-speed`` m/s. ``--sleep-speed V`` turns
 sleeping on (:mod:`dem_core.sleep`) and adds the share of pieces asleep at the end and the
 narrow-phased share of the pair list; give it with ``--warmup`` steps enough for the ridge to
@@ -127,10 +127,13 @@ def main(argv=None):
     aabb, pa, pb = sim.world_aabb, sim.pair_a, sim.pair_b
     boxes_meet = np.all((aabb[pa, :3] <= aabb[pb, 3:]) & (aabb[pb, :3] <= aabb[pa, 3:]), axis=1)
     apart = sim.pair_volume <= 0.0
+    no_face = boxes_meet & apart & (sim._pair_separator < 0)
+    axis = np.any(sim._pair_axis != 0.0, axis=1)
     settled_by = dict(boxes_apart=int(np.sum(~boxes_meet)),
                       separating_face=int(np.sum(boxes_meet & apart & (sim._pair_separator >= 0))),
+                      separating_axis=int(np.sum(no_face & axis)),
                       touching=int(np.sum(~apart)),
-                      full_test_apart=int(np.sum(boxes_meet & apart & (sim._pair_separator < 0))))
+                      full_test_apart=int(np.sum(no_face & ~axis)))
     where = {}
     if scene.kind == "punch":   # the base's depth below the waterline, m (as the punch CSV's)
         from dem_core.punch import punch_schedule

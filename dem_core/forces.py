@@ -45,8 +45,9 @@ OverlapScratch = namedtuple("OverlapScratch", "poly masks words flags")
 BodyArrays = namedtuple("BodyArrays", "position velocity quaternion omega_body inverse_mass "
                                       "young friction lc_radius")
 #: Per-pair outputs and history: spring (P, 3) N, force (P, 3) N on b, torque_a/b (P, 3) N m,
-#: volume (P,) m^3, separator (P,) int64 cached separating face (-1: none).
-PairArrays = namedtuple("PairArrays", "spring force torque_a torque_b volume separator")
+#: volume (P,) m^3, separator (P,) int64 cached separating face (-1: none), axis (P, 3) cached
+#: separating axis of a pair no face separates (unit, world frame, A to B; zeros: none).
+PairArrays = namedtuple("PairArrays", "spring force torque_a torque_b volume separator axis")
 #: The scene's planes: normal (Q, 3) unit (out of the solid), offset (Q,) m, velocity (Q, 3) m/s,
 #: young (Q,) Pa, friction (Q,), active (Q,) bool.
 PlaneArrays = namedtuple("PlaneArrays", "normal offset velocity young friction active")
@@ -54,7 +55,8 @@ PlaneArrays = namedtuple("PlaneArrays", "normal offset velocity young friction a
 #: (B, 3) added to, body_force (D, Q, 3) N, overlap (B,) m^3.
 PlaneContactArrays = namedtuple("PlaneContactArrays", "spring ext_force ext_torque body_force "
                                                       "overlap")
-from .overlap import convex_overlap_kernel, halfspace_clip_kernel, separating_face
+from .overlap import (_AXIS_MARGIN_REL, convex_overlap_kernel, halfspace_clip_kernel,
+                      separating_axis, separating_face)
 
 __all__ = [
     "BodyArrays", "OverlapScratch", "PairArrays", "PlaneArrays", "PlaneContactArrays",
@@ -147,28 +149,61 @@ def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, veloci
 
 
 @nb.njit(cache=True, inline="always")
-def _exact_overlap(p, a, b, polyhedra, world_aabb, pair_volume, pair_separator, poly, masks,
-                   words, flags):
-    """The exact overlap of pair p (dem_core.overlap), after its box test and its cached
-    separating face; updates that cache (reads pair_volume[p], the previous step's volume)."""
+def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
+                   pair_axis, poly, masks, words, flags):
+    """The exact overlap of pair p (dem_core.overlap), after its box test and, for a pair apart
+    at the previous step (pair_volume[p], read before it is overwritten), its cached separating
+    face or axis; updates those caches."""
     vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     volume = 0.0
     cx = cy = cz = nx = ny = nz = area = 0.0
-    if (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
+    if not (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
             and world_aabb[a, 1] <= world_aabb[b, 4]
             and world_aabb[b, 1] <= world_aabb[a, 4]
             and world_aabb[a, 2] <= world_aabb[b, 5]
             and world_aabb[b, 2] <= world_aabb[a, 5]):
-        separator = -1
-        if pair_volume[p] <= 0.0:
-            separator = separating_face(a, b, pair_separator[p], vertices, face_normal,
-                                        face_d, face_offset, vert_offset)
+        return volume, cx, cy, cz, nx, ny, nz, area
+    if pair_volume[p] <= 0.0:
+        separator = separating_face(a, b, pair_separator[p], vertices, face_normal, face_d,
+                                    face_offset, vert_offset)
         pair_separator[p] = separator
-        if separator < 0:
-            volume, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
-                a, b, vertices, face_normal, face_d, face_offset, loop_offset,
-                loop_vertex, vert_offset, poly, masks, words, flags)
-    return volume, cx, cy, cz, nx, ny, nz, area
+        if separator >= 0:
+            return volume, cx, cy, cz, nx, ny, nz, area
+        # no face plane separates: an edge-edge separation, or touching
+        hx = pair_axis[p, 0]
+        hy = pair_axis[p, 1]
+        hz = pair_axis[p, 2]
+        if hx == 0.0 and hy == 0.0 and hz == 0.0:
+            hx = position[b, 0] - position[a, 0]
+            hy = position[b, 1] - position[a, 1]
+            hz = position[b, 2] - position[a, 2]
+        found, hx, hy, hz = separating_axis(a, b, hx, hy, hz, vertices, vert_offset,
+                                            _axis_margin(a, b, world_aabb))
+        pair_axis[p, 0] = hx
+        pair_axis[p, 1] = hy
+        pair_axis[p, 2] = hz
+        if found:
+            return volume, cx, cy, cz, nx, ny, nz, area
+    else:
+        pair_separator[p] = -1
+    return convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
+                                 loop_vertex, vert_offset, poly, masks, words, flags)
+
+
+@nb.njit(cache=True, inline="always")
+def _axis_margin(a, b, world_aabb):
+    """m: the gap a separating axis must certify (dem_core.overlap._AXIS_MARGIN_REL x the
+    pair's length scale, largest box extent plus largest absolute coordinate, as the exact
+    kernel's eps): far beyond the exact kernel's tolerances, so that the pair it settles is
+    apart for that kernel too and skipping it changes no result."""
+    length = 0.0
+    magnitude = 0.0
+    for c in range(3):
+        length = max(length, world_aabb[a, c + 3] - world_aabb[a, c],
+                     world_aabb[b, c + 3] - world_aabb[b, c])
+        magnitude = max(magnitude, abs(world_aabb[a, c]), abs(world_aabb[a, c + 3]),
+                        abs(world_aabb[b, c]), abs(world_aabb[b, c + 3]))
+    return _AXIS_MARGIN_REL * (length + magnitude)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -192,7 +227,7 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
     """
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
-    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator = pairs
+    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
@@ -207,8 +242,8 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
             a = pair_a[p]
             b = pair_b[p]
             volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
-                p, a, b, polyhedra, world_aabb, pair_volume, pair_separator, poly, masks, words,
-                flags)
+                p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
+                pair_axis, poly, masks, words, flags)
             _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
                          quaternion, omega_body, inverse_mass, young, friction, lc_radius,
                          is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
@@ -297,7 +332,7 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
     """
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
-    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator = pairs
+    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
@@ -316,8 +351,8 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
             reused[p] = was_reused
             if not was_reused:
                 volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
-                    p, a, b, polyhedra, world_aabb, pair_volume, pair_separator, poly, masks,
-                    words, flags)
+                    p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
+                    pair_axis, poly, masks, words, flags)
                 g = reuse_geometry[p]
                 g[0] = 0.0                     # no reference (V0 = 0) unless touching
                 if volume > 0.0 and area > 0.0:

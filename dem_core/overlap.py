@@ -57,6 +57,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -309,6 +311,195 @@ def separating_face(a, b, hint, vertices, face_normal, face_d, face_offset, vert
         if f != hint and _plane_separates(f, vb0, vb1, vertices, face_normal, face_d):
             return f
     return -1
+
+
+# A certified separating axis needs a gap of this many pair length scales (L + max|x|, as eps):
+# 1e4 x the clipping tolerance, so the exact kernel is certain to find the pair apart too.
+_AXIS_MARGIN_REL = 1e-8
+_AXIS_ITERATIONS = 24
+
+
+@nb.njit(cache=True, inline="always")
+def _support_gap(va0, va1, vb0, vb1, vertices, dx, dy, dz):
+    """(max over A of d·x - min over B of d·x, the A and B vertices attaining them): the
+    support point of the Minkowski difference A - B in direction d (its d-component first)."""
+    best_a = -np.inf
+    ia = va0
+    for v in range(va0, va1):
+        t = dx * vertices[v, 0] + dy * vertices[v, 1] + dz * vertices[v, 2]
+        if t > best_a:
+            best_a = t
+            ia = v
+    best_b = np.inf
+    ib = vb0
+    for v in range(vb0, vb1):
+        t = dx * vertices[v, 0] + dy * vertices[v, 1] + dz * vertices[v, 2]
+        if t < best_b:
+            best_b = t
+            ib = v
+    return best_a - best_b, ia, ib
+
+
+@nb.njit(cache=True, inline="always")
+def _cross(ax, ay, az, bx, by, bz):
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@nb.njit(cache=True, inline="always")
+def _dot(ax, ay, az, bx, by, bz):
+    return ax * bx + ay * by + az * bz
+
+
+@nb.njit(cache=True)
+def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin):
+    """(found, dx, dy, dz): a unit direction d with max over A of d·x + margin < min over B of
+    d·x, i.e. a plane normal to d separates a and b by more than ``margin`` m; found False
+    (and zeros) when none was found.
+
+    For the pairs no face plane separates (edge-edge separations, see
+    :func:`separating_face`). The direction ``hint`` (from A towards B, e.g. the axis that
+    separated the pair at the previous step, or the line between the centroids; zero: the
+    line between the bodies' first vertices) is tested first; from it, GJK
+    (Gilbert-Johnson-Keerthi) searches the Minkowski difference A - B, at most
+    _AXIS_ITERATIONS support evaluations. Every direction returned is certified by the
+    support test over all vertices of both bodies, so an error or an early stop of the simplex
+    search can only cost a missed axis (the caller then runs the exact kernel), never a wrong
+    "apart"."""
+    va0 = vert_offset[a]
+    va1 = vert_offset[a + 1]
+    vb0 = vert_offset[b]
+    vb1 = vert_offset[b + 1]
+    dx, dy, dz = hint_x, hint_y, hint_z
+    if dx == 0.0 and dy == 0.0 and dz == 0.0:
+        dx = vertices[vb0, 0] - vertices[va0, 0]
+        dy = vertices[vb0, 1] - vertices[va0, 1]
+        dz = vertices[vb0, 2] - vertices[va0, 2]
+    # the simplex: up to 4 points of A - B, the newest last (p1 .. p4 by count)
+    n = 0
+    p1x = p1y = p1z = p2x = p2y = p2z = p3x = p3y = p3z = 0.0
+    for _ in range(_AXIS_ITERATIONS):
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if not norm > 0.0:
+            return False, 0.0, 0.0, 0.0
+        gap, ia, ib = _support_gap(va0, va1, vb0, vb1, vertices, dx, dy, dz)
+        if gap < -margin * norm:
+            return True, dx / norm, dy / norm, dz / norm
+        # new support point w of A - B in direction -(-d): GJK searches towards the origin,
+        # d points from the simplex to the origin
+        wx = vertices[ia, 0] - vertices[ib, 0]
+        wy = vertices[ia, 1] - vertices[ib, 1]
+        wz = vertices[ia, 2] - vertices[ib, 2]
+        if n > 0 and _dot(wx, wy, wz, dx, dy, dz) <= 0.0:
+            return False, 0.0, 0.0, 0.0   # no progress past the origin: near touching
+        # w is the newest point "a"; the origin's direction from it is ao = -w
+        ax, ay, az = wx, wy, wz
+        aox, aoy, aoz = -wx, -wy, -wz
+        if n == 0:
+            p1x, p1y, p1z = ax, ay, az
+            n = 1
+            dx, dy, dz = aox, aoy, aoz
+            continue
+        if n == 1:            # line p1-a
+            abx, aby, abz = p1x - ax, p1y - ay, p1z - az
+            if _dot(abx, aby, abz, aox, aoy, aoz) > 0.0:
+                tx, ty, tz = _cross(abx, aby, abz, aox, aoy, aoz)
+                dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
+                p2x, p2y, p2z = ax, ay, az
+                n = 2
+            else:
+                p1x, p1y, p1z = ax, ay, az
+                dx, dy, dz = aox, aoy, aoz
+            continue
+        if n == 2:            # triangle p1-p2-a (c = p1, b = p2)
+            bx, by, bz = p2x, p2y, p2z
+            cx, cy, cz = p1x, p1y, p1z
+            abx, aby, abz = bx - ax, by - ay, bz - az
+            acx, acy, acz = cx - ax, cy - ay, cz - az
+            nx, ny, nz = _cross(abx, aby, abz, acx, acy, acz)
+            ex, ey, ez = _cross(nx, ny, nz, acx, acy, acz)     # in the plane, out of edge ac
+            if _dot(ex, ey, ez, aox, aoy, aoz) > 0.0:
+                if _dot(acx, acy, acz, aox, aoy, aoz) > 0.0:   # region of edge ac
+                    tx, ty, tz = _cross(acx, acy, acz, aox, aoy, aoz)
+                    dx, dy, dz = _cross(tx, ty, tz, acx, acy, acz)
+                    p1x, p1y, p1z = cx, cy, cz
+                    p2x, p2y, p2z = ax, ay, az
+                    n = 2
+                    continue
+                if _dot(abx, aby, abz, aox, aoy, aoz) > 0.0:   # region of edge ab
+                    tx, ty, tz = _cross(abx, aby, abz, aox, aoy, aoz)
+                    dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
+                    p1x, p1y, p1z = bx, by, bz
+                    p2x, p2y, p2z = ax, ay, az
+                    n = 2
+                    continue
+                p1x, p1y, p1z = ax, ay, az
+                n = 1
+                dx, dy, dz = aox, aoy, aoz
+                continue
+            fx, fy, fz = _cross(abx, aby, abz, nx, ny, nz)     # in the plane, out of edge ab
+            if _dot(fx, fy, fz, aox, aoy, aoz) > 0.0:
+                if _dot(abx, aby, abz, aox, aoy, aoz) > 0.0:
+                    tx, ty, tz = _cross(abx, aby, abz, aox, aoy, aoz)
+                    dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
+                    p1x, p1y, p1z = bx, by, bz
+                    p2x, p2y, p2z = ax, ay, az
+                    n = 2
+                    continue
+                p1x, p1y, p1z = ax, ay, az
+                n = 1
+                dx, dy, dz = aox, aoy, aoz
+                continue
+            # above or below the triangle: keep it, wound so that its normal faces the origin
+            if _dot(nx, ny, nz, aox, aoy, aoz) > 0.0:
+                p1x, p1y, p1z = cx, cy, cz
+                p2x, p2y, p2z = bx, by, bz
+                dx, dy, dz = nx, ny, nz
+            else:
+                p1x, p1y, p1z = bx, by, bz
+                p2x, p2y, p2z = cx, cy, cz
+                dx, dy, dz = -nx, -ny, -nz
+            p3x, p3y, p3z = ax, ay, az
+            n = 3
+            continue
+        # tetrahedron p1-p2-p3-a (d = p1, c = p2, b = p3); the origin is on the side of
+        # triangle p1-p2-p3 that faces a
+        bx, by, bz = p3x, p3y, p3z
+        cx, cy, cz = p2x, p2y, p2z
+        qx, qy, qz = p1x, p1y, p1z
+        abx, aby, abz = bx - ax, by - ay, bz - az
+        acx, acy, acz = cx - ax, cy - ay, cz - az
+        adx, ady, adz = qx - ax, qy - ay, qz - az
+        n_abc = _cross(abx, aby, abz, acx, acy, acz)
+        n_acd = _cross(acx, acy, acz, adx, ady, adz)
+        n_adb = _cross(adx, ady, adz, abx, aby, abz)
+        # orient each face normal away from the fourth vertex
+        if _dot(n_abc[0], n_abc[1], n_abc[2], adx, ady, adz) > 0.0:
+            n_abc = (-n_abc[0], -n_abc[1], -n_abc[2])
+        if _dot(n_acd[0], n_acd[1], n_acd[2], abx, aby, abz) > 0.0:
+            n_acd = (-n_acd[0], -n_acd[1], -n_acd[2])
+        if _dot(n_adb[0], n_adb[1], n_adb[2], acx, acy, acz) > 0.0:
+            n_adb = (-n_adb[0], -n_adb[1], -n_adb[2])
+        # the face the origin lies most outside of becomes the triangle to go on from
+        s_abc = _dot(n_abc[0], n_abc[1], n_abc[2], aox, aoy, aoz)
+        s_acd = _dot(n_acd[0], n_acd[1], n_acd[2], aox, aoy, aoz)
+        s_adb = _dot(n_adb[0], n_adb[1], n_adb[2], aox, aoy, aoz)
+        if s_abc <= 0.0 and s_acd <= 0.0 and s_adb <= 0.0:
+            return False, 0.0, 0.0, 0.0   # the origin is inside: the bodies overlap
+        if s_abc >= s_acd and s_abc >= s_adb:
+            p1x, p1y, p1z = cx, cy, cz
+            p2x, p2y, p2z = bx, by, bz
+            dx, dy, dz = n_abc
+        elif s_acd >= s_adb:
+            p1x, p1y, p1z = qx, qy, qz
+            p2x, p2y, p2z = cx, cy, cz
+            dx, dy, dz = n_acd
+        else:
+            p1x, p1y, p1z = bx, by, bz
+            p2x, p2y, p2z = qx, qy, qz
+            dx, dy, dz = n_adb
+        p3x, p3y, p3z = ax, ay, az
+        n = 3
+    return False, 0.0, 0.0, 0.0
 
 
 @nb.njit(cache=True)

@@ -45,7 +45,7 @@ from .geometry import update_world_geometry
 from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
                         kick_kernel, stable_time_step)
 from .overlap import make_batch_scratch
-from .sleep import awake_lists, quiet_kernel, sleep_decision_kernel
+from .sleep import awake_lists, sleep_step_kernel
 from .threads import thread_tuner
 from .world import World
 
@@ -259,7 +259,7 @@ class Simulation:
         self.sleeping = np.zeros(n, dtype=np.bool_)   # dynamic bodies asleep (dem_core.sleep)
         self._quiet = np.zeros(n, dtype=np.bool_)
         self._quiet_steps = np.zeros(n, dtype=np.int64)
-        self._new_sleeping = np.zeros(n, dtype=np.bool_)
+        self._blocked = np.zeros(n, dtype=np.bool_)
         self._frozen_ext_force = np.zeros((n, 3))      # body loads of sleeping bodies
         self._frozen_ext_torque = np.zeros((n, 3))
         self._awake = self._dynamic
@@ -352,6 +352,7 @@ class Simulation:
         keys = self.pair_a * n + self.pair_b
         spring = np.zeros((m, 3))
         separator = np.full(m, -1, dtype=np.int64)
+        axis = np.zeros((m, 3))
         reuse_geometry = np.zeros((m if self._contact_reuse > 0.0 else 0, 15))
         self._reused = np.zeros(reuse_geometry.shape[0], dtype=np.bool_)
         if old_keys is not None and old_keys.size and m:
@@ -360,6 +361,7 @@ class Simulation:
             hit = old_keys[idx_c] == keys
             spring[hit] = old_spring[idx_c[hit]]
             separator[hit] = self._pair_separator[idx_c[hit]]
+            axis[hit] = self._pair_axis[idx_c[hit]]
             if self._contact_reuse > 0.0:
                 reuse_geometry[hit] = self._reuse_geometry[idx_c[hit]]
         pair_force = np.zeros((m, 3))
@@ -375,7 +377,8 @@ class Simulation:
             volume[hit] = self.pair_volume[old]
         self._pair_keys = keys
         self.pair_spring = spring
-        self._pair_separator = separator  # speed-up cache only: results do not depend on it
+        self._pair_separator = separator  # speed-up caches only: results do not depend on them
+        self._pair_axis = axis
         self._reuse_geometry = reuse_geometry   # contact reuse references (results depend on it)
         self.pair_force = pair_force
         self._pair_torque_a = torque_a
@@ -480,7 +483,8 @@ class Simulation:
         t0 = self._tick("planes", t0)
         if self.pair_a.size:
             pairs = fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
-                                  self._pair_torque_b, self.pair_volume, self._pair_separator)
+                                  self._pair_torque_b, self.pair_volume, self._pair_separator,
+                                  self._pair_axis)
             scratch = fk.OverlapScratch(poly_c, masks_c, words_c, flags_c)
             if self._contact_reuse > 0.0:
                 fk.pair_contact_reuse_kernel(
@@ -596,28 +600,14 @@ class Simulation:
                 self.wake_all()
             self._quiet_steps[d] = 0
             return
-        quiet_kernel(d, w.velocity, w.omega_body, self.force, self.torque, w.inverse_mass,
-                     w.inertia, w.geometry.bounding_radius, self._sleep_speed,
-                     self.params.sleep_steps * self.dt, self._quiet)
-        sleep_decision_kernel(d, self._quiet, self.sleeping, self._quiet_steps,
-                              int(self.params.sleep_steps), self._body_pair_offset,
-                              self._body_pair_index, self.pair_a, self.pair_b, self.pair_volume,
-                              w.kinematic, self._new_sleeping)
-        new = self._new_sleeping[d]
-        old = self.sleeping[d]
-        if np.array_equal(new, old):
-            return
-        fell = d[new & ~old]
-        woke = d[old & ~new]
-        w.velocity[fell] = 0.0
-        w.omega_body[fell] = 0.0
-        self._frozen_ext_force[fell] = self._ext_force[fell]
-        self._frozen_ext_torque[fell] = self._ext_torque[fell]
-        self._frozen_ext_force[woke] = 0.0
-        self._frozen_ext_torque[woke] = 0.0
-        self._quiet_steps[woke] = 0
-        self.sleeping[d] = new
-        self._update_awake_lists()
+        changed = sleep_step_kernel(
+            d, w.velocity, w.omega_body, self.force, self.torque, w.inverse_mass, w.inertia,
+            w.geometry.bounding_radius, self._sleep_speed, self.params.sleep_steps * self.dt,
+            int(self.params.sleep_steps), self.pair_a, self.pair_b, self.pair_volume,
+            w.kinematic, self._quiet, self._blocked, self.sleeping, self._quiet_steps,
+            self._ext_force, self._ext_torque, self._frozen_ext_force, self._frozen_ext_torque)
+        if changed:
+            self._update_awake_lists()
 
     def wake_all(self):
         """Wake every sleeping body (e.g. after editing the state by hand)."""

@@ -29,56 +29,83 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["awake_lists", "quiet_kernel", "sleep_decision_kernel"]
+__all__ = ["awake_lists", "sleep_step_kernel"]
 
 
-@nb.njit(cache=True, parallel=True)
-def quiet_kernel(bodies, velocity, omega_body, force, torque, inverse_mass, inertia,
-                 bounding_radius, sleep_speed, window, quiet):
-    """quiet[i] for every i in ``bodies`` (see the module docstring); window T in s."""
-    for k in nb.prange(bodies.shape[0]):
-        i = bodies[k]
-        r = bounding_radius[i]
-        v = math.sqrt(velocity[i, 0] ** 2 + velocity[i, 1] ** 2 + velocity[i, 2] ** 2)
-        w = math.sqrt(omega_body[i, 0] ** 2 + omega_body[i, 1] ** 2 + omega_body[i, 2] ** 2)
-        f = math.sqrt(force[i, 0] ** 2 + force[i, 1] ** 2 + force[i, 2] ** 2)
-        t = math.sqrt(torque[i, 0] ** 2 + torque[i, 1] ** 2 + torque[i, 2] ** 2)
-        j_min = min(inertia[i, 0], min(inertia[i, 1], inertia[i, 2]))
-        quiet[i] = (v < sleep_speed and w * r < sleep_speed
-                    and f * inverse_mass[i] * window < sleep_speed
-                    and t / j_min * r * window < sleep_speed)
+@nb.njit(cache=True, inline="always")
+def _is_quiet(i, velocity, omega_body, force, torque, inverse_mass, inertia, bounding_radius,
+              sleep_speed, window):
+    """Body i is quiet (see the module docstring); window T in s."""
+    r = bounding_radius[i]
+    v = math.sqrt(velocity[i, 0] ** 2 + velocity[i, 1] ** 2 + velocity[i, 2] ** 2)
+    w = math.sqrt(omega_body[i, 0] ** 2 + omega_body[i, 1] ** 2 + omega_body[i, 2] ** 2)
+    f = math.sqrt(force[i, 0] ** 2 + force[i, 1] ** 2 + force[i, 2] ** 2)
+    t = math.sqrt(torque[i, 0] ** 2 + torque[i, 1] ** 2 + torque[i, 2] ** 2)
+    j_min = min(inertia[i, 0], min(inertia[i, 1], inertia[i, 2]))
+    return (v < sleep_speed and w * r < sleep_speed
+            and f * inverse_mass[i] * window < sleep_speed
+            and t / j_min * r * window < sleep_speed)
 
 
-@nb.njit(cache=True, parallel=True)
-def sleep_decision_kernel(bodies, quiet, sleeping, quiet_steps, sleep_steps, body_pair_offset,
-                          body_pair_index, pair_a, pair_b, pair_volume, kinematic,
-                          new_sleeping):
-    """new_sleeping[i] for every dynamic body i in ``bodies``; updates quiet_steps[i].
+@nb.njit(cache=True)
+def sleep_step_kernel(bodies, velocity, omega_body, force, torque, inverse_mass, inertia,
+                      bounding_radius, sleep_speed, window, sleep_steps, pair_a, pair_b,
+                      pair_volume, kinematic, quiet, blocked, sleeping, quiet_steps, ext_force,
+                      ext_torque, frozen_ext_force, frozen_ext_torque):
+    """One step's sleep and wake decisions for the dynamic ``bodies``, applied; returns how
+    many bodies changed state.
 
     A body is *calm* when it is quiet and every touching contact (pair_volume > 0) is with a
     quiet dynamic body. A sleeping body stays asleep while calm; an awake one falls asleep once
-    calm with ``sleep_steps`` consecutive quiet steps. Reads only ``quiet`` and the pair arrays,
-    so the result does not depend on the order in which bodies are visited."""
-    for k in nb.prange(bodies.shape[0]):
+    calm with ``sleep_steps`` consecutive quiet steps (quiet_steps counts them). A body that
+    falls asleep stops (velocity and angular velocity zero) and freezes its body loads
+    (ext_force/ext_torque, N and N m, into frozen_ext_force/frozen_ext_torque); one that wakes
+    drops them and restarts its count. quiet and blocked (B,) bool are scratch.
+
+    Serial, in three passes (quiet bodies; pairs that block a body: touching a structure or a
+    body that is not quiet; the decisions), each from the step's end state only, so the result
+    does not depend on the visiting order or the thread count. One serial kernel instead of
+    parallel ones: the work is a few microseconds per thousand bodies, less than the start of
+    a parallel region on shared cores."""
+    for k in range(bodies.shape[0]):
+        i = bodies[k]
+        quiet[i] = _is_quiet(i, velocity, omega_body, force, torque, inverse_mass, inertia,
+                             bounding_radius, sleep_speed, window)
+        blocked[i] = False
+    for p in range(pair_a.shape[0]):
+        if pair_volume[p] <= 0.0:
+            continue
+        a = pair_a[p]
+        b = pair_b[p]
+        if kinematic[b] or not quiet[b]:
+            blocked[a] = True
+        if kinematic[a] or not quiet[a]:
+            blocked[b] = True
+    changed = 0
+    for k in range(bodies.shape[0]):
         i = bodies[k]
         if quiet[i]:
             quiet_steps[i] += 1
         else:
             quiet_steps[i] = 0
-        calm = quiet[i]
-        if calm:
-            for e in range(body_pair_offset[i], body_pair_offset[i + 1]):
-                p = body_pair_index[e]
-                if pair_volume[p] <= 0.0:
-                    continue
-                j = pair_b[p] if pair_a[p] == i else pair_a[p]
-                if kinematic[j] or not quiet[j]:
-                    calm = False
-                    break
-        if sleeping[i]:
-            new_sleeping[i] = calm
-        else:
-            new_sleeping[i] = calm and quiet_steps[i] >= sleep_steps
+        calm = quiet[i] and not blocked[i]
+        asleep = calm if sleeping[i] else calm and quiet_steps[i] >= sleep_steps
+        if asleep == sleeping[i]:
+            continue
+        changed += 1
+        sleeping[i] = asleep
+        for c in range(3):
+            if asleep:
+                velocity[i, c] = 0.0
+                omega_body[i, c] = 0.0
+                frozen_ext_force[i, c] = ext_force[i, c]
+                frozen_ext_torque[i, c] = ext_torque[i, c]
+            else:
+                frozen_ext_force[i, c] = 0.0
+                frozen_ext_torque[i, c] = 0.0
+        if not asleep:
+            quiet_steps[i] = 0
+    return changed
 
 
 def awake_lists(dynamic: np.ndarray, sleeping: np.ndarray, pair_a: np.ndarray,

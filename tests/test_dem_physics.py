@@ -220,8 +220,8 @@ def test_rubble_pile_comes_to_rest():
 
 
 def test_cached_separating_planes_change_no_contact():
-    """The engine settles most apart pairs by a separating plane cached from the previous step
-    (temporal coherence). During a short run of a two-layer pile whose upper layer is shifted by
+    """The engine settles most apart pairs by a separating plane (a face's, or, where no face
+    separates, an axis found by GJK) cached from the previous step (temporal coherence). During a short run of a two-layer pile whose upper layer is shifted by
     a quarter of the grid pitch (each upper piece rests on one lower piece, and its box overlaps
     neighbours it does not touch), the contact volumes must equal the full narrow phase run
     afresh on the same state, and the cache must have been used."""
@@ -239,7 +239,7 @@ def test_cached_separating_planes_change_no_contact():
                            0.0105 + 0.021 * layer])
     world, sim = _pile_in_a_box(rubble, pos, side)
     g = world.geometry
-    cached = touching = 0
+    cached = touching = axes = 0
     for _ in range(4):
         sim.step(int(0.05 / sim.dt))
         m = sim.pair_a.size
@@ -251,7 +251,8 @@ def test_cached_separating_planes_change_no_contact():
                                       np.where(sim.pair_volume > 0.0, sim.pair_volume, 0.0))
         cached += np.count_nonzero(sim._pair_separator >= 0)
         touching += np.count_nonzero(sim.pair_volume > 0)
-    assert cached >= 10 and touching >= 80, (cached, touching)
+        axes += np.count_nonzero(np.any(sim._pair_axis != 0.0, axis=1))
+    assert cached >= 10 and touching >= 80 and axes >= 1, (cached, touching, axes)
 
 
 def test_guard_stops_on_nan_with_particle_and_time():

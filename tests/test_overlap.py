@@ -15,7 +15,7 @@ import dem_core
 from dem_core.geometry import pack_polyhedra
 from dem_core.overlap import (convex_overlap_kernel, halfspace_batch_kernel,
                               halfspace_clip_kernel, make_batch_scratch, make_overlap_scratch,
-                              overlap_batch_kernel, separating_face)
+                              overlap_batch_kernel, separating_axis, separating_face)
 
 VOLUME_RTOL = 1e-9
 CENTROID_TOL = 1e-9  # relative to the bodies' size (~1 m here)
@@ -252,6 +252,50 @@ def test_separating_face_only_for_separated_pairs_and_hint_first():
     assert separating_face(0, 1, -1, g2.vertices, g2.face_normal, g2.face_d, g2.face_offset,
                            g2.vert_offset) == -1
     assert dem_core.overlap(a, b).volume == 0.0
+
+
+def test_separating_axis_only_for_separated_pairs_and_exact_kernel_agrees():
+    """The engine's cached separating axis for the pairs no face plane separates: a direction
+    returned by separating_axis separates the raw vertices by more than the margin (numpy),
+    such pairs have no common interior (scipy LP) and the exact kernel gives them exactly 0
+    (so skipping it changes no result); pairs with an interior never get one, from any hint;
+    a still-valid hint is returned as is; crossed ridges apart by 1e-5 to 0.1 m, where no face
+    separates, always get one."""
+    rng = np.random.default_rng(18)
+    margin = 1e-6
+    apart_ridges = [crossed_edges(rng, -g) for g in np.geomspace(1e-5, 0.1, 40)]
+    pairs = ([(random_polyhedron(rng), random_polyhedron(rng) + 1.6 * rng.normal(size=3))
+              for _ in range(300)] + apart_ridges
+             + [crossed_edges(rng, d) for d in rng.uniform(1e-4, 0.3, 40)])
+    geom = pack_polyhedra([v for pair in pairs for v in pair])
+    volume, _, normal, area = batch_overlap(pairs)
+    found = 0
+    for k, (a, b) in enumerate(pairs):
+        ia, ib = 2 * k, 2 * k + 1
+        hints = [b.mean(axis=0) - a.mean(axis=0), np.zeros(3), rng.normal(size=3)]
+        interior_checked = False
+        for hint in hints:
+            ok, *axis = separating_axis(ia, ib, *hint, geom.vertices, geom.vert_offset, margin)
+            if not ok:
+                assert axis == [0.0, 0.0, 0.0]
+                continue
+            d = np.array(axis)
+            assert abs(np.linalg.norm(d) - 1.0) < 1e-12
+            assert (a @ d).max() + margin < (b @ d).min()
+            if not interior_checked:
+                assert scipy_intersection(a, b)[0] == 0.0
+                interior_checked = True
+            assert volume[k] == 0.0 and area[k] == 0.0 and np.all(normal[k] == 0.0)
+            again = separating_axis(ia, ib, *d, geom.vertices, geom.vert_offset, margin)
+            assert again[0] and np.allclose(again[1:], d, rtol=0, atol=1e-15)
+            found += 1
+    assert found >= 300
+    for a, b in apart_ridges:
+        g2 = pack_polyhedra([a, b])
+        assert separating_face(0, 1, -1, g2.vertices, g2.face_normal, g2.face_d,
+                               g2.face_offset, g2.vert_offset) == -1
+        assert separating_axis(0, 1, *(b.mean(axis=0) - a.mean(axis=0)), g2.vertices,
+                               g2.vert_offset, margin)[0]
 
 
 # ------------------------------------------------------------------ normal = -grad V, |grad| = A0
