@@ -333,11 +333,13 @@ class SweepAndPrune:
 
 
 @nb.njit(cache=True)
-def needs_rebuild(position, quaternion, reference_position, reference_quaternion,
+def needs_rebuild(bodies, position, quaternion, reference_position, reference_quaternion,
                   bounding_radius, margin):
-    """True when some body's vertices may have moved more than ``margin`` (m) since the list was
-    built: |Δx| + r_bound · (rotation angle) > margin, a bound on any vertex displacement."""
-    for i in range(position.shape[0]):
+    """True when the vertices of one of the listed bodies may have moved more than ``margin``
+    (m) since the list was built: |Δx| + r_bound · (rotation angle) > margin, a bound on any
+    vertex displacement."""
+    for k in range(bodies.shape[0]):
+        i = bodies[k]
         dx = position[i, 0] - reference_position[i, 0]
         dy = position[i, 1] - reference_position[i, 1]
         dz = position[i, 2] - reference_position[i, 2]

@@ -547,12 +547,12 @@ def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, b
 
 
 @nb.njit(cache=True, parallel=True)
-def gather_kernel(body_pair_offset, body_pair_index, pair_a, pair_force, pair_torque_a,
+def gather_kernel(bodies, body_pair_offset, body_pair_index, pair_a, pair_force, pair_torque_a,
                   pair_torque_b, ext_force, ext_torque, force, torque):
     """force/torque[i] = ext[i] + the pair contributions of body i, summed in the fixed order of
-    its CSR list (deterministic, no races)."""
-    n = force.shape[0]
-    for i in nb.prange(n):
+    its CSR list (deterministic, no races), for each i in ``bodies``."""
+    for k in nb.prange(bodies.shape[0]):
+        i = bodies[k]
         fx = ext_force[i, 0]
         fy = ext_force[i, 1]
         fz = ext_force[i, 2]

@@ -20,10 +20,11 @@ body-to-world rotation):
         .world_arrays() -> (world_vertices, world_face_normal, world_face_d, world_aabb) zeroed,
                            shapes (NV,3), (NF,3), (NF,), (B,6)
 
-    update_world_geometry(position, quaternion, vert_offset, body_vertices, face_offset,
-                          body_face_normal, body_face_d,
+    update_world_geometry(bodies, position, quaternion, vert_offset, body_vertices,
+                          face_offset, body_face_normal, body_face_d,
                           world_vertices, world_face_normal, world_face_d, world_aabb) -> None
-        numba, parallel (prange over bodies), cache=True. position (B,3), quaternion (B,4).
+        numba, parallel (prange over bodies), cache=True. bodies (K,) int64: the bodies to
+        update (the others' rows are left as they are), position (B,3), quaternion (B,4).
         Writes x_w = R q x_b + p, n_w = R n_b, d_w = d_b + n_w.p, aabb rows
         (xmin, ymin, zmin, xmax, ymax, zmax).
 
@@ -213,15 +214,16 @@ def pack_polyhedra(list_of_vertex_arrays) -> ConvexGeometry:
 
 
 @nb.njit(cache=True, parallel=True)
-def update_world_geometry(position, quaternion, vert_offset, body_vertices, face_offset,
-                          body_face_normal, body_face_d,
+def update_world_geometry(bodies, position, quaternion, vert_offset, body_vertices,
+                          face_offset, body_face_normal, body_face_d,
                           world_vertices, world_face_normal, world_face_d, world_aabb):
-    """World-frame vertices, face planes and AABBs of all bodies from their poses.
+    """World-frame vertices, face planes and AABBs of the listed bodies from their poses.
 
-    position (B,3) m, quaternion (B,4) unit wxyz body-to-world. Outputs are written in place.
+    bodies (K,) int64 (the others' rows are left as they are), position (B,3) m, quaternion
+    (B,4) unit wxyz body-to-world. Outputs are written in place.
     """
-    n_bodies = vert_offset.shape[0] - 1
-    for body in nb.prange(n_bodies):
+    for k in nb.prange(bodies.shape[0]):
+        body = bodies[k]
         w = quaternion[body, 0]
         x = quaternion[body, 1]
         y = quaternion[body, 2]

@@ -14,6 +14,11 @@ face-face touching); per face, bitmasks of "vertex outside plane j" give the fac
 outside some plane (culled) and the planes that cut a face (only those clip it); a face whose
 box misses the other body's box is skipped; planes of faces that miss the other body are left
 out (valid when A∩B is not empty, checked afterwards on the centroid, else redone in full).
+Before the kernel, the engine (dem_core.forces) uses temporal coherence for a pair that was
+apart at the previous step: its cached separating face (separating_face) and, where no face
+separates (an edge-edge separation), its cached separating axis (separating_axis: GJK from the
+last axis, every axis certified on all vertices by a gap of 1e-8 x the length scale below, 10^4
+eps), so the kernel only runs for pairs that may touch and its results are unchanged.
 
 Tolerances (pair length scale L = largest AABB extent of the two bodies, plus the largest
 absolute coordinate, so that round-off in world coordinates is covered):

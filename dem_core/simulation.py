@@ -45,7 +45,7 @@ from .geometry import update_world_geometry
 from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
                         kick_kernel, stable_time_step)
 from .overlap import make_batch_scratch
-from .sleep import awake_lists, sleep_step_kernel
+from .sleep import any_plane_moving, awake_lists, sleep_step_kernel
 from .threads import thread_tuner
 from .world import World
 
@@ -264,6 +264,13 @@ class Simulation:
         self._frozen_ext_torque = np.zeros((n, 3))
         self._awake = self._dynamic
         self._awake_slots = np.arange(d.size, dtype=np.int64)
+        self._all_bodies = np.arange(n, dtype=np.int64)
+        self._is_dynamic = np.zeros(n, dtype=np.bool_)
+        self._is_dynamic[d] = True
+        # with bodies asleep, per-body kernels skip what cannot have changed (see
+        # _update_awake_lists); these flags make the next evaluation cover every body
+        self._geometry_all = True   # world geometry (after a state edit or restore)
+        self._sums_all = True       # gather and guard (also after a pair list rebuild)
         self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
         self._place_structures(0.0)
         self._forces_valid = False
@@ -392,18 +399,32 @@ class Simulation:
         offset = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.bincount(owner, minlength=n), out=offset[1:])
         self._body_pair_offset = offset
+        self._sums_all = True
         self._update_awake_lists()
 
     def _update_awake_lists(self):
         """Awake bodies, their slots and the pairs to narrow-phase, after the sleep state or
-        the pair list changed."""
+        the pair list changed; and the bodies per-body kernels must visit: those that move
+        (not asleep: world geometry, the rebuild test) and those whose summed loads can change
+        (not asleep, or in a narrow-phased pair: gather, guard). A sleeping body in no such
+        pair has kept its pose, its frozen body loads and its pairs' results since the last
+        evaluation, so recomputing it would give the same bits (after a pair list rebuild its
+        sums are redone once, in the new pair order: _sums_all)."""
         if self.sleeping.any():
             self._awake, self._awake_slots, self._active_pairs = awake_lists(
                 self._dynamic, self.sleeping, self.pair_a, self.pair_b)
+            self._moving = np.flatnonzero(~self.sleeping)
+            changing = ~self.sleeping
+            changing[self.pair_a[self._active_pairs]] = True
+            changing[self.pair_b[self._active_pairs]] = True
+            self._changing = np.flatnonzero(changing)
+            self._changing_dynamic = np.flatnonzero(changing & self._is_dynamic)
         else:
             self._awake = self._dynamic
             self._awake_slots = np.arange(self._dynamic.size, dtype=np.int64)
             self._active_pairs = np.arange(self.pair_a.size, dtype=np.int64)
+            self._moving = self._changing = self._all_bodies
+            self._changing_dynamic = self._dynamic
 
     def _rebuild(self):
         w = self.world
@@ -423,7 +444,9 @@ class Simulation:
     def _update_geometry(self):
         w = self.world
         g = w.geometry
-        update_world_geometry(w.position, w.quaternion, g.vert_offset, g.vertices, g.face_offset,
+        bodies = self._all_bodies if self._geometry_all else self._moving
+        self._geometry_all = False
+        update_world_geometry(bodies, w.position, w.quaternion, g.vert_offset, g.vertices, g.face_offset,
                               g.face_normal, g.face_d, self.world_vertices,
                               self.world_face_normal, self.world_face_d, self.world_aabb)
 
@@ -439,7 +462,7 @@ class Simulation:
         p = self.params
         self._update_geometry()
         t0 = self._tick("geometry", t0)
-        if self.rebuild_count == 0 or bp.needs_rebuild(w.position, w.quaternion,
+        if self.rebuild_count == 0 or bp.needs_rebuild(self._moving, w.position, w.quaternion,
                                                        self._ref_position, self._ref_quaternion,
                                                        g.bounding_radius, self._skin):
             self._rebuild()
@@ -496,7 +519,8 @@ class Simulation:
                     self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
                     scratch, bodies, w.is_rubble, law, spring_dt, pairs)
         t0 = self._tick("contacts", t0)
-        fk.gather_kernel(self._body_pair_offset, self._body_pair_index, self.pair_a,
+        fk.gather_kernel(self._all_bodies if self._sums_all else self._changing,
+                         self._body_pair_offset, self._body_pair_index, self.pair_a,
                          self.pair_force, self._pair_torque_a, self._pair_torque_b,
                          self._ext_force, self._ext_torque, self.force, self.torque)
         if self._struct_force.shape[0]:
@@ -509,7 +533,9 @@ class Simulation:
 
     def _guard(self):
         w = self.world
-        code, body, value = fk.guard_kernel(self._dynamic, w.position, w.quaternion, w.velocity,
+        bodies = self._dynamic if self._sums_all else self._changing_dynamic
+        self._sums_all = False
+        code, body, value = fk.guard_kernel(bodies, w.position, w.quaternion, w.velocity,
                                             w.omega_body, self._body_pair_offset,
                                             self._body_pair_index, self.pair_volume,
                                             self._plane_overlap, w.volume,
@@ -594,8 +620,7 @@ class Simulation:
         (:mod:`dem_core.sleep`)."""
         w = self.world
         d = self._dynamic
-        if w.plane_normal.shape[0] and np.any(w.plane_active
-                                               & np.any(w.plane_velocity != 0.0, axis=1)):
+        if any_plane_moving(w.plane_active, w.plane_velocity):
             if self.sleeping.any():  # a moving plane: nothing sleeps
                 self.wake_all()
             self._quiet_steps[d] = 0
@@ -648,6 +673,7 @@ class Simulation:
         sleeping body: hand-edited bodies must not keep frozen loads."""
         self.wake_all()
         self._forces_valid = False
+        self._geometry_all = self._sums_all = True
 
     def set_structure_motion(self, structure: int, *, position=None, orientation=None,
                              velocity=None, angular_velocity=None, refresh: bool = True):
@@ -816,6 +842,7 @@ class Simulation:
     def restore_state(self, state: dict):
         """Inverse of :meth:`save_state` (same world layout)."""
         self.world.set_state(state)
+        self._geometry_all = self._sums_all = True
         self.time = float(state["time"])
         self.step_count = int(state["step_count"])
         self._set_pairs(np.asarray(state["pair_a"]), np.asarray(state["pair_b"]))

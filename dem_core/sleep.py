@@ -29,7 +29,18 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["awake_lists", "sleep_step_kernel"]
+__all__ = ["any_plane_moving", "awake_lists", "sleep_step_kernel"]
+
+
+@nb.njit(cache=True)
+def any_plane_moving(plane_active, plane_velocity):
+    """Whether an active plane has a non-zero velocity (then nothing sleeps). A kernel, not
+    numpy: the two reductions and their temporaries cost tens of microseconds per step."""
+    for q in range(plane_active.shape[0]):
+        if plane_active[q] and (plane_velocity[q, 0] != 0.0 or plane_velocity[q, 1] != 0.0
+                                or plane_velocity[q, 2] != 0.0):
+            return True
+    return False
 
 
 @nb.njit(cache=True, inline="always")

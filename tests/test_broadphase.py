@@ -49,12 +49,14 @@ def test_needs_rebuild_bounds_vertex_motion():
     pos = np.zeros((2, 3))
     q = np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))
     radius = np.array([0.1, 0.1])
+    both = np.arange(2)
     moved = pos.copy()
     moved[1, 0] = 0.004
-    assert not needs_rebuild(moved, q, pos, q, radius, 0.005)
+    assert not needs_rebuild(both, moved, q, pos, q, radius, 0.005)
     moved[1, 0] = 0.006
-    assert needs_rebuild(moved, q, pos, q, radius, 0.005)
+    assert needs_rebuild(both, moved, q, pos, q, radius, 0.005)
+    assert not needs_rebuild(both[:1], moved, q, pos, q, radius, 0.005)  # only listed bodies
     turned = q.copy()
     angle = 0.06  # r * angle = 0.006 m > margin
     turned[0] = [np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)]
-    assert needs_rebuild(pos, turned, pos, q, radius, 0.005)
+    assert needs_rebuild(both, pos, turned, pos, q, radius, 0.005)

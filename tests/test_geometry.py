@@ -75,7 +75,7 @@ def test_world_refresh_and_quaternions_match_scipy_rotation():
     q /= np.linalg.norm(q, axis=1)[:, None]
     pos = rng.uniform(-10, 10, size=(5, 3))
     wv, wn, wd, aabb = geom.world_arrays()
-    update_world_geometry(pos, q, geom.vert_offset, geom.vertices, geom.face_offset,
+    update_world_geometry(np.arange(5), pos, q, geom.vert_offset, geom.vertices, geom.face_offset,
                           geom.face_normal, geom.face_d, wv, wn, wd, aabb)
     out = np.zeros(3)
     for body in range(5):
