@@ -119,6 +119,8 @@ def monolithic_system(scene, ridge_element=None, *, h: float | None = None,
         if h is not None:
             raise ValueError("h: with the DEM ridge the monolithic step is the DEM step")
         ridge_element.prepare()
+        # a refused step stops the monolithic run: no state snapshot at every DEM step
+        ridge_element.restore_on_refusal = False
         h = ridge_element.dem_dt_max
         components["ridge"] = ridge_element
     elif h is None:

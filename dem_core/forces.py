@@ -615,6 +615,34 @@ def structure_wrench_kernel(kinematic_bodies, body_struct, struct_position, posi
 
 
 @nb.njit(cache=True)
+def contact_summary_kernel(pair_a, pair_b, pair_volume, body_volume):
+    """(touching pairs, largest overlap volume / the smaller body's volume) over the pair list,
+    one pass (a diagnostic read at every step of a monolithic ship run)."""
+    touching = 0
+    largest = 0.0
+    for p in range(pair_a.shape[0]):
+        v = pair_volume[p]
+        if v > 0.0:
+            touching += 1
+            largest = max(largest, v / min(body_volume[pair_a[p]], body_volume[pair_b[p]]))
+    return touching, largest
+
+
+@nb.njit(cache=True)
+def kinetic_energy_kernel(bodies, inverse_mass, velocity, inertia, omega_body):
+    """J: translational + rotational kinetic energy of ``bodies``, summed in their order."""
+    translational = 0.0
+    rotational = 0.0
+    for k in range(bodies.shape[0]):
+        i = bodies[k]
+        translational += (velocity[i, 0] ** 2 + velocity[i, 1] ** 2
+                          + velocity[i, 2] ** 2) / inverse_mass[i]
+        rotational += (inertia[i, 0] * omega_body[i, 0] ** 2 + inertia[i, 1] * omega_body[i, 1] ** 2
+                       + inertia[i, 2] * omega_body[i, 2] ** 2)
+    return 0.5 * translational + 0.5 * rotational
+
+
+@nb.njit(cache=True)
 def guard_kernel(dynamic_bodies, position, quaternion, velocity, omega_body, body_pair_offset,
                  body_pair_index, pair_volume, plane_overlap, body_volume, max_overlap_fraction,
                  bounding_radius, domain_centre, domain_radius, speed_limit):

@@ -779,12 +779,18 @@ class Simulation:
                    + np.count_nonzero(np.any(self._plane_body_force != 0.0, axis=2)))
 
     def kinetic_energy(self) -> float:
-        """Translational + rotational kinetic energy of the dynamic bodies, J."""
+        """Translational + rotational kinetic energy of the dynamic bodies, J (the sleeping
+        ones are at rest: only the awake ones are summed)."""
         w = self.world
-        d = self._dynamic
-        m = 1.0 / w.inverse_mass[d]
-        return float(0.5 * np.sum(m * np.sum(w.velocity[d] ** 2, axis=1))
-                     + 0.5 * np.sum(w.inertia[d] * w.omega_body[d] ** 2))
+        return float(fk.kinetic_energy_kernel(self._awake, w.inverse_mass, w.velocity, w.inertia,
+                                              w.omega_body))
+
+    def contact_summary(self) -> tuple[int, float]:
+        """(body pairs with positive overlap, largest pair overlap volume / the smaller body's
+        volume) at the last step."""
+        touching, largest = fk.contact_summary_kernel(self.pair_a, self.pair_b, self.pair_volume,
+                                                      self.world.volume)
+        return int(touching), float(largest)
 
     def potential_energy(self) -> dict:
         """Gravitational and hydrostatic potential energy of the dynamic bodies, J.

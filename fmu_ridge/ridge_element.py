@@ -154,6 +154,10 @@ class RidgeForceElement(Component):
         self._objects = None  # (scene, ridge, hull) given by from_scene
         self.sim = None
         self.refusal_reason: str | None = None
+        # a refused step leaves the state as it was before the step (a snapshot per step); a
+        # caller that stops at a refusal (the monolithic system, one DEM step per step) may
+        # switch it off, and the state after a refusal is then the failed step's
+        self.restore_on_refusal = True
 
     @classmethod
     def from_scene(cls, scene, ridge, hull=None, **params) -> "RidgeForceElement":
@@ -213,7 +217,6 @@ class RidgeForceElement(Component):
         self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
         self.scene, self.ridge_data, self.hull = scene, ridge, hull
         self.sim = sim
-        self._volume = world.volume.copy()
         self._initial_state = sim.save_state()
 
     def initialize(self, t0: float = 0.0) -> None:
@@ -287,7 +290,7 @@ class RidgeForceElement(Component):
         n = max(1, math.ceil(dt / self.dem_dt_max * (1.0 - 1e-12)))
         sub = dt / n
         sim = self.sim
-        before = sim.save_state()
+        before = sim.save_state() if self.restore_on_refusal else None
         previous_dt = sim.dt
         sim.dt = sub
         impulse = np.zeros(6)
@@ -316,14 +319,12 @@ class RidgeForceElement(Component):
                 impulse[3:] += moment * sub
                 point, quat = nxt, quat_next
         except SimulationError as exc:
-            sim.restore_state(before)
-            sim.dt = previous_dt
+            self._roll_back(before, previous_dt)
             return self._refuse(f"DEM step failed: {exc}")
         end = np.concatenate([force, moment])
         mean = impulse / dt
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(end))):
-            sim.restore_state(before)
-            sim.dt = previous_dt
+            self._roll_back(before, previous_dt)
             return self._refuse("the ridge wrench is not finite")
         # the structure keeps the input velocity at rest between steps (state = master's)
         sim.set_structure_motion(self.structure, velocity=v1[:3], angular_velocity=v1[3:],
@@ -333,6 +334,11 @@ class RidgeForceElement(Component):
         self._write_outputs(mean, end)
         return True
 
+    def _roll_back(self, before, previous_dt) -> None:
+        if before is not None:
+            self.sim.restore_state(before)
+        self.sim.dt = previous_dt
+
     # -- outputs and state -----------------------------------------------------------------
     def _write_outputs(self, mean, end) -> None:
         v = self.values
@@ -340,15 +346,9 @@ class RidgeForceElement(Component):
             v[f"force.{name}"] = float(mean[i])
             v[f"force_end.{name}"] = float(end[i])
         sim = self.sim
-        volume = sim.pair_volume
-        touching = volume > 0.0
-        v["touching_pairs"] = float(np.count_nonzero(touching))
-        if touching.any():
-            smaller = np.minimum(self._volume[sim.pair_a[touching]],
-                                 self._volume[sim.pair_b[touching]])
-            v["max_overlap_fraction"] = float(np.max(volume[touching] / smaller))
-        else:
-            v["max_overlap_fraction"] = 0.0
+        touching, largest = sim.contact_summary()
+        v["touching_pairs"] = float(touching)
+        v["max_overlap_fraction"] = largest
         v["dem_steps"] = float(sim.step_count)
         v["dem_kinetic_energy"] = sim.kinetic_energy()
         v["dem_dt"] = float(sim.dt)
