@@ -355,6 +355,19 @@ def _dot(ax, ay, az, bx, by, bz):
     return ax * bx + ay * by + az * bz
 
 
+@nb.njit(cache=True, inline="always")
+def _edge_towards_origin(ax, ay, az, bx, by, bz):
+    """GJK's edge case for the newest point a and an older point b: (2, b, d) with d normal to
+    the edge towards the origin when the origin lies beside the edge, else (1, b, -a) (the
+    vertex a alone; the caller keeps a)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    if _dot(abx, aby, abz, -ax, -ay, -az) > 0.0:
+        tx, ty, tz = _cross(abx, aby, abz, -ax, -ay, -az)
+        dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
+        return 2, bx, by, bz, dx, dy, dz
+    return 1, bx, by, bz, -ax, -ay, -az
+
+
 @nb.njit(cache=True)
 def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin):
     """(found, dx, dy, dz): a unit direction d with max over A of d·x + margin < min over B of
@@ -389,8 +402,8 @@ def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin)
         gap, ia, ib = _support_gap(va0, va1, vb0, vb1, vertices, dx, dy, dz)
         if gap < -margin * norm:
             return True, dx / norm, dy / norm, dz / norm
-        # new support point w of A - B in direction -(-d): GJK searches towards the origin,
-        # d points from the simplex to the origin
+        # w, the support point of A - B in direction d (d points from the simplex towards the
+        # origin), becomes the newest simplex point
         wx = vertices[ia, 0] - vertices[ib, 0]
         wy = vertices[ia, 1] - vertices[ib, 1]
         wz = vertices[ia, 2] - vertices[ib, 2]
@@ -405,15 +418,11 @@ def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin)
             dx, dy, dz = aox, aoy, aoz
             continue
         if n == 1:            # line p1-a
-            abx, aby, abz = p1x - ax, p1y - ay, p1z - az
-            if _dot(abx, aby, abz, aox, aoy, aoz) > 0.0:
-                tx, ty, tz = _cross(abx, aby, abz, aox, aoy, aoz)
-                dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
-                p2x, p2y, p2z = ax, ay, az
-                n = 2
-            else:
+            n, p1x, p1y, p1z, dx, dy, dz = _edge_towards_origin(ax, ay, az, p1x, p1y, p1z)
+            if n == 1:
                 p1x, p1y, p1z = ax, ay, az
-                dx, dy, dz = aox, aoy, aoz
+            else:
+                p2x, p2y, p2z = ax, ay, az
             continue
         if n == 2:            # triangle p1-p2-a (c = p1, b = p2)
             bx, by, bz = p2x, p2y, p2z
@@ -422,37 +431,19 @@ def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin)
             acx, acy, acz = cx - ax, cy - ay, cz - az
             nx, ny, nz = _cross(abx, aby, abz, acx, acy, acz)
             ex, ey, ez = _cross(nx, ny, nz, acx, acy, acz)     # in the plane, out of edge ac
-            if _dot(ex, ey, ez, aox, aoy, aoz) > 0.0:
-                if _dot(acx, acy, acz, aox, aoy, aoz) > 0.0:   # region of edge ac
-                    tx, ty, tz = _cross(acx, acy, acz, aox, aoy, aoz)
-                    dx, dy, dz = _cross(tx, ty, tz, acx, acy, acz)
-                    p1x, p1y, p1z = cx, cy, cz
-                    p2x, p2y, p2z = ax, ay, az
-                    n = 2
-                    continue
-                if _dot(abx, aby, abz, aox, aoy, aoz) > 0.0:   # region of edge ab
-                    tx, ty, tz = _cross(abx, aby, abz, aox, aoy, aoz)
-                    dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
-                    p1x, p1y, p1z = bx, by, bz
-                    p2x, p2y, p2z = ax, ay, az
-                    n = 2
-                    continue
-                p1x, p1y, p1z = ax, ay, az
-                n = 1
-                dx, dy, dz = aox, aoy, aoz
-                continue
             fx, fy, fz = _cross(abx, aby, abz, nx, ny, nz)     # in the plane, out of edge ab
-            if _dot(fx, fy, fz, aox, aoy, aoz) > 0.0:
-                if _dot(abx, aby, abz, aox, aoy, aoz) > 0.0:
-                    tx, ty, tz = _cross(abx, aby, abz, aox, aoy, aoz)
-                    dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
-                    p1x, p1y, p1z = bx, by, bz
+            beyond_ac = _dot(ex, ey, ez, aox, aoy, aoz) > 0.0
+            if beyond_ac or _dot(fx, fy, fz, aox, aoy, aoz) > 0.0:
+                # outside the triangle: the region of edge ac, of edge ab or of vertex a
+                far_x, far_y, far_z = bx, by, bz
+                if beyond_ac and _dot(acx, acy, acz, aox, aoy, aoz) > 0.0:
+                    far_x, far_y, far_z = cx, cy, cz
+                n, p1x, p1y, p1z, dx, dy, dz = _edge_towards_origin(ax, ay, az, far_x, far_y,
+                                                                    far_z)
+                if n == 1:
+                    p1x, p1y, p1z = ax, ay, az
+                else:
                     p2x, p2y, p2z = ax, ay, az
-                    n = 2
-                    continue
-                p1x, p1y, p1z = ax, ay, az
-                n = 1
-                dx, dy, dz = aox, aoy, aoz
                 continue
             # above or below the triangle: keep it, wound so that its normal faces the origin
             if _dot(nx, ny, nz, aox, aoy, aoz) > 0.0:
