@@ -52,8 +52,8 @@ def build_scene(n_pairs, seed=0, overlap_fraction=0.01, apart_fraction=0.0):
     direction = rng.normal(size=(n_pairs, 3))
     direction /= np.linalg.norm(direction, axis=1)[:, None]
 
-    update_world_geometry(np.arange(geom.n_bodies), pos, quat, geom.vert_offset, geom.vertices, geom.face_offset,
-                          geom.face_normal, geom.face_d, wv, wn, wd, aabb)
+    update_world_geometry(np.arange(geom.n_bodies), pos, quat, geom.vert_offset, geom.vertices,
+                          geom.face_offset, geom.face_normal, geom.face_d, wv, wn, wd, aabb)
 
     def place(p, s):
         """Move body 2p+1 to pos[2p] + s·direction[p] (only its rows of the world arrays)."""

@@ -55,7 +55,7 @@ PlaneArrays = namedtuple("PlaneArrays", "normal offset velocity young friction a
 #: (B, 3) added to, body_force (D, Q, 3) N, overlap (B,) m^3.
 PlaneContactArrays = namedtuple("PlaneContactArrays", "spring ext_force ext_torque body_force "
                                                       "overlap")
-from .overlap import (_AXIS_MARGIN_REL, convex_overlap_kernel, halfspace_clip_kernel,
+from .overlap import (axis_margin, convex_overlap_kernel, halfspace_clip_kernel,
                       separating_axis, separating_face)
 
 __all__ = [
@@ -178,7 +178,7 @@ def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_s
             hy = position[b, 1] - position[a, 1]
             hz = position[b, 2] - position[a, 2]
         found, hx, hy, hz = separating_axis(a, b, hx, hy, hz, vertices, vert_offset,
-                                            _axis_margin(a, b, world_aabb))
+                                            axis_margin(a, b, world_aabb))
         pair_axis[p, 0] = hx
         pair_axis[p, 1] = hy
         pair_axis[p, 2] = hz
@@ -188,22 +188,6 @@ def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_s
         pair_separator[p] = -1
     return convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
                                  loop_vertex, vert_offset, poly, masks, words, flags)
-
-
-@nb.njit(cache=True, inline="always")
-def _axis_margin(a, b, world_aabb):
-    """m: the gap a separating axis must certify (dem_core.overlap._AXIS_MARGIN_REL x the
-    pair's length scale, largest box extent plus largest absolute coordinate, as the exact
-    kernel's eps): far beyond the exact kernel's tolerances, so that the pair it settles is
-    apart for that kernel too and skipping it changes no result."""
-    length = 0.0
-    magnitude = 0.0
-    for c in range(3):
-        length = max(length, world_aabb[a, c + 3] - world_aabb[a, c],
-                     world_aabb[b, c + 3] - world_aabb[b, c])
-        magnitude = max(magnitude, abs(world_aabb[a, c]), abs(world_aabb[a, c + 3]),
-                        abs(world_aabb[b, c]), abs(world_aabb[b, c + 3]))
-    return _AXIS_MARGIN_REL * (length + magnitude)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -328,7 +312,8 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
     reference. reuse_geometry (P, 15): V0 m^3 (0: no reference, the pair was apart at its
     last exact overlap), A0 m^2, the normal in a's frame (3), the contact point in a's and in
     b's frame (3 + 3, m), b's orientation in a's frame (4); reused (P,) bool, written for the
-    listed pairs: the overlap was reused at this evaluation. Per-pair decisions from per-pair data: thread-count independent.
+    listed pairs: the overlap was reused at this evaluation. Per-pair decisions from per-pair
+    data: thread-count independent.
     """
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies

@@ -325,6 +325,22 @@ _AXIS_ITERATIONS = 24
 
 
 @nb.njit(cache=True, inline="always")
+def axis_margin(a, b, world_aabb):
+    """m: the gap a separating axis of bodies a and b must certify, from their world AABBs (B,
+    6): _AXIS_MARGIN_REL x the pair's length scale (largest box extent plus largest absolute
+    coordinate, as the exact kernel's eps), far beyond that kernel's tolerances, so that a pair
+    it settles is apart for the kernel too and skipping the kernel changes no result."""
+    length = 0.0
+    magnitude = 0.0
+    for c in range(3):
+        length = max(length, world_aabb[a, c + 3] - world_aabb[a, c],
+                     world_aabb[b, c + 3] - world_aabb[b, c])
+        magnitude = max(magnitude, abs(world_aabb[a, c]), abs(world_aabb[a, c + 3]),
+                        abs(world_aabb[b, c]), abs(world_aabb[b, c + 3]))
+    return _AXIS_MARGIN_REL * (length + magnitude)
+
+
+@nb.njit(cache=True, inline="always")
 def _support_gap(va0, va1, vb0, vb1, vertices, dx, dy, dz):
     """(max over A of d·x - min over B of d·x, the A and B vertices attaining them): the
     support point of the Minkowski difference A - B in direction d (its d-component first)."""

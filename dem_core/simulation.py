@@ -446,8 +446,8 @@ class Simulation:
         g = w.geometry
         bodies = self._all_bodies if self._geometry_all else self._moving
         self._geometry_all = False
-        update_world_geometry(bodies, w.position, w.quaternion, g.vert_offset, g.vertices, g.face_offset,
-                              g.face_normal, g.face_d, self.world_vertices,
+        update_world_geometry(bodies, w.position, w.quaternion, g.vert_offset, g.vertices,
+                              g.face_offset, g.face_normal, g.face_d, self.world_vertices,
                               self.world_face_normal, self.world_face_d, self.world_aabb)
 
     def _compute_forces(self, t0, spring_dt):

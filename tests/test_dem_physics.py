@@ -221,10 +221,11 @@ def test_rubble_pile_comes_to_rest():
 
 def test_cached_separating_planes_change_no_contact():
     """The engine settles most apart pairs by a separating plane (a face's, or, where no face
-    separates, an axis found by GJK) cached from the previous step (temporal coherence). During a short run of a two-layer pile whose upper layer is shifted by
-    a quarter of the grid pitch (each upper piece rests on one lower piece, and its box overlaps
-    neighbours it does not touch), the contact volumes must equal the full narrow phase run
-    afresh on the same state, and the cache must have been used."""
+    separates, an axis found by GJK) cached from the previous step (temporal coherence).
+    During a short run of a two-layer pile whose upper layer is shifted by a quarter of the grid
+    pitch (each upper piece rests on one lower piece, and its box overlaps neighbours it does
+    not touch), the contact volumes must equal the full narrow phase run afresh on the same
+    state, and both caches must have been used."""
     from dem_core import generate_rubble
     from dem_core.overlap import make_batch_scratch, overlap_batch_kernel
 
