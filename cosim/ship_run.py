@@ -117,7 +117,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              output_every: int | None = None, checkpoint=None,
              checkpoint_interval: float = 600.0, frac: float | None = None,
              sleep_speed: float | None = None,
-             contact_reuse: float | None = None) -> ShipResult:
+             contact_reuse: float | None = None, allow_large: bool = False) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
@@ -130,7 +130,9 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     at the end (the caller removes it once the results are written). ``frac``: the DEM
     time-step fraction instead of the scene's ``ridge.frac`` (an accuracy knob);
     ``sleep_speed`` m/s likewise for ``ridge.sleep_speed`` (sleeping pieces, 0 = off), and
-    ``contact_reuse`` for ``ridge.contact_reuse`` (contact reuse tolerance, 0 = off)."""
+    ``contact_reuse`` for ``ridge.contact_reuse`` (contact reuse tolerance, 0 = off).
+    A run of more DEM steps than :data:`dem_core.limits.MAX_STEPS` (ship.max_time / the DEM
+    step) is refused before it starts (RunLimitError) unless ``allow_large``."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
     if coupling not in COUPLINGS:
@@ -166,8 +168,15 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
                  if value is not None}
     if mode == "monolithic":
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
-                                        output_every, checkpoint, checkpoint_interval, overrides)
+                                        output_every, checkpoint, checkpoint_interval, overrides,
+                                        allow_large)
     else:
+        if "ridge" in effects and not allow_large:   # the ridge FMU's DEM step, known here
+            from fmu_ridge.ridge_element import RidgeForceElement
+            element = RidgeForceElement.from_scene(scene, _load_ridge(ridge), **overrides)
+            element.prepare()
+            _check_dem_steps(end_time, element.dem_dt_max, allow_large)
+            del element
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
                                   tolerance, end_time, end_x, progress, fmu_dir, fmus, overrides)
     columns = _truncate(columns, end_x)
@@ -198,8 +207,15 @@ def _set_system_state(system, state: dict) -> None:
                              if k.startswith(prefix)})
 
 
+def _check_dem_steps(end_time: float, dem_dt: float, allow_large: bool) -> None:
+    from dem_core.limits import check_steps
+    check_steps(end_time, dem_dt, "the ship run (ship.max_time / the DEM step)",
+                allow_large=allow_large)
+
+
 def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
-                    checkpoint=None, checkpoint_interval=600.0, overrides=None):
+                    checkpoint=None, checkpoint_interval=600.0, overrides=None,
+                    allow_large=False):
     from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
     from dem_core.limits import RunInterrupted, interrupt_requested
     from fmu_ridge.ridge_element import RidgeForceElement
@@ -207,6 +223,8 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     ridge_data = _load_ridge(ridge) if ridge is not None else None
     if "ridge" in effects:
         element = RidgeForceElement.from_scene(scene, ridge_data, **(overrides or {}))
+        element.prepare()
+        _check_dem_steps(end_time, element.dem_dt_max, allow_large)
     if element is None:
         system = monolithic_system(scene, h=0.01)
     else:

@@ -113,7 +113,8 @@ def _hull_faces(points: np.ndarray, index: int):
                          f"lies {depth[inside[0]]:.3g} m inside the hull of the others")
 
     # Group hull triangles by plane (Qhull splits one planar face into several triangles).
-    n_tri = len(hull.simplices)
+    simplices = hull.simplices
+    n_tri = len(simplices)
     group = -np.ones(n_tri, dtype=np.int64)
     planes = []
     for t in range(n_tri):
@@ -124,16 +125,23 @@ def _hull_faces(points: np.ndarray, index: int):
                (np.abs(eq[:, 3] - off_t) <= tol) & (group < 0)
         group[same] = len(planes)
         planes.append(t)
+    # Each triangle's orientation about its face's normal, all at once (one numpy call per
+    # body instead of one per triangle: the world build's cost for thousands of pieces).
+    corner = points[simplices]
+    turn = np.cross(corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0])
+    clockwise = (np.einsum("ij,ij->i", turn, eq[np.asarray(planes)[group], :3]) < 0).tolist()
+    tris_of = [[] for _ in planes]
+    for t, g in enumerate(group.tolist()):
+        tris_of[g].append(t)
+    simplex_list = simplices.tolist()
 
     faces = []
     for g, t0 in enumerate(planes):
-        tris = hull.simplices[group == g]
-        n = eq[t0, :3]
         # Orient each triangle CCW about the outward normal, then chain the boundary edges.
         edges = {}
-        for tri in tris:
-            a, b, c = (int(v) for v in tri)
-            if np.dot(np.cross(points[b] - points[a], points[c] - points[a]), n) < 0:
+        for t in tris_of[g]:
+            a, b, c = simplex_list[t]
+            if clockwise[t]:
                 b, c = c, b
             for u, v in ((a, b), (b, c), (c, a)):
                 if (v, u) in edges:

@@ -66,6 +66,10 @@ def add_parser(subparsers) -> None:
                              "archive (SystemStructure.ssd with the FMUs, their parameters "
                              "and connections) for SSP hosts such as ecos or OMSimulator")
     add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="lift the limit on DEM time steps (1e8: ship.max_time / the DEM "
+                             "step) that otherwise refuses a run that cannot finish, before "
+                             "it starts")
     add_quiet_argument(parser)
     parser.set_defaults(vtk=None)
     parser.set_defaults(func=run)
@@ -155,7 +159,8 @@ def run(args: argparse.Namespace) -> int:
                               max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
                               fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
                               frac=args.frac, sleep_speed=args.sleep_speed,
-                              contact_reuse=args.contact_reuse)
+                              contact_reuse=args.contact_reuse,
+                              allow_large=args.allow_large)
         _write_outputs(args, scene, result, coupling, fmus, end)
     info = result.info
     if checkpoint is not None:

@@ -497,6 +497,18 @@ def test_ship_refuses_the_ridge_of_another_scene_before_the_run(tmp_path, capsys
     assert listing(tmp_path) == ["ship.toml"]
 
 
+@pytest.mark.parametrize("mode", ["monolithic", "cosim"])
+def test_ship_run_that_cannot_finish_is_refused_before_it_starts(tmp_path, capsys, mode):
+    """--frac 1e-300: a DEM step of ~1e-304 s, 1e305 steps for ship_small's max_time."""
+    start = time.perf_counter()
+    assert cli.main(["ship", str(REPO_ROOT / "scenes" / "ship_small.toml"), "--mode", mode,
+                     "--frac", "1e-300", "-o", str(tmp_path / "o.csv"), "-q"]) == 2
+    assert time.perf_counter() - start < 60.0
+    one_line_error(capsys.readouterr().err, "ridge ship: error: the ship run (ship.max_time / "
+                   "the DEM step): ", "time steps", "limit 100,000,000 steps", "--allow-large")
+    assert listing(tmp_path) == []
+
+
 def test_punch_axis_away_from_the_ridge_built_here_is_refused(tmp_path, capsys):
     other = tmp_path / "far.toml"
     other.write_text(SCENE.replace("facet_count = 12", "facet_count = 12\nposition_x = 40.0"))
