@@ -87,14 +87,33 @@ def run(args: argparse.Namespace) -> int:
                        f"`ridge build {args.scene} -o RIDGE.npz`")
     bar = tqdm(total=None, desc="study runs", unit="run", disable=args.quiet, file=sys.stderr)
 
+    building = []   # the ridges the workers are building now
+    last = {"key": ""}
+
+    def show():
+        bar.set_postfix_str(f"building ridge {', '.join(building)}" if building
+                            else last["key"])
+
     def progress(done, total, setting):
         bar.total = total
-        bar.set_postfix_str(setting.key)
+        last["key"] = setting.key
         bar.update(1)
+        show()
+
+    def activity(event, key, *values):
+        if event == "runs":
+            bar.total = values[0]
+        elif event == "building":
+            building.append(key)
+        elif event == "built":
+            if key in building:
+                building.remove(key)
+            bar.write(f"ridge {key} built in {values[0]:.1f} s", file=sys.stderr)
+        show()
     try:
         result = run_study(args.scene, ridge, args.output, tolerance=args.tolerance,
                            knobs=knobs, max_time=args.max_time, workers=args.workers,
-                           progress=progress)
+                           progress=progress, activity=None if args.quiet else activity)
     finally:
         bar.close()
     error = ERRORS[scene.kind][0]

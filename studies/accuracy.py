@@ -83,7 +83,8 @@ import math
 import multiprocessing
 import os
 import time as _time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import queue
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -319,11 +320,20 @@ def run_files(scene, settings) -> dict:
     return out
 
 
-def _ensure_ridge(scene_path, outdir, scene, choice) -> tuple[str | None, dict | None]:
+def _note(events, *message) -> None:
+    """Tell the study's caller what a worker is doing: ``events`` is the queue of
+    :func:`run_study` (None: nobody listens)."""
+    if events is not None:
+        events.put(message)
+
+
+def _ensure_ridge(scene_path, outdir, scene, choice, events=None) -> tuple[str | None,
+                                                                           dict | None]:
     """The ridge of the ridge-knob settings in ``choice``: built into DIR/ridges/<key>.npz
     (atomically) unless it is there; returns (path, build record) or (None, None) when
     ``choice`` has no ridge knob. The record (also in the file's metadata, key "study"):
-    build_s, built (whether this call built it), pieces, terminated_by."""
+    build_s, built (whether this call built it), pieces, terminated_by. A build is announced
+    on ``events`` as ("building", key) and ("built", key, build_s)."""
     key = _ridge_key(scene, choice)
     if key is None:
         return None, None
@@ -336,17 +346,19 @@ def _ensure_ridge(scene_path, outdir, scene, choice) -> tuple[str | None, dict |
     from dem_core.ridgefile import save_ridge
     overrides = _ridge_overrides(scene, {k: choice[k] for k in RIDGE_KNOBS if k in choice})
     ridge_scene = _scene_with(scene_path, overrides)
+    _note(events, "building", key)
     wall = _time.perf_counter()
     built = build_ridge(ridge_scene)
     record = dict(build_s=_time.perf_counter() - wall, pieces=int(built.stats["n_particles"]),
                   terminated_by=str(built.stats["terminated_by"]), overrides=overrides)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_ridge(path, built.arrays, {**built.metadata, "study": record})
+    _note(events, "built", key, record["build_s"])
     return str(path), dict(record, built=True)
 
 
 def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None,
-                 outdir=None):
+                 outdir=None, events=None):
     """One run (in a worker process; ``fmus``: the FMUs built once by the study); returns its
     curve and figures. Ship: ``step`` = a Gauss–Seidel co-simulation at that step, ``coupling``
     = that coupling at BASE_STEP, the other knobs monolithic runs. A ridge knob's run is made on
@@ -355,10 +367,11 @@ def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time,
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
     return _run_choice(scene_path, scene, ridge, {knob: value}, max_time, fmus, outdir, knob,
-                       value)
+                       value, events)
 
 
-def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, outdir=None):
+def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, outdir=None,
+                  events=None):
     """The combined setting: every knob at its recommended value (ship: a co-simulation at the
     chosen step and coupling, BASE_STEP and Gauss–Seidel when not chosen, with the chosen frac
     and sleep; punch: the chosen frac, speed and sleep; both: on the ridge of the chosen shape
@@ -366,11 +379,12 @@ def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, out
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
     return _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, "combined",
-                       choice)
+                       choice, events)
 
 
-def _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, knob, value):
-    built_ridge, build = _ensure_ridge(scene_path, outdir, scene, choice)
+def _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, knob, value,
+                events=None):
+    built_ridge, build = _ensure_ridge(scene_path, outdir, scene, choice, events)
     if built_ridge is not None:
         ridge = built_ridge
         scene = _scene_with(scene_path, build["overrides"])
@@ -463,8 +477,12 @@ def _worker_init():
 
 
 def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
-              max_time=None, workers: int | None = None, progress=None) -> dict:
-    """Run (or resume) the study; returns {"rows": [...], "recommendation": {...}}."""
+              max_time=None, workers: int | None = None, progress=None,
+              activity=None) -> dict:
+    """Run (or resume) the study; returns {"rows": [...], "recommendation": {...}}.
+    ``progress(done, total, setting)`` after each run; ``activity(event, key, ...)`` while
+    the runs go: ("runs", None, total) first, then ("building", key) and ("built", key,
+    build_s) around each ridge a run builds (the workers report them through a queue)."""
     from dem_core.scene import load_scene
     scene_path = Path(scene_path).resolve()
     scene = load_scene(scene_path)
@@ -495,20 +513,57 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
         ship_fmus()
     ran = 0
     built = []
-    if todo:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                 mp_context=_SPAWN) as pool:
-            futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
-                                   max_time, fmus or None, str(outdir)): s for s in todo}
-            for future in as_completed(futures):
-                s = futures[future]
-                run = future.result()
-                _atomic_json(runs_dir / f"{files[s]}.json", run)
-                ran += 1
-                if run.get("build", {}).get("built"):
-                    built.append(_ridge_key(scene, {s.knob: s.value}))
-                if progress is not None:
-                    progress(ran, len(todo), s)
+    manager = events = None
+    if activity is not None:
+        activity("runs", None, len(todo))
+        if any(k in RIDGE_KNOBS for k in dict.fromkeys(s.knob for s in settings)):
+            manager = _SPAWN.Manager()   # a queue the spawned workers can write to
+            events = manager.Queue()
+    try:
+        if todo:
+            with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                     mp_context=_SPAWN) as pool:
+                futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
+                                       max_time, fmus or None, str(outdir), events): s
+                           for s in todo}
+                order = {f: i for i, f in enumerate(futures)}
+                pending = set(futures)
+                while pending:
+                    finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                    _relay(events, activity)
+                    for future in sorted(finished, key=order.get):
+                        s = futures[future]
+                        run = future.result()
+                        _atomic_json(runs_dir / f"{files[s]}.json", run)
+                        ran += 1
+                        if run.get("build", {}).get("built"):
+                            built.append(_ridge_key(scene, {s.knob: s.value}))
+                        if progress is not None:
+                            progress(ran, len(todo), s)
+        return _finish_study(scene_path, scene, ridge, outdir, tolerance, settings, files,
+                             runs_dir, unique, ship_fmus, max_time, ran, built, events,
+                             activity)
+    finally:
+        if manager is not None:
+            manager.shutdown()
+
+
+def _relay(events, activity) -> None:
+    """Hand the workers' messages waiting on ``events`` to ``activity``."""
+    if events is None:
+        return
+    while True:
+        try:
+            message = events.get_nowait()
+        except queue.Empty:
+            return
+        activity(*message)
+
+
+def _finish_study(scene_path, scene, ridge, outdir, tolerance, settings, files, runs_dir, unique,
+                  ship_fmus, max_time, ran, built, events, activity) -> dict:
+    """The table, plots, recommendation and combined run of :func:`run_study` once its runs
+    are made."""
     rows = _table(scene.kind, settings, runs_dir, files)
     _write_csv(outdir / "study.csv", scene.kind, rows)
     for knob in dict.fromkeys(s.knob for s in settings):
@@ -529,8 +584,12 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
                              and _ridge_key(scene, choice) is None else None)
             with ProcessPoolExecutor(max_workers=1, initializer=_worker_init,
                                      mp_context=_SPAWN) as pool:
-                run = pool.submit(_run_combined, str(scene_path), ridge, choice,
-                                  max_time, combined_fmus, str(outdir)).result()
+                future = pool.submit(_run_combined, str(scene_path), ridge, choice,
+                                     max_time, combined_fmus, str(outdir), events)
+                while not wait([future], timeout=0.5).done:
+                    _relay(events, activity)
+                _relay(events, activity)
+                run = future.result()
             _atomic_json(path, run)
             if run.get("build", {}).get("built"):
                 built.append(_ridge_key(scene, choice))

@@ -3,6 +3,7 @@ the Pareto front and the recommendation."""
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 
 import pytest
@@ -155,9 +156,13 @@ def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, cap
     out = tmp_path / "study"
     argv = ["study", "accuracy", str(scene_file), "--ridge", str(given), "-o", str(out),
             "--knobs", "shape,thickness,speed,sleep", "--max-time", "0.1", "--tolerance",
-            "1e-9", "--workers", "1", "-q"]
+            "1e-9", "--workers", "1"]
     assert main(argv) == 0
     text, first_err = capsys.readouterr()
+    # the progress bar names each ridge while a worker builds it, and says when it is built
+    for key in ("shape=box", "reference=scene", "thickness=1.5", "thickness=1.25"):
+        assert f"building ridge {key}" in first_err
+        assert re.search(rf"(^|\r)ridge {re.escape(key)} built in [0-9.]+ s$", first_err, re.M)
     # 9 settings, 7 runs: thickness 1 is shape polygon, sleep 0 is speed x1
     assert "7 run(s) made, 0 found" in text
     assert ("4 ridge(s) built in " in text and "shape=box, reference=scene, thickness=1.5, "
