@@ -175,7 +175,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
             from fmu_ridge.ridge_element import RidgeForceElement
             element = RidgeForceElement.from_scene(scene, _load_ridge(ridge), **overrides)
             element.prepare()
-            _check_dem_steps(end_time, element.dem_dt_max, allow_large)
+            _check_dem_steps(end_time, element.dem_dt_max, False)
             del element
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
                                   tolerance, end_time, end_x, progress, fmu_dir, fmus, overrides)

@@ -142,15 +142,11 @@ def add_common_arguments(parser) -> None:
     parser.add_argument("--vtk-every", type=int, default=None, metavar="N",
                         help="steps between VTK frames (default: the scene's output.vtk_every, "
                              "or 1000 if that is 0); needs --vtk")
-    add_allow_large_argument(parser)
-    add_quiet_argument(parser)
-
-
-def add_allow_large_argument(parser) -> None:
     parser.add_argument("--allow-large", action="store_true",
                         help="lift the limits on pieces (1,000,000), time steps (1e8) and "
                              "estimated memory (half the machine's) that otherwise refuse a run "
                              "that cannot finish or fit, before anything is allocated")
+    add_quiet_argument(parser)
 
 
 def check_common(args) -> int:

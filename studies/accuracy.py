@@ -82,8 +82,8 @@ import json
 import math
 import multiprocessing
 import os
-import time as _time
 import queue
+import time as _time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
