@@ -320,20 +320,13 @@ def run_files(scene, settings) -> dict:
     return out
 
 
-def _note(events, *message) -> None:
-    """Tell the study's caller what a worker is doing: ``events`` is the queue of
-    :func:`run_study` (None: nobody listens)."""
-    if events is not None:
-        events.put(message)
-
-
-def _ensure_ridge(scene_path, outdir, scene, choice, events=None) -> tuple[str | None,
-                                                                           dict | None]:
+def _ensure_ridge(scene_path, outdir, scene, choice) -> tuple[str | None, dict | None]:
     """The ridge of the ridge-knob settings in ``choice``: built into DIR/ridges/<key>.npz
     (atomically) unless it is there; returns (path, build record) or (None, None) when
     ``choice`` has no ridge knob. The record (also in the file's metadata, key "study"):
     build_s, built (whether this call built it), pieces, terminated_by. A build is announced
-    on ``events`` as ("building", key) and ("built", key, build_s)."""
+    on the worker's event queue (:func:`_worker_init`) as ("building", key) and ("built", key,
+    build_s)."""
     key = _ridge_key(scene, choice)
     if key is None:
         return None, None
@@ -346,19 +339,19 @@ def _ensure_ridge(scene_path, outdir, scene, choice, events=None) -> tuple[str |
     from dem_core.ridgefile import save_ridge
     overrides = _ridge_overrides(scene, {k: choice[k] for k in RIDGE_KNOBS if k in choice})
     ridge_scene = _scene_with(scene_path, overrides)
-    _note(events, "building", key)
+    _note("building", key)
     wall = _time.perf_counter()
     built = build_ridge(ridge_scene)
     record = dict(build_s=_time.perf_counter() - wall, pieces=int(built.stats["n_particles"]),
                   terminated_by=str(built.stats["terminated_by"]), overrides=overrides)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_ridge(path, built.arrays, {**built.metadata, "study": record})
-    _note(events, "built", key, record["build_s"])
+    _note("built", key, record["build_s"])
     return str(path), dict(record, built=True)
 
 
 def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None,
-                 outdir=None, events=None):
+                 outdir=None):
     """One run (in a worker process; ``fmus``: the FMUs built once by the study); returns its
     curve and figures. Ship: ``step`` = a Gauss–Seidel co-simulation at that step, ``coupling``
     = that coupling at BASE_STEP, the other knobs monolithic runs. A ridge knob's run is made on
@@ -367,11 +360,10 @@ def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time,
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
     return _run_choice(scene_path, scene, ridge, {knob: value}, max_time, fmus, outdir, knob,
-                       value, events)
+                       value)
 
 
-def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, outdir=None,
-                  events=None):
+def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, outdir=None):
     """The combined setting: every knob at its recommended value (ship: a co-simulation at the
     chosen step and coupling, BASE_STEP and Gauss–Seidel when not chosen, with the chosen frac
     and sleep; punch: the chosen frac, speed and sleep; both: on the ridge of the chosen shape
@@ -379,12 +371,11 @@ def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, out
     from dem_core.scene import load_scene
     scene = load_scene(scene_path)
     return _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, "combined",
-                       choice, events)
+                       choice)
 
 
-def _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, knob, value,
-                events=None):
-    built_ridge, build = _ensure_ridge(scene_path, outdir, scene, choice, events)
+def _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, knob, value):
+    built_ridge, build = _ensure_ridge(scene_path, outdir, scene, choice)
     if built_ridge is not None:
         ridge = built_ridge
         scene = _scene_with(scene_path, build["overrides"])
@@ -472,8 +463,32 @@ def _atomic_json(path: Path, data) -> None:
 _SPAWN = multiprocessing.get_context("spawn")
 
 
-def _worker_init():
+#: The worker's queue to the study's caller (:func:`_worker_init`); None: nobody listens.
+_EVENTS = None
+
+
+def _worker_init(events=None):
+    global _EVENTS
     os.environ["NUMBA_NUM_THREADS"] = "1"
+    _EVENTS = events   # a multiprocessing queue is passed at a worker's start, not per task
+
+
+def _note(*message) -> None:
+    """Tell the study's caller what this worker is doing (a ridge build)."""
+    if _EVENTS is not None:
+        _EVENTS.put(message)
+
+
+def _relay(events, activity) -> None:
+    """Hand the workers' messages waiting on ``events`` to ``activity``."""
+    if events is None:
+        return
+    while True:
+        try:
+            message = events.get_nowait()
+        except queue.Empty:
+            return
+        activity(*message)
 
 
 def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
@@ -513,57 +528,30 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
         ship_fmus()
     ran = 0
     built = []
-    manager = events = None
+    events = None
     if activity is not None:
         activity("runs", None, len(todo))
         if any(k in RIDGE_KNOBS for k in dict.fromkeys(s.knob for s in settings)):
-            manager = _SPAWN.Manager()   # a queue the spawned workers can write to
-            events = manager.Queue()
-    try:
-        if todo:
-            with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                     mp_context=_SPAWN) as pool:
-                futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
-                                       max_time, fmus or None, str(outdir), events): s
-                           for s in todo}
-                order = {f: i for i, f in enumerate(futures)}
-                pending = set(futures)
-                while pending:
-                    finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                    _relay(events, activity)
-                    for future in sorted(finished, key=order.get):
-                        s = futures[future]
-                        run = future.result()
-                        _atomic_json(runs_dir / f"{files[s]}.json", run)
-                        ran += 1
-                        if run.get("build", {}).get("built"):
-                            built.append(_ridge_key(scene, {s.knob: s.value}))
-                        if progress is not None:
-                            progress(ran, len(todo), s)
-        return _finish_study(scene_path, scene, ridge, outdir, tolerance, settings, files,
-                             runs_dir, unique, ship_fmus, max_time, ran, built, events,
-                             activity)
-    finally:
-        if manager is not None:
-            manager.shutdown()
-
-
-def _relay(events, activity) -> None:
-    """Hand the workers' messages waiting on ``events`` to ``activity``."""
-    if events is None:
-        return
-    while True:
-        try:
-            message = events.get_nowait()
-        except queue.Empty:
-            return
-        activity(*message)
-
-
-def _finish_study(scene_path, scene, ridge, outdir, tolerance, settings, files, runs_dir, unique,
-                  ship_fmus, max_time, ran, built, events, activity) -> dict:
-    """The table, plots, recommendation and combined run of :func:`run_study` once its runs
-    are made."""
+            events = _SPAWN.Queue()
+    if todo:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                 initargs=(events,), mp_context=_SPAWN) as pool:
+            futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
+                                   max_time, fmus or None, str(outdir)): s for s in todo}
+            order = {f: i for i, f in enumerate(futures)}
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                _relay(events, activity)
+                for future in sorted(finished, key=order.get):
+                    s = futures[future]
+                    run = future.result()
+                    _atomic_json(runs_dir / f"{files[s]}.json", run)
+                    ran += 1
+                    if run.get("build", {}).get("built"):
+                        built.append(_ridge_key(scene, {s.knob: s.value}))
+                    if progress is not None:
+                        progress(ran, len(todo), s)
     rows = _table(scene.kind, settings, runs_dir, files)
     _write_csv(outdir / "study.csv", scene.kind, rows)
     for knob in dict.fromkeys(s.knob for s in settings):
@@ -583,9 +571,9 @@ def _finish_study(scene_path, scene, ridge, outdir, tolerance, settings, files, 
             combined_fmus = (ship_fmus() if scene.kind == "ship" and ridge is not None
                              and _ridge_key(scene, choice) is None else None)
             with ProcessPoolExecutor(max_workers=1, initializer=_worker_init,
-                                     mp_context=_SPAWN) as pool:
+                                     initargs=(events,), mp_context=_SPAWN) as pool:
                 future = pool.submit(_run_combined, str(scene_path), ridge, choice,
-                                     max_time, combined_fmus, str(outdir), events)
+                                     max_time, combined_fmus, str(outdir))
                 while not wait([future], timeout=0.5).done:
                     _relay(events, activity)
                 _relay(events, activity)
