@@ -373,15 +373,16 @@ def _dot(ax, ay, az, bx, by, bz):
 
 @nb.njit(cache=True, inline="always")
 def _edge_towards_origin(ax, ay, az, bx, by, bz):
-    """GJK's edge case for the newest point a and an older point b: (2, b, d) with d normal to
-    the edge towards the origin when the origin lies beside the edge, else (1, b, -a) (the
-    vertex a alone; the caller keeps a)."""
+    """GJK's edge case for the newest point a and an older point b, as the new simplex
+    (n, p1, p2, d): the line (2, b, a, d) with d normal to the edge towards the origin when the
+    origin lies beside the edge, else the vertex a alone (1, a, a, -a; p2 is not read while
+    n is 1)."""
     abx, aby, abz = bx - ax, by - ay, bz - az
     if _dot(abx, aby, abz, -ax, -ay, -az) > 0.0:
         tx, ty, tz = _cross(abx, aby, abz, -ax, -ay, -az)
         dx, dy, dz = _cross(tx, ty, tz, abx, aby, abz)
-        return 2, bx, by, bz, dx, dy, dz
-    return 1, bx, by, bz, -ax, -ay, -az
+        return 2, bx, by, bz, ax, ay, az, dx, dy, dz
+    return 1, ax, ay, az, ax, ay, az, -ax, -ay, -az
 
 
 @nb.njit(cache=True)
@@ -434,11 +435,8 @@ def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin)
             dx, dy, dz = aox, aoy, aoz
             continue
         if n == 1:            # line p1-a
-            n, p1x, p1y, p1z, dx, dy, dz = _edge_towards_origin(ax, ay, az, p1x, p1y, p1z)
-            if n == 1:
-                p1x, p1y, p1z = ax, ay, az
-            else:
-                p2x, p2y, p2z = ax, ay, az
+            (n, p1x, p1y, p1z, p2x, p2y, p2z,
+             dx, dy, dz) = _edge_towards_origin(ax, ay, az, p1x, p1y, p1z)
             continue
         if n == 2:            # triangle p1-p2-a (c = p1, b = p2)
             bx, by, bz = p2x, p2y, p2z
@@ -454,12 +452,8 @@ def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin)
                 far_x, far_y, far_z = bx, by, bz
                 if beyond_ac and _dot(acx, acy, acz, aox, aoy, aoz) > 0.0:
                     far_x, far_y, far_z = cx, cy, cz
-                n, p1x, p1y, p1z, dx, dy, dz = _edge_towards_origin(ax, ay, az, far_x, far_y,
-                                                                    far_z)
-                if n == 1:
-                    p1x, p1y, p1z = ax, ay, az
-                else:
-                    p2x, p2y, p2z = ax, ay, az
+                (n, p1x, p1y, p1z, p2x, p2y, p2z,
+                 dx, dy, dz) = _edge_towards_origin(ax, ay, az, far_x, far_y, far_z)
                 continue
             # above or below the triangle: keep it, wound so that its normal faces the origin
             if _dot(nx, ny, nz, aox, aoy, aoz) > 0.0:
