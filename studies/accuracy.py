@@ -491,6 +491,17 @@ def _relay(events, activity) -> None:
         activity(*message)
 
 
+def _completed(futures, events, activity):
+    """The futures as they finish (those finishing together in submission order), the
+    workers' messages handed to ``activity`` every 0.5 s meanwhile and once after each wait."""
+    order = {f: i for i, f in enumerate(futures)}
+    pending = set(futures)
+    while pending:
+        finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+        _relay(events, activity)
+        yield from sorted(finished, key=order.get)
+
+
 def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
               max_time=None, workers: int | None = None, progress=None,
               activity=None) -> dict:
@@ -538,20 +549,15 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
                                  initargs=(events,), mp_context=_SPAWN) as pool:
             futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
                                    max_time, fmus or None, str(outdir)): s for s in todo}
-            order = {f: i for i, f in enumerate(futures)}
-            pending = set(futures)
-            while pending:
-                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                _relay(events, activity)
-                for future in sorted(finished, key=order.get):
-                    s = futures[future]
-                    run = future.result()
-                    _atomic_json(runs_dir / f"{files[s]}.json", run)
-                    ran += 1
-                    if run.get("build", {}).get("built"):
-                        built.append(_ridge_key(scene, {s.knob: s.value}))
-                    if progress is not None:
-                        progress(ran, len(todo), s)
+            for future in _completed(futures, events, activity):
+                s = futures[future]
+                run = future.result()
+                _atomic_json(runs_dir / f"{files[s]}.json", run)
+                ran += 1
+                if run.get("build", {}).get("built"):
+                    built.append(_ridge_key(scene, {s.knob: s.value}))
+                if progress is not None:
+                    progress(ran, len(todo), s)
     rows = _table(scene.kind, settings, runs_dir, files)
     _write_csv(outdir / "study.csv", scene.kind, rows)
     for knob in dict.fromkeys(s.knob for s in settings):
@@ -574,10 +580,8 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
                                      initargs=(events,), mp_context=_SPAWN) as pool:
                 future = pool.submit(_run_combined, str(scene_path), ridge, choice,
                                      max_time, combined_fmus, str(outdir))
-                while not wait([future], timeout=0.5).done:
-                    _relay(events, activity)
-                _relay(events, activity)
-                run = future.result()
+                for future in _completed([future], events, activity):
+                    run = future.result()
             _atomic_json(path, run)
             if run.get("build", {}).get("built"):
                 built.append(_ridge_key(scene, choice))
