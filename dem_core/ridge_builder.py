@@ -8,7 +8,9 @@ In parts (the procedure is described where it is done):
 - :mod:`dem_core.ridge_creation`: the creation loop (steps 3-6: planes, float-up, compaction,
   reversal) as a state dataclass and a step function;
 - :mod:`dem_core.assembly`: the scene-to-engine assembly shared with the punch and ship runs
-  (engine parameters, effects, static planes, the rubble world).
+  (engine parameters, effects, static planes, the rubble world);
+- :mod:`dem_core.ridge_measure`: the achieved profile measured again from the pieces' vertices
+  alone, independent of the creation's statistics (metadata ``profile``; ``ridge inspect``).
 
 This module drives the loop (:func:`build_ridge`: progress, VTK frames, checkpoints, Ctrl-C) and
 writes the ridge file; it keeps the names other modules import from it.
@@ -34,7 +36,7 @@ from .ridgefile import save_ridge
 from .scene import Scene
 from .world import World
 
-__all__ = ["RidgeBuild", "build_ridge", "grid_placement", "ridge_arrays",
+__all__ = ["RidgeBuild", "build_ridge", "grid_placement", "measured_profile", "ridge_arrays",
            "ridge_profile_statistics", "simulation_parameters", "save_built_ridge",
            "ORIENTATIONS"]
 
@@ -152,7 +154,22 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                     scene_settings=_json_clean(scene.to_dict()))
     result = RidgeBuild(world=world, sim=sim, stats=stats, metadata=metadata)
     result.arrays = ridge_arrays(world, sim, creation.rubble)
+    metadata["profile"] = measured_profile(result.arrays, scene, log=log)
     return result
+
+
+def measured_profile(arrays, scene: Scene, log=None) -> dict:
+    """The achieved profile measured from the pieces' vertices (:mod:`dem_core.ridge_measure`,
+    independent of the creation's statistics), JSON-ready, for the ridge file's metadata
+    (``profile``); a measurement that fails is recorded as ``{"error": ...}`` so the built ridge
+    is still written."""
+    from .ridge_measure import measure_ridge
+    try:
+        return _json_clean(measure_ridge(arrays, scene).report)
+    except (ValueError, ArithmeticError, IndexError, MemoryError) as exc:
+        if log:
+            log(f"the profile measurement failed: {type(exc).__name__}: {exc}")
+        return {"error": f"{type(exc).__name__}: {exc}"}
 
 
 def ridge_arrays(world: World, sim, rubble=None) -> dict:

@@ -18,8 +18,10 @@ def add_parser(subparsers) -> None:
             "compacts it with two auxiliary planes tilted to the keel's side slopes until their "
             "distance at the waterline equals the ridge width, reverses them and stops "
             "creation.reversal_duration later (or at creation.max_time). Prints the achieved "
-            "keel depth, widths and porosity against the target and writes the ridge file "
-            "(.npz, format-versioned, creation figures in its metadata). Writes only the files "
+            "keel depth, widths and porosity against the target, then the profile measured "
+            "from the pieces' vertices as `ridge inspect` does (with a WARNING line for every "
+            "figure off by more than 5 %), and writes the ridge file (.npz, format-versioned, "
+            "creation figures and the measured profile in its metadata). Writes only the files "
             "named by -o, --vtk and --checkpoint; nothing when the scene is invalid, and the "
             "ridge file and VTK frames are moved into place together at the end (nothing of "
             "them after a failure; the checkpoint stays so a rerun continues). A creation "
@@ -254,6 +256,17 @@ def run(args: argparse.Namespace) -> int:
         checkpoint.unlink(missing_ok=True)
     if not args.quiet:
         print(summary(result.stats))
+        print(profile_text(result.metadata.get("profile")))
         print(f"wrote {args.output}")
     return 0
+
+
+def profile_text(profile) -> str:
+    """The measured profile (metadata ``profile``, dem_core.ridge_measure) as its table."""
+    from dem_core.ridge_measure import format_profile_report
+    if not profile or "error" in profile:
+        why = (profile or {}).get("error", "not measured")
+        return f"profile measured from the pieces' vertices: none ({why})"
+    return format_profile_report(profile, title="profile measured from the pieces' vertices "
+                                                "(also in the ridge file's metadata, 'profile'):")
 

@@ -19,6 +19,7 @@ COMMANDS = [
     "demo",
     "rubble",
     "build",
+    "inspect",
     "punch",
     "ship",
     "fmu",
