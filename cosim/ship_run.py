@@ -21,6 +21,7 @@ The run ends at ``ship.max_time`` or once the CG reaches the x at which the ster
 from __future__ import annotations
 
 import math
+import shutil
 import tempfile
 import time as _time
 from dataclasses import dataclass, field
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .ship_system import (component_parameters, monolithic_system, propeller_rate,
-                          ship_effects, ship_end_x)
+                          scene_table_file, ship_effects, ship_end_x)
 
 __all__ = ["CSV_COLUMNS", "MODES", "ShipResult", "plot_ship", "run_ship", "write_ship_csv"]
 
@@ -300,14 +301,60 @@ def ship_scales(scene) -> dict:
             "ship.state.wy": speed / (0.5 * scene.ship.waterline_length)}
 
 
+#: resource name of a scene's own hydrostatic table inside its Hydrostatics FMU
+SCENE_TABLE_RESOURCE = "hydrostatics_scene.npz"
+
+
+def fmu_table_key(fmu_path) -> str:
+    """:attr:`models.hydrostatics.HydrostaticTable.key` of the table a Hydrostatics FMU carries
+    (its ``table_file`` start value, inside its resources); "" when it names none there."""
+    import zipfile
+
+    from fmpy import read_model_description
+
+    from models.hydrostatics import HydrostaticTable
+    md = read_model_description(str(fmu_path))
+    start = next((v.start for v in md.modelVariables if v.name == "table_file"), "") or ""
+    with zipfile.ZipFile(fmu_path) as archive:
+        name = f"resources/{start}"
+        if not start or name not in archive.namelist():
+            return ""
+        with tempfile.TemporaryDirectory(prefix="ridge_table_") as work:
+            target = Path(work) / Path(start).name
+            target.write_bytes(archive.read(name))
+            return HydrostaticTable.load(target).key
+
+
+def check_hydrostatics_fmu(scene, fmu_path) -> None:
+    """Refuse a Hydrostatics FMU whose table is not the scene's own (another hull or grid:
+    the ship would float on another hull's buoyancy)."""
+    from models.hydrostatics import scene_table
+    want = scene_table(scene.ship)[0].key
+    if fmu_table_key(fmu_path) != want:
+        raise ValueError(f"the Hydrostatics FMU {str(fmu_path)!r} carries the hydrostatic table of "
+                         f"another hull or grid than scene {scene.name!r}'s; build the FMUs for "
+                         f"this scene (cosim.ship_run.build_ship_fmus)")
+
+
 def build_ship_fmus(scene, ridge_path, out_dir) -> dict:
-    """Build the FMUs the scene's system needs into ``out_dir``: {instance: FMU path}."""
+    """Build the FMUs the scene's system needs into ``out_dir``: {instance: FMU path}. The
+    Hydrostatics FMU carries the scene's own hydrostatic table
+    (:func:`cosim.ship_system.scene_table_file`)."""
     from models.fmu_adapter import build_fmu
     effects = ship_effects(scene)
     out_dir = Path(out_dir)
     paths = {"ship": build_fmu(COMPONENT_PATHS["ship"], out_dir)}
     if "hydrostatics" in effects:
-        paths["hydrostatics"] = build_fmu(COMPONENT_PATHS["hydrostatics"], out_dir)
+        table_file = scene_table_file(scene)
+        if table_file:   # the scene's own table, carried in the FMU's resources
+            with tempfile.TemporaryDirectory(prefix="ridge_hydrostatics_") as work:
+                packed = Path(work) / SCENE_TABLE_RESOURCE
+                shutil.copyfile(table_file, packed)
+                paths["hydrostatics"] = build_fmu(
+                    COMPONENT_PATHS["hydrostatics"], out_dir, resources=[packed],
+                    parameter_defaults={"table_file": SCENE_TABLE_RESOURCE})
+        else:            # the Table 9 table, precomputed into the FMU at build time
+            paths["hydrostatics"] = build_fmu(COMPONENT_PATHS["hydrostatics"], out_dir)
     if "level_ice" in effects:
         paths["level_ice"] = build_fmu(COMPONENT_PATHS[scene.ship.level_ice_model], out_dir)
     if "open_water" in effects or "level_ice" not in effects:
@@ -326,7 +373,7 @@ def build_ship_fmus(scene, ridge_path, out_dir) -> dict:
 def fmu_parameters(scene) -> dict:
     """FMU parameter values per instance (empty strings left at the FMU's own start values,
     e.g. the hydrostatic table inside the Hydrostatics FMU)."""
-    params = component_parameters(scene)
+    params = component_parameters(scene, "")   # the table: inside the Hydrostatics FMU
     model = params.pop("level_ice_model")
     del model
     out = {}
@@ -388,6 +435,8 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
         out = Path(fmu_dir) if fmu_dir is not None else work / "fmus"
         t_build = _time.perf_counter()
         paths = dict(fmus) if fmus is not None else build_ship_fmus(scene, ridge_path, out)
+        if fmus is not None and "hydrostatics" in paths:
+            check_hydrostatics_fmu(scene, paths["hydrostatics"])
         build_s = _time.perf_counter() - t_build
         present = set(paths)
         recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]

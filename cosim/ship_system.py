@@ -15,8 +15,8 @@ import math
 from dem_core.effects import EFFECTS
 from models.system import System, assemble_ship_system
 
-__all__ = ["component_parameters", "propeller_rate", "ship_effects", "ship_end_x",
-           "monolithic_system"]
+__all__ = ["component_parameters", "propeller_rate", "scene_table_file", "ship_effects",
+           "ship_end_x", "monolithic_system"]
 
 def ship_effects(scene) -> set[str]:
     """The ship-system effects (``models.system.SHIP_EFFECTS``, component instance names) a
@@ -27,8 +27,22 @@ def ship_effects(scene) -> set[str]:
     return {component for e in scene.effects for component in EFFECTS[e].ship}
 
 
-def component_parameters(scene, hydrostatic_table_file: str = "") -> dict:
-    """Constructor parameters per component instance name, from the scene (SI units)."""
+def scene_table_file(scene) -> str:
+    """The hydrostatic table file of a ship scene: the table of the scene's own hull (a mesh
+    hull: of its mesh) on the grid of its ``ship.hydrostatic_*`` fields, built once and cached
+    (:func:`models.hydrostatics.scene_table`); ``""`` when that is the Table 9 table (the
+    shipped hull on the default grid: what an empty ``table_file`` means)."""
+    from models.hydrostatics import scene_table
+    return scene_table(scene.ship)[1]
+
+
+def component_parameters(scene, hydrostatic_table_file: str | None = None) -> dict:
+    """Constructor parameters per component instance name, from the scene (SI units).
+    ``hydrostatic_table_file``: the ``table_file`` of the hydrostatics (None: the scene's own,
+    :func:`scene_table_file`, when the scene lists ``hydrostatics``)."""
+    if hydrostatic_table_file is None:
+        hydrostatic_table_file = (scene_table_file(scene) if "hydrostatics" in ship_effects(scene)
+                                  else "")
     s, w, r = scene.ship, scene.water, scene.ridge
     g = scene.scene.gravity
     gyration = s.pitch_gyration_radius or 0.25 * s.waterline_length
@@ -78,7 +92,7 @@ def propeller_rate(scene, params: dict | None = None) -> float:
     from models.level_ice import FittedIceResistance, LevelIceResistance
     from models.open_water import OpenWaterResistance
     from models.propeller import b_series_curve, load_open_water_csv, self_propulsion_rate
-    params = params or component_parameters(scene)
+    params = params or component_parameters(scene, "")
     effects = ship_effects(scene)
     resistance = 0.0
     if "level_ice" in effects:
@@ -102,8 +116,10 @@ def ship_end_x(scene, hull) -> float:
 
 
 def monolithic_system(scene, ridge_element=None, *, h: float | None = None,
-                      hydrostatic_table_file: str = "") -> System:
+                      hydrostatic_table_file: str | None = None) -> System:
     """The monolithic reference: the scene's components in one :class:`models.system.System`.
+    ``hydrostatic_table_file``: None = the table of the scene's own hull
+    (:func:`scene_table_file`).
 
     With the DEM ridge (``ridge_element`` given, scene effect ``ridge_contact``) the step is the
     DEM's time step, so the ship's equations advance at every DEM step with that step's ridge

@@ -310,7 +310,11 @@ class PropellerParams:
 class ShipParams:
     """Table 9, SPEC §2 "Ship"."""
 
-    subpart_count: int = integer("-", 5, "number of convex hull subparts", low=1, high=1000)
+    subpart_count: int | None = integer("-", None,
+        "number of convex hull subparts: the parametric hull has 5 (stern to bow), a folder "
+        "as many as its parts file lists (a different count is refused); a mesh hull is "
+        "decomposed into at most this many (not set: as many as the hull has, or as "
+        "ship.hull_concavity gives)", low=1, high=1000, optional=True)
     kg: float = real("m", REQUIRED, "height of the CG above the keel", **POS,
         physical=(1e-3, 100.0))
     waterline_length: float = real("m", REQUIRED, "waterline length L_wl", **POS,
@@ -326,7 +330,8 @@ class ShipParams:
         "pitch radius of gyration (not set: 0.25 * waterline_length)", **POS, optional=True,
         physical=(1e-3, 1000.0))
     roll_gyration_radius: float | None = real("m", None,
-        "roll radius of gyration (not set: 0.35 * beam)", **POS, optional=True,
+        "roll radius of gyration; the ship's roll is held (the rigid body has surge, heave and "
+        "pitch), so a value is refused as having no effect (not set)", **POS, optional=True,
         physical=(1e-3, 1000.0))
     hull: str | Path = filepath("default",
         '"default" = parametric icebreaking hull, or a folder of convex-subpart OBJ files')
@@ -357,16 +362,23 @@ class ShipParams:
         "form factor k of R = 1/2 rho S v^2 (1 + k) C_F (assumed)", low=0.0, high=2.0)
     open_water_curve: Path | None = filepath(None,
         "CSV of v [m/s], R [N] replacing the ITTC-1957 estimate (not set: ITTC)", optional=True)
-    hydrostatic_draft_points: int = integer("-", 21, "hydrostatic table: draft samples", low=2,
-        high=1000)
-    hydrostatic_pitch_points: int = integer("-", 13, "hydrostatic table: pitch samples", low=1,
-        high=1000)
-    hydrostatic_pitch_range_deg: float = real("deg", 6.0,
-        "hydrostatic table: pitch in [-range, range]", low=0.0, high=45.0)
-    hydrostatic_roll_points: int = integer("-", 1, "hydrostatic table: roll samples", low=1,
-        high=1000)
-    hydrostatic_roll_range_deg: float = real("deg", 0.0,
-        "hydrostatic table: roll in [-range, range]", low=0.0, high=45.0)
+    hydrostatic_draft_points: int = integer("-", 29,
+        "hydrostatic table: CG heights (drafts) sampled over initial z +- "
+        "hydrostatic_heave_range; between nodes a cubic spline, outside them exact clipping",
+        low=2, high=1000)
+    hydrostatic_pitch_points: int = integer("-", 33,
+        "hydrostatic table: pitch samples (1: pitch 0 only, other pitches clipped exactly)",
+        low=1, high=1000)
+    hydrostatic_pitch_range_deg: float = real("deg", 8.0,
+        "hydrostatic table: pitch in [-range, range] (0 with 1 pitch point)", low=0.0,
+        high=45.0)
+    hydrostatic_roll_points: int = integer("-", 21,
+        "hydrostatic table: roll samples (1: roll 0 only)", low=1, high=1000)
+    hydrostatic_roll_range_deg: float = real("deg", 10.0,
+        "hydrostatic table: roll in [-range, range] (0 with 1 roll point)", low=0.0, high=45.0)
+    hydrostatic_heave_range: float = real("m", 0.28,
+        "hydrostatic table: CG heights in [initial z - range, initial z + range] (the ends "
+        "rounded to 1e-12 m)", **POS, physical=(1e-4, 1000.0), added_later=True)
     end_clearance: float = real("m", 0.5,
         "run ends when the ship's minimum x is this far past the ridge (§4.3)", **NONNEG,
         physical=(0.0, 1e4))
@@ -529,8 +541,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, source: Path | None = 
                         f"ship.propeller.self_propulsion_speed (got {len(given)})")
         ship = ShipParams(**_section_values("ship", tables["ship"], base_dir),
                           propeller=propeller)
-        if isinstance(ship.hull, Path) and not ship.hull.is_dir():
-            raise _fail(_spec("ship.hull"), f"{str(ship.hull)!r} is not a folder")
+        _check_ship(ship)
         if ship.kg >= ship.hull_depth:
             raise _fail(_spec("ship.kg"), f"{_fmt(ship.kg)} is not below ship.hull_depth = "
                         f"{_fmt(ship.hull_depth)} m")
@@ -553,6 +564,40 @@ def _check_ridge(ridge: RidgeParams, water: WaterParams) -> None:
     if ridge.rubble_thickness >= ridge.keel_height:
         raise _fail(_spec("ridge.rubble_thickness"), f"{_fmt(ridge.rubble_thickness)} is not "
                     f"below ridge.keel_height = {_fmt(ridge.keel_height)} m")
+
+
+#: largest hydrostatic table (draft x pitch x roll nodes): 12 x the default 29 x 33 x 21
+MAX_HYDROSTATIC_NODES = 250_000
+
+
+def _check_ship(ship: ShipParams) -> None:
+    """What spans [ship] fields: the hull is a folder, the hydrostatic grid's points and ranges
+    agree and its size is bounded, no field that cannot act is given."""
+    if isinstance(ship.hull, Path) and not ship.hull.is_dir():
+        raise _fail(_spec("ship.hull"), f"{str(ship.hull)!r} is not a folder")
+    if ship.roll_gyration_radius is not None:
+        raise _fail(_spec("ship.roll_gyration_radius"), f"{_fmt(ship.roll_gyration_radius)} has "
+                    "no effect: the ship's roll is held (models.rigid_body moves it in surge, "
+                    "heave and pitch); remove the key")
+    for axis in ("pitch", "roll"):
+        points = getattr(ship, f"hydrostatic_{axis}_points")
+        span = getattr(ship, f"hydrostatic_{axis}_range_deg")
+        if points > 1 and span == 0.0:
+            raise _fail(_spec(f"ship.hydrostatic_{axis}_range_deg"), f"0 with ship.hydrostatic_"
+                        f"{axis}_points = {points}: {points} nodes need a range > 0 (or give 1 "
+                        f"point: {axis} 0 only)")
+        if points == 1 and span > 0.0:
+            raise _fail(_spec(f"ship.hydrostatic_{axis}_range_deg"), f"{_fmt(span)} with "
+                        f"ship.hydrostatic_{axis}_points = 1: a single node holds {axis} 0 only, "
+                        f"so the range has no effect (give >= 2 points, or range 0)")
+    nodes = (ship.hydrostatic_draft_points * ship.hydrostatic_pitch_points
+             * ship.hydrostatic_roll_points)
+    if nodes > MAX_HYDROSTATIC_NODES:
+        raise SceneError(
+            f"ship.hydrostatic_draft_points x hydrostatic_pitch_points x hydrostatic_roll_points "
+            f"= {ship.hydrostatic_draft_points} x {ship.hydrostatic_pitch_points} x "
+            f"{ship.hydrostatic_roll_points} = {nodes:,} table nodes, limit "
+            f"{MAX_HYDROSTATIC_NODES:,} (each node clips the whole hull once); use fewer points")
 
 
 def _check_punch(punch: PunchParams, ridge: RidgeParams) -> None:

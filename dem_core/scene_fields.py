@@ -135,13 +135,16 @@ def real(unit, default, description, *, low=None, high=None, low_open=False, hig
                     added_later=added_later)
 
 
-def integer(unit, default, description, *, low=None, high=None):
-    return _declare("int", unit, default, description, low=low, high=high)
+def integer(unit, default, description, *, low=None, high=None, optional=False,
+            added_later=False):
+    return _declare("int", unit, default, description, low=low, high=high, optional=optional,
+                    added_later=added_later)
 
 
-def vec3(unit, default, description, *, physical=None):
+def vec3(unit, default, description, *, physical=None, optional=False, added_later=False):
     """Three numbers [x, y, z] (each checked against the range)."""
-    return _declare("vec3", unit, default, description, physical=physical)
+    return _declare("vec3", unit, default, description, physical=physical, optional=optional,
+                    added_later=added_later)
 
 
 def string(default, description, *, optional=False):
@@ -149,8 +152,9 @@ def string(default, description, *, optional=False):
     return _declare("str", "-", default, description, optional=optional)
 
 
-def choice(default, description, choices):
-    return _declare("choice", "-", default, description, choices=tuple(choices))
+def choice(default, description, choices, *, optional=False, added_later=False):
+    return _declare("choice", "-", default, description, choices=tuple(choices),
+                    optional=optional, added_later=added_later)
 
 
 def flag(default, description):

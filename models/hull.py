@@ -137,11 +137,22 @@ class HullPart:
 
 @dataclass
 class Hull:
-    """A ship hull as convex parts in the ship body frame (origin at the CG)."""
+    """A ship hull as convex parts in the ship body frame (origin at the CG); a hull may also
+    keep one closed, possibly non-convex mesh, ``mesh``, from which its hydrostatics are then
+    computed instead of from the parts."""
 
     parts: list[HullPart]
     source: str = ""
     parameters: HullParameters | None = field(default=None, repr=False)
+    mesh: HullPart | None = field(default=None, repr=False)
+
+    @property
+    def hydrostatic_hull(self) -> "Hull":
+        """The geometry the hydrostatics clip: the mesh of a mesh hull (as a one-part hull),
+        otherwise this hull's convex parts."""
+        if self.mesh is None:
+            return self
+        return Hull([self.mesh], source=self.source)
 
     @property
     def volume(self) -> float:
@@ -447,15 +458,28 @@ def load_hull(directory_or_parts_file: str | Path) -> Hull:
 def scene_hull(ship) -> Hull:
     """The hull a ship scene asks for (``ship``: a scene's ``[ship]`` section, any object with
     the fields ``hull``, ``waterline_length``, ``beam``, ``hull_depth``, ``kg``,
-    ``stem_angle_deg``, ``entrance_angle_deg``).
+    ``stem_angle_deg``, ``entrance_angle_deg``, ``subpart_count``).
 
     ``hull = "default"``: the shipped Table 9 hull when the scene's dimensions and angles are
     those it was built from, otherwise the parametric hull built from them (design draft as the
-    shipped one: the Table 9 CG height puts the keel there); a path: that folder of convex OBJ
-    parts (:func:`load_hull`).
+    shipped one: the Table 9 CG height puts the keel there); a folder: its convex OBJ parts
+    (:func:`load_hull`). ``subpart_count``, when set, must be the part count of the parametric
+    hull (5) or of the folder.
     """
+    from dem_core.scene_fields import SceneError
+    count = getattr(ship, "subpart_count", None)
     if str(ship.hull) != "default":
-        return load_hull(ship.hull)
+        hull = load_hull(ship.hull)
+        if count is not None and count != len(hull.parts):
+            raise SceneError(f"ship.subpart_count = {count}, but the hull folder "
+                             f"{str(ship.hull)!r} has {len(hull.parts)} parts "
+                             f"({', '.join(p.name for p in hull.parts)}); give "
+                             f"subpart_count = {len(hull.parts)} or remove the key")
+        return hull
+    if count is not None and count != len(PART_NAMES):
+        raise SceneError(f"ship.subpart_count = {count}, but the parametric hull (ship.hull = "
+                         f"\"default\") has {len(PART_NAMES)} parts ({', '.join(PART_NAMES)}); "
+                         f"give subpart_count = {len(PART_NAMES)} or remove the key")
     defaults = HullParameters()
     params = HullParameters(length_wl=float(ship.waterline_length), beam=float(ship.beam),
                             depth=float(ship.hull_depth), kg=float(ship.kg),

@@ -88,7 +88,7 @@ def _submerged_moments(tri_world: np.ndarray):
 
 
 def _hull_triangles_body(hull: Hull) -> np.ndarray:
-    verts, tris, _ = hull.concatenated()
+    verts, tris, _ = hull.hydrostatic_hull.concatenated()
     return verts[tris]  # (T, 3, 3) body frame
 
 
@@ -107,6 +107,8 @@ def internal_face_mask(hull: Hull, tol: float = 1e-7) -> np.ndarray:
     with opposite normal: a face shared between parts, not wetted.  The test uses the triangle's
     centroid, so it is exact for parts that meet face to face (as the shipped hull does)."""
     verts, tris, owner = hull.concatenated()
+    if len(hull.parts) == 1:
+        return np.zeros(len(tris), dtype=bool)
     tri = verts[tris]
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     normal /= np.linalg.norm(normal, axis=1)[:, None]
@@ -126,7 +128,9 @@ def internal_face_mask(hull: Hull, tol: float = 1e-7) -> np.ndarray:
 
 def wetted_surface(hull: Hull, z: float, pitch: float = 0.0, roll: float = 0.0) -> float:
     """Wetted hull surface [m²] (area of the outer hull surface below z = 0; faces shared between
-    parts excluded), CG at height ``z`` [m]; for the ITTC-1957 friction resistance."""
+    parts excluded; a mesh hull's own mesh), CG at height ``z`` [m]; for the ITTC-1957
+    friction resistance."""
+    hull = hull.hydrostatic_hull
     tri = _hull_triangles_body(hull) @ rotation_matrix(roll, pitch).T
     tri[..., 2] += z
     poly = _clipped_polygons(tri)
@@ -169,7 +173,9 @@ class HydrostaticTable:
     # -- construction ----------------------------------------------------------------------
     @classmethod
     def build(cls, hull: Hull, z_grid=None, pitch_grid=None, roll_grid=None) -> "HydrostaticTable":
-        """Clip ``hull`` at every grid node (defaults: the Table 9 grid)."""
+        """Clip ``hull`` at every grid node (defaults: the Table 9 grid). A mesh hull
+        (:attr:`Hull.mesh`) is clipped as its mesh, not as its convex parts."""
+        hull = hull.hydrostatic_hull
         z = np.asarray(DEFAULT_Z_GRID if z_grid is None else z_grid, dtype=float)
         pitch = np.asarray(DEFAULT_PITCH_GRID if pitch_grid is None else pitch_grid, dtype=float)
         roll = np.asarray(DEFAULT_ROLL_GRID if roll_grid is None else roll_grid, dtype=float)
@@ -186,6 +192,11 @@ class HydrostaticTable:
                 volume[:, j, k] = v
                 mom[:, j, k] = m
         return cls(z, pitch, roll, volume, mom[..., 0], mom[..., 1], hull)
+
+    @property
+    def key(self) -> str:
+        """:func:`table_key` of this table's hull and grid (what it was built from)."""
+        return table_key(self.hull, self.z, self.pitch, self.roll)
 
     # -- files -----------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
@@ -319,6 +330,104 @@ def default_table() -> HydrostaticTable:
         pass  # an unwritable cache folder is not an error: the table stays in memory
     _DEFAULT_TABLE = table
     return table
+
+
+def table_key(hull: Hull, z, pitch, roll) -> str:
+    """sha256 (hex) of what a table is built from: the format version, the clipped geometry
+    (:attr:`Hull.hydrostatic_hull`: vertices and triangles, body frame) and the three grids."""
+    verts, tris, _ = hull.hydrostatic_hull.concatenated()
+    digest = hashlib.sha256(f"{TABLE_FORMAT}{TABLE_VERSION}".encode())
+    for array in (np.asarray(verts, dtype=float), np.asarray(tris, dtype=np.int64),
+                  np.asarray(z, dtype=float), np.asarray(pitch, dtype=float),
+                  np.asarray(roll, dtype=float)):
+        arr = np.ascontiguousarray(array)
+        digest.update(repr(arr.shape).encode() + arr.tobytes())
+    return digest.hexdigest()
+
+
+def scene_grids(ship) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(z, pitch, roll) grids [m, rad, rad] of a scene's ``[ship]`` fields: CG z over
+    ``initial z +- hydrostatic_heave_range`` (ends rounded to 1e-12 m) at
+    ``hydrostatic_draft_points`` nodes, pitch and roll over ``+-hydrostatic_*_range_deg`` at
+    ``hydrostatic_*_points`` nodes. The defaults give the Table 9 grid (:data:`DEFAULT_Z_GRID`,
+    ... for the Table 9 initial z = -0.120 m)."""
+    z0, span = float(ship.initial_position[2]), float(ship.hydrostatic_heave_range)
+    z = np.linspace(round(z0 - span, 12), round(z0 + span, 12), int(ship.hydrostatic_draft_points))
+    grids = [z]
+    for axis in ("pitch", "roll"):
+        points = int(getattr(ship, f"hydrostatic_{axis}_points"))
+        span = float(getattr(ship, f"hydrostatic_{axis}_range_deg"))
+        grids.append(np.radians(np.linspace(-span, span, points)) if points > 1
+                     else np.zeros(1))
+    return grids[0], grids[1], grids[2]
+
+
+_SCENE_TABLES: dict[str, tuple[HydrostaticTable, str]] = {}
+_DEFAULT_KEY: str | None = None
+_FALLBACK_DIR: Path | None = None
+
+
+def _default_key() -> str:
+    global _DEFAULT_KEY
+    if _DEFAULT_KEY is None:
+        _DEFAULT_KEY = table_key(load_hull(default_hull_dir()), DEFAULT_Z_GRID,
+                                 DEFAULT_PITCH_GRID, DEFAULT_ROLL_GRID)
+    return _DEFAULT_KEY
+
+
+def _writable_table_dir() -> Path:
+    """The cache folder, or (unwritable) one temporary folder of this process, removed at exit."""
+    global _FALLBACK_DIR
+    cache = _cache_dir()
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        if os.access(cache, os.W_OK):
+            return cache
+    except OSError:
+        pass
+    if _FALLBACK_DIR is None:
+        import atexit
+        import shutil
+        import tempfile
+        _FALLBACK_DIR = Path(tempfile.mkdtemp(prefix="ridge-hydrostatics-"))
+        atexit.register(shutil.rmtree, _FALLBACK_DIR, True)
+    return _FALLBACK_DIR
+
+
+def hull_table(hull: Hull, z, pitch, roll) -> tuple[HydrostaticTable, str]:
+    """The table of ``hull`` on the grids and the file that holds it: ``""`` for the Table 9
+    table (:func:`default_table`, what an empty ``table_file`` means), otherwise
+    ``hydrostatics_<key>.npz`` in the cache folder (``$RIDGE_CACHE_DIR``, default
+    ``~/.cache/ice-ridge-dem``), built once per :func:`table_key` and written atomically."""
+    key = table_key(hull, z, pitch, roll)
+    if key == _default_key():
+        return default_table(), ""
+    if key in _SCENE_TABLES and Path(_SCENE_TABLES[key][1]).is_file():
+        return _SCENE_TABLES[key]
+    path = _writable_table_dir() / f"hydrostatics_{key[:24]}.npz"
+    table = None
+    if path.is_file():
+        try:
+            table = HydrostaticTable.load(path)
+            if table.key != key:
+                table = None   # a damaged or colliding file: rebuilt below
+        except ValueError:
+            table = None
+    if table is None:
+        table = HydrostaticTable.build(hull, z, pitch, roll)
+        table.save(path)
+    _SCENE_TABLES[key] = (table, str(path))
+    return table, str(path)
+
+
+def scene_table(ship, hull: Hull | None = None) -> tuple[HydrostaticTable, str]:
+    """The hydrostatic table of a ship scene (``ship``: its ``[ship]`` section): the scene's
+    own hull (:func:`models.hull.scene_hull`, a mesh hull clipped as its mesh) on the grid of
+    its ``hydrostatic_*`` fields (:func:`scene_grids`); see :func:`hull_table` for the file."""
+    if hull is None:
+        from models.hull import scene_hull
+        hull = scene_hull(ship)
+    return hull_table(hull, *scene_grids(ship))
 
 
 # --------------------------------------------------------------------------------------------
