@@ -306,6 +306,11 @@ class PropellerParams:
         "CSV of J, KT, KQ replacing the B-series polynomials (not set: B-series)", optional=True)
 
 
+#: mesh hull units (metres per unit) and axis names (ship.hull_units, hull_*_axis)
+MESH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
+MESH_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
 @section("ship")
 class ShipParams:
     """Table 9, SPEC §2 "Ship"."""
@@ -334,7 +339,30 @@ class ShipParams:
         "pitch), so a value is refused as having no effect (not set)", **POS, optional=True,
         physical=(1e-3, 1000.0))
     hull: str | Path = filepath("default",
-        '"default" = parametric icebreaking hull, or a folder of convex-subpart OBJ files')
+        '"default" = parametric icebreaking hull, a folder of convex-subpart OBJ files with '
+        'hull_parts.txt, or one closed mesh file (STL, OBJ, PLY, OFF, GLB: any trimesh reads; '
+        'decomposed into convex parts for contact, its hydrostatics from the mesh itself)')
+    hull_units: str | None = choice(None,
+        "mesh hull: length unit of the mesh file's coordinates (not set: m)",
+        tuple(MESH_UNITS), optional=True, added_later=True)
+    hull_forward_axis: str | None = choice(None,
+        "mesh hull: the mesh axis pointing to the bow, the ship's +x (not set: +x)",
+        MESH_AXES, optional=True, added_later=True)
+    hull_up_axis: str | None = choice(None,
+        "mesh hull: the mesh axis pointing up, the ship's +z (not set: +z)", MESH_AXES,
+        optional=True, added_later=True)
+    hull_cg: tuple[float, float, float] | None = vec3("mesh unit", None,
+        "mesh hull: the ship's CG in the mesh's own coordinates (not set: above the centre of "
+        "buoyancy below ship.hull_waterline, ship.kg above the keel)", optional=True,
+        physical=(-1e7, 1e7), added_later=True)
+    hull_waterline: float | None = real("mesh unit", None,
+        "mesh hull: height of the design waterline in the mesh's coordinates, along "
+        "hull_up_axis (sets the CG's x and y when hull_cg is not set; reported)",
+        optional=True, physical=(-1e7, 1e7), added_later=True)
+    hull_concavity: float | None = real("-", None,
+        "mesh hull: concavity threshold of the convex decomposition (CoACD), relative to the "
+        "mesh's size; smaller = more, closer parts (not set: 0.05)", low=0.01, high=1.0,
+        optional=True, added_later=True)
     stem_angle_deg: float = real("deg", 30.0,
         "parametric hull: stem angle phi to the waterline (assumed)", low=5.0, high=90.0)
     entrance_angle_deg: float = real("deg", 30.0,
@@ -571,10 +599,15 @@ MAX_HYDROSTATIC_NODES = 250_000
 
 
 def _check_ship(ship: ShipParams) -> None:
-    """What spans [ship] fields: the hull is a folder, the hydrostatic grid's points and ranges
-    agree and its size is bounded, no field that cannot act is given."""
+    """What spans [ship] fields: the hull is a folder or a mesh file, the hydrostatic grid's
+    points and ranges agree and its size is bounded, no field that cannot act is given."""
     if isinstance(ship.hull, Path) and not ship.hull.is_dir():
-        raise _fail(_spec("ship.hull"), f"{str(ship.hull)!r} is not a folder")
+        if not ship.hull.is_file():
+            raise _fail(_spec("ship.hull"), f"{str(ship.hull)!r} is neither a folder of convex "
+                        "parts nor a mesh file")
+        if ship.hull.name == "hull_parts.txt":
+            raise _fail(_spec("ship.hull"), f"{str(ship.hull)!r} is a parts file: give the "
+                        "folder that holds it")
     if ship.roll_gyration_radius is not None:
         raise _fail(_spec("ship.roll_gyration_radius"), f"{_fmt(ship.roll_gyration_radius)} has "
                     "no effect: the ship's roll is held (models.rigid_body moves it in surge, "
@@ -598,6 +631,15 @@ def _check_ship(ship: ShipParams) -> None:
             f"= {ship.hydrostatic_draft_points} x {ship.hydrostatic_pitch_points} x "
             f"{ship.hydrostatic_roll_points} = {nodes:,} table nodes, limit "
             f"{MAX_HYDROSTATIC_NODES:,} (each node clips the whole hull once); use fewer points")
+    forward, up = ship.hull_forward_axis or "+x", ship.hull_up_axis or "+z"
+    if forward[1] == up[1]:
+        raise _fail(_spec("ship.hull_up_axis"), f"{up!r} is along ship.hull_forward_axis = "
+                    f"{forward!r}: the up axis must be at right angles to the forward axis")
+    mesh = isinstance(ship.hull, Path) and ship.hull.is_file()
+    if mesh and ship.hull_cg is None and ship.hull_waterline is None:
+        raise _fail(_spec("ship.hull_cg"), "not set, and ship.hull_waterline is not set either: "
+                    "a mesh hull needs its CG (hull_cg) or its design waterline (the CG is then "
+                    "put above the centre of buoyancy, ship.kg above the keel)")
 
 
 def _check_punch(punch: PunchParams, ridge: RidgeParams) -> None:

@@ -137,9 +137,9 @@ class HullPart:
 
 @dataclass
 class Hull:
-    """A ship hull as convex parts in the ship body frame (origin at the CG); a hull may also
-    keep one closed, possibly non-convex mesh, ``mesh``, from which its hydrostatics are then
-    computed instead of from the parts."""
+    """A ship hull as convex parts in the ship body frame (origin at the CG); a hull from one
+    mesh (:mod:`models.hull_mesh`) also keeps that mesh, ``mesh`` (one closed, possibly
+    non-convex part), from which its hydrostatics are computed."""
 
     parts: list[HullPart]
     source: str = ""
@@ -455,19 +455,41 @@ def load_hull(directory_or_parts_file: str | Path) -> Hull:
     return Hull(parts, source=str(parts_file))
 
 
+#: [ship] fields that describe a mesh hull only (refused with any other hull: they would not act)
+MESH_FIELDS = ("hull_units", "hull_forward_axis", "hull_up_axis", "hull_cg", "hull_waterline",
+               "hull_concavity")
+
+
 def scene_hull(ship) -> Hull:
     """The hull a ship scene asks for (``ship``: a scene's ``[ship]`` section, any object with
     the fields ``hull``, ``waterline_length``, ``beam``, ``hull_depth``, ``kg``,
-    ``stem_angle_deg``, ``entrance_angle_deg``, ``subpart_count``).
+    ``stem_angle_deg``, ``entrance_angle_deg``, ``subpart_count`` and the mesh fields
+    :data:`MESH_FIELDS`).
 
     ``hull = "default"``: the shipped Table 9 hull when the scene's dimensions and angles are
     those it was built from, otherwise the parametric hull built from them (design draft as the
     shipped one: the Table 9 CG height puts the keel there); a folder: its convex OBJ parts
-    (:func:`load_hull`). ``subpart_count``, when set, must be the part count of the parametric
-    hull (5) or of the folder.
+    (:func:`load_hull`); a file: one closed mesh, checked and decomposed into convex parts
+    (:func:`models.hull_mesh.scene_mesh_hull`). ``subpart_count``, when set, must be the part
+    count of the parametric hull (5) or of the folder, and bounds a mesh's decomposition;
+    the mesh fields are refused with a hull that is not a mesh (they would not act).
     """
+    from pathlib import Path as _Path
+
     from dem_core.scene_fields import SceneError
     count = getattr(ship, "subpart_count", None)
+    is_mesh = isinstance(ship.hull, (str, _Path)) and str(ship.hull) != "default" \
+        and _Path(ship.hull).is_file()
+    if not is_mesh:
+        given = [name for name in MESH_FIELDS if getattr(ship, name, None) is not None]
+        if given:
+            raise SceneError(f"ship.{given[0]}: set, but ship.hull = {str(ship.hull)!r} is not a "
+                             f"mesh file, so it has no effect (the mesh fields "
+                             f"{', '.join(MESH_FIELDS)} describe a hull from one mesh); remove "
+                             f"{'them' if len(given) > 1 else 'it'}")
+    if is_mesh:
+        from models.hull_mesh import scene_mesh_hull
+        return scene_mesh_hull(ship)
     if str(ship.hull) != "default":
         hull = load_hull(ship.hull)
         if count is not None and count != len(hull.parts):

@@ -22,6 +22,7 @@ COMMANDS = [
     "inspect",
     "punch",
     "ship",
+    "hull",
     "fmu",
     "fmus",
     "study",

@@ -179,6 +179,13 @@ def test_subpart_count_must_match_the_hull(tmp_path):
         scene_hull(write_scene(tmp_path, data).ship)
 
 
+def test_mesh_fields_are_refused_without_a_mesh_hull(tmp_path):
+    data = ship_data()
+    data["ship"]["hull_concavity"] = 0.1
+    with pytest.raises(SceneError, match=r"ship\.hull_concavity: set, but ship\.hull"):
+        scene_hull(write_scene(tmp_path, data).ship)
+
+
 def test_the_hydrostatics_fmu_carries_the_scenes_table(tmp_path):
     """The co-simulated paths (fmpy, libcosim, the SSP) get the Hydrostatics FMU that
     build_ship_fmus builds: it carries the scene's own table, and an FMU of another table is
