@@ -5,10 +5,11 @@ import argparse
 from pathlib import Path
 
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+#: the keys of dem_core.scene.MESH_UNITS (not imported here: `ridge --help` stays quick)
+UNITS = ("m", "cm", "mm", "in", "ft")
 
 
 def add_parser(subparsers) -> None:
-    from dem_core.scene import MESH_UNITS
     parser = subparsers.add_parser(
         "hull",
         help="check a closed hull mesh, decompose it into convex parts, write VTK/PNG and a "
@@ -31,7 +32,7 @@ def add_parser(subparsers) -> None:
                         help="hull mesh file, or a ship scene .toml with ship.hull = a mesh")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
                         help="folder to write the parts, views and report into")
-    parser.add_argument("--units", choices=tuple(MESH_UNITS), default=None,
+    parser.add_argument("--units", choices=UNITS, default=None,
                         help="length unit of the mesh's coordinates (default m)")
     parser.add_argument("--forward-axis", choices=AXES, default=None,
                         help="mesh axis to the bow (default +x)")
