@@ -1,13 +1,15 @@
 """Turn a :class:`models.component.Component` into an FMI 2.0 co-simulation FMU (pythonfmu).
 
-One import for users of the FMU tooling; the code lives in three modules with one concern each:
+One import for users of the FMU tooling; the code lives in four modules with one concern each:
 
 * :mod:`models.fmu_runtime` -- what a host's FMU imports when it loads: the generic slave
   :class:`~models.fmu_runtime.ComponentSlave` (FMI mapping, feedthrough, errors, FMU state), the
-  component lookup and names, the native exit handling of C hosts;
-* :mod:`models.fmu_build` -- building: the slave script, pythonfmu's build, the libpython
-  binding of the Linux binary, the deterministic archive (:func:`build_fmu`,
-  :func:`build_all_fmus`);
+  component lookup and names, the status channel to the native shim;
+* :mod:`models.fmu_build` -- building: the slave script, pythonfmu's build, the deterministic
+  archive (:func:`build_fmu`, :func:`build_all_fmus`);
+* :mod:`models.fmu_native` -- the Linux binaries: the shim that is the FMU binary (FMI statuses
+  pythonfmu gets wrong), pythonfmu's library bound to libpython, the shared helper (Python
+  home, the exit handler that finalises the interpreter);
 * :mod:`models.fmu_units` -- SI unit strings to FMI ``UnitDefinitions``.
 """
 from __future__ import annotations

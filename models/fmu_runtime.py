@@ -1,8 +1,9 @@
 """The FMU runtime: what an FMU built by :mod:`models.fmu_build` imports when a host loads it.
 
 The generic pythonfmu slave :class:`ComponentSlave` around one Component class, the component
-lookup and names, the FMU state format, the native exit handling of C hosts; nothing of the
-build (script generation, zip, native binding: :mod:`models.fmu_build`).  Overview of the FMU:
+lookup and names, the FMU state format, the status channel to the native shim; nothing of the
+build (script generation, zip: :mod:`models.fmu_build`; the native libraries:
+:mod:`models.fmu_native`).  Overview of the FMU:
 
 The FMU is a thin shell around the very class the monolithic system runs:
 
@@ -18,8 +19,9 @@ The FMU is a thin shell around the very class the monolithic system runs:
 Runtime: the FMU does NOT embed the ``models`` package; its script imports the component from
 the ``ice-ridge-dem`` package of the Python environment that built it, whose folders are recorded
 in ``resources/ridge_fmu_environment.txt`` (``RIDGE_FMU_PYTHONPATH`` replaces them).  This keeps
-one copy of the physics.  On Linux the binary is bound to the building interpreter's libpython
-through a small helper library (:func:`_native_binding`), so C/C++ hosts load it too.
+one copy of the physics.  On Linux the FMU binary is a small native shim around pythonfmu's,
+bound to the building interpreter's libpython (:mod:`models.fmu_native`), so C/C++ hosts load
+it, get the FMI statuses right and exit cleanly.
 
 FMI mapping (variable order = value references):
 
@@ -39,19 +41,24 @@ FMI mapping (variable order = value references):
   output after an input changed calls ``Component.evaluate`` (direct feedthrough);
 * ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` are true: the state is the component's
   ``get_state()`` plus the slave's bookkeeping, serialised with ``numpy.savez`` (no pickle).
+  fmi2SetFMUstate and fmi2DeSerializeFMUstate of a state that is not this FMU's (garbage, a
+  truncated buffer, another FMU's state, parameters out of range) answer fmi2Error with the
+  cause and change nothing.
 
 Errors.  A step is committed only when it is valid: a step size that is not finite and
 positive, a communication point other than the instance's time, non-finite inputs, a step the
 component refuses (``step`` returns False; it then keeps its state) are answered with
 fmi2Discard and a log line; the instance keeps its last valid state and outputs, and a master
-may retry (e.g. with a smaller step).  Errors that make the instance unusable -- a parameter
+may retry (e.g. with a smaller step; fmi2Terminated stays false).  Errors that make the
+instance unusable -- a parameter
 outside its range, a parameter set after initialisation, an output set, ``initialize`` or
 ``step`` raising, initial outputs that are not finite -- are logged with fmi2Error status naming
-the cause; from then on every ``do_step`` answers fmi2Discard and every get/set logs the cause
-again, and the outputs read NaN.  They are not raised as Python exceptions, because pythonfmu
-0.7.0 turns those into fmi2Fatal and then releases objects twice (:func:`_guard_fmi_call` keeps
-an unexpected exception from crashing the interpreter right away); pythonfmu 0.7.0 cannot
-return fmi2Error from Python at all, hence the Discard.
+the cause; from then on every ``do_step`` answers fmi2Discard with fmi2Terminated true, every
+get/set logs the cause again, and the outputs read NaN.  They are not raised as Python
+exceptions, because pythonfmu 0.7.0 turns those into fmi2Fatal and then releases objects twice
+(:func:`_guard_fmi_call` keeps an unexpected exception from crashing the interpreter right
+away).  pythonfmu 0.7.0 itself can only answer fmi2OK, fmi2Discard (``do_step`` returning
+False) or fmi2Fatal; a stronger status goes through :func:`_report_status` to the shim.
 """
 from __future__ import annotations
 
@@ -185,58 +192,34 @@ _EXTRAPOLATED = {
 }
 
 
-#: FMU library path -> its native helper (ctypes), for every FMU of this process with one.
-_NATIVE_EXIT_HELPERS: dict = {}
-#: len(sys.modules) when the helpers' exit handlers were last armed.
-_NATIVE_EXIT_ARMED_AT = [-1]
-
-
 def _non_finite(names, values) -> list[str]:
     """``"name = value"`` for each of ``names`` whose value is not finite."""
     return [f"{name} = {values[name]}" for name in names if not math.isfinite(values[name])]
 
 
-def _register_native_exit(resources: str | None, model_identifier: str) -> None:
-    """Once per FMU library: let the native helper (see :data:`_HELPER_SOURCE`) finalise
-    pythonfmu's interpreter at process exit before pythonfmu's own teardown corrupts the heap,
-    and before the exit-time destructors of the extension modules loaded meanwhile."""
-    if not resources or not sys.platform.startswith("linux"):
-        return
-    binaries = Path(resources).parent / "binaries" / "linux64"
-    library = str(binaries / f"{model_identifier}.so")
-    helper = binaries / NATIVE_HELPER
-    if library in _NATIVE_EXIT_HELPERS or not helper.is_file():
-        return
-    try:
-        import ctypes
-
-        native = ctypes.CDLL(str(helper))
-        native.ridge_fmu_register_exit(library.encode())
-    except (OSError, AttributeError) as exc:  # an FMU built without the helper's new entry
-        _LOGGER.warning("%s: could not register the exit handler of %s: %s", model_identifier,
-                        helper, exc)
-        return
-    _NATIVE_EXIT_HELPERS[library] = native
-    _NATIVE_EXIT_ARMED_AT[0] = len(sys.modules)
+#: The helper's ``ridge_fmu_report_status`` (ctypes), once found (see :func:`_report_status`).
+_STATUS_CHANNEL: list = []
 
 
-def _rearm_native_exit() -> None:
-    """Keep the helpers' exit handlers the last registered ones.  Exit handlers run in reverse
-    order of registration, and an extension module imported after the handler was armed (scipy
-    imports ``scipy.optimize``'s C++ modules lazily, e.g. at the first hydrostatic lookup) adds
-    C++ static destructors that would otherwise run first: finalising the interpreter after
-    them frees objects that point into destroyed statics and corrupts the heap (the
-    intermittent crash at a C host's exit).  So after any call that may have imported a module
-    the handlers are registered again; only the first to run finalises.  Costs one
-    ``len(sys.modules)`` per call."""
-    if not _NATIVE_EXIT_HELPERS or len(sys.modules) == _NATIVE_EXIT_ARMED_AT[0]:
-        return
-    _NATIVE_EXIT_ARMED_AT[0] = len(sys.modules)
-    for native in _NATIVE_EXIT_HELPERS.values():
+def _report_status(status: Fmi2Status, terminate: bool = False, message: str = "") -> None:
+    """Tell the FMU's native shim (:mod:`models.fmu_native`) that the FMI call in progress on
+    this thread returns at least ``status`` (pythonfmu 0.7.0 itself answers fmi2OK, fmi2Discard
+    for a refused doStep, or fmi2Fatal), and for a doStep whether the instance wants to
+    terminate (fmi2Terminated); ``message``, if given, is logged by the shim through the host's
+    logger (for calls on the class, which have no instance to log with).  Does nothing without
+    the native layer (an FMU in a Python host built where no compiler was found)."""
+    if not _STATUS_CHANNEL:
         try:
-            native.ridge_fmu_rearm_exit()
-        except AttributeError:  # a helper of an older build: it stays armed where it was
-            pass
+            import ctypes
+
+            helper = ctypes.CDLL(NATIVE_HELPER, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+            report = helper.ridge_fmu_report_status
+            report.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_char_p]
+            report.restype = None
+        except (OSError, AttributeError):  # not loaded (yet) or an older helper: look again next time
+            return
+        _STATUS_CHANNEL.append(report)
+    _STATUS_CHANNEL[0](int(status), int(bool(terminate)), message.encode("utf-8", "replace"))
 
 
 class ComponentSlave(Fmi2Slave):
@@ -270,7 +253,6 @@ class ComponentSlave(Fmi2Slave):
         self.copyright = None
         self.license = None
 
-        _register_native_exit(self.resources, self.modelName)
         all_parameters = cls.parameters + adapter_parameters(cls)
         self._adapter_parameter_names = {p.name for p in adapter_parameters(cls)}
         self._state_ports = _state_input_ports(cls)
@@ -388,13 +370,12 @@ class ComponentSlave(Fmi2Slave):
         pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and then mishandles its
         references (see :func:`_guard_fmi_call`), so foreseeable errors are not raised: the
         reason is logged with fmi2Error status, every later ``do_step`` answers fmi2Discard with
-        the reason (pythonfmu 0.7.0 cannot return fmi2Error from Python), every later get/set
-        logs it, and the outputs read NaN.  The first reason is kept.
+        the reason and fmi2Terminated true, every later get/set logs it, and the outputs read
+        NaN.  The first reason is kept.
         """
         if self._failure is None:
             self._failure = reason
         self._error(f"{self.modelName} ({self.instance_name}): {reason}")
-        _rearm_native_exit()  # a failing call may have imported modules too
 
     def _error(self, message: str, status: Fmi2Status = Fmi2Status.error) -> None:
         self.log(message, status)
@@ -493,7 +474,7 @@ class ComponentSlave(Fmi2Slave):
         self._in_initialization = True
 
     def terminate(self):
-        _rearm_native_exit()
+        pass
 
     def exit_initialization_mode(self):
         if self._failure is None and not self._component_current:
@@ -501,7 +482,6 @@ class ComponentSlave(Fmi2Slave):
         self._in_initialization = False
         self._initialized = True
         self._inputs_changed = False
-        _rearm_native_exit()
 
     def _component_parameters(self) -> dict:
         """The parameters as the component gets them: relative file paths resolved against
@@ -550,7 +530,6 @@ class ComponentSlave(Fmi2Slave):
         except Exception as exc:
             self._fail(f"evaluating the outputs at t={self._time} s raised {type(exc).__name__}: {exc}")
             return
-        _rearm_native_exit()
         outputs = self._outputs
         bad = [name for name in self._output_names if not math.isfinite(values[name])]
         if bad:  # the component's contract is to leave them; keep the last valid ones
@@ -563,6 +542,15 @@ class ComponentSlave(Fmi2Slave):
             outputs[name] = values[name]
 
     def do_step(self, current_time, step_size):
+        accepted = self._do_step(current_time, step_size)
+        if not accepted and self._failure is not None:
+            # fmi2Discard (pythonfmu's answer to False) with fmi2Terminated true: this instance
+            # cannot go on; a refusal of a valid instance leaves fmi2Terminated false (a retry
+            # with a smaller step or other inputs is possible)
+            _report_status(Fmi2Status.discard, terminate=True)
+        return accepted
+
+    def _do_step(self, current_time, step_size):
         if self._failure is not None:
             self._failed_call(f"fmi2DoStep from t={current_time} s (refused)")
             return False
@@ -617,7 +605,6 @@ class ComponentSlave(Fmi2Slave):
         self._time = current_time + step_size
         if self._parameters.get("input_extrapolation"):
             self._extrapolate_outputs(step_size)
-        _rearm_native_exit()
         return True
 
     def _extrapolate_outputs(self, h: float) -> None:
@@ -671,18 +658,47 @@ class ComponentSlave(Fmi2Slave):
     def _set_fmu_state(self, state):
         try:
             get = self._checked_state(state)
-        except Exception as exc:  # nothing changed yet: the instance stays as it was
-            self._error(f"{self.modelName} ({self.instance_name}): fmi2SetFMUstate ignored, "
-                        f"not a state of this FMU ({type(exc).__name__}: {exc}); the instance "
-                        f"keeps its state at t={self._time} s")
+        except Exception as exc:  # nothing changed: the instance stays as it was
+            self._refuse_state(f"not a state of this FMU ({type(exc).__name__}: {exc})")
             return
+        backup = self._get_fmu_state()
         try:
             self._restore(get)
-        except Exception as exc:
-            self._fail(f"fmi2SetFMUstate: restoring the component failed "
-                       f"({type(exc).__name__}: {exc})")
+        except Exception as exc:  # e.g. a component state that does not fit: go back
+            try:
+                self._restore(self._checked_state(backup))
+            except Exception as again:
+                self._fail(f"fmi2SetFMUstate: restoring the component failed "
+                           f"({type(exc).__name__}: {exc}) and so did going back to the state "
+                           f"before the call ({type(again).__name__}: {again})")
+                _report_status(Fmi2Status.error)
+                return
+            self._refuse_state(f"restoring the component failed ({type(exc).__name__}: {exc})")
 
-    def _checked_state(self, state) -> dict:
+    def _refuse_state(self, cause: str) -> None:
+        """fmi2SetFMUstate answers fmi2Error: a rollback master must not believe it restored."""
+        self._error(f"{self.modelName} ({self.instance_name}): fmi2SetFMUstate refused: "
+                    f"{cause}; the instance keeps its state at t={self._time} s")
+        _report_status(Fmi2Status.error)
+
+    @classmethod
+    def _state_layout(cls) -> tuple[str, dict, int, int]:
+        """(model name, parameter definitions, number of inputs, number of outputs) of the
+        states of this FMU (the class's own, cached)."""
+        layout = cls.__dict__.get("_layout")
+        if layout is None:
+            component = load_component(cls.component_path)
+            definitions = {p.name: p for p in component.parameters + adapter_parameters(component)}
+            layout = (cls.model_identifier or component.__name__, definitions,
+                      len(component.input_names()), len(component.output_names()))
+            cls._layout = layout
+        return layout
+
+    @classmethod
+    def _checked_state(cls, state) -> dict:
+        """The state as plain values, checked against this FMU: its format and version, model,
+        bookkeeping entries, parameters (each in its range) and the numbers of inputs and
+        outputs.  Raises ValueError naming what does not fit."""
         if not isinstance(state, dict):
             raise ValueError(f"got a {type(state).__name__}")
         get = {key: _from_array(value) for key, value in state.items()}
@@ -690,14 +706,20 @@ class ComponentSlave(Fmi2Slave):
             raise ValueError(get.get("s.error") or f"format {get.get('s.format')!r} "
                              f"version {get.get('s.version')!r}, expected {STATE_FORMAT!r} "
                              f"version {STATE_VERSION}")
-        if get["s.model"] != self.modelName:
-            raise ValueError(f"a state of {get['s.model']!r}, this is {self.modelName!r}")
-        parameters = {name: self._parameter_defs[name].validate(get[f"p.{name}"])
-                      for name in self._parameters}
+        model, definitions, n_inputs, n_outputs = cls._state_layout()
+        if get.get("s.model") != model:
+            raise ValueError(f"a state of {get.get('s.model')!r}, this is {model!r}")
+        missing = sorted({key for key in _STATE_KEYS if key not in get}
+                         | {f"p.{name}" for name in definitions if f"p.{name}" not in get})
+        if missing:
+            raise ValueError(f"incomplete state, missing {missing}")
+        parameters = {name: definition.validate(get[f"p.{name}"])
+                      for name, definition in definitions.items()}
         inputs = np.asarray(get["s.inputs"], dtype=float).reshape(-1).tolist()
         outputs = np.asarray(get["s.outputs"], dtype=float).reshape(-1).tolist()
-        if len(inputs) != len(self._input_names) or len(outputs) != len(self._output_names):
-            raise ValueError("input/output counts differ")
+        if len(inputs) != n_inputs or len(outputs) != n_outputs:
+            raise ValueError(f"{len(inputs)} inputs and {len(outputs)} outputs, this FMU has "
+                             f"{n_inputs} and {n_outputs}")
         get["s.inputs"], get["s.outputs"], get["p"] = inputs, outputs, parameters
         return get
 
@@ -732,17 +754,31 @@ class ComponentSlave(Fmi2Slave):
         np.savez(buffer, **state)
         return buffer.getvalue()
 
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes):
-        # Called on the class by pythonfmu: an exception here would be fmi2Fatal and corrupt
-        # the instance (see _guard_fmi_call), so a bad buffer becomes a state that
-        # _set_fmu_state rejects with the cause.
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: bytes):
+        """fmi2DeSerializeFMUstate (called on the class): the state, checked against this FMU
+        (:meth:`_checked_state`).  Garbage, a truncated buffer or another FMU's state make the
+        call answer fmi2Error with the cause (the native shim then frees the state and hands the
+        host NULL); without the shim the returned state names the cause and fmi2SetFMUstate
+        refuses it.  Never raises: an exception would be fmi2Fatal (see _guard_fmi_call)."""
         try:
             with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as archive:
-                return {key: archive[key] for key in archive.files}
+                state = {key: archive[key] for key in archive.files}
+            cls._checked_state(state)
+            return state
         except Exception as exc:
-            return {"s.format": np.array("invalid"),
-                    "s.error": np.array(f"unreadable serialized state ({type(exc).__name__}: {exc})")}
+            message = (f"{cls._state_layout()[0]}: fmi2DeSerializeFMUstate refused: "
+                       f"{len(data)} bytes that are not a serialized state of this FMU "
+                       f"({type(exc).__name__}: {exc})")
+            _LOGGER.error(message)
+            _report_status(Fmi2Status.error, message=message)
+            return {"s.format": np.array("invalid"), "s.error": np.array(message)}
+
+
+#: Bookkeeping entries every state has (:meth:`ComponentSlave._get_fmu_state`).
+_STATE_KEYS = ("s.initialized", "s.in_initialization", "s.start_time", "s.time", "s.failure",
+               "s.failed", "s.component_current", "s.inputs_changed", "s.inputs", "s.outputs",
+               "s.has_component")
 
 
 #: References handed to pythonfmu's loader after a Python exception (see _guard_fmi_call).

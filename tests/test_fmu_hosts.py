@@ -54,14 +54,21 @@ def _series(value, steps: int) -> list[float]:
 
 def run_c_host(fmu_path, parameters: Mapping[str, object], inputs: Mapping[str, float | Sequence[float]],
                steps: int, step_size: float, *, outputs: Sequence[str] | None = None,
-               env: Mapping[str, str] | None = None, timeout: float = 300.0) -> dict[str, list[float]]:
+               env: Mapping[str, str] | None = None, timeout: float = 300.0,
+               delete_before_free: bool = False, uri_extra_slash: bool = False,
+               stderr: list | None = None) -> dict[str, list[float]]:
     """Run an FMU through the C host in a subprocess and return its outputs.
 
     ``parameters``: {name: value} set before initialisation (Real, Integer, Boolean or String,
     by the modelDescription).  ``inputs``: {name: value or steps + 1 values}: value 0 is set in
     initialisation mode, value k before the k-th doStep (from (k - 1) h to k h).  ``outputs``:
     the Real variables returned (default: every output).  ``env``: the host's environment
-    (default :data:`CLEAN_ENVIRONMENT`).  Returns {"time": [0, h, ..., steps h], name: [value
+    (default :data:`CLEAN_ENVIRONMENT`).  ``delete_before_free``: the host deletes the unzipped
+    FMU after fmi2Terminate, before fmi2FreeInstance, dlclose and exit (as ecos and
+    OMSimulator do with their temporary copy).  ``uri_extra_slash``: the resource URI
+    ``file:///<dir>/resources`` as ecos 0.7.2 writes it (the FMU sees its folder as ``//<dir>``,
+    another spelling of the path the host loaded the binary from).  ``stderr``: a list that
+    gets the host's standard error appended.  Returns {"time": [0, h, ..., steps h], name: [value
     after initialisation, after step 1, ...]}.  Raises AssertionError with the host's stderr
     if the host exits with a non-zero status (a failed FMI call or a crash, e.g. at exit).
     """
@@ -86,9 +93,13 @@ def run_c_host(fmu_path, parameters: Mapping[str, object], inputs: Mapping[str, 
         lines += [str(variables[name].valueReference) for name in outputs]
         spec = os.path.join(work, "spec.txt")
         Path(spec).write_text("\n".join(lines) + "\n")
-        result = subprocess.run([str(compile_c_host()), spec], capture_output=True, text=True,
+        command = [str(compile_c_host()), spec]
+        command += ["--delete-before-free"] * delete_before_free + ["--uri-extra-slash"] * uri_extra_slash
+        result = subprocess.run(command, capture_output=True, text=True,
                                 env=dict(CLEAN_ENVIRONMENT if env is None else env),
                                 timeout=timeout, cwd=work)
+    if stderr is not None:
+        stderr.append(result.stderr)
     assert result.returncode == 0, (f"C host exited with status {result.returncode}\n"
                                     f"stdout:\n{result.stdout[-2000:]}\nstderr:\n{result.stderr[-4000:]}")
     rows = [[float(x) for x in line.split()] for line in result.stdout.splitlines() if line.strip()]
@@ -171,6 +182,24 @@ def test_every_fmu_runs_in_a_c_host_with_a_clean_environment(host_fmus, componen
     assert host == reference  # same code, same interpreter build: bit for bit
     varying = [name for name in host if name != "time" and len(set(host[name])) > 1]
     assert varying, "the inputs move at least one output"
+
+
+@pytest.mark.parametrize("name", ["Hydrostatics", "Propeller"])
+def test_the_interpreter_is_finalised_at_exit_when_the_host_deleted_the_fmu(host_fmus, name):
+    """ecos and OMSimulator delete their unzipped copy of the FMU before they unload it, and
+    ecos writes the resource URI as file:////tmp/...: the exit handler must still finalise the
+    interpreter before the exit-time destructors of the libraries loaded after the FMU (numba's
+    libllvmlite, scipy's C++ modules).  Before issue 32 the handler re-opened the binary by the
+    path spelled from that URI, found nothing, and pythonfmu's own late teardown crashed ecos at
+    exit (Hydrostatics: 5/5 runs rc 139).  RIDGE_FMU_DEBUG_EXIT=1 makes the handler say it ran;
+    benchmarks/c_host_exit.py counts exit codes over many runs, ecos included."""
+    cls = load_component(next(p for p in SHIP_COMPONENTS if p.endswith(f":{name}")))
+    errors: list[str] = []
+    out = run_c_host(host_fmus[name], {}, _host_inputs(cls, 3), 3, 0.05, delete_before_free=True,
+                     uri_extra_slash=True, env={**CLEAN_ENVIRONMENT, "RIDGE_FMU_DEBUG_EXIT": "1"},
+                     stderr=errors)
+    assert len(out["time"]) == 4
+    assert "ridge_fmu: exit handler ran 1 pythonfmu finaliser(s)" in errors[0]
 
 
 def test_the_binary_declares_libpython_through_the_helper(host_fmus):

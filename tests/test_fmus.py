@@ -272,13 +272,70 @@ def test_refused_step_gives_discard_and_keeps_last_outputs(fmu_dir, capsys):
         run.close()
 
 
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_a_huge_communication_step_answers_at_once(fmu_dir, component_path):
+    """The ship components take one step per doStep whatever h (no sub-steps; the ridge FMU,
+    which sub-steps, has a DEM-step limit: tests/test_ridge_fmu.py): h = 1e6 s answers at
+    once, fmi2OK or fmi2Discard."""
+    import time
+
+    cls = load_component(component_path)
+    run = FmuRun(fmu_dir / fmu_names(component_path).fmu_file, "huge_h")
+    try:
+        run.initialize(PARAMETER_OVERRIDES.get(cls.__name__, {}), input_sequence(cls, 1)[0])
+        start = time.perf_counter()
+        try:
+            run.fmu.doStep(0.0, 1e6)
+        except FMICallException as exc:
+            assert exc.status == 2
+        assert time.perf_counter() - start < 1.0
+    finally:
+        run.close()
+
+
+def test_terminated_is_false_after_a_retryable_discard_and_cleared_by_the_retry(fmu_dir):
+    """fmi2Terminated says whether the slave wants the simulation to end: false after a refused
+    step a master may retry (the instance kept its state), false again after the successful
+    retry; fmi2LastSuccessfulTime stays at the last accepted step.  (pythonfmu 0.7.0 alone sets
+    it at the first fmi2Discard and never clears it.)"""
+    from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2Terminated
+
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "retry")
+    try:
+        run.initialize({"stiffness_x": 100.0}, {"body.x": 0.5})
+        run.fmu.doStep(0.0, 0.1)
+        assert run.fmu.getBooleanStatus(fmi2Terminated) is False
+        run.set({"body.x": math.nan})
+        _expect_discard(lambda: run.fmu.doStep(0.1, 0.1))
+        assert run.fmu.getBooleanStatus(fmi2Terminated) is False
+        assert run.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.1)
+        run.set({"body.x": 0.25})
+        run.fmu.doStep(0.1, 0.1)  # the retry
+        assert run.fmu.getBooleanStatus(fmi2Terminated) is False
+        assert run.get(["wrench.fx"]) == {"wrench.fx": -25.0}
+    finally:
+        run.close()
+
+
+def test_terminated_is_true_when_the_instance_cannot_go_on(fmu_dir, capsys):
+    from fmpy.fmi2 import fmi2Terminated
+
+    run = FmuRun(fmu_dir / "LinearSpringDamper.fmu", "failed")
+    try:
+        run.initialize({"stiffness_x": -1.0}, {"body.x": 1.0})  # out of range: a failed instance
+        _expect_discard(lambda: run.fmu.doStep(0.0, 0.1))
+        assert run.fmu.getBooleanStatus(fmi2Terminated) is True
+    finally:
+        run.close()
+
+
 def _assert_failed_instance(run, capsys, reason):
     """A failed instance logs the reason as an error, discards every step, outputs NaN."""
     printed = capsys.readouterr().out
     assert "[ERROR]" in printed and reason in printed
     with pytest.raises(FMICallException) as info:
         run.fmu.doStep(0.0, 0.1)
-    assert info.value.status == 2  # fmi2Discard: pythonfmu 0.7.0 cannot return fmi2Error here
+    assert info.value.status == 2  # fmi2Discard (fmi2Terminated true, see above)
     assert reason in capsys.readouterr().out
     assert math.isnan(run.get(["wrench.fx"])["wrench.fx"])
 
@@ -613,7 +670,8 @@ def test_fmu_state_round_trip_is_bit_identical(fmu_dir, component_path):
 BAD_INPUT_CASES = ("nan_input", "inf_input", "huge_input", "nan_input_at_init",
                    "huge_input_at_init", "nan_parameter", "inf_parameter",
                    "huge_parameter", "out_of_range_parameter", "zero_step", "negative_step",
-                   "nan_step", "time_backwards", "garbage_state", "state_of_another_fmu")
+                   "nan_step", "time_backwards", "garbage_state", "truncated_state",
+                   "state_of_another_fmu")
 
 
 def _first_float_parameter(cls, bounded=False):
@@ -625,6 +683,12 @@ def _expect_discard(call):
     with pytest.raises(FMICallException) as info:
         call()
     assert info.value.status == 2  # fmi2Discard
+
+
+def _expect_error(call):
+    with pytest.raises(FMICallException) as info:
+        call()
+    assert info.value.status == 3  # fmi2Error
 
 
 @pytest.mark.parametrize("case", BAD_INPUT_CASES)
@@ -712,17 +776,25 @@ def test_bad_input_leaves_a_usable_or_clearly_failed_instance(fmu_dir, component
             _expect_discard(lambda: run.fmu.doStep(t, h))
         elif case == "time_backwards":
             _expect_discard(lambda: run.fmu.doStep(t - dt, dt))
-        elif case == "garbage_state":
-            run.fmu.setFMUstate(run.fmu.deSerializeFMUstate(b"not a state" * 3))
-        elif case == "state_of_another_fmu":
+        elif case == "garbage_state":  # fmi2Error (before issue 32: OK, and "ignored" later)
+            _expect_error(lambda: run.fmu.deSerializeFMUstate(b"not a state" * 3))
+        elif case == "truncated_state":
+            state = run.fmu.getFMUstate()
+            blob = run.fmu.serializeFMUstate(state)
+            run.fmu.freeFMUstate(state)
+            _expect_error(lambda: run.fmu.deSerializeFMUstate(blob[: len(blob) // 2]))
+        elif case == "state_of_another_fmu":  # its bytes and its state itself: fmi2Error both
             other_path = "LinearSpringDamper" if cls.__name__ != "LinearSpringDamper" else "Propeller"
             other = FmuRun(fmu_dir / f"{other_path}.fmu", "other")
             try:
                 other.initialize()
-                foreign = other.fmu.serializeFMUstate(other.fmu.getFMUstate())
+                state = other.fmu.getFMUstate()
+                foreign = other.fmu.serializeFMUstate(state)
+                _expect_error(lambda: run.fmu.deSerializeFMUstate(foreign))
+                _expect_error(lambda: run.fmu.setFMUstate(state))
+                other.fmu.freeFMUstate(state)
             finally:
                 other.close()
-            run.fmu.setFMUstate(run.fmu.deSerializeFMUstate(foreign))
         printed = capsys.readouterr().out
         if accepted:  # 1e308 that does not overflow (e.g. a hull lifted out of the water)
             assert case == "huge_input"
@@ -868,7 +940,8 @@ def test_an_fmu_imports_the_runtime_only_not_the_builder():
     script = slave_script(SHIP_COMPONENTS[0])
     assert "import models.fmu_runtime" in script and "fmu_build" not in script.split('"""')[-1]
     probe = ("import sys, models.fmu_runtime; "
-             "bad = [m for m in ('models.fmu_build', 'models.fmu_adapter') if m in sys.modules]; "
+             "bad = [m for m in ('models.fmu_build', 'models.fmu_adapter', 'models.fmu_native') "
+             "if m in sys.modules]; "
              "print(bad)")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          check=True).stdout.strip()

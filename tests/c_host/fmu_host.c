@@ -1,13 +1,20 @@
 /* Minimal FMI 2.0 co-simulation host (tests/test_fmu_hosts.py compiles it with `cc`).
  *
- * Usage: fmu_host SPEC_FILE.  The spec is plain text, one item per line:
+ * Usage: fmu_host SPEC_FILE [--delete-before-free] [--uri-extra-slash].  The spec is plain text, one item per line:
  *   <unzipped FMU dir> <modelIdentifier> <guid> <steps> <step size> <np> <ni> <no>
  *   np lines  "<R|I|B|S> <vr> <value>"        parameters, set before initialisation
  *   ni lines  "<vr> <v_0> <v_1> ... <v_steps>" inputs: v_0 in initialisation, v_k before step k
  *   no lines  "<vr>"                           Real outputs to print
  * Prints "t out_1 ... out_no" (%.17g) after initialisation and after every step on stdout; FMU
  * log messages go to stderr.  dlopen, fmi2Instantiate with the resources URI, the steps,
- * fmi2Terminate, fmi2FreeInstance, dlclose; exit 0 only if every call returned fmi2OK. */
+ * fmi2Terminate, fmi2FreeInstance, dlclose; exit 0 only if every call returned fmi2OK.
+ * --delete-before-free: delete the unzipped FMU folder after fmi2Terminate, before
+ * fmi2FreeInstance, dlclose and exit, as ecos and OMSimulator do with their temporary copy.
+ * --uri-extra-slash: the resource URI "file:///<dir>/resources" (dir absolute) as ecos 0.7.2
+ * writes it: the FMU then sees its folder as "//<dir>", another spelling of the path the host
+ * loaded the binary from. */
+#define _XOPEN_SOURCE 700
+#include <ftw.h>
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -37,6 +44,11 @@ static void logger(void *env, const char *name, fmi2Status status, const char *c
     fputc('\n', stderr);
 }
 
+static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw) {
+    (void)st; (void)flag; (void)ftw;
+    return remove(path);
+}
+
 static void *lib;
 static void *sym(const char *name) {
     void *f = dlsym(lib, name);
@@ -51,7 +63,16 @@ int main(int argc, char **argv) {
     int steps, np, ni, no, i, k;
     double h, t = 0.0;
     FILE *spec;
-    if (argc != 2 || !(spec = fopen(argv[1], "r"))) { fprintf(stderr, "usage: fmu_host SPEC\n"); return 2; }
+    int delete_before_free = 0, uri_extra_slash = 0, bad_option = 0;
+    for (i = 2; i < argc; i++) {
+        if (strcmp(argv[i], "--delete-before-free") == 0) delete_before_free = 1;
+        else if (strcmp(argv[i], "--uri-extra-slash") == 0) uri_extra_slash = 1;
+        else bad_option = 1;
+    }
+    if (argc < 2 || bad_option || !(spec = fopen(argv[1], "r"))) {
+        fprintf(stderr, "usage: fmu_host SPEC [--delete-before-free] [--uri-extra-slash]\n");
+        return 2;
+    }
     if (fscanf(spec, "%4095s %255s %255s %d %lf %d %d %d", dir, id, guid, &steps, &h, &np, &ni, &no) != 8)
         return 2;
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
@@ -72,7 +93,7 @@ int main(int argc, char **argv) {
     void (*free_instance)(fmi2Component) = sym("fmi2FreeInstance");
 
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    snprintf(uri, sizeof uri, "file://%s/resources", dir);
+    snprintf(uri, sizeof uri, uri_extra_slash ? "file:///%s/resources" : "file://%s/resources", dir);
     fmi2Component c = instantiate("c_host", 1 /* fmi2CoSimulation */, guid, uri, &callbacks, 0, 1);
     if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 5; }
     CHECK(setup(c, 0, 0.0, 0, 0, 0.0));
@@ -104,6 +125,10 @@ int main(int argc, char **argv) {
         fflush(stdout); /* the lines so far survive a crash at exit */
     }
     CHECK(terminate(c));
+    if (delete_before_free && nftw(dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS) != 0) {
+        fprintf(stderr, "could not delete %s\n", dir);
+        return 6;
+    }
     free_instance(c);
     dlclose(lib);
     free(in_vr); free(out_vr); free(in_v); free(out_v);
