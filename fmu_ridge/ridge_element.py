@@ -11,7 +11,9 @@ FMU (``fmu_ridge.build``), where a communication step holds many DEM steps.
 One step ``step(t, H)``:
 
 * ``n = ceil(H / dt_max)`` DEM steps of ``dt = H / n`` (dt_max: the engine's stable step of the
-  scene, ``frac`` and ``max_dem_dt`` parameters), so the DEM lands exactly on ``t + H``.
+  scene, ``frac`` and ``max_dem_dt`` parameters), so the DEM lands exactly on ``t + H``; a step
+  with ``n`` above the parameter ``max_dem_steps`` (default 1e8, the CLI's run limit
+  ``dem_core.limits.MAX_STEPS``) is refused at once.
 * Hull motion over the step, parameter ``motion``:
 
   - ``"hermite"`` (default; Gauss–Seidel masters that step the ship first): the input is the
@@ -58,6 +60,10 @@ MOTIONS = ("hermite", "constant_velocity")
 _POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 _TWIST = ("vx", "vy", "vz", "wx", "wy", "wz")
 _WRENCH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+#: Default of ``max_dem_steps``: the CLI's run limit, ``dem_core.limits.MAX_STEPS`` (not imported
+#: here: the dem_core package imports numba, which the class definition does not need).
+MAX_STEPS = 100_000_000
 
 
 def _scalar(name, unit, description):
@@ -144,6 +150,10 @@ class RidgeForceElement(Component):
                   "ridge.contact_reuse, 0 = off", low=-1.0, high=1.0),
         Parameter("max_dem_dt", 0.0, "s", "upper bound of the DEM time step; 0 = none",
                   low=0.0, high=1.0),
+        Parameter("max_dem_steps", MAX_STEPS, "1", "most DEM steps one communication step may "
+                  "take: a longer step is refused (the FMU answers fmi2Discard) before any DEM "
+                  "step is taken; default the run limit of the CLI (dem_core.limits.MAX_STEPS)",
+                  low=1, high=2**31 - 1, type=int),
     )
 
     def __init__(self, **params):
@@ -287,7 +297,14 @@ class RidgeForceElement(Component):
             rate1 = euler_rates(p1[3:], v1[3:])
         except ValueError as exc:
             return self._refuse(str(exc))
-        n = max(1, math.ceil(dt / self.dem_dt_max * (1.0 - 1e-12)))
+        steps = dt / self.dem_dt_max * (1.0 - 1e-12)
+        if not steps <= self.p["max_dem_steps"]:  # before anything moves: instant, state kept
+            return self._refuse(
+                f"communication step h = {dt!r} s needs {math.ceil(steps):.4g} DEM steps of at "
+                f"most {self.dem_dt_max:.4g} s, more than max_dem_steps = "
+                f"{self.p['max_dem_steps']:,}; take smaller communication steps (or raise the "
+                f"parameter max_dem_steps)")
+        n = max(1, math.ceil(steps))
         sub = dt / n
         sim = self.sim
         before = sim.save_state() if self.restore_on_refusal else None

@@ -45,7 +45,10 @@ class Ridge:
         self.fmu.instantiate(loggingOn=True)
         self.fmu.setupExperiment(startTime=0.0)
         for key, value in (parameters or {}).items():
-            self.fmu.setString([self.vr[key]], [value])
+            if isinstance(value, str):
+                self.fmu.setString([self.vr[key]], [value])
+            else:
+                self.fmu.setInteger([self.vr[key]], [int(value)])
         self.fmu.enterInitializationMode()
         self.set_state(x0)
         self.fmu.exitInitializationMode()
@@ -153,6 +156,41 @@ def test_nan_input_and_bad_step_are_discarded_and_a_retry_works(ridge_fmu, capsy
         assert all(math.isfinite(v) for v in fmu.outputs())
     finally:
         fmu.close()
+
+
+def test_a_step_beyond_the_dem_step_limit_is_refused_at_once(ridge_fmu, capsys):
+    """doStep(h = 1e6 s) would take 5.7e9 DEM steps (before issue 32 it, and h = 100 s with
+    5.7e5 steps, did not return): the limit is the CLI's (1e8 DEM steps, the parameter
+    max_dem_steps), the refusal is fmi2Discard at once with h and the step count logged, the
+    instance keeps its state, fmi2Terminated stays false and the next valid step goes on."""
+    import time
+
+    from fmpy.fmi2 import fmi2Terminated
+
+    from dem_core.limits import MAX_STEPS
+    from fmu_ridge.ridge_element import MAX_STEPS as ELEMENT_DEFAULT
+
+    assert ELEMENT_DEFAULT == MAX_STEPS
+    for parameters, h in (({}, 1e6), ({"max_dem_steps": 1000}, 100.0)):
+        fmu = Ridge(ridge_fmu, parameters=parameters)
+        try:
+            fmu.step(hull_x(1))
+            before = fmu.outputs()
+            capsys.readouterr()
+            start = time.perf_counter()
+            with pytest.raises(FMICallException) as exc:
+                fmu.fmu.doStep(currentCommunicationPoint=fmu.t, communicationStepSize=h)
+            assert time.perf_counter() - start < 2.0
+            assert exc.value.status == 2
+            err = capsys.readouterr()
+            text = err.out + err.err
+            assert f"h = {h!r} s" in text and "DEM steps" in text and "max_dem_steps" in text
+            assert fmu.outputs() == before
+            assert fmu.fmu.getBooleanStatus(fmi2Terminated) is False
+            fmu.step(hull_x(2))  # ~23 DEM steps: within either limit
+            assert fmu.outputs()[OUTPUTS.index("dem_steps")] > before[OUTPUTS.index("dem_steps")]
+        finally:
+            fmu.close()
 
 
 def test_missing_ridge_file_fails_initialisation_with_its_name(ridge_fmu, tmp_path, capsys):
