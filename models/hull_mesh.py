@@ -187,9 +187,20 @@ def self_intersections(vertices: np.ndarray, faces: np.ndarray,
 
     tri = vertices[faces]
     pad = tol * size
-    f_item, f_key = expand(*cells(tri.min(axis=1) - pad, tri.max(axis=1) + pad))
     seg = vertices[edges]
-    e_item, e_key = expand(*cells(seg.min(axis=1) - pad, seg.max(axis=1) + pad))
+    boxes = [(tri.min(axis=1) - pad, tri.max(axis=1) + pad),
+             (seg.min(axis=1) - pad, seg.max(axis=1) + pad)]
+    def cell_count(lo, hi) -> int:
+        i0, i1 = cells(lo, hi)
+        return int((i1 - i0 + 1).prod(axis=1).sum())
+
+    while True:   # a few huge faces would fill many cells: coarser cells until it is bounded
+        total = sum(cell_count(lo, hi) for lo, hi in boxes)
+        if total <= 20 * (len(faces) + len(edges)) + 1_000_000 or cell >= size:
+            break
+        cell *= 2.0
+    f_item, f_key = expand(*cells(*boxes[0]))
+    e_item, e_key = expand(*cells(*boxes[1]))
     order = np.argsort(f_key, kind="stable")
     f_item, f_key = f_item[order], f_key[order]
     start = np.searchsorted(f_key, e_key, side="left")
@@ -384,13 +395,16 @@ def _submerged(vertices: np.ndarray, faces: np.ndarray, waterline: float):
 def mesh_hull(path, *, units: str = "m", forward: str = "+x", up: str = "+z", cg=None,
               waterline: float | None = None, kg: float | None = None,
               concavity: float | None = None, max_parts: int | None = None,
-              cache_dir=None, label: str | None = None) -> tuple[Hull, dict]:
+              cache_dir=None, label: str | None = None,
+              compare: bool = True) -> tuple[Hull, dict]:
     """The hull of one mesh file and its report (:func:`hull_report`): convex parts (contact)
     and the mesh (hydrostatics), both in the ship body frame (x to the bow, y to port, z up,
     metres, origin at the CG). ``cg`` (mesh coordinates and units) or, not given, the centre of
     buoyancy below ``waterline`` (mesh units, along ``up``) in x and y and ``kg`` [m] above the
     keel in z; with neither ``cg`` nor ``waterline`` the body frame's origin is the mesh's
-    origin (``ridge hull`` without a frame). ``kg`` with ``cg`` must agree with it."""
+    origin (``ridge hull`` without a frame). ``kg`` with ``cg`` must agree with it.
+    ``compare``: the report compares the parts with the mesh (:func:`hull_report`; the union
+    and the distances take seconds for a fine mesh)."""
     path = Path(path)
     label = label or repr(str(path))
     if units not in MESH_UNITS:
@@ -435,7 +449,7 @@ def mesh_hull(path, *, units: str = "m", forward: str = "+x", up: str = "+z", cg
     for part in parts:
         check_convex_closed(part.vertices, part.triangles, f"{part.name} of {label}")
     hull = Hull(parts, source=str(path), mesh=mesh_part)
-    report = hull_report(hull)
+    report = hull_report(hull, compare=compare)
     report.update(mesh_file=str(path), mesh_sha256=sha, units=units, forward_axis=forward,
                   up_axis=up, frame=frame, cg_in_mesh=((origin @ rot) / scale).tolist(),
                   decomposition={k: dec[k] for k in ("concavity", "max_parts", "coacd_version",
@@ -467,7 +481,30 @@ def _waterline_figures(mesh: HullPart, z: float) -> dict:
 # --------------------------------------------------------------------------------------------
 # the report: parts against the mesh
 
-def _closest_distance(points: np.ndarray, tri: np.ndarray, chunk: int = 2_000_000) -> np.ndarray:
+def _largest_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
+                      batch: int = 256) -> float:
+    """The largest distance of ``points`` from the surface (vertices, faces), exactly: each
+    point's distance to a dense sample of the surface (a KD-tree) bounds its distance to the
+    surface from above, so the points are taken in order of that bound and their exact distance
+    (:func:`_closest_distance`) computed until the bound of the next ones is below the largest
+    exact distance found."""
+    from scipy.spatial import cKDTree
+
+    dense = _surface_samples(vertices, faces, max(20_000, 2 * len(points)), seed=2,
+                             all_vertices=True)
+    bound = cKDTree(dense).query(points)[0]
+    order = np.argsort(-bound)
+    tri = vertices[faces]
+    best = 0.0
+    for start in range(0, len(order), batch):
+        pick = order[start:start + batch]
+        if bound[pick[0]] <= best:
+            break
+        best = max(best, float(_closest_distance(points[pick], tri).max()))
+    return best
+
+
+def _closest_distance(points: np.ndarray, tri: np.ndarray, chunk: int = 200_000) -> np.ndarray:
     """Distance of each point (P, 3) to the nearest triangle of ``tri`` (T, 3, 3), exact
     (closest point on each triangle by its Voronoi regions, Ericson 5.1.5), in chunks."""
     out = np.empty(len(points))
@@ -512,11 +549,15 @@ def _closest_chunk(points, a, b, c, ab, ac) -> np.ndarray:
     return np.nanmin(dist, axis=1)
 
 
-def _surface_samples(vertices, faces, count: int, seed: int = 0) -> np.ndarray:
-    """The vertices and ``count`` area-weighted random points of a surface (seeded)."""
+def _surface_samples(vertices, faces, count: int, seed: int = 0,
+                     all_vertices: bool = False) -> np.ndarray:
+    """The vertices (at most ``count`` of them, a seeded choice, unless ``all_vertices``) and
+    ``count`` area-weighted random points of a surface (seeded)."""
     tri = vertices[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     rng = np.random.default_rng(seed)
+    if len(vertices) > count and not all_vertices:
+        vertices = vertices[np.sort(rng.choice(len(vertices), size=count, replace=False))]
     pick = rng.choice(len(faces), size=count, p=area / area.sum())
     r1, r2 = rng.random(count), rng.random(count)
     s = np.sqrt(r1)
@@ -535,27 +576,21 @@ def union_of_parts(hull: Hull):
     return trimesh.boolean.union(meshes, engine="manifold")
 
 
-def hull_report(hull: Hull, samples: int = 4000) -> dict:
+def hull_report(hull: Hull, samples: int = 4000, *, compare: bool = True) -> dict:
     """Figures of a mesh hull's parts against its mesh: part count, each part's volume and
-    vertices; the union of the parts (volume, surface) against the mesh; the overlap of the
-    parts (sum of volumes - union); the largest distance of the union's surface from the mesh's
-    surface and back, over their vertices and ``samples`` area-weighted points each (metres,
-    body frame)."""
+    vertices, the mesh's size; with ``compare`` also the union of the parts (volume, surface)
+    against the mesh, the overlap of the parts (sum of volumes - union) and the largest distance
+    of the union's surface from the mesh's surface and back, over up to ``samples`` of their
+    vertices and ``samples`` area-weighted points each (metres, body frame)."""
     mesh = hull.mesh
     if mesh is None:
         raise ValueError("hull_report: the hull has no mesh")
     import trimesh
 
     m = trimesh.Trimesh(mesh.vertices, mesh.triangles, process=False)
-    union = union_of_parts(hull)
     part_volumes = [p.volume for p in hull.parts]
-    uv, uf = np.asarray(union.vertices, dtype=float), np.asarray(union.faces, dtype=np.int64)
-    to_mesh = _closest_distance(_surface_samples(uv, uf, samples), mesh.vertices[mesh.triangles])
-    to_parts = _closest_distance(_surface_samples(mesh.vertices, mesh.triangles, samples, seed=1),
-                                 uv[uf])
-    size = float(np.ptp(mesh.vertices, axis=0).max())
     lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
-    return dict(
+    report = dict(
         part_count=len(hull.parts),
         parts=[dict(name=p.name, volume=v, vertices=len(p.vertices),
                     centroid=p.centroid.tolist()) for p, v in zip(hull.parts, part_volumes)],
@@ -563,20 +598,29 @@ def hull_report(hull: Hull, samples: int = 4000) -> dict:
                   surface=float(m.area), bounds=[lo.tolist(), hi.tolist()],
                   length=float(hi[0] - lo[0]), beam=float(hi[1] - lo[1]),
                   depth=float(hi[2] - lo[2])),
+        parts_volume_sum=float(sum(part_volumes)))
+    if not compare:
+        return report
+    union = union_of_parts(hull)
+    uv, uf = np.asarray(union.vertices, dtype=float), np.asarray(union.faces, dtype=np.int64)
+    to_mesh = _largest_distance(_surface_samples(uv, uf, samples), mesh.vertices,
+                                mesh.triangles)
+    to_parts = _largest_distance(_surface_samples(mesh.vertices, mesh.triangles, samples, seed=1),
+                                 uv, uf)
+    size = float(np.ptp(mesh.vertices, axis=0).max())
+    report.update(
         union=dict(volume=float(union.volume), surface=float(union.area),
                    volume_ratio=float(union.volume / m.volume),
                    surface_ratio=float(union.area / m.area)),
-        parts_volume_sum=float(sum(part_volumes)),
         overlap_volume=float(sum(part_volumes) - union.volume),
-        max_distance_parts_to_mesh=float(to_mesh.max()),
-        max_distance_mesh_to_parts=float(to_parts.max()),
-        max_distance_relative=float(max(to_mesh.max(), to_parts.max()) / size),
-    )
+        max_distance_parts_to_mesh=to_mesh, max_distance_mesh_to_parts=to_parts,
+        max_distance_relative=max(to_mesh, to_parts) / size)
+    return report
 
 
 def report_text(report: dict) -> str:
     """The report as a few lines of text (metres, m², m³)."""
-    m, u = report["mesh"], report["union"]
+    m = report["mesh"]
     dec = report.get("decomposition", {})
     lines = [
         f"hull mesh {report.get('mesh_file', '')} (sha256 {report.get('mesh_sha256', '')[:16]}"
@@ -590,13 +634,19 @@ def report_text(report: dict) -> str:
         + ("from the cache" if dec.get("from_cache") else
            f"decomposed in {dec.get('seconds', 0.0):.1f} s")
         + (f"; {dec['dropped']} slivers dropped" if dec.get("dropped") else "") + ")",
-        f"  union of parts: volume {u['volume']:.6g} m3 ({100 * (u['volume_ratio'] - 1):+.3f} % "
-        f"of the mesh), surface {u['surface']:.6g} m2 ({100 * (u['surface_ratio'] - 1):+.3f} %); "
-        f"parts overlap {report['overlap_volume']:.4g} m3",
-        f"  largest distance: parts' surface from the mesh {report['max_distance_parts_to_mesh']:.4g}"
-        f" m, mesh from the parts' surface {report['max_distance_mesh_to_parts']:.4g} m "
-        f"({100 * report['max_distance_relative']:.3f} % of the hull's size)",
     ]
+    if "union" in report:
+        u = report["union"]
+        lines += [
+            f"  union of parts: volume {u['volume']:.6g} m3 "
+            f"({100 * (u['volume_ratio'] - 1):+.3f} % of the mesh), surface "
+            f"{u['surface']:.6g} m2 ({100 * (u['surface_ratio'] - 1):+.3f} %); parts overlap "
+            f"{report['overlap_volume']:.4g} m3",
+            f"  largest distance: parts' surface from the mesh "
+            f"{report['max_distance_parts_to_mesh']:.4g} m, mesh from the parts' surface "
+            f"{report['max_distance_mesh_to_parts']:.4g} m "
+            f"({100 * report['max_distance_relative']:.3f} % of the hull's size)",
+        ]
     if report.get("frame") == "cg":
         cg = report["cg_in_mesh"]
         lines.append(f"  body frame: origin at the CG, mesh coordinates ({cg[0]:.6g}, {cg[1]:.6g}, "
@@ -627,16 +677,17 @@ def _scene_key(ship) -> tuple:
 def scene_mesh_hull(ship, *, with_report: bool = False):
     """The hull of a scene whose ``ship.hull`` is a mesh file (:func:`mesh_hull` with the
     scene's ``hull_*`` fields, ``kg`` and ``subpart_count`` as the most parts), once per
-    process and mesh content. Warns when the scene's ``waterline_length``, ``beam`` or
+    process and mesh content; ``with_report``: (hull, the full report, as ``ridge hull``
+    prints it: the parts compared with the mesh). Warns when the scene's ``waterline_length``, ``beam`` or
     ``hull_depth`` (used by the resistance models and defaults) differ from the mesh's by more
     than 5 %."""
-    key = _scene_key(ship)
+    key = _scene_key(ship) + (with_report,)
     if key not in _SCENE_HULLS:
         hull, report = mesh_hull(
             ship.hull, units=ship.hull_units or "m", forward=ship.hull_forward_axis or "+x",
             up=ship.hull_up_axis or "+z", cg=ship.hull_cg, waterline=ship.hull_waterline,
             kg=float(ship.kg), concavity=ship.hull_concavity, max_parts=ship.subpart_count,
-            label=f"ship.hull = {str(ship.hull)!r}")
+            label=f"ship.hull = {str(ship.hull)!r}", compare=with_report)
         _warn_dimensions(ship, report)
         _SCENE_HULLS[key] = (hull, report)
     hull, report = _SCENE_HULLS[key]
