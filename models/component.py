@@ -26,8 +26,10 @@ Contract every component keeps (the FMU adapter and co-simulation masters rely o
 * ``evaluate()``: recompute the outputs from the current inputs without advancing time (direct
   feedthrough).  ``direct_feedthrough`` tells whether any output depends on an input at the
   same instant; ``output_dependencies()`` lists, per output, the inputs it depends on (FMI
-  ``ModelStructure``): by default every input for every output when ``direct_feedthrough``,
-  none otherwise.
+  ``ModelStructure``): by default the inputs of ``feedthrough_inputs`` (every input when None)
+  for every output when ``direct_feedthrough``, none otherwise.  A force element declares only
+  the inputs it reads (its pose and velocity, not the accelerations), so that a host sees no
+  algebraic loop through the rigid body's accelerations, which depend on the forces.
 * ``step(t, dt)`` returning False leaves the state unchanged (``get_state()`` before and after
   are equal), so a master may retry with a smaller step.
 * ``resource_parameters``: names of ``str`` parameters that are file paths; a relative path is
@@ -179,6 +181,9 @@ class Component(abc.ABC):
     description: ClassVar[str] = ""
     #: True when an output depends on an input at the same instant (force elements).
     direct_feedthrough: ClassVar[bool] = True
+    #: The inputs the outputs depend on at the same instant when not every input (a force
+    #: element reads its hull's pose and velocity, not the accelerations); None = every input.
+    feedthrough_inputs: ClassVar[tuple[str, ...] | None] = None
     #: Names of ``str`` parameters that are file paths.  Outside an FMU a relative path is
     #: relative to the current directory; inside one, the FMU adapter resolves it against the
     #: FMU's ``resources`` folder before constructing the component.
@@ -210,7 +215,15 @@ class Component(abc.ABC):
     @classmethod
     def output_dependencies(cls) -> dict[str, tuple[str, ...]]:
         """Per output, the inputs it depends on at the same instant (FMI ModelStructure)."""
-        inputs = tuple(cls.input_names()) if cls.direct_feedthrough else ()
+        if not cls.direct_feedthrough:
+            inputs = ()
+        elif cls.feedthrough_inputs is None:
+            inputs = tuple(cls.input_names())
+        else:
+            unknown = sorted(set(cls.feedthrough_inputs) - set(cls.input_names()))
+            if unknown:
+                raise ValueError(f"{cls.__name__}.feedthrough_inputs: no input(s) {unknown}")
+            inputs = tuple(n for n in cls.input_names() if n in cls.feedthrough_inputs)
         return {name: inputs for name in cls.output_names()}
 
     @classmethod

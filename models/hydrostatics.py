@@ -509,6 +509,7 @@ class Hydrostatics(Component):
         Port("force", WRENCH, "output", "buoyancy force and moment about the CG"),
     )
     resource_parameters = ("table_file",)
+    feedthrough_inputs = ("hull.z", "hull.roll", "hull.pitch", "hull.yaw")
     parameters = (
         Parameter("table_file", "", "",
                   "hydrostatic table .npz; empty = the Table 9 hull (cached); in the FMU a "

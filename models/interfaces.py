@@ -81,6 +81,8 @@ class SurgeResistance(ForceElement):
     ``force`` = (-R, 0, 0, 0, 0, 0) at the CG, with direct feedthrough (``evaluate``), and refuses
     a non-finite result (the output is then left unchanged and ``step`` returns False)."""
 
+    feedthrough_inputs = ("hull.vx",)
+
     @abc.abstractmethod
     def resistance(self, v: float) -> float:
         """Resistance R (N) at surge speed v (m/s), positive when it opposes forward motion."""

@@ -237,6 +237,7 @@ class Propeller(ForceElement):
 
     description = "propeller thrust and torque from KT/KQ(J) (Wageningen B-series or user CSV)"
     resource_parameters = ("curve_csv",)
+    feedthrough_inputs = ("hull.vx", "hull.pitch", "n")
     ports = (
         Port("hull", RIGID_BODY_STATE, "input", "state of the ship's CG (world frame)"),
         Port("n", Variable("n", "1/s", "propeller rate, rev/s (>= 0)"), "input"),

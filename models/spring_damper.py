@@ -62,6 +62,9 @@ class LinearSpringDamper(ForceElement):
     """
 
     description = "six-DOF linear spring-damper from a rigid body's CG to a fixed world anchor"
+    # the pose and velocity (the accelerations are only checked to be finite)
+    feedthrough_inputs = tuple(f"body.{name}" for name in ("x", "y", "z", "roll", "pitch", "yaw",
+                                                           "vx", "vy", "vz", "wx", "wy", "wz"))
     ports = (
         Port("body", RIGID_BODY_STATE, "input", "state of the restrained body"),
         Port("wrench", WRENCH, "output", "spring-damper force and moment on the body"),

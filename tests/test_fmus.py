@@ -552,19 +552,32 @@ def test_ranges_default_experiment_and_capabilities(fmu_dir, component_path):
 @pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
 def test_model_structure_dependencies_are_declared_and_truthful(fmu_dir, component_path):
     """Declared dependencies = Component.output_dependencies(); and measured: changing one
-    input and reading the outputs without doStep changes only outputs that declare it."""
+    input and reading the outputs without doStep changes only outputs that declare it, and
+    every declared input changes some output.  No force element depends on its hull's
+    accelerations (issue 32: each declared all 18 inputs, so with the rigid body's
+    accelerations depending on the forces a host saw an algebraic loop)."""
     cls = load_component(component_path)
     path = fmu_dir / fmu_names(component_path).fmu_file
     md = read_model_description(str(path))
     declared = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in md.outputs}
     assert declared == {k: set(v) for k, v in cls.output_dependencies().items()}
+    if not getattr(cls, "owns_state", False):
+        accelerations = {"ax", "ay", "az", "alpha_x", "alpha_y", "alpha_z"}
+        assert not {d for deps in declared.values() for d in deps
+                    if d.split(".")[-1] in accelerations}
     for unknown in md.outputs:  # "" (no dependencies) is written, not left out (= all inputs)
         assert unknown.dependencies is not None
     sequence = input_sequence(cls, 2)
     outputs = cls.output_names()
     run = FmuRun(path, "structure")
+    # parameters under which every declared input acts (a spring on every axis, pitch free)
+    active = {"LinearSpringDamper": {f"{kind}_{axis}": 1.0e3 for kind, axes in (
+                  ("stiffness", ("x", "y", "z", "roll", "pitch", "yaw")),
+                  ("damping", ("x", "y", "z", "wx", "wy", "wz"))) for axis in axes},
+              "ShipRigidBody": {}}
     try:
-        run.initialize(PARAMETER_OVERRIDES.get(cls.__name__, {}), sequence[0])
+        run.initialize(active.get(cls.__name__, PARAMETER_OVERRIDES.get(cls.__name__, {})),
+                       sequence[0])
         base = run.get(outputs)
         changed_by = {}
         for name in cls.input_names():
@@ -576,8 +589,53 @@ def test_model_structure_dependencies_are_declared_and_truthful(fmu_dir, compone
         for name, changed in changed_by.items():
             assert all(name in declared[o] for o in changed), (name, changed)
         assert any(changed_by.values())  # the check is not vacuous: some output responds
+        idle = sorted({d for deps in declared.values() for d in deps} - {
+            name for name, changed in changed_by.items() if changed})
+        assert not idle, f"declared but changing no output: {idle}"
     finally:
         run.close()
+
+
+def test_the_ship_system_has_no_algebraic_loop():
+    """The dependency graph a host builds from the FMUs' ModelStructure and the ship system's
+    connections (rigid body state.* -> each element's hull.*, the element's force.* -> the rigid
+    body's <element>.*) is acyclic: the rigid body's accelerations depend on the forces, the
+    forces on the pose and velocity only (issue 32: OMSimulator iterated a loop every step)."""
+    from models.hydrostatics import Hydrostatics
+    from models.level_ice import FittedIceResistance
+    from models.open_water import OpenWaterResistance
+    from models.propeller import Propeller
+    from models.rigid_body import ShipRigidBody
+
+    elements = {"hydrostatics": Hydrostatics, "level_ice": FittedIceResistance,
+                "propeller": Propeller, "open_water": OpenWaterResistance}
+    edges: dict[str, set[str]] = {}  # variable -> the variables it depends on now
+    for output, inputs in ShipRigidBody.output_dependencies().items():
+        edges[f"ship.{output}"] = {f"ship.{i}" for i in inputs}
+    for instance, cls in elements.items():
+        for output, inputs in cls.output_dependencies().items():
+            edges[f"{instance}.{output}"] = {f"{instance}.{i}" for i in inputs}
+        for name in cls.input_names():
+            if name.startswith("hull."):
+                edges[f"{instance}.{name}"] = {f"ship.state.{name[5:]}"}
+        for name in cls.output_names():
+            if name.startswith("force."):
+                edges.setdefault(f"ship.{instance}.{name[6:]}", set()).add(f"{instance}.{name}")
+    done, active = set(), set()
+
+    def visit(node, path):
+        assert node not in active, f"algebraic loop: {' <- '.join(path + [node])}"
+        if node in done:
+            return
+        active.add(node)
+        for child in edges.get(node, ()):
+            visit(child, path + [node])
+        active.discard(node)
+        done.add(node)
+
+    for node in list(edges):
+        visit(node, [])
+    assert edges["ship.state.ax"] and edges["propeller.force.fx"]  # the graph is not empty
 
 
 def test_feedthrough_gives_the_closed_form_without_a_step(fmu_dir):
