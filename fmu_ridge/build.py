@@ -11,7 +11,9 @@ of :mod:`models.fmu_adapter`; its ``resources`` folder holds everything the elem
 * ``curves/`` — CSV files the scene names (open-water and propeller curves), if any.
 
 The parameters ``scene_file``, ``ridge_file`` and ``hull_dir`` start at those relative names; a
-host may set them to files elsewhere before initialisation. The DEM state is the FMU state
+host may set them to files elsewhere before initialisation. The hull inputs start at the scene's
+initial CG position and velocity (:func:`scene_input_start`), the DefaultExperiment runs the
+scene's ``ship.max_time`` at :data:`DEFAULT_STEP`. The DEM state is the FMU state
 (``canGetAndSetFMUstate``, ``canSerializeFMUstate``).
 """
 from __future__ import annotations
@@ -20,9 +22,21 @@ import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["COMPONENT_PATH", "build_ridge_fmu"]
+__all__ = ["COMPONENT_PATH", "DEFAULT_STEP", "build_ridge_fmu", "scene_input_start"]
 
 COMPONENT_PATH = "fmu_ridge.ridge_element:RidgeForceElement"
+
+#: Communication step of the FMU's DefaultExperiment [s]: the default of `ridge ship --step`.
+DEFAULT_STEP = 0.01
+
+
+def scene_input_start(scene) -> dict[str, float]:
+    """Start values of the hull inputs: the ship's initial CG position and velocity in the
+    scene (level, at rest in rotation), so that the FMU run on its own starts where the scene
+    starts, not with the hull at the origin inside the rubble."""
+    x, y, z = scene.ship.initial_position
+    vx, vy, vz = scene.ship.initial_velocity
+    return {"hull.x": x, "hull.y": y, "hull.z": z, "hull.vx": vx, "hull.vy": vy, "hull.vz": vz}
 
 
 def _scene_tables(scene_path: Path) -> dict:
@@ -82,7 +96,9 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
                           parameter_defaults={"scene_file": "scene.toml",
                                               "ridge_file": "ridge.npz",
                                               "hull_dir": "hull", "motion": motion},
-                          model_identifier=model_identifier)
+                          model_identifier=model_identifier,
+                          input_start=scene_input_start(scene),
+                          default_experiment=(0.0, scene.ship.max_time, DEFAULT_STEP))
     if built != target:
         built.replace(target)
     return target

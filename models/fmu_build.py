@@ -4,6 +4,7 @@ archive.  The FMU itself imports only :mod:`models.fmu_runtime` (see there for t
 from __future__ import annotations
 
 import io
+import math
 import os
 import shutil
 import sys
@@ -77,6 +78,8 @@ class {slave}(_fmu_runtime.ComponentSlave):
     component_path = "{path}"
     model_identifier = "{model}"
     parameter_start = {parameter_start}
+    input_start = {input_start}
+    experiment = {experiment}
 '''
 
 def _validated_parameter_start(cls: type[Component], parameter_defaults) -> dict:
@@ -92,15 +95,50 @@ def _validated_parameter_start(cls: type[Component], parameter_defaults) -> dict
     return {name: known[name].validate(value) for name, value in parameter_defaults.items()}
 
 
+def _validated_input_start(cls: type[Component], input_start) -> dict:
+    if input_start is None:
+        return {}
+    if not isinstance(input_start, dict):
+        raise ValueError(f"input_start must be a dict {{input: value}}, got {input_start!r}")
+    unknown = sorted(set(input_start) - set(cls.input_names()))
+    if unknown:
+        raise ValueError(f"input_start: {cls.__name__} has no input(s) {unknown}")
+    start = {}
+    for name, value in input_start.items():
+        number = float(value)
+        if not math.isfinite(number):
+            raise ValueError(f"input_start: {name} = {value!r} is not finite")
+        start[name] = number
+    return start
+
+
+def _validated_experiment(experiment) -> tuple[float, float, float] | None:
+    if experiment is None:
+        return None
+    try:
+        start, stop, step = (float(v) for v in experiment)
+    except (TypeError, ValueError):
+        raise ValueError(f"default_experiment must be (start, stop, step) in s, got "
+                         f"{experiment!r}") from None
+    if not (math.isfinite(start) and math.isfinite(stop) and stop > start
+            and math.isfinite(step) and 0.0 < step <= stop - start):
+        raise ValueError(f"default_experiment (start, stop, step) = {experiment!r}: needs finite "
+                         f"start < stop and 0 < step <= stop - start")
+    return start, stop, step
+
+
 def slave_script(component_path: str, *, model_identifier: str | None = None,
-                 parameter_defaults: dict | None = None) -> str:
+                 parameter_defaults: dict | None = None, input_start: dict | None = None,
+                 default_experiment=None) -> str:
     """Source of the pythonfmu script for one component (module name: ``fmu_names().module``)."""
     cls = load_component(component_path)
     names = fmu_names(component_path, model_identifier)
     start = _validated_parameter_start(cls, parameter_defaults)
     return _SCRIPT.format(path=component_path, model=names.model_identifier, slave=names.slave_class,
-                          parameter_start=repr(start), env_file=ENVIRONMENT_FILE,
-                          env_var=ENVIRONMENT_VARIABLE)
+                          parameter_start=repr(start),
+                          input_start=repr(_validated_input_start(cls, input_start)),
+                          experiment=repr(_validated_experiment(default_experiment)),
+                          env_file=ENVIRONMENT_FILE, env_var=ENVIRONMENT_VARIABLE)
 
 
 def environment_folders() -> list[str]:
@@ -122,7 +160,8 @@ def environment_folders() -> list[str]:
 
 
 def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[str | Path] = (),
-              parameter_defaults: dict | None = None, model_identifier: str | None = None) -> Path:
+              parameter_defaults: dict | None = None, model_identifier: str | None = None,
+              input_start: dict | None = None, default_experiment=None) -> Path:
     """Build ``<out_dir>/<model_identifier>.fmu`` for ``component_path`` and return its path.
 
     * ``resources``: files and folders copied into the FMU's ``resources`` folder (a folder keeps
@@ -132,6 +171,10 @@ def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[s
       FMU's start values (validated like the component's own parameters).
     * ``model_identifier``: the FMU's model name/identifier and file stem (default: the class
       name); two FMUs of one class with different identifiers can be loaded side by side.
+    * ``input_start``: {input: value} replacing ``Variable.start`` as the inputs' start values
+      (the ridge FMU: the hull where its scene puts it).
+    * ``default_experiment``: (start, stop, step) s of the modelDescription's
+      ``DefaultExperiment`` (default :data:`models.fmu_runtime.DEFAULT_EXPERIMENT`).
     * A component class may provide ``fmu_build_resources(directory, parameter_start) -> dict``
       to write files it needs into the FMU's resources at build time and return parameter start
       values pointing at them (the Hydrostatics table); explicit ``parameter_defaults`` win.
@@ -150,6 +193,8 @@ def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[s
     cls = load_component(component_path)
     names = fmu_names(component_path, model_identifier)
     start = _validated_parameter_start(cls, parameter_defaults)
+    _validated_input_start(cls, input_start)  # refused before anything is built
+    _validated_experiment(default_experiment)
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out_dir {str(out_dir)!r} exists and is not a directory")
@@ -183,7 +228,8 @@ def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[s
         script_dir.mkdir()
         script = script_dir / f"{names.module}.py"
         script.write_text(slave_script(component_path, model_identifier=model_identifier,
-                                       parameter_defaults=start))
+                                       parameter_defaults=start, input_start=input_start,
+                                       default_experiment=default_experiment))
         raw = work / "raw.fmu"
         try:
             with atomic_path(target) as tmp:

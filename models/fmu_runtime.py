@@ -239,7 +239,19 @@ class ComponentSlave(Fmi2Slave):
     component_path: ClassVar[str] = ""
     model_identifier: ClassVar[str] = ""
     parameter_start: ClassVar[dict] = {}
+    #: {input: start value} replacing ``Variable.start`` (build_fmu's ``input_start``).
+    input_start: ClassVar[dict] = {}
+    #: (start, stop, step) s of the DefaultExperiment (build_fmu's ``default_experiment``);
+    #: None = :data:`DEFAULT_EXPERIMENT`.
+    experiment: ClassVar[tuple | None] = None
     default_experiment = DEFAULT_EXPERIMENT
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("experiment") is not None:
+            start, stop, step = cls.experiment
+            cls.default_experiment = DefaultExperiment(start_time=start, stop_time=stop,
+                                                       step_size=step)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -259,7 +271,9 @@ class ComponentSlave(Fmi2Slave):
         self._parameter_defs = {p.name: p for p in all_parameters}
         start = dict(type(self).parameter_start)
         self._parameters = {p.name: start.get(p.name, p.default) for p in all_parameters}
-        self._inputs = {name: float(var.start) for name, var in cls.signals("input")}
+        input_start = type(self).input_start
+        self._inputs = {name: float(input_start.get(name, var.start))
+                        for name, var in cls.signals("input")}
         self._outputs = {name: float(var.start) for name, var in cls.signals("output")}
         self._input_names = tuple(self._inputs)
         self._output_names = tuple(self._outputs)
@@ -276,7 +290,7 @@ class ComponentSlave(Fmi2Slave):
         self._failure: str | None = None  # reason the instance is unusable, see _fail
 
         for name, var in cls.signals("input"):
-            self._register(Real(name, start=float(var.start), causality=Fmi2Causality.input,
+            self._register(Real(name, start=self._inputs[name], causality=Fmi2Causality.input,
                                 variability=Fmi2Variability.continuous,
                                 description=var.description or None,
                                 getter=self._input_getter(name), setter=self._input_setter(name)),

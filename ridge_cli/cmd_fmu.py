@@ -16,9 +16,11 @@ def add_parser(subparsers) -> None:
             "diagnostics. Its resources hold the scene (scene.toml), the ridge (ridge.npz) and "
             "the hull parts (hull/); the parameters scene_file, ridge_file and hull_dir may "
             "point elsewhere. canGetAndSetFMUstate and canSerializeFMUstate are true (the full "
-            "DEM state). The FMU runs Python: it imports the ice-ridge-dem package from the "
-            "environment that built it (see README, FMUs in other hosts). The FMU is checked "
-            "with fmpy's validation; exit status 1 if it has a problem."),
+            "DEM state). The hull inputs start at the scene's initial CG position and velocity; "
+            "the DefaultExperiment is the scene's ship.max_time at 0.01 s. The FMU runs Python: "
+            "it imports the ice-ridge-dem package from the environment that built it (see "
+            "docs/design.md, section 'FMUs in other hosts'). The FMU is checked with fmpy's "
+            "validation; exit status 1 if it has a problem."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",

@@ -90,6 +90,36 @@ def test_ridge_fmu_validates_and_is_self_contained(ridge_fmu):
     assert all(not u.dependencies for u in md.outputs)
 
 
+def test_start_values_and_default_experiment_are_the_scene_s(ridge_fmu):
+    """The hull inputs start where the scene puts the ship and the DefaultExperiment is the
+    scene's ride (before issue 32: the hull at the origin, inside the rubble, so a host that set
+    no inputs had its first step refused; and 0-30 s for a 6 s scene): run on its own with the
+    start values, the FMU steps."""
+    md = read_model_description(str(ridge_fmu))
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
+    assert (starts["hull.x"], starts["hull.y"], starts["hull.z"], starts["hull.vx"]) == (
+        X0, Y0, Z0, VX)
+    assert all(value == 0.0 for name, value in starts.items()
+               if name not in ("hull.x", "hull.y", "hull.z", "hull.vx"))
+    experiment = md.defaultExperiment
+    assert (float(experiment.startTime), float(experiment.stopTime),
+            float(experiment.stepSize)) == (0.0, 6.0, 0.01)  # ship_small: ship.max_time = 6 s
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(ridge_fmu)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="alone")
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        for k in range(3):
+            fmu.doStep(currentCommunicationPoint=k * 0.01, communicationStepSize=0.01)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        assert fmu.getReal([vr["dem_steps"]])[0] > 0
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+
+
 def test_ridge_fmu_outputs_equal_the_component_bit_for_bit(ridge_fmu):
     from dem_core.ridgefile import load_ridge
     from dem_core.scene import load_scene
@@ -257,6 +287,17 @@ def test_ridge_fmu_command(tmp_path, capsys):
                  "-o", str(bad)]) == 2
     assert not bad.exists()
     assert "ship" in capsys.readouterr().err
+
+
+def test_ridge_fmu_help_points_at_the_design_doc_section(capsys):
+    """`ridge fmu --help` names docs/design.md's section 'FMUs in other hosts' (it said "see
+    README, FMUs in other hosts" after that section had moved out of the README)."""
+    with pytest.raises(SystemExit):
+        main(["fmu", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "README" not in text
+    assert "docs/design.md, section 'FMUs in other hosts'" in text
+    assert "## FMUs in other hosts" in (REPO_ROOT / "docs" / "design.md").read_text()
 
 
 def test_hull_wrench_balances_the_rubble_momentum():
