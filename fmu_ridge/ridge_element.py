@@ -34,10 +34,12 @@ One step ``step(t, H)``:
   hull parts included), ``max_overlap_fraction`` (largest pair overlap volume / the smaller
   body's volume), ``dem_steps`` (DEM steps since initialisation), ``dem_kinetic_energy`` (J, of
   the rubble), ``dem_dt`` (s, the DEM step of the last communication step).
-* A step that fails (non-finite input, h <= 0, a time that is not the element's time, or the
-  engine's guard: non-finite state, deep overlap) returns False and leaves the element exactly
-  at its state before the step (the reason is in :attr:`refusal_reason`); a master may retry
-  with a smaller step.
+* A step that fails (non-finite input, h <= 0, a time that is not the element's time, a hull
+  CG outside the engine's scene domain or a hull point faster than ``MAX_SPEED`` = 100 m/s,
+  more DEM steps than ``max_dem_steps``, or the engine's guard: non-finite state, deep
+  overlap) returns False and leaves the element exactly at its state before the step (the
+  reason, naming the input, is in :attr:`refusal_reason`); a master may retry with a smaller
+  step.
 
 The outputs depend on the DEM's history, not algebraically on the inputs: no direct
 feedthrough (``direct_feedthrough = False``).
@@ -50,7 +52,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port, Variable
+from models.component import (MAX_SPEED, RIGID_BODY_STATE, WRENCH, Component, Parameter, Port,
+                              Variable)
 
 __all__ = ["MOTIONS", "RidgeForceElement", "euler_rates"]
 
@@ -66,8 +69,8 @@ _WRENCH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
 MAX_STEPS = 100_000_000
 
 
-def _scalar(name, unit, description):
-    return Port(name, Variable(name, unit, description), "output", description)
+def _scalar(name, unit, description, low=-math.inf, high=math.inf):
+    return Port(name, Variable(name, unit, description, low=low, high=high), "output", description)
 
 
 def euler_rates(angles, omega) -> np.ndarray:
@@ -124,12 +127,12 @@ class RidgeForceElement(Component):
              "ship CG state (hermite: at the step end; constant_velocity: at the step start)"),
         Port("force", WRENCH, "output", "ridge wrench on the ship, mean over the step (impulse/H)"),
         Port("force_end", WRENCH, "output", "ridge wrench on the ship at the step end"),
-        _scalar("touching_pairs", "1", "body pairs with positive overlap at the step end"),
+        _scalar("touching_pairs", "1", "body pairs with positive overlap at the step end", 0.0),
         _scalar("max_overlap_fraction", "1",
-                "largest pair overlap volume / the smaller body's volume, step end"),
-        _scalar("dem_steps", "1", "DEM steps taken since initialisation"),
-        _scalar("dem_kinetic_energy", "J", "kinetic energy of the rubble at the step end"),
-        _scalar("dem_dt", "s", "DEM time step of the last communication step"),
+                "largest pair overlap volume / the smaller body's volume, step end", 0.0, 1.0),
+        _scalar("dem_steps", "1", "DEM steps taken since initialisation", 0.0),
+        _scalar("dem_kinetic_energy", "J", "kinetic energy of the rubble at the step end", 0.0),
+        _scalar("dem_dt", "s", "DEM time step of the last communication step", 0.0),
     )
     parameters = (
         Parameter("scene_file", "", "", "ship scene TOML (its [ridge], [water] and [ship] "
@@ -225,6 +228,9 @@ class RidgeForceElement(Component):
             overrides["contact_reuse"] = self.p["contact_reuse"]
         sim = scene_simulation(scene, world, **overrides)
         self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
+        # the hull's farthest point from its CG (the pose point): the fastest-point check
+        self.hull_reach = max(float(np.max(np.linalg.norm(part.vertices, axis=1)))
+                              for part in hull.parts)
         self.scene, self.ridge_data, self.hull = scene, ridge, hull
         self.sim = sim
         self._initial_state = sim.save_state()
@@ -238,6 +244,9 @@ class RidgeForceElement(Component):
         pose, twist = self._input_state()
         if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
             raise ValueError("RidgeForceElement: the hull input state at t0 must be finite")
+        problem = self._input_problem(pose, twist)
+        if problem:
+            raise ValueError(f"RidgeForceElement: the hull input state at t0: {problem}")
         self._place(pose, twist, refresh=True)
         from dem_core.errors import SimulationError
         try:
@@ -269,6 +278,23 @@ class RidgeForceElement(Component):
                                       velocity=velocity, angular_velocity=omega, refresh=refresh)
         return q
 
+    def _input_problem(self, pose, twist) -> str | None:
+        """Why a hull state (finite) is beyond what the DEM can take, naming the input: the CG
+        outside the engine's scene domain (its guard's cube), or the hull's fastest point,
+        |v| + |omega| r (r: the hull's reach from its CG), faster than MAX_SPEED."""
+        centre, radius = self.sim.domain()
+        for i, axis in enumerate("xyz"):
+            if abs(pose[i] - centre[i]) > radius:
+                return (f"hull.{axis} = {pose[i]:.6g} m is outside the scene domain "
+                        f"[{centre[i] - radius:.4g}, {centre[i] + radius:.4g}] m")
+        speed = float(np.linalg.norm(twist[:3]) + np.linalg.norm(twist[3:]) * self.hull_reach)
+        if speed > MAX_SPEED:
+            return (f"the hull's fastest point would move at {speed:.4g} m/s (hull.vx, vy, vz = "
+                    f"{twist[0]:.4g}, {twist[1]:.4g}, {twist[2]:.4g} m/s; hull.wx, wy, wz = "
+                    f"{twist[3]:.4g}, {twist[4]:.4g}, {twist[5]:.4g} rad/s at up to "
+                    f"{self.hull_reach:.3g} m from the CG), above {MAX_SPEED:g} m/s")
+        return None
+
     def _refuse(self, reason: str) -> bool:
         self.refusal_reason = reason
         return False
@@ -285,6 +311,9 @@ class RidgeForceElement(Component):
         pose_in, twist_in = self._input_state()
         if not (np.all(np.isfinite(pose_in)) and np.all(np.isfinite(twist_in))):
             return self._refuse("non-finite hull input state (pose or velocity NaN/inf)")
+        problem = self._input_problem(pose_in, twist_in)
+        if problem:
+            return self._refuse(problem)
         if self.p["motion"] == "hermite":
             p0, v0, p1, v1 = self._end_pose, self._end_twist, pose_in, twist_in
         else:

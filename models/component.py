@@ -48,12 +48,16 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Variable:
-    """One real-valued signal. ``unit`` is an SI unit string (FMI ``unit`` attribute)."""
+    """One real-valued signal. ``unit`` is an SI unit string (FMI ``unit`` attribute);
+    ``low``/``high`` its physical range (FMI ``min``/``max``; an FMU refuses a step with an
+    input outside it, fmi2Discard naming the input)."""
 
     name: str
     unit: str = ""
     description: str = ""
     start: float = 0.0
+    low: float = -math.inf
+    high: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -65,13 +69,19 @@ class Connector:
     description: str = ""
 
 
-def _v(name, unit, description):
-    return Variable(name, unit, description)
+def _v(name, unit, description, low=-math.inf, high=math.inf):
+    return Variable(name, unit, description, low=low, high=high)
+
+
+#: m/s: the largest speed of a ship's CG any component accepts (the physical range of a scene's
+#: ship.initial_velocity, dem_core.scene); a faster input is refused as a blown-up coupling.
+MAX_SPEED = 100.0
 
 
 #: Rigid-body state bus: pose of the CG in the world frame (x along course, z up),
-#: Tait-Bryan angles (roll about x, pitch about y, yaw about z; z-y-x order), velocities
-#: of the CG in the world frame, angular velocity in the world frame, and accelerations.
+#: Tait-Bryan angles (roll about x, pitch about y, yaw about z; z-y-x order; pitch in
+#: [-pi/2, pi/2]), velocities of the CG in the world frame (at most MAX_SPEED), angular
+#: velocity in the world frame, and accelerations.
 RIGID_BODY_STATE = Connector(
     "RigidBodyState",
     (
@@ -79,11 +89,12 @@ RIGID_BODY_STATE = Connector(
         _v("y", "m", "CG position y (world)"),
         _v("z", "m", "CG position z (world, up)"),
         _v("roll", "rad", "roll angle about x"),
-        _v("pitch", "rad", "pitch angle about y (bow down positive, right-hand rule about +y)"),
+        _v("pitch", "rad", "pitch angle about y (bow down positive, right-hand rule about +y)",
+           -math.pi / 2, math.pi / 2),
         _v("yaw", "rad", "yaw angle about z"),
-        _v("vx", "m/s", "CG velocity x (world)"),
-        _v("vy", "m/s", "CG velocity y (world)"),
-        _v("vz", "m/s", "CG velocity z (world)"),
+        _v("vx", "m/s", "CG velocity x (world)", -MAX_SPEED, MAX_SPEED),
+        _v("vy", "m/s", "CG velocity y (world)", -MAX_SPEED, MAX_SPEED),
+        _v("vz", "m/s", "CG velocity z (world)", -MAX_SPEED, MAX_SPEED),
         _v("wx", "rad/s", "angular velocity x (world)"),
         _v("wy", "rad/s", "angular velocity y (world)"),
         _v("wz", "rad/s", "angular velocity z (world)"),

@@ -103,11 +103,14 @@ def _validated_input_start(cls: type[Component], input_start) -> dict:
     unknown = sorted(set(input_start) - set(cls.input_names()))
     if unknown:
         raise ValueError(f"input_start: {cls.__name__} has no input(s) {unknown}")
+    variables = dict(cls.signals("input"))
     start = {}
     for name, value in input_start.items():
         number = float(value)
-        if not math.isfinite(number):
-            raise ValueError(f"input_start: {name} = {value!r} is not finite")
+        low, high = variables[name].low, variables[name].high
+        if not (math.isfinite(number) and low <= number <= high):
+            raise ValueError(f"input_start: {name} = {value!r} is not finite or outside its "
+                             f"range [{low}, {high}]")
         start[name] = number
     return start
 

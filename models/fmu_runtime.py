@@ -197,6 +197,14 @@ def _non_finite(names, values) -> list[str]:
     return [f"{name} = {values[name]}" for name in names if not math.isfinite(values[name])]
 
 
+def _out_of_range(ranges, values) -> list[str]:
+    """``"name = value [unit] outside [low, high]"`` for each input of ``ranges`` (name ->
+    (low, high, unit)) whose finite value is outside its physical range."""
+    return [f"{name} = {values[name]!r} {unit} outside its range [{low:g}, {high:g}]"
+            for name, (low, high, unit) in ranges.items()
+            if math.isfinite(values[name]) and not low <= values[name] <= high]
+
+
 #: The helper's ``ridge_fmu_report_status`` (ctypes), once found (see :func:`_report_status`).
 _STATUS_CHANNEL: list = []
 
@@ -289,6 +297,15 @@ class ComponentSlave(Fmi2Slave):
         self._time = 0.0                  # the instance's current communication point
         self._failure: str | None = None  # reason the instance is unusable, see _fail
 
+        #: inputs with a physical range: name -> (low, high, unit)
+        self._input_ranges = {name: (var.low, var.high, var.unit)
+                              for name, var in cls.signals("input")
+                              if math.isfinite(var.low) or math.isfinite(var.high)}
+        for name, var in cls.signals():
+            low = repr(float(var.low)) if math.isfinite(var.low) else None
+            high = repr(float(var.high)) if math.isfinite(var.high) else None
+            if low is not None or high is not None:
+                self._bounds[name] = (low, high)
         for name, var in cls.signals("input"):
             self._register(Real(name, start=self._inputs[name], causality=Fmi2Causality.input,
                                 variability=Fmi2Variability.continuous,
@@ -509,6 +526,10 @@ class ComponentSlave(Fmi2Slave):
         return params
 
     def _build_and_initialize(self):
+        bad = _out_of_range(self._input_ranges, self._inputs)
+        if bad:
+            self._fail(f"initialisation failed: input(s) {'; '.join(bad)}")
+            return
         try:
             component = self.component_class(**self._component_parameters())
             for name in self._input_names:
@@ -537,6 +558,11 @@ class ComponentSlave(Fmi2Slave):
             return
         values = component.values
         inputs = self._inputs
+        bad = _out_of_range(self._input_ranges, inputs)
+        if bad:  # the next doStep refuses them; the outputs keep the last valid inputs' values
+            self._error(f"{self.modelName}: input(s) {'; '.join(bad)} at t={self._time} s: the "
+                        f"outputs keep their last values", Fmi2Status.warning)
+            return
         for name in self._input_names:
             values[name] = inputs[name]
         try:
@@ -588,6 +614,13 @@ class ComponentSlave(Fmi2Slave):
             self.log(f"{self.modelName}: step from t={current_time} s refused: non-finite "
                      f"input(s) {', '.join(bad)}; the instance keeps its state and outputs at "
                      f"t={self._time} s, a retry with finite inputs is possible", Fmi2Status.discard)
+            return False
+        bad = _out_of_range(self._input_ranges, inputs)
+        if bad:
+            self.log(f"{self.modelName}: step from t={current_time} s refused: input(s) "
+                     f"{'; '.join(bad)}; the instance keeps its state and outputs at "
+                     f"t={self._time} s, a retry with inputs in range is possible",
+                     Fmi2Status.discard)
             return False
         values = component.values
         for name in self._input_names:

@@ -240,7 +240,7 @@ class Propeller(ForceElement):
     feedthrough_inputs = ("hull.vx", "hull.pitch", "n")
     ports = (
         Port("hull", RIGID_BODY_STATE, "input", "state of the ship's CG (world frame)"),
-        Port("n", Variable("n", "1/s", "propeller rate, rev/s (>= 0)"), "input"),
+        Port("n", Variable("n", "1/s", "propeller rate, rev/s (>= 0)", low=0.0), "input"),
         Port("force", WRENCH, "output", "net thrust force and its moment about the CG"),
         Port("thrust", Variable("thrust", "N", "open-water thrust T"), "output"),
         Port("torque", Variable("torque", "N.m", "shaft torque Q"), "output"),

@@ -33,7 +33,9 @@ input at the same instant (``output_dependencies``).
 
 A step is committed only when it is valid: non-finite input forces, a step that is not finite
 and positive, a start time before the body's time, or a result that is not finite (e.g. a
-1e308 N force) are refused (``step`` returns False) and the body keeps its state.
+1e308 N force) or outside the state's physical range (a speed above ``MAX_SPEED`` = 100 m/s, a
+pitch beyond ±pi/2: the outputs' min/max) are refused (``step`` returns False) and the body
+keeps its state.
 """
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ import math
 import numpy as np
 
 from models import table9
-from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port
+from models.component import MAX_SPEED, RIGID_BODY_STATE, WRENCH, Component, Parameter, Port
 
 #: Names of the wrench input ports (one per force element kind).
 FORCE_PORTS = ("ridge", "hydrostatics", "level_ice", "propeller", "open_water", "external")
@@ -81,8 +83,9 @@ class ShipRigidBody(Component):
         Parameter("y0", table9.INITIAL_CG[1], "m", "CG y (held)"),
         Parameter("z0", table9.INITIAL_CG[2], "m", "initial CG z"),
         Parameter("pitch0", 0.0, "rad", "initial pitch", low=-math.pi / 2, high=math.pi / 2),
-        Parameter("vx0", table9.INITIAL_VELOCITY[0], "m/s", "initial surge velocity"),
-        Parameter("vz0", 0.0, "m/s", "initial heave velocity"),
+        Parameter("vx0", table9.INITIAL_VELOCITY[0], "m/s", "initial surge velocity",
+                  low=-MAX_SPEED, high=MAX_SPEED),
+        Parameter("vz0", 0.0, "m/s", "initial heave velocity", low=-MAX_SPEED, high=MAX_SPEED),
         Parameter("wy0", 0.0, "rad/s", "initial pitch rate"),
     )
 
@@ -187,6 +190,7 @@ class ShipRigidBody(Component):
         v["state.ax"], v["state.az"], v["state.alpha_y"] = acc
 
     def step(self, t: float, dt: float) -> bool:
+        self.refusal_reason = None
         if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0):
             return False
         acc = self.accelerations()
@@ -203,6 +207,13 @@ class ShipRigidBody(Component):
         acc_end = [a + r * dt for a, r in zip(acc, rate)]
         if not all(math.isfinite(x) for x in q + dq + acc_end + rate):
             return False  # e.g. a 1e308 N force: refuse and keep the last valid state
+        if not (abs(dq[0]) <= MAX_SPEED and abs(dq[1]) <= MAX_SPEED
+                and abs(q[2]) <= math.pi / 2):
+            # outside the state's physical range (the outputs' min/max): a blown-up coupling
+            self.refusal_reason = (f"the step would give vx = {dq[0]:.4g} m/s, vz = {dq[1]:.4g} "
+                                   f"m/s, pitch = {q[2]:.4g} rad: beyond |v| <= {MAX_SPEED:g} "
+                                   f"m/s or |pitch| <= pi/2")
+            return False
         self.q, self.dq, self.acc = q, dq, acc_end
         self._previous_acc = (t, acc)
         self.time = t + dt

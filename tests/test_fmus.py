@@ -293,6 +293,68 @@ def test_a_huge_communication_step_answers_at_once(fmu_dir, component_path):
         run.close()
 
 
+@pytest.mark.parametrize("component_path", SHIP_COMPONENTS, ids=COMPONENT_IDS)
+def test_inputs_and_outputs_carry_their_physical_range(fmu_dir, component_path):
+    """min/max on every signal with a physical range (issue 32: none had one): a CG speed at
+    most 100 m/s (models.component.MAX_SPEED), the Tait-Bryan pitch in [-pi/2, pi/2], a
+    propeller rate >= 0; unbounded signals (forces, positions) have none."""
+    cls = load_component(component_path)
+    root = _model_description_root(fmu_dir / fmu_names(component_path).fmu_file)
+    scalars = {sv.get("name"): sv[0] for sv in root.find("ModelVariables")}
+    bounded = 0
+    for name, var in cls.signals():
+        typed = scalars[name]
+        for bound, attribute in ((var.low, "min"), (var.high, "max")):
+            if math.isfinite(bound):
+                assert float(typed.get(attribute)) == bound
+                bounded += 1
+            else:
+                assert typed.get(attribute) is None
+    ranges = {name: (var.low, var.high) for name, var in cls.signals()}
+    for port in ("hull", "body", "state"):
+        if f"{port}.vx" in ranges:
+            assert ranges[f"{port}.vx"] == (-100.0, 100.0)
+            assert ranges[f"{port}.pitch"] == (-math.pi / 2, math.pi / 2)
+            assert ranges[f"{port}.x"] == (-math.inf, math.inf)
+    if cls.__name__ == "Propeller":
+        assert ranges["n"] == (0.0, math.inf)
+    assert bounded > 0  # every catalog component has a rigid-body state port
+
+
+def test_an_absurd_input_is_refused_naming_it(fmu_dir, capsys):
+    """vx = 1e6 m/s into a force element: fmi2Discard at doStep with the input, its value and
+    range in the log line, the outputs of the last valid step kept, fmi2Terminated false, and
+    the step with a valid speed goes on (before issue 32: accepted, a force of a ship at 1e6
+    m/s).  A force that would take the rigid body past 100 m/s is refused likewise."""
+    from fmpy.fmi2 import fmi2Terminated
+
+    run = FmuRun(fmu_dir / "FittedIceResistance.fmu", "absurd")
+    try:
+        run.initialize({}, {"hull.vx": 0.37})
+        run.fmu.doStep(0.0, 0.05)
+        before = run.get(["force.fx"])
+        capsys.readouterr()
+        run.set({"hull.vx": 1.0e6})
+        _expect_discard(lambda: run.fmu.doStep(0.05, 0.05))
+        printed = capsys.readouterr().out
+        assert "hull.vx = 1000000.0 m/s outside its range [-100, 100]" in printed
+        assert run.fmu.getBooleanStatus(fmi2Terminated) is False
+        run.set({"hull.vx": 0.4})
+        run.fmu.doStep(0.05, 0.05)
+        assert run.get(["force.fx"]) != before
+    finally:
+        run.close()
+    body = FmuRun(fmu_dir / "ShipRigidBody.fmu", "fast")
+    try:
+        body.initialize()
+        body.set({"propeller.fx": 1.0e7})  # 1e7 N on 1.5 t for 0.05 s: ~300 m/s
+        _expect_discard(lambda: body.fmu.doStep(0.0, 0.05))
+        assert "beyond |v| <= 100 m/s" in capsys.readouterr().out
+        assert body.fmu.getBooleanStatus(fmi2Terminated) is False
+    finally:
+        body.close()
+
+
 def test_terminated_is_false_after_a_retryable_discard_and_cleared_by_the_retry(fmu_dir):
     """fmi2Terminated says whether the slave wants the simulation to end: false after a refused
     step a master may retry (the instance kept its state), false again after the successful

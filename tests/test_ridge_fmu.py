@@ -223,6 +223,44 @@ def test_a_step_beyond_the_dem_step_limit_is_refused_at_once(ridge_fmu, capsys):
             fmu.close()
 
 
+def test_a_hull_state_beyond_the_dem_s_domain_is_refused_naming_the_input(ridge_fmu, capsys):
+    """vx = 1e6 m/s (before issue 32: accepted, fx -1549 N), the CG 1 km away (outside the
+    engine's scene domain), or a yaw rate whose bow moves faster than 100 m/s: fmi2Discard
+    with the input named, the instance kept (fmi2Terminated false) and the next valid step
+    goes on.  The modelDescription carries the ranges."""
+    from fmpy.fmi2 import fmi2Terminated
+
+    md = read_model_description(str(ridge_fmu))
+    ranges = {v.name: (v.min, v.max) for v in md.modelVariables}
+    assert tuple(map(float, ranges["hull.vx"])) == (-100.0, 100.0)
+    assert tuple(map(float, ranges["max_overlap_fraction"])) == (0.0, 1.0)
+    assert ranges["touching_pairs"][0] is not None and float(ranges["touching_pairs"][0]) == 0.0
+    fmu = Ridge(ridge_fmu)
+    try:
+        fmu.step(hull_x(1))
+        before = fmu.outputs()
+        k = 2
+        for inputs, expected in (({"hull.vx": 1.0e6}, "hull.vx = 1000000.0 m/s outside its range"),
+                                 ({"hull.x": 1000.0}, "hull.x = 1000 m is outside the scene domain"),
+                                 ({"hull.wz": 50.0}, "the hull's fastest point would move at")):
+            fmu.set_state(hull_x(k))
+            fmu.fmu.setReal([fmu.vr[n] for n in inputs], list(inputs.values()))
+            capsys.readouterr()
+            with pytest.raises(FMICallException) as exc:
+                fmu.fmu.doStep(currentCommunicationPoint=fmu.t, communicationStepSize=H)
+            assert exc.value.status == 2
+            err = capsys.readouterr()
+            assert expected in err.out + err.err
+            assert fmu.outputs() == before
+            assert fmu.fmu.getBooleanStatus(fmi2Terminated) is False
+            fmu.fmu.setReal([fmu.vr[n] for n in inputs], [0.0 if n != "hull.x" else hull_x(k)
+                                                          for n in inputs])
+        fmu.step(hull_x(k))
+        assert all(math.isfinite(v) for v in fmu.outputs())
+    finally:
+        fmu.close()
+
+
 def test_missing_ridge_file_fails_initialisation_with_its_name(ridge_fmu, tmp_path, capsys):
     missing = str(tmp_path / "no_such_ridge.npz")
     md = read_model_description(str(ridge_fmu))
