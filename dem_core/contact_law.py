@@ -33,7 +33,8 @@ Tangential force (eq. 10-13), Cundall-Strack with history per pair:
     F_dt = -γ_t sqrt(Y_t m_red Lc) u_t                 (eq. 13)
     F_t = s + F_dt, capped at μ |F_n| (Coulomb); when capped, the spring s is set to the capped
     F_t, so a sliding contact carries exactly μ|F_n|.
-  μ of a pair is the smaller of the two bodies' friction coefficients. The spring is zeroed when
+  μ of a pair is the smaller of the two bodies' friction coefficients; a plane contact takes
+  the plane's own. The spring is zeroed when
   the contact opens.
 
 Characteristic length Lc (not defined in the source): ``Lc = lc_factor · r_a r_b / (r_a + r_b)``

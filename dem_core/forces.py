@@ -363,7 +363,8 @@ def plane_contact_kernel(dynamic, slots, planes, polyhedra, bounding_radius, pol
     A plane is the solid half-space n·x <= d (n unit, pointing out of the solid into the free
     region, d m); the overlap is the exact clipped part of the body inside the solid, the force
     acts along +n at its centroid, and the contact area is the cut area. Same laws as the pairs
-    (no cohesion), plane = infinite mass, Lc = lc_factor · r_body (or lc_fixed).
+    (no cohesion), plane = infinite mass, Lc = lc_factor · r_body (or lc_fixed), μ the plane's
+    own coefficient (not capped by the body's).
     Records: planes (:class:`PlaneArrays`), polyhedra (:class:`Polyhedra`, world frame),
     bounding_radius (B,) m, poly_c (chunks, 2, M, 4) clipping scratch, bodies
     (:class:`BodyArrays`), law (:class:`~dem_core.contact_law.ContactLaw`, cohesion unused),
@@ -414,7 +415,9 @@ def plane_contact_kernel(dynamic, slots, planes, polyhedra, bounding_radius, pol
                 y_pair = min(young[body], plane_young[q])
                 lc = contact_length(lc_radius[body], np.inf, law.lc_factor, law.lc_fixed)
                 m_red = 1.0 / inverse_mass[body]
-                mu = min(friction[body], plane_friction[q])
+                # a plane's coefficient is its own surface's (the pair rule min() is for two
+                # bodies): a creation plane rougher than the rubble drags it along (ridge_creation)
+                mu = plane_friction[q]
                 spring_row = plane_spring[k]
                 fx, fy, fz = contact_force(volume, area, nx, ny, nz, vx - plane_velocity[q, 0],
                                            vy - plane_velocity[q, 1], vz - plane_velocity[q, 2],

@@ -135,7 +135,8 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                                                 c.reversal_duration,
                                                 creation.waterline_distance(),
                                                 r.width_waterline, 2.0 * c.plane_speed,
-                                                closing_seen, state.t_stalled)
+                                                closing_seen, state.t_stalled,
+                                                state.t_fill)
         if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
             save_checkpoint_now()
             last_save = _time.perf_counter()

@@ -16,31 +16,44 @@ Procedure, continued (every choice the source leaves open is marked "assumed"):
    and y = ridge.length (n = -y), and two auxiliary planes with the keel's side slopes, normals
    (±1, 0, s)/|.|, s = (width_waterline - keel_width) / (2 keel_height), so their trace on the
    x-z plane is the trapezoid's side line. Their normal force on the rubble points inward and
-   UP (the keel widens upward); their friction (the scene's mu) drags the rubble they slide
-   along down the slope, since a plane moving inward moves down along its own surface relative
-   to the rubble: with mu = 1 and s = 1 a sliding contact's force is purely horizontal.
+   UP (the keel widens upward); their friction drags the rubble they slide along down the
+   slope, since a plane moving inward moves down along its own surface relative to the rubble:
+   a sliding contact's force is F_n (1 + mu s, 0, s - mu) / sqrt(1 + s^2), purely horizontal
+   for mu = s. Their coefficient is therefore max(mu, s) (:func:`aux_plane_friction`; a plane
+   contact takes the plane's own coefficient, dem_core.forces): with the scene's mu alone a
+   slope s > mu lifts the rubble against the ice, which packs the top densely and leaves the
+   keel's lower part empty (Table 10, s = 2.17: the shipped ridge's keel 17 % short, nothing
+   below 0.26 m of 0.314 m).
    Creation-only (assumed): a keel floor, the half-space z <= -keel_height (n = +z, the scene's
    mu), active while the planes compact (step 5).
 4. Phase "float-up": the auxiliary planes are inactive; the rubble rises under buoyancy against
    the level ice. It ends (assumed rule) when 95 % of the pieces move slower than half the
    plane speed (0.5 x creation.plane_speed), or after a cap of 4 x (grid depth / terminal rise
    speed estimate) + 1 s (assumed).
-5. Phase "compaction": the auxiliary planes are activated just clear of the rubble (each placed
-   so that the outermost rubble vertex lies a gap outside its solid side) and move inward,
+5. Phase "compaction": the auxiliary planes are activated clear of the rubble, symmetric about
+   the ridge's center_x (the outermost rubble vertex a gap outside the nearer plane's solid
+   side; the float-up lets the rubble drift a few cm, and planes started at its own extremes
+   centred the keel on the drift: 5 cm off on the shipped Table 10 ridge), and move inward,
    force-limited (assumed): each plane's speed is creation.plane_speed (horizontal speed of its
    waterline trace) times clip((1 - R/R_max) / 0.5, 0, 1), R the rubble's push along the plane
-   normal and R_max = 2 (1 + mu) (rho_w - rho_i) g V_solid; a plane stops while any piece
+   normal and R_max = 4 (1 + mu_aux) (rho_w - rho_i) g V_solid, mu_aux = max(mu, s) (with
+   2 (1 + mu) the Table 8-like steep box scene's planes stalled 3 cm short of the width at
+   3.98 N of 3.93 N; with 4 (1 + mu) 0.8 cm short); a plane stops while any piece
    overlaps it by more than 20 % of its volume (exact clip). Crush hold (assumed): both planes
    stop while any piece's total overlap (with all pieces and planes: the quantity of the
    engine's guard, which stops the run at 50 % of the piece's volume) exceeds 60 % of the guard
-   limit, and back off at 0.2 x plane_speed above 80 % of it. The speeds are updated every 25
+   limit and grew by more than 0.005 in the last 0.1 s, and back off at 0.2 x plane_speed above 80 % of it. A
+   steady overlap does not hold them: a piece jammed by its neighbours into the corner of an
+   end wall and the level ice sat at 31 % for 20 s of the Table 10 slice whatever the planes
+   did, and a hold on it stalled them 10 cm short of the width. The speeds are updated every 25
    steps. The keel floor is placed at z = -keel_height (or just below the lowest rubble vertex,
    rising to -keel_height at plane_speed, held by the crush hold): the squeeze cannot extrude the
    keel's middle below the bottom, so the rubble fills the trapezoid's bottom corners instead.
-   Creation-only device (assumed, measured to be needed): while the rubble holds both planes
+   Creation-only device (assumed; off by default): while the rubble holds both planes
    back (mean speed factor < 0.5), the friction coefficient of the rubble (pairs, level ice,
    end walls, floor; not the auxiliary planes) eases off, e-folding in 0.5 s, down to
-   creation.friction_floor x mu (default 0.1; 1 switches the easing off), so the packing
+   creation.friction_floor x mu (default 1: no easing; 0.1 was the default before the planes
+   got max(mu, s) and the crush hold its growth test), so the packing
    rearranges with as much friction as still lets the planes advance; it is never
    raised again during the compaction, and it is the scene's value from the reversal on (the
    final 2 s settle with the scene's friction); changed through
@@ -78,8 +91,16 @@ Procedure, continued (every choice the source leaves open is marked "assumed"):
    gave -8..+10 % and -8..+10 %. On punch_small the rubble stays above the floor (it packs
    denser than the void fraction rather than extruding: porosity 0.50-0.52 at the reversal) and
    the crush hold acts in seeds 1 and 4 (and at one check in seed 3).
-6. When their distance at the waterline equals ridge.width_waterline, they reverse (move
-   outward at creation.plane_speed; §4.1, Fig. 34) and the floor moves down at plane_speed.
+6. When their distance at the waterline equals ridge.width_waterline they stop there (phase
+   "fill", assumed: the planes and the floor are a mould of the profile) while the rubble
+   settles into the keel: until the keel depth (the P95 of :mod:`dem_core.ridge_profile`)
+   reaches 99 % of keel_height, or has not deepened by a quarter rubble thickness for 1 s, or
+   for 5 s at most. Then they reverse (§4.1, Fig. 34): planes and floor move outward at
+   plane_speed but (assumed) no faster than one rubble thickness over the reversal_duration
+   (:func:`reversal_speed`), so the squeezed pack relaxes without flowing after them: at
+   plane_speed for 2 s the buoyant pieces rode up the retreating planes and the keel's lower
+   half widened (steep box scene: +20 % at half depth, +37 % at 3/4 depth; the tiny scene:
+   keel width +0.05..+0.12 m). The source reverses at the width at once, at its plane speed.
    Fallback (assumed): both planes stalled (speed factor < 0.05) for 1 s also reverse them
    (``reversal_cause`` = "width" or "stall"). The run ends creation.reversal_duration (2 s)
    after the reversal, or at creation.max_time (then ``terminated_by = "max_time"``). The
@@ -98,8 +119,8 @@ from .assembly import rubble_world_builder, scene_simulation, warn_sliver
 from .atomic import json_clean
 from .keel import estimated_piece_count
 from .overlap import halfspace_clip_kernel
-from .ridge_profile import (PROFILE_KEYS, creation_rubble, grid_placement,
-                            ridge_profile_statistics, side_normals, world_vertices)
+from .ridge_profile import (PROFILE_KEYS, creation_rubble, grid_placement, keel_depth_p95,
+                            ridge_profile_statistics, side_normals, side_slope, world_vertices)
 from .scene import Scene
 from .world import World
 
@@ -114,11 +135,16 @@ _CRUSH_HOLD = 0.6            # both planes stop while a piece's total overlap (a
                              # exceeds this fraction of the engine's guard limit (assumed)
 _CRUSH_RETREAT = 0.8         # ... and back off above this fraction (assumed)
 _RETREAT_SPEED_FACTOR = 0.2  # backing-off speed / plane_speed
-_FORCE_LIMIT_FACTOR = 2.0    # plane force limit in units of (1 + mu) x net rubble buoyancy
+_CRUSH_GROWTH = 0.005        # the largest overlap fraction growing by more than this ...
+_CRUSH_GROWTH_TIME = 0.1     # s ... in this time is a crush in progress
+_FORCE_LIMIT_FACTOR = 4.0    # plane force limit in units of (1 + mu_aux) x net rubble buoyancy
 _SLOWDOWN_START = 0.5        # planes slow down above this fraction of the force limit
 _STALL_SPEED_FACTOR = 0.05   # both planes slower than this fraction of plane_speed = stalled
 _STALL_TIME = 1.0            # s: planes stalled this long reverse (assumed fallback)
-_AUX_PLANE_FRICTION = 1.0    # auxiliary-plane friction / the scene's mu
+_FILL_MAX_TIME = 5.0         # s: the planes hold at the width at most this long (assumed)
+_FILL_PATIENCE = 1.0         # s: ... and end the hold once the keel stops deepening this long
+_FILL_DEEPENING = 0.25       # deepening, in rubble thicknesses, that counts as progress
+_FILL_DEPTH_REACHED = 0.99   # ... or once the keel is this fraction of the target deep
 _FRICTION_EASE_TIME = 0.5    # s: e-folding time of the friction while the planes are held
 
 
@@ -202,7 +228,7 @@ class CreationState:
     friction it set: a checkpoint holds exactly the ``saved`` fields (:func:`creation_checkpoint`).
     Times in s of simulated time; None: not yet."""
 
-    phase: str = _saved("str", "float_up")           # "float_up", "compaction", "reversed"
+    phase: str = _saved("str", "float_up")   # "float_up", "compaction", "fill", "reversed"
     speed_factor: np.ndarray = _saved("array", factory=lambda: np.ones(2))  # planes' speeds
     t_stalled: float | None = _saved("optional")     # both planes stalled since
     stall_count: int = _saved("int", 0)
@@ -220,6 +246,12 @@ class CreationState:
     friction_fraction: float = _saved("float", 1.0)  # of the scene's rubble friction
     t_check: float = _saved("float", 0.0)            # time of the last compaction check
     wall_time: float = _saved("float", 0.0)          # s of wall time of earlier processes
+    worst_overlap: float = _saved("float", 0.0)      # largest total overlap fraction at t_worst
+    t_worst: float = _saved("float", 0.0)
+    crush_growing: bool = _saved("bool", False)      # it grew in the last _CRUSH_GROWTH_TIME
+    t_fill: float | None = _saved("optional")        # the planes reached the width (hold)
+    t_fill_deepened: float | None = _saved("optional")   # the keel last deepened in the hold
+    fill_best_depth: float = _saved("float", 0.0)    # m, deepest keel seen in the hold
     #: "reversal" once the run has ended 2 s after the reversal (not saved: a checkpoint is
     #: never written after that); None while running
     terminated_by: str | None = None
@@ -272,13 +304,12 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
     builder, planes = rubble_world_builder(scene, rubble, positions, quats)
     n_left, n_right = side_normals(scene)
     # placeholders; placed and activated when the float-up is over (friction: docstring, 3.)
+    aux_mu = aux_plane_friction(scene)
     planes["aux_left"] = builder.add_plane(n_left, (r.center_x - 10 * r.width_waterline, 0, 0),
-                                           young_modulus=r.young_modulus,
-                                           friction=_AUX_PLANE_FRICTION * r.friction_coefficient,
+                                           young_modulus=r.young_modulus, friction=aux_mu,
                                            active=False)
     planes["aux_right"] = builder.add_plane(n_right, (r.center_x + 10 * r.width_waterline, 0, 0),
-                                            young_modulus=r.young_modulus,
-                                            friction=_AUX_PLANE_FRICTION * r.friction_coefficient,
+                                            young_modulus=r.young_modulus, friction=aux_mu,
                                             active=False)
     # keel floor (creation-only, assumed): the solid half-space below the keel bottom while the
     # planes compact (docstring, 5.)
@@ -334,6 +365,8 @@ def creation_step(creation: Creation, state: CreationState, *, step_cap: int = 0
         _check_float_up(creation, state)
     elif state.phase == "compaction":
         _check_compaction(creation, state)
+    elif state.phase == "fill":
+        _check_fill(creation, state)
     elif state.phase == "reversed":
         if creation.sim.time >= (state.t_reverse + creation.scene.creation.reversal_duration
                                  - 0.5 * creation.dt):
@@ -344,7 +377,9 @@ def creation_step(creation: Creation, state: CreationState, *, step_cap: int = 0
 def _steps_to_next_check(creation: Creation, state: CreationState) -> int:
     sim, c, dt = creation.sim, creation.scene.creation, creation.dt
     n_steps = min(_CHECK_STEPS, max(1, int(round((creation.max_time - sim.time) / dt))))
-    if state.phase == "compaction":
+    if state.phase == "fill":
+        n_steps = min(n_steps, max(1, int(round(0.25 * _FILL_PATIENCE / dt))))
+    elif state.phase == "compaction":
         # step exactly to the reversal point (the distance closes at most at 2 plane_speed)
         remaining = (creation.waterline_distance() - creation.scene.ridge.width_waterline) / (
             max(float(np.sum(state.speed_factor)), 0.0) * c.plane_speed * dt + 1e-300)
@@ -408,7 +443,7 @@ def _check_compaction(creation: Creation, state: CreationState) -> None:
                                       * math.exp(-check_time / _FRICTION_EASE_TIME))
         creation.set_friction(state.friction_fraction)
         state.min_friction_fraction = min(state.min_friction_fraction, state.friction_fraction)
-    if np.all(state.speed_factor < _STALL_SPEED_FACTOR):
+    if np.all(np.abs(state.speed_factor) < _STALL_SPEED_FACTOR):
         if state.t_stalled is None:
             state.t_stalled = sim.time
             state.stall_count += 1
@@ -416,8 +451,39 @@ def _check_compaction(creation: Creation, state: CreationState) -> None:
         state.t_stalled = None
     at_width = distance <= r.width_waterline + 1e-9
     stalled = state.t_stalled is not None and sim.time - state.t_stalled >= _STALL_TIME
-    if at_width or stalled:
-        _reverse(creation, state, "width" if at_width else "stall", distance)
+    if at_width:
+        _start_fill(creation, state, distance)
+    elif stalled:
+        _reverse(creation, state, "stall", distance)
+
+
+def _start_fill(creation: Creation, state: CreationState, distance: float) -> None:
+    """The planes stop at the width and hold there (a mould of the profile) while the rubble
+    settles into the keel (docstring, step 6)."""
+    state.speed_factor = np.zeros(2)
+    creation.set_plane_speeds(state.speed_factor)
+    state.phase, state.t_fill = "fill", creation.sim.time
+    state.fill_best_depth = keel_depth_p95(creation.world, creation.scene,
+                                                creation.grid["d_max"])
+    state.t_fill_deepened = creation.sim.time
+    if creation.log:
+        creation.log(f"t = {creation.sim.time:.3f} s: planes at the width ({distance:.3f} m "
+                     f"apart at the waterline), holding; keel {state.fill_best_depth:.3f} m "
+                     f"deep (target {creation.scene.ridge.keel_height:.3f} m)")
+
+
+def _check_fill(creation: Creation, state: CreationState) -> None:
+    """End the hold once the keel reaches the target depth, stops deepening or the hold's cap
+    is reached (docstring, step 6); then reverse."""
+    sim, scene = creation.sim, creation.scene
+    r = scene.ridge
+    depth = keel_depth_p95(creation.world, scene, creation.grid["d_max"])
+    if depth > state.fill_best_depth + _FILL_DEEPENING * r.rubble_thickness:
+        state.fill_best_depth, state.t_fill_deepened = depth, sim.time
+    reached = depth >= _FILL_DEPTH_REACHED * r.keel_height
+    still = sim.time - state.t_fill_deepened >= _FILL_PATIENCE
+    if reached or still or sim.time - state.t_fill >= _FILL_MAX_TIME:
+        _reverse(creation, state, "width", creation.waterline_distance())
 
 
 def _plane_speed_factors(creation: Creation, state: CreationState):
@@ -441,7 +507,15 @@ def _plane_speed_factors(creation: Creation, state: CreationState):
     # limit they back off, so the packing relaxes instead of the run stopping
     worst = float(np.max(_total_overlap_fractions(sim, world, poly, creation.overlap_scratch)))
     state.max_total_overlap = max(state.max_total_overlap, worst)
-    crush_held = worst > _CRUSH_HOLD * creation.guard_limit
+    # only a deepening crush holds the planes: a piece jammed in a corner (end wall and level
+    # ice) can sit at a steady overlap the planes do not change (measured: 31 % of its volume
+    # for 20 s of the Table 10 slice, the planes held 10 cm short of the width)
+    if sim.time - state.t_worst >= _CRUSH_GROWTH_TIME:
+        state.crush_growing = worst > state.worst_overlap + _CRUSH_GROWTH
+        state.worst_overlap, state.t_worst = worst, sim.time
+    growing = state.crush_growing
+    crush_held = (worst > _CRUSH_RETREAT * creation.guard_limit
+                  or (growing and worst > _CRUSH_HOLD * creation.guard_limit))
     if crush_held:
         state.crush_hold_count += 1
         new_factor[:] = (-_RETREAT_SPEED_FACTOR if worst > _CRUSH_RETREAT * creation.guard_limit
@@ -454,9 +528,10 @@ def _reverse(creation: Creation, state: CreationState, cause: str, distance: flo
     sim, c = creation.sim, creation.scene.creation
     state.reversal_cause = cause
     creation.set_friction(1.0)
-    state.speed_factor = np.ones(2)
+    factor = reversal_speed(creation.scene) / c.plane_speed
+    state.speed_factor = np.full(2, factor)
     creation.set_plane_speeds(state.speed_factor, direction=-1.0)
-    sim.set_plane(creation.floor, velocity=(0.0, 0.0, -c.plane_speed))   # moves away too
+    sim.set_plane(creation.floor, velocity=(0.0, 0.0, -factor * c.plane_speed))   # away too
     state.phase, state.t_reverse = "reversed", sim.time
     state.profile_at_reversal = ridge_profile_statistics(creation.world, creation.scene,
                                                          d_max=creation.grid["d_max"])
@@ -486,8 +561,10 @@ def creation_restore(creation: Creation, sim_state: dict, run: dict) -> Creation
     creation.sim.restore_state(sim_state)
     creation.sim.set_friction(body_friction=run["body_friction"],
                               plane_friction=run["plane_friction"])
+    # a checkpoint of an earlier version lacks the later fields: their defaults
     return CreationState(**{f.name: _DECODE[f.metadata["saved"]](run[f.name])
-                            for f in fields(CreationState) if "saved" in f.metadata})
+                            for f in fields(CreationState)
+                            if "saved" in f.metadata and f.name in run})
 
 
 def creation_stats(creation: Creation, state: CreationState, wall_time: float) -> dict:
@@ -531,14 +608,17 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
 # Plane control and progress
 # --------------------------------------------------------------------------------------------
 def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, distance, width,
-                         full_closing_speed, closing_seen, t_stalled=None):
+                         full_closing_speed, closing_seen, t_stalled=None, t_fill=None):
     """Tell the progress bar when the creation should end: the reversal_duration after the
     planes reach the width, at the closing speed (m/s) seen so far in this process (the nominal
     full speed until there is one, a bound: held planes close slower); while both planes are
     stalled (since t_stalled s) no later than the stall reversal, _STALL_TIME after the stall
-    began; unknown while floating up. Returns the updated closing_seen reference (t s, m)."""
+    began; while holding at the width (since t_fill s), the hold's cap; unknown while floating
+    up. Returns the updated closing_seen reference (t s, m)."""
     if phase == "reversed":
         progress.expect_end(t_reverse + reversal_duration)
+    elif phase == "fill":         # the hold's cap bounds it (its checks may end it sooner)
+        progress.expect_end(t_fill + _FILL_MAX_TIME + reversal_duration)
     elif phase == "compaction":
         if closing_seen is None:
             closing_seen = (time, distance)
@@ -553,10 +633,24 @@ def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, di
     return closing_seen
 
 
+def reversal_speed(scene: Scene) -> float:
+    """Speed (m/s) of the reversed planes and floor: plane_speed, but no more than one rubble
+    thickness over the reversal_duration (docstring, step 6)."""
+    c = scene.creation
+    return min(c.plane_speed, scene.ridge.rubble_thickness / c.reversal_duration)
+
+
+def aux_plane_friction(scene: Scene) -> float:
+    """The auxiliary planes' friction coefficient (-): max(mu, s), the least for which a piece
+    sliding down a plane moving inward gets no lift (docstring, step 3)."""
+    r = scene.ridge
+    return max(r.friction_coefficient, side_slope(r))
+
+
 def _plane_force_limit(scene: Scene, solid_volume: float) -> float:
     """Largest push, N, an auxiliary plane exerts (module docstring, step 5)."""
     r = scene.ridge
-    return (_FORCE_LIMIT_FACTOR * (1.0 + r.friction_coefficient)
+    return (_FORCE_LIMIT_FACTOR * (1.0 + aux_plane_friction(scene))
             * (scene.water.density - r.ice_density) * scene.scene.gravity * solid_volume)
 
 
@@ -615,12 +709,19 @@ def _plane_overlap_fraction(sim, world: World, plane: int, poly) -> float:
 
 
 def _activate_aux_planes(sim, world, scene, left, right, d_max):
-    """Place both auxiliary planes just clear of the rubble and start them moving inward."""
-    c = scene.creation
+    """Place both auxiliary planes just clear of the rubble, symmetric about the ridge's
+    center_x (so the keel forms there, wherever the rubble drifted), and start them moving
+    inward."""
+    c, centre = scene.creation, scene.ridge.center_x
     gap = _PLANE_GAP_FRACTION * d_max
     verts = world_vertices(world)
+    # the half-distance of the waterline traces that puts every vertex on both free sides
+    half = 0.0
+    for plane in (left, right):
+        normal = world.plane_normal[plane]
+        offset = float(np.min(verts @ normal)) - gap
+        half = max(half, abs(offset / normal[0] - centre))
     for plane, sign in ((left, 1.0), (right, -1.0)):
         normal = world.plane_normal[plane]
-        offset = float(np.min(verts @ normal)) - gap   # every vertex on the free side
-        sim.set_plane(plane, offset=offset, velocity=(sign * c.plane_speed, 0.0, 0.0),
-                      active=True)
+        sim.set_plane(plane, offset=normal[0] * (centre - sign * half),
+                      velocity=(sign * c.plane_speed, 0.0, 0.0), active=True)

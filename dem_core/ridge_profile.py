@@ -73,7 +73,7 @@ from .scene import Scene
 from .quaternion import quaternion_to_matrix
 from .world import World
 
-__all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "grid_placement",
+__all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "grid_placement", "keel_depth_p95",
            "ridge_profile_statistics", "side_normals", "side_slope", "world_vertices"]
 
 ORIENTATIONS = ("aligned", "random")
@@ -251,6 +251,20 @@ def world_vertices(world: World) -> np.ndarray:
     return np.einsum("nij,nj->ni", rot[owner], g.vertices) + world.position[owner]
 
 
+def keel_depth_p95(world: World, scene: Scene, d_max: float) -> float:
+    """The keel depth (m) the achieved profile reads (module docstring: P95 of the pieces'
+    lowest-vertex depths in the central strip); the creation's hold checks it."""
+    r = scene.ridge
+    return _keel_depth_p95(world, r, world_vertices(world), 0.5 * max(r.keel_width, d_max))
+
+
+def _keel_depth_p95(world, ridge, verts, half_strip):
+    rubble = np.flatnonzero(world.is_rubble)
+    lowest = -np.minimum.reduceat(verts[:, 2], world.geometry.vert_offset[:-1])[rubble]
+    strip = np.abs(world.position[rubble, 0] - ridge.center_x) <= half_strip
+    return float(np.percentile(lowest[strip] if np.any(strip) else lowest, 95.0))
+
+
 def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dict:
     """Achieved keel depth, waterline width, keel width (m) and porosity (module docstring)."""
     r = scene.ridge
@@ -277,10 +291,7 @@ def ridge_profile_statistics(world: World, scene: Scene, *, d_max: float) -> dic
     keel_depth_columns = (float(np.nanmedian(col_depth)) if np.any(np.isfinite(col_depth))
                           else 0.0)
     # primary: 95th percentile of the pieces' lowest-vertex depths in the central strip
-    lowest = -np.minimum.reduceat(verts_all[:, 2], g.vert_offset[:-1])[rubble]
-    strip_pieces = np.abs(world.position[rubble, 0] - r.center_x) <= half_strip
-    depths = lowest[strip_pieces] if np.any(strip_pieces) else lowest
-    keel_depth_p95 = float(np.percentile(depths, 95.0))
+    keel_depth_p95 = _keel_depth_p95(world, r, verts_all, half_strip)
     # a packing against a flat bottom has its bottom layer's lowest vertices AT the bottom (about
     # 1/layers of the strip's pieces, > 5 % for fewer than 20 layers), so P95 is the bottom; the
     # former extrapolation z_u + (P95 - z_u)/0.95 (lowest vertices spread uniformly from the ice

@@ -244,9 +244,9 @@ class CreationParams:
     max_time: float = real("s", 120.0, "hard limit of simulated time", **POS, physical=(1e-3, 1e6))
     grid_spacing_factor: float = real("-", 1.0, "initial grid spacing in units of d_max (eq. 44)",
         low=1.0, physical=(1.0, 100.0))
-    friction_floor: float = real("-", 0.1,
+    friction_floor: float = real("-", 1.0,
         "lowest fraction of the rubble friction while the rubble holds the auxiliary planes "
-        "back (creation-only easing, assumed; 1 = no easing)",
+        "back (creation-only easing, assumed; 1 = no easing, the default)",
         low=0.0, high=1.0, low_open=True)
 
 

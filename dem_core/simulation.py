@@ -741,7 +741,7 @@ class Simulation:
         number (every plane) or an array of shape (n_planes,); None leaves that set unchanged.
         Values must be finite and >= 0; invalid input raises ValueError and changes nothing.
         The values are written into ``world.friction`` / ``world.plane_friction`` (the scene's
-        coefficients; a pair uses the smaller of its two). While the ``friction`` effect is off
+        coefficients; a body pair uses the smaller of its two, a plane contact the plane's). While the ``friction`` effect is off
         the engine keeps computing with μ = 0: the new values are stored but do not enable it.
         They take effect at the next force evaluation, i.e. from the next step on; the forces
         of the current state are not recomputed (call refresh() for that).

@@ -238,20 +238,15 @@ def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
 
 
 def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_scene):
-    """creation.friction_floor: the eased friction never drops below floor x mu; with 1 the
-    rubble keeps the scene's mu all through the compaction (Table 8 scenes) and the keel still
-    reaches the depth and porosity within 10 % (the planes may stall short of the width)."""
+    """creation.friction_floor: by default (1) the rubble keeps the scene's mu all through the
+    compaction; a floor below 1 eases it while the planes are held, never below floor x mu."""
     mu = tiny_scene.ridge.friction_coefficient
-    floor = tiny_scene.creation.friction_floor
-    eased = [b.stats["min_compaction_friction"] for b in builds.values()]
-    assert all(floor * mu - 1e-12 <= f <= mu for f in eased)
-    assert min(eased) < mu            # the default easing does act on this scene
-    no_easing = dataclasses.replace(
-        tiny_scene, creation=dataclasses.replace(tiny_scene.creation, friction_floor=1.0))
-    st = build_ridge(no_easing, seed=SEEDS[0]).stats
-    assert st["min_compaction_friction"] == mu
-    r = tiny_scene.ridge
-    _assert_profile_within_10_percent(st, r)
+    assert tiny_scene.creation.friction_floor == 1.0
+    assert all(b.stats["min_compaction_friction"] == mu for b in builds.values())
+    eased_scene = dataclasses.replace(
+        tiny_scene, creation=dataclasses.replace(tiny_scene.creation, friction_floor=0.1))
+    st = build_ridge(eased_scene, seed=SEEDS[0]).stats
+    assert 0.1 * mu - 1e-12 <= st["min_compaction_friction"] < mu
 
 
 def test_same_seed_same_ridge_and_other_seed_differs(tiny_scene):
@@ -330,3 +325,23 @@ def test_expected_end_during_a_stall_is_the_stall_reversal():
     _report_expected_end(stalled, t_stalled=9.5, **args)
     assert moving.ends == [pytest.approx(10.0 + 0.5 / 0.02 + 2.0)]
     assert stalled.ends == [pytest.approx(9.5 + _STALL_TIME + 2.0)]
+
+
+def test_steep_keel_reaches_its_depth_and_porosity():
+    """A triangular keel whose side slope exceeds the friction coefficient (s = 1.8 > mu = 1,
+    scenes/acceptance/steep_box.toml; Table 10 has s = 2.17): measured from the pieces'
+    vertices (dem_core.ridge_measure), the keel depth and the porosity inside the built
+    envelope and inside the target are within 5 % and the keel is centred within 2 cm.
+    With the former rule (auxiliary planes at the scene's mu, capped by the body's; planes
+    started at the rubble's extremes; reversal at plane_speed) the same seed built a keel of
+    porosity 0.590 in its envelope (+7.3 %) and 0.609 in the target (+10.7 %). Its widths stay
+    outside 5 % (ice underside -10 %: 5 cm plates of 1 cm do not fill the 29-degree wedge
+    between the plane and the level ice; benchmarks/ridge_acceptance.py reports them)."""
+    from dem_core.ridge_measure import measure_ridge
+    scene = load_scene(scenes.scene_path("acceptance/steep_box.toml"))
+    build = build_ridge(scene, seed=1)
+    assert build.stats["reversal_cause"] == "width"
+    report = measure_ridge(build.arrays, scene).report
+    for key in ("keel_depth", "porosity_envelope", "porosity_target"):
+        assert abs(report[key]["error_pct"]) <= 5.0, (key, report[key])
+    assert abs(report["centre_offset_centroid"]["achieved"]) <= 0.02

@@ -39,6 +39,10 @@ FORMER_RUN_ENTRIES = {
     "crush_hold_count", "reversal_cause", "t_float_end", "t_reverse", "start_distance",
     "min_friction_fraction", "profile_at_reversal", "last_vtk", "floor_rising",
     "friction_fraction", "t_check", "body_friction", "plane_friction", "wall_time"}
+# added with the fill hold and the crush hold's growth test; a former checkpoint restores
+# them at their defaults
+ADDED_RUN_ENTRIES = {"t_fill", "t_fill_deepened", "fill_best_depth", "worst_overlap", "t_worst",
+                     "crush_growing"}
 
 
 def _creation():
@@ -53,7 +57,10 @@ def test_checkpoint_entries_are_the_former_ones_and_restore_the_state():
                                                                        "porosity": float("nan")},
                                 floor_rising=True, last_vtk=40)
     run = creation_checkpoint(creation, state, wall_time=12.5)
-    assert set(run) == FORMER_RUN_ENTRIES
+    assert set(run) == FORMER_RUN_ENTRIES | ADDED_RUN_ENTRIES
+    former = {k: np.asarray(v) for k, v in run.items() if k in FORMER_RUN_ENTRIES}
+    old = creation_restore(creation, creation.sim.save_state(), former)
+    assert old.phase == "compaction" and old.t_fill is None and old.worst_overlap == 0.0
     saved = {k: np.asarray(v) for k, v in run.items()}          # as np.load gives them back
     back = creation_restore(creation, creation.sim.save_state(), saved)
     for f in dataclasses.fields(CreationState):
