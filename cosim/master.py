@@ -107,6 +107,7 @@ class Network:
         self._constants: list[tuple[str, str, float]] = []
         self._recorded: list[str] = []
         self.statistics: dict = {}
+        self._observer = None
 
     # -- building --------------------------------------------------------------------------
     def add(self, name: str, fmu_path, parameters: dict | None = None) -> None:
@@ -230,13 +231,15 @@ class Network:
             extrapolation: bool = False, tolerance: float | None = None,
             monitor: dict | None = None, min_step: float | None = None,
             max_step: float | None = None, progress=None, stop=None, watch=None,
-            t0: float = 0.0) -> dict:
+            t0: float = 0.0, observer=None) -> dict:
         """Initialise every FMU at ``t0`` and co-simulate to ``t_end`` (s); returns the recorded
         signals. ``step``: the fixed step, or the first step with ``tolerance``. ``monitor``:
         {signal: scale} of the error-controlled step. ``progress(t)`` is called after each
         accepted step; ``stop(row)`` (row: {recorded signal: value}) after each accepted step ends
         the run early when it returns True. ``watch``: {signal: scale} checked for instability
-        (module docstring)."""
+        (module docstring). ``observer(t, steps, network)`` is called once after the
+        initialisation (steps = 0) and after each accepted step (steps: accepted so far), while
+        the instances are live: it may read them (:meth:`serialized_state`), never step them."""
         if coupling not in ("gauss-seidel", "jacobi"):
             raise ValueError(f"coupling: {coupling!r} must be 'gauss-seidel' or 'jacobi'")
         if extrapolation and coupling != "jacobi":
@@ -261,6 +264,9 @@ class Network:
             self._plan()
             self._initialize(t0, t_end)
             rows = [self._sample(t0)]
+            self._observer = observer
+            if observer is not None:
+                observer(t0, 0, self)
             self._watch = [(s, *self._watch_vr(s), float(scale))
                            for s, scale in dict(watch or {}).items()]
             stats = self._loop(t0, t_end, step, coupling, extrapolation, tolerance,
@@ -401,6 +407,24 @@ class Network:
                 self.instances[name].slave.freeFMUstate(taken[name])
         return float(np.max(np.abs(corrected - predicted) / (h * scales)))
 
+    def value(self, signal: str) -> float:
+        """The Real variable ``signal`` ("instance.variable") now (while :meth:`run` runs)."""
+        name, variable = split_signal(signal)
+        return float(self.instances[name].slave.getReal([self._vr(name, variable)])[0])
+
+    def serialized_state(self, name: str) -> bytes:
+        """The FMU state of instance ``name`` now (fmi2GetFMUstate, fmi2SerializeFMUstate, the
+        state freed again): the bytes its FMU defines (the ridge FMU: an npz archive of its DEM
+        state). Only while :meth:`run` runs, e.g. from its observer."""
+        slave = self.instances[name].slave
+        if slave is None:
+            raise CosimError(f"{name}: serialized_state needs a running instance")
+        state = slave.getFMUstate()
+        try:
+            return slave.serializeFMUstate(state)
+        finally:
+            slave.freeFMUstate(state)
+
     def _states(self):
         return {name: inst.slave.getFMUstate() for name, inst in self.instances.items()}
 
@@ -461,6 +485,8 @@ class Network:
                 history.append((t, self._read_exports()))
                 history = history[-2:]
             rows.append(self._sample(t))
+            if self._observer is not None:
+                self._observer(t, accepted, self)
             if progress is not None:
                 progress(t)
             if stop is not None and stop(dict(zip(self._recorded, rows[-1][1:]))):

@@ -118,7 +118,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              output_every: int | None = None, checkpoint=None,
              checkpoint_interval: float = 600.0, frac: float | None = None,
              sleep_speed: float | None = None,
-             contact_reuse: float | None = None, allow_large: bool = False) -> ShipResult:
+             contact_reuse: float | None = None, allow_large: bool = False,
+             views=None) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
@@ -133,7 +134,10 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     ``sleep_speed`` m/s likewise for ``ridge.sleep_speed`` (sleeping pieces, 0 = off), and
     ``contact_reuse`` for ``ridge.contact_reuse`` (contact reuse tolerance, 0 = off).
     A run of more DEM steps than :data:`dem_core.limits.MAX_STEPS` (ship.max_time / the DEM
-    step) is refused before it starts (RunLimitError) unless ``allow_large``."""
+    step) is refused before it starts (RunLimitError) unless ``allow_large``.
+    ``views``: a :class:`cosim.ship_views.ViewOptions` (VTK series, views, animation of the
+    rubble and the hull; monolithic and cosim), written by the end of the run; what it wrote is
+    in ``info["views"]``."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
     if coupling not in COUPLINGS:
@@ -163,6 +167,16 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     if contact_reuse is not None and not (isinstance(contact_reuse, (int, float))
                                           and 0.0 <= contact_reuse <= 1.0):
         raise ValueError(f"contact_reuse: must be in [0, 1], got {contact_reuse!r}")
+    if views is not None and not views.wanted:
+        views = None
+    if views is not None:
+        if mode == "osp":
+            raise ValueError("--vtk/--views/--animation: not with mode osp (libcosim gives no "
+                             "access to the ridge FMU's state); use mode cosim or monolithic")
+        if "ridge" not in effects:
+            raise ValueError(f"--vtk/--views/--animation: scene {scene.name!r} lists no "
+                             f"ridge_contact, so there is no rubble to show")
+        views.check(end_time)
     overrides = {name: float(value) for name, value in (("frac", frac),
                                                         ("sleep_speed", sleep_speed),
                                                         ("contact_reuse", contact_reuse))
@@ -170,16 +184,26 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     if mode == "monolithic":
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
                                         output_every, checkpoint, checkpoint_interval, overrides,
-                                        allow_large)
+                                        allow_large, views)
     else:
-        if "ridge" in effects and not allow_large:   # the ridge FMU's DEM step, known here
+        recorder = None
+        if "ridge" in effects and (views is not None or not allow_large):
+            # the ridge FMU's DEM step, known here; the same world as the FMU's (the views)
             from fmu_ridge.ridge_element import RidgeForceElement
             element = RidgeForceElement.from_scene(scene, _load_ridge(ridge), **overrides)
             element.prepare()
-            _check_dem_steps(end_time, element.dem_dt_max, False)
+            if not allow_large:
+                _check_dem_steps(end_time, element.dem_dt_max, False)
+            if views is not None:
+                every = views.every or max(1, round(
+                    _default_frame_steps(scene) * element.dem_dt_max / step))
+                recorder = _recorder(views, scene, element, every)
             del element
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
-                                  tolerance, end_time, end_x, progress, fmu_dir, fmus, overrides)
+                                  tolerance, end_time, end_x, progress, fmu_dir, fmus, overrides,
+                                  recorder)
+        if recorder is not None:
+            info["views"] = recorder.write()
     columns = _truncate(columns, end_x)
     if ridge is not None and "ridge" in effects:
         info.setdefault("pieces", _load_ridge(ridge).n_bodies)
@@ -214,9 +238,37 @@ def _check_dem_steps(end_time: float, dem_dt: float, allow_large: bool) -> None:
                 allow_large=allow_large)
 
 
+def _default_frame_steps(scene) -> int:
+    from .ship_views import DEFAULT_FRAME_STEPS
+    return int(scene.output.vtk_every or DEFAULT_FRAME_STEPS)
+
+
+def _recorder(views, scene, element, every):
+    from .ship_views import ShipRecorder
+    return ShipRecorder(views, scene, element.hull, element.sim.world,
+                        element.ridge_data.n_bodies, element.structure, every)
+
+
+#: the world arrays a recorder reads (dem_core.world.World fields)
+_VIEW_STATE = ("position", "quaternion", "velocity", "struct_position", "struct_quaternion")
+
+
+def _fmu_world_state(data: bytes, world) -> dict:
+    """The DEM world arrays in a serialized ridge FMU state (its npz archive: the element's
+    state under ``c.sim.*``), checked against the in-process world of the same scene."""
+    import io
+    with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+        state = {name: archive[f"c.sim.{name}"] for name in _VIEW_STATE}
+    for name in _VIEW_STATE:
+        if state[name].shape != getattr(world, name).shape:
+            raise ValueError(f"the ridge FMU's state has {name} of shape {state[name].shape}, "
+                             f"the scene's world {getattr(world, name).shape}: another ridge")
+    return state
+
+
 def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
                     checkpoint=None, checkpoint_interval=600.0, overrides=None,
-                    allow_large=False):
+                    allow_large=False, views=None):
     from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
     from dem_core.limits import RunInterrupted, interrupt_requested
     from fmu_ridge.ridge_element import RidgeForceElement
@@ -239,6 +291,13 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     total = int(math.floor(end_time / h + 1e-9))
     ship = system.components["ship"]
     samples = [system.sample()]
+    recorder = None
+    if views is not None:
+        recorder = _recorder(views, scene, element, views.every or _default_frame_steps(scene))
+        world = element.sim.world
+
+        def world_state():
+            return {name: getattr(world, name) for name in _VIEW_STATE}
     k0 = 0
     wall_before = 0.0
     wall_start = _time.perf_counter()
@@ -257,6 +316,12 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
             wall_before = float(run["wall_time"])
             if progress is not None and hasattr(progress, "continued_from"):
                 progress.continued_from(system.time, k0)
+            if recorder is not None:
+                raise ValueError(f"--vtk/--views/--animation: cannot be combined with "
+                                 f"continuing from the checkpoint {checkpoint} (the frames "
+                                 f"before it are gone); run without them")
+    if recorder is not None:
+        recorder.observe(0, system.time, ship["state.vx"], True, False, world_state)
 
     def save(k):
         if checkpoint is not None:
@@ -271,7 +336,11 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
         k += 1
         system.do_step(record=False)
         done = ship["state.x"] >= end_x
-        if k % every == 0 or k == total or done:
+        row = k % every == 0 or k == total or done
+        if recorder is not None:
+            recorder.observe(k, system.time, ship["state.vx"], row, k == total or done,
+                             world_state)
+        if row:
             samples.append(system.sample())
             if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
                 save(k)
@@ -290,6 +359,8 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     if element is not None:
         info.update(dem_dt=element.dem_dt_max, pieces=int(element.sim.world.dynamic_bodies.size),
                     dem_time_shares=element.sim.time_shares())
+    if recorder is not None:
+        info["views"] = recorder.write()
     return columns, info
 
 
@@ -425,7 +496,7 @@ def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
 
 
 def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolerance, end_time,
-              end_x, progress, fmu_dir, fmus, overrides=None):
+              end_x, progress, fmu_dir, fmus, overrides=None, recorder=None):
     if mode == "osp":
         coupling, extrapolation = "jacobi", False
     motion = ridge_motion(coupling, extrapolation)
@@ -467,9 +538,19 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
             monitor = ship_scales(scene)
             watch = dict(monitor, **{"ship.state.z": 0.1 * scene.ship.hull_depth,
                                      "ship.state.pitch": 0.01})
+            observer = None
+            if recorder is not None:
+                world = recorder.world
+                t_last = end_time - 1e-12 * max(1.0, abs(end_time))  # the master's last step
+
+                def observer(t, steps, network):
+                    last = steps > 0 and (t >= t_last or network.value("ship.state.x") >= end_x)
+                    recorder.observe(steps, t, network.value("ship.state.vx"), True, last,
+                                     lambda: _fmu_world_state(network.serialized_state("ridge"),
+                                                              world))
             results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,
                               tolerance=tolerance, monitor=monitor if tolerance else None,
-                              progress=report, stop=stop, watch=watch)
+                              progress=report, stop=stop, watch=watch, observer=observer)
             stats = net.statistics
     n = len(results["time"])
     columns = _columns_from(results, present, n)

@@ -25,9 +25,12 @@ def add_parser(subparsers) -> None:
             "columns (SI): time, x, z, pitch, vx, vz (CG), ridge_fx, ridge_fz, ridge_my "
             "(ridge wrench on the ship, mean over the step), level_ice_fx, thrust, "
             "propeller_fx, open_water_fx, hydrostatics_fz, touching_pairs, dem_steps, "
-            "max_overlap_fraction, dem_kinetic_energy. Writes only -o, --plot, --ssp and "
-            "--checkpoint, atomically, the CSV, plot and SSP together; the output paths are "
-            "checked before the run starts. A ridge file built for another ridge, or away "
+            "max_overlap_fraction, dem_kinetic_energy. To look at the run (monolithic, "
+            "cosim): --vtk DIR writes the rubble and the moving hull as a ParaView series, "
+            "--views DIR bottom and side views at --view-times, at the minimum ship speed and "
+            "at the end, --animation an animated bottom view. Writes only -o, --plot, --ssp, "
+            "--vtk, --views, --animation and --checkpoint, atomically, all together; the "
+            "output paths are checked before the run starts. A ridge file built for another ridge, or away "
             "from the ship's path, is refused unless --force. Ctrl-C stops at the next output "
             "row (monolithic; the checkpoint saved if one was asked for) or communication step "
             "(cosim, osp; nothing written) and exits with status 130."),
@@ -65,13 +68,37 @@ def add_parser(subparsers) -> None:
                         help="cosim/osp: also write the co-simulated system as an SSP 1.0 "
                              "archive (SystemStructure.ssd with the FMUs, their parameters "
                              "and connections) for SSP hosts such as ecos or OMSimulator")
+    look = parser.add_argument_group(
+        "looking at the run (--mode monolithic or cosim; cosim reads the ridge FMU's state)")
+    look.add_argument("--vtk", type=Path, default=None, metavar="DIR",
+                      help="write the rubble (.vtp) and the hull's surface at its pose (.vtp) "
+                           "as a ParaView series (<scene>_ship.pvd) to DIR")
+    look.add_argument("--vtk-every", type=int, default=None, metavar="N",
+                      help="steps between frames of --vtk and --animation: DEM steps "
+                           "(monolithic; default the scene's output.vtk_every, or 1000 if "
+                           "that is 0) or communication steps (cosim; default: as many as "
+                           "make the same time); the first and the last step are frames too")
+    look.add_argument("--views", type=Path, default=None, metavar="DIR",
+                      help="draw side and bottom views (PNG, and views.json) into DIR: at "
+                           "--view-times, at the minimum ship speed (min_speed.png) and at "
+                           "the end (end.png)")
+    look.add_argument("--view-times", default=None, metavar="T1,T2,...",
+                      help="times in s for --views (t_<time>.png: the first output row at or "
+                           "after each)")
+    look.add_argument("--view-color", choices=("depth", "speed"), default=None,
+                      help="colour the rubble in --views and --animation by the depth of "
+                           "each piece below the waterline (default) or by its speed")
+    look.add_argument("--animation", type=Path, default=None, metavar="OUT.gif|OUT.mp4",
+                      help="an animation of the bottom view at the --vtk-every frames (.gif "
+                           "needs imageio, .mp4 also imageio-ffmpeg)")
+    look.add_argument("--animation-fps", type=float, default=None, metavar="F",
+                      help="frames per second of --animation (default 10)")
     add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
     parser.add_argument("--allow-large", action="store_true",
                         help="lift the limit on DEM time steps (1e8: ship.max_time / the DEM "
                              "step) that otherwise refuses a run that cannot finish, before "
                              "it starts")
     add_quiet_argument(parser)
-    parser.set_defaults(vtk=None)
     parser.set_defaults(func=run)
 
 
@@ -99,6 +126,46 @@ def check_output(path: Path, suffixes, flag: str) -> None:
         raise CliError(f"{flag}: {str(path)!r} lies under {str(probe)!r}, which is a file")
     if not os.access(probe, os.W_OK):
         raise CliError(f"{flag}: cannot write into {str(probe)!r}")
+
+
+def view_options(args, scene, end):
+    """The --vtk/--views/--animation options as a ViewOptions (None when none is given), with
+    every misuse refused in one line naming the option (CliError) before the run."""
+    from cosim.ship_views import ViewOptions, parse_view_times
+    from ridge_cli.main import CliError
+    wanted = [flag for flag, value in (("--vtk", args.vtk), ("--views", args.views),
+                                       ("--animation", args.animation)) if value is not None]
+    needs = [("--vtk-every", args.vtk_every, args.vtk is not None or args.animation is not None,
+              "--vtk DIR or --animation OUT"),
+             ("--view-times", args.view_times, args.views is not None, "--views DIR"),
+             ("--view-color", args.view_color,
+              args.views is not None or args.animation is not None,
+              "--views DIR or --animation OUT"),
+             ("--animation-fps", args.animation_fps, args.animation is not None,
+              "--animation OUT")]
+    for flag, value, ok, what in needs:
+        if value is not None and not ok:
+            raise CliError(f"{flag}: needs {what}")
+    if not wanted:
+        return None
+    if args.mode == "osp":
+        raise CliError(f"{wanted[0]}: not with --mode osp (libcosim gives no access to the "
+                       f"ridge FMU's state); use --mode cosim or monolithic")
+    if "ridge_contact" not in scene.effects:
+        raise CliError(f"{wanted[0]}: scene {scene.name!r} lists no ridge_contact, so there is "
+                       f"no rubble to show")
+    if args.animation is not None:
+        check_output(args.animation, (".gif", ".mp4"), "--animation")
+    try:
+        options = ViewOptions(
+            every=args.vtk_every, view_times=parse_view_times(args.view_times)
+            if args.view_times is not None else (), color=args.view_color or "depth",
+            fps=10.0 if args.animation_fps is None else args.animation_fps,
+            vtk_dir=args.vtk, views_dir=args.views, animation=args.animation)
+        options.check(end)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    return options
 
 
 def run(args: argparse.Namespace) -> int:
@@ -130,6 +197,10 @@ def run(args: argparse.Namespace) -> int:
     checkpoint, interval, resuming = checkpoint_options(args)
     if checkpoint is not None and args.mode != "monolithic":
         raise CliError("--checkpoint: only for --mode monolithic (a co-simulation restarts)")
+    if resuming and (args.views is not None or args.animation is not None):
+        raise CliError(f"{'--views' if args.views is not None else '--animation'}: cannot be "
+                       f"combined with continuing from the checkpoint {checkpoint} (the run "
+                       f"before it is not in the views); run without it")
     scene = load_scene_checked(args.scene, ("ship",))
     ridge = args.ridge if args.ridge is not None else shipped_ridge(scene)
     if ridge is None and "ridge_contact" in scene.effects:
@@ -142,9 +213,24 @@ def run(args: argparse.Namespace) -> int:
             check_ridge_for_scene(scene, ridge_data, ridge)   # another scene's ridge: exit 2
     end = scene.ship.max_time if args.max_time is None else min(args.max_time,
                                                                  scene.ship.max_time)
+    views = view_options(args, scene, end)
     coupling = "jacobi" if args.mode == "osp" else args.coupling
     import tempfile
-    with tempfile.TemporaryDirectory(prefix="ridge_ship_fmus_") as fmu_work:
+
+    from ridge_cli.outputs import Outputs
+    with tempfile.TemporaryDirectory(prefix="ridge_ship_fmus_") as fmu_work, Outputs() as out:
+        # every output staged before the run (the VTK frames are written as it goes), moved
+        # into place together once all are written
+        staged = {"csv": out.file(args.output, "-o/--output"),
+                  "plot": out.file(args.plot, "--plot") if args.plot is not None else None,
+                  "ssp": out.file(args.ssp, "--ssp") if args.ssp is not None else None}
+        if views is not None:
+            if args.vtk is not None:
+                views.vtk_dir = out.folder(args.vtk, "--vtk")
+            if args.views is not None:
+                views.views_dir = out.folder(args.views, "--views")
+            if args.animation is not None:
+                views.animation = out.file(args.animation, "--animation")
         fmus = None
         if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds
             from cosim.ship_run import build_ship_fmus
@@ -160,8 +246,9 @@ def run(args: argparse.Namespace) -> int:
                               fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
                               frac=args.frac, sleep_speed=args.sleep_speed,
                               contact_reuse=args.contact_reuse,
-                              allow_large=args.allow_large)
-        _write_outputs(args, scene, result, coupling, fmus, end)
+                              allow_large=args.allow_large, views=views)
+        _write_outputs(args, scene, result, coupling, fmus, end, staged)
+        out.commit()
     info = result.info
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)
@@ -172,31 +259,38 @@ def run(args: argparse.Namespace) -> int:
               f"{result.columns['time'][-1]:.3g} s; arrival {info['arrival_speed']:.4g} m/s, "
               f"minimum {info['min_speed']:.4g} m/s at {info['min_speed_time']:.3g} s; "
               f"{info['wall_time']:.1f} s wall", file=sys.stderr)
-        written = [str(p) for p in (args.output, args.plot, args.ssp) if p is not None]
+        seen = info.get("views")
+        if seen is not None:
+            text = f"{seen['frames']} frames, every {seen['steps_between_frames']} steps"
+            if "views" in seen:
+                text += f"; {len(seen['views'])} views"
+            parts = ", ".join(f"{what} {seen[key]:.1f} s" for what, key in (
+                ("VTK", "vtk_s"), ("views", "views_s"), ("animation", "animation_s"))
+                if seen.get(key))
+            print(f"views: {text}; drawn in {seen.get('wall_s', 0.0):.1f} s wall"
+                  + (f" ({parts})" if parts else ""), file=sys.stderr)
+            for missing in seen.get("views_missing", []):
+                print(f"--view-times: {missing:g} s not drawn: the run ended at "
+                      f"{result.columns['time'][-1]:.4g} s", file=sys.stderr)
+        written = [str(p) for p in (args.output, args.plot, args.ssp, args.vtk, args.views,
+                                    args.animation) if p is not None]
         print("wrote " + " and ".join(written))
     return 0
 
 
-def _write_outputs(args, scene, result, coupling, fmus, end) -> None:
-    """The CSV, the plot and the SSP together, or none of them."""
+def _write_outputs(args, scene, result, coupling, fmus, end, staged) -> None:
+    """The CSV, the plot and the SSP into their staged temporaries (``staged``)."""
     from cosim.ship_run import plot_ship, write_ship_csv
     info = result.info
     comment = (f"ridge ship {scene.name} --mode {args.mode}"
                + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"
                   else f" (DEM step {info.get('dt', 0):.4g} s)")
                + "; SI units; ridge_* = ridge wrench on the ship (world axes, about the CG)")
-    from ridge_cli.outputs import Outputs
-    with Outputs() as out:      # the CSV, the plot and the SSP together, or none
-        csv_tmp = out.file(args.output, "-o/--output")
-        plot_tmp = out.file(args.plot, "--plot") if args.plot is not None else None
-        ssp_tmp = out.file(args.ssp, "--ssp") if args.ssp is not None else None
-        write_ship_csv(csv_tmp, result, header_comment=comment)
-        if plot_tmp is not None:
-            plot_ship(plot_tmp, {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
-        if ssp_tmp is not None:
-            from cosim.osp import write_ssp
-            from cosim.ship_run import ship_network
-            network = ship_network(scene, fmus, coupling=coupling,
-                                   extrapolation=args.extrapolation)
-            write_ssp(network, ssp_tmp, name=scene.name, stop_time=end)
-        out.commit()
+    write_ship_csv(staged["csv"], result, header_comment=comment)
+    if staged["plot"] is not None:
+        plot_ship(staged["plot"], {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
+    if staged["ssp"] is not None:
+        from cosim.osp import write_ssp
+        from cosim.ship_run import ship_network
+        network = ship_network(scene, fmus, coupling=coupling, extrapolation=args.extrapolation)
+        write_ssp(network, staged["ssp"], name=scene.name, stop_time=end)
