@@ -16,7 +16,8 @@ from xml.etree.ElementTree import Element, ElementTree, SubElement, indent
 
 import numpy as np
 
-__all__ = ["OSP_NAMESPACE", "run_osp", "write_osp_structure", "write_ssp"]
+__all__ = ["OSP_NAMESPACE", "SSP_MASTER_ANNOTATION", "SSP_PARAMETER_SET", "ecos_command",
+           "run_osp", "ssp_master_text", "write_osp_structure", "write_ssp"]
 
 OSP_NAMESPACE = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 
@@ -73,7 +74,15 @@ def write_osp_structure(network, path, step: float) -> Path:
 
 _SSP = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
         "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-        "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+        "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+        "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
+        "ridge": "urn:ice-ridge-dem:ssp"}
+
+#: The one name every component's parameter set carries in the SSP: ecos groups the sets by name
+#: across components and applies one only when asked (``ecos simulate --parameterSet scene``).
+SSP_PARAMETER_SET = "scene"
+#: ``ssc:Annotation`` type of the master the file assumes (``ridge:Master``).
+SSP_MASTER_ANNOTATION = "org.ice-ridge-dem.master"
 
 
 def _ssv_value(parent, value, tag) -> None:
@@ -84,16 +93,66 @@ def _ssv_value(parent, value, tag) -> None:
     elif isinstance(value, float):
         SubElement(parent, tag("ssv", "Real"), value=repr(value))
     else:
-        SubElement(parent, tag("ssv", "String"), value=str(value))
+        raise TypeError(f"SSP parameter value {value!r}: only Boolean, Integer and Real are "
+                        f"written (OMSimulator drops ssv:String)")
 
 
-def write_ssp(network, path, *, name: str = "system", stop_time: float | None = None) -> Path:
+def _same_start(var, value) -> bool:
+    """Whether ``value`` is the FMU variable's own start value."""
+    if var.start is None:
+        return False
+    if var.type == "String":
+        return str(var.start) == str(value)
+    if var.type == "Boolean":
+        return str(var.start).lower() in ("true", "1") if value else \
+            str(var.start).lower() in ("false", "0")
+    try:
+        return float(var.start) == float(value)
+    except (TypeError, ValueError):
+        return False
+
+
+def ssp_master_text(coupling: str, extrapolation: bool = False) -> str:
+    """What the SSP written for ``coupling`` assumes of its host, and what a host with the
+    other coupling changes (the text of the ``ridge:Master`` annotation and of the system's
+    description)."""
+    if coupling == "gauss-seidel" or extrapolation:
+        how = ("a Gauss-Seidel master stepping 'ship' first and handing the force elements its "
+               "step-end state" if coupling == "gauss-seidel" else
+               "a Jacobi master that extrapolates the inputs linearly to the step end")
+        return (f"Written for {how}: ridge motion = hermite, force elements "
+                f"input_extrapolation = false. A plain Jacobi host (ecos, OMSimulator oms-ma, "
+                f"libcosim) runs it with a one-step lag: write it with "
+                f"`ridge ship --mode cosim --coupling jacobi --ssp` (no --extrapolation, or "
+                f"--mode osp; ridge motion = constant_velocity, input_extrapolation = true) "
+                f"for such a host.")
+    return ("Written for a Jacobi master (every FMU steps from the step-start values: ecos, "
+            "OMSimulator oms-ma, libcosim): ridge motion = constant_velocity, force elements "
+            "input_extrapolation = true. For a Gauss-Seidel master (ship first) write it with "
+            "`ridge ship --mode cosim --coupling gauss-seidel --ssp` (motion = hermite, "
+            "input_extrapolation = false).")
+
+
+def write_ssp(network, path, *, name: str = "system", stop_time: float | None = None,
+              step: float | None = None, coupling: str = "jacobi",
+              extrapolation: bool = False) -> Path:
     """Write an SSP 1.0 archive (``.ssp``: ``SystemStructure.ssd`` plus the FMUs under
     ``resources/``) of a :class:`cosim.master.Network`: one component per instance with its
     connected variables as connectors (kind and type from the FMU's model description), its
     parameters and constant inputs as inline parameter values, the connections, and a default
     experiment (0 to ``stop_time`` s; SSP 1.0 has no communication step: the host chooses it).
     For SSP hosts (ecos, OMSimulator); written atomically. Returns the path.
+
+    * Every component's parameter set is named :data:`SSP_PARAMETER_SET` (``scene``): ecos
+      applies it with ``ecos simulate --path F.ssp --stepSize H --parameterSet scene``.
+    * No ``ssv:String`` (OMSimulator drops them): a string value must be the FMU's own start
+      value (:func:`cosim.ship_run.build_ship_fmus` builds them so; the ridge's ``motion``) and is
+      left out; another string is refused (ValueError).
+    * The root system carries OMSimulator's ``org.openmodelica`` annotation (a weakly coupled
+      system with its fixed-step master ``oms-ma`` at ``step``; OMSimulator refuses a system
+      without one) and :data:`SSP_MASTER_ANNOTATION`: the coupling the FMU settings assume
+      (``coupling``, ``extrapolation``: the master extrapolates the inputs) and what to change
+      for the other one (:func:`ssp_master_text`, also the system's description).
     """
     import zipfile
 
@@ -101,6 +160,8 @@ def write_ssp(network, path, *, name: str = "system", stop_time: float | None = 
 
     from dem_core.atomic import atomic_path
     path = Path(path)
+    if coupling not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"coupling: {coupling!r} must be 'gauss-seidel' or 'jacobi'")
 
     def tag(prefix, local):
         return f"{{{_SSP[prefix]}}}{local}"
@@ -108,8 +169,9 @@ def write_ssp(network, path, *, name: str = "system", stop_time: float | None = 
     from xml.etree.ElementTree import register_namespace, tostring
     for prefix, uri in _SSP.items():
         register_namespace(prefix, uri)
+    master_text = ssp_master_text(coupling, extrapolation)
     root = Element(tag("ssd", "SystemStructureDescription"), version="1.0", name=name)
-    system = SubElement(root, tag("ssd", "System"), name=name)
+    system = SubElement(root, tag("ssd", "System"), name=name, description=master_text)
     elements = SubElement(system, tag("ssd", "Elements"))
     used: dict[str, set] = {n: set() for n in network.instances}
     for src, src_var, dst, dst_var in network._links:
@@ -133,13 +195,23 @@ def write_ssp(network, path, *, name: str = "system", stop_time: float | None = 
             connector = SubElement(connectors, tag("ssd", "Connector"), name=var_name,
                                    kind=var.causality)
             SubElement(connector, tag("ssc", var.type))
-        values = list(inst.parameters.items()) + constants.get(inst_name, [])
+        values = []
+        for var_name, value in list(inst.parameters.items()) + constants.get(inst_name, []):
+            if isinstance(value, str):
+                var = variables.get(var_name)
+                if var is None or not _same_start(var, value):
+                    raise ValueError(
+                        f"SSP: {inst_name}.{var_name} = {value!r} is a string that is not the "
+                        f"FMU's start value ({getattr(var, 'start', None)!r}); OMSimulator drops "
+                        f"ssv:String parameters: build the FMU with that start value")
+                continue     # the FMU's own start value: nothing to set
+            values.append((var_name, value))
         if values:
             bindings = SubElement(component, tag("ssd", "ParameterBindings"))
             binding = SubElement(bindings, tag("ssd", "ParameterBinding"))
             holder = SubElement(binding, tag("ssd", "ParameterValues"))
             parameter_set = SubElement(holder, tag("ssv", "ParameterSet"), version="1.0",
-                                       name=inst_name)
+                                       name=SSP_PARAMETER_SET)
             parameters = SubElement(parameter_set, tag("ssv", "Parameters"))
             for var_name, value in values:
                 parameter = SubElement(parameters, tag("ssv", "Parameter"), name=var_name)
@@ -148,6 +220,20 @@ def write_ssp(network, path, *, name: str = "system", stop_time: float | None = 
     for src, src_var, dst, dst_var in network._links:
         SubElement(connections, tag("ssd", "Connection"), startElement=src,
                    startConnector=src_var, endElement=dst, endConnector=dst_var)
+    annotations = SubElement(system, tag("ssd", "Annotations"))
+    oms = SubElement(annotations, tag("ssc", "Annotation"), type="org.openmodelica")
+    info = SubElement(SubElement(oms, tag("oms", "Annotations")),
+                      tag("oms", "SimulationInformation"))
+    SubElement(info, tag("oms", "FixedStepMaster"), description="oms-ma",
+               stepSize=repr(float(step if step is not None else 0.01)),
+               absoluteTolerance="0.0001", relativeTolerance="0.0001")
+    ours = SubElement(annotations, tag("ssc", "Annotation"), type=SSP_MASTER_ANNOTATION)
+    master = SubElement(ours, tag("ridge", "Master"), coupling=coupling,
+                        inputExtrapolation="true" if extrapolation else "false",
+                        parameterSet=SSP_PARAMETER_SET,
+                        **({"order": "ship first"} if coupling == "gauss-seidel" else {}),
+                        **({"stepSize": repr(float(step))} if step is not None else {}))
+    master.text = master_text
     experiment = {"startTime": "0.0"}
     if stop_time is not None:
         experiment["stopTime"] = repr(float(stop_time))
@@ -160,6 +246,13 @@ def write_ssp(network, path, *, name: str = "system", stop_time: float | None = 
             for source, fmu in sources.items():
                 archive.write(fmu, source)
     return path
+
+
+def ecos_command(ssp, step: float, stop_time: float) -> str:
+    """The ``ecos`` command line (ecospy's CLI) that runs an SSP written by :func:`write_ssp`
+    with its parameter set applied."""
+    return (f"ecos simulate --path {ssp} --stepSize {step:g} --stopTime {stop_time:g} "
+            f"--parameterSet {SSP_PARAMETER_SET}")
 
 
 def _quiet_libcosim() -> None:

@@ -407,14 +407,20 @@ def check_hydrostatics_fmu(scene, fmu_path) -> None:
                          f"this scene (cosim.ship_run.build_ship_fmus)")
 
 
-def build_ship_fmus(scene, ridge_path, out_dir) -> dict:
+def build_ship_fmus(scene, ridge_path, out_dir, *, coupling: str = "gauss-seidel",
+                    extrapolation: bool = False) -> dict:
     """Build the FMUs the scene's system needs into ``out_dir``: {instance: FMU path}. The
     Hydrostatics FMU carries the scene's own hydrostatic table
-    (:func:`cosim.ship_system.scene_table_file`)."""
+    (:func:`cosim.ship_system.scene_table_file`). Every FMU's start values are the values
+    :func:`ship_network` sets for ``coupling``/``extrapolation`` (the scene's parameters, the
+    coupling options ``input_extrapolation`` and the ridge's ``motion``, the propeller's rate
+    ``n``), so a host that applies no parameter set runs the scene as the network does."""
     from models.fmu_adapter import build_fmu
     effects = ship_effects(scene)
+    values = ship_fmu_values(scene, coupling, extrapolation)
     out_dir = Path(out_dir)
-    paths = {"ship": build_fmu(COMPONENT_PATHS["ship"], out_dir)}
+    paths = {"ship": build_fmu(COMPONENT_PATHS["ship"], out_dir,
+                               parameter_defaults=values["ship"])}
     if "hydrostatics" in effects:
         table_file = scene_table_file(scene)
         if table_file:   # the scene's own table, carried in the FMU's resources
@@ -423,22 +429,46 @@ def build_ship_fmus(scene, ridge_path, out_dir) -> dict:
                 shutil.copyfile(table_file, packed)
                 paths["hydrostatics"] = build_fmu(
                     COMPONENT_PATHS["hydrostatics"], out_dir, resources=[packed],
-                    parameter_defaults={"table_file": SCENE_TABLE_RESOURCE})
+                    parameter_defaults={**values["hydrostatics"],
+                                        "table_file": SCENE_TABLE_RESOURCE})
         else:            # the Table 9 table, precomputed into the FMU at build time
-            paths["hydrostatics"] = build_fmu(COMPONENT_PATHS["hydrostatics"], out_dir)
+            paths["hydrostatics"] = build_fmu(COMPONENT_PATHS["hydrostatics"], out_dir,
+                                              parameter_defaults=values["hydrostatics"])
     if "level_ice" in effects:
-        paths["level_ice"] = build_fmu(COMPONENT_PATHS[scene.ship.level_ice_model], out_dir)
+        paths["level_ice"] = build_fmu(COMPONENT_PATHS[scene.ship.level_ice_model], out_dir,
+                                       parameter_defaults=values["level_ice"])
     if "open_water" in effects or "level_ice" not in effects:
-        paths["open_water"] = build_fmu(COMPONENT_PATHS["open_water"], out_dir)
+        paths["open_water"] = build_fmu(COMPONENT_PATHS["open_water"], out_dir,
+                                        parameter_defaults=values["open_water"])
     if "propeller" in effects:
-        paths["propeller"] = build_fmu(COMPONENT_PATHS["propeller"], out_dir)
+        paths["propeller"] = build_fmu(COMPONENT_PATHS["propeller"], out_dir,
+                                       parameter_defaults=values["propeller"],
+                                       input_start={"n": propeller_rate(scene)})
     if "ridge" in effects:
         from fmu_ridge.build import build_ridge_fmu
         if scene.source is None:
             raise ValueError("scene: a co-simulation with the ridge FMU needs the scene's file "
                              "(load it with dem_core.scene.load_scene)")
-        paths["ridge"] = build_ridge_fmu(scene.source, ridge_path, out_dir / "Ridge.fmu")
+        paths["ridge"] = build_ridge_fmu(scene.source, ridge_path, out_dir / "Ridge.fmu",
+                                         motion=values["ridge"]["motion"])
     return paths
+
+
+def ship_fmu_values(scene, coupling: str = "gauss-seidel", extrapolation: bool = False) -> dict:
+    """{instance: {parameter: value}} that :func:`ship_network` sets on each FMU for the
+    coupling: the scene's parameters (:func:`fmu_parameters`), ``input_extrapolation`` on the
+    force elements and ``motion`` on the ridge (:func:`ridge_motion`)."""
+    params = fmu_parameters(scene)
+    motion = ridge_motion(coupling, extrapolation)
+    out = {"ship": dict(params["ship"])}
+    for name in ("hydrostatics", "level_ice", "open_water", "propeller", "ridge"):
+        values = dict(params.get(name, {}))
+        if name == "ridge":
+            values["motion"] = motion
+        else:
+            values["input_extrapolation"] = motion == "constant_velocity"
+        out[name] = values
+    return out
 
 
 def fmu_parameters(scene) -> dict:
@@ -473,19 +503,13 @@ def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
     from models.component import RIGID_BODY_STATE, WRENCH
 
     from .master import Network
-    params = fmu_parameters(scene)
-    motion = ridge_motion(coupling, extrapolation)
+    values = ship_fmu_values(scene, coupling, extrapolation)
     net = Network()
-    net.add("ship", fmu_paths["ship"], params["ship"])
+    net.add("ship", fmu_paths["ship"], values["ship"])
     for name, path in fmu_paths.items():
         if name == "ship":
             continue
-        values = dict(params.get(name, {}))
-        if name == "ridge":
-            values["motion"] = motion
-        else:
-            values["input_extrapolation"] = motion == "constant_velocity"
-        net.add(name, path, values)
+        net.add(name, path, dict(values[name]))
         for var in RIGID_BODY_STATE.variables:
             net.connect(f"ship.state.{var.name}", f"{name}.hull.{var.name}")
         for var in WRENCH.variables:

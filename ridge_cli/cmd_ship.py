@@ -234,7 +234,8 @@ def run(args: argparse.Namespace) -> int:
         fmus = None
         if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds
             from cosim.ship_run import build_ship_fmus
-            fmus = build_ship_fmus(scene, ridge, args.fmu_dir or Path(fmu_work))
+            fmus = build_ship_fmus(scene, ridge, args.fmu_dir or Path(fmu_work),
+                                   coupling=coupling, extrapolation=args.extrapolation)
         # Ctrl-C is taken at the next output row (monolithic: the checkpoint saved there) or
         # the next communication step (co-simulation)
         from dem_core.limits import deferred_interrupt
@@ -275,6 +276,13 @@ def run(args: argparse.Namespace) -> int:
         written = [str(p) for p in (args.output, args.plot, args.ssp, args.vtk, args.views,
                                     args.animation) if p is not None]
         print("wrote " + " and ".join(written))
+        if args.ssp is not None:
+            from cosim.osp import ecos_command
+            print(f"run the SSP in ecos with its parameter set: "
+                  f"{ecos_command(args.ssp, info['step'], end)}", file=sys.stderr)
+            if coupling == "gauss-seidel" and not args.extrapolation:
+                print("the SSP assumes a Gauss-Seidel master (ship first); ecos and OMSimulator "
+                      "step Jacobi: for them write it with --coupling jacobi", file=sys.stderr)
     return 0
 
 
@@ -293,4 +301,10 @@ def _write_outputs(args, scene, result, coupling, fmus, end, staged) -> None:
         from cosim.osp import write_ssp
         from cosim.ship_run import ship_network
         network = ship_network(scene, fmus, coupling=coupling, extrapolation=args.extrapolation)
-        write_ssp(network, staged["ssp"], name=scene.name, stop_time=end)
+        knobs = {k: float(v) for k, v in (("frac", args.frac), ("sleep_speed", args.sleep_speed),
+                                          ("contact_reuse", args.contact_reuse))
+                 if v is not None}
+        if knobs and "ridge" in network.instances:   # the DEM knobs of the run, as run
+            network.instances["ridge"].parameters.update(knobs)
+        write_ssp(network, staged["ssp"], name=scene.name, stop_time=end, step=info.get("step"),
+                  coupling=coupling, extrapolation=args.extrapolation)

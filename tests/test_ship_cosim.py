@@ -128,8 +128,11 @@ def test_ssp_archive_holds_the_same_system_and_validates_against_the_ssp_schema(
 
     from cosim.osp import write_ssp
     from cosim.ship_run import ship_network
-    network = ship_network(scene, fmus, coupling="jacobi")
-    path = write_ssp(network, tmp_path / "ship.ssp", name=scene.name, stop_time=6.0)
+    # the coupling the FMUs were built for (build_ship_fmus: their start values, the ridge's
+    # string-valued motion among them, which the SSP leaves at the start value)
+    network = ship_network(scene, fmus, coupling="gauss-seidel")
+    path = write_ssp(network, tmp_path / "ship.ssp", name=scene.name, stop_time=6.0,
+                     step=0.01, coupling="gauss-seidel")
     ssd = read_ssd(str(path))          # validates SystemStructure.ssd against the SSP 1.0 XSD
     components = {c.name: c for c in ssd.system.elements}
     assert set(components) == set(network.instances)
@@ -142,7 +145,11 @@ def test_ssp_archive_holds_the_same_system_and_validates_against_the_ssp_schema(
             assert archive.read(source) == Path(inst.path).read_bytes()
             values = {p.name: p.value for b in components[name].parameterBindings
                       for ps in b.parameterValues for p in ps.parameters}
+            starts = {v.name: v.start for v in read_model_description(inst.path).modelVariables}
             for key, value in inst.parameters.items():
+                if isinstance(value, str):     # no ssv:String: the FMU's start value
+                    assert key not in values and starts[key] == value
+                    continue
                 assert str(value).lower() == values[key].lower() or \
                     float(values[key]) == pytest.approx(float(value), rel=1e-15)
             kinds = {v.name: v.causality for v in read_model_description(inst.path).modelVariables}
