@@ -17,7 +17,8 @@ from xml.etree.ElementTree import Element, ElementTree, SubElement, indent
 import numpy as np
 
 __all__ = ["OSP_NAMESPACE", "SSP_MASTER_ANNOTATION", "SSP_PARAMETER_SET", "ecos_command",
-           "run_osp", "ssp_master_text", "write_osp_structure", "write_ssp"]
+           "run_osp", "ssp_host_problems", "ssp_master_text", "write_osp_structure",
+           "write_ssp"]
 
 OSP_NAMESPACE = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 
@@ -239,13 +240,57 @@ def write_ssp(network, path, *, name: str = "system", stop_time: float | None = 
         experiment["stopTime"] = repr(float(stop_time))
     SubElement(root, tag("ssd", "DefaultExperiment"), **experiment)
     indent(root)
+    text = b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root)
+    problems = ssp_host_problems(text)
+    if problems:      # a bug here, not the user's: nothing is written
+        raise RuntimeError("SSP: the SystemStructure.ssd written would not run as written in "
+                           "the SSP hosts: " + "; ".join(problems))
     with atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
-            archive.writestr("SystemStructure.ssd",
-                             b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
+            archive.writestr("SystemStructure.ssd", text)
             for source, fmu in sources.items():
                 archive.write(fmu, source)
     return path
+
+
+def ssp_host_problems(ssd: bytes | str) -> list[str]:
+    """What in a ``SystemStructure.ssd`` would make ecos or OMSimulator run it other than as
+    written (empty: nothing found): ecos reads the elements by their literal prefixed names
+    (``ssd:``, ``ssv:``, ``ssc:``, with pugixml: other prefixes for the same namespaces are not
+    seen), groups parameter sets by name and applies one only when named (all sets must carry
+    :data:`SSP_PARAMETER_SET`); OMSimulator refuses a root system without its
+    ``org.openmodelica`` annotation and drops ``ssv:String`` values; and the file must state
+    its master (:data:`SSP_MASTER_ANNOTATION`)."""
+    import re
+    from xml.etree.ElementTree import fromstring
+
+    raw = ssd.decode("utf-8") if isinstance(ssd, bytes) else ssd
+    problems = []
+    for prefix in ("ssd", "ssc", "ssv"):
+        declared = re.search(rf'xmlns:{prefix}="([^"]*)"', raw)
+        if declared is None or declared.group(1) != _SSP[prefix]:
+            if prefix != "ssv" or "ParameterSet" in raw:
+                problems.append(f"the prefix {prefix}: is not bound to {_SSP[prefix]} on the "
+                                f"root (ecos reads the literal prefixed names)")
+    root = fromstring(raw)
+    ns = _SSP
+    names = {s.get("name") for s in root.iter(f"{{{_SSP['ssv']}}}ParameterSet")}
+    if names - {SSP_PARAMETER_SET}:
+        problems.append(f"parameter sets named {sorted(names - {SSP_PARAMETER_SET})}, not "
+                        f"{SSP_PARAMETER_SET!r} (ecos applies one name)")
+    if root.find(".//ssv:String", ns) is not None:
+        problems.append("an ssv:String parameter (OMSimulator drops it)")
+    system = root.find("ssd:System", ns)
+    if system is None or system.find("ssd:Annotations/ssc:Annotation[@type='org.openmodelica']/"
+                                     "oms:Annotations/oms:SimulationInformation/"
+                                     "oms:FixedStepMaster", ns) is None:
+        problems.append("no org.openmodelica FixedStepMaster annotation on the root system "
+                        "(OMSimulator refuses it)")
+    if system is None or system.find(f"ssd:Annotations/ssc:Annotation"
+                                     f"[@type='{SSP_MASTER_ANNOTATION}']/ridge:Master",
+                                     ns) is None:
+        problems.append(f"no {SSP_MASTER_ANNOTATION} annotation (the master it assumes)")
+    return problems
 
 
 def ecos_command(ssp, step: float, stop_time: float) -> str:

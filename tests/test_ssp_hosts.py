@@ -20,7 +20,8 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 
-from cosim.osp import SSP_MASTER_ANNOTATION, SSP_PARAMETER_SET, ecos_command, write_ssp
+from cosim.osp import (SSP_MASTER_ANNOTATION, SSP_PARAMETER_SET, ecos_command,
+                        ssp_host_problems, write_ssp)
 from cosim.ship_run import build_ship_fmus, run_ship, ship_network
 from dem_core.scene import load_scene
 
@@ -105,6 +106,25 @@ def test_one_parameter_set_name_start_values_no_strings_and_the_annotations(jaco
     assert ours.get("coupling") == "jacobi" and ours.get("parameterSet") == SSP_PARAMETER_SET
     assert "constant_velocity" in ours.text and "Gauss-Seidel" in ours.text
     assert system.get("description") == ours.text
+
+
+def test_the_host_check_finds_what_the_hosts_would_trip_on(jacobi_ssp):
+    path, _ = jacobi_ssp
+    with zipfile.ZipFile(path) as archive:
+        text = archive.read("SystemStructure.ssd").decode("utf-8")
+    assert ssp_host_problems(text) == []
+    # as written before issue 32: sets named per component, a string, no annotations
+    old = text.replace('name="scene"', 'name="ship"', 1).replace(
+        '<ssv:Real value="0.37" />', '<ssv:String value="x" />', 1)
+    old = old[:old.index("<ssd:Annotations>")] + old[old.index("</ssd:Annotations>") +
+                                                     len("</ssd:Annotations>"):]
+    problems = " | ".join(ssp_host_problems(old))
+    for expected in ("named ['ship']", "ssv:String", "org.openmodelica", SSP_MASTER_ANNOTATION):
+        assert expected in problems
+    # another prefix for the same namespace: valid XML, but ecos reads literal names
+    other = text.replace("xmlns:ssv=", "xmlns:v=").replace("<ssv:", "<v:").replace("</ssv:",
+                                                                                    "</v:")
+    assert "prefix ssv:" in " | ".join(ssp_host_problems(other))
 
 
 def test_a_gauss_seidel_ssp_says_so_and_a_string_off_the_start_value_is_refused(
