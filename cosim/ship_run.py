@@ -134,7 +134,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     ``sleep_speed`` m/s likewise for ``ridge.sleep_speed`` (sleeping pieces, 0 = off), and
     ``contact_reuse`` for ``ridge.contact_reuse`` (contact reuse tolerance, 0 = off).
     A run of more DEM steps than :data:`dem_core.limits.MAX_STEPS` (ship.max_time / the DEM
-    step) is refused before it starts (RunLimitError) unless ``allow_large``.
+    step), or of more communication steps (ship.max_time / ``step``; with ``tolerance``
+    / (``step`` / 1024)), is refused before it starts (RunLimitError) unless ``allow_large``.
     ``views``: a :class:`cosim.ship_views.ViewOptions` (VTK series, views, animation of the
     rubble and the hull; monolithic and cosim), written by the end of the run; what it wrote is
     in ``info["views"]``."""
@@ -155,6 +156,17 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
         step = 0.01 if step is None else float(step)
         if not (math.isfinite(step) and 0 < step <= end_time):
             raise ValueError(f"--step = {step!r} s must be in (0, {end_time}]")
+        if not allow_large:
+            # the communication steps count against the same limit as the DEM steps: with
+            # --tolerance the step may shrink to --step / 1024 (cosim.master.Network.run)
+            from dem_core.limits import check_steps
+            smallest = step / 1024 if tolerance is not None else step
+            check_steps(end_time, smallest,
+                        "--step (communication steps: ship.max_time / --step"
+                        + (" x 1024, the smallest step --tolerance may take)"
+                           if tolerance is not None else ")"),
+                        kind="communication steps",
+                        hint="take a larger --step (or a shorter --max-time)")
     from models.hull import scene_hull
     hull = scene_hull(scene.ship)
     end_x = ship_end_x(scene, hull)

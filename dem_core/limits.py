@@ -5,7 +5,8 @@ only at a consistent state (so a checkpoint can be written there).
 Limits (each names the figure, the limit and the override):
 
 - pieces: at most :data:`MAX_PIECES` rubble pieces in one run;
-- steps: at most :data:`MAX_STEPS` time steps (simulated time / dt) in one run;
+- steps: at most :data:`MAX_STEPS` time steps (simulated time / dt) in one run, DEM steps and
+  a co-simulation's communication steps alike, and in one ``Simulation.step(n)`` call;
 - memory: the estimate :data:`BYTES_PER_PIECE` x pieces at most :data:`MEMORY_FRACTION` of the
   machine's physical memory.
 
@@ -19,11 +20,23 @@ import signal
 import threading
 
 __all__ = ["RunLimitError", "MAX_PIECES", "MAX_STEPS", "BYTES_PER_PIECE", "MEMORY_FRACTION",
-           "check_pieces", "check_steps", "time_step_sliver", "SLIVER_RATIO",
+           "check_pieces", "check_steps", "check_step_count", "check_time_step",
+           "MIN_DT", "MAX_TASKS", "MAX_WORKERS_PER_CORE", "check_tasks", "check_workers",
+           "machine_cores", "time_step_sliver",
+           "SLIVER_RATIO",
            "deferred_interrupt", "interrupt_requested", "RunInterrupted"]
 
 MAX_PIECES = 1_000_000
 MAX_STEPS = 100_000_000
+#: the smallest stability limit sqrt(m/k) (the DEM step at frac = 1) a run may have, s; the
+#: scenes' physical ranges give more than 1e-9 s
+MIN_DT = 1e-12
+#: a sweep's tasks without --allow-large (a plan of more is refused before any task's scene is
+#: resolved: each is parsed and checked, and each is a run)
+MAX_TASKS = 10_000
+#: worker processes, and numba threads per worker, per core of this machine (a sweep's
+#: local cluster): more only oversubscribe the cores
+MAX_WORKERS_PER_CORE = 4
 # engine state, contact list (~10 pairs a piece), clipping scratch and output rows per piece:
 # an estimate from the footprint of the full-scale scenes (punch_180: 3105 pieces), rounded up
 BYTES_PER_PIECE = 16_000
@@ -62,16 +75,92 @@ def check_pieces(n_pieces, what: str, *, allow_large: bool = False) -> None:
                             f"memory); {_OVERRIDE}")
 
 
-def check_steps(duration: float, dt: float, what: str, *, allow_large: bool = False) -> None:
-    """Refuse a run of ``duration`` s simulated time at step ``dt`` s above the step limit."""
+_DEM_HINT = "check ridge.young_modulus, ridge.frac and the piece sizes"
+
+
+def check_steps(duration: float, dt: float, what: str, *, allow_large: bool = False,
+                kind: str = "time steps", hint: str = _DEM_HINT) -> None:
+    """Refuse a run of ``duration`` s simulated time at step ``dt`` s above the step limit
+    (DEM steps, or with ``kind``/``hint`` communication steps: the same limit, the same
+    override)."""
     if allow_large:
         return
-    steps = float(duration) / float(dt) if dt > 0 else float("inf")
+    try:
+        steps = float(duration) / float(dt) if dt > 0 else float("inf")
+    except (OverflowError, ZeroDivisionError):
+        steps = float("inf")
     if not steps <= MAX_STEPS:
-        raise RunLimitError(f"{what}: {steps:.4g} time steps ({duration:.4g} s simulated at "
-                            f"dt = {dt:.4g} s), limit {MAX_STEPS:,} steps; check "
-                            f"ridge.young_modulus, ridge.frac and the piece sizes, or "
+        raise RunLimitError(f"{what}: {steps:.4g} {kind} ({duration:.4g} s simulated at "
+                            f"dt = {dt:.4g} s), limit {MAX_STEPS:,} steps; {hint}, or "
                             f"{_OVERRIDE}")
+
+
+def check_time_step(dt: float, young_dynamic: float, young_max: float, mass_min: float, *,
+                    allow_large: bool = False) -> None:
+    """Refuse a stability limit ``dt`` = sqrt(m/k) of the stiffest contact (the DEM step at
+    frac = 1) below :data:`MIN_DT` (``Simulation``; a Young's modulus of 1e300 Pa gives
+    1e-150 s: no run can advance), naming the stiffest modulus and the lightest body."""
+    if allow_large:
+        return
+    if not dt >= MIN_DT:
+        raise RunLimitError(f"the stability limit sqrt(m/k) of the stiffest contact, {dt:.4g} s, "
+                            f"is below the floor {MIN_DT:g} s of a DEM time step (no run can "
+                            f"advance): the stiffest Young's modulus is {young_max:.4g} Pa "
+                            f"(dynamic bodies {young_dynamic:.4g} Pa), the lightest body "
+                            f"{mass_min:.4g} kg; check the moduli and the masses, or "
+                            f"{_OVERRIDE}")
+
+
+def machine_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def check_tasks(count: int, what: str, *, allow_large: bool = False,
+                override: str = _OVERRIDE) -> None:
+    """Refuse a plan of more than :data:`MAX_TASKS` tasks."""
+    if allow_large:
+        return
+    if count > MAX_TASKS:
+        raise RunLimitError(f"{what}: {count:,} tasks, limit {MAX_TASKS:,} tasks without "
+                            f"confirmation (each task is a run); vary fewer values, or "
+                            f"{override}")
+
+
+def check_workers(workers, threads, *, names=("--workers", "--numba-threads"),
+                  allow_large: bool = False, override: str = _OVERRIDE) -> None:
+    """Refuse ``workers`` processes (None: one per core) with ``threads`` numba threads each
+    beyond :data:`MAX_WORKERS_PER_CORE` x this machine's cores (each figure, and their
+    product); ``names`` are what the user typed for the two."""
+    if allow_large:
+        return
+    cores = machine_cores()
+    limit = MAX_WORKERS_PER_CORE * cores
+    n = cores if workers is None else int(workers)
+    t = int(threads)
+    where = f"{MAX_WORKERS_PER_CORE} x the {cores} cores of this machine"
+    if n > limit:
+        raise RunLimitError(f"{names[0]}: {n} worker processes, limit {limit} ({where}); "
+                            f"give {names[0]} <= {limit}, or {override}")
+    if t > limit:
+        raise RunLimitError(f"{names[1]}: {t} threads per worker, limit {limit} ({where}); "
+                            f"give {names[1]} <= {limit}, or {override}")
+    if n * t > limit:
+        raise RunLimitError(f"{names[0]} x {names[1]}: {n} workers x {t} threads = {n * t} "
+                            f"threads, limit {limit} ({where}); lower either, or {override}")
+
+
+def check_step_count(n, what: str, *, allow_large: bool = False) -> None:
+    """Refuse ``n`` time steps asked for at once (``Simulation.step(n)``) above the limit."""
+    if allow_large:
+        return
+    if not n <= MAX_STEPS:
+        raise RunLimitError(f"{what}: {float(n):.4g} time steps asked for at once, limit "
+                            f"{MAX_STEPS:,} steps; step in smaller chunks, or pass "
+                            f"allow_large=True if you mean it")
 
 
 def time_step_sliver(sim):

@@ -193,6 +193,29 @@ def section(name: str, *, listed: tuple[str, ...] | None = None):
     :func:`dem_core.checkpoint.fingerprint`). Fields without a declaration (a nested section)
     are not keys."""
     def wrap(cls):
+        own_post_init = cls.__dict__.get("__post_init__")
+
+        def __post_init__(self):
+            # a section built in Python (the API, dataclasses.replace) keeps its numbers in
+            # the same ranges as a scene file's: young_modulus = 1e300 (a DEM step of 1e-151 s)
+            # is refused here too, naming the field (issue 33)
+            for spec in type(self).FIELDS:
+                if spec.kind in ("float", "int", "vec3"):
+                    value = getattr(self, spec.name)
+                    if value is None and spec.optional:
+                        continue
+                    if spec.kind == "vec3":
+                        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") \
+                                or len(value) != 3:
+                            raise fail(spec, f"got {type_name(value)} {value!r}")
+                        for v in value:
+                            _check_number(spec, v)
+                    else:
+                        _check_number(spec, value)
+            if own_post_init is not None:
+                own_post_init(self)
+
+        cls.__post_init__ = __post_init__
         cls = dataclass(frozen=True, kw_only=True)(cls)
         specs = {f.name: _spec_of(name, f.name, f.metadata["scene_field"])
                  for f in dataclasses.fields(cls) if "scene_field" in f.metadata}
@@ -222,9 +245,14 @@ def fail(spec: FieldSpec, problem: str) -> SceneError:
 
 
 def _check_number(spec: FieldSpec, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    import numbers
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise fail(spec, f"got {type_name(value)} {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:     # an integer beyond any float, 10**400
+        digits = int(int(value).bit_length() * 0.30103) + 1
+        raise fail(spec, f"an integer of about {digits} digits is out of range") from None
     if not math.isfinite(value):
         raise fail(spec, f"got non-finite value {value}")
     lo, hi = spec.low, spec.high

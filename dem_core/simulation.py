@@ -177,7 +177,7 @@ class Simulation:
     """
 
     def __init__(self, world: World, params: SimulationParameters | None = None,
-                 effects=DEM_EFFECTS):
+                 effects=DEM_EFFECTS, *, allow_large: bool = False):
         self.world = world
         self.params = params if params is not None else SimulationParameters()
         self.params.validate()
@@ -222,6 +222,11 @@ class Simulation:
                                  f"sqrt(m/k) = {limit:.4g} s of the stiffest contact (frac = 1); "
                                  f"use dt <= {limit:.4g} s or dt = None (the rule)")
         self.dt = float(self.params.dt) if self.params.dt is not None else rule_dt
+        from .limits import check_time_step
+        # the floor is on the stability limit sqrt(m/k) itself (the moduli and masses), not on
+        # frac: a tiny frac is an accuracy knob the run's step count refuses, naming it
+        check_time_step(rule_dt / self.params.frac, float(np.max(w.young[d])), young_max,
+                        float(np.min(1.0 / w.inverse_mass[d])), allow_large=allow_large)
         self._skin = (self.params.verlet_skin if self.params.verlet_skin is not None
                       else 0.1 * float(np.median(w.lc_radius[d])))
         self._thread_tuner = None
@@ -564,10 +569,15 @@ class Simulation:
                               f"volume, limit {self.params.max_overlap_fraction:g}")
 
     # ------------------------------------------------------------------ public API
-    def step(self, n: int = 1):
-        """Advance ``n`` steps of ``dt``. Raises SimulationError if the state goes bad."""
-        if int(n) != n or n < 0:
+    def step(self, n: int = 1, *, allow_large: bool = False):
+        """Advance ``n`` steps of ``dt``. Raises SimulationError if the state goes bad. More
+        than :data:`dem_core.limits.MAX_STEPS` steps in one call are refused (RunLimitError,
+        before any step) unless ``allow_large``."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer, float)) \
+                or not math.isfinite(n) or int(n) != n or n < 0:
             raise ValueError(f"n: must be an integer >= 0, got {n!r}")
+        from .limits import check_step_count
+        check_step_count(n, f"step(n = {n!r})", allow_large=allow_large)
         t0 = _time.perf_counter()
         if not self._forces_valid:
             t0 = self._compute_forces(t0, 0.0)

@@ -95,9 +95,10 @@ def add_parser(subparsers) -> None:
                       help="frames per second of --animation (default 10)")
     add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
     parser.add_argument("--allow-large", action="store_true",
-                        help="lift the limit on DEM time steps (1e8: ship.max_time / the DEM "
-                             "step) that otherwise refuses a run that cannot finish, before "
-                             "it starts")
+                        help="lift the limit on time steps (1e8 DEM steps: ship.max_time / "
+                             "the DEM step; 1e8 communication steps: ship.max_time / --step) "
+                             "that otherwise refuses a run that cannot finish, before it "
+                             "starts")
     add_quiet_argument(parser)
     parser.set_defaults(func=run)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 from ridge_cli.progress import add_quiet_argument
 
 USAGE = ("ridge sweep SWEEP.toml -o DIR [--scheduler ADDRESS] [--workers N] "
-         "[--numba-threads T] [-q]\n       ridge sweep summarize DIR")
+         "[--numba-threads T] [--allow-large] [-q]\n       ridge sweep summarize DIR")
 
 
 def add_parser(subparsers) -> None:
@@ -59,6 +59,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--numba-threads", type=int, default=1, metavar="T",
                         help="numba threads per local worker process (default 1); not with "
                              "--scheduler (set NUMBA_NUM_THREADS where the workers start)")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="lift the limits on the plan (10,000 tasks) and on the local "
+                             "cluster (--workers and --numba-threads each, and their product, "
+                             "at most 4 x the cores of this machine)")
     add_quiet_argument(parser)
     parser.set_defaults(func=run)
 
@@ -91,10 +95,17 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--numba-threads: applies to the local cluster; start the remote workers "
                        "with NUMBA_NUM_THREADS set")
 
+    if args.scheduler is None:      # before the plan: a bounded local cluster
+        from dem_core.limits import check_workers
+        check_workers(args.workers, args.numba_threads, allow_large=args.allow_large,
+                      override="pass --allow-large if you mean it")
+
     from studies.sweep import load_sweep, run_sweep
-    sweep = load_sweep(args.sweep)          # SweepError (ValueError) -> one line, exit 2
+    # SweepError, RunLimitError (ValueError) -> one line, exit 2
+    sweep = load_sweep(args.sweep, allow_large=args.allow_large)
     report = run_sweep(sweep, args.output, scheduler=args.scheduler, workers=args.workers,
-                       numba_threads=args.numba_threads, quiet=args.quiet)
+                       numba_threads=args.numba_threads, quiet=args.quiet,
+                       allow_large=args.allow_large)
     if not args.quiet:
         print(f"sweep {sweep.name}: {report.ran} tasks run, {report.skipped} done before, "
               f"{len(report.failed)} failed, {report.ridges_submitted} ridges built; "

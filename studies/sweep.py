@@ -272,12 +272,22 @@ def _values(path: str, spec, raw) -> list:
         values = list(raw)
     else:
         values = [raw]
-    seen = []
+    seen = set()        # a set: a list made the check O(n^2), 76 s for 99 999 values
     for v in values:
-        if v in seen:
+        key = _hashable(v)
+        if key in seen:
             raise SweepError(f"{where}: value {v!r} listed twice")
-        seen.append(v)
+        seen.add(key)
     return values
+
+
+def _hashable(value):
+    """A set key equal where the values compare equal (lists as tuples, tables as items)."""
+    if isinstance(value, list):
+        return ("list", tuple(_hashable(v) for v in value))
+    if isinstance(value, dict):
+        return ("dict", tuple(sorted((k, _hashable(v)) for k, v in value.items())))
+    return value
 
 
 def _resolve_path_value(value, base: Path):
@@ -363,8 +373,10 @@ def _labels(names) -> dict:
     return labels
 
 
-def load_sweep(path) -> Sweep:
-    """Read and validate a sweep file; resolves and validates every task's scene."""
+def load_sweep(path, *, allow_large: bool = False) -> Sweep:
+    """Read and validate a sweep file; resolves and validates every task's scene. A plan of
+    more than :data:`dem_core.limits.MAX_TASKS` tasks is refused (RunLimitError, before any
+    scene is resolved) unless ``allow_large``."""
     path = Path(path)
     if not path.is_file():
         raise SweepError(f"sweep file {str(path)!r}: no such file")
@@ -377,12 +389,13 @@ def load_sweep(path) -> Sweep:
         raise SweepError(f"sweep file {str(path)!r}: not UTF-8 text: {exc}") from None
     try:
         return parse_sweep(data, base_dir=path.resolve().parent, source=path.resolve(),
-                           text=text)
+                           text=text, allow_large=allow_large)
     except SweepError as exc:
         raise SweepError(f"sweep file {str(path)!r}: {exc}") from None
 
 
-def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: str = "") -> Sweep:
+def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: str = "", *,
+                allow_large: bool = False) -> Sweep:
     """Validate a sweep given as parsed TOML data (see :func:`load_sweep`)."""
     from dem_core.scene import SceneError, parse_scene
 
@@ -504,6 +517,10 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
         count *= len(parameters[axis[0]])
     if count > _MAX_TASKS:
         raise SweepError(f"[parameters]: {count} tasks > {_MAX_TASKS}")
+    from dem_core.limits import check_tasks
+    check_tasks(count, "[parameters]: the product of the parameters' values",
+                allow_large=allow_large,
+                override="pass --allow-large (Python: allow_large=True) to run them all")
     varied = tuple(p for p in parameters if len(parameters[p]) > 1)
     labels = _labels(varied)
 
@@ -870,7 +887,8 @@ def _dashboard_text(client) -> str:
 def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: int | None = None,
               numba_threads: int = 1, serial: bool = False, quiet: bool = False,
               stream=None, on_result=None, summarize: bool = True,
-              dashboard_address: str | None = ":8787") -> SweepReport:
+              dashboard_address: str | None = ":8787",
+              allow_large: bool = False) -> SweepReport:
     """Run the tasks of ``sweep`` not yet done in ``outdir``; write the summary at the end.
 
     scheduler: address of a running Dask scheduler (``tcp://host:8786``); None starts a
@@ -878,10 +896,16 @@ def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: in
     and ``numba_threads`` numba threads each. serial: run the same task functions one after the
     other in this process, without Dask (reference runs and debugging). on_result: callable
     (report dict) called in this process after each finished task. Failed tasks are listed in
-    the report (their folders are not written; a rerun tries them again).
+    the report (their folders are not written; a rerun tries them again). More local workers,
+    or numba threads, than :data:`dem_core.limits.MAX_WORKERS_PER_CORE` x the cores (each, and
+    their product) are refused (RunLimitError) unless ``allow_large``.
     """
     stream = sys.stderr if stream is None else stream
     wall0 = _time.perf_counter()
+    if not serial and scheduler is None:
+        from dem_core.limits import check_workers
+        check_workers(workers, numba_threads, names=("workers", "numba_threads"),
+                      allow_large=allow_large)
     outdir = check_outdir(sweep, outdir)
     report = SweepReport(tasks=len(sweep.tasks))
     todo = [t for t in sweep.tasks if not task_done(outdir, t.key)]

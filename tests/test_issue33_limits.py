@@ -1,0 +1,152 @@
+"""Issue 33, part 3 (one limit policy for work) and part 4 (refusals name what the user typed):
+each test here failed before its change. Quick: nothing here runs a simulation."""
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dem_core.limits import MAX_STEPS, RunLimitError
+from ridge_cli import main as cli
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SHIP_SMALL = REPO_ROOT / "scenes" / "ship_small.toml"
+
+
+def one_line(err: str, *words) -> str:
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    assert len(lines) == 1, lines
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+    return lines[0]
+
+
+def box(a, b, c):
+    return np.array([[x, y, z] for x in (-a / 2, a / 2) for y in (-b / 2, b / 2)
+                     for z in (-c / 2, c / 2)])
+
+
+def world(young=1e5):
+    from dem_core.world import WorldBuilder
+    wb = WorldBuilder()
+    for i in range(2):
+        wb.add_body(box(0.05, 0.05, 0.02), position=(0.1 * i, 0, -0.05), density=900.0,
+                    young_modulus=young, friction=0.5)
+    return wb.build()
+
+
+# ------------------------------------------------------------------ communication steps
+@pytest.mark.parametrize("mode", ["cosim", "osp"])
+def test_ship_communication_steps_beyond_the_limit_are_refused_before_the_run(tmp_path, capsys,
+                                                                             mode):
+    """--step 1e-9: ~1e10 communication steps for ship_small's max_time; the 1e8 limit counted
+    only the DEM steps, so this started a run that could not finish."""
+    start = time.perf_counter()
+    assert cli.main(["ship", str(SHIP_SMALL), "--mode", mode, "--step", "1e-9", "-o",
+                     str(tmp_path / "o.csv"), "-q"]) == 2
+    assert time.perf_counter() - start < 30.0
+    one_line(capsys.readouterr().err, "ridge ship: error: --step (communication steps",
+             "communication steps (", "limit 100,000,000 steps", "larger --step",
+             "--allow-large")
+    assert os.listdir(tmp_path) == []
+
+
+def test_ship_communication_steps_count_the_smallest_tolerance_step():
+    from cosim.ship_run import run_ship
+    from dem_core.scene import load_scene
+    scene = load_scene(SHIP_SMALL)
+    step = 1024 * scene.ship.max_time / (MAX_STEPS / 2)    # fixed: 5e7 steps, allowed
+    with pytest.raises(RunLimitError, match="x 1024, the smallest step --tolerance may take"):
+        run_ship(scene, REPO_ROOT / "scenes" / "ridges" / "ship_small.npz", mode="cosim",
+                 step=step / 1024, tolerance=0.01)
+
+
+# ------------------------------------------------------------------ the API
+def test_simulation_step_beyond_the_limit_is_refused_before_any_step():
+    from dem_core.simulation import Simulation
+    sim = Simulation(world())
+    with pytest.raises(RunLimitError, match=r"step\(n = 1000000000000\).*limit 100,000,000"):
+        sim.step(10**12)
+    assert sim.step_count == 0 and sim.time == 0.0
+    for bad in (float("inf"), float("nan"), True, "3"):
+        with pytest.raises(ValueError, match="n: must be an integer"):
+            sim.step(bad)
+
+
+def test_a_time_step_below_the_floor_is_refused_naming_the_modulus():
+    from dem_core.simulation import Simulation
+    with pytest.raises(RunLimitError, match=r"sqrt\(m/k\).*below the floor 1e-12 s.*1e\+300 Pa"):
+        Simulation(world(young=1e300))
+    assert Simulation(world(young=1e300), allow_large=True).dt < 1e-100
+
+
+def test_scene_sections_built_in_python_keep_the_field_ranges():
+    from dem_core.scene import load_scene
+    from dem_core.scene_fields import SceneError
+    scene = load_scene(SHIP_SMALL)
+    with pytest.raises(SceneError, match=r"ridge\.young_modulus: 1e\+300 is out of range"):
+        dataclasses.replace(scene.ridge, young_modulus=1e300)
+    with pytest.raises(SceneError, match=r"scene\.gravity"):
+        dataclasses.replace(scene.scene, gravity=float("nan"))
+    assert dataclasses.replace(scene.ridge, young_modulus=2e6).young_modulus == 2e6
+
+
+def test_an_integer_beyond_any_float_names_its_field(tmp_path, capsys):
+    text = SHIP_SMALL.read_text()
+    assert "\nseed = " in text
+    bad = tmp_path / "big.toml"
+    lines = [("seed = " + "1" + "0" * 400) if line.startswith("seed = ") else line
+             for line in text.splitlines()]
+    bad.write_text("\n".join(lines) + "\n")
+    assert cli.main(["ship", str(bad), "-o", str(tmp_path / "o.csv"), "-q"]) == 2
+    one_line(capsys.readouterr().err, "scene.seed: an integer of about 401 digits is out of "
+             "range")
+
+
+# ------------------------------------------------------------------ sweeps
+SWEEP = """
+[sweep]
+name = "many"
+base_scene = "{base}"
+kind = "punch"
+
+[parameters]
+"scene.seed" = {{ start = 0, stop = {stop} }}
+"""
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--numba-threads", "256"], ["--numba-threads: 256 threads per worker, limit",
+                                  "cores of this machine", "--allow-large"]),
+    (["--workers", "100000"], ["--workers: 100000 worker processes, limit", "--allow-large"]),
+])
+def test_sweep_workers_and_threads_are_bounded(tmp_path, capsys, argv, words):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(SWEEP.format(base=REPO_ROOT / "scenes" / "punch_small.toml", stop=1))
+    assert cli.main(["sweep", str(sweep), "-o", str(tmp_path / "o"), "-q", *argv]) == 2
+    one_line(capsys.readouterr().err, "ridge sweep: error: ", *words)
+    assert not (tmp_path / "o").exists()
+
+
+def test_sweep_api_bounds_the_local_cluster(tmp_path):
+    from studies.sweep import load_sweep, run_sweep
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(SWEEP.format(base=REPO_ROOT / "scenes" / "punch_small.toml", stop=1))
+    with pytest.raises(RunLimitError, match="numba_threads: 10000 threads"):
+        run_sweep(load_sweep(sweep), tmp_path / "o", numba_threads=10_000, quiet=True)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_99999_task_sweep_is_refused_before_its_scenes_are_resolved(tmp_path, capsys):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(SWEEP.format(base=REPO_ROOT / "scenes" / "punch_small.toml", stop=99998))
+    start = time.perf_counter()
+    assert cli.main(["sweep", str(sweep), "-o", str(tmp_path / "o"), "-q"]) == 2
+    assert time.perf_counter() - start < 10.0
+    one_line(capsys.readouterr().err, "ridge sweep: error: [parameters]: the product of the "
+             "parameters' values: 99,999 tasks, limit 10,000 tasks", "--allow-large")
+    assert not (tmp_path / "o").exists()
