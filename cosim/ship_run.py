@@ -199,13 +199,14 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
                                         allow_large, views)
     else:
         recorder = None
-        if "ridge" in effects and (views is not None or not allow_large):
+        if "ridge" in effects:
             # the ridge FMU's DEM step, known here; the same world as the FMU's (the views)
             from fmu_ridge.ridge_element import RidgeForceElement
             element = RidgeForceElement.from_scene(scene, _load_ridge(ridge), **overrides)
             element.prepare()
             if not allow_large:
                 _check_dem_steps(end_time, element.dem_dt_max, False)
+            _check_start_pose(scene, element)
             if views is not None:
                 every = views.every or max(1, round(
                     _default_frame_steps(scene) * element.dem_dt_max / step))
@@ -242,6 +243,98 @@ def _set_system_state(system, state: dict) -> None:
         prefix = f"{name}."
         component.set_state({k[len(prefix):]: v for k, v in state.items()
                              if k.startswith(prefix)})
+
+
+def initial_overlap(scene, hull, ridge_data, shift: float = 0.0):
+    """Where the hull at its start pose (ship.initial_position, level) cuts into the ridge:
+    ``(part index, part name, depth m, retreat m)`` of the hull part a rubble corner lies
+    deepest in (depth: that corner's distance inside the part), retreat: how far the ship must
+    move back (-x) for no rubble corner to lie inside that part (it may then lie in the part
+    behind: :func:`clearing_retreat`); None when none does. ``shift`` m: the ship moved by
+    that much along x first."""
+    from dem_core.quaternion import quaternion_to_matrix
+    p0 = np.asarray(scene.ship.initial_position, dtype=float) + np.array([shift, 0.0, 0.0])
+    off = ridge_data.arrays["vert_offset"]
+    verts = ridge_data.arrays["vertices"]
+    corners = np.empty_like(verts)
+    for i in range(ridge_data.n_bodies):
+        r = quaternion_to_matrix(ridge_data.arrays["quaternion"][i])
+        corners[off[i]:off[i + 1]] = verts[off[i]:off[i + 1]] @ r.T + \
+            ridge_data.arrays["position"][i]
+    worst, retreat = None, 0.0
+    for k, part in enumerate(hull.parts):
+        v = part.vertices + p0
+        tri = part.triangles
+        n = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+        norm = np.linalg.norm(n, axis=1)
+        keep = norm > 0
+        n = n[keep] / norm[keep, None]
+        d = np.einsum("ij,ij->i", n, v[tri[keep, 0]])
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        near = corners[np.all((corners >= lo) & (corners <= hi), axis=1)]
+        if near.size == 0:
+            continue
+        gap = d[None, :] - near @ n.T            # > 0 inside each plane
+        inside = np.all(gap > 0, axis=1)
+        if not np.any(inside):
+            continue
+        depth = gap[inside].min(axis=1)          # distance to the nearest face
+        j = int(np.argmax(depth))
+        if worst is None or depth[j] > worst[2]:
+            worst = (k, part.name, float(depth[j]))
+        # moving the ship by -s moves each corner by +s relative to the part: it leaves
+        # through the first face ahead of it (n_x > 0)
+        ahead = n[:, 0] > 1e-12
+        if np.any(ahead):
+            s_exit = (gap[inside][:, ahead] / n[ahead, 0]).min(axis=1)
+            retreat = max(retreat, float(s_exit.max()))
+        else:   # pragma: no cover - a closed part has a face ahead
+            retreat = max(retreat, float(hi[0] - lo[0]))
+    return None if worst is None else (*worst, retreat)
+
+
+def _refuse_initial_overlap(scene, hull, ridge_data, engine_message: str) -> None:
+    """A ship that starts inside the ridge: one line naming the hull part, the depth and how
+    far to move the ship (ValueError: the CLI's exit 2), instead of the first step's refusal."""
+    found = initial_overlap(scene, hull, ridge_data)
+    x0 = scene.ship.initial_position[0]
+    where = ", ".join(f"{c:g}" for c in scene.ship.initial_position)
+    if found is None:
+        raise ValueError(f"ship.initial_position = ({where}) m: the ship starts in the ridge "
+                         f"(engine at t = 0: {engine_message}); move it back (x below {x0:g} m)")
+    k, name, depth, _ = found
+    retreat = clearing_retreat(scene, hull, ridge_data)
+    move = retreat + scene.ridge.rubble_thickness      # one piece thickness of margin
+    raise ValueError(
+        f"ship.initial_position = ({where}) m: the hull starts cutting into the ridge: hull "
+        f"part {k} ({name!r}) holds a rubble corner {depth:.3g} m deep; move the ship back at "
+        f"least {retreat:.3g} m, e.g. ship.initial_position x = {x0 - move:.4g} m (engine at "
+        f"t = 0: {engine_message})")
+
+
+def clearing_retreat(scene, hull, ridge_data, max_rounds: int = 100) -> float:
+    """How far (m) the ship must move back (-x) from its start for no rubble corner to lie in
+    any hull part (a corner leaving one part may enter the part behind: repeated)."""
+    total = 0.0
+    for _ in range(max_rounds):
+        found = initial_overlap(scene, hull, ridge_data, shift=-total)
+        if found is None:
+            break
+        total += found[3] + 1e-6
+    return total
+
+
+def _check_start_pose(scene, element) -> None:
+    """The ridge element at the ship's start pose (before the FMUs): a deep overlap there is
+    refused naming the hull part (:func:`_refuse_initial_overlap`)."""
+    x, y, z = scene.ship.initial_position
+    vx, vy, vz = scene.ship.initial_velocity
+    for key, value in zip(("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy",
+                           "wz"), (x, y, z, 0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0)):
+        element.values[f"hull.{key}"] = float(value)
+    element.initialize(0.0)
+    if element.initial_problem:
+        _refuse_initial_overlap(scene, element.hull, element.ridge_data, element.initial_problem)
 
 
 def _check_dem_steps(end_time: float, dem_dt: float, allow_large: bool) -> None:
@@ -298,6 +391,8 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]
     system.record(recorded)
     system.initialize(0.0)
+    if element is not None and element.initial_problem and checkpoint is None:
+        _refuse_initial_overlap(scene, element.hull, ridge_data, element.initial_problem)
     h = system.h
     every = max(1, int(output_every or scene.output.csv_every))
     total = int(math.floor(end_time / h + 1e-9))

@@ -179,6 +179,9 @@ def run(args: argparse.Namespace) -> int:
     from ridge_cli.progress import SimulationProgress
 
     check_run_knobs(args)
+    import math
+    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise CliError(f"--max-time: must be a finite number > 0 s, got {args.max_time}")
     check_output(args.output, (".csv",), "-o/--output")
     if args.plot is not None:
         check_output(args.plot, (".png", ".pdf", ".svg"), "--plot")

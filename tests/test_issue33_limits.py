@@ -150,3 +150,54 @@ def test_a_99999_task_sweep_is_refused_before_its_scenes_are_resolved(tmp_path, 
     one_line(capsys.readouterr().err, "ridge sweep: error: [parameters]: the product of the "
              "parameters' values: 99,999 tasks, limit 10,000 tasks", "--allow-large")
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------ a ship that starts in the ridge
+@pytest.mark.parametrize("mode", ["monolithic", "cosim"])
+def test_ship_starting_inside_the_ridge_names_the_part_the_depth_and_the_move(tmp_path, capsys,
+                                                                            mode):
+    """x0 = 0.2 m puts the hull's midbody in the keel at t = 0. Before: monolithic ended in a
+    traceback (RuntimeError: component 'ridge' refused the step ...), cosim in "an FMU
+    refused the step"; neither named the part or how far to move the ship."""
+    text = SHIP_SMALL.read_text()
+    assert "\ninitial_position = [-2.30," in text
+    scene = tmp_path / "inside.toml"
+    scene.write_text(text.replace("\ninitial_position = [-2.30,", "\ninitial_position = [0.2,"))
+    assert cli.main(["ship", str(scene), "--ridge",
+                     str(REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"), "--force",
+                     "--mode", mode, "--max-time", "0.05", "-o", str(tmp_path / "o.csv"),
+                     "-q"]) == 2
+    line = one_line(capsys.readouterr().err, "ridge ship: error: ship.initial_position = "
+                    "(0.2, 0.6, -0.12) m: the hull starts cutting into the ridge: hull part 2 "
+                    "('midbody') holds a rubble corner", "m deep; move the ship back at least",
+                    "deep overlap")
+    import re
+    x = float(re.search(r"ship.initial_position x = (-?[0-9.]+) m", line).group(1))
+    assert -2.5 < x < -2.0      # the shipped start, -2.30 m, is just short of the rubble
+    assert sorted(os.listdir(tmp_path)) == ["inside.toml"]
+
+
+def test_the_suggested_start_clears_the_rubble():
+    from cosim.ship_run import clearing_retreat, initial_overlap
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import load_scene
+    from models.hull import scene_hull
+    scene = load_scene(SHIP_SMALL)
+    ridge = load_ridge(REPO_ROOT / "scenes" / "ridges" / "ship_small.npz")
+    hull = scene_hull(scene.ship)
+    assert initial_overlap(scene, hull, ridge) is None     # the shipped start
+    inside = dataclasses.replace(scene, ship=dataclasses.replace(
+        scene.ship, initial_position=(0.2, 0.6, -0.12)))
+    back = clearing_retreat(inside, hull, ridge)
+    assert initial_overlap(inside, hull, ridge, shift=-back) is None
+    assert initial_overlap(inside, hull, ridge, shift=-0.9 * back) is not None
+
+
+@pytest.mark.parametrize("value", ["-1", "0", "nan", "inf"])
+def test_ship_max_time_errors_name_the_option(tmp_path, capsys, value):
+    """Before: 'end_time: must be a finite number > 0 (s)' (the progress bar's argument)."""
+    assert cli.main(["ship", str(SHIP_SMALL), f"--max-time={value}", "-o",
+                     str(tmp_path / "o.csv"), "-q"]) == 2
+    line = one_line(capsys.readouterr().err, "ridge ship: error: --max-time: must be a finite "
+                    "number > 0 s")
+    assert "end_time" not in line
