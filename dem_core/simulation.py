@@ -699,6 +699,7 @@ class Simulation:
         if not 0 <= structure < w.struct_position.shape[0]:
             raise ValueError(f"structure: index in [0, {w.struct_position.shape[0]}), got "
                              f"{structure!r}")
+        checked = []        # every value checked before any is set (no half-set pose)
         for name, value, target, size in (("position", position, w.struct_position, 3),
                                           ("orientation", orientation, w.struct_quaternion, 4),
                                           ("velocity", velocity, w.struct_velocity, 3),
@@ -710,7 +711,14 @@ class Simulation:
             if v.shape != (size,) or not np.all(np.isfinite(v)):
                 raise ValueError(f"{name}: expected {size} finite numbers, got {value!r}")
             if size == 4:
-                v = v / np.linalg.norm(v)
+                norm = float(np.linalg.norm(v))
+                # a zero quaternion has no rotation: normalising it gave a NaN pose (issue 33)
+                if not norm > 1e-12:
+                    raise ValueError(f"orientation: a quaternion (w, x, y, z) of norm {norm:.3g} "
+                                     f"has no rotation; give a non-zero one, e.g. (1, 0, 0, 0)")
+                v = v / norm
+            checked.append((target, v))
+        for target, v in checked:
             target[structure] = v
         self._place_structures(0.0)
         if refresh:

@@ -428,6 +428,7 @@ def load_hull(directory_or_parts_file: str | Path) -> Hull:
         raise ValueError(f"hull: parts file {parts_file} not found (expected a directory with "
                          f"{PARTS_FILE} or the parts file itself)")
     parts = []
+    seen = []
     for lineno, raw in enumerate(parts_file.read_text().splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if not line:
@@ -449,7 +450,20 @@ def load_hull(directory_or_parts_file: str | Path) -> Hull:
             raise ValueError(f"hull part {name}: OBJ file {obj} not found")
         vertices, triangles = _read_obj(obj)
         check_convex_closed(vertices, triangles, str(obj))
+        for earlier_line, earlier in seen:
+            same_name = earlier.name == name
+            same_body = (earlier.vertices.shape == vertices.shape
+                         and np.array_equal(earlier.vertices, vertices + offset))
+            if same_name or same_body:
+                # the same part twice doubles its contact force (and its volume): refused
+                raise ValueError(
+                    f"hull parts file {parts_file} line {lineno}: part {name!r} "
+                    + ("has the name of" if same_name else "is the same solid (same vertices "
+                       "at the same place) as")
+                    + f" part {earlier.name!r} on line {earlier_line}; a hull lists each "
+                    f"part once")
         parts.append(HullPart(name, vertices + offset, triangles, file=file))
+        seen.append((lineno, parts[-1]))
     if not parts:
         raise ValueError(f"hull parts file {parts_file} lists no parts")
     return Hull(parts, source=str(parts_file))

@@ -20,7 +20,8 @@ def add_parser(subparsers) -> None:
             "the DefaultExperiment is the scene's ship.max_time at 0.01 s. The FMU runs Python: "
             "it imports the ice-ridge-dem package from the environment that built it (see "
             "docs/design.md, section 'FMUs in other hosts'). The FMU is checked with fmpy's "
-            "validation; exit status 1 if it has a problem."),
+            "validation; exit status 1 if it has a problem. A ridge file built for another "
+            "ridge, or away from the ship's path, is refused (exit 2) unless --force."),
     )
     parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="ship scene file")
     parser.add_argument("--ridge", type=Path, default=None, metavar="RIDGE.npz",
@@ -29,6 +30,9 @@ def add_parser(subparsers) -> None:
                         help="FMU file to write (written atomically)")
     parser.add_argument("--model-identifier", default="Ridge", metavar="NAME",
                         help="FMI model identifier (default Ridge)")
+    parser.add_argument("--force", action="store_true",
+                        help="pack a --ridge file even if it was built for another ridge "
+                             "(other [ridge] values) or lies away from the ship's path")
     parser.set_defaults(func=run)
 
 
@@ -50,6 +54,10 @@ def run(args: argparse.Namespace) -> int:
     if ridge is None:
         raise CliError(f"--ridge: no ridge ships for {scene.name!r}; build one with "
                        f"`ridge build {args.scene} -o RIDGE.npz`")
+    from dem_core.ridgefile import check_ridge_for_scene, load_ridge
+    ridge_data = load_ridge(ridge)      # a damaged file refused before packing
+    if not args.force:      # another scene's ridge: exit 2, as in `ridge ship`
+        check_ridge_for_scene(scene, ridge_data, ridge)
     path = build_ridge_fmu(args.scene, ridge, args.output,
                            model_identifier=args.model_identifier)
     problems = list(validate_fmu(str(path)))

@@ -201,3 +201,62 @@ def test_ship_max_time_errors_name_the_option(tmp_path, capsys, value):
     line = one_line(capsys.readouterr().err, "ridge ship: error: --max-time: must be a finite "
                     "number > 0 s")
     assert "end_time" not in line
+
+
+# ------------------------------------------------------------------ mismatches
+def test_ridge_fmu_refuses_the_ridge_of_another_scene(tmp_path, capsys):
+    """Before: `ridge fmu` packed it, rc 0 (the FMU then stepped another scene's ridge)."""
+    scene = tmp_path / "ship.toml"
+    text = SHIP_SMALL.read_text()
+    assert "keel_height = 0.20" in text
+    scene.write_text(text.replace("keel_height = 0.20", "keel_height = 0.25"))
+    start = time.perf_counter()
+    assert cli.main(["fmu", str(scene), "--ridge",
+                     str(REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"), "-o",
+                     str(tmp_path / "Ridge.fmu")]) == 2
+    assert time.perf_counter() - start < 20.0
+    one_line(capsys.readouterr().err, "ridge fmu: error: ", "ship_small.npz",
+             "ridge.keel_height = 0.2 there, 0.25 here", "--force")
+    assert sorted(os.listdir(tmp_path)) == ["ship.toml"]
+
+
+def test_set_structure_motion_refuses_a_zero_quaternion_and_sets_nothing():
+    """Before: the zero quaternion was normalised to NaN and the run went on with a NaN pose."""
+    from dem_core.simulation import Simulation
+    from dem_core.world import WorldBuilder
+    wb = WorldBuilder()
+    wb.add_body(box(0.05, 0.05, 0.02), position=(0.0, 0, -0.05), density=900.0,
+                young_modulus=1e5, friction=0.5)
+    s = wb.add_structure([box(0.1, 0.1, 0.1)], position=(1.0, 0, 0), young_modulus=1e5,
+                         friction=0.5)
+    sim = Simulation(wb.build())
+    before = (sim.world.struct_position[s].copy(), sim.world.struct_quaternion[s].copy())
+    with pytest.raises(ValueError, match=r"orientation: a quaternion .* of norm 0 has no rotation"):
+        sim.set_structure_motion(s, position=(2.0, 0, 0), orientation=(0, 0, 0, 0))
+    assert np.array_equal(sim.world.struct_position[s], before[0])     # nothing half-set
+    assert np.array_equal(sim.world.struct_quaternion[s], before[1])
+    sim.set_structure_motion(s, orientation=(2.0, 0, 0, 0))
+    assert np.allclose(sim.world.struct_quaternion[s], (1, 0, 0, 0))
+
+
+@pytest.mark.parametrize("edit", ["name", "solid"])
+def test_a_duplicated_hull_part_is_refused(tmp_path, edit):
+    """Before: the same part listed twice was accepted (its contact force counted twice)."""
+    from models.hull import PARTS_FILE, load_hull, write_default_hull
+    folder = tmp_path / "hull"
+    write_default_hull(folder)
+    parts = folder / PARTS_FILE if (folder / PARTS_FILE).is_file() else \
+        next(folder.rglob(PARTS_FILE))
+    lines = parts.read_text().splitlines()
+    rows = [i for i, line in enumerate(lines) if line.strip() and not line.startswith("#")]
+    assert len(load_hull(parts.parent).parts) == len(rows)
+    copy = lines[rows[1]].split()
+    if edit == "name":      # another part under the name of the first
+        copy[0] = lines[rows[0]].split()[0]
+    else:                   # the second part again under a new name
+        copy[0] = "again"
+    parts.write_text("\n".join(lines + [" ".join(copy)]) + "\n")
+    words = ("has the name of" if edit == "name"
+             else r"is the same solid \(same vertices at the same place\) as")
+    with pytest.raises(ValueError, match=f"part .* {words} part .* on line"):
+        load_hull(parts.parent)
