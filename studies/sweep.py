@@ -745,6 +745,9 @@ class SweepReport:
     ran: int = 0
     failed: dict = field(default_factory=dict)   # key -> one-line error
     ridges_submitted: int = 0
+    #: ridge key -> (simulated s, keel depth m, target m) of each ridge whose creation stopped at
+    #: creation.max_time before the planes reversed (short of its target; a warning)
+    short_ridges: dict = field(default_factory=dict)
     wall_time: float = 0.0
     dashboard: str | None = None
     summary: object = None
@@ -946,11 +949,46 @@ def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: in
         if cluster is not None:
             cluster.close()
     remove_stale_temporaries(outdir)
+    report.short_ridges = short_ridges(sweep, outdir)
+    if report.short_ridges:
+        import warnings
+        n = len(report.short_ridges)
+        key, (t, got, want) = next(iter(report.short_ridges.items()))
+        warnings.warn(
+            f"{n} of {len(sweep.ridge_keys)} ridges of the sweep ended short of their target: "
+            f"their creation stopped at creation.max_time before the planes had reversed (as "
+            f"`ridge build` warns without --allow-short), e.g. {key}: stopped at {t:.4g} s, "
+            f"keel depth {got:.4g} m against {want:.4g} m ({100 * (got - want) / want:+.1f} %); "
+            f"the runs on them use those ridges; raise creation.max_time for full ridges",
+            stacklevel=2)
     report.wall_time = _time.perf_counter() - wall0
     if summarize:
         from studies.summary import summarize as write_summary
         report.summary = write_summary(outdir)
     return report
+
+
+def short_ridges(sweep: Sweep, outdir) -> dict:
+    """{ridge key: (simulated s, keel depth m, target m)} of the sweep's ridges in ``outdir``
+    whose creation ended at creation.max_time before the planes reversed (their metadata)."""
+    from dem_core.ridgefile import RidgeFileError, load_ridge
+    found = {}
+    for key in sweep.ridge_keys:
+        path = ridge_path(Path(outdir), key)
+        if not path.is_file():
+            continue
+        try:
+            stats = load_ridge(path).metadata.get("creation")
+        except (RidgeFileError, OSError):
+            continue
+        if isinstance(stats, dict) and stats.get("terminated_by", "reversal") != "reversal":
+            try:
+                found[key] = (float(stats.get("simulated_time", math.nan)),
+                              float(stats.get("keel_depth", math.nan)),
+                              float(stats.get("target_keel_depth", math.nan)))
+            except (TypeError, ValueError):
+                found[key] = (math.nan, math.nan, math.nan)
+    return found
 
 
 def _finish(report, bar, key, result, error, on_result):

@@ -260,3 +260,18 @@ def test_a_duplicated_hull_part_is_refused(tmp_path, edit):
              else r"is the same solid \(same vertices at the same place\) as")
     with pytest.raises(ValueError, match=f"part .* {words} part .* on line"):
         load_hull(parts.parent)
+
+
+def test_a_sweep_warns_about_ridges_that_ended_at_creation_max_time(tmp_path):
+    """Before: a sweep ran on ridges whose creation stopped at creation.max_time (porosity 0.715
+    against 0.62) without the warning `ridge build` gives."""
+    from studies.sweep import load_sweep, run_sweep
+    from test_sweep import TINY        # creation.max_time 0.6 s: stops before the reversal
+    (tmp_path / "tiny.toml").write_text(TINY)
+    sweep_file = tmp_path / "one.toml"
+    sweep_file.write_text(SWEEP.format(base="tiny.toml", stop=0))
+    sweep = load_sweep(sweep_file)
+    with pytest.warns(UserWarning, match=r"1 of 1 ridges of the sweep ended short of their "
+                      r"target: .*creation.max_time.*keel depth"):
+        report = run_sweep(sweep, tmp_path / "out", serial=True, quiet=True, summarize=False)
+    assert not report.failed and list(report.short_ridges) == sweep.ridge_keys
