@@ -114,22 +114,53 @@ def remove_stale_temporaries(path) -> list[Path]:
 
 
 def _checked_entries(path: Path, kind: str) -> dict:
-    """Every entry of a readable checkpoint of this format, version and kind."""
+    """Every entry of a readable checkpoint of this format, version and kind. The names,
+    dtypes and sizes are checked from the npz directory and the npy headers, and the header
+    entries read, before any state array is (a crafted file is refused before it allocates)."""
+    from .limits import MEMORY_FRACTION, _physical_memory
+    from .ridgefile import npz_directory
+    directory = npz_directory(path, str(path), CheckpointError,
+                              unreadable="not a readable checkpoint")
+    header = ("format", "format_version", "kind", "fingerprint")
+    odd = sorted(n for n in directory
+                 if n not in header and not n.startswith(("sim.", "run.")))
+    if odd:
+        raise CheckpointError(f"{path}: not an ice-ridge-dem checkpoint (unexpected entries "
+                              f"{', '.join(odd[:5])})")
+    for name, (dtype, shape, size) in directory.items():
+        if dtype.hasobject:
+            raise CheckpointError(f"{path}: not a readable checkpoint (entry {name!r} holds "
+                                  f"Python objects)")
+        if name in header and (shape != () or size > 2**20):
+            raise CheckpointError(f"{path}: not an ice-ridge-dem checkpoint (entry {name!r} "
+                                  f"is not one small scalar)")
+    total = sum(size for _, _, size in directory.values())
+    if total > MEMORY_FRACTION * _physical_memory():
+        raise CheckpointError(f"{path}: its arrays would take {total / 2**30:.3g} GiB, more "
+                              f"than {MEMORY_FRACTION:g} of this machine's memory")
     try:
         with np.load(path, allow_pickle=False) as data:
+            first = {k: data[k] for k in header if k in data.files}
+            _check_header(path, first, kind)
             entries = {k: data[k] for k in data.files}
+    except CheckpointError:
+        raise
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise CheckpointError(f"{path}: not a readable checkpoint ({exc})") from None
+    _check_header(path, entries, kind)
+    return entries
+
+
+def _check_header(path, entries: dict, kind: str) -> None:
     if str(entries.get("format", "")) != FORMAT:
         raise CheckpointError(f"{path}: not an ice-ridge-dem checkpoint")
     version = int(entries.get("format_version", -1))
     if version != FORMAT_VERSION:
         raise CheckpointError(f"{path}: checkpoint format version {version}, this program "
                               f"reads version {FORMAT_VERSION}")
-    if str(entries["kind"]) != kind:
-        raise CheckpointError(f"{path}: checkpoint of a {str(entries['kind'])!r} run, not of a "
+    if str(entries.get("kind", "")) != kind:
+        raise CheckpointError(f"{path}: checkpoint of a {str(entries.get('kind'))!r} run, not of a "
                               f"{kind!r} run")
-    return entries
 
 
 def read_checkpoint(path, kind: str) -> tuple[dict, dict]:

@@ -222,12 +222,86 @@ def _scalar(entries, name, kind, where):
     return arr[()]
 
 
+def npz_directory(path, where: str, error=ValueError,
+                  unreadable: str = "unreadable or corrupted") -> dict:
+    """{entry name: (dtype, shape, uncompressed bytes)} of an ``.npz`` read from its zip
+    directory and each entry's npy header only, no array data (a file can then be refused
+    before it allocates: an extra 3 GB array of zeros compresses to a few MB). ``error``: the
+    exception class raised for an unreadable archive or header."""
+    import zipfile
+
+    from numpy.lib import format as npy_format
+    out = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                if not info.filename.endswith(".npy"):
+                    raise error(f"{where}: unexpected entry {info.filename!r} (an .npz holds "
+                                f".npy arrays only)")
+                with archive.open(info) as f:
+                    version = npy_format.read_magic(f)
+                    if version == (1, 0):
+                        shape, _, dtype = npy_format.read_array_header_1_0(f)
+                    elif version == (2, 0):
+                        shape, _, dtype = npy_format.read_array_header_2_0(f)
+                    else:
+                        raise error(f"{where}: entry {info.filename!r}: npy format version "
+                                    f"{version} not read here")
+                out[info.filename[:-4]] = (dtype, tuple(shape), int(info.file_size))
+    except error:
+        raise
+    except Exception as exc:  # zipfile.BadZipFile, a damaged header, ...
+        raise error(f"{where}: {unreadable} ({type(exc).__name__}: {exc})") from None
+    return out
+
+
+def _check_directory(directory: dict, where: str) -> None:
+    """Names, dtypes and shapes of a ridge file from its npz directory, before any array is
+    read (the same messages as :func:`_validate_arrays`)."""
+    for name, (dtype, _, _) in directory.items():
+        if dtype.hasobject:
+            raise RidgeFileError(f"{where}: unreadable or corrupted (array {name!r} holds "
+                                 f"Python objects: refused without unpickling them)")
+    known = {**REQUIRED_ARRAYS, **OPTIONAL_ARRAYS}
+    unknown = sorted(set(directory) - set(known) - set(_HEADER))
+    if unknown:
+        raise RidgeFileError(f"{where}: unknown array(s) {', '.join(unknown)}; allowed: "
+                             f"{', '.join(known)}")
+    for name in _HEADER:
+        if name in directory and (directory[name][1] != ()
+                                  or directory[name][2] > 16 * 2**20):
+            raise RidgeFileError(f"{where}: entry {name!r} must be one small scalar, got shape "
+                                 f"{directory[name][1]} ({directory[name][2]:,} bytes)")
+    if any(n not in directory for n in ("mass", "vertices", "triangles")):
+        return      # reported by _validate_arrays (missing array(s) ...)
+    n = directory["mass"][1]
+    if len(n) != 1:
+        return
+    from .limits import MAX_PIECES
+    if n[0] > MAX_PIECES:
+        raise RidgeFileError(f"{where}: array 'mass' holds {n[0]:,} bodies, more than a run "
+                             f"takes ({MAX_PIECES:,} pieces)")
+    nv, nt = directory["vertices"][1], directory["triangles"][1]
+    sizes = {"N": n[0], "N1": n[0] + 1, "NV": nv[0] if len(nv) == 2 else -1,
+             "NT": nt[0] if len(nt) == 2 else -1}
+    for name, (kind, shape_sym, _) in known.items():
+        if name not in directory:
+            continue
+        expected = tuple(sizes[s] if isinstance(s, str) else s for s in shape_sym)
+        if directory[name][1] != expected:
+            sym = "(" + ", ".join(map(str, shape_sym)) + ("," if len(shape_sym) == 1 else "") + ")"
+            raise RidgeFileError(f"{where}: array {name!r} has shape {directory[name][1]}, "
+                                 f"expected {sym} = {expected} for N = {sizes['N']} bodies")
+
+
 def load_ridge(path) -> RidgeData:
-    """Read and fully validate a ridge file (``allow_pickle=False``)."""
+    """Read and fully validate a ridge file (``allow_pickle=False``); names, dtypes and shapes
+    are checked from the npz directory and the npy headers before any array is read."""
     path = Path(path)
     where = f"ridge file {str(path)!r}"
     if not path.is_file():
         raise RidgeFileError(f"{where}: no such file")
+    _check_directory(npz_directory(path, where, RidgeFileError), where)
     try:
         with np.load(path, allow_pickle=False) as npz:
             entries = {name: npz[name] for name in npz.files}

@@ -275,3 +275,72 @@ def test_a_sweep_warns_about_ridges_that_ended_at_creation_max_time(tmp_path):
                       r"target: .*creation.max_time.*keel depth"):
         report = run_sweep(sweep, tmp_path / "out", serial=True, quiet=True, summarize=False)
     assert not report.failed and list(report.short_ridges) == sweep.ridge_keys
+
+
+# ------------------------------------------------------------------ resource traps
+def _counting_reads(monkeypatch):
+    from numpy.lib import format as npy_format
+    calls = []
+    real = npy_format.read_array
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(npy_format, "read_array", counted)
+    return calls
+
+
+@pytest.mark.parametrize("edit, words", [
+    ("extra", "unknown array(s) extra_zeros"),
+    ("shape", "array 'density' has shape (7,), expected (N,)"),
+    ("bodies", "array 'mass' holds 2,000,000 bodies"),
+])
+def test_a_ridge_file_is_refused_from_its_directory_before_any_array_is_read(tmp_path,
+                                                                            monkeypatch, edit,
+                                                                            words):
+    """Before: every entry was loaded (a 3.2 MB file with one extra zero array allocated 3.2
+    GB) before the names and shapes were checked."""
+    from dem_core.ridgefile import RidgeFileError, load_ridge
+    source = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
+    with np.load(source, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    if edit == "extra":
+        entries["extra_zeros"] = np.zeros(1000)
+    elif edit == "shape":
+        entries["density"] = np.ones(7)
+    else:
+        entries["mass"] = np.ones(2_000_000)
+    path = tmp_path / "bad.npz"
+    np.savez_compressed(path, **entries)
+    calls = _counting_reads(monkeypatch)
+    with pytest.raises(RidgeFileError, match=re_escape(words)):
+        load_ridge(path)
+    assert calls == []
+    calls.clear()
+    assert load_ridge(source).n_bodies > 0 and calls     # a good file is still read
+
+
+def re_escape(text):
+    import re
+    return re.escape(text)
+
+
+def test_a_checkpoint_is_checked_from_its_directory_before_its_state_is_read(tmp_path,
+                                                                            monkeypatch):
+    """Before: every entry of a checkpoint was loaded before its format and kind were read."""
+    from dem_core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    path = tmp_path / "state.npz"
+    save_checkpoint(path, "punch", "f" * 64, {"x": np.arange(3.0)}, {"steps": np.int64(4)})
+    with np.load(path, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    calls = _counting_reads(monkeypatch)
+    odd = tmp_path / "odd.npz"
+    np.savez(odd, **entries, extra=np.zeros(10))
+    with pytest.raises(CheckpointError, match=r"unexpected entries extra"):
+        load_checkpoint(odd, "punch", "f" * 64)
+    assert calls == []
+    with pytest.raises(CheckpointError, match=r"checkpoint of a 'punch' run, not of a 'ship'"):
+        load_checkpoint(path, "ship", "f" * 64)
+    assert len(calls) <= 4              # only the header entries were read
+    state, run = load_checkpoint(path, "punch", "f" * 64)
+    assert np.array_equal(state["x"], np.arange(3.0)) and int(run["steps"]) == 4
