@@ -87,6 +87,28 @@ SCENE_KINDS = ("ridge", "punch", "ship")
 # 1e12, young_modulus = 1e±300 or center_x = 1e300 out of the engine, where they gave 0 steps,
 # 1e152 steps or NaN statistics; it tightens the field's own bound (the openness at 0 kept).
 # --------------------------------------------------------------------------------------------
+_NAME_FORBIDDEN = set('/\\:*?"<>|')
+
+
+def file_name_problem(name) -> str | None:
+    """Why ``name`` cannot be used as (part of) one file name, or None: a path separator or a
+    character Windows refuses, a control character, '.' or '..', a leading '.' or '-', or more
+    than 200 characters."""
+    if not isinstance(name, str):
+        return "is not a string"
+    if len(name) > 200:
+        return f"has {len(name)} characters (at most 200)"
+    bad = sorted({c for c in name if c in _NAME_FORBIDDEN or ord(c) < 32 or ord(c) == 127})
+    if bad:
+        return f"contains {', '.join(repr(c) for c in bad)} (a path separator or a character " \
+               f"not allowed in file names)"
+    if name.strip() in (".", ".."):
+        return "is a folder reference"
+    if name.startswith((".", "-")):
+        return "starts with '.' or '-'"
+    return None
+
+
 @section("scene")
 class SceneInfo:
     name: str = string(REQUIRED, "scene name, written into outputs")
@@ -99,6 +121,15 @@ class SceneInfo:
     description: str | None = string(None, "free text", optional=True)
     gravity: float = real("m/s^2", 9.81, "gravitational acceleration", **POS,
         physical=(0.1, 100.0))
+
+    def __post_init__(self):
+        # the name becomes part of file names (VTK series, shipped ridges): it must stay one
+        # file name, never a path that leaves its folder (issue 33: "../../ESCAPED")
+        problem = file_name_problem(self.name)
+        if problem:
+            from .scene_fields import fail
+            spec = next(f for f in type(self).FIELDS if f.name == "name")
+            raise fail(spec, f"{self.name!r} {problem}; the name is used in file names")
 
     def has(self, effect: str) -> bool:
         """True when ``effect`` is listed (unknown names raise, to catch typos in code)."""

@@ -344,3 +344,23 @@ def test_a_checkpoint_is_checked_from_its_directory_before_its_state_is_read(tmp
     assert len(calls) <= 4              # only the header entries were read
     state, run = load_checkpoint(path, "punch", "f" * 64)
     assert np.array_equal(state["x"], np.arange(3.0)) and int(run["steps"]) == 4
+
+
+# ------------------------------------------------------------------ escapes
+@pytest.mark.parametrize("name", ["../../ESCAPED", "a/b", "..", ".hidden", "x\\ny", "c:d"])
+def test_a_scene_name_that_is_not_one_file_name_is_refused(tmp_path, capsys, name):
+    """Before: scene.name = "../../ESCAPED" made `ridge build --vtk` write outside its folder."""
+    import json
+    from test_cli_build_punch import SCENE
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    scene = work / "s.toml"
+    lines = SCENE.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith("name = "))
+    lines[i] = f"name = {json.dumps(name)}"
+    scene.write_text("\n".join(lines) + "\n")
+    assert cli.main(["build", str(scene), "-o", str(work / "r.npz"), "--vtk",
+                     str(work / "vtk"), "-q"]) == 2
+    one_line(capsys.readouterr().err, "ridge build: error: scene file ", "s.toml': scene.name: ",
+             "the name is used in file names")
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a", "b", "s.toml"]
