@@ -375,7 +375,8 @@ def read_punch_csv(path) -> dict:
     from pathlib import Path
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"punch CSV {str(path)!r}: no such file")
+        from .errors import not_a_file
+        raise ValueError(f"punch CSV {str(path)!r}: {not_a_file(path)}")
     with open(path, encoding="utf-8") as fh:
         lines = [ln for ln in fh if not ln.startswith("#")]
     reader = csv.reader(lines)

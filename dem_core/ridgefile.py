@@ -300,7 +300,8 @@ def load_ridge(path) -> RidgeData:
     path = Path(path)
     where = f"ridge file {str(path)!r}"
     if not path.is_file():
-        raise RidgeFileError(f"{where}: no such file")
+        from .errors import not_a_file
+        raise RidgeFileError(f"{where}: {not_a_file(path)}")
     _check_directory(npz_directory(path, where, RidgeFileError), where)
     try:
         with np.load(path, allow_pickle=False) as npz:

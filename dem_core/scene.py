@@ -689,7 +689,8 @@ def load_scene(path) -> Scene:
     """Read and validate a scene TOML file. Raises SceneError (a ValueError) with one message."""
     path = Path(path)
     if not path.is_file():
-        raise SceneError(f"scene file {str(path)!r}: no such file")
+        from .errors import not_a_file
+        raise SceneError(f"scene file {str(path)!r}: {not_a_file(path)}")
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)

@@ -80,7 +80,8 @@ def read_mesh(path):
 
     path = Path(path)
     if not path.is_file():
-        raise MeshError(f"hull mesh {str(path)!r}: no such file")
+        from dem_core.errors import not_a_file
+        raise MeshError(f"hull mesh {str(path)!r}: {not_a_file(path)}")
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
     except Exception as exc:  # trimesh raises assorted types on unknown or malformed files

@@ -379,7 +379,8 @@ def load_sweep(path, *, allow_large: bool = False) -> Sweep:
     scene is resolved) unless ``allow_large``."""
     path = Path(path)
     if not path.is_file():
-        raise SweepError(f"sweep file {str(path)!r}: no such file")
+        from dem_core.errors import not_a_file
+        raise SweepError(f"sweep file {str(path)!r}: {not_a_file(path)}")
     try:
         text = path.read_text(encoding="utf-8")
         data = tomllib.loads(text)

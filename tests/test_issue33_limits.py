@@ -364,3 +364,29 @@ def test_a_scene_name_that_is_not_one_file_name_is_refused(tmp_path, capsys, nam
     one_line(capsys.readouterr().err, "ridge build: error: scene file ", "s.toml': scene.name: ",
              "the name is used in file names")
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["a", "b", "s.toml"]
+
+
+# ------------------------------------------------------------------ causes in the user's words
+def _odd_paths(tmp_path):
+    folder = tmp_path / "folder.toml"
+    folder.mkdir()
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    loop = tmp_path / "loop.toml"
+    os.symlink(loop, loop)
+    dangling = tmp_path / "dangling.toml"
+    os.symlink(tmp_path / "gone.toml", dangling)
+    return [(folder, "a folder, not a file"), (fifo, "a named pipe (FIFO), not a regular file"),
+            (loop, "a symbolic link loop"), (dangling, "a symbolic link to "),
+            (tmp_path / "none.toml", "no such file")]
+
+
+def test_a_path_that_is_not_a_file_says_what_it_is(tmp_path, capsys):
+    """Before: "no such file" for a folder, a FIFO and a symlink loop alike."""
+    for path, words in _odd_paths(tmp_path):
+        assert cli.main(["ship", str(path), "-o", str(tmp_path / "o.csv"), "-q"]) == 2
+        one_line(capsys.readouterr().err, f"scene file {str(path)!r}: {words}")
+        assert cli.main(["ship", str(SHIP_SMALL), "--ridge", str(path), "-o",
+                         str(tmp_path / "o.csv"), "-q"]) == 2
+        one_line(capsys.readouterr().err, f"ridge file {str(path)!r}: {words}")
+    assert not (tmp_path / "o.csv").exists()
