@@ -215,6 +215,7 @@ class WorldBuilder:
         self._omega_world = []
         self._density = []
         self._young = []
+        self._labels = {}       # body index -> its name in errors (structure parts)
         self._friction = []
         self._rubble = []
         self._struct = []          # -1 for dynamic
@@ -265,14 +266,20 @@ class WorldBuilder:
 
     def add_structure(self, parts, *, position, young_modulus, friction, orientation=None,
                       velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
-                      name="structure") -> int:
+                      name="structure", part_labels=None) -> int:
         """Add a prescribed-motion structure made of convex ``parts`` (list of (k,3) vertex
         arrays, m, in the structure frame); world points = position + R(orientation)·part.
         velocity m/s and angular_velocity rad/s (world frame) of the pose point. Forces and
         moments (about the pose point) are reported per structure. Returns the structure index.
+        ``part_labels``: what each part is called in an error about its geometry (default
+        "<name> part <k>"), instead of its index among all bodies.
         """
         if len(parts) == 0:
             raise ValueError("parts: need at least one convex part")
+        if part_labels is None:
+            part_labels = [f"{name} part {k}" for k in range(len(parts))]
+        if len(part_labels) != len(parts):
+            raise ValueError(f"part_labels: {len(part_labels)} labels for {len(parts)} parts")
         s = len(self._structs)
         self._structs.append(dict(position=_vec3("position", position),
                                   orientation=_unit_quaternion("orientation", orientation),
@@ -281,7 +288,8 @@ class WorldBuilder:
                                   name=str(name)))
         young_modulus = _positive("young_modulus", young_modulus, "Pa")
         friction = _nonneg("friction", friction)
-        for part in parts:
+        for part, label in zip(parts, part_labels):
+            self._labels[len(self._vertices)] = str(label)
             self._append(np.asarray(part, dtype=float), np.zeros(3), _IDENTITY_Q.copy(),
                          np.zeros(3), np.zeros(3), 1.0, young_modulus, friction, False, s, None)
         return s
@@ -327,7 +335,17 @@ class WorldBuilder:
         if not self._vertices:
             raise ValueError("WorldBuilder: add at least one body before build()")
         n = len(self._vertices)
-        raw = pack_polyhedra(self._vertices)
+        try:
+            raw = pack_polyhedra(self._vertices)
+        except ValueError as exc:
+            # name the body as the caller knows it (a hull part), not by its index in the list
+            import re
+            m = re.match(r"list_of_vertex_arrays\[(\d+)\]: (.*)", str(exc), re.S)
+            if m is None:
+                raise
+            i = int(m.group(1))
+            label = self._labels.get(i, f"body {i}")
+            raise ValueError(f"{label}: {m.group(2)}") from None
         vol, centroid, inertia, area = batched_mass_properties(
             raw.vertices, raw.vert_offset, raw.triangles, raw.tri_offset)
         for i, given in enumerate(self._unit_inertia):

@@ -217,7 +217,9 @@ class RidgeForceElement(Component):
         self.structure = builder.add_structure(
             [part.vertices for part in hull.parts], position=(x0, y0, z0),
             young_modulus=scene.ship.young_modulus, friction=scene.ship.friction_coefficient,
-            name="hull")
+            name="hull", part_labels=[
+                f"ship hull part {k} ({part.name!r}" + (f", {part.file}" if part.file else "")
+                + ")" for k, part in enumerate(hull.parts)])
         world = builder.build()
         overrides = {}
         if self.p["frac"] > 0.0:

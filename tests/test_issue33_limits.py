@@ -390,3 +390,38 @@ def test_a_path_that_is_not_a_file_says_what_it_is(tmp_path, capsys):
                          str(tmp_path / "o.csv"), "-q"]) == 2
         one_line(capsys.readouterr().err, f"ridge file {str(path)!r}: {words}")
     assert not (tmp_path / "o.csv").exists()
+
+
+def test_a_bad_hull_part_is_named_as_a_hull_part_not_as_a_list_index():
+    """Before: 'list_of_vertex_arrays[167]: ...' (its index among the ridge's 163 pieces and
+    the hull's parts)."""
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import load_scene
+    from fmu_ridge.ridge_element import RidgeForceElement
+    from models.hull import Hull, HullPart, scene_hull
+    scene = load_scene(SHIP_SMALL)
+    ridge = load_ridge(REPO_ROOT / "scenes" / "ridges" / "ship_small.npz")
+    hull = scene_hull(scene.ship)
+    flat = hull.parts[2].vertices.copy()
+    flat[:, 1] = 0.0                                   # a part squashed flat
+    parts = list(hull.parts)
+    parts[2] = HullPart(parts[2].name, flat, parts[2].triangles, file="midbody.obj")
+    element = RidgeForceElement.from_scene(scene, ridge, Hull(parts))
+    with pytest.raises(ValueError) as caught:
+        element.prepare()
+    text = str(caught.value)
+    assert text.startswith("ship hull part 2 ('midbody', midbody.obj): degenerate"), text
+    assert "list_of_vertex_arrays" not in text
+
+
+def test_world_builder_names_structure_parts_by_default():
+    from dem_core.world import WorldBuilder
+    wb = WorldBuilder()
+    wb.add_body(box(0.05, 0.05, 0.02), position=(0.0, 0, -0.05), density=900.0,
+                young_modulus=1e5, friction=0.5)
+    flat = box(0.1, 0.1, 0.1)
+    flat[:, 2] = 0.0
+    wb.add_structure([box(0.1, 0.1, 0.1), flat], position=(1.0, 0, 0), young_modulus=1e5,
+                     friction=0.5, name="punch")
+    with pytest.raises(ValueError, match=r"^punch part 1: degenerate"):
+        wb.build()
