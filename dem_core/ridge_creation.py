@@ -531,7 +531,9 @@ def _reverse(creation: Creation, state: CreationState, cause: str, distance: flo
     factor = reversal_speed(creation.scene) / c.plane_speed
     state.speed_factor = np.full(2, factor)
     creation.set_plane_speeds(state.speed_factor, direction=-1.0)
-    sim.set_plane(creation.floor, velocity=(0.0, 0.0, -factor * c.plane_speed))   # away too
+    # the floor stays: moving away, it let the squeezed pack follow it below the keel
+    # (punch_small, seeds 1-3: keel depth +8..+10 %)
+    sim.set_plane(creation.floor, velocity=(0.0, 0.0, 0.0))
     state.phase, state.t_reverse = "reversed", sim.time
     state.profile_at_reversal = ridge_profile_statistics(creation.world, creation.scene,
                                                          d_max=creation.grid["d_max"])

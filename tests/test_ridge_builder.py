@@ -37,6 +37,9 @@ seed = 1
 plane_speed = 0.05
 reversal_duration = 2.0
 max_time = 12.0
+# with the rubble's full friction these ~90 plates hold the planes at their force limit 1.8 cm
+# short of the width (a stall reversal); the easing lets them reach it
+friction_floor = 0.1
 
 {SMALL_PUNCH}
 
@@ -238,15 +241,17 @@ def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
 
 
 def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_scene):
-    """creation.friction_floor: by default (1) the rubble keeps the scene's mu all through the
-    compaction; a floor below 1 eases it while the planes are held, never below floor x mu."""
+    """creation.friction_floor: the eased friction never drops below floor x mu; with 1 (the
+    default) the rubble keeps the scene's mu all through the compaction."""
     mu = tiny_scene.ridge.friction_coefficient
-    assert tiny_scene.creation.friction_floor == 1.0
-    assert all(b.stats["min_compaction_friction"] == mu for b in builds.values())
-    eased_scene = dataclasses.replace(
-        tiny_scene, creation=dataclasses.replace(tiny_scene.creation, friction_floor=0.1))
-    st = build_ridge(eased_scene, seed=SEEDS[0]).stats
-    assert 0.1 * mu - 1e-12 <= st["min_compaction_friction"] < mu
+    floor = tiny_scene.creation.friction_floor
+    eased = [b.stats["min_compaction_friction"] for b in builds.values()]
+    assert all(floor * mu - 1e-12 <= f < mu for f in eased)
+    assert load_scene(scenes.scene_path("punch_small.toml")).creation.friction_floor == 1.0
+    no_easing = dataclasses.replace(
+        tiny_scene, creation=dataclasses.replace(tiny_scene.creation, friction_floor=1.0))
+    st = build_ridge(no_easing, seed=SEEDS[0]).stats
+    assert st["min_compaction_friction"] == mu
 
 
 def test_same_seed_same_ridge_and_other_seed_differs(tiny_scene):
