@@ -119,7 +119,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              checkpoint_interval: float = 600.0, frac: float | None = None,
              sleep_speed: float | None = None,
              contact_reuse: float | None = None, allow_large: bool = False,
-             views=None) -> ShipResult:
+             views=None, force: bool = False) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
@@ -136,6 +136,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     A run of more DEM steps than :data:`dem_core.limits.MAX_STEPS` (ship.max_time / the DEM
     step), or of more communication steps (ship.max_time / ``step``; with ``tolerance``
     / (``step`` / 1024)), is refused before it starts (RunLimitError) unless ``allow_large``.
+    ``force``: the ridge FMU uses its ridge file even if it was built for another ridge (its
+    parameter check_ridge = 0; the caller checked or forced it, as ``ridge ship --force``).
     ``views``: a :class:`cosim.ship_views.ViewOptions` (VTK series, views, animation of the
     rubble and the hull; monolithic and cosim), written by the end of the run; what it wrote is
     in ``info["views"]``."""
@@ -212,9 +214,10 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
                     _default_frame_steps(scene) * element.dem_dt_max / step))
                 recorder = _recorder(views, scene, element, every)
             del element
+        fmu_overrides = dict(overrides, check_ridge=0) if force else overrides
         columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
-                                  tolerance, end_time, end_x, progress, fmu_dir, fmus, overrides,
-                                  recorder)
+                                  tolerance, end_time, end_x, progress, fmu_dir, fmus,
+                                  fmu_overrides, recorder)
         if recorder is not None:
             info["views"] = recorder.write()
     columns = _truncate(columns, end_x)

@@ -153,6 +153,10 @@ class RidgeForceElement(Component):
                   "ridge.contact_reuse, 0 = off", low=-1.0, high=1.0),
         Parameter("max_dem_dt", 0.0, "s", "upper bound of the DEM time step; 0 = none",
                   low=0.0, high=1.0),
+        Parameter("check_ridge", 1, "1", "1: refuse (at instantiation) a ridge_file built for "
+                  "another ridge than scene_file's, or away from the ship's path "
+                  "(dem_core.ridgefile.check_ridge_for_scene); 0: use it anyway (ridge ship "
+                  "--force)", low=0, high=1, type=int),
         Parameter("max_dem_steps", MAX_STEPS, "1", "most DEM steps one communication step may "
                   "take: a longer step is refused (the FMU answers fmi2Discard) before any DEM "
                   "step is taken; default the run limit of the CLI (dem_core.limits.MAX_STEPS)",
@@ -196,6 +200,13 @@ class RidgeForceElement(Component):
             scene = load_scene(self.p["scene_file"])
             ridge = load_ridge(self.p["ridge_file"])
             hull = None
+            if int(self.p["check_ridge"]) and scene.ship is not None:
+                # the FMU's own files: an edited resources/scene.toml, or a ridge_file of
+                # another scene, is refused here rather than stepped silently
+                from dem_core.ridgefile import check_ridge_for_scene
+                check_ridge_for_scene(scene, ridge, f"parameter ridge_file {self.p['ridge_file']!r}"
+                                      f" (for scene_file {self.p['scene_file']!r}; parameter "
+                                      f"check_ridge = 0 uses it anyway)")
         if scene.ship is None:
             raise ValueError(f"scene {scene.name!r} is of kind {scene.kind!r}; the ridge element "
                              f"needs a ship scene ([ship] section)")

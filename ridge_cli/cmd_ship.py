@@ -251,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
                               fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
                               frac=args.frac, sleep_speed=args.sleep_speed,
                               contact_reuse=args.contact_reuse,
-                              allow_large=args.allow_large, views=views)
+                              allow_large=args.allow_large, views=views, force=args.force)
         _write_outputs(args, scene, result, coupling, fmus, end, staged)
         out.commit()
     info = result.info

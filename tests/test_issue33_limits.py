@@ -425,3 +425,43 @@ def test_world_builder_names_structure_parts_by_default():
                      friction=0.5, name="punch")
     with pytest.raises(ValueError, match=r"^punch part 1: degenerate"):
         wb.build()
+
+
+def test_the_ridge_fmu_checks_its_ridge_against_its_scene(tmp_path, capsys):
+    """Before: a ridge FMU packed with another scene's ridge (or with an edited
+    resources/scene.toml) stepped silently."""
+    from fmpy.fmi1 import FMICallException
+    from fmu_ridge.build import build_ridge_fmu
+    from test_ridge_fmu import Ridge
+    scene = tmp_path / "ship.toml"
+    scene.write_text(SHIP_SMALL.read_text().replace("keel_height = 0.20", "keel_height = 0.25"))
+    path = build_ridge_fmu(scene, REPO_ROOT / "scenes" / "ridges" / "ship_small.npz",
+                           tmp_path / "Ridge.fmu")
+    capsys.readouterr()
+    with pytest.raises(FMICallException):   # at initialisation (fmpy raises at the next call)
+        bad = Ridge(path)
+        try:
+            bad.step(-2.30 + 0.37 * 0.004)
+        finally:
+            bad.close()
+    err = capsys.readouterr()
+    text = err.out + err.err
+    assert "ridge.keel_height = 0.2 there, 0.25 here" in text and "check_ridge = 0" in text
+    fmu = Ridge(path, parameters={"check_ridge": 0})      # what ridge ship --force sets
+    try:
+        fmu.step(-2.30 + 0.37 * 0.004)
+    finally:
+        fmu.close()
+
+
+def test_ridge_ship_force_reaches_the_ridge_fmu(tmp_path):
+    """ridge ship --force --mode cosim: the ridge FMU must not refuse what --force accepted."""
+    from cosim.ship_run import run_ship
+    from dem_core.scene import load_scene
+    scene_file = tmp_path / "ship.toml"
+    scene_file.write_text(SHIP_SMALL.read_text().replace("keel_height = 0.20",
+                                                         "keel_height = 0.25"))
+    scene = load_scene(scene_file)
+    ridge = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
+    result = run_ship(scene, ridge, mode="cosim", step=0.01, max_time=0.02, force=True)
+    assert len(result.columns["time"]) >= 2
