@@ -73,6 +73,30 @@ def _warnings_as_lines(command: str):
         warnings.showwarning = old
 
 
+#: the options of the commands that name files they write
+_OUTPUT_OPTIONS = (("output", "-o/--output"), ("plot", "--plot"), ("ssp", "--ssp"),
+                   ("vtk", "--vtk"), ("views", "--views"), ("animation", "--animation"),
+                   ("checkpoint", "--checkpoint"))
+
+
+def _os_error_line(exc: OSError, args) -> str:
+    """One line for an OSError: a full disk (or quota) names the device's file or, when the
+    error carries none (a write() into an open file), the outputs the command was writing."""
+    import errno
+    import os
+    if exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1)):
+        what = exc.strerror or ("No space left on device" if exc.errno == errno.ENOSPC
+                                else "Disk quota exceeded")
+        if exc.filename:
+            return f"{what} writing {os.fspath(exc.filename)!r}; free space there and rerun"
+        outs = [f"{flag} {os.fspath(getattr(args, name))}" for name, flag in _OUTPUT_OPTIONS
+                if getattr(args, name, None) is not None]
+        where = f" while writing {', '.join(outs)}" if outs else ""
+        return (f"{what}{where} (the temporary folder, {os.environ.get('TMPDIR', '/tmp')}, "
+                f"may be the full one); nothing was written; free space and rerun")
+    return _one_line(exc)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command. Exit status: 0 done; 2 invalid input (scene, options, files, a run
     refused before it starts); 1 a run that could not go on (SimulationError, CosimError, a
@@ -122,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise
             return fail(_one_line(exc), 1)
         except OSError as exc:              # an output that cannot be written, disk full, ...
-            return fail(_one_line(exc), 1)
+            return fail(_os_error_line(exc, args), 1)
 
 
 if __name__ == "__main__":

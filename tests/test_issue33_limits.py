@@ -465,3 +465,18 @@ def test_ridge_ship_force_reaches_the_ridge_fmu(tmp_path):
     ridge = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
     result = run_ship(scene, ridge, mode="cosim", step=0.01, max_time=0.02, force=True)
     assert len(result.columns["time"]) >= 2
+
+
+def test_a_full_disk_names_the_outputs(tmp_path, capsys, monkeypatch):
+    """Before: '[Errno 28] No space left on device' without the file it was writing."""
+    import errno
+
+    import ridge_cli.cmd_rubble as rubble
+
+    def full(args):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(rubble, "run", full)
+    out = tmp_path / "r.png"
+    assert cli.main(["rubble", "--n", "5", "-o", str(out)]) == 1
+    one_line(capsys.readouterr().err, "ridge rubble: error: No space left on device while "
+             f"writing -o/--output {out}", "nothing was written; free space and rerun")
