@@ -809,7 +809,20 @@ class ComponentSlave(Fmi2Slave):
         host NULL); without the shim the returned state names the cause and fmi2SetFMUstate
         refuses it.  Never raises: an exception would be fmi2Fatal (see _guard_fmi_call)."""
         try:
-            with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as archive:
+            raw = bytes(data)
+            # from the zip directory first: this FMU writes its states uncompressed, so arrays
+            # that would take more than the buffer's own size are refused before they are read
+            # (a few compressed MB that expand to GB); no object arrays
+            from dem_core.ridgefile import npz_directory
+            directory = npz_directory(io.BytesIO(raw), "the state")
+            total = sum(size for _, _, size in directory.values())
+            if total > 2 * len(raw) + 2**20:
+                raise ValueError(f"its arrays would take {total:,} bytes, more than the "
+                                 f"{len(raw):,} bytes of the serialized state")
+            odd = [name for name, (dtype, _, _) in directory.items() if dtype.hasobject]
+            if odd:
+                raise ValueError(f"entry {odd[0]!r} holds Python objects")
+            with np.load(io.BytesIO(raw), allow_pickle=False) as archive:
                 state = {key: archive[key] for key in archive.files}
             cls._checked_state(state)
             return state

@@ -480,3 +480,23 @@ def test_a_full_disk_names_the_outputs(tmp_path, capsys, monkeypatch):
     assert cli.main(["rubble", "--n", "5", "-o", str(out)]) == 1
     one_line(capsys.readouterr().err, "ridge rubble: error: No space left on device while "
              f"writing -o/--output {out}", "nothing was written; free space and rerun")
+
+
+def test_a_serialized_fmu_state_is_checked_from_its_directory_before_it_is_read(monkeypatch):
+    """Before: every entry of a serialized state was read before it was checked (a few
+    compressed MB could expand to GB)."""
+    import io
+
+    from models.fmu_catalog import SHIP_COMPONENTS
+    from models.fmu_runtime import ComponentSlave
+
+    class Slave(ComponentSlave):
+        component_path = SHIP_COMPONENTS[0]
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **{"s.format": np.array("x"), "big": np.zeros(4_000_000)})
+    blob = buffer.getvalue()
+    assert len(blob) < 100_000
+    calls = _counting_reads(monkeypatch)
+    state = Slave._fmu_state_from_bytes(blob)
+    assert str(state["s.format"]) == "invalid" and calls == []
+    assert "its arrays would take 32,000,260 bytes, more than the" in str(state["s.error"])
