@@ -80,6 +80,15 @@ class {slave}(_fmu_runtime.ComponentSlave):
     parameter_start = {parameter_start}
     input_start = {input_start}
     experiment = {experiment}
+
+
+# pythonfmu 0.7.0's loader (findClass) runs this script again on every fmi2Instantiate, in the
+# globals of the module first imported under this name in the process (sys.modules: every FMU
+# of one component shares the module name) with a fresh locals dict, and then takes the slave
+# class from that module.  Bind this FMU's class there, or an instance would get the class of
+# the first FMU of this component loaded in the process: its start values (e.g. another
+# Hydrostatics FMU's table_file), input start values and experiment.
+globals()["{slave}"] = {slave}
 '''
 
 def _validated_parameter_start(cls: type[Component], parameter_defaults) -> dict:
