@@ -95,9 +95,10 @@ Procedure, continued (every choice the source leaves open is marked "assumed"):
    "fill", assumed: the planes and the floor are a mould of the profile) while the rubble
    settles into the keel: until the keel depth (the P95 of :mod:`dem_core.ridge_profile`)
    reaches 99 % of keel_height, or has not deepened by a quarter rubble thickness for 1 s, or
-   for 5 s at most. Then they reverse (§4.1, Fig. 34): planes and floor move outward at
+   for 5 s at most. Then they reverse (§4.1, Fig. 34): the planes move outward at
    plane_speed but (assumed) no faster than one rubble thickness over the reversal_duration
-   (:func:`reversal_speed`), so the squeezed pack relaxes without flowing after them: at
+   (:func:`reversal_speed`), and the floor stays (moving away, it let the squeezed pack follow
+   it: punch_small keel depth +8..+10 %), so the pack relaxes without flowing after them: at
    plane_speed for 2 s the buoyant pieces rode up the retreating planes and the keel's lower
    half widened (steep box scene: +20 % at half depth, +37 % at 3/4 depth; the tiny scene:
    keel width +0.05..+0.12 m). The source reverses at the width at once, at its plane speed.
