@@ -262,6 +262,8 @@ def _check_directory(directory: dict, where: str) -> None:
         if dtype.hasobject:
             raise RidgeFileError(f"{where}: unreadable or corrupted (array {name!r} holds "
                                  f"Python objects: refused without unpickling them)")
+    if "format" not in directory:      # another .npz: say that first, not its arrays
+        raise RidgeFileError(f"{where}: missing entry 'format'; not a ridge file")
     known = {**REQUIRED_ARRAYS, **OPTIONAL_ARRAYS}
     unknown = sorted(set(directory) - set(known) - set(_HEADER))
     if unknown:
