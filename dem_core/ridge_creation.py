@@ -514,13 +514,11 @@ def _plane_speed_factors(creation: Creation, state: CreationState):
     if sim.time - state.t_worst >= _CRUSH_GROWTH_TIME:
         state.crush_growing = worst > state.worst_overlap + _CRUSH_GROWTH
         state.worst_overlap, state.t_worst = worst, sim.time
-    growing = state.crush_growing
-    crush_held = (worst > _CRUSH_RETREAT * creation.guard_limit
-                  or (growing and worst > _CRUSH_HOLD * creation.guard_limit))
+    retreat = worst > _CRUSH_RETREAT * creation.guard_limit
+    crush_held = retreat or (state.crush_growing and worst > _CRUSH_HOLD * creation.guard_limit)
     if crush_held:
         state.crush_hold_count += 1
-        new_factor[:] = (-_RETREAT_SPEED_FACTOR if worst > _CRUSH_RETREAT * creation.guard_limit
-                         else 0.0)
+        new_factor[:] = -_RETREAT_SPEED_FACTOR if retreat else 0.0
     return new_factor, crush_held
 
 

@@ -504,9 +504,6 @@ class ComponentSlave(Fmi2Slave):
     def enter_initialization_mode(self):
         self._in_initialization = True
 
-    def terminate(self):
-        pass
-
     def exit_initialization_mode(self):
         if self._failure is None and not self._component_current:
             self._build_and_initialize()
