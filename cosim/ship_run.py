@@ -547,7 +547,7 @@ def build_ship_fmus(scene, ridge_path, out_dir, *, coupling: str = "gauss-seidel
     if "level_ice" in effects:
         paths["level_ice"] = build_fmu(COMPONENT_PATHS[scene.ship.level_ice_model], out_dir,
                                        parameter_defaults=values["level_ice"])
-    if "open_water" in effects or "level_ice" not in effects:
+    if "open_water" in effects:
         paths["open_water"] = build_fmu(COMPONENT_PATHS["open_water"], out_dir,
                                         parameter_defaults=values["open_water"])
     if "propeller" in effects:

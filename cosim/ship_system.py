@@ -3,8 +3,8 @@ scene, and the monolithic reference system (same classes, no FMU boundary).
 
 Effects (scene names) → components (``models.system.assemble_ship_system`` names):
 ``hydrostatics`` → ``hydrostatics`` (with gravity), ``level_ice`` → ``level_ice`` (fitted or
-Lindqvist, ``ship.level_ice_model``), ``open_water_resistance`` → ``open_water`` (also used when
-``level_ice`` is off), ``propeller`` → ``propeller``, ``ridge_contact`` → ``ridge`` (the DEM
+Lindqvist, ``ship.level_ice_model``), ``open_water_resistance`` → ``open_water`` (only when listed:
+the fitted level-ice curve already includes open water), ``propeller`` → ``propeller``, ``ridge_contact`` → ``ridge`` (the DEM
 ridge, :class:`fmu_ridge.ridge_element.RidgeForceElement`). A scene without ``ridge_contact``
 has no DEM at all.
 """
@@ -98,7 +98,7 @@ def propeller_rate(scene, params: dict | None = None) -> float:
     if "level_ice" in effects:
         cls = FittedIceResistance if params["level_ice_model"] == "fitted" else LevelIceResistance
         resistance += cls(**params["level_ice"]).resistance(speed)
-    if "open_water" in effects or "level_ice" not in effects:
+    if "open_water" in effects:
         resistance += OpenWaterResistance(**params["open_water"]).resistance(speed)
     p = params["propeller"]
     curve = (load_open_water_csv(p["curve_csv"]) if p["curve_csv"]

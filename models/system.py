@@ -224,8 +224,9 @@ def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, 
     * ``hydrostatics``: ``models.hydrostatics.Hydrostatics`` (hull engineer's component).
     * ``level_ice``: :class:`~models.level_ice.FittedIceResistance` (Table 9 default) or, with
       ``params["level_ice_model"] = "lindqvist"``, :class:`~models.level_ice.LevelIceResistance`.
-    * ``open_water``: :class:`~models.open_water.OpenWaterResistance`, used when ``level_ice`` is
-      off (the fitted curve already includes open water) or when ``open_water`` is listed.
+    * ``open_water``: :class:`~models.open_water.OpenWaterResistance`, only when ``open_water``
+      is listed (scene effect ``open_water_resistance``; the fitted level-ice curve already
+      includes open water). No effect, no component: ``effects = []`` gives the bare body.
     * ``propeller``: :class:`~models.propeller.Propeller`; its rate ``params["n"]`` [rev/s]
       (default: the Table 9 self-propulsion rate at 0.37 m/s) drives input ``propeller.n``.
     * ``ridge``: the caller passes the instance in ``components["ridge"]`` (a force element
@@ -274,7 +275,7 @@ def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, 
         if model not in ("fitted", "lindqvist"):
             raise ValueError(f"params['level_ice_model'] = {model!r} must be 'fitted' or 'lindqvist'")
         force_element("level_ice", FittedIceResistance if model == "fitted" else LevelIceResistance)
-    if "open_water" in effects or "level_ice" not in effects:
+    if "open_water" in effects:
         force_element("open_water", OpenWaterResistance)
     if "propeller" in effects:
         force_element("propeller", Propeller)

@@ -124,3 +124,27 @@ def test_no_friction_the_block_slides_down_a_gentle_incline_at_g_sin_theta():
         samples.append((sim.time, float(sim.world.velocity[0] @ down)))
     t, v = np.array(samples[2:]).T
     assert np.polyfit(t, v, 1)[0] == pytest.approx(G * math.sin(math.radians(theta)), rel=1e-2)
+
+
+def test_ship_scene_without_effects_gets_no_resistance_at_all(tmp_path):
+    """effects = [] on a ship: only the listed effects act, so no open-water resistance either
+    (before: open water was added whenever level_ice was missing). The bare body then coasts:
+    x(t) = x0 + vx0 t exactly, every force column zero."""
+    from cosim.ship_run import run_ship
+    source = open("scenes/ship_small.toml").read()
+    start = source.index("effects = [")
+    end = source.index("]", start) + 1
+    path = tmp_path / "bare.toml"
+    path.write_text(source[:start] + "effects = []" + source[end:])
+    scene = load_scene(path)
+    assert scene.effects == () or list(scene.effects) == []
+    assert ship_effects(scene) == set()
+    assert set(assemble_ship_system(set()).components) == {"ship"}
+    assert set(assemble_ship_system({"propeller"}, {"n": 5.0}).components) == {"ship", "propeller"}
+    result = run_ship(scene, None, mode="monolithic", max_time=0.5)
+    c = result.columns
+    for column in ("open_water_fx", "level_ice_fx", "propeller_fx", "ridge_fx", "hydrostatics_fz"):
+        assert not np.any(c[column]), column
+    vx0 = c["vx"][0]
+    assert vx0 > 0 and np.all(c["vx"] == vx0)
+    np.testing.assert_allclose(c["x"] - c["x"][0], vx0 * (c["time"] - c["time"][0]), atol=1e-12)

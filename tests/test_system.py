@@ -47,7 +47,7 @@ class LinearHydrostaticSpring(Component):
 
 
 def test_assembly_builds_only_needed_components():
-    assert set(assemble_ship_system({"propeller"}, {"n": 5.0}).components) == {
+    assert set(assemble_ship_system({"propeller", "open_water"}, {"n": 5.0}).components) == {
         "ship", "open_water", "propeller"}
     assert set(assemble_ship_system({"level_ice", "propeller"}).components) == {
         "ship", "level_ice", "propeller"}
@@ -67,7 +67,7 @@ def test_assembly_builds_only_needed_components():
 def test_open_water_run_settles_at_the_self_propulsion_root(tmp_path):
     n = 8.0
     v_root = brentq(lambda v: net_thrust(v, n) - ittc_resistance(v), 0.05, 2.5, xtol=1e-14)
-    system = assemble_ship_system({"propeller"}, {"n": n}, h=0.05)
+    system = assemble_ship_system({"propeller", "open_water"}, {"n": n}, h=0.05)
     system.record(["ship.state.vx", "propeller.thrust", "open_water.force.fx", "ship.state.x"])
     res = system.run(600.0)
     # time constant (m + a11) / (dR/dv - dT_net/dv) ≈ 20 s: after 600 s the transient is e^-30
