@@ -1,6 +1,6 @@
 """Run control against hostile input (issue 19): refuse runs that cannot finish or that would
 allocate without bound, warn about a sliver that cuts the time step, and stop a run at Ctrl-C
-only at a consistent state (so a checkpoint can be written there).
+or SIGTERM only at a consistent state (so a checkpoint can be written there).
 
 Limits (each names the figure, the limit and the override):
 
@@ -24,7 +24,8 @@ __all__ = ["RunLimitError", "MAX_PIECES", "MAX_STEPS", "BYTES_PER_PIECE", "MEMOR
            "MIN_DT", "MAX_TASKS", "MAX_WORKERS_PER_CORE", "check_tasks", "check_workers",
            "machine_cores", "time_step_sliver",
            "SLIVER_RATIO",
-           "deferred_interrupt", "interrupt_requested", "RunInterrupted"]
+           "deferred_interrupt", "interrupt_requested", "RunInterrupted", "SignalInterrupt",
+           "STOP_SIGNALS", "stop_signals_raise"]
 
 MAX_PIECES = 1_000_000
 MAX_STEPS = 100_000_000
@@ -188,40 +189,82 @@ def time_step_sliver(sim):
     return None
 
 
-class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C, taken at a consistent state; ``checkpoint`` is the file saved there (or None)."""
+#: the signals a run takes as a request to stop: Ctrl-C and what schedulers, ``timeout`` and
+#: ``docker stop`` send
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __init__(self, time: float, checkpoint=None):
+
+class SignalInterrupt(KeyboardInterrupt):
+    """A stop signal (SIGINT or SIGTERM) taken at once: outside a run loop, or the second one.
+    A KeyboardInterrupt, so every ``with`` (temporary folders, FMU instances) unwinds."""
+
+    def __init__(self, signum: int = signal.SIGINT):
+        self.signum = int(signum)
+        super().__init__(signal.Signals(self.signum).name)
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM, taken at a consistent state; ``checkpoint`` is the file saved there
+    (or None); ``signum`` the signal (by default the one :func:`deferred_interrupt` took)."""
+
+    def __init__(self, time: float, checkpoint=None, signum: int | None = None):
         self.time = float(time)
         self.checkpoint = checkpoint
+        self.signum = int(signum if signum is not None else (_SIGNUM[0] or signal.SIGINT))
         super().__init__(f"interrupted at t = {self.time:.6g} s")
 
 
 _REQUESTED = threading.Event()
+_SIGNUM = [0]
+
+
+def _raise_at_once(signum, frame):
+    raise SignalInterrupt(signum)
+
+
+@contextlib.contextmanager
+def stop_signals_raise():
+    """While active (main thread only), SIGTERM, like Ctrl-C, raises a KeyboardInterrupt
+    (:class:`SignalInterrupt`) instead of killing the process: the ``with`` blocks unwind
+    (temporary folders removed, FMUs freed) and the CLI says one line and exits 128 + signal."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _raise_at_once) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 @contextlib.contextmanager
 def deferred_interrupt():
-    """While active (main thread only), Ctrl-C (SIGINT) only sets a flag that the run loops poll
-    at a consistent state (:func:`interrupt_requested`); a second Ctrl-C interrupts at once."""
+    """While active (main thread only), Ctrl-C (SIGINT) or SIGTERM only sets a flag that the
+    run loops poll at a consistent state (:func:`interrupt_requested`); a second one
+    interrupts at once (:class:`SignalInterrupt`)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum, frame):
         if _REQUESTED.is_set():
-            raise KeyboardInterrupt
+            raise SignalInterrupt(signum)
+        _SIGNUM[0] = signum
         _REQUESTED.set()
 
     _REQUESTED.clear()
-    old = signal.signal(signal.SIGINT, handler)
+    _SIGNUM[0] = 0
+    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for s, previous in old.items():
+            signal.signal(s, previous)
         _REQUESTED.clear()
+        _SIGNUM[0] = 0
 
 
 def interrupt_requested() -> bool:
-    """True after a Ctrl-C inside :func:`deferred_interrupt`."""
+    """True after a Ctrl-C or SIGTERM inside :func:`deferred_interrupt`."""
     return _REQUESTED.is_set()

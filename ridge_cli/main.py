@@ -100,8 +100,10 @@ def _os_error_line(exc: OSError, args) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Run one command. Exit status: 0 done; 2 invalid input (scene, options, files, a run
     refused before it starts); 1 a run that could not go on (SimulationError, CosimError, a
-    build short of its target, an output that could not be written); 130 Ctrl-C. Every error
-    is one line on stderr, never a traceback."""
+    build short of its target, an output that could not be written); 130 Ctrl-C (SIGINT), 143
+    SIGTERM (what schedulers, ``timeout`` and ``docker stop`` send; handled as Ctrl-C: the
+    checkpoint saved where the command has one, temporary folders removed). Every error is
+    one line on stderr, never a traceback."""
     parser = build_parser()
     args = parser.parse_args(argv)
     command = args.command
@@ -110,7 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ridge {command}: error: {message}", file=sys.stderr)
         return status
 
-    with _warnings_as_lines(command):
+    import signal
+
+    from dem_core.limits import stop_signals_raise
+    with _warnings_as_lines(command), stop_signals_raise():
         try:
             return int(args.func(args) or 0)
         except CliError as exc:
@@ -127,10 +132,18 @@ def main(argv: list[str] | None = None) -> int:
                 # a second Ctrl-C (or one before the run's loop): no save now, but an earlier one
                 tail = (f"; the checkpoint {earlier} holds the last saved state: run the same "
                         "command to continue from there")
+            elif (command == "sweep" and getattr(args, "output", None) is not None
+                  and Path(args.output).is_dir()):
+                # each finished task is whole in its folder; a rerun skips it
+                tail = (f"; the tasks finished so far stay in {args.output}: run the same "
+                        "command to run the rest")
             else:
                 tail = "; nothing written"
-            print(f"ridge {command}: interrupted{when}{tail}", file=sys.stderr)
-            return 130
+            signum = int(getattr(exc, "signum", signal.SIGINT))
+            what = "interrupted" if signum == signal.SIGINT else \
+                f"terminated ({signal.Signals(signum).name})"
+            print(f"ridge {command}: {what}{when}{tail}", file=sys.stderr)
+            return 128 + signum
         except (ValueError, FileNotFoundError) as exc:
             return fail(_one_line(exc), 2)
         except ArithmeticError as exc:      # ZeroDivisionError, OverflowError, ...

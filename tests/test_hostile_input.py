@@ -294,11 +294,13 @@ def test_interrupt_saves_the_checkpoint_and_a_copied_scene_continues_it(
     assert out.read_text() == reference.read_text()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_path, sig):
     """SIGINT to a running `ridge build --checkpoint`: exit 130, one line saying where the state
-    is, no ridge file, no temporary file. SIGKILL: no file but the checkpoint either (the
-    outputs' temporaries are only created when they are written, at the end)."""
+    is, no ridge file, no temporary file; SIGTERM (schedulers, `timeout`, `docker stop`) the
+    same with exit 143 (before: rc -15, no message, the checkpoint of the last interval).
+    SIGKILL: no file but the checkpoint either (the outputs' temporaries are only created when
+    they are written, at the end)."""
     slow = tmp_path / "slow.toml"
     slow.write_text(scene_file.read_text().replace("max_time = 0.6", "max_time = 30.0"))
     ckpt = tmp_path / "state.npz"
@@ -311,10 +313,13 @@ def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_
         time.sleep(0.02)
     proc.send_signal(sig)
     err = proc.communicate(timeout=60)[1]
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130, err
-        one_line_error(err, "ridge build: interrupted at t = ", "state saved to the checkpoint")
+    if sig != signal.SIGKILL:
+        assert proc.returncode == 128 + sig, err
+        said = "interrupted" if sig == signal.SIGINT else "terminated (SIGTERM)"
+        one_line_error(err, f"ridge build: {said} at t = ", "state saved to the checkpoint")
         assert listing(tmp_path) == ["slow.toml", "state.npz"]
+        with np.load(ckpt, allow_pickle=False) as data:
+            assert str(data["kind"]) == "ridge build"
     else:
         assert proc.returncode == -signal.SIGKILL
         # a kill during a checkpoint write may leave that write's temporary (it cannot be
@@ -573,6 +578,34 @@ def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
     one_line_error(err, "ridge ship: interrupted at t = ", "nothing written")
     assert stdout == ""   # libcosim logs each FMU load and FMI call to stdout at debug level
     assert not out.exists()
+
+
+def test_sigterm_stops_a_cosimulation_and_removes_its_temporary_folders(tmp_path):
+    """SIGTERM to `ridge ship --mode cosim` (what `timeout` and `docker stop` send): taken as
+    Ctrl-C between communication steps: exit 143, one line, no CSV, and the run's temporary
+    folders (its FMUs, their unpacked copies: ~6 MB) gone from TMPDIR (before: rc -15, no
+    message, the folders left)."""
+    tmp, out = tmp_path / "tmp", tmp_path / "o.csv"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    proc = subprocess.Popen([sys.executable, "-m", "ridge_cli", "ship",
+                             str(REPO_ROOT / "scenes" / "ship_small.toml"), "--mode", "cosim",
+                             "--max-time", "5.0", "-o", str(out), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO_ROOT, env=env)
+    deadline = time.time() + 60
+    # in the master's loop: the FMUs built into TMPDIR and unpacked there by fmpy
+    while (len(list(tmp.glob("tmp*/modelDescription.xml"))) < 4 and time.time() < deadline
+           and proc.poll() is None):
+        time.sleep(0.05)
+    time.sleep(0.5)
+    assert proc.poll() is None and list(tmp.glob("ridge_ship_*")), list(tmp.iterdir())
+    proc.send_signal(signal.SIGTERM)
+    stdout, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    one_line_error(err, "ridge ship: terminated (SIGTERM) at t = ", "nothing written")
+    assert not out.exists()
+    assert list(tmp.iterdir()) == []
 
 
 def _raise_simulation_error():
