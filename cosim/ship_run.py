@@ -119,7 +119,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
              checkpoint_interval: float = 600.0, frac: float | None = None,
              sleep_speed: float | None = None,
              contact_reuse: float | None = None, allow_large: bool = False,
-             views=None, force: bool = False) -> ShipResult:
+             views=None, force: bool = False, loads: bool = False,
+             maps=None) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
     0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
@@ -140,7 +141,14 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     parameter check_ridge = 0; the caller checked or forced it, as ``ridge ship --force``).
     ``views``: a :class:`cosim.ship_views.ViewOptions` (VTK series, views, animation of the
     rubble and the hull; monolithic and cosim), written by the end of the run; what it wrote is
-    in ``info["views"]``."""
+    in ``info["views"]``. ``loads``: where the ridge pushes (issue 31 part 3), the columns
+    :func:`models.hull_loads.load_columns` (per hull part and region: ridge_fx_<name>,
+    ridge_fz_<name> N, covered_area_<name> m^2, means over the step) after the totals;
+    monolithic: from the ridge element, cosim: from the ridge FMU's ``loads_file``. ``maps``:
+    a folder for the maps of the time-averaged contact pressure and of the covered fraction on
+    the hull (:mod:`cosim.hull_maps`; monolithic only; implies ``loads``)."""
+    if maps is not None:
+        loads = True
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
     if coupling not in COUPLINGS:
@@ -191,14 +199,24 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
             raise ValueError(f"--vtk/--views/--animation: scene {scene.name!r} lists no "
                              f"ridge_contact, so there is no rubble to show")
         views.check(end_time)
+    if loads and "ridge" not in effects:
+        raise ValueError(f"--loads/--maps: scene {scene.name!r} lists no ridge_contact, so "
+                         f"nothing pushes on the hull")
+    if maps is not None and mode != "monolithic":
+        raise ValueError("--maps: only with mode monolithic (the maps read every DEM step's "
+                         "contacts); --loads gives the per-part columns in cosim too")
+    if loads and mode == "osp":
+        raise ValueError("--loads: not with mode osp; use mode cosim or monolithic")
     overrides = {name: float(value) for name, value in (("frac", frac),
                                                         ("sleep_speed", sleep_speed),
                                                         ("contact_reuse", contact_reuse))
                  if value is not None}
     if mode == "monolithic":
+        if loads:
+            overrides["loads"] = 1
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
                                         output_every, checkpoint, checkpoint_interval, overrides,
-                                        allow_large, views)
+                                        allow_large, views, maps)
     else:
         recorder = None
         if "ridge" in effects:
@@ -214,10 +232,17 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
                     _default_frame_steps(scene) * element.dem_dt_max / step))
                 recorder = _recorder(views, scene, element, every)
             del element
-        fmu_overrides = dict(overrides, check_ridge=0) if force else overrides
-        columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation,
-                                  tolerance, end_time, end_x, progress, fmu_dir, fmus,
-                                  fmu_overrides, recorder)
+        fmu_overrides = dict(overrides, check_ridge=0) if force else dict(overrides)
+        import tempfile
+        with tempfile.TemporaryDirectory(prefix="ridge_loads_") as loads_dir:
+            loads_file = Path(loads_dir) / "ridge_loads.csv"
+            if loads:
+                fmu_overrides["loads_file"] = str(loads_file)
+            columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling,
+                                      extrapolation, tolerance, end_time, end_x, progress,
+                                      fmu_dir, fmus, fmu_overrides, recorder)
+            if loads:
+                columns.update(_loads_columns(loads_file, columns["time"]))
         if recorder is not None:
             info["views"] = recorder.write()
     columns = _truncate(columns, end_x)
@@ -230,6 +255,20 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     info.update(arrival_speed=float(vx[0]), min_speed=float(vx[k]),
                 min_speed_time=float(columns["time"][k]), final_speed=float(vx[-1]))
     return ShipResult(columns, info)
+
+
+def _loads_columns(path, times) -> dict:
+    """The ridge FMU's loads file (fmu_ridge.ridge_element, parameter loads_file) on the run's
+    rows: for each row time the file's last row at that time (a step the master retried after
+    restoring the FMU's state is written again; the last one is the one kept)."""
+    data = read_ship_csv(path)
+    t = data.pop("time")
+    last = {}
+    for i, ti in enumerate(t):
+        last[round(float(ti), 9)] = i
+    rows = np.array([last.get(round(float(ti), 9), -1) for ti in times])
+    return {name: np.where(rows >= 0, values[np.maximum(rows, 0)], np.nan)
+            for name, values in data.items()}
 
 
 def _system_state(system) -> dict:
@@ -376,7 +415,7 @@ def _fmu_world_state(data: bytes, world) -> dict:
 
 def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
                     checkpoint=None, checkpoint_interval=600.0, overrides=None,
-                    allow_large=False, views=None):
+                    allow_large=False, views=None, maps=None):
     from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
     from dem_core.limits import RunInterrupted, interrupt_requested
     from fmu_ridge.ridge_element import RidgeForceElement
@@ -432,6 +471,17 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
                                  f"before it are gone); run without them")
     if recorder is not None:
         recorder.observe(0, system.time, ship["state.vx"], True, False, world_state)
+    loads_on = element is not None and element.loads_on
+    load_rows = [element.load_values.copy()] if loads_on else None
+    if loads_on and k0:
+        raise ValueError(f"--loads/--maps: cannot be combined with continuing from the "
+                         f"checkpoint {checkpoint} (the rows before it have no loads); run "
+                         f"without them")
+    mapper = None
+    if maps is not None:
+        from .hull_maps import HullMaps
+        mapper = HullMaps(element.hull)
+        mapper.observe(element.sim, element.structure)
 
     def save(k):
         if checkpoint is not None:
@@ -447,11 +497,15 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
         system.do_step(record=False)
         done = ship["state.x"] >= end_x
         row = k % every == 0 or k == total or done
+        if mapper is not None and row:    # a sample of the contacts at each output row
+            mapper.observe(element.sim, element.structure)
         if recorder is not None:
             recorder.observe(k, system.time, ship["state.vx"], row, k == total or done,
                              world_state)
         if row:
             samples.append(system.sample())
+            if load_rows is not None:
+                load_rows.append(element.load_values.copy())
             if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
                 save(k)
                 last_save = _time.perf_counter()
@@ -464,8 +518,13 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
     data = np.asarray(samples, dtype=float)
     results = {key_: data[:, i] for i, key_ in enumerate(["time"] + recorded)}
     columns = _columns_from(results, present, data.shape[0])
+    if load_rows is not None:
+        table = np.asarray(load_rows, dtype=float)
+        columns.update({name: table[:, i] for i, name in enumerate(element.load_columns)})
     info = dict(steps=k, dt=h, components=sorted(present), resumed_from_step=k0 or None,
                 wall_before_resume=wall_before)
+    if mapper is not None:
+        info["maps"] = mapper.write(maps, scene.name)
     if element is not None:
         info.update(dem_dt=element.dem_dt_max, pieces=int(element.sim.world.dynamic_bodies.size),
                     dem_time_shares=element.sim.time_shares())
@@ -700,13 +759,15 @@ def write_ship_csv(path, result: ShipResult, *, header_comment: str | None = Non
     """Write the CSV (:data:`CSV_COLUMNS`, SI units) atomically; returns the path."""
     from dem_core.atomic import atomic_path
     path = Path(path)
-    data = np.column_stack([np.asarray(result.columns[c], dtype=float) for c in CSV_COLUMNS])
+    # the totals, then any further columns (the loads of --loads) in the order they came
+    names = list(CSV_COLUMNS) + [c for c in result.columns if c not in CSV_COLUMNS]
+    data = np.column_stack([np.asarray(result.columns[c], dtype=float) for c in names])
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             if header_comment:
                 for line in header_comment.splitlines():
                     fh.write(f"# {line}\n")
-            fh.write(",".join(CSV_COLUMNS) + "\n")
+            fh.write(",".join(names) + "\n")
             np.savetxt(fh, data, delimiter=",", fmt="%.10g")
     return path
 

@@ -47,7 +47,10 @@ BodyArrays = namedtuple("BodyArrays", "position velocity quaternion omega_body i
 #: Per-pair outputs and history: spring (P, 3) N, force (P, 3) N on b, torque_a/b (P, 3) N m,
 #: volume (P,) m^3, separator (P,) int64 cached separating face (-1: none), axis (P, 3) cached
 #: separating axis of a pair no face separates (unit, world frame, A to B; zeros: none).
-PairArrays = namedtuple("PairArrays", "spring force torque_a torque_b volume separator axis")
+#: contact (P, 7) or (0, 7): per pair the contact area m^2, centroid m and normal, written only
+#: when it has rows (structure contact accounting, Simulation.track_structure_contacts).
+PairArrays = namedtuple("PairArrays",
+                        "spring force torque_a torque_b volume separator axis contact")
 #: The scene's planes: normal (Q, 3) unit (out of the solid), offset (Q,) m, velocity (Q, 3) m/s,
 #: young (Q,) Pa, friction (Q,), active (Q,) bool.
 PlaneArrays = namedtuple("PlaneArrays", "normal offset velocity young friction active")
@@ -71,6 +74,7 @@ __all__ = [
     "drag_kernel",
     "gather_kernel",
     "structure_wrench_kernel",
+    "structure_contact_kernel",
     "guard_kernel",
 ]
 
@@ -107,11 +111,23 @@ def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body
 @nb.njit(cache=True, inline="always")
 def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity, quaternion,
                  omega_body, inverse_mass, young, friction, lc_radius, is_rubble, law, dt,
-                 spring, pair_force, pair_torque_a, pair_torque_b, pair_volume):
+                 spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, contact):
     """Pair p's outputs from its overlap (volume m^3, centroid m, unit normal a into b, area
     m^2): force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
-    spring reset) when apart."""
+    spring reset) when apart. ``contact`` (P, 7) or (0, 7): when it has rows (the structure
+    contact accounting is on, :meth:`dem_core.simulation.Simulation.track_structure_contacts`),
+    row p gets the overlap's area A0 m^2 (0 when apart), centroid (3, m, world) and unit
+    normal (3, a into b) -- the contact law's own area and contact point."""
     pair_volume[p] = volume
+    if contact.shape[0] > 0:
+        touching = volume > 0.0 and area > 0.0
+        contact[p, 0] = area if touching else 0.0
+        contact[p, 1] = cx
+        contact[p, 2] = cy
+        contact[p, 3] = cz
+        contact[p, 4] = nx
+        contact[p, 5] = ny
+        contact[p, 6] = nz
     if volume <= 0.0 or area <= 0.0:
         for c in range(3):
             spring[p, c] = 0.0
@@ -211,7 +227,8 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
     """
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
-    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis = pairs
+    (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
+     contact) = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
@@ -231,7 +248,7 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
             _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
                          quaternion, omega_body, inverse_mass, young, friction, lc_radius,
                          is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
-                         pair_volume)
+                         pair_volume, contact)
 
 
 @nb.njit(cache=True, inline="always")
@@ -317,7 +334,8 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
     """
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
-    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis = pairs
+    (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
+     contact) = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
@@ -352,7 +370,7 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
             _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
                          quaternion, omega_body, inverse_mass, young, friction, lc_radius,
                          is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
-                         pair_volume)
+                         pair_volume, contact)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -600,6 +618,60 @@ def structure_wrench_kernel(kinematic_bodies, body_struct, struct_position, posi
         for c in range(3):
             struct_force_sum[s, c] += struct_force[s, c]
             struct_moment_sum[s, c] += struct_moment[s, c]
+
+
+@nb.njit(cache=True)
+def structure_contact_kernel(struct_pairs, pair_a, pair_b, pair_force, contact, part_of_body,
+                             body_struct, struct_position, struct_quaternion, region_x,
+                             bottom_cos, part_area, region_force, region_area):
+    """Where the bodies push on the structures, from the pairs' own contact results (no second
+    physics): for each pair in ``struct_pairs`` (the pairs with one structure part, indices
+    into the pair arrays) that touches (contact area > 0, ``contact`` as written by the pair
+    kernels), its contact area m^2 is added to ``part_area[part]`` (K,), part =
+    ``part_of_body`` of its structure body, and its force on the part (N, world axes) and its
+    area to the region of its contact point: region = 2 i + (0 bottom, 1 side), i the
+    interval of ``region_x`` (m, increasing interior bounds, structure frame x) holding the
+    contact point's x in its structure's frame, bottom when the contact normal's z component
+    in that frame has |n_z| >= bottom_cos. ``region_force`` (R, 3), ``region_area`` (R,) with
+    R = 2 (len(region_x) + 1). All outputs are overwritten. A pair between two structure parts
+    is skipped."""
+    part_area[:] = 0.0
+    region_force[:] = 0.0
+    region_area[:] = 0.0
+    n_bounds = region_x.shape[0]
+    for j in range(struct_pairs.shape[0]):
+        p = struct_pairs[j]
+        area = contact[p, 0]
+        if not area > 0.0:
+            continue
+        a = pair_a[p]
+        b = pair_b[p]
+        ka = part_of_body[a]
+        kb = part_of_body[b]
+        if ka >= 0 and kb >= 0:
+            continue
+        if kb >= 0:
+            body, part, sign = b, kb, 1.0
+        else:
+            body, part, sign = a, ka, -1.0
+        part_area[part] += area
+        s = body_struct[body]
+        q = struct_quaternion[s]
+        # the contact point and normal in the structure's frame: R(q)^T v
+        x, _, _ = quat_rotate_xyz(q[0], -q[1], -q[2], -q[3],
+                                  contact[p, 1] - struct_position[s, 0],
+                                  contact[p, 2] - struct_position[s, 1],
+                                  contact[p, 3] - struct_position[s, 2])
+        _, _, nz = quat_rotate_xyz(q[0], -q[1], -q[2], -q[3], contact[p, 4], contact[p, 5],
+                                   contact[p, 6])
+        i = 0
+        while i < n_bounds and x >= region_x[i]:
+            i += 1
+        r = 2 * i + (0 if abs(nz) >= bottom_cos else 1)
+        region_force[r, 0] += sign * pair_force[p, 0]
+        region_force[r, 1] += sign * pair_force[p, 1]
+        region_force[r, 2] += sign * pair_force[p, 2]
+        region_area[r] += area
 
 
 @nb.njit(cache=True)

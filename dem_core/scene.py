@@ -438,6 +438,15 @@ class ShipParams:
     hydrostatic_heave_range: float = real("m", 0.28,
         "hydrostatic table: CG heights in [initial z - range, initial z + range] (the ends "
         "rounded to 1e-12 m)", **POS, physical=(1e-4, 1000.0), added_later=True)
+    region_bounds: tuple[float, float, float] = vec3("-", (0.2, 0.6, 0.8),
+        "where the ridge pushes (ridge ship --loads/--maps): the hull's regions stern | "
+        "parallel midbody | shoulders | bow meet at these fractions of the waterline length, "
+        "from the waterline's aft end (increasing, in (0, 1))", physical=(0.0, 1.0),
+        added_later=True)
+    region_bottom_angle_deg: float = real("deg", 45.0,
+        "where the ridge pushes: a contact whose normal is within this angle of the hull's "
+        "vertical axis counts to the bottom of its region, otherwise to the side", low=0.0,
+        high=90.0, added_later=True)
     end_clearance: float = real("m", 0.5,
         "run ends when the ship's minimum x is this far past the ridge (§4.3)", **NONNEG,
         physical=(0.0, 1e4))
@@ -662,6 +671,11 @@ def _check_ship(ship: ShipParams) -> None:
             f"= {ship.hydrostatic_draft_points} x {ship.hydrostatic_pitch_points} x "
             f"{ship.hydrostatic_roll_points} = {nodes:,} table nodes, limit "
             f"{MAX_HYDROSTATIC_NODES:,} (each node clips the whole hull once); use fewer points")
+    bounds = ship.region_bounds
+    if not (0.0 < bounds[0] < bounds[1] < bounds[2] < 1.0):
+        raise _fail(_spec("ship.region_bounds"), f"{list(bounds)} must increase strictly "
+                    f"inside (0, 1): fractions of the waterline length from its aft end where "
+                    f"stern, parallel midbody, shoulders and bow meet (default [0.2, 0.6, 0.8])")
     forward, up = ship.hull_forward_axis or "+x", ship.hull_up_axis or "+z"
     if forward[1] == up[1]:
         raise _fail(_spec("ship.hull_up_axis"), f"{up!r} is along ship.hull_forward_axis = "

@@ -276,6 +276,15 @@ class Simulation:
         # _update_awake_lists); these flags make the next evaluation cover every body
         self._geometry_all = True   # world geometry (after a state edit or restore)
         self._sums_all = True       # gather and guard (also after a pair list rebuild)
+        # structure contact accounting (track_structure_contacts): off, no per-pair record
+        self._track = False
+        self._part_of_body = np.full(n, -1, dtype=np.int64)
+        self._part_of_body[self._kinematic_ids] = np.arange(self._kinematic_ids.size)
+        self._region_x = np.zeros(0)
+        self._bottom_cos = math.cos(math.radians(45.0))
+        self.part_area = np.zeros(self._kinematic_ids.size)
+        self.region_force = np.zeros((2, 3))
+        self.region_area = np.zeros(2)
         self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
         self._place_structures(0.0)
         self._forces_valid = False
@@ -396,6 +405,10 @@ class Simulation:
         self._pair_torque_a = torque_a
         self._pair_torque_b = torque_b
         self.pair_volume = volume
+        self._pair_contact = np.zeros((m if self._track else 0, 7))
+        self._struct_pairs = (np.flatnonzero(self.world.kinematic[self.pair_a]
+                                             | self.world.kinematic[self.pair_b])
+                              if self._track else np.zeros(0, dtype=np.int64))
         # CSR: each body's pairs in increasing pair index (fixed summation order)
         owner = np.concatenate([self.pair_a, self.pair_b])
         pidx = np.concatenate([np.arange(m), np.arange(m)]).astype(np.int64)
@@ -512,7 +525,7 @@ class Simulation:
         if self.pair_a.size:
             pairs = fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
                                   self._pair_torque_b, self.pair_volume, self._pair_separator,
-                                  self._pair_axis)
+                                  self._pair_axis, self._pair_contact)
             scratch = fk.OverlapScratch(poly_c, masks_c, words_c, flags_c)
             if self._contact_reuse > 0.0:
                 fk.pair_contact_reuse_kernel(
@@ -533,6 +546,12 @@ class Simulation:
                                        w.position, self.force, self.torque, self._struct_force,
                                        self._struct_moment, self._struct_force_sum,
                                        self._struct_moment_sum)
+        if self._track:
+            fk.structure_contact_kernel(self._struct_pairs, self.pair_a, self.pair_b,
+                                        self.pair_force, self._pair_contact, self._part_of_body,
+                                        w.body_struct, w.struct_position, w.struct_quaternion,
+                                        self._region_x, self._bottom_cos, self.part_area,
+                                        self.region_force, self.region_area)
         self._forces_valid = True
         return self._tick("gather", t0)
 
@@ -733,6 +752,66 @@ class Simulation:
             return (self._struct_force_sum[structure] / k).copy(), \
                 (self._struct_moment_sum[structure] / k).copy()
         return self._struct_force[structure].copy(), self._struct_moment[structure].copy()
+
+    # ------------------------------------------------------- where the bodies push (issue 31)
+    def track_structure_contacts(self, region_x=(), bottom_angle_deg: float = 45.0):
+        """Switch on the structure contact accounting: from the next force evaluation on, the
+        pair kernels keep each pair's contact area, centroid and normal (the contact law's own,
+        :func:`dem_core.forces._pair_result`), and a serial kernel over the pairs with a
+        structure part (:func:`dem_core.forces.structure_contact_kernel`) sums per part the
+        contact area (:attr:`part_area`, m^2) and per region the force on the structure and
+        the area (:attr:`region_force` (R, 3) N, :attr:`region_area` (R,) m^2). Regions:
+        ``region_x`` (m, increasing interior bounds along the structure frame's x axis) cut
+        the structure into len(region_x) + 1 stations, each split into bottom (index 2 i: the
+        contact normal within ``bottom_angle_deg`` of the structure's z axis) and side (2 i +
+        1). Off (the default) the kernels write no record and the run is bit-for-bit the one
+        without it; on, the forces are the same bits too (it only reads them). The per-part
+        forces need no switch: :meth:`structure_part_loads`."""
+        bounds = np.asarray(region_x, dtype=float).reshape(-1)
+        if not (np.all(np.isfinite(bounds)) and np.all(np.diff(bounds) > 0)):
+            raise ValueError(f"region_x: increasing finite bounds in m, got {region_x!r}")
+        if not (math.isfinite(bottom_angle_deg) and 0.0 <= bottom_angle_deg <= 90.0):
+            raise ValueError(f"bottom_angle_deg: in [0, 90] deg, got {bottom_angle_deg!r}")
+        self._region_x = np.ascontiguousarray(bounds)
+        self._bottom_cos = math.cos(math.radians(float(bottom_angle_deg)))
+        n_regions = 2 * (bounds.size + 1)
+        self.region_force = np.zeros((n_regions, 3))
+        self.region_area = np.zeros(n_regions)
+        if not self._track:
+            self._track = True
+            m = self.pair_a.size
+            self._pair_contact = np.zeros((m, 7))
+            self._struct_pairs = np.flatnonzero(self.world.kinematic[self.pair_a]
+                                                | self.world.kinematic[self.pair_b])
+
+    def structure_part_loads(self):
+        """(force (K, 3) N, world axes, exerted by the bodies on each structure part; contact
+        area (K,) m^2 of each part, zeros unless :meth:`track_structure_contacts` is on) at
+        the last step; K = the structure parts in the order they were added. The forces
+        are the ones :meth:`structure_wrench` sums (the gathered pair forces on each part)."""
+        return self.force[self._kinematic_ids].copy(), self.part_area.copy()
+
+    def structure_contacts(self) -> dict:
+        """The touching body-structure pairs at the last step (needs
+        :meth:`track_structure_contacts`): ``part`` (C,) structure part index (order added),
+        ``point`` (C, 3) m world contact centroid, ``normal`` (C, 3) unit, out of the part
+        (towards the body it touches), ``area`` (C,) m^2
+        the contact law's overlap area, ``force`` (C, 3) N on the part, world axes."""
+        if not self._track:
+            raise RuntimeError("structure_contacts: call track_structure_contacts() first")
+        sp = self._struct_pairs
+        c = self._pair_contact[sp]
+        touching = c[:, 0] > 0.0
+        sp, c = sp[touching], c[touching]
+        a, b = self.pair_a[sp], self.pair_b[sp]
+        ka, kb = self._part_of_body[a], self._part_of_body[b]
+        keep = ~((ka >= 0) & (kb >= 0))
+        sp, c, ka, kb = sp[keep], c[keep], ka[keep], kb[keep]
+        on_b = kb >= 0
+        sign = np.where(on_b, 1.0, -1.0)
+        return {"part": np.where(on_b, kb, ka), "point": c[:, 1:4],
+                "normal": c[:, 4:7] * -sign[:, None],
+                "area": c[:, 0], "force": self.pair_force[sp] * sign[:, None]}
 
     def plane_reactions(self) -> np.ndarray:
         """(P,3) N: force the bodies exert on each plane at the last step (minus the sum of the

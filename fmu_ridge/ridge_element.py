@@ -34,6 +34,16 @@ One step ``step(t, H)``:
   hull parts included), ``max_overlap_fraction`` (largest pair overlap volume / the smaller
   body's volume), ``dem_steps`` (DEM steps since initialisation), ``dem_kinetic_energy`` (J, of
   the rubble), ``dem_dt`` (s, the DEM step of the last communication step).
+* Where the ridge pushes (issue 31 part 3; parameter ``loads`` = 1, or a ``loads_file``):
+  per hull part and per hull region (:mod:`models.hull_loads`: stern, parallel midbody,
+  shoulders, bow at the scene's ``ship.region_bounds``, each bottom and side) the ridge force
+  fx, fz (N, world axes, on the ship) and the covered area (m^2, the contact law's overlap
+  area of the touching pieces), means over the step like ``force``, from the contact pairs the
+  DEM resolves (``Simulation.track_structure_contacts``): :attr:`load_columns`,
+  :attr:`load_values`. ``loads_file`` (the FMU's way out: the part count is the hull's, known
+  only when the scene is read) writes them as a CSV, ``time`` and those columns, one row at
+  initialisation and one per step, to that path (relative: the FMU process's working folder).
+  Off (default) nothing of it is computed and the run is bit-for-bit the same.
 * A step that fails (non-finite input, h <= 0, a time that is not the element's time, a hull
   CG outside the engine's scene domain or a hull point faster than ``MAX_SPEED`` = 100 m/s,
   more DEM steps than ``max_dem_steps``, or the engine's guard: non-finite state, deep
@@ -161,6 +171,12 @@ class RidgeForceElement(Component):
                   "take: a longer step is refused (the FMU answers fmi2Discard) before any DEM "
                   "step is taken; default the run limit of the CLI (dem_core.limits.MAX_STEPS)",
                   low=1, high=2**31 - 1, type=int),
+        Parameter("loads", 0, "1", "1: per hull part and region ridge force and covered area "
+                  "(fmu_ridge.ridge_element: where the ridge pushes); 0: off", low=0, high=1,
+                  type=int),
+        Parameter("loads_file", "", "", "write the per-part and per-region loads (implies "
+                  "loads = 1) as a CSV to this path, a row per step (relative: the working "
+                  "folder); empty = none", type=str),
     )
 
     def __init__(self, **params):
@@ -175,6 +191,9 @@ class RidgeForceElement(Component):
         # caller that stops at a refusal (the monolithic system, one DEM step per step) may
         # switch it off, and the state after a refusal is then the failed step's
         self.restore_on_refusal = True
+        self.loads_on = False
+        self.load_columns: list[str] = []
+        self.load_values = np.zeros(0)
 
     @classmethod
     def from_scene(cls, scene, ridge, hull=None, **params) -> "RidgeForceElement":
@@ -246,6 +265,17 @@ class RidgeForceElement(Component):
                               for part in hull.parts)
         self.scene, self.ridge_data, self.hull = scene, ridge, hull
         self.sim = sim
+        self.loads_on = bool(int(self.p["loads"]) or self.p["loads_file"])
+        if self.loads_on:
+            from models.hull_loads import load_columns, region_x
+            ship = scene.ship
+            # the design waterline in the body frame: the water surface (world z = 0) at the
+            # initial CG height
+            bounds = region_x(hull, -float(ship.initial_position[2]), ship.region_bounds)
+            sim.track_structure_contacts(bounds, float(ship.region_bottom_angle_deg))
+            self.region_bounds_x = bounds
+            self.load_columns = load_columns(hull)
+            self.load_values = np.zeros(len(self.load_columns))
         self._initial_state = sim.save_state()
 
     def initialize(self, t0: float = 0.0) -> None:
@@ -275,6 +305,26 @@ class RidgeForceElement(Component):
         wrench = np.concatenate([force, moment])
         self._write_outputs(wrench, wrench)
         self.refusal_reason = None
+        if self.loads_on:
+            self.load_values = self._loads_now()
+            if self.p["loads_file"]:
+                with open(self.p["loads_file"], "w", encoding="utf-8") as fh:
+                    fh.write(",".join(["time"] + self.load_columns) + "\n")
+                self._write_loads_row()
+
+    def _loads_now(self) -> np.ndarray:
+        """The loads at the last DEM step, in :attr:`load_columns` order (fx N, fz N, area m^2
+        per part, then per region)."""
+        sim = self.sim
+        force, area = sim.structure_part_loads()
+        parts = np.column_stack([force[:, 0], force[:, 2], area])
+        regions = np.column_stack([sim.region_force[:, 0], sim.region_force[:, 2],
+                                   sim.region_area])
+        return np.concatenate([parts.ravel(), regions.ravel()])
+
+    def _write_loads_row(self) -> None:
+        with open(self.p["loads_file"], "a", encoding="utf-8") as fh:
+            fh.write(",".join(f"{v:.10g}" for v in [self.time, *self.load_values]) + "\n")
 
     # -- stepping --------------------------------------------------------------------------
     def _input_state(self):
@@ -353,6 +403,7 @@ class RidgeForceElement(Component):
         previous_dt = sim.dt
         sim.dt = sub
         impulse = np.zeros(6)
+        loads = np.zeros(len(self.load_columns)) if self.loads_on else None
         # path points: position and angles as cubic Hermite curves in s in [0, dt]
         q0 = np.concatenate([p0[:3], p0[3:]])
         d0 = np.concatenate([v0[:3], rate0])
@@ -376,6 +427,8 @@ class RidgeForceElement(Component):
                 force, moment = sim.structure_wrench(self.structure)
                 impulse[:3] += force * sub
                 impulse[3:] += moment * sub
+                if loads is not None:
+                    loads += self._loads_now() * sub
                 point, quat = nxt, quat_next
         except SimulationError as exc:
             self._roll_back(before, previous_dt)
@@ -391,6 +444,10 @@ class RidgeForceElement(Component):
         self._end_pose, self._end_twist = p1.copy(), v1.copy()
         self.time = t + dt
         self._write_outputs(mean, end)
+        if loads is not None:
+            self.load_values = loads / dt
+            if self.p["loads_file"]:
+                self._write_loads_row()
         return True
 
     def _roll_back(self, before, previous_dt) -> None:

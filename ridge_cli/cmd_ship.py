@@ -93,6 +93,20 @@ def add_parser(subparsers) -> None:
                            "needs imageio, .mp4 also imageio-ffmpeg)")
     look.add_argument("--animation-fps", type=float, default=None, metavar="F",
                       help="frames per second of --animation (default 10)")
+    push = parser.add_argument_group("where the ridge pushes (issue 31 part 3)")
+    push.add_argument("--loads", action="store_true",
+                      help="add per hull part and per hull region (stern, midbody, shoulders, "
+                           "bow at the scene's ship.region_bounds, each _bottom and _side) the "
+                           "columns ridge_fx_<name>, ridge_fz_<name> (N, on the ship, mean "
+                           "over the step) and covered_area_<name> (m^2, the contact law's "
+                           "overlap area of the touching pieces) to the CSV, after the totals "
+                           "(monolithic, cosim: from the ridge FMU's loads_file)")
+    push.add_argument("--maps", type=Path, default=None, metavar="DIR",
+                      help="(implies --loads; monolithic) write maps of the time-averaged "
+                           "contact pressure and of the fraction of time each hull patch is "
+                           "covered, sampled at the output rows: <scene>_hull_maps.vtp (VTK "
+                           "cell data mean_pressure Pa, covered_fraction, mean_normal_force N; "
+                           "body frame) and <scene>_hull_maps.png (bottom and side) into DIR")
     add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
     parser.add_argument("--allow-large", action="store_true",
                         help="lift the limit on time steps (1e8 DEM steps: ship.max_time / "
@@ -205,7 +219,19 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"{'--views' if args.views is not None else '--animation'}: cannot be "
                        f"combined with continuing from the checkpoint {checkpoint} (the run "
                        f"before it is not in the views); run without it")
+    if args.maps is not None and args.mode != "monolithic":
+        raise CliError("--maps: only for --mode monolithic (it samples the DEM's contacts at "
+                       "the output rows); --loads gives the per-part columns in cosim too")
+    if (args.loads or args.maps is not None) and args.mode == "osp":
+        raise CliError("--loads: not with --mode osp; use --mode cosim or monolithic")
+    if resuming and (args.loads or args.maps is not None):
+        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: cannot be "
+                       f"combined with continuing from the checkpoint {checkpoint} (the rows "
+                       f"before it have no loads); run without it")
     scene = load_scene_checked(args.scene, ("ship",))
+    if (args.loads or args.maps is not None) and "ridge_contact" not in scene.effects:
+        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: scene "
+                       f"{scene.name!r} lists no ridge_contact, so nothing pushes on the hull")
     ridge = args.ridge if args.ridge is not None else shipped_ridge(scene)
     if ridge is None and "ridge_contact" in scene.effects:
         raise CliError(f"--ridge: the scene lists ridge_contact and no ridge ships for "
@@ -235,6 +261,7 @@ def run(args: argparse.Namespace) -> int:
                 views.views_dir = out.folder(args.views, "--views")
             if args.animation is not None:
                 views.animation = out.file(args.animation, "--animation")
+        maps_dir = out.folder(args.maps, "--maps") if args.maps is not None else None
         fmus = None
         if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds
             from cosim.ship_run import build_ship_fmus
@@ -251,7 +278,8 @@ def run(args: argparse.Namespace) -> int:
                               fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
                               frac=args.frac, sleep_speed=args.sleep_speed,
                               contact_reuse=args.contact_reuse,
-                              allow_large=args.allow_large, views=views, force=args.force)
+                              allow_large=args.allow_large, views=views, force=args.force,
+                              loads=args.loads, maps=maps_dir)
         _write_outputs(args, scene, result, coupling, fmus, end, staged)
         out.commit()
     info = result.info
@@ -277,8 +305,12 @@ def run(args: argparse.Namespace) -> int:
             for missing in seen.get("views_missing", []):
                 print(f"--view-times: {missing:g} s not drawn: the run ended at "
                       f"{result.columns['time'][-1]:.4g} s", file=sys.stderr)
+        if info.get("maps"):
+            m = info["maps"]
+            print(f"maps: {m['patches']} hull patches, {m['samples']} samples; largest mean "
+                  f"pressure {m['max_mean_pressure']:.4g} Pa", file=sys.stderr)
         written = [str(p) for p in (args.output, args.plot, args.ssp, args.vtk, args.views,
-                                    args.animation) if p is not None]
+                                    args.animation, args.maps) if p is not None]
         print("wrote " + " and ".join(written))
         if args.ssp is not None:
             from cosim.osp import ecos_command

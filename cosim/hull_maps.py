@@ -1,0 +1,149 @@
+"""Maps of where the ridge pushes on the hull (issue 31 part 3): the time-averaged contact
+pressure and the fraction of time each patch of the hull's surface is covered by rubble.
+
+:class:`HullMaps` reads the touching rubble-hull pairs the DEM resolved at a step
+(:meth:`dem_core.simulation.Simulation.structure_contacts`: each contact's point, outward
+normal, the contact law's overlap area A and force), in the ship body frame, and spreads each
+contact over the patches (triangles of the hull's surface: the mesh of a mesh hull, else its
+convex parts' faces, subdivided to edges of at most ``max_edge``, default 1/60 of the hull's
+length) whose centroid lies within sqrt(A/pi) + max_edge/2 of the contact point and whose
+normal is within 60 deg of the contact's (the nearest patch when none): its normal force
+max(0, -f.n) N is shared in proportion to the patches' areas, and those patches count as covered
+at that sample. The run calls :meth:`observe` at its output rows (``output.csv_every`` DEM
+steps: a sample of the contacts, not a second computation of them), so "time-averaged" is the
+mean over those samples:
+
+* ``mean_pressure`` Pa = (sum over samples of the patch's share of normal force) / (samples x
+  patch area);
+* ``covered_fraction`` (-) = samples in which the patch was covered / samples.
+
+:meth:`write` gives ``<scene>_hull_maps.vtp`` (the surface in the body frame, m, with those two
+and ``mean_normal_force`` N as VTK cell data) and ``<scene>_hull_maps.png`` (bottom, seen from
+below, and the starboard side, seen from -y; pressure left, covered fraction right).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["HullMaps"]
+
+_COS_NORMAL = math.cos(math.radians(60.0))
+
+
+class HullMaps:
+    """Accumulates the maps of one run (module docstring)."""
+
+    def __init__(self, hull, max_edge: float | None = None):
+        import trimesh.remesh
+        from scipy.spatial import cKDTree
+        if hull.mesh is not None:
+            vertices = np.asarray(hull.mesh.vertices, dtype=float)
+            triangles = np.asarray(hull.mesh.triangles, dtype=np.int64)
+        else:
+            vertices, triangles, _ = hull.concatenated()
+        length = float(np.ptp(vertices[:, 0]))
+        self.max_edge = float(max_edge) if max_edge else length / 60.0
+        vertices, triangles = trimesh.remesh.subdivide_to_size(vertices, triangles,
+                                                               self.max_edge, max_iter=12)
+        self.vertices = np.asarray(vertices, dtype=float)
+        self.triangles = np.asarray(triangles, dtype=np.int64)
+        tri = self.vertices[self.triangles]
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        twice = np.linalg.norm(cross, axis=1)
+        self.area = 0.5 * twice                                     # m^2
+        self.normal = cross / np.maximum(twice, 1e-300)[:, None]     # outward (the parts are)
+        self.centroid = tri.mean(axis=1)
+        self._tree = cKDTree(self.centroid)
+        n = self.triangles.shape[0]
+        self.force_sum = np.zeros(n)      # N, summed over samples
+        self.covered_count = np.zeros(n, dtype=np.int64)
+        self.samples = 0
+
+    def observe(self, sim, structure: int) -> None:
+        """One sample: the contacts of the last DEM step of ``sim`` on structure
+        ``structure`` (the hull)."""
+        from dem_core.quaternion import quaternion_to_matrix
+        self.samples += 1
+        c = sim.structure_contacts()
+        if c["area"].size == 0:
+            return
+        w = sim.world
+        rot = quaternion_to_matrix(w.struct_quaternion[structure])
+        points = (c["point"] - w.struct_position[structure]) @ rot   # R^T (p - x), rows
+        normals = c["normal"] @ rot
+        normal_force = np.maximum(0.0, -np.einsum("ij,ij->i", c["force"], c["normal"]))
+        radius = np.sqrt(c["area"] / math.pi) + 0.5 * self.max_edge
+        hit = np.zeros(self.area.size, dtype=bool)
+        for i, near in enumerate(self._tree.query_ball_point(points, radius)):
+            idx = np.asarray(near, dtype=np.int64)
+            if idx.size:
+                idx = idx[self.normal[idx] @ normals[i] >= _COS_NORMAL]
+            if idx.size == 0:
+                idx = np.array([self._tree.query(points[i])[1]], dtype=np.int64)
+            share = self.area[idx]
+            self.force_sum[idx] += normal_force[i] * share / share.sum()
+            hit[idx] = True
+        self.covered_count += hit
+
+    def fields(self) -> dict:
+        """The maps as cell arrays: mean_pressure Pa, covered_fraction -, mean_normal_force N."""
+        k = max(self.samples, 1)
+        mean_force = self.force_sum / k
+        return {"mean_pressure": mean_force / np.maximum(self.area, 1e-300),
+                "covered_fraction": self.covered_count / k,
+                "mean_normal_force": mean_force}
+
+    def write(self, out_dir, name: str) -> dict:
+        """Write the VTK and the PNG into ``out_dir`` (created); returns what was written."""
+        from dem_core.vtk import write_surface
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        fields = self.fields()
+        vtp = write_surface(out / f"{name}_hull_maps.vtp", self.vertices, self.triangles,
+                            cell_data=fields)
+        png = self._plot(out / f"{name}_hull_maps.png", fields, name)
+        return {"vtk": str(vtp), "png": str(png), "samples": self.samples,
+                "patches": int(self.area.size),
+                "max_mean_pressure": float(fields["mean_pressure"].max(initial=0.0)),
+                "covered_area_mean": float(np.sum(fields["covered_fraction"] * self.area))}
+
+    def _plot(self, path: Path, fields: dict, name: str) -> Path:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.collections import PolyCollection
+
+        from dem_core.atomic import atomic_path
+        tri = self.vertices[self.triangles]
+        views = (("bottom (seen from below)", self.normal[:, 2] < -0.3, (0, 1)),
+                 ("starboard side (seen from -y)", self.normal[:, 1] < -0.3, (0, 2)))
+        maps = (("mean_pressure", "time-averaged contact pressure [Pa]", "viridis"),
+                ("covered_fraction", "fraction of time covered [-]", "magma"))
+        fig, axes = plt.subplots(2, 2, figsize=(13, 6.5), squeeze=False)
+        for r, (view, keep, dims) in enumerate(views):
+            polys = tri[keep][:, :, list(dims)]
+            if dims == (0, 1):
+                polys = polys * np.array([1.0, -1.0])    # seen from below: +y points down
+            for col, (key, label, cmap) in enumerate(maps):
+                ax = axes[r, col]
+                values = fields[key][keep]
+                top = float(values.max(initial=0.0))
+                coll = PolyCollection(polys, array=values, cmap=cmap, edgecolors="face",
+                                      linewidths=0.0, antialiased=False,
+                                      clim=(0.0, top if top > 0 else 1.0))
+                ax.add_collection(coll)
+                ax.autoscale_view()
+                ax.set_aspect("equal")
+                ax.set_xlabel("x (body frame, forward) [m]")
+                ax.set_ylabel("-y [m]" if dims == (0, 1) else "z [m]")
+                ax.set_title(f"{view}: {label}", fontsize=9)
+                fig.colorbar(coll, ax=ax, shrink=0.8)
+        fig.suptitle(f"{name}: where the ridge pushes ({self.samples} samples)")
+        fig.tight_layout()
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=100)
+        plt.close(fig)
+        return path

@@ -1,0 +1,198 @@
+"""Issue 31 part 3, where the ridge pushes: the per-part and per-region structure loads and the
+contact areas come from the pairs the engine resolves (dem_core.simulation
+Simulation.track_structure_contacts, structure_part_loads, structure_contacts)."""
+import math
+
+import numpy as np
+import pytest
+
+from dem_core.simulation import Simulation, SimulationParameters
+from dem_core.world import WorldBuilder
+
+
+def box(lx, ly, lz, x0=0.0, y0=0.0, z0=0.0):
+    return np.array([[x0 + sx * lx / 2, y0 + sy * ly / 2, z0 + sz * lz / 2]
+                     for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+
+
+def _plate_on_pile(depth=1e-3, parts=None, track=True):
+    """Three 0.2 x 0.2 x 0.1 m boxes in a row (centres x = -0.3, 0, 0.3 m, tops at z = 0.1 m),
+    and a structure over them pushed ``depth`` m into their tops: by default one plate spanning
+    x in [-0.45, 0.3] m (covers the first two tops wholly and half the third)."""
+    wb = WorldBuilder()
+    for x in (-0.3, 0.0, 0.3):
+        wb.add_body(box(0.2, 0.2, 0.1), position=(x, 0.0, 0.05), density=900.0,
+                    young_modulus=1e6, friction=0.5)
+    if parts is None:
+        parts = [box(0.75, 0.5, 0.02, x0=-0.075, z0=0.01)]
+    s = wb.add_structure(parts, position=(0.0, 0.0, 0.1 - depth), young_modulus=200e9,
+                         friction=0.5, name="plate")
+    world = wb.build()
+    sim = Simulation(world, SimulationParameters(dt=1e-5),
+                     effects=("damping", "friction", "ridge_contact"))
+    if track:
+        sim.track_structure_contacts(region_x=[0.0], bottom_angle_deg=45.0)
+    sim.step(0)
+    return sim, s
+
+
+def test_plate_contact_area_is_the_analytic_footprint():
+    depth = 1e-3
+    sim, s = _plate_on_pile(depth)
+    force, area = sim.structure_part_loads()
+    # the footprint of the plate on the tops: 0.2 x 0.2 twice and 0.1 x 0.2 once
+    footprint = 2 * 0.04 + 0.02
+    assert area.shape == (1,)
+    assert area[0] == pytest.approx(footprint, rel=1e-3)
+    # exactly, the contact law's area |S| (dem_core.overlap): the half-covered box adds its side
+    # strip (0.2 m wide, depth high) inside the plate
+    exact = 2 * 0.04 + math.hypot(0.02, 0.2 * depth)
+    assert area[0] == pytest.approx(exact, rel=1e-9)
+    contacts = sim.structure_contacts()
+    assert sorted(np.round(contacts["area"], 6)) == pytest.approx([0.02, 0.04, 0.04], rel=1e-3)
+    # the contact forces push the plate up; their sum is the structure's force
+    total, _ = sim.structure_wrench(s)
+    assert total[2] > 0
+    assert np.allclose(contacts["force"].sum(axis=0), total, rtol=1e-12, atol=0)
+    assert np.allclose(force[0], total, rtol=1e-12, atol=0)
+    # regions (bound x = 0 in the plate's frame; bottom: normal within 45 deg of z): the box at
+    # x = -0.3 is aft of the bound, those at 0 (centroid x = 0: fore) and 0.3 fore; all bottom
+    assert sim.region_area[0] == pytest.approx(0.04, rel=1e-3)          # aft, bottom
+    assert sim.region_area[2] == pytest.approx(0.06, rel=1e-3)          # fore, bottom
+    assert sim.region_area[1] == sim.region_area[3] == 0.0               # no side contact
+    assert np.allclose(sim.region_force.sum(axis=0), total, rtol=1e-12, atol=0)
+
+
+def test_parts_sum_to_the_total_and_off_is_bit_identical():
+    """A structure of two parts (split at x = -0.1 m): the per-part forces sum to the
+    structure's force, the areas to the one-part plate's; with the accounting off the forces
+    are the same bits."""
+    parts = [box(0.35, 0.5, 0.02, x0=-0.275, z0=0.01), box(0.4, 0.5, 0.02, x0=0.1, z0=0.01)]
+    on, s = _plate_on_pile(parts=parts)
+    off, _ = _plate_on_pile(parts=parts, track=False)
+    for sim in (on, off):
+        sim.set_structure_motion(s, velocity=(0.0, 0.0, -0.01))
+        sim.step(20)
+    force, area = on.structure_part_loads()
+    total, _ = on.structure_wrench(s)
+    assert force.shape == (2, 3) and np.all(area > 0)
+    assert np.max(np.abs(force.sum(axis=0) - total)) <= 1e-9 * np.linalg.norm(total)
+    assert np.array_equal(on.force, off.force) and np.array_equal(on.world.position,
+                                                                   off.world.position)
+    assert np.all(off.structure_part_loads()[1] == 0.0)
+    with pytest.raises(RuntimeError, match="track_structure_contacts"):
+        off.structure_contacts()
+
+
+def test_track_refuses_bad_regions():
+    sim, _ = _plate_on_pile(track=False)
+    with pytest.raises(ValueError, match="region_x"):
+        sim.track_structure_contacts(region_x=[1.0, 0.5])
+    with pytest.raises(ValueError, match="bottom_angle_deg"):
+        sim.track_structure_contacts(bottom_angle_deg=120.0)
+
+
+# -- the ship run (issue 31 part 3): the small ship scene into its shipped ridge ----------------
+from pathlib import Path  # noqa: E402
+import xml.etree.ElementTree as ET  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
+T_END = 0.15     # s: the bow meets the rubble at about 0.09 s
+
+
+@pytest.fixture(scope="module")
+def ship_runs(tmp_path_factory):
+    from cosim.ship_run import run_ship
+    from dem_core.scene import load_scene
+    from ridge_cli.cmd_ship import shipped_ridge
+    scene = load_scene(SCENE)
+    maps = tmp_path_factory.mktemp("maps")
+    on = run_ship(scene, shipped_ridge(scene), max_time=T_END, loads=True, maps=maps)
+    off = run_ship(scene, shipped_ridge(scene), max_time=T_END)
+    return on, off, maps
+
+
+def test_ship_part_and_region_forces_sum_to_the_total(ship_runs):
+    from models.hull import scene_hull
+    from models.hull_loads import part_names, region_names
+    from dem_core.scene import load_scene
+    on, off, _ = ship_runs
+    c = on.columns
+    hull = scene_hull(load_scene(SCENE).ship)
+    parts, regions = part_names(hull), region_names()
+    assert len(parts) == 5 and len(regions) == 8
+    for q in ("ridge_fx", "ridge_fz"):
+        total = c[q]
+        scale = np.max(np.abs(total))
+        assert scale > 0.01                              # the bow pushes into the rubble
+        for names in (parts, regions):
+            summed = sum(c[f"{q}_{n}"] for n in names)
+            assert np.max(np.abs(summed - total)) <= 1e-9 * scale
+    area_parts = sum(c[f"covered_area_{n}"] for n in parts)
+    area_regions = sum(c[f"covered_area_{n}"] for n in regions)
+    assert area_parts[-1] > 0 and np.allclose(area_parts, area_regions, rtol=1e-12, atol=0)
+    assert c["covered_area_bow"][-1] == pytest.approx(area_parts[-1])   # only the bow so far
+    # the totals are the same bits with the accounting on as off
+    for name, values in off.columns.items():
+        assert np.array_equal(values, c[name]), name
+
+
+def test_ship_maps_are_written_on_the_hull(ship_runs):
+    on, _, maps = ship_runs
+    info = on.info["maps"]
+    vtp = Path(info["vtk"])
+    assert vtp.parent == maps and Path(info["png"]).stat().st_size > 10_000
+    root = ET.parse(vtp).getroot()
+    piece = root.find("PolyData/Piece")
+    n_cells = int(piece.get("NumberOfPolys"))
+    assert n_cells == info["patches"] > 1000
+    cell = {a.get("Name"): np.array(a.text.split(), dtype=float)
+            for a in piece.find("CellData")}
+    assert set(cell) == {"mean_pressure", "covered_fraction", "mean_normal_force"}
+    assert all(v.size == n_cells for v in cell.values())
+    frac = cell["covered_fraction"]
+    assert 0.0 <= frac.min() and frac.max() <= 1.0 and frac.max() > 0
+    assert cell["mean_pressure"].max() > 0
+    # the mean normal force on the map is of the size of the ridge force (the bow pushes
+    # mostly along its normal; the map holds the normal part only)
+    assert cell["mean_normal_force"].sum() > 0
+
+
+def test_cosim_loads_come_from_the_ridge_fmu_file(tmp_path):
+    from ridge_cli import main as cli
+    from cosim.ship_run import read_ship_csv
+    out = tmp_path / "ship.csv"
+    assert cli.main(["ship", str(SCENE), "--mode", "cosim", "--step", "0.01", "--max-time",
+                     "0.12", "-q", "-o", str(out), "--loads"]) == 0
+    c = read_ship_csv(out)
+    parts = ("stern", "aft_body", "midbody", "forebody", "bow")
+    assert np.max(np.abs(c["ridge_fx"])) > 0
+    # the CSV rounds to 10 digits
+    assert np.allclose(sum(c[f"ridge_fx_{p}"] for p in parts), c["ridge_fx"], rtol=1e-8,
+                       atol=1e-12)
+    assert c["covered_area_bow"][-1] > 0
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--mode", "cosim", "--maps", "M"], "--maps: only for --mode monolithic"),
+    (["--mode", "osp", "--loads"], "--loads: not with --mode osp"),
+])
+def test_bad_load_options_are_refused_in_one_line(tmp_path, capsys, extra, message):
+    from ridge_cli import main as cli
+    extra = [str(tmp_path / a) if a == "M" else a for a in extra]
+    assert cli.main(["ship", str(SCENE), "--max-time", "0.1", "-q", "-o",
+                     str(tmp_path / "ship.csv")] + extra) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_region_bounds_are_checked():
+    from dem_core.scene import load_scene
+    from dem_core.scene_fields import SceneError
+    text = SCENE.read_text().replace("[ship]", "[ship]\nregion_bounds = [0.5, 0.4, 0.8]", 1)
+    path = Path(__import__("tempfile").mkdtemp()) / "ship_small.toml"
+    path.write_text(text)
+    with pytest.raises(SceneError, match="region_bounds"):
+        load_scene(path)
