@@ -4,10 +4,17 @@ output.vtk_every or 1000 DEM steps; the views at the minimum speed and at the en
 after the other in fresh processes; prints the wall time of each run, the part spent on the
 frames and views (the run's own count: reading the state, writing the VTK frames, drawing), the
 overhead, the frame count and the file sizes, and whether the two CSVs are byte-identical (the
-views only read the run's state).
+views only read the run's state). Then where the ridge pushes (issue 31 part 3): the run
+with nothing, with ``--loads`` (per-part and per-region columns) and with ``--maps`` (also the
+pressure and cover maps), each ``--repeat`` times alternating, the run's own wall time (its
+"N s wall" line) and the ratio to the plain run (target <= 1.05), and whether the totals
+columns of the --loads CSV are the plain CSV's; and, less exposed to the load of shared
+cores, the same in one process: two ridge elements (accounting off and on, the on one also
+sampling the maps every ``output.csv_every`` steps) stepped along the same hull path in
+alternating blocks of DEM steps, the ratio of their summed step times.
 
 Usage: ``python benchmarks/ship_views.py [--scene scenes/ship_small.toml] [--max-time 2]
-[--animation OUT.gif|OUT.mp4] [--keep DIR]``
+[--animation OUT.gif|OUT.mp4] [--keep DIR] [--repeat 2]``
 """
 from __future__ import annotations
 
@@ -45,6 +52,8 @@ def main(argv=None) -> int:
     parser.add_argument("--animation", default="bottom.gif",
                         help="animation file name (.gif or .mp4)")
     parser.add_argument("--keep", type=Path, default=None, help="keep the outputs in DIR")
+    parser.add_argument("--repeat", type=int, default=2,
+                        help="runs of each kind for the --loads/--maps timing (default 2)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="ship_views_") as work:
         out = args.keep or Path(work)
@@ -69,7 +78,77 @@ def main(argv=None) -> int:
               f"{_size(out / 'views') / 1e6:.2f} MB, animation "
               f"{_size(out / args.animation) / 1e6:.2f} MB")
         print(f"  CSV byte-identical with and without: {same}")
-        return 0 if same else 1
+        same_totals = _loads_timing(common, out, args.repeat)
+        return 0 if same and same_totals else 1
+
+
+def _run_wall(stderr: str) -> float:
+    """The run's own wall time from its summary line ('...; 12.3 s wall')."""
+    line = next(row for row in stderr.splitlines() if row.rstrip().endswith(" s wall"))
+    return float(line.rsplit(";", 1)[1].split()[0])
+
+
+def _loads_timing(common: list[str], out: Path, repeat: int) -> bool:
+    """Where the ridge pushes: plain, --loads and --maps runs, alternating (module docstring)."""
+    from cosim.ship_run import CSV_COLUMNS, read_ship_csv
+    walls = {"plain": [], "loads": [], "maps": []}
+    for k in range(max(1, repeat)):
+        for kind, extra in (("plain", []), ("loads", ["--loads"]),
+                            ("maps", ["--maps", str(out / f"maps_{k}")])):
+            _, err = _run(common + ["-o", str(out / f"{kind}.csv")] + extra)
+            walls[kind].append(_run_wall(err))
+    best = {kind: min(values) for kind, values in walls.items()}
+    print("  where the ridge pushes (best of "
+          f"{max(1, repeat)}, the run's own wall time): plain {best['plain']:.2f} s, --loads "
+          f"{best['loads']:.2f} s (ratio {best['loads'] / best['plain']:.3f}), --maps "
+          f"{best['maps']:.2f} s (ratio {best['maps'] / best['plain']:.3f}); target <= 1.05")
+    plain, loads = read_ship_csv(out / "plain.csv"), read_ship_csv(out / "loads.csv")
+    same = all((plain[c] == loads[c]).all() for c in CSV_COLUMNS)
+    extra = len(loads) - len(CSV_COLUMNS)
+    print(f"  --loads: {extra} more columns; the totals the plain run's: {same}")
+    print(f"    all walls: " + "; ".join(f"{k} " + ", ".join(f"{w:.2f}" for w in v)
+                                      for k, v in walls.items()))
+    _inprocess_timing(Path(common[0]), float(common[2]))
+    return same
+
+
+def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> None:
+    """Accounting off vs on (and the maps sampled) in one process (module docstring)."""
+    from cosim.hull_maps import HullMaps
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import load_scene
+    from fmu_ridge.ridge_element import RidgeForceElement
+    from ridge_cli.cmd_ship import shipped_ridge
+    scene = load_scene(scene_path)
+    ridge = load_ridge(shipped_ridge(scene))
+    x0, y0, z0 = scene.ship.initial_position
+    vx = scene.ship.initial_velocity[0]
+    elements, maps = [], None
+    for loads in (0, 1):
+        e = RidgeForceElement.from_scene(scene, ridge, loads=loads)
+        e.prepare()
+        for name, value in (("hull.x", x0), ("hull.y", y0), ("hull.z", z0), ("hull.vx", vx)):
+            e[name] = value
+        e.initialize(0.0)
+        elements.append(e)
+    maps = HullMaps(elements[1].hull)
+    dt = elements[0].dem_dt_max
+    steps = int(max_time / dt)
+    every = max(1, int(scene.output.csv_every))
+    spent = [0.0, 0.0]
+    for start in range(0, steps, block):
+        for i, e in enumerate(elements):
+            t0 = time.perf_counter()
+            for k in range(start, min(start + block, steps)):
+                e["hull.x"] = x0 + vx * (k + 1) * dt
+                e.step(k * dt, dt)
+                if i == 1 and (k + 1) % every == 0:
+                    maps.observe(e.sim, e.structure)
+            spent[i] += time.perf_counter() - t0
+    same = elements[0]["force.fx"] == elements[1]["force.fx"]
+    print(f"  in one process, {steps} DEM steps in blocks of {block}: off {spent[0]:.2f} s, "
+          f"on (loads + maps sampled every {every} steps) {spent[1]:.2f} s, ratio "
+          f"{spent[1] / spent[0]:.3f} (target <= 1.05); same ridge force: {same}")
 
 
 if __name__ == "__main__":

@@ -76,16 +76,24 @@ class HullMaps:
         normals = c["normal"] @ rot
         normal_force = np.maximum(0.0, -np.einsum("ij,ij->i", c["force"], c["normal"]))
         radius = np.sqrt(c["area"] / math.pi) + 0.5 * self.max_edge
+        n = points.shape[0]
+        near = self._tree.query_ball_point(points, radius)
+        counts = np.fromiter((len(v) for v in near), dtype=np.int64, count=n)
+        idx = (np.fromiter((i for v in near for i in v), dtype=np.int64, count=int(counts.sum()))
+               if counts.sum() else np.zeros(0, dtype=np.int64))
+        owner = np.repeat(np.arange(n), counts)
+        facing = np.einsum("ij,ij->i", self.normal[idx], normals[owner]) >= _COS_NORMAL
+        idx, owner = idx[facing], owner[facing]
+        lonely = np.setdiff1d(np.arange(n), owner)       # no patch near and facing: the nearest
+        if lonely.size:
+            idx = np.concatenate([idx, self._tree.query(points[lonely])[1].astype(np.int64)])
+            owner = np.concatenate([owner, lonely])
+        share = self.area[idx]
+        total = np.bincount(owner, weights=share, minlength=n)
+        self.force_sum += np.bincount(idx, weights=normal_force[owner] * share / total[owner],
+                                      minlength=self.area.size)
         hit = np.zeros(self.area.size, dtype=bool)
-        for i, near in enumerate(self._tree.query_ball_point(points, radius)):
-            idx = np.asarray(near, dtype=np.int64)
-            if idx.size:
-                idx = idx[self.normal[idx] @ normals[i] >= _COS_NORMAL]
-            if idx.size == 0:
-                idx = np.array([self._tree.query(points[i])[1]], dtype=np.int64)
-            share = self.area[idx]
-            self.force_sum[idx] += normal_force[i] * share / share.sum()
-            hit[idx] = True
+        hit[idx] = True
         self.covered_count += hit
 
     def fields(self) -> dict:

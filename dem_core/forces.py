@@ -116,10 +116,11 @@ def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, veloci
     m^2): force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
     spring reset) when apart. ``contact`` (P, 7) or (0, 7): when it has rows (the structure
     contact accounting is on, :meth:`dem_core.simulation.Simulation.track_structure_contacts`),
-    row p gets the overlap's area A0 m^2 (0 when apart), centroid (3, m, world) and unit
-    normal (3, a into b) -- the contact law's own area and contact point."""
+    row p of a pair with a structure part (inverse mass 0) gets the overlap's area A0 m^2 (0
+    when apart), centroid (3, m, world) and unit normal (3, a into b) -- the contact law's own
+    area and contact point; the rows of the other pairs are not written."""
     pair_volume[p] = volume
-    if contact.shape[0] > 0:
+    if contact.shape[0] > 0 and (inverse_mass[a] == 0.0 or inverse_mass[b] == 0.0):
         touching = volume > 0.0 and area > 0.0
         contact[p, 0] = area if touching else 0.0
         contact[p, 1] = cx

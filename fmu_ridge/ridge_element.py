@@ -317,10 +317,15 @@ class RidgeForceElement(Component):
         per part, then per region)."""
         sim = self.sim
         force, area = sim.structure_part_loads()
-        parts = np.column_stack([force[:, 0], force[:, 2], area])
-        regions = np.column_stack([sim.region_force[:, 0], sim.region_force[:, 2],
-                                   sim.region_area])
-        return np.concatenate([parts.ravel(), regions.ravel()])
+        k = area.size
+        out = np.empty((k + sim.region_area.size, 3))
+        out[:k, 0] = force[:, 0]
+        out[:k, 1] = force[:, 2]
+        out[:k, 2] = area
+        out[k:, 0] = sim.region_force[:, 0]
+        out[k:, 1] = sim.region_force[:, 2]
+        out[k:, 2] = sim.region_area
+        return out.reshape(-1)
 
     def _write_loads_row(self) -> None:
         with open(self.p["loads_file"], "a", encoding="utf-8") as fh:

@@ -196,3 +196,40 @@ def test_region_bounds_are_checked():
     path.write_text(text)
     with pytest.raises(SceneError, match="region_bounds"):
         load_scene(path)
+
+
+def test_mesh_hull_regions_and_maps_sum_to_the_total(tmp_path, monkeypatch):
+    """The Table 9 hull written as one STL and read back as the scene's mesh hull (the mesh
+    path of issue 31 part 1): the per-part and per-region forces sum to the total to 1e-9
+    relative, and the maps are drawn on the mesh itself."""
+    import tomllib
+
+    from cosim.ship_run import run_ship
+    from dem_core.scene import load_scene, scene_toml
+    from models.hull_mesh import parametric_hull_mesh
+    from models.hull_loads import load_columns
+    from models.hull import scene_hull
+    monkeypatch.setenv("RIDGE_CACHE_DIR", str(tmp_path / "cache"))
+    parametric_hull_mesh().export(tmp_path / "table9_hull.stl")
+    with open(SCENE, "rb") as fh:
+        data = tomllib.load(fh)
+    data["ship"].pop("subpart_count")
+    data["ship"].update(hull="table9_hull.stl", hull_waterline=0.0)
+    path = tmp_path / "scene.toml"
+    path.write_text(scene_toml(data), encoding="utf-8")
+    scene = load_scene(path)
+    hull = scene_hull(scene.ship)
+    assert hull.mesh is not None
+    result = run_ship(scene, REPO_ROOT / "scenes" / "ridges" / "ship_small.npz", max_time=T_END,
+                      loads=True, maps=tmp_path / "maps")
+    c = result.columns
+    names = sorted({col.split("_", 2)[2] for col in load_columns(hull)})
+    regions = [n for n in names if n.endswith(("_bottom", "_side"))]
+    parts = [n for n in names if n not in regions]
+    assert len(regions) == 8 and len(parts) == len(hull.parts)
+    for q in ("ridge_fx", "ridge_fz"):
+        scale = np.max(np.abs(c[q]))
+        assert scale > 0.01
+        for group in (parts, regions):
+            assert np.max(np.abs(sum(c[f"{q}_{n}"] for n in group) - c[q])) <= 1e-9 * scale
+    assert result.info["maps"]["patches"] >= len(hull.mesh.triangles)
