@@ -784,13 +784,19 @@ def read_ship_csv(path) -> dict:
 
 def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:
     """PNG of surge velocity and ridge force (x and z) against time for one or more runs
-    (``curves``: {label: columns dict}); written atomically."""
+    (``curves``: {label: columns dict}); with the per-part columns of ``loads`` in the first
+    run, a fourth panel of its ridge fx per hull part; written atomically."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from dem_core.atomic import atomic_path
-    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    # with the loads of --loads (the first run's), a fourth panel: ridge fx per hull part
+    first = next(iter(curves.values()))
+    parts = [name[len("ridge_fx_"):] for name in first if name.startswith("ridge_fx_")
+             and not name.endswith(("_bottom", "_side"))]
+    rows = 4 if parts else 3
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 3 * rows), sharex=True)
     for label, c in curves.items():
         axes[0].plot(c["time"], c["vx"], label=label)
         axes[1].plot(c["time"], c["ridge_fx"], label=label)
@@ -798,7 +804,12 @@ def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:
     axes[0].set_ylabel("surge velocity vx [m/s]")
     axes[1].set_ylabel("ridge force fx [N]")
     axes[2].set_ylabel("ridge force fz [N]")
-    axes[2].set_xlabel("time [s]")
+    if parts:
+        for name in parts:
+            axes[3].plot(first["time"], first[f"ridge_fx_{name}"], label=name)
+        axes[3].set_ylabel("ridge fx per hull part [N]")
+        axes[3].legend(fontsize=7, ncol=min(5, len(parts)))
+    axes[-1].set_xlabel("time [s]")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[0].legend()

@@ -138,6 +138,16 @@ def test_ship_part_and_region_forces_sum_to_the_total(ship_runs):
         assert np.array_equal(values, c[name]), name
 
 
+def test_plot_adds_the_per_part_panel(ship_runs, tmp_path):
+    import matplotlib.image as mpimg
+
+    from cosim.ship_run import plot_ship
+    on, off, _ = ship_runs
+    with_parts = mpimg.imread(plot_ship(tmp_path / "on.png", {"on": on.columns}))
+    plain = mpimg.imread(plot_ship(tmp_path / "off.png", {"off": off.columns}))
+    assert with_parts.shape[0] == pytest.approx(plain.shape[0] * 4 / 3, rel=0.02)
+
+
 def test_ship_maps_are_written_on_the_hull(ship_runs):
     on, _, maps = ship_runs
     info = on.info["maps"]
