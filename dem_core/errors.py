@@ -1,7 +1,8 @@
 """Errors raised by the DEM engine."""
 from __future__ import annotations
 
-__all__ = ["SimulationError", "not_a_file"]
+__all__ = ["SimulationError", "not_a_file", "MAX_NESTING", "nesting_error", "too_deep",
+           "expand_user"]
 
 
 class SimulationError(RuntimeError):
@@ -69,3 +70,47 @@ def not_a_file(path) -> str:
     if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
         return "a device, not a regular file"
     return "not a regular file"
+
+
+#: the deepest nesting of arrays and tables (TOML) or of arrays and objects (JSON) that a scene,
+#: a sweep file or a ridge file's metadata may have; the shipped files nest at most 5 deep, and
+#: a few kB of brackets 900 deep made the parsers fail with a RecursionError (issue 33)
+MAX_NESTING = 32
+
+
+def nesting_error(data, limit: int = MAX_NESTING) -> str | None:
+    """None, or why ``data`` (parsed TOML / JSON: dicts, lists, scalars) nests too deep;
+    walked without recursion."""
+    stack = [(data, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, dict):
+            children = value.values()
+        elif isinstance(value, (list, tuple)):
+            children = value
+        else:
+            continue
+        if depth > limit:
+            return f"arrays and tables nested more than {limit} deep"
+        stack.extend((child, depth + 1) for child in children)
+    return None
+
+
+def too_deep(where: str, limit: int = MAX_NESTING) -> str:
+    """The message for a file whose parser ran out of recursion (nested far beyond ``limit``)."""
+    return f"{where}: arrays and tables nested more than {limit} deep (far more: the parser " \
+           f"gave up); flatten the file"
+
+
+def expand_user(value: str):
+    """``Path(value).expanduser()``, or ValueError naming the value when its ``~user`` has no
+    home folder here (pathlib raised RuntimeError 'Could not determine home directory')."""
+    from pathlib import Path
+    try:
+        return Path(value).expanduser()
+    except RuntimeError:
+        head = str(value).split("/", 1)[0]
+        who = f"no user {head[1:]!r} on this machine" if len(head) > 1 else \
+            "the home folder (HOME) is not known here"
+        raise ValueError(f"{str(value)!r}: {head}/ names a home folder, and {who}; give the "
+                         f"path without ~") from None

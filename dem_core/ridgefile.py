@@ -331,11 +331,60 @@ def load_ridge(path) -> RidgeData:
         metadata = json.loads(meta_json)
     except json.JSONDecodeError as exc:
         raise RidgeFileError(f"{where}: metadata is not valid JSON ({exc})") from None
+    except RecursionError:
+        from .errors import too_deep
+        raise RidgeFileError(too_deep(f"{where}: metadata")) from None
     if not isinstance(metadata, dict):
         raise RidgeFileError(f"{where}: metadata must be a JSON object")
+    _check_metadata(metadata, where)
     for arr in arrays.values():
         arr.setflags(write=False)
     return RidgeData(arrays=arrays, metadata=metadata, format_version=version)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_metadata(metadata: dict, where: str) -> None:
+    """RidgeFileError naming the entry when the metadata has the wrong shape for what reads it
+    (a crafted ``scene_settings = {"ridge": 5}`` gave an AttributeError in the scene check):
+    ``scene`` a name, ``seed`` an integer >= 0 (as :func:`save_ridge` writes them),
+    ``scene_settings`` a table of sections (tables, or null for a section the scene lacks),
+    ``creation``, ``profile``, ``study`` tables, the creation's figures numbers, nothing nested
+    more than :data:`dem_core.errors.MAX_NESTING` deep."""
+    from .errors import nesting_error
+
+    def bad(entry, what, value):
+        shown = repr(value)
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        return RidgeFileError(f"{where}: metadata {entry} must be {what}, got "
+                              f"{type(value).__name__} {shown} (a damaged or crafted file)")
+    deep = nesting_error(metadata)
+    if deep:
+        raise RidgeFileError(f"{where}: metadata: {deep} (a damaged or crafted file)")
+    if "scene" in metadata and not isinstance(metadata["scene"], str):
+        raise bad("'scene'", "the scene name (a string)", metadata["scene"])
+    seed = metadata.get("seed", 0)
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
+        raise bad("'seed'", "an integer >= 0", seed)
+    for entry in ("scene_settings", "creation", "profile", "study"):
+        value = metadata.get(entry)
+        if value is not None and not isinstance(value, dict):
+            raise bad(f"{entry!r}", "a table (JSON object)", value)
+    for section, table in (metadata.get("scene_settings") or {}).items():
+        if section == "source":
+            if table is not None and not isinstance(table, str):
+                raise bad("'scene_settings.source'", "a path (string)", table)
+        elif table is not None and not isinstance(table, dict):
+            raise bad(f"'scene_settings.{section}'", "a table (JSON object) or null", table)
+    creation = metadata.get("creation") or {}
+    for key in ("keel_depth", "simulated_time", "target_keel_depth"):
+        if creation.get(key) is not None and not _is_number(creation[key]):
+            raise bad(f"'creation.{key}'", "a number", creation[key])
+    if creation.get("terminated_by") is not None and not isinstance(creation["terminated_by"],
+                                                                      str):
+        raise bad("'creation.terminated_by'", "a string", creation["terminated_by"])
 
 
 class RidgeMismatchError(RidgeFileError):

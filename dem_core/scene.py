@@ -699,19 +699,34 @@ def _check_punch(punch: PunchParams, ridge: RidgeParams) -> None:
                     f"{_fmt(deepest)} m")
 
 
-def load_scene(path) -> Scene:
-    """Read and validate a scene TOML file. Raises SceneError (a ValueError) with one message."""
+def read_scene_data(path) -> dict:
+    """The TOML tables of a scene file, not yet validated; SceneError (one line naming the
+    file) for a missing file, invalid TOML, text that is not UTF-8 and arrays or tables nested
+    more than :data:`dem_core.errors.MAX_NESTING` deep (the parser's RecursionError before)."""
+    from .errors import nesting_error, not_a_file, too_deep
     path = Path(path)
+    where = f"scene file {str(path)!r}"
     if not path.is_file():
-        from .errors import not_a_file
-        raise SceneError(f"scene file {str(path)!r}: {not_a_file(path)}")
+        raise SceneError(f"{where}: {not_a_file(path)}")
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"scene file {str(path)!r}: not valid TOML: {exc}") from None
+        raise SceneError(f"{where}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
-        raise SceneError(f"scene file {str(path)!r}: not UTF-8 text: {exc}") from None
+        raise SceneError(f"{where}: not UTF-8 text: {exc}") from None
+    except RecursionError:
+        raise SceneError(too_deep(where)) from None
+    deep = nesting_error(data)
+    if deep:
+        raise SceneError(f"{where}: {deep}; a scene nests at most a few levels") from None
+    return data
+
+
+def load_scene(path) -> Scene:
+    """Read and validate a scene TOML file. Raises SceneError (a ValueError) with one message."""
+    path = Path(path)
+    data = read_scene_data(path)
     try:
         return parse_scene(data, base_dir=path.resolve().parent, source=path.resolve())
     except SceneError as exc:

@@ -304,7 +304,11 @@ def convert(spec: FieldSpec, value, base_dir: Path | None):
             raise fail(spec, f"got {type_name(value)} {value!r}")
         if value == "default" and spec.default == "default":
             return value
-        path = Path(value).expanduser()
+        from .errors import expand_user
+        try:
+            path = expand_user(value)
+        except ValueError as exc:
+            raise fail(spec, str(exc)) from None
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
         if not path.exists():

@@ -272,13 +272,9 @@ def _scene_with(scene_path, overrides: dict):
     from dem_core.scene import load_scene, parse_scene
     if not overrides:
         return load_scene(scene_path)
-    try:
-        import tomllib
-    except ImportError:  # Python < 3.11
-        import tomli as tomllib
+    from dem_core.scene import read_scene_data
     path = Path(scene_path).resolve()
-    with open(path, "rb") as fh:
-        data = tomllib.load(fh)
+    data = read_scene_data(path)    # SceneError for bad TOML, nesting, a missing file
     for name, value in overrides.items():
         section, key = name.split(".")
         data.setdefault(section, {})[key] = value

@@ -70,7 +70,8 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = ["KINDS", "OUTPUTS", "SweepError", "Sweep", "SweepReport", "Task", "build_task",
-           "load_sweep", "read_events", "run_sweep", "run_task", "scene_toml", "task_done"]
+           "load_sweep", "read_events", "result_problem", "run_sweep", "run_task", "scene_toml",
+           "task_done"]
 
 
 class SweepError(ValueError):
@@ -290,9 +291,13 @@ def _hashable(value):
     return value
 
 
-def _resolve_path_value(value, base: Path):
+def _resolve_path_value(value, base: Path, where: str):
     if isinstance(value, str) and value != "default":
-        p = Path(value).expanduser()
+        from dem_core.errors import expand_user
+        try:
+            p = expand_user(value)
+        except ValueError as exc:
+            raise SweepError(f"{where}: {exc}") from None
         return str(p if p.is_absolute() else (base / p).resolve())
     return value
 
@@ -325,7 +330,7 @@ def _absolute_paths(data: dict, specs: dict, base: Path) -> None:
         section, name = path.rsplit(".", 1)
         table = _get_table(data, section)
         if table is not None and name in table:
-            table[name] = _resolve_path_value(table[name], base)
+            table[name] = _resolve_path_value(table[name], base, f"sweep.base_scene {path}")
 
 
 def _digest(obj) -> str:
@@ -381,6 +386,7 @@ def load_sweep(path, *, allow_large: bool = False) -> Sweep:
     if not path.is_file():
         from dem_core.errors import not_a_file
         raise SweepError(f"sweep file {str(path)!r}: {not_a_file(path)}")
+    from dem_core.errors import nesting_error, too_deep
     try:
         text = path.read_text(encoding="utf-8")
         data = tomllib.loads(text)
@@ -388,6 +394,12 @@ def load_sweep(path, *, allow_large: bool = False) -> Sweep:
         raise SweepError(f"sweep file {str(path)!r}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise SweepError(f"sweep file {str(path)!r}: not UTF-8 text: {exc}") from None
+    except RecursionError:
+        raise SweepError(too_deep(f"sweep file {str(path)!r}")) from None
+    deep = nesting_error(data)
+    if deep:
+        raise SweepError(f"sweep file {str(path)!r}: {deep}; a sweep file nests at most a few "
+                         f"levels")
     try:
         return parse_sweep(data, base_dir=path.resolve().parent, source=path.resolve(),
                            text=text, allow_large=allow_large)
@@ -427,14 +439,19 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
 
     kind = string("kind", choices=KINDS)
     base_text = string("base_scene")
-    base = Path(base_text).expanduser()
+    from dem_core.errors import expand_user
+    try:
+        base = expand_user(base_text)
+    except ValueError as exc:
+        raise SweepError(f"sweep.base_scene: {exc}") from None
     base = base if base.is_absolute() else base_dir / base
     if not base.is_file():
         raise SweepError(f"sweep.base_scene: {base_text!r} does not exist (looked for {base})")
     base = base.resolve()
+    from dem_core.scene import SceneError, read_scene_data
     try:
-        base_data = tomllib.loads(base.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        base_data = read_scene_data(base)
+    except SceneError as exc:
         raise SweepError(f"sweep.base_scene: {base_text!r} is not a valid TOML scene: "
                          f"{exc}") from None
     try:
@@ -485,7 +502,7 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
             raise SweepError(f"parameters.{p}: cannot be varied (the sweep sets it)")
         values = _values(p, specs[p], value)
         if specs[p].kind == "path":
-            values = [_resolve_path_value(v, base_dir) for v in values]
+            values = [_resolve_path_value(v, base_dir, f"parameters.{p}") for v in values]
         parameters[p] = values
 
     zip_raw = sw.get("zip", [])
@@ -612,9 +629,40 @@ def run_dir(outdir, key: str) -> Path:
     return Path(outdir) / "runs" / key
 
 
+def result_problem(outdir, key: str) -> str | None:
+    """Why the task's result folder cannot be used, or None (a usable result, or none yet):
+    ``result.json`` unreadable, not JSON, not a record, or an output that is not a number;
+    ``result.npz`` unreadable. Such a task is not done: it runs again (a corrupt result.json
+    made it count as done, and the summary fail on it, for good)."""
+    folder = run_dir(outdir, key)
+    path = folder / "result.json"
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        return f"{path} is damaged ({_one_line(exc)})"
+    if not isinstance(record, dict) or not isinstance(record.get("outputs"), dict):
+        return f"{path} is damaged (not a result record with its outputs table)"
+    for name, value in record["outputs"].items():
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+            return f"{path} is damaged (output {name!r} = {shown} is not a number)"
+    npz = folder / "result.npz"
+    try:
+        import numpy as np
+        with np.load(npz, allow_pickle=False) as data:
+            data.files
+    except Exception as exc:    # missing, truncated, not a zip
+        return f"{npz} is damaged or missing ({_one_line(exc)})"
+    return None
+
+
 def task_done(outdir, key: str) -> bool:
-    """True when the task's result folder is complete (it is renamed into place at the end)."""
-    return (run_dir(outdir, key) / "result.json").is_file()
+    """True when the task's result folder is complete (it is renamed into place at the end)
+    and usable (:func:`result_problem`)."""
+    return (run_dir(outdir, key) / "result.json").is_file() and \
+        result_problem(outdir, key) is None
 
 
 def build_task(spec: dict, outdir: str) -> str:
@@ -722,6 +770,13 @@ def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
         from dem_core.atomic import json_clean
         (tmp / "result.json").write_text(json.dumps(json_clean(record), indent=1,
                                                     default=str), encoding="utf-8")
+        if final.exists() and not task_done(outdir, key):   # a damaged result: replaced
+            stale = runs / f".tmp-damaged-{key}-{socket.gethostname()}-{os.getpid()}"
+            try:
+                os.rename(final, stale)
+                shutil.rmtree(stale, ignore_errors=True)
+            except OSError:
+                pass
         try:
             os.rename(tmp, final)
         except OSError:
@@ -914,6 +969,12 @@ def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: in
     report = SweepReport(tasks=len(sweep.tasks))
     todo = [t for t in sweep.tasks if not task_done(outdir, t.key)]
     report.skipped = len(sweep.tasks) - len(todo)
+    damaged = {t.key: result_problem(outdir, t.key) for t in todo}
+    if any(damaged.values()):
+        import warnings
+        for key, problem in damaged.items():
+            if problem:
+                warnings.warn(f"task {key}: {problem}; the task runs again", stacklevel=2)
     say = (lambda msg: None) if quiet else (lambda msg: print(msg, file=stream, flush=True))
     say(f"sweep {sweep.name}: {len(sweep.tasks)} tasks ({report.skipped} done before), "
         f"{len(sweep.ridge_keys)} ridges; results in {outdir}")

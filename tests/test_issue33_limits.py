@@ -500,3 +500,130 @@ def test_a_serialized_fmu_state_is_checked_from_its_directory_before_it_is_read(
     state = Slave._fmu_state_from_bytes(blob)
     assert str(state["s.format"]) == "invalid" and calls == []
     assert "its arrays would take 32,000,260 bytes, more than the" in str(state["s.error"])
+
+
+# ------------------------------------------------------------------ nesting, metadata, paths
+DEEP = "a = " + "[" * 900 + "]" * 900 + "\n"      # 1.8 kB; a RecursionError before
+
+
+def _crafted_ridge(tmp_path, name, change):
+    """scenes/ridges/ship_small.npz with its metadata changed by ``change(dict) -> str|dict``
+    and the checksum recomputed (a crafted file, not a damaged one)."""
+    import json
+
+    from dem_core.ridgefile import _checksum
+    with np.load(REPO_ROOT / "scenes" / "ridges" / "ship_small.npz", allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    meta = change(json.loads(str(entries["metadata"])))
+    entries["metadata"] = np.array(meta if isinstance(meta, str) else json.dumps(meta))
+    entries["checksum"] = np.array(_checksum({k: v for k, v in entries.items()
+                                              if k != "checksum"}))
+    path = tmp_path / name
+    with open(path, "wb") as fh:
+        np.savez(fh, **entries)
+    return path
+
+
+def test_deep_nesting_crafted_metadata_and_tilde_user_paths_are_one_line(tmp_path, capsys):
+    """Before: a TOML nested 900 deep gave a RecursionError traceback in scenes and sweep
+    files, JSON metadata the same in ridge files; scene_settings = {"ridge": 5} an
+    AttributeError; ~nosuchuser/... a RuntimeError ('Could not determine home directory')."""
+    import json
+
+    from dem_core.ridgefile import RidgeFileError, load_ridge
+    from dem_core.scene import SceneError, load_scene
+    from studies.sweep import SweepError, load_sweep
+    deep = tmp_path / "deep.toml"
+    deep.write_text(DEEP)
+    with pytest.raises(SceneError, match=r"deep.toml'.*nested more than 32 deep"):
+        load_scene(deep)
+    assert cli.main(["build", str(deep), "-o", str(tmp_path / "r.npz")]) == 2
+    one_line(capsys.readouterr().err, "ridge build: error: scene file", "deep.toml",
+             "nested more than 32 deep")
+    with pytest.raises(SweepError, match=r"sweep file .*deep.toml'.*nested more than 32"):
+        load_sweep(deep)
+    assert cli.main(["sweep", str(deep), "-o", str(tmp_path / "out")]) == 2
+    one_line(capsys.readouterr().err, "ridge sweep: error: sweep file", "nested more than 32")
+    # 40 deep: parsed, refused by the depth bound (a sweep's parameters table too)
+    middle = tmp_path / "middle.toml"
+    middle.write_text('[sweep]\nbase_scene = "x.toml"\n[parameters]\n"scene.seed" = '
+                      + "[" * 40 + "1" + "]" * 40 + "\n")
+    with pytest.raises(SweepError, match="nested more than 32 deep"):
+        load_sweep(middle)
+
+    ridges = {
+        "deep.npz": (lambda m: json.dumps(m)[:-1] + ', "x": ' + "[" * 900 + "]" * 900 + "}",
+                     "metadata: arrays and tables nested more than 32 deep"),
+        "settings.npz": (lambda m: {**m, "scene_settings": {"ridge": 5}},
+                         "metadata 'scene_settings.ridge' must be a table"),
+        "creation.npz": (lambda m: {**m, "creation": {**m["creation"], "keel_depth": "deep"}},
+                         "metadata 'creation.keel_depth' must be a number"),
+        "seed.npz": (lambda m: {**m, "seed": [1]}, "metadata 'seed' must be an integer"),
+    }
+    for name, (change, words) in ridges.items():
+        path = _crafted_ridge(tmp_path, name, change)
+        with pytest.raises(RidgeFileError) as err:
+            load_ridge(path)
+        assert str(path) in str(err.value) and words in str(err.value), err.value
+        assert cli.main(["ship", str(SHIP_SMALL), "--ridge", str(path), "--max-time", "0.01",
+                         "-o", str(tmp_path / "o.csv")]) == 2
+        one_line(capsys.readouterr().err, "ridge ship: error: ridge file", name, words)
+    assert load_ridge(_crafted_ridge(tmp_path, "same.npz", lambda m: m)).n_bodies > 0
+
+    tilde = tmp_path / "tilde.toml"
+    tilde.write_text(SHIP_SMALL.read_text().replace(
+        "[ship]\n", '[ship]\nopen_water_curve = "~nosuchuser/c.csv"\n', 1))
+    with pytest.raises(SceneError, match=r"ship.open_water_curve.*'~nosuchuser/c.csv'.*no user "
+                                         r"'nosuchuser'"):
+        load_scene(tilde)
+    sweep = tmp_path / "tilde_sweep.toml"
+    sweep.write_text('[sweep]\nbase_scene = "~nosuchuser/x.toml"\nkind = "punch"\n')
+    assert cli.main(["sweep", str(sweep), "-o", str(tmp_path / "out")]) == 2
+    one_line(capsys.readouterr().err, "ridge sweep: error:", "sweep.base_scene",
+             "no user 'nosuchuser'")
+    sweep.write_text(f'[sweep]\nbase_scene = "{tilde.with_name("ok.toml")}"\nkind = "ship"\n'
+                     '[parameters]\n"ship.open_water_curve" = ["~nosuchuser/c.csv"]\n')
+    tilde.with_name("ok.toml").write_text(SHIP_SMALL.read_text())
+    with pytest.raises(SweepError, match=r"parameters.ship.open_water_curve: .*no user"):
+        load_sweep(sweep)
+
+
+def test_a_damaged_or_non_numeric_sweep_result_is_named_and_the_task_runs_again(tmp_path):
+    """Before: a corrupt result.json counted as done (and the summary failed on it for good);
+    a non-numeric output gave a TypeError in the summary."""
+    import json
+
+    from studies.summary import summarize
+    from studies.sweep import load_sweep, run_dir, run_sweep, task_done
+    from test_sweep import TINY
+    (tmp_path / "tiny.toml").write_text(TINY)
+    sweep_file = tmp_path / "one.toml"
+    sweep_file.write_text(SWEEP.format(base="tiny.toml", stop=0))
+    sweep = load_sweep(sweep_file)
+    out = tmp_path / "out"
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")      # the short ridge's warning
+        first = run_sweep(sweep, out, serial=True, quiet=True, summarize=False)
+    key = sweep.tasks[0].key
+    result = run_dir(out, key) / "result.json"
+    assert first.ran == 1 and task_done(out, key)
+    good = json.loads(result.read_text())
+    peak = good["outputs"]["peak_resistance"]
+    assert isinstance(peak, float)
+    damages = {"truncated": result.read_text()[:40],
+               "non-numeric": json.dumps({**good, "outputs": {**good["outputs"],
+                                                             "peak_resistance": "big"}})}
+    for what, text in damages.items():
+        result.write_text(text)
+        assert not task_done(out, key), what
+        with pytest.warns(UserWarning, match=rf"task {key}: .*result.json is damaged .*; the task "
+                                             r"runs again") as caught:
+            again = run_sweep(sweep, out, serial=True, quiet=True, summarize=False)
+        assert any(("not a number" in str(w.message)) == (what == "non-numeric")
+                   for w in caught)
+        assert again.ran == 1 and again.skipped == 0 and not again.failed, what
+        assert task_done(out, key)
+        assert json.loads(result.read_text())["outputs"]["peak_resistance"] == peak
+        assert [p.name for p in (out / "runs").iterdir()] == [key]
+    summarize(out)
