@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 # the quaternion helpers' one home is dem_core.quaternion; kept importable from here
 from .quaternion import (quat_rotate, quat_rotate_into, quat_rotate_xyz,  # noqa: F401
@@ -46,6 +46,10 @@ from .quaternion import (quat_rotate, quat_rotate_into, quat_rotate_xyz,  # noqa
 # lies on the face; hull facets whose planes agree to this are merged into one polygon face.
 _ON_FACE_REL_TOL = 1e-9
 _COPLANAR_NORMAL_TOL = 1e-9
+# Above these sizes _hull_faces works in blocks / through a k-d tree (a fine mesh hull); below
+# them the all-at-once numpy calls are faster (rubble pieces: tens of triangles).
+_BLOCK = 4_000_000          # points x facets entries of the convexity check at once
+_SMALL_HULL = 256           # hull triangles compared all-pairs
 
 
 @dataclass
@@ -105,24 +109,44 @@ def _hull_faces(points: np.ndarray, index: int):
                          f"{hull.volume:g} m^3 ~ 0)")
     tol = _ON_FACE_REL_TOL * scale
     eq = hull.equations  # n.x + off <= 0 inside
-    # Non-convex input: a given point strictly inside the hull, not on its surface.
-    depth = np.min(-(points @ eq[:, :3].T + eq[:, 3]), axis=1)
-    inside = np.nonzero(depth > tol)[0]
-    if inside.size:
-        raise ValueError(f"list_of_vertex_arrays[{index}]: not convex — point {int(inside[0])} "
-                         f"lies {depth[inside[0]]:.3g} m inside the hull of the others")
+    # Non-convex input: a given point strictly inside the hull, not on its surface. The hull's
+    # own vertices lie on it; the others are checked against every facet plane in blocks (a
+    # points x facets matrix of a fine mesh took GB).
+    if len(points) * len(eq) <= _BLOCK:     # a rubble piece: all points at once
+        others = np.arange(len(points))
+    else:
+        others = np.setdiff1d(np.arange(len(points)), hull.vertices)
+    block = max(1, _BLOCK // len(eq))
+    for start in range(0, len(others), block):
+        rows = others[start:start + block]
+        depth = np.min(-(points[rows] @ eq[:, :3].T + eq[:, 3]), axis=1)
+        inside = np.nonzero(depth > tol)[0]
+        if inside.size:
+            raise ValueError(f"list_of_vertex_arrays[{index}]: not convex — point "
+                             f"{int(rows[inside[0]])} lies {depth[inside[0]]:.3g} m inside the "
+                             f"hull of the others")
 
-    # Group hull triangles by plane (Qhull splits one planar face into several triangles).
+    # Group hull triangles by plane (Qhull splits one planar face into several triangles):
+    # each triangle not yet grouped, in order, takes the ungrouped ones whose plane agrees
+    # with its own. The candidates come from a k-d tree of the unit normals (near-linear; the
+    # all-pairs comparison was O(triangles^2): a minute for a 10 000-vertex body).
     simplices = hull.simplices
     n_tri = len(simplices)
     group = -np.ones(n_tri, dtype=np.int64)
     planes = []
+    near = (None if n_tri <= _SMALL_HULL else
+            cKDTree(eq[:, :3]).query_ball_point(eq[:, :3], 2.0 * _COPLANAR_NORMAL_TOL))
     for t in range(n_tri):
         if group[t] >= 0:
             continue
         n_t, off_t = eq[t, :3], eq[t, 3]
-        same = (np.linalg.norm(eq[:, :3] - n_t, axis=1) <= _COPLANAR_NORMAL_TOL) & \
-               (np.abs(eq[:, 3] - off_t) <= tol) & (group < 0)
+        if near is None:
+            same = (np.linalg.norm(eq[:, :3] - n_t, axis=1) <= _COPLANAR_NORMAL_TOL) & \
+                   (np.abs(eq[:, 3] - off_t) <= tol) & (group < 0)
+        else:
+            cand = np.asarray(near[t], dtype=np.int64)
+            same = cand[(np.linalg.norm(eq[cand, :3] - n_t, axis=1) <= _COPLANAR_NORMAL_TOL) &
+                        (np.abs(eq[cand, 3] - off_t) <= tol) & (group[cand] < 0)]
         group[same] = len(planes)
         planes.append(t)
     # Each triangle's orientation about its face's normal, all at once (one numpy call per

@@ -56,6 +56,55 @@ def test_faces_merged_outward_ccw_and_consistent():
         assert mesh.area == pytest.approx(hull.area, rel=1e-12)
 
 
+def fibonacci_sphere(n, radius=0.5):
+    i = np.arange(n) + 0.5
+    polar, azimuth = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
+    return radius * np.c_[np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
+                          np.cos(polar)]
+
+
+def test_a_10000_vertex_convex_body_builds_in_seconds():
+    """Issue 33: _hull_faces compared every hull triangle with every other (O(faces^2)) and
+    every point with every facet plane at once (points x facets: 10 000 x 20 000 doubles =
+    1.6 GB): a 10 000-vertex body took a minute and GB. Now: a k-d tree of the facet normals
+    and blocked checks. Expectations from the geometry itself: a sphere's points in general
+    position are all vertices, its hull has 2n - 4 triangles (Euler) and trimesh's volume; a
+    finely gridded box (9 602 points, most inside its faces) is 8 vertices and 6 faces; a point
+    inside the fine sphere is still found."""
+    import time
+    import tracemalloc
+    pts = fibonacci_sphere(10_000)
+    start = time.perf_counter()
+    geom = pack_polyhedra([pts])
+    assert time.perf_counter() - start < 5.0
+    tracemalloc.start()     # (slows numpy-heavy Python ten-fold: a smaller body)
+    pack_polyhedra([fibonacci_sphere(3_000)])
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 40e6, peak      # the points x facets matrix alone was 3000 x 5996 x 8 B
+    assert geom.vert_offset[-1] == 10_000 and geom.face_offset[-1] == 2 * 10_000 - 4
+    assert geom.max_face_vertices == 3
+    mesh = trimesh.Trimesh(geom.vertices, geom.triangles, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert mesh.volume == pytest.approx(trimesh.convex.convex_hull(pts).volume, rel=1e-12)
+    assert np.all(np.einsum("ij,ij->i", geom.face_normal,
+                            geom.vertices[geom.triangles[:, 0]]) > 0)       # outward
+    g = np.linspace(-1.0, 1.0, 41)
+    u, v = (a.ravel() for a in np.meshgrid(g, g))
+    one = np.ones_like(u)
+    grid = np.unique(np.concatenate([np.c_[u, v, s * one] for s in (-1, 1)]
+                                    + [np.c_[u, s * one, v] for s in (-1, 1)]
+                                    + [np.c_[s * one, u, v] for s in (-1, 1)]), axis=0)
+    start = time.perf_counter()
+    box = pack_polyhedra([grid])
+    assert time.perf_counter() - start < 5.0
+    assert len(grid) == 9602 and box.vert_offset[-1] == 8 and box.face_offset[-1] == 6
+    np.testing.assert_allclose(np.abs(box.face_normal).sum(axis=1), 1.0)
+    np.testing.assert_allclose(box.face_d, 1.0)
+    with pytest.raises(ValueError, match=r"not convex — point 10000 lies 0.25 m inside"):
+        pack_polyhedra([np.r_[pts, [[0.0, 0.0, 0.25]]]])
+
+
 @pytest.mark.parametrize("bad, match", [
     ([np.zeros((3, 3))], "k >= 4"),
     ([np.r_[prism_vertices(6), [[0.0, 0.0, 0.0]]]], "not convex"),
