@@ -10,7 +10,10 @@ talks to it through :func:`models.fmu_runtime._report_status`.
   fmi2DeSerializeFMUstate of a state that is not this FMU's, where pythonfmu can only answer
   fmi2OK or fmi2Fatal), fmi2Terminated (pythonfmu sets it at the first fmi2Discard and never
   clears it; here it is true only while the instance cannot go on, cleared by a successful
-  step), fmi2Error instead of a crash for a NULL instance or state, and the registration of
+  step), fmi2Error instead of a crash for a NULL instance or state, for a handle that is not a
+  live instance (freed already: a registry of the live ones; a double free is ignored) and for
+  a value reference >= 2^31 on any get/set, no instance (instead of a segfault) when the slave
+  script is missing from the resources, and the registration of
   pythonfmu's interpreter finaliser at load time (below);
 * ``libpythonfmu_<model>.so`` -- pythonfmu's own binary, with the helper as a dependency, the
   RUNPATH ``$ORIGIN:<libpython's folder>`` and that name as its SONAME (two FMUs, two
@@ -177,9 +180,11 @@ SHIM_SOURCE = r'''
  * points forwarding to pythonfmu's library RIDGE_PYTHONFMU (a dependency, loaded with this one). */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -297,16 +302,131 @@ static void start(void)
     if (ridge_fmu_take_status) ridge_fmu_take_status(NULL, NULL);  /* nothing stale from another call */
 }
 
+/* -- the live instances of this library: a handle the host freed (or never got from here) is
+ *    refused with fmi2Error instead of being followed (free-then-use crashed, a double free
+ *    aborted).  A freed instance's record is kept, never reused: no later instance can get
+ *    its address, so a stale handle can never reach another live instance ------------------ */
+static Instance **live_instances;
+static size_t live_count, live_capacity;
+static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static int live_add(Instance *c)
+{
+    int ok = 1;
+    pthread_mutex_lock(&live_lock);
+    if (live_count == live_capacity) {
+        size_t capacity = live_capacity ? 2 * live_capacity : 16;
+        Instance **grown = realloc(live_instances, capacity * sizeof *grown);
+        if (grown) { live_instances = grown; live_capacity = capacity; } else ok = 0;
+    }
+    if (ok) live_instances[live_count++] = c;
+    pthread_mutex_unlock(&live_lock);
+    return ok;
+}
+
+static int live_has(const void *c)
+{
+    int found = 0;
+    pthread_mutex_lock(&live_lock);
+    for (size_t i = live_count; i-- > 0;)
+        if (live_instances[i] == c) { found = 1; break; }
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
+static int live_remove(const void *c)
+{
+    int found = 0;
+    pthread_mutex_lock(&live_lock);
+    for (size_t i = live_count; i-- > 0;)
+        if (live_instances[i] == c) { live_instances[i] = live_instances[--live_count]; found = 1; break; }
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
 #define INSTANCE(c) Instance *self = (Instance *)(c); \
-    if (!self) { fprintf(stderr, "%s: NULL fmi2Component\n", __func__); return fmi2Error; }
+    if (!self) { fprintf(stderr, "%s: NULL fmi2Component\n", __func__); return fmi2Error; } \
+    if (!live_has(self)) { \
+        fprintf(stderr, "%s: refused (fmi2Error): %p is not a live instance of this FMU (freed " \
+                "already, or not from its fmi2Instantiate)\n", __func__, (void *)self); \
+        return fmi2Error; }
+
+/* value references the FMU can have: below 2^31 (pythonfmu passes them on as C ints, so a
+ * larger one arrived negative: another variable, counted from the end); the Python side checks
+ * each against its model description.  With n > 0, both arrays must be there. */
+static int bad_references(Instance *self, const char *call, const fmi2ValueReference vr[],
+                          size_t n, const void *values)
+{
+    char message[256];
+    if (n && (!vr || !values)) {
+        snprintf(message, sizeof message, "%s refused (fmi2Error): NULL value reference or value "
+                 "array for %zu values; nothing read or written", call, n);
+        shim_log(self, fmi2Error, message);
+        return 1;
+    }
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] > 0x7fffffffu) {
+            snprintf(message, sizeof message, "%s refused (fmi2Error): value reference %u is not a "
+                     "variable of this FMU (its model description lists them); nothing read or "
+                     "written", call, vr[i]);
+            shim_log(self, fmi2Error, message);
+            return 1;
+        }
+    return 0;
+}
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+/* The resources folder of a file: URI (file:///p, file:/p, file://localhost/p, ecos'
+ * file:////p), percent-decoded into out; 0 when it is not one */
+static int resources_folder(const char *uri, char *out, size_t size)
+{
+    size_t n = 0;
+    if (!uri || strncmp(uri, "file:", 5) != 0) return 0;
+    uri += 5;
+    if (strncmp(uri, "//localhost/", 12) == 0) uri += 11;
+    else if (uri[0] == '/' && uri[1] == '/' && uri[2] != '/') return 0;  /* another host */
+    for (; *uri && n + 1 < size; uri++) {
+        unsigned int byte;
+        if (uri[0] == '%' && sscanf(uri + 1, "%2x", &byte) == 1) { out[n++] = (char)byte; uri += 2; }
+        else out[n++] = *uri;
+    }
+    out[n] = 0;
+    while (out[0] == '/' && out[1] == '/') memmove(out, out + 1, strlen(out));  /* one root */
+    return n > 0 && !*uri;
+}
+
+/* pythonfmu's interpreter crashed (segfault) in fmi2Instantiate when the slave script named
+ * by resources/slavemodule.txt was missing: said here instead, and no instance */
+static const char *missing_slave_script(const char *resources, char *why, size_t size)
+{
+    char folder[4096], path[4400], module[256] = "";
+    FILE *fh;
+    if (!resources_folder(resources, folder, sizeof folder)) return NULL;  /* not checked */
+    snprintf(path, sizeof path, "%s/slavemodule.txt", folder);
+    if (!(fh = fopen(path, "r"))) {
+        snprintf(why, size, "the FMU's resources hold no slavemodule.txt (%s): a damaged or "
+                 "incomplete FMU", path);
+        return why;
+    }
+    if (!fgets(module, sizeof module, fh)) module[0] = 0;
+    fclose(fh);
+    module[strcspn(module, " \t\r\n")] = 0;
+    snprintf(path, sizeof path, "%s/%s.py", folder, module);
+    if (!module[0] || access(path, R_OK) != 0) {
+        snprintf(why, size, "the FMU's slave script %s is missing or unreadable: a damaged or "
+                 "incomplete FMU", path);
+        return why;
+    }
+    return NULL;
+}
 
 EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                                      fmi2String resources, const fmi2CallbackFunctions *functions,
                                      fmi2Boolean visible, fmi2Boolean logging)
 {
+    char why[4600];
     if (py_problem) {
         fprintf(stderr, "%s: the FMU cannot start: %s\n", name ? name : "?", py_problem);
         if (functions && functions->logger)
@@ -320,6 +440,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
                               "this FMU is for co-simulation only (fmi2CoSimulation)");
         return NULL;
     }
+    if (missing_slave_script(resources, why, sizeof why)) {
+        fprintf(stderr, "%s: the FMU cannot start: %s\n", name ? name : "?", why);
+        if (functions && functions->logger)
+            functions->logger(functions->componentEnvironment, name, fmi2Fatal, "logStatusFatal",
+                              "the FMU cannot start: %s", why);
+        return NULL;
+    }
     start();
     fmi2Component inner = py_Instantiate(name, type, guid, resources, functions, visible, logging);
     finish(NULL, fmi2OK, NULL);
@@ -330,6 +457,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     c->logger = functions ? functions->logger : NULL;
     c->environment = functions ? functions->componentEnvironment : NULL;
     c->name = strdup(name ? name : "");
+    if (!live_add(c)) { py_FreeInstance(inner); free(c->name); free(c); return NULL; }
     return c;
 }
 
@@ -337,11 +465,17 @@ EXPORT void fmi2FreeInstance(fmi2Component component)
 {
     Instance *c = (Instance *)component;
     if (!c) return;
+    if (!live_remove(c)) {
+        fprintf(stderr, "fmi2FreeInstance: ignored: %p is not a live instance of this FMU (freed "
+                "already, or not from its fmi2Instantiate)\n", component);
+        return;
+    }
     start();
     py_FreeInstance(c->inner);
     finish(c, fmi2OK, NULL);
     free(c->name);
-    free(c);
+    /* the record itself stays allocated (a few bytes): its address is never handed out again */
+    memset(c, 0, sizeof *c);
 }
 
 /* a plain forward: pythonfmu's status, made worse by what Python reported */
@@ -352,6 +486,15 @@ EXPORT void fmi2FreeInstance(fmi2Component component)
         return finish(self, py_##name args, NULL); \
     }
 
+/* a get/set: the value references checked first */
+#define CHECKED(name, type) \
+    EXPORT fmi2Status fmi2##name(fmi2Component c, const fmi2ValueReference vr[], size_t n, type v[]) { \
+        INSTANCE(c) \
+        if (bad_references(self, "fmi2" #name, vr, n, v)) return fmi2Error; \
+        start(); \
+        return finish(self, py_##name(self->inner, vr, n, v), NULL); \
+    }
+
 FORWARD(SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]),
         (self->inner, on, n, categories))
 FORWARD(SetupExperiment, (fmi2Component c, fmi2Boolean tolerance_defined, fmi2Real tolerance,
@@ -360,14 +503,14 @@ FORWARD(SetupExperiment, (fmi2Component c, fmi2Boolean tolerance_defined, fmi2Re
 FORWARD(EnterInitializationMode, (fmi2Component c), (self->inner))
 FORWARD(ExitInitializationMode, (fmi2Component c), (self->inner))
 FORWARD(Terminate, (fmi2Component c), (self->inner))
-FORWARD(GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (self->inner, vr, n, v))
-FORWARD(GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (self->inner, vr, n, v))
-FORWARD(GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (self->inner, vr, n, v))
-FORWARD(GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (self->inner, vr, n, v))
-FORWARD(SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (self->inner, vr, n, v))
-FORWARD(SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (self->inner, vr, n, v))
-FORWARD(SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (self->inner, vr, n, v))
-FORWARD(SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (self->inner, vr, n, v))
+CHECKED(GetReal, fmi2Real)
+CHECKED(GetInteger, fmi2Integer)
+CHECKED(GetBoolean, fmi2Boolean)
+CHECKED(GetString, fmi2String)
+CHECKED(SetReal, const fmi2Real)
+CHECKED(SetInteger, const fmi2Integer)
+CHECKED(SetBoolean, const fmi2Boolean)
+CHECKED(SetString, const fmi2String)
 FORWARD(GetFMUstate, (fmi2Component c, fmi2FMUstate *state), (self->inner, state))
 FORWARD(GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                    const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]),
@@ -532,7 +675,7 @@ def native_binding(binary: bytes, model_identifier: str, work: Path) -> dict[str
     run(patchelf, "--add-needed", HELPER, "--set-rpath", f"$ORIGIN:{libdir}",
         "--set-soname", pythonfmu, pythonfmu)
     run(compiler, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-Werror",
-        f'-DRIDGE_PYTHONFMU="{pythonfmu}"', "-o", shim, "ridge_fmu_shim.c", "-ldl",
+        f'-DRIDGE_PYTHONFMU="{pythonfmu}"', "-o", shim, "ridge_fmu_shim.c", "-ldl", "-lpthread",
         "-Wl,-z,nodelete")
     # both are initialised before the shim (pythonfmu's static teardown is registered before
     # the shim's constructor hands its finaliser to the helper)

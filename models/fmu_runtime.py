@@ -429,28 +429,82 @@ class ComponentSlave(Fmi2Slave):
                 self._real_getters[vr] = var.getter
                 self._real_setters[vr] = var.setter
 
+    def _refused_references(self, call: str, vrs, kind) -> bool:
+        """True (after logging and reporting fmi2Error for this call) when a value reference in
+        ``vrs`` is not a variable of type ``kind`` of this FMU. The call then reads or writes
+        nothing and the instance stays as it was: a host's wrong reference is that call's
+        error, not the instance's (it was failed for good, and every later fmi2GetReal answered
+        fmi2OK with NaN). pythonfmu hands references >= 2**31 over as negative numbers (a
+        Python list index from the end: another variable's value before)."""
+        variables = self.vars
+        bad = [vr for vr in vrs if not isinstance(variables.get(vr), kind)]
+        if not bad:
+            return False
+        shown = [vr % 2**32 for vr in bad[:5]]
+        more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+        message = (f"{self.modelName} ({self.instance_name}): {call}: value reference(s) "
+                   f"{shown}{more} are not {kind.__name__} variables of this FMU (its model "
+                   f"description lists them); refused with fmi2Error, nothing read or written")
+        self._error(message)
+        _report_status(Fmi2Status.error)
+        return True
+
     def get_real(self, vrs):
         getters = self._real_getters
         try:
-            values = [getters[vr]() for vr in vrs]
+            values = [getters[vr]() for vr in vrs] if min(vrs, default=0) >= 0 else None
         except (IndexError, TypeError):
-            self._fail(f"get_real: value references {list(vrs)} are not all Real variables")
+            values = None
+        if values is None:
+            self._refused_references("fmi2GetReal", vrs, Real)
             return [math.nan] * len(vrs)
         if self._failure is not None and self._initialized:
             self._failed_call("fmi2GetReal (values are NaN)")
         return values
 
     def set_real(self, vrs, values):
+        setters = self._real_setters
+        try:
+            chosen = [setters[vr] for vr in vrs] if min(vrs, default=0) >= 0 else None
+        except (IndexError, TypeError):
+            chosen = None
+        if chosen is None or any(setter is None for setter in chosen):
+            self._refused_references("fmi2SetReal", vrs, Real)
+            return
         if self._failure is not None and self._initialized:
             self._failed_call("fmi2SetReal (ignored)")
             return
-        setters = self._real_setters
-        for vr, value in zip(vrs, values):
-            setter = setters[vr] if 0 <= vr < len(setters) else None
-            if setter is None:
-                self._fail(f"set_real: value reference {vr} is not a Real variable")
-                continue
+        for setter, value in zip(chosen, values):
             setter(value)
+
+    # the other types: pythonfmu's, after the same check (it raised KeyError / TypeError, and a
+    # Python exception is fmi2Fatal)
+    def get_integer(self, vrs):
+        if self._refused_references("fmi2GetInteger", vrs, Integer):
+            return [0] * len(vrs)
+        return super().get_integer(vrs)
+
+    def get_boolean(self, vrs):
+        if self._refused_references("fmi2GetBoolean", vrs, Boolean):
+            return [False] * len(vrs)
+        return super().get_boolean(vrs)
+
+    def get_string(self, vrs):
+        if self._refused_references("fmi2GetString", vrs, String):
+            return [""] * len(vrs)
+        return super().get_string(vrs)
+
+    def set_integer(self, vrs, values):
+        if not self._refused_references("fmi2SetInteger", vrs, Integer):
+            super().set_integer(vrs, values)
+
+    def set_boolean(self, vrs, values):
+        if not self._refused_references("fmi2SetBoolean", vrs, Boolean):
+            super().set_boolean(vrs, values)
+
+    def set_string(self, vrs, values):
+        if not self._refused_references("fmi2SetString", vrs, String):
+            super().set_string(vrs, values)
 
     # -- model description ------------------------------------------------------------------
     def to_xml(self, model_options=dict()) -> Element:

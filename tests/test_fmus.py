@@ -1066,3 +1066,105 @@ def test_an_fmu_imports_the_runtime_only_not_the_builder():
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]", out
+
+
+_GUARD_SCRIPT = r"""
+import ctypes, json, math, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), instanceName="guarded",
+              modelIdentifier=md.coSimulation.modelIdentifier)
+s.instantiate(loggingOn=False)
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+lib, c = s.dll, s.component
+for name in ("fmi2GetReal", "fmi2SetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2DoStep",
+             "fmi2FreeInstance"):
+    getattr(lib, name).restype = ctypes.c_int if name != "fmi2FreeInstance" else None
+def get(refs, kind=ctypes.c_double, call="fmi2GetReal", comp=None):
+    refs_c = (ctypes.c_uint * len(refs))(*refs)
+    out = (kind * len(refs))()
+    status = getattr(lib, call)(comp or c, refs_c, ctypes.c_size_t(len(refs)), out)
+    return status, [float(x) for x in out]
+def set_(refs, values):
+    refs_c = (ctypes.c_uint * len(refs))(*refs)
+    vals = (ctypes.c_double * len(refs))(*values)
+    return lib.fmi2SetReal(c, refs_c, ctypes.c_size_t(len(refs)), vals)
+def step(comp=None):
+    return lib.fmi2DoStep(comp or c, ctypes.c_double(0.0), ctypes.c_double(0.1), 1)
+vx, fx = vr["hull.vx"], vr["force.fx"]
+r = {}
+r["set_vx"] = set_([vx], [0.5])
+r["huge"] = [get([ref])[0] for ref in (2**31, 2**32 - 1, 2**32 - 2, 2**31 + vx)]
+r["huge_set"] = set_([2**32 - 2], [1.0])
+r["unknown_get"] = get([99999])[0]
+r["mixed_set"] = set_([vx, 99999], [0.9, 1.0])
+r["int_bool"] = [get([99999], ctypes.c_int, "fmi2GetInteger")[0],
+                 get([vx], ctypes.c_int, "fmi2GetBoolean")[0]]
+r["vx_after"] = get([vx])
+r["step"] = step()
+r["fx_after"] = get([fx])
+lib.fmi2FreeInstance(c)
+r["freed_get"] = get([vx])[0]
+r["freed_step"] = step()
+lib.fmi2FreeInstance(c)
+r["survived"] = True
+print(json.dumps(r))
+"""
+
+
+def test_value_references_and_instance_handles_are_checked(tmp_path):
+    """Issue 33 part 6. Before: fmi2GetReal with a value reference >= 2**31 read another
+    variable (pythonfmu passes references as C ints: 2**32 - 2 became index -2) with fmi2OK;
+    an unknown reference answered fmi2OK with NaN and failed the instance for good (every
+    later get NaN, every doStep refused); a freed handle used again segfaulted, a double free
+    aborted; a missing slave script segfaulted in fmi2Instantiate. Now: each such call is
+    fmi2Error, nothing read or written, the instance goes on; the shim keeps a registry of live
+    instances and refuses the others; no instance, and the cause, without the script."""
+    import json
+    import subprocess
+    import sys
+
+    from models.open_water import OpenWaterResistance
+    path = build_fmu("models.open_water:OpenWaterResistance", tmp_path / "out")
+    proc = subprocess.run([sys.executable, "-c", _GUARD_SCRIPT, str(path)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = json.loads(proc.stdout.strip().splitlines()[-1])
+    error, ok = 3, 0
+    assert r["set_vx"] == ok
+    assert r["huge"] == [error] * 4 and r["huge_set"] == error
+    assert r["unknown_get"] == error and r["mixed_set"] == error
+    assert r["int_bool"] == [error, error]   # 99999 unknown; hull.vx is not a Boolean
+    assert r["vx_after"] == [ok, [0.5]]        # the mixed set wrote nothing
+    assert r["step"] == ok                     # not failed by the bad references
+    expected = -OpenWaterResistance().resistance(0.5)
+    assert r["fx_after"][0] == ok and r["fx_after"][1][0] == pytest.approx(expected, rel=1e-12)
+    assert expected < 0
+    assert r["freed_get"] == error and r["freed_step"] == error and r["survived"]
+    said = proc.stdout + proc.stderr     # the shim logs through fmpy's logger (stdout)
+    assert "is not a live instance of this FMU" in said
+    assert "value reference 4294967294 is not a variable of this FMU" in said
+    # an FMU whose slave script is missing: no instance and the cause (a segfault before)
+    unpacked = tmp_path / "unpacked"
+    with zipfile.ZipFile(path) as archive:
+        archive.extractall(unpacked)
+    module = (unpacked / "resources" / "slavemodule.txt").read_text().strip()
+    (unpacked / "resources" / f"{module}.py").unlink()
+    instantiate = ("import sys\nfrom fmpy import read_model_description\n"
+                   "from fmpy.fmi2 import FMU2Slave\nd = sys.argv[1]\n"
+                   "md = read_model_description(d + '/modelDescription.xml')\n"
+                   "s = FMU2Slave(guid=md.guid, unzipDirectory=d, instanceName='x',\n"
+                   "              modelIdentifier=md.coSimulation.modelIdentifier)\n"
+                   "try:\n    s.instantiate(loggingOn=False)\nexcept Exception as exc:\n"
+                   "    print('refused:', exc)\n")
+    proc = subprocess.run([sys.executable, "-c", instantiate, str(unpacked)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "refused: Failed to instantiate model" in proc.stdout
+    assert (f"the FMU cannot start: the FMU's slave script {unpacked}/resources/{module}.py is "
+            f"missing") in proc.stderr
