@@ -449,6 +449,9 @@ class Equilibrium:
     gm_l: float
 
 
+_EQUILIBRIUM_RESIDUAL = 1e-12   # relative volume and moment residual accepted as floating
+
+
 def equilibrium(table: HydrostaticTable, mass: float, rho_water: float = 1000.0,
                 step: float = 1e-4) -> Equilibrium:
     """Solve V(z, pitch, 0) = mass / ρ and S_x = 0 (buoyancy through the CG) with scipy, then the
@@ -474,7 +477,9 @@ def equilibrium(table: HydrostaticTable, mass: float, rho_water: float = 1000.0,
         return [(v - target) / target, sx / scale]
 
     sol = root(residual, [z0, 0.0], method="hybr", options={"xtol": 1e-13})
-    if not sol.success:
+    # "not making good progress" at xtol 1e-13 is hybr at the spline's round-off (scipy 1.17:
+    # status 5 with residuals of 1e-16): a solution all the same
+    if not (sol.success or np.max(np.abs(sol.fun)) <= _EQUILIBRIUM_RESIDUAL):
         raise ValueError(f"equilibrium: no floating position found ({sol.message})")
     z, pitch = (float(a) for a in sol.x)
     volume = f(z, pitch, 0.0)[0]

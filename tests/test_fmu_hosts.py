@@ -25,8 +25,14 @@ from models.fmu_adapter import ENVIRONMENT_VARIABLE, NATIVE_HELPER, build_fmu, f
 from models.fmu_catalog import SHIP_COMPONENTS
 
 HOST_SOURCE = Path(__file__).parent / "c_host" / "fmu_host.c"
-#: The environment the C host runs in: nothing that points at Python or preloads a library.
-CLEAN_ENVIRONMENT = {"PATH": "/usr/bin:/bin"}
+#: The environment the C host runs in: nothing that points at Python or preloads a library. The
+#: machine's BLAS kernel choice is kept (OpenBLAS reads OPENBLAS_CORETYPE, e.g. "Haswell"; where
+#: the machine sets it, a host without it picks another kernel and the hydrostatic and DEM
+#: outputs differ from fmpy's in the last bit), so the host runs the numerical code fmpy runs.
+_BLAS_KERNEL_VARIABLES = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS",
+                          "OMP_NUM_THREADS", "MKL_DEBUG_CPU_TYPE", "MKL_NUM_THREADS")
+CLEAN_ENVIRONMENT = {"PATH": "/usr/bin:/bin",
+                     **{k: os.environ[k] for k in _BLAS_KERNEL_VARIABLES if k in os.environ}}
 _HOST_BINARY: list[Path] = []
 
 
