@@ -1,7 +1,7 @@
 """Ridge-creation acceptance: does `ridge build` reach the profile the scene prescribes?
 
     python benchmarks/ridge_acceptance.py [--profiles triangle,trapezoid,steep_box]
-        [--seeds 1,2,3] [--jobs 2] [-o docs/ridge_acceptance]
+        [--seeds 1,2,3] [--method mould|planes] [--jobs 2] [-o docs/ridge_acceptance]
 
 Builds each acceptance profile for each seed and measures the result from the pieces' vertices
 (:mod:`dem_core.ridge_measure`, not the builder's own statistics):
@@ -14,7 +14,8 @@ Builds each acceptance profile for each seed and measures the result from the pi
 - ``steep_box``: scenes/acceptance/steep_box.toml (box plates, triangular keel, s = 1.8 > mu,
   seconds per build; the test suite builds it too).
 
-Prints one table per profile (keel depth, widths at the ice underside and 1/4, 1/2, 3/4 depth,
+``--method`` overrides the scenes' ``creation.method`` (default: theirs, "mould"). Prints one
+table per profile (keel depth, widths at the ice underside and 1/4, 1/2, 3/4 depth,
 porosity in the envelope and in the target, centre offset, RMS shape error) and writes
 ``OUT/acceptance.csv`` and ``OUT/acceptance.png`` (each build's cross-section against its
 target outline). Exit 1 when a figure is off by more than 5 % (centre: 2 cm).
@@ -37,8 +38,16 @@ COLUMNS = ("keel_depth", "width_ice_underside", "width_quarter_depth", "width_ha
            "centre_offset_centroid", "rms_shape_error")
 
 
-def acceptance_scene(profile: str):
-    """The scene of an acceptance profile (module docstring)."""
+def acceptance_scene(profile: str, method: str | None = None):
+    """The scene of an acceptance profile (module docstring), built by ``method`` (None: the
+    scene's creation.method)."""
+    scene = _profile_scene(profile)
+    if method is None:
+        return scene
+    return dataclasses.replace(scene, creation=dataclasses.replace(scene.creation, method=method))
+
+
+def _profile_scene(profile: str):
     from scenes import scene_path
     from dem_core.scene import load_scene
     if profile == "triangle":
@@ -52,11 +61,11 @@ def acceptance_scene(profile: str):
     raise ValueError(f"--profiles: unknown profile {profile!r} (one of {', '.join(PROFILES)})")
 
 
-def build_and_measure(profile: str, seed: int):
+def build_and_measure(profile: str, seed: int, method: str | None = None):
     """(report, fraction map, wall s) of one build."""
     from dem_core.ridge_builder import build_ridge
     from dem_core.ridge_measure import measure_ridge
-    scene = acceptance_scene(profile)
+    scene = acceptance_scene(profile, method)
     t0 = time.perf_counter()
     build = build_ridge(scene, seed=seed)
     wall = time.perf_counter() - t0
@@ -119,6 +128,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--profiles", default=",".join(PROFILES))
     parser.add_argument("--seeds", default="1,2,3")
+    parser.add_argument("--method", choices=("mould", "planes"), default=None,
+                        help="creation.method of every build (default: the scenes', mould)")
     parser.add_argument("--jobs", type=int, default=1, help="builds at once (processes)")
     parser.add_argument("-o", "--output", default=str(ROOT / "docs" / "ridge_acceptance"))
     args = parser.parse_args(argv)
@@ -136,7 +147,7 @@ def main(argv=None) -> int:
     tasks = [(p, s) for p in profiles for s in seeds]
     results = {}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {task: pool.submit(build_and_measure, *task) for task in tasks}
+        futures = {task: pool.submit(build_and_measure, *task, args.method) for task in tasks}
         for task, future in futures.items():
             results[task] = future.result()
             report = results[task][0]

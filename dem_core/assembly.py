@@ -29,14 +29,15 @@ def simulation_parameters(scene: Scene):
         contact_reuse=r.contact_reuse)
 
 
-def scene_simulation(scene: Scene, world, **overrides):
-    """The engine for ``world`` with the scene's parameters and DEM effects; ``overrides``
-    replace SimulationParameters fields (e.g. frac=0.2, sleep_speed=0.003)."""
+def scene_simulation(scene: Scene, world, *, effects=None, **overrides):
+    """The engine for ``world`` with the scene's parameters and DEM effects (``effects``: a
+    subset of them instead); ``overrides`` replace SimulationParameters fields (e.g. frac=0.2,
+    sleep_speed=0.003)."""
     import dataclasses
 
     from .simulation import Simulation
     params = dataclasses.replace(simulation_parameters(scene), **overrides)
-    return Simulation(world, params, effects=dem_effects(scene))
+    return Simulation(world, params, effects=dem_effects(scene) if effects is None else effects)
 
 
 def cohesion_modulus(scene: Scene) -> float:

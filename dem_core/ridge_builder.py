@@ -28,7 +28,7 @@ from .assembly import (TimeStepWarning, add_static_planes, cohesion_modulus,  # 
                        dem_effects, simulation_parameters, warn_sliver)
 from .ridge_creation import (_STALL_TIME, _report_expected_end, creation_checkpoint,  # noqa: F401
                              creation_done, creation_init, creation_restore, creation_stats,
-                             creation_step)
+                             creation_step, mould_planned_end)
 from .atomic import json_clean as _json_clean
 from .ridge_profile import (ORIENTATIONS, creation_rubble, grid_placement,  # noqa: F401
                             ridge_profile_statistics)
@@ -79,13 +79,13 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     wall_start = _time.perf_counter()
     creation, state = creation_init(scene, seed=seed, orientation=orientation, max_time=max_time,
                                     n_particles=n_particles, allow_large=allow_large, log=log)
-    world, sim, c, r = creation.world, creation.sim, scene.creation, scene.ridge
+    c, r = scene.creation, scene.ridge
 
     def save_checkpoint_now():
         from .checkpoint import save_checkpoint
         run = creation_checkpoint(creation, state,
                                   state.wall_time + _time.perf_counter() - wall_start)
-        save_checkpoint(checkpoint, "ridge build", checkpoint_key, sim.save_state(), run)
+        save_checkpoint(checkpoint, "ridge build", checkpoint_key, creation.sim.save_state(), run)
 
     resumed = False
     if checkpoint is not None:
@@ -99,9 +99,9 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                                                                 checkpoint_key))
             resumed = True
             if progress is not None and hasattr(progress, "continued_from"):
-                progress.continued_from(sim.time, sim.step_count)
+                progress.continued_from(creation.sim.time, creation.sim.step_count)
             if log:
-                log(f"t = {sim.time:.3f} s: continuing from checkpoint {checkpoint} "
+                log(f"t = {creation.sim.time:.3f} s: continuing from checkpoint {checkpoint} "
                     f"(phase {state.phase})")
     last_save = _time.perf_counter()
     closing_seen = None     # (t, distance) of this process's first compaction check (progress)
@@ -110,28 +110,31 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     def write_vtk():
         if vtk_series is None:
             return
-        g = world.geometry
-        vtk_series.write_frame(sim.time, particles=dict(
+        g = creation.world.geometry
+        vtk_series.write_frame(creation.sim.time, particles=dict(
             vertices=g.vertices, vert_offset=g.vert_offset, triangles=g.triangles,
-            tri_offset=g.tri_offset, position=world.position, quaternion=world.quaternion,
-            velocity=world.velocity))
+            tri_offset=g.tri_offset, position=creation.world.position, quaternion=creation.world.quaternion,
+            velocity=creation.world.velocity))
 
     def observe(state):      # after the engine steps, before the phase check
-        if frames and sim.step_count % vtk_every == 0 and sim.step_count != state.last_vtk:
+        if frames and creation.sim.step_count % vtk_every == 0 and creation.sim.step_count != state.last_vtk:
             write_vtk()
-            state.last_vtk = sim.step_count
+            state.last_vtk = creation.sim.step_count
         if progress is not None:
-            progress.update(sim.time, sim.step_count)
+            progress.update(creation.sim.time, creation.sim.step_count)
 
     if not resumed:
         write_vtk()
     while not creation_done(creation, state):
-        cap = vtk_every - sim.step_count % vtk_every if frames else 0
+        cap = vtk_every - creation.sim.step_count % vtk_every if frames else 0
         state = creation_step(creation, state, step_cap=cap, observe=observe)
         if state.terminated_by is not None:
             break
-        if progress is not None and hasattr(progress, "expect_end"):
-            closing_seen = _report_expected_end(progress, state.phase, sim.time, state.t_reverse,
+        if (progress is not None and hasattr(progress, "expect_end")
+                and state.phase in ("grow", "settle")):
+            progress.expect_end(mould_planned_end(scene))
+        elif progress is not None and hasattr(progress, "expect_end"):
+            closing_seen = _report_expected_end(progress, state.phase, creation.sim.time, state.t_reverse,
                                                 c.reversal_duration,
                                                 creation.waterline_distance(),
                                                 r.width_waterline, 2.0 * c.plane_speed,
@@ -143,18 +146,18 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
         if interrupt_requested():
             if checkpoint is not None:
                 save_checkpoint_now()
-            raise RunInterrupted(sim.time, checkpoint)
+            raise RunInterrupted(creation.sim.time, checkpoint)
     if checkpoint is not None and state.terminated_by is None:
         save_checkpoint_now()   # a short creation: a rerun accepting it finishes at once
     creation.set_friction(1.0)
-    if vtk_series is not None and state.last_vtk != sim.step_count:
+    if vtk_series is not None and state.last_vtk != creation.sim.step_count:
         write_vtk()
 
     stats = creation_stats(creation, state, state.wall_time + _time.perf_counter() - wall_start)
     metadata = dict(scene=scene.name, seed=int(creation.seed), creation=_json_clean(stats),
                     scene_settings=_json_clean(scene.to_dict()))
-    result = RidgeBuild(world=world, sim=sim, stats=stats, metadata=metadata)
-    result.arrays = ridge_arrays(world, sim, creation.rubble)
+    result = RidgeBuild(world=creation.world, sim=creation.sim, stats=stats, metadata=metadata)
+    result.arrays = ridge_arrays(creation.world, creation.sim, creation.rubble)
     metadata["profile"] = measured_profile(result.arrays, scene, log=log)
     return result
 

@@ -1,6 +1,36 @@
 """Ridge creation, the creation loop (source study §4.1, steps 3-6 of the procedure; steps 1-2,
 the rubble and its grid placement, and the achieved profile: :mod:`dem_core.ridge_profile`).
 
+Two methods (scene field ``creation.method``). "mould" (the default, assumed: the source gives
+the planes) forms the keel inside walls of the target profile; "planes" is the source's
+sequence, steps 3-6 below. Why the mould: with the planes the rubble floats up into a flat layer
+that the planes squeeze down, which packs flat plates densely at the top (ice fraction ~0.56
+against 0.45) and leaves the keel's lower third starved (Table 10 slice: 3/4-depth width
+-17..-90 %, RMS shape error 13-19 % of the keel height, minutes per build); the mould puts
+every piece where the profile wants ice from the start (the same slice: 3/4-depth width
+within 3 %, RMS 6-8 %, ~20 s per build; docs/validation.md).
+
+Method mould (every value assumed):
+
+M1. Placement (:func:`dem_core.ridge_profile.mould_placement`): the pieces spread evenly over
+    the target profile on a lattice of cells shaped like the mean piece's bounding box, each
+    shrunk about its centroid until it fits its cell and the walls (start scales 0.4-1).
+M2. Walls: the level-ice underside, the end walls, the auxiliary planes at the profile's side
+    lines (waterline traces at center_x +- width_waterline/2, friction max(mu, s) as in 3.)
+    and the keel floor at z = -keel_height, all active from the start.
+M3. Phase "grow": _GROW_STAGES = 10 stages of _GROW_STAGE_TIME = 0.1 s each (stage 0 at the
+    start scales), the pieces' scales rising linearly to 1 (the world is rebuilt at each
+    stage's scales, state and contact springs carried over), then _GROW_RELAX_TIME = 0.3 s at
+    full size; gravity and buoyancy are off, the scene's friction on, so the pack stays as
+    evenly spread as it was placed and jams at the scene's friction. Grown with a tenth of
+    the friction, the same slice compacted by 8 % of its depth as soon as the buoyancy came on.
+M4. Phase "settle": the scene's effects for _SETTLE_TIME = 0.1 s inside the walls.
+M5. Reversal (``reversal_cause`` "mould"): the side walls withdraw at reversal_speed, a quarter
+    rubble thickness over reversal_duration (the floor stays), and the run ends
+    reversal_duration later. A full thickness let the flanks follow the walls (slice: 1/4-depth
+    width +6.5 %, 1/2 -2..+3 %); the walls switched off at once let the keel slump (depth
+    -7..-9 % in 2 s).
+
 The loop is an init_fn / apply_fn pair around a state dataclass (as jax-md's simulate.py):
 :func:`creation_init` gives the fixed :class:`Creation` (scene, rubble, engine, figures) and
 the initial :class:`CreationState`; :func:`creation_step` runs one check interval (engine
@@ -9,7 +39,8 @@ the engine's state plus the state dataclass's fields (:func:`creation_checkpoint
 :func:`creation_restore`). :func:`dem_core.ridge_builder.build_ridge` drives it (progress,
 frames, checkpoints, Ctrl-C).
 
-Procedure, continued (every choice the source leaves open is marked "assumed"):
+Method planes, continued from :mod:`dem_core.ridge_profile` (every choice the source leaves
+open is marked "assumed"):
 
 3. Planes during creation (a plane is the solid half-space n·x <= d, n pointing into the free
    region): the level-ice underside (n = -z, at z = -rho_i/rho_w h), end walls at y = 0 (n = +y)
@@ -116,12 +147,13 @@ from dataclasses import dataclass, field, fields
 import numba as nb
 import numpy as np
 
-from .assembly import rubble_world_builder, scene_simulation, warn_sliver
+from .assembly import dem_effects, rubble_world_builder, scene_simulation, warn_sliver
 from .atomic import json_clean
 from .keel import estimated_piece_count
 from .overlap import halfspace_clip_kernel
 from .ridge_profile import (PROFILE_KEYS, creation_rubble, grid_placement, keel_depth_p95,
-                            ridge_profile_statistics, side_normals, side_slope, world_vertices)
+                            mould_placement, ridge_profile_statistics, side_normals, side_slope,
+                            world_vertices)
 from .scene import Scene
 from .world import World
 
@@ -147,6 +179,13 @@ _FILL_PATIENCE = 1.0         # s: ... and end the hold once the keel stops deepe
 _FILL_DEEPENING = 0.25       # deepening, in rubble thicknesses, that counts as progress
 _FILL_DEPTH_REACHED = 0.99   # ... or once the keel is this fraction of the target deep
 _FRICTION_EASE_TIME = 0.5    # s: e-folding time of the friction while the planes are held
+# method "mould" (assumed values, module docstring "Method mould")
+_GROW_STAGES = 10            # growth from the start scales to full size in this many steps
+_GROW_STAGE_TIME = 0.1       # s of each stage (stage 0 at the start scales)
+_GROW_RELAX_TIME = 0.3       # s more at full size before the buoyancy is switched on
+_SETTLE_TIME = 0.1           # s with buoyancy inside the mould before the walls withdraw
+_GROW_OFF = ("gravity", "buoyancy")   # effects off while the pieces grow
+_MOULD_REVERSAL_FRACTION = 0.25  # the walls withdraw this many rubble thicknesses
 
 
 # --------------------------------------------------------------------------------------------
@@ -177,6 +216,12 @@ class Creation:
     clip_scratch: np.ndarray
     overlap_scratch: np.ndarray
     log: object = None               # callable(str) told about each phase change, or None
+    method: str = "planes"           # creation.method
+    positions: np.ndarray | None = None     # mould: the placement (world rebuilt per stage)
+    orientations: np.ndarray | None = None
+    start_scale: np.ndarray | None = None   # mould: each piece's start scale (-)
+    stage_scale: float = 1.0         # mould: growth fraction of the world now built (0..1)
+    stage_effects: tuple = ()        # the engine's effects now (the mould's growth: fewer)
 
     @property
     def left(self) -> int:
@@ -229,7 +274,8 @@ class CreationState:
     friction it set: a checkpoint holds exactly the ``saved`` fields (:func:`creation_checkpoint`).
     Times in s of simulated time; None: not yet."""
 
-    phase: str = _saved("str", "float_up")   # "float_up", "compaction", "fill", "reversed"
+    phase: str = _saved("str", "float_up")   # planes: "float_up", "compaction", "fill";
+    #                                          mould: "grow", "settle"; both: "reversed"
     speed_factor: np.ndarray = _saved("array", factory=lambda: np.ones(2))  # planes' speeds
     t_stalled: float | None = _saved("optional")     # both planes stalled since
     stall_count: int = _saved("int", 0)
@@ -253,6 +299,8 @@ class CreationState:
     t_fill: float | None = _saved("optional")        # the planes reached the width (hold)
     t_fill_deepened: float | None = _saved("optional")   # the keel last deepened in the hold
     fill_best_depth: float = _saved("float", 0.0)    # m, deepest keel seen in the hold
+    grow_stage: int = _saved("int", 0)               # mould: growth stage (0.._GROW_STAGES)
+    t_stage_end: float = _saved("float", 0.0)        # mould: the stage or the settling ends
     #: "reversal" once the run has ended 2 s after the reversal (not saved: a checkpoint is
     #: never written after that); None while running
     terminated_by: str | None = None
@@ -300,25 +348,19 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
         check_pieces(estimated_piece_count(scene), "ridge: the keel profile and void fraction",
                      allow_large=allow_large)
     rubble = creation_rubble(scene, seed, n_particles)
-    positions, quats, grid = grid_placement(rubble, scene, orientation=orientation, seed=seed)
-
-    builder, planes = rubble_world_builder(scene, rubble, positions, quats)
-    n_left, n_right = side_normals(scene)
-    # placeholders; placed and activated when the float-up is over (friction: docstring, 3.)
-    aux_mu = aux_plane_friction(scene)
-    planes["aux_left"] = builder.add_plane(n_left, (r.center_x - 10 * r.width_waterline, 0, 0),
-                                           young_modulus=r.young_modulus, friction=aux_mu,
-                                           active=False)
-    planes["aux_right"] = builder.add_plane(n_right, (r.center_x + 10 * r.width_waterline, 0, 0),
-                                            young_modulus=r.young_modulus, friction=aux_mu,
-                                            active=False)
-    # keel floor (creation-only, assumed): the solid half-space below the keel bottom while the
-    # planes compact (docstring, 5.)
-    planes["keel_floor"] = builder.add_plane((0, 0, 1), (r.center_x, 0, -r.keel_height),
-                                             young_modulus=r.young_modulus,
-                                             friction=r.friction_coefficient, active=False)
-    world = builder.build()
-    sim = scene_simulation(scene, world)
+    start_scale = None
+    if c.method == "mould":
+        positions, quats, start_scale, grid = mould_placement(rubble, scene,
+                                                              orientation=orientation, seed=seed)
+        effects = _grow_effects(scene)
+        world, planes = _creation_world(scene, _scaled_rubble(rubble, start_scale), positions,
+                                        quats, mould=True)
+    else:
+        positions, quats, grid = grid_placement(rubble, scene, orientation=orientation,
+                                                seed=seed)
+        effects = dem_effects(scene)
+        world, planes = _creation_world(scene, rubble, positions, quats, mould=False)
+    sim = scene_simulation(scene, world, effects=effects)
     dt = sim.dt
     check_steps(max_time, dt, "creation.max_time", allow_large=allow_large)
     warn_sliver(sim, log)
@@ -330,7 +372,7 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
     thickness = r.rubble_thickness
     rise_speed = math.sqrt(2.0 * (rho_w - r.ice_density) * scene.scene.gravity * thickness
                            / (rho_w * c_d * 0.5))
-    float_cap = min(max_time, 4.0 * grid["grid_depth"] / rise_speed + 1.0)
+    float_cap = min(max_time, 4.0 * grid.get("grid_depth", 0.0) / rise_speed + 1.0)
 
     creation = Creation(
         scene=scene, seed=seed, orientation=orientation, n_particles=n_particles, rubble=rubble,
@@ -340,14 +382,90 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
         guard_limit=sim.params.max_overlap_fraction,
         body_friction=world.friction.copy(), plane_friction=world.plane_friction.copy(),
         clip_scratch=make_overlap_scratch(world.geometry)[0],
-        overlap_scratch=np.zeros(world.n_bodies), log=log)
+        overlap_scratch=np.zeros(world.n_bodies), log=log, method=c.method,
+        positions=positions, orientations=quats, start_scale=start_scale,
+        stage_scale=0.0 if c.method == "mould" else 1.0, stage_effects=tuple(effects))
+    if c.method == "mould":
+        state = CreationState(phase="grow", grow_stage=0, t_stage_end=_GROW_STAGE_TIME)
+        if log:
+            log(f"mould: {len(rubble.volume)} pieces in {grid['cells']} cells of "
+                f"{grid['cell'][0]:.4g} x {grid['cell'][1]:.4g} x {grid['cell'][2]:.4g} m, "
+                f"start scale {grid['mean_scale']:.3f} (mean), "
+                f"solid fraction {grid['start_solid_fraction']:.3f}")
+        return creation, state
     return creation, CreationState()
+
+
+def _creation_world(scene: Scene, rubble, positions, orientations, *, mould: bool):
+    """The creation's world: the rubble, the level ice and end walls, the two auxiliary planes
+    and the keel floor (planes: inactive, placed after the float-up; mould: active, at the
+    profile's side lines and bottom). Returns (world, planes)."""
+    r = scene.ridge
+    builder, planes = rubble_world_builder(scene, rubble, positions, orientations)
+    n_left, n_right = side_normals(scene)
+    half = 0.5 * r.width_waterline if mould else 10 * r.width_waterline
+    # friction: docstring, 3.
+    aux_mu = aux_plane_friction(scene)
+    planes["aux_left"] = builder.add_plane(n_left, (r.center_x - half, 0, 0),
+                                           young_modulus=r.young_modulus, friction=aux_mu,
+                                           active=mould)
+    planes["aux_right"] = builder.add_plane(n_right, (r.center_x + half, 0, 0),
+                                            young_modulus=r.young_modulus, friction=aux_mu,
+                                            active=mould)
+    # keel floor (creation-only, assumed): the solid half-space below the keel bottom while the
+    # planes compact (docstring, 5.) or the pieces grow
+    planes["keel_floor"] = builder.add_plane((0, 0, 1), (r.center_x, 0, -r.keel_height),
+                                             young_modulus=r.young_modulus,
+                                             friction=r.friction_coefficient, active=mould)
+    return builder.build(), planes
+
+
+def _grow_effects(scene: Scene) -> tuple:
+    """The engine's effects while the mould's pieces grow: the scene's without gravity and
+    buoyancy (module docstring, "Method mould")."""
+    return tuple(e for e in dem_effects(scene) if e not in _GROW_OFF)
+
+
+def _scaled_rubble(rubble, scale):
+    """``rubble`` with piece i scaled by scale[i] about its centroid (volumes s^3, areas s^2,
+    inertia s^5)."""
+    import dataclasses
+    scale = np.asarray(scale, dtype=float)
+    per_vertex = np.repeat(scale, np.diff(rubble.vert_offset))
+    return dataclasses.replace(
+        rubble, flat_vertices=rubble.flat_vertices * per_vertex[:, None],
+        aabb=rubble.aabb * scale[:, None], volume=rubble.volume * scale ** 3,
+        area=rubble.area * scale ** 2, inertia=rubble.inertia * (scale ** 5)[:, None, None])
+
+
+def _mould_stage(creation: Creation, fraction: float, effects: tuple) -> None:
+    """Rebuild the world with the pieces at growth ``fraction`` (0: the start scales, 1: full
+    size) and the engine with ``effects``, continuing from the current state (time, step count,
+    contacts' springs; the forces are evaluated afresh on the new shapes)."""
+    old = creation.sim
+    state = old.save_state()
+    state["forces_valid"] = np.bool_(False)
+    s0 = creation.start_scale
+    scale = np.minimum(s0 + (1.0 - s0) * fraction, 1.0)
+    world, _ = _creation_world(creation.scene, _scaled_rubble(creation.rubble, scale),
+                               old.world.position, old.world.quaternion, mould=True)
+    sim = scene_simulation(creation.scene, world, effects=effects)
+    sim.restore_state(state)
+    sim.set_friction(body_friction=old.world.friction, plane_friction=old.world.plane_friction)
+    creation.world, creation.sim = world, sim
+    creation.stage_scale, creation.stage_effects = float(fraction), tuple(effects)
+
+
+def mould_planned_end(scene: Scene) -> float:
+    """Simulated time (s) at which a mould creation ends."""
+    return ((_GROW_STAGES + 1) * _GROW_STAGE_TIME + _GROW_RELAX_TIME + _SETTLE_TIME
+            + scene.creation.reversal_duration)
 
 
 def creation_done(creation: Creation, state: CreationState) -> bool:
     """True once the run has ended: 2 s after the reversal, or at max_time."""
     return (state.terminated_by is not None
-            or not creation.sim.time < creation.max_time - 0.5 * creation.dt)
+            or not creation.sim.time < creation.max_time - 0.5 * creation.sim.dt)
 
 
 def creation_step(creation: Creation, state: CreationState, *, step_cap: int = 0,
@@ -362,7 +480,9 @@ def creation_step(creation: Creation, state: CreationState, *, step_cap: int = 0
     creation.sim.step(n_steps)
     if observe is not None:
         observe(state)
-    if state.phase == "float_up":
+    if state.phase in ("grow", "settle"):
+        _check_mould(creation, state)
+    elif state.phase == "float_up":
         _check_float_up(creation, state)
     elif state.phase == "compaction":
         _check_compaction(creation, state)
@@ -370,15 +490,18 @@ def creation_step(creation: Creation, state: CreationState, *, step_cap: int = 0
         _check_fill(creation, state)
     elif state.phase == "reversed":
         if creation.sim.time >= (state.t_reverse + creation.scene.creation.reversal_duration
-                                 - 0.5 * creation.dt):
+                                 - 0.5 * creation.sim.dt):
             state.terminated_by = "reversal"
     return state
 
 
 def _steps_to_next_check(creation: Creation, state: CreationState) -> int:
-    sim, c, dt = creation.sim, creation.scene.creation, creation.dt
+    sim, c = creation.sim, creation.scene.creation
+    dt = sim.dt
     n_steps = min(_CHECK_STEPS, max(1, int(round((creation.max_time - sim.time) / dt))))
-    if state.phase == "fill":
+    if state.phase in ("grow", "settle"):
+        n_steps = min(n_steps, max(1, int(round((state.t_stage_end - sim.time) / dt))))
+    elif state.phase == "fill":
         n_steps = min(n_steps, max(1, int(round(0.25 * _FILL_PATIENCE / dt))))
     elif state.phase == "compaction":
         # step exactly to the reversal point (the distance closes at most at 2 plane_speed)
@@ -390,6 +513,29 @@ def _steps_to_next_check(creation: Creation, state: CreationState) -> int:
         left_steps = int(round((state.t_reverse + c.reversal_duration - sim.time) / dt))
         n_steps = min(n_steps, max(1, left_steps))
     return n_steps
+
+
+def _check_mould(creation: Creation, state: CreationState) -> None:
+    """Method mould: at the end of each growth stage the next one (the pieces a step larger),
+    after the last the buoyancy on (phase "settle"), and after the settling the walls withdraw
+    (the reversal)."""
+    sim = creation.sim
+    if sim.time < state.t_stage_end - 0.5 * sim.dt:
+        return
+    if state.phase == "grow" and state.grow_stage < _GROW_STAGES:
+        state.grow_stage += 1
+        _mould_stage(creation, state.grow_stage / _GROW_STAGES, creation.stage_effects)
+        extra = _GROW_RELAX_TIME if state.grow_stage == _GROW_STAGES else 0.0
+        state.t_stage_end = sim.time + _GROW_STAGE_TIME + extra
+    elif state.phase == "grow":
+        _mould_stage(creation, 1.0, dem_effects(creation.scene))
+        state.phase, state.t_stage_end = "settle", sim.time + _SETTLE_TIME
+        state.profile_at_reversal = None
+        if creation.log:
+            creation.log(f"t = {sim.time:.3f} s: the pieces at full size in the mould; "
+                         f"buoyancy on (keel {keel_depth_p95(creation.world, creation.scene, creation.grid['d_max']):.3f} m deep)")
+    else:
+        _reverse(creation, state, "mould", creation.waterline_distance())
 
 
 def _check_float_up(creation: Creation, state: CreationState) -> None:
@@ -558,14 +704,20 @@ def creation_checkpoint(creation: Creation, state: CreationState, wall_time: flo
 
 
 def creation_restore(creation: Creation, sim_state: dict, run: dict) -> CreationState:
-    """Put the engine back to a checkpoint's state (with its friction) and return the state."""
+    """Put the engine back to a checkpoint's state (with its friction) and return the state;
+    a mould creation's world is rebuilt at the checkpoint's growth stage first."""
+    # a checkpoint of an earlier version lacks the later fields: their defaults
+    state = CreationState(**{f.name: _DECODE[f.metadata["saved"]](run[f.name])
+                             for f in fields(CreationState)
+                             if "saved" in f.metadata and f.name in run})
+    if creation.method == "mould":
+        growing = state.phase == "grow"
+        _mould_stage(creation, state.grow_stage / _GROW_STAGES if growing else 1.0,
+                     _grow_effects(creation.scene) if growing else dem_effects(creation.scene))
     creation.sim.restore_state(sim_state)
     creation.sim.set_friction(body_friction=run["body_friction"],
                               plane_friction=run["plane_friction"])
-    # a checkpoint of an earlier version lacks the later fields: their defaults
-    return CreationState(**{f.name: _DECODE[f.metadata["saved"]](run[f.name])
-                            for f in fields(CreationState)
-                            if "saved" in f.metadata and f.name in run})
+    return state
 
 
 def creation_stats(creation: Creation, state: CreationState, wall_time: float) -> dict:
@@ -584,8 +736,10 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
     stats.update(
         n_particles=len(creation.rubble.volume), seed=creation.seed,
         orientation=creation.orientation, d_max=grid["d_max"],
-        grid_cell=grid["cell"], grid_per_row=grid["per_row"], grid_rows=grid["rows"],
-        grid_layers=grid["layers"], grid_depth=grid["grid_depth"], dt=creation.dt,
+        method=creation.method, grid_cell=grid["cell"], grid_per_row=grid.get("per_row"),
+        grid_rows=grid.get("rows"), grid_layers=grid["layers"],
+        grid_depth=grid.get("grid_depth"), mould_start_scale=grid.get("mean_scale"),
+        mould_start_solid_fraction=grid.get("start_solid_fraction"), dt=creation.sim.dt,
         simulated_time=sim.time, steps=sim.step_count, float_up_end_time=state.t_float_end,
         reversal_time=state.t_reverse, terminated_by=state.terminated_by or "max_time",
         plane_stall_count=state.stall_count, reversal_cause=state.reversal_cause,
@@ -596,7 +750,8 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
         profile_at_reversal=({k: profile_at_reversal[k] for k in PROFILE_KEYS}
                              if profile_at_reversal is not None else None),
         final_plane_distance_waterline=(creation.waterline_distance()
-                                        if state.t_float_end is not None else None),
+                                        if state.t_float_end is not None
+                                        or creation.method == "mould" else None),
         wall_time=wall_time,
         target_keel_depth=r.keel_height, target_width_waterline=r.width_waterline,
         target_width_ice_underside=2.0 * r.half_width_at(
@@ -635,10 +790,13 @@ def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, di
 
 
 def reversal_speed(scene: Scene) -> float:
-    """Speed (m/s) of the reversed planes and floor: plane_speed, but no more than one rubble
-    thickness over the reversal_duration (docstring, step 6)."""
+    """Speed (m/s) of the reversed planes: plane_speed, but no more than one rubble thickness
+    (method mould: a quarter of it) over the reversal_duration (docstring, step 6 and
+    "Method mould")."""
     c = scene.creation
-    return min(c.plane_speed, scene.ridge.rubble_thickness / c.reversal_duration)
+    distance = scene.ridge.rubble_thickness * (_MOULD_REVERSAL_FRACTION if c.method == "mould"
+                                               else 1.0)
+    return min(c.plane_speed, distance / c.reversal_duration)
 
 
 def aux_plane_friction(scene: Scene) -> float:

@@ -11,7 +11,7 @@ Procedure (every choice the source leaves open is marked "assumed"):
    (:meth:`dem_core.scene.RidgeParams.solid_volume`) is matched by the first pieces of one seeded
    :func:`dem_core.generate_rubble` draw whose total volume is nearest to it
    (:func:`creation_rubble`); :meth:`dem_core.scene.Scene.particle_count` is the expected count.
-2. Grid placement (eq. 44, Fig. 32): d_max = the largest AABB diagonal of all pieces. Rows of
+2. Grid placement (method planes; eq. 44, Fig. 32): d_max = the largest AABB diagonal of all pieces. Rows of
    cells along x within the ridge width at the waterline, then rows along y over the ridge length,
    then layers downward in z, the first layer just below the level-ice underside. Each piece's
    AABB centre sits on its cell centre, so every piece lies inside a sphere of diameter d_max
@@ -33,6 +33,10 @@ Procedure (every choice the source leaves open is marked "assumed"):
    planes shape it instead of having to drive it down. Why: with even rows the rubble floats
    up into a flat layer the full width wide, and the squeeze packs it densely instead of
    deepening it. Measured figures: docs/ridge_creation.md.
+
+Method mould (the default, :mod:`dem_core.ridge_creation`) replaces step 2 by
+:func:`mould_placement`: every piece inside the target profile, shrunk to fit its lattice cell
+and the walls, to be grown in place.
 
 Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
 
@@ -74,7 +78,8 @@ from .quaternion import quaternion_to_matrix
 from .world import World
 
 __all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "grid_placement", "keel_depth_p95",
-           "ridge_profile_statistics", "side_normals", "side_slope", "world_vertices"]
+           "mould_placement", "ridge_profile_statistics", "side_normals", "side_slope",
+           "world_vertices"]
 
 ORIENTATIONS = ("aligned", "random")
 _GRID_GAP = 1.001            # cell size factor: pieces start apart, never touching
@@ -196,6 +201,120 @@ def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: 
                 rows=rows, layers=layers, grid_depth=float(layers * cell[2]),
                 column_quota=np.bincount(ix, minlength=per_row).tolist())
     return positions, quats, info
+
+
+_MOULD_FIT = 0.92            # a placed piece fills at most this fraction of its cell (a gap)
+
+
+def mould_placement(rubble, scene: Scene, *, orientation: str = "aligned",
+                    seed: int | None = None):
+    """Positions (n,3) m, orientations (n,4) and start scales (n,) of the mould creation
+    (:mod:`dem_core.ridge_creation`, method "mould"): every piece inside the target profile,
+    spread evenly over it, shrunk about its centroid so that no two pieces and no piece and
+    mould wall (level-ice underside, the side lines, the keel bottom) overlap.
+
+    Cells (assumed): a lattice of boxes lam (D, D, T), D and T the pieces' mean plan diameter
+    (twice the largest vertex distance from the centroid in x-y) and mean thickness, in layers
+    from the level-ice underside down; each layer holds floor(w / lam D) cells across its width
+    w at the layer's mid-height, spread evenly over that width, and the rows along y spread
+    over the ridge length. lam is the largest value (from the one that gives one cell per
+    piece's share of the profile volume, down in steps of 2 %) with at least n cells; n cells
+    are drawn at random (seeded), so the pieces' density is uniform over the profile.
+    Pieces (``orientation`` "aligned", the default): flat as generated, turned by a random yaw
+    about z; "random": uniformly random orientations. Each piece's start scale is the largest
+    <= 1 that keeps it inside its cell (with a gap, x _MOULD_FIT) and inside the walls.
+    Returns (positions, quaternions, scales, info) with info = dict(d_max, cell (3,), cells,
+    layers, mean_scale, start_solid_fraction)."""
+    if orientation not in ORIENTATIONS:
+        raise ValueError(f"orientation: must be one of {', '.join(ORIENTATIONS)}, got "
+                         f"{orientation!r}")
+    r = scene.ridge
+    rho_w = scene.water.density
+    n = len(rubble.volume)
+    vo = rubble.vert_offset
+    v = rubble.flat_vertices
+    owner = np.repeat(np.arange(n), np.diff(vo))
+    plan_radius = np.zeros(n)
+    np.maximum.at(plan_radius, owner, np.hypot(v[:, 0], v[:, 1]))
+    lo = np.minimum.reduceat(v, vo[:-1], axis=0)
+    hi = np.maximum.reduceat(v, vo[:-1], axis=0)
+    d_max = float(np.max(np.linalg.norm(hi - lo, axis=1)))
+    diameter, thickness = 2.0 * plan_radius, hi[:, 2] - lo[:, 2]
+    cell_shape = np.array([diameter.mean(), diameter.mean(), thickness.mean()])
+    z_top = r.level_ice_underside(rho_w)
+    volume = r.rubble_profile_volume(rho_w)
+    lam = (volume / max(n, 1) / float(np.prod(cell_shape))) ** (1.0 / 3.0)
+    for _ in range(400):
+        cells, layers, pitch_y = _mould_cells(r, z_top, lam * cell_shape)
+        if len(cells) >= n:
+            break
+        lam *= 0.98
+    else:
+        raise ValueError("ridge: the keel profile holds fewer lattice cells than the "
+                         f"{n} pieces need (the profile is too small for the rubble)")
+    cell = lam * cell_shape
+    rng = np.random.default_rng(np.random.SeedSequence(scene.seed if seed is None
+                                                       else seed).spawn(1)[0])
+    chosen = cells[np.sort(rng.choice(len(cells), n, replace=False))]
+    if orientation == "random":
+        quats = _random_quaternions(rng, n)
+    else:
+        yaw = 2.0 * np.pi * rng.random(n)
+        quats = np.column_stack([np.cos(0.5 * yaw), np.zeros(n), np.zeros(n),
+                                 np.sin(0.5 * yaw)])
+    rot = quaternion_to_matrix(quats)
+    world_v = np.einsum("nij,nj->ni", rot[owner], v)          # rotated, about the centroid
+    half_cell = 0.5 * np.array([chosen[:, 3], np.full(n, pitch_y), np.full(n, cell[2])]).T
+    reach = np.zeros((n, 3))
+    np.maximum.at(reach, owner, np.abs(world_v))
+    scale = np.min(_MOULD_FIT * half_cell / np.maximum(reach, 1e-300), axis=1)
+    # the walls (solid n.x <= d, n into the free side): n.(p + s R v) >= d for every vertex
+    centres = chosen[:, :3]
+    n_left, n_right = side_normals(scene)
+    half_wl = 0.5 * r.width_waterline
+    walls = [(n_left, float(n_left[0] * (r.center_x - half_wl))),
+             (n_right, float(n_right[0] * (r.center_x + half_wl))),
+             (np.array([0.0, 0.0, 1.0]), -r.keel_height),
+             (np.array([0.0, 0.0, -1.0]), -z_top)]
+    for normal, offset in walls:
+        room = centres @ normal - offset                      # >= 0: the centre is inside
+        extent = np.zeros(n)
+        np.maximum.at(extent, owner, -(world_v @ normal))
+        scale = np.minimum(scale, _MOULD_FIT * np.maximum(room, 0.0)
+                           / np.maximum(extent, 1e-300))
+    scale = np.minimum(scale, 1.0)
+    if not np.all(scale > 0.05):
+        raise ValueError("ridge: a piece would start below 5 % of its size in the mould "
+                         "(the keel profile is too small for the rubble pieces)")
+    info = dict(d_max=d_max, cell=cell.tolist(), cells=int(len(cells)), layers=int(layers),
+                mean_scale=float(scale.mean()),
+                start_solid_fraction=float(np.sum(rubble.volume * scale ** 3) / volume))
+    return centres, quats, scale, info
+
+
+def _mould_cells(ridge, z_top, cell):
+    """Cell centres and widths (k, 4: x, y, z, width in x) of the mould lattice, the layer
+    count and the pitch along y (mould_placement)."""
+    rows = max(1, int(ridge.length // cell[1]))
+    pitch_y = ridge.length / rows
+    y = (np.arange(rows) + 0.5) * pitch_y
+    out = []
+    layer = 0
+    while True:
+        z_hi = z_top - layer * cell[2]
+        z_lo = z_hi - cell[2]
+        if z_lo < -ridge.keel_height - 1e-12:
+            break
+        z_mid = 0.5 * (z_hi + z_lo)
+        width = 2.0 * ridge.half_width_at(z_mid)
+        m = int(width // cell[0])
+        if m > 0:
+            pitch_x = width / m
+            for x in ridge.center_x + (np.arange(m) - 0.5 * (m - 1)) * pitch_x:
+                for yy in y:
+                    out.append((x, yy, z_mid, pitch_x))
+        layer += 1
+    return np.array(out, dtype=float).reshape(-1, 4), layer, pitch_y
 
 
 def _profile_depth_over(ridge, z_top, column_x, width):

@@ -266,6 +266,11 @@ class RidgeParams:
 class CreationParams:
     """§4.1."""
 
+    method: str = choice("mould",
+        "how the keel is formed (dem_core.ridge_creation): mould = pieces spread over the "
+        "target profile and grown in place inside its walls, then the walls withdrawn "
+        "(assumed; reaches the profile); planes = the source's float-up and compaction "
+        "between two auxiliary planes (§4.1)", ("mould", "planes"))
     plane_speed: float = real("m/s", 0.02,
         "speed of each auxiliary plane while compacting the keel (assumed)", **POS,
         physical=(1e-6, 10.0))

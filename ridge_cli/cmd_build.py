@@ -12,11 +12,16 @@ def add_parser(subparsers) -> None:
         "build",
         help="create a ridge (float-up and compaction to the keel profile) -> ridge file",
         description=(
-            "Ridge creation (source study §4.1): generates the scene's rubble (particle count "
-            "from the keel profile and void fraction), places it on a grid spaced by d_max "
-            "(eq. 44) below the level ice, lets it float up against the level-ice underside, "
-            "compacts it with two auxiliary planes tilted to the keel's side slopes until their "
-            "distance at the waterline equals the ridge width, reverses them and stops "
+            "Ridge creation: generates the scene's rubble (particle count from the keel "
+            "profile and void fraction) and forms the keel by the scene's creation.method. "
+            "mould (the default): the pieces are spread over the target profile, shrunk so "
+            "none touches, grown to full size in about 1.5 s of simulated time inside walls "
+            "of the profile's shape (level ice, the two side slopes, the keel bottom) with "
+            "gravity and buoyancy off, then buoyant for 0.1 s, then the side walls withdraw "
+            "for creation.reversal_duration. planes (the source study's §4.1): a grid spaced "
+            "by d_max (eq. 44) below the level ice, float-up against the level-ice underside, "
+            "compaction by two auxiliary planes tilted to the keel's side slopes until their "
+            "distance at the waterline equals the ridge width, reversal, and the end "
             "creation.reversal_duration later (or at creation.max_time). Prints the achieved "
             "keel depth, widths and porosity against the target, then the profile measured "
             "from the pieces' vertices as `ridge inspect` does (with a WARNING line for every "

@@ -30,7 +30,8 @@ facet_count = 16"""
 # a short creation and a fast 6 cm punch (20 cm/s to 2 cm below the keel): the quick CLI, study
 # and sweep scenes
 QUICK_PUNCH_RUN = """[creation]
-plane_speed = 0.05
+method = "planes"                  # a short float-up of full-size pieces (a mould run stopped
+plane_speed = 0.05                 # at 0.6 s would leave them shrunk, mid-growth)
 reversal_duration = 0.5
 max_time = 0.6
 

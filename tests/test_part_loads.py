@@ -98,7 +98,7 @@ import xml.etree.ElementTree as ET  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
-T_END = 0.15     # s: the bow meets the rubble at about 0.09 s
+T_END = 0.25     # s: the bow meets the rubble of the shipped ridge at about 0.15 s
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +174,7 @@ def test_cosim_loads_come_from_the_ridge_fmu_file(tmp_path):
     from cosim.ship_run import read_ship_csv
     out = tmp_path / "ship.csv"
     assert cli.main(["ship", str(SCENE), "--mode", "cosim", "--step", "0.01", "--max-time",
-                     "0.12", "-q", "-o", str(out), "--loads"]) == 0
+                     "0.22", "-q", "-o", str(out), "--loads"]) == 0
     c = read_ship_csv(out)
     parts = ("stern", "aft_body", "midbody", "forebody", "bow")
     assert np.max(np.abs(c["ridge_fx"])) > 0

@@ -27,6 +27,7 @@ seed = 3
 {TINY_RIDGE}
 
 [creation]
+method = "planes"
 plane_speed = 0.05
 max_time = 1.0
 
@@ -42,7 +43,7 @@ FORMER_RUN_ENTRIES = {
 # added with the fill hold and the crush hold's growth test; a former checkpoint restores
 # them at their defaults
 ADDED_RUN_ENTRIES = {"t_fill", "t_fill_deepened", "fill_best_depth", "worst_overlap", "t_worst",
-                     "crush_growing"}
+                     "crush_growing", "grow_stage", "t_stage_end"}
 
 
 def _creation():

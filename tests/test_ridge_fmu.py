@@ -128,14 +128,14 @@ def test_ridge_fmu_outputs_equal_the_component_bit_for_bit(ridge_fmu):
     plain.initialize(0.0)
     fmu = Ridge(ridge_fmu)
     try:
-        for k in range(1, 26):
+        for k in range(1, 46):      # the bow meets the rubble at about k = 38
             plain["hull.x"] = hull_x(k)
             assert plain.step((k - 1) * H, H)
             fmu.step(hull_x(k))
             assert fmu.outputs() == [plain[n] for n in OUTPUTS]
         # the hull has reached the rubble: the check compared real contact forces
         assert plain["force.fx"] < 0.0 and plain["touching_pairs"] > 0
-        assert plain["dem_steps"] == 25 * math.ceil(H / plain.dem_dt_max)
+        assert plain["dem_steps"] == 45 * math.ceil(H / plain.dem_dt_max)
     finally:
         fmu.close()
 
@@ -351,7 +351,7 @@ def test_hull_wrench_balances_the_rubble_momentum():
     data["scene"]["effects"] = ["ridge_contact", "friction", "damping"]
     scene = parse_scene(data, base_dir=SCENE.parent, source=SCENE)
     element = RidgeForceElement.from_scene(scene, load_ridge(RIDGE))
-    x = X0 + 0.15  # the bow already in the rubble
+    x = X0 + 0.10  # the bow already in the rubble (it meets it at X0 + 0.057 m)
     element.set_inputs(hull__x=x, hull__y=Y0, hull__z=Z0, hull__vx=VX)
     element.initialize(0.0)
     sim = element.sim

@@ -258,14 +258,22 @@ def test_measured_volume_of_rotated_boxes_is_the_sum_of_their_volumes():
     assert rep["deepest_ice"] == pytest.approx(-world[:, 2].min(), abs=0.01)
 
 
-def test_inspect_a_shipped_ridge_prints_the_report_and_plots(tmp_path, capsys):
+@pytest.mark.parametrize("ridge_file", ["scenes/ridges/ship_small.npz",
+                                        "tests/data/ship_small_planes_faa1a59.npz"])
+def test_inspect_a_shipped_ridge_prints_the_report_and_plots(ridge_file, tmp_path, capsys):
+    """The shipped small ridge (method mould) and the one shipped before it (built by the
+    planes at faa1a59, before the profile measurement existed) both print their report (the
+    old one with its shape off: RMS shape error above 5 % of the keel height) and plot."""
     from ridge_cli import main as cli
     png = tmp_path / "out.png"
-    assert cli.main(["inspect", "scenes/ridges/ship_small.npz", "--plot", str(png)]) == 0
+    assert cli.main(["inspect", ridge_file, "--scene", "scenes/ship_small.toml",
+                     "--plot", str(png)]) == 0
     out = capsys.readouterr().out
     assert "keel depth (P95)" in out and "porosity in envelope" in out and "WARNING:" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.png"]
+    if "planes" in ridge_file:
+        assert "RMS shape error" in out.split("WARNING:")[1]
 
 
 def test_inspect_errors_are_one_line(tmp_path, capsys):
