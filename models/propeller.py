@@ -291,3 +291,14 @@ class Propeller(ForceElement):
         return (f"Propeller: inputs at t0 (hull.vx = {self.values['hull.vx']!r}, "
                 f"hull.pitch = {self.values['hull.pitch']!r}, n = {self.values['n']!r}) "
                 f"must be finite with n >= 0 [rev/s] and give a finite thrust")
+
+
+def self_propulsion_rate_table9(v: float = table9.INITIAL_VELOCITY[0]) -> float:
+    """Propeller rate n [rev/s] at which T(1−t) equals the Table 9 fitted ice resistance at v
+    [m/s] (SPEC §2: the Table 9 scene runs at its self-propulsion point at 0.37 m/s), with the
+    assumed Table 9 propeller of :mod:`models.table9`."""
+    return self_propulsion_rate(v, table9.fitted_ice_resistance(v), table9.PROPELLER_DIAMETER,
+                                table9.WAKE_FRACTION, table9.THRUST_DEDUCTION,
+                                pitch_ratio=table9.PROPELLER_PITCH_RATIO,
+                                area_ratio=table9.PROPELLER_AREA_RATIO,
+                                blades=table9.PROPELLER_BLADES, rho=table9.WATER_DENSITY)

@@ -282,7 +282,7 @@ def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, 
         if "n" in params:
             rate = params["n"]
         else:
-            from models.table9 import self_propulsion_rate_table9
+            from models.propeller import self_propulsion_rate_table9
             rate = self_propulsion_rate_table9()
         system.set_input("propeller.n", rate)
     if "ridge" in effects:

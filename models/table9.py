@@ -68,14 +68,3 @@ def fitted_ice_resistance(v: float) -> float:
     """Table 9 fitted level-ice resistance magnitude R = 264.32 v + 140.60 [N] at v ≥ 0 [m/s]."""
     return ICE_RESISTANCE_SLOPE * v + ICE_RESISTANCE_INTERCEPT
 
-
-def self_propulsion_rate_table9(v: float = INITIAL_VELOCITY[0]) -> float:
-    """Propeller rate n [rev/s] at which T(1−t) equals the fitted ice resistance at v (SPEC §2:
-    the Table 9 scene runs at its self-propulsion point at 0.37 m/s)."""
-    from models.propeller import self_propulsion_rate
-
-    return self_propulsion_rate(v, fitted_ice_resistance(v), PROPELLER_DIAMETER, WAKE_FRACTION,
-                                THRUST_DEDUCTION, pitch_ratio=PROPELLER_PITCH_RATIO,
-                                area_ratio=PROPELLER_AREA_RATIO, blades=PROPELLER_BLADES,
-                                rho=WATER_DENSITY)
-

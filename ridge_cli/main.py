@@ -14,6 +14,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from ridge_cli.errors import CliError  # noqa: F401  (re-exported: the cmd modules import it here)
+
 # order = order in `ridge --help`
 COMMANDS = [
     "demo",
@@ -28,10 +30,6 @@ COMMANDS = [
     "study",
     "sweep",
 ]
-
-
-class CliError(Exception):
-    """A user-facing error: printed as one line, exit status 2, no traceback."""
 
 
 def build_parser() -> argparse.ArgumentParser:

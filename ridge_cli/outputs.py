@@ -16,6 +16,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from ridge_cli.errors import CliError
+
 __all__ = ["Outputs", "check_output_path", "OVERWRITE_NOTE"]
 
 OVERWRITE_NOTE = ("Overwrite policy (every ridge command): an existing output file is "
@@ -26,7 +28,6 @@ OVERWRITE_NOTE = ("Overwrite policy (every ridge command): an existing output fi
 
 
 def _error(message):
-    from ridge_cli.main import CliError
     return CliError(message)
 
 

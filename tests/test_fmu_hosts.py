@@ -300,7 +300,7 @@ def test_ship_system_in_libcosim_at_h_0_1_is_stable_and_matches_monolithic(host_
     elements' input extrapolation removes the one-step force lag that made heave limit-cycle
     (0.65 m) at h = 0.1 s.  Reference: the monolithic Gauss-Seidel run at h = 0.01 s."""
     from models.system import assemble_ship_system
-    from models.table9 import self_propulsion_rate_table9
+    from models.propeller import self_propulsion_rate_table9
 
     n = self_propulsion_rate_table9()
     system = assemble_ship_system({"hydrostatics", "level_ice", "propeller"}, {"n": n}, h=0.01)

@@ -943,7 +943,7 @@ def test_gauss_seidel_master_with_feedthrough_equals_the_monolithic_system(fmu_d
     state (direct feedthrough, no doStep in between) runs the ship system exactly as the
     monolithic System does at the same step: bit for bit, here at h = 0.1 s for 10 s."""
     from models.system import assemble_ship_system
-    from models.table9 import self_propulsion_rate_table9
+    from models.propeller import self_propulsion_rate_table9
 
     h, steps, n = 0.1, 100, self_propulsion_rate_table9()
     system = assemble_ship_system({"hydrostatics", "level_ice", "propeller"}, {"n": n}, h=h)

@@ -10,6 +10,7 @@ from models import assemble_ship_system, b_series
 from models import table9
 from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port
 from models.system import write_csv
+from models.propeller import self_propulsion_rate_table9
 
 RHO, D, W, T_DED = 1000.0, 0.25, 0.2, 0.15
 
@@ -83,7 +84,7 @@ def test_open_water_run_settles_at_the_self_propulsion_root(tmp_path):
 
 
 def test_fitted_level_ice_holds_0p37_and_recovers_from_a_perturbation():
-    n = table9.self_propulsion_rate_table9()
+    n = self_propulsion_rate_table9()
     assert net_thrust(0.37, n) == pytest.approx(264.32 * 0.37 + 140.60, rel=1e-10)
     system = assemble_ship_system({"level_ice", "propeller"}, {"n": n}, h=0.02)
     system.record(["ship.state.vx"])
@@ -106,7 +107,7 @@ def test_released_off_equilibrium_heave_and_pitch_settle():
     ship = {"heave_damping": 2 * 0.2 * math.sqrt(k_z * m),                    # 20 % of critical
             "pitch_damping": 2 * 0.2 * math.sqrt(k_theta * table9.INERTIA_YY),
             "pitch0": 0.02}
-    n = table9.self_propulsion_rate_table9()
+    n = self_propulsion_rate_table9()
     system = assemble_ship_system({"hydrostatics", "level_ice", "propeller"}, {"n": n, "ship": ship},
                                   h=0.01, components={"hydrostatics": spring})
     system.record(["ship.state.z", "ship.state.pitch", "ship.state.vx"])
@@ -132,7 +133,7 @@ def test_with_the_hydrostatic_table_the_ship_floats_to_its_equilibrium():
     ship = {"heave_damping": 0.4 * math.sqrt(k_z * table9.MASS),
             "pitch_damping": 0.4 * math.sqrt(k_theta * table9.INERTIA_YY),
             "z0": eq.z + 0.02, "pitch0": eq.pitch + 0.02}
-    n = table9.self_propulsion_rate_table9()
+    n = self_propulsion_rate_table9()
     system = assemble_ship_system({"hydrostatics", "level_ice", "propeller"},
                                   {"n": n, "ship": ship}, h=0.01)
     system.record(["ship.state.z", "ship.state.pitch", "ship.state.vx", "hydrostatics.force.fz"])
