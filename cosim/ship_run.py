@@ -32,7 +32,8 @@ import numpy as np
 from .ship_system import (component_parameters, monolithic_system, propeller_rate,
                           scene_table_file, ship_effects, ship_end_x)
 
-__all__ = ["CSV_COLUMNS", "MODES", "ShipResult", "plot_ship", "run_ship", "write_ship_csv"]
+__all__ = ["CSV_COLUMNS", "MODES", "ShipResult", "part_names_of", "plot_part_forces",
+           "plot_ship", "run_ship", "write_ship_csv"]
 
 MODES = ("monolithic", "cosim", "osp")
 COUPLINGS = ("gauss-seidel", "jacobi")
@@ -815,6 +816,55 @@ def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:
     axes[0].legend()
     if title:
         axes[0].set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return path
+
+
+def part_names_of(columns) -> list[str]:
+    """The hull parts of a run with the columns of ``loads`` (``ridge_fx_<part>``, the regions
+    ``*_bottom``/``*_side`` left out), in column order; [] without them."""
+    return [name[len("ridge_fx_"):] for name in columns if name.startswith("ridge_fx_")
+            and not name.endswith(("_bottom", "_side"))]
+
+
+def plot_part_forces(path, columns, *, title: str | None = None) -> Path:
+    """PNG of the ridge force fx on each hull part against time (the columns of ``loads``:
+    ``ridge_fx_<part>``) with the total ridge fx (their sum) drawn over them, and the share of
+    each part in the time-integrated fx in the legend; written atomically. ValueError when the
+    columns have no per-part forces."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dem_core.atomic import atomic_path
+    parts = part_names_of(columns)
+    if not parts:
+        raise ValueError("plot_part_forces: the run has no ridge_fx_<part> columns (run it "
+                         "with loads)")
+    t = np.asarray(columns["time"], dtype=float)
+
+    def integral(y):
+        y = np.asarray(y, dtype=float)
+        return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+    total = integral(columns["ridge_fx"])
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    ax.plot(t, columns["ridge_fx"], color="k", lw=1.2, ls="--", zorder=5,
+            label="total ridge fx (sum)")
+    for name in parts:
+        share = (f" ({100 * integral(columns[f'ridge_fx_{name}']) / total + 0.0:.0f} %)"
+                 if total else "")
+        ax.plot(t, columns[f"ridge_fx_{name}"], lw=1.4, label=f"{name}{share}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("ridge force fx on the hull [N]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, ncol=2, title="hull part (share of the impulse)" if total else None,
+              title_fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
     fig.tight_layout()
     path = Path(path)
     with atomic_path(path) as tmp:

@@ -28,6 +28,9 @@ together, :class:`ridge_cli.outputs.Outputs`):
   ``t_<time>.png`` for each requested time (the first output row at or after it),
   ``min_speed.png`` (the row of least surge speed: the CSV's minimum) and ``end.png`` (the last
   row), and ``views.json`` listing them.
+* ``min_speed_bottom``: the bottom view alone (no side view) at the row of least surge speed,
+  one PNG at that path (``ridge demo``'s ``bottom_view_min_speed.png``); drawn from the same
+  snapshot as ``min_speed.png``, nothing else written.
 * ``animation``: the bottom view at every frame (the VTK frame times), ``.gif`` (pillow, no
   ffmpeg needed) or ``.mp4`` (imageio-ffmpeg), ``fps`` frames per second.
 
@@ -79,10 +82,17 @@ class ViewOptions:
     color: str = "depth"
     animation: Path | None = None     # .gif or .mp4
     fps: float = 10.0
+    min_speed_bottom: Path | None = None  # PNG: the bottom view alone at the minimum speed
 
     @property
     def wanted(self) -> bool:
-        return any(p is not None for p in (self.vtk_dir, self.views_dir, self.animation))
+        return any(p is not None for p in (self.vtk_dir, self.views_dir, self.animation,
+                                           self.min_speed_bottom))
+
+    @property
+    def rows_wanted(self) -> bool:
+        """Whether the output rows are looked at (the minimum speed, the asked times)."""
+        return self.views_dir is not None or self.min_speed_bottom is not None
 
     def check(self, end_time: float) -> None:
         """ValueError naming the option for values that cannot work (before the run)."""
@@ -300,7 +310,7 @@ class ShipRecorder:
     def observe(self, k: int, t: float, vx: float, row: bool, last: bool, state_fn) -> None:
         self.steps = k
         frame = k % self.every == 0 or last
-        if not (frame or (row and self.options.views_dir is not None)):
+        if not (frame or (row and self.options.rows_wanted)):
             return          # most DEM steps: nothing to do
         import time as _time
         wall = _time.perf_counter()
@@ -312,9 +322,10 @@ class ShipRecorder:
             return cache["s"]
         if frame:
             self._frame(snap())
-        if row and self.options.views_dir is not None:
+        if row and self.options.rows_wanted:
             if self.min_snapshot is None or vx < self.min_snapshot.vx:
                 self.min_snapshot = snap()
+        if row and self.options.views_dir is not None:
             while self._pending and t >= self._pending[0] - 1e-9:
                 self.time_snapshots[self._pending.pop(0)] = snap()
             if last:
@@ -339,6 +350,8 @@ class ShipRecorder:
 
     # -- after the run -----------------------------------------------------------------------
     def _views(self) -> list[tuple[str, str, Snapshot]]:
+        if self.options.views_dir is None:
+            return []
         views = [(f"t_{t:.3f}.png", f"t = {t:g} s asked", s)
                  for t, s in sorted(self.time_snapshots.items())]
         if self.min_snapshot is not None:
@@ -382,7 +395,10 @@ class ShipRecorder:
         import time as _time
         wall = _time.perf_counter()
         out = {"frames": len(self.frame_times), "steps_between_frames": self.every}
+        bottom = self.min_snapshot if self.options.min_speed_bottom is not None else None
         snaps = [s for _, _, s in self._views()] + self.frames
+        if bottom is not None:
+            snaps.append(bottom)
         if not snaps:
             return out
         limits, clim = self._scales(snaps)
@@ -402,6 +418,10 @@ class ShipRecorder:
                                                views=index), indent=1) + "\n", encoding="utf-8")
             out["views"] = index
             out["views_missing"] = [t for t in self._pending]
+        if bottom is not None:
+            path = Path(self.options.min_speed_bottom)
+            self._draw_bottom(path, bottom, "minimum ship speed", limits, clim)
+            out["min_speed_bottom"] = dict(file=str(path), time=bottom.time, vx=bottom.vx)
         out["views_s"] = _time.perf_counter() - start
         if self.options.animation is not None:
             start = _time.perf_counter()
@@ -496,6 +516,23 @@ class ShipRecorder:
         self._draw_panel(axes[0], snap, "side", limits, norm)
         self._draw_panel(axes[1], snap, "bottom", limits, norm)
         fig.colorbar(ScalarMappable(norm, self._cmap()), ax=list(axes), label=self.color_label,
+                     shrink=0.9, extend="max" if self.options.color == "speed" else "neither")
+        fig.suptitle(self._title(snap, what), fontsize=11)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=120)
+        plt.close(fig)
+
+    def _draw_bottom(self, path, snap, what, limits, clim) -> None:
+        """The bottom view alone of ``snap`` (``min_speed_bottom``), as in ``_draw_views``."""
+        import matplotlib.pyplot as plt
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        from dem_core.atomic import atomic_path
+        norm = Normalize(*clim)
+        fig, axes = self._figure(("bottom",), limits)
+        self._draw_panel(axes[0], snap, "bottom", limits, norm)
+        fig.colorbar(ScalarMappable(norm, self._cmap()), ax=axes[0], label=self.color_label,
                      shrink=0.9, extend="max" if self.options.color == "speed" else "neither")
         fig.suptitle(self._title(snap, what), fontsize=11)
         with atomic_path(path) as tmp:
