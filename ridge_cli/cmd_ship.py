@@ -68,6 +68,12 @@ def add_parser(subparsers) -> None:
                         help="cosim/osp: also write the co-simulated system as an SSP 1.0 "
                              "archive (SystemStructure.ssd with the FMUs, their parameters "
                              "and connections) for SSP hosts such as ecos or OMSimulator")
+    parser.add_argument("--ssp-master", choices=("jacobi", "gauss-seidel"), default=None,
+                        help="with --ssp: the master the SSP is written for, its FMUs' settings "
+                             "and annotation (default jacobi: ecos and OMSimulator step all "
+                             "FMUs at once; gauss-seidel: the ship first, as this command's "
+                             "default coupling); when it differs from --coupling the SSP "
+                             "holds FMUs built for it, not the run's")
     look = parser.add_argument_group(
         "looking at the run (--mode monolithic or cosim; cosim reads the ridge FMU's state)")
     look.add_argument("--vtk", type=Path, default=None, metavar="DIR",
@@ -210,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
         if args.mode == "monolithic":
             raise CliError("--ssp: only for --mode cosim or osp (the FMUs it holds)")
         check_output(args.ssp, (".ssp",), "--ssp")
+    if args.ssp_master is not None and args.ssp is None:
+        raise CliError("--ssp-master: only with --ssp")
     if args.extrapolation and args.coupling != "jacobi":
         raise CliError("--extrapolation: only with --coupling jacobi")
     checkpoint, interval, resuming = checkpoint_options(args)
@@ -262,11 +270,16 @@ def run(args: argparse.Namespace) -> int:
             if args.animation is not None:
                 views.animation = out.file(args.animation, "--animation")
         maps_dir = out.folder(args.maps, "--maps") if args.maps is not None else None
-        fmus = None
-        if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds
+        fmus = ssp_fmus = None
+        ssp_master = args.ssp_master or "jacobi"
+        if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds ...
             from cosim.ship_run import build_ship_fmus
             fmus = build_ship_fmus(scene, ridge, args.fmu_dir or Path(fmu_work),
                                    coupling=coupling, extrapolation=args.extrapolation)
+            ssp_fmus = fmus
+            if ssp_master != coupling:   # ... unless it is written for another master
+                ssp_fmus = build_ship_fmus(scene, ridge, Path(fmu_work) / f"ssp_{ssp_master}",
+                                           coupling=ssp_master)
         # Ctrl-C is taken at the next output row (monolithic: the checkpoint saved there) or
         # the next communication step (co-simulation)
         from dem_core.limits import deferred_interrupt
@@ -280,7 +293,8 @@ def run(args: argparse.Namespace) -> int:
                               contact_reuse=args.contact_reuse,
                               allow_large=args.allow_large, views=views, force=args.force,
                               loads=args.loads, maps=maps_dir)
-        _write_outputs(args, scene, result, coupling, fmus, end, staged)
+        _write_outputs(args, scene, result, coupling, end, staged,
+                       ssp=(ssp_master, ssp_fmus, args.extrapolation and ssp_master == coupling))
         out.commit()
     info = result.info
     if checkpoint is not None:
@@ -316,14 +330,17 @@ def run(args: argparse.Namespace) -> int:
             from cosim.osp import ecos_command
             print(f"run the SSP in ecos with its parameter set: "
                   f"{ecos_command(args.ssp, info['step'], end)}", file=sys.stderr)
-            if coupling == "gauss-seidel" and not args.extrapolation:
-                print("the SSP assumes a Gauss-Seidel master (ship first); ecos and OMSimulator "
-                      "step Jacobi: for them write it with --coupling jacobi", file=sys.stderr)
+            print(f"the SSP is written for a {ssp_master} master"
+                  + (" (ecos and OMSimulator)" if ssp_master == "jacobi" else
+                     " (ship first); ecos and OMSimulator step Jacobi: for them leave out "
+                     "--ssp-master"), file=sys.stderr)
     return 0
 
 
-def _write_outputs(args, scene, result, coupling, fmus, end, staged) -> None:
-    """The CSV, the plot and the SSP into their staged temporaries (``staged``)."""
+def _write_outputs(args, scene, result, coupling, end, staged, *, ssp) -> None:
+    """The CSV, the plot and the SSP into their staged temporaries (``staged``); ``ssp``:
+    (the master it is written for, the FMUs it holds, input extrapolation on)."""
+    ssp_master, ssp_fmus, extrapolation = ssp
     from cosim.ship_run import plot_ship, write_ship_csv
     info = result.info
     comment = (f"ridge ship {scene.name} --mode {args.mode}"
@@ -336,11 +353,11 @@ def _write_outputs(args, scene, result, coupling, fmus, end, staged) -> None:
     if staged["ssp"] is not None:
         from cosim.osp import write_ssp
         from cosim.ship_run import ship_network
-        network = ship_network(scene, fmus, coupling=coupling, extrapolation=args.extrapolation)
+        network = ship_network(scene, ssp_fmus, coupling=ssp_master, extrapolation=extrapolation)
         knobs = {k: float(v) for k, v in (("frac", args.frac), ("sleep_speed", args.sleep_speed),
                                           ("contact_reuse", args.contact_reuse))
                  if v is not None}
         if knobs and "ridge" in network.instances:   # the DEM knobs of the run, as run
             network.instances["ridge"].parameters.update(knobs)
         write_ssp(network, staged["ssp"], name=scene.name, stop_time=end, step=info.get("step"),
-                  coupling=coupling, extrapolation=args.extrapolation)
+                  coupling=ssp_master, extrapolation=extrapolation)

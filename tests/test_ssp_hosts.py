@@ -149,6 +149,34 @@ def test_a_gauss_seidel_ssp_says_so_and_a_string_off_the_start_value_is_refused(
     assert extrapolation and {b.get("value") for b in extrapolation} == {"false"}
 
 
+@pytest.mark.parametrize("master", [None, "gauss-seidel"])
+def test_ridge_ship_writes_the_ssp_for_a_jacobi_master_unless_told(master, tmp_path, capsys):
+    """`ridge ship --mode cosim --ssp` (a Gauss-Seidel run, the default coupling) writes the SSP
+    for a Jacobi master by default, FMUs included (the ridge starts at constant_velocity, its
+    Jacobi setting, so a host applying no parameter set runs it as a Jacobi master should);
+    --ssp-master gauss-seidel writes the run's own system (hermite)."""
+    from ridge_cli import main as cli
+    ssp = tmp_path / "ship.ssp"
+    argv = ["ship", str(SCENE), "--mode", "cosim", "--max-time", "0.02", "-o",
+            str(tmp_path / "ship.csv"), "--ssp", str(ssp)]
+    assert cli.main(argv + (["--ssp-master", master] if master else [])) == 0
+    expected = master or "jacobi"
+    assert f"written for a {expected} master" in capsys.readouterr().err
+    ours = _ssd(ssp).find(f"ssd:System/ssd:Annotations/ssc:Annotation"
+                          f"[@type='{SSP_MASTER_ANNOTATION}']/ridge:Master", NS)
+    assert ours.get("coupling") == expected
+    motion = _start_values(ssp, "resources/Ridge.fmu")["motion"]
+    assert motion == ("constant_velocity" if expected == "jacobi" else "hermite")
+
+
+def test_ssp_master_needs_an_ssp(tmp_path, capsys):
+    from ridge_cli import main as cli
+    assert cli.main(["ship", str(SCENE), "--max-time", "0.02", "-o", str(tmp_path / "s.csv"),
+                     "--ssp-master", "jacobi"]) == 2
+    assert "--ssp-master: only with --ssp" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
 def _ecos_binary():
     """The ecos CLI: ``$RIDGE_ECOS``, ``ecos`` on PATH, or the ``ecospy`` package's binary
     (the ``test`` extra installs ecospy and tbb); None when there is none."""
