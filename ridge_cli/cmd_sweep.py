@@ -42,7 +42,11 @@ def add_parser(subparsers) -> None:
             "an option is invalid (nothing is written then), or when a task failed: one line "
             "per failed task, then the count (the others' results are kept; a rerun retries the "
             "failed ones). `ridge sweep summarize DIR` rewrites the summary from the results "
-            "present."),
+            "present. With [sweep] design = \"one_at_a_time\" each parameter of several values "
+            "varies alone (the others at the base scene's values; one value is a fixed "
+            "override), plus one base run, and the summary is the tornado chart: tornado.csv, "
+            "tornado.md, tornado.png (change in minimum speed and its time, or in peak "
+            "resistance and its depth, at each parameter's low and high value)."),
     )
     parser.add_argument("sweep", metavar="SWEEP.toml",
                         help="sweep file, or the word summarize followed by DIR")
@@ -123,6 +127,17 @@ def run(args: argparse.Namespace) -> int:
 def _print_summary(summary) -> None:
     if summary is None:
         return
+    tornado = summary.get("tornado")
+    if tornado is not None:       # one-at-a-time design: the tornado table
+        outs = tornado["outputs"]
+        print("  base run: " + ", ".join(f"{o} {tornado['base'][o]:.4g}" for o in outs))
+        for row in tornado["rows"]:
+            parts = []
+            for o in outs:
+                lo, hi = row[f"d_{o}_low"], row[f"d_{o}_high"]
+                parts.append(f"d {o} {lo:+.3g} / {hi:+.3g}")
+            print(f"  {row['parameter']} {row['low_value']} / {row['high_value']}: "
+                  + "; ".join(parts))
     for g in summary["groups"]:
         parts = []
         for o, s in g["scalars"].items():

@@ -4,9 +4,9 @@ Runs are grouped by the values of the varied parameters other than ``scene.seed`
 ensemble is one group; seeds x speeds gives one group per speed). Per group and output:
 
 - scalar outputs (punch: peak_resistance, peak_depth, plateau_resistance; ship: min_speed,
-  mean_speed): n, mean, standard deviation (sample, ddof = 1; empty for n < 2), coefficient of
-  variation std / |mean|, the 5th, 50th and 95th percentiles (numpy's linear interpolation),
-  min and max -> ``summary.csv``;
+  time_of_min_speed, mean_speed): n, mean, standard deviation (sample, ddof = 1; empty for
+  n < 2), coefficient of variation std / |mean|, the 5th, 50th and 95th percentiles (numpy's
+  linear interpolation), min and max -> ``summary.csv``;
 - curve outputs (punch: resistance against depth; ship: vx against time): every run's curve is
   interpolated linearly onto one grid of 201 abscissae spanning all runs (a run counts only
   inside its own range); per grid point n, mean, std, 5th and 95th percentile -> ``bands.csv``.
@@ -14,6 +14,9 @@ ensemble is one group; seeds x speeds gives one group per speed). Per group and 
 ``runs.csv`` has one row per finished task (parameters, scalar outputs, wall time) and
 ``summary.png`` the bands (mean line, 5-95 % band shaded, mean +- std dashed) and the scalar
 distributions (each run a dot; mean +- std bar; 5-95 % range). All files are written atomically.
+
+A one-at-a-time sweep (``design = "one_at_a_time"``) gets the tornado chart instead
+(:func:`tornado_rows`): ``runs.csv``, ``tornado.csv``, ``tornado.md``, ``tornado.png``.
 """
 from __future__ import annotations
 
@@ -27,7 +30,8 @@ import numpy as np
 
 from studies.sweep import OUTPUTS, SEED_FIELD, SweepError, run_dir, task_done
 
-__all__ = ["CURVES", "GRID_POINTS", "load_results", "summarize"]
+__all__ = ["CURVES", "GRID_POINTS", "TORNADO_OUTPUTS", "load_results", "summarize",
+           "tornado_rows"]
 
 GRID_POINTS = 201
 # curve output -> (x column, y column, x label, y label)
@@ -36,6 +40,9 @@ CURVES = {
                          "ridge resistance -force_net (N)"),
     "velocity_curve": ("time", "vx", "time (s)", "surge velocity vx (m/s)"),
 }
+# one-at-a-time sweeps: the outputs of the tornado chart, per kind
+TORNADO_OUTPUTS = {"ship": ("min_speed", "time_of_min_speed"),
+                   "punch": ("peak_resistance", "peak_depth")}
 SCALAR_STATS = ("n", "mean", "std", "cv", "p5", "p50", "p95", "min", "max")
 BAND_STATS = ("n", "mean", "std", "p5", "p95")
 
@@ -150,6 +157,8 @@ def summarize(outdir, *, plot: bool = True) -> dict:
     done = {t["key"] for t, _, _ in results}
     missing = [t["key"] for t in plan["tasks"] if t["key"] not in done]
     varied = list(plan.get("varied", []))
+    if plan.get("design") == "one_at_a_time":
+        return _summarize_tornado(outdir, plan, kind, results, missing, scalar_outs, plot)
     group_names = [p for p in varied if p != SEED_FIELD]
 
     # labels name one parameter per zip group (the others vary with it)
@@ -276,6 +285,196 @@ def _plot(path, plan, kind, groups, scalar_outs, curve_outs):
             ax.set_title(f"{o}: runs, mean +- std, 5-95 %", fontsize=9)
     fig.suptitle(f"sweep {plan.get('name')} ({kind}): {sum(g['runs'] for g in groups)} of "
                  f"{len(plan['tasks'])} tasks", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------------
+# One-at-a-time sweeps: the tornado chart
+# --------------------------------------------------------------------------------------------
+def _number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _output_value(kind, record, columns, name) -> float:
+    """An output of one run: from result.json, else computed from its columns (results written
+    before the output existed)."""
+    value = record.get("outputs", {}).get(name)
+    if value is None:
+        from studies.sweep import collect_outputs
+        try:
+            value = collect_outputs(kind, columns, record.get("info") or {}).get(name)
+        except (KeyError, ValueError, TypeError):
+            value = None
+    return math.nan if value is None else float(value)
+
+
+def tornado_rows(plan: dict, results: list) -> dict:
+    """The tornado chart of a one-at-a-time sweep: dict(outputs, base: {output: value} of the
+    base run (NaN when it has no result), rows: one per varied parameter, largest bar first).
+
+    A row: parameter, base_value, low_value / high_value (the parameter's smallest and largest
+    value; for non-numbers the first and last listed), runs (its tasks with a result), and per
+    output o: o_low, o_high (the runs' values), d_o_low, d_o_high (minus the base run's),
+    d_o_low_pct, d_o_high_pct (% of the base run's value), swing_o = max(0, d_low, d_high) -
+    min(0, d_low, d_high) (the bar's length as drawn: from the base out to both ends). Rows are
+    sorted by the first output's swing (descending; ties by the next output's), rows without
+    both results last."""
+    kind = plan["kind"]
+    outs = TORNADO_OUTPUTS[kind]
+    by_key = {t["key"]: (t, r, c) for t, r, c in results}
+    base = dict.fromkeys(outs, math.nan)
+    for t in plan["tasks"]:
+        if t.get("varies") is None and t["key"] in by_key:
+            _, r, c = by_key[t["key"]]
+            base = {o: _output_value(kind, r, c, o) for o in outs}
+    base_values = plan.get("base_values", {})
+    rows = []
+    for p in plan.get("varied", []):
+        values = list(plan["parameters"][p])
+        if all(_number(v) for v in values):
+            ordered = sorted(values)
+        else:
+            ordered = values
+        low, high = ordered[0], ordered[-1]
+        ran = {}
+        for t in plan["tasks"]:
+            if t.get("varies") == p and t["key"] in by_key:
+                _, r, c = by_key[t["key"]]
+                ran[json.dumps(t["params"][p])] = {o: _output_value(kind, r, c, o) for o in outs}
+        row = dict(parameter=p, base_value=base_values.get(p), low_value=low, high_value=high,
+                   runs=len(ran))
+        for o in outs:
+            for end, v in (("low", low), ("high", high)):
+                if v == base_values.get(p):             # a listed base value: the base run
+                    got = base[o]
+                else:
+                    got = ran.get(json.dumps(v), {}).get(o, math.nan)
+                d = got - base[o]
+                row[f"{o}_{end}"] = got
+                row[f"d_{o}_{end}"] = d
+                row[f"d_{o}_{end}_pct"] = (100.0 * d / base[o] if base[o] not in (0.0,)
+                                           and math.isfinite(base[o]) else math.nan)
+            dl, dh = row[f"d_{o}_low"], row[f"d_{o}_high"]
+            row[f"swing_{o}"] = (max(0.0, dl, dh) - min(0.0, dl, dh)
+                                 if math.isfinite(dl) and math.isfinite(dh) else math.nan)
+        rows.append(row)
+
+    def order(row):
+        return tuple((0, -row[f"swing_{o}"]) if math.isfinite(row[f"swing_{o}"]) else (1, 0.0)
+                     for o in outs)
+    rows.sort(key=order)
+    return dict(outputs=outs, base=base, rows=rows)
+
+
+def _tornado_columns(outs):
+    cols = ["rank", "parameter", "base_value", "low_value", "high_value", "runs"]
+    for o in outs:
+        cols += [f"{o}_low", f"{o}_high", f"d_{o}_low", f"d_{o}_high", f"d_{o}_low_pct",
+                 f"d_{o}_high_pct", f"swing_{o}"]
+    return cols
+
+
+def _md(v) -> str:
+    if isinstance(v, (float, np.floating)):
+        return "" if not math.isfinite(v) else f"{float(v) + 0.0:.4g}"
+    return _fmt(v)
+
+
+def _tornado_markdown(plan, kind, tornado) -> str:
+    outs = tornado["outputs"]
+    units = {o: OUTPUTS[kind][o][1] for o in outs}
+    base = tornado["base"]
+    lines = [f"Sweep {plan.get('name')} (one at a time, {len(plan['tasks'])} tasks): base run "
+             + ", ".join(f"{o} = {_md(base[o])} {units[o]}" for o in outs) + ".", ""]
+    head = ["parameter", "base", "low / high"]
+    for o in outs:
+        head += [f"d {o} low ({units[o]})", f"d {o} high ({units[o]})"]
+        if units[o] != "s":
+            head += [f"d {o} low (%)", f"d {o} high (%)"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "---|" * len(head))
+    for row in tornado["rows"]:
+        cells = [row["parameter"], _md(row["base_value"]),
+                 f"{_md(row['low_value'])} / {_md(row['high_value'])}"]
+        for o in outs:
+            cells += [_md(row[f"d_{o}_low"]), _md(row[f"d_{o}_high"])]
+            if units[o] != "s":
+                cells += [_md(row[f"d_{o}_low_pct"]), _md(row[f"d_{o}_high_pct"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _summarize_tornado(outdir, plan, kind, results, missing, scalar_outs, plot) -> dict:
+    """runs.csv, tornado.csv, tornado.md and tornado.png of a one-at-a-time sweep."""
+    varied = list(plan.get("varied", []))
+    files = []
+    header = ["key", "name", "varies"] + varied + scalar_outs + ["wall_time"]
+    rows = [[t["key"], t["name"], t.get("varies") or "base"] + [t["params"][p] for p in varied]
+            + [r["outputs"].get(o, math.nan) for o in scalar_outs] + [r.get("wall_time")]
+            for t, r, _ in results]
+    _write_csv(outdir / "runs.csv", header, rows)
+    files.append(outdir / "runs.csv")
+    tornado = tornado_rows(plan, results)
+    cols = _tornado_columns(tornado["outputs"])
+    _write_csv(outdir / "tornado.csv", cols,
+               [[i + 1] + [row[c] for c in cols[1:]] for i, row in enumerate(tornado["rows"])])
+    files.append(outdir / "tornado.csv")
+    from dem_core.atomic import atomic_path
+    with atomic_path(outdir / "tornado.md") as tmp:
+        tmp.write_text(_tornado_markdown(plan, kind, tornado), encoding="utf-8")
+    files.append(outdir / "tornado.md")
+    if plot and results:
+        _plot_tornado(outdir / "tornado.png", plan, kind, tornado)
+        files.append(outdir / "tornado.png")
+    return dict(tasks=len(plan["tasks"]), results=len(results), missing=missing, groups=[],
+                tornado=tornado, files=files)
+
+
+def _plot_tornado(path, plan, kind, tornado):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dem_core.atomic import atomic_path
+
+    outs = tornado["outputs"]
+    rows = tornado["rows"]
+    n = max(1, len(rows))
+    fig, axes = plt.subplots(1, len(outs), figsize=(6.5 * len(outs), 1.4 + 0.55 * n),
+                             squeeze=False)
+    y = np.arange(len(rows))[::-1]          # the largest bar on top
+    for ax, o in zip(axes[0], outs):
+        unit = OUTPUTS[kind][o][1]
+        base = tornado["base"][o]
+        for yi, row in zip(y, rows):
+            # the low value's bar above the high value's: both visible on the same side
+            for end, color, dy in (("low", "tab:blue", 0.18), ("high", "tab:orange", -0.18)):
+                d = row[f"d_{o}_{end}"]
+                if math.isfinite(d):
+                    ax.barh(yi + dy, d, height=0.34, color=color, alpha=0.85,
+                            label=f"at the {end} value" if yi == y[0] else None)
+                    pct = row[f"d_{o}_{end}_pct"]
+                    text = f"{d:+.3g}" + (f" ({pct:+.1f} %)" if unit != "s" and
+                                           math.isfinite(pct) else "")
+                    ax.annotate(text, (d, yi + dy), xytext=(3 if d >= 0 else -3, 0),
+                                textcoords="offset points", va="center", fontsize=7,
+                                ha="left" if d >= 0 else "right")
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_yticks(y)
+        ax.set_yticklabels([f"{r['parameter']}\n{_md(r['low_value'])} / {_md(r['base_value'])}"
+                            f" / {_md(r['high_value'])}" for r in rows], fontsize=7)
+        ax.set_xlabel(f"change in {o} against the base run ({unit})")
+        ax.set_title(f"{o}: base {_md(base)} {unit}", fontsize=9)
+        lo, hi = ax.get_xlim()
+        pad = 0.25 * (hi - lo)
+        ax.set_xlim(lo - pad, hi + pad)
+        if rows:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"sweep {plan.get('name')} ({kind}, one at a time): each parameter at its "
+                 f"low / base / high value, the others at the base scene's", fontsize=9)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)

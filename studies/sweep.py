@@ -12,6 +12,9 @@ to collect::
     # zip = [["ship.initial_velocity", "ship.propeller.self_propulsion_speed"]]
     # kind = "ship" only: mode = "monolithic" | "cosim" | "osp", step = 0.05 (s; default: the
     # runner's), coupling = "gauss-seidel" | "jacobi"
+    # design = "product"                  # default; "one_at_a_time": see below
+    # frac = 0.3, sleep_speed = 0.003, contact_reuse = 0.05   # the runs' accuracy knobs
+    # ridge_file = "../ridges/x.npz"      # a built ridge for the tasks of its ridge input
 
     [parameters]                          # any scene field by its dotted name
     "scene.seed" = { start = 0, stop = 7 }            # integers 0..7 (step 1)
@@ -21,7 +24,20 @@ to collect::
     "creation.max_time" = 20.0                        # one value: a fixed override
 
 Tasks are the cartesian product of the parameters (in file order), except that the names in one
-``zip`` group vary together (equal lengths). Every task's scene is the base scene with its values
+``zip`` group vary together (equal lengths). With ``design = "one_at_a_time"`` they are instead one
+base run (every parameter at the base scene's value) and, for each parameter of two or more
+values, one task per value with that parameter alone changed and every other field at the base
+scene's value: 1 + the sum of the value counts (a listed value equal to the base scene's is the
+base run, not a second task); a parameter of one value is a fixed override of every task, the
+base run included; ``zip`` is refused there. Its summary is the tornado chart
+(:func:`studies.summary.tornado_rows`: ``tornado.csv``, ``tornado.md``, ``tornado.png``). The
+[sweep] knobs ``frac`` (0 < F <= 1), ``sleep_speed`` (m/s, 0..1) and ``contact_reuse`` (0..1) are
+the runs' accuracy knobs, as ``ridge punch/ship --frac/--sleep-speed/--contact-reuse``: they apply
+to every run and not to the ridge builds (a ``ridge.frac`` parameter would build the ridges at that
+step too). ``ridge_file``: a built ridge file (relative to the sweep file) used, copied into
+``ridges/``, for the tasks whose ridge input is the one in its metadata (the scene settings it was
+built from and its orientation); the sweep is refused when it is no task's, naming the fields that
+differ. Every task's scene is the base scene with its values
 set; all of them are validated (:func:`dem_core.scene.parse_scene`) when the file is loaded, so a
 bad sweep stops before any task starts, with a :class:`SweepError` (a ValueError) naming the
 field. A vec3 field takes a list of ``[x, y, z]`` values. Path values (hull folders, curve files)
@@ -41,7 +57,8 @@ Output folder DIR (it must be visible at the same path to every worker: a local 
   parameters (``seed=3_speed=0.05``); HASH is a short sha256 of the resolved scene and run
   options, so a result is reused only by the very same task;
 - ``logs/HOST-PID.log`` — one line per task start and end, per worker process;
-- ``summary.csv``, ``bands.csv``, ``runs.csv``, ``summary.png`` — :mod:`studies.summary`.
+- ``summary.csv``, ``bands.csv``, ``runs.csv``, ``summary.png`` — :mod:`studies.summary`
+  (design one_at_a_time: ``runs.csv``, ``tornado.csv``, ``tornado.md``, ``tornado.png``).
 
 A rerun skips the tasks whose folder exists (and the ridges that exist), so an interrupted sweep
 resumes where it stopped. A killed worker loses only its running task: Dask reschedules it, and
@@ -95,13 +112,20 @@ OUTPUTS = {
     "ship": {
         "velocity_curve": ("curve", "m/s", "surge velocity vx against time (s)"),
         "min_speed": ("scalar", "m/s", "smallest surge velocity vx of the run"),
+        "time_of_min_speed": ("scalar", "s", "time of the smallest surge velocity (its first "
+                                             "row)"),
         "mean_speed": ("scalar", "m/s", "time mean of the surge velocity vx"),
     },
 }
 SEED_FIELD = "scene.seed"
 _FIXED_FIELDS = ("scene.name", "scene.kind", "scene.description")   # not variable
 _SWEEP_KEYS = ("name", "base_scene", "kind", "outputs", "orientation", "zip", "mode", "step",
-               "coupling")
+               "coupling", "design", "frac", "sleep_speed", "contact_reuse", "ridge_file")
+DESIGNS = ("product", "one_at_a_time")
+# [sweep] run knobs (the accuracy knobs of `ridge punch/ship --frac/--sleep-speed/
+# --contact-reuse`): name -> (low, low_open, high); applied to the runs, not to the ridge builds
+RUN_KNOBS = {"frac": (0.0, True, 1.0), "sleep_speed": (0.0, False, 1.0),
+             "contact_reuse": (0.0, False, 1.0)}
 _RANGE_KEYS = ("start", "stop", "num", "step")
 _MAX_TASKS = 100_000
 
@@ -116,6 +140,8 @@ class Task:
     scene_data: dict            # the resolved scene as TOML data (absolute paths)
     ridge_key: str              # file stem under ridges/
     seed: int
+    varies: str | None = None   # design one_at_a_time: the parameter this task varies (None:
+    #                             the base run)
 
     def spec(self, sweep: "Sweep") -> dict:
         """Plain-data description handed to a worker (:func:`run_task`)."""
@@ -142,18 +168,31 @@ class Sweep:
     zip_groups: tuple
     tasks: tuple
     text: str = ""              # the sweep file as written
+    design: str = "product"     # "product" (with the zip groups) or "one_at_a_time"
+    ridge_file: Path | None = None      # [sweep] ridge_file: used for the tasks of its ridge
+    ridge_file_key: str | None = None   # ... whose ridge key is this one
+    base_values: dict = field(default_factory=dict)   # one_at_a_time: varied field -> the
+    #                                                   base scene's value
 
     @property
     def ridge_keys(self) -> list:
         return list(dict.fromkeys(t.ridge_key for t in self.tasks))
 
     def plan(self) -> dict:
-        return dict(format="ice-ridge-dem sweep plan", version=1, name=self.name, kind=self.kind,
+        plan = dict(format="ice-ridge-dem sweep plan", version=1, name=self.name, kind=self.kind,
                     base_scene=str(self.base_scene), run=self.run, orientation=self.orientation,
                     outputs=list(self.outputs), parameters=self.parameters,
                     varied=list(self.varied), zip=[list(g) for g in self.zip_groups],
                     tasks=[dict(key=t.key, name=t.name, params=t.params, ridge=t.ridge_key)
                            for t in self.tasks])
+        if self.ridge_file is not None:
+            plan["ridge_file"] = dict(path=str(self.ridge_file), ridge=self.ridge_file_key)
+        if self.design != "product":    # product plans stay as they were
+            plan["design"] = self.design
+            plan["base_values"] = self.base_values
+            for entry, t in zip(plan["tasks"], self.tasks):
+                entry["varies"] = t.varies
+        return plan
 
 
 # --------------------------------------------------------------------------------------------
@@ -478,6 +517,18 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
         for key in ("mode", "step", "coupling"):
             if key in sw:
                 raise SweepError(f"sweep.{key}: only for kind = 'ship'")
+    for knob, (low, low_open, high) in RUN_KNOBS.items():    # in run only when given: the
+        if knob not in sw:                                     # task keys of sweeps without
+            continue                                           # them stay as they were
+        value = sw[knob]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not math.isfinite(value) or value > high or value < low or \
+                (low_open and value == low):
+            bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+            raise SweepError(f"sweep.{knob}: must be a number in {bounds} (an accuracy knob of "
+                             f"the runs), got {_type_name(value)} {value!r}")
+        run[knob] = float(value)
+    design = string("design", default="product", choices=DESIGNS)
 
     known = OUTPUTS[kind]
     outputs = sw.get("outputs", list(known))
@@ -506,6 +557,9 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
         parameters[p] = values
 
     zip_raw = sw.get("zip", [])
+    if design == "one_at_a_time" and "zip" in sw:
+        raise SweepError("sweep.zip: not with design = 'one_at_a_time' (each parameter varies "
+                         "alone while the others keep the base scene's values)")
     if not (isinstance(zip_raw, list) and all(isinstance(g, list) and g and
                                               all(isinstance(n, str) for n in g)
                                               for g in zip_raw)):
@@ -530,29 +584,52 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
                 axes.append(grouped[p])
         else:
             axes.append((p,))
-    count = 1
-    for axis in axes:
-        count *= len(parameters[axis[0]])
+    varied = tuple(p for p in parameters if len(parameters[p]) > 1)
+    if design == "one_at_a_time":
+        if not varied:
+            raise SweepError("sweep.design: 'one_at_a_time' needs at least one parameter with "
+                             "two or more values in [parameters] (one value is a fixed "
+                             "override of every task)")
+        count = 1 + sum(len(parameters[p]) for p in varied)
+        what = "[parameters]: the base run and each varied parameter's values"
+    else:
+        count = 1
+        for axis in axes:
+            count *= len(parameters[axis[0]])
+        what = "[parameters]: the product of the parameters' values"
     if count > _MAX_TASKS:
         raise SweepError(f"[parameters]: {count} tasks > {_MAX_TASKS}")
     from dem_core.limits import check_tasks
-    check_tasks(count, "[parameters]: the product of the parameters' values",
-                allow_large=allow_large,
+    check_tasks(count, what, allow_large=allow_large,
                 override="pass --allow-large (Python: allow_large=True) to run them all")
-    varied = tuple(p for p in parameters if len(parameters[p]) > 1)
     labels = _labels(varied)
 
     _absolute_paths(base_data, specs, base.parent)
+    fixed = {p: parameters[p][0] for p in parameters if p not in varied}
+    if design == "one_at_a_time":
+        # the base run (every parameter at the base scene's value, the fixed overrides set),
+        # then each varied parameter alone over its values
+        combos = [(None, dict(fixed))]
+        for p in varied:
+            combos += [(p, {**fixed, p: v}) for v in parameters[p]]
+    else:
+        combos = []
+        for combo in itertools.product(*[range(len(parameters[a[0]])) for a in axes]):
+            params = {}
+            for axis, i in zip(axes, combo):
+                for p in axis:
+                    params[p] = parameters[p][i]
+            combos.append((None, {p: params[p] for p in parameters}))     # file order
+
     tasks = []
     keys = set()
-    combos = itertools.product(*[range(len(parameters[a[0]])) for a in axes])
-    for combo in combos:
-        params = {}
-        for axis, i in zip(axes, combo):
-            for p in axis:
-                params[p] = parameters[p][i]
-        params = {p: params[p] for p in parameters}      # file order
-        readable = "_".join(f"{labels[p]}={_short(params[p])}" for p in varied) or "base"
+    base_values = {}
+    base_digest = None
+    for varies, params in combos:
+        if design == "one_at_a_time":
+            readable = "base" if varies is None else f"{labels[varies]}={_short(params[varies])}"
+        else:
+            readable = "_".join(f"{labels[p]}={_short(params[p])}" for p in varied) or "base"
         readable = readable[:80]
         scene_data = copy.deepcopy(base_data)
         for p, v in params.items():
@@ -566,21 +643,99 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
             bad = message.split(":", 1)[0]
             if bad in params:
                 raise SweepError(f"parameters.{bad} = {params[bad]!r}: {message}") from None
-            at = ", ".join(f"{p} = {params[p]!r}" for p in varied) or "the base scene"
+            at = (", ".join(f"{p} = {params[p]!r}" for p in varied if p in params)
+                  or "the base scene")
             raise SweepError(f"task {readable} ({at}): {message}") from None
-        digest = _digest(dict(kind=kind, run=run, orientation=orientation,
-                                scene=_scene_identity(scene)))
+        identity = _scene_identity(scene)
+        digest = _digest(dict(kind=kind, run=run, orientation=orientation, scene=identity))
+        if design == "one_at_a_time":
+            if varies is None:
+                base_digest = digest
+                resolved = json.loads(json.dumps(scene.to_dict(), default=str))
+                for p in varied:
+                    base_values[p] = _dotted(resolved, p)
+                # the base run holds every parameter at its base value
+                params = {**{p: base_values[p] for p in varied}, **params}
+            else:
+                if digest == base_digest:     # this value is the base scene's: the base run
+                    continue
+                params = {**{q: base_values[q] for q in varied}, **params}
+            params = {p: params[p] for p in parameters}                   # file order
         key = f"{readable}__{digest}"
         if key in keys:     # cannot happen with distinct values; guards the hash
             raise SweepError(f"[parameters]: two tasks resolve to the same scene ({readable})")
         keys.add(key)
         ridge_key = f"seed={scene.seed}__{_digest(_ridge_identity(scene, orientation))}"
         tasks.append(Task(key=key, name=readable, params=params, scene_data=scene_data,
-                          ridge_key=ridge_key, seed=scene.seed))
+                          ridge_key=ridge_key, seed=scene.seed, varies=varies))
+    ridge_file = ridge_file_key = None
+    if "ridge_file" in sw:
+        ridge_file, ridge_file_key = _given_ridge(string("ridge_file"), base_dir, tasks,
+                                                  orientation)
     return Sweep(name=name, kind=kind, base_scene=base, source=source, run=run,
                  orientation=orientation, outputs=tuple(outputs), parameters=parameters,
                  varied=varied, zip_groups=tuple(tuple(g) for g in zip_raw),
-                 tasks=tuple(tasks), text=text)
+                 tasks=tuple(tasks), text=text, design=design, base_values=base_values,
+                 ridge_file=ridge_file, ridge_file_key=ridge_file_key)
+
+
+def _ridge_inputs(settings: dict, orientation) -> dict:
+    """{dotted field: value} of a ridge input (as :func:`_ridge_identity`), from scene data."""
+    flat = {}
+    info = settings.get("scene") or {}
+    for k in ("seed", "gravity", "effects"):
+        if k in info:
+            flat[f"scene.{k}"] = info[k]
+    for section in ("water", "ridge", "creation"):
+        for k, v in (settings.get(section) or {}).items():
+            flat[f"{section}.{k}"] = v
+    flat["orientation"] = orientation
+    return flat
+
+
+def _given_ridge(text: str, base_dir: Path, tasks, orientation) -> tuple:
+    """(path, ridge key) of [sweep] ridge_file: a built ridge file used instead of building the
+    ridge of the tasks whose ridge input is the file's (its metadata: the scene settings it was
+    built from and the orientation); SweepError when it is no task's."""
+    from dem_core.ridgefile import RidgeFileError, load_ridge
+    from dem_core.scene import parse_scene
+    path = Path(_resolve_path_value(text, base_dir, "sweep.ridge_file"))
+    if not path.is_file():
+        raise SweepError(f"sweep.ridge_file: {text!r} does not exist (looked for {path})")
+    try:
+        meta = load_ridge(path).metadata
+    except (RidgeFileError, OSError, ValueError) as exc:
+        raise SweepError(f"sweep.ridge_file: {text!r}: {_one_line(exc)}") from None
+    stored = meta.get("scene_settings")
+    if not isinstance(stored, dict):
+        raise SweepError(f"sweep.ridge_file: {text!r} holds no scene settings in its metadata, "
+                         f"so its ridge input cannot be checked; build the ridges in the sweep")
+    made = meta.get("creation") if isinstance(meta.get("creation"), dict) else {}
+    theirs = _ridge_inputs(stored, made.get("orientation", "aligned"))
+    first = None
+    for t in tasks:
+        scene = parse_scene(copy.deepcopy(t.scene_data))
+        mine = _ridge_inputs(json.loads(json.dumps(scene.to_dict(), default=str)), orientation)
+        differ = sorted(k for k in mine if k in theirs and mine[k] != theirs[k])
+        if not differ:
+            return path, t.ridge_key
+        if first is None:
+            first = (t.name, differ, mine)
+    name, differ, mine = first
+    shown = "; ".join(f"{k} = {theirs[k]!r} there, {mine[k]!r} here" for k in differ[:4])
+    more = f" (and {len(differ) - 4} more)" if len(differ) > 4 else ""
+    raise SweepError(f"sweep.ridge_file: {text!r} was built for another ridge input than any "
+                     f"task's (task {name}: {shown}{more})")
+
+
+def _dotted(data: dict, path: str):
+    """The value at a dotted field of scene data (None where a section or field is absent)."""
+    value = data
+    for part in path.split("."):
+        if not isinstance(value, dict) or part not in value:
+            return None
+        value = value[part]
+    return value
 
 
 def scene_toml(data: dict, comment: str = "") -> str:
@@ -700,12 +855,13 @@ def collect_outputs(kind: str, columns: dict, info: dict) -> dict:
     t = np.asarray(columns["time"], dtype=float)
     vx = np.asarray(columns["vx"], dtype=float)
     if vx.size == 0:
-        return dict(min_speed=math.nan, mean_speed=math.nan)
+        return dict(min_speed=math.nan, time_of_min_speed=math.nan, mean_speed=math.nan)
     if t.size > 1 and t[-1] > t[0]:
         mean = float(np.trapezoid(vx, t) / (t[-1] - t[0]))
     else:
         mean = float(np.mean(vx))
-    return dict(min_speed=float(np.min(vx)), mean_speed=mean)
+    k = int(np.argmin(vx))          # the first row of the minimum (as run_ship's info)
+    return dict(min_speed=float(vx[k]), time_of_min_speed=float(t[k]), mean_speed=mean)
 
 
 def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
@@ -727,8 +883,13 @@ def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
     scene = parse_scene(copy.deepcopy(spec["scene"]))
     ridge = load_ridge(ridge_file)
     kind = spec["kind"]
+    run = spec["run"]
+    knobs = {k: run[k] for k in RUN_KNOBS if run.get(k) is not None}
     if kind == "punch":
         from dem_core.punch import run_punch
+        if knobs:       # as `ridge punch --frac/--sleep-speed/--contact-reuse`
+            import dataclasses
+            scene = dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge, **knobs))
         result = run_punch(scene, ridge)
     elif kind == "ship":
         try:
@@ -736,9 +897,8 @@ def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
         except ImportError as exc:
             raise RuntimeError(f"kind = 'ship' needs cosim.ship_run on the worker: {exc}") \
                 from None
-        run = spec["run"]
         result = run_ship(scene, ridge, mode=run["mode"], step=run["step"],
-                          coupling=run["coupling"], progress=None)
+                          coupling=run["coupling"], progress=None, **knobs)
     else:
         raise ValueError(f"kind: {kind!r}")
     columns = {k: np.asarray(v, dtype=float) for k, v in result.columns.items()}
@@ -760,6 +920,9 @@ def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
         np.savez(tmp / "result.npz", **columns)
         comment = (f"sweep {spec['sweep']} task {key}\n"
                    + "\n".join(f"{p} = {v!r}" for p, v in spec["params"].items()))
+        if knobs:
+            comment += ("\nrun with " + " ".join(f"--{k.replace('_', '-')} {v:g}"
+                                                 for k, v in knobs.items()))
         (tmp / "scene.toml").write_text(scene_toml(spec["scene"], comment), encoding="utf-8")
         if kind == "punch":
             from dem_core.punch import write_punch_csv
@@ -855,6 +1018,13 @@ def prepare_outdir(sweep: Sweep, outdir) -> Path:
     plan_file = outdir / "plan.json"
     outdir.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(outdir)
+    if sweep.ridge_file is not None:    # [sweep] ridge_file: its tasks' ridge, not built
+        given = ridge_path(outdir, sweep.ridge_file_key)
+        if not given.is_file():
+            given.parent.mkdir(parents=True, exist_ok=True)
+            from dem_core.atomic import atomic_path
+            with atomic_path(given) as tmp:
+                shutil.copyfile(sweep.ridge_file, tmp)
     from dem_core.atomic import json_clean
     _atomic_text(plan_file, json.dumps(json_clean(sweep.plan()), indent=1))
     _atomic_text(outdir / "sweep.toml", sweep.text or "")
