@@ -682,7 +682,11 @@ def _reverse(creation: Creation, state: CreationState, cause: str, distance: flo
     state.phase, state.t_reverse = "reversed", sim.time
     state.profile_at_reversal = ridge_profile_statistics(creation.world, creation.scene,
                                                          d_max=creation.grid["d_max"])
-    if creation.log:
+    if creation.log and cause == "mould":
+        creation.log(f"t = {sim.time:.3f} s: the side walls withdrawing "
+                     f"({reversal_speed(creation.scene) * c.reversal_duration:.3g} m in "
+                     f"{c.reversal_duration:g} s; {distance:.3f} m apart at the waterline)")
+    elif creation.log:
         creation.log(f"t = {sim.time:.3f} s: planes reversing ({cause}: "
                      f"{distance:.3f} m apart at the waterline; largest plane reaction "
                      f"{state.max_reaction:.3g} N of limit {creation.force_limit:.3g} N)")
