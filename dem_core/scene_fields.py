@@ -262,6 +262,11 @@ def _check_number(spec: FieldSpec, value) -> float:
     return value
 
 
+#: path fields that may name a folder (the hull: a folder of convex parts or a mesh file); every
+#: other path field names a regular file
+FOLDER_PATHS = frozenset({"ship.hull"})
+
+
 def convert(spec: FieldSpec, value, base_dir: Path | None):
     """The checked value of ``spec`` (SceneError otherwise)."""
     kind = spec.kind
@@ -311,8 +316,16 @@ def convert(spec: FieldSpec, value, base_dir: Path | None):
             raise fail(spec, str(exc)) from None
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
-        if not path.exists():
+        from .errors import not_a_file
+        try:
+            found = path.exists()
+        except OSError:               # a name too long for the file system, ...
+            raise fail(spec, f"{value!r}: {not_a_file(path)}") from None
+        if not found:
             raise fail(spec, f"{value!r} does not exist (looked for {path})")
+        if not path.is_file() and not (path.is_dir() and spec.path in FOLDER_PATHS):
+            # a folder, a FIFO (reading it blocks for ever), a device: named, not read
+            raise fail(spec, f"{value!r} is {not_a_file(path)} (looked for {path})")
         return path.resolve()
     raise AssertionError(kind)  # pragma: no cover
 

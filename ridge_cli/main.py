@@ -157,6 +157,10 @@ def main(argv: list[str] | None = None) -> int:
                 raise
             return fail(_one_line(exc), 1)
         except OSError as exc:              # an output that cannot be written, disk full, ...
+            import errno
+            if exc.errno == errno.ENAMETOOLONG:      # what the user typed: invalid input
+                return fail(f"{exc.filename!r}: the path is too long (a name over 255 bytes "
+                            f"or a path over 4096)", 2)
             return fail(_os_error_line(exc, args), 1)
 
 

@@ -627,3 +627,57 @@ def test_a_damaged_or_non_numeric_sweep_result_is_named_and_the_task_runs_again(
         assert json.loads(result.read_text())["outputs"]["peak_resistance"] == peak
         assert [p.name for p in (out / "runs").iterdir()] == [key]
     summarize(out)
+
+
+# ------------------------------------------------------------------ found by benchmarks/fuzz_scenes.py
+def test_a_scene_path_field_that_is_not_a_file_is_named_when_the_scene_is_read(tmp_path):
+    """Before: a folder or a FIFO as ship.open_water_curve / ship.propeller.curve passed the
+    'exists' check (a FIFO blocks the reader for ever; a folder: 'curve_csv: file ... does not
+    exist', or nothing at all where the field is not read), and a name over 255 bytes gave an
+    OSError (exit 1). (ship.hull may be a folder: its parts.)"""
+    from dem_core.scene import SceneError, load_scene
+    folder = tmp_path / "folder.csv"
+    folder.mkdir()
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    long_name = tmp_path / ("x" * 300 + ".csv")
+    text = SHIP_SMALL.read_text()
+    cases = [("[ship]\n", "open_water_curve", folder, "ship.open_water_curve", "a folder"),
+             ("[ship]\n", "open_water_curve", fifo, "ship.open_water_curve", "a named pipe"),
+             ("[ship.propeller]\n", "curve", folder, "ship.propeller.curve", "a folder"),
+             ("[ship.propeller]\n", "curve", fifo, "ship.propeller.curve", "a named pipe"),
+             ("[ship]\n", "open_water_curve", long_name, "ship.open_water_curve",
+              "the path is too long"),
+             ("[ship]\n", "hull", fifo, "ship.hull", "a named pipe")]
+    for header, key, path, field, words in cases:
+        scene = tmp_path / "s.toml"
+        lines = [line for line in text.splitlines() if not line.startswith(f"{key} = ")]
+        body = "\n".join(lines) + "\n"
+        scene.write_text(body.replace(header, f"{header}{key} = {str(path)!r}\n", 1))
+        with pytest.raises(SceneError) as caught:
+            load_scene(scene)
+        assert field in str(caught.value) and words in str(caught.value), caught.value
+
+
+def test_an_output_that_is_a_fifo_or_a_link_loop_is_refused_and_kept(tmp_path, capsys):
+    """Before: `-o pipe.csv` (a named pipe) or a symbolic-link loop ran and the finished CSV
+    was moved over it (rc 0)."""
+    fifo, loop = tmp_path / "pipe.csv", tmp_path / "loop.csv"
+    os.mkfifo(fifo)
+    os.symlink(loop, loop)
+    for path, words in ((fifo, "is a named pipe (FIFO)"), (loop, "is a symbolic link loop")):
+        assert cli.main(["ship", str(SHIP_SMALL), "--max-time", "0.01", "-o", str(path),
+                         "-q"]) == 2
+        one_line(capsys.readouterr().err, f"ridge ship: error: -o/--output: {str(path)!r} "
+                 f"{words}")
+    import stat
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and os.readlink(loop) == str(loop)
+    assert sorted(os.listdir(tmp_path)) == ["loop.csv", "pipe.csv"]
+
+
+def test_an_input_path_too_long_for_the_file_system_is_invalid_input(tmp_path, capsys):
+    """Before: '[Errno 36] File name too long' with exit 1 (a run that could not go on)."""
+    path = tmp_path / ("x" * 300 + ".toml")
+    assert cli.main(["build", str(path), "-o", str(tmp_path / "r.npz"), "-q"]) == 2
+    one_line(capsys.readouterr().err, "ridge build: error: ", str(path),
+             "the path is too long")
