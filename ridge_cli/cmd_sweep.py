@@ -138,6 +138,9 @@ def _print_summary(summary) -> None:
                 parts.append(f"d {o} {lo:+.3g} / {hi:+.3g}")
             print(f"  {row['parameter']} {row['low_value']} / {row['high_value']}: "
                   + "; ".join(parts))
+        if tornado.get("min_at_end"):
+            print(f"  {len(tornado['min_at_end'])} run(s) have their minimum speed at the end "
+                  f"of the ride (still slowing; a longer ship.max_time finds the minimum)")
     for g in summary["groups"]:
         parts = []
         for o, s in g["scalars"].items():

@@ -366,7 +366,17 @@ def tornado_rows(plan: dict, results: list) -> dict:
         return tuple((0, -row[f"swing_{o}"]) if math.isfinite(row[f"swing_{o}"]) else (1, 0.0)
                      for o in outs)
     rows.sort(key=order)
-    return dict(outputs=outs, base=base, rows=rows)
+    # ship runs whose minimum is their first or last row: the ship never slowed below its entry
+    # speed, or the ride ended while it was still slowing (not a minimum of the passage)
+    at_start, at_end = [], []
+    if kind == "ship":
+        for t, _, c in results:
+            vx = np.asarray(c.get("vx", []), dtype=float)
+            if vx.size > 1:
+                k = int(np.argmin(vx))
+                (at_start if k == 0 else at_end if k == vx.size - 1 else [])\
+                    .append(t["name"])
+    return dict(outputs=outs, base=base, rows=rows, min_at_start=at_start, min_at_end=at_end)
 
 
 def _tornado_columns(outs):
@@ -404,6 +414,14 @@ def _tornado_markdown(plan, kind, tornado) -> str:
             if units[o] != "s":
                 cells += [_md(row[f"d_{o}_low_pct"]), _md(row[f"d_{o}_high_pct"])]
         lines.append("| " + " | ".join(cells) + " |")
+    for key, what in (("min_at_start", "at its first row (it never slowed below its entry "
+                                       "speed)"),
+                      ("min_at_end", "at its last row (the ride ended while the ship was still "
+                                     "slowing: a longer ship.max_time finds the minimum)")):
+        names = tornado.get(key) or []
+        if names:
+            lines += ["", f"{len(names)} run(s) have the minimum speed {what}: "
+                      + ", ".join(names) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -469,7 +487,7 @@ def _plot_tornado(path, plan, kind, tornado):
         ax.set_xlabel(f"change in {o} against the base run ({unit})")
         ax.set_title(f"{o}: base {_md(base)} {unit}", fontsize=9)
         lo, hi = ax.get_xlim()
-        pad = 0.25 * (hi - lo)
+        pad = 0.35 * (hi - lo)
         ax.set_xlim(lo - pad, hi + pad)
         if rows:
             ax.legend(fontsize=7, loc="best")

@@ -206,7 +206,7 @@ design = "one_at_a_time"
 FAKE = {"base": (0.30, 2.0),
         "stem_angle_deg=20": (0.32, 1.8), "stem_angle_deg=40": (0.27, 2.5),
         "friction_coefficient=0.1": (0.31, 1.9), "friction_coefficient=0.3": (0.33, 2.4),
-        "wake_fraction=0.1": (0.20, 3.0), "wake_fraction=0.15": (0.25, 2.5),
+        "wake_fraction=0.1": (0.20, 3.0), "wake_fraction=0.15": (0.25, 4.0),        # its last row
         "wake_fraction=0.3": (0.36, 1.5),
         "surge_added_mass_fraction=0.02": (0.29, 2.1)}
 
@@ -279,6 +279,8 @@ def test_tornado_summary_on_synthetic_results(tmp_path, capsys):
     assert (out / "tornado.png").stat().st_size > 10_000
     md = (out / "tornado.md").read_text()
     assert "| ship.propeller.wake_fraction | 0.2 | 0.1 / 0.3 | -0.1 | 0.06 |" in md
+    assert tornado["min_at_end"] == ["wake_fraction=0.15"] and tornado["min_at_start"] == []
+    assert "1 run(s) have the minimum speed at its last row" in md
     assert not (out / "summary.csv").exists()                 # the tornado replaces it
     with open(out / "runs.csv") as fh:
         assert len(list(csv.DictReader(fh))) == 9
