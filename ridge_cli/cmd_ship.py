@@ -139,6 +139,12 @@ def check_output(path: Path, suffixes, flag: str) -> None:
                        f"{str(path)!r}")
     if path.is_dir():
         raise CliError(f"{flag}: {str(path)!r} is a folder")
+    if (path.exists() or path.is_symlink()) and not path.is_file():
+        # a named pipe, a socket, a device, a symbolic-link loop: not written over
+        from dem_core.errors import not_a_file
+        what = not_a_file(path)
+        if not what.startswith("a symbolic link to "):
+            raise CliError(f"{flag}: {str(path)!r} is {what}; give a file name")
     parent = path.parent if str(path.parent) else Path(".")
     probe = parent
     while not probe.exists():

@@ -681,3 +681,16 @@ def test_an_input_path_too_long_for_the_file_system_is_invalid_input(tmp_path, c
     assert cli.main(["build", str(path), "-o", str(tmp_path / "r.npz"), "-q"]) == 2
     one_line(capsys.readouterr().err, "ridge build: error: ", str(path),
              "the path is too long")
+
+
+def test_inspect_plot_that_is_a_fifo_or_a_link_loop_is_refused_and_kept(tmp_path, capsys):
+    """Before: `ridge inspect R.npz --plot pipe.png` (a named pipe, or a symbolic-link loop)
+    measured the ridge and moved the PNG over it (rc 0)."""
+    fifo, loop = tmp_path / "pipe.png", tmp_path / "loop.png"
+    os.mkfifo(fifo)
+    os.symlink(loop, loop)
+    ridge = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
+    for path, words in ((fifo, "is a named pipe (FIFO)"), (loop, "is a symbolic link loop")):
+        assert cli.main(["inspect", str(ridge), "--plot", str(path)]) == 2
+        one_line(capsys.readouterr().err, f"ridge inspect: error: --plot: {str(path)!r} {words}")
+    assert sorted(os.listdir(tmp_path)) == ["loop.png", "pipe.png"]
