@@ -95,7 +95,79 @@ def _os_error_line(exc: OSError, args) -> str:
     return _one_line(exc)
 
 
+@contextlib.contextmanager
+def _children_temporaries():
+    """The command's child processes (the C compiler building an FMU's shim, Dask workers)
+    get a TMPDIR of their own, removed when the command ends however it ends: a compiler
+    killed by a second Ctrl-C left its cc*.o / cc*.s files in /tmp (found by
+    benchmarks/fuzz_scenes.py). This process's own temporary folder stays where it was."""
+    import os
+    import shutil
+    import tempfile
+    tempfile.gettempdir()          # fixed before TMPDIR changes: our own folders stay there
+    private = tempfile.mkdtemp(prefix="ridge-children-")
+    before = os.environ.get("TMPDIR")
+    os.environ["TMPDIR"] = private
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("TMPDIR", None)
+        else:
+            os.environ["TMPDIR"] = before
+        shutil.rmtree(private, ignore_errors=True)
+
+
+class _StopSignal(KeyboardInterrupt):
+    """SIGINT or SIGTERM while the parser and the engine load (before the command's own
+    handling, dem_core.limits.stop_signals_raise, is in place) or after it."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(str(signum))
+
+
+def _stop_at_once(signum, frame):
+    raise _StopSignal(signum)
+
+
+#: the exit status of the line the running command has already printed (None: none yet)
+_SAID: list = [None]
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command (:func:`_command`). A stop signal from the start on is taken as the
+    command takes it: while the parser and the engine load (seconds on a busy machine), one
+    line and 128 + signal, nothing written; a second one while the first is reported, or once
+    the command is done, changes nothing (before: a traceback, or death by the signal). ``argv``
+    None (the ``ridge`` process itself): stop signals are ignored on the way out."""
+    import signal
+    import threading
+    ours = threading.current_thread() is threading.main_thread()
+    stops = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, _stop_at_once) for s in stops} if ours else {}
+    _SAID[0] = None
+    try:
+        status = _command(argv)
+        _SAID[0] = status
+        return status
+    except KeyboardInterrupt as exc:
+        if _SAID[0] is not None:          # the command's line is out: keep its status
+            return _SAID[0]
+        signum = int(getattr(exc, "signum", signal.SIGINT))
+        what = "interrupted" if signum == signal.SIGINT else \
+            f"terminated ({signal.Signals(signum).name})"
+        name = next((a for a in (sys.argv[1:] if argv is None else argv)
+                     if not str(a).startswith("-")), None)
+        print(f"ridge{' ' + name if name in COMMANDS else ''}: {what} before the command "
+              f"started; nothing written", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, signal.SIG_IGN if argv is None else handler)
+
+
+def _command(argv: list[str] | None = None) -> int:
     """Run one command. Exit status: 0 done; 2 invalid input (scene, options, files, a run
     refused before it starts); 1 a run that could not go on (SimulationError, CosimError, a
     build short of its target, an output that could not be written); 130 Ctrl-C (SIGINT), 143
@@ -107,13 +179,14 @@ def main(argv: list[str] | None = None) -> int:
     command = args.command
 
     def fail(message, status):
+        _SAID[0] = status
         print(f"ridge {command}: error: {message}", file=sys.stderr)
         return status
 
     import signal
 
     from dem_core.limits import stop_signals_raise
-    with _warnings_as_lines(command), stop_signals_raise():
+    with _warnings_as_lines(command), stop_signals_raise(), _children_temporaries():
         try:
             return int(args.func(args) or 0)
         except CliError as exc:
@@ -140,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             signum = int(getattr(exc, "signum", signal.SIGINT))
             what = "interrupted" if signum == signal.SIGINT else \
                 f"terminated ({signal.Signals(signum).name})"
+            _SAID[0] = 128 + signum
             print(f"ridge {command}: {what}{when}{tail}", file=sys.stderr)
             return 128 + signum
         except (ValueError, FileNotFoundError) as exc:

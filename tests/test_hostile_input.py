@@ -627,3 +627,76 @@ def test_simulation_error_crosses_a_process_boundary_whole():
     with ProcessPoolExecutor(max_workers=1) as pool:
         with pytest.raises(SimulationError, match="particle 7 at t = 0.25 s: deep overlap"):
             pool.submit(_raise_simulation_error).result()
+
+
+# a `ridge` process whose parser load is where the signal lands (found by
+# benchmarks/fuzz_scenes.py: a signal in the first second or two of a busy machine, while the
+# parser and numba load, came before the command's own handling)
+_EARLY_SIGNAL = """
+import os, signal, sys
+import ridge_cli.main as m
+real = m.build_parser
+SIG = getattr(signal, sys.argv[1])
+def loading():
+    os.kill(os.getpid(), SIG)
+    return real()
+m.build_parser = loading
+sys.argv = ["ridge", "build", sys.argv[2], "-o", sys.argv[3], "-q"]
+sys.exit(m.main())
+"""
+
+_SIGNAL_AFTER = """
+import os, signal, sys
+import ridge_cli.main as m
+sys.argv = ["ridge", "build", sys.argv[1], "-o", sys.argv[2], "-q"]
+status = m.main()
+os.kill(os.getpid(), signal.SIGTERM)      # a second stop signal once the command is done
+os.kill(os.getpid(), signal.SIGINT)
+sys.exit(status)
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_stop_signal_while_the_parser_loads_is_one_line_and_128_plus_signal(tmp_path, sig):
+    """Before: SIGTERM killed the process (rc -15, no message), SIGINT gave a KeyboardInterrupt
+    traceback."""
+    out = tmp_path / "r.npz"
+    proc = subprocess.run([sys.executable, "-c", _EARLY_SIGNAL, sig, str(tmp_path / "s.toml"),
+                           str(out)], capture_output=True, text=True, cwd=REPO_ROOT, timeout=120)
+    said = "interrupted" if sig == "SIGINT" else "terminated (SIGTERM)"
+    assert proc.returncode == 128 + getattr(signal, sig), (proc.returncode, proc.stderr)
+    one_line_error(proc.stderr, f"ridge build: {said} before the command started; nothing "
+                   "written")
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_stop_signal_after_the_command_keeps_its_status(tmp_path):
+    """Before: the command's handlers were gone once it returned: a second SIGTERM (a
+    scheduler repeating itself) killed the process after its line (rc -15)."""
+    proc = subprocess.run([sys.executable, "-c", _SIGNAL_AFTER, str(tmp_path / "s.toml"),
+                           str(tmp_path / "r.npz")], capture_output=True, text=True,
+                          cwd=REPO_ROOT, timeout=120)
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    one_line_error(proc.stderr, "ridge build: error: scene file", "no such file")
+
+
+def test_a_child_processes_temporary_files_go_with_the_command(tmp_path, capsys, monkeypatch):
+    """Before: a child (the C compiler building an FMU's shim) killed by a second Ctrl-C left
+    its cc*.o / cc*.s in TMPDIR (found by benchmarks/fuzz_scenes.py on ridge ship --mode
+    cosim). Now the children's TMPDIR is the command's own, removed at its end."""
+    import ridge_cli.cmd_rubble as rubble
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    seen = []
+
+    def compiler_then_ctrl_c(args):
+        out = subprocess.run(["sh", "-c", 'touch "${TMPDIR:-/tmp}/ccX1.o"; echo "$TMPDIR"'],
+                             capture_output=True, text=True, check=True).stdout.strip()
+        seen.append(out)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(rubble, "run", compiler_then_ctrl_c)
+    assert cli.main(["rubble", "--n", "5", "-o", str(tmp_path / "r.png")]) == 130
+    one_line_error(capsys.readouterr().err, "ridge rubble: interrupted")
+    assert os.listdir(tmp) == [] and seen and not Path(seen[0]).exists()
+    assert os.environ["TMPDIR"] == str(tmp)
