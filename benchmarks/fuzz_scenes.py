@@ -49,8 +49,24 @@ only after 30 s), traceback (an error that is not one line, an unexpected exit s
 silent acceptance (exit 0, or fmi2OK, where a refusal was due), leftover file, unnamed (refused
 without naming what was typed). Exit status 1 if any is non-zero.
 
-Figures (seed 33, scale 1, at @SHA@, 2 shared cores with other runs, nice -n 10, 1 worker):
-@FIGURES@
+Figures (seed 33, scale 1, at 28a7442, 2 shared cores with other runs, nice -n 10, 1 worker):
+    | class | mutations | crash | hang | traceback | silent acceptance | leftover file | unnamed |
+    |---|---|---|---|---|---|---|---|
+    | paths | 912 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | nesting | 1 270 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | fields | 1 879 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | limits | 720 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | fmu | 1 500 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | signals | 30 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | all | 6 311 | 0 | 0 | 0 | 0 | 0 | 0 |
+
+    6 311 mutations in 239 s (signals 120 s, 30 runs; the CLI classes 4 781 in about 100 s; the
+    FMU's build and 1 500 calls the rest). The first runs of this fuzzer found the defects fixed in
+    d0d4969 (a folder or FIFO as a scene path field, a FIFO or link loop as -o, ENAMETOOLONG as
+    exit 1), 26b02d6 (a FIFO or link loop as --plot) and d4c40d2 (a signal while the parser and
+    numba load: rc -15 or a traceback; a second signal after the command's line: rc -15; a
+    compiler killed by the second Ctrl-C left cc*.o in TMPDIR). Slowest refusal: a dotted key
+    10 000 parts deep, 3-22 s (tomllib is quadratic in a dotted key's parts).
 
 ``--classes scene-fields`` (issue 19): for each shipped scene (scenes/*.toml), for every field
 the scene's kind accepts
