@@ -615,6 +615,10 @@ def parse_scene(data: dict, base_dir: Path | None = None, source: Path | None = 
         ship = ShipParams(**_section_values("ship", tables["ship"], base_dir),
                           propeller=propeller)
         _check_ship(ship)
+        if ship.open_water_curve is not None and "open_water_resistance" not in info["effects"]:
+            raise _fail(_spec("ship.open_water_curve"), f"{str(ship.open_water_curve)!r} has no "
+                        "effect: scene.effects does not list open_water_resistance (add it, or "
+                        "remove the key)")
         if ship.kg >= ship.hull_depth:
             raise _fail(_spec("ship.kg"), f"{_fmt(ship.kg)} is not below ship.hull_depth = "
                         f"{_fmt(ship.hull_depth)} m")

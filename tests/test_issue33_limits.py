@@ -694,3 +694,21 @@ def test_inspect_plot_that_is_a_fifo_or_a_link_loop_is_refused_and_kept(tmp_path
         assert cli.main(["inspect", str(ridge), "--plot", str(path)]) == 2
         one_line(capsys.readouterr().err, f"ridge inspect: error: --plot: {str(path)!r} {words}")
     assert sorted(os.listdir(tmp_path)) == ["loop.png", "pipe.png"]
+
+
+def test_an_open_water_curve_without_its_effect_is_refused(tmp_path):
+    """Before: ship.open_water_curve was accepted, and never read, in a scene whose effects do
+    not list open_water_resistance (found by benchmarks/fuzz_scenes.py, class fields)."""
+    from dem_core.scene import SceneError, load_scene
+    curve = tmp_path / "c.csv"
+    curve.write_text("speed,resistance\n0,0\n1,10\n2,40\n")
+    text = SHIP_SMALL.read_text()
+    assert "open_water_resistance" not in text
+    scene = tmp_path / "s.toml"
+    scene.write_text(text.replace("[ship]\n", f"[ship]\nopen_water_curve = {str(curve)!r}\n", 1))
+    with pytest.raises(SceneError, match=r"ship.open_water_curve: .*has no effect: scene.effects "
+                                         r"does not list open_water_resistance"):
+        load_scene(scene)
+    scene.write_text(scene.read_text().replace('"hydrostatics"]',
+                                               '"hydrostatics", "open_water_resistance"]'))
+    assert load_scene(scene).ship.open_water_curve == curve.resolve()
