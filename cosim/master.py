@@ -134,7 +134,12 @@ class Network:
         if md.coSimulation is None:
             raise CosimError(f"{instance.name}: {instance.path} is not a co-simulation FMU")
         if instance.path not in unzip_dirs:
-            unzip_dirs[instance.path] = extract(instance.path)
+            # the folder is known to run()'s cleanup before anything is unpacked into it (an
+            # interrupt inside extract() left fmpy's own folder behind: found by
+            # benchmarks/fuzz_scenes.py, two Ctrl-C 0.01 s apart into ridge ship --mode cosim)
+            import tempfile
+            unzip_dirs[instance.path] = tempfile.mkdtemp()
+            extract(instance.path, unzipdir=unzip_dirs[instance.path])
         instance.md = md
         instance.vr = {v.name: v.valueReference for v in md.modelVariables}
         instance.types = {v.name: v.type for v in md.modelVariables}
@@ -272,17 +277,24 @@ class Network:
             stats = self._loop(t0, t_end, step, coupling, extrapolation, tolerance,
                                monitor or {}, min_step, max_step, rows, progress, stop)
         finally:
-            for inst in self.instances.values():
-                if inst.slave is not None:
-                    try:
-                        inst.slave.terminate()
-                    except Exception:
-                        pass
-                    inst.slave.freeInstance()
-                    inst.slave = None
-            import shutil
-            for d in unzip_dirs.values():
-                shutil.rmtree(d, ignore_errors=True)
+            # a stop signal during the cleanup waits until it is done (a second Ctrl-C raised
+            # at once would leave the instances and the unpacked FMUs)
+            import signal
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+            try:
+                for inst in self.instances.values():
+                    if inst.slave is not None:
+                        try:
+                            inst.slave.terminate()
+                        except Exception:
+                            pass
+                        inst.slave.freeInstance()
+                        inst.slave = None
+                import shutil
+                for d in unzip_dirs.values():
+                    shutil.rmtree(d, ignore_errors=True)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
         stats["wall_s"] = _time.perf_counter() - wall0
         self.statistics = stats
         data = np.asarray(rows, dtype=float)

@@ -700,3 +700,30 @@ def test_a_child_processes_temporary_files_go_with_the_command(tmp_path, capsys,
     one_line_error(capsys.readouterr().err, "ridge rubble: interrupted")
     assert os.listdir(tmp) == [] and seen and not Path(seen[0]).exists()
     assert os.environ["TMPDIR"] == str(tmp)
+
+
+def test_an_interrupt_while_an_fmu_is_unpacked_leaves_no_folder(tmp_path, monkeypatch):
+    """Before: Ctrl-C inside fmpy's extract() (after it had made its folder, before it returned
+    it) left the unpacked FMU in TMPDIR (found by benchmarks/fuzz_scenes.py: two Ctrl-C 0.01 s
+    apart into ridge ship --mode cosim)."""
+    import tempfile
+
+    import fmpy
+
+    from cosim.master import Network
+    from models.fmu_build import build_fmu
+    fmu = build_fmu("models.open_water:OpenWaterResistance", tmp_path / "fmu")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    real = fmpy.extract
+
+    def interrupted(filename, unzipdir=None, include=None):
+        real(filename, unzipdir=unzipdir, include=include)
+        raise KeyboardInterrupt       # after the files are out, before the caller has the folder
+    monkeypatch.setattr(fmpy, "extract", interrupted)
+    net = Network()
+    net.add("ow", fmu)
+    with pytest.raises(KeyboardInterrupt):
+        net.run(0.1, 0.05)
+    assert os.listdir(tmp) == []
