@@ -49,24 +49,32 @@ only after 30 s), traceback (an error that is not one line, an unexpected exit s
 silent acceptance (exit 0, or fmi2OK, where a refusal was due), leftover file, unnamed (refused
 without naming what was typed). Exit status 1 if any is non-zero.
 
-Figures (seed 33, scale 1, at 28a7442, 2 shared cores with other runs, nice -n 10, 1 worker):
+Figures (seed 33, scale 1, at dcaa917, 2 shared cores with other runs, nice -n 10, 1 worker):
+
     | class | mutations | crash | hang | traceback | silent acceptance | leftover file | unnamed |
     |---|---|---|---|---|---|---|---|
     | paths | 912 | 0 | 0 | 0 | 0 | 0 | 0 |
     | nesting | 1 270 | 0 | 0 | 0 | 0 | 0 | 0 |
-    | fields | 1 879 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | fields | 1 887 | 0 | 0 | 0 | 0 | 0 | 0 |
     | limits | 720 | 0 | 0 | 0 | 0 | 0 | 0 |
     | fmu | 1 500 | 0 | 0 | 0 | 0 | 0 | 0 |
     | signals | 30 | 0 | 0 | 0 | 0 | 0 | 0 |
-    | all | 6 311 | 0 | 0 | 0 | 0 | 0 | 0 |
+    | all | 6 319 | 0 | 0 | 0 | 0 | 0 | 0 |
 
-    6 311 mutations in 239 s (signals 120 s, 30 runs; the CLI classes 4 781 in about 100 s; the
-    FMU's build and 1 500 calls the rest). The first runs of this fuzzer found the defects fixed in
-    d0d4969 (a folder or FIFO as a scene path field, a FIFO or link loop as -o, ENAMETOOLONG as
-    exit 1), 26b02d6 (a FIFO or link loop as --plot) and d4c40d2 (a signal while the parser and
-    numba load: rc -15 or a traceback; a second signal after the command's line: rc -15; a
-    compiler killed by the second Ctrl-C left cc*.o in TMPDIR). Slowest refusal: a dotted key
-    10 000 parts deep, 3-22 s (tomllib is quadratic in a dotted key's parts).
+    6 319 mutations in 228 s (signals about 120 s, 30 runs; the CLI classes 4 789 in about
+    100 s; the FMU's build and 1 500 calls the rest). The first runs of this fuzzer found the
+    defects fixed in d0d4969 (a folder or FIFO as a scene path field, a FIFO or link loop as
+    -o, ENAMETOOLONG as exit 1), 26b02d6 (a FIFO or link loop as --plot), d4c40d2 (a signal
+    while the parser and numba load: rc -15 or a traceback; a second signal after the
+    command's line: rc -15; a compiler killed by the second Ctrl-C left cc*.o in TMPDIR),
+    0e5d5e5 (ship.open_water_curve accepted where open_water_resistance is not listed) and
+    dcaa917 (an interrupt inside fmpy's extract left the unpacked FMU). Not fixed (in
+    models/fmu_*.py, another engineer's): ``--classes signals --scale 2 --seed 34
+    --signal-after 0.15`` (60 runs) has 1 leftover: two SIGINT 0.01 s apart into
+    ``ridge ship --mode cosim`` 4.9 s in, while the FMUs are built, leave a tmpXXXX folder with
+    binaries/linux64/*.so in TMPDIR (the FMU build's temporary folder, its cleanup cut by the
+    second signal). Slowest refusal: a dotted key 10 000 parts deep, 3-22 s (tomllib is
+    quadratic in a dotted key's parts).
 
 ``--classes scene-fields`` (issue 19): for each shipped scene (scenes/*.toml), for every field
 the scene's kind accepts
@@ -904,6 +912,19 @@ def field_cases(rng, n_typos: int):
                     named = section
                 return ["build", str(scene), "-o", str(d / "r.npz"), "-q"], [named]
             yield Case("fields", f"{scene_path.stem} section [{section}]", None, setup=setup)
+    # a field that cannot act: an open-water curve where scene.effects lacks its effect
+    for scene_path in (SHIP_SMALL, SCENES / "ship_ridge.toml"):
+        for name in ("c.csv", "open water.csv", "ü.csv", "curve.txt"):
+            def setup(d, scene_path=scene_path, name=name):
+                curve = d / name
+                curve.write_text("speed,resistance\n0,0\n1,10\n2,40\n")
+                scene = d / "scene.toml"
+                scene.write_text(set_field(scene_text(scene_path), "ship", "open_water_curve",
+                                           json.dumps(str(curve))))
+                return ["ship", str(scene), "--max-time", "0.01", "-o", str(d / "o.csv"),
+                        "-q"], ["ship.open_water_curve", "open_water_resistance"]
+            yield Case("fields", f"{scene_path.stem} unused ship.open_water_curve ({name})",
+                       None, setup=setup)
     # sweep files: [sweep] keys, sections, parameter paths
     for key in sorted(typos("base_scene", rng, n_typos) | typos("outputs", rng, n_typos)
                       | {"worker", "zz"}):
