@@ -103,19 +103,30 @@ def _children_temporaries():
     benchmarks/fuzz_scenes.py). This process's own temporary folder stays where it was."""
     import os
     import shutil
+    import signal
     import tempfile
-    tempfile.gettempdir()          # fixed before TMPDIR changes: our own folders stay there
-    private = tempfile.mkdtemp(prefix="ridge-children-")
-    before = os.environ.get("TMPDIR")
-    os.environ["TMPDIR"] = private
+    stops = {signal.SIGINT, signal.SIGTERM}
+    # the folder's making and removal are not cut by a stop signal (taken right after them)
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    try:
+        tempfile.gettempdir()      # fixed before TMPDIR changes: our own folders stay there
+        private = tempfile.mkdtemp(prefix="ridge-children-")
+        before = os.environ.get("TMPDIR")
+        os.environ["TMPDIR"] = private
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
     try:
         yield
     finally:
-        if before is None:
-            os.environ.pop("TMPDIR", None)
-        else:
-            os.environ["TMPDIR"] = before
-        shutil.rmtree(private, ignore_errors=True)
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+        try:
+            if before is None:
+                os.environ.pop("TMPDIR", None)
+            else:
+                os.environ["TMPDIR"] = before
+            shutil.rmtree(private, ignore_errors=True)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 class _StopSignal(KeyboardInterrupt):
