@@ -95,6 +95,27 @@ def _os_error_line(exc: OSError, args) -> str:
     return _one_line(exc)
 
 
+def _remove_stale_children_folders(base: str) -> None:
+    """Remove the children's folders of ridge processes that are gone (a SIGKILL cannot be
+    caught: its folder stays until the next command here)."""
+    import glob
+    import os
+    import shutil
+    for folder in glob.glob(os.path.join(glob.escape(base), "ridge-children-*-*")):
+        try:
+            pid = int(os.path.basename(folder).split("-")[2])
+        except (IndexError, ValueError):
+            continue
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except OSError:
+            pass
+
+
 @contextlib.contextmanager
 def _children_temporaries():
     """The command's child processes (the C compiler building an FMU's shim, Dask workers)
@@ -109,8 +130,9 @@ def _children_temporaries():
     # the folder's making and removal are not cut by a stop signal (taken right after them)
     held = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
     try:
-        tempfile.gettempdir()      # fixed before TMPDIR changes: our own folders stay there
-        private = tempfile.mkdtemp(prefix="ridge-children-")
+        base = tempfile.gettempdir()  # fixed before TMPDIR changes: our folders stay there
+        _remove_stale_children_folders(base)
+        private = tempfile.mkdtemp(prefix=f"ridge-children-{os.getpid()}-")
         before = os.environ.get("TMPDIR")
         os.environ["TMPDIR"] = private
     finally:

@@ -727,3 +727,21 @@ def test_an_interrupt_while_an_fmu_is_unpacked_leaves_no_folder(tmp_path, monkey
     with pytest.raises(KeyboardInterrupt):
         net.run(0.1, 0.05)
     assert os.listdir(tmp) == []
+
+
+def test_a_killed_commands_children_folder_goes_at_the_next_command(tmp_path, capsys,
+                                                                  monkeypatch):
+    """A SIGKILLed ridge process cannot remove the TMPDIR its children got; the next command
+    removes the folders of processes that are gone (and keeps those of live ones)."""
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    gone = tmp_path / f"ridge-children-{dead.pid}-abc"
+    alive = tmp_path / f"ridge-children-{os.getppid()}-def"
+    for folder in (gone, alive):
+        folder.mkdir()
+        (folder / "cc1.o").write_text("x")
+    assert cli.main(["build", str(tmp_path / "none.toml"), "-o", str(tmp_path / "r.npz")]) == 2
+    capsys.readouterr()
+    assert not gone.exists() and alive.exists()
