@@ -148,10 +148,12 @@ def test_ship_sweep_values_are_checked_against_the_ship_scene(tmp_path):
         load_sweep(bad)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("cosim") is not None
-                    and importlib.util.find_spec("cosim.ship_run") is not None,
-                    reason="cosim.ship_run exists: the ship kind runs")
-def test_ship_sweep_without_the_ship_runner_starts_no_task(tmp_path):
+def test_ship_sweep_without_the_ship_runner_starts_no_task(tmp_path, monkeypatch):
+    """An installation without cosim.ship_run (the ship runner) refuses a ship sweep before any
+    task or folder; the runner is hidden from the finder here (it exists in this checkout)."""
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None
+                        if name == "cosim.ship_run" else real_find_spec(name, *a))
     sweep = load_sweep(os.path.join(SCENES, "sweeps", "sweep_ship_speeds.toml"))
     with pytest.raises(SweepError, match="cosim.ship_run"):
         run_sweep(sweep, tmp_path / "out", quiet=True)
