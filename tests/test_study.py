@@ -25,12 +25,13 @@ def test_pareto_front_keeps_the_runs_nothing_beats():
 
 
 def test_study_of_the_step_knob_converges_resumes_and_recommends(tmp_path, monkeypatch, capsys):
-    # the step knob with two communication steps and its monolithic reference; 0.2 s takes in
-    # the first 0.1 s of bow contact
+    # the step knob with two communication steps and its monolithic reference; 0.3 s takes in
+    # the first 0.15 s of bow contact (the shipped ridge's rubble meets the bow at 0.153 s; at
+    # 0.2 s, 0.05 s of contact, the pre-contact coupling error dominated and did not halve)
     monkeypatch.setitem(accuracy.KNOBS["ship"], "step", [0.02, 0.01, "monolithic"])
     out = tmp_path / "study"
     argv = ["study", "accuracy", str(SCENE), "-o", str(out), "--knobs", "step",
-            "--max-time", "0.2", "--tolerance", "1e-4", "--workers", "2", "-q"]
+            "--max-time", "0.3", "--tolerance", "1e-4", "--workers", "2", "-q"]
     assert main(argv) == 0
     with open(out / "study.csv") as fh:
         rows = list(csv.DictReader(fh))
