@@ -598,7 +598,9 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
             count *= len(parameters[axis[0]])
         what = "[parameters]: the product of the parameters' values"
     if count > _MAX_TASKS:
-        raise SweepError(f"[parameters]: {count} tasks > {_MAX_TASKS}")
+        raise SweepError(f"{what}: {count:,} tasks, more than one sweep holds ({_MAX_TASKS:,}, "
+                         "a hard limit that --allow-large does not lift): split it into sweep "
+                         "files of fewer values")
     from dem_core.limits import check_tasks
     check_tasks(count, what, allow_large=allow_large,
                 override="pass --allow-large (Python: allow_large=True) to run them all")

@@ -565,7 +565,8 @@ def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
     fmus, out = tmp_path / "fmus", tmp_path / "o.csv"
     proc = subprocess.Popen([sys.executable, "-m", "ridge_cli", "ship",
                              str(REPO_ROOT / "scenes" / "ship_small.toml"), "--mode", mode,
-                             "--max-time", "1.0", "--fmu-dir", str(fmus), "-o", str(out), "-q"],
+                             # 5 s: on an idle machine 1 s of it ended before the signal came
+                             "--max-time", "5.0", "--fmu-dir", str(fmus), "-o", str(out), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=REPO_ROOT)
     deadline = time.time() + 120

@@ -712,3 +712,21 @@ def test_an_open_water_curve_without_its_effect_is_refused(tmp_path):
     scene.write_text(scene.read_text().replace('"hydrostatics"]',
                                                '"hydrostatics", "open_water_resistance"]'))
     assert load_scene(scene).ship.open_water_curve == curve.resolve()
+
+
+def test_a_sweep_over_the_hard_task_limit_says_the_limit_and_the_mend(tmp_path):
+    """A plan of more tasks than one sweep holds (100 000: --allow-large lifts only the 10 000
+    of dem_core.limits) is refused in one line that names the count, the limit, that
+    --allow-large does not lift it, and the mend; nothing is written."""
+    from studies.sweep import SweepError, load_sweep
+    base = Path(__file__).resolve().parents[1] / "scenes" / "punch_small.toml"
+    sweep = tmp_path / "huge.toml"
+    sweep.write_text(f'[sweep]\nbase_scene = "{base}"\nkind = "punch"\n[parameters]\n'
+                     '"scene.seed" = { start = 0, stop = 999 }\n'
+                     '"punch.speed" = { start = 0.001, stop = 0.101, num = 101 }\n')
+    with pytest.raises(SweepError) as info:
+        load_sweep(sweep, allow_large=True)
+    message = str(info.value)
+    assert "101,000 tasks" in message and "100,000" in message and "--allow-large does not" in \
+        message and "split it" in message and "\n" not in message
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["huge.toml"]
