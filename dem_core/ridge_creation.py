@@ -217,8 +217,6 @@ class Creation:
     overlap_scratch: np.ndarray
     log: object = None               # callable(str) told about each phase change, or None
     method: str = "planes"           # creation.method
-    positions: np.ndarray | None = None     # mould: the placement (world rebuilt per stage)
-    orientations: np.ndarray | None = None
     start_scale: np.ndarray | None = None   # mould: each piece's start scale (-)
     stage_scale: float = 1.0         # mould: growth fraction of the world now built (0..1)
     stage_effects: tuple = ()        # the engine's effects now (the mould's growth: fewer)
@@ -383,7 +381,7 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
         body_friction=world.friction.copy(), plane_friction=world.plane_friction.copy(),
         clip_scratch=make_overlap_scratch(world.geometry)[0],
         overlap_scratch=np.zeros(world.n_bodies), log=log, method=c.method,
-        positions=positions, orientations=quats, start_scale=start_scale,
+        start_scale=start_scale,
         stage_scale=0.0 if c.method == "mould" else 1.0, stage_effects=tuple(effects))
     if c.method == "mould":
         state = CreationState(phase="grow", grow_stage=0, t_stage_end=_GROW_STAGE_TIME)
