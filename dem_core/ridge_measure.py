@@ -239,66 +239,58 @@ def _figure(target, achieved, *, unit="m", z=None, relative=True):
     return out
 
 
-def measure_profile(bodies, ridge, water_density: float, *, cell: float | None = None,
-                    y_bin: float | None = None, central_half_width: float | None = None,
-                    threshold: float | None = None) -> ProfileMeasurement:
-    """The achieved profile of the pieces in ``bodies`` against ``ridge``'s target (module
-    docstring). ``bodies``: a :class:`dem_core.ridgefile.RidgeData` or a mapping with its arrays
-    ``position`` (n, 3), ``quaternion`` (n, 4; w, x, y, z), ``vertices`` (body frame),
-    ``vert_offset``, ``triangles`` (outward, global vertex indices), ``tri_offset``.
-    ``ridge``: a :class:`dem_core.scene.RidgeParams` (or anything with its attributes).
-    ``cell`` m: grid cell (default 5 mm; keel_height/200 for keels deeper than 1 m, so a
-    full-scale ridge's maps stay small); ``y_bin`` m: bins of the keel depth (default 5 cm, at
-    least 10 cells); ``central_half_width`` m: the strip of the keel depth (default
-    max(keel_width/2, 0.1 m)); ``threshold``: the ice fraction that bounds the built envelope
-    (default (1 - void_fraction)/2).
-    Returns a :class:`ProfileMeasurement`."""
-    H = float(ridge.keel_height)
-    if cell is None:
-        cell = max(0.005, H / 200.0)
-    if y_bin is None:
-        y_bin = max(0.05, 10.0 * cell)
-    if not (cell > 0 and math.isfinite(cell)):
-        raise ValueError(f"measure_profile: cell must be > 0 m, got {cell!r}")
-    if not (y_bin >= cell and math.isfinite(y_bin)):
-        raise ValueError(f"measure_profile: y_bin must be >= cell ({cell} m), got {y_bin!r}")
-    b = _bodies(bodies)
-    n_pieces = len(b["vert_offset"]) - 1
-    if n_pieces < 1:
-        raise ValueError("measure_profile: no pieces")
-    cx, L = float(ridge.center_x), float(ridge.length)
-    z_u = keel.level_ice_underside(ridge, water_density)
-    solid = 1.0 - float(ridge.void_fraction)
-    tau = 0.5 * solid if threshold is None else float(threshold)
-    half_strip = (max(0.5 * float(ridge.keel_width), 0.1) if central_half_width is None
-                  else float(central_half_width))
+@dataclass
+class _Grid:
+    """The sampling grid of :func:`measure_profile`: edges and centres (m) in x, y, z."""
 
-    pieces = list(_pieces(b))
+    cell: float
+    x_edges: np.ndarray
+    y_edges: np.ndarray
+    z_edges: np.ndarray
+
+    def __post_init__(self):
+        self.xc = 0.5 * (self.x_edges[1:] + self.x_edges[:-1])
+        self.yc = 0.5 * (self.y_edges[1:] + self.y_edges[:-1])
+        self.zc = 0.5 * (self.z_edges[1:] + self.z_edges[:-1])
+
+
+def _grid(pieces, cx: float, z_u: float, cell: float) -> _Grid:
+    """The grid over the pieces' extent, aligned on center_x, y = 0 and the ice underside."""
     allv = np.concatenate([p[0] for p in pieces])
     lo, hi = allv.min(axis=0), allv.max(axis=0)
-    x_edges = _edges(lo[0], hi[0], cx, cell)
-    y_edges = _edges(lo[1], hi[1], 0.0, cell)
-    z_edges = _edges(lo[2], hi[2], z_u, cell)
-    xc, yc = 0.5 * (x_edges[1:] + x_edges[:-1]), 0.5 * (y_edges[1:] + y_edges[:-1])
-    zc = 0.5 * (z_edges[1:] + z_edges[:-1])
-    nx, ny, nz = len(xc), len(yc), len(zc)
+    g = _Grid(cell, _edges(lo[0], hi[0], cx, cell), _edges(lo[1], hi[1], 0.0, cell),
+              _edges(lo[2], hi[2], z_u, cell))
+    nx, ny, nz = len(g.xc), len(g.yc), len(g.zc)
     if nx * ny > 5e7 or nx * nz > 5e7:
         raise ValueError(f"measure_profile: cell {cell:g} m is too small for the ridge's extent "
                          f"({hi[0] - lo[0]:.3g} x {hi[1] - lo[1]:.3g} x {hi[2] - lo[2]:.3g} m: "
                          f"{nx} x {ny} x {nz} cells)")
-    ice_xz = np.zeros((nx, nz))            # ice length (m) summed over y columns
-    bottom = np.full((nx, ny), np.inf)     # z of the deepest ice per column
-    ice_volume = 0.0
-    piece_volume = 0.0
-    ice_target = 0.0
-    # the target trapezoid's bottom z in each x column (+inf outside it): exact in z
+    return g
+
+
+def _target_bottom(ridge, xc: np.ndarray, z_u: float) -> np.ndarray:
+    """The target trapezoid's bottom z in each x column (+inf outside it): exact in z."""
+    H, cx = float(ridge.keel_height), float(ridge.center_x)
     dx = np.abs(xc - cx)
     W, kw = float(ridge.width_waterline), float(ridge.keel_width)
     with np.errstate(divide="ignore", invalid="ignore"):
         depth_side = np.where(W > kw, (0.5 * W - dx) * H / (0.5 * (W - kw)), H)
     target_lo = np.where(dx <= 0.5 * kw, -H, -np.minimum(depth_side, H))
-    target_lo = np.where(dx <= keel.half_width_at(ridge, z_u), np.minimum(target_lo, z_u),
-                         np.inf)
+    return np.where(dx <= keel.half_width_at(ridge, z_u), np.minimum(target_lo, z_u), np.inf)
+
+
+def _sample(pieces, g: _Grid, target_lo: np.ndarray, z_u: float):
+    """Each convex piece's exact z intervals in the grid's (x, y) columns: (ice length per
+    (x, z) cell summed over y (m), z of the deepest ice per (x, y) column, ice volume m^3,
+    piece volume m^3, ice volume inside the target m^3)."""
+    cell, x_edges, y_edges, z_edges = g.cell, g.x_edges, g.y_edges, g.z_edges
+    xc, yc = g.xc, g.yc
+    nx, ny, nz = len(xc), len(yc), len(g.zc)
+    ice_xz = np.zeros((nx, nz))            # ice length (m) summed over y columns
+    bottom = np.full((nx, ny), np.inf)     # z of the deepest ice per column
+    ice_volume = 0.0
+    piece_volume = 0.0
+    ice_target = 0.0
     for verts, n, d, volume in pieces:
         piece_volume += volume
         vlo, vhi = verts.min(axis=0), verts.max(axis=0)
@@ -335,56 +327,157 @@ def measure_profile(bodies, ridge, water_density: float, *, cell: float | None =
         cover = np.clip(np.minimum(np.where(ok, z_hi, -np.inf)[..., None], top)
                         - np.maximum(z_lo[..., None], bot), 0.0, None)
         ice_xz[i0:i1, k0:k1] += cover.sum(axis=1)
-    fraction = ice_xz / L   # (ice_xz cell^2: the ice in an (x, z) cell) / (its volume cell^2 L)
-    deepest = np.where(np.isfinite(bottom), -bottom, np.nan)
+    return ice_xz, bottom, ice_volume, piece_volume, ice_target
 
-    # -- keel depth over y-bins of the central strip
-    central = np.abs(xc - cx) <= half_strip
+
+def _keel_depth_bins(deepest, g: _Grid, cx, half_strip, L, y_bin, z_u) -> np.ndarray:
+    """The deepest ice (m) per y-bin of the central strip, the bins within one bin of an end
+    wall left out (all of the ridge when it is shorter than three bins)."""
+    central = np.abs(g.xc - cx) <= half_strip
     bin_edges = np.arange(0.0, L + 0.5 * y_bin, y_bin)
     depth_bins = []
     for a, c in zip(bin_edges[:-1], bin_edges[1:]):
         if a < y_bin - 1e-12 or c > L - y_bin + 1e-12:
             continue            # within one bin of an end wall
-        in_bin = (yc >= a) & (yc < c)
+        in_bin = (g.yc >= a) & (g.yc < c)
         block = deepest[np.ix_(central, in_bin)]
         depth_bins.append(float(np.nanmax(block)) if np.isfinite(block).any() else -z_u)
     depth_bins = np.array(depth_bins)
     if depth_bins.size == 0:    # a ridge shorter than three bins: all of it
         block = deepest[central]
         depth_bins = np.array([float(np.nanmax(block)) if np.isfinite(block).any() else -z_u])
-    keel_depth = float(np.percentile(depth_bins, 95))
+    return depth_bins
 
-    # -- row edges (the built envelope), widths
+
+def _depth_bands(fraction, g: _Grid, ridge, z_u: float):
+    """[depth top, depth bottom, ice fraction inside the target's width] in bands
+    max(2 cm, keel_height/15) deep from the ice underside to the keel bottom."""
+    H, cx = float(ridge.keel_height), float(ridge.center_x)
+    band = max(0.02, H / 15.0)
+    by_depth = []
+    d0 = -z_u
+    while d0 < H - 1e-9:
+        d1 = min(d0 + band, H)
+        ice_b = area_b = 0.0
+        for k in range(len(g.zc)):
+            h = min(g.z_edges[k + 1], -d0) - max(g.z_edges[k], -d1)
+            if h <= 0:
+                continue
+            hw = keel.half_width_at(ridge, float(g.zc[k]))
+            ice_b += _integrate_row(fraction[:, k], g.x_edges, cx - hw, cx + hw) * h
+            area_b += 2 * hw * h
+        by_depth.append([round(d0, 6), round(d1, 6),
+                         _clean(ice_b / area_b) if area_b > 0 else None])
+        d0 = d1
+    return by_depth
+
+
+@dataclass
+class _Envelope:
+    """The built envelope of :func:`measure_profile`: per z row its left and right edges (m,
+    NaN: no width), widths (m, 0: none), and which rows lie under the ice underside."""
+
+    left: np.ndarray
+    right: np.ndarray
+    width_rows: np.ndarray
+    under: np.ndarray
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Row indices under the ice underside that have a width."""
+        return np.flatnonzero(self.under & np.isfinite(self.left))
+
+
+def _envelope(fraction, g: _Grid, z_u: float, tau: float) -> _Envelope:
+    nz = len(g.zc)
     left = np.full(nz, np.nan)
     right = np.full(nz, np.nan)
-    under = zc < z_u
+    under = g.zc < z_u
     for k in np.flatnonzero(under):
-        left[k], right[k] = _row_edges(fraction[:, k], xc, cell, tau)
-    width_rows = np.where(np.isfinite(left), right - left, 0.0)
-    has_width = np.isfinite(left)
+        left[k], right[k] = _row_edges(fraction[:, k], g.xc, g.cell, tau)
+    return _Envelope(left, right, np.where(np.isfinite(left), right - left, 0.0), under)
+
+
+def _widths(env: _Envelope, g: _Grid, target_half, H: float) -> dict:
+    """The widths at the ice underside (its first row) and at 1/4, 1/2, 3/4 target depth."""
+    first = np.flatnonzero(env.under)
+    k_top = int(first[-1]) if first.size else 0
+    z_top_row = float(g.zc[k_top])
+    widths = {"width_ice_underside": _figure(2 * target_half(z_top_row), env.width_rows[k_top],
+                                             z=z_top_row)}
+    for name, f in (("width_quarter_depth", 0.25), ("width_half_depth", 0.5),
+                    ("width_three_quarter_depth", 0.75)):
+        z = -f * H
+        w = _interp_row(env.width_rows, g.zc, z)
+        widths[name] = _figure(2 * target_half(z), 0.0 if not math.isfinite(w) else w, z=z)
+    return widths
+
+
+def _rms_shape(env: _Envelope, g: _Grid, target_half, H: float, z_u: float):
+    """(RMS of built - target half-width over the rows from z_u down to the deeper of the
+    built bottom and -H (m), the built bottom row's z)."""
+    rows_env = env.rows
+    built_bottom = float(g.zc[rows_env[0]]) if rows_env.size else z_u
+    z_low = min(built_bottom, -H)
+    rows_rms = np.flatnonzero(env.under & (g.zc >= z_low - 0.5 * g.cell))
+    diff = [0.5 * env.width_rows[k] - target_half(float(g.zc[k])) for k in rows_rms]
+    return (math.sqrt(float(np.mean(np.square(diff)))) if diff else math.nan), built_bottom
+
+
+def measure_profile(bodies, ridge, water_density: float, *, cell: float | None = None,
+                    y_bin: float | None = None, central_half_width: float | None = None,
+                    threshold: float | None = None) -> ProfileMeasurement:
+    """The achieved profile of the pieces in ``bodies`` against ``ridge``'s target (module
+    docstring). ``bodies``: a :class:`dem_core.ridgefile.RidgeData` or a mapping with its arrays
+    ``position`` (n, 3), ``quaternion`` (n, 4; w, x, y, z), ``vertices`` (body frame),
+    ``vert_offset``, ``triangles`` (outward, global vertex indices), ``tri_offset``.
+    ``ridge``: a :class:`dem_core.scene.RidgeParams` (or anything with its attributes).
+    ``cell`` m: grid cell (default 5 mm; keel_height/200 for keels deeper than 1 m, so a
+    full-scale ridge's maps stay small); ``y_bin`` m: bins of the keel depth (default 5 cm, at
+    least 10 cells); ``central_half_width`` m: the strip of the keel depth (default
+    max(keel_width/2, 0.1 m)); ``threshold``: the ice fraction that bounds the built envelope
+    (default (1 - void_fraction)/2).
+    Returns a :class:`ProfileMeasurement`."""
+    H = float(ridge.keel_height)
+    if cell is None:
+        cell = max(0.005, H / 200.0)
+    if y_bin is None:
+        y_bin = max(0.05, 10.0 * cell)
+    if not (cell > 0 and math.isfinite(cell)):
+        raise ValueError(f"measure_profile: cell must be > 0 m, got {cell!r}")
+    if not (y_bin >= cell and math.isfinite(y_bin)):
+        raise ValueError(f"measure_profile: y_bin must be >= cell ({cell} m), got {y_bin!r}")
+    b = _bodies(bodies)
+    n_pieces = len(b["vert_offset"]) - 1
+    if n_pieces < 1:
+        raise ValueError("measure_profile: no pieces")
+    cx, L = float(ridge.center_x), float(ridge.length)
+    z_u = keel.level_ice_underside(ridge, water_density)
+    solid = 1.0 - float(ridge.void_fraction)
+    tau = 0.5 * solid if threshold is None else float(threshold)
+    half_strip = (max(0.5 * float(ridge.keel_width), 0.1) if central_half_width is None
+                  else float(central_half_width))
+
+    pieces = list(_pieces(b))
+    g = _grid(pieces, cx, z_u, cell)
+    ice_xz, bottom, ice_volume, piece_volume, ice_target = _sample(
+        pieces, g, _target_bottom(ridge, g.xc, z_u), z_u)
+    fraction = ice_xz / L   # (ice_xz cell^2: the ice in an (x, z) cell) / (its volume cell^2 L)
+    deepest = np.where(np.isfinite(bottom), -bottom, np.nan)
+    depth_bins = _keel_depth_bins(deepest, g, cx, half_strip, L, y_bin, z_u)
+    keel_depth = float(np.percentile(depth_bins, 95))
 
     def target_half(z):
         return keel.half_width_at(ridge, z) if -H <= z <= z_u + 1e-12 else 0.0
 
-    def built_width(z):
-        w = _interp_row(width_rows, zc, z)
-        return 0.0 if not math.isfinite(w) else w
-
-    first = np.flatnonzero(under)
-    k_top = int(first[-1]) if first.size else 0
-    widths = {}
-    z_top_row = float(zc[k_top])
-    widths["width_ice_underside"] = _figure(2 * target_half(z_top_row), width_rows[k_top],
-                                            z=z_top_row)
-    for name, f in (("width_quarter_depth", 0.25), ("width_half_depth", 0.5),
-                    ("width_three_quarter_depth", 0.75)):
-        z = -f * H
-        widths[name] = _figure(2 * target_half(z), built_width(z), z=z)
+    env = _envelope(fraction, g, z_u, tau)
+    widths = _widths(env, g, target_half, H)
 
     # -- porosities
-    rows_env = np.flatnonzero(under & has_width)
-    ice_env = sum(_integrate_row(fraction[:, k], x_edges, left[k], right[k]) for k in rows_env)
-    area_env = float(np.sum(width_rows[rows_env]))
+    rows_env = env.rows
+    ice_env = sum(_integrate_row(fraction[:, k], g.x_edges, env.left[k], env.right[k])
+                  for k in rows_env)
+    area_env = float(np.sum(env.width_rows[rows_env]))
     ice_env *= cell * L
     vol_env = area_env * cell * L
     porosity_env = 1.0 - ice_env / vol_env if vol_env > 0 else math.nan
@@ -394,37 +487,12 @@ def measure_profile(bodies, ridge, water_density: float, *, cell: float | None =
 
     # -- centre offsets
     col_ice = fraction.sum(axis=1)
-    centroid = float(np.dot(col_ice, xc) / col_ice.sum()) if col_ice.sum() > 0 else math.nan
-    mid_rows = 0.5 * (left + right)
-    z_half = -0.5 * H
-    mid_half = _interp_row(mid_rows, zc, z_half)
+    centroid = float(np.dot(col_ice, g.xc) / col_ice.sum()) if col_ice.sum() > 0 else math.nan
+    mid_half = _interp_row(0.5 * (env.left + env.right), g.zc, -0.5 * H)
 
-    # -- RMS shape error
-    built_bottom = float(zc[rows_env[0]]) if rows_env.size else z_u
-    z_low = min(built_bottom, -H)
-    rows_rms = np.flatnonzero(under & (zc >= z_low - 0.5 * cell))
-    diff = [0.5 * width_rows[k] - target_half(float(zc[k])) for k in rows_rms]
-    rms = math.sqrt(float(np.mean(np.square(diff)))) if diff else math.nan
-
-    # -- ice fraction inside the target's width by depth band (z_u to the keel bottom)
-    band = max(0.02, H / 15.0)
+    rms, built_bottom = _rms_shape(env, g, target_half, H, z_u)
     deepest_ice = float(np.nanmax(deepest)) if np.isfinite(deepest).any() else -z_u
-    by_depth = []
-    d0 = -z_u
-    while d0 < H - 1e-9:
-        d1 = min(d0 + band, H)
-        ice_b = area_b = 0.0
-        for k in range(nz):
-            h = min(z_edges[k + 1], -d0) - max(z_edges[k], -d1)
-            if h <= 0:
-                continue
-            hw = keel.half_width_at(ridge, float(zc[k]))
-            ice_b += _integrate_row(fraction[:, k], x_edges, cx - hw, cx + hw) * h
-            area_b += 2 * hw * h
-        by_depth.append([round(d0, 6), round(d1, 6),
-                         _clean(ice_b / area_b) if area_b > 0 else None])
-        d0 = d1
-    below = np.clip(np.minimum(z_edges[1:], -H) - z_edges[:-1], 0.0, cell) / cell
+    below = np.clip(np.minimum(g.z_edges[1:], -H) - g.z_edges[:-1], 0.0, cell) / cell
     ice_below = float(np.dot(fraction.sum(axis=0), below)) * cell * cell * L
 
     report = dict(
@@ -452,11 +520,12 @@ def measure_profile(bodies, ridge, water_density: float, *, cell: float | None =
             100.0 * (1.0 - ice_env / ice_total) if ice_total > 0 else None),
         target_profile_volume=target_volume, ice_in_target=ice_target,
         ice_below_keel_pct=_clean(100.0 * ice_below / ice_total if ice_total > 0 else None),
-        fraction_in_target_by_depth=by_depth,
+        fraction_in_target_by_depth=_depth_bands(fraction, g, ridge, z_u),
     )
     report["warnings"] = profile_warnings(report)
-    maps = ProfileMaps(cell=cell, x_edges=x_edges, y_edges=y_edges, z_edges=z_edges,
-                       fraction_xz=fraction, deepest_xy=deepest, row_left=left, row_right=right)
+    maps = ProfileMaps(cell=cell, x_edges=g.x_edges, y_edges=g.y_edges, z_edges=g.z_edges,
+                       fraction_xz=fraction, deepest_xy=deepest, row_left=env.left,
+                       row_right=env.right)
     return ProfileMeasurement(report=report, maps=maps)
 
 
