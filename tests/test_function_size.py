@@ -26,8 +26,6 @@ KNOWN_EXCEPTIONS = {
         "ridge ship's option handling: follows run_ship's new signature (part 2)",
     "dem_core/ridge_creation.py::_total_overlap_kernel":
         "creation's overlap kernel still takes loose arrays: to take the engine's bundles",
-    "dem_core/ridge_measure.py::measure_profile":
-        "the profile measurement in one piece: to split into named steps",
     # the engine's kernels and the remaining long functions, folded one family per commit
     "benchmarks/yade_compare.py::main": "to split into named steps",
     "cosim/master.py::Network.run": "to take its run options as one record",
