@@ -11,7 +11,9 @@ pressure and cover maps), each ``--repeat`` times alternating, the run's own wal
 columns of the --loads CSV are the plain CSV's; and, less exposed to the load of shared
 cores, the same in one process: two ridge elements (accounting off and on, the on one also
 sampling the maps every ``output.csv_every`` steps) stepped along the same hull path in
-alternating blocks of DEM steps, the ratio of their summed step times.
+alternating blocks of DEM steps, the ratio of their summed step times; and likewise for the
+views: two monolithic systems in one process, alternating blocks, the second observed by the
+recorder of ``--vtk --views --animation`` (its set-up and drawing counted to it).
 
 Usage: ``python benchmarks/ship_views.py [--scene scenes/ship_small.toml] [--max-time 2]
 [--animation OUT.gif|OUT.mp4] [--keep DIR] [--repeat 2]``
@@ -78,8 +80,68 @@ def main(argv=None) -> int:
               f"{_size(out / 'views') / 1e6:.2f} MB, animation "
               f"{_size(out / args.animation) / 1e6:.2f} MB")
         print(f"  CSV byte-identical with and without: {same}")
+        same_inprocess = _views_inprocess_timing(args.scene, args.max_time, out / "inproc",
+                                                 args.animation)
         same_totals = _loads_timing(common, out, args.repeat)
-        return 0 if same and same_totals else 1
+        return 0 if same and same_totals and same_inprocess else 1
+
+
+def _views_inprocess_timing(scene_path: Path, max_time: float, out: Path, animation: str,
+                            block: int = 200) -> bool:
+    """Views off vs on in one process: two monolithic systems of the same scene stepped in
+    alternating blocks of DEM steps, the second observed by a recorder of --vtk, --views and
+    --animation at their defaults (as cosim.ship_run._run_monolithic does), its set-up and its
+    drawing at the end counted to it; prints the ratio of the two and whether the ship states
+    are the same bits."""
+    from cosim.ship_run import _VIEW_STATE, _default_frame_steps, _recorder
+    from cosim.ship_system import monolithic_system
+    from cosim.ship_views import ViewOptions
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import load_scene
+    from fmu_ridge.ridge_element import RidgeForceElement
+    from ridge_cli.cmd_ship import shipped_ridge
+    scene = load_scene(scene_path)
+    ridge = load_ridge(shipped_ridge(scene))
+    systems, spent = [], [0.0, 0.0]
+    for on in (0, 1):
+        element = RidgeForceElement.from_scene(scene, ridge)
+        system = monolithic_system(scene, element)
+        system.initialize(0.0)
+        systems.append((system, element))
+    system, element = systems[1]
+    t0 = time.perf_counter()
+    views = ViewOptions(vtk_dir=out / "vtk", views_dir=out / "views", animation=out / animation)
+    views.check(max_time)
+    recorder = _recorder(views, scene, element, _default_frame_steps(scene))
+    world = element.sim.world
+
+    def state():
+        return {name: getattr(world, name) for name in _VIEW_STATE}
+    every = max(1, int(scene.output.csv_every))
+    total = int(max_time / system.h + 1e-9)
+    recorder.observe(0, system.time, system.components["ship"]["state.vx"], True, False, state)
+    spent[1] += time.perf_counter() - t0
+    for start in range(0, total, block):
+        for i, (system, _) in enumerate(systems):
+            t0 = time.perf_counter()
+            for k in range(start + 1, min(start + block, total) + 1):
+                system.do_step(record=False)
+                if i:
+                    recorder.observe(k, system.time, system.components["ship"]["state.vx"],
+                                     k % every == 0 or k == total, k == total, state)
+            spent[i] += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    info = recorder.write()
+    spent[1] += time.perf_counter() - t0
+    a, b = (s.components["ship"] for s, _ in systems)
+    same = all(a[name] == b[name] for name in ("state.x", "state.vx", "state.z", "state.pitch"))
+    print(f"  in one process, {total} DEM steps in blocks of {block}: views off {spent[0]:.2f} s, "
+          f"on {spent[1]:.2f} s ({info['frames']} frames, {len(info.get('views', []))} views, "
+          f"animation; the recorder's own count {info['wall_s']:.2f} s: VTK "
+          f"{info['vtk_s']:.2f} s, views {info['views_s']:.2f} s, animation "
+          f"{info.get('animation_s', 0.0):.2f} s), ratio {spent[1] / spent[0]:.3f} (target "
+          f"<= 1.05); the same ship state bit for bit: {same}")
+    return same
 
 
 def _run_wall(stderr: str) -> float:

@@ -20,7 +20,9 @@ together, :class:`ridge_cli.outputs.Outputs`):
   ``ridge build --vtk`` writes it) and ``<scene>_ship_hull_<k>.vtp`` (the hull's surface at its
   pose: the mesh of a hull from one mesh, else its convex parts with the cell data ``part``).
   Frames at step 0, every ``every`` steps (DEM steps in the monolithic run, communication steps
-  in cosim) and at the last step.
+  in cosim) and at the last step. The arrays are VTK's inline binary encoding (base64 of the
+  little-endian values after a UInt64 byte count, exact float64), so a frame costs a copy, not
+  the printing of every number; the topology and ``body_id`` are encoded once per run.
 * ``views_dir``: one PNG per moment, the side view (x-z, seen from -y) over the bottom view
   (x-y, seen from below: +y points down), equal aspect, axes in m, the rubble coloured by the
   depth of each piece's centre below the waterline or by its speed (``color``), the hull filled
@@ -32,17 +34,23 @@ together, :class:`ridge_cli.outputs.Outputs`):
   one PNG at that path (``ridge demo``'s ``bottom_view_min_speed.png``); drawn from the same
   snapshot as ``min_speed.png``, nothing else written.
 * ``animation``: the bottom view at every frame (the VTK frame times), ``.gif`` (pillow, no
-  ffmpeg needed) or ``.mp4`` (imageio-ffmpeg), ``fps`` frames per second.
+  ffmpeg needed; one palette of 255 colours for all frames, taken from the first, middle and
+  last, no dithering: the views are flat colours) or ``.mp4`` (imageio-ffmpeg), ``fps`` frames
+  per second, ``ANIMATION_DPI`` dots per inch.
 
 The axes' limits and the colour scale are the same in every picture of a run (the union of
 what is drawn; speed: 0 to the 99th percentile).
 """
 from __future__ import annotations
 
+import base64
 import json
 import math
+import os
+import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -53,6 +61,8 @@ VIEW_COLORS = ("depth", "speed")
 ANIMATION_SUFFIXES = (".gif", ".mp4")
 #: default frame interval in DEM steps when the scene's output.vtk_every is 0 (as ridge build)
 DEFAULT_FRAME_STEPS = 1000
+#: resolution of the animation's frames (the views are drawn at 120 dpi)
+ANIMATION_DPI = 90
 
 
 def parse_view_times(text: str) -> tuple[float, ...]:
@@ -153,6 +163,108 @@ def _rotate(points, q, shift) -> np.ndarray:
     return points @ _rotation(q).T + np.asarray(shift, dtype=float)
 
 
+_VTK_TYPES = {np.dtype("<f8"): "Float64", np.dtype("<i8"): "Int64"}
+
+
+def _vtk_array(name: str, values) -> str:
+    """One DataArray, inline binary: base64 of the UInt64 byte count and the values."""
+    arr = np.asarray(values)
+    arr = np.ascontiguousarray(arr, dtype="<f8" if arr.dtype.kind == "f" else "<i8")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: VTK data contains non-finite values")
+    data = arr.tobytes()
+    components = 1 if arr.ndim == 1 else int(np.prod(arr.shape[1:]))
+    ncomp = f' NumberOfComponents="{components}"' if components != 1 else ""
+    text = base64.b64encode(np.uint64(len(data)).astype("<u8").tobytes() + data).decode("ascii")
+    return (f'        <DataArray type="{_VTK_TYPES[arr.dtype]}" Name="{name}"{ncomp} '
+            f'format="binary">{text}</DataArray>\n')
+
+
+def _vtk_block(tag: str, arrays: list[str]) -> str:
+    return f"      <{tag}>\n" + "".join(arrays) + f"      </{tag}>\n" if arrays \
+        else f"      <{tag}/>\n"
+
+
+def _polydata(n_points: int, n_polys: int, point_data: list[str], cell_data: list[str],
+              points: str, topology: str) -> str:
+    return "".join([
+        '<?xml version="1.0"?>\n<VTKFile type="PolyData" version="1.0" '
+        'byte_order="LittleEndian" header_type="UInt64">\n  <PolyData>\n',
+        f'    <Piece NumberOfPoints="{n_points}" NumberOfVerts="0" NumberOfLines="0" '
+        f'NumberOfStrips="0" NumberOfPolys="{n_polys}">\n',
+        _vtk_block("PointData", point_data), _vtk_block("CellData", cell_data),
+        "      <Points>\n", points, "      </Points>\n", "      <Polys>\n", topology,
+        "      </Polys>\n    </Piece>\n  </PolyData>\n</VTKFile>\n"])
+
+
+def _triangle_topology(triangles) -> str:
+    triangles = np.asarray(triangles, dtype=np.int64)
+    return (_vtk_array("connectivity", triangles.reshape(-1))
+            + _vtk_array("offsets", 3 * np.arange(1, triangles.shape[0] + 1, dtype=np.int64)))
+
+
+def _write_bytes(path: Path, text: str) -> None:
+    """Atomic (a temporary renamed into place); no fsync: the CLI stages the whole folder and
+    moves it into place at the end."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="ascii")
+    os.replace(tmp, path)
+
+
+class _ShipSeries:
+    """The ParaView series of a ship run (module docstring): the rubble as ``ridge build
+    --vtk`` writes it (triangles; ``body_id``, ``velocity`` m/s, ``velocity_magnitude`` m/s on
+    points and cells) and the hull's surface, indexed by ``<name>.pvd``. What does not change
+    between frames (triangles, ``body_id``, the hull's cell data) is encoded once."""
+
+    def __init__(self, directory, name: str, rubble: "_Rubble", hull: "_Hull"):
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.name = name
+        self.entries: list[tuple[float, str, int]] = []
+        self.frame_count = 0
+        n = rubble.n
+        self.point_owner = np.repeat(np.arange(n), np.diff(rubble.vert_offset))
+        self.tri_owner = np.repeat(np.arange(n), np.diff(rubble.tri_offset))
+        body_id = np.arange(n, dtype=np.int64)
+        self.point_id = _vtk_array("body_id", body_id[self.point_owner])
+        self.cell_id = _vtk_array("body_id", body_id[self.tri_owner])
+        self.rubble_topology = _triangle_topology(rubble.triangles)
+        self.n_tri = int(rubble.triangles.shape[0])
+        self.hull_topology = _triangle_topology(hull.triangles)
+        self.hull_cells = [_vtk_array(k, v) for k, v in (hull.cell_data or {}).items()]
+        self.n_hull = (int(hull.vertices.shape[0]), int(hull.triangles.shape[0]))
+
+    @property
+    def pvd_path(self) -> Path:
+        return self.directory / f"{self.name}.pvd"
+
+    def write_frame(self, time: float, points, velocity, hull_points) -> None:
+        """``points`` (NV, 3) m the rubble's world vertices, ``velocity`` (n, 3) m/s per piece,
+        ``hull_points`` the hull's surface at its pose."""
+        speed = np.linalg.norm(velocity, axis=1)
+        k = self.frame_count
+        rubble = self.directory / f"{self.name}_particles_{k:06d}.vtp"
+        _write_bytes(rubble, _polydata(
+            points.shape[0], self.n_tri,
+            [self.point_id, _vtk_array("velocity", velocity[self.point_owner]),
+             _vtk_array("velocity_magnitude", speed[self.point_owner])],
+            [self.cell_id, _vtk_array("velocity", velocity[self.tri_owner]),
+             _vtk_array("velocity_magnitude", speed[self.tri_owner])],
+            _vtk_array("Points", points), self.rubble_topology))
+        hull = self.directory / f"{self.name}_hull_{k:06d}.vtp"
+        _write_bytes(hull, _polydata(*self.n_hull, [], self.hull_cells,
+                                     _vtk_array("Points", hull_points), self.hull_topology))
+        self.entries += [(float(time), rubble.name, 0), (float(time), hull.name, 1)]
+        self.frame_count += 1
+        # the index after each frame: an interrupted run leaves a valid collection
+        _write_bytes(self.pvd_path, "".join(
+            ['<?xml version="1.0"?>\n<VTKFile type="Collection" version="1.0" '
+             'byte_order="LittleEndian">\n  <Collection>\n']
+            + [f'    <DataSet timestep="{t!r}" group="" part="{part}" file={quoteattr(file)}/>\n'
+               for t, file, part in self.entries] + ["  </Collection>\n</VTKFile>\n"]))
+
+
 class _Rubble:
     """The rubble pieces' geometry (bodies 0..n-1 of the world): triangles for the VTK, polygon
     faces for the views."""
@@ -172,9 +284,12 @@ class _Rubble:
         self.loop_offset = np.asarray(g.loop_offset[:nf + 1], dtype=np.int64)
         self.loop_vertex = np.asarray(g.loop_vertex[:self.loop_offset[-1]], dtype=np.int64)
 
-    def world(self, snap: Snapshot):
+    def world(self, snap: Snapshot, normals: bool = True):
+        """The vertices (NV, 3) m in the world frame and, with ``normals``, the face normals."""
         from dem_core.vtk import rotate_to_world
         verts = rotate_to_world(self.vertices, self.vert_offset, snap.position, snap.quaternion)
+        if not normals:
+            return verts
         normals = rotate_to_world(self.face_normal, self.face_offset, np.zeros_like(snap.position),
                                   snap.quaternion)
         return verts, normals
@@ -200,17 +315,28 @@ def _union_outline(polygons, resolution: float):
     """The outline of the union of 2-D polygons as a list of (k, 2) lines, from a grid of
     ``resolution`` m (marching squares on the filled grid)."""
     import contourpy
-    from matplotlib.path import Path as MplPath
+    polygons = [p for p in polygons if len(p) >= 3]
     allpts = np.vstack(polygons)
     lo, hi = allpts.min(axis=0) - 2 * resolution, allpts.max(axis=0) + 2 * resolution
     xs = np.arange(lo[0], hi[0] + resolution, resolution)
     ys = np.arange(lo[1], hi[1] + resolution, resolution)
-    gx, gy = np.meshgrid(xs, ys)
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    inside = np.zeros(pts.shape[0], dtype=bool)
+    inside = np.zeros((ys.size, xs.size), dtype=bool)
     for poly in polygons:
-        inside |= MplPath(poly).contains_points(pts, radius=1e-9)
-    z = inside.reshape(gx.shape).astype(float)
+        # the polygons are convex and counter-clockwise (scipy's ConvexHull): a grid point is
+        # inside when it is left of every edge; only the polygon's bounding box is tested
+        i0, i1 = np.searchsorted(xs, poly[:, 0].min()), np.searchsorted(xs, poly[:, 0].max(),
+                                                                         side="right")
+        j0, j1 = np.searchsorted(ys, poly[:, 1].min()), np.searchsorted(ys, poly[:, 1].max(),
+                                                                         side="right")
+        if i1 <= i0 or j1 <= j0:
+            continue
+        px, py = np.meshgrid(xs[i0:i1], ys[j0:j1])
+        edge = np.roll(poly, -1, axis=0) - poly
+        left = (edge[:, 0, None, None] * (py - poly[:, 1, None, None])
+                - edge[:, 1, None, None] * (px - poly[:, 0, None, None]))
+        scale = np.linalg.norm(edge, axis=1)[:, None, None]
+        inside[j0:j1, i0:i1] |= np.all(left >= -1e-9 * scale, axis=0)
+    z = inside.astype(float)
     return [line for line in contourpy.contour_generator(xs, ys, z).lines(0.5) if len(line) > 1]
 
 
@@ -276,6 +402,7 @@ class ShipRecorder:
 
     def __init__(self, options: ViewOptions, scene, hull, world, n_rubble: int, structure: int,
                  every: int):
+        wall = _time.perf_counter()
         self.options = options
         self.scene = scene
         self.every = int(every)
@@ -285,8 +412,8 @@ class ShipRecorder:
         self.hull = _Hull(hull)
         self.series = None
         if options.vtk_dir is not None:
-            from dem_core.vtk import VtkSeries
-            self.series = VtkSeries(options.vtk_dir, f"{scene.name}_ship")
+            self.series = _ShipSeries(options.vtk_dir, f"{scene.name}_ship", self.rubble,
+                                      self.hull)
         self.frames: list[Snapshot] = []        # animation frames
         self.frame_times: list[float] = []
         self.min_snapshot: Snapshot | None = None
@@ -294,8 +421,8 @@ class ShipRecorder:
         self.time_snapshots: dict[float, Snapshot] = {}
         self._pending = list(options.view_times) if options.views_dir is not None else []
         self.steps = 0
-        self.render_wall = 0.0     # s: all the recorder's work
         self.vtk_wall = 0.0        # s: of it, writing the VTK frames
+        self.render_wall = _time.perf_counter() - wall    # s: all the recorder's work
 
     # -- during the run ----------------------------------------------------------------------
     def _snapshot(self, t, vx, state) -> Snapshot:
@@ -312,7 +439,6 @@ class ShipRecorder:
         frame = k % self.every == 0 or last
         if not (frame or (row and self.options.rows_wanted)):
             return          # most DEM steps: nothing to do
-        import time as _time
         wall = _time.perf_counter()
         cache = {}
 
@@ -335,15 +461,9 @@ class ShipRecorder:
     def _frame(self, snap: Snapshot) -> None:
         self.frame_times.append(snap.time)
         if self.series is not None:
-            import time as _time
             wall = _time.perf_counter()
-            r = self.rubble
-            self.series.write_frame(snap.time, particles=dict(
-                vertices=r.vertices, vert_offset=r.vert_offset, triangles=r.triangles,
-                tri_offset=r.tri_offset, position=snap.position, quaternion=snap.quaternion,
-                velocity=snap.velocity),
-                structures={"hull": (self.hull.surface(snap), self.hull.triangles)
-                            + ((self.hull.cell_data,) if self.hull.cell_data else ())})
+            self.series.write_frame(snap.time, self.rubble.world(snap, normals=False),
+                                    snap.velocity, self.hull.surface(snap))
             self.vtk_wall += _time.perf_counter() - wall
         if self.options.animation is not None:
             self.frames.append(snap)
@@ -392,7 +512,6 @@ class ShipRecorder:
 
     def write(self) -> dict:
         """Draw the views and the animation (when asked for); returns what was written."""
-        import time as _time
         wall = _time.perf_counter()
         out = {"frames": len(self.frame_times), "steps_between_frames": self.every}
         bottom = self.min_snapshot if self.options.min_speed_bottom is not None else None
@@ -444,17 +563,14 @@ class ShipRecorder:
         from matplotlib.collections import PolyCollection
         cmap = self._cmap()
         values = self._values(snap)
-        hull_polys = [p for p in self.hull.part_polygons(snap, (0, 1) if view == "bottom"
-                                                         else (0, 2)) if len(p) >= 3]
         fill = dict(facecolor="0.82", edgecolor="0.82", linewidths=0.6)   # no seams
         if view == "bottom":
-            # seen from below: pieces ordered top to bottom, the lowest drawn last; all of them
-            # in front of the hull (under it or beside it)
-            polys, owner = self.rubble.faces(snap, 2, (0, 1), snap.position[:, 2])
+            hull_polys, polys, owner = self._bottom_data(snap)
             artists = [ax.add_collection(PolyCollection(hull_polys, zorder=1, **fill))]
             layers = [(polys, owner, 2)]
             dims = (0, 1)
         else:
+            hull_polys = [p for p in self.hull.part_polygons(snap, (0, 2)) if len(p) >= 3]
             # seen from -y: far pieces (y beyond the hull's centre line) behind the hull
             polys, owner = self.rubble.faces(snap, 1, (0, 2), snap.position[:, 1])
             far = snap.position[owner, 1] > snap.hull_position[1]
@@ -488,6 +604,14 @@ class ShipRecorder:
         ax.set_xlabel("x [m]")
         ax.grid(True, alpha=0.25, lw=0.5)
         return artists
+
+    def _bottom_data(self, snap):
+        """What the bottom view of ``snap`` draws: the hull parts' polygons, the rubble's faces
+        seen from below (ordered top to bottom: the lowest drawn last, all in front of the hull,
+        which they are under or beside) and the pieces they belong to."""
+        hull_polys = [p for p in self.hull.part_polygons(snap, (0, 1)) if len(p) >= 3]
+        polys, owner = self.rubble.faces(snap, 2, (0, 1), snap.position[:, 2])
+        return hull_polys, polys, owner
 
     def _figure(self, panels, limits):
         import matplotlib.pyplot as plt
@@ -541,36 +665,52 @@ class ShipRecorder:
 
     def _bottom_frames(self, limits, norm) -> list[np.ndarray]:
         """The bottom view of every animation frame in one figure: the axes, ticks and colour
-        bar drawn once (laid out without the moment's artists), each frame's artists and title
-        drawn onto a copy of that background."""
+        bar drawn once (laid out with the first frame in place), the moment's artists (hull
+        fill, rubble faces, hull outline, title) made once and moved to each frame's data
+        (set_verts, set_array, set_data), drawn onto a copy of that background."""
         import matplotlib.pyplot as plt
         from matplotlib.cm import ScalarMappable
         fig, axes = self._figure(("bottom",), limits)
-        fig.set_dpi(90)
+        fig.set_dpi(ANIMATION_DPI)
         ax = axes[0]
         fig.colorbar(ScalarMappable(norm, self._cmap()), ax=ax, label=self.color_label,
                      shrink=0.9, extend="max" if self.options.color == "speed" else "neither")
         title = fig.suptitle(self._title(self.frames[0], "bottom view"), fontsize=11)
         artists = self._draw_panel(ax, self.frames[0], "bottom", limits, norm)
+        # _draw_panel's artists: the hull fill, the rubble's faces (none when no face is seen
+        # from below), the outline's lines
+        cut = len(artists) - len(self.hull.outline_xy)
+        hull_fill, rubble, lines = artists[0], artists[1:cut], artists[cut:]
+        rubble = rubble[0] if rubble else None
+        if rubble is None:
+            from matplotlib.collections import PolyCollection
+            rubble = ax.add_collection(PolyCollection([], cmap=self._cmap(), norm=norm,
+                                                      edgecolor="0.15", linewidths=0.15,
+                                                      zorder=2))
+            artists.append(rubble)
         fig.canvas.draw()                       # the layout, with a frame's title in place
         fig.set_layout_engine("none")
-        for artist in artists:
-            artist.remove()
-        title.set_visible(False)
+        for artist in artists + [title]:
+            artist.set_visible(False)
         fig.canvas.draw()
         background = fig.canvas.copy_from_bbox(fig.bbox)
-        title.set_visible(True)
+        for artist in artists + [title]:
+            artist.set_visible(True)
+        order = sorted(artists, key=lambda a: a.get_zorder())
         images = []
         for snap in self.frames:
             fig.canvas.restore_region(background)
-            artists = self._draw_panel(ax, snap, "bottom", limits, norm)
+            hull_polys, polys, owner = self._bottom_data(snap)
+            hull_fill.set_verts(hull_polys)
+            rubble.set_verts(polys)
+            rubble.set_array(self._values(snap)[owner])
+            for line, xy in zip(lines, self.hull.outlines(snap, (0, 1))):
+                line.set_data(xy[:, 0], xy[:, 1])
             title.set_text(self._title(snap, "bottom view"))
-            for artist in sorted(artists, key=lambda a: a.get_zorder()):
+            for artist in order:
                 ax.draw_artist(artist)
             fig.draw_artist(title)
             images.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
-            for artist in artists:
-                artist.remove()
         plt.close(fig)
         return images
 
@@ -592,9 +732,7 @@ class ShipRecorder:
         suffix = path.suffix.lower()
         with atomic_path(path) as tmp:
             if suffix == ".gif":
-                import imageio.v3 as iio
-                iio.imwrite(tmp, np.stack(frames), plugin="pillow", extension=".gif",
-                            duration=1000.0 / self.options.fps, loop=0)
+                _write_gif(tmp, frames, 1000.0 / self.options.fps)
             else:
                 import imageio.v2 as imageio
                 writer = imageio.get_writer(str(tmp), format="FFMPEG", mode="I",
@@ -605,3 +743,17 @@ class ShipRecorder:
                         writer.append_data(frame)
                 finally:
                     writer.close()
+
+
+def _write_gif(path, frames: list[np.ndarray], duration_ms: float) -> None:
+    """An animated GIF of RGB ``frames`` with one palette for all (255 colours, median cut of
+    the first, middle and last frames side by side) and no dithering: a palette per frame
+    (imageio's way) costs ten times as much, and the views are flat colours."""
+    from PIL import Image
+    sample = np.concatenate([frames[0], frames[len(frames) // 2], frames[-1]], axis=1)
+    palette = Image.fromarray(sample).quantize(colors=255, method=Image.Quantize.MEDIANCUT,
+                                               dither=Image.Dither.NONE)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
+              for f in frames]
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
+                   duration=duration_ms, loop=0)

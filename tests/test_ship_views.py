@@ -3,6 +3,7 @@ small ship scene for a few hundredths of a second, monolithic and co-simulated (
 the ridge FMU's serialized state), and the refusals of bad options."""
 from __future__ import annotations
 
+import base64
 import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -30,9 +31,16 @@ def _series(folder: Path):
 
 
 def _array(root, name) -> np.ndarray:
+    """A DataArray in VTK's inline binary encoding: base64 of a UInt64 byte count and the
+    little-endian values (cosim.ship_views writes nothing else)."""
     for da in root.iter("DataArray"):
         if da.get("Name") == name:
-            return np.array(da.text.split(), dtype=float)
+            assert da.get("format") == "binary", (name, da.get("format"))
+            raw = base64.b64decode(da.text)
+            nbytes = int(np.frombuffer(raw[:8], dtype="<u8")[0])
+            assert nbytes == len(raw) - 8
+            return np.frombuffer(raw[8:], dtype={"Float64": "<f8", "Int64": "<i8"}[
+                da.get("type")]).astype(float)
     raise KeyError(name)
 
 
@@ -88,13 +96,22 @@ def _check_views(folder: Path, columns: dict, asked: list[str]) -> None:
     assert moments["end.png"]["time"] == pytest.approx(columns["time"][-1], abs=1e-9)
 
 
-def test_monolithic_run_writes_series_views_and_animation_and_the_csv_is_unchanged(tmp_path):
+@pytest.fixture(scope="module")
+def monolithic_run(tmp_path_factory):
+    """The monolithic run with all three options: (its folder, the --vtk-every used)."""
     every = 100      # DEM steps
-    out = tmp_path / "run"
+    out = tmp_path_factory.mktemp("mono") / "run"
+    assert cli.main(["ship", str(SCENE), "--max-time", str(T_END), "-q", "-o",
+                     str(out / "ship.csv"), "--vtk", str(out / "vtk"), "--vtk-every", str(every),
+                     "--views", str(out / "views"), "--view-times", "0.02", "--animation",
+                     str(out / "bottom.gif")]) == 0
+    return out, every
+
+
+def test_monolithic_run_writes_series_views_and_animation_and_the_csv_is_unchanged(
+        monolithic_run, tmp_path):
+    out, every = monolithic_run
     args = ["ship", str(SCENE), "--max-time", str(T_END), "-q"]
-    assert cli.main(args + ["-o", str(out / "ship.csv"), "--vtk", str(out / "vtk"),
-                            "--vtk-every", str(every), "--views", str(out / "views"),
-                            "--view-times", "0.02", "--animation", str(out / "bottom.gif")]) == 0
     columns = read_ship_csv(out / "ship.csv")
     steps = int(columns["dem_steps"][-1])
     frames = 1 + steps // every + (steps % every != 0)   # step 0, every N, the last step
@@ -105,6 +122,33 @@ def test_monolithic_run_writes_series_views_and_animation_and_the_csv_is_unchang
     # looking changes nothing: the CSV of the run without the options, byte for byte
     assert cli.main(args + ["-o", str(tmp_path / "plain.csv")]) == 0
     assert (tmp_path / "plain.csv").read_bytes() == (out / "ship.csv").read_bytes()
+
+
+def test_vtk_frames_load_in_vtk_s_own_reader(monolithic_run):
+    """The binary frames read by VTK's XML reader (ParaView's) give the pieces and the hull of
+    the frame as decoded here; the series is binary, not printed numbers."""
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+    out = monolithic_run[0] / "vtk"
+    entries, roots = _series(out)
+    assert {da.get("format") for r in roots.values() for da in r.iter("DataArray")} == {"binary"}
+    for _, file, part in (entries[0], entries[1], entries[-2], entries[-1]):
+        reader = vtk.vtkXMLPolyDataReader()
+        reader.SetFileName(str(out / file))
+        reader.Update()
+        poly = reader.GetOutput()
+        points = vtk_to_numpy(poly.GetPoints().GetData())
+        assert np.array_equal(points, _points(roots[file]))     # float64, exact
+        assert poly.GetNumberOfPolys() == int(roots[file].find("PolyData/Piece")
+                                              .get("NumberOfPolys"))
+        if part == 0:
+            cells = poly.GetCellData()
+            assert np.array_equal(vtk_to_numpy(cells.GetArray("body_id")),
+                                  _array(roots[file].find("PolyData/Piece/CellData"), "body_id"))
+            speed = vtk_to_numpy(poly.GetPointData().GetArray("velocity_magnitude"))
+            velocity = vtk_to_numpy(poly.GetPointData().GetArray("velocity"))
+            assert np.allclose(speed, np.linalg.norm(velocity, axis=1), rtol=1e-14, atol=0)
+            assert np.unique(vtk_to_numpy(cells.GetArray("body_id"))).size == N_PIECES
 
 
 def test_cosim_run_reads_the_ridge_fmu_state(tmp_path):
