@@ -84,25 +84,25 @@ def _bodies(boxes, quaternions=None) -> dict:
                 tri_offset=12 * np.arange(n + 1))
 
 
-def _triangle_lattice(ridge, *, depth=None, shift=0.0, slots=17, solid=0.45):
-    """Layers DZ high from the ice underside down to ``depth`` (default keel_height), each one
+def _triangle_lattice(ridge, *, depth=None, shift=0.0, slots=17, solid=0.45, dz=DZ):
+    """Layers ``dz`` high from the ice underside down to ``depth`` (default keel_height), each one
     box per y-slot spanning the target's width at the layer middle (of a triangle ``depth``
     deep with the same waterline width); ``slots`` slots along the length (17: a pitch of
     4.7 cells, incommensurate with the grid), each ``solid`` x its length filled."""
     z_u = ridge.level_ice_underside(RHO_W)
     depth = ridge.keel_height if depth is None else depth
-    n_layers = int(round((depth + z_u) / DZ))
-    assert abs(n_layers * DZ - (depth + z_u)) < 1e-12
+    n_layers = int(round((depth + z_u) / dz))
+    assert abs(n_layers * dz - (depth + z_u)) < 1e-12
     cx = ridge.center_x + shift
     pitch_y = ridge.length / slots
     boxes = []
     for k in range(n_layers):
-        z1 = z_u - k * DZ
-        z_mid = z1 - DZ / 2
+        z1 = z_u - k * dz
+        z_mid = z1 - dz / 2
         hw = 0.5 * ridge.width_waterline * (1 - (-z_mid) / depth)
         for j in range(slots):
             y0 = j * pitch_y + 0.0031          # off the grid's y edges
-            boxes.append((cx - hw, cx + hw, y0, y0 + solid * pitch_y, z1 - DZ, z1))
+            boxes.append((cx - hw, cx + hw, y0, y0 + solid * pitch_y, z1 - dz, z1))
     return boxes
 
 
@@ -193,6 +193,21 @@ def test_triangle_lattice_depth_widths_porosity_centre_and_no_warning():
     assert rep["warnings"] == []
     text = format_profile_report(rep)
     assert "WARNING" not in text and "keel depth (P95)" in text
+
+
+def test_rms_shape_error_of_a_staircase_of_thick_layers_is_the_sawtooth_figure():
+    """Flat layers dz thick, each as wide as the target at its middle: per side the built
+    half-width misses the target by a sawtooth of +-s dz / 2 over every layer, whose RMS is
+    s dz / (2 sqrt 3); sampled at 8 row centres per layer (cell 5 mm, dz 39 mm) the mean square
+    of the uniform ramp is (1 - 1/64) / 3 of its amplitude squared. The side faces are sampled
+    at cell centres (cell / 2 per side, against a 22 mm RMS): 5 %."""
+    ridge = _ridge()
+    dz = 0.039                                  # 5 layers from z_u = -5 mm to the keel
+    s = 0.5 * ridge.width_waterline / ridge.keel_height
+    rep = measure_profile(_bodies(_triangle_lattice(ridge, dz=dz)), ridge, RHO_W).report
+    expected = 0.5 * s * dz * math.sqrt((1 - 1 / 64) / 3) / ridge.keel_height
+    assert rep["rms_shape_error"]["achieved"] == pytest.approx(100 * expected, rel=0.05)
+    assert rep["keel_depth"]["achieved"] == pytest.approx(0.2, abs=1e-9)
 
 
 def test_trapezoid_lattice_with_gaps_across():
