@@ -97,12 +97,18 @@ def stiffness(young, area, lc, yt_ratio):
 
 
 @nb.njit(cache=True, inline="always")
-def contact_force(volume, area, nx, ny, nz, ux, uy, uz, young, lc, m_red, mu, coh_modulus,
-                  gamma_n, gamma_t, yt_ratio, dt, spring, p):
+def contact_force(volume, area, normal, u, pair, law, dt, spring, p):
     """Force (fx, fy, fz) N on b for one overlapping contact (eq. 6-13): overlap volume m^3,
-    contact area m^2, unit normal n from a into b, velocity u of b relative to a at the contact
-    point m/s, modulus Pa, Lc m, reduced mass kg, friction mu, cohesion modulus Pa, damping
-    ratios, Y_t / Y, dt s; updates the tangential spring row spring[p] (N)."""
+    contact area m^2, unit normal (nx, ny, nz) from a into b, velocity u (ux, uy, uz) of b
+    relative to a at the contact point m/s, the pair's (young Pa, Lc m, reduced mass kg,
+    friction mu, cohesion modulus Pa), the law's damping ratios and Y_t / Y from ``law``
+    (:class:`ContactLaw`), dt s; updates the tangential spring row spring[p] (N)."""
+    nx, ny, nz = normal
+    ux, uy, uz = u
+    young, lc, m_red, mu, coh_modulus = pair
+    gamma_n = law.gamma_n
+    gamma_t = law.gamma_t
+    yt_ratio = law.yt_ratio
     un = ux * nx + uy * ny + uz * nz
     dvdt = -area * un
     f_el = young * volume / lc

@@ -58,12 +58,23 @@ PlaneArrays = namedtuple("PlaneArrays", "normal offset velocity young friction a
 #: (B, 3) added to, body_force (D, Q, 3) N, overlap (B,) m^3.
 PlaneContactArrays = namedtuple("PlaneContactArrays", "spring ext_force ext_torque body_force "
                                                       "overlap")
+#: Contact reuse state (Simulation.params.contact_reuse > 0, :func:`pair_contact_reuse_kernel`):
+#: geometry (P, 15) each pair's reference, reused (P,) bool written, tolerance the epsilon.
+ContactReuse = namedtuple("ContactReuse", "geometry reused tolerance")
+#: Where the bodies push on the structures (:func:`structure_contact_kernel`, written):
+#: part_area (K,) m^2, region_force (R, 3) N, region_area (R,) m^2.
+StructureLoads = namedtuple("StructureLoads", "part_area region_force region_area")
+#: The guard's limits (:func:`guard_kernel`): max_overlap_fraction, domain_centre (3,) m,
+#: domain_radius m, speed_limit m/s.
+GuardLimits = namedtuple("GuardLimits", "max_overlap_fraction domain_centre domain_radius "
+                                        "speed_limit")
 from .overlap import (axis_margin, convex_overlap_kernel, halfspace_clip_kernel,
                       separating_axis, separating_face)
 
 __all__ = [
-    "BodyArrays", "OverlapScratch", "PairArrays", "PlaneArrays", "PlaneContactArrays",
-    "Polyhedra",
+    "BodyArrays", "ContactReuse", "GuardLimits", "OverlapScratch", "PairArrays", "PlaneArrays",
+    "PlaneContactArrays",
+    "Polyhedra", "StructureLoads",
     "characteristic_length",
     "pair_contact_kernel",
     "pair_contact_reuse_kernel",
@@ -109,16 +120,18 @@ def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body
 
 
 @nb.njit(cache=True, inline="always")
-def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity, quaternion,
-                 omega_body, inverse_mass, young, friction, lc_radius, is_rubble, law, dt,
-                 spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, contact):
-    """Pair p's outputs from its overlap (volume m^3, centroid m, unit normal a into b, area
-    m^2): force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
+def _pair_result(p, a, b, overlap, bodies, is_rubble, law, dt, pairs):
+    """Pair p's outputs from its overlap (volume m^3, centroid cx, cy, cz m, unit normal nx, ny,
+    nz a into b, area m^2), bodies (:class:`BodyArrays`), pairs (:class:`PairArrays`, written):
+    force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
     spring reset) when apart. ``contact`` (P, 7) or (0, 7): when it has rows (the structure
     contact accounting is on, :meth:`dem_core.simulation.Simulation.track_structure_contacts`),
     row p of a pair with a structure part (inverse mass 0) gets the overlap's area A0 m^2 (0
     when apart), centroid (3, m, world) and unit normal (3, a into b) -- the contact law's own
     area and contact point; the rows of the other pairs are not written."""
+    volume, cx, cy, cz, nx, ny, nz, area = overlap
+    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
+    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, _, _, contact = pairs
     pair_volume[p] = volume
     if contact.shape[0] > 0 and (inverse_mass[a] == 0.0 or inverse_mass[b] == 0.0):
         touching = volume > 0.0 and area > 0.0
@@ -145,9 +158,8 @@ def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, veloci
     m_red = 1.0 / (inverse_mass[a] + inverse_mass[b])
     mu = min(friction[a], friction[b])
     coh = law.coh_modulus if (is_rubble[a] and is_rubble[b]) else 0.0
-    fx, fy, fz = contact_force(volume, area, nx, ny, nz, vbx - vax, vby - vay, vbz - vaz,
-                               y_pair, lc, m_red, mu, coh, law.gamma_n, law.gamma_t,
-                               law.yt_ratio, dt, spring, p)
+    fx, fy, fz = contact_force(volume, area, (nx, ny, nz), (vbx - vax, vby - vay, vbz - vaz),
+                               (y_pair, lc, m_red, mu, coh), law, dt, spring, p)
     pair_force[p, 0] = fx
     pair_force[p, 1] = fy
     pair_force[p, 2] = fz
@@ -166,12 +178,16 @@ def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, veloci
 
 
 @nb.njit(cache=True, inline="always")
-def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
-                   pair_axis, poly, masks, words, flags):
+def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pairs, scratch):
     """The exact overlap of pair p (dem_core.overlap), after its box test and, for a pair apart
-    at the previous step (pair_volume[p], read before it is overwritten), its cached separating
-    face or axis; updates those caches."""
+    at the previous step (pairs.volume[p], read before it is overwritten), its cached separating
+    face or axis (pairs.separator, pairs.axis); updates those caches. scratch: one chunk's
+    (poly, masks, words, flags)."""
     vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
+    pair_volume = pairs.volume
+    pair_separator = pairs.separator
+    pair_axis = pairs.axis
+    poly, masks, words, flags = scratch
     volume = 0.0
     cx = cy = cz = nx = ny = nz = area = 0.0
     if not (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
@@ -227,29 +243,31 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
     them at the cost of one plane test (see :func:`dem_core.overlap.separating_face`).
     """
     poly_c, masks_c, words_c, flags_c = scratch
-    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
-    (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
-     contact) = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
         start = (chunk * n_pairs) // n_chunks
         stop = ((chunk + 1) * n_pairs) // n_chunks
-        poly = poly_c[chunk]
-        masks = masks_c[chunk]
-        words = words_c[chunk]
-        flags = flags_c[chunk]
-        for j in range(start, stop):
-            p = active[j]
-            a = pair_a[p]
-            b = pair_b[p]
-            volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
-                p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
-                pair_axis, poly, masks, words, flags)
-            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
-                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
-                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
-                         pair_volume, contact)
+        _pair_chunk(active[start:stop], pair_a, pair_b, polyhedra, world_aabb,
+                    (poly_c[chunk], masks_c[chunk], words_c[chunk], flags_c[chunk]), bodies,
+                    is_rubble, law, dt, pairs)
+
+
+# The chunks' work is a plain (serial) function called from the prange: the bundles are
+# unpacked there and not in the parallel loop's body, where numba's parfor passes (0.6x)
+# changed the results of the inlined code that reads the records' fields (measured: the
+# touching pairs of a dense pack got zero forces from the second step; bit-identical serial).
+@nb.njit(cache=True)
+def _pair_chunk(rows, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies, is_rubble, law,
+                dt, pairs):
+    """:func:`pair_contact_kernel` for the pairs listed in ``rows``, one chunk's scratch."""
+    position = bodies.position
+    for j in range(rows.shape[0]):
+        p = rows[j]
+        a = pair_a[p]
+        b = pair_b[p]
+        overlap = _exact_overlap(p, a, b, polyhedra, world_aabb, position, pairs, scratch)
+        _pair_result(p, a, b, overlap, bodies, is_rubble, law, dt, pairs)
 
 
 @nb.njit(cache=True, inline="always")
@@ -315,7 +333,7 @@ def _reused_overlap(g, a, b, position, quaternion, tolerance):
 
 @nb.njit(cache=True, parallel=True)
 def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies,
-                              is_rubble, law, dt, pairs, reuse_geometry, reused, tolerance):
+                              is_rubble, law, dt, pairs, reuse):
     """:func:`pair_contact_kernel` with contact reuse (the accuracy knob
     SimulationParameters.contact_reuse):
     a touching pair whose relative pose moved little since its last exact overlap takes the
@@ -327,51 +345,54 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
     while |delta| <= tolerance·h and theta·sqrt(A0) <= tolerance·h, h = V0/A0 the overlap's
     depth and theta the relative rotation angle since the exact overlap; otherwise (and when
     the first-order volume is not positive) the exact overlap is taken and becomes the new
-    reference. reuse_geometry (P, 15): V0 m^3 (0: no reference, the pair was apart at its
-    last exact overlap), A0 m^2, the normal in a's frame (3), the contact point in a's and in
-    b's frame (3 + 3, m), b's orientation in a's frame (4); reused (P,) bool, written for the
-    listed pairs: the overlap was reused at this evaluation. Per-pair decisions from per-pair
-    data: thread-count independent.
+    reference. reuse (:class:`ContactReuse`): geometry (P, 15): V0 m^3 (0: no reference, the
+    pair was apart at its last exact overlap), A0 m^2, the normal in a's frame (3), the contact
+    point in a's and in b's frame (3 + 3, m), b's orientation in a's frame (4); reused (P,)
+    bool, written for the listed pairs: the overlap was reused at this evaluation; tolerance
+    the epsilon. Per-pair decisions from per-pair data: thread-count independent.
     """
     poly_c, masks_c, words_c, flags_c = scratch
-    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
-    (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
-     contact) = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
         start = (chunk * n_pairs) // n_chunks
         stop = ((chunk + 1) * n_pairs) // n_chunks
-        poly = poly_c[chunk]
-        masks = masks_c[chunk]
-        words = words_c[chunk]
-        flags = flags_c[chunk]
-        for j in range(start, stop):
-            p = active[j]
-            a = pair_a[p]
-            b = pair_b[p]
-            was_reused, volume, cx, cy, cz, nx, ny, nz, area = _reused_overlap(
-                reuse_geometry[p], a, b, position, quaternion, tolerance)
-            reused[p] = was_reused
-            if not was_reused:
-                volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
-                    p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
-                    pair_axis, poly, masks, words, flags)
-                g = reuse_geometry[p]
-                g[0] = 0.0                     # no reference (V0 = 0) unless touching
-                if volume > 0.0 and area > 0.0:
-                    g[0] = volume
-                    g[1] = area
-                    g[2], g[3], g[4] = _conj_rotate(quaternion, a, nx, ny, nz)
-                    g[5], g[6], g[7] = _conj_rotate(quaternion, a, cx - position[a, 0],
-                                                    cy - position[a, 1], cz - position[a, 2])
-                    g[8], g[9], g[10] = _conj_rotate(quaternion, b, cx - position[b, 0],
-                                                     cy - position[b, 1], cz - position[b, 2])
-                    g[11], g[12], g[13], g[14] = _relative_quaternion(quaternion, a, b)
-            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
-                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
-                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
-                         pair_volume, contact)
+        _pair_reuse_chunk(active[start:stop], pair_a, pair_b, polyhedra, world_aabb,
+                          (poly_c[chunk], masks_c[chunk], words_c[chunk], flags_c[chunk]),
+                          bodies, is_rubble, law, dt, pairs, reuse)
+
+
+@nb.njit(cache=True)
+def _pair_reuse_chunk(rows, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies, is_rubble,
+                      law, dt, pairs, reuse):
+    """:func:`pair_contact_reuse_kernel` for the pairs listed in ``rows``, one chunk's scratch
+    (serial, see :func:`_pair_chunk`)."""
+    position = bodies.position
+    quaternion = bodies.quaternion
+    reuse_geometry, reused, tolerance = reuse
+    for j in range(rows.shape[0]):
+        p = rows[j]
+        a = pair_a[p]
+        b = pair_b[p]
+        was_reused, volume, cx, cy, cz, nx, ny, nz, area = _reused_overlap(
+            reuse_geometry[p], a, b, position, quaternion, tolerance)
+        reused[p] = was_reused
+        if not was_reused:
+            volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
+                p, a, b, polyhedra, world_aabb, position, pairs, scratch)
+            g = reuse_geometry[p]
+            g[0] = 0.0                     # no reference (V0 = 0) unless touching
+            if volume > 0.0 and area > 0.0:
+                g[0] = volume
+                g[1] = area
+                g[2], g[3], g[4] = _conj_rotate(quaternion, a, nx, ny, nz)
+                g[5], g[6], g[7] = _conj_rotate(quaternion, a, cx - position[a, 0],
+                                                cy - position[a, 1], cz - position[a, 2])
+                g[8], g[9], g[10] = _conj_rotate(quaternion, b, cx - position[b, 0],
+                                                 cy - position[b, 1], cz - position[b, 2])
+                g[11], g[12], g[13], g[14] = _relative_quaternion(quaternion, a, b)
+        _pair_result(p, a, b, (volume, cx, cy, cz, nx, ny, nz, area), bodies, is_rubble,
+                     law, dt, pairs)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -438,10 +459,10 @@ def plane_contact_kernel(dynamic, slots, planes, polyhedra, bounding_radius, pol
                 # bodies): a creation plane rougher than the rubble drags it along (ridge_creation)
                 mu = plane_friction[q]
                 spring_row = plane_spring[k]
-                fx, fy, fz = contact_force(volume, area, nx, ny, nz, vx - plane_velocity[q, 0],
-                                           vy - plane_velocity[q, 1], vz - plane_velocity[q, 2],
-                                           y_pair, lc, m_red, mu, 0.0, law.gamma_n, law.gamma_t,
-                                           law.yt_ratio, dt, spring_row, q)
+                fx, fy, fz = contact_force(volume, area, (nx, ny, nz),
+                                           (vx - plane_velocity[q, 0], vy - plane_velocity[q, 1],
+                                            vz - plane_velocity[q, 2]),
+                                           (y_pair, lc, m_red, mu, 0.0), law, dt, spring_row, q)
                 plane_body_force[k, q, 0] = fx
                 plane_body_force[k, q, 1] = fy
                 plane_body_force[k, q, 2] = fz
@@ -449,14 +470,15 @@ def plane_contact_kernel(dynamic, slots, planes, polyhedra, bounding_radius, pol
 
 
 @nb.njit(cache=True, parallel=True)
-def submersion_kernel(bodies, water_level, vertices, face_normal, face_d, face_offset,
-                      loop_offset, loop_vertex, vert_offset, bounding_radius, body_volume,
-                      poly_c, position, sub_volume, sub_centroid):
-    """Submerged volume (m^3) and centre of buoyancy (m) of each body below z = water_level.
+def submersion_kernel(bodies, water_level, polyhedra, bounding_radius, body_volume, poly_c,
+                      position, sub_volume, sub_centroid):
+    """Submerged volume (m^3) and centre of buoyancy (m) of each body below z = water_level;
+    polyhedra (:class:`Polyhedra`, world frame), poly_c (chunks, 2, M, 4) clipping scratch.
 
     Bodies whose bounding sphere lies wholly below (above) the waterline are fully (not)
     submerged without clipping; the others are clipped exactly.
     """
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     n_bodies = bodies.shape[0]
     n_chunks = poly_c.shape[0]
     up = np.array([0.0, 0.0, 1.0])
@@ -511,10 +533,10 @@ def gravity_kernel(bodies, gravity, inverse_mass, ext_force):
 
 
 @nb.njit(cache=True, parallel=True)
-def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, body_volume,
-                sub_volume, velocity, quaternion, omega_body, inverse_mass, inertia, dt,
-                ext_force, ext_torque):
-    """Quadratic drag (eq. 16) and rotational drag, scaled by the submerged fraction.
+def drag_kernel(bodies, water_density, drag_coefficient, mean_area, body_volume, sub_volume,
+                inertia, state, dt, ext_force, ext_torque):
+    """Quadratic drag (eq. 16) and rotational drag, scaled by the submerged fraction; state
+    (:class:`BodyArrays`: velocity, quaternion, omega_body, inverse_mass, lc_radius read).
 
     Unconditionally stable (issue 19): drag can only take kinetic energy away. The force is
     F = -s v with s = ½ ρ_w C_d A f |v| (N s/m); over one step of ``dt`` it changes the velocity by
@@ -523,6 +545,11 @@ def drag_kernel(bodies, water_density, drag_coefficient, mean_area, lc_radius, b
     the step and no more. The rotational drag's s_rot = ½ ρ_w C_d A f r³ |ω| is capped at
     J_min/dt (J_min the smallest principal moment) for the same reason. Below the caps (every
     normal run) the forces are the explicit ones, bit for bit."""
+    velocity = state.velocity
+    quaternion = state.quaternion
+    omega_body = state.omega_body
+    inverse_mass = state.inverse_mass
+    lc_radius = state.lc_radius
     for k in nb.prange(bodies.shape[0]):
         body = bodies[k]
         fraction = sub_volume[body] / body_volume[body]
@@ -622,13 +649,13 @@ def structure_wrench_kernel(kinematic_bodies, body_struct, struct_position, posi
 
 
 @nb.njit(cache=True)
-def structure_contact_kernel(struct_pairs, pair_a, pair_b, pair_force, contact, part_of_body,
-                             body_struct, struct_position, struct_quaternion, region_x,
-                             bottom_cos, part_area, region_force, region_area):
+def structure_contact_kernel(struct_pairs, pair_a, pair_b, pairs, part_of_body, body_struct,
+                             struct_position, struct_quaternion, region_x, bottom_cos, loads):
     """Where the bodies push on the structures, from the pairs' own contact results (no second
     physics): for each pair in ``struct_pairs`` (the pairs with one structure part, indices
-    into the pair arrays) that touches (contact area > 0, ``contact`` as written by the pair
-    kernels), its contact area m^2 is added to ``part_area[part]`` (K,), part =
+    into the pair arrays) that touches (contact area > 0, ``pairs.contact`` as written by the
+    pair kernels, with its force ``pairs.force``), its contact area m^2 is added to
+    ``loads.part_area[part]`` (K,, :class:`StructureLoads`), part =
     ``part_of_body`` of its structure body, and its force on the part (N, world axes) and its
     area to the region of its contact point: region = 2 i + (0 bottom, 1 side), i the
     interval of ``region_x`` (m, increasing interior bounds, structure frame x) holding the
@@ -636,6 +663,9 @@ def structure_contact_kernel(struct_pairs, pair_a, pair_b, pair_force, contact, 
     in that frame has |n_z| >= bottom_cos. ``region_force`` (R, 3), ``region_area`` (R,) with
     R = 2 (len(region_x) + 1). All outputs are overwritten. A pair between two structure parts
     is skipped."""
+    pair_force = pairs.force
+    contact = pairs.contact
+    part_area, region_force, region_area = loads
     part_area[:] = 0.0
     region_force[:] = 0.0
     region_area[:] = 0.0
@@ -704,14 +734,20 @@ def kinetic_energy_kernel(bodies, inverse_mass, velocity, inertia, omega_body):
 
 
 @nb.njit(cache=True)
-def guard_kernel(dynamic_bodies, position, quaternion, velocity, omega_body, body_pair_offset,
-                 body_pair_index, pair_volume, plane_overlap, body_volume, max_overlap_fraction,
-                 bounding_radius, domain_centre, domain_radius, speed_limit):
+def guard_kernel(dynamic_bodies, state, body_pair_offset, body_pair_index, pair_volume,
+                 plane_overlap, body_volume, bounding_radius, limits):
     """First problem found, as (code, body, value): code 0 none, 1 non-finite state (value: the
     offending sum), 2 the body's total overlap volume (with all other bodies and planes) above
     ``max_overlap_fraction`` of its own volume (value: that fraction), 3 the body's centroid
     farther than ``domain_radius`` (m, max-norm) from ``domain_centre`` (value: that distance),
-    4 the body's fastest point |v| + |ω| r_bound above ``speed_limit`` m/s (value: that speed)."""
+    4 the body's fastest point |v| + |ω| r_bound above ``speed_limit`` m/s (value: that speed).
+    state (:class:`BodyArrays`: position, quaternion, velocity, omega_body read), limits
+    (:class:`GuardLimits`)."""
+    position = state.position
+    quaternion = state.quaternion
+    velocity = state.velocity
+    omega_body = state.omega_body
+    max_overlap_fraction, domain_centre, domain_radius, speed_limit = limits
     for k in range(dynamic_bodies.shape[0]):
         b = dynamic_bodies[k]
         total = 0.0

@@ -45,7 +45,7 @@ from .geometry import update_world_geometry
 from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
                         kick_kernel, stable_time_step)
 from .overlap import make_batch_scratch
-from .sleep import any_plane_moving, awake_lists, sleep_step_kernel
+from .sleep import SleepCriterion, SleepState, any_plane_moving, awake_lists, sleep_step_kernel
 from .threads import thread_tuner
 from .world import World
 
@@ -468,6 +468,13 @@ class Simulation:
                               g.face_offset, g.face_normal, g.face_d, self.world_vertices,
                               self.world_face_normal, self.world_face_d, self.world_aabb)
 
+    def _body_arrays(self):
+        """The bodies' state and material as the kernels' :class:`~dem_core.forces.BodyArrays`
+        (built at each use: the world's arrays may be replaced, e.g. by a checkpoint)."""
+        w = self.world
+        return fk.BodyArrays(w.position, w.velocity, w.quaternion, w.omega_body, w.inverse_mass,
+                             w.young, self._friction, w.lc_radius)
+
     def _compute_forces(self, t0, spring_dt):
         """Geometry, pair list, all enabled force kernels, gather; returns the timer clock.
 
@@ -487,6 +494,12 @@ class Simulation:
         t0 = self._tick("broadphase", t0)
         poly_c, masks_c, words_c, flags_c = self._scratch
         d = self._awake
+        polyhedra = fk.Polyhedra(self.world_vertices, self.world_face_normal, self.world_face_d,
+                                 g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset)
+        bodies = self._body_arrays()
+        pairs = fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
+                              self._pair_torque_b, self.pair_volume, self._pair_separator,
+                              self._pair_axis, self._pair_contact)
         if self._awake.size == self._dynamic.size:
             self._ext_force.fill(0.0)
             self._ext_torque.fill(0.0)
@@ -496,22 +509,16 @@ class Simulation:
         if "gravity_kernel" in self._kernels:
             fk.gravity_kernel(d, self._gravity, w.inverse_mass, self._ext_force)
         if "submersion_kernel" in self._kernels:
-            fk.submersion_kernel(d, p.water_level, self.world_vertices, self.world_face_normal,
-                                 self.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex,
-                                 g.vert_offset, g.bounding_radius, w.volume, poly_c, w.position,
-                                 self.sub_volume, self.sub_centroid)
+            fk.submersion_kernel(d, p.water_level, polyhedra, g.bounding_radius, w.volume,
+                                 poly_c, w.position, self.sub_volume, self.sub_centroid)
         if "buoyancy_kernel" in self._kernels:
             fk.buoyancy_kernel(d, p.water_density, self._gravity, w.position, self.sub_volume,
                                self.sub_centroid, self._ext_force, self._ext_torque)
         if "drag_kernel" in self._kernels:
-            fk.drag_kernel(d, p.water_density, p.drag_coefficient, w.mean_area, w.lc_radius,
-                           w.volume, self.sub_volume, w.velocity, w.quaternion, w.omega_body,
-                           w.inverse_mass, w.inertia, self.dt, self._ext_force, self._ext_torque)
+            fk.drag_kernel(d, p.water_density, p.drag_coefficient, w.mean_area, w.volume,
+                           self.sub_volume, w.inertia, bodies, self.dt, self._ext_force,
+                           self._ext_torque)
         t0 = self._tick("body_forces", t0)
-        polyhedra = fk.Polyhedra(self.world_vertices, self.world_face_normal, self.world_face_d,
-                                 g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset)
-        bodies = fk.BodyArrays(w.position, w.velocity, w.quaternion, w.omega_body,
-                               w.inverse_mass, w.young, self._friction, w.lc_radius)
         law = self._law
         if w.plane_normal.shape[0]:
             fk.plane_contact_kernel(
@@ -523,15 +530,12 @@ class Simulation:
                                       self._plane_body_force, self._plane_overlap))
         t0 = self._tick("planes", t0)
         if self.pair_a.size:
-            pairs = fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
-                                  self._pair_torque_b, self.pair_volume, self._pair_separator,
-                                  self._pair_axis, self._pair_contact)
             scratch = fk.OverlapScratch(poly_c, masks_c, words_c, flags_c)
             if self._contact_reuse > 0.0:
                 fk.pair_contact_reuse_kernel(
                     self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
-                    scratch, bodies, w.is_rubble, law, spring_dt, pairs, self._reuse_geometry,
-                    self._reused, self._contact_reuse)
+                    scratch, bodies, w.is_rubble, law, spring_dt, pairs,
+                    fk.ContactReuse(self._reuse_geometry, self._reused, self._contact_reuse))
             else:
                 fk.pair_contact_kernel(
                     self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
@@ -547,11 +551,11 @@ class Simulation:
                                        self._struct_moment, self._struct_force_sum,
                                        self._struct_moment_sum)
         if self._track:
-            fk.structure_contact_kernel(self._struct_pairs, self.pair_a, self.pair_b,
-                                        self.pair_force, self._pair_contact, self._part_of_body,
-                                        w.body_struct, w.struct_position, w.struct_quaternion,
-                                        self._region_x, self._bottom_cos, self.part_area,
-                                        self.region_force, self.region_area)
+            fk.structure_contact_kernel(self._struct_pairs, self.pair_a, self.pair_b, pairs,
+                                        self._part_of_body, w.body_struct, w.struct_position,
+                                        w.struct_quaternion, self._region_x, self._bottom_cos,
+                                        fk.StructureLoads(self.part_area, self.region_force,
+                                                          self.region_area))
         self._forces_valid = True
         return self._tick("gather", t0)
 
@@ -559,13 +563,11 @@ class Simulation:
         w = self.world
         bodies = self._dynamic if self._sums_all else self._changing_dynamic
         self._sums_all = False
-        code, body, value = fk.guard_kernel(bodies, w.position, w.quaternion, w.velocity,
-                                            w.omega_body, self._body_pair_offset,
-                                            self._body_pair_index, self.pair_volume,
-                                            self._plane_overlap, w.volume,
-                                            self.params.max_overlap_fraction,
-                                            w.geometry.bounding_radius, self._domain_centre,
-                                            self._domain_radius, self._speed_limit)
+        code, body, value = fk.guard_kernel(
+            bodies, self._body_arrays(), self._body_pair_offset, self._body_pair_index,
+            self.pair_volume, self._plane_overlap, w.volume, w.geometry.bounding_radius,
+            fk.GuardLimits(self.params.max_overlap_fraction, self._domain_centre,
+                           self._domain_radius, self._speed_limit))
         if code == 0:
             return
         if code == 3:
@@ -655,11 +657,13 @@ class Simulation:
             self._quiet_steps[d] = 0
             return
         changed = sleep_step_kernel(
-            d, w.velocity, w.omega_body, self.force, self.torque, w.inverse_mass, w.inertia,
-            w.geometry.bounding_radius, self._sleep_speed, self.params.sleep_steps * self.dt,
-            int(self.params.sleep_steps), self.pair_a, self.pair_b, self.pair_volume,
-            w.kinematic, self._quiet, self._blocked, self.sleeping, self._quiet_steps,
-            self._ext_force, self._ext_torque, self._frozen_ext_force, self._frozen_ext_torque)
+            d, self._body_arrays(), w.inertia, w.geometry.bounding_radius,
+            (self.force, self.torque), (self._ext_force, self._ext_torque),
+            (self.pair_a, self.pair_b, self.pair_volume), w.kinematic,
+            SleepCriterion(self._sleep_speed, self.params.sleep_steps * self.dt,
+                           int(self.params.sleep_steps)),
+            SleepState(self._quiet, self._blocked, self.sleeping, self._quiet_steps,
+                       self._frozen_ext_force, self._frozen_ext_torque))
         if changed:
             self._update_awake_lists()
 

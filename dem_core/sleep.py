@@ -25,11 +25,21 @@ state, so they do not depend on the thread count; the sleep state is part of
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numba as nb
 import numpy as np
 
-__all__ = ["any_plane_moving", "awake_lists", "sleep_step_kernel"]
+__all__ = ["SleepCriterion", "SleepState", "any_plane_moving", "awake_lists",
+           "sleep_step_kernel"]
+
+#: The quiet test's parameters: speed v_s m/s, window T = steps * dt s, steps (int) the quiet
+#: steps before a body sleeps.
+SleepCriterion = namedtuple("SleepCriterion", "speed window steps")
+#: Per-body sleep state, (B,) each: quiet, blocked bool scratch; sleeping bool; quiet_steps
+#: int count; frozen_ext_force, frozen_ext_torque (B, 3) N, N m, the body loads kept asleep.
+SleepState = namedtuple("SleepState", "quiet blocked sleeping quiet_steps frozen_ext_force "
+                                      "frozen_ext_torque")
 
 
 @nb.njit(cache=True)
@@ -59,12 +69,14 @@ def _is_quiet(i, velocity, omega_body, force, torque, inverse_mass, inertia, bou
 
 
 @nb.njit(cache=True)
-def sleep_step_kernel(bodies, velocity, omega_body, force, torque, inverse_mass, inertia,
-                      bounding_radius, sleep_speed, window, sleep_steps, pair_a, pair_b,
-                      pair_volume, kinematic, quiet, blocked, sleeping, quiet_steps, ext_force,
-                      ext_torque, frozen_ext_force, frozen_ext_torque):
+def sleep_step_kernel(bodies, state, inertia, bounding_radius, net_load, body_load, contacts,
+                      kinematic, criterion, sleep):
     """One step's sleep and wake decisions for the dynamic ``bodies``, applied; returns how
-    many bodies changed state.
+    many bodies changed state. state: :class:`~dem_core.forces.BodyArrays` (velocity and
+    omega_body read and written, inverse_mass read); net_load (force, torque) (B, 3) the
+    step's net loads; body_load (ext_force, ext_torque) (B, 3) the body loads; contacts
+    (pair_a, pair_b, pair_volume) the pair list; kinematic (B,) bool; criterion
+    (:class:`SleepCriterion`); sleep (:class:`SleepState`, updated).
 
     A body is *calm* when it is quiet and every touching contact (pair_volume > 0) is with a
     quiet dynamic body. A sleeping body stays asleep while calm; an awake one falls asleep once
@@ -78,6 +90,14 @@ def sleep_step_kernel(bodies, velocity, omega_body, force, torque, inverse_mass,
     does not depend on the visiting order or the thread count. One serial kernel instead of two
     parallel ones plus numpy: about 0.1 ms per step on ship_ridge (1 235 bodies, 8 300 pairs,
     measured), and no parallel region to start on shared cores."""
+    velocity = state.velocity
+    omega_body = state.omega_body
+    inverse_mass = state.inverse_mass
+    force, torque = net_load
+    ext_force, ext_torque = body_load
+    pair_a, pair_b, pair_volume = contacts
+    sleep_speed, window, sleep_steps = criterion
+    quiet, blocked, sleeping, quiet_steps, frozen_ext_force, frozen_ext_torque = sleep
     for k in range(bodies.shape[0]):
         i = bodies[k]
         quiet[i] = _is_quiet(i, velocity, omega_body, force, torque, inverse_mass, inertia,

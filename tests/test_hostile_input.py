@@ -182,8 +182,9 @@ def test_drag_below_the_cap_is_the_explicit_force_bit_for_bit():
     inv_mass = 1.0 / (900.0 * volume)
     inertia = (900.0 * volume * radius ** 2)[:, None] * np.ones(3)
     force, torque = np.zeros((n, 3)), np.zeros((n, 3))
-    fk.drag_kernel(bodies, 1000.0, 2.0, area, radius, volume, sub, vel, quat, omega, inv_mass,
-                   inertia, 1e-4, force, torque)
+    state = fk.BodyArrays(np.zeros((n, 3)), vel, quat, omega, inv_mass, np.zeros(n),
+                          np.zeros(n), radius)
+    fk.drag_kernel(bodies, 1000.0, 2.0, area, volume, sub, inertia, state, 1e-4, force, torque)
     coef = 0.5 * 1000.0 * 2.0 * area * (sub / volume)
     speed = np.sqrt(np.sum(vel ** 2, axis=1))
     np.testing.assert_array_equal(force, -((coef * speed)[:, None] * vel))
