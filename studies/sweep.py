@@ -446,11 +446,23 @@ def load_sweep(path, *, allow_large: bool = False) -> Sweep:
         raise SweepError(f"sweep file {str(path)!r}: {exc}") from None
 
 
-def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: str = "", *,
-                allow_large: bool = False) -> Sweep:
-    """Validate a sweep given as parsed TOML data (see :func:`load_sweep`)."""
-    from dem_core.scene import SceneError, parse_scene
+def _sweep_string(sw: dict, key: str, default=None, choices=None) -> str:
+    """sweep.<key> as a non-empty string (one of ``choices`` when given)."""
+    value = sw.get(key, default)
+    if value is None:
+        raise SweepError(f"sweep.{key}: missing" + (f"; one of {', '.join(choices)}"
+                                                    if choices else ""))
+    if not isinstance(value, str) or not value.strip():
+        raise SweepError(f"sweep.{key}: expected a non-empty string, got "
+                         f"{_type_name(value)} {value!r}")
+    if choices and value not in choices:
+        raise SweepError(f"sweep.{key}: {value!r}; expected one of "
+                         + ", ".join(repr(c) for c in choices))
+    return value
 
+
+def _sweep_section(data: dict) -> dict:
+    """The [sweep] table, its keys checked (and no section but [sweep] and [parameters])."""
     for section in data:
         if section not in ("sweep", "parameters"):
             raise SweepError(f"[{section}]: unknown section; a sweep file has [sweep] and "
@@ -462,23 +474,15 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
         if key not in _SWEEP_KEYS:
             raise SweepError(f"sweep.{key}: unknown key; [sweep] accepts: "
                              + ", ".join(_SWEEP_KEYS))
+    return sw
 
-    def string(key, default=None, choices=None):
-        value = sw.get(key, default)
-        if value is None:
-            raise SweepError(f"sweep.{key}: missing" + (f"; one of {', '.join(choices)}"
-                                                        if choices else ""))
-        if not isinstance(value, str) or not value.strip():
-            raise SweepError(f"sweep.{key}: expected a non-empty string, got "
-                             f"{_type_name(value)} {value!r}")
-        if choices and value not in choices:
-            raise SweepError(f"sweep.{key}: {value!r}; expected one of "
-                             + ", ".join(repr(c) for c in choices))
-        return value
 
-    kind = string("kind", choices=KINDS)
-    base_text = string("base_scene")
+def _base_scene(sw: dict, kind: str, base_dir: Path):
+    """(path, scene data, parsed scene) of sweep.base_scene, which must be a ``kind`` scene."""
     from dem_core.errors import expand_user
+    from dem_core.scene import SceneError, parse_scene, read_scene_data
+
+    base_text = _sweep_string(sw, "base_scene")
     try:
         base = expand_user(base_text)
     except ValueError as exc:
@@ -487,7 +491,6 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
     if not base.is_file():
         raise SweepError(f"sweep.base_scene: {base_text!r} does not exist (looked for {base})")
     base = base.resolve()
-    from dem_core.scene import SceneError, read_scene_data
     try:
         base_data = read_scene_data(base)
     except SceneError as exc:
@@ -500,19 +503,22 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
     if base_scene.kind != kind:
         raise SweepError(f"sweep.kind: {kind!r} needs a {kind} scene; sweep.base_scene "
                          f"{base_text!r} has scene.kind = {base_scene.kind!r}")
-    name = string("name", default=base_scene.name)
-    orientation = string("orientation", default="aligned", choices=ORIENTATIONS)
+    return base, base_data, base_scene
 
+
+def _run_settings(sw: dict, kind: str) -> dict:
+    """The runs' settings: a ship's mode, step and coupling, and the accuracy knobs given."""
     run = {}
     if kind == "ship":
-        run["mode"] = string("mode", default="monolithic", choices=SHIP_MODES)
+        run["mode"] = _sweep_string(sw, "mode", default="monolithic", choices=SHIP_MODES)
         step = sw.get("step")
         if step is not None and (isinstance(step, bool) or not isinstance(step, (int, float))
                                  or not math.isfinite(step) or step <= 0):
             raise SweepError(f"sweep.step: communication step must be a number > 0 s, got "
                              f"{_type_name(step)} {step!r}")
         run["step"] = None if step is None else float(step)
-        run["coupling"] = string("coupling", default="gauss-seidel", choices=COUPLINGS)
+        run["coupling"] = _sweep_string(sw, "coupling", default="gauss-seidel",
+                                        choices=COUPLINGS)
     else:
         for key in ("mode", "step", "coupling"):
             if key in sw:
@@ -528,8 +534,11 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
             raise SweepError(f"sweep.{knob}: must be a number in {bounds} (an accuracy knob of "
                              f"the runs), got {_type_name(value)} {value!r}")
         run[knob] = float(value)
-    design = string("design", default="product", choices=DESIGNS)
+    return run
 
+
+def _outputs(sw: dict, kind: str) -> list:
+    """sweep.outputs (default: every output of the kind), checked."""
     known = OUTPUTS[kind]
     outputs = sw.get("outputs", list(known))
     if not (isinstance(outputs, list) and outputs and all(isinstance(o, str) for o in outputs)):
@@ -541,8 +550,11 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
                              f"known: {', '.join(known)}")
     if len(set(outputs)) != len(outputs):
         raise SweepError("sweep.outputs: an output is listed twice")
+    return outputs
 
-    specs = _scene_specs()
+
+def _parameter_values(data: dict, specs: dict, base_dir: Path) -> dict:
+    """{dotted field: list of values} of the [parameters] table, in file order."""
     table = data.get("parameters", {})
     if not isinstance(table, dict):
         raise SweepError(f"[parameters]: must be a table, got {_type_name(table)}")
@@ -555,7 +567,12 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
         if specs[p].kind == "path":
             values = [_resolve_path_value(v, base_dir, f"parameters.{p}") for v in values]
         parameters[p] = values
+    return parameters
 
+
+def _zip_axes(sw: dict, design: str, parameters: dict):
+    """(sweep.zip groups, axes): each axis a tuple of the parameters varying together (a zip
+    group, or one parameter alone), in file order."""
     zip_raw = sw.get("zip", [])
     if design == "one_at_a_time" and "zip" in sw:
         raise SweepError("sweep.zip: not with design = 'one_at_a_time' (each parameter varies "
@@ -584,7 +601,13 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
                 axes.append(grouped[p])
         else:
             axes.append((p,))
-    varied = tuple(p for p in parameters if len(parameters[p]) > 1)
+    return zip_raw, axes
+
+
+def _check_task_count(design: str, parameters: dict, axes: list, varied: tuple,
+                      allow_large: bool) -> None:
+    """Refuses a plan of more tasks than one sweep holds, or than the limit without
+    ``allow_large``."""
     if design == "one_at_a_time":
         if not varied:
             raise SweepError("sweep.design: 'one_at_a_time' needs at least one parameter with "
@@ -604,9 +627,10 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
     from dem_core.limits import check_tasks
     check_tasks(count, what, allow_large=allow_large,
                 override="pass --allow-large (Python: allow_large=True) to run them all")
-    labels = _labels(varied)
 
-    _absolute_paths(base_data, specs, base.parent)
+
+def _combinations(design: str, parameters: dict, axes: list, varied: tuple) -> list:
+    """[(the parameter varied alone or None, {field: value})] of the tasks, in plan order."""
     fixed = {p: parameters[p][0] for p in parameters if p not in varied}
     if design == "one_at_a_time":
         # the base run (every parameter at the base scene's value, the fixed overrides set),
@@ -622,7 +646,32 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
                 for p in axis:
                     params[p] = parameters[p][i]
             combos.append((None, {p: params[p] for p in parameters}))     # file order
+    return combos
 
+
+def _task_scene(scene_data: dict, params: dict, varied: tuple, readable: str, base: Path):
+    """The parsed scene of one task, a scene error reported against its parameters."""
+    from dem_core.scene import SceneError, parse_scene
+    try:
+        return parse_scene(copy.deepcopy(scene_data), base_dir=base.parent)
+    except SceneError as exc:
+        message = str(exc)
+        bad = message.split(":", 1)[0]
+        if bad in params:
+            raise SweepError(f"parameters.{bad} = {params[bad]!r}: {message}") from None
+        at = (", ".join(f"{p} = {params[p]!r}" for p in varied if p in params)
+              or "the base scene")
+        raise SweepError(f"task {readable} ({at}): {message}") from None
+
+
+def _tasks(plan: dict, combos: list, base: Path, base_data: dict, base_scene):
+    """(tasks, base values): one :class:`Task` per combination (a one-at-a-time value equal to
+    the base scene's is the base run, not a task of its own); the base values {varied field:
+    value} of a one-at-a-time design. plan: kind, run, orientation, design, parameters, varied
+    and labels of the sweep."""
+    kind, run, orientation = plan["kind"], plan["run"], plan["orientation"]
+    design, parameters, varied, labels = (plan["design"], plan["parameters"], plan["varied"],
+                                          plan["labels"])
     tasks = []
     keys = set()
     base_values = {}
@@ -638,16 +687,7 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
             _set_field(scene_data, p, v)
         scene_data.setdefault("scene", {})["name"] = (
             base_scene.name if readable == "base" else f"{base_scene.name}_{readable}")
-        try:
-            scene = parse_scene(copy.deepcopy(scene_data), base_dir=base.parent)
-        except SceneError as exc:
-            message = str(exc)
-            bad = message.split(":", 1)[0]
-            if bad in params:
-                raise SweepError(f"parameters.{bad} = {params[bad]!r}: {message}") from None
-            at = (", ".join(f"{p} = {params[p]!r}" for p in varied if p in params)
-                  or "the base scene")
-            raise SweepError(f"task {readable} ({at}): {message}") from None
+        scene = _task_scene(scene_data, params, varied, readable, base)
         identity = _scene_identity(scene)
         digest = _digest(dict(kind=kind, run=run, orientation=orientation, scene=identity))
         if design == "one_at_a_time":
@@ -670,10 +710,37 @@ def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: st
         ridge_key = f"seed={scene.seed}__{_digest(_ridge_identity(scene, orientation))}"
         tasks.append(Task(key=key, name=readable, params=params, scene_data=scene_data,
                           ridge_key=ridge_key, seed=scene.seed, varies=varies))
+    return tasks, base_values
+
+
+def parse_sweep(data: dict, base_dir: Path, source: Path | None = None, text: str = "", *,
+                allow_large: bool = False) -> Sweep:
+    """Validate a sweep given as parsed TOML data (see :func:`load_sweep`)."""
+    sw = _sweep_section(data)
+    kind = _sweep_string(sw, "kind", choices=KINDS)
+    base, base_data, base_scene = _base_scene(sw, kind, base_dir)
+    name = _sweep_string(sw, "name", default=base_scene.name)
+    orientation = _sweep_string(sw, "orientation", default="aligned", choices=ORIENTATIONS)
+    run = _run_settings(sw, kind)
+    design = _sweep_string(sw, "design", default="product", choices=DESIGNS)
+    outputs = _outputs(sw, kind)
+
+    specs = _scene_specs()
+    parameters = _parameter_values(data, specs, base_dir)
+    zip_raw, axes = _zip_axes(sw, design, parameters)
+    varied = tuple(p for p in parameters if len(parameters[p]) > 1)
+    _check_task_count(design, parameters, axes, varied, allow_large)
+    labels = _labels(varied)
+
+    _absolute_paths(base_data, specs, base.parent)
+    combos = _combinations(design, parameters, axes, varied)
+    plan = dict(kind=kind, run=run, orientation=orientation, design=design,
+                parameters=parameters, varied=varied, labels=labels)
+    tasks, base_values = _tasks(plan, combos, base, base_data, base_scene)
     ridge_file = ridge_file_key = None
     if "ridge_file" in sw:
-        ridge_file, ridge_file_key = _given_ridge(string("ridge_file"), base_dir, tasks,
-                                                  orientation)
+        ridge_file, ridge_file_key = _given_ridge(_sweep_string(sw, "ridge_file"), base_dir,
+                                                  tasks, orientation)
     return Sweep(name=name, kind=kind, base_scene=base, source=source, run=run,
                  orientation=orientation, outputs=tuple(outputs), parameters=parameters,
                  varied=varied, zip_groups=tuple(tuple(g) for g in zip_raw),
