@@ -46,14 +46,16 @@ def _scene_tables(scene_path: Path) -> dict:
 
 
 def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "Ridge",
-                    motion: str = "hermite") -> Path:
+                    motion: str = "hermite", embed_code: bool = False) -> Path:
     """Write the ridge FMU for ``scene_path`` (a ship scene TOML) and ``ridge_path`` (its built
     ridge file) to ``output`` (a ``.fmu`` path, or a folder that gets ``<model_identifier>.fmu``);
     returns the FMU path. The scene, ridge and hull are checked first (one clear error, no file
-    written). ``motion`` is the start value of the element's ``motion`` parameter."""
+    written). ``motion`` is the start value of the element's ``motion`` parameter;
+    ``embed_code``: the FMU carries the project's code (:func:`models.fmu_build.build_fmu`)."""
     from dem_core.ridgefile import load_ridge
     from dem_core.scene import load_scene, scene_toml
     from models.fmu_adapter import build_fmu
+    from models.fmu_build import single_interrupt
     from models.hull import scene_hull, write_hull
 
     from .ridge_element import MOTIONS
@@ -74,7 +76,7 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
     if target.exists() and target.is_dir():
         raise ValueError(f"-o: {str(target)!r} is a folder")
     tables = _scene_tables(scene_path)
-    with tempfile.TemporaryDirectory(prefix="ridge_fmu_res_") as work:
+    with single_interrupt(), tempfile.TemporaryDirectory(prefix="ridge_fmu_res_") as work:
         work = Path(work)
         write_hull(hull, work / "hull")
         tables.setdefault("ship", {})["hull"] = "hull"
@@ -98,7 +100,8 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
                                               "hull_dir": "hull", "motion": motion},
                           model_identifier=model_identifier,
                           input_start=scene_input_start(scene),
-                          default_experiment=(0.0, scene.ship.max_time, DEFAULT_STEP))
+                          default_experiment=(0.0, scene.ship.max_time, DEFAULT_STEP),
+                          embed_code=embed_code)
     if built != target:
         built.replace(target)
     return target

@@ -181,6 +181,7 @@ SHIM_SOURCE = r'''
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -223,6 +224,11 @@ typedef struct {
     fmi2ComponentEnvironment environment;
     char *name;
     int terminated;  /* fmi2Terminated */
+    /* what pythonfmu gets: the host's functions with shim_forward as the logger (it keeps the
+     * pointer until fmi2FreeInstance) */
+    fmi2CallbackFunctions callbacks;
+    int instantiating;
+    char refused[2048];  /* why the Python side refused the instance (its environment) */
 } Instance;
 
 #define PY_FUNCTIONS(X) \
@@ -279,10 +285,42 @@ __attribute__((constructor)) static void ridge_fmu_shim_load(void)
     if (finalize && ridge_fmu_add_finalizer) ridge_fmu_add_finalizer(finalize);
 }
 
+/* the message as the format when it holds no '%': hosts that take the format as the text
+ * (fmpy) show the message, not "%s" */
 static void shim_log(Instance *c, fmi2Status status, const char *message)
 {
-    if (c && c->logger) c->logger(c->environment, c->name, status, "logStatusError", "%s", message);
-    else fprintf(stderr, "%s\n", message);
+    if (c && c->logger) {
+        if (strchr(message, '%'))
+            c->logger(c->environment, c->name, status, "logStatusError", "%s", message);
+        else
+            c->logger(c->environment, c->name, status, "logStatusError", message);
+    } else fprintf(stderr, "%s\n", message);
+}
+
+/* pythonfmu's logger: the host's, except that while fmi2Instantiate runs, once the Python side
+ * has said why it refuses the instance (its Python environment), pythonfmu's own report of the
+ * same failure ("Fatal py exception encountered: [ctor] findClass" and the exception) is
+ * dropped: fmi2Instantiate then logs the reason once, as fmi2Error */
+static void shim_forward(fmi2ComponentEnvironment environment, fmi2String name, fmi2Status status,
+                         fmi2String category, fmi2String message, ...)
+{
+    Instance *c = (Instance *)environment;
+    char text[8192];
+    va_list args;
+    if (!c || !c->logger || !message) return;
+    if (c->instantiating && !c->refused[0] && ridge_fmu_take_status) {
+        const char *reason = NULL;
+        int reported = ridge_fmu_take_status(NULL, &reason);
+        if (reported >= fmi2Error && reason && reason[0])
+            snprintf(c->refused, sizeof c->refused, "%s", reason);
+        else if (reason && reason[0]) shim_log(c, (fmi2Status)reported, reason);
+    }
+    if (c->instantiating && c->refused[0]) return;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message, args);
+    va_end(args);
+    if (strchr(text, '%')) c->logger(c->environment, name, status, category, "%s", text);
+    else c->logger(c->environment, name, status, category, text);
 }
 
 /* the status of the call: the worse of pythonfmu's and what Python reported on this thread
@@ -447,17 +485,37 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
                               "the FMU cannot start: %s", why);
         return NULL;
     }
-    start();
-    fmi2Component inner = py_Instantiate(name, type, guid, resources, functions, visible, logging);
-    finish(NULL, fmi2OK, NULL);
-    if (!inner) return NULL;
     Instance *c = calloc(1, sizeof *c);
-    if (!c) { py_FreeInstance(inner); return NULL; }
-    c->inner = inner;
+    if (!c) return NULL;
     c->logger = functions ? functions->logger : NULL;
     c->environment = functions ? functions->componentEnvironment : NULL;
     c->name = strdup(name ? name : "");
-    if (!live_add(c)) { py_FreeInstance(inner); free(c->name); free(c); return NULL; }
+    if (functions) {
+        c->callbacks = *functions;
+        c->callbacks.logger = functions->logger ? shim_forward : NULL;
+        c->callbacks.componentEnvironment = c;
+    }
+    start();
+    c->instantiating = 1;
+    fmi2Component inner = py_Instantiate(name, type, guid, resources,
+                                         functions ? &c->callbacks : NULL, visible, logging);
+    c->instantiating = 0;
+    if (!c->refused[0] && ridge_fmu_take_status) {  /* reported, but pythonfmu did not log */
+        const char *reason = NULL;
+        int reported = ridge_fmu_take_status(NULL, &reason);
+        if (reported >= fmi2Error && reason && reason[0] && !inner)
+            snprintf(c->refused, sizeof c->refused, "%s", reason);
+        else if (reason && reason[0]) shim_log(c, (fmi2Status)reported, reason);
+    }
+    if (ridge_fmu_rearm_exit) ridge_fmu_rearm_exit();
+    if (!inner || !live_add(c)) {
+        if (c->refused[0]) shim_log(c, fmi2Error, c->refused);
+        if (inner) py_FreeInstance(inner);
+        free(c->name);
+        free(c);
+        return NULL;
+    }
+    c->inner = inner;
     return c;
 }
 

@@ -16,10 +16,14 @@ The FMU is a thin shell around the very class the monolithic system runs:
 * :func:`build_fmu` runs ``pythonfmu.builder.FmuBuilder.build_FMU`` on that script and writes
   ``<out_dir>/<ComponentClass>.fmu`` atomically.
 
-Runtime: the FMU does NOT embed the ``models`` package; its script imports the component from
-the ``ice-ridge-dem`` package of the Python environment that built it, whose folders are recorded
-in ``resources/ridge_fmu_environment.txt`` (``RIDGE_FMU_PYTHONPATH`` replaces them).  This keeps
-one copy of the physics.  On Linux the FMU binary is a small native shim around pythonfmu's,
+Runtime: by default the FMU does not embed the ``models`` package; its script imports the
+component from the ``ice-ridge-dem`` package of the Python environment that built it.
+``resources/ridge_fmu_environment.txt`` declares that environment: its folders
+(``RIDGE_FMU_PYTHONPATH`` replaces them), the packages the FMU imports with their versions at
+build time; the script checks it at fmi2Instantiate (one fmi2Error message naming what is
+missing) and points numba's cache at a per-user folder before numba is imported.  Built with
+``embed_code`` the FMU carries the project packages it runs in its resources, first on
+``sys.path``.  The GUID hashes the project code it runs, embedded or not.  On Linux the FMU binary is a small native shim around pythonfmu's,
 bound to the building interpreter's libpython (:mod:`models.fmu_native`), so C/C++ hosts load
 it, get the FMI statuses right and exit cleanly.
 

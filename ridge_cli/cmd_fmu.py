@@ -19,7 +19,8 @@ def add_parser(subparsers) -> None:
             "DEM state). The hull inputs start at the scene's initial CG position and velocity; "
             "the DefaultExperiment is the scene's ship.max_time at 0.01 s. The FMU runs Python: "
             "it imports the ice-ridge-dem package from the environment that built it (see "
-            "docs/design.md, section 'FMUs in other hosts'). The FMU is checked with fmpy's "
+            "docs/design.md, section 'FMUs in other hosts'; --embed-code: it carries the project's "
+            "code). The FMU is checked with fmpy's "
             "validation; exit status 1 if it has a problem. A ridge file built for another "
             "ridge, or away from the ship's path, is refused (exit 2) unless --force."),
     )
@@ -33,6 +34,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--force", action="store_true",
                         help="pack a --ridge file even if it was built for another ridge "
                              "(other [ridge] values) or lies away from the ship's path")
+    parser.add_argument("--embed-code", action="store_true",
+                        help="carry the project's code (models, dem_core, fmu_ridge) in the "
+                             "FMU's resources, first on its sys.path: it then runs where numpy, "
+                             "numba and scipy are installed, without this source tree")
     parser.set_defaults(func=run)
 
 
@@ -59,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.force:      # another scene's ridge: exit 2, as in `ridge ship`
         check_ridge_for_scene(scene, ridge_data, ridge)
     path = build_ridge_fmu(args.scene, ridge, args.output,
-                           model_identifier=args.model_identifier)
+                           model_identifier=args.model_identifier,
+                           embed_code=getattr(args, "embed_code", False))
     problems = list(validate_fmu(str(path)))
     for problem in problems:
         print(f"{path}: {problem}")

@@ -19,13 +19,21 @@ def add_parser(subparsers) -> None:
             "RIDGE_FMU_PYTHONPATH overrides them). On Linux the binary is bound to this "
             "Python's libpython (needs cc, the Python headers and patchelf), so any FMI host "
             "loads the FMUs, not only Python ones. Builds are deterministic (GUID from the "
-            "content; SOURCE_DATE_EPOCH pins the generation date)."
+            "content and the project code it runs; SOURCE_DATE_EPOCH pins the generation "
+            "date). The Python environment an FMU needs is declared in it and checked when a "
+            "host instantiates it (one message saying what is missing). With --embed-code the "
+            "FMU carries the project's code (models, dem_core) in its resources and needs only "
+            "numpy, numba and scipy from the environment."
         ),
     )
     parser.add_argument("-o", "--output", required=True, metavar="DIR",
                         help="directory to write the .fmu files into (created if missing)")
     parser.add_argument("--only", action="append", metavar="CLASS", default=None,
                         help="build only the component with this class name (repeatable)")
+    parser.add_argument("--embed-code", action="store_true",
+                        help="carry the project's code in each FMU's resources (first on its "
+                             "sys.path): the FMU then runs where numpy, numba and scipy are "
+                             "installed, without this source tree")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run)
 
@@ -56,7 +64,8 @@ def run(args) -> int:
                                disable=args.no_progress):
         name = fmu_names(component_path).model_identifier
         try:
-            fmu_path = build_fmu(component_path, out_dir)
+            fmu_path = build_fmu(component_path, out_dir,
+                                 embed_code=getattr(args, "embed_code", False))
         except Exception as exc:  # a failed build is a problem row, the others still build
             rows.append((name, "-", [f"build failed: {type(exc).__name__}: {exc}"]))
             continue
