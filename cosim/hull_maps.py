@@ -9,15 +9,18 @@ convex parts' faces, subdivided to edges of at most ``max_edge``, default 1/60 o
 length) whose centroid lies within sqrt(A/pi) + max_edge/2 of the contact point and whose
 normal is within 60 deg of the contact's (the nearest patch when none): its normal force
 max(0, -f.n) N is shared in proportion to the patches' areas, and those patches count as covered
-at that sample. The run calls :meth:`observe` at its output rows (``output.csv_every`` DEM
-steps: a sample of the contacts, not a second computation of them), so "time-averaged" is the
-mean over those samples:
+at that sample. The ridge element (:mod:`fmu_ridge.ridge_element`, parameters ``maps``,
+``maps_every``, ``maps_file``) calls :meth:`observe` at its initial state and after every
+``maps_every`` DEM steps (default ``output.csv_every``: a sample of the contacts, not a second
+computation of them), in the monolithic run and inside the ridge FMU alike, so "time-averaged"
+is the mean over those samples:
 
 * ``mean_pressure`` Pa = (sum over samples of the patch's share of normal force) / (samples x
   patch area);
 * ``covered_fraction`` (-) = samples in which the patch was covered / samples.
 
-:meth:`write` gives ``<scene>_hull_maps.vtp`` (the surface in the body frame, m, with those two
+:meth:`save` writes the patches and the sums as an npz (the ridge FMU's ``maps_file``),
+:meth:`load` reads it back; :meth:`write` gives ``<scene>_hull_maps.vtp`` (the surface in the body frame, m, with those two
 and ``mean_normal_force`` N as VTK cell data) and ``<scene>_hull_maps.png`` (bottom, seen from
 below, and the starboard side, seen from -y; pressure left, covered fraction right).
 """
@@ -38,16 +41,20 @@ class HullMaps:
 
     def __init__(self, hull, max_edge: float | None = None):
         import trimesh.remesh
-        from scipy.spatial import cKDTree
         if hull.mesh is not None:
             vertices = np.asarray(hull.mesh.vertices, dtype=float)
             triangles = np.asarray(hull.mesh.triangles, dtype=np.int64)
         else:
             vertices, triangles, _ = hull.concatenated()
         length = float(np.ptp(vertices[:, 0]))
-        self.max_edge = float(max_edge) if max_edge else length / 60.0
+        max_edge = float(max_edge) if max_edge else length / 60.0
         vertices, triangles = trimesh.remesh.subdivide_to_size(vertices, triangles,
-                                                               self.max_edge, max_iter=12)
+                                                               max_edge, max_iter=12)
+        self._patches(vertices, triangles, max_edge)
+
+    def _patches(self, vertices, triangles, max_edge: float) -> None:
+        from scipy.spatial import cKDTree
+        self.max_edge = float(max_edge)
         self.vertices = np.asarray(vertices, dtype=float)
         self.triangles = np.asarray(triangles, dtype=np.int64)
         tri = self.vertices[self.triangles]
@@ -57,10 +64,49 @@ class HullMaps:
         self.normal = cross / np.maximum(twice, 1e-300)[:, None]     # outward (the parts are)
         self.centroid = tri.mean(axis=1)
         self._tree = cKDTree(self.centroid)
+        self.reset()
+
+    def reset(self) -> None:
+        """No sample yet."""
         n = self.triangles.shape[0]
         self.force_sum = np.zeros(n)      # N, summed over samples
         self.covered_count = np.zeros(n, dtype=np.int64)
         self.samples = 0
+
+    def state(self) -> dict:
+        """The sums (copies): force_sum N, covered_count, samples."""
+        return {"force_sum": self.force_sum.copy(), "covered_count": self.covered_count.copy(),
+                "samples": np.int64(self.samples)}
+
+    def set_state(self, state: dict) -> None:
+        """Back to the sums of :meth:`state` (ValueError when they are of other patches)."""
+        force, covered = np.asarray(state["force_sum"]), np.asarray(state["covered_count"])
+        if force.shape != self.force_sum.shape or covered.shape != self.covered_count.shape:
+            raise ValueError(f"hull maps state of {force.shape[0]} patches, these maps have "
+                             f"{self.force_sum.shape[0]}")
+        self.force_sum = np.array(force, dtype=float)
+        self.covered_count = np.array(covered, dtype=np.int64)
+        self.samples = int(state["samples"])
+
+    def save(self, path) -> Path:
+        """The patches (vertices m, triangles, max_edge m) and the sums as an npz at ``path``,
+        replaced in one rename (a reader never sees half a file)."""
+        import os
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp.npz")
+        np.savez(tmp, vertices=self.vertices, triangles=self.triangles,
+                 max_edge=np.float64(self.max_edge), **self.state())
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "HullMaps":
+        """The maps saved by :meth:`save` (the ridge FMU's ``maps_file``)."""
+        with np.load(path, allow_pickle=False) as data:
+            maps = cls.__new__(cls)
+            maps._patches(data["vertices"], data["triangles"], float(data["max_edge"]))
+            maps.set_state({k: data[k] for k in ("force_sum", "covered_count", "samples")})
+        return maps
 
     def observe(self, sim, structure: int) -> None:
         """One sample: the contacts of the last DEM step of ``sim`` on structure

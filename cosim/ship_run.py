@@ -147,7 +147,9 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     ridge_fz_<name> N, covered_area_<name> m^2, means over the step) after the totals;
     monolithic: from the ridge element, cosim: from the ridge FMU's ``loads_file``. ``maps``:
     a folder for the maps of the time-averaged contact pressure and of the covered fraction on
-    the hull (:mod:`cosim.hull_maps`; monolithic only; implies ``loads``)."""
+    the hull (:mod:`cosim.hull_maps`; implies ``loads``), sampled by the ridge element every
+    ``output.csv_every`` DEM steps: monolithic in the process, cosim inside the ridge FMU, which
+    writes them to its ``maps_file``, read back here."""
     if maps is not None:
         loads = True
     if mode not in MODES:
@@ -203,11 +205,10 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     if loads and "ridge" not in effects:
         raise ValueError(f"--loads/--maps: scene {scene.name!r} lists no ridge_contact, so "
                          f"nothing pushes on the hull")
-    if maps is not None and mode != "monolithic":
-        raise ValueError("--maps: only with mode monolithic (the maps read every DEM step's "
-                         "contacts); --loads gives the per-part columns in cosim too")
     if loads and mode == "osp":
-        raise ValueError("--loads: not with mode osp; use mode cosim or monolithic")
+        raise ValueError(f"{'--maps' if maps is not None else '--loads'}: not with mode osp "
+                         f"(the ridge FMU's loads and maps files are not read back from libcosim's "
+                         f"runs); use mode cosim or monolithic")
     overrides = {name: float(value) for name, value in (("frac", frac),
                                                         ("sleep_speed", sleep_speed),
                                                         ("contact_reuse", contact_reuse))
@@ -215,6 +216,9 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     if mode == "monolithic":
         if loads:
             overrides["loads"] = 1
+        if maps is not None:
+            overrides.update(maps=1, maps_every=max(1, int(output_every
+                                                         or scene.output.csv_every)))
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
                                         output_every, checkpoint, checkpoint_interval, overrides,
                                         allow_large, views, maps)
@@ -237,13 +241,19 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
         import tempfile
         with tempfile.TemporaryDirectory(prefix="ridge_loads_") as loads_dir:
             loads_file = Path(loads_dir) / "ridge_loads.csv"
+            maps_file = Path(loads_dir) / "ridge_maps.npz"
             if loads:
                 fmu_overrides["loads_file"] = str(loads_file)
+            if maps is not None:      # the ridge FMU samples them and writes them there
+                fmu_overrides["maps_file"] = str(maps_file)
             columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling,
                                       extrapolation, tolerance, end_time, end_x, progress,
                                       fmu_dir, fmus, fmu_overrides, recorder)
             if loads:
                 columns.update(_loads_columns(loads_file, columns["time"]))
+            if maps is not None:
+                from .hull_maps import HullMaps
+                info["maps"] = HullMaps.load(maps_file).write(maps, scene.name)
         if recorder is not None:
             info["views"] = recorder.write()
     columns = _truncate(columns, end_x)
@@ -478,11 +488,6 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
         raise ValueError(f"--loads/--maps: cannot be combined with continuing from the "
                          f"checkpoint {checkpoint} (the rows before it have no loads); run "
                          f"without them")
-    mapper = None
-    if maps is not None:
-        from .hull_maps import HullMaps
-        mapper = HullMaps(element.hull)
-        mapper.observe(element.sim, element.structure)
 
     def save(k):
         if checkpoint is not None:
@@ -498,8 +503,6 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
         system.do_step(record=False)
         done = ship["state.x"] >= end_x
         row = k % every == 0 or k == total or done
-        if mapper is not None and row:    # a sample of the contacts at each output row
-            mapper.observe(element.sim, element.structure)
         if recorder is not None:
             recorder.observe(k, system.time, ship["state.vx"], row, k == total or done,
                              world_state)
@@ -524,8 +527,8 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
         columns.update({name: table[:, i] for i, name in enumerate(element.load_columns)})
     info = dict(steps=k, dt=h, components=sorted(present), resumed_from_step=k0 or None,
                 wall_before_resume=wall_before)
-    if mapper is not None:
-        info["maps"] = mapper.write(maps, scene.name)
+    if maps is not None:      # sampled by the element every output.csv_every DEM steps
+        info["maps"] = element.maps.write(maps, scene.name)
     if element is not None:
         info.update(dem_dt=element.dem_dt_max, pieces=int(element.sim.world.dynamic_bodies.size),
                     dem_time_shares=element.sim.time_shares())

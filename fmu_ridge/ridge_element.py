@@ -44,6 +44,15 @@ One step ``step(t, H)``:
   only when the scene is read) writes them as a CSV, ``time`` and those columns, one row at
   initialisation and one per step, to that path (relative: the FMU process's working folder).
   Off (default) nothing of it is computed and the run is bit-for-bit the same.
+* Maps of where the ridge pushes (parameter ``maps`` = 1, or a ``maps_file``; implies
+  ``loads``): :class:`cosim.hull_maps.HullMaps` (:attr:`maps`) samples the same contact pairs
+  at initialisation and after every ``maps_every`` DEM steps (counted from initialisation; 0 =
+  the scene's ``output.csv_every``), into the time-averaged contact pressure and covered
+  fraction per patch of the hull's surface. ``maps_file`` (the FMU's way out) is an npz of the
+  patches and the sums (:meth:`cosim.hull_maps.HullMaps.save`), written at initialisation and
+  rewritten after every step that took a sample, so it holds the whole run once the last step
+  returns (the FMU calls no component method at fmi2Terminate). The sums are part of the state
+  (:meth:`get_state`) and go back with a refused step.
 * A step that fails (non-finite input, h <= 0, a time that is not the element's time, a hull
   CG outside the engine's scene domain or a hull point faster than ``MAX_SPEED`` = 100 m/s,
   more DEM steps than ``max_dem_steps``, or the engine's guard: non-finite state, deep
@@ -177,6 +186,13 @@ class RidgeForceElement(Component):
         Parameter("loads_file", "", "", "write the per-part and per-region loads (implies "
                   "loads = 1) as a CSV to this path, a row per step (relative: the working "
                   "folder); empty = none", type=str),
+        Parameter("maps", 0, "1", "1: sample the maps of contact pressure and cover on the "
+                  "hull (cosim.hull_maps; implies loads = 1); 0: off", low=0, high=1, type=int),
+        Parameter("maps_every", 0, "1", "DEM steps between samples of the maps; 0 = the "
+                  "scene's output.csv_every", low=0, high=2**31 - 1, type=int),
+        Parameter("maps_file", "", "", "write the maps' patches and sums (implies maps = 1) as "
+                  "an npz to this path, rewritten after each step that took a sample "
+                  "(relative: the working folder); empty = none", type=str),
     )
 
     def __init__(self, **params):
@@ -194,6 +210,8 @@ class RidgeForceElement(Component):
         self.loads_on = False
         self.load_columns: list[str] = []
         self.load_values = np.zeros(0)
+        self.maps = None      # cosim.hull_maps.HullMaps with maps on
+        self._maps_restored = False
 
     @classmethod
     def from_scene(cls, scene, ridge, hull=None, **params) -> "RidgeForceElement":
@@ -265,7 +283,12 @@ class RidgeForceElement(Component):
                               for part in hull.parts)
         self.scene, self.ridge_data, self.hull = scene, ridge, hull
         self.sim = sim
-        self.loads_on = bool(int(self.p["loads"]) or self.p["loads_file"])
+        if int(self.p["maps"]) or self.p["maps_file"]:
+            from cosim.hull_maps import HullMaps
+            self.maps = HullMaps(hull)
+            self.maps_every = int(self.p["maps_every"]) or max(1, int(scene.output.csv_every))
+        self.loads_on = bool(int(self.p["loads"]) or self.p["loads_file"]
+                             or self.maps is not None)
         if self.loads_on:
             from models.hull_loads import load_columns, region_x
             ship = scene.ship
@@ -311,6 +334,11 @@ class RidgeForceElement(Component):
                 with open(self.p["loads_file"], "w", encoding="utf-8") as fh:
                     fh.write(",".join(["time"] + self.load_columns) + "\n")
                 self._write_loads_row()
+        if self.maps is not None:
+            self.maps.reset()
+            self.maps.observe(sim, self.structure)      # the initial contacts: a sample
+            if self.p["maps_file"]:
+                self.maps.save(self.p["maps_file"])
 
     def _loads_now(self) -> np.ndarray:
         """The loads at the last DEM step, in :attr:`load_columns` order (fx N, fz N, area m^2
@@ -403,8 +431,10 @@ class RidgeForceElement(Component):
                 f"parameter max_dem_steps)")
         n = max(1, math.ceil(steps))
         sub = dt / n
-        sim = self.sim
-        before = sim.save_state() if self.restore_on_refusal else None
+        sim, maps = self.sim, self.maps
+        before = ((sim.save_state(), maps.state() if maps is not None else None)
+                  if self.restore_on_refusal else None)
+        samples = maps.samples if maps is not None else 0
         previous_dt = sim.dt
         sim.dt = sub
         impulse = np.zeros(6)
@@ -434,6 +464,8 @@ class RidgeForceElement(Component):
                 impulse[3:] += moment * sub
                 if loads is not None:
                     loads += self._loads_now() * sub
+                if maps is not None and sim.step_count % self.maps_every == 0:
+                    maps.observe(sim, self.structure)
                 point, quat = nxt, quat_next
         except SimulationError as exc:
             self._roll_back(before, previous_dt)
@@ -453,11 +485,17 @@ class RidgeForceElement(Component):
             self.load_values = loads / dt
             if self.p["loads_file"]:
                 self._write_loads_row()
+        if maps is not None and self.p["maps_file"] and (maps.samples != samples
+                                                        or self._maps_restored):
+            maps.save(self.p["maps_file"])      # the file: the sums of this state
+            self._maps_restored = False
         return True
 
     def _roll_back(self, before, previous_dt) -> None:
         if before is not None:
-            self.sim.restore_state(before)
+            self.sim.restore_state(before[0])
+            if before[1] is not None:
+                self.maps.set_state(before[1])
         self.sim.dt = previous_dt
 
     # -- outputs and state -----------------------------------------------------------------
@@ -485,6 +523,8 @@ class RidgeForceElement(Component):
         state["element.values"] = np.array([self.values[k] for k in sorted(self.values)])
         state["element.time"] = float(self.time)
         state["element.dem_dt"] = float(self.sim.dt)
+        if self.maps is not None:
+            state.update({f"maps.{k}": v for k, v in self.maps.state().items()})
         return state
 
     def set_state(self, state: dict) -> None:
@@ -497,4 +537,11 @@ class RidgeForceElement(Component):
         for key, value in zip(sorted(self.values), np.asarray(state["element.values"])):
             self.values[key] = float(value)
         self.time = float(state["element.time"])
+        if self.maps is not None:
+            if "maps.samples" not in state:
+                raise ValueError("the state has no hull maps' sums, and this element samples "
+                                 "them (parameter maps or maps_file): a state of another "
+                                 "element")
+            self.maps.set_state({k[5:]: v for k, v in state.items() if k.startswith("maps.")})
+            self._maps_restored = True     # the next step rewrites maps_file with these sums
         self.refusal_reason = None

@@ -106,13 +106,16 @@ def add_parser(subparsers) -> None:
                            "columns ridge_fx_<name>, ridge_fz_<name> (N, on the ship, mean "
                            "over the step) and covered_area_<name> (m^2, the contact law's "
                            "overlap area of the touching pieces) to the CSV, after the totals "
-                           "(monolithic, cosim: from the ridge FMU's loads_file)")
+                           "(monolithic; cosim: from the ridge FMU's loads_file; not with "
+                           "--mode osp)")
     push.add_argument("--maps", type=Path, default=None, metavar="DIR",
-                      help="(implies --loads; monolithic) write maps of the time-averaged "
-                           "contact pressure and of the fraction of time each hull patch is "
-                           "covered, sampled at the output rows: <scene>_hull_maps.vtp (VTK "
-                           "cell data mean_pressure Pa, covered_fraction, mean_normal_force N; "
-                           "body frame) and <scene>_hull_maps.png (bottom and side) into DIR")
+                      help="(implies --loads) write maps of the time-averaged contact pressure "
+                           "and of the fraction of time each hull patch is covered, sampled "
+                           "every output.csv_every DEM steps: <scene>_hull_maps.vtp (VTK cell "
+                           "data mean_pressure Pa, covered_fraction, mean_normal_force N; body "
+                           "frame) and <scene>_hull_maps.png (bottom and side) into DIR "
+                           "(monolithic; cosim: sampled inside the ridge FMU and read from its "
+                           "maps_file; not with --mode osp)")
     add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
     parser.add_argument("--allow-large", action="store_true",
                         help="lift the limit on time steps (1e8 DEM steps: ship.max_time / "
@@ -233,11 +236,10 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"{'--views' if args.views is not None else '--animation'}: cannot be "
                        f"combined with continuing from the checkpoint {checkpoint} (the run "
                        f"before it is not in the views); run without it")
-    if args.maps is not None and args.mode != "monolithic":
-        raise CliError("--maps: only for --mode monolithic (it samples the DEM's contacts at "
-                       "the output rows); --loads gives the per-part columns in cosim too")
     if (args.loads or args.maps is not None) and args.mode == "osp":
-        raise CliError("--loads: not with --mode osp; use --mode cosim or monolithic")
+        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: not with --mode "
+                       f"osp (the ridge FMU's loads and maps files are not read back from "
+                       f"libcosim's runs); use --mode cosim or monolithic")
     if resuming and (args.loads or args.maps is not None):
         raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: cannot be "
                        f"combined with continuing from the checkpoint {checkpoint} (the rows "

@@ -169,12 +169,15 @@ def test_ship_maps_are_written_on_the_hull(ship_runs):
     assert cell["mean_normal_force"].sum() > 0
 
 
-def test_cosim_loads_come_from_the_ridge_fmu_file(tmp_path):
+def test_cosim_loads_and_maps_come_from_the_ridge_fmu_files(tmp_path, ship_runs):
+    """ridge ship --mode cosim --maps: the per-part columns from the ridge FMU's loads_file
+    sum to the total, and the maps, sampled inside the FMU and read from its maps_file, are
+    drawn on the same patches as the monolithic maps, of the same size."""
     from ridge_cli import main as cli
     from cosim.ship_run import read_ship_csv
     out = tmp_path / "ship.csv"
     assert cli.main(["ship", str(SCENE), "--mode", "cosim", "--step", "0.01", "--max-time",
-                     "0.22", "-q", "-o", str(out), "--loads"]) == 0
+                     str(T_END), "-q", "-o", str(out), "--maps", str(tmp_path / "maps")]) == 0
     c = read_ship_csv(out)
     parts = ("stern", "aft_body", "midbody", "forebody", "bow")
     assert np.max(np.abs(c["ridge_fx"])) > 0
@@ -182,10 +185,103 @@ def test_cosim_loads_come_from_the_ridge_fmu_file(tmp_path):
     assert np.allclose(sum(c[f"ridge_fx_{p}"] for p in parts), c["ridge_fx"], rtol=1e-8,
                        atol=1e-12)
     assert c["covered_area_bow"][-1] > 0
+    vtp = tmp_path / "maps" / "ship_small_hull_maps.vtp"
+    assert (tmp_path / "maps" / "ship_small_hull_maps.png").stat().st_size > 10_000
+    piece = ET.parse(vtp).getroot().find("PolyData/Piece")
+    cosim = {a.get("Name"): np.array(a.text.split(), dtype=float)
+             for a in piece.find("CellData")}
+    mono_piece = ET.parse(ship_runs[0].info["maps"]["vtk"]).getroot().find("PolyData/Piece")
+    mono = {a.get("Name"): np.array(a.text.split(), dtype=float)
+            for a in mono_piece.find("CellData")}
+    assert piece.get("NumberOfPolys") == mono_piece.get("NumberOfPolys")
+    assert cosim["covered_fraction"].max() > 0 and cosim["mean_pressure"].max() > 0
+    # the same maps up to the runs' difference: the co-simulated hull path differs by the
+    # coupling error and the FMU's DEM step is H/ceil(H/dt) (73 samples against 72); measured
+    # at 0.25 s: summed mean normal force +1.2 %, patch by patch 1.4 % (L1), covered fraction
+    # 2.5 % (L1). The exact comparison is the next test's.
+    for name, tol in (("mean_normal_force", 0.05), ("covered_fraction", 0.08)):
+        a, b = cosim[name], mono[name]
+        assert np.abs(a - b).sum() <= tol * np.abs(b).sum(), name
+
+
+def _drive_ridge(step_fn, n_steps: int, h: float, x0: float, vx: float) -> None:
+    """Step a ridge element or FMU along the straight path x = x0 + vx t (the other hull
+    inputs at their start values): ``step_fn(t, h, x_end)``."""
+    for k in range(n_steps):
+        step_fn(k * h, h, x0 + vx * (k + 1) * h)
+
+
+def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
+    """The ridge FMU's maps_file equals, bit for bit, the maps of an in-process ridge element
+    of the FMU's own resources (scene, ridge, hull) driven along the same hull path: the same
+    code sampling the same contacts, no second physics."""
+    import zipfile
+
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from cosim.hull_maps import HullMaps
+    from dem_core.scene import load_scene
+    from fmu_ridge.build import build_ridge_fmu, scene_input_start
+    from fmu_ridge.ridge_element import RidgeForceElement
+    scene = load_scene(SCENE)
+    fmu = build_ridge_fmu(SCENE, REPO_ROOT / "scenes" / "ridges" / "ship_small.npz",
+                          tmp_path / "Ridge.fmu")
+    unzip = tmp_path / "unzipped"
+    zipfile.ZipFile(fmu).extractall(unzip)
+    res = unzip / "resources"
+    start = scene_input_start(scene)
+    x0, vx, h, n = start["hull.x"], start["hull.vx"], 0.01, 22   # the bow meets it at 0.15 s
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip), instanceName="ridge",
+                      modelIdentifier=md.coSimulation.modelIdentifier)
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.setString([vr["maps_file"]], [str(tmp_path / "fmu_maps.npz")])
+    slave.setInteger([vr["maps_every"]], [7])
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+
+    def fmu_step(t, dt, x):
+        slave.setReal([vr["hull.x"]], [x])
+        slave.doStep(currentCommunicationPoint=t, communicationStepSize=dt)
+    _drive_ridge(fmu_step, n, h, x0, vx)
+    fx_fmu = slave.getReal([vr["force.fx"]])[0]
+    slave.terminate()
+    slave.freeInstance()
+
+    element = RidgeForceElement(scene_file=str(res / "scene.toml"),
+                                ridge_file=str(res / "ridge.npz"), hull_dir=str(res / "hull"),
+                                maps_every=7, maps_file=str(tmp_path / "element_maps.npz"))
+    for name, value in start.items():
+        element[name] = value
+    element.initialize(0.0)
+
+    def element_step(t, dt, x):
+        element["hull.x"] = x
+        assert element.step(t, dt)
+    _drive_ridge(element_step, n, h, x0, vx)
+    assert element["force.fx"] == fx_fmu and fx_fmu != 0.0        # the bow is in the rubble
+    a, b = HullMaps.load(tmp_path / "fmu_maps.npz"), HullMaps.load(tmp_path / "element_maps.npz")
+    assert a.samples == b.samples == 1 + element["dem_steps"] // 7
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.triangles, b.triangles)
+    assert np.array_equal(a.force_sum, b.force_sum) and a.force_sum.sum() > 0
+    assert np.array_equal(a.covered_count, b.covered_count) and a.covered_count.max() > 0
+    # the sums are in the element's state: a master that rolls back gets them back, and the
+    # file follows at the next step
+    state = element.get_state()
+    element_step(element.time, h, x0 + vx * (n + 1) * h)
+    assert element.maps.samples > b.samples
+    element.set_state(state)
+    assert element.maps.samples == b.samples
+    assert np.array_equal(element.maps.force_sum, b.force_sum)
+    element_step(element.time, h, x0 + vx * (n + 1) * h)
+    assert HullMaps.load(tmp_path / "element_maps.npz").samples == element.maps.samples
 
 
 @pytest.mark.parametrize("extra, message", [
-    (["--mode", "cosim", "--maps", "M"], "--maps: only for --mode monolithic"),
+    (["--mode", "osp", "--maps", "M"], "--maps: not with --mode osp"),
     (["--mode", "osp", "--loads"], "--loads: not with --mode osp"),
 ])
 def test_bad_load_options_are_refused_in_one_line(tmp_path, capsys, extra, message):
