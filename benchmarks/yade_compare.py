@@ -446,7 +446,8 @@ def run_yade(exe, scene, workdir, n_settle, steps, n_avg, damping, max_wall, tim
     return out
 
 
-def main(argv=None):
+def _parser():
+    """The command line (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=200, help="number of rubble pieces (>= 2)")
     ap.add_argument("--steps", type=int, default=200, help="timed steps (>= 1)")
@@ -477,7 +478,11 @@ def main(argv=None):
     ap.add_argument("--workdir", default=None,
                     help="folder for scene.json, yade_scene.py, result.json, ours.json and "
                          "the YADE state (default: a temporary folder, removed at the end)")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _check_args(ap, args):
+    """Refuses out-of-range options (argparse's error: message and exit status 2)."""
     if args.n < 2 or args.steps < 1 or args.settle < 0 or args.avg < 0:
         ap.error("need --n >= 2, --steps >= 1, --settle >= 0, --avg >= 0")
     if not args.layer_gap >= 0.0:
@@ -488,6 +493,57 @@ def main(argv=None):
         ap.error("--yade-damping must be in [0, 1)")
     if args.yade_max_wall > 0 and not args.workdir:
         ap.error("--yade-max-wall needs --workdir (where the state is kept between runs)")
+
+
+def _workdir(args, key):
+    """(workdir, TemporaryDirectory or None): --workdir, its earlier results dropped when they
+    were for another comparison (key.json), or a temporary folder."""
+    if not args.workdir:
+        tmp = tempfile.TemporaryDirectory(prefix="yade_compare_")
+        return tmp.name, tmp
+    workdir = args.workdir
+    os.makedirs(workdir, exist_ok=True)
+    key_file = os.path.join(workdir, "key.json")
+    old_key = None
+    if os.path.exists(key_file):
+        with open(key_file) as f:
+            old_key = json.load(f)
+    if old_key != key:   # another comparison: start afresh
+        for name in ("ours.json", "yade_state.bin.gz", "result.json"):
+            if os.path.exists(os.path.join(workdir, name)):
+                os.remove(os.path.join(workdir, name))
+        with open(key_file, "w") as f:
+            json.dump(key, f)
+    return workdir, None
+
+
+def _comparison(args, ours, theirs):
+    """The summary line: our figures against YADE's."""
+    return {
+        "ratio_particle_steps_per_s": round(ours["particle_steps_per_s"]
+                                            / theirs["particle_steps_per_s"], 2),
+        "n": args.n,
+        "mean_centroid_height_m": [ours["mean_centroid_height_m"],
+                                   theirs["mean_centroid_height_m"]],
+        "floor_load_over_weight": [ours["floor_load_over_weight"],
+                                   theirs["floor_load_over_weight"]],
+        "boundary_load_over_weight": [ours["boundary_load_over_weight"],
+                                      theirs["boundary_load_over_weight"]],
+        "potential_energy_J": [ours["potential_energy_J"], theirs["potential_energy_J"]],
+        "max_overlap_over_volume": [ours["max_overlap_over_volume"],
+                                    theirs["max_overlap_over_volume"]],
+        "max_piece_inside_fraction": [ours["max_piece_inside_fraction"],
+                                      theirs["max_piece_inside_fraction"]],
+        "layer_gap_m": args.layer_gap,
+        "pack_depth_m": args.pack_depth,
+        "yade_version": theirs.get("yade_version"),
+    }
+
+
+def main(argv=None):
+    ap = _parser()
+    args = ap.parse_args(argv)
+    _check_args(ap, args)
     exe = shutil.which(args.yade)
     if exe is None:
         sys.stderr.write(
@@ -506,24 +562,7 @@ def main(argv=None):
            "pack_depth": args.pack_depth,
            "yade_verlet_dist": scene["skin"], "settle_steps": n_settle, "steps": args.steps,
            "avg_steps": n_avg, "yade_damping": args.yade_damping}
-    tmp = None
-    if args.workdir:
-        workdir = args.workdir
-        os.makedirs(workdir, exist_ok=True)
-        key_file = os.path.join(workdir, "key.json")
-        old_key = None
-        if os.path.exists(key_file):
-            with open(key_file) as f:
-                old_key = json.load(f)
-        if old_key != key:   # another comparison: start afresh
-            for name in ("ours.json", "yade_state.bin.gz", "result.json"):
-                if os.path.exists(os.path.join(workdir, name)):
-                    os.remove(os.path.join(workdir, name))
-            with open(key_file, "w") as f:
-                json.dump(key, f)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="yade_compare_")
-        workdir = tmp.name
+    workdir, tmp = _workdir(args, key)
     try:
         ours_file = os.path.join(workdir, "ours.json")
         if os.path.exists(ours_file):        # a continued run: ours is already measured
@@ -546,25 +585,7 @@ def main(argv=None):
         return 3
     if not tmp and os.path.exists(ours_file):   # done: the next run measures both afresh
         os.remove(ours_file)
-    print(json.dumps({
-        "ratio_particle_steps_per_s": round(ours["particle_steps_per_s"]
-                                            / theirs["particle_steps_per_s"], 2),
-        "n": args.n,
-        "mean_centroid_height_m": [ours["mean_centroid_height_m"],
-                                   theirs["mean_centroid_height_m"]],
-        "floor_load_over_weight": [ours["floor_load_over_weight"],
-                                   theirs["floor_load_over_weight"]],
-        "boundary_load_over_weight": [ours["boundary_load_over_weight"],
-                                      theirs["boundary_load_over_weight"]],
-        "potential_energy_J": [ours["potential_energy_J"], theirs["potential_energy_J"]],
-        "max_overlap_over_volume": [ours["max_overlap_over_volume"],
-                                    theirs["max_overlap_over_volume"]],
-        "max_piece_inside_fraction": [ours["max_piece_inside_fraction"],
-                                      theirs["max_piece_inside_fraction"]],
-        "layer_gap_m": args.layer_gap,
-        "pack_depth_m": args.pack_depth,
-        "yade_version": theirs.get("yade_version"),
-    }))
+    print(json.dumps(_comparison(args, ours, theirs)))
     if not theirs["pass_through_ok"] or not ours["pass_through_ok"]:
         bad = [c["code"] for c in (ours, theirs) if not c["pass_through_ok"]]
         sys.stderr.write(f"yade_compare: pass-through check failed for {', '.join(bad)}: a "
