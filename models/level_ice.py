@@ -72,15 +72,41 @@ def _require(name: str, value: float, low: float, high: float, unit: str,
     return value
 
 
-def lindqvist(L, B, T, phi, alpha, h, v, sigma_b, E, nu, mu, rho_w, rho_i, g=9.81,
+@dataclass(frozen=True)
+class LindqvistHull:
+    """The hull of :func:`lindqvist` (SI): ``L`` waterline length [m], ``B`` beam [m], ``T``
+    draft [m], ``phi`` stem angle [rad], ``alpha`` waterline entrance angle [rad]."""
+
+    L: float
+    B: float
+    T: float
+    phi: float
+    alpha: float
+
+
+@dataclass(frozen=True)
+class LindqvistIce:
+    """The level ice of :func:`lindqvist` (SI): ``h`` thickness [m], ``sigma_b`` bending
+    strength [Pa], ``E`` Young's modulus [Pa], ``nu`` Poisson ratio [-], ``rho_i`` density
+    [kg/m³]."""
+
+    h: float
+    sigma_b: float
+    E: float
+    nu: float
+    rho_i: float
+
+
+def lindqvist(hull: LindqvistHull, ice: LindqvistIce, v, mu, rho_w, g=9.81,
               v_eps=DEFAULT_V_EPS) -> LindqvistResult:
     """Lindqvist (1989) level-ice resistance, source study eq. 19 with SPEC §2's R_c, R_b, R_s.
 
-    Parameters (SI): ``L`` waterline length [m], ``B`` beam [m], ``T`` draft [m], ``phi`` stem
-    angle [rad], ``alpha`` waterline entrance angle [rad], ``h`` ice thickness [m], ``v`` ship
-    speed [m/s] (any sign), ``sigma_b`` ice bending strength [Pa], ``E`` ice Young's modulus [Pa],
-    ``nu`` ice Poisson ratio [-], ``mu`` ice–hull friction coefficient [-], ``rho_w`` water and
-    ``rho_i`` ice density [kg/m³], ``g`` [m/s²], ``v_eps`` sign-regularisation speed [m/s].
+    Parameters (SI): ``hull`` (:class:`LindqvistHull`: L, B, T, phi, alpha), ``ice``
+    (:class:`LindqvistIce`: h, sigma_b, E, nu, rho_i), ``v`` ship speed [m/s] (any sign), ``mu``
+    ice–hull friction coefficient [-], ``rho_w`` water density [kg/m³], ``g`` [m/s²], ``v_eps``
+    sign-regularisation speed [m/s]. Each value is checked in the order L, B, T, phi, alpha, h,
+    v, sigma_b, E, nu, mu, rho_w, rho_i, g, v_eps; the first out of range raises ValueError
+    naming it.
 
         psi = atan(tan phi / sin alpha)
         R_c = ½ σ_b h² (tan φ + μ cos φ / cos ψ) / (1 − μ sin φ / cos ψ)
@@ -89,19 +115,19 @@ def lindqvist(L, B, T, phi, alpha, h, v, sigma_b, E, nu, mu, rho_w, rho_i, g=9.8
               + T cos φ cos ψ sqrt(1/sin²φ + 1/tan²α))]
         R_ice = [(R_c + R_b)(1 + 1.4 |v|/sqrt(g h)) + R_s (1 + 9.4 |v|/sqrt(g L))] tanh(v/v_eps)
     """
-    L = _require("L", L, 0.0, math.inf, "m", low_open=True)
-    B = _require("B", B, 0.0, math.inf, "m", low_open=True)
-    T = _require("T", T, 0.0, math.inf, "m", low_open=True)
-    phi = _require("phi", phi, 0.0, math.pi / 2, "rad", low_open=True, high_open=True)
-    alpha = _require("alpha", alpha, 0.0, math.pi / 2, "rad", low_open=True)
-    h = _require("h", h, 0.0, math.inf, "m", low_open=True)
+    L = _require("L", hull.L, 0.0, math.inf, "m", low_open=True)
+    B = _require("B", hull.B, 0.0, math.inf, "m", low_open=True)
+    T = _require("T", hull.T, 0.0, math.inf, "m", low_open=True)
+    phi = _require("phi", hull.phi, 0.0, math.pi / 2, "rad", low_open=True, high_open=True)
+    alpha = _require("alpha", hull.alpha, 0.0, math.pi / 2, "rad", low_open=True)
+    h = _require("h", ice.h, 0.0, math.inf, "m", low_open=True)
     v = _require("v", v, -math.inf, math.inf, "m/s")
-    sigma_b = _require("sigma_b", sigma_b, 0.0, math.inf, "Pa")
-    E = _require("E", E, 0.0, math.inf, "Pa", low_open=True)
-    nu = _require("nu", nu, 0.0, 0.5, "-", high_open=True)
+    sigma_b = _require("sigma_b", ice.sigma_b, 0.0, math.inf, "Pa")
+    E = _require("E", ice.E, 0.0, math.inf, "Pa", low_open=True)
+    nu = _require("nu", ice.nu, 0.0, 0.5, "-", high_open=True)
     mu = _require("mu", mu, 0.0, math.inf, "-")
     rho_w = _require("rho_w", rho_w, 0.0, math.inf, "kg/m3", low_open=True)
-    rho_i = _require("rho_i", rho_i, 0.0, rho_w, "kg/m3 (at most rho_w)")
+    rho_i = _require("rho_i", ice.rho_i, 0.0, rho_w, "kg/m3 (at most rho_w)")
     g = _require("g", g, 0.0, math.inf, "m/s2", low_open=True)
     v_eps = _require("v_eps", v_eps, 0.0, math.inf, "m/s", low_open=True)
 
@@ -166,19 +192,17 @@ class LevelIceResistance(SurgeResistance):
 
     def __init__(self, **params):
         super().__init__(**params)
-        p = self.p
         # Validate the whole parameter set once (e.g. mu too large for the angles).
-        lindqvist(p["length"], p["beam"], p["draft"], p["stem_angle"], p["entrance_angle"],
-                  p["ice_thickness"], 0.0, p["bending_strength"], p["ice_youngs_modulus"],
-                  p["ice_poisson_ratio"], p["friction"], p["water_density"], p["ice_density"],
-                  p["g"], p["v_eps"])
+        self.resistance(0.0)
 
     def resistance(self, v: float) -> float:
         p = self.p
-        return lindqvist(p["length"], p["beam"], p["draft"], p["stem_angle"], p["entrance_angle"],
-                         p["ice_thickness"], v, p["bending_strength"], p["ice_youngs_modulus"],
-                         p["ice_poisson_ratio"], p["friction"], p["water_density"],
-                         p["ice_density"], p["g"], p["v_eps"]).R_ice
+        hull = LindqvistHull(p["length"], p["beam"], p["draft"], p["stem_angle"],
+                             p["entrance_angle"])
+        ice = LindqvistIce(p["ice_thickness"], p["bending_strength"], p["ice_youngs_modulus"],
+                           p["ice_poisson_ratio"], p["ice_density"])
+        return lindqvist(hull, ice, v, p["friction"], p["water_density"], p["g"],
+                         p["v_eps"]).R_ice
 
 
 class FittedIceResistance(SurgeResistance):

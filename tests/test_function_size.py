@@ -32,7 +32,6 @@ KNOWN_EXCEPTIONS = {
     "dem_core/overlap.py::convex_overlap_kernel": "to take the polyhedra bundle, split in steps",
     "dem_core/overlap.py::halfspace_batch_kernel": "to take the polyhedra bundle",
     "dem_core/overlap.py::overlap_batch_kernel": "to take the polyhedra bundle",
-    "models/level_ice.py::lindqvist": "to take its ice and hull inputs as records",
 }
 
 

@@ -4,10 +4,18 @@ import math
 import numpy as np
 import pytest
 
-from models import FittedIceResistance, LevelIceResistance, OpenWaterResistance, lindqvist
+from models import FittedIceResistance, LevelIceResistance, OpenWaterResistance
+from models.level_ice import LindqvistHull, LindqvistIce
+from models.level_ice import lindqvist as _lindqvist
 
 CHECK = dict(L=100.0, B=20.0, T=7.0, phi=math.radians(30.0), alpha=math.radians(30.0), h=0.5,
              v=2.0, sigma_b=500e3, E=5e9, nu=0.3, mu=0.1, rho_w=1025.0, rho_i=900.0)
+
+
+def lindqvist(L, B, T, phi, alpha, h, v, sigma_b, E, nu, mu, rho_w, rho_i):
+    """models.level_ice.lindqvist from SPEC §2's named values."""
+    return _lindqvist(LindqvistHull(L, B, T, phi, alpha), LindqvistIce(h, sigma_b, E, nu, rho_i),
+                      v, mu, rho_w)
 
 
 def test_lindqvist_spec_check_values():
