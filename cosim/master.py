@@ -234,12 +234,12 @@ class Network:
     # -- running ---------------------------------------------------------------------------
     def run(self, t_end: float, step: float, *, coupling: str = "gauss-seidel",
             extrapolation: bool = False, tolerance: float | None = None,
-            monitor: dict | None = None, min_step: float | None = None,
-            max_step: float | None = None, progress=None, stop=None, watch=None,
-            t0: float = 0.0, observer=None) -> dict:
+            monitor: dict | None = None, step_bounds: tuple | None = None, progress=None,
+            stop=None, watch=None, t0: float = 0.0, observer=None) -> dict:
         """Initialise every FMU at ``t0`` and co-simulate to ``t_end`` (s); returns the recorded
         signals. ``step``: the fixed step, or the first step with ``tolerance``. ``monitor``:
-        {signal: scale} of the error-controlled step. ``progress(t)`` is called after each
+        {signal: scale} of the error-controlled step; ``step_bounds``: its (min_step, max_step)
+        s, either None for the default (step / 1024, 64 step). ``progress(t)`` is called after each
         accepted step; ``stop(row)`` (row: {recorded signal: value}) after each accepted step ends
         the run early when it returns True. ``watch``: {signal: scale} checked for instability
         (module docstring). ``observer(t, steps, network)`` is called once after the
@@ -259,6 +259,7 @@ class Network:
                 raise ValueError(f"tolerance = {tolerance!r} must be finite and > 0")
             if not monitor:
                 raise ValueError("tolerance: give the monitored signals {signal: scale}")
+        min_step, max_step = step_bounds if step_bounds is not None else (None, None)
         min_step = min_step if min_step is not None else step / 1024
         max_step = max_step if max_step is not None else step * 64
         unzip_dirs: dict = {}
