@@ -13,7 +13,7 @@ from dem_core.overlap import overlap
 from dem_core.quaternion import quaternion_from_euler_zyx, quaternion_to_matrix
 from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.world import WorldBuilder
-from tests.test_sleep import _press, _state_arrays, cube, pile
+from bodies import cube, pile, press, state_arrays
 
 SIDE = 0.02
 YOUNG = 9.09e4
@@ -88,15 +88,15 @@ def test_a_tolerance_nothing_meets_is_bit_identical_to_reuse_off():
     off.step(1500)
     never.step(1500)
     assert never.reused_pair_count == 0
-    for a, b in zip(_state_arrays(off), _state_arrays(never)):
+    for a, b in zip(state_arrays(off), state_arrays(never)):
         assert np.array_equal(a, b)
 
 
 def test_a_plate_pressing_a_pile_with_reuse_meets_the_same_resistance():
     _, exact = pile(0.0)
     _, reuse = pile(0.0, contact_reuse=0.05)
-    t_exact, f_exact = _press(exact)
-    t_reuse, f_reuse = _press(reuse)
+    t_exact, f_exact = press(exact)
+    t_reuse, f_reuse = press(reuse)
     np.testing.assert_array_equal(t_exact, t_reuse)
     assert reuse.reused_pair_count > 0
     peak = float(np.max(np.abs(f_exact)))
@@ -119,7 +119,7 @@ def test_save_and_restore_with_reuse_continue_bit_for_bit():
     _, again = pile(0.0, contact_reuse=0.05)
     again.restore_state(state)
     again.step(300)
-    for a, b in zip(_state_arrays(sim), _state_arrays(again)):
+    for a, b in zip(state_arrays(sim), state_arrays(again)):
         assert np.array_equal(a, b)
 
 
@@ -129,5 +129,5 @@ def test_reuse_is_thread_count_independent():
     _, two = pile(0.0, contact_reuse=0.05, threads=2)
     _plate_in_the_pile(one)
     _plate_in_the_pile(two)
-    for a, b in zip(_state_arrays(one), _state_arrays(two)):
+    for a, b in zip(state_arrays(one), state_arrays(two)):
         assert np.array_equal(a, b)

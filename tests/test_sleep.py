@@ -2,51 +2,8 @@
 carries its weight, a structure that hits a sleeping pile wakes it and meets the same resistance
 as without sleeping, and the sleep state survives a save/restore bit for bit."""
 import numpy as np
-import pytest
 
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
-
-G = 9.81
-SIDE = 0.02       # cube edge, m
-GAP = 0.001       # initial gap between cubes, m
-YOUNG = 9.09e4    # Table 8 ice, Pa
-
-
-def cube(a):
-    return np.array([[x, y, z] for x in (-a / 2, a / 2) for y in (-a / 2, a / 2)
-                     for z in (-a / 2, a / 2)])
-
-
-def pile(sleep_speed, *, with_plate=True, contact_reuse=0.0, threads=None):
-    """2 x 2 x 2 ice cubes dropped onto a floor (dry, strongly damped), and a steel-free
-    kinematic plate 2 cm above the pile's top, at rest; ``contact_reuse`` and ``threads`` are
-    the engine's (SimulationParameters)."""
-    wb = WorldBuilder()
-    for k in range(2):
-        for j in range(2):
-            for i in range(2):
-                wb.add_body(cube(SIDE), position=((i - 0.5) * (SIDE + GAP), (j - 0.5) * (SIDE + GAP),
-                                                  SIDE / 2 + GAP + k * (SIDE + GAP)),
-                            density=900.0, young_modulus=YOUNG, friction=0.5)
-    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=YOUNG, friction=0.5)
-    if with_plate:
-        top = 2 * SIDE + 3 * GAP
-        wb.add_structure([np.array([[x, y, z] for x in (-0.03, 0.03) for y in (-0.03, 0.03)
-                                    for z in (0.0, 0.01)])],
-                         position=(0.0, 0.0, top + 0.02), young_modulus=YOUNG, friction=0.5)
-    world = wb.build()
-    params = SimulationParameters(normal_damping=2.0, tangential_damping=1.0,
-                                  sleep_speed=sleep_speed, contact_reuse=contact_reuse,
-                                  threads=threads)
-    return world, Simulation(world, params, effects=("gravity", "damping", "friction",
-                                                     "ridge_contact"))
-
-
-def _state_arrays(sim):
-    w = sim.world
-    return [w.position, w.quaternion, w.velocity, w.omega_body, sim.force, sim.torque,
-            sim.pair_spring]
+from bodies import G, SIDE, pile, press, state_arrays
 
 
 def test_sleeping_with_no_sleeper_is_bit_identical_to_sleeping_off():
@@ -55,7 +12,7 @@ def test_sleeping_with_no_sleeper_is_bit_identical_to_sleeping_off():
     off.step(1500)
     never.step(1500)
     assert never.sleeping_count == 0
-    for a, b in zip(_state_arrays(off), _state_arrays(never)):
+    for a, b in zip(state_arrays(off), state_arrays(never)):
         assert np.array_equal(a, b)
 
 
@@ -79,24 +36,11 @@ def test_resting_pile_sleeps_and_its_frozen_contacts_still_carry_the_weight():
     assert abs(floor[0]) <= imbalance and abs(floor[1]) <= imbalance
 
 
-def _press(sim, depth_rate=0.05, duration=0.5):
-    """Drive the plate down at depth_rate m/s for ``duration`` s after the pile has rested;
-    returns (times, plate force z) sampled every 20 steps."""
-    sim.step(int(0.4 / sim.dt))
-    sim.set_structure_motion(0, velocity=(0.0, 0.0, -depth_rate))
-    times, forces = [], []
-    for _ in range(int(duration / sim.dt) // 20):
-        sim.step(20)
-        times.append(sim.time)
-        forces.append(sim.structure_wrench(0)[0][2])
-    return np.array(times), np.array(forces)
-
-
 def test_a_plate_pressing_a_sleeping_pile_wakes_it_and_meets_the_same_resistance():
     world, exact = pile(0.0)
     _, sleepy = pile(2e-3)
-    t_exact, f_exact = _press(exact)
-    t_sleep, f_sleep = _press(sleepy)
+    t_exact, f_exact = press(exact)
+    t_sleep, f_sleep = press(sleepy)
     np.testing.assert_array_equal(t_exact, t_sleep)
     peak = float(np.max(np.abs(f_exact)))
     assert peak > 0.5 * 8 * 900.0 * SIDE ** 3 * G    # the plate carries the pile's weight
@@ -120,6 +64,6 @@ def test_save_and_restore_with_sleeping_bodies_continue_bit_for_bit():
     _, again = pile(2e-3)
     again.restore_state(state)
     again.step(400)
-    for a, b in zip(_state_arrays(sim), _state_arrays(again)):
+    for a, b in zip(state_arrays(sim), state_arrays(again)):
         assert np.array_equal(a, b)
     assert np.array_equal(sim.sleeping, again.sleeping)
