@@ -94,14 +94,25 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
         resources = [work / "scene.toml", work / "ridge.npz", work / "hull"]
         if (work / "curves").exists():
             resources.append(work / "curves")
-        built = build_fmu(COMPONENT_PATH, out_dir, resources=resources,
-                          parameter_defaults={"scene_file": "scene.toml",
-                                              "ridge_file": "ridge.npz",
-                                              "hull_dir": "hull", "motion": motion},
-                          model_identifier=model_identifier,
-                          input_start=scene_input_start(scene),
-                          default_experiment=(0.0, scene.ship.max_time, DEFAULT_STEP),
-                          embed_code=embed_code)
-    if built != target:
-        built.replace(target)
+        staging = None
+        if target.name != f"{model_identifier}.fmu":
+            # build_fmu names the file after the identifier: built in a folder of its own next
+            # to the target, so that a <model_identifier>.fmu beside it is left alone (it was
+            # replaced, then moved onto the target)
+            out_dir.mkdir(parents=True, exist_ok=True)
+            staging = Path(tempfile.mkdtemp(prefix=".ridge_fmu_", dir=out_dir))
+        try:
+            built = build_fmu(COMPONENT_PATH, staging or out_dir, resources=resources,
+                              parameter_defaults={"scene_file": "scene.toml",
+                                                  "ridge_file": "ridge.npz",
+                                                  "hull_dir": "hull", "motion": motion},
+                              model_identifier=model_identifier,
+                              input_start=scene_input_start(scene),
+                              default_experiment=(0.0, scene.ship.max_time, DEFAULT_STEP),
+                              embed_code=embed_code)
+            if built != target:
+                built.replace(target)
+        finally:
+            if staging is not None:
+                shutil.rmtree(staging, ignore_errors=True)
     return target

@@ -336,3 +336,37 @@ def test_two_interrupts_during_a_build_leave_no_temporary_folder(tmp_path):
     assert stderr.strip().splitlines() == ["ridge fmus: interrupted; nothing written"], stderr
     assert list(tmp.iterdir()) == []
     assert not out.exists() or list(out.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------
+def _scene_with_its_ridge():
+    from dem_core.scene import load_scene
+    from ridge_cli.cmd_ship import shipped_ridge
+
+    scene_path = REPO / "scenes" / "ship_small.toml"
+    return scene_path, shipped_ridge(load_scene(scene_path))
+
+
+def test_an_embedded_ridge_fmu_carries_the_three_packages(tmp_path):
+    """``ridge fmu --embed-code``: fmu_ridge, models and dem_core in the resources, the source
+    folder not in the declaration; written as -o names it while a Ridge.fmu built before in the
+    same folder stays as it was (before, a build to another name replaced Ridge.fmu, then
+    moved it onto the target)."""
+    from ridge_cli.main import main
+
+    scene, ridge = _scene_with_its_ridge()
+    assert main(["fmu", str(scene), "--ridge", str(ridge), "-o", str(tmp_path / "Ridge.fmu")]) == 0
+    first = (tmp_path / "Ridge.fmu").read_bytes()
+    assert main(["fmu", str(scene), "--ridge", str(ridge), "-o", str(tmp_path / "Embedded.fmu"),
+                 "--embed-code"]) == 0
+    assert (tmp_path / "Ridge.fmu").read_bytes() == first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["Embedded.fmu", "Ridge.fmu"]
+    with zipfile.ZipFile(tmp_path / "Embedded.fmu") as archive:
+        names = archive.namelist()
+        declared = archive.read(f"resources/{ENVIRONMENT_FILE}").decode().splitlines()
+    for module in ("fmu_ridge/ridge_element.py", "models/fmu_runtime.py", "dem_core/forces.py"):
+        assert f"resources/{module}" in names
+    assert not any("__pycache__" in name for name in names)
+    assert "embedded dem_core,fmu_ridge,models" in declared and str(REPO) not in declared
+    guids = {read_model_description(str(tmp_path / n)).guid for n in ("Ridge.fmu", "Embedded.fmu")}
+    assert len(guids) == 2
