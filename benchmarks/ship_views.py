@@ -176,7 +176,6 @@ def _loads_timing(common: list[str], out: Path, repeat: int) -> bool:
 
 def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> None:
     """Accounting off vs on (and the maps sampled) in one process (module docstring)."""
-    from cosim.hull_maps import HullMaps
     from dem_core.ridgefile import load_ridge
     from dem_core.scene import load_scene
     from fmu_ridge.ridge_element import RidgeForceElement
@@ -185,18 +184,17 @@ def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> No
     ridge = load_ridge(shipped_ridge(scene))
     x0, y0, z0 = scene.ship.initial_position
     vx = scene.ship.initial_velocity[0]
-    elements, maps = [], None
-    for loads in (0, 1):
-        e = RidgeForceElement.from_scene(scene, ridge, loads=loads)
+    elements = []
+    every = max(1, int(scene.output.csv_every))
+    for maps in (0, 1):   # maps: the loads too, and the maps sampled by the element
+        e = RidgeForceElement.from_scene(scene, ridge, maps=maps, maps_every=every)
         e.prepare()
         for name, value in (("hull.x", x0), ("hull.y", y0), ("hull.z", z0), ("hull.vx", vx)):
             e[name] = value
         e.initialize(0.0)
         elements.append(e)
-    maps = HullMaps(elements[1].hull)
     dt = elements[0].dem_dt_max
     steps = int(max_time / dt)
-    every = max(1, int(scene.output.csv_every))
     spent = [0.0, 0.0]
     for start in range(0, steps, block):
         for i, e in enumerate(elements):
@@ -204,8 +202,6 @@ def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> No
             for k in range(start, min(start + block, steps)):
                 e["hull.x"] = x0 + vx * (k + 1) * dt
                 e.step(k * dt, dt)
-                if i == 1 and (k + 1) % every == 0:
-                    maps.observe(e.sim, e.structure)
             spent[i] += time.perf_counter() - t0
     same = elements[0]["force.fx"] == elements[1]["force.fx"]
     print(f"  in one process, {steps} DEM steps in blocks of {block}: off {spent[0]:.2f} s, "

@@ -130,17 +130,20 @@ class HullMaps:
         owner = np.repeat(np.arange(n), counts)
         facing = np.einsum("ij,ij->i", self.normal[idx], normals[owner]) >= _COS_NORMAL
         idx, owner = idx[facing], owner[facing]
-        lonely = np.setdiff1d(np.arange(n), owner)       # no patch near and facing: the nearest
+        placed = np.zeros(n, dtype=bool)
+        placed[owner] = True
+        lonely = np.flatnonzero(~placed)       # no patch near and facing: the nearest
         if lonely.size:
             idx = np.concatenate([idx, self._tree.query(points[lonely])[1].astype(np.int64)])
             owner = np.concatenate([owner, lonely])
         share = self.area[idx]
         total = np.bincount(owner, weights=share, minlength=n)
-        self.force_sum += np.bincount(idx, weights=normal_force[owner] * share / total[owner],
-                                      minlength=self.area.size)
-        hit = np.zeros(self.area.size, dtype=bool)
-        hit[idx] = True
-        self.covered_count += hit
+        # only the touched patches (a few dozen of thousands): the same sums, bit for bit, as
+        # adding a full-length bincount
+        touched, which = np.unique(idx, return_inverse=True)
+        self.force_sum[touched] += np.bincount(which, weights=normal_force[owner] * share
+                                               / total[owner], minlength=touched.size)
+        self.covered_count[touched] += 1
 
     def fields(self) -> dict:
         """The maps as cell arrays: mean_pressure Pa, covered_fraction -, mean_normal_force N."""
