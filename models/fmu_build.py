@@ -61,24 +61,26 @@ _MODEL = "{model}"
 
 
 def _declared(resources):
-    """(file found, folders, [(distribution, version, [module, ...])], [embedded package])."""
-    folders, requirements, embedded = [], [], []
+    """(file found, folders, [(distribution, version, [module, ...])], [embedded package],
+    the embedded code's digest)."""
+    folders, requirements, embedded, code = [], [], [], ""
     try:
         with open(_os.path.join(resources, _ENV_FILE), encoding="utf-8") as handle:
             lines = handle.read().splitlines()
     except OSError:
-        return False, folders, requirements, embedded
+        return False, folders, requirements, embedded, code
     for line in lines:
         words = line.split()
         if not words or line.startswith("#"):
             continue
         if words[0] == "requires" and len(words) == 4:
             requirements.append((words[1], words[2], words[3].split(",")))
-        elif words[0] == "embedded" and len(words) == 2:
+        elif words[0] == "embedded" and len(words) in (2, 3):
             embedded.extend(words[1].split(","))
+            code = words[2] if len(words) == 3 and words[2].isalnum() else ""
         else:
             folders.append(line)
-    return True, folders, requirements, embedded
+    return True, folders, requirements, embedded, code
 
 
 def _same_release(found, built):
@@ -91,7 +93,7 @@ def _add_environment(resources):
     import importlib.metadata
     import importlib.util
 
-    found, folders, requirements, embedded = _declared(resources)
+    found, folders, requirements, embedded, code = _declared(resources)
     problems = [] if found else ["resources/" + _ENV_FILE + " is missing"]
     override = _os.environ.get(_ENV_VAR)
     if override is not None:
@@ -113,9 +115,10 @@ def _add_environment(resources):
         first_site = next((i for i, path in enumerate(rest) if "site-packages" in path), len(rest))
         _sys.path[:] = rest[:first_site] + added + rest[first_site:]
     if embedded:  # the project's code carried in resources/ comes before any other copy
-        while resources in _sys.path:
-            _sys.path.remove(resources)
-        _sys.path.insert(0, resources)
+        folder = _stable_code_folder(resources, embedded, code)
+        while folder in _sys.path:
+            _sys.path.remove(folder)
+        _sys.path.insert(0, folder)
     for distribution, version, modules in requirements:
         try:
             absent = [name for name in modules if importlib.util.find_spec(name) is None]
@@ -135,6 +138,52 @@ def _add_environment(resources):
     return problems, embedded
 
 
+def _cache_bases():
+    """Where the FMU may keep per-user files: $XDG_CACHE_HOME (default ~/.cache), then the
+    temp folder."""
+    import tempfile
+
+    user = _os.environ.get("XDG_CACHE_HOME") or _os.path.join(_os.path.expanduser("~"), ".cache")
+    return [user, tempfile.gettempdir()]
+
+
+def _stable_code_folder(resources, packages, code):
+    """The embedded packages at a path that stays the same from one load to the next: numba
+    keys its cache by the source files' path and time, and hosts unpack an FMU into a new
+    temporary folder each time (the embedded ridge FMU compiled its kernels anew at every
+    load).  A per-user copy, <cache>/ice-ridge-dem/code/<digest of the code>, made once (a
+    folder renamed into place: two processes at once make one); resources/ itself where no
+    such copy can be made."""
+    import shutil
+    import tempfile
+
+    if not code:
+        return resources
+    for base in _cache_bases():
+        root = _os.path.join(base, "ice-ridge-dem", "code")
+        target = _os.path.join(root, code)
+        if all(_os.path.isdir(_os.path.join(target, name)) for name in packages):
+            return target
+        try:
+            _os.makedirs(root, exist_ok=True)
+            staging = tempfile.mkdtemp(prefix="." + code + "-", dir=root)
+            try:
+                for name in packages:
+                    shutil.copytree(_os.path.join(resources, name), _os.path.join(staging, name),
+                                    ignore=shutil.ignore_patterns("__pycache__"))
+                try:
+                    _os.rename(staging, target)
+                except OSError:
+                    pass  # another process made it first
+            finally:
+                shutil.rmtree(staging, ignore_errors=True)
+        except OSError:
+            continue
+        if all(_os.path.isdir(_os.path.join(target, name)) for name in packages):
+            return target
+    return resources
+
+
 def _use_a_user_numba_cache():
     """numba writes the machine code of its cache=True functions next to their sources by
     default: into the installed package (read-only, or not the FMU's to write).  A per-user
@@ -143,10 +192,7 @@ def _use_a_user_numba_cache():
     host's choice when it imported numba already (numba reads its settings at import)."""
     if "NUMBA_CACHE_DIR" in _os.environ or "numba" in _sys.modules:
         return
-    import tempfile
-
-    user = _os.environ.get("XDG_CACHE_HOME") or _os.path.join(_os.path.expanduser("~"), ".cache")
-    for base in (user, tempfile.gettempdir()):
+    for base in _cache_bases():
         folder = _os.path.join(base, "ice-ridge-dem", "numba")
         existing = folder  # created by numba on its first write, not here
         while not _os.path.exists(existing) and _os.path.dirname(existing) != existing:
@@ -359,7 +405,8 @@ def environment_declaration(component_path: str, embed_code: bool = False) -> st
     for distribution, module in THIRD_PARTY:
         lines.append(f"requires {distribution} {_distribution_version(distribution)} {module}")
     if embed_code:
-        lines.append(f"embedded {','.join(packages)}")
+        # the digest names the per-user copy the FMU runs (a stable path for numba's cache)
+        lines.append(f"embedded {','.join(packages)} {code_digest(component_path).hex()[:32]}")
     else:
         version = _distribution_version(PROJECT_DISTRIBUTION)
         lines.append(f"requires {PROJECT_DISTRIBUTION} {version} {','.join(packages)}")
@@ -431,9 +478,11 @@ def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[s
     * ``default_experiment``: (start, stop, step) s of the modelDescription's
       ``DefaultExperiment`` (default :data:`models.fmu_runtime.DEFAULT_EXPERIMENT`).
     * ``embed_code``: copy the project packages the FMU runs (:func:`project_packages`:
-      models, dem_core and the component's own; sources and package data) into its resources,
-      first on the FMU's ``sys.path``; the environment then declares only the third-party
-      packages (numpy, numba, scipy) and their folders.
+      models, dem_core and the component's own; sources and package data) into its resources;
+      the environment then declares only the third-party packages (numpy, numba, scipy) and
+      their folders.  At its first load the FMU copies them once to a per-user folder named by
+      their digest and runs them from there, first on ``sys.path`` (a stable path for numba's
+      cache).
     * A component class may provide ``fmu_build_resources(directory, parameter_start) -> dict``
       to write files it needs into the FMU's resources at build time and return parameter start
       values pointing at them (the Hydrostatics table); explicit ``parameter_defaults`` win.

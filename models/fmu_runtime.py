@@ -22,8 +22,8 @@ component from the ``ice-ridge-dem`` package of the Python environment that buil
 (``RIDGE_FMU_PYTHONPATH`` replaces them), the packages the FMU imports with their versions at
 build time; the script checks it at fmi2Instantiate (one fmi2Error message naming what is
 missing) and points numba's cache at a per-user folder before numba is imported.  Built with
-``embed_code`` the FMU carries the project packages it runs in its resources, first on
-``sys.path``.  The GUID hashes the project code it runs, embedded or not.  On Linux the FMU binary is a small native shim around pythonfmu's,
+``embed_code`` the FMU carries the project packages it runs in its resources and runs a
+per-user copy of them named by their digest, first on ``sys.path``.  The GUID hashes the project code it runs, embedded or not.  On Linux the FMU binary is a small native shim around pythonfmu's,
 bound to the building interpreter's libpython (:mod:`models.fmu_native`), so C/C++ hosts load
 it, get the FMI statuses right and exit cleanly.
 

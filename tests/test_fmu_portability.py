@@ -122,7 +122,8 @@ def test_the_declaration_names_folders_packages_and_versions(fmus):
         assert f"requires {name} {version(name)} {name}" in plain
         assert f"requires {name} {version(name)} {name}" in embedded
     assert f"requires ice-ridge-dem {version('ice-ridge-dem')} dem_core,models" in plain
-    assert "embedded dem_core,models" in embedded and str(REPO) not in embedded
+    assert any(line.startswith("embedded dem_core,models ") for line in embedded)
+    assert str(REPO) not in embedded
 
 
 # ------------------------------------------------------------------------------------------
@@ -260,15 +261,17 @@ def _third_party_only(folder: Path) -> Path:
 
 def test_an_embedded_code_fmu_runs_without_the_source_tree(fmus, tmp_path):
     """A fresh Python without its site-packages (-S), the third-party packages from a folder
-    that does not hold the project: the embedded-code FMU runs from its own copy of the code
-    (module files inside the FMU) and gives the plain FMU's outputs bit for bit; the plain FMU
-    cannot start there and says so."""
+    that does not hold the project: the embedded-code FMU runs its own code -- copied once from
+    its resources to <cache>/ice-ridge-dem/code/<digest>, the same path at every load so that
+    numba's cache (keyed by the sources' path) serves the next load -- and gives the plain
+    FMU's outputs bit for bit; the plain FMU cannot start there and says so."""
     site = _third_party_only(tmp_path / "site")
     script = tmp_path / "run_fmu.py"
     script.write_text(_RUN_FMU)
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    cache = tmp_path / "xdg"
     env.update({"PYTHONPATH": str(site), ENVIRONMENT_VARIABLE: str(site),
-                "NUMBA_NUM_THREADS": "1"})
+                "NUMBA_NUM_THREADS": "1", "XDG_CACHE_HOME": str(cache)})
 
     def run(fmu, environment):
         return subprocess.run([sys.executable, "-S", str(script), str(fmu)], capture_output=True,
@@ -277,7 +280,10 @@ def test_an_embedded_code_fmu_runs_without_the_source_tree(fmus, tmp_path):
     embedded = run(fmus["embedded"], env)
     assert embedded.returncode == 0, embedded.stderr[-3000:]
     rows, origin = embedded.stdout.strip().splitlines()[-2:]
-    assert "/resources/models/__init__.py" in origin and str(REPO) not in origin
+    (code,) = (cache / "ice-ridge-dem" / "code").iterdir()
+    assert origin == f"models from {code / 'models' / '__init__.py'}"
+    again = run(fmus["embedded"], env)  # unpacked anew by fmpy: the same copy of the code
+    assert again.stdout.strip().splitlines()[-2:] == [rows, origin]
     plain = run(fmus["plain"], {k: v for k, v in env.items() if k != ENVIRONMENT_VARIABLE}
                 | {"PYTHONPATH": f"{site}{os.pathsep}{REPO}"})
     assert plain.returncode == 0, plain.stderr[-3000:]
@@ -367,6 +373,7 @@ def test_an_embedded_ridge_fmu_carries_the_three_packages(tmp_path):
     for module in ("fmu_ridge/ridge_element.py", "models/fmu_runtime.py", "dem_core/forces.py"):
         assert f"resources/{module}" in names
     assert not any("__pycache__" in name for name in names)
-    assert "embedded dem_core,fmu_ridge,models" in declared and str(REPO) not in declared
+    assert any(line.startswith("embedded dem_core,fmu_ridge,models ") for line in declared)
+    assert str(REPO) not in declared
     guids = {read_model_description(str(tmp_path / n)).guid for n in ("Ridge.fmu", "Embedded.fmu")}
     assert len(guids) == 2
