@@ -143,9 +143,11 @@ def kick_kernel(dynamic_bodies, quaternion, velocity, omega_body, inverse_mass, 
 
 @nb.njit(cache=True)
 def advance_structures_kernel(struct_position, struct_quaternion, struct_velocity, struct_omega,
-                              dt, body_struct, body_rel_position, body_rel_quaternion,
-                              kinematic_bodies, position, quaternion, velocity, omega_body):
-    """Move prescribed-motion structures by dt and place their subpart bodies.
+                              dt, parts, kinematic_bodies, state):
+    """Move prescribed-motion structures by dt and place their subpart bodies ``kinematic_bodies``.
+    parts: (body_struct (B,) int, body_rel_position (B, 3) m, body_rel_quaternion (B, 4)), each
+    body's structure and pose in it; state: :class:`~dem_core.forces.BodyArrays` (position,
+    quaternion, velocity, omega_body written).
 
     A structure s has a pose (struct_position (S,3) m, struct_quaternion (S,4)) and a world
     velocity / angular velocity (struct_velocity, struct_omega, (S,3)) held constant over the step:
@@ -153,6 +155,11 @@ def advance_structures_kernel(struct_position, struct_quaternion, struct_velocit
     Subpart body b: x_b = X + R(Q) r_b, q_b = Q ⊗ q_rel_b, v_b = V + ω × (x_b - X),
     omega_body_b = R(q_b)^T ω.
     """
+    body_struct, body_rel_position, body_rel_quaternion = parts
+    position = state.position
+    quaternion = state.quaternion
+    velocity = state.velocity
+    omega_body = state.omega_body
     dq = np.empty(4)
     tmp = np.empty(4)
     for s in range(struct_position.shape[0]):

@@ -361,9 +361,9 @@ class Simulation:
     def _place_structures(self, dt):
         w = self.world
         advance_structures_kernel(w.struct_position, w.struct_quaternion, w.struct_velocity,
-                                  w.struct_omega, dt, w.body_struct, w.body_rel_position,
-                                  w.body_rel_quaternion, self._kinematic_ids, w.position,
-                                  w.quaternion, w.velocity, w.omega_body)
+                                  w.struct_omega, dt,
+                                  (w.body_struct, w.body_rel_position, w.body_rel_quaternion),
+                                  self._kinematic_ids, self._body_arrays())
 
     def _set_pairs(self, pa, pb, old_keys=None, old_spring=None):
         n = self.world.n_bodies

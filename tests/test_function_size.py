@@ -27,7 +27,6 @@ KNOWN_EXCEPTIONS = {
     "dem_core/ridge_creation.py::_total_overlap_kernel":
         "creation's overlap kernel still takes loose arrays: to take the engine's bundles",
     # the engine's kernels and the remaining long functions, folded one family per commit
-    "dem_core/integrate.py::advance_structures_kernel": "to take the engine's bundles",
     "dem_core/overlap.py::convex_overlap_kernel": "to take the polyhedra bundle, split in steps",
     "dem_core/overlap.py::halfspace_batch_kernel": "to take the polyhedra bundle",
     "dem_core/overlap.py::overlap_batch_kernel": "to take the polyhedra bundle",
