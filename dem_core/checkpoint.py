@@ -16,6 +16,7 @@ Checkpoints carry no physics of their own: a continued run is the same run.
 from __future__ import annotations
 
 import hashlib
+import time as _time
 import zipfile
 from pathlib import Path
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from .atomic import atomic_path
 
-__all__ = ["CheckpointError", "fingerprint", "save_checkpoint", "load_checkpoint",
+__all__ = ["CheckpointError", "LongRun", "fingerprint", "save_checkpoint", "load_checkpoint",
            "read_checkpoint", "remove_stale_temporaries"]
 
 FORMAT = "ice-ridge-dem checkpoint"
@@ -187,3 +188,54 @@ def load_checkpoint(path, kind: str, inputs_fingerprint: str) -> tuple[dict, dic
         raise CheckpointError(f"{path}: checkpoint of a run with other inputs (the scene or "
                               "the ridge changed since it was written); delete it to start over")
     return _split(entries)
+
+
+class LongRun:
+    """The checkpoint side of a long run (ridge build, punch, ship run): resume, periodic saves
+    every ``interval`` s of wall time, the save and stop on Ctrl-C or SIGTERM, the wall time
+    across resumes. ``path`` None: no checkpoint (then only the interrupt is taken and the wall
+    time counted). ``kind`` and ``key`` (:func:`fingerprint` of the run's inputs) as in
+    :func:`save_checkpoint`. The run supplies ``save_state()`` -> (sim_state, run_arrays);
+    ``run_arrays["wall_time"]`` is set here."""
+
+    def __init__(self, path, kind: str, key: str | None, interval: float,
+                 save_state=None):
+        self.path, self.kind, self.key, self.interval = path, kind, key, float(interval)
+        self.save_state = save_state
+        self.wall_start = _time.perf_counter()
+        self.wall_before = 0.0
+        self.last_save = self.wall_start
+
+    def resume(self) -> tuple[dict, dict] | None:
+        """(sim_state, run_arrays) of an existing checkpoint of these inputs (its wall time
+        counted from here on), or None when there is none to continue."""
+        if self.path is None or not Path(self.path).exists():
+            return None
+        state, run = load_checkpoint(self.path, self.kind, self.key)
+        if "wall_time" in run:
+            self.wall_before = float(run["wall_time"])
+        return state, run
+
+    def wall_time(self) -> float:
+        """s of wall time of the whole run, earlier processes included."""
+        return self.wall_before + _time.perf_counter() - self.wall_start
+
+    def save(self) -> None:
+        """Save the checkpoint now (nothing without a path)."""
+        if self.path is None:
+            return
+        sim_state, run = self.save_state()
+        run = dict(run, wall_time=np.float64(self.wall_time()))
+        save_checkpoint(self.path, self.kind, self.key, sim_state, run)
+        self.last_save = _time.perf_counter()
+
+    def check(self, time: float) -> None:
+        """At a consistent state: save when the interval is up; on Ctrl-C or SIGTERM (inside
+        :func:`dem_core.limits.deferred_interrupt`) save and raise
+        :class:`dem_core.limits.RunInterrupted` at simulated ``time`` s."""
+        from .limits import RunInterrupted, interrupt_requested
+        if self.path is not None and _time.perf_counter() - self.last_save >= self.interval:
+            self.save()
+        if interrupt_requested():
+            self.save()
+            raise RunInterrupted(time, self.path)

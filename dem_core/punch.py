@@ -44,7 +44,6 @@ Set-up (choices the source leaves open are marked "assumed"):
 from __future__ import annotations
 
 import math
-import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -244,11 +243,15 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     row with :class:`dem_core.limits.RunInterrupted`, after saving the checkpoint (if any).
     Non-finite output rows raise SimulationError.
     """
-    from .checkpoint import load_checkpoint, save_checkpoint
+    from .checkpoint import LongRun
     from .errors import SimulationError
-    from .limits import RunInterrupted, check_steps, interrupt_requested
+    from .limits import check_steps
 
-    wall_start = _time.perf_counter()
+    long_run = LongRun(checkpoint, "punch",
+                       punch_fingerprint(scene, ridge) if checkpoint is not None else None,
+                       checkpoint_interval, save_state=lambda: (
+                           sim.save_state(),
+                           {k: np.asarray(v, dtype=float) for k, v in rows.items()}))
     schedule = punch_schedule(scene, ridge)
     end_time = schedule.end_time if max_time is None else min(schedule.end_time, max_time)
     world, s, planes, verts = _punch_world(scene, ridge, schedule)
@@ -262,24 +265,13 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     punch_body = int(world.kinematic_bodies[0])
     rows = {k: [] for k in _ROWS}
     resumed_from = None
-    wall_before = 0.0
-    if checkpoint is not None:
-        from pathlib import Path
-        key = punch_fingerprint(scene, ridge)
-        if Path(checkpoint).exists():
-            state, run = load_checkpoint(checkpoint, "punch", key)
-            sim.restore_state(state)
-            rows = {k: [float(x) for x in run[k]] for k in _ROWS}
-            wall_before = float(run["wall_time"])
-            resumed_from = sim.time
-            if progress is not None and hasattr(progress, "continued_from"):
-                progress.continued_from(sim.time, sim.step_count)
-
-    def save():
-        if checkpoint is not None:
-            run = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
-            run["wall_time"] = np.float64(wall_before + _time.perf_counter() - wall_start)
-            save_checkpoint(checkpoint, "punch", key, sim.save_state(), run)
+    saved = long_run.resume()
+    if saved is not None:
+        sim.restore_state(saved[0])
+        rows = {k: [float(x) for x in saved[1][k]] for k in _ROWS}
+        resumed_from = sim.time
+        if progress is not None and hasattr(progress, "continued_from"):
+            progress.continued_from(sim.time, sim.step_count)
 
     def write_vtk():
         if vtk_series is None:
@@ -306,7 +298,6 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     if vtk_every > 0:
         next_vtk = (sim.step_count // vtk_every + 1) * vtk_every
     total_steps = int(math.floor(end_time / dt + 1e-9))
-    last_save = _time.perf_counter()
     while sim.step_count < total_steps:
         n_steps = min(every, total_steps - sim.step_count)
         t_before = sim.time
@@ -326,13 +317,8 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
         if next_vtk is not None and sim.step_count >= next_vtk:
             write_vtk()
             next_vtk += vtk_every
-        if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
-            save()
-            last_save = _time.perf_counter()
-        if interrupt_requested():
-            save()
-            raise RunInterrupted(sim.time, checkpoint)
-    save()
+        long_run.check(sim.time)
+    long_run.save()
     columns = net_force_columns(scene, schedule, rows)
     for name, values in columns.items():
         bad = np.flatnonzero(~np.isfinite(values))
@@ -344,7 +330,7 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     info = dict(scene=scene.name, dt=dt, steps=sim.step_count, simulated_time=sim.time,
                 n_particles=int(world.dynamic_bodies.size), keel_depth=schedule.keel_depth,
                 start_z=schedule.start_z, end_depth=schedule.end_depth,
-                wall_time=wall_before + _time.perf_counter() - wall_start, weight=weight,
+                wall_time=long_run.wall_time(), weight=weight,
                 resumed_from=resumed_from,
                 planes=sorted(planes), time_shares=sim.time_shares())
     return PunchResult(columns=columns, info=info)

@@ -17,7 +17,6 @@ writes the ridge file; it keeps the names other modules import from it.
 """
 from __future__ import annotations
 
-import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,36 +73,26 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     check (every few steps) with :class:`dem_core.limits.RunInterrupted`, after saving the
     checkpoint when one is asked for. Non-finite profile statistics raise SimulationError.
     """
-    from .limits import RunInterrupted, interrupt_requested
+    from .checkpoint import LongRun, fingerprint
 
-    wall_start = _time.perf_counter()
+    long_run = LongRun(checkpoint, "ridge build", None, checkpoint_interval,
+                       save_state=lambda: (creation.sim.save_state(), creation_checkpoint(
+                           creation, state, long_run.wall_time())))
     creation, state = creation_init(scene, seed=seed, orientation=orientation, max_time=max_time,
                                     n_particles=n_particles, allow_large=allow_large, log=log)
     c, r = scene.creation, scene.ridge
-
-    def save_checkpoint_now():
-        from .checkpoint import save_checkpoint
-        run = creation_checkpoint(creation, state,
-                                  state.wall_time + _time.perf_counter() - wall_start)
-        save_checkpoint(checkpoint, "ridge build", checkpoint_key, creation.sim.save_state(), run)
-
-    resumed = False
     if checkpoint is not None:
-        from pathlib import Path
-
-        from .checkpoint import fingerprint, load_checkpoint
-        checkpoint_key = fingerprint("ridge build", scene, creation.seed, orientation,
-                                     creation.max_time, n_particles)
-        if Path(checkpoint).exists():
-            state = creation_restore(creation, *load_checkpoint(checkpoint, "ridge build",
-                                                                checkpoint_key))
-            resumed = True
-            if progress is not None and hasattr(progress, "continued_from"):
-                progress.continued_from(creation.sim.time, creation.sim.step_count)
-            if log:
-                log(f"t = {creation.sim.time:.3f} s: continuing from checkpoint {checkpoint} "
-                    f"(phase {state.phase})")
-    last_save = _time.perf_counter()
+        long_run.key = fingerprint("ridge build", scene, creation.seed, orientation,
+                                   creation.max_time, n_particles)
+    saved = long_run.resume()
+    resumed = saved is not None
+    if resumed:
+        state = creation_restore(creation, *saved)
+        if progress is not None and hasattr(progress, "continued_from"):
+            progress.continued_from(creation.sim.time, creation.sim.step_count)
+        if log:
+            log(f"t = {creation.sim.time:.3f} s: continuing from checkpoint {checkpoint} "
+                f"(phase {state.phase})")
     closing_seen = None     # (t, distance) of this process's first compaction check (progress)
     frames = vtk_series is not None and vtk_every > 0
 
@@ -140,20 +129,14 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
                                                 r.width_waterline, 2.0 * c.plane_speed,
                                                 closing_seen, state.t_stalled,
                                                 state.t_fill)
-        if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
-            save_checkpoint_now()
-            last_save = _time.perf_counter()
-        if interrupt_requested():
-            if checkpoint is not None:
-                save_checkpoint_now()
-            raise RunInterrupted(creation.sim.time, checkpoint)
-    if checkpoint is not None and state.terminated_by is None:
-        save_checkpoint_now()   # a short creation: a rerun accepting it finishes at once
+        long_run.check(creation.sim.time)
+    if state.terminated_by is None:
+        long_run.save()   # a short creation: a rerun accepting it finishes at once
     creation.set_friction(1.0)
     if vtk_series is not None and state.last_vtk != creation.sim.step_count:
         write_vtk()
 
-    stats = creation_stats(creation, state, state.wall_time + _time.perf_counter() - wall_start)
+    stats = creation_stats(creation, state, long_run.wall_time())
     metadata = dict(scene=scene.name, seed=int(creation.seed), creation=_json_clean(stats),
                     scene_settings=_json_clean(scene.to_dict()))
     result = RidgeBuild(world=creation.world, sim=creation.sim, stats=stats, metadata=metadata)
