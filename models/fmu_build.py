@@ -138,29 +138,30 @@ def _add_environment(resources):
     return problems, embedded
 
 
-def _cache_bases():
-    """Where the FMU may keep per-user files: $XDG_CACHE_HOME (default ~/.cache), then the
-    temp folder."""
+def _cache_roots():
+    """Where the FMU may keep per-user files: the project's cache folder ($RIDGE_CACHE_DIR,
+    default $XDG_CACHE_HOME/ice-ridge-dem, ~/.cache/ice-ridge-dem), then the temp folder's."""
     import tempfile
 
     user = _os.environ.get("XDG_CACHE_HOME") or _os.path.join(_os.path.expanduser("~"), ".cache")
-    return [user, tempfile.gettempdir()]
+    chosen = _os.environ.get("RIDGE_CACHE_DIR") or _os.path.join(user, "ice-ridge-dem")
+    return [chosen, _os.path.join(tempfile.gettempdir(), "ice-ridge-dem")]
 
 
 def _stable_code_folder(resources, packages, code):
     """The embedded packages at a path that stays the same from one load to the next: numba
     keys its cache by the source files' path and time, and hosts unpack an FMU into a new
     temporary folder each time (the embedded ridge FMU compiled its kernels anew at every
-    load).  A per-user copy, <cache>/ice-ridge-dem/code/<digest of the code>, made once (a
+    load).  A per-user copy, <cache>/code/<digest of the code>, made once (a
     folder renamed into place: two processes at once make one); resources/ itself where no
     such copy can be made."""
     import shutil
     import tempfile
 
-    if not code:
-        return resources
-    for base in _cache_bases():
-        root = _os.path.join(base, "ice-ridge-dem", "code")
+    if not code or not all(_os.path.isdir(_os.path.join(resources, name)) for name in packages):
+        return resources  # the build's run of this script: the code is not there yet
+    for base in _cache_roots():
+        root = _os.path.join(base, "code")
         target = _os.path.join(root, code)
         if all(_os.path.isdir(_os.path.join(target, name)) for name in packages):
             return target
@@ -187,13 +188,14 @@ def _stable_code_folder(resources, packages, code):
 def _use_a_user_numba_cache():
     """numba writes the machine code of its cache=True functions next to their sources by
     default: into the installed package (read-only, or not the FMU's to write).  A per-user
-    cache instead: $XDG_CACHE_HOME/ice-ridge-dem/numba (default ~/.cache/...), else the temp
-    folder.  NUMBA_CACHE_DIR set by the user (empty: numba's default) stands, and so does the
-    host's choice when it imported numba already (numba reads its settings at import)."""
+    cache instead: <cache>/numba (_cache_roots: $RIDGE_CACHE_DIR, default
+    $XDG_CACHE_HOME/ice-ridge-dem or ~/.cache/ice-ridge-dem), else the temp folder's.
+    NUMBA_CACHE_DIR set by the user (empty: numba's default) stands, and so does the host's
+    choice when it imported numba already (numba reads its settings at import)."""
     if "NUMBA_CACHE_DIR" in _os.environ or "numba" in _sys.modules:
         return
-    for base in _cache_bases():
-        folder = _os.path.join(base, "ice-ridge-dem", "numba")
+    for base in _cache_roots():
+        folder = _os.path.join(base, "numba")
         existing = folder  # created by numba on its first write, not here
         while not _os.path.exists(existing) and _os.path.dirname(existing) != existing:
             existing = _os.path.dirname(existing)

@@ -181,7 +181,6 @@ SHIM_SOURCE = r'''
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <pthread.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -305,8 +304,6 @@ static void shim_forward(fmi2ComponentEnvironment environment, fmi2String name, 
                          fmi2String category, fmi2String message, ...)
 {
     Instance *c = (Instance *)environment;
-    char text[8192];
-    va_list args;
     if (!c || !c->logger || !message) return;
     if (c->instantiating && !c->refused[0] && ridge_fmu_take_status) {
         const char *reason = NULL;
@@ -316,11 +313,8 @@ static void shim_forward(fmi2ComponentEnvironment environment, fmi2String name, 
         else if (reason && reason[0]) shim_log(c, (fmi2Status)reported, reason);
     }
     if (c->instantiating && c->refused[0]) return;
-    va_start(args, message);
-    vsnprintf(text, sizeof text, message, args);
-    va_end(args);
-    if (strchr(text, '%')) c->logger(c->environment, name, status, category, "%s", text);
-    else c->logger(c->environment, name, status, category, text);
+    /* pythonfmu hands over its text as the format, with no arguments: passed on as it is */
+    c->logger(c->environment, name, status, category, message);
 }
 
 /* the status of the call: the worse of pythonfmu's and what Python reported on this thread

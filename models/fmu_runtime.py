@@ -412,6 +412,13 @@ class ComponentSlave(Fmi2Slave):
             self._failure = reason
         self._error(f"{self.modelName} ({self.instance_name}): {reason}")
 
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category=None, debug=None):
+        """pythonfmu's, with '%' escaped: pythonfmu 0.7.0 hands the message to the host's logger
+        as its format, and the host formats it (FMI: the message is a printf format; fmpy and
+        the C host do): a '%' in a message -- a file name the user typed -- read garbage
+        arguments ('%d-%s' printed '3-'), and the C host segfaulted."""
+        super().log(str(msg).replace("%", "%%"), status, category)
+
     def _error(self, message: str, status: Fmi2Status = Fmi2Status.error) -> None:
         self.log(message, status)
         # pythonfmu drops FMU log messages of instances created with loggingOn=false; the

@@ -242,6 +242,36 @@ def test_environment_variable_replaces_the_recorded_folders(host_fmus):
     assert ENVIRONMENT_VARIABLE in str(info.value)
 
 
+def test_a_percent_sign_in_a_logged_message_reaches_the_host_as_typed(host_fmus, capfd):
+    """FMI loggers take the message as a printf format (the C host's and fmpy's do), and
+    pythonfmu hands the slave's text over as that format: a file name with '%d-%s-%n' typed
+    by the user read garbage in fmpy ('3-') and segfaulted the C host.  Now both show it as
+    typed, and the C host's run ends at the failed instance's first doStep (fmi2Discard: its
+    exit status 12)."""
+    name = "/no/such/%d-%s-%n.csv"
+    errors: list[str] = []
+    with pytest.raises(AssertionError, match="exited with status 12"):
+        run_c_host(host_fmus["OpenWaterResistance"], {"curve_csv": name}, {"hull.vx": 1.0}, 1,
+                   0.1, stderr=errors)
+    logged = [line for line in errors[0].splitlines() if line.startswith("[c_host] status 3")]
+    assert logged and f"file '{name}' does not exist" in logged[0]
+    md = read_model_description(str(host_fmus["OpenWaterResistance"]))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(host_fmus["OpenWaterResistance"])),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="typed")
+    fmu.instantiate(loggingOn=True)  # fmpy's default logger prints "[STATUS] message"
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.setString([vr["curve_csv"]], [name])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+    finally:
+        fmu.freeInstance()
+    out = capfd.readouterr().out
+    assert f"[ERROR] OpenWaterResistance (typed): initialisation failed: ValueError: curve_csv: " \
+           f"file '{name}' does not exist" in out
+
+
 def test_hydrostatics_fmu_writes_nothing_outside_its_folder(host_fmus, tmp_path):
     """A fresh process with an empty home and cache folder: the FMU reads its bundled table
     and leaves both empty (before issue 18 it wrote a 364 kB table to ~/.cache)."""

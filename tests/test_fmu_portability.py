@@ -178,7 +178,8 @@ def test_numba_caches_into_a_user_cache_not_into_a_read_only_package(tmp_path, m
     home.mkdir()
     script = tmp_path / "run_fmu.py"
     script.write_text(_RUN_FMU)
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_CACHE", "PYTHON"))}
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("NUMBA_CACHE", "PYTHON", "RIDGE_CACHE"))}
     env.update({ENVIRONMENT_VARIABLE: os.pathsep.join([SITE_PACKAGES, str(package), str(probe)]),
                 "XDG_CACHE_HOME": str(cache), "HOME": str(home), "NUMBA_NUM_THREADS": "1"})
     try:
@@ -198,7 +199,8 @@ def test_numba_caches_into_a_user_cache_not_into_a_read_only_package(tmp_path, m
 
 def test_numba_cache_dir_set_by_the_user_stands(fmus, tmp_path):
     """NUMBA_CACHE_DIR set (even empty: numba's default, next to the sources) is not replaced;
-    the FMU sets it only when the user did not."""
+    the FMU sets it only when the user did not: under the project's cache folder
+    ($RIDGE_CACHE_DIR, default $XDG_CACHE_HOME/ice-ridge-dem)."""
     script = tmp_path / "show.py"
     script.write_text(textwrap.dedent('''\
         import os, sys
@@ -206,17 +208,21 @@ def test_numba_cache_dir_set_by_the_user_stands(fmus, tmp_path):
         simulate_fmu(sys.argv[1], stop_time=0.1, output_interval=0.1)
         print(repr(os.environ.get("NUMBA_CACHE_DIR")))
     '''))
-    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CACHE")}
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_CACHE", "RIDGE_CACHE"))}
     env.update({"XDG_CACHE_HOME": str(tmp_path / "xdg")})
     seen = {}
-    for label, value in (("unset", None), ("empty", ""), ("chosen", str(tmp_path / "mine"))):
-        run_env = dict(env) if value is None else {**env, "NUMBA_CACHE_DIR": value}
+    cases = (("unset", {}), ("empty", {"NUMBA_CACHE_DIR": ""}),
+             ("chosen", {"NUMBA_CACHE_DIR": str(tmp_path / "mine")}),
+             ("project cache", {"RIDGE_CACHE_DIR": str(tmp_path / "ridge_cache")}))
+    for label, extra in cases:
+        run_env = {**env, **extra}
         result = subprocess.run([sys.executable, str(script), str(fmus["plain"])], text=True,
                                 capture_output=True, env=run_env, cwd=tmp_path, timeout=300)
         assert result.returncode == 0, result.stderr[-2000:]
         seen[label] = result.stdout.strip().splitlines()[-1]
     assert seen == {"unset": repr(str(tmp_path / "xdg" / "ice-ridge-dem" / "numba")),
-                    "empty": "''", "chosen": repr(str(tmp_path / "mine"))}
+                    "empty": "''", "chosen": repr(str(tmp_path / "mine")),
+                    "project cache": repr(str(tmp_path / "ridge_cache" / "numba"))}
 
 
 # ------------------------------------------------------------------------------------------
@@ -268,7 +274,7 @@ def test_an_embedded_code_fmu_runs_without_the_source_tree(fmus, tmp_path):
     site = _third_party_only(tmp_path / "site")
     script = tmp_path / "run_fmu.py"
     script.write_text(_RUN_FMU)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "RIDGE_CACHE"))}
     cache = tmp_path / "xdg"
     env.update({"PYTHONPATH": str(site), ENVIRONMENT_VARIABLE: str(site),
                 "NUMBA_NUM_THREADS": "1", "XDG_CACHE_HOME": str(cache)})
