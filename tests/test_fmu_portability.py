@@ -300,6 +300,22 @@ def test_an_embedded_code_fmu_runs_without_the_source_tree(fmus, tmp_path):
     assert "is not importable: no module dem_core, models" in refused.stdout + refused.stderr
 
 
+def test_an_embedded_code_fmu_runs_in_the_c_host_without_the_source_tree(fmus, tmp_path):
+    """The plain C host, clean environment, the third-party packages from a folder without the
+    project: the embedded-code FMU gives the plain FMU's outputs (fmpy, this process) bit for
+    bit; its code copy is made in RIDGE_CACHE_DIR."""
+    from test_fmu_hosts import CLEAN_ENVIRONMENT, run_c_host, run_fmpy
+
+    site, cache = _third_party_only(tmp_path / "site"), tmp_path / "cache"
+    inputs = {"hull.vx": [0.5, 0.7, 0.9, -0.4]}
+    host = run_c_host(fmus["embedded"], {}, inputs, 3, 0.1,
+                      env={**CLEAN_ENVIRONMENT, ENVIRONMENT_VARIABLE: str(site),
+                           "RIDGE_CACHE_DIR": str(cache)})
+    assert host == run_fmpy(fmus["plain"], {}, inputs, 3, 0.1)
+    (code,) = (cache / "code").iterdir()
+    assert sorted(p.name for p in code.iterdir()) == ["dem_core", "models"]
+
+
 # ------------------------------------------------------------------------------------------
 _SLOW_CLEANUP = '''\
 import shutil
