@@ -10,7 +10,7 @@ pressure and cover maps), each ``--repeat`` times alternating, the run's own wal
 "N s wall" line) and the ratio to the plain run (target <= 1.05), and whether the totals
 columns of the --loads CSV are the plain CSV's; and, less exposed to the load of shared
 cores, the same in one process: two ridge elements (accounting off and on, the on one also
-sampling the maps every ``output.csv_every`` steps) stepped along the same hull path in
+sampling the maps at their default, every 0.01 s) stepped along the same hull path in
 alternating blocks of DEM steps, the ratio of their summed step times; and likewise for the
 views: two monolithic systems in one process, alternating blocks, the second observed by the
 recorder of ``--vtk --views --animation`` (its set-up and drawing counted to it).
@@ -91,8 +91,9 @@ def _views_inprocess_timing(scene_path: Path, max_time: float, out: Path, animat
     """Views off vs on in one process: two monolithic systems of the same scene stepped in
     alternating blocks of DEM steps, the second observed by a recorder of --vtk, --views and
     --animation at their defaults (as cosim.ship_run._run_monolithic does), its set-up and its
-    drawing at the end counted to it; prints the ratio of the two and whether the ship states
-    are the same bits."""
+    drawing at the end counted to it; prints the ratios of the two in CPU time of this process
+    (time.process_time: the other jobs on shared cores change it least) and in wall time, and
+    whether the ship states are the same bits."""
     from cosim.ship_run import _VIEW_STATE, _default_frame_steps, _recorder
     from cosim.ship_system import monolithic_system
     from cosim.ship_views import ViewOptions
@@ -102,14 +103,14 @@ def _views_inprocess_timing(scene_path: Path, max_time: float, out: Path, animat
     from ridge_cli.cmd_ship import shipped_ridge
     scene = load_scene(scene_path)
     ridge = load_ridge(shipped_ridge(scene))
-    systems, spent = [], [0.0, 0.0]
+    systems, spent, cpu = [], [0.0, 0.0], [0.0, 0.0]
     for on in (0, 1):
         element = RidgeForceElement.from_scene(scene, ridge)
         system = monolithic_system(scene, element)
         system.initialize(0.0)
         systems.append((system, element))
     system, element = systems[1]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     views = ViewOptions(vtk_dir=out / "vtk", views_dir=out / "views", animation=out / animation)
     views.check(max_time)
     recorder = _recorder(views, scene, element, _default_frame_steps(scene))
@@ -121,26 +122,30 @@ def _views_inprocess_timing(scene_path: Path, max_time: float, out: Path, animat
     total = int(max_time / system.h + 1e-9)
     recorder.observe(0, system.time, system.components["ship"]["state.vx"], True, False, state)
     spent[1] += time.perf_counter() - t0
+    cpu[1] += time.process_time() - c0
     for start in range(0, total, block):
         for i, (system, _) in enumerate(systems):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for k in range(start + 1, min(start + block, total) + 1):
                 system.do_step(record=False)
                 if i:
                     recorder.observe(k, system.time, system.components["ship"]["state.vx"],
                                      k % every == 0 or k == total, k == total, state)
             spent[i] += time.perf_counter() - t0
-    t0 = time.perf_counter()
+            cpu[i] += time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     info = recorder.write()
     spent[1] += time.perf_counter() - t0
+    cpu[1] += time.process_time() - c0
     a, b = (s.components["ship"] for s, _ in systems)
     same = all(a[name] == b[name] for name in ("state.x", "state.vx", "state.z", "state.pitch"))
-    print(f"  in one process, {total} DEM steps in blocks of {block}: views off {spent[0]:.2f} s, "
-          f"on {spent[1]:.2f} s ({info['frames']} frames, {len(info.get('views', []))} views, "
-          f"animation; the recorder's own count {info['wall_s']:.2f} s: VTK "
-          f"{info['vtk_s']:.2f} s, views {info['views_s']:.2f} s, animation "
-          f"{info.get('animation_s', 0.0):.2f} s), ratio {spent[1] / spent[0]:.3f} (target "
-          f"<= 1.05); the same ship state bit for bit: {same}")
+    print(f"  in one process, {total} DEM steps in blocks of {block}, views off / on "
+          f"({info['frames']} frames, {len(info.get('views', []))} views, animation): CPU "
+          f"{cpu[0]:.2f} / {cpu[1]:.2f} s, ratio {cpu[1] / cpu[0]:.3f}; wall {spent[0]:.2f} / "
+          f"{spent[1]:.2f} s, ratio {spent[1] / spent[0]:.3f} (target <= 1.05; the recorder's "
+          f"own wall count {info['wall_s']:.2f} s: VTK {info['vtk_s']:.2f} s, views "
+          f"{info['views_s']:.2f} s, animation {info.get('animation_s', 0.0):.2f} s); the same "
+          f"ship state bit for bit: {same}")
     return same
 
 
@@ -185,9 +190,8 @@ def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> No
     x0, y0, z0 = scene.ship.initial_position
     vx = scene.ship.initial_velocity[0]
     elements = []
-    every = max(1, int(scene.output.csv_every))
     for maps in (0, 1):   # maps: the loads too, and the maps sampled by the element
-        e = RidgeForceElement.from_scene(scene, ridge, maps=maps, maps_every=every)
+        e = RidgeForceElement.from_scene(scene, ridge, maps=maps)
         e.prepare()
         for name, value in (("hull.x", x0), ("hull.y", y0), ("hull.z", z0), ("hull.vx", vx)):
             e[name] = value
@@ -205,7 +209,7 @@ def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> No
             spent[i] += time.perf_counter() - t0
     same = elements[0]["force.fx"] == elements[1]["force.fx"]
     print(f"  in one process, {steps} DEM steps in blocks of {block}: off {spent[0]:.2f} s, "
-          f"on (loads + maps sampled every {every} steps) {spent[1]:.2f} s, ratio "
+          f"on (loads + maps sampled every {elements[1].maps_every} steps) {spent[1]:.2f} s, ratio "
           f"{spent[1] / spent[0]:.3f} (target <= 1.05); same ridge force: {same}")
 
 

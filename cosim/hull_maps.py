@@ -11,9 +11,9 @@ normal is within 60 deg of the contact's (the nearest patch when none): its norm
 max(0, -f.n) N is shared in proportion to the patches' areas, and those patches count as covered
 at that sample. The ridge element (:mod:`fmu_ridge.ridge_element`, parameters ``maps``,
 ``maps_every``, ``maps_file``) calls :meth:`observe` at its initial state and after every
-``maps_every`` DEM steps (default ``output.csv_every``: a sample of the contacts, not a second
-computation of them), in the monolithic run and inside the ridge FMU alike, so "time-averaged"
-is the mean over those samples:
+``maps_every`` DEM steps (default: every 0.01 s of simulated time; a sample of the contacts,
+not a second computation of them), in the monolithic run and inside the ridge FMU alike, so
+"time-averaged" is the mean over those samples:
 
 * ``mean_pressure`` Pa = (sum over samples of the patch's share of normal force) / (samples x
   patch area);
@@ -34,6 +34,14 @@ import numpy as np
 __all__ = ["HullMaps"]
 
 _COS_NORMAL = math.cos(math.radians(60.0))
+
+
+def _rotation(q) -> np.ndarray:
+    """The rotation matrix of the unit quaternion (w, x, y, z), body to world."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 class HullMaps:
@@ -72,6 +80,27 @@ class HullMaps:
         self.force_sum = np.zeros(n)      # N, summed over samples
         self.covered_count = np.zeros(n, dtype=np.int64)
         self.samples = 0
+        self._undo = None
+
+    def checkpoint(self) -> None:
+        """Keep what the next samples change (the touched patches' old sums, a few dozen
+        numbers each) until :meth:`commit`, so that :meth:`rollback` can put it back exactly:
+        the ridge element's refused step, without copying all the sums at every step."""
+        self._undo = (self.samples, [])
+
+    def commit(self) -> None:
+        self._undo = None
+
+    def rollback(self) -> None:
+        """Back to the sums at :meth:`checkpoint` (nothing without one)."""
+        if self._undo is None:
+            return
+        samples, changes = self._undo
+        for touched, force, covered in reversed(changes):
+            self.force_sum[touched] = force
+            self.covered_count[touched] = covered
+        self.samples = samples
+        self._undo = None
 
     def state(self) -> dict:
         """The sums (copies): force_sum N, covered_count, samples."""
@@ -87,6 +116,7 @@ class HullMaps:
         self.force_sum = np.array(force, dtype=float)
         self.covered_count = np.array(covered, dtype=np.int64)
         self.samples = int(state["samples"])
+        self._undo = None
 
     def save(self, path) -> Path:
         """The patches (vertices m, triangles, max_edge m) and the sums as an npz at ``path``,
@@ -111,13 +141,12 @@ class HullMaps:
     def observe(self, sim, structure: int) -> None:
         """One sample: the contacts of the last DEM step of ``sim`` on structure
         ``structure`` (the hull)."""
-        from dem_core.quaternion import quaternion_to_matrix
         self.samples += 1
         c = sim.structure_contacts()
         if c["area"].size == 0:
             return
         w = sim.world
-        rot = quaternion_to_matrix(w.struct_quaternion[structure])
+        rot = _rotation(w.struct_quaternion[structure])
         points = (c["point"] - w.struct_position[structure]) @ rot   # R^T (p - x), rows
         normals = c["normal"] @ rot
         normal_force = np.maximum(0.0, -np.einsum("ij,ij->i", c["force"], c["normal"]))
@@ -141,6 +170,8 @@ class HullMaps:
         # only the touched patches (a few dozen of thousands): the same sums, bit for bit, as
         # adding a full-length bincount
         touched, which = np.unique(idx, return_inverse=True)
+        if self._undo is not None:
+            self._undo[1].append((touched, self.force_sum[touched], self.covered_count[touched]))
         self.force_sum[touched] += np.bincount(which, weights=normal_force[owner] * share
                                                / total[owner], minlength=touched.size)
         self.covered_count[touched] += 1

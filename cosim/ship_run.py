@@ -148,7 +148,8 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     monolithic: from the ridge element, cosim: from the ridge FMU's ``loads_file``. ``maps``:
     a folder for the maps of the time-averaged contact pressure and of the covered fraction on
     the hull (:mod:`cosim.hull_maps`; implies ``loads``), sampled by the ridge element every
-    ``output.csv_every`` DEM steps: monolithic in the process, cosim inside the ridge FMU, which
+    0.01 s (:data:`fmu_ridge.ridge_element.MAPS_PERIOD`): monolithic in the process, cosim
+    inside the ridge FMU, which
     writes them to its ``maps_file``, read back here."""
     if maps is not None:
         loads = True
@@ -217,8 +218,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
         if loads:
             overrides["loads"] = 1
         if maps is not None:
-            overrides.update(maps=1, maps_every=max(1, int(output_every
-                                                         or scene.output.csv_every)))
+            overrides["maps"] = 1
         columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
                                         output_every, checkpoint, checkpoint_interval, overrides,
                                         allow_large, views, maps)
@@ -527,7 +527,7 @@ def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_eve
         columns.update({name: table[:, i] for i, name in enumerate(element.load_columns)})
     info = dict(steps=k, dt=h, components=sorted(present), resumed_from_step=k0 or None,
                 wall_before_resume=wall_before)
-    if maps is not None:      # sampled by the element every output.csv_every DEM steps
+    if maps is not None:      # sampled by the element every 0.01 s
         info["maps"] = element.maps.write(maps, scene.name)
     if element is not None:
         info.update(dem_dt=element.dem_dt_max, pieces=int(element.sim.world.dynamic_bodies.size),

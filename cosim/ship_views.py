@@ -294,18 +294,26 @@ class _Rubble:
                                   snap.quaternion)
         return verts, normals
 
-    def faces(self, snap: Snapshot, axis: int, dims: tuple[int, int], order_key):
+    def faces(self, snap: Snapshot, axis: int, dims: tuple[int, int], order_key,
+              padded: bool = False):
         """Projected polygon faces facing the viewer on the negative ``axis`` side, ordered far
-        to near by ``order_key`` (per piece, drawn first = largest): (polygons, owners)."""
+        to near by ``order_key`` (per piece, drawn first = largest): (polygons, owners).
+        ``padded``: the polygons as one (F, L, 2) array, each repeating its last vertex up to
+        the longest one's L (the same shapes; matplotlib makes the paths of such an array
+        without checking each)."""
         verts, normals = self.world(snap)
         sel = np.flatnonzero(normals[:, axis] < -1e-9)
         if sel.size == 0:
-            return [], np.zeros(0, dtype=np.int64)
+            return (np.zeros((0, 3, 2)) if padded else []), np.zeros(0, dtype=np.int64)
         owner = self.face_owner[sel]
         order = np.argsort(-order_key[owner], kind="stable")
         sel, owner = sel[order], owner[order]
         starts, ends = self.loop_offset[sel], self.loop_offset[sel + 1]
         lengths = ends - starts
+        if padded:
+            index = starts[:, None] + np.minimum(np.arange(int(lengths.max()))[None, :],
+                                                 lengths[:, None] - 1)
+            return verts[self.loop_vertex[index]][..., list(dims)], owner
         index = np.repeat(ends - np.cumsum(lengths), lengths) + np.arange(int(lengths.sum()))
         points = verts[self.loop_vertex[index]][:, list(dims)]
         return np.split(points, np.cumsum(lengths)[:-1]), owner
@@ -605,12 +613,13 @@ class ShipRecorder:
         ax.grid(True, alpha=0.25, lw=0.5)
         return artists
 
-    def _bottom_data(self, snap):
+    def _bottom_data(self, snap, padded: bool = False):
         """What the bottom view of ``snap`` draws: the hull parts' polygons, the rubble's faces
         seen from below (ordered top to bottom: the lowest drawn last, all in front of the hull,
-        which they are under or beside) and the pieces they belong to."""
+        which they are under or beside; ``padded``: as :meth:`_Rubble.faces`) and the pieces
+        they belong to."""
         hull_polys = [p for p in self.hull.part_polygons(snap, (0, 1)) if len(p) >= 3]
-        polys, owner = self.rubble.faces(snap, 2, (0, 1), snap.position[:, 2])
+        polys, owner = self.rubble.faces(snap, 2, (0, 1), snap.position[:, 2], padded)
         return hull_polys, polys, owner
 
     def _figure(self, panels, limits):
@@ -664,10 +673,11 @@ class ShipRecorder:
         plt.close(fig)
 
     def _bottom_frames(self, limits, norm) -> list[np.ndarray]:
-        """The bottom view of every animation frame in one figure: the axes, ticks and colour
-        bar drawn once (laid out with the first frame in place), the moment's artists (hull
-        fill, rubble faces, hull outline, title) made once and moved to each frame's data
-        (set_verts, set_array, set_data), drawn onto a copy of that background."""
+        """The bottom view of every animation frame in one figure: the axes, ticks, colour bar
+        and title laid out and drawn once, the moment's artists (hull fill, rubble faces, hull
+        outline, the time and speed right above the axes) made once and moved to each frame's
+        data (set_verts, set_array, set_data, set_text), drawn onto a copy of that
+        background."""
         import matplotlib.pyplot as plt
         from matplotlib.cm import ScalarMappable
         fig, axes = self._figure(("bottom",), limits)
@@ -675,7 +685,7 @@ class ShipRecorder:
         ax = axes[0]
         fig.colorbar(ScalarMappable(norm, self._cmap()), ax=ax, label=self.color_label,
                      shrink=0.9, extend="max" if self.options.color == "speed" else "neither")
-        title = fig.suptitle(self._title(self.frames[0], "bottom view"), fontsize=11)
+        fig.suptitle(f"{self.scene.name}: bottom view", fontsize=11)
         artists = self._draw_panel(ax, self.frames[0], "bottom", limits, norm)
         # _draw_panel's artists: the hull fill, the rubble's faces (none when no face is seen
         # from below), the outline's lines
@@ -688,31 +698,39 @@ class ShipRecorder:
                                                       edgecolor="0.15", linewidths=0.15,
                                                       zorder=2))
             artists.append(rubble)
-        fig.canvas.draw()                       # the layout, with a frame's title in place
+        # the moment's text is short (a new string is laid out and rendered glyph by glyph)
+        moment = ax.text(1.0, 1.02, self._moment(self.frames[0]), transform=ax.transAxes,
+                         ha="right", va="bottom", fontsize=9)
+        artists.append(moment)
+        fig.canvas.draw()                       # the layout, with a frame in place
         fig.set_layout_engine("none")
-        for artist in artists + [title]:
+        for artist in artists:
             artist.set_visible(False)
         fig.canvas.draw()
         background = fig.canvas.copy_from_bbox(fig.bbox)
-        for artist in artists + [title]:
+        for artist in artists:
             artist.set_visible(True)
         order = sorted(artists, key=lambda a: a.get_zorder())
         images = []
         for snap in self.frames:
             fig.canvas.restore_region(background)
-            hull_polys, polys, owner = self._bottom_data(snap)
+            hull_polys, polys, owner = self._bottom_data(snap, padded=True)
             hull_fill.set_verts(hull_polys)
             rubble.set_verts(polys)
             rubble.set_array(self._values(snap)[owner])
             for line, xy in zip(lines, self.hull.outlines(snap, (0, 1))):
                 line.set_data(xy[:, 0], xy[:, 1])
-            title.set_text(self._title(snap, "bottom view"))
+            moment.set_text(self._moment(snap))
             for artist in order:
                 ax.draw_artist(artist)
-            fig.draw_artist(title)
             images.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
         plt.close(fig)
         return images
+
+    @staticmethod
+    def _moment(snap) -> str:
+        speed = f", ship speed {snap.vx:.3f} m/s" if math.isfinite(snap.vx) else ""
+        return f"t = {snap.time:.3f} s{speed}"
 
     def _write_animation(self, path: Path, limits, clim) -> None:
         from matplotlib.colors import Normalize
@@ -747,10 +765,11 @@ class ShipRecorder:
 
 def _write_gif(path, frames: list[np.ndarray], duration_ms: float) -> None:
     """An animated GIF of RGB ``frames`` with one palette for all (255 colours, median cut of
-    the first, middle and last frames side by side) and no dithering: a palette per frame
+    every other pixel of the first, middle and last frames side by side) and no dithering: a palette per frame
     (imageio's way) costs ten times as much, and the views are flat colours."""
     from PIL import Image
-    sample = np.concatenate([frames[0], frames[len(frames) // 2], frames[-1]], axis=1)
+    # every other pixel of each: the palette of flat colours is the same, at a quarter the cost
+    sample = np.concatenate([frames[0], frames[len(frames) // 2], frames[-1]], axis=1)[::2, ::2]
     palette = Image.fromarray(sample).quantize(colors=255, method=Image.Quantize.MEDIANCUT,
                                                dither=Image.Dither.NONE)
     images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)

@@ -47,7 +47,9 @@ One step ``step(t, H)``:
 * Maps of where the ridge pushes (parameter ``maps`` = 1, or a ``maps_file``; implies
   ``loads``): :class:`cosim.hull_maps.HullMaps` (:attr:`maps`) samples the same contact pairs
   at initialisation and after every ``maps_every`` DEM steps (counted from initialisation; 0 =
-  the scene's ``output.csv_every``), into the time-averaged contact pressure and covered
+  every ``MAPS_PERIOD`` = 0.01 s of simulated time, round(0.01 s / the DEM step): one sample
+  costs about 0.6 ms, so sampling every DEM step would cost a third of the run, and the contacts
+  last far longer than 0.01 s), into the time-averaged contact pressure and covered
   fraction per patch of the hull's surface. ``maps_file`` (the FMU's way out) is an npz of the
   patches and the sums (:meth:`cosim.hull_maps.HullMaps.save`), written at initialisation and
   rewritten after every step that took a sample, so it holds the whole run once the last step
@@ -82,6 +84,9 @@ MOTIONS = ("hermite", "constant_velocity")
 _POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 _TWIST = ("vx", "vy", "vz", "wx", "wy", "wz")
 _WRENCH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+#: Default time between samples of the hull maps, s (parameter ``maps_every`` = 0).
+MAPS_PERIOD = 0.01
 
 #: Default of ``max_dem_steps``: the CLI's run limit, ``dem_core.limits.MAX_STEPS`` (not imported
 #: here: the dem_core package imports numba, which the class definition does not need).
@@ -188,8 +193,8 @@ class RidgeForceElement(Component):
                   "folder); empty = none", type=str),
         Parameter("maps", 0, "1", "1: sample the maps of contact pressure and cover on the "
                   "hull (cosim.hull_maps; implies loads = 1); 0: off", low=0, high=1, type=int),
-        Parameter("maps_every", 0, "1", "DEM steps between samples of the maps; 0 = the "
-                  "scene's output.csv_every", low=0, high=2**31 - 1, type=int),
+        Parameter("maps_every", 0, "1", "DEM steps between samples of the maps; 0 = every "
+                  "0.01 s of simulated time", low=0, high=2**31 - 1, type=int),
         Parameter("maps_file", "", "", "write the maps' patches and sums (implies maps = 1) as "
                   "an npz to this path, rewritten after each step that took a sample "
                   "(relative: the working folder); empty = none", type=str),
@@ -286,7 +291,8 @@ class RidgeForceElement(Component):
         if int(self.p["maps"]) or self.p["maps_file"]:
             from cosim.hull_maps import HullMaps
             self.maps = HullMaps(hull)
-            self.maps_every = int(self.p["maps_every"]) or max(1, int(scene.output.csv_every))
+            self.maps_every = int(self.p["maps_every"]) or max(
+                1, round(MAPS_PERIOD / self.dem_dt_max))
         self.loads_on = bool(int(self.p["loads"]) or self.p["loads_file"]
                              or self.maps is not None)
         if self.loads_on:
@@ -432,9 +438,10 @@ class RidgeForceElement(Component):
         n = max(1, math.ceil(steps))
         sub = dt / n
         sim, maps = self.sim, self.maps
-        before = ((sim.save_state(), maps.state() if maps is not None else None)
-                  if self.restore_on_refusal else None)
+        before = sim.save_state() if self.restore_on_refusal else None
         samples = maps.samples if maps is not None else 0
+        if maps is not None and self.restore_on_refusal:
+            maps.checkpoint()       # a refused step puts the sums back (_roll_back)
         previous_dt = sim.dt
         sim.dt = sub
         impulse = np.zeros(6)
@@ -485,6 +492,8 @@ class RidgeForceElement(Component):
             self.load_values = loads / dt
             if self.p["loads_file"]:
                 self._write_loads_row()
+        if maps is not None:
+            maps.commit()
         if maps is not None and self.p["maps_file"] and (maps.samples != samples
                                                         or self._maps_restored):
             maps.save(self.p["maps_file"])      # the file: the sums of this state
@@ -493,9 +502,9 @@ class RidgeForceElement(Component):
 
     def _roll_back(self, before, previous_dt) -> None:
         if before is not None:
-            self.sim.restore_state(before[0])
-            if before[1] is not None:
-                self.maps.set_state(before[1])
+            self.sim.restore_state(before)
+        if self.maps is not None:
+            self.maps.rollback()
         self.sim.dt = previous_dt
 
     # -- outputs and state -----------------------------------------------------------------

@@ -111,7 +111,7 @@ def add_parser(subparsers) -> None:
     push.add_argument("--maps", type=Path, default=None, metavar="DIR",
                       help="(implies --loads) write maps of the time-averaged contact pressure "
                            "and of the fraction of time each hull patch is covered, sampled "
-                           "every output.csv_every DEM steps: <scene>_hull_maps.vtp (VTK cell "
+                           "every 0.01 s of simulated time: <scene>_hull_maps.vtp (VTK cell "
                            "data mean_pressure Pa, covered_fraction, mean_normal_force N; body "
                            "frame) and <scene>_hull_maps.png (bottom and side) into DIR "
                            "(monolithic; cosim: sampled inside the ridge FMU and read from its "

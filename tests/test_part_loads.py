@@ -196,9 +196,9 @@ def test_cosim_loads_and_maps_come_from_the_ridge_fmu_files(tmp_path, ship_runs)
     assert piece.get("NumberOfPolys") == mono_piece.get("NumberOfPolys")
     assert cosim["covered_fraction"].max() > 0 and cosim["mean_pressure"].max() > 0
     # the same maps up to the runs' difference: the co-simulated hull path differs by the
-    # coupling error and the FMU's DEM step is H/ceil(H/dt) (73 samples against 72); measured
-    # at 0.25 s: summed mean normal force +1.2 %, patch by patch 1.4 % (L1), covered fraction
-    # 2.5 % (L1). The exact comparison is the next test's.
+    # coupling error and the FMU's DEM step is H/ceil(H/dt) (26 samples each, every 0.01 s);
+    # measured at 0.25 s: summed mean normal force -2.4 %, patch by patch 2.9 % (L1), covered
+    # fraction 1.0 % (L1). The exact comparison is the next test's.
     for name, tol in (("mean_normal_force", 0.05), ("covered_fraction", 0.08)):
         a, b = cosim[name], mono[name]
         assert np.abs(a - b).sum() <= tol * np.abs(b).sum(), name
@@ -278,6 +278,20 @@ def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
     assert np.array_equal(element.maps.force_sum, b.force_sum)
     element_step(element.time, h, x0 + vx * (n + 1) * h)
     assert HullMaps.load(tmp_path / "element_maps.npz").samples == element.maps.samples
+    # a step the DEM refuses half-way (after samples were taken) leaves the sums as they were
+    from dem_core.errors import SimulationError
+    before, step, calls = element.maps.state(), element.sim.step, []
+
+    def failing(k):
+        calls.append(k)
+        if len(calls) == 30:
+            raise SimulationError(-1, element.sim.time, "refused for the test")
+        return step(k)
+    element.sim.step = failing
+    element["hull.x"] = x0 + vx * (n + 2) * h
+    assert not element.step(element.time, h) and len(calls) == 30
+    after = element.maps.state()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
 
 
 @pytest.mark.parametrize("extra, message", [
