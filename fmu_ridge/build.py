@@ -18,8 +18,8 @@ scene's ``ship.max_time`` at :data:`DEFAULT_STEP`. The DEM state is the FMU stat
 """
 from __future__ import annotations
 
+import contextlib
 import shutil
-import tempfile
 from pathlib import Path
 
 __all__ = ["COMPONENT_PATH", "DEFAULT_STEP", "build_ridge_fmu", "scene_input_start"]
@@ -55,7 +55,7 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
     from dem_core.ridgefile import load_ridge
     from dem_core.scene import load_scene, scene_toml
     from models.fmu_adapter import build_fmu
-    from models.fmu_build import single_interrupt
+    from models.fmu_build import build_folder, single_interrupt
     from models.hull import scene_hull, write_hull
 
     from .ridge_element import MOTIONS
@@ -76,8 +76,7 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
     if target.exists() and target.is_dir():
         raise ValueError(f"-o: {str(target)!r} is a folder")
     tables = _scene_tables(scene_path)
-    with single_interrupt(), tempfile.TemporaryDirectory(prefix="ridge_fmu_res_") as work:
-        work = Path(work)
+    with single_interrupt(), build_folder("ridge_fmu_res_") as work:
         write_hull(hull, work / "hull")
         tables.setdefault("ship", {})["hull"] = "hull"
         curves = ((tables["ship"], "open_water_curve", scene.ship.open_water_curve),
@@ -94,15 +93,15 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
         resources = [work / "scene.toml", work / "ridge.npz", work / "hull"]
         if (work / "curves").exists():
             resources.append(work / "curves")
-        staging = None
-        if target.name != f"{model_identifier}.fmu":
-            # build_fmu names the file after the identifier: built in a folder of its own next
-            # to the target, so that a <model_identifier>.fmu beside it is left alone (it was
-            # replaced, then moved onto the target)
+        # build_fmu names the file after the identifier: built in a folder of its own next to
+        # a target of another name, so that a <model_identifier>.fmu beside it is left alone
+        # (it was replaced, then moved onto the target)
+        staged = target.name != f"{model_identifier}.fmu"
+        if staged:
             out_dir.mkdir(parents=True, exist_ok=True)
-            staging = Path(tempfile.mkdtemp(prefix=".ridge_fmu_", dir=out_dir))
-        try:
-            built = build_fmu(COMPONENT_PATH, staging or out_dir, resources=resources,
+        with (build_folder(".ridge_fmu_", out_dir) if staged
+              else contextlib.nullcontext(out_dir)) as build_dir:
+            built = build_fmu(COMPONENT_PATH, build_dir, resources=resources,
                               parameter_defaults={"scene_file": "scene.toml",
                                                   "ridge_file": "ridge.npz",
                                                   "hull_dir": "hull", "motion": motion},
@@ -112,7 +111,4 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
                               embed_code=embed_code)
             if built != target:
                 built.replace(target)
-        finally:
-            if staging is not None:
-                shutil.rmtree(staging, ignore_errors=True)
     return target

@@ -3,8 +3,8 @@ pythonfmu, binds its Linux binary to libpython for non-Python hosts, and writes 
 archive.  The FMU itself imports only :mod:`models.fmu_runtime` (see there for the FMI mapping).
 The script declares and checks the FMU's Python environment (:func:`environment_declaration`);
 ``embed_code`` copies the project's packages into the FMU; the GUID hashes the project code
-(:func:`code_digest`); :func:`single_interrupt` keeps a second Ctrl-C from cutting the removal
-of the build's temporary folders."""
+(:func:`code_digest`); :func:`single_interrupt` and :func:`build_folder` keep a Ctrl-C from
+leaving the build's temporary folders behind."""
 from __future__ import annotations
 
 import contextlib
@@ -43,7 +43,6 @@ import site as _site
 import sys as _sys
 
 
-
 def _resources():
     # pythonfmu puts the FMU's resources folder first on sys.path on every fmi2Instantiate, then
     # runs this script in the globals of the module first imported under its name, with fresh
@@ -62,13 +61,13 @@ _MODEL = "{model}"
 
 def _declared(resources):
     """(file found, folders, [(distribution, version, [module, ...])], [embedded package],
-    the embedded code's digest)."""
-    folders, requirements, embedded, code = [], [], [], ""
+    the embedded code's digest, [source checkout folder])."""
+    folders, requirements, embedded, code, sources = [], [], [], "", []
     try:
         with open(_os.path.join(resources, _ENV_FILE), encoding="utf-8") as handle:
             lines = handle.read().splitlines()
     except OSError:
-        return False, folders, requirements, embedded, code
+        return False, folders, requirements, embedded, code, sources
     for line in lines:
         words = line.split()
         if not words or line.startswith("#"):
@@ -78,9 +77,12 @@ def _declared(resources):
         elif words[0] == "embedded" and len(words) in (2, 3):
             embedded.extend(words[1].split(","))
             code = words[2] if len(words) == 3 and words[2].isalnum() else ""
+        elif words[0] == "source" and len(words) >= 2:
+            sources.append(line.split(None, 1)[1])
+            folders.append(sources[-1])
         else:
             folders.append(line)
-    return True, folders, requirements, embedded, code
+    return True, folders, requirements, embedded, code, sources
 
 
 def _same_release(found, built):
@@ -89,11 +91,12 @@ def _same_release(found, built):
 
 
 def _add_environment(resources):
-    """Add the declared folders to sys.path; return (problems, embedded packages)."""
+    """Add the declared folders to sys.path; return (problems, embedded packages, source
+    checkout folders)."""
     import importlib.metadata
     import importlib.util
 
-    found, folders, requirements, embedded, code = _declared(resources)
+    found, folders, requirements, embedded, code, sources = _declared(resources)
     problems = [] if found else ["resources/" + _ENV_FILE + " is missing"]
     override = _os.environ.get(_ENV_VAR)
     if override is not None:
@@ -135,7 +138,7 @@ def _add_environment(resources):
         if not _same_release(have, version):
             problems.append(distribution + " " + have + " found where the FMU was built with " +
                             version + " (needs " + ".".join(version.split(".")[:2]) + ".x)")
-    return problems, embedded
+    return problems, embedded, sources
 
 
 def _cache_roots():
@@ -185,14 +188,26 @@ def _stable_code_folder(resources, packages, code):
     return resources
 
 
-def _use_a_user_numba_cache():
+def _use_a_user_numba_cache(sources):
     """numba writes the machine code of its cache=True functions next to their sources by
     default: into the installed package (read-only, or not the FMU's to write).  A per-user
     cache instead: <cache>/numba (_cache_roots: $RIDGE_CACHE_DIR, default
     $XDG_CACHE_HOME/ice-ridge-dem or ~/.cache/ice-ridge-dem), else the temp folder's.
     NUMBA_CACHE_DIR set by the user (empty: numba's default) stands, and so does the host's
-    choice when it imported numba already (numba reads its settings at import)."""
+    choice when it imported numba already (numba reads its settings at import); so does
+    numba's default when the project runs from the source checkout the FMU was built from
+    (``sources``: the developer's tree, whose cache the CLI fills)."""
+    import importlib.util
+
     if "NUMBA_CACHE_DIR" in _os.environ or "numba" in _sys.modules:
+        return
+    try:
+        spec = importlib.util.find_spec("models")
+        found = list(spec.submodule_search_locations or []) if spec else []
+    except (ImportError, ValueError):
+        found = []
+    checkouts = [_os.path.realpath(folder) for folder in sources]
+    if any(_os.path.realpath(_os.path.dirname(f)) in checkouts for f in found):
         return
     for base in _cache_roots():
         folder = _os.path.join(base, "numba")
@@ -225,10 +240,10 @@ def _refuse(problems, embedded):
     raise ImportError(message)
 
 
-_problems, _embedded = _add_environment(_resources())
+_problems, _embedded, _sources = _add_environment(_resources())
 if _problems:
     _refuse(_problems, _embedded)
-_use_a_user_numba_cache()
+_use_a_user_numba_cache(_sources)
 
 try:
     import models.fmu_runtime as _fmu_runtime
@@ -378,6 +393,14 @@ def environment_folders() -> list[str]:
     """The Python folders an FMU built now records (:data:`ENVIRONMENT_FILE`): the building
     interpreter's site-packages (venv included; .pth files such as an editable install's are
     processed by ``site.addsitedir``) and the folder holding the ``models`` package."""
+    folders = _site_package_folders()
+    source_root = str(_source_root())
+    if source_root not in folders:
+        folders.append(source_root)
+    return folders
+
+
+def _site_package_folders() -> list[str]:
     import site
     import sysconfig
 
@@ -386,9 +409,6 @@ def environment_folders() -> list[str]:
                    *site.getsitepackages()]:
         if folder not in folders and os.path.isdir(folder):
             folders.append(folder)
-    source_root = str(_source_root())
-    if source_root not in folders:
-        folders.append(source_root)
     return folders
 
 
@@ -396,14 +416,17 @@ def environment_declaration(component_path: str, embed_code: bool = False) -> st
     """Text of the FMU's :data:`ENVIRONMENT_FILE`: the folders (without the source folder when
     the project's code is embedded), one ``requires DISTRIBUTION VERSION MODULE[,MODULE]`` line
     per package the FMU imports from them, and with ``embed_code`` the ``embedded`` line naming
-    the project packages carried in resources/.  The slave script checks it at fmi2Instantiate."""
+    the project packages carried in resources/.  The source folder of an editable install is a
+    ``source FOLDER`` line.  The slave script checks it at fmi2Instantiate."""
     packages = project_packages(component_path)
-    folders = environment_folders()
-    if embed_code:
-        folders = [folder for folder in folders if folder != str(_source_root())]
+    folders, root = _site_package_folders(), str(_source_root())
     lines = ["# The Python environment of this FMU (models.fmu_build); the slave script checks it.",
              f"# Folders (one a line; {ENVIRONMENT_VARIABLE} replaces them), then what it imports.",
              *folders]
+    if root not in folders and not embed_code:
+        # a source checkout (an editable install): the FMU uses numba's cache next to its
+        # sources there, the one the CLI fills, instead of compiling once more per user
+        lines.append(f"source {root}")
     for distribution, module in THIRD_PARTY:
         lines.append(f"requires {distribution} {_distribution_version(distribution)} {module}")
     if embed_code:
@@ -426,40 +449,95 @@ def code_digest(component_path: str) -> bytes:
     return digest.digest()
 
 
+class _Stops:
+    """The state of :func:`single_interrupt` (one per process: nested uses share it)."""
+
+    depth = 0          # nested single_interrupt blocks
+    holding = 0        # nested held_stops blocks
+    pending = None     # a stop signal that came while held
+    taken = False      # the first stop signal has interrupted: later ones are ignored
+    previous: dict = {}
+
+
 @contextlib.contextmanager
 def single_interrupt():
     """While active (main thread), the first SIGINT/SIGTERM interrupts as the handler in place
     says (the CLI's: KeyboardInterrupt, one line, 128 + signal); a later one while that
     interrupt unwinds is ignored, so the removal of the build's temporary folders is not cut
-    short (two Ctrl-C 0.01 s apart left a folder in the temp folder)."""
+    short (two Ctrl-C 0.01 s apart left a folder in the temp folder).  Inside,
+    :func:`held_stops` defers a stop signal to the end of a block."""
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    stops = [signal.SIGINT] + ([signal.SIGTERM] if hasattr(signal, "SIGTERM") else [])
-    previous = {s: signal.getsignal(s) for s in stops}
-    taken: list[int] = []
-
-    def first_only(signum, frame):
-        if taken:
-            return  # the first is unwinding: the build's cleanup runs to its end
-        taken.append(signum)
-        handler = previous.get(signum)
-        if callable(handler):
-            handler(signum, frame)  # raises to interrupt
-        elif handler != signal.SIG_IGN:
-            raise KeyboardInterrupt
-        taken.clear()  # ignored, or a handler that only took note: the next one goes to it too
-
-    for s in stops:
-        signal.signal(s, first_only)
+    if _Stops.depth == 0:
+        stops = [signal.SIGINT] + ([signal.SIGTERM] if hasattr(signal, "SIGTERM") else [])
+        _Stops.previous = {s: signal.getsignal(s) for s in stops}
+        _Stops.holding, _Stops.pending, _Stops.taken = 0, None, False
+        for s in stops:
+            signal.signal(s, _first_stop_only)
+    _Stops.depth += 1
     try:
         yield
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        _Stops.depth -= 1
+        if _Stops.depth == 0:
+            for s, handler in _Stops.previous.items():
+                signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+
+
+def _interrupt(signum, frame) -> None:
+    import signal
+
+    _Stops.taken = True
+    handler = _Stops.previous.get(signum)
+    if callable(handler):
+        handler(signum, frame)  # raises to interrupt
+    elif handler != signal.SIG_IGN:
+        raise KeyboardInterrupt
+    _Stops.taken = False  # ignored, or a handler that only took note: the next one goes to it
+
+
+def _first_stop_only(signum, frame) -> None:
+    if _Stops.taken:
+        return  # the first is unwinding: the build's cleanup runs to its end
+    if _Stops.holding:
+        _Stops.pending = signum
+        return
+    _interrupt(signum, frame)
+
+
+@contextlib.contextmanager
+def held_stops():
+    """Inside :func:`single_interrupt`, a stop signal during the block is taken at its end:
+    for steps that make or remove a temporary folder and its cleanup (tempfile's own
+    TemporaryDirectory leaks its folder when interrupted between making it and entering the
+    ``with``; pythonfmu's build has one)."""
+    _Stops.holding += 1
+    try:
+        yield
+    finally:
+        _Stops.holding -= 1
+        if not _Stops.holding and _Stops.pending is not None and _Stops.depth:
+            signum, _Stops.pending = _Stops.pending, None
+            _interrupt(signum, None)
+
+
+@contextlib.contextmanager
+def build_folder(prefix: str, directory: str | Path | None = None):
+    """A temporary folder (in ``directory``, default the temp folder) made and removed with
+    stop signals held (:func:`held_stops`), removed however the block ends."""
+    path = None
+    try:
+        with held_stops():
+            path = Path(tempfile.mkdtemp(prefix=prefix, dir=directory))
+        yield path
+    finally:
+        if path is not None:
+            with held_stops():
+                shutil.rmtree(path, ignore_errors=True)
 
 
 def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[str | Path] = (),
@@ -519,8 +597,7 @@ def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[s
                 or (embed_code and resource.name in project_packages(component_path))):
             raise ValueError(f"resources: the name {resource.name!r} is reserved in the FMU")
     target = out_dir / names.fmu_file
-    with single_interrupt(), tempfile.TemporaryDirectory(prefix="ridge_fmu_src_") as work:
-        work = Path(work)
+    with single_interrupt(), build_folder("ridge_fmu_src_") as work:
         extra = work / "resources"
         extra.mkdir()
         generated: set[str] = set()
@@ -555,8 +632,9 @@ def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[s
         raw = work / "raw.fmu"
         try:
             with atomic_path(target) as tmp:
-                FmuBuilder.build_FMU(script, dest=tmp, project_files=[declaration],
-                                     canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                with held_stops():  # pythonfmu's own temporary folder
+                    FmuBuilder.build_FMU(script, dest=tmp, project_files=[declaration],
+                                         canGetAndSetFMUstate=True, canSerializeFMUstate=True)
                 shutil.move(tmp, raw)
                 _finalise_fmu(raw, extra, generated, names, Path(tmp), work,
                               code_digest(component_path))

@@ -31,10 +31,7 @@ HOST_SOURCE = Path(__file__).parent / "c_host" / "fmu_host.c"
 #: outputs differ from fmpy's in the last bit), so the host runs the numerical code fmpy runs.
 _BLAS_KERNEL_VARIABLES = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS",
                           "OMP_NUM_THREADS", "MKL_DEBUG_CPU_TYPE", "MKL_NUM_THREADS")
-#: NUMBA_CACHE_DIR empty: numba's own default, the cache next to the sources that the suite's
-#: monolithic runs have filled (an FMU otherwise caches into a per-user folder, where the ridge
-#: FMU's first load compiles its kernels anew: minutes).
-CLEAN_ENVIRONMENT = {"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": "",
+CLEAN_ENVIRONMENT = {"PATH": "/usr/bin:/bin",
                      **{k: os.environ[k] for k in _BLAS_KERNEL_VARIABLES if k in os.environ}}
 _HOST_BINARY: list[Path] = []
 

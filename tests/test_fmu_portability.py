@@ -117,13 +117,13 @@ def test_the_declaration_names_folders_packages_and_versions(fmus):
     from importlib.metadata import version
 
     plain, embedded = _declared_lines(fmus["plain"]), _declared_lines(fmus["embedded"])
-    assert SITE_PACKAGES in plain and str(REPO) in plain
+    assert SITE_PACKAGES in plain and f"source {REPO}" in plain  # an editable install
     for name in ("numpy", "numba", "scipy"):
         assert f"requires {name} {version(name)} {name}" in plain
         assert f"requires {name} {version(name)} {name}" in embedded
     assert f"requires ice-ridge-dem {version('ice-ridge-dem')} dem_core,models" in plain
     assert any(line.startswith("embedded dem_core,models ") for line in embedded)
-    assert str(REPO) not in embedded
+    assert not any(str(REPO) in line for line in embedded)
 
 
 # ------------------------------------------------------------------------------------------
@@ -200,7 +200,9 @@ def test_numba_caches_into_a_user_cache_not_into_a_read_only_package(tmp_path, m
 def test_numba_cache_dir_set_by_the_user_stands(fmus, tmp_path):
     """NUMBA_CACHE_DIR set (even empty: numba's default, next to the sources) is not replaced;
     the FMU sets it only when the user did not: under the project's cache folder
-    ($RIDGE_CACHE_DIR, default $XDG_CACHE_HOME/ice-ridge-dem)."""
+    ($RIDGE_CACHE_DIR, default $XDG_CACHE_HOME/ice-ridge-dem).  An FMU that runs the source
+    checkout it was built from (an editable install: the CLI's cache is next to its sources)
+    leaves numba's default."""
     script = tmp_path / "show.py"
     script.write_text(textwrap.dedent('''\
         import os, sys
@@ -214,15 +216,18 @@ def test_numba_cache_dir_set_by_the_user_stands(fmus, tmp_path):
     cases = (("unset", {}), ("empty", {"NUMBA_CACHE_DIR": ""}),
              ("chosen", {"NUMBA_CACHE_DIR": str(tmp_path / "mine")}),
              ("project cache", {"RIDGE_CACHE_DIR": str(tmp_path / "ridge_cache")}))
+    cases += (("checkout", {}),)
     for label, extra in cases:
         run_env = {**env, **extra}
-        result = subprocess.run([sys.executable, str(script), str(fmus["plain"])], text=True,
+        fmu = fmus["plain" if label == "checkout" else "embedded"]
+        result = subprocess.run([sys.executable, str(script), str(fmu)], text=True,
                                 capture_output=True, env=run_env, cwd=tmp_path, timeout=300)
         assert result.returncode == 0, result.stderr[-2000:]
         seen[label] = result.stdout.strip().splitlines()[-1]
     assert seen == {"unset": repr(str(tmp_path / "xdg" / "ice-ridge-dem" / "numba")),
                     "empty": "''", "chosen": repr(str(tmp_path / "mine")),
-                    "project cache": repr(str(tmp_path / "ridge_cache" / "numba"))}
+                    "project cache": repr(str(tmp_path / "ridge_cache" / "numba")),
+                    "checkout": "None"}
 
 
 # ------------------------------------------------------------------------------------------
