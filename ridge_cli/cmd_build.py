@@ -22,10 +22,10 @@ def add_parser(subparsers) -> None:
             "by d_max (eq. 44) below the level ice, float-up against the level-ice underside, "
             "compaction by two auxiliary planes tilted to the keel's side slopes until their "
             "distance at the waterline equals the ridge width, reversal, and the end "
-            "creation.reversal_duration later (or at creation.max_time). Prints the achieved "
-            "keel depth, widths and porosity against the target, then the profile measured "
-            "from the pieces' vertices as `ridge inspect` does (with a WARNING line for every "
-            "figure off by more than 5 %), and writes the ridge file (.npz, format-versioned, "
+            "creation.reversal_duration later (or at creation.max_time). Prints the run's "
+            "figures, the creation's own keel depth (the one the punch starts from), then the "
+            "profile measured from the pieces' vertices against the target as `ridge inspect` "
+            "does (with a WARNING line for every figure off by more than 5 %), and writes the ridge file (.npz, format-versioned, "
             "creation figures and the measured profile in its metadata). Writes only the files "
             "named by -o, --vtk and --checkpoint; nothing when the scene is invalid, and the "
             "ridge file and VTK frames are moved into place together at the end (nothing of "
@@ -212,23 +212,17 @@ def build(scene, args, *, label="build", checkpoint=None, checkpoint_interval=60
 
 
 def summary(stats) -> str:
-    """The build's figures against the scene's profile (the rubble fills the trapezoid from the
-    level-ice underside down: its top width is compared at the ice underside, not at z = 0)."""
-    rows = [("keel depth", "keel_depth", "target_keel_depth", "m"),
-            ("width at ice underside", "width_ice_underside", "target_width_ice_underside", "m"),
-            ("keel width (bottom)", "keel_width", "target_keel_width", "m"),
-            ("porosity", "porosity", "target_porosity", "-")]
+    """The build's run figures and, on one line, the creation's own profile figures (metadata
+    ``creation``: the lowest vertices of the central pieces, side lines through bands one
+    thickness deep; the punch schedule starts from this keel depth). The profile against the
+    target is the measured one printed after it (:func:`profile_text`), not these."""
     lines = [f"{stats['n_particles']} pieces, {stats['steps']} steps of {stats['dt']:.3g} s, "
              f"{stats['simulated_time']:.3g} s simulated, {stats['wall_time']:.1f} s wall, "
              f"ended by {stats['terminated_by']}"]
-    for label, key, target, unit in rows:
-        got, want = stats[key], stats[target]
-        rel = f", {100 * (got - want) / want:+.1f} %" if want else ""
-        lines.append(f"  {label:22s} {got:.4g} {unit}  (target {want:.4g} {unit}{rel})")
-    lines.append("  widths: on the side line through the rubble bands one thickness deep under "
-                 "the ice and above the keel bottom")
-    lines.append(f"  (the profile is {stats['target_width_waterline']:.4g} m wide at the "
-                 "waterline z = 0; the rubble cannot rise above the ice underside)")
+    lines.append(f"  the creation's own figures (the punch starts from this keel depth): keel "
+                 f"depth {stats['keel_depth']:.4g} m, width at ice underside "
+                 f"{stats['width_ice_underside']:.4g} m, at the bottom {stats['keel_width']:.4g} "
+                 f"m, porosity {stats['porosity']:.3g}")
     return "\n".join(lines)
 
 

@@ -70,9 +70,10 @@ def test_build_summary_compares_the_top_width_at_the_ice_underside(ridge_file):
     width_underside = 0.50 + 0.0045 / 0.08 * (0.35 - 0.50)
     assert creation["target_width_ice_underside"] == pytest.approx(width_underside, rel=1e-12)
     text = summary(creation)
-    assert f"width at ice underside {creation['width_ice_underside']:.4g} m  (target " \
-           f"{width_underside:.4g} m" in text
-    assert "waterline width" not in text
+    # one line of the creation's own figures; the comparison with the target is the measured
+    # profile's table only
+    assert f"width at ice underside {creation['width_ice_underside']:.4g} m," in text
+    assert "target" not in text and len(text.splitlines()) == 2
 
 
 def test_punch_with_ridge_writes_csv_and_plot(scene_file, ridge_file, tmp_path, capsys):
