@@ -67,9 +67,9 @@ def build_scene(n_pairs, seed=0, overlap_fraction=0.01, apart_fraction=0.0):
 
     def volume_at(p, s):
         place(p, s)
-        return convex_overlap_kernel(2 * p, 2 * p + 1, wv, wn, wd, geom.face_offset,
-                                     geom.loop_offset, geom.loop_vertex, geom.vert_offset,
-                                     *scratch)[0]
+        return convex_overlap_kernel(2 * p, 2 * p + 1, (wv, wn, wd, geom.face_offset,
+                                                        geom.loop_offset, geom.loop_vertex,
+                                                        geom.vert_offset), scratch)[0]
 
     for p in range(n_pairs):
         target = overlap_fraction * min(volumes[2 * p], volumes[2 * p + 1])
@@ -95,8 +95,8 @@ def time_batch(geom, wv, wn, wd, pair_a, pair_b, threads, repeat):
     scratch = make_batch_scratch(geom, threads)
     n = len(pair_a)
     out_v, out_c, out_n, out_a = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-    args = (pair_a, pair_b, wv, wn, wd, geom.face_offset, geom.loop_offset, geom.loop_vertex,
-            geom.vert_offset, *scratch, out_v, out_c, out_n, out_a)
+    args = (pair_a, pair_b, (wv, wn, wd, geom.face_offset, geom.loop_offset, geom.loop_vertex,
+                             geom.vert_offset), scratch, (out_v, out_c, out_n, out_a))
     overlap_batch_kernel(*args)  # compile / warm
     best = np.inf
     for _ in range(repeat):

@@ -68,8 +68,8 @@ StructureLoads = namedtuple("StructureLoads", "part_area region_force region_are
 #: domain_radius m, speed_limit m/s.
 GuardLimits = namedtuple("GuardLimits", "max_overlap_fraction domain_centre domain_radius "
                                         "speed_limit")
-from .overlap import (axis_margin, convex_overlap_kernel, halfspace_clip_kernel,
-                      separating_axis, separating_face)
+from .overlap import (_convex_overlap, axis_margin, halfspace_clip_kernel, separating_axis,
+                      separating_face)
 
 __all__ = [
     "BodyArrays", "ContactReuse", "GuardLimits", "OverlapScratch", "PairArrays", "PlaneArrays",
@@ -119,19 +119,23 @@ def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body
             velocity[body, 2] + wx * ry - wy * rx)
 
 
+# The per-pair helpers keep their arrays loose (listed exceptions of
+# tests/test_function_size.py): the kernels unpack the records once per call, outside the
+# parallel loop; records unpacked per pair inside it cost an atomic reference-count increment
+# and decrement per array and pair (measured 19 % on the overlap kernel, see
+# dem_core.overlap._convex_overlap), and read inside numba's parallel loop they changed the
+# results (touching pairs of a dense pack got zero forces).
 @nb.njit(cache=True, inline="always")
-def _pair_result(p, a, b, overlap, bodies, is_rubble, law, dt, pairs):
-    """Pair p's outputs from its overlap (volume m^3, centroid cx, cy, cz m, unit normal nx, ny,
-    nz a into b, area m^2), bodies (:class:`BodyArrays`), pairs (:class:`PairArrays`, written):
-    force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
+def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity, quaternion,
+                 omega_body, inverse_mass, young, friction, lc_radius, is_rubble, law, dt,
+                 spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, contact):
+    """Pair p's outputs from its overlap (volume m^3, centroid m, unit normal a into b, area
+    m^2): force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
     spring reset) when apart. ``contact`` (P, 7) or (0, 7): when it has rows (the structure
     contact accounting is on, :meth:`dem_core.simulation.Simulation.track_structure_contacts`),
     row p of a pair with a structure part (inverse mass 0) gets the overlap's area A0 m^2 (0
     when apart), centroid (3, m, world) and unit normal (3, a into b) -- the contact law's own
     area and contact point; the rows of the other pairs are not written."""
-    volume, cx, cy, cz, nx, ny, nz, area = overlap
-    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
-    spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, _, _, contact = pairs
     pair_volume[p] = volume
     if contact.shape[0] > 0 and (inverse_mass[a] == 0.0 or inverse_mass[b] == 0.0):
         touching = volume > 0.0 and area > 0.0
@@ -178,16 +182,12 @@ def _pair_result(p, a, b, overlap, bodies, is_rubble, law, dt, pairs):
 
 
 @nb.njit(cache=True, inline="always")
-def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pairs, scratch):
+def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
+                   pair_axis, poly, masks, words, flags):
     """The exact overlap of pair p (dem_core.overlap), after its box test and, for a pair apart
-    at the previous step (pairs.volume[p], read before it is overwritten), its cached separating
-    face or axis (pairs.separator, pairs.axis); updates those caches. scratch: one chunk's
-    (poly, masks, words, flags)."""
+    at the previous step (pair_volume[p], read before it is overwritten), its cached separating
+    face or axis; updates those caches."""
     vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
-    pair_volume = pairs.volume
-    pair_separator = pairs.separator
-    pair_axis = pairs.axis
-    poly, masks, words, flags = scratch
     volume = 0.0
     cx = cy = cz = nx = ny = nz = area = 0.0
     if not (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
@@ -219,8 +219,8 @@ def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pairs, scratch):
             return volume, cx, cy, cz, nx, ny, nz, area
     else:
         pair_separator[p] = -1
-    return convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
-                                 loop_vertex, vert_offset, poly, masks, words, flags)
+    return _convex_overlap(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
+                           loop_vertex, vert_offset, poly, masks, words, flags)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -243,31 +243,29 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
     them at the cost of one plane test (see :func:`dem_core.overlap.separating_face`).
     """
     poly_c, masks_c, words_c, flags_c = scratch
+    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
+    (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
+     contact) = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
         start = (chunk * n_pairs) // n_chunks
         stop = ((chunk + 1) * n_pairs) // n_chunks
-        _pair_chunk(active[start:stop], pair_a, pair_b, polyhedra, world_aabb,
-                    (poly_c[chunk], masks_c[chunk], words_c[chunk], flags_c[chunk]), bodies,
-                    is_rubble, law, dt, pairs)
-
-
-# The chunks' work is a plain (serial) function called from the prange: the bundles are
-# unpacked there and not in the parallel loop's body, where numba's parfor passes (0.6x)
-# changed the results of the inlined code that reads the records' fields (measured: the
-# touching pairs of a dense pack got zero forces from the second step; bit-identical serial).
-@nb.njit(cache=True)
-def _pair_chunk(rows, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies, is_rubble, law,
-                dt, pairs):
-    """:func:`pair_contact_kernel` for the pairs listed in ``rows``, one chunk's scratch."""
-    position = bodies.position
-    for j in range(rows.shape[0]):
-        p = rows[j]
-        a = pair_a[p]
-        b = pair_b[p]
-        overlap = _exact_overlap(p, a, b, polyhedra, world_aabb, position, pairs, scratch)
-        _pair_result(p, a, b, overlap, bodies, is_rubble, law, dt, pairs)
+        poly = poly_c[chunk]
+        masks = masks_c[chunk]
+        words = words_c[chunk]
+        flags = flags_c[chunk]
+        for j in range(start, stop):
+            p = active[j]
+            a = pair_a[p]
+            b = pair_b[p]
+            volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
+                p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
+                pair_axis, poly, masks, words, flags)
+            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
+                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
+                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
+                         pair_volume, contact)
 
 
 @nb.njit(cache=True, inline="always")
@@ -351,48 +349,46 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
     bool, written for the listed pairs: the overlap was reused at this evaluation; tolerance
     the epsilon. Per-pair decisions from per-pair data: thread-count independent.
     """
+    reuse_geometry, reused, tolerance = reuse
     poly_c, masks_c, words_c, flags_c = scratch
+    position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
+    (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
+     contact) = pairs
     n_pairs = active.shape[0]
     n_chunks = poly_c.shape[0]
     for chunk in nb.prange(n_chunks):
         start = (chunk * n_pairs) // n_chunks
         stop = ((chunk + 1) * n_pairs) // n_chunks
-        _pair_reuse_chunk(active[start:stop], pair_a, pair_b, polyhedra, world_aabb,
-                          (poly_c[chunk], masks_c[chunk], words_c[chunk], flags_c[chunk]),
-                          bodies, is_rubble, law, dt, pairs, reuse)
-
-
-@nb.njit(cache=True)
-def _pair_reuse_chunk(rows, pair_a, pair_b, polyhedra, world_aabb, scratch, bodies, is_rubble,
-                      law, dt, pairs, reuse):
-    """:func:`pair_contact_reuse_kernel` for the pairs listed in ``rows``, one chunk's scratch
-    (serial, see :func:`_pair_chunk`)."""
-    position = bodies.position
-    quaternion = bodies.quaternion
-    reuse_geometry, reused, tolerance = reuse
-    for j in range(rows.shape[0]):
-        p = rows[j]
-        a = pair_a[p]
-        b = pair_b[p]
-        was_reused, volume, cx, cy, cz, nx, ny, nz, area = _reused_overlap(
-            reuse_geometry[p], a, b, position, quaternion, tolerance)
-        reused[p] = was_reused
-        if not was_reused:
-            volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
-                p, a, b, polyhedra, world_aabb, position, pairs, scratch)
-            g = reuse_geometry[p]
-            g[0] = 0.0                     # no reference (V0 = 0) unless touching
-            if volume > 0.0 and area > 0.0:
-                g[0] = volume
-                g[1] = area
-                g[2], g[3], g[4] = _conj_rotate(quaternion, a, nx, ny, nz)
-                g[5], g[6], g[7] = _conj_rotate(quaternion, a, cx - position[a, 0],
-                                                cy - position[a, 1], cz - position[a, 2])
-                g[8], g[9], g[10] = _conj_rotate(quaternion, b, cx - position[b, 0],
-                                                 cy - position[b, 1], cz - position[b, 2])
-                g[11], g[12], g[13], g[14] = _relative_quaternion(quaternion, a, b)
-        _pair_result(p, a, b, (volume, cx, cy, cz, nx, ny, nz, area), bodies, is_rubble,
-                     law, dt, pairs)
+        poly = poly_c[chunk]
+        masks = masks_c[chunk]
+        words = words_c[chunk]
+        flags = flags_c[chunk]
+        for j in range(start, stop):
+            p = active[j]
+            a = pair_a[p]
+            b = pair_b[p]
+            was_reused, volume, cx, cy, cz, nx, ny, nz, area = _reused_overlap(
+                reuse_geometry[p], a, b, position, quaternion, tolerance)
+            reused[p] = was_reused
+            if not was_reused:
+                volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
+                    p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
+                    pair_axis, poly, masks, words, flags)
+                g = reuse_geometry[p]
+                g[0] = 0.0                     # no reference (V0 = 0) unless touching
+                if volume > 0.0 and area > 0.0:
+                    g[0] = volume
+                    g[1] = area
+                    g[2], g[3], g[4] = _conj_rotate(quaternion, a, nx, ny, nz)
+                    g[5], g[6], g[7] = _conj_rotate(quaternion, a, cx - position[a, 0],
+                                                    cy - position[a, 1], cz - position[a, 2])
+                    g[8], g[9], g[10] = _conj_rotate(quaternion, b, cx - position[b, 0],
+                                                     cy - position[b, 1], cz - position[b, 2])
+                    g[11], g[12], g[13], g[14] = _relative_quaternion(quaternion, a, b)
+            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
+                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
+                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
+                         pair_volume, contact)
 
 
 @nb.njit(cache=True, parallel=True)

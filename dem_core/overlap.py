@@ -42,18 +42,17 @@ geometry.update_world_geometry; vert_offset is needed in addition to the contrac
         flags (3, NFmax) int64; M = 2·(max face vertices + NFmax) + 4, W = ceil(NFmax/64).
         One set per thread: never share a set between concurrent calls.
     make_batch_scratch(geometry, n_chunks) -> same four with a leading (n_chunks,) axis
-    convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
-                          loop_vertex, vert_offset, poly, masks, words, flags)
+    polyhedra = (vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex,
+                 vert_offset)                   the world-frame arrays (dem_core.forces.Polyhedra)
+    convex_overlap_kernel(a, b, polyhedra, (poly, masks, words, flags))
         -> (volume, cx, cy, cz, nx, ny, nz, area)       scalars: m^3, m, unit (a into b), m^2
-    overlap_batch_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offset,
-                         loop_offset, loop_vertex, vert_offset, poly_c, masks_c, words_c,
-                         flags_c, out_volume (P,), out_centroid (P,3), out_normal (P,3),
-                         out_area (P,)) -> None           parallel over n_chunks static chunks
+    overlap_batch_kernel(pair_a, pair_b, polyhedra, (poly_c, masks_c, words_c, flags_c),
+                         (out_volume (P,), out_centroid (P,3), out_normal (P,3),
+                          out_area (P,))) -> None           parallel over n_chunks static chunks
     halfspace_clip_kernel(body, plane_n (3,), plane_d, vertices, face_normal, face_d,
                           face_offset, loop_offset, loop_vertex, vert_offset, poly)
         -> (volume, cx, cy, cz, cut_area)   part of body with plane_n·x <= plane_d (plane_n unit)
-    halfspace_batch_kernel(bodies (K,), plane_n, plane_d, vertices, face_normal, face_d,
-                           face_offset, loop_offset, loop_vertex, vert_offset, poly_c,
+    halfspace_batch_kernel(bodies (K,), plane_n, plane_d, polyhedra, poly_c,
                            out_volume (K,), out_centroid (K,3), out_cut_area (K,)) -> None
     overlap(vertices_a, vertices_b) -> OverlapResult (.volume .centroid .normal .area, and
                                        result["volume"] etc.)    public, SPEC §3
@@ -508,54 +507,42 @@ def separating_axis(a, b, hint_x, hint_y, hint_z, vertices, vert_offset, margin)
     return False, 0.0, 0.0, 0.0
 
 
-@nb.njit(cache=True)
-def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
-                          loop_vertex, vert_offset, poly, masks, words, flags):
-    """Intersection of convex bodies a and b (world-frame arrays).
+@nb.njit(cache=True, inline="always")
+def _boxes_apart(box_a, box_b):
+    """Whether the boxes (lo0, lo1, lo2, hi0, hi1, hi2) of two bodies are disjoint."""
+    alo0, alo1, alo2, ahi0, ahi1, ahi2 = box_a
+    blo0, blo1, blo2, bhi0, bhi1, bhi2 = box_b
+    return alo0 > bhi0 or blo0 > ahi0 or alo1 > bhi1 or blo1 > ahi1 or alo2 > bhi2 or blo2 > ahi2
 
-    Returns (volume m^3, centroid x, y, z m, normal x, y, z unit from a into b, area m^2);
-    all zeros when apart or touching.
-    """
-    va0 = vert_offset[a]
-    va1 = vert_offset[a + 1]
-    vb0 = vert_offset[b]
-    vb1 = vert_offset[b + 1]
-    fa0 = face_offset[a]
-    fa1 = face_offset[a + 1]
-    fb0 = face_offset[b]
-    fb1 = face_offset[b + 1]
 
-    # AABBs and the pair's length scale
-    alo0, alo1, alo2, ahi0, ahi1, ahi2 = _vertex_range_aabb(va0, va1, vertices)
-    blo0, blo1, blo2, bhi0, bhi1, bhi2 = _vertex_range_aabb(vb0, vb1, vertices)
-    if alo0 > bhi0 or blo0 > ahi0 or alo1 > bhi1 or blo1 > ahi1 or alo2 > bhi2 or blo2 > ahi2:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+@nb.njit(cache=True, inline="always")
+def _pair_tolerances(box_a, box_b):
+    """(length m, eps m, eps_c m): the pair's length scale (largest box extent), the round-off
+    tolerance relative to it and to the coordinates' magnitude, and the coplanar tolerance."""
+    alo0, alo1, alo2, ahi0, ahi1, ahi2 = box_a
+    blo0, blo1, blo2, bhi0, bhi1, bhi2 = box_b
     length = max(ahi0 - alo0, ahi1 - alo1, ahi2 - alo2, bhi0 - blo0, bhi1 - blo1, bhi2 - blo2)
     magnitude = max(abs(alo0), abs(alo1), abs(alo2), abs(ahi0), abs(ahi1), abs(ahi2),
                     abs(blo0), abs(blo1), abs(blo2), abs(bhi0), abs(bhi1), abs(bhi2))
     eps = _EPS_REL * (length + magnitude)
-    eps_c = _COPLANAR_FACTOR * eps
+    return length, eps, _COPLANAR_FACTOR * eps
 
-    # Separating face planes (touching counts as apart), vertex-vs-plane bitmasks.
-    separated, near_a = _vertex_masks(va0, va1, vertices, fb0, fb1, face_normal, face_d, eps,
-                                      eps_c, masks, 0)
-    if separated:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    separated, near_b = _vertex_masks(vb0, vb1, vertices, fa0, fa1, face_normal, face_d, eps,
-                                      eps_c, masks, 1)
-    if separated:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
+@nb.njit(cache=True, inline="always")
+def _cull_faces(fa0, fa1, fb0, fb1, vb0, near_b, face_normal, loop_offset, loop_vertex, masks,
+                words, flags):
+    """Clears the flags and culls B's faces (flags[1, j] = 2: wholly outside some plane of A);
+    the coplanar pairs seen from B's faces (flags[0, i] = 1 + j, flags[1, j] = 1; A's side is
+    done in the face loop), only possible when some B vertex is near some A plane (near_b).
+
+    flags[0, i]: 1 + index of the B face coplanar with A face i (0: none); flags[1, j]: B face
+    j is dropped, 1: coplanar with an A face, 2: culled; flags[2, i]: A face i gave a facet."""
     n_fa = fa1 - fa0
     n_fb = fb1 - fb0
-    # flags[0, i]: 1 + index of the B face coplanar with A face i (0: none); flags[1, j]: B face
-    # j is dropped, 1: coplanar with an A face, 2: culled; flags[2, i]: A face i gave a facet.
     for i in range(n_fa):
         flags[0, i] = 0
     for j in range(n_fb):
         flags[1, j] = 0
-    # Cull B's faces; coplanar detection seen from B's faces (A's side is done in the face loop
-    # below), only possible when some B vertex is near some A plane.
     for j in range(n_fb):
         fb = fb0 + j
         if _face_masks(fb, loop_offset, loop_vertex, vb0, masks, 1, words):
@@ -571,6 +558,151 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
                     flags[0, i] = j + 1
                     flags[1, j] = 1
 
+
+@nb.njit(cache=True, inline="always")
+def _coplanar_partner(k, near_a, oth0, oth1, fnx, fny, fnz, face_normal, words, flags):
+    """The B face (index from oth0) coplanar with A face k of normal fn, -1: none; one found
+    here is marked dropped (flags[1, j] = 1)."""
+    partner = flags[0, k] - 1
+    if partner < 0 and near_a:
+        for j in range(oth1 - oth0):
+            if (words[2, j >> 6] & _bit(j)) != 0:
+                g = oth0 + j
+                if (fnx * face_normal[g, 0] + fny * face_normal[g, 1] +
+                        fnz * face_normal[g, 2]) > 0.0:
+                    partner = j
+                    flags[1, j] = 1
+                    break
+    return partner
+
+
+@nb.njit(cache=True, inline="always")
+def _face_polygon(f, vertices, loop_offset, loop_vertex, poly):
+    """Face f's loop copied into poly[0]; returns (n vertices, (lo0, lo1, lo2, hi0, hi1, hi2)
+    its box)."""
+    n = 0
+    flo0 = np.inf
+    flo1 = np.inf
+    flo2 = np.inf
+    fhi0 = -np.inf
+    fhi1 = -np.inf
+    fhi2 = -np.inf
+    for l in range(loop_offset[f], loop_offset[f + 1]):
+        v = loop_vertex[l]
+        x = vertices[v, 0]
+        y = vertices[v, 1]
+        z = vertices[v, 2]
+        poly[0, n, 0] = x
+        poly[0, n, 1] = y
+        poly[0, n, 2] = z
+        flo0 = min(flo0, x)
+        flo1 = min(flo1, y)
+        flo2 = min(flo2, z)
+        fhi0 = max(fhi0, x)
+        fhi1 = max(fhi1, y)
+        fhi2 = max(fhi2, z)
+        n += 1
+    return n, (flo0, flo1, flo2, fhi0, fhi1, fhi2)
+
+
+@nb.njit(cache=True, inline="always")
+def _box_clear(face_box, other_box, eps):
+    """Whether a face's box is clear of the other body's box by more than eps."""
+    flo0, flo1, flo2, fhi0, fhi1, fhi2 = face_box
+    olo0, olo1, olo2, ohi0, ohi1, ohi2 = other_box
+    return (flo0 > ohi0 + eps or fhi0 < olo0 - eps or flo1 > ohi1 + eps or
+            fhi1 < olo1 - eps or flo2 > ohi2 + eps or fhi2 < olo2 - eps)
+
+
+@nb.njit(cache=True, inline="always")
+def _clip_by_other(n, side, reduced, oth0, oth1, partner, eps, face_normal, face_d, poly, words,
+                   flags):
+    """Clips the polygon in poly[0] (n vertices) by the other body's face planes (those its
+    masks say it crosses; in the reduced pass only the faces that can bound the intersection,
+    see :func:`convex_overlap_kernel`), skipping the coplanar partner; returns (src, n): the
+    clipped polygon is poly[src][:n], n < 3 when nothing is left."""
+    src = 0
+    for j in range(oth1 - oth0):
+        if j == partner or (words[1, j >> 6] & _bit(j)) == 0:
+            continue
+        if reduced and ((side == 0 and flags[1, j] == 2) or
+                        (side == 1 and flags[2, j] == 0)):
+            continue
+        g = oth0 + j
+        src, n = _clip_polygon(poly, src, n, face_normal[g, 0], face_normal[g, 1],
+                               face_normal[g, 2], face_d[g], eps)
+        if n < 3:
+            break
+    return src, n
+
+
+@nb.njit(cache=True, inline="always")
+def _outside_a_plane(cx, cy, cz, fa0, fa1, fb0, fb1, face_normal, face_d, eps_c):
+    """Whether the point c lies outside some face plane of A or B by more than eps_c."""
+    outside = False
+    for g in range(fa0, fa1):
+        if (face_normal[g, 0] * cx + face_normal[g, 1] * cy + face_normal[g, 2] * cz
+                - face_d[g]) > eps_c:
+            outside = True
+    for g in range(fb0, fb1):
+        if (face_normal[g, 0] * cx + face_normal[g, 1] * cy + face_normal[g, 2] * cz
+                - face_d[g]) > eps_c:
+            outside = True
+    return outside
+
+
+@nb.njit(cache=True, inline="always")
+def convex_overlap_kernel(a, b, polyhedra, scratch):
+    """Intersection of convex bodies a and b; polyhedra (vertices, face_normal, face_d,
+    face_offset, loop_offset, loop_vertex, vert_offset) world-frame arrays
+    (:class:`dem_core.forces.Polyhedra`), scratch (poly, masks, words, flags)
+    (:func:`make_overlap_scratch`).
+
+    Returns (volume m^3, centroid x, y, z m, normal x, y, z unit from a into b, area m^2);
+    all zeros when apart or touching.
+    """
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
+    poly, masks, words, flags = scratch
+    return _convex_overlap(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
+                           loop_vertex, vert_offset, poly, masks, words, flags)
+
+
+# The per-pair kernel keeps its arrays loose (13 parameters, a listed exception of
+# tests/test_function_size.py): called once per pair, records unpacked inside it cost an
+# atomic reference-count increment and decrement per array and call, 19 % of the narrow phase
+# (overlap_batch_kernel, measured interleaved in one process).
+@nb.njit(cache=True)
+def _convex_overlap(a, b, vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex,
+                    vert_offset, poly, masks, words, flags):
+    """:func:`convex_overlap_kernel` on the loose arrays."""
+    va0 = vert_offset[a]
+    va1 = vert_offset[a + 1]
+    vb0 = vert_offset[b]
+    vb1 = vert_offset[b + 1]
+    fa0 = face_offset[a]
+    fa1 = face_offset[a + 1]
+    fb0 = face_offset[b]
+    fb1 = face_offset[b + 1]
+
+    # AABBs and the pair's length scale
+    box_a = _vertex_range_aabb(va0, va1, vertices)
+    box_b = _vertex_range_aabb(vb0, vb1, vertices)
+    if _boxes_apart(box_a, box_b):
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    length, eps, eps_c = _pair_tolerances(box_a, box_b)
+
+    # Separating face planes (touching counts as apart), vertex-vs-plane bitmasks.
+    separated, near_a = _vertex_masks(va0, va1, vertices, fb0, fb1, face_normal, face_d, eps,
+                                      eps_c, masks, 0)
+    if separated:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    separated, near_b = _vertex_masks(vb0, vb1, vertices, fa0, fa1, face_normal, face_d, eps,
+                                      eps_c, masks, 1)
+    if separated:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    _cull_faces(fa0, fa1, fb0, fb1, vb0, near_b, face_normal, loop_offset, loop_vertex, masks,
+                words, flags)
+
     # Two passes. Pass 0 ("reduced") clips A's faces only by planes of B faces that survived
     # culling, and B's faces only by planes of A faces that gave a facet: when A∩B is not empty,
     # a plane whose face misses the other body is redundant (a path inside A from A∩B to beyond
@@ -578,7 +710,7 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
     # centroid then lies outside some plane, and pass 1 redoes the pair with every plane.
     for attempt in range(2):
         reduced = attempt == 0
-        for i in range(n_fa):
+        for i in range(fa1 - fa0):
             flags[2, i] = 0
         have_ref = False
         rx = 0.0
@@ -592,14 +724,15 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
         sy = 0.0
         sz = 0.0
         area_abs = 0.0
-
         for side in range(2):
             if side == 0:
                 own0, own1, own_v0 = fa0, fa1, va0
                 oth0, oth1 = fb0, fb1
+                other_box = box_b
             else:
                 own0, own1, own_v0 = fb0, fb1, vb0
                 oth0, oth1 = fa0, fa1
+                other_box = box_a
             for k in range(own1 - own0):
                 f = own0 + k
                 if side == 1 and flags[1, k] != 0:
@@ -611,59 +744,14 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
                 fnz = face_normal[f, 2]
                 partner = -1
                 if side == 0:
-                    partner = flags[0, k] - 1
-                    if partner < 0 and near_a:
-                        for j in range(oth1 - oth0):
-                            if (words[2, j >> 6] & _bit(j)) != 0:
-                                g = oth0 + j
-                                if (fnx * face_normal[g, 0] + fny * face_normal[g, 1] +
-                                        fnz * face_normal[g, 2]) > 0.0:
-                                    partner = j
-                                    flags[1, j] = 1
-                                    break
-                # the face polygon
-                n = 0
-                flo0 = np.inf
-                flo1 = np.inf
-                flo2 = np.inf
-                fhi0 = -np.inf
-                fhi1 = -np.inf
-                fhi2 = -np.inf
-                for l in range(loop_offset[f], loop_offset[f + 1]):
-                    v = loop_vertex[l]
-                    x = vertices[v, 0]
-                    y = vertices[v, 1]
-                    z = vertices[v, 2]
-                    poly[0, n, 0] = x
-                    poly[0, n, 1] = y
-                    poly[0, n, 2] = z
-                    flo0 = min(flo0, x)
-                    flo1 = min(flo1, y)
-                    flo2 = min(flo2, z)
-                    fhi0 = max(fhi0, x)
-                    fhi1 = max(fhi1, y)
-                    fhi2 = max(fhi2, z)
-                    n += 1
-                # the face's box clear of the other body's box (beyond eps): nothing of it inside
-                if side == 0:
-                    olo0, olo1, olo2, ohi0, ohi1, ohi2 = blo0, blo1, blo2, bhi0, bhi1, bhi2
-                else:
-                    olo0, olo1, olo2, ohi0, ohi1, ohi2 = alo0, alo1, alo2, ahi0, ahi1, ahi2
-                if (flo0 > ohi0 + eps or fhi0 < olo0 - eps or flo1 > ohi1 + eps or
-                        fhi1 < olo1 - eps or flo2 > ohi2 + eps or fhi2 < olo2 - eps):
+                    partner = _coplanar_partner(k, near_a, oth0, oth1, fnx, fny, fnz,
+                                                face_normal, words, flags)
+                n, face_box = _face_polygon(f, vertices, loop_offset, loop_vertex, poly)
+                # the face's box clear of the other body's box (beyond eps): nothing inside
+                if _box_clear(face_box, other_box, eps):
                     continue
-                src = 0
-                for j in range(oth1 - oth0):
-                    if j == partner or (words[1, j >> 6] & _bit(j)) == 0:
-                        continue
-                    if reduced and ((side == 0 and flags[1, j] == 2) or
-                                    (side == 1 and flags[2, j] == 0)):
-                        continue
-                    g = oth0 + j
-                    src, n = _clip_polygon(poly, src, n, face_normal[g, 0], face_normal[g, 1],
-                                           face_normal[g, 2], face_d[g], eps)
-                    if n < 3:
-                        break
+                src, n = _clip_by_other(n, side, reduced, oth0, oth1, partner, eps,
+                                        face_normal, face_d, poly, words, flags)
                 if n < 3:
                     continue
                 if side == 0:
@@ -673,7 +761,8 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
                     ry = poly[src, 0, 1]
                     rz = poly[src, 0, 2]
                     have_ref = True
-                f6, fmx, fmy, fmz, farea = _facet_moments(poly, src, n, rx, ry, rz, fnx, fny, fnz)
+                f6, fmx, fmy, fmz, farea = _facet_moments(poly, src, n, rx, ry, rz, fnx, fny,
+                                                          fnz)
                 vol6 += f6
                 mx += fmx
                 my += fmy
@@ -684,25 +773,15 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
                     sy += weight * farea * fny
                     sz += weight * farea * fnz
                     area_abs += abs(farea)
-
         volume = vol6 / 6.0
         if not have_ref or volume <= eps * length * length:
             return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         cx = rx + mx / (4.0 * vol6)
         cy = ry + my / (4.0 * vol6)
         cz = rz + mz / (4.0 * vol6)
-        if reduced:
-            outside = False
-            for g in range(fa0, fa1):
-                if (face_normal[g, 0] * cx + face_normal[g, 1] * cy + face_normal[g, 2] * cz
-                        - face_d[g]) > eps_c:
-                    outside = True
-            for g in range(fb0, fb1):
-                if (face_normal[g, 0] * cx + face_normal[g, 1] * cy + face_normal[g, 2] * cz
-                        - face_d[g]) > eps_c:
-                    outside = True
-            if outside:
-                continue
+        if reduced and _outside_a_plane(cx, cy, cz, fa0, fa1, fb0, fb1, face_normal, face_d,
+                                        eps_c):
+            continue
         s_norm = np.sqrt(sx * sx + sy * sy + sz * sz)
         if s_norm <= 1e-9 * area_abs:
             return volume, cx, cy, cz, 0.0, 0.0, 0.0, 0.0
@@ -710,32 +789,42 @@ def convex_overlap_kernel(a, b, vertices, face_normal, face_d, face_offset, loop
     return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # not reached: pass 1 always returns
 
 
+@nb.njit(cache=True)
+def _overlap_chunk(start, stop, pair_a, pair_b, polyhedra, scratch, out):
+    """:func:`overlap_batch_kernel` for pairs start..stop-1, one chunk's scratch (a plain
+    function called from the parallel loop: the records are unpacked outside the prange body,
+    see :func:`dem_core.forces._pair_chunk`)."""
+    out_volume, out_centroid, out_normal, out_area = out
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
+    poly, masks, words, flags = scratch
+    for p in range(start, stop):
+        vol, cx, cy, cz, nx, ny, nz, area = _convex_overlap(
+            pair_a[p], pair_b[p], vertices, face_normal, face_d, face_offset, loop_offset,
+            loop_vertex, vert_offset, poly, masks, words, flags)
+        out_volume[p] = vol
+        out_centroid[p, 0] = cx
+        out_centroid[p, 1] = cy
+        out_centroid[p, 2] = cz
+        out_normal[p, 0] = nx
+        out_normal[p, 1] = ny
+        out_normal[p, 2] = nz
+        out_area[p] = area
+
+
 @nb.njit(cache=True, parallel=True)
-def overlap_batch_kernel(pair_a, pair_b, vertices, face_normal, face_d, face_offset, loop_offset,
-                         loop_vertex, vert_offset, poly_c, masks_c, words_c, flags_c,
-                         out_volume, out_centroid, out_normal, out_area):
-    """convex_overlap_kernel over pairs (pair_a[p], pair_b[p]); static chunks, one scratch each."""
+def overlap_batch_kernel(pair_a, pair_b, polyhedra, scratch, out):
+    """convex_overlap_kernel over pairs (pair_a[p], pair_b[p]); static chunks, one scratch each.
+    polyhedra: as :func:`convex_overlap_kernel`; scratch: (poly_c, masks_c, words_c, flags_c)
+    (:func:`make_batch_scratch`); out: (volume (P,), centroid (P, 3), normal (P, 3), area (P,))
+    written."""
+    poly_c, masks_c, words_c, flags_c = scratch
     n_pairs = pair_a.shape[0]
     n_chunks = poly_c.shape[0]
     for c in nb.prange(n_chunks):
         start = (c * n_pairs) // n_chunks
         stop = ((c + 1) * n_pairs) // n_chunks
-        poly = poly_c[c]
-        masks = masks_c[c]
-        words = words_c[c]
-        flags = flags_c[c]
-        for p in range(start, stop):
-            vol, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
-                pair_a[p], pair_b[p], vertices, face_normal, face_d, face_offset, loop_offset,
-                loop_vertex, vert_offset, poly, masks, words, flags)
-            out_volume[p] = vol
-            out_centroid[p, 0] = cx
-            out_centroid[p, 1] = cy
-            out_centroid[p, 2] = cz
-            out_normal[p, 0] = nx
-            out_normal[p, 1] = ny
-            out_normal[p, 2] = nz
-            out_area[p] = area
+        _overlap_chunk(start, stop, pair_a, pair_b, polyhedra,
+                       (poly_c[c], masks_c[c], words_c[c], flags_c[c]), out)
 
 
 @nb.njit(cache=True)
@@ -818,10 +907,11 @@ def halfspace_clip_kernel(body, plane_n, plane_d, vertices, face_normal, face_d,
 
 
 @nb.njit(cache=True, parallel=True)
-def halfspace_batch_kernel(bodies, plane_n, plane_d, vertices, face_normal, face_d, face_offset,
-                           loop_offset, loop_vertex, vert_offset, poly_c, out_volume,
+def halfspace_batch_kernel(bodies, plane_n, plane_d, polyhedra, poly_c, out_volume,
                            out_centroid, out_cut_area):
-    """halfspace_clip_kernel for bodies[k] (e.g. buoyancy: plane_n = (0,0,1), plane_d = 0)."""
+    """halfspace_clip_kernel for bodies[k] (e.g. buoyancy: plane_n = (0,0,1), plane_d = 0);
+    polyhedra as :func:`convex_overlap_kernel`."""
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     n_bodies = bodies.shape[0]
     n_chunks = poly_c.shape[0]
     for c in nb.prange(n_chunks):
@@ -875,8 +965,8 @@ def overlap(vertices_a, vertices_b) -> OverlapResult:
         raise ValueError(msg.replace("list_of_vertex_arrays[1]", "vertices_b")) from None
     poly, masks, words, flags = make_overlap_scratch(geometry)
     vol, cx, cy, cz, nx, ny, nz, area = convex_overlap_kernel(
-        0, 1, geometry.vertices, geometry.face_normal, geometry.face_d, geometry.face_offset,
-        geometry.loop_offset, geometry.loop_vertex, geometry.vert_offset, poly, masks, words,
-        flags)
+        0, 1, (geometry.vertices, geometry.face_normal, geometry.face_d, geometry.face_offset,
+               geometry.loop_offset, geometry.loop_vertex, geometry.vert_offset),
+        (poly, masks, words, flags))
     return OverlapResult(volume=float(vol), centroid=np.array([cx, cy, cz]),
                          normal=np.array([nx, ny, nz]), area=float(area))

@@ -245,9 +245,10 @@ def test_cached_separating_planes_change_no_contact():
         sim.step(int(0.05 / sim.dt))
         m = sim.pair_a.size
         out = np.zeros(m), np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
-        overlap_batch_kernel(sim.pair_a, sim.pair_b, sim.world_vertices, sim.world_face_normal,
-                             sim.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex,
-                             g.vert_offset, *make_batch_scratch(g, 2), *out)
+        overlap_batch_kernel(sim.pair_a, sim.pair_b,
+                             (sim.world_vertices, sim.world_face_normal, sim.world_face_d,
+                              g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset),
+                             make_batch_scratch(g, 2), tuple(out))
         np.testing.assert_array_equal(np.where(out[3] > 0.0, out[0], 0.0),
                                       np.where(sim.pair_volume > 0.0, sim.pair_volume, 0.0))
         cached += np.count_nonzero(sim._pair_separator >= 0)

@@ -26,10 +26,14 @@ KNOWN_EXCEPTIONS = {
         "ridge ship's option handling: follows run_ship's new signature (part 2)",
     "dem_core/ridge_creation.py::_total_overlap_kernel":
         "creation's overlap kernel still takes loose arrays: to take the engine's bundles",
-    # the engine's kernels and the remaining long functions, folded one family per commit
-    "dem_core/overlap.py::convex_overlap_kernel": "to take the polyhedra bundle, split in steps",
-    "dem_core/overlap.py::halfspace_batch_kernel": "to take the polyhedra bundle",
-    "dem_core/overlap.py::overlap_batch_kernel": "to take the polyhedra bundle",
+    # the narrow phase's per-pair helpers: records unpacked once per pair cost an atomic
+    # reference-count increment and decrement per array (19 % of the overlap kernel, measured)
+    "dem_core/forces.py::_pair_result":
+        "per-pair contact result, inlined in the parallel loop: its arrays loose for speed",
+    "dem_core/forces.py::_exact_overlap":
+        "per-pair exact overlap, inlined in the parallel loop: its arrays loose for speed",
+    "dem_core/overlap.py::_convex_overlap":
+        "the per-pair intersection kernel behind convex_overlap_kernel: arrays loose for speed",
 }
 
 

@@ -74,9 +74,10 @@ def batch_overlap(pairs, n_chunks=2):
     n = len(pairs)
     pa = np.arange(0, 2 * n, 2, dtype=np.int64)
     out_v, out_c, out_n, out_a = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-    overlap_batch_kernel(pa, pa + 1, geom.vertices, geom.face_normal, geom.face_d,
-                         geom.face_offset, geom.loop_offset, geom.loop_vertex, geom.vert_offset,
-                         *make_batch_scratch(geom, n_chunks), out_v, out_c, out_n, out_a)
+    overlap_batch_kernel(pa, pa + 1, (geom.vertices, geom.face_normal, geom.face_d,
+                                      geom.face_offset, geom.loop_offset, geom.loop_vertex,
+                                      geom.vert_offset),
+                         make_batch_scratch(geom, n_chunks), (out_v, out_c, out_n, out_a))
     return out_v, out_c, out_n, out_a
 
 
@@ -491,8 +492,9 @@ def test_halfspace_batch_buoyancy():
     bodies = np.arange(30, dtype=np.int64)
     out_v, out_c, out_a = np.zeros(30), np.zeros((30, 3)), np.zeros(30)
     poly_c = make_batch_scratch(geom, 2)[0]
-    halfspace_batch_kernel(bodies, np.array([0, 0, 1.0]), 0.0, world, geom.face_normal, world_d,
-                           geom.face_offset, geom.loop_offset, geom.loop_vertex, geom.vert_offset,
+    halfspace_batch_kernel(bodies, np.array([0, 0, 1.0]), 0.0,
+                           (world, geom.face_normal, world_d, geom.face_offset, geom.loop_offset,
+                            geom.loop_vertex, geom.vert_offset),
                            poly_c, out_v, out_c, out_a)
     for k in range(30):
         # flat prism: wet volume = section area × wet thickness
