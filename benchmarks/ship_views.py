@@ -199,17 +199,19 @@ def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> No
         elements.append(e)
     dt = elements[0].dem_dt_max
     steps = int(max_time / dt)
-    spent = [0.0, 0.0]
+    spent, cpu = [0.0, 0.0], [0.0, 0.0]
     for start in range(0, steps, block):
         for i, e in enumerate(elements):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for k in range(start, min(start + block, steps)):
                 e["hull.x"] = x0 + vx * (k + 1) * dt
                 e.step(k * dt, dt)
             spent[i] += time.perf_counter() - t0
+            cpu[i] += time.process_time() - c0
     same = elements[0]["force.fx"] == elements[1]["force.fx"]
-    print(f"  in one process, {steps} DEM steps in blocks of {block}: off {spent[0]:.2f} s, "
-          f"on (loads + maps sampled every {elements[1].maps_every} steps) {spent[1]:.2f} s, ratio "
+    print(f"  in one process, {steps} DEM steps in blocks of {block}, off / on (loads + maps "
+          f"sampled every {elements[1].maps_every} steps): CPU {cpu[0]:.2f} / {cpu[1]:.2f} s, "
+          f"ratio {cpu[1] / cpu[0]:.3f}; wall {spent[0]:.2f} / {spent[1]:.2f} s, ratio "
           f"{spent[1] / spent[0]:.3f} (target <= 1.05); same ridge force: {same}")
 
 

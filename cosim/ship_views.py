@@ -59,8 +59,12 @@ __all__ = ["ANIMATION_SUFFIXES", "VIEW_COLORS", "ShipRecorder", "Snapshot", "Vie
 
 VIEW_COLORS = ("depth", "speed")
 ANIMATION_SUFFIXES = (".gif", ".mp4")
-#: default frame interval in DEM steps when the scene's output.vtk_every is 0 (as ridge build)
-DEFAULT_FRAME_STEPS = 1000
+#: default frame interval in DEM steps when the scene's output.vtk_every is 0: 0.35 s of
+#: ship_small (dt 1.74e-4 s), where a frame costs ~25 ms CPU against ~2.4 s of DEM steps
+DEFAULT_FRAME_STEPS = 2000
+#: default frames per second of the animation: with DEFAULT_FRAME_STEPS the pace of 1000 steps
+#: at 10 frames/s (ship_small: 1.7 times real time)
+DEFAULT_FPS = 5.0
 #: resolution of the animation's frames (the views are drawn at 120 dpi)
 ANIMATION_DPI = 90
 
@@ -91,7 +95,7 @@ class ViewOptions:
     view_times: tuple = ()
     color: str = "depth"
     animation: Path | None = None     # .gif or .mp4
-    fps: float = 10.0
+    fps: float = DEFAULT_FPS
     min_speed_bottom: Path | None = None  # PNG: the bottom view alone at the minimum speed
 
     @property

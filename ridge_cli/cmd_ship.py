@@ -81,7 +81,7 @@ def add_parser(subparsers) -> None:
                            "as a ParaView series (<scene>_ship.pvd) to DIR")
     look.add_argument("--vtk-every", type=int, default=None, metavar="N",
                       help="steps between frames of --vtk and --animation: DEM steps "
-                           "(monolithic; default the scene's output.vtk_every, or 1000 if "
+                           "(monolithic; default the scene's output.vtk_every, or 2000 if "
                            "that is 0) or communication steps (cosim; default: as many as "
                            "make the same time); the first and the last step are frames too")
     look.add_argument("--views", type=Path, default=None, metavar="DIR",
@@ -98,7 +98,7 @@ def add_parser(subparsers) -> None:
                       help="an animation of the bottom view at the --vtk-every frames (.gif "
                            "needs imageio, .mp4 also imageio-ffmpeg)")
     look.add_argument("--animation-fps", type=float, default=None, metavar="F",
-                      help="frames per second of --animation (default 10)")
+                      help="frames per second of --animation (default 5)")
     push = parser.add_argument_group("where the ridge pushes (issue 31 part 3)")
     push.add_argument("--loads", action="store_true",
                       help="add per hull part and per hull region (stern, midbody, shoulders, "
@@ -161,7 +161,7 @@ def check_output(path: Path, suffixes, flag: str) -> None:
 def view_options(args, scene, end):
     """The --vtk/--views/--animation options as a ViewOptions (None when none is given), with
     every misuse refused in one line naming the option (CliError) before the run."""
-    from cosim.ship_views import ViewOptions, parse_view_times
+    from cosim.ship_views import DEFAULT_FPS, ViewOptions, parse_view_times
     from ridge_cli.main import CliError
     wanted = [flag for flag, value in (("--vtk", args.vtk), ("--views", args.views),
                                        ("--animation", args.animation)) if value is not None]
@@ -190,7 +190,7 @@ def view_options(args, scene, end):
         options = ViewOptions(
             every=args.vtk_every, view_times=parse_view_times(args.view_times)
             if args.view_times is not None else (), color=args.view_color or "depth",
-            fps=10.0 if args.animation_fps is None else args.animation_fps,
+            fps=DEFAULT_FPS if args.animation_fps is None else args.animation_fps,
             vtk_dir=args.vtk, views_dir=args.views, animation=args.animation)
         options.check(end)
     except ValueError as exc:
