@@ -61,3 +61,28 @@ box_length = 0.05
 box_width = 0.04
 """ + TABLE8_ICE + """
 level_ice_thickness = 0.01"""
+
+# the CLI tests' punch scene: a short creation (stops at max_time) and a fast punch; plumbing,
+# not physics
+CLI_TINY_SCENE = f"""
+[scene]
+name = "cli_tiny"
+kind = "punch"
+seed = 4
+{EFFECTS}
+
+[ridge]
+width_waterline = 0.50
+keel_width = 0.35
+keel_height = 0.08
+length = 0.25
+void_fraction = 0.62
+rubble_thickness = 0.03
+rubble_shape = "box"
+box_length = 0.08
+box_width = 0.08
+{TABLE8_ICE}
+level_ice_thickness = 0.005
+
+{QUICK_PUNCH_RUN}
+"""

@@ -10,31 +10,7 @@ import pytest
 
 from dem_core.ridgefile import load_ridge
 from ridge_cli import main as cli
-from scene_blocks import EFFECTS, QUICK_PUNCH_RUN, TABLE8_ICE
-
-# a short creation (stops at max_time) and a fast punch: plumbing, not physics
-SCENE = f"""
-[scene]
-name = "cli_tiny"
-kind = "punch"
-seed = 4
-{EFFECTS}
-
-[ridge]
-width_waterline = 0.50
-keel_width = 0.35
-keel_height = 0.08
-length = 0.25
-void_fraction = 0.62
-rubble_thickness = 0.03
-rubble_shape = "box"
-box_length = 0.08
-box_width = 0.08
-{TABLE8_ICE}
-level_ice_thickness = 0.005
-
-{QUICK_PUNCH_RUN}
-"""
+from scene_blocks import CLI_TINY_SCENE as SCENE
 
 
 @pytest.fixture(scope="module")

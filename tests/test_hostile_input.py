@@ -25,7 +25,7 @@ from dem_core.ridgefile import load_ridge, save_ridge
 from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.world import WorldBuilder
 from ridge_cli import main as cli
-from test_cli_build_punch import SCENE
+from scene_blocks import CLI_TINY_SCENE as SCENE
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
