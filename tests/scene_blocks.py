@@ -62,11 +62,17 @@ box_width = 0.04
 """ + TABLE8_ICE + """
 level_ice_thickness = 0.01"""
 
-# the CLI tests' punch scene: a short creation (stops at max_time) and a fast punch; plumbing,
-# not physics
-CLI_TINY_SCENE = f"""
+BOX_RUBBLE = """rubble_shape = "box"
+box_length = 0.08
+box_width = 0.08"""
+
+
+def tiny_punch_scene(name: str, rubble: str = BOX_RUBBLE) -> str:
+    """A short creation (stops at max_time: about 15 box or 20 polygon pieces) and a fast punch:
+    plumbing, not physics; ``rubble`` the [ridge] lines of the rubble shape."""
+    return f"""
 [scene]
-name = "cli_tiny"
+name = "{name}"
 kind = "punch"
 seed = 4
 {EFFECTS}
@@ -78,11 +84,13 @@ keel_height = 0.08
 length = 0.25
 void_fraction = 0.62
 rubble_thickness = 0.03
-rubble_shape = "box"
-box_length = 0.08
-box_width = 0.08
+{rubble}
 {TABLE8_ICE}
 level_ice_thickness = 0.005
 
 {QUICK_PUNCH_RUN}
 """
+
+
+#: the CLI tests' punch scene
+CLI_TINY_SCENE = tiny_punch_scene("cli_tiny")

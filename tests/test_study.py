@@ -11,7 +11,7 @@ import pytest
 import studies.accuracy as accuracy
 from dem_core.scene import load_scene
 from ridge_cli.main import main
-from scene_blocks import EFFECTS, QUICK_PUNCH_RUN, TABLE8_ICE
+from scene_blocks import tiny_punch_scene
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
@@ -63,26 +63,7 @@ def test_unknown_knob_is_refused_before_any_run(tmp_path, capsys):
 # ---------------------------------------------------------------- ridge knobs: shape, thickness
 
 # a 0.6 s creation of about 20 polygon pieces and a fast punch, 0.1 s of it per run
-TINY = f"""
-[scene]
-name = "study_tiny"
-kind = "punch"
-seed = 4
-{EFFECTS}
-
-[ridge]
-width_waterline = 0.50
-keel_width = 0.35
-keel_height = 0.08
-length = 0.25
-void_fraction = 0.62
-rubble_thickness = 0.03
-rubble_shape = "polygon"
-{TABLE8_ICE}
-level_ice_thickness = 0.005
-
-{QUICK_PUNCH_RUN}
-"""
+TINY = tiny_punch_scene("study_tiny", 'rubble_shape = "polygon"')
 
 
 def test_plan_has_the_ridge_knobs_and_each_run_once():

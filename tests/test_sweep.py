@@ -17,34 +17,13 @@ import numpy as np
 import pytest
 
 from ridge_cli import main as cli
-from scene_blocks import EFFECTS, QUICK_PUNCH_RUN, TABLE8_ICE
+from scene_blocks import tiny_punch_scene
 from studies.sweep import SweepError, load_sweep, read_events, run_sweep
 
 SCENES = os.path.join(os.path.dirname(__file__), os.pardir, "scenes")
 
 # a creation stopped at 0.6 s (about 15 box pieces) and a short, fast punch: ~0.5 s a task
-TINY = f"""
-[scene]
-name = "sweep_tiny"
-kind = "punch"
-seed = 4
-{EFFECTS}
-
-[ridge]
-width_waterline = 0.50
-keel_width = 0.35
-keel_height = 0.08
-length = 0.25
-void_fraction = 0.62
-rubble_thickness = 0.03
-rubble_shape = "box"
-box_length = 0.08
-box_width = 0.08
-{TABLE8_ICE}
-level_ice_thickness = 0.005
-
-{QUICK_PUNCH_RUN}
-"""
+TINY = tiny_punch_scene("sweep_tiny")
 
 SEEDS = """
 [sweep]
