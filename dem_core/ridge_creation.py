@@ -816,11 +816,14 @@ def _plane_force_limit(scene: Scene, solid_volume: float) -> float:
 
 
 @nb.njit(cache=True)
-def _total_overlap_kernel(pair_a, pair_b, pair_volume, plane_normal, plane_offset, plane_active,
-                          position, bounding_radius, vertices, face_normal, face_d, face_offset,
-                          loop_offset, loop_vertex, vert_offset, volume, poly, out):
+def _total_overlap_kernel(pairs, planes, position, bounding_radius, volume, polyhedra, poly, out):
     """out[b] = (overlap volume of body b with all other bodies and active planes) / its
-    volume: the quantity the engine's deep-overlap guard checks (forces.guard_kernel)."""
+    volume: the quantity the engine's deep-overlap guard checks (forces.guard_kernel).
+    pairs = (pair_a, pair_b, pair_volume m^3), planes = (normal, offset m, active), polyhedra
+    the world-frame :class:`dem_core.forces.Polyhedra`."""
+    pair_a, pair_b, pair_volume = pairs
+    plane_normal, plane_offset, plane_active = planes
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     n = out.shape[0]
     for b in range(n):
         out[b] = 0.0
@@ -842,12 +845,14 @@ def _total_overlap_kernel(pair_a, pair_b, pair_volume, plane_normal, plane_offse
 
 def _total_overlap_fractions(sim, world: World, poly, out) -> np.ndarray:
     """Each body's total overlap / its volume at the last step (see _total_overlap_kernel)."""
+    from .forces import Polyhedra
     g = world.geometry
-    _total_overlap_kernel(sim.pair_a, sim.pair_b, sim.pair_volume, world.plane_normal,
-                          world.plane_offset, world.plane_active, world.position,
-                          g.bounding_radius, sim.world_vertices, sim.world_face_normal,
-                          sim.world_face_d, g.face_offset, g.loop_offset, g.loop_vertex,
-                          g.vert_offset, world.volume, poly, out)
+    _total_overlap_kernel((sim.pair_a, sim.pair_b, sim.pair_volume),
+                          (world.plane_normal, world.plane_offset, world.plane_active),
+                          world.position, g.bounding_radius, world.volume,
+                          Polyhedra(sim.world_vertices, sim.world_face_normal, sim.world_face_d,
+                                    g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset),
+                          poly, out)
     return out
 
 

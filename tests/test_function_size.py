@@ -24,8 +24,6 @@ KNOWN_EXCEPTIONS = {
         "the monolithic backend's argument list: folded with the one system description (part 2)",
     "ridge_cli/cmd_ship.py::run":
         "ridge ship's option handling: follows run_ship's new signature (part 2)",
-    "dem_core/ridge_creation.py::_total_overlap_kernel":
-        "creation's overlap kernel still takes loose arrays: to take the engine's bundles",
     # the narrow phase's per-pair helpers: records unpacked once per pair cost an atomic
     # reference-count increment and decrement per array (19 % of the overlap kernel, measured)
     "dem_core/forces.py::_pair_result":
