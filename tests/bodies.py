@@ -1,5 +1,8 @@
-"""Small engine scenes the tests share (no test module imports another): a pile of ice cubes
-under a kinematic plate, its state arrays, and the plate pressing it."""
+"""Small engine scenes the tests share (no test module imports another): box vertices, a block
+on an incline, two stacked blocks on a floor, a pile of ice cubes under a kinematic plate, its
+state arrays, and the plate pressing it."""
+import math
+
 import numpy as np
 
 from dem_core.simulation import Simulation, SimulationParameters
@@ -58,3 +61,36 @@ def press(sim, depth_rate=0.05, duration=0.5):
         times.append(sim.time)
         forces.append(sim.structure_wrench(0)[0][2])
     return np.array(times), np.array(forces)
+
+
+def box(a, b, c):
+    """Vertices of an a x b x c box centred at the origin (m)."""
+    return np.array([[x, y, z] for x in (-a / 2, a / 2) for y in (-b / 2, b / 2)
+                     for z in (-c / 2, c / 2)])
+
+
+def incline_sim(theta_deg, mu, effects=("gravity", "damping", "friction")):
+    """A 10 x 10 x 2 cm ice block resting on a plane inclined by theta_deg (μ for both);
+    returns (sim, unit vector down the slope)."""
+    theta = math.radians(theta_deg)
+    normal = np.array([-math.sin(theta), 0.0, math.cos(theta)])
+    size = (0.1, 0.1, 0.02)
+    wb = WorldBuilder()
+    q = (math.cos(-theta / 2), 0.0, math.sin(-theta / 2), 0.0)  # body z -> plane normal
+    wb.add_body(box(*size), position=tuple(normal * size[2] / 2), orientation=q, density=900.0,
+                young_modulus=1e5, friction=mu)
+    wb.add_plane(normal=normal, point=(0, 0, 0), young_modulus=1e5, friction=mu)
+    sim = Simulation(wb.build(), SimulationParameters(normal_damping=2.0, tangential_damping=0.2),
+                     effects=effects)
+    return sim, np.array([-math.cos(theta), 0.0, -math.sin(theta)])
+
+
+def two_block_scene():
+    """A 10 x 10 x 2 cm block sliding and spinning on a floor with a 5 x 5 x 2 cm block on it."""
+    wb = WorldBuilder()
+    wb.add_body(box(0.1, 0.1, 0.02), position=(0, 0, 0.0099), density=900.0, young_modulus=1e5,
+                friction=0.5, velocity=(0.05, 0.0, 0.0), angular_velocity=(0.0, 0.0, 1.0))
+    wb.add_body(box(0.05, 0.05, 0.02), position=(0.01, 0.0, 0.0297), density=900.0,
+                young_modulus=1e5, friction=0.5)
+    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=1e5, friction=0.5)
+    return wb.build()

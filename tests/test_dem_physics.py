@@ -9,13 +9,9 @@ from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.quaternion import quaternion_to_matrix
 from dem_core.world import WorldBuilder
 
+from bodies import box, incline_sim, two_block_scene
+
 G = 9.81
-
-
-def box(a, b, c):
-    """Vertices of an a x b x c box centred at the origin (m)."""
-    return np.array([[x, y, z] for x in (-a / 2, a / 2) for y in (-b / 2, b / 2)
-                     for z in (-c / 2, c / 2)])
 
 
 def test_floating_block_draft_and_heave_period():
@@ -97,22 +93,6 @@ def test_frictionless_undamped_collision_conserves_energy_and_momentum():
     assert sim.kinetic_energy() == pytest.approx(e0, rel=5e-3)
     assert np.linalg.norm(p1 - p0) < 5e-3 * np.linalg.norm(p0)
     assert np.linalg.norm(l1 - l0) < 5e-3 * np.linalg.norm(l0) + 1e-12
-
-
-def incline_sim(theta_deg, mu, effects=("gravity", "damping", "friction")):
-    """A 10 x 10 x 2 cm ice block resting on a plane inclined by theta_deg (μ for both);
-    returns (sim, unit vector down the slope)."""
-    theta = math.radians(theta_deg)
-    normal = np.array([-math.sin(theta), 0.0, math.cos(theta)])
-    size = (0.1, 0.1, 0.02)
-    wb = WorldBuilder()
-    q = (math.cos(-theta / 2), 0.0, math.sin(-theta / 2), 0.0)  # body z -> plane normal
-    wb.add_body(box(*size), position=tuple(normal * size[2] / 2), orientation=q, density=900.0,
-                young_modulus=1e5, friction=mu)
-    wb.add_plane(normal=normal, point=(0, 0, 0), young_modulus=1e5, friction=mu)
-    sim = Simulation(wb.build(), SimulationParameters(normal_damping=2.0, tangential_damping=0.2),
-                     effects=effects)
-    return sim, np.array([-math.cos(theta), 0.0, -math.sin(theta)])
 
 
 def _block_on_incline(theta_deg, mu, duration):
@@ -342,16 +322,6 @@ def test_save_restore_continues_bit_for_bit():
         assert np.array_equal(first, second)
 
 
-def _two_block_scene():
-    wb = WorldBuilder()
-    wb.add_body(box(0.1, 0.1, 0.02), position=(0, 0, 0.0099), density=900.0, young_modulus=1e5,
-                friction=0.5, velocity=(0.05, 0.0, 0.0), angular_velocity=(0.0, 0.0, 1.0))
-    wb.add_body(box(0.05, 0.05, 0.02), position=(0.01, 0.0, 0.0297), density=900.0,
-                young_modulus=1e5, friction=0.5)
-    wb.add_plane(normal=(0, 0, 1), point=(0, 0, 0), young_modulus=1e5, friction=0.5)
-    return wb.build()
-
-
 def _two_block_run(world, threads):
     """150 steps of the two-block scene at ``threads`` numba threads (3 chunks per thread)."""
     import numba
@@ -368,12 +338,13 @@ def _two_block_run(world, threads):
 
 
 _TWO_THREAD_SCRIPT = """
-import importlib.util, sys
+import importlib.util, os, sys
 import numpy as np
+sys.path.insert(0, os.path.dirname(sys.argv[1]))   # the tests' shared modules (bodies)
 spec = importlib.util.spec_from_file_location("physics_tests", sys.argv[1])
 module = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(module)
-np.savez(sys.argv[2], *module._two_block_run(module._two_block_scene(), 2))
+np.savez(sys.argv[2], *module._two_block_run(module.two_block_scene(), 2))
 """
 
 
@@ -385,7 +356,7 @@ def test_results_do_not_depend_on_thread_count_or_file_round_trip(tmp_path):
 
     import numba
 
-    reference = _two_block_scene()
+    reference = two_block_scene()
     buffer = io.BytesIO()
     np.savez(buffer, **reference.to_arrays())
     buffer.seek(0)

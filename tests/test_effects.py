@@ -13,7 +13,7 @@ from dem_core.scene import SceneError, load_scene
 from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.world import WorldBuilder
 from models.system import SHIP_EFFECTS, assemble_ship_system
-from test_dem_physics import box, incline_sim
+from bodies import box, incline_sim
 
 G = 9.81
 

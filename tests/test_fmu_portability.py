@@ -98,7 +98,7 @@ def test_a_c_host_gets_the_same_one_message_as_fmi2Error(fmus, tmp_path):
     """The same moved FMU in the plain C host with a clean environment: exit status 5 (no
     instance), one log line with status 3 (fmi2Error) naming the missing package and folder.
     Before: pythonfmu's 'Fatal py exception' with status 4 (fmi2Fatal)."""
-    from test_fmu_hosts import CLEAN_ENVIRONMENT, run_c_host
+    from fmu_hosts import CLEAN_ENVIRONMENT, run_c_host
 
     lines = [line for line in _declared_lines(fmus["plain"]) if line.startswith("requires")]
     broken = _with_environment_file(fmus["plain"], "/nonexistent/venv\n" + "\n".join(lines),
@@ -309,7 +309,7 @@ def test_an_embedded_code_fmu_runs_in_the_c_host_without_the_source_tree(fmus, t
     """The plain C host, clean environment, the third-party packages from a folder without the
     project: the embedded-code FMU gives the plain FMU's outputs (fmpy, this process) bit for
     bit; its code copy is made in RIDGE_CACHE_DIR."""
-    from test_fmu_hosts import CLEAN_ENVIRONMENT, run_c_host, run_fmpy
+    from fmu_hosts import CLEAN_ENVIRONMENT, run_c_host, run_fmpy
 
     site, cache = _third_party_only(tmp_path / "site"), tmp_path / "cache"
     inputs = {"hull.vx": [0.5, 0.7, 0.9, -0.4]}

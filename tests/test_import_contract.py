@@ -143,3 +143,17 @@ def test_the_checker_finds_an_arrow_up_and_a_cycle():
     source = "def f():\n    from ridge_cli.main import CliError\n"
     imports = [n for n in ast.walk(ast.parse(source)) if isinstance(n, ast.ImportFrom)]
     assert [n.module for n in imports] == ["ridge_cli.main"]
+
+
+def test_no_test_module_imports_another():
+    """Tests share code through tests/bodies.py, tests/scene_blocks.py and conftest.py fixtures,
+    never by importing another test module (its fixtures and tests would be collected twice)."""
+    offenders = []
+    for path in sorted((ROOT / "tests").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for name in names:
+                if name.split(".")[-1].startswith("test_"):
+                    offenders.append(f"{path.name}: {name}")
+    assert offenders == []

@@ -266,7 +266,8 @@ def test_a_sweep_warns_about_ridges_that_ended_at_creation_max_time(tmp_path):
     """Before: a sweep ran on ridges whose creation stopped at creation.max_time (porosity 0.715
     against 0.62) without the warning `ridge build` gives."""
     from studies.sweep import load_sweep, run_sweep
-    from test_sweep import TINY        # creation.max_time 0.6 s: stops before the reversal
+    from scene_blocks import tiny_punch_scene
+    TINY = tiny_punch_scene("sweep_tiny")   # creation.max_time 0.6 s: stops before the reversal
     (tmp_path / "tiny.toml").write_text(TINY)
     sweep_file = tmp_path / "one.toml"
     sweep_file.write_text(SWEEP.format(base="tiny.toml", stop=0))
@@ -351,7 +352,7 @@ def test_a_checkpoint_is_checked_from_its_directory_before_its_state_is_read(tmp
 def test_a_scene_name_that_is_not_one_file_name_is_refused(tmp_path, capsys, name):
     """Before: scene.name = "../../ESCAPED" made `ridge build --vtk` write outside its folder."""
     import json
-    from test_cli_build_punch import SCENE
+    from scene_blocks import CLI_TINY_SCENE as SCENE
     work = tmp_path / "a" / "b"
     work.mkdir(parents=True)
     scene = work / "s.toml"
@@ -432,7 +433,7 @@ def test_the_ridge_fmu_checks_its_ridge_against_its_scene(tmp_path, capsys):
     resources/scene.toml) stepped silently."""
     from fmpy.fmi1 import FMICallException
     from fmu_ridge.build import build_ridge_fmu
-    from test_ridge_fmu import Ridge
+    from fmu_hosts import Ridge
     scene = tmp_path / "ship.toml"
     scene.write_text(SHIP_SMALL.read_text().replace("keel_height = 0.20", "keel_height = 0.25"))
     path = build_ridge_fmu(scene, REPO_ROOT / "scenes" / "ridges" / "ship_small.npz",
@@ -595,7 +596,8 @@ def test_a_damaged_or_non_numeric_sweep_result_is_named_and_the_task_runs_again(
 
     from studies.summary import summarize
     from studies.sweep import load_sweep, run_dir, run_sweep, task_done
-    from test_sweep import TINY
+    from scene_blocks import tiny_punch_scene
+    TINY = tiny_punch_scene("sweep_tiny")
     (tmp_path / "tiny.toml").write_text(TINY)
     sweep_file = tmp_path / "one.toml"
     sweep_file.write_text(SWEEP.format(base="tiny.toml", stop=0))

@@ -17,58 +17,16 @@ from fmu_ridge.build import build_ridge_fmu
 from fmu_ridge.ridge_element import RidgeForceElement
 from ridge_cli.main import main
 
+from fmu_hosts import H, OUTPUTS, VX, X0, Y0, Z0, Ridge
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
 RIDGE = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
-X0, Y0, Z0, VX = -2.30, 0.60, -0.12, 0.37  # the scene's initial CG state
-H = 0.004  # s: a communication step of ~23 DEM steps
-OUTPUTS = ["force.fx", "force.fz", "force.my", "force_end.fx", "force_end.fz", "touching_pairs",
-           "max_overlap_fraction", "dem_steps", "dem_kinetic_energy", "dem_dt"]
 
 
 @pytest.fixture(scope="module")
 def ridge_fmu(tmp_path_factory):
     return build_ridge_fmu(SCENE, RIDGE, tmp_path_factory.mktemp("ridge_fmu") / "Ridge.fmu")
-
-
-class Ridge:
-    """One instance of the ridge FMU driven through fmpy's FMI 2.0 API, the hull moving along
-    x at VX (ship state at the step end: the default 'hermite' motion)."""
-
-    def __init__(self, path, name="ridge", unzip=None, parameters=None, x0=X0):
-        self.md = read_model_description(str(path))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.dir = unzip or extract(str(path))
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(loggingOn=True)
-        self.fmu.setupExperiment(startTime=0.0)
-        for key, value in (parameters or {}).items():
-            if isinstance(value, str):
-                self.fmu.setString([self.vr[key]], [value])
-            else:
-                self.fmu.setInteger([self.vr[key]], [int(value)])
-        self.fmu.enterInitializationMode()
-        self.set_state(x0)
-        self.fmu.exitInitializationMode()
-        self.t = 0.0
-
-    def set_state(self, x, vx=VX):
-        names = ["hull.x", "hull.y", "hull.z", "hull.vx"]
-        self.fmu.setReal([self.vr[n] for n in names], [x, Y0, Z0, vx])
-
-    def step(self, x):
-        self.set_state(x)
-        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=H)
-        self.t += H
-
-    def outputs(self):
-        return self.fmu.getReal([self.vr[n] for n in OUTPUTS])
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
 
 
 def hull_x(k):
@@ -384,7 +342,7 @@ def test_ridge_fmu_runs_in_a_c_host_like_in_fmpy(ridge_fmu):
     """The ridge FMU in the plain C host (dlopen, clean environment: no PYTHONPATH, no preload)
     gives fmpy's outputs bit for bit and the host exits 0 (numba, scipy and the DEM state
     are torn down cleanly at interpreter finalisation)."""
-    from test_fmu_hosts import run_c_host, run_fmpy
+    from fmu_hosts import run_c_host, run_fmpy
     steps = 8
     inputs = {"hull.x": [X0 + 0.12 + VX * H * k for k in range(steps + 1)], "hull.y": Y0,
               "hull.z": Z0, "hull.vx": VX}

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from test_dem_physics import incline_sim
+from bodies import incline_sim
 
 G = 9.81
 THETA = math.radians(35.0)          # tan 35° = 0.70: slides at μ = 0.5, sticks at μ = 1

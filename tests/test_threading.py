@@ -7,7 +7,7 @@ import pytest
 import dem_core  # sets the layer priority on import
 from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.world import WorldBuilder
-from test_dem_physics import box
+from bodies import box
 
 
 @pytest.mark.skipif(dem_core.THREADING_LAYER_CHOSEN_BY_USER,

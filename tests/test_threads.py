@@ -7,7 +7,7 @@ import pytest
 import dem_core.threads as threads_module
 from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.threads import ThreadTuner, thread_tuner
-from test_dem_physics import _two_block_scene
+from bodies import two_block_scene
 
 
 def test_tuner_runs_the_count_whose_steps_were_fastest(monkeypatch):
@@ -56,7 +56,7 @@ def test_tuner_is_off_when_the_user_fixed_the_count(monkeypatch):
         saved = numba.get_num_threads()
         try:
             numba.set_num_threads(1)     # lowered by the caller: respected
-            sim = Simulation(_two_block_scene(), SimulationParameters(),
+            sim = Simulation(two_block_scene(), SimulationParameters(),
                              effects=("gravity", "damping", "friction"))
             assert sim._thread_tuner is None
         finally:
@@ -65,9 +65,9 @@ def test_tuner_is_off_when_the_user_fixed_the_count(monkeypatch):
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two threads")
 def test_switching_threads_every_step_changes_no_result():
-    one = Simulation(_two_block_scene(), SimulationParameters(threads=1, n_chunks=6),
+    one = Simulation(two_block_scene(), SimulationParameters(threads=1, n_chunks=6),
                      effects=("gravity", "damping", "friction"))
-    tuned = Simulation(_two_block_scene(), SimulationParameters(n_chunks=6),
+    tuned = Simulation(two_block_scene(), SimulationParameters(n_chunks=6),
                        effects=("gravity", "damping", "friction"))
     tuned._thread_tuner = ThreadTuner(2, probe=1, period=1)  # 1, 1, 2, 2, (chosen), 1, ...
     saved = numba.get_num_threads()
