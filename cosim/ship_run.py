@@ -147,7 +147,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
     ridge_fz_<name> N, covered_area_<name> m^2, means over the step) after the totals;
     monolithic: from the ridge element, cosim: from the ridge FMU's ``loads_file``. ``maps``:
     a folder for the maps of the time-averaged contact pressure and of the covered fraction on
-    the hull (:mod:`cosim.hull_maps`; implies ``loads``), sampled by the ridge element every
+    the hull (:mod:`models.hull_maps`; implies ``loads``), sampled by the ridge element every
     0.01 s (:data:`fmu_ridge.ridge_element.MAPS_PERIOD`): monolithic in the process, cosim
     inside the ridge FMU, which
     writes them to its ``maps_file``, read back here."""
@@ -252,7 +252,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
             if loads:
                 columns.update(_loads_columns(loads_file, columns["time"]))
             if maps is not None:
-                from .hull_maps import HullMaps
+                from models.hull_maps import HullMaps
                 info["maps"] = HullMaps.load(maps_file).write(maps, scene.name)
         if recorder is not None:
             info["views"] = recorder.write()

@@ -45,13 +45,13 @@ One step ``step(t, H)``:
   initialisation and one per step, to that path (relative: the FMU process's working folder).
   Off (default) nothing of it is computed and the run is bit-for-bit the same.
 * Maps of where the ridge pushes (parameter ``maps`` = 1, or a ``maps_file``; implies
-  ``loads``): :class:`cosim.hull_maps.HullMaps` (:attr:`maps`) samples the same contact pairs
+  ``loads``): :class:`models.hull_maps.HullMaps` (:attr:`maps`) samples the same contact pairs
   at initialisation and after every ``maps_every`` DEM steps (counted from initialisation; 0 =
   every ``MAPS_PERIOD`` = 0.01 s of simulated time, round(0.01 s / the DEM step): one sample
   costs about 0.6 ms, so sampling every DEM step would cost a third of the run, and the contacts
   last far longer than 0.01 s), into the time-averaged contact pressure and covered
   fraction per patch of the hull's surface. ``maps_file`` (the FMU's way out) is an npz of the
-  patches and the sums (:meth:`cosim.hull_maps.HullMaps.save`), written at initialisation and
+  patches and the sums (:meth:`models.hull_maps.HullMaps.save`), written at initialisation and
   rewritten after every step that took a sample, so it holds the whole run once the last step
   returns (the FMU calls no component method at fmi2Terminate). The sums are part of the state
   (:meth:`get_state`) and go back with a refused step.
@@ -192,7 +192,7 @@ class RidgeForceElement(Component):
                   "loads = 1) as a CSV to this path, a row per step (relative: the working "
                   "folder); empty = none", type=str),
         Parameter("maps", 0, "1", "1: sample the maps of contact pressure and cover on the "
-                  "hull (cosim.hull_maps; implies loads = 1); 0: off", low=0, high=1, type=int),
+                  "hull (models.hull_maps; implies loads = 1); 0: off", low=0, high=1, type=int),
         Parameter("maps_every", 0, "1", "DEM steps between samples of the maps; 0 = every "
                   "0.01 s of simulated time", low=0, high=2**31 - 1, type=int),
         Parameter("maps_file", "", "", "write the maps' patches and sums (implies maps = 1) as "
@@ -215,7 +215,7 @@ class RidgeForceElement(Component):
         self.loads_on = False
         self.load_columns: list[str] = []
         self.load_values = np.zeros(0)
-        self.maps = None      # cosim.hull_maps.HullMaps with maps on
+        self.maps = None      # models.hull_maps.HullMaps with maps on
         self._maps_restored = False
 
     @classmethod
@@ -289,7 +289,7 @@ class RidgeForceElement(Component):
         self.scene, self.ridge_data, self.hull = scene, ridge, hull
         self.sim = sim
         if int(self.p["maps"]) or self.p["maps_file"]:
-            from cosim.hull_maps import HullMaps
+            from models.hull_maps import HullMaps
             self.maps = HullMaps(hull)
             self.maps_every = int(self.p["maps_every"]) or max(
                 1, round(MAPS_PERIOD / self.dem_dt_max))

@@ -220,7 +220,7 @@ def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
     from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from cosim.hull_maps import HullMaps
+    from models.hull_maps import HullMaps
     from dem_core.scene import load_scene
     from fmu_ridge.build import build_ridge_fmu, scene_input_start
     from fmu_ridge.ridge_element import RidgeForceElement
