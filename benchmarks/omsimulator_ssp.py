@@ -45,8 +45,10 @@ TOLERANCE = 1e-6     # m/s, the issue's bound against libcosim
 
 
 def _git(repo, *args) -> str:
-    return subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True,
-                          text=True).stdout
+    run = subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True)
+    if run.returncode != 0:
+        sys.exit(f"git {' '.join(args)} in {repo}: {run.stderr.strip() or run.returncode}")
+    return run.stdout
 
 
 def _export(repo, commit, dest: Path, *exclude: str) -> None:
