@@ -137,8 +137,14 @@ class Network:
             # the folder is known to run()'s cleanup before anything is unpacked into it (an
             # interrupt inside extract() left fmpy's own folder behind: found by
             # benchmarks/fuzz_scenes.py, two Ctrl-C 0.01 s apart into ridge ship --mode cosim)
+            import signal
             import tempfile
-            unzip_dirs[instance.path] = tempfile.mkdtemp()
+            # made and recorded with stop signals held: a signal in between would leave it
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+            try:
+                unzip_dirs[instance.path] = tempfile.mkdtemp()
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
             extract(instance.path, unzipdir=unzip_dirs[instance.path])
         instance.md = md
         instance.vr = {v.name: v.valueReference for v in md.modelVariables}
