@@ -713,6 +713,7 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
 
         def report(t):
             counter["n"] += 1
+            counter["t"] = t
             if progress is not None:
                 progress.update(t, counter["n"])
             # Ctrl-C inside dem_core.limits.deferred_interrupt: taken between communication
@@ -745,9 +746,17 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
                     recorder.observe(steps, t, network.value("ship.state.vx"), True, last,
                                      lambda: _fmu_world_state(network.serialized_state("ridge"),
                                                               world))
-            results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,
-                              tolerance=tolerance, monitor=monitor if tolerance else None,
-                              progress=report, stop=stop, watch=watch, observer=observer)
+            from .master import CosimError
+            try:
+                results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,
+                                  tolerance=tolerance, monitor=monitor if tolerance else None,
+                                  progress=report, stop=stop, watch=watch, observer=observer)
+            except CosimError:
+                # a second stop signal inside an FMU's call (they share this interpreter)
+                # makes that FMU fatal: the run was interrupted, not broken
+                if interrupt_requested():
+                    raise RunInterrupted(counter.get("t", 0.0), None) from None
+                raise
             stats = net.statistics
     n = len(results["time"])
     columns = _columns_from(results, present, n)

@@ -199,51 +199,13 @@ def view_options(args, scene, end):
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
-
     from cosim.ship_run import run_ship
     from dem_core.ridgefile import load_ridge
-    from ridge_cli.cmd_build import check_run_knobs, checkpoint_options, load_scene_checked
+    from ridge_cli.cmd_build import load_scene_checked
     from ridge_cli.main import CliError
     from ridge_cli.progress import SimulationProgress
 
-    check_run_knobs(args)
-    import math
-    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise CliError(f"--max-time: must be a finite number > 0 s, got {args.max_time}")
-    check_output(args.output, (".csv",), "-o/--output")
-    if args.plot is not None:
-        check_output(args.plot, (".png", ".pdf", ".svg"), "--plot")
-    if args.mode == "monolithic" and (args.step is not None or args.tolerance is not None):
-        raise CliError("--step/--tolerance: only for --mode cosim or osp (the monolithic run "
-                       "steps with the DEM time step)")
-    if args.mode == "osp" and (args.tolerance is not None or args.extrapolation
-                               or args.coupling != "gauss-seidel"):
-        raise CliError("--mode osp: fixed step, Jacobi; --coupling/--extrapolation/--tolerance "
-                       "are for --mode cosim")
-    if args.ssp is not None:
-        if args.mode == "monolithic":
-            raise CliError("--ssp: only for --mode cosim or osp (the FMUs it holds)")
-        check_output(args.ssp, (".ssp",), "--ssp")
-    if args.ssp_master is not None and args.ssp is None:
-        raise CliError("--ssp-master: only with --ssp")
-    if args.extrapolation and args.coupling != "jacobi":
-        raise CliError("--extrapolation: only with --coupling jacobi")
-    checkpoint, interval, resuming = checkpoint_options(args)
-    if checkpoint is not None and args.mode != "monolithic":
-        raise CliError("--checkpoint: only for --mode monolithic (a co-simulation restarts)")
-    if resuming and (args.views is not None or args.animation is not None):
-        raise CliError(f"{'--views' if args.views is not None else '--animation'}: cannot be "
-                       f"combined with continuing from the checkpoint {checkpoint} (the run "
-                       f"before it is not in the views); run without it")
-    if (args.loads or args.maps is not None) and args.mode == "osp":
-        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: not with --mode "
-                       f"osp (the ridge FMU's loads and maps files are not read back from "
-                       f"libcosim's runs); use --mode cosim or monolithic")
-    if resuming and (args.loads or args.maps is not None):
-        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: cannot be "
-                       f"combined with continuing from the checkpoint {checkpoint} (the rows "
-                       f"before it have no loads); run without it")
+    checkpoint, interval, resuming = _check_options(args)
     scene = load_scene_checked(args.scene, ("ship",))
     if (args.loads or args.maps is not None) and "ridge_contact" not in scene.effects:
         raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: scene "
@@ -304,6 +266,60 @@ def run(args: argparse.Namespace) -> int:
         _write_outputs(args, scene, result, coupling, end, staged,
                        ssp=(ssp_master, ssp_fmus, args.extrapolation and ssp_master == coupling))
         out.commit()
+    _report(args, result, checkpoint, resuming, ssp_master, end)
+    return 0
+
+
+def _check_options(args):
+    """The option checks that need no scene; returns checkpoint_options(args)."""
+    from ridge_cli.cmd_build import check_run_knobs, checkpoint_options
+    from ridge_cli.main import CliError
+
+    check_run_knobs(args)
+    import math
+    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise CliError(f"--max-time: must be a finite number > 0 s, got {args.max_time}")
+    check_output(args.output, (".csv",), "-o/--output")
+    if args.plot is not None:
+        check_output(args.plot, (".png", ".pdf", ".svg"), "--plot")
+    if args.mode == "monolithic" and (args.step is not None or args.tolerance is not None):
+        raise CliError("--step/--tolerance: only for --mode cosim or osp (the monolithic run "
+                       "steps with the DEM time step)")
+    if args.mode == "osp" and (args.tolerance is not None or args.extrapolation
+                               or args.coupling != "gauss-seidel"):
+        raise CliError("--mode osp: fixed step, Jacobi; --coupling/--extrapolation/--tolerance "
+                       "are for --mode cosim")
+    if args.ssp is not None:
+        if args.mode == "monolithic":
+            raise CliError("--ssp: only for --mode cosim or osp (the FMUs it holds)")
+        check_output(args.ssp, (".ssp",), "--ssp")
+    if args.ssp_master is not None and args.ssp is None:
+        raise CliError("--ssp-master: only with --ssp")
+    if args.extrapolation and args.coupling != "jacobi":
+        raise CliError("--extrapolation: only with --coupling jacobi")
+    checkpoint, interval, resuming = checkpoint_options(args)
+    if checkpoint is not None and args.mode != "monolithic":
+        raise CliError("--checkpoint: only for --mode monolithic (a co-simulation restarts)")
+    if resuming and (args.views is not None or args.animation is not None):
+        raise CliError(f"{'--views' if args.views is not None else '--animation'}: cannot be "
+                       f"combined with continuing from the checkpoint {checkpoint} (the run "
+                       f"before it is not in the views); run without it")
+    if (args.loads or args.maps is not None) and args.mode == "osp":
+        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: not with --mode "
+                       f"osp (the ridge FMU's loads and maps files are not read back from "
+                       f"libcosim's runs); use --mode cosim or monolithic")
+    if resuming and (args.loads or args.maps is not None):
+        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: cannot be "
+                       f"combined with continuing from the checkpoint {checkpoint} (the rows "
+                       f"before it have no loads); run without it")
+    return checkpoint, interval, resuming
+
+
+def _report(args, result, checkpoint, resuming, ssp_master, end) -> None:
+    """After the outputs are in place: the checkpoint removed, the run's lines on stderr and
+    the files written on stdout."""
+    import sys
+
     info = result.info
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)
@@ -342,7 +358,6 @@ def run(args: argparse.Namespace) -> int:
                   + (" (ecos and OMSimulator)" if ssp_master == "jacobi" else
                      " (ship first); ecos and OMSimulator step Jacobi: for them leave out "
                      "--ssp-master"), file=sys.stderr)
-    return 0
 
 
 def _write_outputs(args, scene, result, coupling, end, staged, *, ssp) -> None:

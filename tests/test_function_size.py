@@ -22,8 +22,6 @@ KNOWN_EXCEPTIONS = {
         "the FMU backend's argument list: folded with the one system description (part 2)",
     "cosim/ship_run.py::_run_monolithic":
         "the monolithic backend's argument list: folded with the one system description (part 2)",
-    "ridge_cli/cmd_ship.py::run":
-        "ridge ship's option handling: follows run_ship's new signature (part 2)",
     # the narrow phase's per-pair helpers: records unpacked once per pair cost an atomic
     # reference-count increment and decrement per array (19 % of the overlap kernel, measured)
     "dem_core/forces.py::_pair_result":

@@ -582,6 +582,30 @@ def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
     assert not out.exists()
 
 
+def test_two_ctrl_c_into_a_cosimulation_exit_130_with_one_line(tmp_path):
+    """Two SIGINT 0.01 s apart into `ridge ship --mode cosim`: the second lands inside the ridge
+    FMU's doStep (the DEM takes most of a step), which made that FMU fatal and the run end in
+    "doStep ... failed with status 4", rc 1 (benchmarks/fuzz_scenes.py, signals, seed 34):
+    now an interrupt, 130, one line, no CSV."""
+    fmus, out = tmp_path / "fmus", tmp_path / "o.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "ridge_cli", "ship",
+                             str(REPO_ROOT / "scenes" / "ship_small.toml"), "--mode", "cosim",
+                             "--max-time", "5.0", "--fmu-dir", str(fmus), "-o", str(out), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO_ROOT)
+    deadline = time.time() + 120
+    while not (fmus / "Ridge.fmu").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(3.0)   # into the master's loop, the bow in the rubble
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    one_line_error(err, "ridge ship: interrupted")
+    assert not out.exists()
+
+
 def test_sigterm_stops_a_cosimulation_and_removes_its_temporary_folders(tmp_path):
     """SIGTERM to `ridge ship --mode cosim` (what `timeout` and `docker stop` send): taken as
     Ctrl-C between communication steps: exit 143, one line, no CSV, and the run's temporary
