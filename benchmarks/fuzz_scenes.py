@@ -68,12 +68,12 @@ Figures (seed 33, scale 1, at dcaa917, 2 shared cores with other runs, nice -n 1
     while the parser and numba load: rc -15 or a traceback; a second signal after the
     command's line: rc -15; a compiler killed by the second Ctrl-C left cc*.o in TMPDIR),
     0e5d5e5 (ship.open_water_curve accepted where open_water_resistance is not listed) and
-    dcaa917 (an interrupt inside fmpy's extract left the unpacked FMU). Not fixed (in
-    models/fmu_*.py, another engineer's): ``--classes signals --scale 2 --seed 34
-    --signal-after 0.15`` (60 runs) has 1 leftover: two SIGINT 0.01 s apart into
-    ``ridge ship --mode cosim`` 4.9 s in, while the FMUs are built, leave a tmpXXXX folder with
-    binaries/linux64/*.so in TMPDIR (the FMU build's temporary folder, its cleanup cut by the
-    second signal). Slowest refusal: a dotted key 10 000 parts deep, 3-22 s (tomllib is
+    dcaa917 (an interrupt inside fmpy's extract left the unpacked FMU). ``--classes signals
+    --scale 2 --seed 34 --signal-after 0.15`` (60 runs) found a tmpXXXX folder left by two
+    SIGINT 0.01 s apart into ``ridge ship --mode cosim`` (a signal between the unpack folder's
+    mkdtemp and its record: d040cc3; the FMU build's folders: 697b888) and, once that was gone,
+    the same two signals ending in "doStep ... failed with status 4", rc 1 (the second inside
+    the ridge FMU's call: 533816a); now 0 failures in 60. Slowest refusal: a dotted key 10 000 parts deep, 3-22 s (tomllib is
     quadratic in a dotted key's parts).
 
 ``--classes scene-fields`` (issue 19): for each shipped scene (scenes/*.toml), for every field
