@@ -558,11 +558,10 @@ def test_a_second_ctrl_c_names_the_checkpoint_of_the_last_save(scene_file, tmp_p
                    "run the same command to continue from there")
 
 
-@pytest.mark.parametrize("mode", ["cosim", "osp"])
-def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
-    """SIGINT to `ridge ship --mode cosim|osp`: taken between communication steps (not inside
-    an FMU's call, which made the ridge FMU fatal: "doStep ... failed with status 4"), exit 130,
-    one line, nothing on stdout (libcosim's debug log), no CSV."""
+def _ship_in_its_loop(tmp_path, mode):
+    """`ridge ship scenes/ship_small.toml --mode MODE` in a subprocess, 3 s after its ridge FMU
+    is built (into the master's loop: FMUs loaded, the ridge world built, the bow in the
+    rubble); returns (process, the CSV path it was told to write)."""
     fmus, out = tmp_path / "fmus", tmp_path / "o.csv"
     proc = subprocess.Popen([sys.executable, "-m", "ridge_cli", "ship",
                              str(REPO_ROOT / "scenes" / "ship_small.toml"), "--mode", mode,
@@ -573,7 +572,16 @@ def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
     deadline = time.time() + 120
     while not (fmus / "Ridge.fmu").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    time.sleep(3.0)   # into the master's loop: FMUs loaded, the ridge world built
+    time.sleep(3.0)
+    return proc, out
+
+
+@pytest.mark.parametrize("mode", ["cosim", "osp"])
+def test_real_ctrl_c_stops_a_cosimulation_between_steps(tmp_path, mode):
+    """SIGINT to `ridge ship --mode cosim|osp`: taken between communication steps (not inside
+    an FMU's call, which made the ridge FMU fatal: "doStep ... failed with status 4"), exit 130,
+    one line, nothing on stdout (libcosim's debug log), no CSV."""
+    proc, out = _ship_in_its_loop(tmp_path, mode)
     proc.send_signal(signal.SIGINT)
     stdout, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -587,16 +595,7 @@ def test_two_ctrl_c_into_a_cosimulation_exit_130_with_one_line(tmp_path):
     FMU's doStep (the DEM takes most of a step), which made that FMU fatal and the run end in
     "doStep ... failed with status 4", rc 1 (benchmarks/fuzz_scenes.py, signals, seed 34):
     now an interrupt, 130, one line, no CSV."""
-    fmus, out = tmp_path / "fmus", tmp_path / "o.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "ridge_cli", "ship",
-                             str(REPO_ROOT / "scenes" / "ship_small.toml"), "--mode", "cosim",
-                             "--max-time", "5.0", "--fmu-dir", str(fmus), "-o", str(out), "-q"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=REPO_ROOT)
-    deadline = time.time() + 120
-    while not (fmus / "Ridge.fmu").exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    time.sleep(3.0)   # into the master's loop, the bow in the rubble
+    proc, out = _ship_in_its_loop(tmp_path, "cosim")
     proc.send_signal(signal.SIGINT)
     time.sleep(0.01)
     proc.send_signal(signal.SIGINT)
