@@ -905,11 +905,10 @@ class Simulation:
         m = 1.0 / w.inverse_mass[d]
         out = {"gravity": float(-np.sum(m * (w.position[d] @ self._gravity)))}
         self._update_geometry()
-        fk.submersion_kernel(d, self.params.water_level, self.world_vertices,
-                             self.world_face_normal, self.world_face_d, g.face_offset,
-                             g.loop_offset, g.loop_vertex, g.vert_offset, g.bounding_radius,
-                             w.volume, self._scratch[0], w.position, self.sub_volume,
-                             self.sub_centroid)
+        polyhedra = fk.Polyhedra(self.world_vertices, self.world_face_normal, self.world_face_d,
+                                 g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset)
+        fk.submersion_kernel(d, self.params.water_level, polyhedra, g.bounding_radius, w.volume,
+                             self._scratch[0], w.position, self.sub_volume, self.sub_centroid)
         rel = self.sub_centroid[d].copy()
         rel[:, 2] -= self.params.water_level
         buoy = self.params.water_density * np.sum(self.sub_volume[d] * (rel @ self._gravity))
