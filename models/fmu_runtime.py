@@ -234,6 +234,18 @@ def _report_status(status: Fmi2Status, terminate: bool = False, message: str = "
     _STATUS_CHANNEL[0](int(status), int(bool(terminate)), message.encode("utf-8", "replace"))
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """True when ``exc`` is, or was caused by, a KeyboardInterrupt (SIGINT or SIGTERM taken by
+    a Python host while the component ran)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 class ComponentSlave(Fmi2Slave):
     """Generic pythonfmu slave around one Component class (set ``component_path`` in a subclass;
     optional ``model_identifier`` and ``parameter_start`` (parameter start values) too).
@@ -399,7 +411,7 @@ class ComponentSlave(Fmi2Slave):
             self._component_current = False
         return set_parameter
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, reason: str, log: bool = True) -> None:
         """Put the instance into the failed state.
 
         pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and then mishandles its
@@ -410,7 +422,8 @@ class ComponentSlave(Fmi2Slave):
         """
         if self._failure is None:
             self._failure = reason
-        self._error(f"{self.modelName} ({self.instance_name}): {reason}")
+        if log:
+            self._error(f"{self.modelName} ({self.instance_name}): {reason}")
 
     def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category=None, debug=None):
         """pythonfmu's, with '%' escaped: pythonfmu 0.7.0 hands the message to the host's logger
@@ -691,8 +704,11 @@ class ComponentSlave(Fmi2Slave):
         try:
             accepted = component.step(current_time, step_size)
         except Exception as exc:
+            # a stop signal of a Python host (Ctrl-C) inside compiled code surfaces as a
+            # SystemError caused by the KeyboardInterrupt: the host reports the interrupt, so
+            # the failure is recorded without a log line of its own
             self._fail(f"step from t={current_time} s by {step_size} s raised "
-                       f"{type(exc).__name__}: {exc}")
+                       f"{type(exc).__name__}: {exc}", log=not _interrupted(exc))
             return False
         if not accepted:
             # a component may say why (Component.refusal_reason, e.g. the DEM engine's guard)
