@@ -1040,9 +1040,12 @@ def limit_cases(rng, n: int):
         def setup(d, params=params):
             sweep = d / "s.toml"
             sweep.write_text(sweep_text(PUNCH_SMALL, "punch", parameters=params))
-            # above 100 000 (one parameter's values, or the plan) a hard limit refuses first
+            # above 100 000 (one parameter's values, or the plan) a hard limit refuses first,
+            # naming it (53cca0a: "N tasks, more than one sweep holds (100,000, a hard limit
+            # that --allow-large does not lift)")
             return ["sweep", str(sweep), "-o", str(d / "out"), "-q"], \
-                [("limit 10,000 tasks", "values > 100000", "tasks > 100000", "num "),
+                [("limit 10,000 tasks", "values > 100000", "tasks > 100000", "num ",
+                  "more than one sweep holds"),
                  ("--allow-large", "> 100000")]
         yield Case("limits", f"sweep of {m} tasks ({form})", None, setup=setup)
         # workers and threads (limit 4 x cores), and nonsense counts
