@@ -54,6 +54,7 @@ rejections, FMU calls, wall time in doStep per instance).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -66,6 +67,18 @@ __all__ = ["CosimError", "Network", "split_signal"]
 #: Instability signature (module docstring): increments in a row and their growth factor.
 UNSTABLE_WINDOW = 4
 UNSTABLE_GROWTH = 1.2
+
+
+@contextlib.contextmanager
+def _stop_signals_held():
+    """SIGINT and SIGTERM blocked for the block (taken right after it): for the steps that make
+    or remove what a stopped run must not leave behind."""
+    import signal
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 class CosimError(RuntimeError):
@@ -137,14 +150,9 @@ class Network:
             # the folder is known to run()'s cleanup before anything is unpacked into it (an
             # interrupt inside extract() left fmpy's own folder behind: found by
             # benchmarks/fuzz_scenes.py, two Ctrl-C 0.01 s apart into ridge ship --mode cosim)
-            import signal
             import tempfile
-            # made and recorded with stop signals held: a signal in between would leave it
-            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-            try:
+            with _stop_signals_held():   # a signal between making and recording would leave it
                 unzip_dirs[instance.path] = tempfile.mkdtemp()
-            finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
             extract(instance.path, unzipdir=unzip_dirs[instance.path])
         instance.md = md
         instance.vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -286,9 +294,7 @@ class Network:
         finally:
             # a stop signal during the cleanup waits until it is done (a second Ctrl-C raised
             # at once would leave the instances and the unpacked FMUs)
-            import signal
-            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-            try:
+            with _stop_signals_held():
                 for inst in self.instances.values():
                     if inst.slave is not None:
                         try:
@@ -300,8 +306,6 @@ class Network:
                 import shutil
                 for d in unzip_dirs.values():
                     shutil.rmtree(d, ignore_errors=True)
-            finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
         stats["wall_s"] = _time.perf_counter() - wall0
         self.statistics = stats
         data = np.asarray(rows, dtype=float)
