@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from studies.sweep import OUTPUTS, SEED_FIELD, SweepError, run_dir, task_done
+from studies.sweep_files import (OUTPUTS, SEED_FIELD, SweepError, collect_outputs, run_dir,
+                                 task_done)
 
 __all__ = ["CURVES", "GRID_POINTS", "TORNADO_OUTPUTS", "load_results", "summarize",
            "tornado_rows"]
@@ -303,7 +304,6 @@ def _output_value(kind, record, columns, name) -> float:
     before the output existed)."""
     value = record.get("outputs", {}).get(name)
     if value is None:
-        from studies.sweep import collect_outputs
         try:
             value = collect_outputs(kind, columns, record.get("info") or {}).get(name)
         except (KeyError, ValueError, TypeError):

@@ -86,38 +86,23 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from studies.summary import summarize as write_summary
+from studies.sweep_files import (OUTPUTS, SEED_FIELD, SweepError, collect_outputs,  # noqa: F401
+                                 read_events, result_problem, ridge_path, run_dir, scene_toml,
+                                 task_done)
+from studies.sweep_files import check_visible as _check_outdir
+from studies.sweep_files import log_event as _log_event
+from studies.sweep_files import one_line as _one_line
+
 __all__ = ["KINDS", "OUTPUTS", "SweepError", "Sweep", "SweepReport", "Task", "build_task",
            "load_sweep", "read_events", "result_problem", "run_sweep", "run_task", "scene_toml",
            "task_done"]
-
-
-class SweepError(ValueError):
-    """Invalid sweep file or output folder: one message naming the field."""
 
 
 KINDS = ("punch", "ship")
 SHIP_MODES = ("monolithic", "cosim", "osp")
 COUPLINGS = ("gauss-seidel", "jacobi")
 ORIENTATIONS = ("aligned", "random")
-# outputs per kind: name -> (kind "curve"/"scalar", unit, description)
-OUTPUTS = {
-    "punch": {
-        "resistance_curve": ("curve", "N", "ridge resistance -force_net against the depth of the "
-                                           "punch base (m)"),
-        "peak_resistance": ("scalar", "N", "largest ridge resistance of the run"),
-        "peak_depth": ("scalar", "m", "depth of the punch base at the peak resistance"),
-        "plateau_resistance": ("scalar", "N", "mean ridge resistance while the punch base is "
-                                              "below the keel (depth >= the ridge's keel depth)"),
-    },
-    "ship": {
-        "velocity_curve": ("curve", "m/s", "surge velocity vx against time (s)"),
-        "min_speed": ("scalar", "m/s", "smallest surge velocity vx of the run"),
-        "time_of_min_speed": ("scalar", "s", "time of the smallest surge velocity (its first "
-                                             "row)"),
-        "mean_speed": ("scalar", "m/s", "time mean of the surge velocity vx"),
-    },
-}
-SEED_FIELD = "scene.seed"
 _FIXED_FIELDS = ("scene.name", "scene.kind", "scene.description")   # not variable
 _SWEEP_KEYS = ("name", "base_scene", "kind", "outputs", "orientation", "zip", "mode", "step",
                "coupling", "design", "frac", "sleep_speed", "contact_reuse", "ridge_file")
@@ -807,86 +792,8 @@ def _dotted(data: dict, path: str):
     return value
 
 
-def scene_toml(data: dict, comment: str = "") -> str:
-    """TOML text of scene data (:func:`dem_core.scene.scene_toml`; imported on use, so that
-    loading this module stays free of the engine)."""
-    from dem_core.scene import scene_toml as to_toml
-    return to_toml(data, comment)
-
-
-# --------------------------------------------------------------------------------------------
 # Task functions (run on the workers; module-level so they pickle by reference)
 # --------------------------------------------------------------------------------------------
-def _log_event(outdir: Path, event: str, key: str) -> None:
-    """One line per event in this process's own log (no two processes write one file)."""
-    logs = outdir / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    host = socket.gethostname()
-    with open(logs / f"{host}-{os.getpid()}.log", "a", encoding="utf-8") as fh:
-        fh.write(f"{_time.time():.6f} {event} {key}\n")
-
-
-def read_events(outdir) -> list:
-    """All task events of a sweep folder: (time, host-pid, event, key), in time order."""
-    events = []
-    logs = Path(outdir) / "logs"
-    for f in sorted(logs.glob("*.log")) if logs.is_dir() else []:
-        for line in f.read_text(encoding="utf-8").splitlines():
-            parts = line.split(" ", 2)
-            if len(parts) == 3:
-                events.append((float(parts[0]), f.stem, parts[1], parts[2]))
-    return sorted(events)
-
-
-def _check_outdir(outdir: Path) -> None:
-    if not outdir.is_dir():
-        raise SweepError(f"output folder {str(outdir)!r} is not visible on worker "
-                         f"{socket.gethostname()} (pid {os.getpid()}): DIR must be at the same "
-                         f"path on every worker (a shared file system)")
-
-
-def ridge_path(outdir, ridge_key: str) -> Path:
-    return Path(outdir) / "ridges" / f"{ridge_key}.npz"
-
-
-def run_dir(outdir, key: str) -> Path:
-    return Path(outdir) / "runs" / key
-
-
-def result_problem(outdir, key: str) -> str | None:
-    """Why the task's result folder cannot be used, or None (a usable result, or none yet):
-    ``result.json`` unreadable, not JSON, not a record, or an output that is not a number;
-    ``result.npz`` unreadable. Such a task is not done: it runs again (a corrupt result.json
-    made it count as done, and the summary fail on it, for good)."""
-    folder = run_dir(outdir, key)
-    path = folder / "result.json"
-    if not path.is_file():
-        return None
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        return f"{path} is damaged ({_one_line(exc)})"
-    if not isinstance(record, dict) or not isinstance(record.get("outputs"), dict):
-        return f"{path} is damaged (not a result record with its outputs table)"
-    for name, value in record["outputs"].items():
-        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
-            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
-            return f"{path} is damaged (output {name!r} = {shown} is not a number)"
-    npz = folder / "result.npz"
-    try:
-        import numpy as np
-        with np.load(npz, allow_pickle=False) as data:
-            data.files
-    except Exception as exc:    # missing, truncated, not a zip
-        return f"{npz} is damaged or missing ({_one_line(exc)})"
-    return None
-
-
-def task_done(outdir, key: str) -> bool:
-    """True when the task's result folder is complete (it is renamed into place at the end)
-    and usable (:func:`result_problem`)."""
-    return (run_dir(outdir, key) / "result.json").is_file() and \
-        result_problem(outdir, key) is None
 
 
 def build_task(spec: dict, outdir: str) -> str:
@@ -906,31 +813,6 @@ def build_task(spec: dict, outdir: str) -> str:
     _log_event(outdir, "ridge-done", spec["key"])
     return str(path)
 
-
-def collect_outputs(kind: str, columns: dict, info: dict) -> dict:
-    """The scalar outputs of one run (the curves are read from its columns)."""
-    import numpy as np
-    if kind == "punch":
-        depth = np.asarray(columns["depth"], dtype=float)
-        res = np.asarray(columns["resistance"], dtype=float)
-        if res.size == 0:
-            return dict(peak_resistance=math.nan, peak_depth=math.nan,
-                        plateau_resistance=math.nan)
-        i = int(np.argmax(res))
-        below = depth >= float(info["keel_depth"])
-        plateau = float(np.mean(res[below])) if below.any() else math.nan
-        return dict(peak_resistance=float(res[i]), peak_depth=float(depth[i]),
-                    plateau_resistance=plateau)
-    t = np.asarray(columns["time"], dtype=float)
-    vx = np.asarray(columns["vx"], dtype=float)
-    if vx.size == 0:
-        return dict(min_speed=math.nan, time_of_min_speed=math.nan, mean_speed=math.nan)
-    if t.size > 1 and t[-1] > t[0]:
-        mean = float(np.trapezoid(vx, t) / (t[-1] - t[0]))
-    else:
-        mean = float(np.mean(vx))
-    k = int(np.argmin(vx))          # the first row of the minimum (as run_ship's info)
-    return dict(min_speed=float(vx[k]), time_of_min_speed=float(t[k]), mean_speed=mean)
 
 
 def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
@@ -1145,10 +1027,6 @@ def _hms(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
-def _one_line(exc: BaseException) -> str:
-    text = f"{type(exc).__name__}: {exc}".strip()
-    return " ".join(text.split())[:500]
-
 
 def _machine_cores() -> int:
     try:
@@ -1264,7 +1142,6 @@ def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: in
             stacklevel=2)
     report.wall_time = _time.perf_counter() - wall0
     if summarize:
-        from studies.summary import summarize as write_summary
         report.summary = write_summary(outdir)
     return report
 

@@ -20,8 +20,6 @@ KNOWN_CYCLES = {
     frozenset({"models.hull", "models.hull_mesh", "models.hydrostatics"}),
     # run_ship dispatches to the OSP backend, which takes ship_run's network description
     frozenset({"cosim.osp", "cosim.ship_run"}),
-    # the sweep calls the summary, which reads the sweep's task layout
-    frozenset({"studies.summary", "studies.sweep"}),
 }
 
 
