@@ -1,7 +1,8 @@
 """The one registry of effects (SPEC §2 "Effects"): a scene computes only the effects it lists.
 
 Each effect names the scene kinds that may list it, the DEM kernels it enables in
-:class:`dem_core.simulation.Simulation` (empty: the DEM does not evaluate it) and the ship-system
+:class:`dem_core.simulation.Simulation` (empty: the DEM does not evaluate it; the engine
+builds one force term of :mod:`dem_core.force_terms` per enabled kernel) and the ship-system
 components it needs (instance names of :func:`models.system.assemble_ship_system`; empty: none).
 Scenes (validation and the generated reference), the DEM engine, the ship system builder, the
 FMU set and the OSP file all read this table; nothing else lists effect names.
@@ -15,7 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Effect", "EFFECTS", "DEM_EFFECTS", "SHIP_COMPONENT_EFFECTS", "check_effects"]
+__all__ = ["Effect", "EFFECTS", "DEM_EFFECTS", "SHIP_COMPONENT_EFFECTS", "check_effects",
+           "dem_kernels"]
 
 
 @dataclass(frozen=True)
@@ -72,3 +74,9 @@ def check_effects(effects, where: str = "effects") -> tuple[str, ...]:
         if effect not in EFFECTS:
             raise ValueError(f"{where}: unknown effect {effect!r}; valid: {', '.join(EFFECTS)}")
     return effects
+
+
+def dem_kernels(effects) -> frozenset:
+    """The DEM kernels and contact-law terms the effects enable: the names the engine builds
+    its force terms from (:func:`dem_core.force_terms.build_force_terms`); effects checked."""
+    return frozenset(k for e in check_effects(effects) for k in EFFECTS[e].dem)

@@ -15,8 +15,11 @@ Usage::
     force_mean, moment_mean = sim.structure_wrench(0, mean=True)   # mean over the last call
 
 One step (see :mod:`dem_core.integrate` for the scheme) is a fixed handful of numba kernel calls;
-no Python loop runs over bodies or contacts. Each kernel group's wall time is accumulated in
-:attr:`Simulation.timers` (seconds by name); :meth:`time_shares` gives fractions.
+no Python loop runs over bodies or contacts. The engine is its state (the records of
+:mod:`dem_core.engine_state`) plus an ordered tuple of force terms (:mod:`dem_core.force_terms`),
+one per force an enabled effect switches on; an effect not listed builds no term. Each kernel
+group's and each term's wall time is accumulated in :attr:`Simulation.timers` (seconds by
+name); :meth:`time_shares` gives fractions.
 
 Effects (names shared with :data:`dem_core.scene.EFFECTS`): ``gravity``, ``buoyancy``, ``drag``,
 ``damping`` (γ_n and γ_t; absent = both 0), ``cohesion`` (absent = Y_coh 0), ``friction``
@@ -34,18 +37,19 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from . import broadphase as bp
 from . import forces as fk
 from .effects import DEM_EFFECTS as _DEM_EFFECTS
 from .effects import EFFECTS as _EFFECT_REGISTRY
-from .contact_law import ContactLaw
-from .effects import check_effects
-from .errors import SimulationError
+from .effects import check_effects, dem_kernels
+from .engine_state import (ActiveSets, BodyLoads, BodySets, BroadPhase, Guard, PairList, Shapes,
+                           StructureLoads)
+from .force_terms import (Evaluation, PlaneContactTerm, Submersion, build_force_terms,
+                          contact_setup)
 from .geometry import update_world_geometry
 from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
                         kick_kernel, stable_time_step)
 from .overlap import make_batch_scratch
-from .sleep import SleepCriterion, SleepState, any_plane_moving, awake_lists, sleep_step_kernel
+from .sleep import SleepCriterion, SleepState, any_plane_moving, sleep_step_kernel
 from .threads import thread_tuner
 from .world import World
 
@@ -174,6 +178,10 @@ class Simulation:
 
     The World's arrays are the live state (read them, or use :meth:`save_state` /
     :meth:`restore_state`). ``time`` s and ``step_count`` advance with :meth:`step`.
+
+    The engine is its state, grouped in the records of :mod:`dem_core.engine_state`, plus the
+    ordered force terms (:mod:`dem_core.force_terms`) the listed effects switch on; a force
+    evaluation applies the terms in order, then gathers the pair forces onto the bodies.
     """
 
     def __init__(self, world: World, params: SimulationParameters | None = None,
@@ -181,178 +189,129 @@ class Simulation:
         self.world = world
         self.params = params if params is not None else SimulationParameters()
         self.params.validate()
-        effects = check_effects(effects)
-        self.effects = frozenset(effects)
+        self.effects = frozenset(check_effects(effects))
         w = world
-        g = w.geometry
         self.time = 0.0
         self.step_count = 0
         self.timers: dict[str, float] = {}
         self._gravity = np.asarray(self.params.gravity, dtype=float)
-        self._dynamic = w.dynamic_bodies
-        self._kinematic_ids = w.kinematic_bodies
-        if self._dynamic.size == 0:
+        if w.dynamic_bodies.size == 0:
             raise ValueError("world: needs at least one dynamic body")
+        self._bodies = bodies = BodySets.of(w)
         #: the DEM kernels and contact-law terms the listed effects enable (the registry)
-        self._kernels = frozenset(k for e in self.effects for k in _EFFECT_REGISTRY[e].dem)
-        has = self._kernels.__contains__
-        self._gamma_n = self.params.normal_damping if has("contact_law.damping") else 0.0
-        self._gamma_t = self.params.tangential_damping if has("contact_law.damping") else 0.0
-        self._cohesion = self.params.cohesion_modulus if has("contact_law.cohesion") else 0.0
-        self._law = ContactLaw(*(float(v) for v in (
-            self._gamma_n, self._gamma_t, self.params.tangential_stiffness_ratio,
-            self._cohesion, self.params.lc_factor, self.params.lc_fixed)))
-        self._friction = w.friction if has("contact_law.friction") else np.zeros_like(w.friction)
-        self._plane_friction = (w.plane_friction if has("contact_law.friction")
-                                else np.zeros_like(w.plane_friction))
-        young_max = float(max(np.max(w.young), np.max(w.plane_young, initial=0.0)))
-        d = self._dynamic
-        rule_dt = stable_time_step(
-            self.params.frac, 1.0 / w.inverse_mass[d], w.young[d], w.max_face_area[d],
-            w.lc_radius[d], self.params.lc_factor, self.params.lc_fixed,
-            self.params.tangential_stiffness_ratio, young_max,
-            w.young[self._kinematic_ids], w.max_face_area[self._kinematic_ids],
-            w.lc_radius[self._kinematic_ids])
-        if self.params.dt is not None:
-            # an explicit step beyond sqrt(m/k) of the stiffest contact (frac > 1) is unstable:
-            # bodies tunnel through each other and through planes (issue 19)
-            limit = rule_dt / self.params.frac
-            if float(self.params.dt) > limit:
-                raise ValueError(f"dt: {self.params.dt:g} s exceeds the stability limit "
-                                 f"sqrt(m/k) = {limit:.4g} s of the stiffest contact (frac = 1); "
-                                 f"use dt <= {limit:.4g} s or dt = None (the rule)")
-        self.dt = float(self.params.dt) if self.params.dt is not None else rule_dt
-        from .limits import check_time_step
-        # the floor is on the stability limit sqrt(m/k) itself (the moduli and masses), not on
-        # frac: a tiny frac is an accuracy knob the run's step count refuses, naming it
-        check_time_step(rule_dt / self.params.frac, float(np.max(w.young[d])), young_max,
-                        float(np.min(1.0 / w.inverse_mass[d])), allow_large=allow_large)
-        self._skin = (self.params.verlet_skin if self.params.verlet_skin is not None
-                      else 0.1 * float(np.median(w.lc_radius[d])))
+        kernels = dem_kernels(self.effects)
+        law, self._friction, plane_friction = contact_setup(kernels, self.params, w)
+        self.dt = self._time_step(allow_large)
         self._thread_tuner = None
         if self.params.threads is None:
             if nb.get_num_threads() == nb.config.NUMBA_NUM_THREADS:  # not lowered by the caller
                 self._thread_tuner = thread_tuner()
+        n, d = w.n_bodies, bodies.dynamic
         n_chunks = self.params.n_chunks or 8 * nb.get_num_threads()
-        self._scratch = make_batch_scratch(g, n_chunks)
-        (self.world_vertices, self.world_face_normal, self.world_face_d,
-         self.world_aabb) = g.world_arrays()
-        n = w.n_bodies
-        n_p = w.plane_normal.shape[0]
-        self.force = np.zeros((n, 3))
-        self.torque = np.zeros((n, 3))
-        self._ext_force = np.zeros((n, 3))
-        self._ext_torque = np.zeros((n, 3))
-        self.sub_volume = np.zeros(n)
-        self.sub_centroid = np.zeros((n, 3))
-        self._plane_spring = np.zeros((d.size, n_p, 3))
-        self._plane_body_force = np.zeros((d.size, n_p, 3))
-        self._plane_overlap = np.zeros(n)
-        n_s = w.struct_position.shape[0]
-        self._struct_force = np.zeros((n_s, 3))
-        self._struct_moment = np.zeros((n_s, 3))
-        self._struct_force_sum = np.zeros((n_s, 3))
-        self._struct_moment_sum = np.zeros((n_s, 3))
-        self._sum_steps = 0
-        self._inflated = np.zeros((n, 6))
-        self._ref_position = np.zeros((n, 3))
-        self._ref_quaternion = np.zeros((n, 4))
-        self._sap = bp.SweepAndPrune()
-        self.rebuild_count = 0
-        self._sleep_speed = float(self.params.sleep_speed)
-        self._contact_reuse = float(self.params.contact_reuse)
-        self.sleeping = np.zeros(n, dtype=np.bool_)   # dynamic bodies asleep (dem_core.sleep)
-        self._quiet = np.zeros(n, dtype=np.bool_)
-        self._quiet_steps = np.zeros(n, dtype=np.int64)
-        self._blocked = np.zeros(n, dtype=np.bool_)
-        self._frozen_ext_force = np.zeros((n, 3))      # body loads of sleeping bodies
-        self._frozen_ext_torque = np.zeros((n, 3))
-        self._awake = self._dynamic
-        self._awake_slots = np.arange(d.size, dtype=np.int64)
-        self._all_bodies = np.arange(n, dtype=np.int64)
-        self._is_dynamic = np.zeros(n, dtype=np.bool_)
-        self._is_dynamic[d] = True
-        # with bodies asleep, per-body kernels skip what cannot have changed (see
-        # _update_awake_lists); these flags make the next evaluation cover every body
-        self._geometry_all = True   # world geometry (after a state edit or restore)
-        self._sums_all = True       # gather and guard (also after a pair list rebuild)
-        # structure contact accounting (track_structure_contacts): off, no per-pair record
-        self._track = False
-        self._part_of_body = np.full(n, -1, dtype=np.int64)
-        self._part_of_body[self._kinematic_ids] = np.arange(self._kinematic_ids.size)
-        self._region_x = np.zeros(0)
-        self._bottom_cos = math.cos(math.radians(45.0))
-        self.part_area = np.zeros(self._kinematic_ids.size)
-        self.region_force = np.zeros((2, 3))
-        self.region_area = np.zeros(2)
+        self._shapes = Shapes.of(w.geometry, make_batch_scratch(w.geometry, n_chunks))
+        self._loads = BodyLoads.zeros(n)
+        self._planes = PlaneContactTerm(n, d.size, w.plane_normal.shape[0], plane_friction, law)
+        self._terms = build_force_terms(kernels, self.params, w, self._gravity, law,
+                                        self._planes)
+        self._structures = StructureLoads(w.struct_position.shape[0], bodies.kinematic.size)
+        skin = (self.params.verlet_skin if self.params.verlet_skin is not None
+                else 0.1 * float(np.median(w.lc_radius[d])))
+        self._broad = BroadPhase(n, skin, self.params.broadphase,
+                                 "pair_contact_kernel.structure" in kernels)
+        self._sleep = SleepState(*(np.zeros(n, dtype=np.bool_) for _ in range(3)),
+                                 np.zeros(n, dtype=np.int64), np.zeros((n, 3)), np.zeros((n, 3)))
+        self._active = ActiveSets.all_awake(bodies)
+        self._pairs = None
         self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
         self._place_structures(0.0)
         self._forces_valid = False
-        self._init_guard_limits()
+        # without gravity the free fall of standard gravity still sets the guard's speed
+        # reference: a world at rest with no weight must not get a speed limit of 0 m/s
+        self._limits = Guard(w, self.params, float(np.linalg.norm(self._gravity))
+                             if "gravity" in self.effects else STANDARD_GRAVITY)
         self._guard()      # a body far outside the scene or faster than any load: refuse now
 
+    def _time_step(self, allow_large: bool) -> float:
+        """dt s: params.dt (checked against the stability limit) or the rule's."""
+        w, p = self.world, self.params
+        d, k = self._bodies.dynamic, self._bodies.kinematic
+        young_max = float(max(np.max(w.young), np.max(w.plane_young, initial=0.0)))
+        rule_dt = stable_time_step(
+            p.frac, 1.0 / w.inverse_mass[d], w.young[d], w.max_face_area[d], w.lc_radius[d],
+            p.lc_factor, p.lc_fixed, p.tangential_stiffness_ratio, young_max, w.young[k],
+            w.max_face_area[k], w.lc_radius[k])
+        if p.dt is not None:
+            # an explicit step beyond sqrt(m/k) of the stiffest contact (frac > 1) is unstable:
+            # bodies tunnel through each other and through planes (issue 19)
+            limit = rule_dt / p.frac
+            if float(p.dt) > limit:
+                raise ValueError(f"dt: {p.dt:g} s exceeds the stability limit "
+                                 f"sqrt(m/k) = {limit:.4g} s of the stiffest contact (frac = 1); "
+                                 f"use dt <= {limit:.4g} s or dt = None (the rule)")
+        dt = float(p.dt) if p.dt is not None else rule_dt
+        from .limits import check_time_step
+        # the floor is on the stability limit sqrt(m/k) itself (the moduli and masses), not on
+        # frac: a tiny frac is an accuracy knob the run's step count refuses, naming it
+        check_time_step(rule_dt / p.frac, float(np.max(w.young[d])), young_max,
+                        float(np.min(1.0 / w.inverse_mass[d])), allow_large=allow_large)
+        return dt
+
+    # ------------------------------------------- read-only views (callers of the old names)
+    force = property(lambda self: self._loads.force, doc="(B, 3) N net force, last step")
+    torque = property(lambda self: self._loads.torque, doc="(B, 3) N m net torque, body axes")
+    pair_a = property(lambda self: self._pairs.a, doc="(M,) first body of each candidate pair")
+    pair_b = property(lambda self: self._pairs.b, doc="(M,) second body (a < b)")
+    pair_spring = property(lambda self: self._pairs.arrays.spring, doc="(M, 3) m springs")
+    pair_force = property(lambda self: self._pairs.arrays.force, doc="(M, 3) N on body a")
+    pair_volume = property(lambda self: self._pairs.arrays.volume, doc="(M,) m^3 overlaps")
+    _pair_separator = property(lambda self: self._pairs.arrays.separator)
+    _pair_axis = property(lambda self: self._pairs.arrays.axis)
+    sleeping = property(lambda self: self._sleep.sleeping, doc="(B,) bool bodies asleep")
+    rebuild_count = property(lambda self: self._broad.rebuild_count, doc="pair list builds")
+    scene_size = property(lambda self: self._limits.scene_size, doc="m, the guard's L")
+    part_area = property(lambda self: self._structures.part_area, doc="(K,) m^2 per part")
+    region_force = property(lambda self: self._structures.region_force, doc="(R, 3) N")
+    region_area = property(lambda self: self._structures.region_area, doc="(R,) m^2")
+    world_vertices = property(lambda self: self._shapes.vertices)
+    world_face_normal = property(lambda self: self._shapes.face_normal)
+    world_face_d = property(lambda self: self._shapes.face_d)
+    world_aabb = property(lambda self: self._shapes.aabb)
+    _dynamic = property(lambda self: self._bodies.dynamic)
+    _skin = property(lambda self: self._broad.skin)
+    _inflated = property(lambda self: self._broad.inflated)
+    _plane_spring = property(lambda self: self._planes.spring)
+
+    @property
+    def force_terms(self) -> tuple:
+        """The force terms in the order they are applied (:mod:`dem_core.force_terms`)."""
+        return self._terms
+
+    def _submersion(self):
+        return next((t for t in self._terms if isinstance(t, Submersion)), None)
+
+    @property
+    def sub_volume(self) -> np.ndarray:
+        """(B,) m^3 submerged volume of each body at the last evaluation (zeros when neither
+        buoyancy nor drag is on)."""
+        s = self._submersion()
+        return s.volume if s is not None else np.zeros(self.world.n_bodies)
+
+    @property
+    def sub_centroid(self) -> np.ndarray:
+        """(B, 3) m centroid of each body's submerged part (zeros: see sub_volume)."""
+        s = self._submersion()
+        return s.centroid if s is not None else np.zeros((self.world.n_bodies, 3))
+
     # ------------------------------------------------------------------ internals
-    def _init_guard_limits(self):
-        """The scene domain and the speed reference of the energy guard (issue 19).
-
-        Scene size L (m): the larger of twice the interquartile range of the dynamic centroids
-        (the widest axis; robust to up to a quarter of stray bodies) and the farthest kinematic
-        body from their median (the structure's reach), at least 1 m. Domain: |x - median|_max <= 100 m + 10 L.
-        Speed reference: the largest of sqrt(2 |g| L) (a free fall across the scene; standard
-        gravity when the scene has none), the initial
-        speeds of the dynamic bodies and the prescribed speeds of structures and planes (updated
-        at every :meth:`step` call); the limit is 20 x that reference: elastic contact, buoyancy
-        and drag cannot speed a body up beyond the energy the loads put in, so a faster body is
-        the mark of an unstable step (dt too large, a deep initial overlap of stiff bodies)."""
-        w = self.world
-        g = w.geometry
-        d = self._dynamic
-        pos = w.position[d]
-        self._domain_centre = np.ascontiguousarray(np.median(pos, axis=0))
-        spread = 2.0 * float(np.max(np.percentile(pos, 75, axis=0)
-                                    - np.percentile(pos, 25, axis=0)))
-        k = self._kinematic_ids
-        reach = 0.0
-        if k.size:
-            reach = float(np.max(np.max(np.abs(w.position[k] - self._domain_centre), axis=1)
-                                 + g.bounding_radius[k]))
-        size = max(spread, reach, 1.0)
-        self.scene_size = size
-        self._domain_radius = (float(self.params.domain_radius)
-                               if self.params.domain_radius is not None else 100.0 + 10.0 * size)
-        # without gravity the free fall of standard gravity still sets the reference: a world at
-        # rest with no weight (pieces created overlapping in a dry, weightless test) must not
-        # get a speed limit of 0 m/s
-        gravity = (float(np.linalg.norm(self._gravity)) if "gravity" in self.effects
-                   else STANDARD_GRAVITY)
-        speed0 = float(np.max(np.linalg.norm(w.velocity[d], axis=1)
-                              + g.bounding_radius[d] * np.linalg.norm(w.omega_body[d], axis=1)))
-        self._speed_floor = max(math.sqrt(2.0 * gravity * size), speed0)
-        self._struct_reach = 0.0
-        if k.size:
-            self._struct_reach = float(np.max(
-                np.linalg.norm(w.position[k] - w.struct_position[w.body_struct[k]], axis=1)
-                + g.bounding_radius[k]))
-        self._speed_limit = self.speed_limit()
-
     def speed_limit(self) -> float:
         """m/s: the guard's speed limit now (params.max_speed, or 20 x the speed reference of
-        :meth:`_init_guard_limits` with the current prescribed speeds)."""
-        if self.params.max_speed is not None:
-            return float(self.params.max_speed)
-        w = self.world
-        ref = self._speed_floor
-        if w.struct_velocity.shape[0]:
-            ref = max(ref, float(np.max(np.linalg.norm(w.struct_velocity, axis=1)
-                                        + self._struct_reach
-                                        * np.linalg.norm(w.struct_omega, axis=1))))
-        if w.plane_velocity.shape[0]:
-            ref = max(ref, float(np.max(np.linalg.norm(w.plane_velocity, axis=1))))
-        return 20.0 * ref
+        :class:`dem_core.engine_state.Guard` with the current prescribed speeds)."""
+        return self._limits.speed_limit(self.world)
 
     def domain(self) -> tuple[np.ndarray, float]:
         """(centre (3,) m, radius m): the guard's scene domain, a cube |x - centre|_max <= r."""
-        return self._domain_centre.copy(), self._domain_radius
+        return self._limits.centre.copy(), self._limits.radius
+
     def _tick(self, name, t0):
         t1 = _time.perf_counter()
         self.timers[name] = self.timers.get(name, 0.0) + (t1 - t0)
@@ -363,110 +322,35 @@ class Simulation:
         advance_structures_kernel(w.struct_position, w.struct_quaternion, w.struct_velocity,
                                   w.struct_omega, dt,
                                   (w.body_struct, w.body_rel_position, w.body_rel_quaternion),
-                                  self._kinematic_ids, self._body_arrays())
+                                  self._bodies.kinematic, self._body_arrays())
 
-    def _set_pairs(self, pa, pb, old_keys=None, old_spring=None):
-        n = self.world.n_bodies
-        self.pair_a = np.ascontiguousarray(pa, dtype=np.int64)
-        self.pair_b = np.ascontiguousarray(pb, dtype=np.int64)
-        m = self.pair_a.size
-        keys = self.pair_a * n + self.pair_b
-        spring = np.zeros((m, 3))
-        separator = np.full(m, -1, dtype=np.int64)
-        axis = np.zeros((m, 3))
-        reuse_geometry = np.zeros((m if self._contact_reuse > 0.0 else 0, 15))
-        self._reused = np.zeros(reuse_geometry.shape[0], dtype=np.bool_)
-        if old_keys is not None and old_keys.size and m:
-            idx = np.searchsorted(old_keys, keys)
-            idx_c = np.minimum(idx, old_keys.size - 1)
-            hit = old_keys[idx_c] == keys
-            spring[hit] = old_spring[idx_c[hit]]
-            separator[hit] = self._pair_separator[idx_c[hit]]
-            axis[hit] = self._pair_axis[idx_c[hit]]
-            if self._contact_reuse > 0.0:
-                reuse_geometry[hit] = self._reuse_geometry[idx_c[hit]]
-        pair_force = np.zeros((m, 3))
-        torque_a = np.zeros((m, 3))
-        torque_b = np.zeros((m, 3))
-        volume = np.zeros(m)
-        if old_keys is not None and old_keys.size and m and self.sleeping.any():
-            # pairs between sleeping bodies are not narrow-phased: keep their last results
-            old = idx_c[hit]
-            pair_force[hit] = self.pair_force[old]
-            torque_a[hit] = self._pair_torque_a[old]
-            torque_b[hit] = self._pair_torque_b[old]
-            volume[hit] = self.pair_volume[old]
-        self._pair_keys = keys
-        self.pair_spring = spring
-        self._pair_separator = separator  # speed-up caches only: results do not depend on them
-        self._pair_axis = axis
-        self._reuse_geometry = reuse_geometry   # contact reuse references (results depend on it)
-        self.pair_force = pair_force
-        self._pair_torque_a = torque_a
-        self._pair_torque_b = torque_b
-        self.pair_volume = volume
-        self._pair_contact = np.zeros((m if self._track else 0, 7))
-        self._struct_pairs = (np.flatnonzero(self.world.kinematic[self.pair_a]
-                                             | self.world.kinematic[self.pair_b])
-                              if self._track else np.zeros(0, dtype=np.int64))
-        # CSR: each body's pairs in increasing pair index (fixed summation order)
-        owner = np.concatenate([self.pair_a, self.pair_b])
-        pidx = np.concatenate([np.arange(m), np.arange(m)]).astype(np.int64)
-        order = np.lexsort((pidx, owner))
-        self._body_pair_index = np.ascontiguousarray(pidx[order])
-        offset = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(np.bincount(owner, minlength=n), out=offset[1:])
-        self._body_pair_offset = offset
-        self._sums_all = True
+    def _set_pairs(self, pa, pb, old: PairList | None = None):
+        """A new pair list; pairs also in ``old`` keep their history (PairList.build)."""
+        self._pairs = PairList.build(
+            pa, pb, self.world.n_bodies, old, reuse=self.params.contact_reuse > 0.0,
+            track=self._structures.track, kinematic=self.world.kinematic,
+            keep_results=bool(self._sleep.sleeping.any()))
+        self._active.sums_all = True
         self._update_awake_lists()
 
     def _update_awake_lists(self):
-        """Awake bodies, their slots and the pairs to narrow-phase, after the sleep state or
-        the pair list changed; and the bodies per-body kernels must visit: those that move
-        (not asleep: world geometry, the rebuild test) and those whose summed loads can change
-        (not asleep, or in a narrow-phased pair: gather, guard). A sleeping body in no such
-        pair has kept its pose, its frozen body loads and its pairs' results since the last
-        evaluation, so recomputing it would give the same bits (after a pair list rebuild its
-        sums are redone once, in the new pair order: _sums_all)."""
-        if self.sleeping.any():
-            self._awake, self._awake_slots, self._active_pairs = awake_lists(
-                self._dynamic, self.sleeping, self.pair_a, self.pair_b)
-            self._moving = np.flatnonzero(~self.sleeping)
-            changing = ~self.sleeping
-            changing[self.pair_a[self._active_pairs]] = True
-            changing[self.pair_b[self._active_pairs]] = True
-            self._changing = np.flatnonzero(changing)
-            self._changing_dynamic = np.flatnonzero(changing & self._is_dynamic)
-        else:
-            self._awake = self._dynamic
-            self._awake_slots = np.arange(self._dynamic.size, dtype=np.int64)
-            self._active_pairs = np.arange(self.pair_a.size, dtype=np.int64)
-            self._moving = self._changing = self._all_bodies
-            self._changing_dynamic = self._dynamic
+        """The bodies and pairs the kernels visit, after the sleep state or the pair list
+        changed (:class:`dem_core.engine_state.ActiveSets`)."""
+        self._active.update(self._bodies, self._sleep.sleeping, self._pairs.a, self._pairs.b)
 
     def _rebuild(self):
-        w = self.world
-        bp.inflate_aabb(self.world_aabb, self._skin, self._inflated)
-        if self.params.broadphase == "grid":
-            pa, pb = bp.grid_pairs(self._inflated, w.kinematic)
-        else:
-            pa, pb = self._sap(self._inflated, w.kinematic)
-        if "pair_contact_kernel.structure" not in self._kernels and self._kinematic_ids.size:
-            keep = ~(w.kinematic[pa] | w.kinematic[pb])
-            pa, pb = pa[keep], pb[keep]
-        self._set_pairs(pa, pb, self._pair_keys, self.pair_spring)
-        self._ref_position[...] = w.position
-        self._ref_quaternion[...] = w.quaternion
-        self.rebuild_count += 1
+        pa, pb = self._broad.candidates(self._shapes.aabb, self.world)
+        self._set_pairs(pa, pb, self._pairs)
 
     def _update_geometry(self):
         w = self.world
         g = w.geometry
-        bodies = self._all_bodies if self._geometry_all else self._moving
-        self._geometry_all = False
+        s = self._shapes
+        bodies = self._bodies.all if self._active.geometry_all else self._active.moving
+        self._active.geometry_all = False
         update_world_geometry(bodies, w.position, w.quaternion, g.vert_offset, g.vertices,
-                              g.face_offset, g.face_normal, g.face_d, self.world_vertices,
-                              self.world_face_normal, self.world_face_d, self.world_aabb)
+                              g.face_offset, g.face_normal, g.face_d, s.vertices, s.face_normal,
+                              s.face_d, s.aabb)
 
     def _body_arrays(self):
         """The bodies' state and material as the kernels' :class:`~dem_core.forces.BodyArrays`
@@ -476,118 +360,59 @@ class Simulation:
                              w.young, self._friction, w.lc_radius)
 
     def _compute_forces(self, t0, spring_dt):
-        """Geometry, pair list, all enabled force kernels, gather; returns the timer clock.
+        """Geometry, pair list, the force terms in order, gather; returns the timer clock.
 
         spring_dt s: the time over which the tangential springs integrate the current sliding
         velocity (eq. 11): dt after a drift, 0 when the forces of an unchanged state are
         re-evaluated (after set_plane, set_structure_motion, refresh, or at the first step), so
         the spring history advances once per step and not once per evaluation."""
         w = self.world
-        g = w.geometry
-        p = self.params
+        active, loads = self._active, self._loads
         self._update_geometry()
         t0 = self._tick("geometry", t0)
-        if self.rebuild_count == 0 or bp.needs_rebuild(self._moving, w.position, w.quaternion,
-                                                       self._ref_position, self._ref_quaternion,
-                                                       g.bounding_radius, self._skin):
+        if self._broad.due(active.moving, w):
             self._rebuild()
         t0 = self._tick("broadphase", t0)
-        poly_c, masks_c, words_c, flags_c = self._scratch
-        d = self._awake
-        polyhedra = fk.Polyhedra(self.world_vertices, self.world_face_normal, self.world_face_d,
-                                 g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset)
-        bodies = self._body_arrays()
-        pairs = fk.PairArrays(self.pair_spring, self.pair_force, self._pair_torque_a,
-                              self._pair_torque_b, self.pair_volume, self._pair_separator,
-                              self._pair_axis, self._pair_contact)
-        if self._awake.size == self._dynamic.size:
-            self._ext_force.fill(0.0)
-            self._ext_torque.fill(0.0)
+        if active.awake.size == self._bodies.dynamic.size:
+            loads.ext_force.fill(0.0)
+            loads.ext_torque.fill(0.0)
         else:  # sleeping bodies keep their last body loads (zero rows for the awake ones)
-            np.copyto(self._ext_force, self._frozen_ext_force)
-            np.copyto(self._ext_torque, self._frozen_ext_torque)
-        if "gravity_kernel" in self._kernels:
-            fk.gravity_kernel(d, self._gravity, w.inverse_mass, self._ext_force)
-        if "submersion_kernel" in self._kernels:
-            fk.submersion_kernel(d, p.water_level, polyhedra, g.bounding_radius, w.volume,
-                                 poly_c, w.position, self.sub_volume, self.sub_centroid)
-        if "buoyancy_kernel" in self._kernels:
-            fk.buoyancy_kernel(d, p.water_density, self._gravity, w.position, self.sub_volume,
-                               self.sub_centroid, self._ext_force, self._ext_torque)
-        if "drag_kernel" in self._kernels:
-            fk.drag_kernel(d, p.water_density, p.drag_coefficient, w.mean_area, w.volume,
-                           self.sub_volume, w.inertia, bodies, self.dt, self._ext_force,
-                           self._ext_torque)
-        t0 = self._tick("body_forces", t0)
-        law = self._law
-        if w.plane_normal.shape[0]:
-            fk.plane_contact_kernel(
-                self._dynamic, self._awake_slots,
-                fk.PlaneArrays(w.plane_normal, w.plane_offset, w.plane_velocity, w.plane_young,
-                               self._plane_friction, w.plane_active),
-                polyhedra, g.bounding_radius, poly_c, bodies, law, spring_dt,
-                fk.PlaneContactArrays(self._plane_spring, self._ext_force, self._ext_torque,
-                                      self._plane_body_force, self._plane_overlap))
-        t0 = self._tick("planes", t0)
-        if self.pair_a.size:
-            scratch = fk.OverlapScratch(poly_c, masks_c, words_c, flags_c)
-            if self._contact_reuse > 0.0:
-                fk.pair_contact_reuse_kernel(
-                    self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
-                    scratch, bodies, w.is_rubble, law, spring_dt, pairs,
-                    fk.ContactReuse(self._reuse_geometry, self._reused, self._contact_reuse))
-            else:
-                fk.pair_contact_kernel(
-                    self._active_pairs, self.pair_a, self.pair_b, polyhedra, self.world_aabb,
-                    scratch, bodies, w.is_rubble, law, spring_dt, pairs)
-        t0 = self._tick("contacts", t0)
-        fk.gather_kernel(self._all_bodies if self._sums_all else self._changing,
-                         self._body_pair_offset, self._body_pair_index, self.pair_a,
-                         self.pair_force, self._pair_torque_a, self._pair_torque_b,
-                         self._ext_force, self._ext_torque, self.force, self.torque)
-        if self._struct_force.shape[0]:
-            fk.structure_wrench_kernel(self._kinematic_ids, w.body_struct, w.struct_position,
-                                       w.position, self.force, self.torque, self._struct_force,
-                                       self._struct_moment, self._struct_force_sum,
-                                       self._struct_moment_sum)
-        if self._track:
-            fk.structure_contact_kernel(self._struct_pairs, self.pair_a, self.pair_b, pairs,
-                                        self._part_of_body, w.body_struct, w.struct_position,
-                                        w.struct_quaternion, self._region_x, self._bottom_cos,
-                                        fk.StructureLoads(self.part_area, self.region_force,
-                                                          self.region_area))
+            np.copyto(loads.ext_force, self._sleep.frozen_ext_force)
+            np.copyto(loads.ext_torque, self._sleep.frozen_ext_torque)
+        ev = Evaluation(w, self._bodies.dynamic, active.awake, active.slots, active.active_pairs,
+                        self._shapes, self._body_arrays(), spring_dt, self.dt, loads, self._pairs)
+        for term in self._terms:
+            term.apply(ev)
+            t0 = self._tick(term.name, t0)
+        self._gather()
         self._forces_valid = True
         return self._tick("gather", t0)
 
+    def _gather(self):
+        """The pair forces summed onto the bodies (fixed order) with their body loads; the
+        structures' wrenches; the structure contact record when tracked."""
+        w, p, s, loads = self.world, self._pairs, self._structures, self._loads
+        pa = p.arrays
+        fk.gather_kernel(self._bodies.all if self._active.sums_all else self._active.changing,
+                         p.offset, p.index, p.a, pa.force, pa.torque_a, pa.torque_b,
+                         loads.ext_force, loads.ext_torque, loads.force, loads.torque)
+        if s.force.shape[0]:
+            fk.structure_wrench_kernel(self._bodies.kinematic, w.body_struct, w.struct_position,
+                                       w.position, loads.force, loads.torque, s.force, s.moment,
+                                       s.force_sum, s.moment_sum)
+        if s.track:
+            fk.structure_contact_kernel(p.struct_pairs, p.a, p.b, pa, self._bodies.part_of_body,
+                                        w.body_struct, w.struct_position, w.struct_quaternion,
+                                        s.region_x, s.bottom_cos,
+                                        fk.StructureLoads(s.part_area, s.region_force,
+                                                          s.region_area))
+
     def _guard(self):
-        w = self.world
-        bodies = self._dynamic if self._sums_all else self._changing_dynamic
-        self._sums_all = False
-        code, body, value = fk.guard_kernel(
-            bodies, self._body_arrays(), self._body_pair_offset, self._body_pair_index,
-            self.pair_volume, self._plane_overlap, w.volume, w.geometry.bounding_radius,
-            fk.GuardLimits(self.params.max_overlap_fraction, self._domain_centre,
-                           self._domain_radius, self._speed_limit))
-        if code == 0:
-            return
-        if code == 3:
-            x, y, z = w.position[body]
-            raise SimulationError(body, self.time, "outside the scene domain",
-                                  f"its centroid ({x:.4g}, {y:.4g}, {z:.4g}) m is {value:.3g} m "
-                                  f"from the scene centre, limit {self._domain_radius:.4g} m "
-                                  "(SimulationParameters.domain_radius)")
-        if code == 4:
-            raise SimulationError(body, self.time, "speed beyond the loads",
-                                  f"{value:.4g} m/s, limit {self._speed_limit:.4g} m/s = 20 x the "
-                                  "fastest free fall, initial or prescribed speed of the scene: "
-                                  "an unstable step (time step too large, stiff deep overlap); "
-                                  "SimulationParameters.max_speed overrides it")
-        if code == 1:
-            raise SimulationError(body, self.time, "non-finite state",
-                                  "position, velocity, angular velocity or orientation is NaN/inf")
-        raise SimulationError(body, self.time, "deep overlap",
-                              f"its overlap with other bodies and planes is {value:.3g} of its "
-                              f"volume, limit {self.params.max_overlap_fraction:g}")
+        active = self._active
+        bodies = self._bodies.dynamic if active.sums_all else active.changing_dynamic
+        active.sums_all = False
+        self._limits.check(bodies, self.world, self._body_arrays(), self._pairs,
+                           self._planes.overlap, self.time)
 
     # ------------------------------------------------------------------ public API
     def step(self, n: int = 1, *, allow_large: bool = False):
@@ -603,11 +428,9 @@ class Simulation:
         if not self._forces_valid:
             t0 = self._compute_forces(t0, 0.0)
             self._guard()
-        self._struct_force_sum.fill(0.0)
-        self._struct_moment_sum.fill(0.0)
-        self._sum_steps = 0
-        self._speed_limit = self.speed_limit()
-        sleeping_on = self._sleep_speed > 0.0
+        self._structures.start_sums()
+        self._limits.speed = self.speed_limit()
+        sleeping_on = self.params.sleep_speed > 0.0
         tuner = self._thread_tuner
         saved_threads = nb.get_num_threads()
         if self.params.threads is not None:
@@ -621,12 +444,14 @@ class Simulation:
     def _step_loop(self, n, tuner, sleeping_on, t0):
         w = self.world
         dt = self.dt
+        loads, structures = self._loads, self._structures
         for _ in range(n):
             if tuner is not None:
                 tuner.before_step()
-            kick_drift_kernel(self._awake, w.position, w.quaternion, w.velocity, w.omega_body,
-                              w.inverse_mass, w.inertia, self.force, self.torque, dt)
-            if self._kinematic_ids.size:
+            kick_drift_kernel(self._active.awake, w.position, w.quaternion, w.velocity,
+                              w.omega_body, w.inverse_mass, w.inertia, loads.force, loads.torque,
+                              dt)
+            if self._bodies.kinematic.size:
                 self._place_structures(dt)
             if w.plane_normal.shape[0]:
                 advance_planes_kernel(w.plane_normal, w.plane_offset, w.plane_velocity, dt)
@@ -635,12 +460,12 @@ class Simulation:
             if sleeping_on:
                 self._update_sleep()
                 t0 = self._tick("sleep", t0)
-            kick_kernel(self._awake, w.quaternion, w.velocity, w.omega_body, w.inverse_mass,
-                        w.inertia, self.force, self.torque, dt)
+            kick_kernel(self._active.awake, w.quaternion, w.velocity, w.omega_body,
+                        w.inverse_mass, w.inertia, loads.force, loads.torque, dt)
             t0 = self._tick("integrate", t0)
             self.time += dt
             self.step_count += 1
-            self._sum_steps += 1
+            structures.sum_steps += 1
             self._guard()
             t0 = self._tick("guard", t0)
             if tuner is not None:
@@ -650,55 +475,56 @@ class Simulation:
         """Sleep and wake decisions at the step's forces, before its closing kick
         (:mod:`dem_core.sleep`)."""
         w = self.world
-        d = self._dynamic
+        d = self._bodies.dynamic
         if any_plane_moving(w.plane_active, w.plane_velocity):
-            if self.sleeping.any():  # a moving plane: nothing sleeps
+            if self._sleep.sleeping.any():  # a moving plane: nothing sleeps
                 self.wake_all()
-            self._quiet_steps[d] = 0
+            self._sleep.quiet_steps[d] = 0
             return
+        loads, p = self._loads, self._pairs
+        steps = self.params.sleep_steps
         changed = sleep_step_kernel(
             d, self._body_arrays(), w.inertia, w.geometry.bounding_radius,
-            (self.force, self.torque), (self._ext_force, self._ext_torque),
-            (self.pair_a, self.pair_b, self.pair_volume), w.kinematic,
-            SleepCriterion(self._sleep_speed, self.params.sleep_steps * self.dt,
-                           int(self.params.sleep_steps)),
-            SleepState(self._quiet, self._blocked, self.sleeping, self._quiet_steps,
-                       self._frozen_ext_force, self._frozen_ext_torque))
+            (loads.force, loads.torque), (loads.ext_force, loads.ext_torque),
+            (p.a, p.b, p.arrays.volume), w.kinematic,
+            SleepCriterion(float(self.params.sleep_speed), steps * self.dt, int(steps)),
+            self._sleep)
         if changed:
             self._update_awake_lists()
 
     def wake_all(self):
         """Wake every sleeping body (e.g. after editing the state by hand)."""
-        if self.sleeping.any():
-            self.sleeping[...] = False
-            self._frozen_ext_force.fill(0.0)
-            self._frozen_ext_torque.fill(0.0)
-            self._quiet_steps.fill(0)
+        s = self._sleep
+        if s.sleeping.any():
+            s.sleeping[...] = False
+            s.frozen_ext_force.fill(0.0)
+            s.frozen_ext_torque.fill(0.0)
+            s.quiet_steps.fill(0)
             self._update_awake_lists()
 
     @property
     def reused_pair_count(self) -> int:
         """Pairs whose overlap the last force evaluation took from contact reuse (0 when
         ``contact_reuse`` is off)."""
-        if not self._reused.size:
+        if not self._pairs.reused.size:
             return 0
-        return int(np.count_nonzero(self._reused[self._active_pairs]))
+        return int(np.count_nonzero(self._pairs.reused[self._active.active_pairs]))
 
     @property
     def reuse_reference_count(self) -> int:
         """Pairs holding a contact reuse reference (touching at their last exact overlap)."""
-        return int(np.count_nonzero(self._reuse_geometry[:, 0] > 0.0))
+        return int(np.count_nonzero(self._pairs.reuse_geometry[:, 0] > 0.0))
 
     @property
     def sleeping_count(self) -> int:
         """Number of dynamic bodies asleep now."""
-        return int(np.count_nonzero(self.sleeping))
+        return int(np.count_nonzero(self._sleep.sleeping))
 
     @property
     def narrow_phase_pair_count(self) -> int:
         """Candidate pairs the narrow phase evaluates at the next step (all but those between
         two sleeping bodies)."""
-        return int(self._active_pairs.size)
+        return int(self._active.active_pairs.size)
 
     def refresh(self):
         """Recompute forces at the current state (call after editing state arrays by hand;
@@ -706,7 +532,7 @@ class Simulation:
         sleeping body: hand-edited bodies must not keep frozen loads."""
         self.wake_all()
         self._forces_valid = False
-        self._geometry_all = self._sums_all = True
+        self._active.geometry_all = self._active.sums_all = True
 
     def set_structure_motion(self, structure: int, *, position=None, orientation=None,
                              velocity=None, angular_velocity=None, refresh: bool = True):
@@ -751,11 +577,11 @@ class Simulation:
         """(force (3,) N, moment (3,) N m about the structure's pose point, world axes) exerted
         by the bodies on the structure: at the last step, or with ``mean`` averaged over the
         steps of the last step() call."""
+        s = self._structures
         if mean:
-            k = max(self._sum_steps, 1)
-            return (self._struct_force_sum[structure] / k).copy(), \
-                (self._struct_moment_sum[structure] / k).copy()
-        return self._struct_force[structure].copy(), self._struct_moment[structure].copy()
+            k = max(s.sum_steps, 1)
+            return (s.force_sum[structure] / k).copy(), (s.moment_sum[structure] / k).copy()
+        return s.force[structure].copy(), s.moment[structure].copy()
 
     # ------------------------------------------------------- where the bodies push (issue 31)
     def track_structure_contacts(self, region_x=(), bottom_angle_deg: float = 45.0):
@@ -776,24 +602,22 @@ class Simulation:
             raise ValueError(f"region_x: increasing finite bounds in m, got {region_x!r}")
         if not (math.isfinite(bottom_angle_deg) and 0.0 <= bottom_angle_deg <= 90.0):
             raise ValueError(f"bottom_angle_deg: in [0, 90] deg, got {bottom_angle_deg!r}")
-        self._region_x = np.ascontiguousarray(bounds)
-        self._bottom_cos = math.cos(math.radians(float(bottom_angle_deg)))
+        s = self._structures
+        s.region_x = np.ascontiguousarray(bounds)
+        s.bottom_cos = math.cos(math.radians(float(bottom_angle_deg)))
         n_regions = 2 * (bounds.size + 1)
-        self.region_force = np.zeros((n_regions, 3))
-        self.region_area = np.zeros(n_regions)
-        if not self._track:
-            self._track = True
-            m = self.pair_a.size
-            self._pair_contact = np.zeros((m, 7))
-            self._struct_pairs = np.flatnonzero(self.world.kinematic[self.pair_a]
-                                                | self.world.kinematic[self.pair_b])
+        s.region_force = np.zeros((n_regions, 3))
+        s.region_area = np.zeros(n_regions)
+        if not s.track:
+            s.track = True
+            self._pairs.start_tracking(self.world.kinematic)
 
     def structure_part_loads(self):
         """(force (K, 3) N, world axes, exerted by the bodies on each structure part; contact
         area (K,) m^2 of each part, zeros unless :meth:`track_structure_contacts` is on) at
         the last step; K = the structure parts in the order they were added. The forces
         are the ones :meth:`structure_wrench` sums (the gathered pair forces on each part)."""
-        return self.force[self._kinematic_ids].copy(), self.part_area.copy()
+        return self._loads.force[self._bodies.kinematic].copy(), self.part_area.copy()
 
     def structure_contacts(self) -> dict:
         """The touching body-structure pairs at the last step (needs
@@ -801,26 +625,27 @@ class Simulation:
         ``point`` (C, 3) m world contact centroid, ``normal`` (C, 3) unit, out of the part
         (towards the body it touches), ``area`` (C,) m^2
         the contact law's overlap area, ``force`` (C, 3) N on the part, world axes."""
-        if not self._track:
+        if not self._structures.track:
             raise RuntimeError("structure_contacts: call track_structure_contacts() first")
-        sp = self._struct_pairs
-        c = self._pair_contact[sp]
+        p = self._pairs
+        sp = p.struct_pairs
+        c = p.arrays.contact[sp]
         touching = c[:, 0] > 0.0
         sp, c = sp[touching], c[touching]
-        a, b = self.pair_a[sp], self.pair_b[sp]
-        ka, kb = self._part_of_body[a], self._part_of_body[b]
+        part_of_body = self._bodies.part_of_body
+        ka, kb = part_of_body[p.a[sp]], part_of_body[p.b[sp]]
         keep = ~((ka >= 0) & (kb >= 0))
         sp, c, ka, kb = sp[keep], c[keep], ka[keep], kb[keep]
         on_b = kb >= 0
         sign = np.where(on_b, 1.0, -1.0)
         return {"part": np.where(on_b, kb, ka), "point": c[:, 1:4],
                 "normal": c[:, 4:7] * -sign[:, None],
-                "area": c[:, 0], "force": self.pair_force[sp] * sign[:, None]}
+                "area": c[:, 0], "force": p.arrays.force[sp] * sign[:, None]}
 
     def plane_reactions(self) -> np.ndarray:
         """(P,3) N: force the bodies exert on each plane at the last step (minus the sum of the
         plane's contact forces on the bodies)."""
-        return -self._plane_body_force.sum(axis=0)
+        return self._planes.reactions()
 
     def set_plane(self, plane: int, *, velocity=None, active=None, offset=None):
         """Change a plane's prescribed velocity (m/s), active flag, or offset d (m)."""
@@ -877,13 +702,13 @@ class Simulation:
     def contact_count(self) -> int:
         """Body-body pairs with positive overlap plus body-plane contacts, at the last step."""
         return int(np.count_nonzero(self.pair_volume > 0.0)
-                   + np.count_nonzero(np.any(self._plane_body_force != 0.0, axis=2)))
+                   + np.count_nonzero(np.any(self._planes.body_force != 0.0, axis=2)))
 
     def kinetic_energy(self) -> float:
         """Translational + rotational kinetic energy of the dynamic bodies, J (the sleeping
         ones are at rest: only the awake ones are summed)."""
         w = self.world
-        return float(fk.kinetic_energy_kernel(self._awake, w.inverse_mass, w.velocity, w.inertia,
+        return float(fk.kinetic_energy_kernel(self._active.awake, w.inverse_mass, w.velocity, w.inertia,
                                               w.omega_body))
 
     def contact_summary(self) -> tuple[int, float]:
@@ -900,84 +725,83 @@ class Simulation:
         minus the buoyant force). Contact elastic energy is not included (zero when no body
         overlaps)."""
         w = self.world
-        g = w.geometry
-        d = self._dynamic
+        d = self._bodies.dynamic
         m = 1.0 / w.inverse_mass[d]
         out = {"gravity": float(-np.sum(m * (w.position[d] @ self._gravity)))}
         self._update_geometry()
-        polyhedra = fk.Polyhedra(self.world_vertices, self.world_face_normal, self.world_face_d,
-                                 g.face_offset, g.loop_offset, g.loop_vertex, g.vert_offset)
-        fk.submersion_kernel(d, self.params.water_level, polyhedra, g.bounding_radius, w.volume,
-                             self._scratch[0], w.position, self.sub_volume, self.sub_centroid)
-        rel = self.sub_centroid[d].copy()
+        # the submersion term's own arrays where buoyancy or drag is on, else scratch ones
+        submersion = self._submersion() or Submersion(w.n_bodies, self.params.water_level)
+        volume, centroid = submersion.volume, submersion.centroid
+        submersion.compute(d, w, self._shapes, volume, centroid)
+        rel = centroid[d].copy()
         rel[:, 2] -= self.params.water_level
-        buoy = self.params.water_density * np.sum(self.sub_volume[d] * (rel @ self._gravity))
+        buoy = self.params.water_density * np.sum(volume[d] * (rel @ self._gravity))
         out["buoyancy"] = float(buoy) if "buoyancy" in self.effects else 0.0
         return out
 
     def time_shares(self) -> dict:
-        """Fraction of the accumulated kernel wall time per kernel group."""
+        """Fraction of the accumulated kernel wall time per kernel group: geometry,
+        broadphase, each force term by its name (gravity, submersion, buoyancy, drag, planes,
+        contacts: those the effects and the world switch on), gather, integrate, sleep, guard."""
         total = sum(self.timers.values())
         return {k: (v / total if total > 0 else 0.0) for k, v in self.timers.items()}
 
     def save_state(self) -> dict:
         """Everything needed to continue the run bit-for-bit: world state arrays, time, contact
         history (pair keys and tangential springs, plane springs). Plain arrays (np.savez)."""
+        p, pa, broad, planes, sleep = (self._pairs, self._pairs.arrays, self._broad,
+                                       self._planes, self._sleep)
         state = self.world.state()
         state.update(time=np.float64(self.time), step_count=np.int64(self.step_count),
-                     pair_a=self.pair_a.copy(), pair_b=self.pair_b.copy(),
-                     pair_spring=self.pair_spring.copy(), plane_spring=self._plane_spring.copy(),
-                     ref_position=self._ref_position.copy(),
-                     ref_quaternion=self._ref_quaternion.copy(), dt=np.float64(self.dt),
-                     force=self.force.copy(), torque=self.torque.copy(),
+                     pair_a=p.a.copy(), pair_b=p.b.copy(), pair_spring=pa.spring.copy(),
+                     plane_spring=planes.spring.copy(),
+                     ref_position=broad.ref_position.copy(),
+                     ref_quaternion=broad.ref_quaternion.copy(), dt=np.float64(self.dt),
+                     force=self._loads.force.copy(), torque=self._loads.torque.copy(),
                      forces_valid=np.bool_(self._forces_valid))
-        if self._contact_reuse > 0.0:
-            state.update(reuse_geometry=self._reuse_geometry.copy())
-        if self._sleep_speed > 0.0:
-            state.update(sleeping=self.sleeping.copy(), quiet_steps=self._quiet_steps.copy(),
-                         frozen_ext_force=self._frozen_ext_force.copy(),
-                         frozen_ext_torque=self._frozen_ext_torque.copy(),
-                         pair_force=self.pair_force.copy(),
-                         pair_torque_a=self._pair_torque_a.copy(),
-                         pair_torque_b=self._pair_torque_b.copy(),
-                         pair_volume=self.pair_volume.copy(),
-                         plane_body_force=self._plane_body_force.copy(),
-                         plane_overlap=self._plane_overlap.copy())
+        if self.params.contact_reuse > 0.0:
+            state.update(reuse_geometry=p.reuse_geometry.copy())
+        if self.params.sleep_speed > 0.0:
+            state.update(sleeping=sleep.sleeping.copy(), quiet_steps=sleep.quiet_steps.copy(),
+                         frozen_ext_force=sleep.frozen_ext_force.copy(),
+                         frozen_ext_torque=sleep.frozen_ext_torque.copy(),
+                         pair_force=pa.force.copy(), pair_torque_a=pa.torque_a.copy(),
+                         pair_torque_b=pa.torque_b.copy(), pair_volume=pa.volume.copy(),
+                         plane_body_force=planes.body_force.copy(),
+                         plane_overlap=planes.overlap.copy())
         return state
 
     def restore_state(self, state: dict):
         """Inverse of :meth:`save_state` (same world layout)."""
         self.world.set_state(state)
-        self._geometry_all = self._sums_all = True
+        self._active.geometry_all = self._active.sums_all = True
         self.time = float(state["time"])
         self.step_count = int(state["step_count"])
         self._set_pairs(np.asarray(state["pair_a"]), np.asarray(state["pair_b"]))
-        self.pair_spring[...] = state["pair_spring"]
-        self._plane_spring[...] = state["plane_spring"]
-        self._ref_position[...] = state["ref_position"]
-        self._ref_quaternion[...] = state["ref_quaternion"]
-        if self._contact_reuse > 0.0 and "reuse_geometry" in state:
-            self._reuse_geometry[...] = state["reuse_geometry"]
-        self.rebuild_count = max(self.rebuild_count, 1)
+        p, pa, broad, planes, sleep = (self._pairs, self._pairs.arrays, self._broad,
+                                       self._planes, self._sleep)
+        pa.spring[...] = state["pair_spring"]
+        planes.spring[...] = state["plane_spring"]
+        broad.ref_position[...] = state["ref_position"]
+        broad.ref_quaternion[...] = state["ref_quaternion"]
+        if self.params.contact_reuse > 0.0 and "reuse_geometry" in state:
+            p.reuse_geometry[...] = state["reuse_geometry"]
+        broad.rebuild_count = max(broad.rebuild_count, 1)
         # the saved forces belong to the saved state: reuse them, so the tangential springs are
         # not advanced twice and the continuation is bit-for-bit
-        self.force[...] = state["force"]
-        self.torque[...] = state["torque"]
+        self._loads.force[...] = state["force"]
+        self._loads.torque[...] = state["torque"]
         self._forces_valid = bool(state["forces_valid"])
-        self.sleeping[...] = False
-        self._frozen_ext_force.fill(0.0)
-        self._frozen_ext_torque.fill(0.0)
-        self._quiet_steps.fill(0)
-        if self._sleep_speed > 0.0 and "sleeping" in state:
+        sleep.sleeping[...] = False
+        sleep.frozen_ext_force.fill(0.0)
+        sleep.frozen_ext_torque.fill(0.0)
+        sleep.quiet_steps.fill(0)
+        if self.params.sleep_speed > 0.0 and "sleeping" in state:
             # the forces of pairs between sleeping bodies are not recomputed: restore them
-            self.sleeping[...] = state["sleeping"]
-            self._quiet_steps[...] = state["quiet_steps"]
-            self._frozen_ext_force[...] = state["frozen_ext_force"]
-            self._frozen_ext_torque[...] = state["frozen_ext_torque"]
-            self.pair_force[...] = state["pair_force"]
-            self._pair_torque_a[...] = state["pair_torque_a"]
-            self._pair_torque_b[...] = state["pair_torque_b"]
-            self.pair_volume[...] = state["pair_volume"]
-            self._plane_body_force[...] = state["plane_body_force"]
-            self._plane_overlap[...] = state["plane_overlap"]
+            for name in ("sleeping", "quiet_steps", "frozen_ext_force", "frozen_ext_torque"):
+                getattr(sleep, name)[...] = state[name]
+            for name in ("force", "torque_a", "torque_b", "volume"):
+                getattr(pa, name)[...] = state["pair_" + name]
+            planes.body_force[...] = state["plane_body_force"]
+            planes.overlap[...] = state["plane_overlap"]
         self._update_awake_lists()
