@@ -263,6 +263,47 @@ class StructureLoads:
         self.moment_sum.fill(0.0)
         self.sum_steps = 0
 
+    def wrench(self, structure: int, mean: bool):
+        """(force (3,), moment (3,)) of the structure: last step, or the mean over the sums."""
+        if mean:
+            k = max(self.sum_steps, 1)
+            return ((self.force_sum[structure] / k).copy(),
+                    (self.moment_sum[structure] / k).copy())
+        return self.force[structure].copy(), self.moment[structure].copy()
+
+    def track_regions(self, region_x, bottom_angle_deg: float) -> bool:
+        """Checked regions, zeroed region sums, tracking on; returns whether it just turned
+        on (the pair list then needs its contact record)."""
+        bounds = np.asarray(region_x, dtype=float).reshape(-1)
+        if not (np.all(np.isfinite(bounds)) and np.all(np.diff(bounds) > 0)):
+            raise ValueError(f"region_x: increasing finite bounds in m, got {region_x!r}")
+        if not (math.isfinite(bottom_angle_deg) and 0.0 <= bottom_angle_deg <= 90.0):
+            raise ValueError(f"bottom_angle_deg: in [0, 90] deg, got {bottom_angle_deg!r}")
+        self.region_x = np.ascontiguousarray(bounds)
+        self.bottom_cos = math.cos(math.radians(float(bottom_angle_deg)))
+        n_regions = 2 * (bounds.size + 1)
+        self.region_force = np.zeros((n_regions, 3))
+        self.region_area = np.zeros(n_regions)
+        started, self.track = not self.track, True
+        return started
+
+    @staticmethod
+    def contacts(pairs: PairList, part_of_body) -> dict:
+        """The touching body-structure pairs of the tracked record
+        (:meth:`dem_core.simulation.Simulation.structure_contacts`)."""
+        sp = pairs.struct_pairs
+        c = pairs.arrays.contact[sp]
+        touching = c[:, 0] > 0.0
+        sp, c = sp[touching], c[touching]
+        ka, kb = part_of_body[pairs.a[sp]], part_of_body[pairs.b[sp]]
+        keep = ~((ka >= 0) & (kb >= 0))
+        sp, c, ka, kb = sp[keep], c[keep], ka[keep], kb[keep]
+        on_b = kb >= 0
+        sign = np.where(on_b, 1.0, -1.0)
+        return {"part": np.where(on_b, kb, ka), "point": c[:, 1:4],
+                "normal": c[:, 4:7] * -sign[:, None],
+                "area": c[:, 0], "force": pairs.arrays.force[sp] * sign[:, None]}
+
 
 class Guard:
     """The energy guard's limits (issue 19) and its check of the dynamic bodies.

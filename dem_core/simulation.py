@@ -49,7 +49,7 @@ from .geometry import update_world_geometry
 from .integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
                         kick_kernel, stable_time_step)
 from .overlap import make_batch_scratch
-from .sleep import SleepCriterion, SleepState, any_plane_moving, sleep_step_kernel
+from .sleep import Sleep
 from .threads import thread_tuner
 from .world import World
 
@@ -218,8 +218,7 @@ class Simulation:
                 else 0.1 * float(np.median(w.lc_radius[d])))
         self._broad = BroadPhase(n, skin, self.params.broadphase,
                                  "pair_contact_kernel.structure" in kernels)
-        self._sleep = SleepState(*(np.zeros(n, dtype=np.bool_) for _ in range(3)),
-                                 np.zeros(n, dtype=np.int64), np.zeros((n, 3)), np.zeros((n, 3)))
+        self._sleep = Sleep(n, self.params.sleep_speed, self.params.sleep_steps)
         self._active = ActiveSets.all_awake(bodies)
         self._pairs = None
         self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
@@ -266,7 +265,7 @@ class Simulation:
     pair_volume = property(lambda self: self._pairs.arrays.volume, doc="(M,) m^3 overlaps")
     _pair_separator = property(lambda self: self._pairs.arrays.separator)
     _pair_axis = property(lambda self: self._pairs.arrays.axis)
-    sleeping = property(lambda self: self._sleep.sleeping, doc="(B,) bool bodies asleep")
+    sleeping = property(lambda self: self._sleep.state.sleeping, doc="(B,) bool asleep")
     rebuild_count = property(lambda self: self._broad.rebuild_count, doc="pair list builds")
     scene_size = property(lambda self: self._limits.scene_size, doc="m, the guard's L")
     part_area = property(lambda self: self._structures.part_area, doc="(K,) m^2 per part")
@@ -329,14 +328,15 @@ class Simulation:
         self._pairs = PairList.build(
             pa, pb, self.world.n_bodies, old, reuse=self.params.contact_reuse > 0.0,
             track=self._structures.track, kinematic=self.world.kinematic,
-            keep_results=bool(self._sleep.sleeping.any()))
+            keep_results=bool(self._sleep.state.sleeping.any()))
         self._active.sums_all = True
         self._update_awake_lists()
 
     def _update_awake_lists(self):
         """The bodies and pairs the kernels visit, after the sleep state or the pair list
         changed (:class:`dem_core.engine_state.ActiveSets`)."""
-        self._active.update(self._bodies, self._sleep.sleeping, self._pairs.a, self._pairs.b)
+        self._active.update(self._bodies, self._sleep.state.sleeping, self._pairs.a,
+                            self._pairs.b)
 
     def _rebuild(self):
         pa, pb = self._broad.candidates(self._shapes.aabb, self.world)
@@ -377,8 +377,8 @@ class Simulation:
             loads.ext_force.fill(0.0)
             loads.ext_torque.fill(0.0)
         else:  # sleeping bodies keep their last body loads (zero rows for the awake ones)
-            np.copyto(loads.ext_force, self._sleep.frozen_ext_force)
-            np.copyto(loads.ext_torque, self._sleep.frozen_ext_torque)
+            np.copyto(loads.ext_force, self._sleep.state.frozen_ext_force)
+            np.copyto(loads.ext_torque, self._sleep.state.frozen_ext_torque)
         ev = Evaluation(w, self._bodies.dynamic, active.awake, active.slots, active.active_pairs,
                         self._shapes, self._body_arrays(), spring_dt, self.dt, loads, self._pairs)
         for term in self._terms:
@@ -430,7 +430,7 @@ class Simulation:
             self._guard()
         self._structures.start_sums()
         self._limits.speed = self.speed_limit()
-        sleeping_on = self.params.sleep_speed > 0.0
+        sleeping_on = self._sleep.on
         tuner = self._thread_tuner
         saved_threads = nb.get_num_threads()
         if self.params.threads is not None:
@@ -458,7 +458,9 @@ class Simulation:
             t0 = self._tick("integrate", t0)
             t0 = self._compute_forces(t0, dt)
             if sleeping_on:
-                self._update_sleep()
+                if self._sleep.decide(w, self._bodies.dynamic, self._body_arrays(), loads,
+                                      self._pairs, self.dt):
+                    self._update_awake_lists()
                 t0 = self._tick("sleep", t0)
             kick_kernel(self._active.awake, w.quaternion, w.velocity, w.omega_body,
                         w.inverse_mass, w.inertia, loads.force, loads.torque, dt)
@@ -471,35 +473,9 @@ class Simulation:
             if tuner is not None:
                 tuner.after_step()
 
-    def _update_sleep(self):
-        """Sleep and wake decisions at the step's forces, before its closing kick
-        (:mod:`dem_core.sleep`)."""
-        w = self.world
-        d = self._bodies.dynamic
-        if any_plane_moving(w.plane_active, w.plane_velocity):
-            if self._sleep.sleeping.any():  # a moving plane: nothing sleeps
-                self.wake_all()
-            self._sleep.quiet_steps[d] = 0
-            return
-        loads, p = self._loads, self._pairs
-        steps = self.params.sleep_steps
-        changed = sleep_step_kernel(
-            d, self._body_arrays(), w.inertia, w.geometry.bounding_radius,
-            (loads.force, loads.torque), (loads.ext_force, loads.ext_torque),
-            (p.a, p.b, p.arrays.volume), w.kinematic,
-            SleepCriterion(float(self.params.sleep_speed), steps * self.dt, int(steps)),
-            self._sleep)
-        if changed:
-            self._update_awake_lists()
-
     def wake_all(self):
         """Wake every sleeping body (e.g. after editing the state by hand)."""
-        s = self._sleep
-        if s.sleeping.any():
-            s.sleeping[...] = False
-            s.frozen_ext_force.fill(0.0)
-            s.frozen_ext_torque.fill(0.0)
-            s.quiet_steps.fill(0)
+        if self._sleep.wake_all():
             self._update_awake_lists()
 
     @property
@@ -518,7 +494,7 @@ class Simulation:
     @property
     def sleeping_count(self) -> int:
         """Number of dynamic bodies asleep now."""
-        return int(np.count_nonzero(self._sleep.sleeping))
+        return int(np.count_nonzero(self._sleep.state.sleeping))
 
     @property
     def narrow_phase_pair_count(self) -> int:
@@ -577,11 +553,7 @@ class Simulation:
         """(force (3,) N, moment (3,) N m about the structure's pose point, world axes) exerted
         by the bodies on the structure: at the last step, or with ``mean`` averaged over the
         steps of the last step() call."""
-        s = self._structures
-        if mean:
-            k = max(s.sum_steps, 1)
-            return (s.force_sum[structure] / k).copy(), (s.moment_sum[structure] / k).copy()
-        return s.force[structure].copy(), s.moment[structure].copy()
+        return self._structures.wrench(structure, mean)
 
     # ------------------------------------------------------- where the bodies push (issue 31)
     def track_structure_contacts(self, region_x=(), bottom_angle_deg: float = 45.0):
@@ -597,19 +569,7 @@ class Simulation:
         1). Off (the default) the kernels write no record and the run is bit-for-bit the one
         without it; on, the forces are the same bits too (it only reads them). The per-part
         forces need no switch: :meth:`structure_part_loads`."""
-        bounds = np.asarray(region_x, dtype=float).reshape(-1)
-        if not (np.all(np.isfinite(bounds)) and np.all(np.diff(bounds) > 0)):
-            raise ValueError(f"region_x: increasing finite bounds in m, got {region_x!r}")
-        if not (math.isfinite(bottom_angle_deg) and 0.0 <= bottom_angle_deg <= 90.0):
-            raise ValueError(f"bottom_angle_deg: in [0, 90] deg, got {bottom_angle_deg!r}")
-        s = self._structures
-        s.region_x = np.ascontiguousarray(bounds)
-        s.bottom_cos = math.cos(math.radians(float(bottom_angle_deg)))
-        n_regions = 2 * (bounds.size + 1)
-        s.region_force = np.zeros((n_regions, 3))
-        s.region_area = np.zeros(n_regions)
-        if not s.track:
-            s.track = True
+        if self._structures.track_regions(region_x, bottom_angle_deg):
             self._pairs.start_tracking(self.world.kinematic)
 
     def structure_part_loads(self):
@@ -627,20 +587,7 @@ class Simulation:
         the contact law's overlap area, ``force`` (C, 3) N on the part, world axes."""
         if not self._structures.track:
             raise RuntimeError("structure_contacts: call track_structure_contacts() first")
-        p = self._pairs
-        sp = p.struct_pairs
-        c = p.arrays.contact[sp]
-        touching = c[:, 0] > 0.0
-        sp, c = sp[touching], c[touching]
-        part_of_body = self._bodies.part_of_body
-        ka, kb = part_of_body[p.a[sp]], part_of_body[p.b[sp]]
-        keep = ~((ka >= 0) & (kb >= 0))
-        sp, c, ka, kb = sp[keep], c[keep], ka[keep], kb[keep]
-        on_b = kb >= 0
-        sign = np.where(on_b, 1.0, -1.0)
-        return {"part": np.where(on_b, kb, ka), "point": c[:, 1:4],
-                "normal": c[:, 4:7] * -sign[:, None],
-                "area": c[:, 0], "force": p.arrays.force[sp] * sign[:, None]}
+        return self._structures.contacts(self._pairs, self._bodies.part_of_body)
 
     def plane_reactions(self) -> np.ndarray:
         """(P,3) N: force the bodies exert on each plane at the last step (minus the sum of the
@@ -708,8 +655,8 @@ class Simulation:
         """Translational + rotational kinetic energy of the dynamic bodies, J (the sleeping
         ones are at rest: only the awake ones are summed)."""
         w = self.world
-        return float(fk.kinetic_energy_kernel(self._active.awake, w.inverse_mass, w.velocity, w.inertia,
-                                              w.omega_body))
+        return float(fk.kinetic_energy_kernel(self._active.awake, w.inverse_mass, w.velocity,
+                                              w.inertia, w.omega_body))
 
     def contact_summary(self) -> tuple[int, float]:
         """(body pairs with positive overlap, largest pair overlap volume / the smaller body's
@@ -761,12 +708,9 @@ class Simulation:
                      forces_valid=np.bool_(self._forces_valid))
         if self.params.contact_reuse > 0.0:
             state.update(reuse_geometry=p.reuse_geometry.copy())
-        if self.params.sleep_speed > 0.0:
-            state.update(sleeping=sleep.sleeping.copy(), quiet_steps=sleep.quiet_steps.copy(),
-                         frozen_ext_force=sleep.frozen_ext_force.copy(),
-                         frozen_ext_torque=sleep.frozen_ext_torque.copy(),
-                         pair_force=pa.force.copy(), pair_torque_a=pa.torque_a.copy(),
-                         pair_torque_b=pa.torque_b.copy(), pair_volume=pa.volume.copy(),
+        if sleep.on:
+            state.update(sleep.saved(), pair_force=pa.force.copy(),
+                         pair_torque_a=pa.torque_a.copy(), pair_torque_b=pa.torque_b.copy(), pair_volume=pa.volume.copy(),
                          plane_body_force=planes.body_force.copy(),
                          plane_overlap=planes.overlap.copy())
         return state
@@ -792,14 +736,8 @@ class Simulation:
         self._loads.force[...] = state["force"]
         self._loads.torque[...] = state["torque"]
         self._forces_valid = bool(state["forces_valid"])
-        sleep.sleeping[...] = False
-        sleep.frozen_ext_force.fill(0.0)
-        sleep.frozen_ext_torque.fill(0.0)
-        sleep.quiet_steps.fill(0)
-        if self.params.sleep_speed > 0.0 and "sleeping" in state:
+        if sleep.restore(state):
             # the forces of pairs between sleeping bodies are not recomputed: restore them
-            for name in ("sleeping", "quiet_steps", "frozen_ext_force", "frozen_ext_torque"):
-                getattr(sleep, name)[...] = state[name]
             for name in ("force", "torque_a", "torque_b", "volume"):
                 getattr(pa, name)[...] = state["pair_" + name]
             planes.body_force[...] = state["plane_body_force"]

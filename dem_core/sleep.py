@@ -30,7 +30,7 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-__all__ = ["SleepCriterion", "SleepState", "any_plane_moving", "awake_lists",
+__all__ = ["Sleep", "SleepCriterion", "SleepState", "any_plane_moving", "awake_lists",
            "sleep_step_kernel"]
 
 #: The quiet test's parameters: speed v_s m/s, window T = steps * dt s, steps (int) the quiet
@@ -147,3 +147,66 @@ def awake_lists(dynamic: np.ndarray, sleeping: np.ndarray, pair_a: np.ndarray,
     awake = np.ascontiguousarray(dynamic[slots])
     active = np.flatnonzero(~(sleeping[pair_a] & sleeping[pair_b])).astype(np.int64)
     return awake, slots, active
+
+
+class Sleep:
+    """The engine's sleep unit: the sleep state of the B bodies (:attr:`state`, a
+    :class:`SleepState`) and, with sleep speed v_s > 0 (m/s, ``on``), the per-step decision
+    over a window of ``steps`` steps."""
+
+    FIELDS = ("sleeping", "quiet_steps", "frozen_ext_force", "frozen_ext_torque")
+
+    def __init__(self, n_bodies: int, speed: float, steps):
+        self.speed = float(speed)
+        self.steps = steps
+        self.state = SleepState(*(np.zeros(n_bodies, dtype=np.bool_) for _ in range(3)),
+                                np.zeros(n_bodies, dtype=np.int64), np.zeros((n_bodies, 3)),
+                                np.zeros((n_bodies, 3)))
+
+    @property
+    def on(self) -> bool:
+        return self.speed > 0.0
+
+    def decide(self, world, dynamic, body_arrays, loads, pairs, dt: float) -> bool:
+        """The step's sleep and wake decisions at its forces (before the closing kick);
+        ``loads`` (dem_core.engine_state.BodyLoads), ``pairs`` (PairList). A moving plane
+        wakes everything. Returns whether a body changed state (the awake lists are stale)."""
+        if any_plane_moving(world.plane_active, world.plane_velocity):
+            woke = self.wake_all()
+            self.state.quiet_steps[dynamic] = 0
+            return woke
+        return bool(sleep_step_kernel(
+            dynamic, body_arrays, world.inertia, world.geometry.bounding_radius,
+            (loads.force, loads.torque), (loads.ext_force, loads.ext_torque),
+            (pairs.a, pairs.b, pairs.arrays.volume), world.kinematic,
+            SleepCriterion(self.speed, self.steps * dt, int(self.steps)), self.state))
+
+    def wake_all(self) -> bool:
+        """Wake every sleeping body; returns whether one was asleep."""
+        s = self.state
+        if not s.sleeping.any():
+            return False
+        s.sleeping[...] = False
+        s.frozen_ext_force.fill(0.0)
+        s.frozen_ext_torque.fill(0.0)
+        s.quiet_steps.fill(0)
+        return True
+
+    def saved(self) -> dict:
+        """Copies of the state a continuation needs (empty when off)."""
+        return {name: getattr(self.state, name).copy() for name in self.FIELDS} if self.on \
+            else {}
+
+    def restore(self, state: dict) -> bool:
+        """Everything awake, then the saved state where there is one (and sleeping is on);
+        returns whether it was restored."""
+        s = self.state
+        s.sleeping[...] = False
+        s.frozen_ext_force.fill(0.0)
+        s.frozen_ext_torque.fill(0.0)
+        s.quiet_steps.fill(0)
+        if not (self.on and "sleeping" in state):
+            return False
+        for name in self.FIELDS:
+            getattr(s, name)[...] = state[name]
+        return True
