@@ -73,22 +73,27 @@ once for many runs) whose error meets the tolerance, and the combined setting of
 measured (on a ridge built with the chosen shape and thickness when those are not the scene's).
 
 Runs go in parallel over ``workers`` processes (default: the machine's cores), each with
-NUMBA_NUM_THREADS = 1.
+NUMBA_NUM_THREADS = 1: each setting is a :class:`studies.tasks.RunTask` on an executor of
+:mod:`studies.executors` (the sweeps' tasks and executors), the ridge knobs' ridges builds of
+their own that their runs wait for. What is the study's own here: the knob plan, the errors, the
+Pareto front and the recommendation. A run file holds its task's fingerprint (a digest of the
+scene, the ridge and the run settings, --max-time included): a rerun reuses a run file only for
+the very same run (one written before fingerprints always), and makes the others again.
 """
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
-import multiprocessing
-import os
-import queue
 import time as _time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from studies.executors import ProcessPoolExecutor
+from studies.tasks import RidgeBuild, RunSettings, RunTask, SceneSource, digest
 
 __all__ = ["KNOBS", "RIDGE_KNOBS", "Setting", "matched_box", "plan_study", "punch_errors",
            "punch_plateau", "run_study"]
@@ -148,48 +153,6 @@ def plan_study(scene, knobs=None) -> list[Setting]:
     for knob in knobs:
         settings.extend(Setting(knob, v) for v in available[knob])
     return settings
-
-
-#: The coupling knob's values as run_ship options.
-COUPLING_OPTIONS = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
-                    "jacobi+extrapolation": dict(coupling="jacobi", extrapolation=True),
-                    "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}
-
-
-def _ship_run(scene, ridge, *, step, coupling, frac, max_time, fmus, sleep=None, reuse=None):
-    """A monolithic run (step or coupling "monolithic") or a co-simulation at ``step`` with
-    ``coupling``; ``frac``, ``sleep`` (sleep speed) and ``reuse`` (contact reuse tolerance)
-    None = the scene's."""
-    from cosim.ship_run import run_ship
-    kwargs = dict(max_time=max_time, frac=None if frac is None else float(frac),
-                  sleep_speed=None if sleep is None else float(sleep),
-                  contact_reuse=None if reuse is None else float(reuse))
-    if step == "monolithic" or coupling == "monolithic":
-        return run_ship(scene, ridge, mode="monolithic", **kwargs)
-    return run_ship(scene, ridge, mode="cosim", step=float(step), fmus=fmus,
-                    **COUPLING_OPTIONS[coupling], **kwargs)
-
-
-def _punch_run(scene, ridge, *, frac, speed_factor, max_time, sleep=None, reuse=None):
-    """The punch with ``frac``, ``sleep`` (the sleep speed) and ``reuse`` (the contact reuse
-    tolerance; None = the scene's) and the
-    speed times ``speed_factor``; ``max_time`` is the time at the base speed (a slower punch
-    gets longer)."""
-    import dataclasses
-
-    from dem_core.punch import run_punch
-    from dem_core.ridgefile import load_ridge
-    ridge_params = scene.ridge
-    if frac is not None:
-        ridge_params = dataclasses.replace(ridge_params, frac=float(frac))
-    if sleep is not None:
-        ridge_params = dataclasses.replace(ridge_params, sleep_speed=float(sleep))
-    if reuse is not None:
-        ridge_params = dataclasses.replace(ridge_params, contact_reuse=float(reuse))
-    punch = dataclasses.replace(scene.punch, speed=scene.punch.speed * speed_factor)
-    scene = dataclasses.replace(scene, ridge=ridge_params, punch=punch)
-    return run_punch(scene, load_ridge(ridge),
-                     max_time=None if max_time is None else max_time / speed_factor)
 
 
 def _record(kind, result, knob, value, wall) -> dict:
@@ -266,21 +229,6 @@ def _ridge_key(scene, choice) -> str | None:
     return ",".join(changed) if changed else "reference=scene"
 
 
-def _scene_with(scene_path, overrides: dict):
-    """The scene file with ``overrides`` ({"section.name": value}) applied, validated as a
-    scene file is (:func:`dem_core.scene.parse_scene`)."""
-    from dem_core.scene import load_scene, parse_scene
-    if not overrides:
-        return load_scene(scene_path)
-    from dem_core.scene import read_scene_data
-    path = Path(scene_path).resolve()
-    data = read_scene_data(path)    # SceneError for bad TOML, nesting, a missing file
-    for name, value in overrides.items():
-        section, key = name.split(".")
-        data.setdefault(section, {})[key] = value
-    return parse_scene(data, base_dir=path.parent, source=path)
-
-
 def _run_options(scene, knob, value) -> dict:
     """The run a setting stands for, with the scene's values filled in: ship {mode, step,
     coupling, frac, sleep, reuse, ridge}; punch {frac, speed, sleep, reuse, ridge}; ``ridge`` = the ridge key
@@ -316,90 +264,114 @@ def run_files(scene, settings) -> dict:
     return out
 
 
-def _ensure_ridge(scene_path, outdir, scene, choice) -> tuple[str | None, dict | None]:
-    """The ridge of the ridge-knob settings in ``choice``: built into DIR/ridges/<key>.npz
-    (atomically) unless it is there; returns (path, build record) or (None, None) when
-    ``choice`` has no ridge knob. The record (also in the file's metadata, key "study"):
-    build_s, built (whether this call built it), pieces, terminated_by. A build is announced
-    on the worker's event queue (:func:`_worker_init`) as ("building", key) and ("built", key,
-    build_s)."""
-    key = _ridge_key(scene, choice)
-    if key is None:
-        return None, None
-    path = Path(outdir) / "ridges" / f"{key}.npz"
-    if path.is_file():
-        from dem_core.ridgefile import load_ridge
-        record = dict(load_ridge(path).metadata["study"], built=False)
-        return str(path), record
-    from dem_core.ridge_builder import build_ridge
-    from dem_core.ridgefile import save_ridge
-    overrides = _ridge_overrides(scene, {k: choice[k] for k in RIDGE_KNOBS if k in choice})
-    ridge_scene = _scene_with(scene_path, overrides)
-    _note("building", key)
-    wall = _time.perf_counter()
-    built = build_ridge(ridge_scene)
-    record = dict(build_s=_time.perf_counter() - wall, pieces=int(built.stats["n_particles"]),
-                  terminated_by=str(built.stats["terminated_by"]), overrides=overrides)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_ridge(path, built.arrays, {**built.metadata, "study": record})
-    _note("built", key, record["build_s"])
-    return str(path), dict(record, built=True)
+#: The coupling knob's values as run settings (:class:`studies.tasks.RunSettings`).
+COUPLING_OPTIONS = {"gauss-seidel": {}, "jacobi": dict(coupling="jacobi"),
+                    "jacobi+extrapolation": dict(coupling="jacobi", extrapolation=True),
+                    "error-controlled": dict(tolerance=COUPLING_TOLERANCE)}
 
 
-def _run_setting(scene_path: str, ridge: str | None, knob: str, value, max_time, fmus=None,
-                 outdir=None):
-    """One run (in a worker process; ``fmus``: the FMUs built once by the study); returns its
-    curve and figures. Ship: ``step`` = a Gauss–Seidel co-simulation at that step, ``coupling``
-    = that coupling at BASE_STEP, the other knobs monolithic runs. A ridge knob's run is made on
-    its own ridge (:func:`_ensure_ridge`: built into ``outdir``/ridges first unless it is
-    there); its build time is not in the run's wall time."""
-    from dem_core.scene import load_scene
-    scene = load_scene(scene_path)
-    return _run_choice(scene_path, scene, ridge, {knob: value}, max_time, fmus, outdir, knob,
-                       value)
+def _settings(kind, choice, knob, value, max_time) -> RunSettings:
+    """The run of ``choice`` ({knob: value}; ``knob`` "combined" for the combined setting):
+    ship: a co-simulation at the step and coupling of the step and coupling knobs (BASE_STEP
+    and Gauss–Seidel where the combined setting does not choose them), every other knob a
+    monolithic run; punch: the speed times the speed knob. ``frac``, ``sleep`` (the sleep
+    speed) and ``reuse`` (the contact reuse tolerance) where chosen, else the scene's;
+    ``max_time`` s (a punch: at the base speed; a slower punch gets longer)."""
+    frac, sleep, reuse = (None if choice.get(k) is None else float(choice[k])
+                          for k in ("frac", "sleep", "reuse"))
+    knobs = dict(frac=frac, sleep_speed=sleep, contact_reuse=reuse, max_time=max_time)
+    if kind == "punch":
+        return RunSettings(speed_factor=float(choice.get("speed", 1.0)), **knobs)
+    if knob == "combined":
+        step, coupling = choice.get("step", BASE_STEP), choice.get("coupling", "gauss-seidel")
+    else:  # one knob: a co-simulation for step and coupling, else monolithic
+        cosim = knob in ("step", "coupling") and value != "monolithic"
+        step = (value if knob == "step" else BASE_STEP) if cosim else "monolithic"
+        coupling = value if knob == "coupling" and cosim else "gauss-seidel"
+    if step == "monolithic" or coupling == "monolithic":
+        return RunSettings(mode="monolithic", **knobs)
+    return RunSettings(mode="cosim", step=float(step), **COUPLING_OPTIONS[coupling], **knobs)
 
 
-def _run_combined(scene_path: str, ridge, choice: dict, max_time, fmus=None, outdir=None):
-    """The combined setting: every knob at its recommended value (ship: a co-simulation at the
-    chosen step and coupling, BASE_STEP and Gauss–Seidel when not chosen, with the chosen frac
-    and sleep; punch: the chosen frac, speed and sleep; both: on the ridge of the chosen shape
-    and thickness, whose ridge FMU is then built for it)."""
-    from dem_core.scene import load_scene
-    scene = load_scene(scene_path)
-    return _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, "combined",
-                       choice)
+@dataclass(frozen=True)
+class StudyRecord:
+    """A study run's record, DIR/runs/<task key>.json (written atomically by the worker as the
+    run finishes): the curve the errors are taken on, the run figures (:func:`_record`), the
+    ridge's build record for a ridge knob, and the task's fingerprint. A record is the task's
+    when its fingerprint is the task's (records written before fingerprints: always)."""
+
+    knob: str
+    value: object
+
+    @staticmethod
+    def path(outdir, task) -> Path:
+        return Path(outdir) / "runs" / f"{task.key}.json"
+
+    def done(self, outdir, task) -> bool:
+        path = self.path(outdir, task)
+        if not path.is_file():
+            return False
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return False        # damaged: run again
+        return isinstance(record, dict) and record.get("fingerprint",
+                                                       task.fingerprint) == task.fingerprint
+
+    def write(self, outdir, task, ran) -> dict:
+        run = _record(task.kind, ran.result, self.knob, self.value, ran.run_started)
+        build = ran.build
+        if build is not None:
+            run["build"] = {k: build[k] for k in ("build_s", "built", "pieces", "terminated_by")}
+        run["fingerprint"] = task.fingerprint
+        _atomic_json(self.path(outdir, task), run)
+        return dict(key=task.key, status="ran", built=bool(build and build["built"]))
 
 
-def _run_choice(scene_path, scene, ridge, choice, max_time, fmus, outdir, knob, value):
-    built_ridge, build = _ensure_ridge(scene_path, outdir, scene, choice)
-    if built_ridge is not None:
-        ridge = built_ridge
-        scene = _scene_with(scene_path, build["overrides"])
-    if scene.kind == "ship":
-        if knob == "combined":
-            step, coupling = choice.get("step", BASE_STEP), choice.get("coupling", "gauss-seidel")
-        else:  # one knob: a co-simulation for step and coupling, else monolithic
-            cosim = knob in ("step", "coupling") and value != "monolithic"
-            step = (value if knob == "step" else BASE_STEP) if cosim else "monolithic"
-            coupling = value if knob == "coupling" and cosim else "gauss-seidel"
-        if step != "monolithic" and coupling != "monolithic" and built_ridge is not None:
-            # the ridge FMU carries its ridge: build the FMUs for this one
-            from cosim.ship_run import build_ship_fmus
-            fmus = {k: str(v) for k, v in build_ship_fmus(
-                scene, Path(ridge), Path(outdir) / "fmus" / Path(ridge).stem).items()}
-    wall = _time.perf_counter()
-    if scene.kind == "ship":
-        result = _ship_run(scene, ridge, step=step, coupling=coupling,
-                           frac=choice.get("frac"), sleep=choice.get("sleep"),
-                           reuse=choice.get("reuse"), max_time=max_time, fmus=fmus)
-    else:
-        result = _punch_run(scene, ridge, frac=choice.get("frac"),
-                            speed_factor=float(choice.get("speed", 1.0)), max_time=max_time,
-                            sleep=choice.get("sleep"), reuse=choice.get("reuse"))
-    run = _record(scene.kind, result, knob, value, wall)
-    if build is not None:
-        run["build"] = {k: build[k] for k in ("build_s", "built", "pieces", "terminated_by")}
-    return run
+@dataclass
+class _Study:
+    """What every task of one study shares: the scene (parsed, and its file), the given ridge
+    (None: none), the time cap, the output folder."""
+
+    scene: object
+    scene_path: Path
+    ridge: str | None
+    max_time: float | None
+    outdir: Path
+    overrides: dict = field(default_factory=dict)   # ridge key -> its scene overrides (cache)
+
+    def task(self, key: str, choice: dict, knob: str, value) -> RunTask:
+        """The task of ``choice`` recorded as runs/<key>.json: on the given ridge, or, with a
+        ridge knob, on the ridge built for it (DIR/ridges/<ridge key>.npz, the scene with the
+        knob's overrides, its build record in the file's metadata "study")."""
+        scene, ridge = self.scene, self.ridge
+        ridge_key = _ridge_key(scene, choice)
+        if ridge_key is None:
+            source = SceneSource.from_file(self.scene_path)
+        else:
+            if ridge_key not in self.overrides:
+                self.overrides[ridge_key] = _ridge_overrides(
+                    scene, {k: choice[k] for k in RIDGE_KNOBS if k in choice})
+            overrides = self.overrides[ridge_key]
+            source = SceneSource.from_file(self.scene_path, overrides)
+            ridge = RidgeBuild(key=ridge_key, scene=source, record_as="study",
+                               extra=dict(overrides=overrides))
+        settings = _settings(scene.kind, choice, knob, value, self.max_time)
+        if settings.mode != "monolithic" and ridge_key is not None:
+            # the ridge FMU carries its ridge: the run builds the FMUs of its own
+            settings = dataclasses.replace(settings, build_fmus=True)
+        fingerprint = digest(dict(kind=scene.kind, scene=source.data,
+                                  base_dir=str(source.base_dir), ridge=ridge_key or self.ridge,
+                                  settings=settings.identity()))
+        return RunTask(key=key, kind=scene.kind, scene=source, ridge=ridge, settings=settings,
+                       record=StudyRecord(knob, value), fingerprint=fingerprint)
+
+
+def _with_fmus(task: RunTask, fmus) -> RunTask:
+    """``task`` with the given ridge's FMUs when it is a co-simulation on that ridge."""
+    if task.settings.mode == "monolithic" or task.ridge_key is not None or not fmus:
+        return task
+    return dataclasses.replace(task, settings=dataclasses.replace(task.settings, fmus=fmus))
 
 
 def _errors(kind, run, reference) -> dict:
@@ -455,56 +427,15 @@ def _atomic_json(path: Path, data) -> None:
         tmp.write_text(json.dumps(data))
 
 
-#: Fresh worker processes (a forked child of a process whose OpenMP threads ran can hang).
-_SPAWN = multiprocessing.get_context("spawn")
-
-
-#: The worker's queue to the study's caller (:func:`_worker_init`); None: nobody listens.
-_EVENTS = None
-
-
-def _worker_init(events=None):
-    global _EVENTS
-    os.environ["NUMBA_NUM_THREADS"] = "1"
-    _EVENTS = events   # a multiprocessing queue is passed at a worker's start, not per task
-
-
-def _note(*message) -> None:
-    """Tell the study's caller what this worker is doing (a ridge build)."""
-    if _EVENTS is not None:
-        _EVENTS.put(message)
-
-
-def _relay(events, activity) -> None:
-    """Hand the workers' messages waiting on ``events`` to ``activity``."""
-    if events is None:
-        return
-    while True:
-        try:
-            message = events.get_nowait()
-        except queue.Empty:
-            return
-        activity(*message)
-
-
-def _completed(futures, events, activity):
-    """The futures as they finish (those finishing together in submission order), the
-    workers' messages handed to ``activity`` every 0.5 s meanwhile and once after each wait."""
-    order = {f: i for i, f in enumerate(futures)}
-    pending = set(futures)
-    while pending:
-        finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-        _relay(events, activity)
-        yield from sorted(finished, key=order.get)
-
-
 def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
               max_time=None, workers: int | None = None, progress=None,
-              activity=None) -> dict:
+              activity=None, executor=None) -> dict:
     """Run (or resume) the study; returns {"rows": [...], "recommendation": {...}}.
     ``progress(done, total, setting)`` after each run; ``activity(event, key, ...)`` while
     the runs go: ("runs", None, total) first, then ("building", key) and ("built", key,
-    build_s) around each ridge a run builds (the workers report them through a queue)."""
+    build_s) around each ridge a run builds (the workers report them through a queue).
+    ``executor``: where the runs go (:mod:`studies.executors`; default a process pool of
+    ``workers`` processes, the machine's cores by default)."""
     from dem_core.scene import load_scene
     scene_path = Path(scene_path).resolve()
     scene = load_scene(scene_path)
@@ -515,12 +446,11 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
     runs_dir = outdir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     ridge = str(Path(ridge).resolve()) if ridge is not None else None
+    study = _Study(scene, scene_path, ridge, max_time, outdir)
     files = run_files(scene, settings)
     unique = {}  # run file -> the first setting of the plan that it is
     for s in settings:
         unique.setdefault(files[s], s)
-    todo = [s for f, s in unique.items() if not (runs_dir / f"{f}.json").exists()]
-    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
     fmus = {}
 
     def ship_fmus():
@@ -531,74 +461,81 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
             fmus.update({k: str(v) for k, v in
                          build_ship_fmus(scene, Path(ridge), outdir / "fmus").items()})
         return fmus or None
-    if any(_run_options(scene, s.knob, s.value).get("mode") == "cosim" for s in todo):
-        ship_fmus()
-    ran = 0
-    built = []
-    events = None
-    if activity is not None:
-        activity("runs", None, len(todo))
-        if any(k in RIDGE_KNOBS for k in dict.fromkeys(s.knob for s in settings)):
-            events = _SPAWN.Queue()
-    if todo:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                 initargs=(events,), mp_context=_SPAWN) as pool:
-            futures = {pool.submit(_run_setting, str(scene_path), ridge, s.knob, s.value,
-                                   max_time, fmus or None, str(outdir)): s for s in todo}
-            for future in _completed(futures, events, activity):
-                s = futures[future]
-                run = future.result()
-                _atomic_json(runs_dir / f"{files[s]}.json", run)
-                ran += 1
-                if run.get("build", {}).get("built"):
-                    built.append(_ridge_key(scene, {s.knob: s.value}))
-                if progress is not None:
-                    progress(ran, len(todo), s)
-    rows = _table(scene.kind, settings, runs_dir, files)
-    _write_csv(outdir / "study.csv", scene.kind, rows)
-    for knob in dict.fromkeys(s.knob for s in settings):
-        _plot_knob(outdir / f"{knob}.png", scene.kind, [r for r in rows if r["knob"] == knob],
-                   knob, tolerance)
-    recommendation = _recommend(scene.kind, rows, tolerance)
-    combined = None
-    choice = {k: _parse_value(v["value"]) for k, v in recommendation.items() if v is not None}
-    if choice:
-        key = "combined=" + ",".join(f"{k}:{v}" for k, v in sorted(choice.items()))
-        path = runs_dir / f"{key}.json"
-        if path.exists():
-            run = json.loads(path.read_text())
-        else:
-            # the given ridge's FMUs, unless the choice runs on a ridge of its own (whose FMUs
-            # the run builds)
-            combined_fmus = (ship_fmus() if scene.kind == "ship" and ridge is not None
-                             and _ridge_key(scene, choice) is None else None)
-            with ProcessPoolExecutor(max_workers=1, initializer=_worker_init,
-                                     initargs=(events,), mp_context=_SPAWN) as pool:
-                future = pool.submit(_run_combined, str(scene_path), ridge, choice,
-                                     max_time, combined_fmus, str(outdir))
-                for future in _completed([future], events, activity):
-                    run = future.result()
-            _atomic_json(path, run)
-            if run.get("build", {}).get("built"):
-                built.append(_ridge_key(scene, choice))
-        # against the finest run of all that was made: the reference of the frac knob, else
-        # (ship) the monolithic run, else the reference ridge's run of a chosen ridge knob
-        kind = scene.kind
-        candidates = ([Setting("frac", KNOBS[kind]["frac"][-1])]
-                      if "frac" in choice or kind == "punch" else [])
-        candidates += [Setting("step", "monolithic")] if kind == "ship" else []
-        candidates += [Setting(k, KNOBS[kind][k][-1]) for k in RIDGE_KNOBS if k in choice]
-        references = run_files(scene, candidates)
-        found = [s for s in candidates if (runs_dir / f"{references[s]}.json").exists()]
-        if found:
-            ref_file = runs_dir / f"{references[found[0]]}.json"
-            errors = _errors(kind, run, json.loads(ref_file.read_text()))
-            combined = dict(choice=choice, wall_s=run["wall_s"], errors=errors,
-                            reference=found[0].key)
+    executor = ProcessPoolExecutor(workers) if executor is None else executor
+    with executor:
+        ran, built = _run_planned(study, unique, executor, ship_fmus, progress, activity)
+        rows = _table(scene.kind, settings, runs_dir, files)
+        _write_csv(outdir / "study.csv", scene.kind, rows)
+        for knob in dict.fromkeys(s.knob for s in settings):
+            _plot_knob(outdir / f"{knob}.png", scene.kind,
+                       [r for r in rows if r["knob"] == knob], knob, tolerance)
+        recommendation = _recommend(scene.kind, rows, tolerance)
+        choice = {k: _parse_value(v["value"]) for k, v in recommendation.items()
+                  if v is not None}
+        combined = (_run_combined(study, choice, executor, ship_fmus, activity, built)
+                    if choice else None)
     short = sorted({f"{r['knob']}={r['value']}" for r in rows
                     if r["ridge_ended_by"] == "max_time"})
     return dict(rows=rows, recommendation=recommendation, combined=combined, ran=ran,
                 planned=len(unique), built=built, short_ridges=short)
+
+
+def _run_planned(study, unique, executor, ship_fmus, progress, activity) -> tuple:
+    """Run the planned runs not recorded yet (``unique``: run file -> its first setting);
+    returns (runs made, ridge keys built)."""
+    tasks = [study.task(f, {s.knob: s.value}, s.knob, s.value) for f, s in unique.items()]
+    todo = [t for t in tasks if not t.record.done(study.outdir, t)]
+    if any(t.settings.mode == "cosim" for t in todo):
+        todo = [_with_fmus(t, ship_fmus()) for t in todo]
+    done, built = [0], []
+
+    def finished(task, report, error):
+        if error is not None:
+            raise error
+        done[0] += 1
+        if report.get("built"):
+            built.append(task.ridge_key)
+        if progress is not None:
+            progress(done[0], len(todo), unique[task.key])
+    if activity is not None:
+        activity("runs", None, len(todo))
+    executor.run(todo, study.outdir, finished, activity)
+    return done[0], built
+
+
+def _run_combined(study, choice, executor, ship_fmus, activity, built) -> dict | None:
+    """Run (or find) the combined setting ``choice`` and measure it against the finest run of
+    all that was made: the reference of the frac knob, else (ship) the monolithic run, else the
+    reference ridge's run of a chosen ridge knob; None when none of them was made."""
+    scene = study.scene
+    key = "combined=" + ",".join(f"{k}:{v}" for k, v in sorted(choice.items()))
+    task = study.task(key, choice, "combined", choice)
+    if not task.record.done(study.outdir, task):
+        # the given ridge's FMUs, unless the choice runs on a ridge of its own (whose FMUs
+        # the run builds)
+        if scene.kind == "ship" and study.ridge is not None and task.ridge_key is None:
+            task = _with_fmus(task, ship_fmus())
+
+        def finished(task, report, error):
+            if error is not None:
+                raise error
+            if report.get("built"):
+                built.append(task.ridge_key)
+        executor.run([task], study.outdir, finished, activity)
+    run = json.loads(StudyRecord.path(study.outdir, task).read_text())
+    kind = scene.kind
+    candidates = ([Setting("frac", KNOBS[kind]["frac"][-1])]
+                  if "frac" in choice or kind == "punch" else [])
+    candidates += [Setting("step", "monolithic")] if kind == "ship" else []
+    candidates += [Setting(k, KNOBS[kind][k][-1]) for k in RIDGE_KNOBS if k in choice]
+    references = run_files(scene, candidates)
+    runs_dir = study.outdir / "runs"
+    found = [s for s in candidates if (runs_dir / f"{references[s]}.json").exists()]
+    if not found:
+        return None
+    ref_file = runs_dir / f"{references[found[0]]}.json"
+    errors = _errors(kind, run, json.loads(ref_file.read_text()))
+    return dict(choice=choice, wall_s=run["wall_s"], errors=errors, reference=found[0].key)
 
 
 def _parse_value(text: str):

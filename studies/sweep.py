@@ -62,8 +62,11 @@ Output folder DIR (it must be visible at the same path to every worker: a local 
 
 A rerun skips the tasks whose folder exists (and the ridges that exist), so an interrupted sweep
 resumes where it stopped. A killed worker loses only its running task: Dask reschedules it, and
-results already written stay. Each task is seeded by its own scene (``scene.seed``), never by the
-worker, so the results do not depend on the number of workers.
+results already written stay. The tasks run as :class:`studies.tasks.RunTask` on an executor of
+:mod:`studies.executors` (Dask; ``serial=True``: this process), the same ones the accuracy study
+uses; what is the sweep's own here is the plan (grid expansion, one-at-a-time design, task keys)
+and, in :mod:`studies.summary`, the summary. Each task is seeded by its own scene
+(``scene.seed``), never by the worker, so the results do not depend on the number of workers.
 """
 from __future__ import annotations
 
@@ -72,10 +75,8 @@ import hashlib
 import itertools
 import json
 import math
-import os
 import re
 import shutil
-import socket
 import sys
 import time as _time
 from dataclasses import dataclass, field
@@ -90,12 +91,13 @@ from studies.summary import summarize as write_summary
 from studies.sweep_files import (OUTPUTS, SEED_FIELD, SweepError, collect_outputs,  # noqa: F401
                                  read_events, result_problem, ridge_path, run_dir, scene_toml,
                                  task_done)
-from studies.sweep_files import check_visible as _check_outdir
-from studies.sweep_files import log_event as _log_event
+from studies.executors import DaskExecutor, SchedulerError, SerialExecutor, ridges_to_build
+from studies.sweep_files import SweepRecord
 from studies.sweep_files import one_line as _one_line
+from studies.tasks import RidgeBuild, RunSettings, RunTask, SceneSource
 
-__all__ = ["KINDS", "OUTPUTS", "SweepError", "Sweep", "SweepReport", "Task", "build_task",
-           "load_sweep", "read_events", "result_problem", "run_sweep", "run_task", "scene_toml",
+__all__ = ["KINDS", "OUTPUTS", "SweepError", "Sweep", "SweepReport", "Task", "load_sweep",
+           "read_events", "result_problem", "run_sweep", "scene_toml",
            "task_done"]
 
 
@@ -128,15 +130,23 @@ class Task:
     varies: str | None = None   # design one_at_a_time: the parameter this task varies (None:
     #                             the base run)
 
-    def spec(self, sweep: "Sweep") -> dict:
-        """Plain-data description handed to a worker (:func:`run_task`)."""
-        return dict(key=self.key, name=self.name, params=self.params, scene=self.scene_data,
-                    kind=sweep.kind, run=dict(sweep.run), ridge=self.ridge_key,
-                    outputs=list(sweep.outputs), sweep=sweep.name)
+    def ridge_build(self, sweep: "Sweep") -> RidgeBuild:
+        """The ridge this task runs on, built once for every task of its key."""
+        return RidgeBuild(key=self.ridge_key, scene=SceneSource(self.scene_data), seed=self.seed,
+                          orientation=sweep.orientation, log=True)
 
-    def ridge_spec(self, sweep: "Sweep") -> dict:
-        return dict(key=self.ridge_key, scene=self.scene_data, seed=self.seed,
-                    orientation=sweep.orientation)
+    def run_task(self, sweep: "Sweep") -> RunTask:
+        """The task as the executors run it (:mod:`studies.tasks`): its scene, ridge and run
+        settings, its folder under runs/ as the record; the HASH of its key the fingerprint."""
+        run = sweep.run
+        settings = {k: run[k] for k in RUN_KNOBS if run.get(k) is not None}
+        if sweep.kind == "ship":
+            settings.update(mode=run["mode"], step=run["step"], coupling=run["coupling"])
+        return RunTask(key=self.key, kind=sweep.kind, scene=SceneSource(self.scene_data),
+                       ridge=self.ridge_build(sweep), settings=RunSettings(**settings),
+                       record=SweepRecord(name=self.name, sweep=sweep.name, run=dict(run),
+                                          params=self.params),
+                       fingerprint=self.key.rsplit("__", 1)[-1])
 
 
 @dataclass(frozen=True)
@@ -791,120 +801,6 @@ def _dotted(data: dict, path: str):
         value = value[part]
     return value
 
-
-# Task functions (run on the workers; module-level so they pickle by reference)
-# --------------------------------------------------------------------------------------------
-
-
-def build_task(spec: dict, outdir: str) -> str:
-    """Build the ridge of ``spec`` into DIR/ridges (skipped if it exists); returns its path."""
-    outdir = Path(outdir)
-    _check_outdir(outdir)
-    path = ridge_path(outdir, spec["key"])
-    if path.is_file():
-        _log_event(outdir, "ridge-found", spec["key"])
-        return str(path)
-    _log_event(outdir, "ridge-start", spec["key"])
-    from dem_core.ridge_builder import build_ridge, save_built_ridge
-    from dem_core.scene import parse_scene
-    scene = parse_scene(copy.deepcopy(spec["scene"]))
-    built = build_ridge(scene, seed=spec["seed"], orientation=spec["orientation"])
-    save_built_ridge(path, built)
-    _log_event(outdir, "ridge-done", spec["key"])
-    return str(path)
-
-
-
-def run_task(spec: dict, outdir: str, ridge_file: str) -> dict:
-    """Run one task (punch or ship through its ridge) and write DIR/runs/KEY atomically.
-    Skipped when the result exists. Returns a small report (key, status, outputs)."""
-    import numpy as np
-
-    outdir = Path(outdir)
-    _check_outdir(outdir)
-    key = spec["key"]
-    final = run_dir(outdir, key)
-    if task_done(outdir, key):
-        _log_event(outdir, "run-found", key)
-        return dict(key=key, status="found")
-    _log_event(outdir, "run-start", key)
-    wall0 = _time.perf_counter()
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import parse_scene
-    scene = parse_scene(copy.deepcopy(spec["scene"]))
-    ridge = load_ridge(ridge_file)
-    kind = spec["kind"]
-    run = spec["run"]
-    knobs = {k: run[k] for k in RUN_KNOBS if run.get(k) is not None}
-    if kind == "punch":
-        from dem_core.punch import run_punch
-        if knobs:       # as `ridge punch --frac/--sleep-speed/--contact-reuse`
-            import dataclasses
-            scene = dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge, **knobs))
-        result = run_punch(scene, ridge)
-    elif kind == "ship":
-        try:
-            from cosim.ship_run import run_ship
-        except ImportError as exc:
-            raise RuntimeError(f"kind = 'ship' needs cosim.ship_run on the worker: {exc}") \
-                from None
-        result = run_ship(scene, ridge, mode=run["mode"], step=run["step"],
-                          coupling=run["coupling"], progress=None, **knobs)
-    else:
-        raise ValueError(f"kind: {kind!r}")
-    columns = {k: np.asarray(v, dtype=float) for k, v in result.columns.items()}
-    info = dict(result.info)
-    outputs = collect_outputs(kind, columns, info)
-    wall = _time.perf_counter() - wall0
-    record = dict(key=key, name=spec["name"], sweep=spec["sweep"], kind=kind, run=spec["run"],
-                  params=spec["params"], ridge=Path(ridge_file).name,
-                  ridge_creation=(ridge.metadata.get("creation") or {}), outputs=outputs,
-                  info=info, wall_time=wall, host=socket.gethostname(), pid=os.getpid(),
-                  finished=_time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-    runs = outdir / "runs"
-    runs.mkdir(parents=True, exist_ok=True)
-    tmp = runs / f".tmp-{key}-{socket.gethostname()}-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    try:
-        np.savez(tmp / "result.npz", **columns)
-        comment = (f"sweep {spec['sweep']} task {key}\n"
-                   + "\n".join(f"{p} = {v!r}" for p, v in spec["params"].items()))
-        if knobs:
-            comment += ("\nrun with " + " ".join(f"--{k.replace('_', '-')} {v:g}"
-                                                 for k, v in knobs.items()))
-        (tmp / "scene.toml").write_text(scene_toml(spec["scene"], comment), encoding="utf-8")
-        if kind == "punch":
-            from dem_core.punch import write_punch_csv
-            write_punch_csv(tmp / "punch.csv", result, header_comment=comment)
-        else:
-            from cosim.ship_run import write_ship_csv
-            write_ship_csv(tmp / "ship.csv", result, header_comment=comment)
-        from dem_core.atomic import json_clean
-        (tmp / "result.json").write_text(json.dumps(json_clean(record), indent=1,
-                                                    default=str), encoding="utf-8")
-        if final.exists() and not task_done(outdir, key):   # a damaged result: replaced
-            stale = runs / f".tmp-damaged-{key}-{socket.gethostname()}-{os.getpid()}"
-            try:
-                os.rename(final, stale)
-                shutil.rmtree(stale, ignore_errors=True)
-            except OSError:
-                pass
-        try:
-            os.rename(tmp, final)
-        except OSError:
-            if not task_done(outdir, key):    # not another attempt's complete result
-                raise
-            _log_event(outdir, "run-found", key)
-            return dict(key=key, status="found")
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-    _log_event(outdir, "run-done", key)
-    return dict(key=key, status="ran", wall_time=wall, outputs=outputs)
-
-
 # --------------------------------------------------------------------------------------------
 # Running a sweep
 # --------------------------------------------------------------------------------------------
@@ -1028,38 +924,6 @@ def _hms(seconds: float) -> str:
 
 
 
-def _machine_cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def _scheduler_has_bokeh() -> bool:
-    import importlib.util
-    return importlib.util.find_spec("bokeh") is not None
-
-
-def _dashboard_text(client) -> str:
-    try:
-        services = client.scheduler_info().get("services", {})
-    except Exception:  # pragma: no cover - scheduler gone
-        services = {}
-    if "dashboard" not in services:
-        return (f"Dask dashboard: none (the scheduler at {client.scheduler.address} serves no "
-                f"dashboard)")
-    link = client.dashboard_link
-    try:
-        bokeh = bool(client.run_on_scheduler(_scheduler_has_bokeh))
-    except Exception:  # pragma: no cover - scheduler refuses to run functions
-        bokeh = True
-    if bokeh:
-        return f"Dask dashboard: {link}"
-    base = link.rsplit("/", 1)[0]
-    return (f"Dask dashboard: {link} - the scheduler lacks bokeh >= 3.1 (pip install bokeh), so "
-            f"that page only says so; the worker list is at {base}/info/main/workers.html")
-
-
 def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: int | None = None,
               numba_threads: int = 1, serial: bool = False, quiet: bool = False,
               stream=None, on_result=None, summarize: bool = True,
@@ -1101,32 +965,19 @@ def run_sweep(sweep: Sweep, outdir, *, scheduler: str | None = None, workers: in
                 importlib.util.find_spec("cosim.ship_run") is None:
             raise SweepError("sweep.kind = 'ship': needs cosim.ship_run (run_ship), which this "
                              "installation lacks; no task was started")
-    client = cluster = None
-    if todo and not serial:     # connect (or start the cluster) before writing anything
-        client, cluster = _client(scheduler, workers, numba_threads, dashboard_address, say)
+    executor = SerialExecutor() if serial or not todo else DaskExecutor(
+        scheduler, workers, numba_threads, dashboard_address, say)
     try:
-        prepare_outdir(sweep, outdir)
-        if todo:
-            ridges = {}
-            for t in todo:
-                if t.ridge_key not in ridges and not ridge_path(outdir, t.ridge_key).is_file():
-                    ridges[t.ridge_key] = t.ridge_spec(sweep)
-            report.ridges_submitted = len(ridges)
-            bar = _TaskProgress(len(todo), report.skipped, quiet=quiet, stream=stream)
-            try:
-                if serial:
-                    _run_serial(sweep, outdir, todo, ridges, bar, report, on_result)
-                else:
-                    _run_dask(client, sweep, outdir, todo, ridges, bar, report, on_result)
-            finally:
-                bar.close()
-        else:
-            say("nothing to run: every task is done")
-    finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+        with executor:      # connect (or start the cluster) before writing anything
+            prepare_outdir(sweep, outdir)
+            if todo:
+                _run_tasks(executor, sweep, outdir, todo, report,
+                           _TaskProgress(len(todo), report.skipped, quiet=quiet, stream=stream),
+                           on_result)
+            else:
+                say("nothing to run: every task is done")
+    except SchedulerError as exc:
+        raise SweepError(str(exc)) from None
     remove_stale_temporaries(outdir)
     report.short_ridges = short_ridges(sweep, outdir)
     if report.short_ridges:
@@ -1180,70 +1031,14 @@ def _finish(report, bar, key, result, error, on_result):
         on_result(dict(key=key, result=result, error=report.failed.get(key)))
 
 
-def _run_serial(sweep, outdir, todo, ridges, bar, report, on_result):
-    paths = {}
-    for t in todo:
-        try:
-            if t.ridge_key not in paths:
-                paths[t.ridge_key] = (build_task(ridges[t.ridge_key], str(outdir))
-                                      if t.ridge_key in ridges
-                                      else str(ridge_path(outdir, t.ridge_key)))
-            result, error = run_task(t.spec(sweep), str(outdir), paths[t.ridge_key]), None
-        except Exception as exc:   # noqa: BLE001 - reported per task, like the Dask path
-            result, error = None, exc
-        _finish(report, bar, t.key, result, error, on_result)
-
-
-def _client(scheduler, workers, numba_threads, dashboard_address, say):
-    """(client, cluster or None): a client of the running scheduler, or of a new LocalCluster."""
-    from distributed import Client, LocalCluster
-
-    cluster = None
-    if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise SweepError(f"--scheduler: cannot connect to {scheduler!r}: "
-                             f"{_one_line(exc)}") from None
-        n = len(client.scheduler_info().get("workers", {}))
-        say(f"Dask scheduler {scheduler}: {n} workers now")
-    else:
-        n = _machine_cores() if workers is None else int(workers)
-        env = {"NUMBA_NUM_THREADS": str(int(numba_threads))}
-        import warnings
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=dashboard_address, env=env)
-        for w in caught:    # a busy dashboard port moves elsewhere: the dashboard line says where
-            if "already in use" not in str(w.message):
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        client = Client(cluster)
-        say(f"local Dask cluster: {n} worker processes, 1 task and {numba_threads} numba "
-            f"thread(s) each")
-    say(_dashboard_text(client))
-    return client, cluster
-
-
-def _run_dask(client, sweep, outdir, todo, ridges, bar, report, on_result):
-    from distributed import as_completed
-
-    out = str(outdir.resolve())
-    built = {}
-    for rkey, spec in ridges.items():
-        built[rkey] = client.submit(build_task, spec, out, key=f"ridge-{rkey}", pure=False)
-    futures = {}
-    for t in todo:
-        ridge = built.get(t.ridge_key, str(ridge_path(outdir, t.ridge_key).resolve()))
-        # runs first: a finished ridge's runs go before the next ridge is built
-        futures[client.submit(run_task, t.spec(sweep), out, ridge, key=f"run-{t.key}",
-                              pure=False, priority=1)] = t.key
-    del built
-    for future in as_completed(list(futures)):
-        key = futures.pop(future)
-        try:
-            result, error = future.result(), None
-        except Exception as exc:   # noqa: BLE001 - one task's failure, reported
-            result, error = None, exc
-        future.release()
-        _finish(report, bar, key, result, error, on_result)
+def _run_tasks(executor, sweep, outdir, todo, report, bar, on_result):
+    """The tasks ``todo`` on ``executor``, each reported to ``report``, ``bar`` and
+    ``on_result`` as it finishes."""
+    tasks = [t.run_task(sweep) for t in todo]
+    report.ridges_submitted = len(ridges_to_build(tasks, outdir))
+    try:
+        executor.run(tasks, outdir,
+                     lambda task, result, error: _finish(report, bar, task.key, result, error,
+                                                         on_result))
+    finally:
+        bar.close()

@@ -6,12 +6,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import socket
 import time as _time
+from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["OUTPUTS", "SEED_FIELD", "SweepError", "check_visible", "collect_outputs",
-           "log_event", "one_line", "read_events", "result_problem", "ridge_path", "run_dir",
+__all__ = ["OUTPUTS", "SEED_FIELD", "SweepError", "SweepRecord", "check_visible",
+           "collect_outputs", "log_event", "one_line", "read_events", "result_problem", "ridge_path", "run_dir",
            "scene_toml", "task_done"]
 
 
@@ -148,3 +150,96 @@ def collect_outputs(kind: str, columns: dict, info: dict) -> dict:
         mean = float(np.mean(vx))
     k = int(np.argmin(vx))          # the first row of the minimum (as run_ship's info)
     return dict(min_speed=float(vx[k]), time_of_min_speed=float(t[k]), mean_speed=mean)
+
+
+#: The [sweep] accuracy knobs of the runs (`ridge punch/ship --frac/--sleep-speed/--contact-reuse`)
+RUN_KNOB_NAMES = ("frac", "sleep_speed", "contact_reuse")
+
+
+@dataclass(frozen=True)
+class SweepRecord:
+    """A sweep task's record: the folder DIR/runs/KEY (:func:`run_dir`), written whole under a
+    temporary name and renamed into place; its events in DIR/logs (``log``). ``name``, ``sweep``,
+    ``run`` (the sweep's run settings as planned) and ``params`` go into result.json."""
+
+    name: str
+    sweep: str
+    run: dict
+    params: dict
+    log = True
+
+    def done(self, outdir, task) -> bool:
+        return task_done(outdir, task.key)
+
+    def write(self, outdir, task, ran) -> dict:
+        """Write the folder of ``ran`` (:class:`studies.tasks.TaskRun`); returns the report
+        (key, status "ran" or, when another attempt's result is in place, "found")."""
+        import numpy as np
+
+        outdir, key, kind = Path(outdir), task.key, task.kind
+        columns = {k: np.asarray(v, dtype=float) for k, v in ran.result.columns.items()}
+        info = dict(ran.result.info)
+        outputs = collect_outputs(kind, columns, info)
+        wall = _time.perf_counter() - ran.started
+        record = dict(key=key, name=self.name, sweep=self.sweep, kind=kind, run=self.run,
+                      params=self.params, ridge=Path(ran.ridge_file).name,
+                      ridge_creation=(ran.ridge.metadata.get("creation") or {}),
+                      outputs=outputs, info=info, wall_time=wall, host=socket.gethostname(),
+                      pid=os.getpid(), finished=_time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+        runs = outdir / "runs"
+        runs.mkdir(parents=True, exist_ok=True)
+        tmp = runs / f".tmp-{key}-{socket.gethostname()}-{os.getpid()}"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+        try:
+            self._fill(tmp, task, ran.result, columns, record)
+            if not self._rename(tmp, outdir, key):
+                log_event(outdir, "run-found", key)
+                return dict(key=key, status="found")
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp)
+        return dict(key=key, status="ran", wall_time=wall, outputs=outputs)
+
+    def _fill(self, tmp: Path, task, result, columns: dict, record: dict) -> None:
+        """result.npz, scene.toml, punch.csv or ship.csv and result.json into ``tmp``."""
+        import numpy as np
+        np.savez(tmp / "result.npz", **columns)
+        knobs = {k: self.run[k] for k in RUN_KNOB_NAMES if self.run.get(k) is not None}
+        comment = (f"sweep {self.sweep} task {task.key}\n"
+                   + "\n".join(f"{p} = {v!r}" for p, v in self.params.items()))
+        if knobs:
+            comment += ("\nrun with " + " ".join(f"--{k.replace('_', '-')} {v:g}"
+                                                 for k, v in knobs.items()))
+        (tmp / "scene.toml").write_text(scene_toml(task.scene.data, comment), encoding="utf-8")
+        if task.kind == "punch":
+            from dem_core.punch import write_punch_csv
+            write_punch_csv(tmp / "punch.csv", result, header_comment=comment)
+        else:
+            from cosim.ship_run import write_ship_csv
+            write_ship_csv(tmp / "ship.csv", result, header_comment=comment)
+        from dem_core.atomic import json_clean
+        (tmp / "result.json").write_text(json.dumps(json_clean(record), indent=1,
+                                                    default=str), encoding="utf-8")
+
+    @staticmethod
+    def _rename(tmp: Path, outdir: Path, key: str) -> bool:
+        """Rename the finished folder into place (a damaged result there is replaced); False
+        when another attempt's complete result got there first."""
+        final = run_dir(outdir, key)
+        runs = final.parent
+        if final.exists() and not task_done(outdir, key):   # a damaged result: replaced
+            stale = runs / f".tmp-damaged-{key}-{socket.gethostname()}-{os.getpid()}"
+            try:
+                os.rename(final, stale)
+                shutil.rmtree(stale, ignore_errors=True)
+            except OSError:
+                pass
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if not task_done(outdir, key):    # not another attempt's complete result
+                raise
+            return False
+        return True

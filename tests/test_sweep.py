@@ -210,6 +210,29 @@ def test_killed_worker_loses_only_its_running_task_and_results_match_serial(file
     assert {k: (out / "runs" / k / "result.npz").stat().st_mtime_ns for k in keys} == stamps
 
 
+def test_sweep_tasks_on_the_study_process_pool_write_the_serial_results(files, serial, tmp_path):
+    """One task type, one executor interface: two of the sweep's tasks on the process pool the
+    accuracy study runs on write, each in its own folder, the serial run's results bit for bit;
+    a task whose result is there is found, not run again, and its ridge not built."""
+    from studies.executors import ProcessPoolExecutor
+    from studies.sweep import prepare_outdir
+    sweep = load_sweep(files / "seeds.toml")
+    out = prepare_outdir(sweep, tmp_path / "pool")
+    tasks = [t.run_task(sweep) for t in sweep.tasks[:2]]
+    shutil.copytree(serial / "runs" / tasks[1].key, out / "runs" / tasks[1].key)
+    (out / "ridges").mkdir()
+    shutil.copyfile(serial / "ridges" / f"{tasks[1].ridge_key}.npz",
+                    out / "ridges" / f"{tasks[1].ridge_key}.npz")
+    seen = []
+    ProcessPoolExecutor(1).run(tasks, out, lambda task, report, error: seen.append(
+        (task.key, report["status"], error)))
+    assert sorted(seen) == [(tasks[0].key, "ran", None), (tasks[1].key, "found", None)]
+    a, b = _columns(serial / "runs" / tasks[0].key), _columns(out / "runs" / tasks[0].key)
+    assert a.keys() == b.keys() and all(np.array_equal(a[n], b[n]) for n in a)
+    starts = [(e, k) for _, _, e, k in read_events(out) if e.endswith("-start")]
+    assert starts == [("ridge-start", tasks[0].ridge_key), ("run-start", tasks[0].key)]
+
+
 def test_summary_statistics_over_the_seeds(serial, capsys):
     assert cli.main(["sweep", "summarize", str(serial)]) == 0
     printed = capsys.readouterr().out
@@ -334,7 +357,7 @@ def test_cli_help_and_usage_errors(tmp_path, capsys):
 
 
 def test_ship_summary_velocity_band_and_minimum_speed_distribution(tmp_path):
-    """The ship kind's summary on result folders written as run_task writes them (columns of
+    """The ship kind's summary on result folders written as a sweep task writes them (columns of
     ShipResult): one group per speed, the band of vx(t) and the minimum-speed statistics."""
     from studies.summary import summarize
     from studies.sweep import collect_outputs
