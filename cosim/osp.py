@@ -1,6 +1,7 @@
 """The ship system in the Open Simulation Platform's libcosim (``libcosimpy``), from an
 ``OspSystemStructure.xml`` written for the same FMUs, parameters and connections as the fmpy
-master's network (:func:`cosim.ship_run.ship_network`).
+master's network (the one description of the system,
+:meth:`cosim.ship_system.ShipSystem.network`).
 
 libcosim's fixed-step algorithm is a Jacobi scheme: every FMU steps from the values exchanged at
 the step start. The ridge FMU therefore runs with ``motion = constant_velocity`` and the ship
@@ -307,11 +308,13 @@ def _quiet_libcosim() -> None:
     log_output_level(CosimLogLevel.WARNING)
 
 
-def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list[str],
-            work_dir, *, progress=None, stop=None, ridge_parameters=None):
-    """Run the scene's ship system in libcosim at the fixed ``step`` (s) until ``end_time`` (s);
-    returns ({"time": ..., signal: ...}, statistics). ``stop(row)`` ends the run early.
-    ``ridge_parameters``: {name: value} set on the ridge FMU (its DEM knobs: frac, ...)."""
+def run_osp(network, step: float, end_time: float, recorded: list[str], work_dir, *,
+            progress=None, stop=None):
+    """Run a ship system in libcosim at the fixed ``step`` (s) until ``end_time`` (s):
+    ``network``, the system over its FMUs (:meth:`cosim.ship_system.ShipSystem.network` of a
+    Jacobi description: every parameter there, the ridge's engine settings and its loads and
+    maps files among them, becomes an initial value of the ``OspSystemStructure.xml``); returns
+    ({"time": ..., signal: ...}, statistics). ``stop(row)`` ends the run early."""
     import time as _time
 
     from fmpy import read_model_description
@@ -319,10 +322,6 @@ def run_osp(scene, fmu_paths: dict, step: float, end_time: float, recorded: list
     from libcosimpy.CosimObserver import CosimObserver
 
     from .master import split_signal
-    from .ship_run import ship_network
-    network = ship_network(scene, fmu_paths, coupling="jacobi")
-    if ridge_parameters and "ridge" in network.instances:
-        network.instances["ridge"].parameters.update(ridge_parameters)
     work_dir = Path(work_dir)
     work_dir.mkdir(parents=True, exist_ok=True)
     config = write_osp_structure(network, work_dir / "OspSystemStructure.xml", step)
@@ -379,8 +378,8 @@ def run_ecco(scene, fmu_paths: dict, step: float, end_time: float, recorded: lis
     from libcosimpy.CosimSlave import CosimLocalSlave
 
     from .master import split_signal
-    from .ship_run import ship_network
-    network = ship_network(scene, fmu_paths, coupling="jacobi")
+    from .ship_system import describe_ship_system
+    network = describe_ship_system(scene, coupling="jacobi").network(fmu_paths)
     params = EccoParams(step_size=step, min_step_size=min_step or step / 100,
                         max_step_size=max_step or step * 10, abs_tolerance=tolerance,
                         rel_tolerance=tolerance)

@@ -1,8 +1,10 @@
 """The ship run of a scene (``ridge ship``): the Table 9 ship through a built ridge, run
 monolithic (the reference), co-simulated with FMUs by the fmpy master, or by OSP's libcosim.
 
-Every mode runs the same component classes with the same parameters from the same scene
-(:mod:`cosim.ship_system`):
+Every mode runs the same system, described once from the scene
+(:func:`cosim.ship_system.describe_ship_system`: instances, parameters, connections, inputs;
+the scene carries the engine settings, :func:`dem_core.scene.with_engine_settings`);
+:func:`run_ship` chooses the backend:
 
 * ``monolithic``: one :class:`models.system.System` whose step is the DEM time step; the ship's
   equations advance at every DEM step with that step's ridge wrench (no FMU boundary).
@@ -17,9 +19,12 @@ Every mode runs the same component classes with the same parameters from the sam
 
 The run ends at ``ship.max_time`` or once the CG reaches the x at which the stern is
 ``ship.end_clearance`` past the ridge (:func:`cosim.ship_system.ship_end_x`), whichever first.
+The options come in records (:class:`RunOptions`, :class:`CouplingOptions`,
+:class:`OutputOptions`, :func:`run_ship_with`); :func:`run_ship` takes them as keywords.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 import tempfile
@@ -29,11 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .ship_system import (component_parameters, monolithic_system, propeller_rate,
-                          scene_table_file, ship_effects, ship_end_x)
+from .ship_system import (COMPONENT_PATHS, describe_ship_system,  # noqa: F401 (re-exported)
+                          monolithic_system, ridge_motion, scene_table_file, ship_effects,
+                          ship_end_x)
 
-__all__ = ["CSV_COLUMNS", "MODES", "ShipResult", "part_names_of", "plot_part_forces",
-           "plot_ship", "run_ship", "write_ship_csv"]
+__all__ = ["CSV_COLUMNS", "MODES", "CouplingOptions", "OutputOptions", "RunOptions",
+           "ShipResult", "part_names_of", "plot_part_forces", "plot_ship", "run_ship",
+           "run_ship_with", "write_ship_csv"]
 
 MODES = ("monolithic", "cosim", "osp")
 COUPLINGS = ("gauss-seidel", "jacobi")
@@ -53,15 +60,6 @@ SIGNALS = {
 #: Columns every ship CSV has (SPEC §3); a component the scene lacks gives zeros.
 CSV_COLUMNS = ("time",) + tuple(SIGNALS)
 
-#: Ship component classes by instance name (FMU catalog paths).
-COMPONENT_PATHS = {
-    "ship": "models.rigid_body:ShipRigidBody",
-    "hydrostatics": "models.hydrostatics:Hydrostatics",
-    "fitted": "models.level_ice:FittedIceResistance",
-    "lindqvist": "models.level_ice:LevelIceResistance",
-    "open_water": "models.open_water:OpenWaterResistance",
-    "propeller": "models.propeller:Propeller",
-}
 
 
 @dataclass
@@ -112,88 +110,171 @@ def _truncate(columns: dict, end_x: float) -> dict:
     return columns
 
 
-def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None = None,
-             coupling: str = "gauss-seidel", extrapolation: bool = False,
-             tolerance: float | None = None, max_time: float | None = None, progress=None,
-             fmu_dir=None, fmus: dict | None = None,
-             output_every: int | None = None, checkpoint=None,
-             checkpoint_interval: float = 600.0, frac: float | None = None,
-             sleep_speed: float | None = None,
-             contact_reuse: float | None = None, allow_large: bool = False,
-             views=None, force: bool = False, loads: bool = False,
-             maps=None) -> ShipResult:
+@dataclass(frozen=True)
+class CouplingOptions:
+    """How the FMUs are coupled (cosim, osp): communication ``step`` s (None = 0.01 s; with
+    ``tolerance`` the first step), ``coupling`` (gauss-seidel or jacobi; osp: jacobi),
+    ``extrapolation`` (Jacobi: inputs extrapolated to the step end), ``tolerance`` (an
+    error-controlled step, :class:`cosim.master.Network`)."""
+
+    step: float | None = None
+    coupling: str = "gauss-seidel"
+    extrapolation: bool = False
+    tolerance: float | None = None
+
+
+@dataclass(frozen=True)
+class OutputOptions:
+    """What a run writes besides the totals: monolithic rows every ``output_every`` DEM steps
+    (None = ``output.csv_every``), ``views`` (:class:`cosim.ship_views.ViewOptions`),
+    ``loads`` (the per-part and per-region columns), ``maps`` (a folder for the hull maps;
+    implies ``loads``)."""
+
+    output_every: int | None = None
+    views: object = None
+    loads: bool = False
+    maps: object = None
+
+    @property
+    def wants_loads(self) -> bool:
+        return self.loads or self.maps is not None
+
+    @property
+    def loads_option(self) -> str:
+        """The option that asked for the loads, as the user typed it."""
+        return "--maps" if self.maps is not None else "--loads"
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a run goes: ``max_time`` s (caps ``ship.max_time``), ``progress`` (an object with
+    ``update(sim_time, steps)``), ``checkpoint`` file and ``checkpoint_interval`` s
+    (monolithic), ``allow_large`` (lift the step limits), ``force`` (the ridge FMU uses its
+    ridge file even if built for another ridge), ``fmu_dir`` (where the FMUs are built) or
+    ``fmus`` ({instance: FMU path} built before)."""
+
+    max_time: float | None = None
+    progress: object = None
+    checkpoint: object = None
+    checkpoint_interval: float = 600.0
+    allow_large: bool = False
+    force: bool = False
+    fmu_dir: object = None
+    fmus: dict | None = None
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What run_ship works out before a backend runs: the system, its end, the options."""
+
+    system: object            # cosim.ship_system.ShipSystem
+    ridge: object
+    mode: str
+    end_time: float
+    end_x: float
+    hull: object
+    run: RunOptions
+    coupling: CouplingOptions
+    output: OutputOptions
+
+    @property
+    def scene(self):
+        return self.system.scene
+
+    @property
+    def has_ridge(self) -> bool:
+        return "ridge" in self.system.components
+
+
+_RECORDS = {cls: tuple(f.name for f in dataclasses.fields(cls))
+            for cls in (CouplingOptions, OutputOptions, RunOptions)}
+
+
+def run_ship(scene, ridge=None, *, mode: str = "monolithic", **keywords) -> ShipResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
-    when the scene lists ``ridge_contact``). ``step`` s: communication step (cosim, osp; default
-    0.01 s). ``max_time`` s caps ``ship.max_time``. ``progress``: an object with
-    ``update(sim_time, steps)`` (ridge_cli.progress.SimulationProgress). ``fmu_dir``: where the
-    FMUs are built (default: a temporary folder); ``fmus``: {instance: FMU path} built before
-    (:func:`build_ship_fmus`) instead of building them. ``output_every``: monolithic rows every so
-    many DEM steps (default ``output.csv_every``). ``checkpoint`` (monolithic): a checkpoint
-    file (:mod:`dem_core.checkpoint`); an existing one of the same scene and ridge is continued
-    bit for bit, and the state is saved there every ``checkpoint_interval`` s of wall time and
-    at the end (the caller removes it once the results are written). ``frac``: the DEM
-    time-step fraction instead of the scene's ``ridge.frac`` (an accuracy knob);
-    ``sleep_speed`` m/s likewise for ``ridge.sleep_speed`` (sleeping pieces, 0 = off), and
-    ``contact_reuse`` for ``ridge.contact_reuse`` (contact reuse tolerance, 0 = off).
-    A run of more DEM steps than :data:`dem_core.limits.MAX_STEPS` (ship.max_time / the DEM
-    step), or of more communication steps (ship.max_time / ``step``; with ``tolerance``
-    / (``step`` / 1024)), is refused before it starts (RunLimitError) unless ``allow_large``.
-    ``force``: the ridge FMU uses its ridge file even if it was built for another ridge (its
-    parameter check_ridge = 0; the caller checked or forced it, as ``ridge ship --force``).
-    ``views``: a :class:`cosim.ship_views.ViewOptions` (VTK series, views, animation of the
-    rubble and the hull; monolithic and cosim), written by the end of the run; what it wrote is
-    in ``info["views"]``. ``loads``: where the ridge pushes (issue 31 part 3), the columns
-    :func:`models.hull_loads.load_columns` (per hull part and region: ridge_fx_<name>,
-    ridge_fz_<name> N, covered_area_<name> m^2, means over the step) after the totals;
-    monolithic: from the ridge element, cosim: from the ridge FMU's ``loads_file``. ``maps``:
-    a folder for the maps of the time-averaged contact pressure and of the covered fraction on
-    the hull (:mod:`models.hull_maps`; implies ``loads``), sampled by the ridge element every
-    0.01 s (:data:`fmu_ridge.ridge_element.MAPS_PERIOD`): monolithic in the process, cosim
-    inside the ridge FMU, which
-    writes them to its ``maps_file``, read back here."""
-    if maps is not None:
-        loads = True
+    when the scene lists ``ridge_contact``). The keywords are the fields of the option records
+    (:func:`run_ship_with` takes the records): :class:`CouplingOptions` (``step``,
+    ``coupling``, ``extrapolation``, ``tolerance``), :class:`OutputOptions`
+    (``output_every``, ``views``, ``loads``, ``maps``), :class:`RunOptions` (``max_time``,
+    ``progress``, ``checkpoint``, ``checkpoint_interval``, ``allow_large``, ``force``,
+    ``fmu_dir``, ``fmus``), and the engine settings ``frac``, ``sleep_speed``,
+    ``contact_reuse`` (None = the scene's ``ridge.*``), which make the scene with those
+    settings (:func:`dem_core.scene.with_engine_settings`, checked by the scene's field specs)
+    that every backend runs."""
+    from dem_core.scene import ENGINE_SETTINGS, with_engine_settings
+    unknown = sorted(set(keywords) - set(ENGINE_SETTINGS)
+                     - {name for names in _RECORDS.values() for name in names})
+    if unknown:
+        raise TypeError(f"run_ship: unexpected keyword argument(s) {unknown}")
+    records = {cls: cls(**{k: keywords[k] for k in names if k in keywords})
+               for cls, names in _RECORDS.items()}
+    settings = {k: keywords[k] for k in ENGINE_SETTINGS if keywords.get(k) is not None}
+    for name, value in settings.items():   # numbers, not strings that look like them
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name}: must be a number, got {value!r}")
+    scene = with_engine_settings(scene, **settings)
+    return run_ship_with(scene, ridge, mode, records[RunOptions], records[CouplingOptions],
+                         records[OutputOptions])
+
+
+def run_ship_with(scene, ridge, mode: str, run: RunOptions, coupling: CouplingOptions,
+                  output: OutputOptions) -> ShipResult:
+    """:func:`run_ship` with its option records; ``scene`` carries the engine settings to run
+    with. Builds the system once (:func:`cosim.ship_system.describe_ship_system`) and runs it
+    in the backend ``mode``: monolithic (one process), cosim (the fmpy master) or osp
+    (libcosim). A run of more DEM steps than :data:`dem_core.limits.MAX_STEPS`, or of more
+    communication steps (ship.max_time / ``step``; with ``tolerance`` / (``step`` / 1024)), is
+    refused before it starts (RunLimitError) unless ``allow_large``. ``loads``: where the ridge
+    pushes (issue 31 part 3), the columns :func:`models.hull_loads.load_columns` after the
+    totals: monolithic from the ridge element, cosim and osp from the ridge FMU's
+    ``loads_file``; ``maps``: the hull maps (:mod:`models.hull_maps`), monolithic in the
+    process, cosim and osp inside the ridge FMU, which writes them to its ``maps_file``, read
+    back here. ``views`` (monolithic and cosim) is written by the end of the run, what it wrote
+    in ``info["views"]``."""
+    plan = _plan(scene, ridge, mode, run, coupling, output)
+    wall0 = _time.perf_counter()
+    if mode == "monolithic":
+        columns, info = _run_monolithic(plan)
+    else:
+        columns, info = _run_cosimulation(plan)
+    columns = _truncate(columns, plan.end_x)
+    if ridge is not None and plan.has_ridge:
+        info.setdefault("pieces", _load_ridge(ridge).n_bodies)
+    info.update(scene=scene.name, mode=mode, end_x=plan.end_x, end_time=plan.end_time,
+                wall_time=_time.perf_counter() - wall0,
+                passed=bool(columns["x"][-1] >= plan.end_x))
+    vx = columns["vx"]
+    k = int(np.argmin(vx))
+    info.update(arrival_speed=float(vx[0]), min_speed=float(vx[k]),
+                min_speed_time=float(columns["time"][k]), final_speed=float(vx[-1]))
+    return ShipResult(columns, info)
+
+
+def _plan(scene, ridge, mode, run: RunOptions, coupling: CouplingOptions,
+          output: OutputOptions) -> _Run:
+    """The checks before a run, and the system it runs (one description for every backend)."""
     if mode not in MODES:
         raise ValueError(f"mode: {mode!r} must be one of {', '.join(MODES)}")
-    if coupling not in COUPLINGS:
-        raise ValueError(f"coupling: {coupling!r} must be one of {', '.join(COUPLINGS)}")
+    if coupling.coupling not in COUPLINGS:
+        raise ValueError(f"coupling: {coupling.coupling!r} must be one of {', '.join(COUPLINGS)}")
     if scene.ship is None:
         raise ValueError(f"scene.kind: {scene.kind!r}; a ship run needs a ship scene")
     effects = ship_effects(scene)
     if "ridge" in effects and ridge is None:
         raise ValueError("ridge: the scene lists ridge_contact; give its built ridge file "
                          "(ridge build SCENE.toml -o RIDGE.npz)")
+    max_time = run.max_time
     end_time = scene.ship.max_time if max_time is None else min(max_time, scene.ship.max_time)
     if not (math.isfinite(end_time) and end_time > 0):
         raise ValueError(f"max_time = {max_time!r} s must be > 0")
     if mode != "monolithic":
-        step = 0.01 if step is None else float(step)
-        if not (math.isfinite(step) and 0 < step <= end_time):
-            raise ValueError(f"--step = {step!r} s must be in (0, {end_time}]")
-        if not allow_large:
-            # the communication steps count against the same limit as the DEM steps: with
-            # --tolerance the step may shrink to --step / 1024 (cosim.master.Network.run)
-            from dem_core.limits import check_steps
-            smallest = step / 1024 if tolerance is not None else step
-            check_steps(end_time, smallest,
-                        "--step (communication steps: ship.max_time / --step"
-                        + (" x 1024, the smallest step --tolerance may take)"
-                           if tolerance is not None else ")"),
-                        kind="communication steps",
-                        hint="take a larger --step (or a shorter --max-time)")
+        coupling = _checked_coupling(mode, coupling, end_time, run.allow_large)
     from models.hull import scene_hull
     hull = scene_hull(scene.ship)
     end_x = ship_end_x(scene, hull)
-    wall0 = _time.perf_counter()
-    if frac is not None and not (isinstance(frac, (int, float)) and 0.0 < frac <= 1.0):
-        raise ValueError(f"frac: must be in (0, 1], got {frac!r}")
-    if sleep_speed is not None and not (isinstance(sleep_speed, (int, float))
-                                        and 0.0 <= sleep_speed <= 1.0):
-        raise ValueError(f"sleep_speed: must be in [0, 1] m/s, got {sleep_speed!r}")
-    if contact_reuse is not None and not (isinstance(contact_reuse, (int, float))
-                                          and 0.0 <= contact_reuse <= 1.0):
-        raise ValueError(f"contact_reuse: must be in [0, 1], got {contact_reuse!r}")
+    views = output.views
     if views is not None and not views.wanted:
+        output = dataclasses.replace(output, views=None)
         views = None
     if views is not None:
         if mode == "osp":
@@ -203,69 +284,35 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", step: float | None 
             raise ValueError(f"--vtk/--views/--animation: scene {scene.name!r} lists no "
                              f"ridge_contact, so there is no rubble to show")
         views.check(end_time)
-    if loads and "ridge" not in effects:
+    if output.wants_loads and "ridge" not in effects:
         raise ValueError(f"--loads/--maps: scene {scene.name!r} lists no ridge_contact, so "
                          f"nothing pushes on the hull")
-    if loads and mode == "osp":
-        raise ValueError(f"{'--maps' if maps is not None else '--loads'}: not with mode osp "
-                         f"(the ridge FMU's loads and maps files are not read back from libcosim's "
-                         f"runs); use mode cosim or monolithic")
-    overrides = {name: float(value) for name, value in (("frac", frac),
-                                                        ("sleep_speed", sleep_speed),
-                                                        ("contact_reuse", contact_reuse))
-                 if value is not None}
-    if mode == "monolithic":
-        if loads:
-            overrides["loads"] = 1
-        if maps is not None:
-            overrides["maps"] = 1
-        columns, info = _run_monolithic(scene, ridge, effects, end_time, end_x, progress,
-                                        output_every, checkpoint, checkpoint_interval, overrides,
-                                        allow_large, views, maps)
-    else:
-        recorder = None
-        if "ridge" in effects:
-            # the ridge FMU's DEM step, known here; the same world as the FMU's (the views)
-            from fmu_ridge.ridge_element import RidgeForceElement
-            element = RidgeForceElement.from_scene(scene, _load_ridge(ridge), **overrides)
-            element.prepare()
-            if not allow_large:
-                _check_dem_steps(end_time, element.dem_dt_max, False)
-            _check_start_pose(scene, element)
-            if views is not None:
-                every = views.every or max(1, round(
-                    _default_frame_steps(scene) * element.dem_dt_max / step))
-                recorder = _recorder(views, scene, element, every)
-            del element
-        fmu_overrides = dict(overrides, check_ridge=0) if force else dict(overrides)
-        import tempfile
-        with tempfile.TemporaryDirectory(prefix="ridge_loads_") as loads_dir:
-            loads_file = Path(loads_dir) / "ridge_loads.csv"
-            maps_file = Path(loads_dir) / "ridge_maps.npz"
-            if loads:
-                fmu_overrides["loads_file"] = str(loads_file)
-            if maps is not None:      # the ridge FMU samples them and writes them there
-                fmu_overrides["maps_file"] = str(maps_file)
-            columns, info = _run_fmus(scene, ridge, effects, mode, step, coupling,
-                                      extrapolation, tolerance, end_time, end_x, progress,
-                                      fmu_dir, fmus, fmu_overrides, recorder)
-            if loads:
-                columns.update(_loads_columns(loads_file, columns["time"]))
-            if maps is not None:
-                from models.hull_maps import HullMaps
-                info["maps"] = HullMaps.load(maps_file).write(maps, scene.name)
-        if recorder is not None:
-            info["views"] = recorder.write()
-    columns = _truncate(columns, end_x)
-    if ridge is not None and "ridge" in effects:
-        info.setdefault("pieces", _load_ridge(ridge).n_bodies)
-    info.update(scene=scene.name, mode=mode, end_x=end_x, end_time=end_time,
-                wall_time=_time.perf_counter() - wall0, passed=bool(columns["x"][-1] >= end_x))
-    vx = columns["vx"]
-    k = int(np.argmin(vx))
-    info.update(arrival_speed=float(vx[0]), min_speed=float(vx[k]),
-                min_speed_time=float(columns["time"][k]), final_speed=float(vx[-1]))
-    return ShipResult(columns, info)
+    system = describe_ship_system(scene, coupling=coupling.coupling,
+                                  extrapolation=coupling.extrapolation)
+    return _Run(system, ridge, mode, end_time, end_x, hull, run, coupling, output)
+
+
+def _checked_coupling(mode, coupling: CouplingOptions, end_time, allow_large) -> CouplingOptions:
+    """The coupling a co-simulation runs (osp: fixed-step Jacobi; the default step 0.01 s),
+    its communication steps checked against the run limit."""
+    if mode == "osp":
+        coupling = dataclasses.replace(coupling, coupling="jacobi", extrapolation=False)
+    step = 0.01 if coupling.step is None else float(coupling.step)
+    if not (math.isfinite(step) and 0 < step <= end_time):
+        raise ValueError(f"--step = {step!r} s must be in (0, {end_time}]")
+    tolerance = coupling.tolerance
+    if not allow_large:
+        # the communication steps count against the same limit as the DEM steps: with
+        # --tolerance the step may shrink to --step / 1024 (cosim.master.Network.run)
+        from dem_core.limits import check_steps
+        smallest = step / 1024 if tolerance is not None else step
+        check_steps(end_time, smallest,
+                    "--step (communication steps: ship.max_time / --step"
+                    + (" x 1024, the smallest step --tolerance may take)"
+                       if tolerance is not None else ")"),
+                    kind="communication steps",
+                    hint="take a larger --step (or a shorter --max-time)")
+    return dataclasses.replace(coupling, step=step)
 
 
 def _loads_columns(path, times) -> dict:
@@ -424,117 +471,221 @@ def _fmu_world_state(data: bytes, world) -> dict:
     return state
 
 
-def _run_monolithic(scene, ridge, effects, end_time, end_x, progress, output_every,
-                    checkpoint=None, checkpoint_interval=600.0, overrides=None,
-                    allow_large=False, views=None, maps=None):
-    from dem_core.checkpoint import fingerprint, load_checkpoint, save_checkpoint
-    from dem_core.limits import RunInterrupted, interrupt_requested
+def _cosim_checks(plan: _Run):
+    """Before the FMUs run: the ridge FMU's DEM steps against the run limit (its DEM step from
+    the scene and the world, :func:`fmu_ridge.ridge_element.dem_time_step`, no engine built),
+    the ship's start pose (an engine only where the hull's box meets the rubble's) and the
+    views' recorder (the same world as the FMU's); returns the recorder or None."""
+    if not plan.has_ridge:
+        return None
+    from fmu_ridge.ridge_element import dem_time_step, ridge_world
+    scene, ridge_data = plan.scene, _load_ridge(plan.ridge)
+    world, structure, planes = ridge_world(scene, ridge_data, plan.hull)
+    dem_dt = dem_time_step(scene, world)
+    if not plan.run.allow_large:
+        _check_dem_steps(plan.end_time, dem_dt, False)
+    if _hull_meets_rubble(scene, plan.hull, ridge_data):
+        # the engine's guard at the start pose, on this world (as the FMU's at t = 0)
+        element = _ridge_element(plan, world=(world, structure, planes))
+        _check_start_pose(scene, element)
+        del element
+    views = plan.output.views
+    if views is None:
+        return None
+    every = views.every or max(1, round(_default_frame_steps(scene) * dem_dt
+                                        / plan.coupling.step))
+    from .ship_views import ShipRecorder
+    return ShipRecorder(views, scene, plan.hull, world, ridge_data.n_bodies, structure, every)
+
+
+def _hull_meets_rubble(scene, hull, ridge_data) -> bool:
+    """Whether the hull's bounding box at the start pose overlaps the rubble's (each piece's
+    bounding sphere); False: no piece can touch the hull at t = 0."""
+    p0 = np.asarray(scene.ship.initial_position, dtype=float)
+    verts = np.concatenate([part.vertices for part in hull.parts]) + p0
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    a = ridge_data.arrays
+    off, v = a["vert_offset"], a["vertices"]
+    reach = np.array([np.linalg.norm(v[off[i]:off[i + 1]], axis=1).max()
+                      for i in range(ridge_data.n_bodies)])
+    pos = a["position"]
+    near = np.all((pos + reach[:, None] >= lo) & (pos - reach[:, None] <= hi), axis=1)
+    return bool(np.any(near))
+
+
+def _run_cosimulation(plan: _Run):
+    """The FMU backends (cosim: the fmpy master; osp: libcosim) over the FMUs of the system;
+    the ridge FMU writes its loads and maps to files (its ``loads_file``, ``maps_file``), read
+    back here."""
+    import tempfile
+    recorder = _cosim_checks(plan)
+    extra = {"check_ridge": 0} if plan.run.force else {}
+    output = plan.output
+    with tempfile.TemporaryDirectory(prefix="ridge_loads_") as loads_dir:
+        loads_file = Path(loads_dir) / "ridge_loads.csv"
+        maps_file = Path(loads_dir) / "ridge_maps.npz"
+        if output.wants_loads:
+            extra["loads_file"] = str(loads_file)
+        if output.maps is not None:      # the ridge FMU samples them and writes them there
+            extra["maps_file"] = str(maps_file)
+        columns, info = _run_fmus(plan, extra, recorder)
+        if output.wants_loads:
+            columns.update(_loads_columns(loads_file, columns["time"]))
+        if output.maps is not None:
+            from models.hull_maps import HullMaps
+            info["maps"] = HullMaps.load(maps_file).write(output.maps, plan.scene.name)
+    if recorder is not None:
+        info["views"] = recorder.write()
+    return columns, info
+
+
+def _ridge_element(plan: _Run, **params):
+    """The in-process ridge element of the system (its parameters: the description's, the
+    scene's engine settings among them), its DEM prepared and its steps checked."""
     from fmu_ridge.ridge_element import RidgeForceElement
-    element = None
-    ridge_data = _load_ridge(ridge) if ridge is not None else None
-    if "ridge" in effects:
-        element = RidgeForceElement.from_scene(scene, ridge_data, **(overrides or {}))
-        element.prepare()
-        _check_dem_steps(end_time, element.dem_dt_max, allow_large)
-    if element is None:
-        system = monolithic_system(scene, h=0.01)
-    else:
-        system = monolithic_system(scene, element)
+    element = RidgeForceElement.from_scene(plan.scene, _load_ridge(plan.ridge),
+                                           **plan.system.parameters["ridge"], **params)
+    element.prepare()
+    _check_dem_steps(plan.end_time, element.dem_dt_max, plan.run.allow_large)
+    return element
+
+
+def _run_monolithic(plan: _Run):
+    from dem_core.checkpoint import fingerprint
+    scene, run, output = plan.scene, plan.run, plan.output
+    ridge_data = _load_ridge(plan.ridge) if plan.ridge is not None else None
+    flags = {}
+    if output.wants_loads:
+        flags["loads"] = 1
+    if output.maps is not None:
+        flags["maps"] = 1
+    element = _ridge_element(plan, **flags) if plan.has_ridge else None
+    system = monolithic_system(scene, element, h=None if element is not None else 0.01,
+                               description=plan.system)
     present = set(system.components)
     recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]
     system.record(recorded)
     system.initialize(0.0)
-    if element is not None and element.initial_problem and checkpoint is None:
+    if element is not None and element.initial_problem and run.checkpoint is None:
         _refuse_initial_overlap(scene, element.hull, ridge_data, element.initial_problem)
-    h = system.h
-    every = max(1, int(output_every or scene.output.csv_every))
-    total = int(math.floor(end_time / h + 1e-9))
-    ship = system.components["ship"]
-    samples = [system.sample()]
-    recorder = None
-    if views is not None:
-        recorder = _recorder(views, scene, element, views.every or _default_frame_steps(scene))
+    every = max(1, int(output.output_every or scene.output.csv_every))
+    recorder = world_state = None
+    if output.views is not None:
+        recorder = _recorder(output.views, scene, element,
+                             output.views.every or _default_frame_steps(scene))
         world = element.sim.world
 
         def world_state():
             return {name: getattr(world, name) for name in _VIEW_STATE}
-    k0 = 0
-    wall_before = 0.0
-    wall_start = _time.perf_counter()
     key = None
-    if checkpoint is not None:
+    if run.checkpoint is not None:
         arrays = [ridge_data.arrays[name] for name in sorted(ridge_data.arrays)] if ridge_data \
             else []
-        key = fingerprint("ship", scene, every, sorted((overrides or {}).items()), *arrays)
-        if Path(checkpoint).exists():
-            state, run = load_checkpoint(checkpoint, "ship", key)
-            _set_system_state(system, state)
-            samples = [list(row) for row in np.asarray(run["samples"], dtype=float)]
-            k0 = int(run["steps"])
-            if k0 % every and len(samples) > 1:
-                samples.pop()  # the end row of the shorter run, off the output grid
-            wall_before = float(run["wall_time"])
-            if progress is not None and hasattr(progress, "continued_from"):
-                progress.continued_from(system.time, k0)
-            if recorder is not None:
-                raise ValueError(f"--vtk/--views/--animation: cannot be combined with "
-                                 f"continuing from the checkpoint {checkpoint} (the frames "
-                                 f"before it are gone); run without them")
-    if recorder is not None:
-        recorder.observe(0, system.time, ship["state.vx"], True, False, world_state)
-    loads_on = element is not None and element.loads_on
-    load_rows = [element.load_values.copy()] if loads_on else None
-    if loads_on and k0:
-        raise ValueError(f"--loads/--maps: cannot be combined with continuing from the "
-                         f"checkpoint {checkpoint} (the rows before it have no loads); run "
-                         f"without them")
-
-    def save(k):
-        if checkpoint is not None:
-            save_checkpoint(checkpoint, "ship", key, _system_state(system),
-                            {"samples": np.asarray(samples, dtype=float), "steps": np.int64(k),
-                             "wall_time": np.float64(wall_before + _time.perf_counter()
-                                                     - wall_start)})
-    last_save = _time.perf_counter()
-    k = k0
-    done = ship["state.x"] >= end_x
-    while k < total and not done:
-        k += 1
-        system.do_step(record=False)
-        done = ship["state.x"] >= end_x
-        row = k % every == 0 or k == total or done
-        if recorder is not None:
-            recorder.observe(k, system.time, ship["state.vx"], row, k == total or done,
-                             world_state)
-        if row:
-            samples.append(system.sample())
-            if load_rows is not None:
-                load_rows.append(element.load_values.copy())
-            if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint_interval:
-                save(k)
-                last_save = _time.perf_counter()
-            if interrupt_requested():   # Ctrl-C inside dem_core.limits.deferred_interrupt
-                save(k)
-                raise RunInterrupted(system.time, checkpoint)
-        if progress is not None and (k % 50 == 0 or done or k == total):
-            progress.update(system.time, k)
-    save(k)
-    data = np.asarray(samples, dtype=float)
+        key = fingerprint("ship", scene, every, sorted(flags.items()), *arrays)
+    loop = _MonolithicLoop(system, element, recorder, world_state, every, key, plan)
+    k = loop.run()
+    data = np.asarray(loop.samples, dtype=float)
     results = {key_: data[:, i] for i, key_ in enumerate(["time"] + recorded)}
     columns = _columns_from(results, present, data.shape[0])
-    if load_rows is not None:
-        table = np.asarray(load_rows, dtype=float)
+    if loop.load_rows is not None:
+        table = np.asarray(loop.load_rows, dtype=float)
         columns.update({name: table[:, i] for i, name in enumerate(element.load_columns)})
-    info = dict(steps=k, dt=h, components=sorted(present), resumed_from_step=k0 or None,
-                wall_before_resume=wall_before)
-    if maps is not None:      # sampled by the element every 0.01 s
-        info["maps"] = element.maps.write(maps, scene.name)
+    info = dict(steps=k, dt=system.h, components=sorted(present),
+                resumed_from_step=loop.k0 or None, wall_before_resume=loop.wall_before)
+    if output.maps is not None:      # sampled by the element every 0.01 s
+        info["maps"] = element.maps.write(output.maps, scene.name)
     if element is not None:
         info.update(dem_dt=element.dem_dt_max, pieces=int(element.sim.world.dynamic_bodies.size),
                     dem_time_shares=element.sim.time_shares())
     if recorder is not None:
         info["views"] = recorder.write()
     return columns, info
+
+
+class _MonolithicLoop:
+    """The monolithic run's steps: rows every ``every`` DEM steps, the checkpoint (continued
+    bit for bit, saved every ``checkpoint_interval`` s of wall time, at Ctrl-C and at the
+    end), the views' frames and the loads' rows."""
+
+    def __init__(self, system, element, recorder, world_state, every, key, plan: _Run):
+        self.system, self.element, self.recorder = system, element, recorder
+        self.world_state, self.every, self.key = world_state, every, key
+        self.plan, self.run_options = plan, plan.run
+        self.checkpoint = plan.run.checkpoint
+        self.samples = [system.sample()]
+        self.k0, self.wall_before = 0, 0.0
+        self.wall_start = _time.perf_counter()
+        if self.checkpoint is not None and Path(self.checkpoint).exists():
+            self._resume()
+        if recorder is not None:
+            recorder.observe(0, system.time, system.components["ship"]["state.vx"], True,
+                             False, world_state)
+        loads_on = element is not None and element.loads_on
+        self.load_rows = [element.load_values.copy()] if loads_on else None
+        if loads_on and self.k0:
+            raise ValueError(f"--loads/--maps: cannot be combined with continuing from the "
+                             f"checkpoint {self.checkpoint} (the rows before it have no "
+                             f"loads); run without them")
+
+    def _resume(self) -> None:
+        from dem_core.checkpoint import load_checkpoint
+        state, run = load_checkpoint(self.checkpoint, "ship", self.key)
+        _set_system_state(self.system, state)
+        self.samples = [list(row) for row in np.asarray(run["samples"], dtype=float)]
+        self.k0 = int(run["steps"])
+        if self.k0 % self.every and len(self.samples) > 1:
+            self.samples.pop()  # the end row of the shorter run, off the output grid
+        self.wall_before = float(run["wall_time"])
+        progress = self.run_options.progress
+        if progress is not None and hasattr(progress, "continued_from"):
+            progress.continued_from(self.system.time, self.k0)
+        if self.recorder is not None:
+            raise ValueError(f"--vtk/--views/--animation: cannot be combined with "
+                             f"continuing from the checkpoint {self.checkpoint} (the frames "
+                             f"before it are gone); run without them")
+
+    def save(self, k) -> None:
+        if self.checkpoint is not None:
+            from dem_core.checkpoint import save_checkpoint
+            save_checkpoint(self.checkpoint, "ship", self.key, _system_state(self.system),
+                            {"samples": np.asarray(self.samples, dtype=float),
+                             "steps": np.int64(k),
+                             "wall_time": np.float64(self.wall_before + _time.perf_counter()
+                                                     - self.wall_start)})
+
+    def run(self) -> int:
+        """Step to the end (or the end x); returns the step count."""
+        from dem_core.limits import RunInterrupted, interrupt_requested
+        system, element, recorder = self.system, self.element, self.recorder
+        progress, interval = self.run_options.progress, self.run_options.checkpoint_interval
+        total = int(math.floor(self.plan.end_time / system.h + 1e-9))
+        end_x, every = self.plan.end_x, self.every
+        ship = system.components["ship"]
+        last_save = _time.perf_counter()
+        k = self.k0
+        done = ship["state.x"] >= end_x
+        while k < total and not done:
+            k += 1
+            system.do_step(record=False)
+            done = ship["state.x"] >= end_x
+            row = k % every == 0 or k == total or done
+            if recorder is not None:
+                recorder.observe(k, system.time, ship["state.vx"], row, k == total or done,
+                                 self.world_state)
+            if row:
+                self.samples.append(system.sample())
+                if self.load_rows is not None:
+                    self.load_rows.append(element.load_values.copy())
+                if self.checkpoint is not None and _time.perf_counter() - last_save >= interval:
+                    self.save(k)
+                    last_save = _time.perf_counter()
+                if interrupt_requested():   # Ctrl-C inside dem_core.limits.deferred_interrupt
+                    self.save(k)
+                    raise RunInterrupted(system.time, self.checkpoint)
+            if progress is not None and (k % 50 == 0 or done or k == total):
+                progress.update(system.time, k)
+        self.save(k)
+        return k
 
 
 def ship_scales(scene) -> dict:
@@ -581,135 +732,83 @@ def check_hydrostatics_fmu(scene, fmu_path) -> None:
 
 
 def build_ship_fmus(scene, ridge_path, out_dir, *, coupling: str = "gauss-seidel",
-                    extrapolation: bool = False) -> dict:
+                    extrapolation: bool = False, system=None) -> dict:
     """Build the FMUs the scene's system needs into ``out_dir``: {instance: FMU path}. The
     Hydrostatics FMU carries the scene's own hydrostatic table
     (:func:`cosim.ship_system.scene_table_file`). Every FMU's start values are the values
-    :func:`ship_network` sets for ``coupling``/``extrapolation`` (the scene's parameters, the
-    coupling options ``input_extrapolation`` and the ridge's ``motion``, the propeller's rate
-    ``n``), so a host that applies no parameter set runs the scene as the network does."""
+    the system (``system``, default :func:`cosim.ship_system.describe_ship_system` of the
+    scene for ``coupling``/``extrapolation``) sets on it: the scene's parameters, the coupling
+    options ``input_extrapolation`` and the ridge's ``motion``, the propeller's rate ``n``, the
+    ridge's engine settings (the scene's ``ridge.frac``, ``sleep_speed``, ``contact_reuse``),
+    so a host that applies no parameter set runs the scene as the network does."""
     from models.fmu_adapter import build_fmu
-    effects = ship_effects(scene)
-    values = ship_fmu_values(scene, coupling, extrapolation)
+    if system is None:
+        system = describe_ship_system(scene, coupling=coupling, extrapolation=extrapolation)
     out_dir = Path(out_dir)
-    paths = {"ship": build_fmu(COMPONENT_PATHS["ship"], out_dir,
-                               parameter_defaults=values["ship"])}
-    if "hydrostatics" in effects:
-        table_file = scene_table_file(scene)
+    paths = {}
+    for name, component in system.components.items():
+        values = system.fmu_parameters(name)
+        if name == "ridge":
+            from fmu_ridge.build import build_ridge_fmu
+            if scene.source is None:
+                raise ValueError("scene: a co-simulation with the ridge FMU needs the scene's "
+                                 "file (load it with dem_core.scene.load_scene)")
+            paths["ridge"] = build_ridge_fmu(scene, ridge_path, out_dir / "Ridge.fmu",
+                                             motion=values["motion"])
+            continue
+        table_file = scene_table_file(scene) if name == "hydrostatics" else ""
         if table_file:   # the scene's own table, carried in the FMU's resources
             with tempfile.TemporaryDirectory(prefix="ridge_hydrostatics_") as work:
                 packed = Path(work) / SCENE_TABLE_RESOURCE
                 shutil.copyfile(table_file, packed)
-                paths["hydrostatics"] = build_fmu(
-                    COMPONENT_PATHS["hydrostatics"], out_dir, resources=[packed],
-                    parameter_defaults={**values["hydrostatics"],
-                                        "table_file": SCENE_TABLE_RESOURCE})
-        else:            # the Table 9 table, precomputed into the FMU at build time
-            paths["hydrostatics"] = build_fmu(COMPONENT_PATHS["hydrostatics"], out_dir,
-                                              parameter_defaults=values["hydrostatics"])
-    if "level_ice" in effects:
-        paths["level_ice"] = build_fmu(COMPONENT_PATHS[scene.ship.level_ice_model], out_dir,
-                                       parameter_defaults=values["level_ice"])
-    if "open_water" in effects:
-        paths["open_water"] = build_fmu(COMPONENT_PATHS["open_water"], out_dir,
-                                        parameter_defaults=values["open_water"])
-    if "propeller" in effects:
-        paths["propeller"] = build_fmu(COMPONENT_PATHS["propeller"], out_dir,
-                                       parameter_defaults=values["propeller"],
-                                       input_start={"n": propeller_rate(scene)})
-    if "ridge" in effects:
-        from fmu_ridge.build import build_ridge_fmu
-        if scene.source is None:
-            raise ValueError("scene: a co-simulation with the ridge FMU needs the scene's file "
-                             "(load it with dem_core.scene.load_scene)")
-        paths["ridge"] = build_ridge_fmu(scene.source, ridge_path, out_dir / "Ridge.fmu",
-                                         motion=values["ridge"]["motion"])
+                paths[name] = build_fmu(component, out_dir, resources=[packed],
+                                        parameter_defaults={**values,
+                                                            "table_file": SCENE_TABLE_RESOURCE})
+            continue
+        # the Table 9 table (hydrostatics): precomputed into the FMU at build time
+        inputs = {signal.partition(".")[2]: value for signal, value in system.inputs.items()
+                  if signal.partition(".")[0] == name}
+        paths[name] = build_fmu(component, out_dir, parameter_defaults=values,
+                                **({"input_start": inputs} if inputs else {}))
     return paths
-
-
-def ship_fmu_values(scene, coupling: str = "gauss-seidel", extrapolation: bool = False) -> dict:
-    """{instance: {parameter: value}} that :func:`ship_network` sets on each FMU for the
-    coupling: the scene's parameters (:func:`fmu_parameters`), ``input_extrapolation`` on the
-    force elements and ``motion`` on the ridge (:func:`ridge_motion`)."""
-    params = fmu_parameters(scene)
-    motion = ridge_motion(coupling, extrapolation)
-    out = {"ship": dict(params["ship"])}
-    for name in ("hydrostatics", "level_ice", "open_water", "propeller", "ridge"):
-        values = dict(params.get(name, {}))
-        if name == "ridge":
-            values["motion"] = motion
-        else:
-            values["input_extrapolation"] = motion == "constant_velocity"
-        out[name] = values
-    return out
-
-
-def fmu_parameters(scene) -> dict:
-    """FMU parameter values per instance (empty strings left at the FMU's own start values,
-    e.g. the hydrostatic table inside the Hydrostatics FMU)."""
-    params = component_parameters(scene, "")   # the table: inside the Hydrostatics FMU
-    model = params.pop("level_ice_model")
-    del model
-    out = {}
-    for name, values in params.items():
-        out[name] = {k: v for k, v in values.items() if not (isinstance(v, str) and v == "")}
-    if "hydrostatics" not in ship_effects(scene):
-        out["ship"].update(free_heave=False, free_pitch=False, g=0.0)
-    return out
-
-
-def ridge_motion(coupling: str, extrapolation: bool) -> str:
-    """The ridge FMU's ``motion`` for a coupling: the inputs are step-end states under
-    Gauss–Seidel (ship first) or extrapolated Jacobi, step-start states under plain Jacobi."""
-    return "hermite" if coupling == "gauss-seidel" or extrapolation else "constant_velocity"
 
 
 def ship_network(scene, fmu_paths: dict, *, coupling: str = "gauss-seidel",
                  extrapolation: bool = False):
-    """The scene's system as a :class:`cosim.master.Network` over the FMUs (wired as
-    :func:`models.system.assemble_ship_system` wires the components), with the FMU options
-    the coupling needs: Gauss–Seidel (ship first) hands the force elements the state at the
-    step end, so they evaluate it as it is (``input_extrapolation = false``) and the ridge moves
-    the hull on a Hermite to it; Jacobi hands them the step-start state, which they extrapolate
-    over the step (``input_extrapolation = true``, ridge ``motion = constant_velocity``), unless
-    the master extrapolates the inputs to the step end itself (``extrapolation``)."""
-    from models.component import RIGID_BODY_STATE, WRENCH
-
-    from .master import Network
-    values = ship_fmu_values(scene, coupling, extrapolation)
-    net = Network()
-    net.add("ship", fmu_paths["ship"], values["ship"])
-    for name, path in fmu_paths.items():
-        if name == "ship":
-            continue
-        net.add(name, path, dict(values[name]))
-        for var in RIGID_BODY_STATE.variables:
-            net.connect(f"ship.state.{var.name}", f"{name}.hull.{var.name}")
-        for var in WRENCH.variables:
-            net.connect(f"{name}.force.{var.name}", f"ship.{name}.{var.name}")
-    if "propeller" in fmu_paths:
-        net.set_input("propeller.n", propeller_rate(scene))
-    return net
+    """The scene's system (:func:`cosim.ship_system.describe_ship_system`) as a
+    :class:`cosim.master.Network` over the FMUs, with the FMU options the coupling needs
+    (:meth:`cosim.ship_system.ShipSystem.network`)."""
+    return describe_ship_system(scene, coupling=coupling,
+                                extrapolation=extrapolation).network(fmu_paths)
 
 
-def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolerance, end_time,
-              end_x, progress, fmu_dir, fmus, overrides=None, recorder=None):
-    if mode == "osp":
-        coupling, extrapolation = "jacobi", False
-    motion = ridge_motion(coupling, extrapolation)
+def _fmu_paths(plan: _Run, work: Path):
+    """{instance: FMU path} of the run (built into ``fmu_dir`` or ``work``, or given) and the
+    seconds it took."""
+    t_build = _time.perf_counter()
+    run = plan.run
+    if run.fmus is not None:
+        paths = dict(run.fmus)
+        if "hydrostatics" in paths:
+            check_hydrostatics_fmu(plan.scene, paths["hydrostatics"])
+    else:
+        ridge_path = _ridge_path(plan.ridge, work) if plan.ridge is not None else None
+        out = Path(run.fmu_dir) if run.fmu_dir is not None else work / "fmus"
+        paths = build_ship_fmus(plan.scene, ridge_path, out, system=plan.system)
+    return paths, _time.perf_counter() - t_build
+
+
+def _run_fmus(plan: _Run, ridge_parameters: dict, recorder=None):
+    from dem_core.limits import RunInterrupted, interrupt_requested
+    scene, system, coupling = plan.scene, plan.system, plan.coupling
     with tempfile.TemporaryDirectory(prefix="ridge_ship_") as work:
         work = Path(work)
-        ridge_path = _ridge_path(ridge, work) if ridge is not None else None
-        out = Path(fmu_dir) if fmu_dir is not None else work / "fmus"
-        t_build = _time.perf_counter()
-        paths = dict(fmus) if fmus is not None else build_ship_fmus(scene, ridge_path, out)
-        if fmus is not None and "hydrostatics" in paths:
-            check_hydrostatics_fmu(scene, paths["hydrostatics"])
-        build_s = _time.perf_counter() - t_build
-        present = set(paths)
+        paths, build_s = _fmu_paths(plan, work)
+        net = system.network(paths, ridge_parameters)
+        present = set(net.instances)
         recorded = [f"{i}.{s}" for i, s in SIGNALS.values() if i in present]
         counter = {"n": 0}
-        from dem_core.limits import RunInterrupted, interrupt_requested
+        progress = plan.run.progress
 
         def report(t):
             counter["n"] += 1
@@ -723,49 +822,56 @@ def _run_fmus(scene, ridge, effects, mode, step, coupling, extrapolation, tolera
                 raise RunInterrupted(t, None)
 
         def stop(row):
-            return row.get("ship.state.x", -math.inf) >= end_x
-        if mode == "osp":
+            return row.get("ship.state.x", -math.inf) >= plan.end_x
+        if plan.mode == "osp":
             from .osp import run_osp
-            results, stats = run_osp(scene, paths, step, end_time, recorded, work / "osp",
-                                     progress=report, stop=stop, ridge_parameters=overrides)
+            results, stats = run_osp(net, coupling.step, plan.end_time, recorded, work / "osp",
+                                     progress=report, stop=stop)
         else:
-            net = ship_network(scene, paths, coupling=coupling, extrapolation=extrapolation)
-            if "ridge" in net.instances:  # the ridge element's DEM knobs (frac, ...)
-                net.instances["ridge"].parameters.update(overrides or {})
             net.record(recorded)
-            monitor = ship_scales(scene)
-            watch = dict(monitor, **{"ship.state.z": 0.1 * scene.ship.hull_depth,
-                                     "ship.state.pitch": 0.01})
-            observer = None
-            if recorder is not None:
-                world = recorder.world
-                t_last = end_time - 1e-12 * max(1.0, abs(end_time))  # the master's last step
-
-                def observer(t, steps, network):
-                    last = steps > 0 and (t >= t_last or network.value("ship.state.x") >= end_x)
-                    recorder.observe(steps, t, network.value("ship.state.vx"), True, last,
-                                     lambda: _fmu_world_state(network.serialized_state("ridge"),
-                                                              world))
-            from .master import CosimError
-            try:
-                results = net.run(end_time, step, coupling=coupling, extrapolation=extrapolation,
-                                  tolerance=tolerance, monitor=monitor if tolerance else None,
-                                  progress=report, stop=stop, watch=watch, observer=observer)
-            except CosimError:
-                # a second stop signal inside an FMU's call (they share this interpreter)
-                # makes that FMU fatal: the run was interrupted, not broken
-                if interrupt_requested():
-                    raise RunInterrupted(counter.get("t", 0.0), None) from None
-                raise
+            results = _run_master(plan, net, report, stop, recorder, counter)
             stats = net.statistics
     n = len(results["time"])
     columns = _columns_from(results, present, n)
-    info = dict(step=step, coupling=coupling,
-                extrapolation=extrapolation, tolerance=tolerance, fmu_build_s=build_s,
-                components=sorted(present), ridge_motion=motion, **stats)
+    info = dict(step=coupling.step, coupling=coupling.coupling,
+                extrapolation=coupling.extrapolation, tolerance=coupling.tolerance,
+                fmu_build_s=build_s, components=sorted(present), ridge_motion=system.motion,
+                **stats)
     if "ridge" in present and n:
         info["dem_steps"] = int(columns["dem_steps"][-1])
     return columns, info
+
+
+def _run_master(plan: _Run, net, report, stop, recorder, counter):
+    """The network under the fmpy master (:meth:`cosim.master.Network.run`)."""
+    from dem_core.limits import RunInterrupted, interrupt_requested
+
+    from .master import CosimError
+    scene, coupling, end_time, end_x = plan.scene, plan.coupling, plan.end_time, plan.end_x
+    monitor = ship_scales(scene)
+    watch = dict(monitor, **{"ship.state.z": 0.1 * scene.ship.hull_depth,
+                             "ship.state.pitch": 0.01})
+    observer = None
+    if recorder is not None:
+        world = recorder.world
+        t_last = end_time - 1e-12 * max(1.0, abs(end_time))  # the master's last step
+
+        def observer(t, steps, network):
+            last = steps > 0 and (t >= t_last or network.value("ship.state.x") >= end_x)
+            recorder.observe(steps, t, network.value("ship.state.vx"), True, last,
+                             lambda: _fmu_world_state(network.serialized_state("ridge"),
+                                                      world))
+    try:
+        return net.run(end_time, coupling.step, coupling=coupling.coupling,
+                       extrapolation=coupling.extrapolation, tolerance=coupling.tolerance,
+                       monitor=monitor if coupling.tolerance else None, progress=report,
+                       stop=stop, watch=watch, observer=observer)
+    except CosimError:
+        # a second stop signal inside an FMU's call (they share this interpreter)
+        # makes that FMU fatal: the run was interrupted, not broken
+        if interrupt_requested():
+            raise RunInterrupted(counter.get("t", 0.0), None) from None
+        raise
 
 
 def write_ship_csv(path, result: ShipResult, *, header_comment: str | None = None) -> Path:

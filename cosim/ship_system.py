@@ -7,16 +7,41 @@ Lindqvist, ``ship.level_ice_model``), ``open_water_resistance`` → ``open_water
 the fitted level-ice curve already includes open water), ``propeller`` → ``propeller``, ``ridge_contact`` → ``ridge`` (the DEM
 ridge, :class:`fmu_ridge.ridge_element.RidgeForceElement`). A scene without ``ridge_contact``
 has no DEM at all.
+
+:func:`describe_ship_system` builds the system once from the scene (:class:`ShipSystem`: its
+instances and their component classes, parameters, connections and constant inputs, for a
+coupling); each backend takes that description: the monolithic runner
+(:func:`monolithic_system`), the fmpy master (:meth:`ShipSystem.network`, a
+:class:`cosim.master.Network` over the FMUs), libcosim/OSP and the SSP writer
+(:mod:`cosim.osp`, from that network), and the FMU builder (``cosim.ship_run.build_ship_fmus``:
+the FMUs' start values).
 """
 from __future__ import annotations
 
 import math
 
-from dem_core.effects import EFFECTS
-from models.system import System, assemble_ship_system
+from dataclasses import dataclass
 
-__all__ = ["component_parameters", "propeller_rate", "scene_table_file", "ship_effects",
-           "ship_end_x", "monolithic_system"]
+from dem_core.effects import EFFECTS
+from models.system import HELD_WITHOUT_HYDROSTATICS, System
+
+__all__ = ["COMPONENT_PATHS", "ShipSystem", "component_parameters", "describe_ship_system",
+           "monolithic_system", "propeller_rate", "ridge_motion", "scene_table_file",
+           "ship_effects", "ship_end_x"]
+
+#: Ship component classes by instance name (FMU catalog paths); ``fitted`` and ``lindqvist``:
+#: the ``level_ice`` instance's class by ``ship.level_ice_model``.
+COMPONENT_PATHS = {
+    "ship": "models.rigid_body:ShipRigidBody",
+    "hydrostatics": "models.hydrostatics:Hydrostatics",
+    "fitted": "models.level_ice:FittedIceResistance",
+    "lindqvist": "models.level_ice:LevelIceResistance",
+    "open_water": "models.open_water:OpenWaterResistance",
+    "propeller": "models.propeller:Propeller",
+    "ridge": "fmu_ridge.ridge_element:RidgeForceElement",
+}
+#: The force elements in the order they are added (and step, after the ship, Gauss-Seidel).
+FORCE_ELEMENTS = ("hydrostatics", "level_ice", "open_water", "propeller", "ridge")
 
 def ship_effects(scene) -> set[str]:
     """The ship-system effects (``models.system.SHIP_EFFECTS``, component instance names) a
@@ -115,21 +140,139 @@ def ship_end_x(scene, hull) -> float:
     return r.center_x + 0.5 * r.width_waterline + scene.ship.end_clearance - stern
 
 
+def ridge_motion(coupling: str, extrapolation: bool) -> str:
+    """The ridge FMU's ``motion`` for a coupling: the inputs are step-end states under
+    Gauss–Seidel (ship first) or extrapolated Jacobi, step-start states under plain Jacobi."""
+    return "hermite" if coupling == "gauss-seidel" or extrapolation else "constant_velocity"
+
+
+@dataclass(frozen=True)
+class ShipSystem:
+    """The ship system of a scene, built once (:func:`describe_ship_system`) and taken by every
+    backend.
+
+    ``components``: {instance: component class path}, the ship first, then the force elements
+    in the order they are added. ``parameters``: {instance: {parameter: value}} that every
+    backend sets (the scene's values, the ridge's engine settings and ``motion``; empty strings,
+    the components' own defaults, left out). ``fmu_parameters`` adds the FMU options (the force
+    elements' ``input_extrapolation``); ``local``: what only the in-process components are given
+    (the hydrostatic table file, which the Hydrostatics FMU carries inside). ``connections``:
+    (source signal, destination signal) variable by variable (``ship.state.x`` ->
+    ``level_ice.hull.x``, ``level_ice.force.fx`` -> ``ship.level_ice.fx``); ``inputs``:
+    {signal: constant value} (the propeller's rate)."""
+
+    scene: object
+    coupling: str
+    extrapolation: bool
+    components: dict
+    parameters: dict
+    fmu_options: dict
+    local: dict
+    connections: tuple
+    inputs: dict
+
+    @property
+    def instances(self) -> tuple[str, ...]:
+        return tuple(self.components)
+
+    @property
+    def motion(self) -> str:
+        return ridge_motion(self.coupling, self.extrapolation)
+
+    def fmu_parameters(self, name: str) -> dict:
+        """The values set on instance ``name``'s FMU (also its start values when built)."""
+        return {**self.parameters[name], **self.fmu_options.get(name, {})}
+
+    def network(self, fmu_paths: dict, ridge_parameters: dict | None = None):
+        """A :class:`cosim.master.Network` of this system over the FMUs ({instance: path}, one
+        for every instance), with ``ridge_parameters`` set on the ridge FMU beside the
+        description's (run options: loads_file, check_ridge, ...)."""
+        from .master import Network
+        missing = [name for name in self.components if name not in fmu_paths]
+        if missing:
+            raise ValueError(f"fmus: no FMU for the instance(s) {missing} of scene "
+                             f"{self.scene.name!r}'s system (build them with "
+                             f"cosim.ship_run.build_ship_fmus)")
+        net = Network()
+        for name in self.components:
+            values = self.fmu_parameters(name)
+            if name == "ridge" and ridge_parameters:
+                values.update(ridge_parameters)
+            net.add(name, fmu_paths[name], values)
+        for source, destination in self.connections:
+            net.connect(source, destination)
+        for signal, value in self.inputs.items():
+            net.set_input(signal, value)
+        return net
+
+
+def describe_ship_system(scene, *, coupling: str = "gauss-seidel",
+                         extrapolation: bool = False) -> ShipSystem:
+    """The scene's ship system (:class:`ShipSystem`) for ``coupling`` / ``extrapolation``: the
+    one place that decides which components a scene has (:func:`ship_effects`), their
+    parameters (:func:`component_parameters`; without hydrostatics the body's heave and pitch
+    held and gravity off, :data:`models.system.HELD_WITHOUT_HYDROSTATICS`), the ridge's engine
+    settings (the scene's [ridge] ``frac``, ``sleep_speed``, ``contact_reuse``: a scene with
+    overridden settings, :func:`dem_core.scene.with_engine_settings`) and the FMU options the
+    coupling needs: Gauss–Seidel (ship first) hands the force elements the state at the step
+    end, so they evaluate it as it is (``input_extrapolation = false``) and the ridge moves the
+    hull on a Hermite to it; Jacobi hands them the step-start state, which they extrapolate over
+    the step (``input_extrapolation = true``, ridge ``motion = constant_velocity``), unless the
+    master extrapolates the inputs to the step end itself (``extrapolation``)."""
+    from dem_core.scene import ENGINE_SETTINGS
+    from models.component import RIGID_BODY_STATE, WRENCH
+    effects = ship_effects(scene)
+    params = component_parameters(scene, "")     # the table: below (local) or in the FMU
+    model = params.pop("level_ice_model")
+    motion = ridge_motion(coupling, extrapolation)
+    ship = dict(params["ship"])
+    if "hydrostatics" not in effects:
+        ship.update(HELD_WITHOUT_HYDROSTATICS)
+    components, parameters, options = {"ship": COMPONENT_PATHS["ship"]}, {"ship": ship}, {}
+    connections = []
+    for name in FORCE_ELEMENTS:
+        if name not in effects:
+            continue
+        components[name] = COMPONENT_PATHS[model if name == "level_ice" else name]
+        if name == "ridge":
+            parameters[name] = dict(motion=motion, **{k: getattr(scene.ridge, k)
+                                                      for k in ENGINE_SETTINGS})
+        else:
+            parameters[name] = {k: v for k, v in params[name].items()
+                                if not (isinstance(v, str) and v == "")}
+            options[name] = {"input_extrapolation": motion == "constant_velocity"}
+        connections += [(f"ship.state.{v.name}", f"{name}.hull.{v.name}")
+                        for v in RIGID_BODY_STATE.variables]
+        connections += [(f"{name}.force.{v.name}", f"ship.{name}.{v.name}")
+                        for v in WRENCH.variables]
+    local = {}
+    if "hydrostatics" in effects:
+        local["hydrostatics"] = {"table_file": scene_table_file(scene)}
+    inputs = {"propeller.n": propeller_rate(scene)} if "propeller" in effects else {}
+    return ShipSystem(scene=scene, coupling=coupling, extrapolation=extrapolation,
+                      components=components, parameters=parameters, fmu_options=options,
+                      local=local, connections=tuple(connections), inputs=inputs)
+
+
+def _component_class(path: str):
+    import importlib
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
 def monolithic_system(scene, ridge_element=None, *, h: float | None = None,
-                      hydrostatic_table_file: str | None = None) -> System:
-    """The monolithic reference: the scene's components in one :class:`models.system.System`.
-    ``hydrostatic_table_file``: None = the table of the scene's own hull
-    (:func:`scene_table_file`).
+                      description: ShipSystem | None = None) -> System:
+    """The monolithic reference: the scene's system (``description``, default
+    :func:`describe_ship_system` of the scene, Gauss–Seidel) in one
+    :class:`models.system.System` of the same component classes, no FMU boundary.
 
     With the DEM ridge (``ridge_element`` given, scene effect ``ridge_contact``) the step is the
     DEM's time step, so the ship's equations advance at every DEM step with that step's ridge
     wrench (no communication step). ``h`` [s] must then be left None; without a ridge it is the
     system step.
     """
-    effects = ship_effects(scene)
-    params = component_parameters(scene, hydrostatic_table_file)
-    components = {}
-    if "ridge" in effects:
+    desc = description if description is not None else describe_ship_system(scene)
+    if "ridge" in desc.components:
         if ridge_element is None:
             raise ValueError("the scene lists ridge_contact: pass the ridge element")
         if h is not None:
@@ -138,14 +281,17 @@ def monolithic_system(scene, ridge_element=None, *, h: float | None = None,
         # a refused step stops the monolithic run: no state snapshot at every DEM step
         ridge_element.restore_on_refusal = False
         h = ridge_element.dem_dt_max
-        components["ridge"] = ridge_element
     elif h is None:
         raise ValueError("h: give the system step [s] (no DEM ridge in this scene)")
-    system_params = {k: v for k, v in params.items()
-                     if k in ("ship", "hydrostatics", "level_ice", "open_water", "propeller",
-                              "level_ice_model")}
-    if "propeller" in effects:
-        system_params["n"] = propeller_rate(scene, params)
-    if "hydrostatics" not in effects:
-        system_params.pop("hydrostatics")
-    return assemble_ship_system(effects, system_params, h=h, components=components)
+    system = System(h)
+    for name, path in desc.components.items():
+        if name == "ridge":
+            system.add(name, ridge_element)
+        else:
+            system.add(name, _component_class(path)(**desc.parameters[name],
+                                                    **desc.local.get(name, {})))
+    for source, destination in desc.connections:
+        system.connect(source, destination)
+    for signal, value in desc.inputs.items():
+        system.set_input(signal, value)
+    return system

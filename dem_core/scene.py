@@ -49,6 +49,9 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 __all__ = ["scene_toml",
+    "ENGINE_SETTINGS",
+    "check_engine_settings",
+    "with_engine_settings",
     "EFFECTS",
     "SCENE_FIELDS",
     "CreationParams",
@@ -755,6 +758,38 @@ def fields_markdown() -> str:
         lines.append("")
     return "\n".join(lines)
 
+
+
+# -- engine settings (accuracy knobs): one path from an option to the engine ------------------
+#: The [ridge] fields a run may override without changing the ridge (the accuracy knobs of
+#: ``--frac``, ``--sleep-speed``, ``--contact-reuse``): the engine reads them from the scene.
+ENGINE_SETTINGS = ("frac", "sleep_speed", "contact_reuse")
+
+
+def check_engine_settings(**settings) -> dict:
+    """``{name: float}`` of the given engine settings (:data:`ENGINE_SETTINGS`; None = not
+    given, left out), each checked by its own [ridge] field spec: SceneError naming
+    ``ridge.<name>`` otherwise. Needs no scene (a command checks its options before reading
+    one)."""
+    from .scene_fields import _check_number
+    unknown = sorted(set(settings) - set(ENGINE_SETTINGS))
+    if unknown:
+        raise ValueError(f"engine settings: unknown {unknown}; known: {list(ENGINE_SETTINGS)}")
+    specs = _FIELDS_BY_SECTION["ridge"]
+    return {name: _check_number(specs[name], value) for name, value in settings.items()
+            if value is not None}
+
+
+def with_engine_settings(scene: Scene, **settings) -> Scene:
+    """``scene`` with its [ridge] engine settings (:data:`ENGINE_SETTINGS`) replaced by the
+    given ones (None = the scene's), validated once by their field specs
+    (:func:`check_engine_settings`; SceneError names ``ridge.<name>``). The same scene object
+    when nothing is given. Every run (punch, monolithic ship, the ridge FMU) takes its engine
+    settings from the scene it is given."""
+    changes = check_engine_settings(**settings)
+    if not changes:
+        return scene
+    return dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge, **changes))
 
 
 # -- scene data -> TOML text (a scene file written back: FMU resources, sweep tasks) ------------

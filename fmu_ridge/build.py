@@ -47,21 +47,31 @@ def _scene_tables(scene_path: Path) -> dict:
 
 def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "Ridge",
                     motion: str = "hermite", embed_code: bool = False) -> Path:
-    """Write the ridge FMU for ``scene_path`` (a ship scene TOML) and ``ridge_path`` (its built
+    """Write the ridge FMU for ``scene_path`` (a ship scene TOML, or a loaded
+    :class:`dem_core.scene.Scene` read from one: its file in the resources, its engine settings,
+    :data:`dem_core.scene.ENGINE_SETTINGS`, the start values of the parameters of the same names,
+    so a scene with overridden settings needs no reading again) and ``ridge_path`` (its built
     ridge file) to ``output`` (a ``.fmu`` path, or a folder that gets ``<model_identifier>.fmu``);
     returns the FMU path. The scene, ridge and hull are checked first (one clear error, no file
     written). ``motion`` is the start value of the element's ``motion`` parameter;
     ``embed_code``: the FMU carries the project's code (:func:`models.fmu_build.build_fmu`)."""
     from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene, scene_toml
+    from dem_core.scene import ENGINE_SETTINGS, Scene, load_scene, scene_toml
     from models.fmu_adapter import build_fmu
     from models.fmu_build import build_folder, single_interrupt
     from models.hull import scene_hull, write_hull
 
     from .ridge_element import MOTIONS
 
+    if isinstance(scene_path, Scene):
+        scene = scene_path
+        if scene.source is None:
+            raise ValueError("scene: the ridge FMU carries the scene's file (load it with "
+                             "dem_core.scene.load_scene)")
+        scene_path = scene.source
+    else:
+        scene = load_scene(scene_path)
     scene_path, ridge_path, output = Path(scene_path), Path(ridge_path), Path(output)
-    scene = load_scene(scene_path)
     if scene.ship is None:
         raise ValueError(f"scene.kind: {scene.kind!r} in {str(scene_path)!r}; the ridge FMU needs "
                          f"a ship scene")
@@ -104,7 +114,9 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
             built = build_fmu(COMPONENT_PATH, build_dir, resources=resources,
                               parameter_defaults={"scene_file": "scene.toml",
                                                   "ridge_file": "ridge.npz",
-                                                  "hull_dir": "hull", "motion": motion},
+                                                  "hull_dir": "hull", "motion": motion,
+                                                  **{name: getattr(scene.ridge, name)
+                                                     for name in ENGINE_SETTINGS}},
                               model_identifier=model_identifier,
                               input_start=scene_input_start(scene),
                               default_experiment=(0.0, scene.ship.max_time, DEFAULT_STEP),

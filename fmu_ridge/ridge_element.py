@@ -76,7 +76,8 @@ import numpy as np
 from models.component import (MAX_SPEED, RIGID_BODY_STATE, WRENCH, Component, Parameter, Port,
                               Variable)
 
-__all__ = ["MOTIONS", "RidgeForceElement", "euler_rates"]
+__all__ = ["ENGINE_SETTINGS", "MOTIONS", "RidgeForceElement", "dem_time_step", "euler_rates",
+           "ridge_world"]
 
 #: Hull motion rules inside a communication step (module docstring).
 MOTIONS = ("hermite", "constant_velocity")
@@ -84,6 +85,10 @@ MOTIONS = ("hermite", "constant_velocity")
 _POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 _TWIST = ("vx", "vy", "vz", "wx", "wy", "wz")
 _WRENCH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+#: The engine settings the element takes as parameters (dem_core.scene.ENGINE_SETTINGS; not
+#: imported here: the dem_core package imports numba, which the class definition does not need).
+ENGINE_SETTINGS = ("frac", "sleep_speed", "contact_reuse")
 
 #: Default time between samples of the hull maps, s (parameter ``maps_every`` = 0).
 MAPS_PERIOD = 0.01
@@ -138,6 +143,42 @@ def _rotation_vector(q_from, q_to) -> np.ndarray:
     return np.array([x, y, z]) * (angle / s)
 
 
+def ridge_world(scene, ridge, hull):
+    """The DEM world of the ridge element: the ridge file's rubble and the scene's static
+    planes (:func:`dem_core.assembly.ridge_world_builder`) with the hull's convex parts as one
+    prescribed-motion structure at the ship's initial CG; returns (world, structure index,
+    planes)."""
+    from dem_core.assembly import ridge_world_builder
+    builder, planes = ridge_world_builder(scene, ridge)
+    x0, y0, z0 = scene.ship.initial_position
+    structure = builder.add_structure(
+        [part.vertices for part in hull.parts], position=(x0, y0, z0),
+        young_modulus=scene.ship.young_modulus, friction=scene.ship.friction_coefficient,
+        name="hull", part_labels=[
+            f"ship hull part {k} ({part.name!r}" + (f", {part.file}" if part.file else "")
+            + ")" for k, part in enumerate(hull.parts)])
+    return builder.build(), structure, planes
+
+
+def dem_time_step(scene, world, max_dem_dt: float = 0.0) -> float:
+    """The DEM time step the ridge element takes (:attr:`RidgeForceElement.dem_dt_max`) for a
+    scene (its engine settings) and the element's world (:func:`ridge_world`), without building
+    the engine: the stability rule of :func:`dem_core.integrate.stable_time_step` over the
+    world's bodies and the hull's parts, as :class:`dem_core.simulation.Simulation` takes it,
+    bounded by ``max_dem_dt`` (0 = none)."""
+    from dem_core.assembly import simulation_parameters
+    from dem_core.integrate import stable_time_step
+    p = simulation_parameters(scene)
+    w = world
+    d, k = w.dynamic_bodies, w.kinematic_bodies
+    young_max = float(max(np.max(w.young), np.max(w.plane_young, initial=0.0)))
+    dt = stable_time_step(p.frac, 1.0 / w.inverse_mass[d], w.young[d], w.max_face_area[d],
+                          w.lc_radius[d], p.lc_factor, p.lc_fixed, p.tangential_stiffness_ratio,
+                          young_max, w.young[k], w.max_face_area[k], w.lc_radius[k])
+    dt = float(p.dt) if p.dt is not None else dt
+    return dt if max_dem_dt <= 0 else min(dt, max_dem_dt)
+
+
 class RidgeForceElement(Component):
     """DEM ridge force element (module docstring). Build it from files with the parameters, or
     from objects with :meth:`from_scene`."""
@@ -168,13 +209,16 @@ class RidgeForceElement(Component):
         Parameter("motion", "hermite", "", "hull motion in a step: 'hermite' (input = state at "
                   "the step end) or 'constant_velocity' (input = state at the step start)",
                   type=str),
-        Parameter("frac", 0.0, "1", "DEM time-step fraction, dt = frac sqrt(m/k); 0 = the "
-                  "scene's ridge.frac", low=0.0, high=1.0),
-        Parameter("sleep_speed", -1.0, "m/s", "sleeping pieces (dem_core.sleep): speed "
-                  "threshold; -1 = the scene's ridge.sleep_speed, 0 = off", low=-1.0, high=1.0),
-        Parameter("contact_reuse", -1.0, "1", "contact reuse tolerance (fraction of a contact's "
-                  "overlap depth, dem_core.forces.pair_contact_reuse_kernel); -1 = the scene's "
-                  "ridge.contact_reuse, 0 = off", low=-1.0, high=1.0),
+        # the engine settings (dem_core.scene.ENGINE_SETTINGS): the ridge FMU's start values
+        # are its scene's (fmu_ridge.build); not given = the scene's; a value given replaces
+        # the scene's, checked by the scene's field spec (dem_core.scene.with_engine_settings)
+        Parameter("frac", 0.1, "1", "DEM time-step fraction, dt = frac sqrt(m/k) (the scene's "
+                  "ridge.frac: 0 < frac <= 1)", low=0.0, high=1.0),
+        Parameter("sleep_speed", 0.0, "m/s", "sleeping pieces (dem_core.sleep): speed "
+                  "threshold, 0 = off (the scene's ridge.sleep_speed)", low=0.0, high=1.0),
+        Parameter("contact_reuse", 0.0, "1", "contact reuse tolerance (fraction of a contact's "
+                  "overlap depth, dem_core.forces.pair_contact_reuse_kernel), 0 = off (the "
+                  "scene's ridge.contact_reuse)", low=0.0, high=1.0),
         Parameter("max_dem_dt", 0.0, "s", "upper bound of the DEM time step; 0 = none",
                   low=0.0, high=1.0),
         Parameter("check_ridge", 1, "1", "1: refuse (at instantiation) a ridge_file built for "
@@ -202,10 +246,13 @@ class RidgeForceElement(Component):
 
     def __init__(self, **params):
         super().__init__(**params)
+        #: the engine settings given (the others are the scene's)
+        self._settings = {name: self.p[name] for name in ENGINE_SETTINGS if name in params}
         if self.p["motion"] not in MOTIONS:
             raise ValueError(f"parameter 'motion' = {self.p['motion']!r} must be one of "
                              f"{list(MOTIONS)}")
         self._objects = None  # (scene, ridge, hull) given by from_scene
+        self._world = None    # (world, structure, planes) given by from_scene
         self.sim = None
         self.refusal_reason: str | None = None
         # a refused step leaves the state as it was before the step (a snapshot per step); a
@@ -219,12 +266,21 @@ class RidgeForceElement(Component):
         self._maps_restored = False
 
     @classmethod
-    def from_scene(cls, scene, ridge, hull=None, **params) -> "RidgeForceElement":
+    def from_scene(cls, scene, ridge, hull=None, *, world=None,
+                   **params) -> "RidgeForceElement":
         """The element for a loaded ``scene`` (dem_core.scene.Scene of kind ship), ``ridge``
-        (dem_core.ridgefile.RidgeData) and ``hull`` (models.hull.Hull; None = the scene's)."""
+        (dem_core.ridgefile.RidgeData) and ``hull`` (models.hull.Hull; None = the scene's).
+        ``world``: its DEM world built before, (world, structure, planes) of
+        :func:`ridge_world` for the same scene, ridge and hull (the engine runs on it)."""
         element = cls(**params)
         element._objects = (scene, ridge, hull)
+        element._world = world
         return element
+
+    def engine_scene(self, scene):
+        """``scene`` with the engine settings given as parameters (the others its own)."""
+        from dem_core.scene import with_engine_settings
+        return with_engine_settings(scene, **self._settings)
 
     # -- set-up ----------------------------------------------------------------------------
     def _load(self):
@@ -262,26 +318,14 @@ class RidgeForceElement(Component):
         after it :attr:`dem_dt_max` is known."""
         if self.sim is not None:
             return
-        from dem_core.assembly import ridge_world_builder, scene_simulation
+        from dem_core.assembly import scene_simulation
 
         scene, ridge, hull = self._load()
-        builder, self.planes = ridge_world_builder(scene, ridge)
-        x0, y0, z0 = scene.ship.initial_position
-        self.structure = builder.add_structure(
-            [part.vertices for part in hull.parts], position=(x0, y0, z0),
-            young_modulus=scene.ship.young_modulus, friction=scene.ship.friction_coefficient,
-            name="hull", part_labels=[
-                f"ship hull part {k} ({part.name!r}" + (f", {part.file}" if part.file else "")
-                + ")" for k, part in enumerate(hull.parts)])
-        world = builder.build()
-        overrides = {}
-        if self.p["frac"] > 0.0:
-            overrides["frac"] = self.p["frac"]
-        if self.p["sleep_speed"] >= 0.0:
-            overrides["sleep_speed"] = self.p["sleep_speed"]
-        if self.p["contact_reuse"] >= 0.0:
-            overrides["contact_reuse"] = self.p["contact_reuse"]
-        sim = scene_simulation(scene, world, **overrides)
+        scene = self.engine_scene(scene)
+        world, self.structure, self.planes = (self._world if self._world is not None
+                                              else ridge_world(scene, ridge, hull))
+        self._world = None
+        sim = scene_simulation(scene, world)
         self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
         # the hull's farthest point from its CG (the pose point): the fastest-point check
         self.hull_reach = max(float(np.max(np.linalg.norm(part.vertices, axis=1)))

@@ -210,6 +210,10 @@ def write_csv(results: dict[str, np.ndarray], path, columns: dict[str, str] | No
 #: Effects the ship assembly understands: its component instances, as the effects registry
 #: (:data:`dem_core.effects.EFFECTS`) names them.
 SHIP_EFFECTS = frozenset(SHIP_COMPONENT_EFFECTS)
+#: The rigid body's parameters without ``hydrostatics``: no buoyancy, so heave and pitch are held
+#: and gravity is off (surge only). The one statement of the rule: this assembly and the ship
+#: system of a scene (``cosim.ship_system.describe_ship_system``) both take it.
+HELD_WITHOUT_HYDROSTATICS = {"free_heave": False, "free_pitch": False, "g": 0.0}
 
 
 def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, h: float = 0.01,
@@ -254,9 +258,8 @@ def assemble_ship_system(effects: Iterable[str], params: dict | None = None, *, 
     system = System(h)
     ship_params = dict(params.get("ship", {}))
     if "hydrostatics" not in effects:
-        ship_params.setdefault("free_heave", False)
-        ship_params.setdefault("free_pitch", False)
-        ship_params.setdefault("g", 0.0)
+        for key, value in HELD_WITHOUT_HYDROSTATICS.items():
+            ship_params.setdefault(key, value)
     system.add("ship", components.pop("ship", None) or ShipRigidBody(**ship_params))
 
     def force_element(name, factory):

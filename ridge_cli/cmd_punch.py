@@ -6,7 +6,11 @@ from pathlib import Path
 
 from ridge_cli.cmd_build import (add_checkpoint_arguments, add_common_arguments,
                                  add_run_knob_arguments, add_short_argument, check_common,
-                                 check_run_knobs, checkpoint_options, load_scene_checked)
+                                 checkpoint_options, load_scene_checked)
+
+#: the engine settings (dem_core.scene.ENGINE_SETTINGS) by the option that sets them
+ENGINE_OPTIONS = {"frac": "--frac", "sleep_speed": "--sleep-speed",
+                  "contact_reuse": "--contact-reuse"}
 
 
 def add_parser(subparsers) -> None:
@@ -59,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from dem_core.punch import plot_punch, run_punch, write_punch_csv
+    from dem_core.scene import with_engine_settings
     from dem_core.ridgefile import load_ridge
     from ridge_cli.cmd_build import build, summary, vtk_interval
     from ridge_cli.main import CliError
@@ -71,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None and args.plot.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise CliError(f"--plot: figure file must end in .png, .pdf or .svg, got "
                        f"{str(args.plot)!r}")
-    check_run_knobs(args)
+    settings = engine_settings(args)
     checkpoint, interval, resuming = checkpoint_options(args)
     scene = load_scene_checked(args.scene, ("punch",))
     if args.ridge is not None:
@@ -98,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
             ridge = RidgeData(arrays=built.arrays, metadata=built.metadata)
             if not args.force:          # the punch axis must meet the rubble
                 check_ridge_for_scene(scene, ridge, "the ridge built here")
-        scene = _with_run_knobs(scene, args)     # after the ridge checks and any build here
+        # the engine settings, after the ridge checks and any build here
+        scene = with_engine_settings(scene, **settings)
         from dem_core.punch import punch_schedule
         schedule = punch_schedule(scene, ridge)
         every = vtk_interval(args, scene)
@@ -132,14 +138,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _with_run_knobs(scene, args):
-    """The scene with --frac / --sleep-speed / --contact-reuse applied to its [ridge] engine
-    settings."""
-    import dataclasses
-    changes = {name: value for name, value in (("frac", args.frac),
-                                                ("sleep_speed", args.sleep_speed),
-                                                ("contact_reuse", args.contact_reuse))
-               if value is not None}
-    if not changes:
-        return scene
-    return dataclasses.replace(scene, ridge=dataclasses.replace(scene.ridge, **changes))
+def engine_settings(args) -> dict:
+    """The engine settings of --frac / --sleep-speed / --contact-reuse ({ridge field: value},
+    those given), checked by the scene's field specs
+    (:func:`dem_core.scene.check_engine_settings`, before any scene is read); CliError (exit 2)
+    naming the option, with the field spec's problem and range."""
+    from dem_core.scene import SCENE_FIELDS, SceneError, check_engine_settings
+    from ridge_cli.main import CliError
+    settings = {}
+    for name, option in ENGINE_OPTIONS.items():
+        try:
+            settings.update(check_engine_settings(**{name: getattr(args, name)}))
+        except SceneError as exc:
+            # "ridge.frac: 0 is out of range; expected ... (its description)" -> "--frac: ..."
+            spec = next(spec for spec in SCENE_FIELDS if spec.path == f"ridge.{name}")
+            text = str(exc).split(": ", 1)[1].removesuffix(f" ({spec.description})")
+            raise CliError(f"{option}: {text}") from None
+    return settings

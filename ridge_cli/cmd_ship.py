@@ -106,16 +106,15 @@ def add_parser(subparsers) -> None:
                            "columns ridge_fx_<name>, ridge_fz_<name> (N, on the ship, mean "
                            "over the step) and covered_area_<name> (m^2, the contact law's "
                            "overlap area of the touching pieces) to the CSV, after the totals "
-                           "(monolithic; cosim: from the ridge FMU's loads_file; not with "
-                           "--mode osp)")
+                           "(monolithic; cosim and osp: from the ridge FMU's loads_file)")
     push.add_argument("--maps", type=Path, default=None, metavar="DIR",
                       help="(implies --loads) write maps of the time-averaged contact pressure "
                            "and of the fraction of time each hull patch is covered, sampled "
                            "every 0.01 s of simulated time: <scene>_hull_maps.vtp (VTK cell "
                            "data mean_pressure Pa, covered_fraction, mean_normal_force N; body "
                            "frame) and <scene>_hull_maps.png (bottom and side) into DIR "
-                           "(monolithic; cosim: sampled inside the ridge FMU and read from its "
-                           "maps_file; not with --mode osp)")
+                           "(monolithic; cosim and osp: sampled inside the ridge FMU and read "
+                           "from its maps_file)")
     add_checkpoint_arguments(parser, "the monolithic run", " (--mode monolithic only)")
     parser.add_argument("--allow-large", action="store_true",
                         help="lift the limit on time steps (1e8 DEM steps: ship.max_time / "
@@ -205,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
     from ridge_cli.main import CliError
     from ridge_cli.progress import SimulationProgress
 
-    checkpoint, interval, resuming = _check_options(args)
+    checkpoint, interval, resuming, settings = _check_options(args)
     scene = load_scene_checked(args.scene, ("ship",))
     if (args.loads or args.maps is not None) and "ridge_contact" not in scene.effects:
         raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: scene "
@@ -222,6 +221,10 @@ def run(args: argparse.Namespace) -> int:
     end = scene.ship.max_time if args.max_time is None else min(args.max_time,
                                                                  scene.ship.max_time)
     views = view_options(args, scene, end)
+    from dem_core.scene import with_engine_settings
+    # the scene every backend runs: its engine settings as --frac / --sleep-speed /
+    # --contact-reuse give them (after the ridge checks: the ridge is the scene's)
+    scene = with_engine_settings(scene, **settings)
     coupling = "jacobi" if args.mode == "osp" else args.coupling
     import tempfile
 
@@ -259,8 +262,6 @@ def run(args: argparse.Namespace) -> int:
                               extrapolation=args.extrapolation, tolerance=args.tolerance,
                               max_time=args.max_time, progress=bar, fmu_dir=args.fmu_dir,
                               fmus=fmus, checkpoint=checkpoint, checkpoint_interval=interval,
-                              frac=args.frac, sleep_speed=args.sleep_speed,
-                              contact_reuse=args.contact_reuse,
                               allow_large=args.allow_large, views=views, force=args.force,
                               loads=args.loads, maps=maps_dir)
         _write_outputs(args, scene, result, coupling, end, staged,
@@ -272,10 +273,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _check_options(args):
     """The option checks that need no scene; returns checkpoint_options(args)."""
-    from ridge_cli.cmd_build import check_run_knobs, checkpoint_options
+    from ridge_cli.cmd_build import checkpoint_options
+    from ridge_cli.cmd_punch import engine_settings
     from ridge_cli.main import CliError
 
-    check_run_knobs(args)
+    settings = engine_settings(args)
     import math
     if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
         raise CliError(f"--max-time: must be a finite number > 0 s, got {args.max_time}")
@@ -304,15 +306,11 @@ def _check_options(args):
         raise CliError(f"{'--views' if args.views is not None else '--animation'}: cannot be "
                        f"combined with continuing from the checkpoint {checkpoint} (the run "
                        f"before it is not in the views); run without it")
-    if (args.loads or args.maps is not None) and args.mode == "osp":
-        raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: not with --mode "
-                       f"osp (the ridge FMU's loads and maps files are not read back from "
-                       f"libcosim's runs); use --mode cosim or monolithic")
     if resuming and (args.loads or args.maps is not None):
         raise CliError(f"{'--maps' if args.maps is not None else '--loads'}: cannot be "
                        f"combined with continuing from the checkpoint {checkpoint} (the rows "
                        f"before it have no loads); run without it")
-    return checkpoint, interval, resuming
+    return checkpoint, interval, resuming, settings
 
 
 def _report(args, result, checkpoint, resuming, ssp_master, end) -> None:
@@ -376,11 +374,7 @@ def _write_outputs(args, scene, result, coupling, end, staged, *, ssp) -> None:
     if staged["ssp"] is not None:
         from cosim.osp import write_ssp
         from cosim.ship_run import ship_network
+        # the scene's system, its engine settings (the run's) among the ridge's parameters
         network = ship_network(scene, ssp_fmus, coupling=ssp_master, extrapolation=extrapolation)
-        knobs = {k: float(v) for k, v in (("frac", args.frac), ("sleep_speed", args.sleep_speed),
-                                          ("contact_reuse", args.contact_reuse))
-                 if v is not None}
-        if knobs and "ridge" in network.instances:   # the DEM knobs of the run, as run
-            network.instances["ridge"].parameters.update(knobs)
         write_ssp(network, staged["ssp"], name=scene.name, stop_time=end, step=info.get("step"),
                   coupling=ssp_master, extrapolation=extrapolation)

@@ -16,12 +16,6 @@ SKIP_DIRS = {"tests", "build", "dist", "ice_ridge_dem.egg-info"}
 
 #: "path::qualified.name" -> why it still violates (the lead folds these next, issue 30)
 KNOWN_EXCEPTIONS = {
-    "cosim/ship_run.py::run_ship":
-        "the ship runner's one entry: folded with the one system description (part 2)",
-    "cosim/ship_run.py::_run_fmus":
-        "the FMU backend's argument list: folded with the one system description (part 2)",
-    "cosim/ship_run.py::_run_monolithic":
-        "the monolithic backend's argument list: folded with the one system description (part 2)",
     # the narrow phase's per-pair helpers: records unpacked once per pair cost an atomic
     # reference-count increment and decrement per array (19 % of the overlap kernel, measured)
     "dem_core/forces.py::_pair_result":

@@ -59,6 +59,13 @@ def test_start_values_and_default_experiment_are_the_scene_s(ridge_fmu):
         X0, Y0, Z0, VX)
     assert all(value == 0.0 for name, value in starts.items()
                if name not in ("hull.x", "hull.y", "hull.z", "hull.vx"))
+    # the engine settings start at the scene's (issue 30 part 4: no "-1 = the scene's")
+    from dem_core.scene import load_scene
+    scene = load_scene(SCENE)
+    params = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"
+              and v.name in ("frac", "sleep_speed", "contact_reuse")}
+    assert params == {"frac": scene.ridge.frac, "sleep_speed": scene.ridge.sleep_speed,
+                      "contact_reuse": scene.ridge.contact_reuse}
     experiment = md.defaultExperiment
     assert (float(experiment.startTime), float(experiment.stopTime),
             float(experiment.stepSize)) == (0.0, 6.0, 0.01)  # ship_small: ship.max_time = 6 s
@@ -76,6 +83,27 @@ def test_start_values_and_default_experiment_are_the_scene_s(ridge_fmu):
         fmu.terminate()
     finally:
         fmu.freeInstance()
+
+
+def test_the_dem_step_without_an_engine_is_the_element_s():
+    """cosim.ship_run checks the ridge FMU's DEM steps with fmu_ridge.ridge_element.
+    dem_time_step (the world, no engine): the element's step, for the scene's settings and
+    overridden ones (the scene with them, dem_core.scene.with_engine_settings)."""
+    from dem_core.ridgefile import load_ridge
+    from dem_core.scene import load_scene, with_engine_settings
+    from fmu_ridge.ridge_element import dem_time_step, ridge_world
+    from models.hull import scene_hull
+    base, ridge = load_scene(SCENE), load_ridge(RIDGE)
+    hull = scene_hull(base.ship)
+    for settings in ({}, {"frac": 0.37, "sleep_speed": 0.003}):
+        scene = with_engine_settings(base, **settings)
+        world = ridge_world(scene, ridge, hull)[0]
+        element = RidgeForceElement.from_scene(scene, ridge, hull, **settings)
+        element.prepare()
+        assert dem_time_step(scene, world) == element.dem_dt_max
+        assert dem_time_step(scene, world, 1e-5) == min(element.dem_dt_max, 1e-5)
+    with pytest.raises(ValueError, match="ridge.frac"):    # the scene's own field spec
+        RidgeForceElement.from_scene(base, ridge, hull, frac=0.0).prepare()
 
 
 def test_ridge_fmu_outputs_equal_the_component_bit_for_bit(ridge_fmu):
