@@ -186,3 +186,39 @@ def test_the_dem_knobs_reach_the_ridge_fmu_in_every_mode(scene, fmus):
     # communication step up to whole DEM steps, the monolithic run does not)
     for mode in steps:
         assert steps[mode] == pytest.approx(2 * half, abs=3), mode
+
+
+def test_one_description_wires_every_backend_alike(scene, fmus):
+    """Issue 30 part 2: the system is described once (cosim.ship_system.describe_ship_system);
+    the fmpy network (also what libcosim and the SSP are written from) and the monolithic
+    system hold its connections and parameters, and the coupling's FMU options are the only
+    difference between couplings. Without hydrostatics the body's heave and pitch are held in
+    both (the one rule, models.system.HELD_WITHOUT_HYDROSTATICS)."""
+    import dataclasses
+
+    from cosim.ship_system import describe_ship_system, monolithic_system
+    from models.system import HELD_WITHOUT_HYDROSTATICS
+    for coupling, extrapolation in (("gauss-seidel", False), ("jacobi", False),
+                                    ("jacobi", True)):
+        system = describe_ship_system(scene, coupling=coupling, extrapolation=extrapolation)
+        net = system.network(fmus)
+        assert list(net.instances) == list(system.components) == [
+            "ship", "hydrostatics", "level_ice", "propeller", "ridge"]
+        assert net._links == [(*a.split(".", 1), *b.split(".", 1))
+                              for a, b in system.connections]
+        assert net.instances["ridge"].parameters == dict(
+            motion=system.motion, frac=scene.ridge.frac, sleep_speed=scene.ridge.sleep_speed,
+            contact_reuse=scene.ridge.contact_reuse)
+        jacobi = coupling == "jacobi" and not extrapolation
+        assert net.instances["level_ice"].parameters["input_extrapolation"] is jacobi
+    bare = dataclasses.replace(scene, scene=dataclasses.replace(
+        scene.scene, effects=("level_ice", "propeller")))
+    system = describe_ship_system(bare)
+    mono = monolithic_system(bare, h=0.01, description=system)
+    assert list(mono.components) == list(system.components) == ["ship", "level_ice",
+                                                                  "propeller"]
+    assert sorted(mono._links.items()) == sorted(
+        (tuple(b.split(".", 1)), tuple(a.split(".", 1))) for a, b in system.connections)
+    for key, value in HELD_WITHOUT_HYDROSTATICS.items():
+        assert system.parameters["ship"][key] == value == mono.components["ship"].p[key]
+    assert mono._drivers == {("propeller", "n"): system.inputs["propeller.n"]}
