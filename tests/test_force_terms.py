@@ -18,7 +18,7 @@ def _world(plane=True):
         wb.add_body(box(0.1, 0.1, 0.05), position=(0.01 * k, 0.0, z), density=900.0,
                     young_modulus=1e5, friction=0.5)
     if plane:
-        wb.add_plane(normal=(0, 0, -1), point=(0, 0, -0.06), young_modulus=1e5, friction=0.5)
+        wb.add_plane(normal=(0, 0, 1), point=(0, 0, -0.06), young_modulus=1e5, friction=0.5)
     return wb.build()
 
 
