@@ -46,6 +46,9 @@ def test_an_effect_not_listed_builds_no_term_and_no_arrays():
     assert not any(isinstance(t, Submersion) for t in sim.force_terms)
     assert not np.any(sim.sub_volume)        # no submersion: a fresh zero view
     sim.step(20)
+    energy = sim.potential_energy()          # its submersion on scratch arrays, not counted
+    assert energy["buoyancy"] == 0.0 and energy["gravity"] != 0.0
+    assert not any(isinstance(t, Submersion) for t in sim.force_terms)
     assert set(sim.time_shares()) == {"geometry", "broadphase", "gravity", "planes",
                                       "contacts", "gather", "integrate", "guard"}
 
