@@ -70,7 +70,9 @@ given ridge, ridge_ended_by = how that ridge's creation ended: ``reversal`` as p
 reports in a warning line), ``<knob>.png`` (error against wall time, log axes, the Pareto front marked), and
 the printed recommendation: per knob the cheapest setting (by run wall time; a ridge is built
 once for many runs) whose error meets the tolerance, and the combined setting of those, run and
-measured (on a ridge built with the chosen shape and thickness when those are not the scene's).
+measured (on a ridge built with the chosen shape and thickness when those are not the scene's;
+when the combined setting is one of the settings' runs, a single knob chosen, that run's record
+is its record, the run not made twice).
 
 Runs go in parallel over ``workers`` processes (default: the machine's cores), each with
 NUMBA_NUM_THREADS = 1: each setting is a :class:`studies.tasks.RunTask` on an executor of
@@ -339,6 +341,7 @@ class _Study:
     max_time: float | None
     outdir: Path
     overrides: dict = field(default_factory=dict)   # ridge key -> its scene overrides (cache)
+    planned: dict = field(default_factory=dict)     # fingerprint -> a planned run's task
 
     def task(self, key: str, choice: dict, knob: str, value) -> RunTask:
         """The task of ``choice`` recorded as runs/<key>.json: on the given ridge, or, with a
@@ -484,6 +487,7 @@ def _run_planned(study, unique, executor, ship_fmus, progress, activity) -> tupl
     """Run the planned runs not recorded yet (``unique``: run file -> its first setting);
     returns (runs made, ridge keys built)."""
     tasks = [study.task(f, {s.knob: s.value}, s.knob, s.value) for f, s in unique.items()]
+    study.planned = {t.fingerprint: t for t in tasks}
     todo = [t for t in tasks if not t.record.done(study.outdir, t)]
     if any(t.settings.mode == "cosim" for t in todo):
         todo = [_with_fmus(t, ship_fmus()) for t in todo]
@@ -510,7 +514,13 @@ def _run_combined(study, choice, executor, ship_fmus, activity, built) -> dict |
     scene = study.scene
     key = "combined=" + ",".join(f"{k}:{v}" for k, v in sorted(choice.items()))
     task = study.task(key, choice, "combined", choice)
-    if not task.record.done(study.outdir, task):
+    same = study.planned.get(task.fingerprint)
+    if not task.record.done(study.outdir, task) and same is not None:
+        # the combined setting is one of the planned runs (a single knob chosen): its record
+        run = json.loads(StudyRecord.path(study.outdir, same).read_text())
+        _atomic_json(StudyRecord.path(study.outdir, task),
+                     dict(run, knob="combined", value=choice, fingerprint=task.fingerprint))
+    elif not task.record.done(study.outdir, task):
         # the given ridge's FMUs, unless the choice runs on a ridge of its own (whose FMUs
         # the run builds)
         if scene.kind == "ship" and study.ridge is not None and task.ridge_key is None:

@@ -1,4 +1,4 @@
-"""`ridge sweep` (issue 16): 8 seeds of a tiny punch on a local Dask cluster of two worker
+"""`ridge sweep` (issue 16): 6 seeds of a tiny punch on a local Dask cluster of two worker
 processes, one of them killed mid-sweep, give the same results as the same tasks run serially;
 a rerun runs nothing; ridges are shared and built once; an interrupted sweep resumes; bad sweep
 files stop before any task with the field named; the summary's statistics."""
@@ -25,14 +25,15 @@ SCENES = os.path.join(os.path.dirname(__file__), os.pardir, "scenes")
 # a creation stopped at 0.6 s (about 15 box pieces) and a short, fast punch: ~0.5 s a task
 TINY = tiny_punch_scene("sweep_tiny")
 
-SEEDS = """
+N_SEEDS = 6     # 8 before issue 30 part 5: 6 check the same, two tasks fewer per run
+SEEDS = f"""
 [sweep]
 name = "tiny_seeds"
 base_scene = "tiny.toml"
 kind = "punch"
 
 [parameters]
-"scene.seed" = { start = 0, stop = 7 }
+"scene.seed" = {{ start = 0, stop = {N_SEEDS - 1} }}
 """
 
 
@@ -144,7 +145,7 @@ def test_ship_sweep_without_the_ship_runner_starts_no_task(tmp_path, monkeypatch
 def serial(files, tmp_path_factory):
     out = tmp_path_factory.mktemp("serial") / "out"
     report = run_sweep(load_sweep(files / "seeds.toml"), out, serial=True, quiet=True)
-    assert report.ran == 8 and not report.failed
+    assert report.ran == N_SEEDS and not report.failed
     return out
 
 
@@ -177,12 +178,12 @@ def test_killed_worker_loses_only_its_running_task_and_results_match_serial(file
 
     report = run_sweep(load_sweep(files / "seeds.toml"), out, workers=2, quiet=True,
                        on_result=kill_a_running_task, dashboard_address=":0")
-    assert not report.failed and report.ran == 8
+    assert not report.failed and report.ran == N_SEEDS
     assert len(kills) == 1, "no worker was killed while running a task"
 
-    # all 8 results, bit for bit those of the serial run (same keys, same columns)
+    # all the results, bit for bit those of the serial run (same keys, same columns)
     keys = sorted(p.name for p in (serial / "runs").iterdir())
-    assert len(keys) == 8
+    assert len(keys) == N_SEEDS
     assert sorted(p.name for p in (out / "runs").iterdir()) == keys   # no leftovers
     for key in keys:
         a, b = _columns(serial / "runs" / key), _columns(out / "runs" / key)
@@ -195,17 +196,17 @@ def test_killed_worker_loses_only_its_running_task_and_results_match_serial(file
     proc, what, key = kills[0]
     assert any(e == f"{what}-done" and k == key and p != proc for _, p, e, k in events)
     starts = _starts(events)
-    assert len(starts) == 8 + 8 + 1                 # 8 ridges, 8 punches, the killed one again
+    assert len(starts) == 2 * N_SEEDS + 1      # the ridges, the punches, the killed one again
     twice = [s for s, n in Counter(starts).items() if n > 1]
     assert twice == [(f"{what}-start", key)] and Counter(starts)[twice[0]] == 2
     for stage in ("ridge-done", "run-done"):
         done = [k for _, _, e, k in events if e == stage]
-        assert len(done) == len(set(done)) == 8     # every ridge built once, every run once
+        assert len(done) == len(set(done)) == N_SEEDS     # every ridge built once, every run once
 
     # a rerun of the finished sweep runs no task (no cluster, no event, files untouched)
     stamps = {k: (out / "runs" / k / "result.npz").stat().st_mtime_ns for k in keys}
     again = run_sweep(load_sweep(files / "seeds.toml"), out, workers=2, quiet=True)
-    assert again.ran == 0 and again.skipped == 8 and again.ridges_submitted == 0
+    assert again.ran == 0 and again.skipped == N_SEEDS and again.ridges_submitted == 0
     assert read_events(out) == events
     assert {k: (out / "runs" / k / "result.npz").stat().st_mtime_ns for k in keys} == stamps
 
@@ -236,7 +237,7 @@ def test_sweep_tasks_on_the_study_process_pool_write_the_serial_results(files, s
 def test_summary_statistics_over_the_seeds(serial, capsys):
     assert cli.main(["sweep", "summarize", str(serial)]) == 0
     printed = capsys.readouterr().out
-    assert "8 of 8 tasks have results" in printed
+    assert f"{N_SEEDS} of {N_SEEDS} tasks have results" in printed
     peaks, plateaus = [], []
     for folder in sorted((serial / "runs").iterdir()):
         c = _columns(folder)
@@ -248,7 +249,7 @@ def test_summary_statistics_over_the_seeds(serial, capsys):
         rows = {r["output"]: r for r in csv.DictReader(fh)}
     for name, values in (("peak_resistance", peaks), ("plateau_resistance", plateaus)):
         r = rows[name]
-        assert int(r["n"]) == 8 and r["unit"] == "N"
+        assert int(r["n"]) == N_SEEDS and r["unit"] == "N"
         assert float(r["mean"]) == pytest.approx(np.mean(values), rel=1e-9)
         assert float(r["std"]) == pytest.approx(np.std(values, ddof=1), rel=1e-9)
         p5, p50, p95 = np.percentile(values, [5, 50, 95])
@@ -257,7 +258,7 @@ def test_summary_statistics_over_the_seeds(serial, capsys):
         assert float(r["p50"]) == pytest.approx(p50, rel=1e-9, abs=1e-12)
     assert float(rows["peak_resistance"]["cv"]) == pytest.approx(
         np.std(peaks, ddof=1) / np.mean(peaks), rel=1e-9)
-    # the band of the resistance curves at one depth = the statistics of the 8 interpolations
+    # the band of the resistance curves at one depth = the statistics of the interpolations
     with open(serial / "bands.csv") as fh:
         band = [r for r in csv.DictReader(fh) if r["output"] == "resistance_curve"]
     assert len(band) == 201
@@ -265,7 +266,7 @@ def test_summary_statistics_over_the_seeds(serial, capsys):
     x = float(row["x"])
     at = [np.interp(x, _columns(f)["depth"], _columns(f)["resistance"])
           for f in sorted((serial / "runs").iterdir())]
-    assert int(row["n"]) == 8
+    assert int(row["n"]) == N_SEEDS
     assert float(row["mean"]) == pytest.approx(np.mean(at), rel=1e-8)
     assert float(row["p95"]) == pytest.approx(np.percentile(at, 95), rel=1e-8)
     assert (serial / "summary.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -466,7 +467,7 @@ def test_interrupted_sweep_resumes_on_a_running_cluster(files, serial, tmp_path)
                       env={"NUMBA_NUM_THREADS": "1"}) as cluster:
         report = run_sweep(load_sweep(files / "seeds.toml"), out,
                            scheduler=cluster.scheduler_address, quiet=True)
-        assert report.ran == 2 and report.skipped == 6 and report.ridges_submitted == 0
+        assert report.ran == 2 and report.skipped == N_SEEDS - 2 and report.ridges_submitted == 0
         assert cluster.scheduler_info["workers"]         # still running: not ours to close
     new = read_events(out)[len(before):]
     assert sorted(k for _, _, e, k in new if e == "run-start") == keys[2:4]
