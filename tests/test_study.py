@@ -197,14 +197,14 @@ def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, cap
     assert again["thickness", "1.5"]["build_s"] == rows["thickness", "1.5"]["build_s"]
     assert again["thickness", "1.5"]["pieces"] == rows["thickness", "1.5"]["pieces"]
     # a run file is reused only for the very same run (its fingerprint): another --max-time
-    # makes the speed knob's two runs again, the one shared with sleep 0 included
-    shorter = [*argv[:argv.index("--knobs")], "--knobs", "speed", "--max-time", "0.05",
-               "--tolerance", "1e-9", "--workers", "1"]
-    assert main(shorter) == 0
-    text = capsys.readouterr().out
-    assert "2 run(s) made, 0 found" in text and "built" not in text
-    with open(out / "study.csv") as fh:
-        speed = {r["value"]: r for r in csv.DictReader(fh)}
-    assert sorted(speed) == ["1.0", "2.0"] and speed["1.0"]["run"] == rows["speed", "1.0"]["run"]
-    assert main(shorter) == 0
-    assert "0 run(s) made, 2 found" in capsys.readouterr().out
+    # makes the speed knob's two runs again, the one shared with sleep 0 included (here on the
+    # serial executor, in this process: progress in plan order)
+    from studies.executors import SerialExecutor
+    shown = []
+    shorter = dict(knobs=["speed"], max_time=0.05, tolerance=1e-9, executor=SerialExecutor(),
+                   progress=lambda done, total, s: shown.append((done, total, s.key)))
+    result = accuracy.run_study(scene_file, given, out, **shorter)
+    assert (result["ran"], result["planned"], result["built"]) == (2, 2, [])
+    assert shown == [(1, 2, "speed=2.0"), (2, 2, "speed=1.0")]
+    assert [r["run"] for r in result["rows"]] == ["speed=2.0", rows["speed", "1.0"]["run"]]
+    assert accuracy.run_study(scene_file, given, out, **shorter)["ran"] == 0
