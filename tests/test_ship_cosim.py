@@ -222,3 +222,25 @@ def test_one_description_wires_every_backend_alike(scene, fmus):
     for key, value in HELD_WITHOUT_HYDROSTATICS.items():
         assert system.parameters["ship"][key] == value == mono.components["ship"].p[key]
     assert mono._drivers == {("propeller", "n"): system.inputs["propeller.n"]}
+
+
+@pytest.mark.parametrize("option, value, problem", [
+    ("--frac", "0", "0 is out of range; expected a number in (0, 1]"),
+    ("--sleep-speed", "nan", "got non-finite value nan; expected a number in [0, 1] m/s"),
+    ("--contact-reuse", "2", "2 is out of range; expected a number in [0, 1]"),
+])
+def test_engine_settings_are_checked_once_by_the_scene_s_field_specs(tmp_path, capsys, option,
+                                                                     value, problem):
+    """--frac / --sleep-speed / --contact-reuse: the [ridge] field spec's range (issue 30 part
+    4: one check, dem_core.scene.check_engine_settings), in one line naming the option, before
+    any file is read or written; run_ship's keywords by the same spec, naming the field."""
+    from dem_core.scene import SceneError
+    from ridge_cli import main as cli
+    assert cli.main(["ship", str(SCENE), "-q", "-o", str(tmp_path / "o.csv"), option,
+                     value]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"ridge ship: error: {option}: {problem}"
+    assert list(tmp_path.iterdir()) == []
+    name = option[2:].replace("-", "_")
+    with pytest.raises(SceneError, match=rf"^ridge\.{name}: "):
+        run_ship(load_scene(SCENE), RIDGE, max_time=0.01, **{name: float(value)})
