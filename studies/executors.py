@@ -18,6 +18,7 @@ cluster it started.
 """
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import queue
@@ -120,7 +121,7 @@ class ProcessPoolExecutor(Executor):
         out = str(outdir)
         with _Pool(max_workers=n, initializer=_worker_init, initargs=(events,),
                    mp_context=_SPAWN) as pool:
-            order = iter(range(1 << 62))
+            order = itertools.count()
             futures = {}    # future -> (submission number, "build" or "run", key or task)
             waiting = {}    # ridge key -> the tasks that wait for its build
             for t in tasks:
