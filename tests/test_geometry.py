@@ -63,20 +63,18 @@ def fibonacci_sphere(n, radius=0.5):
                           np.cos(polar)]
 
 
-def test_a_10000_vertex_convex_body_builds_in_seconds():
+def test_a_10000_vertex_convex_body_builds_with_its_euler_count_and_bounded_memory():
     """Issue 33: _hull_faces compared every hull triangle with every other (O(faces^2)) and
     every point with every facet plane at once (points x facets: 10 000 x 20 000 doubles =
     1.6 GB): a 10 000-vertex body took a minute and GB. Now: a k-d tree of the facet normals
     and blocked checks. Expectations from the geometry itself: a sphere's points in general
     position are all vertices, its hull has 2n - 4 triangles (Euler) and trimesh's volume; a
     finely gridded box (9 602 points, most inside its faces) is 8 vertices and 6 faces; a point
-    inside the fine sphere is still found."""
-    import time
+    inside the fine sphere is still found. The build time against n is a benchmark
+    (benchmarks/hull_build.py), not a check here."""
     import tracemalloc
     pts = fibonacci_sphere(10_000)
-    start = time.perf_counter()
     geom = pack_polyhedra([pts])
-    assert time.perf_counter() - start < 5.0
     tracemalloc.start()     # (slows numpy-heavy Python ten-fold: a smaller body)
     pack_polyhedra([fibonacci_sphere(3_000)])
     peak = tracemalloc.get_traced_memory()[1]
@@ -95,9 +93,7 @@ def test_a_10000_vertex_convex_body_builds_in_seconds():
     grid = np.unique(np.concatenate([np.c_[u, v, s * one] for s in (-1, 1)]
                                     + [np.c_[u, s * one, v] for s in (-1, 1)]
                                     + [np.c_[s * one, u, v] for s in (-1, 1)]), axis=0)
-    start = time.perf_counter()
     box = pack_polyhedra([grid])
-    assert time.perf_counter() - start < 5.0
     assert len(grid) == 9602 and box.vert_offset[-1] == 8 and box.face_offset[-1] == 6
     np.testing.assert_allclose(np.abs(box.face_normal).sum(axis=1), 1.0)
     np.testing.assert_allclose(box.face_d, 1.0)
