@@ -12,9 +12,13 @@ within 3 %, RMS 6-8 %, ~20 s per build; docs/validation.md).
 
 Method mould (every value assumed):
 
-M1. Placement (:func:`dem_core.ridge_profile.mould_placement`): the pieces spread evenly over
-    the target profile on a lattice of cells shaped like the mean piece's bounding box, each
-    shrunk about its centroid until it fits its cell and the walls (start scales 0.4-1).
+M1. Placement (:func:`dem_core.ridge_profile.mould_placement`): the pieces spread over the
+    target profile on a lattice of cells shaped like the mean piece's bounding box (its spare
+    cells inside the rows, not at their ends), each row's outermost pieces touching the side
+    lines (side slope <= 2), a triangular keel's lowest pieces turned parallel to a side line
+    into its apex, each piece shrunk about its centroid until it fits its cell, its neighbours
+    and the walls (start scales 0.4-1). Measured (docs/ridge_creation.md, 2026-12-24, night):
+    steep box keel depth -7.8..-10.1 % -> -1.1..+0.3 %, RMS shape 5.5-8.6 -> 2.8-4.6 %.
 M2. Walls: the level-ice underside, the end walls, the auxiliary planes at the profile's side
     lines (waterline traces at center_x +- width_waterline/2, friction max(mu, s) as in 3.)
     and the keel floor at z = -keel_height, all active from the start.
@@ -741,6 +745,7 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
         method=creation.method, grid_cell=grid["cell"], grid_per_row=grid.get("per_row"),
         grid_rows=grid.get("rows"), grid_layers=grid["layers"],
         grid_depth=grid.get("grid_depth"), mould_start_scale=grid.get("mean_scale"),
+        mould_turned_pieces=grid.get("turned"),
         mould_start_solid_fraction=grid.get("start_solid_fraction"), dt=creation.sim.dt,
         simulated_time=sim.time, steps=sim.step_count, float_up_end_time=state.t_float_end,
         reversal_time=state.t_reverse, terminated_by=state.terminated_by or "max_time",

@@ -36,7 +36,9 @@ Procedure (every choice the source leaves open is marked "assumed"):
 
 Method mould (the default, :mod:`dem_core.ridge_creation`) replaces step 2 by
 :func:`mould_placement`: every piece inside the target profile, shrunk to fit its lattice cell
-and the walls, to be grown in place.
+and the walls, to be grown in place; the lattice's spare cells inside the rows, each row's
+outermost pieces at the side lines (side slope <= 2), a triangular keel's lowest pieces turned
+into its apex.
 
 Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
 
@@ -204,27 +206,45 @@ def grid_placement(rubble, scene: Scene, *, orientation: str = "aligned", seed: 
 
 
 _MOULD_FIT = 0.92            # a placed piece fills at most this fraction of its cell (a gap)
+# the mould's rows (mould_placement; measured: docs/ridge_creation.md, 2026-12-24, night)
+_MOULD_OUTER_FIRST = True    # the lattice's spare cells drawn inside the rows, not at their ends
+_MOULD_FLUSH = True          # each row's outermost pieces touching the side lines ...
+_MOULD_FLUSH_MAX_SLOPE = 2.0  # ... where the side slope s is at most this (assumed)
+_MOULD_APEX = True           # a triangular keel's lowest pieces turned into its apex
 
 
 def mould_placement(rubble, scene: Scene, *, orientation: str = "aligned",
                     seed: int | None = None):
     """Positions (n,3) m, orientations (n,4) and start scales (n,) of the mould creation
     (:mod:`dem_core.ridge_creation`, method "mould"): every piece inside the target profile,
-    spread evenly over it, shrunk about its centroid so that no two pieces and no piece and
-    mould wall (level-ice underside, the side lines, the keel bottom) overlap.
+    spread over it, shrunk about its centroid so that no two pieces and no piece and mould
+    wall (level-ice underside, the side lines, the keel bottom) overlap.
 
     Cells (assumed): a lattice of boxes lam (D, D, T), D and T the pieces' mean plan diameter
     (twice the largest vertex distance from the centroid in x-y) and mean thickness, in layers
     from the level-ice underside down; each layer holds floor(w / lam D) cells across its width
-    w at the layer's mid-height, spread evenly over that width, and the rows along y spread
-    over the ridge length. lam is the largest value (from the one that gives one cell per
-    piece's share of the profile volume, down in steps of 2 %) with at least n cells; n cells
-    are drawn at random (seeded), so the pieces' density is uniform over the profile.
+    w at the layer's mid-height, and the rows along y spread over the ridge length. lam is the
+    largest value (from the one that gives one cell per piece's share of the profile volume,
+    down in steps of 2 %) with at least n cells. n cells are drawn (seeded): the outermost cell
+    at each end of every row first, the rest at random, so the lattice's spare cells are holes
+    inside the pack, not notches in its flanks.
     Pieces (``orientation`` "aligned", the default): flat as generated, turned by a random yaw
-    about z; "random": uniformly random orientations. Each piece's start scale is the largest
-    <= 1 that keeps it inside its cell (with a gap, x _MOULD_FIT) and inside the walls.
+    about z; "random": uniformly random orientations. Aligned, each row's pieces (one layer,
+    one y) are spread along x so that the outermost touch the side lines at their centroid's
+    height and the gaps between them are equal (a row whose pieces are wider than that keeps the
+    cell centres), where the side slope s <= _MOULD_FLUSH_MAX_SLOPE: the side line then
+    overlaps the piece's lower outer corner by s t / 2 at full size, and the wall pushes it
+    along its normal, s times more up than in (measured: the rows closer to the target at
+    s = 1 and 1.8, the Table 10 slice's at s = 2.17 worse than the cell centres); and in a triangular keel (keel width < one cell) the lowest piece of each row
+    of the layers one cell wide is turned parallel to a side line (alternately the left and the
+    right one; its longest plan edge along y, lowest) and wedged into the apex: a flat plate
+    a wide cannot reach closer than a / (2 s) to the apex of side slope s (steep box scene:
+    8-10 % of its depth).
+    Each piece's start scale is the largest <= 1 that keeps it inside its cell in y and z, inside
+    its share of its row in x (with a gap, x _MOULD_FIT), inside the walls, and a turned piece
+    apart from its neighbours (both shrunk until a face normal of one separates them).
     Returns (positions, quaternions, scales, info) with info = dict(d_max, cell (3,), cells,
-    layers, mean_scale, start_solid_fraction)."""
+    layers, mean_scale, start_solid_fraction, turned)."""
     if orientation not in ORIENTATIONS:
         raise ValueError(f"orientation: must be one of {', '.join(ORIENTATIONS)}, got "
                          f"{orientation!r}")
@@ -255,41 +275,234 @@ def mould_placement(rubble, scene: Scene, *, orientation: str = "aligned",
     cell = lam * cell_shape
     rng = np.random.default_rng(np.random.SeedSequence(scene.seed if seed is None
                                                        else seed).spawn(1)[0])
-    chosen = cells[np.sort(rng.choice(len(cells), n, replace=False))]
+    chosen = cells[_draw_cells(cells, n, rng)]
     if orientation == "random":
         quats = _random_quaternions(rng, n)
     else:
         yaw = 2.0 * np.pi * rng.random(n)
         quats = np.column_stack([np.cos(0.5 * yaw), np.zeros(n), np.zeros(n),
                                  np.sin(0.5 * yaw)])
+    centres = chosen[:, :3].copy()
+    share = np.column_stack([centres[:, 0] - 0.5 * chosen[:, 3],
+                             centres[:, 0] + 0.5 * chosen[:, 3]])   # x share of each piece
+    turned = np.zeros(n, dtype=bool)
+    if (orientation == "aligned" and _MOULD_FLUSH
+            and side_slope(r) <= _MOULD_FLUSH_MAX_SLOPE):
+        share = _flush_rows(rubble, scene, centres, quats, share)
+    if orientation == "aligned" and _MOULD_APEX and r.keel_width < cell[0]:
+        turned = _turn_apex_pieces(rubble, scene, centres, quats, cell)
+    scale = _start_scales(rubble, scene, centres, quats, share, (pitch_y, cell[2]), turned)
+    if not np.all(scale > 0.05):
+        raise ValueError("ridge: a piece would start below 5 % of its size in the mould "
+                         "(the keel profile is too small for the rubble pieces)")
+    info = dict(d_max=d_max, cell=cell.tolist(), cells=int(len(cells)), layers=int(layers),
+                mean_scale=float(scale.mean()), turned=int(turned.sum()),
+                start_solid_fraction=float(np.sum(rubble.volume * scale ** 3) / volume))
+    return centres, quats, scale, info
+
+
+def _draw_cells(cells, n, rng):
+    """Indices (sorted) of the n cells drawn from the lattice (mould_placement): the outermost
+    cell at each end of every row first (_MOULD_OUTER_FIRST), the others at random."""
+    priority = rng.random(len(cells))
+    if _MOULD_OUTER_FIRST:
+        for idx in _rows(cells[:, :3]):
+            priority[idx[[0, -1]]] -= 1.0
+    return np.sort(np.argsort(priority, kind="stable")[:n])
+
+
+def _rows(centres):
+    """The lattice rows (one layer, one y): index arrays, each sorted by x."""
+    key = np.round(centres[:, 2], 9) * 1e3 + np.round(centres[:, 1], 9)
+    out = []
+    for k in np.unique(key):
+        idx = np.flatnonzero(key == k)
+        out.append(idx[np.argsort(centres[idx, 0], kind="stable")])
+    return out
+
+
+def _rotated_vertices(rubble, quats):
+    """(vertices about each centroid in the world frame (NV, 3), owner (NV,))."""
+    vo = rubble.vert_offset
+    owner = np.repeat(np.arange(len(vo) - 1), np.diff(vo))
     rot = quaternion_to_matrix(quats)
-    world_v = np.einsum("nij,nj->ni", rot[owner], v)          # rotated, about the centroid
-    half_cell = 0.5 * np.array([chosen[:, 3], np.full(n, pitch_y), np.full(n, cell[2])]).T
-    reach = np.zeros((n, 3))
-    np.maximum.at(reach, owner, np.abs(world_v))
-    scale = np.min(_MOULD_FIT * half_cell / np.maximum(reach, 1e-300), axis=1)
+    return np.einsum("nij,nj->ni", rot[owner], rubble.flat_vertices), owner
+
+
+def _flush_rows(rubble, scene, centres, quats, share):
+    """Spread each row's pieces along x (in place in ``centres``): the outermost touching the
+    side lines at their centroid's height, equal gaps between the pieces' full-size extents;
+    returns each piece's x share (its extent and half the gaps beside it; the outer ones to
+    the side lines)."""
+    r = scene.ridge
+    wv, owner = _rotated_vertices(rubble, quats)
+    lo = np.minimum.reduceat(wv[:, 0], rubble.vert_offset[:-1])
+    hi = np.maximum.reduceat(wv[:, 0], rubble.vert_offset[:-1])
+    share = share.copy()
+    for idx in _rows(centres):
+        if idx.size < 2:
+            continue
+        half = np.array([r.half_width_at(z) for z in centres[idx, 2]])
+        x0 = r.center_x - half[0] - lo[idx[0]]
+        x1 = r.center_x + half[-1] - hi[idx[-1]]
+        extent = hi[idx] - lo[idx]
+        free = (x1 + lo[idx[-1]]) - (x0 + hi[idx[0]]) - float(extent[1:-1].sum())
+        if not free > 0.0:
+            continue              # wider than the row: the cell centres stay
+        gap = free / (idx.size - 1)
+        x = x0 + np.concatenate([[0.0], np.cumsum(hi[idx[:-1]] + gap - lo[idx[1:]])])
+        centres[idx, 0] = x
+        edges = x[:-1] + hi[idx[:-1]] + 0.5 * gap
+        share[idx, 0] = np.concatenate([[-np.inf], edges])
+        share[idx, 1] = np.concatenate([edges, [np.inf]])
+    return share
+
+
+def _turn_apex_pieces(rubble, scene, centres, quats, cell):
+    """In a triangular keel, the lowest piece of each row of the layers narrower than two
+    cells turned parallel to a side line (alternately left and right along y), its longest
+    plan edge along y at its lowest side, and wedged into the apex (touching both side lines);
+    ``centres`` and ``quats`` in place. Returns the turned pieces (bool, n)."""
+    r = scene.ridge
+    n = len(centres)
+    width = np.array([2.0 * r.half_width_at(z) for z in centres[:, 2]])
+    narrow = np.flatnonzero(width < 2.0 * cell[0])
+    turned = np.zeros(n, dtype=bool)
+    if narrow.size == 0:
+        return turned
+    theta = math.atan(1.0 / side_slope(r))
+    n_left, n_right = side_normals(scene)
+    half_wl = 0.5 * r.width_waterline
+    d_left = float(n_left[0] * (r.center_x - half_wl))
+    d_right = float(n_right[0] * (r.center_x + half_wl))
+    vo, v = rubble.vert_offset, rubble.flat_vertices
+    ys = np.round(centres[narrow, 1], 9)
+    for k, y in enumerate(np.unique(ys)):
+        row = narrow[ys == y]
+        i = int(row[np.argmin(centres[row, 2])])
+        side = 1.0 if k % 2 == 0 else -1.0        # +1: parallel to the left side line
+        q = _quaternion_product(np.array([math.cos(0.5 * side * theta), 0.0,
+                                          math.sin(0.5 * side * theta), 0.0]),
+                                _edge_yaw(v[vo[i]:vo[i + 1]], side))
+        wv = v[vo[i]:vo[i + 1]] @ quaternion_to_matrix(q[None])[0].T
+        # touching both side lines: n.p = d - min(n.wv) for each
+        a = np.array([[n_left[0], n_left[2]], [n_right[0], n_right[2]]])
+        b = np.array([d_left - float((wv @ n_left).min()), d_right - float((wv @ n_right).min())])
+        px, pz = np.linalg.solve(a, b)
+        pz = max(pz, -r.keel_height - float(wv[:, 2].min()))
+        centres[i] = (px, centres[i, 1], pz)
+        quats[i] = q
+        turned[i] = True
+    return turned
+
+
+def _quaternion_product(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _edge_yaw(verts, side):
+    """The yaw quaternion that turns the piece's longest plan edge parallel to y at its largest
+    x (side +1: turned parallel to the left side line, the piece descends toward +x) or its
+    smallest x (side -1)."""
+    from scipy.spatial import ConvexHull
+    xy = verts[:, :2]
+    pts = xy[ConvexHull(xy).vertices]
+    d = np.roll(pts, -1, axis=0) - pts
+    k = int(np.argmax(np.hypot(d[:, 0], d[:, 1])))
+    psi = 0.5 * math.pi - math.atan2(d[k, 1], d[k, 0])
+    x = pts[:, 0] * math.cos(psi) - pts[:, 1] * math.sin(psi)
+    if (side > 0) != bool(x[k] >= x.max() - 1e-9 * max(abs(x).max(), 1e-300)):
+        psi += math.pi
+    return np.array([math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi)])
+
+
+def _start_scales(rubble, scene, centres, quats, share, cell_yz, turned):
+    """Each piece's start scale (mould_placement): inside its cell in y and z and its x share
+    (a turned piece: neither), inside the walls, a turned piece apart from its neighbours."""
+    r = scene.ridge
+    n = len(centres)
+    wv, owner = _rotated_vertices(rubble, quats)
+    vo = rubble.vert_offset
+    lo = np.minimum.reduceat(wv, vo[:-1], axis=0)
+    hi = np.maximum.reduceat(wv, vo[:-1], axis=0)
+    reach = np.maximum(-lo, hi)
+    with np.errstate(invalid="ignore"):
+        scale = np.minimum.reduce([
+            _MOULD_FIT * 0.5 * cell_yz[0] / np.maximum(reach[:, 1], 1e-300),
+            _MOULD_FIT * 0.5 * cell_yz[1] / np.maximum(reach[:, 2], 1e-300),
+            _MOULD_FIT * (centres[:, 0] - share[:, 0]) / np.maximum(-lo[:, 0], 1e-300),
+            _MOULD_FIT * (share[:, 1] - centres[:, 0]) / np.maximum(hi[:, 0], 1e-300),
+            np.ones(n)])
+    scale[turned] = 1.0
     # the walls (solid n.x <= d, n into the free side): n.(p + s R v) >= d for every vertex
-    centres = chosen[:, :3]
     n_left, n_right = side_normals(scene)
     half_wl = 0.5 * r.width_waterline
     walls = [(n_left, float(n_left[0] * (r.center_x - half_wl))),
              (n_right, float(n_right[0] * (r.center_x + half_wl))),
              (np.array([0.0, 0.0, 1.0]), -r.keel_height),
-             (np.array([0.0, 0.0, -1.0]), -z_top)]
+             (np.array([0.0, 0.0, -1.0]), -r.level_ice_underside(scene.water.density))]
     for normal, offset in walls:
         room = centres @ normal - offset                      # >= 0: the centre is inside
         extent = np.zeros(n)
-        np.maximum.at(extent, owner, -(world_v @ normal))
+        np.maximum.at(extent, owner, -(wv @ normal))
         scale = np.minimum(scale, _MOULD_FIT * np.maximum(room, 0.0)
                            / np.maximum(extent, 1e-300))
-    scale = np.minimum(scale, 1.0)
-    if not np.all(scale > 0.05):
-        raise ValueError("ridge: a piece would start below 5 % of its size in the mould "
-                         "(the keel profile is too small for the rubble pieces)")
-    info = dict(d_max=d_max, cell=cell.tolist(), cells=int(len(cells)), layers=int(layers),
-                mean_scale=float(scale.mean()),
-                start_solid_fraction=float(np.sum(rubble.volume * scale ** 3) / volume))
-    return centres, quats, scale, info
+    for i in np.flatnonzero(turned):
+        _separate_turned(rubble, i, centres, quats, wv, scale)
+    return scale
+
+
+def _separate_turned(rubble, i, centres, quats, wv, scale):
+    """Shrink turned piece i and each neighbour it may touch (bounding spheres) by a common
+    factor until a face normal of one of them separates the two (with a gap; sufficient, not
+    necessary, for convex pieces); ``scale`` in place."""
+    vo = rubble.vert_offset
+    radius = np.linalg.norm(wv, axis=1)
+    radius = np.maximum.reduceat(radius, vo[:-1])
+    axes_i = _face_normals(rubble, i, quats[i])
+    a = wv[vo[i]:vo[i + 1]]
+    for j in range(len(centres)):
+        if j == i or (np.linalg.norm(centres[i] - centres[j])
+                      > scale[i] * radius[i] + scale[j] * radius[j]):
+            continue
+        axes = np.vstack([axes_i, _face_normals(rubble, j, quats[j])])
+        b = wv[vo[j]:vo[j + 1]]
+        gap = 1e-3 * float(radius[i] + radius[j])
+
+        def apart(f):
+            return _separated(centres[i], f * scale[i] * a, centres[j], f * scale[j] * b,
+                              axes, gap)
+        if apart(1.0):
+            continue
+        lo_f, hi_f = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (lo_f + hi_f)
+            lo_f, hi_f = (mid, hi_f) if apart(mid) else (lo_f, mid)
+        scale[i] *= _MOULD_FIT * lo_f
+        scale[j] *= _MOULD_FIT * lo_f
+
+
+def _face_normals(rubble, i, quat):
+    """Unit outward normals of piece i's triangles in the world frame (duplicates merged)."""
+    fo, f, v = rubble.face_offset, rubble.flat_faces, rubble.flat_vertices
+    tri = f[fo[i]:fo[i + 1]]
+    nrm = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+    length = np.linalg.norm(nrm, axis=1)
+    keep = length > 1e-12 * length.max()
+    nrm = np.unique(np.round(nrm[keep] / length[keep, None], 9), axis=0)
+    return nrm @ quaternion_to_matrix(np.asarray(quat)[None])[0].T
+
+
+def _separated(pa, a, pb, b, axes, gap):
+    """Whether one of ``axes`` separates the point sets pa + a and pb + b by more than gap."""
+    for axis in axes:
+        da, db = a @ axis + pa @ axis, b @ axis + pb @ axis
+        if da.max() + gap <= db.min() or db.max() + gap <= da.min():
+            return True
+    return False
 
 
 def _mould_cells(ridge, z_top, cell):

@@ -365,11 +365,12 @@ def test_mould_reaches_the_table10_slice_profile():
     default method "mould" (pieces grown in place inside the profile's walls,
     dem_core.ridge_creation): measured from the vertices, the keel depth, the widths at 1/4,
     1/2 and 3/4 depth and both porosities are within 5 %, the centroid within 2 cm. Seed 2;
-    seeds 1 and 3 read 1/2-depth widths of -5.3 / -4.4 % (the acceptance benchmark reports
-    all three). Left outside 5 %: the width at the ice underside (-9 %: no 41.5 mm plate
-    reaches into the wedge where the profile is thinner than itself) and the RMS shape error
-    (8 % of the keel height: that wedge and the bottom 5 cm of the apex). The planes method
-    on the same slice: 3/4-depth width -17 %, RMS 13 % (docs/validation.md)."""
+    seeds 1 and 3 read 1/2-depth widths of +2.4 / +0.4 % (the acceptance benchmark reports
+    all three; -5.3 / -4.4 % before the mould's spare cells moved inside its rows). Left
+    outside 5 %: the width at the ice underside (-9 %: no 41.5 mm plate reaches into the
+    wedge where the profile is thinner than itself) and the RMS shape error (5.7-6.1 % of the
+    keel height: that wedge and the staircase of flat layers). The planes method on the same
+    slice: 3/4-depth width -17 %, RMS 13 % (docs/validation.md)."""
     import sys
     from dem_core.ridge_measure import measure_ridge
     sys.path.insert(0, str(Path(scenes.__file__).resolve().parents[1] / "benchmarks"))
@@ -386,18 +387,23 @@ def test_mould_reaches_the_table10_slice_profile():
     assert abs(report["centre_offset_centroid"]["achieved"]) <= 0.02
 
 
-def test_mould_on_the_steep_box_fills_its_width_at_its_porosity():
-    """The steep box (51 pieces) by the mould: both porosities and the widths at 1/4 and 1/2
-    depth within 5 %, centred within 2 cm. Its keel depth is not (-8 %, seed 1: a keel two
-    plates wide at the bottom; the planes method reaches it, the test above), nor the 3/4-depth
-    width (-3..-32 % over seeds 1-3, 9 cm wide there)."""
+def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_porosity():
+    """The steep box (51 pieces, s = 1.8 > mu) by the mould: keel depth, both porosities and the
+    widths at 1/4 and 1/2 depth within 5 %, RMS shape error within 5 % of the keel height,
+    centred within 2 cm (seed 1: depth -1.1 %, RMS 2.8 %). Its depth needs the pieces turned
+    into the apex (dem_core.ridge_profile.mould_placement): with flat plates only it read
+    -7.8 % (a plate a wide stops a / (2 s) above the apex) and the RMS 5.5 %. Not asserted: the
+    3/4-depth width (-5.9 / -24.5 / -9.6 % over seeds 1-3, 9 cm wide there, one or two plates)
+    and the width at the ice underside (-2.0..-4.9 %)."""
     from dem_core.ridge_measure import measure_ridge
     scene = _steep_box("mould")
     build = build_ridge(scene, seed=1)
+    assert build.stats["mould_turned_pieces"] >= 1
     report = measure_ridge(build.arrays, scene).report
-    for key in ("porosity_envelope", "porosity_target", "width_quarter_depth",
+    for key in ("keel_depth", "porosity_envelope", "porosity_target", "width_quarter_depth",
                 "width_half_depth"):
         assert abs(report[key]["error_pct"]) <= 5.0, (key, report[key])
+    assert report["rms_shape_error"]["achieved"] <= 5.0
     assert abs(report["centre_offset_centroid"]["achieved"]) <= 0.02
 
 
