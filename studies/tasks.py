@@ -207,12 +207,13 @@ def run_scene(kind: str, scene, ridge, settings: RunSettings, fmus=None):
     s = settings
     if kind == "punch":
         from dem_core.punch import run_punch
-        knobs = {k: v for k, v in (("frac", s.frac), ("sleep_speed", s.sleep_speed),
-                                   ("contact_reuse", s.contact_reuse)) if v is not None}
-        if knobs or s.speed_factor != 1.0:
-            scene = dataclasses.replace(
-                scene, ridge=dataclasses.replace(scene.ridge, **knobs),
-                punch=dataclasses.replace(scene.punch, speed=scene.punch.speed * s.speed_factor))
+        from dem_core.scene import with_engine_settings
+        # the engine settings as every run takes them: the scene's, checked by their specs
+        scene = with_engine_settings(scene, frac=s.frac, sleep_speed=s.sleep_speed,
+                                     contact_reuse=s.contact_reuse)
+        if s.speed_factor != 1.0:
+            scene = dataclasses.replace(scene, punch=dataclasses.replace(
+                scene.punch, speed=scene.punch.speed * s.speed_factor))
         return run_punch(scene, ridge,
                          max_time=None if s.max_time is None else s.max_time / s.speed_factor)
     if kind != "ship":
