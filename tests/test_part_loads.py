@@ -294,25 +294,6 @@ def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
     assert all(np.array_equal(before[k], after[k]) for k in before)
 
 
-def test_osp_loads_and_maps_come_from_the_ridge_fmu_files(tmp_path, capsys):
-    """ridge ship --mode osp --maps (refused before issue 30 part 2): libcosim sets the ridge
-    FMU's loads_file and maps_file from the system description like the fmpy master; the
-    per-part columns sum to the total, the maps are drawn."""
-    from ridge_cli import main as cli
-    from cosim.ship_run import read_ship_csv
-    out = tmp_path / "ship.csv"
-    assert cli.main(["ship", str(SCENE), "--mode", "osp", "--step", "0.02", "--max-time",
-                     "0.2", "-q", "-o", str(out), "--maps", str(tmp_path / "maps")]) == 0
-    c = read_ship_csv(out)
-    parts = ("stern", "aft_body", "midbody", "forebody", "bow")
-    assert np.max(np.abs(c["ridge_fx"])) > 0 and c["covered_area_bow"][-1] > 0
-    assert not np.any(np.isnan(c["ridge_fx_bow"]))     # a loads row for every osp row
-    assert np.allclose(sum(c[f"ridge_fx_{p}"] for p in parts), c["ridge_fx"], rtol=1e-8,
-                       atol=1e-12)
-    assert (tmp_path / "maps" / "ship_small_hull_maps.vtp").stat().st_size > 0
-    assert "maps:" not in capsys.readouterr().err      # -q
-
-
 def test_region_bounds_are_checked():
     from dem_core.scene import load_scene
     from dem_core.scene_fields import SceneError

@@ -105,10 +105,22 @@ def test_error_controlled_step_meets_its_tolerance_with_fewer_steps(scene, fmus,
     assert attempts < fixed_steps_needed
 
 
-def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, fmus, monolithic):
+def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, fmus, monolithic, tmp_path):
+    # with the loads and maps (libcosim sets the ridge FMU's loads_file and maps_file from the
+    # same description as the fmpy master: refused in osp before issue 30 part 2)
     fmpy_run = run_ship(scene, RIDGE, mode="cosim", coupling="jacobi", step=0.02,
-                        max_time=T_END, fmus=fmus)
-    osp_run = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=T_END, fmus=fmus)
+                        max_time=T_END, fmus=fmus, loads=True, maps=tmp_path / "fmpy")
+    osp_run = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=T_END, fmus=fmus,
+                       loads=True, maps=tmp_path / "osp")
+    parts = [name for name in osp_run.columns if name.startswith("ridge_fx_")
+             and not name.endswith(("_bottom", "_side"))]
+    assert len(parts) == 5 and osp_run["covered_area_bow"][-1] > 0
+    assert np.allclose(sum(osp_run[name] for name in parts), osp_run["ridge_fx"], rtol=1e-9,
+                       atol=1e-12)
+    for name in parts + ["covered_area_bow"]:
+        assert np.allclose(osp_run[name], fmpy_run[name][1:], rtol=1e-9, atol=1e-9), name
+    assert osp_run.info["maps"]["patches"] == fmpy_run.info["maps"]["patches"]
+    assert (tmp_path / "osp" / "ship_small_hull_maps.vtp").is_file()
     # libcosim reports from the first step on; compare at its points
     ref = {"time": fmpy_run["time"], "vx": fmpy_run["vx"]}
     difference = rms_vs(ref, osp_run)
