@@ -800,7 +800,7 @@ def _fmu_paths(plan: _Run, work: Path):
 
 def _run_fmus(plan: _Run, ridge_parameters: dict, recorder=None):
     from dem_core.limits import RunInterrupted, interrupt_requested
-    scene, system, coupling = plan.scene, plan.system, plan.coupling
+    system, coupling = plan.system, plan.coupling
     with tempfile.TemporaryDirectory(prefix="ridge_ship_") as work:
         work = Path(work)
         paths, build_s = _fmu_paths(plan, work)
