@@ -118,22 +118,6 @@ def add_run_knob_arguments(parser, note: str = "") -> None:
                              "knob)" + note)
 
 
-def check_run_knobs(args) -> None:
-    """CliError (exit 2, one line) for --frac outside (0, 1], --sleep-speed or --contact-reuse
-    outside [0, 1]."""
-    import math
-
-    from ridge_cli.main import CliError
-    if args.frac is not None and not (math.isfinite(args.frac) and 0.0 < args.frac <= 1.0):
-        raise CliError(f"--frac: must be in (0, 1], got {args.frac}")
-    if args.sleep_speed is not None and not (math.isfinite(args.sleep_speed)
-                                             and 0.0 <= args.sleep_speed <= 1.0):
-        raise CliError(f"--sleep-speed: must be in [0, 1] m/s, got {args.sleep_speed}")
-    if args.contact_reuse is not None and not (math.isfinite(args.contact_reuse)
-                                               and 0.0 <= args.contact_reuse <= 1.0):
-        raise CliError(f"--contact-reuse: must be in [0, 1], got {args.contact_reuse}")
-
-
 def add_common_arguments(parser) -> None:
     """--seed, --vtk/--vtk-every, -q shared by build and punch."""
     parser.add_argument("--seed", type=int, default=None, metavar="N",

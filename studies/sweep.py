@@ -87,6 +87,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from dem_core.scene import ENGINE_SETTINGS, SceneError, check_engine_settings
 from studies.summary import summarize as write_summary
 from studies.sweep_files import (OUTPUTS, SEED_FIELD, SweepError, collect_outputs,  # noqa: F401
                                  read_events, result_problem, ridge_path, run_dir, scene_toml,
@@ -109,10 +110,10 @@ _FIXED_FIELDS = ("scene.name", "scene.kind", "scene.description")   # not variab
 _SWEEP_KEYS = ("name", "base_scene", "kind", "outputs", "orientation", "zip", "mode", "step",
                "coupling", "design", "frac", "sleep_speed", "contact_reuse", "ridge_file")
 DESIGNS = ("product", "one_at_a_time")
-# [sweep] run knobs (the accuracy knobs of `ridge punch/ship --frac/--sleep-speed/
-# --contact-reuse`): name -> (low, low_open, high); applied to the runs, not to the ridge builds
-RUN_KNOBS = {"frac": (0.0, True, 1.0), "sleep_speed": (0.0, False, 1.0),
-             "contact_reuse": (0.0, False, 1.0)}
+# [sweep] run knobs: the engine settings of `ridge punch/ship --frac/--sleep-speed/
+# --contact-reuse`, checked by their [ridge] field specs; applied to the runs, not to the ridge
+# builds
+RUN_KNOBS = ENGINE_SETTINGS
 _RANGE_KEYS = ("start", "stop", "num", "step")
 _MAX_TASKS = 100_000
 
@@ -518,17 +519,13 @@ def _run_settings(sw: dict, kind: str) -> dict:
         for key in ("mode", "step", "coupling"):
             if key in sw:
                 raise SweepError(f"sweep.{key}: only for kind = 'ship'")
-    for knob, (low, low_open, high) in RUN_KNOBS.items():    # in run only when given: the
-        if knob not in sw:                                     # task keys of sweeps without
-            continue                                           # them stay as they were
-        value = sw[knob]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not math.isfinite(value) or value > high or value < low or \
-                (low_open and value == low):
-            bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
-            raise SweepError(f"sweep.{knob}: must be a number in {bounds} (an accuracy knob of "
-                             f"the runs), got {_type_name(value)} {value!r}")
-        run[knob] = float(value)
+    for knob in RUN_KNOBS:      # in run only when given: the task keys of sweeps without
+        if knob not in sw:      # them stay as they were
+            continue
+        try:
+            run.update(check_engine_settings(**{knob: sw[knob]}))
+        except SceneError as error:  # "ridge.frac: <the problem>"
+            raise SweepError(f"sweep.{knob}: {str(error).partition(': ')[2]}") from None
     return run
 
 

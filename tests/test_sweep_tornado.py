@@ -149,9 +149,11 @@ def test_shipped_assumption_sweeps_resolve():
     (('design = "one_at_a_time"', "design = 1"), "sweep.design: expected a non-empty string"),
     (('design = "one_at_a_time"', 'design = "one_at_a_time"\nzip = [["ship.stem_angle_deg", '
       '"ship.friction_coefficient"]]'), "sweep.zip: not with design = 'one_at_a_time'"),
-    (("frac = 0.3", "frac = 0.0"), "sweep.frac: must be a number in (0, 1]"),
-    (("sleep_speed = 0.003", 'sleep_speed = "fast"'), "sweep.sleep_speed: must be a number"),
-    (("contact_reuse = 0.05", "contact_reuse = 1.5"), "sweep.contact_reuse: must be a number"),
+    (("frac = 0.3", "frac = 0.0"), "sweep.frac: 0 is out of range; expected a number in (0, 1]"),
+    (("sleep_speed = 0.003", 'sleep_speed = "fast"'),
+     "sweep.sleep_speed: got string 'fast'; expected a number in [0, 1] m/s"),
+    (("contact_reuse = 0.05", "contact_reuse = 1.5"),
+     "sweep.contact_reuse: 1.5 is out of range; expected a number in [0, 1]"),
     (("frac = 0.3", 'frac = 0.3\nridge_file = "no_such.npz"'), "sweep.ridge_file: 'no_such.npz' "
                                                               "does not exist"),
     (("frac = 0.3", f'frac = 0.3\nridge_file = "{FULL_RIDGE}"'),
