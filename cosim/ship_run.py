@@ -603,20 +603,24 @@ def _run_monolithic(plan: _Run):
 
 
 class _MonolithicLoop:
-    """The monolithic run's steps: rows every ``every`` DEM steps, the checkpoint (continued
-    bit for bit, saved every ``checkpoint_interval`` s of wall time, at Ctrl-C and at the
-    end), the views' frames and the loads' rows."""
+    """The monolithic run's steps: rows every ``every`` DEM steps, the checkpoint through
+    :class:`dem_core.checkpoint.LongRun` (continued bit for bit, saved every
+    ``checkpoint_interval`` s of wall time, at Ctrl-C and at the end), the views' frames and
+    the loads' rows."""
 
     def __init__(self, system, element, recorder, world_state, every, key, plan: _Run):
+        from dem_core.checkpoint import LongRun
         self.system, self.element, self.recorder = system, element, recorder
         self.world_state, self.every, self.key = world_state, every, key
         self.plan, self.run_options = plan, plan.run
         self.checkpoint = plan.run.checkpoint
         self.samples = [system.sample()]
-        self.k0, self.wall_before = 0, 0.0
-        self.wall_start = _time.perf_counter()
-        if self.checkpoint is not None and Path(self.checkpoint).exists():
-            self._resume()
+        self.k = self.k0 = 0
+        self.long_run = LongRun(self.checkpoint, "ship", key, plan.run.checkpoint_interval,
+                                save_state=self._state)
+        resumed = self.long_run.resume()
+        if resumed is not None:
+            self._resume(*resumed)
         if recorder is not None:
             recorder.observe(0, system.time, system.components["ship"]["state.vx"], True,
                              False, world_state)
@@ -627,15 +631,21 @@ class _MonolithicLoop:
                              f"checkpoint {self.checkpoint} (the rows before it have no "
                              f"loads); run without them")
 
-    def _resume(self) -> None:
-        from dem_core.checkpoint import load_checkpoint
-        state, run = load_checkpoint(self.checkpoint, "ship", self.key)
+    @property
+    def wall_before(self) -> float:
+        """s of wall time of the processes before this one (0 on a fresh run)."""
+        return self.long_run.wall_before
+
+    def _state(self):
+        return _system_state(self.system), {"samples": np.asarray(self.samples, dtype=float),
+                                            "steps": np.int64(self.k)}
+
+    def _resume(self, state, run) -> None:
         _set_system_state(self.system, state)
         self.samples = [list(row) for row in np.asarray(run["samples"], dtype=float)]
-        self.k0 = int(run["steps"])
+        self.k = self.k0 = int(run["steps"])
         if self.k0 % self.every and len(self.samples) > 1:
             self.samples.pop()  # the end row of the shorter run, off the output grid
-        self.wall_before = float(run["wall_time"])
         progress = self.run_options.progress
         if progress is not None and hasattr(progress, "continued_from"):
             progress.continued_from(self.system.time, self.k0)
@@ -644,28 +654,17 @@ class _MonolithicLoop:
                              f"continuing from the checkpoint {self.checkpoint} (the frames "
                              f"before it are gone); run without them")
 
-    def save(self, k) -> None:
-        if self.checkpoint is not None:
-            from dem_core.checkpoint import save_checkpoint
-            save_checkpoint(self.checkpoint, "ship", self.key, _system_state(self.system),
-                            {"samples": np.asarray(self.samples, dtype=float),
-                             "steps": np.int64(k),
-                             "wall_time": np.float64(self.wall_before + _time.perf_counter()
-                                                     - self.wall_start)})
-
     def run(self) -> int:
         """Step to the end (or the end x); returns the step count."""
-        from dem_core.limits import RunInterrupted, interrupt_requested
         system, element, recorder = self.system, self.element, self.recorder
-        progress, interval = self.run_options.progress, self.run_options.checkpoint_interval
+        progress = self.run_options.progress
         total = int(math.floor(self.plan.end_time / system.h + 1e-9))
         end_x, every = self.plan.end_x, self.every
         ship = system.components["ship"]
-        last_save = _time.perf_counter()
-        k = self.k0
         done = ship["state.x"] >= end_x
-        while k < total and not done:
-            k += 1
+        while self.k < total and not done:
+            self.k += 1
+            k = self.k
             system.do_step(record=False)
             done = ship["state.x"] >= end_x
             row = k % every == 0 or k == total or done
@@ -676,16 +675,13 @@ class _MonolithicLoop:
                 self.samples.append(system.sample())
                 if self.load_rows is not None:
                     self.load_rows.append(element.load_values.copy())
-                if self.checkpoint is not None and _time.perf_counter() - last_save >= interval:
-                    self.save(k)
-                    last_save = _time.perf_counter()
-                if interrupt_requested():   # Ctrl-C inside dem_core.limits.deferred_interrupt
-                    self.save(k)
-                    raise RunInterrupted(system.time, self.checkpoint)
+                # the periodic save; at Ctrl-C (inside dem_core.limits.deferred_interrupt) the
+                # save and RunInterrupted
+                self.long_run.check(system.time)
             if progress is not None and (k % 50 == 0 or done or k == total):
                 progress.update(system.time, k)
-        self.save(k)
-        return k
+        self.long_run.save()
+        return self.k
 
 
 def ship_scales(scene) -> dict:
