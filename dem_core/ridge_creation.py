@@ -15,11 +15,13 @@ Method mould (every value assumed):
 M1. Placement (:func:`dem_core.ridge_profile.mould_placement`): the pieces spread over the
     target profile on a lattice of cells shaped like the mean piece's bounding box (its spare
     cells inside the rows, not at their ends), each row's outermost pieces touching the side
-    lines (side slope <= 2), a triangular keel's lowest pieces turned parallel to a side line
-    into its apex, each piece shrunk about its centroid until it fits its cell, its neighbours
-    and the walls (start scales 0.4-1). Measured (docs/ridge_creation.md, 2026-12-24, night):
-    steep box keel depth -7.8..-10.1 % -> -1.1..+0.3 %, RMS shape 5.5-8.6 -> 2.8-4.6 %.
-M2. Walls: the level-ice underside, the end walls, the auxiliary planes at the profile's side
+    lines (side slope <= 2; there the mould's side lines a quarter rubble thickness outside
+    the target's, :func:`dem_core.ridge_profile.mould_scene`), a triangular keel's lowest
+    pieces turned parallel to a side line into its apex, each piece shrunk about its centroid
+    until it fits its cell, its neighbours and the walls (start scales 0.4-1). Measured
+    (docs/ridge_creation.md, 2026-12-24, night): steep box keel depth -7.8..-10.1 % ->
+    -0.8..+0.8 %, RMS shape 5.5-8.6 -> 3.0-4.5 %.
+M2. Walls: the level-ice underside, the end walls, the auxiliary planes at the (mould's) side
     lines (waterline traces at center_x +- width_waterline/2, friction max(mu, s) as in 3.)
     and the keel floor at z = -keel_height, all active from the start.
 M3. Phase "grow": _GROW_STAGES = 10 stages of _GROW_STAGE_TIME = 0.1 s each (stage 0 at the
@@ -156,8 +158,8 @@ from .atomic import json_clean
 from .keel import estimated_piece_count
 from .overlap import halfspace_clip_kernel
 from .ridge_profile import (PROFILE_KEYS, creation_rubble, grid_placement, keel_depth_p95,
-                            mould_placement, ridge_profile_statistics, side_normals, side_slope,
-                            world_vertices)
+                            mould_placement, mould_scene, ridge_profile_statistics, side_normals,
+                            side_slope, world_vertices)
 from .scene import Scene
 from .world import World
 
@@ -352,10 +354,11 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
     rubble = creation_rubble(scene, seed, n_particles)
     start_scale = None
     if c.method == "mould":
-        positions, quats, start_scale, grid = mould_placement(rubble, scene,
+        walls = mould_scene(scene)       # the mould's profile (the edge allowance)
+        positions, quats, start_scale, grid = mould_placement(rubble, walls,
                                                               orientation=orientation, seed=seed)
         effects = _grow_effects(scene)
-        world, planes = _creation_world(scene, _scaled_rubble(rubble, start_scale), positions,
+        world, planes = _creation_world(walls, _scaled_rubble(rubble, start_scale), positions,
                                         quats, mould=True)
     else:
         positions, quats, grid = grid_placement(rubble, scene, orientation=orientation,
@@ -449,7 +452,8 @@ def _mould_stage(creation: Creation, fraction: float, effects: tuple) -> None:
     state["forces_valid"] = np.bool_(False)
     s0 = creation.start_scale
     scale = np.minimum(s0 + (1.0 - s0) * fraction, 1.0)
-    world, _ = _creation_world(creation.scene, _scaled_rubble(creation.rubble, scale),
+    world, _ = _creation_world(mould_scene(creation.scene),
+                               _scaled_rubble(creation.rubble, scale),
                                old.world.position, old.world.quaternion, mould=True)
     sim = scene_simulation(creation.scene, world, effects=effects)
     sim.restore_state(state)

@@ -80,8 +80,8 @@ from .quaternion import quaternion_to_matrix
 from .world import World
 
 __all__ = ["ORIENTATIONS", "PROFILE_KEYS", "creation_rubble", "grid_placement", "keel_depth_p95",
-           "mould_placement", "ridge_profile_statistics", "side_normals", "side_slope",
-           "world_vertices"]
+           "mould_placement", "mould_scene", "ridge_profile_statistics", "side_normals",
+           "side_slope", "world_vertices"]
 
 ORIENTATIONS = ("aligned", "random")
 _GRID_GAP = 1.001            # cell size factor: pieces start apart, never touching
@@ -211,6 +211,29 @@ _MOULD_OUTER_FIRST = True    # the lattice's spare cells drawn inside the rows, 
 _MOULD_FLUSH = True          # each row's outermost pieces touching the side lines ...
 _MOULD_FLUSH_MAX_SLOPE = 2.0  # ... where the side slope s is at most this (assumed)
 _MOULD_APEX = True           # a triangular keel's lowest pieces turned into its apex
+_MOULD_EDGE_ALLOWANCE = 0.25  # rubble thicknesses: the mould's side lines outside the target's,
+                              # where the rows are flush (s <= _MOULD_FLUSH_MAX_SLOPE)
+
+
+def mould_scene(scene: Scene) -> Scene:
+    """The scene whose keel profile the mould's side walls and lattice follow: where the rows
+    are flush (side slope s <= _MOULD_FLUSH_MAX_SLOPE), the target's with each side line moved
+    _MOULD_EDGE_ALLOWANCE rubble thicknesses outward (horizontally; the same slope, the keel
+    bottom as much wider); elsewhere the target's. The rubble and every target stay the
+    scene's. Why: the pieces pressed against a side line touch it at their corners, so the
+    ice fraction averaged along the ridge falls below half the target's (the measured
+    envelope's edge) a few mm inside it; a quarter thickness out, punch_small's widths read
+    within 3.1 % (1.5-3.8 cm narrow per side at 3/4 depth without it) and the steep box's
+    3/4-depth width -4.2 / -16.9 / -6.5 % (-5.9 / -24.5 / -9.6 %); on the Table 10 slice
+    (s = 2.17, rows not flush) 10 mm out made the shape worse (RMS 6.6-10.7 % against
+    5.7-6.1 %; docs/ridge_creation.md, 2026-12-24, night)."""
+    import dataclasses
+    r = scene.ridge
+    d = _MOULD_EDGE_ALLOWANCE * r.rubble_thickness
+    if d == 0.0 or not _MOULD_FLUSH or side_slope(r) > _MOULD_FLUSH_MAX_SLOPE:
+        return scene
+    return dataclasses.replace(scene, ridge=dataclasses.replace(
+        r, width_waterline=r.width_waterline + 2.0 * d, keel_width=r.keel_width + 2.0 * d))
 
 
 def mould_placement(rubble, scene: Scene, *, orientation: str = "aligned",

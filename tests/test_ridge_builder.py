@@ -390,11 +390,11 @@ def test_mould_reaches_the_table10_slice_profile():
 def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_porosity():
     """The steep box (51 pieces, s = 1.8 > mu) by the mould: keel depth, both porosities and the
     widths at 1/4 and 1/2 depth within 5 %, RMS shape error within 5 % of the keel height,
-    centred within 2 cm (seed 1: depth -1.1 %, RMS 2.8 %). Its depth needs the pieces turned
-    into the apex (dem_core.ridge_profile.mould_placement): with flat plates only it read
-    -7.8 % (a plate a wide stops a / (2 s) above the apex) and the RMS 5.5 %. Not asserted: the
-    3/4-depth width (-5.9 / -24.5 / -9.6 % over seeds 1-3, 9 cm wide there, one or two plates)
-    and the width at the ice underside (-2.0..-4.9 %)."""
+    centred within 2 cm (seed 1: depth +0.1 %, porosities +4.1 / +4.0 %, RMS 3.0 %). Its depth
+    needs the pieces turned into the apex (dem_core.ridge_profile.mould_placement): with flat
+    plates only it read -7.8 % (a plate a wide stops a / (2 s) above the apex) and the RMS
+    5.5 %. Not asserted: the 3/4-depth width (-4.2 / -16.9 / -6.5 % over seeds 1-3, 9 cm wide
+    there, one or two plates) and the width at the ice underside (-0.3..-4.3 %)."""
     from dem_core.ridge_measure import measure_ridge
     scene = _steep_box("mould")
     build = build_ridge(scene, seed=1)
@@ -409,9 +409,11 @@ def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_por
 
 def test_mould_placement_is_inside_the_walls_and_overlap_free():
     """The mould's start: every piece of the draw placed (the solid volume of the profile),
-    every vertex inside the level ice, the side lines and the keel bottom, no two pieces
-    touching (the engine's exact overlap volumes all zero at t = 0), spread over the whole
-    profile (pieces in its top and bottom fifth and on both sides of the centre line)."""
+    every vertex inside the level ice, the mould's side walls (the engine's planes: a quarter
+    rubble thickness outside the target's side lines here, s = 1.8 <= 2) and the keel bottom,
+    no two pieces touching (the engine's exact overlap volumes all zero at t = 0), spread over
+    the whole profile (pieces in its top and bottom fifth and on both sides of the centre
+    line), and the apex's turned pieces among them."""
     from dem_core.ridge_creation import creation_init
     from dem_core.ridge_profile import side_normals, world_vertices
     scene = _steep_box("mould")
@@ -421,10 +423,14 @@ def test_mould_placement_is_inside_the_walls_and_overlap_free():
     verts = world_vertices(world)
     z_u = r.level_ice_underside(scene.water.density)
     n_left, n_right = side_normals(scene)
-    half = 0.5 * r.width_waterline
+    half = 0.5 * r.width_waterline + 0.25 * r.rubble_thickness
+    for plane, normal, x in ((creation.left, n_left, r.center_x - half),
+                             (creation.right, n_right, r.center_x + half)):
+        np.testing.assert_allclose(world.plane_normal[plane], normal)
+        assert world.plane_offset[plane] == pytest.approx(normal[0] * x)
+        assert np.all(verts @ normal > world.plane_offset[plane])
     assert np.all(verts[:, 2] < z_u) and np.all(verts[:, 2] > -r.keel_height)
-    assert np.all(verts @ n_left > n_left[0] * (r.center_x - half))
-    assert np.all(verts @ n_right > n_right[0] * (r.center_x + half))
+    assert creation.grid["turned"] >= 1
     sim.step(1)
     assert np.all(sim.pair_volume == 0.0) and not np.any(sim.plane_reactions())
     z = world.position[:, 2]
