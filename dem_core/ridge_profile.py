@@ -336,10 +336,11 @@ def _draw_cells(cells, n, rng):
 
 def _rows(centres):
     """The lattice rows (one layer, one y): index arrays, each sorted by x."""
-    key = np.round(centres[:, 2], 9) * 1e3 + np.round(centres[:, 1], 9)
+    _, row = np.unique(np.round(centres[:, [2, 1]], 9), axis=0, return_inverse=True)
+    row = row.reshape(-1)
     out = []
-    for k in np.unique(key):
-        idx = np.flatnonzero(key == k)
+    for k in range(int(row.max()) + 1 if row.size else 0):
+        idx = np.flatnonzero(row == k)
         out.append(idx[np.argsort(centres[idx, 0], kind="stable")])
     return out
 
