@@ -15,7 +15,7 @@ Method mould (every value assumed):
 M1. Placement (:func:`dem_core.ridge_profile.mould_placement`): the pieces spread over the
     target profile on a lattice of cells shaped like the mean piece's bounding box (its spare
     cells inside the rows, not at their ends), each row's outermost pieces touching the side
-    lines (side slope <= 2; there the mould's side lines a quarter rubble thickness outside
+    lines (side slope <= 1.9; there the mould's side lines a quarter rubble thickness outside
     the target's, :func:`dem_core.ridge_profile.mould_scene`), a triangular keel's lowest
     pieces turned parallel to a side line into its apex, each piece shrunk about its centroid
     until it fits its cell, its neighbours and the walls (start scales 0.4-1). Measured

@@ -37,7 +37,7 @@ Procedure (every choice the source leaves open is marked "assumed"):
 Method mould (the default, :mod:`dem_core.ridge_creation`) replaces step 2 by
 :func:`mould_placement`: every piece inside the target profile, shrunk to fit its lattice cell
 and the walls, to be grown in place; the lattice's spare cells inside the rows, each row's
-outermost pieces at the side lines (side slope <= 2), a triangular keel's lowest pieces turned
+outermost pieces at the side lines (side slope <= 1.9), a triangular keel's lowest pieces turned
 into its apex.
 
 Achieved profile (:func:`ridge_profile_statistics`; measured on the final state):
@@ -209,7 +209,8 @@ _MOULD_FIT = 0.92            # a placed piece fills at most this fraction of its
 # the mould's rows (mould_placement; measured: docs/ridge_creation.md, 2026-12-24, night)
 _MOULD_OUTER_FIRST = True    # the lattice's spare cells drawn inside the rows, not at their ends
 _MOULD_FLUSH = True          # each row's outermost pieces touching the side lines ...
-_MOULD_FLUSH_MAX_SLOPE = 2.0  # ... where the side slope s is at most this (assumed)
+_MOULD_FLUSH_MAX_SLOPE = 1.9  # ... where the side slope s is at most this (assumed: measured
+                             # better at 1 and 1.8, worse at 2.0 and 2.17)
 _MOULD_APEX = True           # a triangular keel's lowest pieces turned into its apex
 _MOULD_EDGE_ALLOWANCE = 0.25  # rubble thicknesses: the mould's side lines outside the target's,
                               # where the rows are flush (s <= _MOULD_FLUSH_MAX_SLOPE)
@@ -258,7 +259,8 @@ def mould_placement(rubble, scene: Scene, *, orientation: str = "aligned",
     cell centres), where the side slope s <= _MOULD_FLUSH_MAX_SLOPE: the side line then
     overlaps the piece's lower outer corner by s t / 2 at full size, and the wall pushes it
     along its normal, s times more up than in (measured: the rows closer to the target at
-    s = 1 and 1.8, the Table 10 slice's at s = 2.17 worse than the cell centres); and in a triangular keel (keel width < one cell) the lowest piece of each row
+    s = 1 and 1.8, the Table 10 slice's at s = 2.17 and ship_small's at s = 2.0 worse than the
+    cell centres); and in a triangular keel (keel width < one cell) the lowest piece of each row
     of the layers one cell wide is turned parallel to a side line (alternately the left and the
     right one; its longest plan edge along y, lowest) and wedged into the apex: a flat plate
     a wide cannot reach closer than a / (2 s) to the apex of side slope s (steep box scene:

@@ -410,7 +410,7 @@ def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_por
 def test_mould_placement_is_inside_the_walls_and_overlap_free():
     """The mould's start: every piece of the draw placed (the solid volume of the profile),
     every vertex inside the level ice, the mould's side walls (the engine's planes: a quarter
-    rubble thickness outside the target's side lines here, s = 1.8 <= 2) and the keel bottom,
+    rubble thickness outside the target's side lines here, s = 1.8 <= 1.9) and the keel bottom,
     no two pieces touching (the engine's exact overlap volumes all zero at t = 0), spread over
     the whole profile (pieces in its top and bottom fifth and on both sides of the centre
     line), and the apex's turned pieces among them."""
