@@ -49,6 +49,7 @@ def acceptance_scene(profile: str, method: str | None = None):
 
 def _profile_scene(profile: str):
     from scenes import scene_path
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import load_scene
     if profile == "triangle":
         scene = load_scene(scene_path("ship_ridge.toml"))

@@ -30,6 +30,7 @@ def main(argv=None):
 
     from dem_core.contact_law import contact_length, contact_stiffness
     from dem_core.ridgefile import load_ridge
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import load_scene
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

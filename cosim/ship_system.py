@@ -22,8 +22,8 @@ import math
 
 from dataclasses import dataclass
 
-from dem_core.effects import EFFECTS
-from models.system import HELD_WITHOUT_HYDROSTATICS, System
+import models.ship_scene  # noqa: F401 (registers the [ship] sections with the scene loader)
+from models.system import EFFECT_COMPONENTS, HELD_WITHOUT_HYDROSTATICS, System
 
 __all__ = ["COMPONENT_PATHS", "ShipSystem", "component_parameters", "describe_ship_system",
            "monolithic_system", "propeller_rate", "ridge_motion", "scene_table_file",
@@ -45,11 +45,11 @@ FORCE_ELEMENTS = ("hydrostatics", "level_ice", "open_water", "propeller", "ridge
 
 def ship_effects(scene) -> set[str]:
     """The ship-system effects (``models.system.SHIP_EFFECTS``, component instance names) a
-    scene's effects call for, by the registry :data:`dem_core.effects.EFFECTS`; none for a scene
+    scene's effects call for, by :data:`models.system.EFFECT_COMPONENTS`; none for a scene
     that is not a ship scene (a punch scene's gravity or level ice builds no ship component)."""
     if scene.kind != "ship":
         return set()
-    return {component for e in scene.effects for component in EFFECTS[e].ship}
+    return {component for e in scene.effects for component in EFFECT_COMPONENTS.get(e, ())}
 
 
 def scene_table_file(scene) -> str:

@@ -414,7 +414,8 @@ def check_ridge_for_scene(scene, ridge: RidgeData, where) -> None:
     another ridge than ``scene``'s (:data:`RIDGE_DEFINING_FIELDS` differ; a file without the
     scene settings in its metadata is not compared), or when its pieces lie nowhere near the
     structure's path: the punch's footprint (axis +- radius) outside the pieces' horizontal
-    extent, or a ship whose path (its y +- half beam) misses the ridge's y extent."""
+    extent, or a structure's path across the ridge (a ship's y +- half beam: the ``ridge_path``
+    of the scene's part, :class:`dem_core.scene.ScenePart`) missing the ridge's y extent."""
     import json
     stored = ridge.metadata.get("scene_settings")
     built_for = ridge.metadata.get("scene", "?")
@@ -446,11 +447,10 @@ def check_ridge_for_scene(scene, ridge: RidgeData, where) -> None:
                 f"{where}: ridge file of scene {built_for!r} is nowhere near the punch of scene "
                 f"{scene.name!r}: {extent}, the punch axis is at x = {x:.4g} m, y = {y:.4g} m "
                 f"(radius {half:.4g} m); refused (pass --force to use it anyway)")
-    if scene.ship is not None:
-        y = scene.ship.initial_position[1]
-        half = 0.5 * scene.ship.beam
+    crossing = getattr(scene.part, "ridge_path", None)   # a structure declared above the engine
+    if crossing is not None:
+        y, half, what, words = crossing()
         if y + half < lo[1] or y - half > hi[1]:
             raise RidgeMismatchError(
-                f"{where}: ridge file of scene {built_for!r} is nowhere near the path of the "
-                f"ship of scene {scene.name!r}: {extent}, the ship sails along y = {y:.4g} m "
-                f"(half beam {half:.4g} m); refused (pass --force to use it anyway)")
+                f"{where}: ridge file of scene {built_for!r} is nowhere near {what} of scene "
+                f"{scene.name!r}: {extent}, {words}; refused (pass --force to use it anyway)")

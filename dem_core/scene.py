@@ -2,11 +2,15 @@
 
 A scene file has the sections ``[scene]``, ``[water]``, ``[ridge]``, ``[creation]``, ``[punch]``
 (punch scenes only), ``[ship]`` and ``[ship.propeller]`` (ship scenes only) and ``[output]``.
-Every accepted key is declared once, as a field of its section's dataclass below (name, type,
-SI unit, allowed range with its physical range, default, description; the vocabulary:
-:mod:`dem_core.scene_fields`). :data:`SCENE_FIELDS` collects those declarations; they drive both
-validation in :func:`load_scene` and the reference text of :func:`fields_markdown` (``python -m
-dem_core.scene`` prints it). A new key is one line in its section. Keel geometry and the piece
+Every accepted key is declared once, as a field of its section's dataclass (name, type, SI unit,
+allowed range with its physical range, default, description; the vocabulary:
+:mod:`dem_core.scene_fields`): the engine's sections below, the ship's in :mod:`models.ship_scene`,
+which registers them here on import (:func:`register_scene_part`: the engine knows the scene
+kinds, not what a ship is; a ship scene loaded without them is refused, naming the module).
+:data:`SCENE_FIELDS` collects those declarations; they drive both validation in
+:func:`load_scene` (the one loader of scene files) and the reference text of
+:func:`fields_markdown` (``python -m models.ship_scene`` prints it, ship sections included). A
+new key is one line in its section. Keel geometry and the piece
 counts: :mod:`dem_core.keel` (offered here as methods).
 
 Validation is strict: an unknown section or key, a wrong type, a non-finite number, a value out of
@@ -57,17 +61,17 @@ __all__ = ["scene_toml",
     "CreationParams",
     "FieldSpec",
     "OutputParams",
-    "PropellerParams",
     "PunchParams",
     "RidgeParams",
     "Scene",
     "SceneError",
     "SceneInfo",
-    "ShipParams",
+    "ScenePart",
     "WaterParams",
     "fields_markdown",
     "load_scene",
     "parse_scene",
+    "register_scene_part",
 ]
 
 
@@ -322,146 +326,6 @@ class PunchParams:
         optional=True, physical=(1e-3, 1e6))
 
 
-@section("ship.propeller")
-class PropellerParams:
-    count: int = integer("-", 1, "number of propellers", low=1, high=8)
-    diameter: float = real("m", REQUIRED, "propeller diameter D", **POS, physical=(1e-3, 100.0))
-    pitch_ratio: float = real("-", REQUIRED, "pitch ratio P/D (B-series 0.5-1.4)", low=0.5,
-        high=1.4)
-    area_ratio: float = real("-", REQUIRED, "expanded blade area ratio Ae/A0 (B-series 0.3-1.05)",
-        low=0.3, high=1.05)
-    blade_count: int = integer("-", REQUIRED, "number of blades Z (B-series 2-7)", low=2, high=7)
-    wake_fraction: float = real("-", REQUIRED, "Taylor wake fraction w", low=0.0, high=1.0,
-        high_open=True)
-    thrust_deduction: float = real("-", REQUIRED, "thrust deduction t", low=0.0, high=1.0,
-        high_open=True)
-    rate: float | None = real("1/s", None,
-        "fixed rotation rate n; give exactly one of rate / self_propulsion_speed", **POS,
-        optional=True, physical=(1e-3, 1000.0))
-    self_propulsion_speed: float | None = real("m/s", None,
-        "choose n so that T(1-t) = level-ice resistance at this speed", **POS, optional=True,
-        physical=(1e-3, 100.0))
-    curve: Path | None = filepath(None,
-        "CSV of J, KT, KQ replacing the B-series polynomials (not set: B-series)", optional=True)
-
-
-#: mesh hull units (metres per unit) and axis names (ship.hull_units, hull_*_axis)
-MESH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
-MESH_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
-
-
-@section("ship")
-class ShipParams:
-    """Table 9, SPEC §2 "Ship"."""
-
-    subpart_count: int | None = integer("-", None,
-        "number of convex hull subparts: the parametric hull has 5 (stern to bow), a folder "
-        "as many as its parts file lists (a different count is refused); a mesh hull is "
-        "decomposed into at most this many (not set: as many as the hull has, or as "
-        "ship.hull_concavity gives)", low=1, high=1000, optional=True)
-    kg: float = real("m", REQUIRED, "height of the CG above the keel", **POS,
-        physical=(1e-3, 100.0))
-    waterline_length: float = real("m", REQUIRED, "waterline length L_wl", **POS,
-        physical=(1e-2, 1000.0))
-    beam: float = real("m", REQUIRED, "beam B", **POS, physical=(1e-2, 200.0))
-    hull_depth: float = real("m", REQUIRED,
-        "hull depth (Table 9 lists it as 'draft'; SPEC §2: it is the depth)", **POS,
-        physical=(1e-2, 100.0))
-    mass: float = real("kg", REQUIRED, "ship mass", **POS, physical=(1e-3, 1e10))
-    surge_added_mass_fraction: float = real("-", 0.05, "surge added mass / mass (assumed)",
-        **NONNEG, physical=(0.0, 10.0))
-    pitch_gyration_radius: float | None = real("m", None,
-        "pitch radius of gyration (not set: 0.25 * waterline_length)", **POS, optional=True,
-        physical=(1e-3, 1000.0))
-    roll_gyration_radius: float | None = real("m", None,
-        "roll radius of gyration; the ship's roll is held (the rigid body has surge, heave and "
-        "pitch), so a value is refused as having no effect (not set)", **POS, optional=True,
-        physical=(1e-3, 1000.0))
-    hull: str | Path = filepath("default",
-        '"default" = parametric icebreaking hull, a folder of convex-subpart OBJ files with '
-        'hull_parts.txt, or one closed mesh file (STL, OBJ, PLY, OFF, GLB: any trimesh reads; '
-        'decomposed into convex parts for contact, its hydrostatics from the mesh itself)')
-    hull_units: str | None = choice(None,
-        "mesh hull: length unit of the mesh file's coordinates (not set: m)",
-        tuple(MESH_UNITS), optional=True, added_later=True)
-    hull_forward_axis: str | None = choice(None,
-        "mesh hull: the mesh axis pointing to the bow, the ship's +x (not set: +x)",
-        MESH_AXES, optional=True, added_later=True)
-    hull_up_axis: str | None = choice(None,
-        "mesh hull: the mesh axis pointing up, the ship's +z (not set: +z)", MESH_AXES,
-        optional=True, added_later=True)
-    hull_cg: tuple[float, float, float] | None = vec3("mesh unit", None,
-        "mesh hull: the ship's CG in the mesh's own coordinates (not set: above the centre of "
-        "buoyancy below ship.hull_waterline, ship.kg above the keel)", optional=True,
-        physical=(-1e7, 1e7), added_later=True)
-    hull_waterline: float | None = real("mesh unit", None,
-        "mesh hull: height of the design waterline in the mesh's coordinates, along "
-        "hull_up_axis (sets the CG's x and y when hull_cg is not set; reported)",
-        optional=True, physical=(-1e7, 1e7), added_later=True)
-    hull_concavity: float | None = real("-", None,
-        "mesh hull: concavity threshold of the convex decomposition (CoACD), relative to the "
-        "mesh's size; smaller = more, closer parts (not set: 0.05)", low=0.01, high=1.0,
-        optional=True, added_later=True)
-    stem_angle_deg: float = real("deg", 30.0,
-        "parametric hull: stem angle phi to the waterline (assumed)", low=5.0, high=90.0)
-    entrance_angle_deg: float = real("deg", 30.0,
-        "parametric hull: half waterline entrance angle alpha (assumed)", low=5.0, high=90.0)
-    friction_coefficient: float = real("-", REQUIRED, "hull-ice friction", **NONNEG,
-        physical=(0.0, 10.0))
-    young_modulus: float = real("Pa", REQUIRED, "hull Young's modulus", **POS,
-        physical=(10.0, 1e12))
-    initial_position: tuple[float, float, float] = vec3("m", REQUIRED,
-        "initial CG position [x, y, z]", physical=(-1e5, 1e5))
-    initial_velocity: tuple[float, float, float] = vec3("m/s", REQUIRED,
-        "initial CG velocity [vx, vy, vz]", physical=(-100.0, 100.0))
-    level_ice_model: str = choice("fitted",
-        "level-ice resistance: fitted line R = a v + b (eq. 19), or full Lindqvist",
-        ("fitted", "lindqvist"))
-    level_ice_slope: float = real("N s/m", 264.32, "fitted level-ice resistance slope a", **NONNEG,
-        physical=(0.0, 1e12))
-    level_ice_offset: float = real("N", 140.6, "fitted level-ice resistance offset b", **NONNEG,
-        physical=(0.0, 1e12))
-    level_ice_young_modulus: float = real("Pa", 50e6,
-        "Young's modulus of the level-ice plate in the Lindqvist bending term (Table 10's "
-        "90.9 kPa is the DEM contact modulus; assumed)",
-        **POS, physical=(1e3, 1e12))
-    open_water_form_factor: float = real("-", 0.1,
-        "form factor k of R = 1/2 rho S v^2 (1 + k) C_F (assumed)", low=0.0, high=2.0)
-    open_water_curve: Path | None = filepath(None,
-        "CSV of v [m/s], R [N] replacing the ITTC-1957 estimate (not set: ITTC)", optional=True)
-    hydrostatic_draft_points: int = integer("-", 29,
-        "hydrostatic table: CG heights (drafts) sampled over initial z +- "
-        "hydrostatic_heave_range; between nodes a cubic spline, outside them exact clipping",
-        low=2, high=1000)
-    hydrostatic_pitch_points: int = integer("-", 33,
-        "hydrostatic table: pitch samples (1: pitch 0 only, other pitches clipped exactly)",
-        low=1, high=1000)
-    hydrostatic_pitch_range_deg: float = real("deg", 8.0,
-        "hydrostatic table: pitch in [-range, range] (0 with 1 pitch point)", low=0.0,
-        high=45.0)
-    hydrostatic_roll_points: int = integer("-", 21,
-        "hydrostatic table: roll samples (1: roll 0 only)", low=1, high=1000)
-    hydrostatic_roll_range_deg: float = real("deg", 10.0,
-        "hydrostatic table: roll in [-range, range] (0 with 1 roll point)", low=0.0, high=45.0)
-    hydrostatic_heave_range: float = real("m", 0.28,
-        "hydrostatic table: CG heights in [initial z - range, initial z + range] (the ends "
-        "rounded to 1e-12 m)", **POS, physical=(1e-4, 1000.0), added_later=True)
-    region_bounds: tuple[float, float, float] = vec3("-", (0.2, 0.6, 0.8),
-        "where the ridge pushes (ridge ship --loads/--maps): the hull's regions stern | "
-        "parallel midbody | shoulders | bow meet at these fractions of the waterline length, "
-        "from the waterline's aft end (increasing, in (0, 1))", physical=(0.0, 1.0),
-        added_later=True)
-    region_bottom_angle_deg: float = real("deg", 45.0,
-        "where the ridge pushes: a contact whose normal is within this angle of the hull's "
-        "vertical axis counts to the bottom of its region, otherwise to the side", low=0.0,
-        high=90.0, added_later=True)
-    end_clearance: float = real("m", 0.5,
-        "run ends when the ship's minimum x is this far past the ridge (§4.3)", **NONNEG,
-        physical=(0.0, 1e4))
-    max_time: float = real("s", 60.0, "hard limit of simulated time", **POS, physical=(1e-3, 1e6))
-    propeller: PropellerParams      # the [ship.propeller] section (not a key of [ship])
-
-
 @section("output")
 class OutputParams:
     vtk_every: int = integer("steps", 0, "write a VTK frame every N steps (0 = none)", low=0,
@@ -469,28 +333,98 @@ class OutputParams:
     csv_every: int = integer("steps", 10, "write a CSV row every N steps", low=1, high=2**31 - 1)
 
 
-#: every section's declarations, in reference order
-SECTION_CLASSES = (SceneInfo, WaterParams, RidgeParams, CreationParams, PunchParams, ShipParams,
-                   PropellerParams, OutputParams)
-SECTIONS = tuple(cls.SECTION for cls in SECTION_CLASSES)
-#: the accepted keys (FieldSpec: name, type, SI unit, allowed range, default, description),
-#: generated from the declarations above; order = order in the generated reference
-SCENE_FIELDS: tuple[FieldSpec, ...] = tuple(spec for cls in SECTION_CLASSES for spec in cls.FIELDS)
-#: path -> declared physical range (low, high) (a view of the declarations)
-PHYSICAL_RANGES = {spec.path: spec.physical for spec in SCENE_FIELDS
-                   if spec.physical is not None}
-_unbounded = [spec.path for spec in SCENE_FIELDS
-              if spec.kind in ("float", "int", "vec3") and spec.high is None]
-assert not _unbounded, f"scene fields without an upper bound: {_unbounded}"
+# --------------------------------------------------------------------------------------------
+# Scene parts declared above the engine (issue 30): the engine knows the scene kinds, not what
+# a structure other than the punch is made of. The layer that models a kind's structure
+# declares its sections with the same vocabulary (dem_core.scene_fields) and registers them
+# here on import (the ship: models.ship_scene, [ship] and [ship.propeller]); this loader stays
+# the one loader of scene files. A scene of a kind whose part is not registered is refused.
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScenePart:
+    """The part of a scene of one kind declared above the engine.
 
-_SECTION_KINDS = {"punch": ("punch",), "ship": ("ship",), "ship.propeller": ("ship",)}
-_FIELDS_BY_SECTION: dict[str, dict[str, FieldSpec]] = {
-    cls.SECTION: {spec.name: spec for spec in cls.FIELDS} for cls in SECTION_CLASSES}
+    ``kind``: the scene kind that has it (and requires it); the part is the :class:`Scene`
+    field of that name. ``sections``: its section classes (:func:`dem_core.scene_fields.section`)
+    in reference order, every one required; a dotted one (``ship.propeller``) is written as a
+    table nested in its parent. ``build(tables, info, base_dir)``: the part from its sections'
+    TOML tables (by section name) and the checked ``[scene]`` values, SceneError for a bad one.
+    The part may have a method ``ridge_path()``, returning ``(y, half_width, what, words)``:
+    where the structure crosses the ridge (:func:`dem_core.ridgefile.check_ridge_for_scene`)."""
+
+    kind: str
+    sections: tuple
+    build: object
+
+
+_CORE_HEAD = (SceneInfo, WaterParams, RidgeParams, CreationParams, PunchParams)
+_CORE_TAIL = (OutputParams,)
+#: the kinds whose structure the engine declares itself (punch: [punch]; ridge: none)
+_CORE_KINDS = ("ridge", "punch")
+#: kind -> its registered ScenePart
+_PARTS: dict[str, ScenePart] = {}
+
+
+def _collect() -> None:
+    """(Re)build the views of the declarations below, registered parts included."""
+    global SECTION_CLASSES, SECTIONS, SCENE_FIELDS, PHYSICAL_RANGES, _SECTION_KINDS
+    global _FIELDS_BY_SECTION
+    parts = tuple(cls for part in _PARTS.values() for cls in part.sections)
+    SECTION_CLASSES = _CORE_HEAD + parts + _CORE_TAIL
+    SECTIONS = tuple(cls.SECTION for cls in SECTION_CLASSES)
+    SCENE_FIELDS = tuple(spec for cls in SECTION_CLASSES for spec in cls.FIELDS)
+    PHYSICAL_RANGES = {spec.path: spec.physical for spec in SCENE_FIELDS
+                       if spec.physical is not None}
+    unbounded = [spec.path for spec in SCENE_FIELDS
+                 if spec.kind in ("float", "int", "vec3") and spec.high is None]
+    assert not unbounded, f"scene fields without an upper bound: {unbounded}"
+    _SECTION_KINDS = {"punch": ("punch",)}
+    _SECTION_KINDS.update({cls.SECTION: (part.kind,) for part in _PARTS.values()
+                           for cls in part.sections})
+    _FIELDS_BY_SECTION = {cls.SECTION: {spec.name: spec for spec in cls.FIELDS}
+                          for cls in SECTION_CLASSES}
+
+
+def register_scene_part(part: ScenePart) -> None:
+    """Declare the sections of ``part.kind``'s scenes (again: replaced). Called on import by
+    the layer that models that structure (the ship: :mod:`models.ship_scene`). Names read as
+    ``dem_core.scene.SCENE_FIELDS`` (etc.) include the part from then on."""
+    if part.kind in _CORE_KINDS or part.kind not in SCENE_KINDS:
+        raise ValueError(f"register_scene_part: {part.kind!r} is not a scene kind declared "
+                         f"above the engine (those: "
+                         f"{', '.join(k for k in SCENE_KINDS if k not in _CORE_KINDS)})")
+    core = {cls.SECTION for cls in _CORE_HEAD + _CORE_TAIL}
+    clash = [cls.SECTION for cls in part.sections if cls.SECTION in core]
+    if clash:
+        raise ValueError(f"register_scene_part: sections {clash} are the engine's")
+    _PARTS[part.kind] = part
+    _collect()
+
+
+def _unregistered(kind: str) -> SceneError:
+    return SceneError(f"scene.kind = {kind!r}: its sections are not declared here; the layer "
+                      f"that models the structure declares them and registers them on import "
+                      f"(dem_core.scene.register_scene_part; for ships: import models.ship_scene "
+                      f"before loading the scene)")
+
+
+#: every section's declarations, in reference order (SECTION_CLASSES, SECTIONS), the accepted
+#: keys (SCENE_FIELDS: FieldSpec: name, type, SI unit, allowed range, default, description;
+#: order = order in the generated reference), path -> declared physical range
+#: (PHYSICAL_RANGES): views of the declarations, registered parts included
+SECTION_CLASSES: tuple = ()
+SECTIONS: tuple = ()
+SCENE_FIELDS: tuple[FieldSpec, ...] = ()
+PHYSICAL_RANGES: dict = {}
+_SECTION_KINDS: dict = {}
+_FIELDS_BY_SECTION: dict[str, dict[str, FieldSpec]] = {}
+_collect()
 
 
 @dataclass(frozen=True)
 class Scene:
-    """A validated scene. ``punch`` is set for punch scenes only, ``ship`` for ship scenes only."""
+    """A validated scene. ``punch`` is set for punch scenes only, ``ship`` for ship scenes only
+    (the part a layer above the engine declares: :class:`ScenePart`, :mod:`models.ship_scene`)."""
 
     scene: SceneInfo
     water: WaterParams
@@ -498,13 +432,19 @@ class Scene:
     creation: CreationParams
     output: OutputParams
     punch: PunchParams | None = None
-    ship: ShipParams | None = None
+    ship: object | None = None
     # the file the scene was read from: not part of its content (equality, fingerprints)
     source: Path | None = dataclasses.field(default=None, compare=False)
 
     @property
     def name(self) -> str:
         return self.scene.name
+
+    @property
+    def part(self):
+        """The scene's part declared above the engine (:class:`ScenePart`: ``self.ship`` of a
+        ship scene), None for a kind the engine declares itself (ridge, punch)."""
+        return getattr(self, self.kind) if self.kind in _PARTS else None
 
     @property
     def kind(self) -> str:
@@ -567,13 +507,17 @@ def parse_scene(data: dict, base_dir: Path | None = None, source: Path | None = 
     if not isinstance(data, dict):
         raise SceneError("scene must be a TOML table")
     tables = dict(data)
-    ship_table = tables.get("ship")
-    if isinstance(ship_table, dict) and "propeller" in ship_table:
-        ship_table = dict(ship_table)
-        tables["ship.propeller"] = ship_table.pop("propeller")
-        tables["ship"] = ship_table
+    for section in SECTIONS:     # a nested section ([ship.propeller]) as its own table
+        parent, _, child = section.rpartition(".")
+        parent_table = tables.get(parent)
+        if parent and isinstance(parent_table, dict) and child in parent_table:
+            parent_table = dict(parent_table)
+            tables[section] = parent_table.pop(child)
+            tables[parent] = parent_table
     for section, table in tables.items():
         if section not in SECTIONS:
+            if section in SCENE_KINDS and section not in _CORE_KINDS:
+                raise _unregistered(section)
             raise SceneError(f"[{section}]: unknown section; a scene has the sections "
                              + ", ".join(f"[{s}]" for s in SECTIONS))
         if not isinstance(table, dict):
@@ -582,6 +526,8 @@ def parse_scene(data: dict, base_dir: Path | None = None, source: Path | None = 
         raise SceneError("[scene]: missing section (needs at least name, kind and effects)")
     info = _section_values("scene", tables["scene"], base_dir)
     kind = info["kind"]
+    if kind not in _CORE_KINDS and kind not in _PARTS:
+        raise _unregistered(kind)
     for effect in info["effects"]:
         if kind not in EFFECTS[effect][1]:
             raise _fail(_spec("scene.effects"), f"effect {effect!r} does not apply to "
@@ -593,40 +539,27 @@ def parse_scene(data: dict, base_dir: Path | None = None, source: Path | None = 
         raise SceneError("[ridge]: missing section (every scene needs its ridge)")
     if kind == "punch" and "punch" not in tables:
         raise SceneError("[punch]: missing section (required for scene.kind = 'punch')")
-    if kind == "ship" and "ship" not in tables:
-        raise SceneError("[ship]: missing section (required for scene.kind = 'ship')")
-    if kind == "ship" and "ship.propeller" not in tables:
-        raise SceneError("[ship.propeller]: missing section (required for scene.kind = 'ship')")
+    part = _PARTS.get(kind)
+    for cls in part.sections if part else ():
+        if cls.SECTION not in tables:
+            raise SceneError(f"[{cls.SECTION}]: missing section (required for scene.kind = "
+                             f"{kind!r})")
 
     water = WaterParams(**_section_values("water", tables.get("water", {}), base_dir))
     ridge = RidgeParams(**_section_values("ridge", tables["ridge"], base_dir))
     _check_ridge(ridge, water)
     creation = CreationParams(**_section_values("creation", tables.get("creation", {}), base_dir))
     output = OutputParams(**_section_values("output", tables.get("output", {}), base_dir))
-    punch = ship = None
+    punch = None
     if kind == "punch":
         punch = PunchParams(**_section_values("punch", tables["punch"], base_dir))
         _check_punch(punch, ridge)
-    if kind == "ship":
-        propeller = PropellerParams(**_section_values("ship.propeller", tables["ship.propeller"],
-                                                      base_dir))
-        given = [n for n in ("rate", "self_propulsion_speed") if getattr(propeller, n) is not None]
-        if len(given) != 1:
-            raise _fail(_spec("ship.propeller.rate"),
-                        "give exactly one of ship.propeller.rate and "
-                        f"ship.propeller.self_propulsion_speed (got {len(given)})")
-        ship = ShipParams(**_section_values("ship", tables["ship"], base_dir),
-                          propeller=propeller)
-        _check_ship(ship)
-        if ship.open_water_curve is not None and "open_water_resistance" not in info["effects"]:
-            raise _fail(_spec("ship.open_water_curve"), f"{str(ship.open_water_curve)!r} has no "
-                        "effect: scene.effects does not list open_water_resistance (add it, or "
-                        "remove the key)")
-        if ship.kg >= ship.hull_depth:
-            raise _fail(_spec("ship.kg"), f"{_fmt(ship.kg)} is not below ship.hull_depth = "
-                        f"{_fmt(ship.hull_depth)} m")
+    parts = {}
+    if part is not None:
+        parts[kind] = part.build({cls.SECTION: tables[cls.SECTION] for cls in part.sections},
+                                 info, base_dir)
     return Scene(scene=SceneInfo(**info), water=water, ridge=ridge, creation=creation,
-                 output=output, punch=punch, ship=ship, source=source)
+                 output=output, punch=punch, source=source, **parts)
 
 
 def _check_ridge(ridge: RidgeParams, water: WaterParams) -> None:
@@ -644,59 +577,6 @@ def _check_ridge(ridge: RidgeParams, water: WaterParams) -> None:
     if ridge.rubble_thickness >= ridge.keel_height:
         raise _fail(_spec("ridge.rubble_thickness"), f"{_fmt(ridge.rubble_thickness)} is not "
                     f"below ridge.keel_height = {_fmt(ridge.keel_height)} m")
-
-
-#: largest hydrostatic table (draft x pitch x roll nodes): 12 x the default 29 x 33 x 21
-MAX_HYDROSTATIC_NODES = 250_000
-
-
-def _check_ship(ship: ShipParams) -> None:
-    """What spans [ship] fields: the hull is a folder or a mesh file, the hydrostatic grid's
-    points and ranges agree and its size is bounded, no field that cannot act is given."""
-    if isinstance(ship.hull, Path) and not ship.hull.is_dir():
-        if not ship.hull.is_file():
-            raise _fail(_spec("ship.hull"), f"{str(ship.hull)!r} is neither a folder of convex "
-                        "parts nor a mesh file")
-        if ship.hull.name == "hull_parts.txt":
-            raise _fail(_spec("ship.hull"), f"{str(ship.hull)!r} is a parts file: give the "
-                        "folder that holds it")
-    if ship.roll_gyration_radius is not None:
-        raise _fail(_spec("ship.roll_gyration_radius"), f"{_fmt(ship.roll_gyration_radius)} has "
-                    "no effect: the ship's roll is held (models.rigid_body moves it in surge, "
-                    "heave and pitch); remove the key")
-    for axis in ("pitch", "roll"):
-        points = getattr(ship, f"hydrostatic_{axis}_points")
-        span = getattr(ship, f"hydrostatic_{axis}_range_deg")
-        if points > 1 and span == 0.0:
-            raise _fail(_spec(f"ship.hydrostatic_{axis}_range_deg"), f"0 with ship.hydrostatic_"
-                        f"{axis}_points = {points}: {points} nodes need a range > 0 (or give 1 "
-                        f"point: {axis} 0 only)")
-        if points == 1 and span > 0.0:
-            raise _fail(_spec(f"ship.hydrostatic_{axis}_range_deg"), f"{_fmt(span)} with "
-                        f"ship.hydrostatic_{axis}_points = 1: a single node holds {axis} 0 only, "
-                        f"so the range has no effect (give >= 2 points, or range 0)")
-    nodes = (ship.hydrostatic_draft_points * ship.hydrostatic_pitch_points
-             * ship.hydrostatic_roll_points)
-    if nodes > MAX_HYDROSTATIC_NODES:
-        raise SceneError(
-            f"ship.hydrostatic_draft_points x hydrostatic_pitch_points x hydrostatic_roll_points "
-            f"= {ship.hydrostatic_draft_points} x {ship.hydrostatic_pitch_points} x "
-            f"{ship.hydrostatic_roll_points} = {nodes:,} table nodes, limit "
-            f"{MAX_HYDROSTATIC_NODES:,} (each node clips the whole hull once); use fewer points")
-    bounds = ship.region_bounds
-    if not (0.0 < bounds[0] < bounds[1] < bounds[2] < 1.0):
-        raise _fail(_spec("ship.region_bounds"), f"{list(bounds)} must increase strictly "
-                    f"inside (0, 1): fractions of the waterline length from its aft end where "
-                    f"stern, parallel midbody, shoulders and bow meet (default [0.2, 0.6, 0.8])")
-    forward, up = ship.hull_forward_axis or "+x", ship.hull_up_axis or "+z"
-    if forward[1] == up[1]:
-        raise _fail(_spec("ship.hull_up_axis"), f"{up!r} is along ship.hull_forward_axis = "
-                    f"{forward!r}: the up axis must be at right angles to the forward axis")
-    mesh = isinstance(ship.hull, Path) and ship.hull.is_file()
-    if mesh and ship.hull_cg is None and ship.hull_waterline is None:
-        raise _fail(_spec("ship.hull_cg"), "not set, and ship.hull_waterline is not set either: "
-                    "a mesh hull needs its CG (hull_cg) or its design waterline (the CG is then "
-                    "put above the centre of buoyancy, ship.kg above the keel)")
 
 
 def _check_punch(punch: PunchParams, ridge: RidgeParams) -> None:
@@ -830,4 +710,5 @@ def scene_toml(data: dict, comment: str = "") -> str:
 
 
 if __name__ == "__main__":  # pragma: no cover
+    # the engine's sections only: `python -m models.ship_scene` prints them with the ship's
     print(fields_markdown())

@@ -61,6 +61,7 @@ class FieldSpec:
     choices: tuple = ()
     optional: bool = False  # default None = "not given" (meaning in the description)
     physical: tuple | None = None  # declared physical range (low, high), in the field's unit
+    folder: bool = False  # a "path" field that may also name a folder (else a regular file)
 
     @property
     def path(self) -> str:
@@ -161,9 +162,10 @@ def flag(default, description):
     return _declare("bool", "-", default, description)
 
 
-def filepath(default, description, *, optional=False):
-    """A file or folder (relative to the scene file), or ``"default"`` when that is the default."""
-    return _declare("path", "-", default, description, optional=optional)
+def filepath(default, description, *, optional=False, folder=False):
+    """A file (``folder``: or a folder) relative to the scene file, or ``"default"`` when that
+    is the default."""
+    return _declare("path", "-", default, description, optional=optional, folder=folder)
 
 
 def effect_list(description):
@@ -262,11 +264,6 @@ def _check_number(spec: FieldSpec, value) -> float:
     return value
 
 
-#: path fields that may name a folder (the hull: a folder of convex parts or a mesh file); every
-#: other path field names a regular file
-FOLDER_PATHS = frozenset({"ship.hull"})
-
-
 def convert(spec: FieldSpec, value, base_dir: Path | None):
     """The checked value of ``spec`` (SceneError otherwise)."""
     kind = spec.kind
@@ -323,7 +320,7 @@ def convert(spec: FieldSpec, value, base_dir: Path | None):
             raise fail(spec, f"{value!r}: {not_a_file(path)}") from None
         if not found:
             raise fail(spec, f"{value!r} does not exist (looked for {path})")
-        if not path.is_file() and not (path.is_dir() and spec.path in FOLDER_PATHS):
+        if not path.is_file() and not (path.is_dir() and spec.folder):
             # a folder, a FIFO (reading it blocks for ever), a device: named, not read
             raise fail(spec, f"{value!r} is {not_a_file(path)} (looked for {path})")
         return path.resolve()

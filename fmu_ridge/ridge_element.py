@@ -288,6 +288,7 @@ class RidgeForceElement(Component):
             scene, ridge, hull = self._objects
         else:
             from dem_core.ridgefile import load_ridge
+            import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
             from dem_core.scene import load_scene
             for name in ("scene_file", "ridge_file"):
                 if not self.p[name]:

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from dem_core.atomic import atomic_path
-from dem_core.scene import MESH_UNITS  # metres per mesh unit (ship.hull_units)
+from models.ship_scene import MESH_UNITS  # metres per mesh unit (ship.hull_units)
 from models.hull import Hull, HullPart, check_convex_closed
 
 __all__ = ["DEFAULT_CONCAVITY", "MeshError", "MESH_UNITS", "check_mesh", "decompose",

@@ -27,7 +27,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from dem_core.atomic import atomic_path
-from dem_core.effects import SHIP_COMPONENT_EFFECTS
+from dem_core.effects import EFFECTS
 from models.component import Component, Connector
 
 
@@ -207,8 +207,25 @@ def write_csv(results: dict[str, np.ndarray], path, columns: dict[str, str] | No
 
 
 # -- the ship system ---------------------------------------------------------------------------
-#: Effects the ship assembly understands: its component instances, as the effects registry
-#: (:data:`dem_core.effects.EFFECTS`) names them.
+#: scene effect (a name of the registry :data:`dem_core.effects.EFFECTS`) -> the ship-system
+#: component instances (of :func:`assemble_ship_system`) it calls for in a ship scene; an effect
+#: not listed (buoyancy, drag, damping, ...) builds no ship component (the DEM's only)
+EFFECT_COMPONENTS: dict[str, tuple[str, ...]] = {
+    "gravity": ("gravity",),
+    "ridge_contact": ("ridge",),
+    "level_ice": ("level_ice",),
+    "propeller": ("propeller",),
+    "hydrostatics": ("hydrostatics",),
+    "open_water_resistance": ("open_water",),
+}
+assert all(e in EFFECTS and "ship" in EFFECTS[e].kinds for e in EFFECT_COMPONENTS), \
+    "EFFECT_COMPONENTS names an effect the registry does not give ship scenes"
+#: ship-system component instance -> the scene effect that calls for it
+SHIP_COMPONENT_EFFECTS: dict[str, str] = {component: effect
+                                          for effect, components in EFFECT_COMPONENTS.items()
+                                          for component in components}
+#: Effects the ship assembly understands: its component instances, as
+#: :data:`EFFECT_COMPONENTS` names them.
 SHIP_EFFECTS = frozenset(SHIP_COMPONENT_EFFECTS)
 #: The rigid body's parameters without ``hydrostatics``: no buoyancy, so heave and pitch are held
 #: and gravity is off (surge only). The one statement of the rule: this assembly and the ship

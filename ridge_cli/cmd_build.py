@@ -162,6 +162,7 @@ def vtk_interval(args, scene) -> int:
 
 
 def load_scene_checked(path, kinds):
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import load_scene
     from ridge_cli.main import CliError
     scene = load_scene(path)

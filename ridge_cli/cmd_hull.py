@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
-#: the keys of dem_core.scene.MESH_UNITS (not imported here: `ridge --help` stays quick)
+#: the keys of models.ship_scene.MESH_UNITS (not imported here: `ridge --help` stays quick)
 UNITS = ("m", "cm", "mm", "in", "ft")
 
 

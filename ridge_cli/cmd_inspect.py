@@ -42,6 +42,7 @@ def add_parser(subparsers) -> None:
 
 def _settings_scene(settings):
     """The Scene stored in a ridge file's metadata (``scene_settings``), or None."""
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import SceneError, parse_scene
 
     def clean(value):

@@ -439,6 +439,7 @@ def run_study(scene_path, ridge, outdir, *, tolerance: float = 0.01, knobs=None,
     build_s) around each ridge a run builds (the workers report them through a queue).
     ``executor``: where the runs go (:mod:`studies.executors`; default a process pool of
     ``workers`` processes, the machine's cores by default)."""
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import load_scene
     scene_path = Path(scene_path).resolve()
     scene = load_scene(scene_path)

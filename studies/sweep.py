@@ -195,6 +195,7 @@ class Sweep:
 # Loading and validating a sweep file
 # --------------------------------------------------------------------------------------------
 def _scene_specs() -> dict:
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import SCENE_FIELDS
     return {spec.path: spec for spec in SCENE_FIELDS}
 
@@ -476,6 +477,7 @@ def _sweep_section(data: dict) -> dict:
 def _base_scene(sw: dict, kind: str, base_dir: Path):
     """(path, scene data, parsed scene) of sweep.base_scene, which must be a ``kind`` scene."""
     from dem_core.errors import expand_user
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import SceneError, parse_scene, read_scene_data
 
     base_text = _sweep_string(sw, "base_scene")
@@ -643,6 +645,7 @@ def _combinations(design: str, parameters: dict, axes: list, varied: tuple) -> l
 
 def _task_scene(scene_data: dict, params: dict, varied: tuple, readable: str, base: Path):
     """The parsed scene of one task, a scene error reported against its parameters."""
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import SceneError, parse_scene
     try:
         return parse_scene(copy.deepcopy(scene_data), base_dir=base.parent)
@@ -759,6 +762,7 @@ def _given_ridge(text: str, base_dir: Path, tasks, orientation) -> tuple:
     ridge of the tasks whose ridge input is the file's (its metadata: the scene settings it was
     built from and the orientation); SweepError when it is no task's."""
     from dem_core.ridgefile import RidgeFileError, load_ridge
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import parse_scene
     path = Path(_resolve_path_value(text, base_dir, "sweep.ridge_file"))
     if not path.is_file():

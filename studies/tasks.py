@@ -74,6 +74,7 @@ class SceneSource:
 
     def load(self):
         """The parsed, validated scene (:func:`dem_core.scene.parse_scene`)."""
+        import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
         from dem_core.scene import parse_scene
         return parse_scene(copy.deepcopy(self.data), base_dir=self.base_dir, source=self.source)
 

@@ -9,6 +9,8 @@ import tempfile
 
 import pytest
 
+import models.ship_scene  # noqa: F401 (the [ship] sections, registered with dem_core.scene)
+
 _CACHE_DIR = None
 if "RIDGE_CACHE_DIR" not in os.environ:
     _CACHE_DIR = tempfile.mkdtemp(prefix="ridge-test-cache-")

@@ -8,11 +8,12 @@ import pytest
 
 import dem_core.forces as fk
 from cosim.ship_system import ship_effects
-from dem_core.effects import DEM_EFFECTS, EFFECTS, SHIP_COMPONENT_EFFECTS
+from dem_core.effects import DEM_EFFECTS, EFFECTS
 from dem_core.scene import SceneError, load_scene
 from dem_core.simulation import Simulation, SimulationParameters
 from dem_core.world import WorldBuilder
-from models.system import SHIP_EFFECTS, assemble_ship_system
+from models.system import (EFFECT_COMPONENTS, SHIP_COMPONENT_EFFECTS, SHIP_EFFECTS,
+                           assemble_ship_system)
 from bodies import box, incline_sim
 
 G = 9.81
@@ -32,6 +33,8 @@ def test_every_consumer_reads_the_one_registry():
     assert simulation_module.KNOWN_EFFECTS == tuple(EFFECTS)
     assert simulation_module.DEM_EFFECTS == DEM_EFFECTS
     assert SHIP_EFFECTS == frozenset(SHIP_COMPONENT_EFFECTS)
+    # the ship layer's components are keyed by registry effects that apply to ship scenes
+    assert all("ship" in EFFECTS[e].kinds for e in EFFECT_COMPONENTS)
     for name, effect in EFFECTS.items():   # kernels the registry names exist in the engine
         for kernel in effect.dem:
             if not kernel.startswith("contact_law."):

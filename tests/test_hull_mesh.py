@@ -147,7 +147,7 @@ def test_self_intersections_of_closed_meshes():
 
 
 def test_cli_refuses_a_bad_mesh_and_writes_nothing(tmp_path, capsys):
-    from dem_core.scene import MESH_UNITS
+    from models.ship_scene import MESH_UNITS
     from ridge_cli.cmd_hull import UNITS
     from ridge_cli.main import main
     assert set(UNITS) == set(MESH_UNITS)

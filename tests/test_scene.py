@@ -326,3 +326,28 @@ def test_effects_query():
     assert scene.scene.has("gravity") and not scene.scene.has("propeller")
     with pytest.raises(ValueError, match="effect must be one of"):
         scene.scene.has("gravitation")
+
+
+def test_the_ship_sections_are_declared_above_the_engine_and_registered_with_its_loader():
+    """dem_core declares no ship section: models.ship_scene registers [ship] and
+    [ship.propeller] with the one scene loader on import; before that import a ship scene is
+    refused in one line naming the module, a punch scene loads (a fresh interpreter)."""
+    import subprocess
+
+    import dem_core.scene as scene_module
+    from models.ship_scene import PropellerParams, ShipParams
+    core = {cls.SECTION for cls in scene_module._CORE_HEAD + scene_module._CORE_TAIL}
+    assert not {s for s in core if s.startswith("ship")}
+    assert scene_module.SECTIONS[-3:] == ("ship", "ship.propeller", "output")
+    assert {ShipParams, PropellerParams} <= set(scene_module.SECTION_CLASSES)
+    assert "`hydrostatic_draft_points`" in fields_markdown()
+    code = ("import sys; from dem_core.scene import SceneError, load_scene\n"
+            "load_scene(sys.argv[1])\n"
+            "try:\n    load_scene(sys.argv[2])\nexcept SceneError as exc:\n    print(exc)\n"
+            "print(any(m.split('.')[0] == 'models' for m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code, str(scene_path("punch_small.toml")),
+                          str(scene_path("ship_small.toml"))], capture_output=True, text=True,
+                         check=True).stdout.splitlines()
+    assert out[-1] == "False"
+    assert "scene.kind = 'ship': its sections are not declared here" in out[0]
+    assert "import models.ship_scene" in out[0]
