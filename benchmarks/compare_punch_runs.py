@@ -89,7 +89,7 @@ def main(argv=None) -> int:
         print(_line(path.name, run, punch_errors(run, ref),
                     punch_errors(_smoothed(run, smooth), _smoothed(ref, smooth))))
     if args.plot:
-        from dem_core.punch import plot_punch_comparison
+        from ridge_plots.punch import plot_punch_comparison
         plot_punch_comparison(args.plot, {k: dict(depth=c["depth"], force_net=-c["resistance"])
                                           for k, c in curves.items()},
                               title="Punch runs against the reference (eq. 45 net force)")

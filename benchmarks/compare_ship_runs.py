@@ -6,7 +6,7 @@ REF and RUN are `ridge ship` CSVs. Per run, one line: the RMS of the surge-veloc
 over the common time span (RUN interpolated on REF's times) relative to REF's arrival speed (its
 first vx), the minimum speed and its time, the peak ridge force fx and its time, the
 time-weighted mean ridge fx from the first contact to the end, and when the run ended. REF gets
-the same figures first. --plot draws all curves in one figure (cosim.ship_run.plot_ship).
+the same figures first. --plot draws all curves in one figure (ridge_plots.ship.plot_ship).
 """
 from __future__ import annotations
 
@@ -45,7 +45,8 @@ def _line(name, f, rms=None):
 
 
 def main(argv=None) -> int:
-    from cosim.ship_run import plot_ship, read_ship_csv
+    from cosim.ship_run import read_ship_csv
+    from ridge_plots.ship import plot_ship
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("reference", type=Path)

@@ -28,7 +28,8 @@ SCENES = {"180 mm, 20 mm rubble": "punch_180.toml", "250 mm, 20 mm rubble": "pun
 
 
 def compare(csvs, output, labels=None):
-    from dem_core.punch import plot_punch_comparison, read_punch_csv
+    from dem_core.punch import read_punch_csv
+    from ridge_plots.punch import plot_punch_comparison
     labels = labels or [Path(c).stem for c in csvs]
     if len(labels) != len(csvs):
         raise SystemExit("--labels: give one label per CSV")

@@ -41,7 +41,7 @@ from .effects import EFFECTS as _EFFECT_REGISTRY
 from .keel import (POLYGON_AREA_FILL_MEASURED, RUBBLE_EDGES_BETA,  # noqa: F401 (re-exported)
                    RUBBLE_LENGTH_BETA, RUBBLE_WIDTH_BETA)
 from .scene_fields import (NONNEG, POS, REQUIRED, FieldSpec, SceneError, choice, effect_list,
-                           filepath, flag, integer, real, section, string, vec3)
+                           flag, integer, real, section, string)
 from .scene_fields import fail as _fail
 from .scene_fields import fmt as _fmt
 from .scene_fields import section_values as _values

@@ -60,13 +60,13 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from cosim.ship_run import (CSV_COLUMNS, part_names_of, plot_part_forces, plot_ship,
-                                run_ship, write_ship_csv)
+    from cosim.ship_run import CSV_COLUMNS, run_ship, write_ship_csv
     from cosim.ship_views import ViewOptions
     from dem_core.scene import load_scene
     from ridge_cli.cmd_ship import shipped_ridge
     from ridge_cli.main import CliError
     from ridge_cli.progress import SimulationProgress
+    from ridge_plots.ship import part_names_of, plot_part_forces, plot_ship
 
     outdir = args.outdir
     if outdir.exists() and not outdir.is_dir():

@@ -86,10 +86,11 @@ def scene_for_ridge(ridge, where, scene_path=None, force=False):
 def run(args: argparse.Namespace) -> int:
     import math
 
-    from dem_core.ridge_measure import format_profile_report, measure_ridge, plot_profile
+    from dem_core.ridge_measure import format_profile_report, measure_ridge
     from dem_core.ridgefile import load_ridge
     from ridge_cli.cmd_ship import check_output
     from ridge_cli.main import CliError
+    from ridge_plots.profile import plot_profile
 
     if args.cell is not None and not (math.isfinite(args.cell) and args.cell > 0):
         raise CliError(f"--cell: must be a length > 0 m, got {args.cell}")

@@ -62,13 +62,14 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from dem_core.punch import plot_punch, run_punch, write_punch_csv
+    from dem_core.punch import run_punch, write_punch_csv
     from dem_core.scene import with_engine_settings
     from dem_core.ridgefile import load_ridge
     from ridge_cli.cmd_build import build, summary, vtk_interval
     from ridge_cli.main import CliError
     from ridge_cli.outputs import Outputs
     from ridge_cli.progress import SimulationProgress
+    from ridge_plots.punch import plot_punch
 
     check_common(args)
     if args.output.suffix.lower() != ".csv":

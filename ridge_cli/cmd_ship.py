@@ -362,7 +362,8 @@ def _write_outputs(args, scene, result, coupling, end, staged, *, ssp) -> None:
     """The CSV, the plot and the SSP into their staged temporaries (``staged``); ``ssp``:
     (the master it is written for, the FMUs it holds, input extrapolation on)."""
     ssp_master, ssp_fmus, extrapolation = ssp
-    from cosim.ship_run import plot_ship, write_ship_csv
+    from cosim.ship_run import write_ship_csv
+    from ridge_plots.ship import plot_ship
     info = result.info
     comment = (f"ridge ship {scene.name} --mode {args.mode}"
                + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"

@@ -468,7 +468,7 @@ def test_ridge_file_for_another_scene_is_refused_unless_forced(ridge_file, tmp_p
 # ------------------------------------------------------------ 7. outputs commit together
 def test_failing_plot_leaves_no_csv_and_keeps_the_old_output(ridge_file, scene_file, tmp_path,
                                                             capsys, monkeypatch):
-    import dem_core.punch as punch
+    import ridge_plots.punch as punch
 
     def broken_plot(*args, **kwargs):
         raise OSError(28, "No space left on device")

@@ -1,6 +1,7 @@
 """The import contract: the packages form layers, each importing only the ones below it
-(``ridge_cli -> studies -> cosim -> fmu_ridge -> models -> dem_core``), and no modules import
-each other in a cycle, imports inside functions included (they hide the real graph but are
+(``ridge_cli -> studies -> cosim -> fmu_ridge -> models -> ridge_plots -> dem_core``; the
+figures, ridge_plots, just above the engine, so that every layer draws with them), and no
+modules import each other in a cycle, imports inside functions included (they hide the real graph but are
 edges all the same). Read from the source with ast, nothing imported."""
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: lowest first; a module may import its own layer and the ones before it
-LAYERS = ("dem_core", "models", "fmu_ridge", "cosim", "studies", "ridge_cli")
+LAYERS = ("dem_core", "ridge_plots", "models", "fmu_ridge", "cosim", "studies", "ridge_cli")
 #: data packages any layer may read (scene files, their paths)
 DATA_PACKAGES = ("scenes",)
 #: the cycles not yet folded (issue 30): each an import inside a function closing a loop;

@@ -141,7 +141,7 @@ def test_ship_part_and_region_forces_sum_to_the_total(ship_runs):
 def test_plot_adds_the_per_part_panel(ship_runs, tmp_path):
     import matplotlib.image as mpimg
 
-    from cosim.ship_run import plot_ship
+    from ridge_plots.ship import plot_ship
     on, off, _ = ship_runs
     with_parts = mpimg.imread(plot_ship(tmp_path / "on.png", {"on": on.columns}))
     plain = mpimg.imread(plot_ship(tmp_path / "off.png", {"off": off.columns}))

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from dem_core.punch import (CSV_COLUMNS, open_water_force, plot_punch, punch_prism,
-                            punch_schedule, read_punch_checkpoint, read_punch_csv, run_punch,
-                            write_punch_csv)
+from dem_core.punch import (CSV_COLUMNS, open_water_force, punch_prism, punch_schedule,
+                            read_punch_checkpoint, read_punch_csv, run_punch, write_punch_csv)
 from dem_core.ridge_builder import ridge_arrays
 from dem_core.ridgefile import RidgeData
+from ridge_plots.punch import plot_punch
 from dem_core.scene import load_scene
 from dem_core.world import WorldBuilder
 from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE

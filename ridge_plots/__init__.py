@@ -1,0 +1,26 @@
+"""The one home of the post-hoc figures (issue 30: "plots live in one place above the engine"):
+PNG/PDF/SVG files drawn with matplotlib from what a run returns or wrote, never during it.
+
+- :mod:`ridge_plots.punch`: a punch test's load and ridge resistance against depth, and
+  several runs compared (``ridge punch --plot``, benchmarks/punch_table8.py,
+  benchmarks/compare_punch_runs.py);
+- :mod:`ridge_plots.profile`: a built ridge's cross-section and plan view against its target
+  (``ridge inspect --plot``);
+- :mod:`ridge_plots.ship`: a ship run's surge velocity and ridge force, one or more runs, and
+  the ridge fx per hull part (``ridge ship --plot``, ``ridge demo``,
+  benchmarks/compare_ship_runs.py);
+- :mod:`ridge_plots.hull`: a hull's convex decomposition (``ridge hull``'s parts.png).
+
+Layer: just above the engine, below the ship models (``dem_core -> ridge_plots -> models ->
+fmu_ridge -> cosim -> studies -> ridge_cli``, tests/test_import_contract.py), so that every
+caller, models.hull_mesh's ``ridge hull`` outputs included, imports it downwards. It reads
+only dem_core (atomic writes, the keel outline) and takes the other layers' results by their
+attributes (a PunchResult, a ProfileMeasurement, a run's columns, a Hull). matplotlib is
+imported inside each function: importing a run module never loads it.
+
+What stays with its run: the run-time recorders, which draw while the simulation goes and
+belong to its loop and its options: ``cosim.ship_views`` (the ``--views``/``--animation``
+frames, taken every N steps from the live world and the hull pose) and ``models.hull_maps``'
+PNG writer (the hull load maps accumulated over the run's steps, written with its maps at the
+run's end). They are recordings of a run, not plots of its results.
+"""
