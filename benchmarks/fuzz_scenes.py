@@ -279,6 +279,7 @@ def shortened(data: dict, base_dir: Path, skip: str | None) -> dict:
 
 def cases_for(scene_path: Path):
     """(field path, mutation name, value) for every field of the scene's kind."""
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import SCENE_FIELDS
     with open(scene_path, "rb") as fh:
         data = tomllib.load(fh)
@@ -868,6 +869,7 @@ def typos(word: str, rng, n: int) -> set[str]:
 
 
 def field_cases(rng, n_typos: int):
+    import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
     from dem_core.scene import SCENE_FIELDS
     known = {}
     for spec in SCENE_FIELDS:
