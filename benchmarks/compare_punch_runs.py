@@ -1,5 +1,5 @@
 """Errors of punch runs against a reference run (the README's full-scale punch table, issue 14
-item 5), with the accuracy study's definitions (:func:`studies.accuracy.punch_errors`).
+item 5), with the accuracy study's definitions (:func:`ridge_studies.accuracy.punch_errors`).
 
     python benchmarks/compare_punch_runs.py REF RUN [RUN2 ...] --scene SCENE.toml \\
         [--ridge RIDGE.npz] [--plot FIG.png]
@@ -49,7 +49,7 @@ def _smoothed(curve: dict, window: float) -> dict:
 
 
 def _line(name, curve, errors=None, smoothed=None):
-    from studies.accuracy import punch_plateau
+    from ridge_studies.accuracy import punch_plateau
     d, r = curve["depth"], curve["resistance"]
     i = int(np.argmax(r))
     plateau = punch_plateau(d, r, curve["keel_depth"])
@@ -61,7 +61,7 @@ def _line(name, curve, errors=None, smoothed=None):
 
 
 def main(argv=None) -> int:
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("reference", type=Path, help="punch CSV or punch checkpoint (.npz)")
     parser.add_argument("runs", type=Path, nargs="+", help="punch CSVs or checkpoints")
@@ -75,10 +75,10 @@ def main(argv=None) -> int:
     keel = scene.ridge.keel_height
     if args.ridge is not None:
         from dem_core.punch import punch_schedule
-        from dem_core.ridgefile import load_ridge
+        from dem_core.io.ridgefile import load_ridge
         keel = punch_schedule(scene, load_ridge(args.ridge)).keel_depth
     smooth = scene.ridge.rubble_thickness if args.smooth is None else args.smooth
-    from studies.accuracy import punch_errors
+    from ridge_studies.accuracy import punch_errors
     ref = load_curve(args.reference, scene, keel)
     print(f"keel depth {keel:.4f} m, smoothing window {smooth:g} m")
     print(_line(f"{args.reference.name} (reference)", ref))

@@ -45,7 +45,7 @@ def _line(name, f, rms=None):
 
 
 def main(argv=None) -> int:
-    from cosim.ship_run import read_ship_csv
+    from ridge_cosim.ship_run import read_ship_csv
     from ridge_plots.ship import plot_ship
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -33,7 +33,7 @@ def ridge_cycle(fmu_path, scene, n=300):
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from dem_core.ridgefile import load_ridge
+    from dem_core.io.ridgefile import load_ridge
     from fmu_ridge.ridge_element import RidgeForceElement
     md = read_model_description(str(fmu_path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -88,8 +88,8 @@ def main(argv=None):
     parser.add_argument("--step", type=float, default=0.01, help="communication step, s")
     parser.add_argument("--time", type=float, default=0.5, help="simulated time, s")
     args = parser.parse_args(argv)
-    from cosim.ship_run import build_ship_fmus, run_ship
-    from dem_core.scene import load_scene
+    from ridge_cosim.ship_run import build_ship_fmus, run_ship
+    from dem_core.config.scene import load_scene
     scene = load_scene(args.scene)
     ridge = ROOT / "scenes" / "ridges" / f"{scene.name}.npz"
     with tempfile.TemporaryDirectory() as work:

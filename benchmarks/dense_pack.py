@@ -38,8 +38,8 @@ if __name__ == "__main__" and "--tuner" not in sys.argv:  # the figures are for 
 import numba as nb  # noqa: E402
 
 from dem_core import generate_rubble  # noqa: E402
-from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402
-from dem_core.world import WorldBuilder  # noqa: E402
+from dem_core.engine.simulation import Simulation, SimulationParameters  # noqa: E402
+from dem_core.engine.world import WorldBuilder  # noqa: E402
 
 THICKNESS = 0.02          # m
 ICE_DENSITY = 900.0       # kg/m^3, Table 8
@@ -140,7 +140,7 @@ def build(n, dry, seed, broadphase="grid", layer_gap=0.0, pack_depth=None):
 def time_broadphases(sim, repeats=10):
     """Wall time (ms) of one pair-list build on the current inflated AABBs, per method (the
     sweep and prune is warm: its order from the previous call is reused, as in a run)."""
-    from dem_core import broadphase as bp
+    from dem_core.engine import broadphase as bp
 
     aabb = sim._inflated
     passive = sim.world.kinematic
@@ -180,7 +180,7 @@ def main(argv=None):
                          "counts see the same pack and the same VM drift; reports each count's "
                          "median rate")
     ap.add_argument("--tuner", action="store_true",
-                    help="leave the thread count to the engine's tuner (dem_core.threads; "
+                    help="leave the thread count to the engine's tuner (dem_core.engine.threads; "
                          "needs NUMBA_NUM_THREADS unset) instead of 2 threads")
     ap.add_argument("--broadphase", choices=("grid", "sap"), default="grid",
                     help="broad-phase method used by the run (both are timed at the end)")

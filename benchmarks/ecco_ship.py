@@ -1,7 +1,7 @@
 """libcosim's ECCO adaptive step on the small ship–ridge scene, against the monolithic run.
 
 ECCO (Sadjina & Pedersen 2020) controls the step from the energy residual of power bonds; here
-one bond: ship surge velocity <-> ridge surge force (cosim.osp.run_ecco). Prints, per tolerance,
+one bond: ship surge velocity <-> ridge surge force (ridge_cosim.osp.run_ecco). Prints, per tolerance,
 the number of steps, the RMS surge-velocity difference to the monolithic run, the step sizes
 taken and the wall time, as JSON lines.
 
@@ -27,9 +27,9 @@ def main(argv=None):
     parser.add_argument("--step", type=float, default=0.01, help="initial step, s")
     parser.add_argument("--tolerance", type=float, nargs="+", default=[1e-3, 1e-4])
     args = parser.parse_args(argv)
-    from cosim.osp import run_ecco
-    from cosim.ship_run import SIGNALS, build_ship_fmus, run_ship
-    from dem_core.scene import load_scene
+    from ridge_cosim.osp import run_ecco
+    from ridge_cosim.ship_run import SIGNALS, build_ship_fmus, run_ship
+    from dem_core.config.scene import load_scene
     scene = load_scene(ROOT / "scenes" / "ship_small.toml")
     ridge = ROOT / "scenes" / "ridges" / "ship_small.npz"
     mono = run_ship(scene, ridge, mode="monolithic", max_time=args.time, output_every=1)

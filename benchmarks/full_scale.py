@@ -9,7 +9,7 @@ last step settled the listed pairs (boxes apart, a cached separating face, a sep
 where no face separates, touching: the exact intersection, apart after the full test), and the
 share of rubble bodies that moved less than ``--still`` m over the timed steps (candidates for
 sleeping) and whose speed stayed below ``--still-speed`` m/s. ``--sleep-speed V`` turns
-sleeping on (:mod:`dem_core.sleep`) and adds the share of pieces asleep at the end and the
+sleeping on (:mod:`dem_core.engine.sleep`) and adds the share of pieces asleep at the end and the
 narrow-phased share of the pair list; give it with ``--warmup`` steps enough for the ridge to
 fall asleep (the sleep window is 50 steps), and compare the ms per step with a run without.
 
@@ -49,7 +49,7 @@ def _ship_simulation(scene, ridge, advance):
 
 
 def _punch_simulation(scene, ridge, advance):
-    from dem_core.assembly import scene_simulation
+    from dem_core.config.assembly import scene_simulation
     from dem_core.punch import _punch_world, punch_schedule
     schedule = punch_schedule(scene, ridge)
     world, structure, _, _ = _punch_world(scene, ridge, schedule)
@@ -87,8 +87,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     import dataclasses
 
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import load_scene
     scene = load_scene(args.scene)
     if args.sleep_speed is not None:
         scene = dataclasses.replace(scene, ridge=dataclasses.replace(
@@ -102,7 +102,7 @@ def main(argv=None):
     sim = (_ship_simulation if scene.kind == "ship" else _punch_simulation)(
         scene, ridge, 0.0 if args.checkpoint is not None else args.advance)
     if args.checkpoint is not None:
-        from dem_core.checkpoint import read_checkpoint
+        from dem_core.io.checkpoint import read_checkpoint
         state, _ = read_checkpoint(args.checkpoint, "punch")
         sim.restore_state(state)
     if args.preroll > 0.0:

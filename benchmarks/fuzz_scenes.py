@@ -78,7 +78,7 @@ Figures (seed 33, scale 1, at dcaa917, 2 shared cores with other runs, nice -n 1
 
 ``--classes scene-fields`` (issue 19): for each shipped scene (scenes/*.toml), for every field
 the scene's kind accepts
-(dem_core.scene.SCENE_FIELDS, present in the file or not), each mutation of
+(dem_core.config.scene.SCENE_FIELDS, present in the file or not), each mutation of
 :data:`MUTATIONS` (NaN, +inf, -inf, 0, -1, 1e300, -1e300, 1e-300, a wrong type; strings and
 lists get a wrong type and an empty value) is written into a copy of the scene and run through
 the CLI in a worker subprocess:
@@ -244,7 +244,7 @@ def table_of(data: dict, section: str) -> dict:
 
 def shortened(data: dict, base_dir: Path, skip: str | None) -> dict:
     """The scene made quick to run (module docstring), leaving the field ``skip`` alone."""
-    from dem_core.scene import parse_scene
+    from dem_core.config.scene import parse_scene
     data = json.loads(json.dumps(data))
     kind = data["scene"]["kind"]
     for path in ("creation.max_time", "punch.max_time", "ship.max_time"):
@@ -280,7 +280,7 @@ def shortened(data: dict, base_dir: Path, skip: str | None) -> dict:
 def cases_for(scene_path: Path):
     """(field path, mutation name, value) for every field of the scene's kind."""
     import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
-    from dem_core.scene import SCENE_FIELDS
+    from dem_core.config.scene import SCENE_FIELDS
     with open(scene_path, "rb") as fh:
         data = tomllib.load(fh)
     kind = data["scene"]["kind"]
@@ -328,7 +328,7 @@ def check_csv(path: Path, kind: str) -> str | None:
 
 def check_ridge(path: Path) -> str | None:
     import numpy as np
-    from dem_core.ridgefile import load_ridge
+    from dem_core.io.ridgefile import load_ridge
     if not path.is_file():
         return f"{path.name} missing"
     ridge = load_ridge(path)          # refuses non-finite arrays
@@ -754,7 +754,7 @@ def crafted_ridge(folder: Path, change) -> Path:
     """scenes/ridges/ship_small.npz with its metadata changed by ``change(dict) -> str|dict``
     and the checksum recomputed (a crafted file, not a damaged one)."""
     import numpy as np
-    from dem_core.ridgefile import _checksum
+    from dem_core.io.ridgefile import _checksum
     with np.load(SHIP_RIDGE, allow_pickle=False) as npz:
         entries = {k: npz[k] for k in npz.files}
     meta = change(json.loads(str(entries["metadata"])))
@@ -870,7 +870,7 @@ def typos(word: str, rng, n: int) -> set[str]:
 
 def field_cases(rng, n_typos: int):
     import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
-    from dem_core.scene import SCENE_FIELDS
+    from dem_core.config.scene import SCENE_FIELDS
     known = {}
     for spec in SCENE_FIELDS:
         known.setdefault(spec.section, set()).add(spec.name)
@@ -1051,7 +1051,7 @@ def limit_cases(rng, n: int):
                  ("--allow-large", "> 100000")]
         yield Case("limits", f"sweep of {m} tasks ({form})", None, setup=setup)
         # workers and threads (limit 4 x cores), and nonsense counts
-        from dem_core.limits import MAX_WORKERS_PER_CORE, machine_cores
+        from dem_core.engine.limits import MAX_WORKERS_PER_CORE, machine_cores
         limit = MAX_WORKERS_PER_CORE * machine_cores()
         choice = rng.randrange(5)
         if choice == 0:

@@ -52,10 +52,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dem_core import generate_rubble, overlap  # noqa: E402
-from dem_core.errors import SimulationError  # noqa: E402
-from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402
-from dem_core.quaternion import quaternion_to_matrix  # noqa: E402
-from dem_core.world import WorldBuilder  # noqa: E402
+from dem_core.engine.errors import SimulationError  # noqa: E402
+from dem_core.engine.simulation import Simulation, SimulationParameters  # noqa: E402
+from dem_core.engine.quaternion import quaternion_to_matrix  # noqa: E402
+from dem_core.engine.world import WorldBuilder  # noqa: E402
 
 YOUNG = 9.09e4   # Table 8
 RHO = 900.0
@@ -249,7 +249,7 @@ def case_tiny_and_slivers(side=3.2):
                     f" x the median volume")
         check(finite(world), "non-finite state")
         return "a dry 7-layer column on tiny pieces held"
-    from dem_core.ridge_builder import warn_sliver
+    from dem_core.ridge.builder import warn_sliver
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         warn_sliver(sim)
@@ -313,7 +313,7 @@ def case_waterline():
 
 
 def _ship_scene(**ship):
-    from dem_core.scene import parse_scene
+    from dem_core.config.scene import parse_scene
     path = ROOT / "scenes" / "ship_small.toml"
     data = tomllib.loads(path.read_text())
     drop = ship.pop("drop", ())
@@ -323,7 +323,7 @@ def _ship_scene(**ship):
 
 
 def case_ramming_2ms():
-    from cosim.ship_run import run_ship
+    from ridge_cosim.ship_run import run_ship
     scene = _ship_scene(initial_velocity=[2.0, 0.0, 0.0])
     run = run_ship(scene, ROOT / "scenes" / "ridges" / "ship_small.npz", mode="monolithic",
                    max_time=1.0)
@@ -338,7 +338,7 @@ def case_ramming_2ms():
 
 
 def case_ship_stops():
-    from cosim.ship_run import run_ship
+    from ridge_cosim.ship_run import run_ship
     scene = _ship_scene(initial_velocity=[0.12, 0.0, 0.0], initial_position=[-2.22, 0.6, -0.12],
                         drop=("propeller",))
     run = run_ship(scene, ROOT / "scenes" / "ridges" / "ship_small.npz", mode="monolithic",

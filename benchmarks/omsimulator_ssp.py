@@ -15,8 +15,8 @@ builds), so this script builds it from its public source, then runs the written 
     python benchmarks/omsimulator_ssp.py run --omsimulator DIR/install/bin/OMSimulator \\
         [--runs 10] [--stop 1.0]
 
-``run`` builds the ship_small FMUs for a Jacobi master (``cosim.ship_run.build_ship_fmus``),
-writes the SSP (``cosim.osp.write_ssp``, as ``ridge ship --ssp`` does), computes the reference
+``run`` builds the ship_small FMUs for a Jacobi master (``ridge_cosim.ship_run.build_ship_fmus``),
+writes the SSP (``ridge_cosim.osp.write_ssp``, as ``ridge ship --ssp`` does), computes the reference
 curves with libcosim (``run_ship`` mode osp) and the fmpy Jacobi master (mode cosim), then runs
 ``OMSimulator ship.ssp --stopTime --stepSize --resultFile --tempDir`` (its FixedStepMaster
 ``oms-ma`` from the SSP's annotation) and prints per run: exit status, wall time, the largest
@@ -99,9 +99,9 @@ def _result_vx(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run(args) -> int:
-    from cosim.osp import write_ssp
-    from cosim.ship_run import build_ship_fmus, run_ship, ship_network
-    from dem_core.scene import load_scene
+    from ridge_cosim.osp import write_ssp
+    from ridge_cosim.ship_run import build_ship_fmus, run_ship, ship_network
+    from dem_core.config.scene import load_scene
 
     binary = Path(args.omsimulator).resolve()
     if not binary.is_file():

@@ -1,4 +1,4 @@
-"""Pairs per second of dem_core.overlap.overlap_batch_kernel on rubble-like prism pairs.
+"""Pairs per second of dem_core.engine.overlap.overlap_batch_kernel on rubble-like prism pairs.
 
 Usage: NUMBA_NUM_THREADS=2 python benchmarks/overlap_speed.py [--pairs N] [--repeat R]
 
@@ -16,9 +16,9 @@ import numba as nb
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from dem_core.geometry import pack_polyhedra, update_world_geometry
-from dem_core.overlap import (convex_overlap_kernel, make_batch_scratch, make_overlap_scratch,
-                              overlap_batch_kernel)
+from dem_core.engine.geometry import pack_polyhedra, update_world_geometry
+from dem_core.engine.overlap import (convex_overlap_kernel, make_batch_scratch, make_overlap_scratch,
+                                     overlap_batch_kernel)
 
 
 def rubble_prism(rng, n_edges, width=0.08, thickness=0.03):

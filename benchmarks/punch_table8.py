@@ -44,12 +44,12 @@ def compare(csvs, output, labels=None):
 
 def project(steps):
 
-    import scenes
+    import ridge_scenes
     from dem_core.punch import punch_schedule
-    from dem_core.assembly import rubble_world_builder, scene_simulation
-    from dem_core.ridge_profile import grid_placement
-    from dem_core.rubble import generate_rubble
-    from dem_core.scene import load_scene
+    from dem_core.config.assembly import rubble_world_builder, scene_simulation
+    from dem_core.ridge.profile import grid_placement
+    from dem_core.rubble.shapes import generate_rubble
+    from dem_core.config.scene import load_scene
 
     print("steps/s is measured on the initial grid, before the pieces touch: an upper bound. "
           "Packed ridges run ~10x slower (measured, punch_180_t50 on one thread: ~120 steps/s "
@@ -57,7 +57,7 @@ def project(steps):
     print(f"{'scene':22s} {'pieces':>7s} {'dt s':>9s} {'steps/s':>8s} {'build sim s':>11s} "
           f"{'build wall h':>12s} {'punch sim s':>11s} {'punch wall h':>12s}")
     for label, name in SCENES.items():
-        sc = load_scene(scenes.scene_path(name))
+        sc = load_scene(ridge_scenes.scene_path(name))
         n = sc.particle_count()
         kw = sc.rubble_kwargs()
         rubble = generate_rubble(n, kw.pop("thickness"), **kw)
@@ -85,13 +85,13 @@ def run_all(out: Path):
     """Build and punch every scene through the CLI; resumable: rerun the same command after a
     stop and it skips finished outputs, continues a build or punch from its checkpoint, builds a
     ridge once for the scenes that share it (punch_180 and punch_250: same ridge and seed)."""
-    import scenes
-    from dem_core.scene import load_scene
+    import ridge_scenes
+    from dem_core.config.scene import load_scene
     out.mkdir(parents=True, exist_ok=True)
     csvs = []
     ridges = {}
     for label, name in SCENES.items():
-        scene = scenes.scene_path(name)
+        scene = ridge_scenes.scene_path(name)
         sc = load_scene(scene)
         stem = Path(name).stem
         key = repr((sc.ridge, sc.creation, sc.seed))

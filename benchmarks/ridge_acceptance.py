@@ -4,7 +4,7 @@
         [--seeds 1,2,3] [--method mould|planes] [--jobs 2] [-o docs/ridge_acceptance]
 
 Builds each acceptance profile for each seed and measures the result from the pieces' vertices
-(:mod:`dem_core.ridge_measure`, not the builder's own statistics):
+(:mod:`dem_core.ridge.measure`, not the builder's own statistics):
 
 - ``triangle``: the Table 10 cross-section (scenes/ship_ridge.toml: 1.364 m wide, triangular
   keel 0.314 m deep, side slope s = 2.17 > mu = 1, 41.5 mm polygon rubble), 0.6 m long instead
@@ -48,9 +48,9 @@ def acceptance_scene(profile: str, method: str | None = None):
 
 
 def _profile_scene(profile: str):
-    from scenes import scene_path
+    from ridge_scenes import scene_path
     import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
     if profile == "triangle":
         scene = load_scene(scene_path("ship_ridge.toml"))
         ridge = dataclasses.replace(scene.ridge, length=SLICE_LENGTH)
@@ -64,8 +64,8 @@ def _profile_scene(profile: str):
 
 def build_and_measure(profile: str, seed: int, method: str | None = None):
     """(report, fraction map, wall s) of one build."""
-    from dem_core.ridge_builder import build_ridge
-    from dem_core.ridge_measure import measure_ridge
+    from dem_core.ridge.builder import build_ridge
+    from dem_core.ridge.measure import measure_ridge
     scene = acceptance_scene(profile, method)
     t0 = time.perf_counter()
     build = build_ridge(scene, seed=seed)
@@ -118,14 +118,14 @@ def _plot(path, results):
             ax.tick_params(labelsize=7)
     fig.suptitle("ice fraction (y-averaged) against the target outline (red)", fontsize=9)
     fig.tight_layout()
-    from dem_core.atomic import atomic_path
+    from dem_core.io.atomic import atomic_path
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
 
 
 def main(argv=None) -> int:
-    from dem_core.ridge_measure import format_profile_report
+    from dem_core.ridge.measure import format_profile_report
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--profiles", default=",".join(PROFILES))
     parser.add_argument("--seeds", default="1,2,3")
@@ -157,7 +157,7 @@ def main(argv=None) -> int:
                                         f"wall, reversal on {report['reversal_cause']}"),
                   flush=True)
     rows = [_row(p, s, results[(p, s)][0]) for p, s in tasks]
-    from dem_core.atomic import atomic_path
+    from dem_core.io.atomic import atomic_path
     with atomic_path(out / "acceptance.csv") as tmp:
         with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -90,15 +90,15 @@ def _views_inprocess_timing(scene_path: Path, max_time: float, out: Path, animat
                             block: int = 200) -> bool:
     """Views off vs on in one process: two monolithic systems of the same scene stepped in
     alternating blocks of DEM steps, the second observed by a recorder of --vtk, --views and
-    --animation at their defaults (as cosim.ship_run._run_monolithic does), its set-up and its
+    --animation at their defaults (as ridge_cosim.ship_run._run_monolithic does), its set-up and its
     drawing at the end counted to it; prints the ratios of the two in CPU time of this process
     (time.process_time: the other jobs on shared cores change it least) and in wall time, and
     whether the ship states are the same bits."""
-    from cosim.ship_run import _VIEW_STATE, _default_frame_steps, _recorder
-    from cosim.ship_system import monolithic_system
-    from cosim.ship_views import ViewOptions
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene
+    from ridge_cosim.ship_run import _VIEW_STATE, _default_frame_steps, _recorder
+    from ridge_cosim.ship_system import monolithic_system
+    from ridge_cosim.ship_views import ViewOptions
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import load_scene
     from fmu_ridge.ridge_element import RidgeForceElement
     from ridge_cli.cmd_ship import shipped_ridge
     scene = load_scene(scene_path)
@@ -157,7 +157,7 @@ def _run_wall(stderr: str) -> float:
 
 def _loads_timing(common: list[str], out: Path, repeat: int) -> bool:
     """Where the ridge pushes: plain, --loads and --maps runs, alternating (module docstring)."""
-    from cosim.ship_run import CSV_COLUMNS, read_ship_csv
+    from ridge_cosim.ship_run import CSV_COLUMNS, read_ship_csv
     walls = {"plain": [], "loads": [], "maps": []}
     for k in range(max(1, repeat)):
         for kind, extra in (("plain", []), ("loads", ["--loads"]),
@@ -181,8 +181,8 @@ def _loads_timing(common: list[str], out: Path, repeat: int) -> bool:
 
 def _inprocess_timing(scene_path: Path, max_time: float, block: int = 200) -> None:
     """Accounting off vs on (and the maps sampled) in one process (module docstring)."""
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import load_scene
     from fmu_ridge.ridge_element import RidgeForceElement
     from ridge_cli.cmd_ship import shipped_ridge
     scene = load_scene(scene_path)

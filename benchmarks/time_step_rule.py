@@ -28,10 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 def main(argv=None):
     from full_scale import _punch_simulation, _ship_simulation
 
-    from dem_core.contact_law import contact_length, contact_stiffness
-    from dem_core.ridgefile import load_ridge
+    from dem_core.engine.contact_law import contact_length, contact_stiffness
+    from dem_core.io.ridgefile import load_ridge
     import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scene", type=Path)

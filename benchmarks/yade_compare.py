@@ -59,7 +59,7 @@ Mapping of the contact model onto YADE (SI units). YADE's Law2_PolyhedraGeom_Pol
 Volumetric: F_n = k_n V (V the overlap volume, m^3; k_n in N/m^3), k_n = K_a K_b / (K_a + K_b)
 with K = PolyhedraMat.young; shear spring k_s = K_a nu_a K_b nu_b / (K_a nu_a + K_b nu_b) (N/m)
 with nu = PolyhedraMat.poisson (so "poisson" has units m^2 here); Coulomb cap tan(frictionAngle).
-Ours (dem_core.forces): F_n = Y V / Lc, Lc = 4 r_a r_b / (r_a + r_b), r = (3V/4pi)^(1/3) the
+Ours (dem_core.engine.forces): F_n = Y V / Lc, Lc = 4 r_a r_b / (r_a + r_b), r = (3V/4pi)^(1/3) the
 volume-equivalent radius; k_t = 0.25 Y Lc; a plane contact has Lc = 4 r. YADE's k_n is a series
 combination of per-material values, ours is not, so the mapping is exact for equal pieces only:
 
@@ -102,7 +102,7 @@ if __name__ == "__main__":  # 2 threads unless set: set it to the free cores
     os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 
 import dense_pack  # noqa: E402
-from dem_core.quaternion import quaternion_to_matrix  # noqa: E402
+from dem_core.engine.quaternion import quaternion_to_matrix  # noqa: E402
 
 G = 9.81                  # m/s^2, dense_pack / SimulationParameters default gravity
 WALL_THICKNESS = 0.05     # m, YADE boxes standing in for our half-space planes
@@ -168,7 +168,7 @@ def inside_fractions(vertices):
     overlapping pairs, i < j)."""
     from scipy.spatial import ConvexHull
 
-    from dem_core.overlap import overlap
+    from dem_core.engine.overlap import overlap
 
     v = [np.asarray(p, dtype=float) for p in vertices]
     lo = np.array([p.min(0) for p in v])

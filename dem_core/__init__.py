@@ -19,29 +19,40 @@ configuration from the environment whenever a NUMBA_* variable changes (say a sc
 NUMBA_NUM_THREADS after this import), and that reset the order to TBB first.
 THREADING_LAYER_CHOSEN_BY_USER tells whether the user had set either variable.
 """
+import importlib as _importlib
 import os as _os
-
-import numba as _numba
+import sys as _sys
 
 THREADING_LAYER_CHOSEN_BY_USER = bool(_os.environ.get("NUMBA_THREADING_LAYER") or
                                       _os.environ.get("NUMBA_THREADING_LAYER_PRIORITY"))
 if not THREADING_LAYER_CHOSEN_BY_USER:
     _os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
-    _numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+    if "numba" in _sys.modules:  # imported before us: it read its configuration already
+        _sys.modules["numba"].config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
-from dem_core.mass import MassProperties, batched_mass_properties, mass_properties
-from dem_core.rubble import RubblePiece, RubbleSet, generate_rubble
+#: the package's public names and their homes, imported on first use: a light user of one
+#: module (models' atomic writes inside an FMU) does not load numba and the kernels
+_PUBLIC = {
+    "MassProperties": "engine.mass", "batched_mass_properties": "engine.mass",
+    "mass_properties": "engine.mass",
+    "RubblePiece": "rubble.shapes", "RubbleSet": "rubble.shapes", "generate_rubble": "rubble.shapes",
+    "ConvexGeometry": "engine.geometry", "pack_polyhedra": "engine.geometry",
+    "OverlapResult": "engine.overlap", "overlap": "engine.overlap",
+    "SimulationError": "engine.errors",
+    "Simulation": "engine.simulation", "SimulationParameters": "engine.simulation",
+    "World": "engine.world", "WorldBuilder": "engine.world",
+}
+__all__ = sorted(_PUBLIC)
 
-__all__ = ["MassProperties", "RubblePiece", "RubbleSet", "batched_mass_properties",
-           "generate_rubble", "mass_properties"]
 
-from dem_core.geometry import ConvexGeometry, pack_polyhedra  # noqa: E402
-from dem_core.overlap import OverlapResult, overlap  # noqa: E402
+def __getattr__(name):
+    home = _PUBLIC.get(name)
+    if home is None:
+        raise AttributeError(f"module 'dem_core' has no attribute {name!r}")
+    value = getattr(_importlib.import_module(f"dem_core.{home}"), name)
+    globals()[name] = value
+    return value
 
-__all__ += ["ConvexGeometry", "OverlapResult", "overlap", "pack_polyhedra"]
 
-from dem_core.errors import SimulationError  # noqa: E402
-from dem_core.simulation import Simulation, SimulationParameters  # noqa: E402
-from dem_core.world import World, WorldBuilder  # noqa: E402
-
-__all__ += ["Simulation", "SimulationError", "SimulationParameters", "World", "WorldBuilder"]
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

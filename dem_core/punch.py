@@ -14,7 +14,7 @@ Set-up (choices the source leaves open are marked "assumed"):
   the creation; the scene's keel_height if absent), or at punch.max_time.
 - "Consolidated layer absent" (Table 8 experiment): there is no layer the punch must break and
   no freeze bond (only the Table 8 cohesion Y_coh A0, Y_coh = cohesion_coefficient x Y =
-  9.09 Pa, dem_core.assembly.cohesion_modulus). Planes act on rubble only, never on the
+  9.09 Pa, dem_core.config.assembly.cohesion_modulus). Planes act on rubble only, never on the
   punch. When the scene lists ``level_ice``, the level-ice underside plane of the creation
   stays (assumed: it stands for the surrounding level ice, holds the keel's net buoyancy exactly
   as in the built ridge, and keeps displaced rubble from rising above the ice underside);
@@ -48,9 +48,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .assembly import ridge_world_builder, scene_simulation, warn_sliver
-from .ridgefile import RidgeData
-from .scene import Scene
+from dem_core.config.assembly import ridge_world_builder, scene_simulation, warn_sliver
+from dem_core.io.ridgefile import RidgeData
+from dem_core.config.scene import Scene
 
 __all__ = ["PunchResult", "CSV_COLUMNS", "punch_prism", "punch_schedule", "open_water_force",
            "net_force_columns", "read_punch_checkpoint", "punch_fingerprint", "run_punch",
@@ -80,9 +80,9 @@ def punch_prism(diameter: float, height: float, facet_count: int) -> np.ndarray:
 
 def _submerged_volume(vertices_local: np.ndarray, base_z: float, water_level: float = 0.0):
     """Submerged volume (m^3) of the punch prism with its base at z = base_z, from clipping the
-    mesh at the free surface (dem_core.overlap.halfspace_clip_kernel)."""
-    from .geometry import pack_polyhedra
-    from .overlap import halfspace_clip_kernel, make_overlap_scratch
+    mesh at the free surface (dem_core.engine.overlap.halfspace_clip_kernel)."""
+    from dem_core.engine.geometry import pack_polyhedra
+    from dem_core.engine.overlap import halfspace_clip_kernel, make_overlap_scratch
     geom = _PRISM_CACHE.get(id(vertices_local))
     if geom is None or geom[0] is not vertices_local:
         g = pack_polyhedra([vertices_local])
@@ -199,7 +199,7 @@ _ROWS = ("time", "depth", "force_contact", "buoyancy", "drag", "force")
 def punch_fingerprint(scene: Scene, ridge: RidgeData) -> str:
     """sha256 of the punch run's inputs (every scene value, every ridge array): a checkpoint is
     continued only by the same run."""
-    from .checkpoint import fingerprint
+    from dem_core.io.checkpoint import fingerprint
     return fingerprint("punch", scene, *(ridge.arrays[k] for k in sorted(ridge.arrays)))
 
 
@@ -222,7 +222,7 @@ def read_punch_checkpoint(path, scene: Scene) -> dict:
     gives a finished run's. Raises CheckpointError naming the file when it is not a readable
     punch checkpoint. The inputs' fingerprint is not checked: ``scene`` only supplies the
     open-water run (give the run's own scene)."""
-    from .checkpoint import read_checkpoint
+    from dem_core.io.checkpoint import read_checkpoint
     _, run = read_checkpoint(path, "punch")
     return net_force_columns(scene, punch_schedule(scene), {k: run[k] for k in _ROWS})
 
@@ -233,19 +233,19 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     """Run the punch test of ``scene`` through ``ridge`` (module docstring); returns the CSV
     columns. max_time s: optional cap below the schedule's end time (tests).
 
-    checkpoint: path of a checkpoint file (:mod:`dem_core.checkpoint`). If it exists the run
+    checkpoint: path of a checkpoint file (:mod:`dem_core.io.checkpoint`). If it exists the run
     continues from it (bit for bit the same run; CheckpointError if it belongs to other inputs);
     the state is saved there every ``checkpoint_interval`` s of wall time (at an output row) and
     at the end. The caller removes it once the results are safely written.
 
-    allow_large lifts the step limit of :mod:`dem_core.limits` (RunLimitError before the run);
-    inside :func:`dem_core.limits.deferred_interrupt` Ctrl-C stops the run at the next output
-    row with :class:`dem_core.limits.RunInterrupted`, after saving the checkpoint (if any).
+    allow_large lifts the step limit of :mod:`dem_core.engine.limits` (RunLimitError before the run);
+    inside :func:`dem_core.engine.limits.deferred_interrupt` Ctrl-C stops the run at the next output
+    row with :class:`dem_core.engine.limits.RunInterrupted`, after saving the checkpoint (if any).
     Non-finite output rows raise SimulationError.
     """
-    from .checkpoint import LongRun
-    from .errors import SimulationError
-    from .limits import check_steps
+    from dem_core.io.checkpoint import LongRun
+    from dem_core.engine.errors import SimulationError
+    from dem_core.engine.limits import check_steps
 
     long_run = LongRun(checkpoint, "punch",
                        punch_fingerprint(scene, ridge) if checkpoint is not None else None,
@@ -279,7 +279,7 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
         dyn = world.dynamic_bodies
         v0, v1 = g.vert_offset[punch_body], g.vert_offset[punch_body + 1]
         t0, t1 = g.tri_offset[punch_body], g.tri_offset[punch_body + 1]
-        from .vtk import rotate_to_world
+        from dem_core.io.vtk import rotate_to_world
         pv = rotate_to_world(g.vertices[v0:v1], np.array([0, v1 - v0]),
                              world.position[punch_body:punch_body + 1],
                              world.quaternion[punch_body:punch_body + 1])
@@ -340,7 +340,7 @@ def write_punch_csv(path, result: PunchResult, *, header_comment: str | None = N
     """Write the CSV (columns :data:`CSV_COLUMNS`, SI units) atomically; returns the path."""
     from pathlib import Path
 
-    from .atomic import atomic_path
+    from dem_core.io.atomic import atomic_path
     path = Path(path)
     cols = [np.asarray(result.columns[c], dtype=float) for c in CSV_COLUMNS]
     data = np.column_stack(cols) if cols[0].size else np.zeros((0, len(CSV_COLUMNS)))
@@ -361,7 +361,7 @@ def read_punch_csv(path) -> dict:
     from pathlib import Path
     path = Path(path)
     if not path.is_file():
-        from .errors import not_a_file
+        from dem_core.engine.errors import not_a_file
         raise ValueError(f"punch CSV {str(path)!r}: {not_a_file(path)}")
     with open(path, encoding="utf-8") as fh:
         lines = [ln for ln in fh if not ln.startswith("#")]

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.ship_run import run_ship
-from dem_core.scene import load_scene
+from ridge_cosim.ship_run import run_ship
+from dem_core.config.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 

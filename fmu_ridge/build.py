@@ -48,15 +48,15 @@ def _scene_tables(scene_path: Path) -> dict:
 def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "Ridge",
                     motion: str = "hermite", embed_code: bool = False) -> Path:
     """Write the ridge FMU for ``scene_path`` (a ship scene TOML, or a loaded
-    :class:`dem_core.scene.Scene` read from one: its file in the resources, its engine settings,
-    :data:`dem_core.scene.ENGINE_SETTINGS`, the start values of the parameters of the same names,
+    :class:`dem_core.config.scene.Scene` read from one: its file in the resources, its engine settings,
+    :data:`dem_core.config.scene.ENGINE_SETTINGS`, the start values of the parameters of the same names,
     so a scene with overridden settings needs no reading again) and ``ridge_path`` (its built
     ridge file) to ``output`` (a ``.fmu`` path, or a folder that gets ``<model_identifier>.fmu``);
     returns the FMU path. The scene, ridge and hull are checked first (one clear error, no file
     written). ``motion`` is the start value of the element's ``motion`` parameter;
     ``embed_code``: the FMU carries the project's code (:func:`models.fmu_build.build_fmu`)."""
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import ENGINE_SETTINGS, Scene, load_scene, scene_toml
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import ENGINE_SETTINGS, Scene, load_scene, scene_toml
     from models.fmu_adapter import build_fmu
     from models.fmu_build import build_folder, single_interrupt
     from models.hull import scene_hull, write_hull
@@ -67,7 +67,7 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
         scene = scene_path
         if scene.source is None:
             raise ValueError("scene: the ridge FMU carries the scene's file (load it with "
-                             "dem_core.scene.load_scene)")
+                             "dem_core.config.scene.load_scene)")
         scene_path = scene.source
     else:
         scene = load_scene(scene_path)

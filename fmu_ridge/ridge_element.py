@@ -13,7 +13,7 @@ One step ``step(t, H)``:
 * ``n = ceil(H / dt_max)`` DEM steps of ``dt = H / n`` (dt_max: the engine's stable step of the
   scene, ``frac`` and ``max_dem_dt`` parameters), so the DEM lands exactly on ``t + H``; a step
   with ``n`` above the parameter ``max_dem_steps`` (default 1e8, the CLI's run limit
-  ``dem_core.limits.MAX_STEPS``) is refused at once.
+  ``dem_core.engine.limits.MAX_STEPS``) is refused at once.
 * Hull motion over the step, parameter ``motion``:
 
   - ``"hermite"`` (default; Gauss–Seidel masters that step the ship first): the input is the
@@ -86,14 +86,14 @@ _POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 _TWIST = ("vx", "vy", "vz", "wx", "wy", "wz")
 _WRENCH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
 
-#: The engine settings the element takes as parameters (dem_core.scene.ENGINE_SETTINGS; not
+#: The engine settings the element takes as parameters (dem_core.config.scene.ENGINE_SETTINGS; not
 #: imported here: the dem_core package imports numba, which the class definition does not need).
 ENGINE_SETTINGS = ("frac", "sleep_speed", "contact_reuse")
 
 #: Default time between samples of the hull maps, s (parameter ``maps_every`` = 0).
 MAPS_PERIOD = 0.01
 
-#: Default of ``max_dem_steps``: the CLI's run limit, ``dem_core.limits.MAX_STEPS`` (not imported
+#: Default of ``max_dem_steps``: the CLI's run limit, ``dem_core.engine.limits.MAX_STEPS`` (not imported
 #: here: the dem_core package imports numba, which the class definition does not need).
 MAX_STEPS = 100_000_000
 
@@ -145,10 +145,10 @@ def _rotation_vector(q_from, q_to) -> np.ndarray:
 
 def ridge_world(scene, ridge, hull):
     """The DEM world of the ridge element: the ridge file's rubble and the scene's static
-    planes (:func:`dem_core.assembly.ridge_world_builder`) with the hull's convex parts as one
+    planes (:func:`dem_core.config.assembly.ridge_world_builder`) with the hull's convex parts as one
     prescribed-motion structure at the ship's initial CG; returns (world, structure index,
     planes)."""
-    from dem_core.assembly import ridge_world_builder
+    from dem_core.config.assembly import ridge_world_builder
     builder, planes = ridge_world_builder(scene, ridge)
     x0, y0, z0 = scene.ship.initial_position
     structure = builder.add_structure(
@@ -163,11 +163,11 @@ def ridge_world(scene, ridge, hull):
 def dem_time_step(scene, world, max_dem_dt: float = 0.0) -> float:
     """The DEM time step the ridge element takes (:attr:`RidgeForceElement.dem_dt_max`) for a
     scene (its engine settings) and the element's world (:func:`ridge_world`), without building
-    the engine: the stability rule of :func:`dem_core.integrate.stable_time_step` over the
-    world's bodies and the hull's parts, as :class:`dem_core.simulation.Simulation` takes it,
+    the engine: the stability rule of :func:`dem_core.engine.integrate.stable_time_step` over the
+    world's bodies and the hull's parts, as :class:`dem_core.engine.simulation.Simulation` takes it,
     bounded by ``max_dem_dt`` (0 = none)."""
-    from dem_core.assembly import simulation_parameters
-    from dem_core.integrate import stable_time_step
+    from dem_core.config.assembly import simulation_parameters
+    from dem_core.engine.integrate import stable_time_step
     p = simulation_parameters(scene)
     w = world
     d, k = w.dynamic_bodies, w.kinematic_bodies
@@ -209,25 +209,25 @@ class RidgeForceElement(Component):
         Parameter("motion", "hermite", "", "hull motion in a step: 'hermite' (input = state at "
                   "the step end) or 'constant_velocity' (input = state at the step start)",
                   type=str),
-        # the engine settings (dem_core.scene.ENGINE_SETTINGS): the ridge FMU's start values
+        # the engine settings (dem_core.config.scene.ENGINE_SETTINGS): the ridge FMU's start values
         # are its scene's (fmu_ridge.build); not given = the scene's; a value given replaces
-        # the scene's, checked by the scene's field spec (dem_core.scene.with_engine_settings)
+        # the scene's, checked by the scene's field spec (dem_core.config.scene.with_engine_settings)
         Parameter("frac", 0.1, "1", "DEM time-step fraction, dt = frac sqrt(m/k) (the scene's "
                   "ridge.frac: 0 < frac <= 1)", low=0.0, high=1.0),
-        Parameter("sleep_speed", 0.0, "m/s", "sleeping pieces (dem_core.sleep): speed "
+        Parameter("sleep_speed", 0.0, "m/s", "sleeping pieces (dem_core.engine.sleep): speed "
                   "threshold, 0 = off (the scene's ridge.sleep_speed)", low=0.0, high=1.0),
         Parameter("contact_reuse", 0.0, "1", "contact reuse tolerance (fraction of a contact's "
-                  "overlap depth, dem_core.forces.pair_contact_reuse_kernel), 0 = off (the "
+                  "overlap depth, dem_core.engine.forces.pair_contact_reuse_kernel), 0 = off (the "
                   "scene's ridge.contact_reuse)", low=0.0, high=1.0),
         Parameter("max_dem_dt", 0.0, "s", "upper bound of the DEM time step; 0 = none",
                   low=0.0, high=1.0),
         Parameter("check_ridge", 1, "1", "1: refuse (at instantiation) a ridge_file built for "
                   "another ridge than scene_file's, or away from the ship's path "
-                  "(dem_core.ridgefile.check_ridge_for_scene); 0: use it anyway (ridge ship "
+                  "(dem_core.io.ridgefile.check_ridge_for_scene); 0: use it anyway (ridge ship "
                   "--force)", low=0, high=1, type=int),
         Parameter("max_dem_steps", MAX_STEPS, "1", "most DEM steps one communication step may "
                   "take: a longer step is refused (the FMU answers fmi2Discard) before any DEM "
-                  "step is taken; default the run limit of the CLI (dem_core.limits.MAX_STEPS)",
+                  "step is taken; default the run limit of the CLI (dem_core.engine.limits.MAX_STEPS)",
                   low=1, high=2**31 - 1, type=int),
         Parameter("loads", 0, "1", "1: per hull part and region ridge force and covered area "
                   "(fmu_ridge.ridge_element: where the ridge pushes); 0: off", low=0, high=1,
@@ -268,8 +268,8 @@ class RidgeForceElement(Component):
     @classmethod
     def from_scene(cls, scene, ridge, hull=None, *, world=None,
                    **params) -> "RidgeForceElement":
-        """The element for a loaded ``scene`` (dem_core.scene.Scene of kind ship), ``ridge``
-        (dem_core.ridgefile.RidgeData) and ``hull`` (models.hull.Hull; None = the scene's).
+        """The element for a loaded ``scene`` (dem_core.config.scene.Scene of kind ship), ``ridge``
+        (dem_core.io.ridgefile.RidgeData) and ``hull`` (models.hull.Hull; None = the scene's).
         ``world``: its DEM world built before, (world, structure, planes) of
         :func:`ridge_world` for the same scene, ridge and hull (the engine runs on it)."""
         element = cls(**params)
@@ -279,7 +279,7 @@ class RidgeForceElement(Component):
 
     def engine_scene(self, scene):
         """``scene`` with the engine settings given as parameters (the others its own)."""
-        from dem_core.scene import with_engine_settings
+        from dem_core.config.scene import with_engine_settings
         return with_engine_settings(scene, **self._settings)
 
     # -- set-up ----------------------------------------------------------------------------
@@ -287,9 +287,9 @@ class RidgeForceElement(Component):
         if self._objects is not None:
             scene, ridge, hull = self._objects
         else:
-            from dem_core.ridgefile import load_ridge
+            from dem_core.io.ridgefile import load_ridge
             import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
-            from dem_core.scene import load_scene
+            from dem_core.config.scene import load_scene
             for name in ("scene_file", "ridge_file"):
                 if not self.p[name]:
                     raise ValueError(f"parameter {name!r} is empty: the ridge element needs a "
@@ -302,7 +302,7 @@ class RidgeForceElement(Component):
             if int(self.p["check_ridge"]) and scene.ship is not None:
                 # the FMU's own files: an edited resources/scene.toml, or a ridge_file of
                 # another scene, is refused here rather than stepped silently
-                from dem_core.ridgefile import check_ridge_for_scene
+                from dem_core.io.ridgefile import check_ridge_for_scene
                 check_ridge_for_scene(scene, ridge, f"parameter ridge_file {self.p['ridge_file']!r}"
                                       f" (for scene_file {self.p['scene_file']!r}; parameter "
                                       f"check_ridge = 0 uses it anyway)")
@@ -319,7 +319,7 @@ class RidgeForceElement(Component):
         after it :attr:`dem_dt_max` is known."""
         if self.sim is not None:
             return
-        from dem_core.assembly import scene_simulation
+        from dem_core.config.assembly import scene_simulation
 
         scene, ridge, hull = self._load()
         scene = self.engine_scene(scene)
@@ -365,7 +365,7 @@ class RidgeForceElement(Component):
         if problem:
             raise ValueError(f"RidgeForceElement: the hull input state at t0: {problem}")
         self._place(pose, twist, refresh=True)
-        from dem_core.errors import SimulationError
+        from dem_core.engine.errors import SimulationError
         try:
             sim.step(0)  # forces of the initial state
             self.initial_problem = None
@@ -418,7 +418,7 @@ class RidgeForceElement(Component):
         return pose, twist
 
     def _place(self, pose, twist, *, refresh, chord=None):
-        from dem_core.quaternion import quaternion_from_euler_zyx
+        from dem_core.engine.quaternion import quaternion_from_euler_zyx
         q = quaternion_from_euler_zyx(pose[3], pose[4], pose[5])
         velocity, omega = (twist[:3], twist[3:]) if chord is None else chord
         self.sim.set_structure_motion(self.structure, position=pose[:3], orientation=q,
@@ -496,8 +496,8 @@ class RidgeForceElement(Component):
         d0 = np.concatenate([v0[:3], rate0])
         d1 = np.concatenate([v1[:3], rate1])
         point = q0
-        from dem_core.errors import SimulationError
-        from dem_core.quaternion import quaternion_from_euler_zyx
+        from dem_core.engine.errors import SimulationError
+        from dem_core.engine.quaternion import quaternion_from_euler_zyx
         quat = quaternion_from_euler_zyx(*point[3:])
         try:
             for k in range(n):

@@ -6,14 +6,14 @@ does not import every other component's dependencies.
 from importlib import import_module
 
 from models.component import (  # noqa: F401
-    RIGID_BODY_STATE,
-    WRENCH,
-    Component,
-    Connector,
-    Parameter,
-    Port,
-    Variable,
-)
+                              RIGID_BODY_STATE,
+                              WRENCH,
+                              Component,
+                              Connector,
+                              Parameter,
+                              Port,
+                              Variable,
+                              )
 
 _LAZY = {
     "FittedIceResistance": "models.level_ice",

@@ -74,7 +74,7 @@ def _v(name, unit, description, low=-math.inf, high=math.inf):
 
 
 #: m/s: the largest speed of a ship's CG any component accepts (the physical range of a scene's
-#: ship.initial_velocity, dem_core.scene); a faster input is refused as a blown-up coupling.
+#: ship.initial_velocity, dem_core.config.scene); a faster input is refused as a blown-up coupling.
 MAX_SPEED = 100.0
 
 

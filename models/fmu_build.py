@@ -579,7 +579,7 @@ def build_fmu(component_path: str, out_dir: str | Path, *, resources: Iterable[s
     """
     from pythonfmu.builder import FmuBuilder
 
-    from dem_core.atomic import atomic_path  # build-time only: keeps numba out of FMU start-up
+    from dem_core.io.atomic import atomic_path  # build-time only: keeps numba out of FMU start-up
 
     cls = load_component(component_path)
     names = fmu_names(component_path, model_identifier)

@@ -891,7 +891,7 @@ class ComponentSlave(Fmi2Slave):
             # from the zip directory first: this FMU writes its states uncompressed, so arrays
             # that would take more than the buffer's own size are refused before they are read
             # (a few compressed MB that expand to GB); no object arrays
-            from dem_core.ridgefile import npz_directory
+            from dem_core.io.ridgefile import npz_directory
             directory = npz_directory(io.BytesIO(raw), "the state")
             total = sum(size for _, _, size in directory.values())
             if total > 2 * len(raw) + 2**20:

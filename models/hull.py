@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_core.atomic import atomic_path
+from dem_core.io.atomic import atomic_path
 
 #: Name of the parts list inside a hull directory.
 PARTS_FILE = "hull_parts.txt"
@@ -490,7 +490,7 @@ def scene_hull(ship) -> Hull:
     """
     from pathlib import Path as _Path
 
-    from dem_core.scene_fields import SceneError
+    from dem_core.config.scene_fields import SceneError
     count = getattr(ship, "subpart_count", None)
     is_mesh = isinstance(ship.hull, (str, _Path)) and str(ship.hull) != "default" \
         and _Path(ship.hull).is_file()

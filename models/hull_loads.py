@@ -2,7 +2,7 @@
 per-part and per-region load columns.
 
 The engine sums the contact force and area per hull part and per region from the contact pairs
-it resolves (:meth:`dem_core.simulation.Simulation.track_structure_contacts`); this module says
+it resolves (:meth:`dem_core.engine.simulation.Simulation.track_structure_contacts`); this module says
 where the regions are. Along the ship body frame's x axis (forward, origin at the CG) the
 waterline's aft end x_a and fore end x_f (the hull's surface cut at the design waterline, the
 waterline at z = -initial CG z in the body frame) and the scene's ``ship.region_bounds``

@@ -2,7 +2,7 @@
 pressure and the fraction of time each patch of the hull's surface is covered by rubble.
 
 :class:`HullMaps` reads the touching rubble-hull pairs the DEM resolved at a step
-(:meth:`dem_core.simulation.Simulation.structure_contacts`: each contact's point, outward
+(:meth:`dem_core.engine.simulation.Simulation.structure_contacts`: each contact's point, outward
 normal, the contact law's overlap area A and force), in the ship body frame, and spreads each
 contact over the patches (triangles of the hull's surface: the mesh of a mesh hull, else its
 convex parts' faces, subdivided to edges of at most ``max_edge``, default 1/60 of the hull's
@@ -186,7 +186,7 @@ class HullMaps:
 
     def write(self, out_dir, name: str) -> dict:
         """Write the VTK and the PNG into ``out_dir`` (created); returns what was written."""
-        from dem_core.vtk import write_surface
+        from dem_core.io.vtk import write_surface
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         fields = self.fields()
@@ -204,7 +204,7 @@ class HullMaps:
         import matplotlib.pyplot as plt
         from matplotlib.collections import PolyCollection
 
-        from dem_core.atomic import atomic_path
+        from dem_core.io.atomic import atomic_path
         tri = self.vertices[self.triangles]
         views = (("bottom (seen from below)", self.normal[:, 2] < -0.3, (0, 1)),
                  ("starboard side (seen from -y)", self.normal[:, 1] < -0.3, (0, 2)))

@@ -14,7 +14,7 @@ trimesh reads). The DEM contact needs convex parts, the hydrostatics need the tr
    hull of its vertices (closed, outward, convex as :func:`models.hull.check_convex_closed`
    asks). The parts are cached by the mesh file's sha256 and the decomposition settings in
    ``$RIDGE_CACHE_DIR/hull_parts`` (default ``~/.cache/ice-ridge-dem/hull_parts``), written
-   atomically (:mod:`dem_core.atomic`), so a scene decomposes its mesh once.
+   atomically (:mod:`dem_core.io.atomic`), so a scene decomposes its mesh once.
 4. **Place** (:func:`mesh_hull`): mesh coordinates in ``ship.hull_units`` (m, cm, mm, in, ft),
    ``ship.hull_forward_axis`` to the bow (the ship's +x) and ``ship.hull_up_axis`` up (+z);
    +y = z x x (port). The origin of the ship body frame is the CG: ``ship.hull_cg`` (mesh
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_core.atomic import atomic_path
+from dem_core.io.atomic import atomic_path
 from models.ship_scene import MESH_UNITS  # metres per mesh unit (ship.hull_units)
 from models.hull import Hull, HullPart, check_convex_closed
 
@@ -80,7 +80,7 @@ def read_mesh(path):
 
     path = Path(path)
     if not path.is_file():
-        from dem_core.errors import not_a_file
+        from dem_core.engine.errors import not_a_file
         raise MeshError(f"hull mesh {str(path)!r}: {not_a_file(path)}")
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
@@ -747,8 +747,8 @@ def write_hull_outputs(hull: Hull, report: dict, out_dir) -> list[Path]:
     ``part``), ``mesh.vtp`` (the mesh), ``parts.png`` (side, bottom and 3-D views of the parts
     over the mesh's outline), ``parts/`` (the parts as OBJ files with ``hull_parts.txt``, a hull
     folder a scene can name), ``report.txt`` and ``report.json``. Returns the paths."""
-    from dem_core.atomic import json_clean
-    from dem_core.vtk import write_surface
+    from dem_core.io.atomic import json_clean
+    from dem_core.io.vtk import write_surface
     from models.hull import write_hull
     from ridge_plots.hull import plot_parts
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_core.atomic import atomic_path
+from dem_core.io.atomic import atomic_path
 from models.component import RIGID_BODY_STATE, WRENCH, Component, Parameter, Port
 from models.hull import Hull, HullPart, default_hull_dir, load_hull
 

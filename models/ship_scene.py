@@ -1,6 +1,6 @@
 """The ship's part of a scene file: the sections ``[ship]`` and ``[ship.propeller]`` (Table 9,
-SPEC §2 "Ship"), declared with the engine's one field vocabulary (:mod:`dem_core.scene_fields`)
-and registered with the engine's one scene loader (:func:`dem_core.scene.register_scene_part`)
+SPEC §2 "Ship"), declared with the engine's one field vocabulary (:mod:`dem_core.config.scene_fields`)
+and registered with the engine's one scene loader (:func:`dem_core.config.scene.register_scene_part`)
 when this module is imported: the engine knows the scene kinds, not what a ship is made of. A
 ship scene loaded before this import is refused, naming this module; the modules that run or
 build ships (models.system, cosim, fmu_ridge, studies, ridge_cli) import it.
@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dem_core.scene import ScenePart, fields_markdown, register_scene_part
-from dem_core.scene_fields import (NONNEG, POS, REQUIRED, SceneError, choice, filepath, integer,
-                                   real, section, section_values, vec3)
-from dem_core.scene_fields import fail as _fail
-from dem_core.scene_fields import fmt as _fmt
+from dem_core.config.scene import ScenePart, fields_markdown, register_scene_part
+from dem_core.config.scene_fields import (NONNEG, POS, REQUIRED, SceneError, choice, filepath, integer,
+                                          real, section, section_values, vec3)
+from dem_core.config.scene_fields import fail as _fail
+from dem_core.config.scene_fields import fmt as _fmt
 
 __all__ = ["MAX_HYDROSTATIC_NODES", "MESH_AXES", "MESH_UNITS", "PropellerParams", "SHIP_PART",
            "ShipParams"]
@@ -162,7 +162,7 @@ class ShipParams:
     propeller: PropellerParams      # the [ship.propeller] section (not a key of [ship])
 
     def ridge_path(self):
-        """Where the ship crosses the ridge (:func:`dem_core.ridgefile.check_ridge_for_scene`):
+        """Where the ship crosses the ridge (:func:`dem_core.io.ridgefile.check_ridge_for_scene`):
         along y = initial y, half a beam to each side."""
         y, half = self.initial_position[1], 0.5 * self.beam
         return (y, half, "the path of the ship",
@@ -232,7 +232,7 @@ def _check_ship(ship: ShipParams) -> None:
 
 
 def _build(tables: dict, info: dict, base_dir: Path | None) -> ShipParams:
-    """The [ship] part of a ship scene from its tables (:class:`dem_core.scene.ScenePart`)."""
+    """The [ship] part of a ship scene from its tables (:class:`dem_core.config.scene.ScenePart`)."""
     propeller = PropellerParams(**section_values(_SPECS["ship.propeller"], "ship.propeller",
                                                  tables["ship.propeller"], base_dir))
     given = [n for n in ("rate", "self_propulsion_speed") if getattr(propeller, n) is not None]

@@ -26,8 +26,8 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from dem_core.atomic import atomic_path
-from dem_core.effects import EFFECTS
+from dem_core.io.atomic import atomic_path
+from dem_core.engine.effects import EFFECTS
 from models.component import Component, Connector
 
 
@@ -207,7 +207,7 @@ def write_csv(results: dict[str, np.ndarray], path, columns: dict[str, str] | No
 
 
 # -- the ship system ---------------------------------------------------------------------------
-#: scene effect (a name of the registry :data:`dem_core.effects.EFFECTS`) -> the ship-system
+#: scene effect (a name of the registry :data:`dem_core.engine.effects.EFFECTS`) -> the ship-system
 #: component instances (of :func:`assemble_ship_system`) it calls for in a ship scene; an effect
 #: not listed (buoyancy, drag, damping, ...) builds no ship component (the DEM's only)
 EFFECT_COMPONENTS: dict[str, tuple[str, ...]] = {
@@ -229,7 +229,7 @@ SHIP_COMPONENT_EFFECTS: dict[str, str] = {component: effect
 SHIP_EFFECTS = frozenset(SHIP_COMPONENT_EFFECTS)
 #: The rigid body's parameters without ``hydrostatics``: no buoyancy, so heave and pitch are held
 #: and gravity is off (surge only). The one statement of the rule: this assembly and the ship
-#: system of a scene (``cosim.ship_system.describe_ship_system``) both take it.
+#: system of a scene (``ridge_cosim.ship_system.describe_ship_system``) both take it.
 HELD_WITHOUT_HYDROSTATICS = {"free_heave": False, "free_pitch": False, "g": 0.0}
 
 

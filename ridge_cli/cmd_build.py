@@ -163,7 +163,7 @@ def vtk_interval(args, scene) -> int:
 
 def load_scene_checked(path, kinds):
     import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
     from ridge_cli.main import CliError
     scene = load_scene(path)
     if scene.kind not in kinds:
@@ -178,9 +178,9 @@ def build(scene, args, *, label="build", checkpoint=None, checkpoint_interval=60
     frames go (the staged folder of --vtk)."""
     import sys
 
-    from dem_core.limits import deferred_interrupt
-    from dem_core.ridge_builder import build_ridge
-    from dem_core.vtk import VtkSeries
+    from dem_core.engine.limits import deferred_interrupt
+    from dem_core.ridge.builder import build_ridge
+    from dem_core.io.vtk import VtkSeries
     from ridge_cli.progress import SimulationProgress
 
     every = vtk_interval(args, scene)
@@ -212,7 +212,7 @@ def summary(stats) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dem_core.ridge_builder import save_built_ridge
+    from dem_core.ridge.builder import save_built_ridge
     from ridge_cli.main import CliError
     from ridge_cli.outputs import Outputs
 
@@ -246,8 +246,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def profile_text(profile) -> str:
-    """The measured profile (metadata ``profile``, dem_core.ridge_measure) as its table."""
-    from dem_core.ridge_measure import format_profile_report
+    """The measured profile (metadata ``profile``, dem_core.ridge.measure) as its table."""
+    from dem_core.ridge.measure import format_profile_report
     if not profile or "error" in profile:
         why = (profile or {}).get("error", "not measured")
         return f"profile measured from the pieces' vertices: none ({why})"

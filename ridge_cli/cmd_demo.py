@@ -12,6 +12,8 @@ run.
 """
 from __future__ import annotations
 
+from ridge_scenes import SCENE_DIR
+
 import argparse
 from pathlib import Path
 
@@ -60,9 +62,9 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from cosim.ship_run import CSV_COLUMNS, run_ship, write_ship_csv
-    from cosim.ship_views import ViewOptions
-    from dem_core.scene import load_scene
+    from ridge_cosim.ship_run import CSV_COLUMNS, run_ship, write_ship_csv
+    from ridge_cosim.ship_views import ViewOptions
+    from dem_core.config.scene import load_scene
     from ridge_cli.cmd_ship import shipped_ridge
     from ridge_cli.main import CliError
     from ridge_cli.progress import SimulationProgress
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"-o/--outdir: {str(outdir)!r} exists and is not a folder")
     if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
         raise CliError(f"--max-time: must be a time > 0 s, got {args.max_time}")
-    scene_path = Path(__file__).resolve().parent.parent / "scenes" / f"{SCENE}.toml"
+    scene_path = SCENE_DIR / f"{SCENE}.toml"
     scene = load_scene(scene_path)
     ridge = shipped_ridge(scene)
     end = scene.ship.max_time if args.max_time is None else min(args.max_time,

@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if ridge is None:
         raise CliError(f"--ridge: no ridge ships for {scene.name!r}; build one with "
                        f"`ridge build {args.scene} -o RIDGE.npz`")
-    from dem_core.ridgefile import check_ridge_for_scene, load_ridge
+    from dem_core.io.ridgefile import check_ridge_for_scene, load_ridge
     ridge_data = load_ridge(ridge)      # a damaged file refused before packing
     if not args.force:      # another scene's ridge: exit 2, as in `ridge ship`
         check_ridge_for_scene(scene, ridge_data, ridge)

@@ -1,6 +1,8 @@
 """`ridge inspect`: the achieved keel profile of a ridge file against its scene's target."""
 from __future__ import annotations
 
+from ridge_scenes import SCENE_DIR
+
 import argparse
 from pathlib import Path
 
@@ -11,7 +13,7 @@ def add_parser(subparsers) -> None:
         help="measure a ridge file's keel profile (from the pieces' vertices) against its target",
         description=(
             "Measures the keel profile of a ridge file from its pieces' vertices alone "
-            "(dem_core.ridge_measure: each convex piece sampled on a regular grid, --cell wide): "
+            "(dem_core.ridge.measure: each convex piece sampled on a regular grid, --cell wide): "
             "keel depth (95th percentile over 5 cm y-bins of the deepest ice in the central "
             "strip), widths at the ice underside and at 1/4, 1/2, 3/4 of the target keel depth "
             "(where the y-averaged ice fraction crosses half the target solid fraction), "
@@ -43,7 +45,7 @@ def add_parser(subparsers) -> None:
 def _settings_scene(settings):
     """The Scene stored in a ridge file's metadata (``scene_settings``), or None."""
     import models.ship_scene  # noqa: F401 (registers [ship] with the scene loader)
-    from dem_core.scene import SceneError, parse_scene
+    from dem_core.config.scene import SceneError, parse_scene
 
     def clean(value):
         if isinstance(value, dict):
@@ -62,7 +64,7 @@ def scene_for_ridge(ridge, where, scene_path=None, force=False):
     """The target scene of ``ridge`` (a RidgeData read from ``where``): ``scene_path`` checked
     against the file (RidgeMismatchError unless ``force``), else the scene in its metadata, else
     the shipped scene of its name; CliError when there is none."""
-    from dem_core.ridgefile import check_ridge_for_scene
+    from dem_core.io.ridgefile import check_ridge_for_scene
     from ridge_cli.cmd_build import load_scene_checked
     from ridge_cli.main import CliError
     if scene_path is not None:
@@ -74,7 +76,7 @@ def scene_for_ridge(ridge, where, scene_path=None, force=False):
     if scene is not None:
         return scene
     name = ridge.metadata.get("scene", "")
-    shipped = Path(__file__).resolve().parent.parent / "scenes" / f"{name}.toml"
+    shipped = SCENE_DIR / f"{name}.toml"
     if name and shipped.is_file():
         scene = load_scene_checked(shipped, ("ridge", "punch", "ship"))
         check_ridge_for_scene(scene, ridge, where)
@@ -86,8 +88,8 @@ def scene_for_ridge(ridge, where, scene_path=None, force=False):
 def run(args: argparse.Namespace) -> int:
     import math
 
-    from dem_core.ridge_measure import format_profile_report, measure_ridge
-    from dem_core.ridgefile import load_ridge
+    from dem_core.ridge.measure import format_profile_report, measure_ridge
+    from dem_core.io.ridgefile import load_ridge
     from ridge_cli.cmd_ship import check_output
     from ridge_cli.main import CliError
     from ridge_plots.profile import plot_profile

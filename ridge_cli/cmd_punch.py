@@ -8,7 +8,7 @@ from ridge_cli.cmd_build import (add_checkpoint_arguments, add_common_arguments,
                                  add_run_knob_arguments, add_short_argument, check_common,
                                  checkpoint_options, load_scene_checked)
 
-#: the engine settings (dem_core.scene.ENGINE_SETTINGS) by the option that sets them
+#: the engine settings (dem_core.config.scene.ENGINE_SETTINGS) by the option that sets them
 ENGINE_OPTIONS = {"frac": "--frac", "sleep_speed": "--sleep-speed",
                   "contact_reuse": "--contact-reuse"}
 
@@ -63,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from dem_core.punch import run_punch, write_punch_csv
-    from dem_core.scene import with_engine_settings
-    from dem_core.ridgefile import load_ridge
+    from dem_core.config.scene import with_engine_settings
+    from dem_core.io.ridgefile import load_ridge
     from ridge_cli.cmd_build import build, summary, vtk_interval
     from ridge_cli.main import CliError
     from ridge_cli.outputs import Outputs
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
             raise CliError("--seed: only applies when the ridge is built here (no --ridge); "
                            f"{args.ridge} was built with seed {ridge.metadata.get('seed')}")
         if not args.force:
-            from dem_core.ridgefile import check_ridge_for_scene
+            from dem_core.io.ridgefile import check_ridge_for_scene
             check_ridge_for_scene(scene, ridge, args.ridge)   # RidgeMismatchError -> exit 2
     with Outputs() as out:
         csv_tmp = out.file(args.output, "-o/--output")
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
             if not args.quiet:
                 print(summary(built.stats), file=sys.stderr)
             check_short(built.stats, args, what="punch output")
-            from dem_core.ridgefile import RidgeData, check_ridge_for_scene
+            from dem_core.io.ridgefile import RidgeData, check_ridge_for_scene
             ridge = RidgeData(arrays=built.arrays, metadata=built.metadata)
             if not args.force:          # the punch axis must meet the rubble
                 check_ridge_for_scene(scene, ridge, "the ridge built here")
@@ -111,11 +111,11 @@ def run(args: argparse.Namespace) -> int:
         every = vtk_interval(args, scene)
         series = None
         if every:
-            from dem_core.vtk import VtkSeries
+            from dem_core.io.vtk import VtkSeries
             series = VtkSeries(vtk_tmp, f"{scene.name}_punch")
         if resuming and not args.quiet:
             print(f"continuing from checkpoint {checkpoint}", file=sys.stderr)
-        from dem_core.limits import deferred_interrupt
+        from dem_core.engine.limits import deferred_interrupt
         with deferred_interrupt(), \
                 SimulationProgress(schedule.end_time, quiet=args.quiet, desc="punch") as bar:
             result = run_punch(scene, ridge, progress=bar, vtk_series=series, vtk_every=every,
@@ -142,9 +142,9 @@ def run(args: argparse.Namespace) -> int:
 def engine_settings(args) -> dict:
     """The engine settings of --frac / --sleep-speed / --contact-reuse ({ridge field: value},
     those given), checked by the scene's field specs
-    (:func:`dem_core.scene.check_engine_settings`, before any scene is read); CliError (exit 2)
+    (:func:`dem_core.config.scene.check_engine_settings`, before any scene is read); CliError (exit 2)
     naming the option, with the field spec's problem and range."""
-    from dem_core.scene import SCENE_FIELDS, SceneError, check_engine_settings
+    from dem_core.config.scene import SCENE_FIELDS, SceneError, check_engine_settings
     from ridge_cli.main import CliError
     settings = {}
     for name, option in ENGINE_OPTIONS.items():

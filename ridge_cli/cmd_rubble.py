@@ -64,7 +64,7 @@ def write_histogram(rubble, path: Path) -> None:
     from matplotlib.figure import Figure
     from scipy import stats
 
-    from dem_core.atomic import atomic_path
+    from dem_core.io.atomic import atomic_path
 
     fmt = figure_format(path)
     p = rubble.params
@@ -127,7 +127,7 @@ def write_histogram(rubble, path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from dem_core import generate_rubble
 
-    from dem_core.limits import check_pieces
+    from dem_core.engine.limits import check_pieces
     from ridge_cli.outputs import check_output_path
 
     if args.n < 1:

@@ -1,6 +1,8 @@
 """`ridge ship`: the ship through a built ridge, monolithic, co-simulated (fmpy) or in libcosim."""
 from __future__ import annotations
 
+from ridge_scenes import SCENE_DIR
+
 import argparse
 from pathlib import Path
 
@@ -61,11 +63,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--plot", type=Path, default=None, metavar="OUT.png",
                         help="also write a plot of surge velocity and ridge force against time")
     parser.add_argument("--fmu-dir", type=Path, default=None, metavar="DIR",
-                        help="cosim/osp: build the FMUs into DIR and keep them (default: a "
+                        help="ridge_cosim/osp: build the FMUs into DIR and keep them (default: a "
                              "temporary folder)")
     add_run_knob_arguments(parser)
     parser.add_argument("--ssp", type=Path, default=None, metavar="OUT.ssp",
-                        help="cosim/osp: also write the co-simulated system as an SSP 1.0 "
+                        help="ridge_cosim/osp: also write the co-simulated system as an SSP 1.0 "
                              "archive (SystemStructure.ssd with the FMUs, their parameters "
                              "and connections) for SSP hosts such as ecos or OMSimulator")
     parser.add_argument("--ssp-master", choices=("jacobi", "gauss-seidel"), default=None,
@@ -127,7 +129,7 @@ def add_parser(subparsers) -> None:
 
 def shipped_ridge(scene) -> Path | None:
     """The ridge file shipped with the package for a shipped scene, if any."""
-    path = Path(__file__).resolve().parent.parent / "scenes" / "ridges" / f"{scene.name}.npz"
+    path = SCENE_DIR / "ridges" / f"{scene.name}.npz"
     return path if path.is_file() else None
 
 
@@ -143,7 +145,7 @@ def check_output(path: Path, suffixes, flag: str) -> None:
         raise CliError(f"{flag}: {str(path)!r} is a folder")
     if (path.exists() or path.is_symlink()) and not path.is_file():
         # a named pipe, a socket, a device, a symbolic-link loop: not written over
-        from dem_core.errors import not_a_file
+        from dem_core.engine.errors import not_a_file
         what = not_a_file(path)
         if not what.startswith("a symbolic link to "):
             raise CliError(f"{flag}: {str(path)!r} is {what}; give a file name")
@@ -160,7 +162,7 @@ def check_output(path: Path, suffixes, flag: str) -> None:
 def view_options(args, scene, end):
     """The --vtk/--views/--animation options as a ViewOptions (None when none is given), with
     every misuse refused in one line naming the option (CliError) before the run."""
-    from cosim.ship_views import DEFAULT_FPS, ViewOptions, parse_view_times
+    from ridge_cosim.ship_views import DEFAULT_FPS, ViewOptions, parse_view_times
     from ridge_cli.main import CliError
     wanted = [flag for flag, value in (("--vtk", args.vtk), ("--views", args.views),
                                        ("--animation", args.animation)) if value is not None]
@@ -198,8 +200,8 @@ def view_options(args, scene, end):
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.ship_run import run_ship
-    from dem_core.ridgefile import load_ridge
+    from ridge_cosim.ship_run import run_ship
+    from dem_core.io.ridgefile import load_ridge
     from ridge_cli.cmd_build import load_scene_checked
     from ridge_cli.main import CliError
     from ridge_cli.progress import SimulationProgress
@@ -216,12 +218,12 @@ def run(args: argparse.Namespace) -> int:
     if ridge is not None:
         ridge_data = load_ridge(ridge)  # refuses a damaged file before the run
         if not args.force:
-            from dem_core.ridgefile import check_ridge_for_scene
+            from dem_core.io.ridgefile import check_ridge_for_scene
             check_ridge_for_scene(scene, ridge_data, ridge)   # another scene's ridge: exit 2
     end = scene.ship.max_time if args.max_time is None else min(args.max_time,
                                                                  scene.ship.max_time)
     views = view_options(args, scene, end)
-    from dem_core.scene import with_engine_settings
+    from dem_core.config.scene import with_engine_settings
     # the scene every backend runs: its engine settings as --frac / --sleep-speed /
     # --contact-reuse give them (after the ridge checks: the ridge is the scene's)
     scene = with_engine_settings(scene, **settings)
@@ -246,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         fmus = ssp_fmus = None
         ssp_master = args.ssp_master or "jacobi"
         if args.ssp is not None:   # the FMUs of the run are the ones the SSP holds ...
-            from cosim.ship_run import build_ship_fmus
+            from ridge_cosim.ship_run import build_ship_fmus
             fmus = build_ship_fmus(scene, ridge, args.fmu_dir or Path(fmu_work),
                                    coupling=coupling, extrapolation=args.extrapolation)
             ssp_fmus = fmus
@@ -255,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
                                            coupling=ssp_master)
         # Ctrl-C is taken at the next output row (monolithic: the checkpoint saved there) or
         # the next communication step (co-simulation)
-        from dem_core.limits import deferred_interrupt
+        from dem_core.engine.limits import deferred_interrupt
         with deferred_interrupt(), SimulationProgress(end, quiet=args.quiet,
                                                       desc=f"ship {args.mode}") as bar:
             result = run_ship(scene, ridge, mode=args.mode, step=args.step, coupling=coupling,
@@ -349,7 +351,7 @@ def _report(args, result, checkpoint, resuming, ssp_master, end) -> None:
                                     args.animation, args.maps) if p is not None]
         print("wrote " + " and ".join(written))
         if args.ssp is not None:
-            from cosim.osp import ecos_command
+            from ridge_cosim.osp import ecos_command
             print(f"run the SSP in ecos with its parameter set: "
                   f"{ecos_command(args.ssp, info['step'], end)}", file=sys.stderr)
             print(f"the SSP is written for a {ssp_master} master"
@@ -362,7 +364,7 @@ def _write_outputs(args, scene, result, coupling, end, staged, *, ssp) -> None:
     """The CSV, the plot and the SSP into their staged temporaries (``staged``); ``ssp``:
     (the master it is written for, the FMUs it holds, input extrapolation on)."""
     ssp_master, ssp_fmus, extrapolation = ssp
-    from cosim.ship_run import write_ship_csv
+    from ridge_cosim.ship_run import write_ship_csv
     from ridge_plots.ship import plot_ship
     info = result.info
     comment = (f"ridge ship {scene.name} --mode {args.mode}"
@@ -373,8 +375,8 @@ def _write_outputs(args, scene, result, coupling, end, staged, *, ssp) -> None:
     if staged["plot"] is not None:
         plot_ship(staged["plot"], {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
     if staged["ssp"] is not None:
-        from cosim.osp import write_ssp
-        from cosim.ship_run import ship_network
+        from ridge_cosim.osp import write_ssp
+        from ridge_cosim.ship_run import ship_network
         # the scene's system, its engine settings (the run's) among the ridge's parameters
         network = ship_network(scene, ssp_fmus, coupling=ssp_master, extrapolation=extrapolation)
         write_ssp(network, staged["ssp"], name=scene.name, stop_time=end, step=info.get("step"),

@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     from ridge_cli.cmd_build import load_scene_checked
     from ridge_cli.cmd_ship import shipped_ridge
     from ridge_cli.main import CliError
-    from studies.accuracy import ERRORS, RIDGE_KNOBS, plan_study, run_study
+    from ridge_studies.accuracy import ERRORS, RIDGE_KNOBS, plan_study, run_study
 
     if args.output.exists() and not args.output.is_dir():
         raise CliError(f"-o/--output: {str(args.output)!r} exists and is not a folder")

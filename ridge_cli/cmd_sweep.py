@@ -100,11 +100,11 @@ def run(args: argparse.Namespace) -> int:
                        "with NUMBA_NUM_THREADS set")
 
     if args.scheduler is None:      # before the plan: a bounded local cluster
-        from dem_core.limits import check_workers
+        from dem_core.engine.limits import check_workers
         check_workers(args.workers, args.numba_threads, allow_large=args.allow_large,
                       override="pass --allow-large if you mean it")
 
-    from studies.sweep import load_sweep, run_sweep
+    from ridge_studies.sweep import load_sweep, run_sweep
     # SweepError, RunLimitError (ValueError) -> one line, exit 2
     sweep = load_sweep(args.sweep, allow_large=args.allow_large)
     report = run_sweep(sweep, args.output, scheduler=args.scheduler, workers=args.workers,
@@ -154,7 +154,7 @@ def _print_summary(summary) -> None:
 
 
 def _summarize(outdir: Path, *, quiet: bool) -> int:
-    from studies.summary import summarize
+    from ridge_studies.summary import summarize
     summary = summarize(outdir)             # SweepError (ValueError) -> one line, exit 2
     if not quiet:
         print(f"{summary['results']} of {summary['tasks']} tasks have results")

@@ -153,7 +153,7 @@ def _children_temporaries():
 
 class _StopSignal(KeyboardInterrupt):
     """SIGINT or SIGTERM while the parser and the engine load (before the command's own
-    handling, dem_core.limits.stop_signals_raise, is in place) or after it."""
+    handling, dem_core.engine.limits.stop_signals_raise, is in place) or after it."""
 
     def __init__(self, signum: int):
         self.signum = int(signum)
@@ -218,7 +218,7 @@ def _command(argv: list[str] | None = None) -> int:
 
     import signal
 
-    from dem_core.limits import stop_signals_raise
+    from dem_core.engine.limits import stop_signals_raise
     with _warnings_as_lines(command), stop_signals_raise(), _children_temporaries():
         try:
             return int(args.func(args) or 0)
@@ -258,7 +258,7 @@ def _command(argv: list[str] | None = None) -> int:
         except MemoryError:
             return fail("out of memory: the run is too large for this machine", 1)
         except RuntimeError as exc:
-            # a run that cannot go on (dem_core.SimulationError, cosim.master.CosimError): one
+            # a run that cannot go on (dem_core.SimulationError, ridge_cosim.master.CosimError): one
             # line naming the cause, no traceback
             if not _named(exc, "SimulationError", "CosimError", "ShortBuildError"):
                 raise

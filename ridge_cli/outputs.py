@@ -51,7 +51,7 @@ def check_output_path(path: Path, option: str, *, folder: bool = False) -> Path:
     elif (path.exists() or path.is_symlink()) and not path.is_file():
         # a named pipe, a socket, a device or a symbolic-link loop: the finished output would
         # be moved over it (a dangling link is replaced, as an existing file is)
-        from dem_core.errors import not_a_file
+        from dem_core.engine.errors import not_a_file
         what = not_a_file(path)
         if not what.startswith("a symbolic link to "):
             raise _error(f"{option}: {str(path)!r} is {what}; give a file name")

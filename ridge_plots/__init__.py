@@ -19,7 +19,7 @@ attributes (a PunchResult, a ProfileMeasurement, a run's columns, a Hull). matpl
 imported inside each function: importing a run module never loads it.
 
 What stays with its run: the run-time recorders, which draw while the simulation goes and
-belong to its loop and its options: ``cosim.ship_views`` (the ``--views``/``--animation``
+belong to its loop and its options: ``ridge_cosim.ship_views`` (the ``--views``/``--animation``
 frames, taken every N steps from the live world and the hull pose) and ``models.hull_maps``'
 PNG writer (the hull load maps accumulated over the run's steps, written with its maps at the
 run's end). They are recordings of a run, not plots of its results.

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_core.atomic import atomic_path
+from dem_core.io.atomic import atomic_path
 
 __all__ = ["plot_parts"]
 

@@ -1,6 +1,6 @@
 """The built ridge's profile figure (``ridge inspect --plot``): cross-section and plan view
-of a :func:`dem_core.ridge_measure.measure_ridge` measurement against the target. Moved from
-dem_core.ridge_measure."""
+of a :func:`dem_core.ridge.measure.measure_ridge` measurement against the target. Moved from
+dem_core.ridge.measure."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +10,7 @@ __all__ = ["plot_profile"]
 
 def plot_profile(path, measurement, ridge, water_density: float,
                  title: str | None = None):
-    """PNG (atomic) of a :class:`dem_core.ridge_measure.ProfileMeasurement`: the cross-section (x-z ice fraction, target outline, built envelope)
+    """PNG (atomic) of a :class:`dem_core.ridge.measure.ProfileMeasurement`: the cross-section (x-z ice fraction, target outline, built envelope)
     and the plan view (depth of the deepest ice per x-y column); returns the path."""
     from pathlib import Path
 
@@ -18,8 +18,8 @@ def plot_profile(path, measurement, ridge, water_density: float,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dem_core import keel
-    from dem_core.atomic import atomic_path
+    from dem_core.rubble import keel
+    from dem_core.io.atomic import atomic_path
     m, rep = measurement.maps, measurement.report
     H, cx = float(ridge.keel_height), float(ridge.center_x)
     z_u = keel.level_ice_underside(ridge, water_density)

@@ -18,7 +18,7 @@ def _figure(ncols):
 def _save_figure(fig, path):
     from pathlib import Path
 
-    from dem_core.atomic import atomic_path
+    from dem_core.io.atomic import atomic_path
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in ("png", "pdf", "svg"):

@@ -1,7 +1,7 @@
-"""Ship-run figures from a run's columns (:class:`cosim.ship_run.ShipResult` columns or a ship
+"""Ship-run figures from a run's columns (:class:`ridge_cosim.ship_run.ShipResult` columns or a ship
 CSV read back): surge velocity and ridge force of one or more runs (``ridge ship --plot``,
 ``ridge demo``, benchmarks/compare_ship_runs.py), the ridge fx per hull part (``ridge demo``).
-Moved from cosim.ship_run (which re-exports :func:`part_names_of`)."""
+Moved from ridge_cosim.ship_run (which re-exports :func:`part_names_of`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,7 +19,7 @@ def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dem_core.atomic import atomic_path
+    from dem_core.io.atomic import atomic_path
     # with the loads of --loads (the first run's), a fourth panel: ridge fx per hull part
     first = next(iter(curves.values()))
     parts = [name[len("ridge_fx_"):] for name in first if name.startswith("ridge_fx_")
@@ -68,7 +68,7 @@ def plot_part_forces(path, columns, *, title: str | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dem_core.atomic import atomic_path
+    from dem_core.io.atomic import atomic_path
     parts = part_names_of(columns)
     if not parts:
         raise ValueError("plot_part_forces: the run has no ridge_fx_<part> columns (run it "

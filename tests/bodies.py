@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
 
 G = 9.81
 SIDE = 0.02       # cube edge, m

@@ -9,7 +9,7 @@ import tempfile
 
 import pytest
 
-import models.ship_scene  # noqa: F401 (the [ship] sections, registered with dem_core.scene)
+import models.ship_scene  # noqa: F401 (the [ship] sections, registered with dem_core.config.scene)
 
 _CACHE_DIR = None
 if "RIDGE_CACHE_DIR" not in os.environ:

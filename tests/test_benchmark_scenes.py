@@ -10,8 +10,8 @@ import pathlib
 
 import pytest
 
-from dem_core.errors import SimulationError
-from dem_core.simulation import Simulation
+from dem_core.engine.errors import SimulationError
+from dem_core.engine.simulation import Simulation
 
 
 def _dense_pack():

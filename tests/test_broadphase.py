@@ -1,8 +1,8 @@
 """Broad phase: the cell list and sweep and prune find exactly the O(B^2) reference pairs."""
 import numpy as np
 
-from dem_core.broadphase import (SweepAndPrune, brute_force_pairs, grid_pairs, needs_rebuild,
-                                 sweep_and_prune_pairs)
+from dem_core.engine.broadphase import (SweepAndPrune, brute_force_pairs, grid_pairs, needs_rebuild,
+                                        sweep_and_prune_pairs)
 
 
 def _random_boxes(n, seed, n_large=0):

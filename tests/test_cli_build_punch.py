@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from dem_core.ridgefile import load_ridge
+from dem_core.io.ridgefile import load_ridge
 from ridge_cli import main as cli
 from scene_blocks import CLI_TINY_SCENE as SCENE
 

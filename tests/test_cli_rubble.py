@@ -42,7 +42,7 @@ def test_demo_runs_monolithic_and_cosimulated_and_compares(tmp_path, capsys):
     # the bottom view alone: wider than tall (the side view over it would double the height)
     width, height = _valid_png(outdir / "bottom_view_min_speed.png")
     assert width > 2 * height
-    from cosim.ship_run import part_names_of, read_ship_csv
+    from ridge_cosim.ship_run import part_names_of, read_ship_csv
     from models.hull_loads import region_names
     mono = read_ship_csv(outdir / "ship_monolithic.csv")
     cosim = read_ship_csv(outdir / "ship_cosim.csv")

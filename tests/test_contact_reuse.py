@@ -1,6 +1,6 @@
 """Contact reuse (SimulationParameters.contact_reuse, issue 14 item 3): the reused overlap is the
 exact one to first order in the pair's motion (checked against the exact intersection,
-dem_core.overlap.overlap), a tolerance nothing meets is bit-identical to reuse off, a plate
+dem_core.engine.overlap.overlap), a tolerance nothing meets is bit-identical to reuse off, a plate
 pressing a pile meets the same resistance, and runs are bit-identical across thread counts and
 through a save/restore."""
 import time
@@ -9,10 +9,10 @@ import numba
 import numpy as np
 import pytest
 
-from dem_core.overlap import overlap
-from dem_core.quaternion import quaternion_from_euler_zyx, quaternion_to_matrix
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from dem_core.engine.overlap import overlap
+from dem_core.engine.quaternion import quaternion_from_euler_zyx, quaternion_to_matrix
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
 from bodies import cube, pile, press, state_arrays
 
 SIDE = 0.02

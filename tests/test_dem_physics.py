@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from dem_core.errors import SimulationError
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.quaternion import quaternion_to_matrix
-from dem_core.world import WorldBuilder
+from dem_core.engine.errors import SimulationError
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.quaternion import quaternion_to_matrix
+from dem_core.engine.world import WorldBuilder
 
 from bodies import box, incline_sim, two_block_scene
 
@@ -207,7 +207,7 @@ def test_cached_separating_planes_change_no_contact():
     not touch), the contact volumes must equal the full narrow phase run afresh on the same
     state, and both caches must have been used."""
     from dem_core import generate_rubble
-    from dem_core.overlap import make_batch_scratch, overlap_batch_kernel
+    from dem_core.engine.overlap import make_batch_scratch, overlap_batch_kernel
 
     rubble = generate_rubble(72, 0.02, seed=5)
     spacing = float(np.max(rubble.aabb[:, :2])) + 0.002  # AABB-aligned as generated: no overlap

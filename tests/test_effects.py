@@ -1,4 +1,4 @@
-"""One registry of effects (dem_core.effects, issue 15 §3): every consumer reads it, unknown
+"""One registry of effects (dem_core.engine.effects, issue 15 §3): every consumer reads it, unknown
 names are refused naming the valid ones, kernels and components of effects a scene does not
 list are never built or called, and switching an effect off gives its analytic case."""
 import math
@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-import dem_core.forces as fk
-from cosim.ship_system import ship_effects
-from dem_core.effects import DEM_EFFECTS, EFFECTS
-from dem_core.scene import SceneError, load_scene
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+import dem_core.engine.forces as fk
+from ridge_cosim.ship_system import ship_effects
+from dem_core.engine.effects import DEM_EFFECTS, EFFECTS
+from dem_core.config.scene import SceneError, load_scene
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
 from models.system import (EFFECT_COMPONENTS, SHIP_COMPONENT_EFFECTS, SHIP_EFFECTS,
                            assemble_ship_system)
 from bodies import box, incline_sim
@@ -27,8 +27,8 @@ def _block(position=(0.0, 0.0, -0.5), density=900.0):
 
 
 def test_every_consumer_reads_the_one_registry():
-    import dem_core.scene as scene_module
-    import dem_core.simulation as simulation_module
+    import dem_core.config.scene as scene_module
+    import dem_core.engine.simulation as simulation_module
     assert list(scene_module.EFFECTS) == list(EFFECTS)
     assert simulation_module.KNOWN_EFFECTS == tuple(EFFECTS)
     assert simulation_module.DEM_EFFECTS == DEM_EFFECTS
@@ -79,7 +79,7 @@ def test_dry_scene_never_calls_the_water_kernels(monkeypatch):
 
 
 def test_scene_without_ridge_contact_builds_no_dem_and_no_ridge_fmu(tmp_path, monkeypatch):
-    from cosim.ship_run import run_ship
+    from ridge_cosim.ship_run import run_ship
     source = open("scenes/ship_small.toml").read()
     assert '"ridge_contact",' in source
     path = tmp_path / "open_water.toml"
@@ -133,7 +133,7 @@ def test_ship_scene_without_effects_gets_no_resistance_at_all(tmp_path):
     """effects = [] on a ship: only the listed effects act, so no open-water resistance either
     (before: open water was added whenever level_ice was missing). The bare body then coasts:
     x(t) = x0 + vx0 t exactly, every force column zero."""
-    from cosim.ship_run import run_ship
+    from ridge_cosim.ship_run import run_ship
     source = open("scenes/ship_small.toml").read()
     start = source.index("effects = [")
     end = source.index("]", start) + 1

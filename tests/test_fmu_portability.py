@@ -373,7 +373,7 @@ def test_two_interrupts_during_a_build_leave_no_temporary_folder(tmp_path):
 
 # ------------------------------------------------------------------------------------------
 def _scene_with_its_ridge():
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
     from ridge_cli.cmd_ship import shipped_ridge
 
     scene_path = REPO / "scenes" / "ship_small.toml"
@@ -397,7 +397,7 @@ def test_an_embedded_ridge_fmu_carries_the_three_packages(tmp_path):
     with zipfile.ZipFile(tmp_path / "Embedded.fmu") as archive:
         names = archive.namelist()
         declared = archive.read(f"resources/{ENVIRONMENT_FILE}").decode().splitlines()
-    for module in ("fmu_ridge/ridge_element.py", "models/fmu_runtime.py", "dem_core/forces.py"):
+    for module in ("fmu_ridge/ridge_element.py", "models/fmu_runtime.py", "dem_core/engine/forces.py"):
         assert f"resources/{module}" in names
     assert not any("__pycache__" in name for name in names)
     assert any(line.startswith("embedded dem_core,fmu_ridge,models ") for line in declared)

@@ -1,12 +1,12 @@
-"""The engine as state plus force terms (dem_core.force_terms, issue 30 part 6): the listed
+"""The engine as state plus force terms (dem_core.engine.force_terms, issue 30 part 6): the listed
 effects build their terms in one fixed order (whatever order they are listed in), an effect not
 listed builds no term and allocates nothing, and each term is timed under its name."""
 import numpy as np
 
-from dem_core.force_terms import (BuoyancyTerm, DragTerm, GravityTerm, PairContactTerm,
-                                  PlaneContactTerm, ReusedPairContactTerm, Submersion)
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from dem_core.engine.force_terms import (BuoyancyTerm, DragTerm, GravityTerm, PairContactTerm,
+                                         PlaneContactTerm, ReusedPairContactTerm, Submersion)
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
 from bodies import box
 
 WET = ("gravity", "buoyancy", "drag", "damping", "cohesion", "friction", "ridge_contact")

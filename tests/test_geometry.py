@@ -7,8 +7,8 @@ import trimesh
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
-from dem_core.geometry import pack_polyhedra, update_world_geometry
-from dem_core.quaternion import quat_rotate, quat_rotate_into, quat_to_matrix
+from dem_core.engine.geometry import pack_polyhedra, update_world_geometry
+from dem_core.engine.quaternion import quat_rotate, quat_rotate_into, quat_to_matrix
 
 
 def prism_vertices(n_edges, radius=0.04, thickness=0.03):

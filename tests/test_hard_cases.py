@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.master import CosimError
-from dem_core.errors import SimulationError
-from dem_core.quaternion import quaternion_to_matrix
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
-from cosim.ship_run import run_ship
-from dem_core.scene import parse_scene
+from ridge_cosim.master import CosimError
+from dem_core.engine.errors import SimulationError
+from dem_core.engine.quaternion import quaternion_to_matrix
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
+from ridge_cosim.ship_run import run_ship
+from dem_core.config.scene import parse_scene
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
@@ -86,7 +86,7 @@ def test_ship_ramming_at_2_m_s_gains_no_energy_beyond_the_work_done():
     """The rubble's kinetic plus gravity-buoyancy potential energy may grow by at most the work
     the hull does on it (drag, damping, friction only dissipate; the elastic energy stored in
     the contacts is positive)."""
-    from dem_core.ridgefile import load_ridge
+    from dem_core.io.ridgefile import load_ridge
     from fmu_ridge.ridge_element import RidgeForceElement
     scene = small_ship(initial_velocity=[2.0, 0.0, 0.0])
     element = RidgeForceElement.from_scene(scene, load_ridge(RIDGE))
@@ -485,7 +485,7 @@ def test_tiny_rubble_and_slivers_set_the_time_step_and_rest_finite_on_the_floor(
     carries the total weight, and kinetic + gravity energy never exceeds the start."""
     import trimesh
     from dem_core import generate_rubble
-    from dem_core.limits import time_step_sliver
+    from dem_core.engine.limits import time_step_sliver
     rubble = generate_rubble(1000, 0.0415, seed=5)
     order = np.argsort(rubble.volume)
     shapes = [rubble.pieces[i].vertices for i in (order[-1], order[500], order[0])]
@@ -531,7 +531,7 @@ def test_ridge_element_refuses_every_non_finite_hull_input_and_goes_on():
     """tests/test_ridge_fmu.py sends NaN/inf in hull.x through the FMU; here every one of the
     twelve hull inputs, NaN and inf, at the force element the FMU wraps: the step is refused
     with the cause, nothing changes, and a valid retry is accepted."""
-    from dem_core.ridgefile import load_ridge
+    from dem_core.io.ridgefile import load_ridge
     from fmu_ridge.ridge_element import RidgeForceElement
     element = RidgeForceElement.from_scene(small_ship(), load_ridge(RIDGE))
     element.set_inputs(hull__x=-2.3, hull__y=0.6, hull__z=-0.12, hull__vx=0.37)

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dem_core.errors import SimulationError
-from dem_core.ridgefile import load_ridge, save_ridge
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from dem_core.engine.errors import SimulationError
+from dem_core.io.ridgefile import load_ridge, save_ridge
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
 from ridge_cli import main as cli
 from scene_blocks import CLI_TINY_SCENE as SCENE
 
@@ -81,10 +81,10 @@ def run_cli(*args, env=None, timeout=120):
 # ------------------------------------------------------------ 1. no out-of-bounds write
 BOUNDS_SCRIPT = textwrap.dedent("""
     import numpy as np
-    from dem_core.broadphase import brute_force_pairs, grid_pairs
-    from dem_core.errors import SimulationError
-    from dem_core.simulation import Simulation, SimulationParameters
-    from dem_core.world import WorldBuilder
+    from dem_core.engine.broadphase import brute_force_pairs, grid_pairs
+    from dem_core.engine.errors import SimulationError
+    from dem_core.engine.simulation import Simulation, SimulationParameters
+    from dem_core.engine.world import WorldBuilder
     rng = np.random.default_rng(1)
     base = rng.uniform(0, 1, (60, 3))
     aabb = np.hstack([base, base + 0.05])
@@ -167,7 +167,7 @@ def test_drag_only_removes_kinetic_energy(speed):
 
 def test_drag_below_the_cap_is_the_explicit_force_bit_for_bit():
     """Normal runs: the capped kernel gives exactly the explicit eq. 16 force."""
-    from dem_core import forces as fk
+    from dem_core.engine import forces as fk
     rng = np.random.default_rng(3)
     n = 50
     bodies = np.arange(n, dtype=np.int64)
@@ -229,7 +229,7 @@ def test_simulation_error_in_the_cli_is_one_line(ridge_file, scene_file, tmp_pat
 def test_arithmetic_error_is_one_line(scene_file, tmp_path, capsys, monkeypatch):
     """Whatever arithmetic a scene still manages to break (ZeroDivisionError at
     ice_density = 1e-300 before the ranges): one line, exit 2."""
-    import dem_core.ridge_builder as rb
+    import dem_core.ridge.builder as rb
 
     def divide(*args, **kwargs):
         return 1.0 / 0.0
@@ -267,7 +267,7 @@ def test_interrupt_saves_the_checkpoint_and_a_copied_scene_continues_it(
     """Ctrl-C (taken at the next output row): checkpoint saved, one line, exit 130, no CSV.
     Issue 19 §8: a byte-identical copy of the scene elsewhere continues that checkpoint (the
     fingerprint is the content, not the path), bit for bit the uninterrupted run."""
-    import dem_core.limits as limits
+    import dem_core.engine.limits as limits
     reference = tmp_path / "ref" / "o.csv"
     assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
                      str(reference), "-q"]) == 0
@@ -330,13 +330,13 @@ def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_
         assert [name for name in files if name not in stale] == ["slow.toml", "state.npz"]
         with np.load(ckpt, allow_pickle=False) as data:
             assert str(data["kind"]) == "ridge build"
-        from dem_core.checkpoint import remove_stale_temporaries
+        from dem_core.io.checkpoint import remove_stale_temporaries
         assert sorted(p.name for p in remove_stale_temporaries(ckpt)) == sorted(stale)
         assert listing(tmp_path) == ["slow.toml", "state.npz"]
 
 
 def test_the_next_checkpoint_save_removes_a_killed_writers_temporary(tmp_path):
-    from dem_core.checkpoint import load_checkpoint, save_checkpoint
+    from dem_core.io.checkpoint import load_checkpoint, save_checkpoint
     path = tmp_path / "state.npz"
     (tmp_path / ".state.npz.k1ll3d.npz").write_bytes(b"half a checkpoint")
     (tmp_path / ".other.npz.k1ll3d.npz").write_bytes(b"not ours")
@@ -376,8 +376,8 @@ def test_rubble_count_beyond_the_limit_is_refused(tmp_path, capsys):
 
 
 def test_sliver_cutting_the_time_step_is_named():
-    from dem_core.limits import time_step_sliver
-    from dem_core.ridge_builder import TimeStepWarning, warn_sliver
+    from dem_core.engine.limits import time_step_sliver
+    from dem_core.ridge.builder import TimeStepWarning, warn_sliver
     wb = WorldBuilder()
     for i in range(5):
         wb.add_body(box(0.05, 0.05, 0.02), position=(0.1 * i, 0, -0.05), density=900.0,
@@ -429,7 +429,7 @@ def test_short_build_exits_nonzero_and_a_rerun_accepting_it_finishes(scene_file,
 
 
 def test_non_finite_ridge_statistics_are_refused(scene_file, tmp_path, capsys, monkeypatch):
-    import dem_core.ridge_creation as rc      # where the creation measures its profile
+    import dem_core.ridge.creation as rc      # where the creation measures its profile
     real = rc.ridge_profile_statistics
 
     def nan_porosity(*args, **kwargs):
@@ -529,7 +529,7 @@ def test_ship_interrupt_saves_the_checkpoint(tmp_path, capsys, monkeypatch):
     """`ridge ship --mode monolithic --checkpoint`: Ctrl-C (at the next output row) saves the
     state, one line, exit 130, no CSV (continuing a ship checkpoint bit for bit is
     tests/test_ship_cosim.py's)."""
-    import dem_core.limits as limits
+    import dem_core.engine.limits as limits
     monkeypatch.setattr(limits, "interrupt_requested", lambda: True)
     ckpt, out = tmp_path / "state.npz", tmp_path / "o.csv"
     assert cli.main(["ship", str(REPO_ROOT / "scenes" / "ship_small.toml"), "--max-time", "0.05",
@@ -634,7 +634,7 @@ def test_sigterm_stops_a_cosimulation_and_removes_its_temporary_folders(tmp_path
 
 
 def _raise_simulation_error():
-    from dem_core.errors import SimulationError
+    from dem_core.engine.errors import SimulationError
     raise SimulationError(7, 0.25, "deep overlap", "overlap 0.6 of the volume")
 
 
@@ -644,7 +644,7 @@ def test_simulation_error_crosses_a_process_boundary_whole():
     import pickle
     from concurrent.futures import ProcessPoolExecutor
 
-    from dem_core.errors import SimulationError
+    from dem_core.engine.errors import SimulationError
     error = pickle.loads(pickle.dumps(SimulationError(3, 1.5, "non-finite state", "vx = nan")))
     assert (error.particle, error.time, error.cause, error.detail) == (3, 1.5, "non-finite state",
                                                                        "vx = nan")
@@ -735,7 +735,7 @@ def test_an_interrupt_while_an_fmu_is_unpacked_leaves_no_folder(tmp_path, monkey
 
     import fmpy
 
-    from cosim.master import Network
+    from ridge_cosim.master import Network
     from models.fmu_build import build_fmu
     fmu = build_fmu("models.open_water:OpenWaterResistance", tmp_path / "fmu")
     tmp = tmp_path / "tmp"

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from dem_core.scene import load_scene, scene_toml
+from dem_core.config.scene import load_scene, scene_toml
 from models.hull import check_convex_closed, default_hull_dir, load_hull, scene_hull
 from models.hull_mesh import (MeshError, check_mesh, decompose, mesh_hull, parametric_hull_mesh,
                               read_mesh, self_intersections)
@@ -242,7 +242,7 @@ def test_the_shipped_example_is_the_parametric_hull():
 
 
 def test_a_mesh_scene_needs_its_frame_and_its_fmu_scene_loads(tmp_path, monkeypatch):
-    from dem_core.scene import SceneError
+    from dem_core.config.scene import SceneError
     from models.hull import write_hull
     monkeypatch.setenv("RIDGE_CACHE_DIR", str(tmp_path / "cache"))
     parametric_hull_mesh().export(tmp_path / "table9_hull.stl")

@@ -10,25 +10,31 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: lowest first; a module may import its own layer and the ones before it
-LAYERS = ("dem_core", "ridge_plots", "models", "fmu_ridge", "cosim", "studies", "ridge_cli")
+LAYERS = ("dem_core", "ridge_plots", "models", "fmu_ridge", "ridge_cosim", "ridge_studies", "ridge_cli")
 #: data packages any layer may read (scene files, their paths)
-DATA_PACKAGES = ("scenes",)
+#: import name -> folder (pyproject package-dir)
+DATA_PACKAGES = {"ridge_scenes": "scenes"}
 #: the cycles not yet folded (issue 30): each an import inside a function closing a loop;
 #: a new cycle, or a bigger one, fails the test
+#: inside dem_core, lowest first: the engine, files, rubble pieces and keel geometry, scene
+#: configuration, ridge making, the punch test (a structure run over all of them)
+DEM_CORE_LAYERS = ("engine", "io", "rubble", "config", "ridge", "punch")
+#: top-level import names the design card gives; every other one is prefixed
+CARD_NAMES = {"dem_core", "models", "fmu_ridge"}
 KNOWN_CYCLES = {
     # hull.scene_hull chooses the mesh hull (hull_mesh imports hull); hull_mesh reads the
     # hydrostatics' clipping and cache folder, which imports hull
     frozenset({"models.hull", "models.hull_mesh", "models.hydrostatics"}),
     # run_ship dispatches to the OSP backend, which takes ship_run's network description
-    frozenset({"cosim.osp", "cosim.ship_run"}),
+    frozenset({"ridge_cosim.osp", "ridge_cosim.ship_run"}),
 }
 
 
 def _modules() -> dict[str, Path]:
     found = {}
-    for package in LAYERS + DATA_PACKAGES:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            parts = path.relative_to(ROOT).with_suffix("").parts
+    for package, folder in [(p, p) for p in LAYERS] + list(DATA_PACKAGES.items()):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = (package,) + path.relative_to(ROOT / folder).with_suffix("").parts
             if parts[-1] == "__init__":
                 parts = parts[:-1]
             found[".".join(parts)] = path
@@ -118,7 +124,7 @@ def _layer(module: str) -> int | None:
 
 def test_no_package_imports_a_layer_above_it():
     graph = import_graph()
-    assert "dem_core.simulation" in graph and "ridge_cli.main" in graph
+    assert "dem_core.engine.simulation" in graph and "ridge_cli.main" in graph
     upward = sorted((a, b) for a, edges in graph.items() for b in edges
                     if _layer(a) is not None and _layer(b) is not None and _layer(b) > _layer(a))
     assert upward == [], f"imports up the layers {' -> '.join(LAYERS)}: {upward}"
@@ -156,3 +162,37 @@ def test_no_test_module_imports_another():
                 if name.split(".")[-1].startswith("test_"):
                     offenders.append(f"{path.name}: {name}")
     assert offenders == []
+
+
+def _dem_core_layer(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[0] != "dem_core" or len(parts) < 2:
+        return None
+    return DEM_CORE_LAYERS.index(parts[1])
+
+
+def test_dem_core_subpackages_import_only_downwards():
+    graph = import_graph()
+    assert {m.split(".")[1] for m in graph if m.startswith("dem_core.")} == set(DEM_CORE_LAYERS)
+    upward = sorted((a, b) for a, edges in graph.items() for b in edges
+                    if _dem_core_layer(a) is not None and _dem_core_layer(b) is not None
+                    and _dem_core_layer(b) > _dem_core_layer(a))
+    assert upward == [], f"imports up dem_core's layers {' -> '.join(DEM_CORE_LAYERS)}: {upward}"
+
+
+def test_installed_packages_are_the_folders_and_no_name_is_generic():
+    """pyproject's package list is every package folder, and each top-level name is the design
+    card's or prefixed ridge_ (a generic name such as `cosim` would clash in a user's site)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {**{p: p for p in LAYERS}, **setup["package-dir"]}
+    found = set()
+    for name, folder in folders.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            found.add(".".join((name,) + init.parent.relative_to(ROOT / folder).parts))
+    assert sorted(setup["packages"]) == sorted(found)
+    tops = {p.split(".")[0] for p in setup["packages"]}
+    assert {t for t in tops if t not in CARD_NAMES and not t.startswith("ridge_")} == set()

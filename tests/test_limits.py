@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dem_core.limits import MAX_STEPS, RunLimitError
+from dem_core.engine.limits import MAX_STEPS, RunLimitError
 from ridge_cli import main as cli
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -31,7 +31,7 @@ def box(a, b, c):
 
 
 def world(young=1e5):
-    from dem_core.world import WorldBuilder
+    from dem_core.engine.world import WorldBuilder
     wb = WorldBuilder()
     for i in range(2):
         wb.add_body(box(0.05, 0.05, 0.02), position=(0.1 * i, 0, -0.05), density=900.0,
@@ -56,8 +56,8 @@ def test_ship_communication_steps_beyond_the_limit_are_refused_before_the_run(tm
 
 
 def test_ship_communication_steps_count_the_smallest_tolerance_step():
-    from cosim.ship_run import run_ship
-    from dem_core.scene import load_scene
+    from ridge_cosim.ship_run import run_ship
+    from dem_core.config.scene import load_scene
     scene = load_scene(SHIP_SMALL)
     step = 1024 * scene.ship.max_time / (MAX_STEPS / 2)    # fixed: 5e7 steps, allowed
     with pytest.raises(RunLimitError, match="x 1024, the smallest step --tolerance may take"):
@@ -67,7 +67,7 @@ def test_ship_communication_steps_count_the_smallest_tolerance_step():
 
 # ------------------------------------------------------------------ the API
 def test_simulation_step_beyond_the_limit_is_refused_before_any_step():
-    from dem_core.simulation import Simulation
+    from dem_core.engine.simulation import Simulation
     sim = Simulation(world())
     with pytest.raises(RunLimitError, match=r"step\(n = 1000000000000\).*limit 100,000,000"):
         sim.step(10**12)
@@ -78,15 +78,15 @@ def test_simulation_step_beyond_the_limit_is_refused_before_any_step():
 
 
 def test_a_time_step_below_the_floor_is_refused_naming_the_modulus():
-    from dem_core.simulation import Simulation
+    from dem_core.engine.simulation import Simulation
     with pytest.raises(RunLimitError, match=r"sqrt\(m/k\).*below the floor 1e-12 s.*1e\+300 Pa"):
         Simulation(world(young=1e300))
     assert Simulation(world(young=1e300), allow_large=True).dt < 1e-100
 
 
 def test_scene_sections_built_in_python_keep_the_field_ranges():
-    from dem_core.scene import load_scene
-    from dem_core.scene_fields import SceneError
+    from dem_core.config.scene import load_scene
+    from dem_core.config.scene_fields import SceneError
     scene = load_scene(SHIP_SMALL)
     with pytest.raises(SceneError, match=r"ridge\.young_modulus: 1e\+300 is out of range"):
         dataclasses.replace(scene.ridge, young_modulus=1e300)
@@ -133,7 +133,7 @@ def test_sweep_workers_and_threads_are_bounded(tmp_path, capsys, argv, words):
 
 
 def test_sweep_api_bounds_the_local_cluster(tmp_path):
-    from studies.sweep import load_sweep, run_sweep
+    from ridge_studies.sweep import load_sweep, run_sweep
     sweep = tmp_path / "s.toml"
     sweep.write_text(SWEEP.format(base=REPO_ROOT / "scenes" / "punch_small.toml", stop=1))
     with pytest.raises(RunLimitError, match="numba_threads: 10000 threads"):
@@ -178,9 +178,9 @@ def test_ship_starting_inside_the_ridge_names_the_part_the_depth_and_the_move(tm
 
 
 def test_the_suggested_start_clears_the_rubble():
-    from cosim.ship_run import clearing_retreat, initial_overlap
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene
+    from ridge_cosim.ship_run import clearing_retreat, initial_overlap
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import load_scene
     from models.hull import scene_hull
     scene = load_scene(SHIP_SMALL)
     ridge = load_ridge(REPO_ROOT / "scenes" / "ridges" / "ship_small.npz")
@@ -222,8 +222,8 @@ def test_ridge_fmu_refuses_the_ridge_of_another_scene(tmp_path, capsys):
 
 def test_set_structure_motion_refuses_a_zero_quaternion_and_sets_nothing():
     """Before: the zero quaternion was normalised to NaN and the run went on with a NaN pose."""
-    from dem_core.simulation import Simulation
-    from dem_core.world import WorldBuilder
+    from dem_core.engine.simulation import Simulation
+    from dem_core.engine.world import WorldBuilder
     wb = WorldBuilder()
     wb.add_body(box(0.05, 0.05, 0.02), position=(0.0, 0, -0.05), density=900.0,
                 young_modulus=1e5, friction=0.5)
@@ -265,7 +265,7 @@ def test_a_duplicated_hull_part_is_refused(tmp_path, edit):
 def test_a_sweep_warns_about_ridges_that_ended_at_creation_max_time(tmp_path):
     """Before: a sweep ran on ridges whose creation stopped at creation.max_time (porosity 0.715
     against 0.62) without the warning `ridge build` gives."""
-    from studies.sweep import load_sweep, run_sweep
+    from ridge_studies.sweep import load_sweep, run_sweep
     from scene_blocks import tiny_punch_scene
     TINY = tiny_punch_scene("sweep_tiny")   # creation.max_time 0.6 s: stops before the reversal
     (tmp_path / "tiny.toml").write_text(TINY)
@@ -301,7 +301,7 @@ def test_a_ridge_file_is_refused_from_its_directory_before_any_array_is_read(tmp
                                                                             words):
     """Before: every entry was loaded (a 3.2 MB file with one extra zero array allocated 3.2
     GB) before the names and shapes were checked."""
-    from dem_core.ridgefile import RidgeFileError, load_ridge
+    from dem_core.io.ridgefile import RidgeFileError, load_ridge
     source = REPO_ROOT / "scenes" / "ridges" / "ship_small.npz"
     with np.load(source, allow_pickle=False) as npz:
         entries = {k: npz[k] for k in npz.files}
@@ -329,7 +329,7 @@ def re_escape(text):
 def test_a_checkpoint_is_checked_from_its_directory_before_its_state_is_read(tmp_path,
                                                                             monkeypatch):
     """Before: every entry of a checkpoint was loaded before its format and kind were read."""
-    from dem_core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from dem_core.io.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     path = tmp_path / "state.npz"
     save_checkpoint(path, "punch", "f" * 64, {"x": np.arange(3.0)}, {"steps": np.int64(4)})
     with np.load(path, allow_pickle=False) as npz:
@@ -396,8 +396,8 @@ def test_a_path_that_is_not_a_file_says_what_it_is(tmp_path, capsys):
 def test_a_bad_hull_part_is_named_as_a_hull_part_not_as_a_list_index():
     """Before: 'list_of_vertex_arrays[167]: ...' (its index among the ridge's 163 pieces and
     the hull's parts)."""
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import load_scene
     from fmu_ridge.ridge_element import RidgeForceElement
     from models.hull import Hull, HullPart, scene_hull
     scene = load_scene(SHIP_SMALL)
@@ -416,7 +416,7 @@ def test_a_bad_hull_part_is_named_as_a_hull_part_not_as_a_list_index():
 
 
 def test_world_builder_names_structure_parts_by_default():
-    from dem_core.world import WorldBuilder
+    from dem_core.engine.world import WorldBuilder
     wb = WorldBuilder()
     wb.add_body(box(0.05, 0.05, 0.02), position=(0.0, 0, -0.05), density=900.0,
                 young_modulus=1e5, friction=0.5)
@@ -457,8 +457,8 @@ def test_the_ridge_fmu_checks_its_ridge_against_its_scene(tmp_path, capsys):
 
 def test_ridge_ship_force_reaches_the_ridge_fmu(tmp_path):
     """ridge ship --force --mode cosim: the ridge FMU must not refuse what --force accepted."""
-    from cosim.ship_run import run_ship
-    from dem_core.scene import load_scene
+    from ridge_cosim.ship_run import run_ship
+    from dem_core.config.scene import load_scene
     scene_file = tmp_path / "ship.toml"
     scene_file.write_text(SHIP_SMALL.read_text().replace("keel_height = 0.20",
                                                          "keel_height = 0.25"))
@@ -512,7 +512,7 @@ def _crafted_ridge(tmp_path, name, change):
     and the checksum recomputed (a crafted file, not a damaged one)."""
     import json
 
-    from dem_core.ridgefile import _checksum
+    from dem_core.io.ridgefile import _checksum
     with np.load(REPO_ROOT / "scenes" / "ridges" / "ship_small.npz", allow_pickle=False) as npz:
         entries = {k: npz[k] for k in npz.files}
     meta = change(json.loads(str(entries["metadata"])))
@@ -531,9 +531,9 @@ def test_deep_nesting_crafted_metadata_and_tilde_user_paths_are_one_line(tmp_pat
     AttributeError; ~nosuchuser/... a RuntimeError ('Could not determine home directory')."""
     import json
 
-    from dem_core.ridgefile import RidgeFileError, load_ridge
-    from dem_core.scene import SceneError, load_scene
-    from studies.sweep import SweepError, load_sweep
+    from dem_core.io.ridgefile import RidgeFileError, load_ridge
+    from dem_core.config.scene import SceneError, load_scene
+    from ridge_studies.sweep import SweepError, load_sweep
     deep = tmp_path / "deep.toml"
     deep.write_text(DEEP)
     with pytest.raises(SceneError, match=r"deep.toml'.*nested more than 32 deep"):
@@ -594,8 +594,8 @@ def test_a_damaged_or_non_numeric_sweep_result_is_named_and_the_task_runs_again(
     a non-numeric output gave a TypeError in the summary."""
     import json
 
-    from studies.summary import summarize
-    from studies.sweep import load_sweep, run_dir, run_sweep, task_done
+    from ridge_studies.summary import summarize
+    from ridge_studies.sweep import load_sweep, run_dir, run_sweep, task_done
     from scene_blocks import tiny_punch_scene
     TINY = tiny_punch_scene("sweep_tiny")
     (tmp_path / "tiny.toml").write_text(TINY)
@@ -637,7 +637,7 @@ def test_a_scene_path_field_that_is_not_a_file_is_named_when_the_scene_is_read(t
     'exists' check (a FIFO blocks the reader for ever; a folder: 'curve_csv: file ... does not
     exist', or nothing at all where the field is not read), and a name over 255 bytes gave an
     OSError (exit 1). (ship.hull may be a folder: its parts.)"""
-    from dem_core.scene import SceneError, load_scene
+    from dem_core.config.scene import SceneError, load_scene
     folder = tmp_path / "folder.csv"
     folder.mkdir()
     fifo = tmp_path / "pipe.csv"
@@ -701,7 +701,7 @@ def test_inspect_plot_that_is_a_fifo_or_a_link_loop_is_refused_and_kept(tmp_path
 def test_an_open_water_curve_without_its_effect_is_refused(tmp_path):
     """Before: ship.open_water_curve was accepted, and never read, in a scene whose effects do
     not list open_water_resistance (found by benchmarks/fuzz_scenes.py, class fields)."""
-    from dem_core.scene import SceneError, load_scene
+    from dem_core.config.scene import SceneError, load_scene
     curve = tmp_path / "c.csv"
     curve.write_text("speed,resistance\n0,0\n1,10\n2,40\n")
     text = SHIP_SMALL.read_text()
@@ -718,9 +718,9 @@ def test_an_open_water_curve_without_its_effect_is_refused(tmp_path):
 
 def test_a_sweep_over_the_hard_task_limit_says_the_limit_and_the_mend(tmp_path):
     """A plan of more tasks than one sweep holds (100 000: --allow-large lifts only the 10 000
-    of dem_core.limits) is refused in one line that names the count, the limit, that
+    of dem_core.engine.limits) is refused in one line that names the count, the limit, that
     --allow-large does not lift it, and the mend; nothing is written."""
-    from studies.sweep import SweepError, load_sweep
+    from ridge_studies.sweep import SweepError, load_sweep
     base = Path(__file__).resolve().parents[1] / "scenes" / "punch_small.toml"
     sweep = tmp_path / "huge.toml"
     sweep.write_text(f'[sweep]\nbase_scene = "{base}"\nkind = "punch"\n[parameters]\n'

@@ -12,10 +12,10 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
 import dem_core
-from dem_core.geometry import pack_polyhedra
-from dem_core.overlap import (convex_overlap_kernel, halfspace_batch_kernel,
-                              halfspace_clip_kernel, make_batch_scratch, make_overlap_scratch,
-                              overlap_batch_kernel, separating_axis, separating_face)
+from dem_core.engine.geometry import pack_polyhedra
+from dem_core.engine.overlap import (convex_overlap_kernel, halfspace_batch_kernel,
+                                     halfspace_clip_kernel, make_batch_scratch, make_overlap_scratch,
+                                     overlap_batch_kernel, separating_axis, separating_face)
 
 VOLUME_RTOL = 1e-9
 CENTROID_TOL = 1e-9  # relative to the bodies' size (~1 m here)

@@ -1,13 +1,13 @@
 """Issue 31 part 3, where the ridge pushes: the per-part and per-region structure loads and the
-contact areas come from the pairs the engine resolves (dem_core.simulation
+contact areas come from the pairs the engine resolves (dem_core.engine.simulation
 Simulation.track_structure_contacts, structure_part_loads, structure_contacts)."""
 import math
 
 import numpy as np
 import pytest
 
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
 
 
 def box(lx, ly, lz, x0=0.0, y0=0.0, z0=0.0):
@@ -44,7 +44,7 @@ def test_plate_contact_area_is_the_analytic_footprint():
     footprint = 2 * 0.04 + 0.02
     assert area.shape == (1,)
     assert area[0] == pytest.approx(footprint, rel=1e-3)
-    # exactly, the contact law's area |S| (dem_core.overlap): the half-covered box adds its side
+    # exactly, the contact law's area |S| (dem_core.engine.overlap): the half-covered box adds its side
     # strip (0.2 m wide, depth high) inside the plate
     exact = 2 * 0.04 + math.hypot(0.02, 0.2 * depth)
     assert area[0] == pytest.approx(exact, rel=1e-9)
@@ -103,8 +103,8 @@ T_END = 0.25     # s: the bow meets the rubble of the shipped ridge at about 0.1
 
 @pytest.fixture(scope="module")
 def ship_runs(tmp_path_factory):
-    from cosim.ship_run import run_ship
-    from dem_core.scene import load_scene
+    from ridge_cosim.ship_run import run_ship
+    from dem_core.config.scene import load_scene
     from ridge_cli.cmd_ship import shipped_ridge
     scene = load_scene(SCENE)
     maps = tmp_path_factory.mktemp("maps")
@@ -116,7 +116,7 @@ def ship_runs(tmp_path_factory):
 def test_ship_part_and_region_forces_sum_to_the_total(ship_runs):
     from models.hull import scene_hull
     from models.hull_loads import part_names, region_names
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
     on, off, _ = ship_runs
     c = on.columns
     hull = scene_hull(load_scene(SCENE).ship)
@@ -174,7 +174,7 @@ def test_cosim_loads_and_maps_come_from_the_ridge_fmu_files(tmp_path, ship_runs)
     sum to the total, and the maps, sampled inside the FMU and read from its maps_file, are
     drawn on the same patches as the monolithic maps, of the same size."""
     from ridge_cli import main as cli
-    from cosim.ship_run import read_ship_csv
+    from ridge_cosim.ship_run import read_ship_csv
     out = tmp_path / "ship.csv"
     assert cli.main(["ship", str(SCENE), "--mode", "cosim", "--step", "0.01", "--max-time",
                      str(T_END), "-q", "-o", str(out), "--maps", str(tmp_path / "maps")]) == 0
@@ -221,7 +221,7 @@ def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
     from fmpy.fmi2 import FMU2Slave
 
     from models.hull_maps import HullMaps
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
     from fmu_ridge.build import build_ridge_fmu, scene_input_start
     from fmu_ridge.ridge_element import RidgeForceElement
     scene = load_scene(SCENE)
@@ -279,7 +279,7 @@ def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
     element_step(element.time, h, x0 + vx * (n + 1) * h)
     assert HullMaps.load(tmp_path / "element_maps.npz").samples == element.maps.samples
     # a step the DEM refuses half-way (after samples were taken) leaves the sums as they were
-    from dem_core.errors import SimulationError
+    from dem_core.engine.errors import SimulationError
     before, step, calls = element.maps.state(), element.sim.step, []
 
     def failing(k):
@@ -295,8 +295,8 @@ def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
 
 
 def test_region_bounds_are_checked():
-    from dem_core.scene import load_scene
-    from dem_core.scene_fields import SceneError
+    from dem_core.config.scene import load_scene
+    from dem_core.config.scene_fields import SceneError
     text = SCENE.read_text().replace("[ship]", "[ship]\nregion_bounds = [0.5, 0.4, 0.8]", 1)
     path = Path(__import__("tempfile").mkdtemp()) / "ship_small.toml"
     path.write_text(text)
@@ -310,8 +310,8 @@ def test_mesh_hull_regions_and_maps_sum_to_the_total(tmp_path, monkeypatch):
     relative, and the maps are drawn on the mesh itself."""
     import tomllib
 
-    from cosim.ship_run import run_ship
-    from dem_core.scene import load_scene, scene_toml
+    from ridge_cosim.ship_run import run_ship
+    from dem_core.config.scene import load_scene, scene_toml
     from models.hull_mesh import parametric_hull_mesh
     from models.hull_loads import load_columns
     from models.hull import scene_hull

@@ -9,11 +9,11 @@ import pytest
 
 from dem_core.punch import (CSV_COLUMNS, open_water_force, punch_prism, punch_schedule,
                             read_punch_checkpoint, read_punch_csv, run_punch, write_punch_csv)
-from dem_core.ridge_builder import ridge_arrays
-from dem_core.ridgefile import RidgeData
+from dem_core.ridge.builder import ridge_arrays
+from dem_core.io.ridgefile import RidgeData
 from ridge_plots.punch import plot_punch
-from dem_core.scene import load_scene
-from dem_core.world import WorldBuilder
+from dem_core.config.scene import load_scene
+from dem_core.engine.world import WorldBuilder
 from scene_blocks import EFFECTS, SMALL_PUNCH, TABLE8_ICE
 
 SCENE = f"""
@@ -182,7 +182,7 @@ def test_steady_push_of_the_plate_column_equals_its_net_buoyancy_plus_drag(punch
 
 
 def _other_kind_checkpoint(tmp_path):
-    from dem_core.checkpoint import save_checkpoint
+    from dem_core.io.checkpoint import save_checkpoint
     return save_checkpoint(tmp_path / "build_ckpt.npz", "build", "0" * 64, {}, {"x": [1.0]})
 
 
@@ -191,7 +191,7 @@ def test_checkpoint_continues_bit_for_bit_and_refuses_other_inputs(punched, scen
     the uninterrupted run; a checkpoint of other inputs, or a damaged file, is refused."""
     import dataclasses
 
-    from dem_core.checkpoint import CheckpointError
+    from dem_core.io.checkpoint import CheckpointError
 
     class Interrupt:
         """Progress callback that stops the run (as Ctrl-C or a killed job would) at row 90."""

@@ -1,14 +1,14 @@
-"""dem_core.quaternion (the one home of the quaternion helpers) and dem_core.contact_law's
+"""dem_core.quaternion (the one home of the quaternion helpers) and dem_core.engine.contact_law's
 Lc and stiffness rules, against scipy's rotations and the rules' closed forms."""
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dem_core.contact_law import characteristic_length, contact_length, contact_stiffness
-from dem_core.quaternion import (quat_multiply_into, quaternion_from_euler_zyx,
-                                 quaternion_from_matrix, quaternion_multiply,
-                                 quaternion_to_matrix)
+from dem_core.engine.contact_law import characteristic_length, contact_length, contact_stiffness
+from dem_core.engine.quaternion import (quat_multiply_into, quaternion_from_euler_zyx,
+                                        quaternion_from_matrix, quaternion_multiply,
+                                        quaternion_to_matrix)
 
 
 def _scipy_wxyz(rotation):

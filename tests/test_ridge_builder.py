@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import scenes
-from dem_core.quaternion import quaternion_to_matrix
-from dem_core.ridge_builder import build_ridge, grid_placement, save_built_ridge
-from dem_core.ridgefile import load_ridge
-from dem_core.rubble import generate_rubble
-from dem_core.scene import load_scene
+import ridge_scenes
+from dem_core.engine.quaternion import quaternion_to_matrix
+from dem_core.ridge.builder import build_ridge, grid_placement, save_built_ridge
+from dem_core.io.ridgefile import load_ridge
+from dem_core.rubble.shapes import generate_rubble
+from dem_core.config.scene import load_scene
 from scene_blocks import EFFECTS, SMALL_PUNCH, TINY_RIDGE
 
 # A small ridge of box plates (5 x 4 x 1 cm +-50/10/5 %, ~90 pieces) so a full creation runs in
@@ -93,7 +93,7 @@ def _world_vertices(rubble, positions, quats):
 
 @pytest.mark.parametrize("orientation", ["aligned", "random"])
 def test_grid_placement_is_overlap_free_submerged_and_within_the_width(orientation):
-    scene = load_scene(scenes.scene_path("punch_small.toml"))
+    scene = load_scene(ridge_scenes.scene_path("punch_small.toml"))
     n = scene.particle_count()
     kw = scene.rubble_kwargs()
     rubble = generate_rubble(n, kw.pop("thickness"), **kw)
@@ -133,7 +133,7 @@ def test_profile_fill_shares_the_pieces_by_the_profile_depth_under_each_column(n
     (sum over columns) pieces, to within one (rounding); uniform fill: even columns."""
     from scipy.integrate import quad
 
-    scene = load_scene(scenes.scene_path(name))
+    scene = load_scene(ridge_scenes.scene_path(name))
     r = scene.ridge
     kw = scene.rubble_kwargs()
     rubble = generate_rubble(min(scene.particle_count(), 600), kw.pop("thickness"), **kw)
@@ -177,7 +177,7 @@ def _assert_profile_within_10_percent(stats, ridge):
 def independent_profile(world, scene, d_max):
     """Keel depth and porosity of a built ridge recomputed from its bodies, without the
     builder's code: world vertices by scipy rotations, piece volumes by trimesh convex hulls,
-    the rules of dem_core.ridge_profile's docstring (keel depth: P95 of the lowest-vertex depths
+    the rules of dem_core.ridge.profile's docstring (keel depth: P95 of the lowest-vertex depths
     of the pieces in the central strip; porosity: 1 - solid / the trapezoid through the widths
     of the top and bottom bands, from the ice underside to the keel depth)."""
     import trimesh
@@ -249,7 +249,7 @@ def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_s
     floor = tiny_scene.creation.friction_floor
     eased = [b.stats["min_compaction_friction"] for b in builds.values()]
     assert all(floor * mu - 1e-12 <= f < mu for f in eased)
-    assert load_scene(scenes.scene_path("punch_small.toml")).creation.friction_floor == 1.0
+    assert load_scene(ridge_scenes.scene_path("punch_small.toml")).creation.friction_floor == 1.0
     no_easing = dataclasses.replace(
         tiny_scene, creation=dataclasses.replace(tiny_scene.creation, friction_floor=1.0))
     st = build_ridge(no_easing, seed=SEEDS[0]).stats
@@ -283,7 +283,7 @@ def test_interrupted_creation_continues_from_its_checkpoint_bit_for_bit(builds, 
                                                                         tmp_path):
     """Stopped during the compaction (as by Ctrl-C or a killed job) and continued from the
     checkpoint, the creation gives exactly the ridge of the uninterrupted build."""
-    from dem_core.checkpoint import CheckpointError
+    from dem_core.io.checkpoint import CheckpointError
 
     class Interrupt:
         def update(self, sim_time, steps):
@@ -324,7 +324,7 @@ def test_expected_end_during_a_stall_is_the_stall_reversal():
     """A stall reverses the planes _STALL_TIME after it began: the width extrapolation (37 s
     here, at the 0.02 m/s seen so far) overshot that end (the source of a 27.4 s estimate for a
     build that ended at 25.7 s)."""
-    from dem_core.ridge_builder import _STALL_TIME, _report_expected_end
+    from dem_core.ridge.builder import _STALL_TIME, _report_expected_end
     args = dict(phase="compaction", time=10.0, t_reverse=None, reversal_duration=2.0,
                 distance=2.0, width=1.5, full_closing_speed=0.04, closing_seen=(5.0, 2.1))
     moving, stalled = EndRecorder(), EndRecorder()
@@ -335,21 +335,21 @@ def test_expected_end_during_a_stall_is_the_stall_reversal():
 
 
 def _steep_box(method):
-    scene = load_scene(scenes.scene_path("acceptance/steep_box.toml"))
+    scene = load_scene(ridge_scenes.scene_path("acceptance/steep_box.toml"))
     return dataclasses.replace(scene, creation=dataclasses.replace(scene.creation, method=method))
 
 
 def test_steep_keel_reaches_its_depth_and_porosity_with_the_planes():
     """A triangular keel whose side slope exceeds the friction coefficient (s = 1.8 > mu = 1,
     scenes/acceptance/steep_box.toml; Table 10 has s = 2.17), built by the source's planes
-    (method "planes"): measured from the pieces' vertices (dem_core.ridge_measure), the keel
+    (method "planes"): measured from the pieces' vertices (dem_core.ridge.measure), the keel
     depth and the porosity inside the built envelope and inside the target are within 5 % and
     the keel is centred within 2 cm. With the former rule (auxiliary planes at the scene's mu,
     capped by the body's; planes started at the rubble's extremes; reversal at plane_speed) the
     same seed built a keel of porosity 0.590 in its envelope (+7.3 %) and 0.609 in the target
     (+10.7 %). Its widths stay outside 5 % (ice underside -10 %, 3/4 depth +8 %, RMS shape
     7 %)."""
-    from dem_core.ridge_measure import measure_ridge
+    from dem_core.ridge.measure import measure_ridge
     scene = _steep_box("planes")
     build = build_ridge(scene, seed=1)
     assert build.stats["reversal_cause"] == "width"
@@ -363,7 +363,7 @@ def test_mould_reaches_the_table10_slice_profile():
     """The Table 10 cross-section (side slope s = 2.17 > mu = 1, 41.5 mm polygon plates) as a
     0.6 m slice (benchmarks/ridge_acceptance.py's "triangle", ~240 pieces), built by the
     default method "mould" (pieces grown in place inside the profile's walls,
-    dem_core.ridge_creation): measured from the vertices, the keel depth, the widths at 1/4,
+    dem_core.ridge.creation): measured from the vertices, the keel depth, the widths at 1/4,
     1/2 and 3/4 depth and both porosities are within 5 %, the centroid within 2 cm. Seed 2;
     seeds 1 and 3 read 1/2-depth widths of +2.4 / +0.4 % (the acceptance benchmark reports
     all three; -5.3 / -4.4 % before the mould's spare cells moved inside its rows). Left
@@ -372,8 +372,8 @@ def test_mould_reaches_the_table10_slice_profile():
     keel height: that wedge and the staircase of flat layers). The planes method on the same
     slice: 3/4-depth width -17 %, RMS 13 % (docs/validation.md)."""
     import sys
-    from dem_core.ridge_measure import measure_ridge
-    sys.path.insert(0, str(Path(scenes.__file__).resolve().parents[1] / "benchmarks"))
+    from dem_core.ridge.measure import measure_ridge
+    sys.path.insert(0, str(Path(ridge_scenes.__file__).resolve().parents[1] / "benchmarks"))
     from ridge_acceptance import acceptance_scene
     scene = acceptance_scene("triangle")
     assert scene.creation.method == "mould"
@@ -391,11 +391,11 @@ def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_por
     """The steep box (51 pieces, s = 1.8 > mu) by the mould: keel depth, both porosities and the
     widths at 1/4 and 1/2 depth within 5 %, RMS shape error within 5 % of the keel height,
     centred within 2 cm (seed 1: depth +0.1 %, porosities +4.1 / +4.0 %, RMS 3.0 %). Its depth
-    needs the pieces turned into the apex (dem_core.ridge_profile.mould_placement): with flat
+    needs the pieces turned into the apex (dem_core.ridge.profile.mould_placement): with flat
     plates only it read -7.8 % (a plate a wide stops a / (2 s) above the apex) and the RMS
     5.5 %. Not asserted: the 3/4-depth width (-4.2 / -16.9 / -6.5 % over seeds 1-3, 9 cm wide
     there, one or two plates) and the width at the ice underside (-0.3..-4.3 %)."""
-    from dem_core.ridge_measure import measure_ridge
+    from dem_core.ridge.measure import measure_ridge
     scene = _steep_box("mould")
     build = build_ridge(scene, seed=1)
     assert build.stats["mould_turned_pieces"] >= 1
@@ -414,8 +414,8 @@ def test_mould_placement_is_inside_the_walls_and_overlap_free():
     no two pieces touching (the engine's exact overlap volumes all zero at t = 0), spread over
     the whole profile (pieces in its top and bottom fifth and on both sides of the centre
     line), and the apex's turned pieces among them."""
-    from dem_core.ridge_creation import creation_init
-    from dem_core.ridge_profile import side_normals, world_vertices
+    from dem_core.ridge.creation import creation_init
+    from dem_core.ridge.profile import side_normals, world_vertices
     scene = _steep_box("mould")
     creation, state = creation_init(scene, seed=2)
     r, world, sim = scene.ridge, creation.world, creation.sim

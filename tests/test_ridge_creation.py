@@ -7,9 +7,9 @@ import dataclasses
 
 import numpy as np
 
-from dem_core.ridge_creation import (CreationState, creation_checkpoint, creation_done,
+from dem_core.ridge.creation import (CreationState, creation_checkpoint, creation_done,
                                      creation_init, creation_restore, creation_step)
-from dem_core.scene import parse_scene
+from dem_core.config.scene import parse_scene
 from scene_blocks import EFFECTS, SMALL_PUNCH, TINY_RIDGE
 
 try:

@@ -60,7 +60,7 @@ def test_start_values_and_default_experiment_are_the_scene_s(ridge_fmu):
     assert all(value == 0.0 for name, value in starts.items()
                if name not in ("hull.x", "hull.y", "hull.z", "hull.vx"))
     # the engine settings start at the scene's (issue 30 part 4: no "-1 = the scene's")
-    from dem_core.scene import load_scene
+    from dem_core.config.scene import load_scene
     scene = load_scene(SCENE)
     params = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"
               and v.name in ("frac", "sleep_speed", "contact_reuse")}
@@ -86,11 +86,11 @@ def test_start_values_and_default_experiment_are_the_scene_s(ridge_fmu):
 
 
 def test_the_dem_step_without_an_engine_is_the_element_s():
-    """cosim.ship_run checks the ridge FMU's DEM steps with fmu_ridge.ridge_element.
+    """ridge_cosim.ship_run checks the ridge FMU's DEM steps with fmu_ridge.ridge_element.
     dem_time_step (the world, no engine): the element's step, for the scene's settings and
-    overridden ones (the scene with them, dem_core.scene.with_engine_settings)."""
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene, with_engine_settings
+    overridden ones (the scene with them, dem_core.config.scene.with_engine_settings)."""
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import load_scene, with_engine_settings
     from fmu_ridge.ridge_element import dem_time_step, ridge_world
     from models.hull import scene_hull
     base, ridge = load_scene(SCENE), load_ridge(RIDGE)
@@ -107,8 +107,8 @@ def test_the_dem_step_without_an_engine_is_the_element_s():
 
 
 def test_ridge_fmu_outputs_equal_the_component_bit_for_bit(ridge_fmu):
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import load_scene
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import load_scene
     plain = RidgeForceElement.from_scene(load_scene(SCENE), load_ridge(RIDGE))
     plain.set_inputs(hull__x=X0, hull__y=Y0, hull__z=Z0, hull__vx=VX)
     plain.initialize(0.0)
@@ -183,7 +183,7 @@ def test_a_step_beyond_the_dem_step_limit_is_refused_at_once(ridge_fmu, capsys):
 
     from fmpy.fmi2 import fmi2Terminated
 
-    from dem_core.limits import MAX_STEPS
+    from dem_core.engine.limits import MAX_STEPS
     from fmu_ridge.ridge_element import MAX_STEPS as ELEMENT_DEFAULT
 
     assert ELEMENT_DEFAULT == MAX_STEPS
@@ -331,8 +331,8 @@ def test_hull_wrench_balances_the_rubble_momentum():
     step's start and end force half each, so over steps k = 1..n: dp = sum dt (F_k-1 + F_k)/2."""
     import tomllib
 
-    from dem_core.ridgefile import load_ridge
-    from dem_core.scene import parse_scene
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.config.scene import parse_scene
     data = tomllib.loads(SCENE.read_text())
     data["scene"]["effects"] = ["ridge_contact", "friction", "damping"]
     scene = parse_scene(data, base_dir=SCENE.parent, source=SCENE)

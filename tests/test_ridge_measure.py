@@ -1,4 +1,4 @@
-"""The profile measured from vertices (dem_core.ridge_measure) against analytic packings of boxes
+"""The profile measured from vertices (dem_core.ridge.measure) against analytic packings of boxes
 built here (no engine, no builder): a triangle (keel width 0) of layers of full-width boxes with
 gaps along y, a trapezoid of columns of boxes with gaps along x, the triangle shifted, a too
 shallow triangle, randomly rotated boxes for the volume; and `ridge inspect` on the shipped small
@@ -23,8 +23,8 @@ import math
 import numpy as np
 import pytest
 
-from dem_core.ridge_measure import format_profile_report, measure_profile
-from dem_core.scene import RidgeParams
+from dem_core.ridge.measure import format_profile_report, measure_profile
+from dem_core.config.scene import RidgeParams
 
 CELL = 0.005
 DZ = 0.005          # layer height of the lattices (boxes touch in z)
@@ -316,13 +316,13 @@ def test_inspect_errors_are_one_line(tmp_path, capsys):
 
 
 def test_build_glue_measures_the_profile_into_json_metadata(tmp_path):
-    """What `ridge build` adds (dem_core.ridge_builder.measured_profile into the metadata's
+    """What `ridge build` adds (dem_core.ridge.builder.measured_profile into the metadata's
     'profile', cmd_build.profile_text printed), on the shipped small ridge's arrays."""
     import json
 
-    from dem_core.ridge_builder import measured_profile
-    from dem_core.ridgefile import load_ridge, save_ridge
-    from dem_core.scene import load_scene
+    from dem_core.ridge.builder import measured_profile
+    from dem_core.io.ridgefile import load_ridge, save_ridge
+    from dem_core.config.scene import load_scene
     from ridge_cli.cmd_build import profile_text
     ridge = load_ridge("scenes/ridges/ship_small.npz")
     profile = measured_profile(ridge.arrays, load_scene("scenes/ship_small.toml"))

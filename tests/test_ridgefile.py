@@ -9,9 +9,9 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from dem_core import ridgefile
-from dem_core.ridgefile import (FORMAT_VERSION, REQUIRED_ARRAYS, RidgeFileError, load_ridge,
-                                save_ridge)
+from dem_core.io import ridgefile
+from dem_core.io.ridgefile import (FORMAT_VERSION, REQUIRED_ARRAYS, RidgeFileError, load_ridge,
+                                   save_ridge)
 
 
 def _bodies(n=6, seed=3):

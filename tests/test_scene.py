@@ -12,9 +12,9 @@ import pytest
 import trimesh
 from scipy import stats
 
-from dem_core.scene import (EFFECTS, SCENE_FIELDS, SceneError, fields_markdown, load_scene,
-                            parse_scene)
-from scenes import SCENE_DIR, scene_path
+from dem_core.config.scene import (EFFECTS, SCENE_FIELDS, SceneError, fields_markdown, load_scene,
+                                   parse_scene)
+from ridge_scenes import SCENE_DIR, scene_path
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -60,7 +60,7 @@ def test_punch_scenes_carry_tables_7_and_8(name):
     assert scene.punch.speed == 0.007 and scene.punch.stop_depth_below_keel == 0.20
     assert scene.water.density == 1000.0
     assert scene.creation.reversal_duration == 2.0
-    # Table 8 ridges build without the friction easing (dem_core.ridge_creation docstring, step
+    # Table 8 ridges build without the friction easing (dem_core.ridge.creation docstring, step
     # 5); the two punches share one ridge, so their creation must be the same
     assert scene.creation.friction_floor == 1.0
     assert scene.creation == load_scene(scene_path("punch_180.toml")).creation
@@ -334,14 +334,14 @@ def test_the_ship_sections_are_declared_above_the_engine_and_registered_with_its
     refused in one line naming the module, a punch scene loads (a fresh interpreter)."""
     import subprocess
 
-    import dem_core.scene as scene_module
+    import dem_core.config.scene as scene_module
     from models.ship_scene import PropellerParams, ShipParams
     core = {cls.SECTION for cls in scene_module._CORE_HEAD + scene_module._CORE_TAIL}
     assert not {s for s in core if s.startswith("ship")}
     assert scene_module.SECTIONS[-3:] == ("ship", "ship.propeller", "output")
     assert {ShipParams, PropellerParams} <= set(scene_module.SECTION_CLASSES)
     assert "`hydrostatic_draft_points`" in fields_markdown()
-    code = ("import sys; from dem_core.scene import SceneError, load_scene\n"
+    code = ("import sys; from dem_core.config.scene import SceneError, load_scene\n"
             "load_scene(sys.argv[1])\n"
             "try:\n    load_scene(sys.argv[2])\nexcept SceneError as exc:\n    print(exc)\n"
             "print(any(m.split('.')[0] == 'models' for m in sys.modules))\n")

@@ -6,9 +6,9 @@ import dataclasses
 
 import pytest
 
-from dem_core import scene
-from dem_core.scene_fields import (POS, REQUIRED, SceneError, choice, integer, real, section,
-                                   section_values)
+from dem_core.config import scene
+from dem_core.config.scene_fields import (POS, REQUIRED, SceneError, choice, integer, real, section,
+                                          section_values)
 
 
 @section("toy")
@@ -51,7 +51,7 @@ def test_scene_fields_come_from_the_section_declarations():
 
 
 def test_a_key_added_later_enters_fingerprints_only_off_its_default():
-    from dem_core.checkpoint import _canonical, fingerprint
+    from dem_core.io.checkpoint import _canonical, fingerprint
     from pathlib import Path
     s = scene.load_scene(Path(__file__).parents[1] / "scenes" / "punch_small.toml")
     assert s.ridge.contact_reuse == 0.0

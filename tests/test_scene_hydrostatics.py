@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from dem_core.scene import SceneError, load_scene, scene_toml
+from dem_core.config.scene import SceneError, load_scene, scene_toml
 from models.hull import Hull, HullPart, scene_hull, write_hull
 from models.hydrostatics import (DEFAULT_PITCH_GRID, DEFAULT_ROLL_GRID, DEFAULT_Z_GRID,
                                  Hydrostatics, HydrostaticTable, default_table, equilibrium,
@@ -63,7 +63,7 @@ def trimesh_submerged_volume(hull, z, pitch=0.0) -> float:
 def hydrostatic_force(scene) -> float:
     """fz of the scene's Hydrostatics component at the scene's initial pose (its parameters
     as the monolithic system gets them)."""
-    from cosim.ship_system import component_parameters
+    from ridge_cosim.ship_system import component_parameters
     comp = Hydrostatics(**component_parameters(scene)["hydrostatics"])
     comp.set_port("hull", {"z": scene.ship.initial_position[2]})
     comp.initialize(0.0)
@@ -71,7 +71,7 @@ def hydrostatic_force(scene) -> float:
 
 
 def test_default_scene_keeps_the_table9_table():
-    from cosim.ship_system import component_parameters, scene_table_file
+    from ridge_cosim.ship_system import component_parameters, scene_table_file
     scene = load_scene(SHIP_SMALL)
     for grid, default in zip(scene_grids(scene.ship), (DEFAULT_Z_GRID, DEFAULT_PITCH_GRID,
                                                        DEFAULT_ROLL_GRID)):
@@ -190,8 +190,8 @@ def test_the_hydrostatics_fmu_carries_the_scenes_table(tmp_path):
     """The co-simulated paths (fmpy, libcosim, the SSP) get the Hydrostatics FMU that
     build_ship_fmus builds: it carries the scene's own table, and an FMU of another table is
     refused."""
-    from cosim.ship_run import (build_ship_fmus, check_hydrostatics_fmu, fmu_table_key,
-                                run_ship)
+    from ridge_cosim.ship_run import (build_ship_fmus, check_hydrostatics_fmu, fmu_table_key,
+                                      run_ship)
     data = ship_data()
     data["scene"]["effects"] = ["hydrostatics"]
     data["ship"].update(waterline_length=8.0, hull_depth=1.2, max_time=0.04)
@@ -210,8 +210,8 @@ def test_the_hydrostatics_fmu_carries_the_scenes_table(tmp_path):
     # the SSP archive holds that FMU, table inside
     import zipfile
 
-    from cosim.osp import write_ssp
-    from cosim.ship_run import ship_network
+    from ridge_cosim.osp import write_ssp
+    from ridge_cosim.ship_run import ship_network
     ssp = write_ssp(ship_network(scene, fmus), tmp_path / "ship.ssp", name=scene.name)
     with zipfile.ZipFile(ssp) as archive:
         (tmp_path / "from_ssp.fmu").write_bytes(archive.read("resources/Hydrostatics.fmu"))

@@ -1,4 +1,4 @@
-"""Ship–ridge co-simulation against its monolithic reference (cosim.ship_run, issue 13).
+"""Ship–ridge co-simulation against its monolithic reference (ridge_cosim.ship_run, issue 13).
 
 The small ship scene (Table 9 ship, the shipped 163-piece ridge) for the first 0.3 s of bow
 contact: the monolithic run (ship advanced at every DEM step) is the reference; the fmpy
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.ship_run import build_ship_fmus, run_ship
-from dem_core.scene import load_scene
+from ridge_cosim.ship_run import build_ship_fmus, run_ship
+from dem_core.config.scene import load_scene
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"
@@ -138,8 +138,8 @@ def test_ssp_archive_holds_the_same_system_and_validates_against_the_ssp_schema(
     from fmpy import read_model_description
     from fmpy.ssp.ssd import read_ssd
 
-    from cosim.osp import write_ssp
-    from cosim.ship_run import ship_network
+    from ridge_cosim.osp import write_ssp
+    from ridge_cosim.ship_run import ship_network
     # the coupling the FMUs were built for (build_ship_fmus: their start values, the ridge's
     # string-valued motion among them, which the SSP leaves at the start value)
     network = ship_network(scene, fmus, coupling="gauss-seidel")
@@ -201,14 +201,14 @@ def test_the_dem_knobs_reach_the_ridge_fmu_in_every_mode(scene, fmus):
 
 
 def test_one_description_wires_every_backend_alike(scene, fmus):
-    """Issue 30 part 2: the system is described once (cosim.ship_system.describe_ship_system);
+    """Issue 30 part 2: the system is described once (ridge_cosim.ship_system.describe_ship_system);
     the fmpy network (also what libcosim and the SSP are written from) and the monolithic
     system hold its connections and parameters, and the coupling's FMU options are the only
     difference between couplings. Without hydrostatics the body's heave and pitch are held in
     both (the one rule, models.system.HELD_WITHOUT_HYDROSTATICS)."""
     import dataclasses
 
-    from cosim.ship_system import describe_ship_system, monolithic_system
+    from ridge_cosim.ship_system import describe_ship_system, monolithic_system
     from models.system import HELD_WITHOUT_HYDROSTATICS
     for coupling, extrapolation in (("gauss-seidel", False), ("jacobi", False),
                                     ("jacobi", True)):
@@ -244,9 +244,9 @@ def test_one_description_wires_every_backend_alike(scene, fmus):
 def test_engine_settings_are_checked_once_by_the_scene_s_field_specs(tmp_path, capsys, option,
                                                                      value, problem):
     """--frac / --sleep-speed / --contact-reuse: the [ridge] field spec's range (issue 30 part
-    4: one check, dem_core.scene.check_engine_settings), in one line naming the option, before
+    4: one check, dem_core.config.scene.check_engine_settings), in one line naming the option, before
     any file is read or written; run_ship's keywords by the same spec, naming the field."""
-    from dem_core.scene import SceneError
+    from dem_core.config.scene import SceneError
     from ridge_cli import main as cli
     assert cli.main(["ship", str(SCENE), "-q", "-o", str(tmp_path / "o.csv"), option,
                      value]) == 2

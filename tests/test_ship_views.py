@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.ship_run import read_ship_csv
+from ridge_cosim.ship_run import read_ship_csv
 from ridge_cli import main as cli
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -32,7 +32,7 @@ def _series(folder: Path):
 
 def _array(root, name) -> np.ndarray:
     """A DataArray in VTK's inline binary encoding: base64 of a UInt64 byte count and the
-    little-endian values (cosim.ship_views writes nothing else)."""
+    little-endian values (ridge_cosim.ship_views writes nothing else)."""
     for da in root.iter("DataArray"):
         if da.get("Name") == name:
             assert da.get("format") == "binary", (name, da.get("format"))

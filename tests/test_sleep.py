@@ -1,4 +1,4 @@
-"""Sleeping bodies (dem_core.sleep, issue 14): off is exact, a resting pile sleeps and still
+"""Sleeping bodies (dem_core.engine.sleep, issue 14): off is exact, a resting pile sleeps and still
 carries its weight, a structure that hits a sleeping pile wakes it and meets the same resistance
 as without sleeping, and the sleep state survives a save/restore bit for bit."""
 import numpy as np

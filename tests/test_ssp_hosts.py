@@ -20,10 +20,10 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 
-from cosim.osp import (SSP_MASTER_ANNOTATION, SSP_PARAMETER_SET, ecos_command,
-                        ssp_host_problems, write_ssp)
-from cosim.ship_run import build_ship_fmus, run_ship, ship_network
-from dem_core.scene import load_scene
+from ridge_cosim.osp import (SSP_MASTER_ANNOTATION, SSP_PARAMETER_SET, ecos_command,
+                             ssp_host_problems, write_ssp)
+from ridge_cosim.ship_run import build_ship_fmus, run_ship, ship_network
+from dem_core.config.scene import load_scene
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENE = REPO_ROOT / "scenes" / "ship_small.toml"

@@ -1,4 +1,4 @@
-"""`ridge study accuracy` (studies.accuracy): runs, errors against the finest setting, resume,
+"""`ridge study accuracy` (ridge_studies.accuracy): runs, errors against the finest setting, resume,
 the Pareto front and the recommendation."""
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-import studies.accuracy as accuracy
-from dem_core.scene import load_scene
+import ridge_studies.accuracy as accuracy
+from dem_core.config.scene import load_scene
 from ridge_cli.main import main
 from scene_blocks import tiny_punch_scene
 
@@ -95,7 +95,7 @@ def test_plan_has_the_ridge_knobs_and_each_run_once():
 
 def test_box_pieces_match_the_polygon_pieces_volume_and_aspect():
     from dem_core import generate_rubble
-    from dem_core.rubble import DEFAULT_PARAMS
+    from dem_core.rubble.shapes import DEFAULT_PARAMS
     scene = load_scene(REPO_ROOT / "scenes" / "punch_small.toml")
     length, width = accuracy.matched_box(scene)
     (aw, bw), (al, bl) = DEFAULT_PARAMS["width_beta"], DEFAULT_PARAMS["length_beta"]
@@ -126,8 +126,8 @@ def test_unknown_knob_names_the_valid_ones_and_help_lists_them(tmp_path, capsys)
 
 
 def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, capsys):
-    from dem_core.ridge_builder import build_ridge
-    from dem_core.ridgefile import save_ridge
+    from dem_core.ridge.builder import build_ridge
+    from dem_core.io.ridgefile import save_ridge
     scene_file = tmp_path / "tiny.toml"
     scene_file.write_text(TINY)
     built = build_ridge(load_scene(scene_file))
@@ -164,7 +164,7 @@ def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, cap
     assert pieces["thickness", "1.0"] == pieces["shape", "polygon"] == len(built.arrays["mass"])
     assert rows["thickness", "1.0"]["run"] == rows["shape", "polygon"]["run"] == "shape=polygon"
     assert rows["sleep", "0.0"]["run"] == rows["speed", "1.0"]["run"]
-    from dem_core.ridgefile import load_ridge
+    from dem_core.io.ridgefile import load_ridge
     for (knob, value), r in rows.items():
         assert (float(r["build_s"]) > 0) if knob in accuracy.RIDGE_KNOBS else r["build_s"] == ""
         assert float(r["wall_s"]) > 0
@@ -199,7 +199,7 @@ def test_ridge_knobs_build_once_share_runs_and_resume(tmp_path, monkeypatch, cap
     # a run file is reused only for the very same run (its fingerprint): another --max-time
     # makes the speed knob's two runs again, the one shared with sleep 0 included (here on the
     # serial executor, in this process: progress in plan order)
-    from studies.executors import SerialExecutor
+    from ridge_studies.executors import SerialExecutor
     shown = []
     shorter = dict(knobs=["speed"], max_time=0.05, tolerance=1e-9, executor=SerialExecutor(),
                    progress=lambda done, total, s: shown.append((done, total, s.key)))

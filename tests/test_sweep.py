@@ -18,7 +18,7 @@ import pytest
 
 from ridge_cli import main as cli
 from scene_blocks import tiny_punch_scene
-from studies.sweep import SweepError, load_sweep, read_events, run_sweep
+from ridge_studies.sweep import SweepError, load_sweep, read_events, run_sweep
 
 SCENES = os.path.join(os.path.dirname(__file__), os.pardir, "scenes")
 
@@ -129,13 +129,13 @@ def test_ship_sweep_values_are_checked_against_the_ship_scene(tmp_path):
 
 
 def test_ship_sweep_without_the_ship_runner_starts_no_task(tmp_path, monkeypatch):
-    """An installation without cosim.ship_run (the ship runner) refuses a ship sweep before any
+    """An installation without ridge_cosim.ship_run (the ship runner) refuses a ship sweep before any
     task or folder; the runner is hidden from the finder here (it exists in this checkout)."""
     real_find_spec = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None
-                        if name == "cosim.ship_run" else real_find_spec(name, *a))
+                        if name == "ridge_cosim.ship_run" else real_find_spec(name, *a))
     sweep = load_sweep(os.path.join(SCENES, "sweeps", "sweep_ship_speeds.toml"))
-    with pytest.raises(SweepError, match="cosim.ship_run"):
+    with pytest.raises(SweepError, match="ridge_cosim.ship_run"):
         run_sweep(sweep, tmp_path / "out", quiet=True)
     assert not (tmp_path / "out").exists()
 
@@ -215,8 +215,8 @@ def test_sweep_tasks_on_the_study_process_pool_write_the_serial_results(files, s
     """One task type, one executor interface: two of the sweep's tasks on the process pool the
     accuracy study runs on write, each in its own folder, the serial run's results bit for bit;
     a task whose result is there is found, not run again, and its ridge not built."""
-    from studies.executors import ProcessPoolExecutor
-    from studies.sweep import prepare_outdir
+    from ridge_studies.executors import ProcessPoolExecutor
+    from ridge_studies.sweep import prepare_outdir
     sweep = load_sweep(files / "seeds.toml")
     out = prepare_outdir(sweep, tmp_path / "pool")
     tasks = [t.run_task(sweep) for t in sweep.tasks[:2]]
@@ -274,7 +274,7 @@ def test_summary_statistics_over_the_seeds(serial, capsys):
 
 def test_shared_ridges_built_once_resume_and_the_scene_each_task_ran(files, tmp_path, capsys):
     from dem_core.punch import read_punch_csv
-    from dem_core.scene import load_scene, parse_scene
+    from dem_core.config.scene import load_scene, parse_scene
     sweep_file = files / "speeds.toml"
     sweep_file.write_text('[sweep]\nname = "tiny_speeds"\nbase_scene = "tiny.toml"\n'
                           'kind = "punch"\n[parameters]\n"scene.seed" = [0, 1]\n'
@@ -360,11 +360,11 @@ def test_cli_help_and_usage_errors(tmp_path, capsys):
 def test_ship_summary_velocity_band_and_minimum_speed_distribution(tmp_path):
     """The ship kind's summary on result folders written as a sweep task writes them (columns of
     ShipResult): one group per speed, the band of vx(t) and the minimum-speed statistics."""
-    from studies.summary import summarize
-    from studies.sweep import collect_outputs
+    from ridge_studies.summary import summarize
+    from ridge_studies.sweep import collect_outputs
     sweep = load_sweep(os.path.join(SCENES, "sweeps", "sweep_ship_speeds.toml"))
     out = tmp_path / "ship"
-    from studies.sweep import prepare_outdir
+    from ridge_studies.sweep import prepare_outdir
     prepare_outdir(sweep, out)
     rng = np.random.default_rng(3)
     expected = {}
@@ -399,9 +399,9 @@ def test_ship_summary_velocity_band_and_minimum_speed_distribution(tmp_path):
     assert (out / "summary.png").is_file() and (out / "bands.csv").is_file()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("cosim") is None
-                    or importlib.util.find_spec("cosim.ship_run") is None,
-                    reason="the ship kind needs cosim.ship_run")
+@pytest.mark.skipif(importlib.util.find_spec("ridge_cosim") is None
+                    or importlib.util.find_spec("ridge_cosim.ship_run") is None,
+                    reason="the ship kind needs ridge_cosim.ship_run")
 def test_ship_sweep_runs_build_and_ship_and_collects_the_minimum_speed(tmp_path):
     """build + ship (monolithic) at two speeds through one shared tiny ridge: fixed overrides
     shrink the small ship scene's ridge and ride (0.3 s)."""

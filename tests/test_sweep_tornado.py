@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ridge_cli import main as cli
-from studies.sweep import SweepError, load_sweep, prepare_outdir, run_sweep
+from ridge_studies.sweep import SweepError, load_sweep, prepare_outdir, run_sweep
 
 SCENES = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir, "scenes"))
 SHIP_SMALL = os.path.join(SCENES, "ship_small.toml")
@@ -52,7 +52,7 @@ def _flat(data, prefix=""):
 
 
 def _resolved(scene_data):
-    from dem_core.scene import parse_scene
+    from dem_core.config.scene import parse_scene
     d = json.loads(json.dumps(parse_scene(copy.deepcopy(scene_data)).to_dict(), default=str))
     d.pop("source", None)
     d["scene"].pop("name")
@@ -60,7 +60,7 @@ def _resolved(scene_data):
 
 
 def _base_resolved(overrides):
-    from dem_core.scene import parse_scene, read_scene_data
+    from dem_core.config.scene import parse_scene, read_scene_data
     from pathlib import Path
     data = read_scene_data(Path(SHIP_SMALL))
     for path, value in overrides.items():
@@ -217,7 +217,7 @@ def _write_fake(out, task, vmin, tmin):
     t = np.linspace(0.0, 4.0, 81)
     vx = 0.37 - (0.37 - vmin) * np.exp(-((t - tmin) / 0.5) ** 2)
     vx[np.argmin(np.abs(t - tmin))] = vmin
-    from studies.sweep import collect_outputs
+    from ridge_studies.sweep import collect_outputs
     columns = dict(time=t, vx=vx, x=np.cumsum(vx) * 0.05)
     outputs = collect_outputs("ship", columns, {})
     assert outputs["min_speed"] == pytest.approx(vmin, abs=1e-15)
@@ -240,7 +240,7 @@ def test_tornado_summary_on_synthetic_results(tmp_path, capsys):
     for t in sweep.tasks:
         if t.name in FAKE:
             _write_fake(out, t, *FAKE[t.name])
-    from studies.summary import summarize
+    from ridge_studies.summary import summarize
     summary = summarize(out)
     assert summary["results"] == 9 and len(summary["missing"]) == 1
     tornado = summary["tornado"]
@@ -297,7 +297,7 @@ def test_run_knobs_reach_the_runner_and_the_given_ridge_is_used(tmp_path, monkey
     """The whole sweep path with the ship runner faked: the [sweep] accuracy knobs are passed to
     run_ship, the ridge comes from [sweep] ridge_file (copied, not built), a rerun runs nothing
     and the tornado is written."""
-    ship_run = pytest.importorskip("cosim.ship_run")
+    ship_run = pytest.importorskip("ridge_cosim.ship_run")
     calls = []
 
     def fake_run_ship(scene, ridge, **kw):

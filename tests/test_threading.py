@@ -5,8 +5,8 @@ import numba
 import pytest
 
 import dem_core  # sets the layer priority on import
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.world import WorldBuilder
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.world import WorldBuilder
 from bodies import box
 
 

@@ -1,12 +1,12 @@
-"""Thread count chosen by timing (dem_core.threads, issue 14 §4): the tuner keeps the fastest
+"""Thread count chosen by timing (dem_core.engine.threads, issue 14 §4): the tuner keeps the fastest
 count, re-probes, stays off when the user fixed the count, and never changes a result."""
 import numba
 import numpy as np
 import pytest
 
-import dem_core.threads as threads_module
-from dem_core.simulation import Simulation, SimulationParameters
-from dem_core.threads import ThreadTuner, thread_tuner
+import dem_core.engine.threads as threads_module
+from dem_core.engine.simulation import Simulation, SimulationParameters
+from dem_core.engine.threads import ThreadTuner, thread_tuner
 from bodies import two_block_scene
 
 

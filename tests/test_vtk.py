@@ -8,8 +8,8 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from dem_core.vtk import (VTK_POLYHEDRON, VtkSeries, rotate_to_world, write_particles, write_pvd,
-                          write_surface)
+from dem_core.io.vtk import (VTK_POLYHEDRON, VtkSeries, rotate_to_world, write_particles, write_pvd,
+                             write_surface)
 
 
 def _bodies(n=5, seed=1):

@@ -1,0 +1,1 @@
+"""Files: ridge files, checkpoints, VTK output, atomic writes."""
