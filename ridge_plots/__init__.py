@@ -24,3 +24,19 @@ frames, taken every N steps from the live world and the hull pose) and ``models.
 PNG writer (the hull load maps accumulated over the run's steps, written with its maps at the
 run's end). They are recordings of a run, not plots of its results.
 """
+
+
+def save_figure(fig, path, *, dpi: int, fmt: str = "png"):
+    """Write ``fig`` to ``path`` atomically (a failed save leaves no partial file) and release
+    it from pyplot when pyplot manages it; returns the path as a Path."""
+    import sys
+    from pathlib import Path
+
+    from dem_core.io.atomic import atomic_path
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=dpi)
+    pyplot = sys.modules.get("matplotlib.pyplot")
+    if pyplot is not None:  # a Figure pyplot does not manage is left alone by close()
+        pyplot.close(fig)
+    return path

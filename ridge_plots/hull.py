@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_core.io.atomic import atomic_path
+from ridge_plots import save_figure
 
 __all__ = ["plot_parts"]
 
@@ -68,7 +68,4 @@ def plot_parts(hull, path, *, title: str = "") -> Path:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)

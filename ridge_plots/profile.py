@@ -10,16 +10,15 @@ __all__ = ["plot_profile"]
 
 def plot_profile(path, measurement, ridge, water_density: float,
                  title: str | None = None):
-    """PNG (atomic) of a :class:`dem_core.ridge.measure.ProfileMeasurement`: the cross-section (x-z ice fraction, target outline, built envelope)
-    and the plan view (depth of the deepest ice per x-y column); returns the path."""
-    from pathlib import Path
-
+    """PNG (atomic) of a :class:`dem_core.ridge.measure.ProfileMeasurement`: the cross-section
+    (x-z ice fraction, target outline, built envelope) and the plan view (depth of the deepest
+    ice per x-y column); returns the path."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from dem_core.rubble import keel
-    from dem_core.io.atomic import atomic_path
+    from ridge_plots import save_figure
     m, rep = measurement.maps, measurement.report
     H, cx = float(ridge.keel_height), float(ridge.center_x)
     z_u = keel.level_ice_underside(ridge, water_density)
@@ -57,8 +56,4 @@ def plot_profile(path, measurement, ridge, water_density: float,
     ax2.set_title("plan view (not to scale; dotted: keel-depth strip, dashed: target width)",
                   fontsize=10)
     fig.subplots_adjust(left=0.09, right=0.98, top=0.96, bottom=0.06, hspace=0.12)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)

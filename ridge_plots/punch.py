@@ -18,14 +18,11 @@ def _figure(ncols):
 def _save_figure(fig, path):
     from pathlib import Path
 
-    from dem_core.io.atomic import atomic_path
-    path = Path(path)
-    fmt = path.suffix.lower().lstrip(".")
+    from ridge_plots import save_figure
+    fmt = Path(path).suffix.lower().lstrip(".")
     if fmt not in ("png", "pdf", "svg"):
         raise ValueError(f"plot: figure file must end in .png, .pdf or .svg, got {str(path)!r}")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=fmt, dpi=120)
-    return path
+    return save_figure(fig, path, dpi=120, fmt=fmt)
 
 
 def plot_punch(path, result, *, title: str | None = None,

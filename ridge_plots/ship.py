@@ -19,7 +19,7 @@ def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dem_core.io.atomic import atomic_path
+    from ridge_plots import save_figure
     # with the loads of --loads (the first run's), a fourth panel: ridge fx per hull part
     first = next(iter(curves.values()))
     parts = [name[len("ridge_fx_"):] for name in first if name.startswith("ridge_fx_")
@@ -45,11 +45,7 @@ def plot_ship(path, curves: dict, *, title: str | None = None) -> Path:
     if title:
         axes[0].set_title(title)
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def part_names_of(columns) -> list[str]:
@@ -68,7 +64,7 @@ def plot_part_forces(path, columns, *, title: str | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dem_core.io.atomic import atomic_path
+    from ridge_plots import save_figure
     parts = part_names_of(columns)
     if not parts:
         raise ValueError("plot_part_forces: the run has no ridge_fx_<part> columns (run it "
@@ -94,8 +90,4 @@ def plot_part_forces(path, columns, *, title: str | None = None) -> Path:
     if title:
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
