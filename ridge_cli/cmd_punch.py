@@ -144,15 +144,12 @@ def engine_settings(args) -> dict:
     those given), checked by the scene's field specs
     (:func:`dem_core.config.scene.check_engine_settings`, before any scene is read); CliError (exit 2)
     naming the option, with the field spec's problem and range."""
-    from dem_core.config.scene import SCENE_FIELDS, SceneError, check_engine_settings
+    from dem_core.config.scene import SceneError, check_engine_settings
     from ridge_cli.main import CliError
     settings = {}
     for name, option in ENGINE_OPTIONS.items():
         try:
             settings.update(check_engine_settings(**{name: getattr(args, name)}))
-        except SceneError as exc:
-            # "ridge.frac: 0 is out of range; expected ... (its description)" -> "--frac: ..."
-            spec = next(spec for spec in SCENE_FIELDS if spec.path == f"ridge.{name}")
-            text = str(exc).split(": ", 1)[1].removesuffix(f" ({spec.description})")
-            raise CliError(f"{option}: {text}") from None
+        except SceneError as exc:   # the [ridge] field's problem and range, named as typed
+            raise CliError(f"{option}: {exc.detail}") from None
     return settings

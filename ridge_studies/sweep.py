@@ -526,8 +526,8 @@ def _run_settings(sw: dict, kind: str) -> dict:
             continue
         try:
             run.update(check_engine_settings(**{knob: sw[knob]}))
-        except SceneError as error:  # "ridge.frac: <the problem>"
-            raise SweepError(f"sweep.{knob}: {str(error).partition(': ')[2]}") from None
+        except SceneError as error:  # the [ridge] field's message, named as the sweep key
+            raise SweepError(f"sweep.{knob}: {error.detail} ({error.description})") from None
     return run
 
 

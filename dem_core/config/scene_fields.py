@@ -26,7 +26,15 @@ __all__ = ["FieldSpec", "NONNEG", "POS", "REQUIRED", "SceneError", "choice", "ef
 
 
 class SceneError(ValueError):
-    """Invalid scene file: the message names the field path, its unit and the allowed range."""
+    """Invalid scene file: the message names the field path, its unit and the allowed range.
+    Raised by :func:`fail` for one field's value, it also carries that message's parts:
+    ``path`` (e.g. "ridge.frac"), ``detail`` (the problem, expected type, range and unit) and
+    ``description`` (the field's), for a caller that names the value as its user typed it."""
+
+    def __init__(self, message: str, *, path: str | None = None, detail: str | None = None,
+                 description: str | None = None):
+        super().__init__(message)
+        self.path, self.detail, self.description = path, detail, description
 
 
 REQUIRED = object()  # default marker: the key must be given
@@ -242,8 +250,9 @@ def fail(spec: FieldSpec, problem: str) -> SceneError:
     what = {"float": "a number", "int": "an integer", "vec3": "an array of 3 numbers",
             "bool": "a boolean", "str": "a string", "choice": "a string", "path": "a string",
             "effects": "an array of strings"}[spec.kind]
-    return SceneError(f"{spec.path}: {problem}; expected {what} in {spec.range_text()}"
-                      f"{unit} ({spec.description})")
+    detail = f"{problem}; expected {what} in {spec.range_text()}{unit}"
+    return SceneError(f"{spec.path}: {detail} ({spec.description})", path=spec.path,
+                      detail=detail, description=spec.description)
 
 
 def _check_number(spec: FieldSpec, value) -> float:
