@@ -16,7 +16,8 @@ Builds each acceptance profile for each seed and measures the result from the pi
 
 ``--method`` overrides the scenes' ``creation.method`` (default: theirs, "mould"). Prints one
 table per profile (keel depth, widths at the ice underside and 1/4, 1/2, 3/4 depth,
-porosity in the envelope and in the target, centre offset, RMS shape error) and writes
+porosity in the envelope and in the target, centre offset, RMS shape error as the outline's
+normal distance, and the RMS of the rows' half-width misses) and writes
 ``OUT/acceptance.csv`` and ``OUT/acceptance.png`` (each build's cross-section against its
 target outline). Exit 1 when a figure is off by more than 5 % (centre: 2 cm).
 """
@@ -35,7 +36,7 @@ PROFILES = ("triangle", "trapezoid", "steep_box")
 SLICE_LENGTH = 0.6    # m, the Table 10 slice (the full ridge is 3.137 m long)
 COLUMNS = ("keel_depth", "width_ice_underside", "width_quarter_depth", "width_half_depth",
            "width_three_quarter_depth", "porosity_envelope", "porosity_target",
-           "centre_offset_centroid", "rms_shape_error")
+           "centre_offset_centroid", "rms_shape_error", "rms_half_width_error")
 
 
 def acceptance_scene(profile: str, method: str | None = None):
@@ -62,14 +63,18 @@ def _profile_scene(profile: str):
     raise ValueError(f"--profiles: unknown profile {profile!r} (one of {', '.join(PROFILES)})")
 
 
-def build_and_measure(profile: str, seed: int, method: str | None = None):
-    """(report, fraction map, wall s) of one build."""
-    from dem_core.ridge.builder import build_ridge
+def build_and_measure(profile: str, seed: int, method: str | None = None,
+                      keep_dir: str | None = None):
+    """(report, fraction map, wall s) of one build; its ridge file written into ``keep_dir``
+    as PROFILE_SEED.npz when given."""
+    from dem_core.ridge.builder import build_ridge, save_built_ridge
     from dem_core.ridge.measure import measure_ridge
     scene = acceptance_scene(profile, method)
     t0 = time.perf_counter()
     build = build_ridge(scene, seed=seed)
     wall = time.perf_counter() - t0
+    if keep_dir is not None:
+        save_built_ridge(Path(keep_dir) / f"{profile}_{seed}.npz", build)
     m = measure_ridge(build.arrays, scene)
     report = dict(m.report, wall_s=wall, steps=build.stats["steps"],
                   reversal_cause=build.stats["reversal_cause"],
@@ -133,6 +138,9 @@ def main(argv=None) -> int:
                         help="creation.method of every build (default: the scenes', mould)")
     parser.add_argument("--jobs", type=int, default=1, help="builds at once (processes)")
     parser.add_argument("-o", "--output", default=str(ROOT / "docs" / "ridge_acceptance"))
+    parser.add_argument("--keep-ridges", metavar="DIR", default=None,
+                        help="also write each build's ridge file into DIR as PROFILE_SEED.npz "
+                             "(`ridge inspect` measures it again)")
     args = parser.parse_args(argv)
     profiles = [p.strip() for p in args.profiles.split(",") if p.strip()]
     for p in profiles:
@@ -145,10 +153,13 @@ def main(argv=None) -> int:
         parser.error(f"--jobs: must be >= 1, got {args.jobs}")
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    if args.keep_ridges is not None:
+        Path(args.keep_ridges).mkdir(parents=True, exist_ok=True)
     tasks = [(p, s) for p in profiles for s in seeds]
     results = {}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {task: pool.submit(build_and_measure, *task, args.method) for task in tasks}
+        futures = {task: pool.submit(build_and_measure, *task, args.method,
+                                      args.keep_ridges) for task in tasks}
         for task, future in futures.items():
             results[task] = future.result()
             report = results[task][0]

@@ -195,7 +195,7 @@ def test_triangle_lattice_depth_widths_porosity_centre_and_no_warning():
     assert "WARNING" not in text and "keel depth (P95)" in text
 
 
-def test_rms_shape_error_of_a_staircase_of_thick_layers_is_the_sawtooth_figure():
+def test_rms_half_width_error_of_a_staircase_of_thick_layers_is_the_sawtooth_figure():
     """Flat layers dz thick, each as wide as the target at its middle: per side the built
     half-width misses the target by a sawtooth of +-s dz / 2 over every layer, whose RMS is
     s dz / (2 sqrt 3); sampled at 8 row centres per layer (cell 5 mm, dz 39 mm) the mean square
@@ -206,8 +206,82 @@ def test_rms_shape_error_of_a_staircase_of_thick_layers_is_the_sawtooth_figure()
     s = 0.5 * ridge.width_waterline / ridge.keel_height
     rep = measure_profile(_bodies(_triangle_lattice(ridge, dz=dz)), ridge, RHO_W).report
     expected = 0.5 * s * dz * math.sqrt((1 - 1 / 64) / 3) / ridge.keel_height
-    assert rep["rms_shape_error"]["achieved"] == pytest.approx(100 * expected, rel=0.05)
+    assert rep["rms_half_width_error"]["achieved"] == pytest.approx(100 * expected, rel=0.05)
     assert rep["keel_depth"]["achieved"] == pytest.approx(0.2, abs=1e-9)
+
+
+def _tooth_staircase(ridge, n_full, slots=17, solid=0.45):
+    """A half layer dz/2 thick under the ice, as wide as the target at the ice underside, then
+    ``n_full`` layers dz thick, each as wide as the target at its middle, the last ending at
+    -keel_height. Its half-section crosses the side line at the top, at the middle of every
+    vertical and horizontal step and at the tip: 2 n_full + 1 right-angled teeth with legs dz/2
+    (vertical) and s dz/2 (horizontal), s the half-width per unit depth. Returns (boxes, dz)."""
+    z_u = ridge.level_ice_underside(RHO_W)
+    dz = (ridge.keel_height + z_u) / (n_full + 0.5)
+    layers = [(z_u, z_u - dz / 2, ridge.half_width_at(z_u))]
+    for j in range(n_full):
+        top = z_u - dz / 2 - j * dz
+        layers.append((top, top - dz, ridge.half_width_at(top - dz / 2)))
+    pitch_y = ridge.length / slots
+    boxes = [(ridge.center_x - hw, ridge.center_x + hw, j * pitch_y + 0.0031,
+              j * pitch_y + 0.0031 + solid * pitch_y, bottom, top)
+             for top, bottom, hw in layers for j in range(slots)]
+    return boxes, dz
+
+
+def test_rms_shape_error_of_a_staircase_is_the_teeth_normal_distance():
+    """Every tooth is a right triangle with legs a = dz/2, b = s dz/2 and hypotenuse c on the
+    side line. From the staircase's legs the distance to the line falls linearly from the
+    altitude h = a b / c to 0 (mean square h^2 / 3 over a + b); from the hypotenuse to the
+    nearer leg it is min(t b, (1 - t) a) (mean square a^2 b^2 / (3 (a + b)^2) over c). Pooled by
+    length: the symmetric RMS. The cell is dz/10 so the layer faces lie on row edges and the box
+    ends (half-widths multiples of s dz/2 = 10 cells) on x cell edges: the rows read them exactly.
+    The half-width figure of the same staircase reads the horizontal sawtooth, s dz / (2 sqrt 3)
+    over the full layers: sqrt(1 + s^2)-ish more."""
+    ridge = _ridge()
+    boxes, dz = _tooth_staircase(ridge, n_full=4)
+    s = 0.5 * ridge.width_waterline / ridge.keel_height
+    rep = measure_profile(_bodies(boxes), ridge, RHO_W, cell=dz / 10).report
+    a, b = dz / 2, s * dz / 2
+    c = math.hypot(a, b)
+    h = a * b / c
+    mean_square = ((a + b) * h * h / 3 + c * (a * b) ** 2 / (3 * (a + b) ** 2)) / (a + b + c)
+    expected = 100 * math.sqrt(mean_square) / ridge.keel_height
+    assert rep["rms_shape_error"]["achieved"] == pytest.approx(expected, rel=1e-3)
+    assert rep["rms_half_width_error"]["achieved"] > 1.8 * expected
+
+
+def test_a_flat_bottom_one_row_short_reads_its_height_not_its_width():
+    """A box keel (keel_width 0.6 m, side slope 0.5) of full-width layers, the lowest layer left
+    out: the bottom is one 5 mm row too high over its 0.3 m half-width and exact elsewhere, so the
+    outline's RMS distance is at most the row's height (5 mm, 2.5 % of the keel) times the
+    bottom's share of the outline; the half-width figure counts that row with its full 0.3 m."""
+    ridge = _ridge(width_waterline=0.8, keel_width=0.6)
+    boxes = _trapezoid_full_layers(ridge)
+    lowest = min(b[4] for b in boxes)
+    short = [b for b in boxes if b[4] > lowest + 1e-12]
+    rep = measure_profile(_bodies(short), ridge, RHO_W).report
+    full = measure_profile(_bodies(boxes), ridge, RHO_W).report
+    share = 0.3 / (0.3 + math.hypot(0.1, ridge.keel_height + ridge.level_ice_underside(RHO_W)))
+    assert rep["rms_shape_error"]["achieved"] <= 100 * 0.005 * math.sqrt(share) / 0.2 + 0.2
+    assert rep["rms_shape_error"]["achieved"] > full["rms_shape_error"]["achieved"]
+    assert rep["rms_half_width_error"]["achieved"] > 100 * 0.3 / math.sqrt(40) / 0.2 * 0.9
+
+
+def _trapezoid_full_layers(ridge, slots=17, solid=0.45):
+    """Layers DZ high, each one box per y-slot as wide as the target at the layer middle."""
+    z_u = ridge.level_ice_underside(RHO_W)
+    n_layers = int(round((ridge.keel_height + z_u) / DZ))
+    pitch_y = ridge.length / slots
+    boxes = []
+    for k in range(n_layers):
+        z1 = z_u - k * DZ
+        hw = ridge.half_width_at(z1 - DZ / 2)
+        for j in range(slots):
+            y0 = j * pitch_y + 0.0031
+            boxes.append((ridge.center_x - hw, ridge.center_x + hw, y0, y0 + solid * pitch_y,
+                          z1 - DZ, z1))
+    return boxes
 
 
 def test_trapezoid_lattice_with_gaps_across():

@@ -55,11 +55,22 @@ measure (JSON has no NaN).
   :meth:`rubble_profile_volume`; both against the target void fraction.
 - ``centre_offset_centroid``: x of the ice's centroid - center_x; ``centre_offset_half_depth``:
   the midpoint of the row edges at half the target keel depth - center_x.
-- ``rms_shape_error``: the root mean square, over the rows from z_u down to the deeper of the
-  built bottom (the lowest row with a width) and -keel_height, of (built half-width - target
-  half-width), the built half-width being half the row's width (0 where none) and the target's
-  half_width_at(z) (0 below the keel), in % of keel_height. It is the shape only: the centre
-  offset is reported on its own.
+- ``rms_shape_error``: the RMS distance between the built outline and the target outline, in %
+  of keel_height. Each outline is a half-section: the target from (half_width_at(z_u), z_u) down
+  its side line to (keel_width/2, -keel_height) and along the bottom to the axis; the built one
+  the staircase of its rows (half the row's width, 0 where none, over the row's height) from the
+  first row under z_u down to the lowest row with a width, then along that row's lower edge to
+  the axis. The distance from each point of one outline to the nearest point of the other is
+  taken both ways (each outline sampled at cell/8 along its length, midpoint rule) and the two
+  pooled by length: the symmetric RMS deviation of shape metrology. Distances are normal to the
+  outline, so a side line of slope s (half-width per depth) counts a horizontal miss e as
+  e / sqrt(1 + s^2) and a flat bottom 5 mm too high as 5 mm. Half-widths make it the shape
+  only: the centre offset is reported on its own.
+- ``rms_half_width_error``: the root mean square, over the rows from z_u down to the deeper of
+  the built bottom and -keel_height, of (built half-width - target half-width), in % of
+  keel_height: horizontal misses only. A side line of slope s reads sqrt(1 + s^2) times its
+  normal miss, and the one row straddling a flat keel bottom counts its whole half-width.
+  Reported, not checked against the tolerance.
 - ``fraction_in_target_by_depth``: [depth top, depth bottom, ice fraction inside the target's
   width] in bands max(2 cm, keel_height/15) deep from z_u to the keel bottom;
   ``ice_below_keel_pct``: the share of the ice below the target keel bottom.
@@ -413,7 +424,7 @@ def _widths(env: _Envelope, g: _Grid, target_half, H: float) -> dict:
     return widths
 
 
-def _rms_shape(env: _Envelope, g: _Grid, target_half, H: float, z_u: float):
+def _rms_half_width(env: _Envelope, g: _Grid, target_half, H: float, z_u: float):
     """(RMS of built - target half-width over the rows from z_u down to the deeper of the
     built bottom and -H (m), the built bottom row's z)."""
     rows_env = env.rows
@@ -422,6 +433,65 @@ def _rms_shape(env: _Envelope, g: _Grid, target_half, H: float, z_u: float):
     rows_rms = np.flatnonzero(env.under & (g.zc >= z_low - 0.5 * g.cell))
     diff = [0.5 * env.width_rows[k] - target_half(float(g.zc[k])) for k in rows_rms]
     return (math.sqrt(float(np.mean(np.square(diff)))) if diff else math.nan), built_bottom
+
+
+def _built_half_outline(env: _Envelope, g: _Grid) -> np.ndarray:
+    """(n, 2) points (half-width m, z m) of the built half-section's staircase: every row from
+    the first under the ice underside down to the lowest with a width, each a vertical step of
+    its half-width over its height, then the lowest row's lower edge in to the axis."""
+    rows_env = env.rows
+    top = int(np.flatnonzero(env.under)[-1])
+    rows = np.arange(top, int(rows_env[0]) - 1, -1)
+    half = 0.5 * env.width_rows[rows]
+    points = np.empty((2 * rows.size + 1, 2))
+    points[0:-1:2, 0] = half
+    points[1:-1:2, 0] = half
+    points[0:-1:2, 1] = g.z_edges[rows + 1]
+    points[1:-1:2, 1] = g.z_edges[rows]
+    points[-1] = (0.0, g.z_edges[rows[-1]])
+    return points
+
+
+def _samples(points: np.ndarray, spacing: float):
+    """Midpoints (m, 2) and lengths (m,) of the pieces of a polyline cut into ~``spacing``."""
+    a, b = points[:-1], points[1:]
+    lengths = np.hypot(*(b - a).T)
+    counts = np.maximum(np.ceil(lengths / spacing).astype(int), 1)
+    seg = np.repeat(np.arange(len(a)), counts)
+    start = np.cumsum(counts) - counts
+    t = (np.arange(counts.sum()) - np.repeat(start, counts) + 0.5) / counts[seg]
+    return a[seg] + t[:, None] * (b - a)[seg], (lengths / counts)[seg]
+
+
+def _distance_to_polyline(p: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(m,) distance of each point of ``p`` (m, 2) to the polyline ``points`` (n, 2)."""
+    a, d = points[:-1], np.diff(points, axis=0)
+    dd = np.einsum("ij,ij->i", d, d)
+    d, a, dd = d[dd > 0], a[dd > 0], dd[dd > 0]
+    rel = p[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("mnj,nj->mn", rel, d) / dd, 0.0, 1.0)
+    gap = rel - t[:, :, None] * d[None, :, :]
+    return np.sqrt(np.min(np.einsum("mnj,mnj->mn", gap, gap), axis=1))
+
+
+def _rms_outline_distance(built: np.ndarray, target: np.ndarray, spacing: float) -> float:
+    """Symmetric RMS distance (m) between two polylines, each sampled every ~``spacing``."""
+    total, weight = 0.0, 0.0
+    for one, other in ((built, target), (target, built)):
+        mid, length = _samples(one, spacing)
+        total += float(np.dot(length, _distance_to_polyline(mid, other) ** 2))
+        weight += float(length.sum())
+    return math.sqrt(total / weight)
+
+
+def _rms_shape(env: _Envelope, g: _Grid, ridge, z_u: float) -> float:
+    """RMS distance (m) of the built half-section's outline from the target's (module docstring)."""
+    if not env.rows.size:
+        return math.nan
+    H = float(ridge.keel_height)
+    target = np.array([(keel.half_width_at(ridge, z_u), z_u),
+                       (0.5 * float(ridge.keel_width), -H), (0.0, -H)])
+    return _rms_outline_distance(_built_half_outline(env, g), target, g.cell / 8.0)
 
 
 def measure_profile(bodies, ridge, water_density: float, *, cell: float | None = None,
@@ -490,7 +560,8 @@ def measure_profile(bodies, ridge, water_density: float, *, cell: float | None =
     centroid = float(np.dot(col_ice, g.xc) / col_ice.sum()) if col_ice.sum() > 0 else math.nan
     mid_half = _interp_row(0.5 * (env.left + env.right), g.zc, -0.5 * H)
 
-    rms, built_bottom = _rms_shape(env, g, target_half, H, z_u)
+    rms_half, built_bottom = _rms_half_width(env, g, target_half, H, z_u)
+    rms = _rms_shape(env, g, ridge, z_u)
     deepest_ice = float(np.nanmax(deepest)) if np.isfinite(deepest).any() else -z_u
     below = np.clip(np.minimum(g.z_edges[1:], -H) - g.z_edges[:-1], 0.0, cell) / cell
     ice_below = float(np.dot(fraction.sum(axis=0), below)) * cell * cell * L
@@ -513,6 +584,8 @@ def measure_profile(bodies, ridge, water_density: float, *, cell: float | None =
         centre_offset_half_depth=_figure(0.0, mid_half - cx if math.isfinite(mid_half)
                                          else None, relative=False),
         rms_shape_error=dict(target=0.0, achieved=_clean(100.0 * rms / H), unit="% keel"),
+        rms_half_width_error=dict(target=0.0, achieved=_clean(100.0 * rms_half / H),
+                                  unit="% keel"),
         envelope_bottom_depth=_clean(-built_bottom + 0.5 * cell) if rows_env.size else None,
         ice_volume=ice_volume, piece_volume=piece_volume,
         ice_volume_error_pct=_clean(_pct(ice_volume, piece_volume)),
@@ -611,6 +684,10 @@ def format_profile_report(report: dict, title: str | None = None) -> str:
                  + (f" ({err:+.2f} %)" if err is not None else "")
                  + f"; {num('ice_outside_envelope_pct', '.1f')} % of it outside the envelope, "
                  f"{num('ice_below_keel_pct', '.1f')} % below the target keel")
+    half = (report.get("rms_half_width_error") or {}).get("achieved")
+    if half is not None:
+        lines.append(f"RMS shape error as the outline's normal distance; by horizontal half-width "
+                     f"misses per row: {half:.1f} % of keel height")
     bands = [f"{100 * a:.1f}-{100 * b:.1f} cm {f:.2f}" for a, b, f in
              report.get("fraction_in_target_by_depth", []) if f is not None]
     if bands:
