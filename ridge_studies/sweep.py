@@ -110,10 +110,6 @@ _FIXED_FIELDS = ("scene.name", "scene.kind", "scene.description")   # not variab
 _SWEEP_KEYS = ("name", "base_scene", "kind", "outputs", "orientation", "zip", "mode", "step",
                "coupling", "design", "frac", "sleep_speed", "contact_reuse", "ridge_file")
 DESIGNS = ("product", "one_at_a_time")
-# [sweep] run knobs: the engine settings of `ridge punch/ship --frac/--sleep-speed/
-# --contact-reuse`, checked by their [ridge] field specs; applied to the runs, not to the ridge
-# builds
-RUN_KNOBS = ENGINE_SETTINGS
 _RANGE_KEYS = ("start", "stop", "num", "step")
 _MAX_TASKS = 100_000
 
@@ -140,7 +136,7 @@ class Task:
         """The task as the executors run it (:mod:`ridge_studies.tasks`): its scene, ridge and run
         settings, its folder under runs/ as the record; the HASH of its key the fingerprint."""
         run = sweep.run
-        settings = {k: run[k] for k in RUN_KNOBS if run.get(k) is not None}
+        settings = {k: run[k] for k in ENGINE_SETTINGS if run.get(k) is not None}
         if sweep.kind == "ship":
             settings.update(mode=run["mode"], step=run["step"], coupling=run["coupling"])
         return RunTask(key=self.key, kind=sweep.kind, scene=SceneSource(self.scene_data),
@@ -521,8 +517,11 @@ def _run_settings(sw: dict, kind: str) -> dict:
         for key in ("mode", "step", "coupling"):
             if key in sw:
                 raise SweepError(f"sweep.{key}: only for kind = 'ship'")
-    for knob in RUN_KNOBS:      # in run only when given: the task keys of sweeps without
-        if knob not in sw:      # them stay as they were
+    # the engine settings of `ridge punch/ship --frac/--sleep-speed/--contact-reuse`, checked by
+    # their [ridge] field specs, applied to the runs (not the ridge builds); in run only when
+    # given, so the task keys of sweeps without them stay as they were
+    for knob in ENGINE_SETTINGS:
+        if knob not in sw:
             continue
         try:
             run.update(check_engine_settings(**{knob: sw[knob]}))

@@ -196,13 +196,14 @@ class LongRun:
     across resumes. ``path`` None: no checkpoint (then only the interrupt is taken and the wall
     time counted). ``kind`` and ``key`` (:func:`fingerprint` of the run's inputs) as in
     :func:`save_checkpoint`. The run supplies ``save_state()`` -> (sim_state, run_arrays);
-    ``run_arrays["wall_time"]`` is set here."""
+    ``run_arrays["wall_time"]`` is set here. ``wall_start``: the ``time.perf_counter()`` the
+    wall time counts from (default: now), for a run whose set-up comes before its key is known."""
 
     def __init__(self, path, kind: str, key: str | None, interval: float,
-                 save_state=None):
+                 save_state=None, wall_start: float | None = None):
         self.path, self.kind, self.key, self.interval = path, kind, key, float(interval)
         self.save_state = save_state
-        self.wall_start = _time.perf_counter()
+        self.wall_start = _time.perf_counter() if wall_start is None else float(wall_start)
         self.wall_before = 0.0
         self.last_save = self.wall_start
 

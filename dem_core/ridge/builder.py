@@ -73,17 +73,19 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     check (every few steps) with :class:`dem_core.engine.limits.RunInterrupted`, after saving the
     checkpoint when one is asked for. Non-finite profile statistics raise SimulationError.
     """
+    import time
+
     from dem_core.io.checkpoint import LongRun, fingerprint
 
-    long_run = LongRun(checkpoint, "ridge build", None, checkpoint_interval,
-                       save_state=lambda: (creation.sim.save_state(), creation_checkpoint(
-                           creation, state, long_run.wall_time())))
+    wall_start = time.perf_counter()
     creation, state = creation_init(scene, seed=seed, orientation=orientation, max_time=max_time,
                                     n_particles=n_particles, allow_large=allow_large, log=log)
     c, r = scene.creation, scene.ridge
-    if checkpoint is not None:
-        long_run.key = fingerprint("ridge build", scene, creation.seed, orientation,
-                                   creation.max_time, n_particles)
+    key = None if checkpoint is None else fingerprint(
+        "ridge build", scene, creation.seed, orientation, creation.max_time, n_particles)
+    long_run = LongRun(checkpoint, "ridge build", key, checkpoint_interval,
+                       save_state=lambda: (creation.sim.save_state(), creation_checkpoint(
+                           creation, state, long_run.wall_time())), wall_start=wall_start)
     saved = long_run.resume()
     resumed = saved is not None
     if resumed:
