@@ -15,9 +15,11 @@ Builds each acceptance profile for each seed and measures the result from the pi
   seconds per build; the test suite builds it too).
 
 ``--method`` overrides the scenes' ``creation.method`` (default: theirs, "mould"). Prints one
-table per profile (keel depth, widths at the ice underside and 1/4, 1/2, 3/4 depth,
+table per profile (keel depth, widths under the ice (the top layer's middle) and at 1/4, 1/2,
+3/4 depth,
 porosity in the envelope and in the target, centre offset, RMS shape error as the outline's
-normal distance, and the RMS of the rows' half-width misses) and writes
+normal distance; also the RMS of the rows' half-width misses and the width of the first row
+under the ice) and writes
 ``OUT/acceptance.csv`` and ``OUT/acceptance.png`` (each build's cross-section against its
 target outline). Exit 1 when a figure is off by more than 5 % (centre: 2 cm).
 """
@@ -36,7 +38,8 @@ PROFILES = ("triangle", "trapezoid", "steep_box")
 SLICE_LENGTH = 0.6    # m, the Table 10 slice (the full ridge is 3.137 m long)
 COLUMNS = ("keel_depth", "width_ice_underside", "width_quarter_depth", "width_half_depth",
            "width_three_quarter_depth", "porosity_envelope", "porosity_target",
-           "centre_offset_centroid", "rms_shape_error", "rms_half_width_error")
+           "centre_offset_centroid", "rms_shape_error", "rms_half_width_error",
+           "width_first_row")
 
 
 def acceptance_scene(profile: str, method: str | None = None):

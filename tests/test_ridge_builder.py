@@ -363,14 +363,13 @@ def test_mould_reaches_the_table10_slice_profile():
     """The Table 10 cross-section (side slope s = 2.17 > mu = 1, 41.5 mm polygon plates) as a
     0.6 m slice (benchmarks/ridge_acceptance.py's "triangle", ~240 pieces), built by the
     default method "mould" (pieces grown in place inside the profile's walls,
-    dem_core.ridge.creation): measured from the vertices, the keel depth, the widths at 1/4,
-    1/2 and 3/4 depth and both porosities are within 5 %, the centroid within 2 cm. Seed 2;
-    seeds 1 and 3 read 1/2-depth widths of +2.4 / +0.4 % (the acceptance benchmark reports
-    all three; -5.3 / -4.4 % before the mould's spare cells moved inside its rows). Left
-    outside 5 %: the width at the ice underside (-9 %: no 41.5 mm plate reaches into the
-    wedge where the profile is thinner than itself) and the RMS shape error (5.7-6.1 % of the
-    keel height: that wedge and the staircase of flat layers). The planes method on the same
-    slice: 3/4-depth width -17 %, RMS 13 % (docs/validation.md)."""
+    dem_core.ridge.creation): measured from the vertices, the keel depth, the widths under the
+    ice (the top layer's middle) and at 1/4, 1/2 and 3/4 depth, both porosities and the RMS
+    shape error (the outlines' normal distance) are within 5 %, the centroid within 2 cm.
+    Seed 2; the acceptance benchmark reports seeds 1-3. The first row under the ice stays
+    -9 % narrow (no 41.5 mm plate reaches into the wedge where the profile is thinner than
+    itself; a perfect staircase of such layers reads -7.6 % there). The planes method on the
+    same slice: 3/4-depth width -17 % (docs/validation.md)."""
     import sys
     from dem_core.ridge.measure import measure_ridge
     sys.path.insert(0, str(Path(ridge_scenes.__file__).resolve().parents[1] / "benchmarks"))
@@ -381,9 +380,10 @@ def test_mould_reaches_the_table10_slice_profile():
     assert build.stats["reversal_cause"] == "mould" and build.stats["method"] == "mould"
     assert build.stats["terminated_by"] == "reversal"
     report = measure_ridge(build.arrays, scene).report
-    for key in ("keel_depth", "width_quarter_depth", "width_half_depth",
+    for key in ("keel_depth", "width_ice_underside", "width_quarter_depth", "width_half_depth",
                 "width_three_quarter_depth", "porosity_envelope", "porosity_target"):
         assert abs(report[key]["error_pct"]) <= 5.0, (key, report[key])
+    assert report["rms_shape_error"]["achieved"] <= 5.0
     assert abs(report["centre_offset_centroid"]["achieved"]) <= 0.02
 
 

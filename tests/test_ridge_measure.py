@@ -210,6 +210,26 @@ def test_rms_half_width_error_of_a_staircase_of_thick_layers_is_the_sawtooth_fig
     assert rep["keel_depth"]["achieved"] == pytest.approx(0.2, abs=1e-9)
 
 
+def test_width_under_the_ice_is_read_at_the_top_layers_middle():
+    """Layers as thick as the rubble (dz = t = 39 mm), each as wide as the target at its middle:
+    at the top layer's middle (z_u - t/2) the built width is the target's (to the side faces'
+    x sampling, cell/2 per side), while the first 5 mm row under the ice is narrower by
+    2 s (t - cell) / 2 -- the layer's own thickness against the side line, not a filling error."""
+    dz = 0.039
+    ridge = _ridge(rubble_thickness=dz)
+    s = 0.5 * ridge.width_waterline / ridge.keel_height
+    rep = measure_profile(_bodies(_triangle_lattice(ridge, dz=dz)), ridge, RHO_W).report
+    z_u = ridge.level_ice_underside(RHO_W)
+    under, first = rep["width_ice_underside"], rep["width_first_row"]
+    assert under["z"] == pytest.approx(z_u - dz / 2, abs=1e-12)
+    assert under["target"] == pytest.approx(2 * ridge.half_width_at(z_u - dz / 2), abs=1e-12)
+    assert abs(under["achieved"] - under["target"]) <= CELL
+    assert first["z"] == pytest.approx(z_u - CELL / 2, abs=1e-12)
+    assert first["target"] - first["achieved"] == pytest.approx(s * (dz - CELL), abs=CELL)
+    assert "width under ice (t/2)" in format_profile_report(rep)
+    assert not any(w.startswith("width under ice") for w in rep["warnings"])
+
+
 def _tooth_staircase(ridge, n_full, slots=17, solid=0.45):
     """A half layer dz/2 thick under the ice, as wide as the target at the ice underside, then
     ``n_full`` layers dz thick, each as wide as the target at its middle, the last ending at

@@ -41,9 +41,14 @@ measure (JSON has no NaN).
   y-averaged ice fraction crosses the threshold ``threshold`` (default half the target solid
   fraction, (1 - void_fraction)/2: rubble at the target porosity is well inside, a fringe of
   scattered pieces is not; linear between cell centres; a row that never reaches it has no
-  width). The width at a depth is interpolated between row centres; the width "at the ice
-  underside" is that of the first row under it (its centre half a cell below z_u), compared with
-  the target width at the same z. Widths at 1/4, 1/2, 3/4 of the target keel depth (z = -f
+  width). The width at a depth is interpolated between row centres, each against the target
+  width at the same z. The width "at the ice underside" is read at the middle of the top rubble
+  layer, z = z_u - rubble_thickness/2: flat pieces t thick under the ice fill a side line of
+  slope s (half-width per depth) only up to their lower outer corners, so even a perfect
+  staircase of t layers, each as wide as the target at its middle, is s t / 2 per side narrow
+  in the first rows under the ice and exact at the layer's middle. ``width_first_row``: the
+  first row under z_u (its centre half a cell below), reported, not checked. Widths at 1/4,
+  1/2, 3/4 of the target keel depth (z = -f
   keel_height), each against the target width 2 half_width_at(z) there (0 below the keel).
 - ``porosity_envelope``: 1 - ice / volume inside the built envelope: the rows under the ice
   underside that have a width, each between its left and right edges, times the ridge length
@@ -409,16 +414,19 @@ def _envelope(fraction, g: _Grid, z_u: float, tau: float) -> _Envelope:
     return _Envelope(left, right, np.where(np.isfinite(left), right - left, 0.0), under)
 
 
-def _widths(env: _Envelope, g: _Grid, target_half, H: float) -> dict:
-    """The widths at the ice underside (its first row) and at 1/4, 1/2, 3/4 target depth."""
+def _widths(env: _Envelope, g: _Grid, target_half, H: float, z_u: float,
+            rubble_thickness: float) -> dict:
+    """The widths at the ice underside (the top layer's middle), at the first row under it and
+    at 1/4, 1/2, 3/4 target depth (module docstring)."""
     first = np.flatnonzero(env.under)
     k_top = int(first[-1]) if first.size else 0
     z_top_row = float(g.zc[k_top])
-    widths = {"width_ice_underside": _figure(2 * target_half(z_top_row), env.width_rows[k_top],
-                                             z=z_top_row)}
-    for name, f in (("width_quarter_depth", 0.25), ("width_half_depth", 0.5),
-                    ("width_three_quarter_depth", 0.75)):
-        z = -f * H
+    widths = {"width_first_row": _figure(2 * target_half(z_top_row), env.width_rows[k_top],
+                                         z=z_top_row)}
+    depths = (("width_ice_underside", min(z_u - 0.5 * rubble_thickness, z_top_row)),
+              ("width_quarter_depth", -0.25 * H), ("width_half_depth", -0.5 * H),
+              ("width_three_quarter_depth", -0.75 * H))
+    for name, z in depths:
         w = _interp_row(env.width_rows, g.zc, z)
         widths[name] = _figure(2 * target_half(z), 0.0 if not math.isfinite(w) else w, z=z)
     return widths
@@ -541,7 +549,7 @@ def measure_profile(bodies, ridge, water_density: float, *, cell: float | None =
         return keel.half_width_at(ridge, z) if -H <= z <= z_u + 1e-12 else 0.0
 
     env = _envelope(fraction, g, z_u, tau)
-    widths = _widths(env, g, target_half, H)
+    widths = _widths(env, g, target_half, H, z_u, float(ridge.rubble_thickness))
 
     # -- porosities
     rows_env = env.rows
@@ -608,7 +616,7 @@ def measure_ridge(ridge_data, scene, **kwargs) -> ProfileMeasurement:
 
 
 _ROWS = (("keel depth (P95)", "keel_depth"),
-         ("width at ice underside", "width_ice_underside"),
+         ("width under ice (t/2)", "width_ice_underside"),
          ("width at 1/4 depth", "width_quarter_depth"),
          ("width at 1/2 depth", "width_half_depth"),
          ("width at 3/4 depth", "width_three_quarter_depth"),
@@ -684,6 +692,11 @@ def format_profile_report(report: dict, title: str | None = None) -> str:
                  + (f" ({err:+.2f} %)" if err is not None else "")
                  + f"; {num('ice_outside_envelope_pct', '.1f')} % of it outside the envelope, "
                  f"{num('ice_below_keel_pct', '.1f')} % below the target keel")
+    row = report.get("width_first_row") or {}
+    if row.get("error_pct") is not None:
+        lines.append(f"width under ice read at the top layer's middle, z = "
+                     f"{report['width_ice_underside']['z']:.4f} m; in the first row under the "
+                     f"ice ({row['z']:.4f} m): {row['error_pct']:+.1f} %")
     half = (report.get("rms_half_width_error") or {}).get("achieved")
     if half is not None:
         lines.append(f"RMS shape error as the outline's normal distance; by horizontal half-width "
