@@ -44,15 +44,16 @@ Set-up (choices the source leaves open are marked "assumed"):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from dem_core.config.assembly import ridge_world_builder, scene_simulation, warn_sliver
+from dem_core.io.results import RunResult, read_result_csv, write_result_csv
 from dem_core.io.ridgefile import RidgeData
 from dem_core.config.scene import Scene
 
-__all__ = ["PunchResult", "CSV_COLUMNS", "punch_prism", "punch_schedule", "open_water_force",
+__all__ = ["CSV_COLUMNS", "punch_prism", "punch_schedule", "open_water_force",
            "net_force_columns", "read_punch_checkpoint", "punch_fingerprint", "run_punch",
            "write_punch_csv", "read_punch_csv"]
 
@@ -169,17 +170,6 @@ def open_water_force(scene: Scene, times, schedule: PunchSchedule | None = None)
     return depth, force
 
 
-@dataclass
-class PunchResult:
-    """Columns of the punch CSV (:data:`CSV_COLUMNS`) as arrays, plus run figures."""
-
-    columns: dict
-    info: dict = field(default_factory=dict)
-
-    def __getitem__(self, name):
-        return self.columns[name]
-
-
 def _punch_world(scene: Scene, ridge: RidgeData, schedule: PunchSchedule):
     p, r = scene.punch, scene.ridge
     builder, planes = ridge_world_builder(scene, ridge)
@@ -229,9 +219,10 @@ def read_punch_checkpoint(path, scene: Scene) -> dict:
 
 def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
               vtk_every: int = 0, max_time: float | None = None, checkpoint=None,
-              checkpoint_interval: float = 600.0, allow_large: bool = False) -> PunchResult:
-    """Run the punch test of ``scene`` through ``ridge`` (module docstring); returns the CSV
-    columns. max_time s: optional cap below the schedule's end time (tests).
+              checkpoint_interval: float = 600.0, allow_large: bool = False) -> RunResult:
+    """Run the punch test of ``scene`` through ``ridge`` (module docstring); returns the rows
+    (:data:`CSV_COLUMNS` and drag, N) and the run figures in ``info``. max_time s: optional
+    cap below the schedule's end time (tests).
 
     checkpoint: path of a checkpoint file (:mod:`dem_core.io.checkpoint`). If it exists the run
     continues from it (bit for bit the same run; CheckpointError if it belongs to other inputs);
@@ -333,46 +324,16 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
                 wall_time=long_run.wall_time(), weight=weight,
                 resumed_from=resumed_from,
                 planes=sorted(planes), time_shares=sim.time_shares())
-    return PunchResult(columns=columns, info=info)
+    return RunResult(columns, info)
 
 
-def write_punch_csv(path, result: PunchResult, *, header_comment: str | None = None):
-    """Write the CSV (columns :data:`CSV_COLUMNS`, SI units) atomically; returns the path."""
-    from pathlib import Path
-
-    from dem_core.io.atomic import atomic_path
-    path = Path(path)
-    cols = [np.asarray(result.columns[c], dtype=float) for c in CSV_COLUMNS]
-    data = np.column_stack(cols) if cols[0].size else np.zeros((0, len(CSV_COLUMNS)))
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            if header_comment:
-                for line in header_comment.splitlines():
-                    fh.write(f"# {line}\n")
-            fh.write(",".join(CSV_COLUMNS) + "\n")
-            for row in data:
-                fh.write(",".join(f"{v:.10g}" for v in row) + "\n")
-    return path
+def write_punch_csv(path, result: RunResult):
+    """Write the punch CSV (columns :data:`CSV_COLUMNS`, SI units, 10 significant digits,
+    ``result.comment`` as the header) atomically; returns the path."""
+    return write_result_csv(path, result, CSV_COLUMNS)
 
 
-def read_punch_csv(path) -> dict:
-    """Columns of a punch CSV by name (comment lines starting with # skipped)."""
-    import csv
-    from pathlib import Path
-    path = Path(path)
-    if not path.is_file():
-        from dem_core.engine.errors import not_a_file
-        raise ValueError(f"punch CSV {str(path)!r}: {not_a_file(path)}")
-    with open(path, encoding="utf-8") as fh:
-        lines = [ln for ln in fh if not ln.startswith("#")]
-    reader = csv.reader(lines)
-    try:
-        header = next(reader)
-    except StopIteration:
-        raise ValueError(f"punch CSV {str(path)!r}: empty file") from None
-    missing = [c for c in ("depth", "force_net") if c not in header]
-    if missing:
-        raise ValueError(f"punch CSV {str(path)!r}: missing column(s) {', '.join(missing)}")
-    rows = [list(map(float, r)) for r in reader if r]
-    data = np.asarray(rows, dtype=float).reshape(-1, len(header))
-    return {name: data[:, i] for i, name in enumerate(header)}
+def read_punch_csv(path) -> RunResult:
+    """A punch CSV's columns (:func:`dem_core.io.results.read_result_csv`); ValueError naming
+    the file unless it has the columns depth and force_net."""
+    return read_result_csv(path, ("depth", "force_net"), what="punch CSV")

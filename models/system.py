@@ -15,18 +15,18 @@ reference the FMU co-simulations are compared with (same classes, no FMU boundar
   step, as in a co-simulation).
 * ``set_input(signal, value_or_function_of_t)`` drives an unconnected input.
 * ``record(signals)`` chooses what is sampled after initialisation and after every step;
-  ``run(t_end)`` returns a dict of numpy arrays (key ``"time"`` plus each signal) that
-  :func:`write_csv` writes atomically.
+  ``run(t_end)`` returns a :class:`dem_core.io.results.RunResult` (a mapping of numpy arrays:
+  key ``"time"`` plus each signal) that :func:`write_csv` writes atomically.
 """
 from __future__ import annotations
 
-import csv
 import math
+from collections.abc import Mapping
 from typing import Callable, Iterable
 
 import numpy as np
 
-from dem_core.io.atomic import atomic_path
+from dem_core.io.results import RunResult, write_result_csv
 from dem_core.engine.effects import EFFECTS
 from models.component import Component, Connector
 
@@ -175,8 +175,9 @@ class System:
         if record:
             self._samples.append(self._sample())
 
-    def run(self, t_end: float, t0: float = 0.0) -> dict[str, np.ndarray]:
-        """Initialise at t0 and step with h until t_end [s]; return the recorded signals."""
+    def run(self, t_end: float, t0: float = 0.0) -> RunResult:
+        """Initialise at t0 and step with h until t_end [s]; return the recorded signals
+        (:meth:`results`)."""
         if not (math.isfinite(t_end) and t_end >= t0):
             raise ValueError(f"t_end = {t_end!r} [s] must be finite and >= t0 = {t0}")
         self.initialize(t0)
@@ -185,25 +186,21 @@ class System:
             self.do_step()
         return self.results()
 
-    def results(self) -> dict[str, np.ndarray]:
-        data = np.asarray(self._samples, dtype=float)
-        keys = ["time"] + self._recorded
-        return {key: data[:, i].copy() for i, key in enumerate(keys)}
+    def results(self) -> RunResult:
+        """The samples so far: column ``"time"`` [s] plus each recorded signal (SI units)."""
+        return RunResult.from_rows(["time"] + self._recorded, self._samples, dict(step=self.h))
 
 
-def write_csv(results: dict[str, np.ndarray], path, columns: dict[str, str] | None = None) -> None:
-    """Write recorded results to CSV atomically; ``columns`` maps CSV column -> result key
-    (default: all keys as recorded)."""
+def write_csv(results: Mapping[str, np.ndarray], path, columns: dict[str, str] | None = None) -> None:
+    """Write recorded results (:meth:`System.run`'s) to CSV atomically at full precision (each
+    value as ``repr(float)``, :func:`dem_core.io.results.write_result_csv`); ``columns`` maps CSV
+    column -> result key (default: all keys as recorded)."""
     columns = columns or {key: key for key in results}
     missing = [key for key in columns.values() if key not in results]
     if missing:
         raise ValueError(f"write_csv: no recorded signal(s) {missing}")
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(list(columns))
-            for row in zip(*(results[key] for key in columns.values())):
-                writer.writerow([repr(float(x)) for x in row])
+    write_result_csv(path, RunResult({name: results[key] for name, key in columns.items()}),
+                     digits=None)
 
 
 # -- the ship system ---------------------------------------------------------------------------

@@ -99,12 +99,12 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"the monolithic run drew no {BOTTOM_VIEW}")
         os.replace(staged_bottom, outdir / BOTTOM_VIEW)
     mono, cosim = results["monolithic"], results["cosim"]
-    write_ship_csv(outdir / "ship_monolithic.csv", mono,
-                   header_comment=f"ridge demo: {SCENE} monolithic (DEM step "
-                                  f"{mono.info['dt']:.4g} s); SI units")
-    write_ship_csv(outdir / "ship_cosim.csv", cosim,
-                   header_comment=f"ridge demo: {SCENE} co-simulated (fmpy, Gauss-Seidel, "
-                                  f"H = {STEP} s); SI units")
+    write_ship_csv(outdir / "ship_monolithic.csv",
+                   mono.with_comment(f"ridge demo: {SCENE} monolithic (DEM step "
+                                     f"{mono.info['dt']:.4g} s); SI units"))
+    write_ship_csv(outdir / "ship_cosim.csv",
+                   cosim.with_comment(f"ridge demo: {SCENE} co-simulated (fmpy, Gauss-Seidel, "
+                                      f"H = {STEP} s); SI units"))
     # ship_demo.png compares the totals (three panels, as before); the parts have their own
     totals = {name: mono.columns[name] for name in CSV_COLUMNS if name in mono.columns}
     figure = plot_ship(outdir / "ship_demo.png",

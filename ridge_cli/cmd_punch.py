@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         comment = (f"ridge punch {scene.name}: force = load on the rod, positive down (N); "
                    f"force_net = force - force_open_water (eq. 45); depth of the base below the "
                    f"waterline (m); keel depth {schedule.keel_depth:.4g} m")
-        write_punch_csv(csv_tmp, result, header_comment=comment)
+        write_punch_csv(csv_tmp, result.with_comment(comment))
         if plot_tmp is not None:
             plot_punch(plot_tmp, result, title=scene.name, keel_depth=schedule.keel_depth)
         out.commit()

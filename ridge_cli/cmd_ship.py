@@ -371,7 +371,7 @@ def _write_outputs(args, scene, result, coupling, end, staged, *, ssp) -> None:
                + (f" --step {info.get('step')} --coupling {coupling}" if args.mode != "monolithic"
                   else f" (DEM step {info.get('dt', 0):.4g} s)")
                + "; SI units; ridge_* = ridge wrench on the ship (world axes, about the CG)")
-    write_ship_csv(staged["csv"], result, header_comment=comment)
+    write_ship_csv(staged["csv"], result.with_comment(comment))
     if staged["plot"] is not None:
         plot_ship(staged["plot"], {args.mode: result.columns}, title=f"{scene.name} ({args.mode})")
     if staged["ssp"] is not None:

@@ -29,11 +29,12 @@ import math
 import shutil
 import tempfile
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from dem_core.io.results import RunResult, read_result_csv, write_result_csv
 from ridge_plots.ship import part_names_of  # noqa: F401 (re-exported: the loads' column names)
 
 from .ship_system import (COMPONENT_PATHS, describe_ship_system,  # noqa: F401 (re-exported)
@@ -41,8 +42,8 @@ from .ship_system import (COMPONENT_PATHS, describe_ship_system,  # noqa: F401 (
                           ship_end_x)
 
 __all__ = ["CSV_COLUMNS", "MODES", "CouplingOptions", "OutputOptions", "RunOptions",
-           "ShipResult", "part_names_of", "run_ship",
-           "run_ship_with", "write_ship_csv"]
+           "part_names_of", "run_ship",
+           "run_ship_with", "write_ship_csv", "read_ship_csv"]
 
 MODES = ("monolithic", "cosim", "osp")
 COUPLINGS = ("gauss-seidel", "jacobi")
@@ -61,18 +62,6 @@ SIGNALS = {
 }
 #: Columns every ship CSV has (SPEC §3); a component the scene lacks gives zeros.
 CSV_COLUMNS = ("time",) + tuple(SIGNALS)
-
-
-
-@dataclass
-class ShipResult:
-    """Columns of the ship CSV (:data:`CSV_COLUMNS`) as arrays, plus run figures in ``info``."""
-
-    columns: dict
-    info: dict = field(default_factory=dict)
-
-    def __getitem__(self, name):
-        return self.columns[name]
 
 
 def _ridge_path(ridge, work: Path) -> Path:
@@ -192,7 +181,7 @@ _RECORDS = {cls: tuple(f.name for f in dataclasses.fields(cls))
             for cls in (CouplingOptions, OutputOptions, RunOptions)}
 
 
-def run_ship(scene, ridge=None, *, mode: str = "monolithic", **keywords) -> ShipResult:
+def run_ship(scene, ridge=None, *, mode: str = "monolithic", **keywords) -> RunResult:
     """Run the ship scene (module docstring). ``ridge``: a ridge file path or RidgeData (needed
     when the scene lists ``ridge_contact``). The keywords are the fields of the option records
     (:func:`run_ship_with` takes the records): :class:`CouplingOptions` (``step``,
@@ -220,7 +209,7 @@ def run_ship(scene, ridge=None, *, mode: str = "monolithic", **keywords) -> Ship
 
 
 def run_ship_with(scene, ridge, mode: str, run: RunOptions, coupling: CouplingOptions,
-                  output: OutputOptions) -> ShipResult:
+                  output: OutputOptions) -> RunResult:
     """:func:`run_ship` with its option records; ``scene`` carries the engine settings to run
     with. Builds the system once (:func:`ridge_cosim.ship_system.describe_ship_system`) and runs it
     in the backend ``mode``: monolithic (one process), cosim (the fmpy master) or osp
@@ -249,7 +238,7 @@ def run_ship_with(scene, ridge, mode: str, run: RunOptions, coupling: CouplingOp
     k = int(np.argmin(vx))
     info.update(arrival_speed=float(vx[0]), min_speed=float(vx[k]),
                 min_speed_time=float(columns["time"][k]), final_speed=float(vx[-1]))
-    return ShipResult(columns, info)
+    return RunResult(columns, info)
 
 
 def _plan(scene, ridge, mode, run: RunOptions, coupling: CouplingOptions,
@@ -321,7 +310,7 @@ def _loads_columns(path, times) -> dict:
     """The ridge FMU's loads file (fmu_ridge.ridge_element, parameter loads_file) on the run's
     rows: for each row time the file's last row at that time (a step the master retried after
     restoring the FMU's state is written again; the last one is the one kept)."""
-    data = read_ship_csv(path)
+    data = dict(read_result_csv(path, ("time",), what="the ridge FMU's loads file"))
     t = data.pop("time")
     last = {}
     for i, ti in enumerate(t):
@@ -586,9 +575,8 @@ def _run_monolithic(plan: _Run):
         key = fingerprint("ship", scene, every, sorted(flags.items()), *arrays)
     loop = _MonolithicLoop(system, element, recorder, world_state, every, key, plan)
     k = loop.run()
-    data = np.asarray(loop.samples, dtype=float)
-    results = {key_: data[:, i] for i, key_ in enumerate(["time"] + recorded)}
-    columns = _columns_from(results, present, data.shape[0])
+    results = RunResult.from_rows(["time"] + recorded, loop.samples)
+    columns = _columns_from(results, present, len(loop.samples))
     if loop.load_rows is not None:
         table = np.asarray(loop.load_rows, dtype=float)
         columns.update({name: table[:, i] for i, name in enumerate(element.load_columns)})
@@ -872,28 +860,15 @@ def _run_master(plan: _Run, net, report, stop, recorder, counter):
         raise
 
 
-def write_ship_csv(path, result: ShipResult, *, header_comment: str | None = None) -> Path:
-    """Write the CSV (:data:`CSV_COLUMNS`, SI units) atomically; returns the path."""
-    from dem_core.io.atomic import atomic_path
-    path = Path(path)
-    # the totals, then any further columns (the loads of --loads) in the order they came
-    names = list(CSV_COLUMNS) + [c for c in result.columns if c not in CSV_COLUMNS]
-    data = np.column_stack([np.asarray(result.columns[c], dtype=float) for c in names])
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            if header_comment:
-                for line in header_comment.splitlines():
-                    fh.write(f"# {line}\n")
-            fh.write(",".join(names) + "\n")
-            np.savetxt(fh, data, delimiter=",", fmt="%.10g")
-    return path
+def write_ship_csv(path, result: RunResult) -> Path:
+    """Write the ship CSV atomically (SI units, 10 significant digits, ``result.comment`` as
+    the header): :data:`CSV_COLUMNS`, then any further columns (the loads of --loads) in the
+    order they came. Returns the path."""
+    return write_result_csv(path, result, CSV_COLUMNS + tuple(c for c in result
+                                                              if c not in CSV_COLUMNS))
 
 
-def read_ship_csv(path) -> dict:
-    """Columns of a ship CSV as arrays (comment lines skipped)."""
-    lines = [line for line in Path(path).read_text(encoding="utf-8").splitlines()
-             if line.strip() and not line.startswith("#")]
-    names = lines[0].split(",")
-    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2) if len(lines) > 1 else np.zeros(
-        (0, len(names)))
-    return {name: data[:, i].copy() for i, name in enumerate(names)}
+def read_ship_csv(path) -> RunResult:
+    """A ship CSV's columns (:func:`dem_core.io.results.read_result_csv`); ValueError naming
+    the file unless it has the columns time, x and vx."""
+    return read_result_csv(path, ("time", "x", "vx"), what="ship CSV")

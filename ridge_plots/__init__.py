@@ -15,7 +15,7 @@ Layer: just above the engine, below the ship models (``dem_core -> ridge_plots -
 fmu_ridge -> cosim -> studies -> ridge_cli``, tests/test_import_contract.py), so that every
 caller, models.hull_mesh's ``ridge hull`` outputs included, imports it downwards. It reads
 only dem_core (atomic writes, the keel outline) and takes the other layers' results by their
-attributes (a PunchResult, a ProfileMeasurement, a run's columns, a Hull). matplotlib is
+attributes (a run's RunResult, a ProfileMeasurement, a run's columns, a Hull). matplotlib is
 imported inside each function: importing a run module never loads it.
 
 What stays with its run: the run-time recorders, which draw while the simulation goes and

@@ -28,7 +28,7 @@ def _save_figure(fig, path):
 def plot_punch(path, result, *, title: str | None = None,
                keel_depth: float | None = None):
     """Two panels against depth: the rod load with the open-water curve, and the ridge
-    resistance (-force_net, eq. 45), of a :class:`dem_core.punch.PunchResult`. Written
+    resistance (-force_net, eq. 45), of a punch run's :class:`dem_core.io.results.RunResult`. Written
     atomically (.png/.pdf/.svg)."""
     c = result.columns
     fig = _figure(2)
@@ -53,7 +53,8 @@ def plot_punch(path, result, *, title: str | None = None,
 
 def plot_punch_comparison(path, curves: dict, *, title: str | None = None):
     """One panel: ridge resistance (-force_net) against depth for several runs
-    (label -> columns dict from :func:`dem_core.punch.read_punch_csv`). Written atomically."""
+    (label -> columns: a dict or :func:`dem_core.punch.read_punch_csv`'s result). Written
+    atomically."""
     if not curves:
         raise ValueError("curves: need at least one punch CSV")
     fig = _figure(1)

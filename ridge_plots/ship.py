@@ -1,5 +1,5 @@
-"""Ship-run figures from a run's columns (:class:`ridge_cosim.ship_run.ShipResult` columns or a ship
-CSV read back): surge velocity and ridge force of one or more runs (``ridge ship --plot``,
+"""Ship-run figures from a run's columns (a ship run's :class:`dem_core.io.results.RunResult`
+or a ship CSV read back): surge velocity and ridge force of one or more runs (``ridge ship --plot``,
 ``ridge demo``, benchmarks/compare_ship_runs.py), the ridge fx per hull part (``ridge demo``).
 Moved from ridge_cosim.ship_run (which re-exports :func:`part_names_of`)."""
 from __future__ import annotations

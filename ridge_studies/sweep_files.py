@@ -215,10 +215,10 @@ class SweepRecord:
         (tmp / "scene.toml").write_text(scene_toml(task.scene.data, comment), encoding="utf-8")
         if task.kind == "punch":
             from dem_core.punch import write_punch_csv
-            write_punch_csv(tmp / "punch.csv", result, header_comment=comment)
+            write_punch_csv(tmp / "punch.csv", result.with_comment(comment))
         else:
             from ridge_cosim.ship_run import write_ship_csv
-            write_ship_csv(tmp / "ship.csv", result, header_comment=comment)
+            write_ship_csv(tmp / "ship.csv", result.with_comment(comment))
         from dem_core.io.atomic import json_clean
         (tmp / "result.json").write_text(json.dumps(json_clean(record), indent=1,
                                                     default=str), encoding="utf-8")

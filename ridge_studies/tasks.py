@@ -161,7 +161,7 @@ class RunTask:
 class TaskRun:
     """What :func:`execute` hands a task's record writer."""
 
-    result: object              # PunchResult or ShipResult
+    result: object              # the run's dem_core.io.results.RunResult
     scene: object               # the scene that ran
     ridge: object               # RidgeData (None without one)
     ridge_file: str | None

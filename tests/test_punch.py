@@ -153,7 +153,7 @@ def test_net_force_zero_before_contact_and_resisting_through_the_keel(punched, s
 
 def test_csv_and_plot_written(punched, tmp_path):
     res, keel_depth = punched
-    csv = write_punch_csv(tmp_path / "p.csv", res, header_comment="test")
+    csv = write_punch_csv(tmp_path / "p.csv", res.with_comment("test"))
     back = read_punch_csv(csv)
     assert list(back) == list(CSV_COLUMNS)
     np.testing.assert_allclose(back["force_net"], res.columns["force_net"], rtol=1e-9,

@@ -359,7 +359,7 @@ def test_cli_help_and_usage_errors(tmp_path, capsys):
 
 def test_ship_summary_velocity_band_and_minimum_speed_distribution(tmp_path):
     """The ship kind's summary on result folders written as a sweep task writes them (columns of
-    ShipResult): one group per speed, the band of vx(t) and the minimum-speed statistics."""
+    a ship RunResult): one group per speed, the band of vx(t) and the minimum-speed statistics."""
     from ridge_studies.summary import summarize
     from ridge_studies.sweep import collect_outputs
     sweep = load_sweep(os.path.join(SCENES, "sweeps", "sweep_ship_speeds.toml"))

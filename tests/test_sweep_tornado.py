@@ -14,6 +14,7 @@ import os
 import numpy as np
 import pytest
 
+from dem_core.io.results import RunResult
 from ridge_cli import main as cli
 from ridge_studies.sweep import SweepError, load_sweep, prepare_outdir, run_sweep
 
@@ -307,7 +308,7 @@ def test_run_knobs_reach_the_runner_and_the_given_ridge_is_used(tmp_path, monkey
         vx = 0.37 - 0.001 * scene.ship.stem_angle_deg * np.sin(np.pi * t)
         columns = {c: np.zeros_like(t) for c in ship_run.CSV_COLUMNS}
         columns.update(time=t, vx=vx)
-        return ship_run.ShipResult(columns, dict(min_speed=float(vx.min())))
+        return RunResult(columns, dict(min_speed=float(vx.min())))
 
     monkeypatch.setattr(ship_run, "run_ship", fake_run_ship)
     path = tmp_path / "knobs.toml"
