@@ -2,6 +2,7 @@
 
     python benchmarks/ridge_acceptance.py [--profiles triangle,trapezoid,steep_box]
         [--seeds 1,2,3] [--method mould|planes] [--jobs 2] [-o docs/ridge_acceptance]
+        [--keep-ridges DIR | --from-ridges DIR]
 
 Builds each acceptance profile for each seed and measures the result from the pieces' vertices
 (:mod:`dem_core.ridge.measure`, not the builder's own statistics):
@@ -85,6 +86,21 @@ def build_and_measure(profile: str, seed: int, method: str | None = None,
     return report, m.maps
 
 
+def measure_kept(profile: str, seed: int, ridge_dir: str):
+    """(report, fraction map) of the ridge file ``ridge_dir``/PROFILE_SEED.npz written by an
+    earlier --keep-ridges run, measured again by this code; its build figures (steps, wall s,
+    reversal) from the file's creation record."""
+    from dem_core.io.ridgefile import load_ridge
+    from dem_core.ridge.measure import measure_ridge
+    data = load_ridge(Path(ridge_dir) / f"{profile}_{seed}.npz")
+    stats = data.metadata.get("creation", {})
+    m = measure_ridge(data, acceptance_scene(profile))
+    report = dict(m.report, wall_s=stats.get("wall_time", float("nan")), steps=stats.get("steps"),
+                  reversal_cause=stats.get("reversal_cause"),
+                  simulated_time=stats.get("simulated_time"))
+    return report, m.maps
+
+
 def _row(profile, seed, report):
     row = dict(profile=profile, seed=seed, wall_s=round(report["wall_s"], 1),
                steps=report["steps"], reversal_cause=report["reversal_cause"])
@@ -142,8 +158,10 @@ def main(argv=None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="builds at once (processes)")
     parser.add_argument("-o", "--output", default=str(ROOT / "docs" / "ridge_acceptance"))
     parser.add_argument("--keep-ridges", metavar="DIR", default=None,
-                        help="also write each build's ridge file into DIR as PROFILE_SEED.npz "
-                             "(`ridge inspect` measures it again)")
+                        help="also write each build's ridge file into DIR as PROFILE_SEED.npz")
+    parser.add_argument("--from-ridges", metavar="DIR", default=None,
+                        help="build nothing: measure the ridge files DIR/PROFILE_SEED.npz of an "
+                             "earlier --keep-ridges run again")
     args = parser.parse_args(argv)
     profiles = [p.strip() for p in args.profiles.split(",") if p.strip()]
     for p in profiles:
@@ -161,8 +179,11 @@ def main(argv=None) -> int:
     tasks = [(p, s) for p in profiles for s in seeds]
     results = {}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {task: pool.submit(build_and_measure, *task, args.method,
-                                      args.keep_ridges) for task in tasks}
+        if args.from_ridges is not None:
+            futures = {task: pool.submit(measure_kept, *task, args.from_ridges) for task in tasks}
+        else:
+            futures = {task: pool.submit(build_and_measure, *task, args.method,
+                                          args.keep_ridges) for task in tasks}
         for task, future in futures.items():
             results[task] = future.result()
             report = results[task][0]
