@@ -1,11 +1,13 @@
 """Test-session settings: caches go to a temporary folder (removed afterwards), never the home;
-the suite's markers, given by module in one table (``MODULE_MARKERS``) and by test for the slow
-ones (``SLOW_TESTS``, the tests over 10 s in the CI durations report), so that e.g.
-``python -m pytest -m "not slow and not chost"`` runs the quick part. tests/test_markers.py
-checks that every name in the tables exists."""
+the suite's markers, given by module in one table (``MODULE_MARKERS``, keyed by the module's path
+under tests/) and by test for the slow ones (``SLOW_TESTS``, the tests over 10 s in the CI
+durations report, keyed ``path::function``), so that e.g. ``python -m pytest -m "not slow and
+not chost"`` runs the quick part. tests/project/test_markers.py checks that every name in the
+tables exists."""
 import os
 import shutil
 import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -15,6 +17,9 @@ _CACHE_DIR = None
 if "RIDGE_CACHE_DIR" not in os.environ:
     _CACHE_DIR = tempfile.mkdtemp(prefix="ridge-test-cache-")
     os.environ["RIDGE_CACHE_DIR"] = _CACHE_DIR
+
+#: this folder: the tables' paths are relative to it
+TESTS_DIR = Path(__file__).resolve().parent
 
 #: marker -> what a test so marked needs or does
 MARKERS = {
@@ -26,33 +31,33 @@ MARKERS = {
     "dask": "runs a Dask sweep",
 }
 
-#: test module -> markers of every test in it (a module is marked when its tests need that)
+#: test module (path under tests/) -> markers of every test in it (a module is marked when its tests need that)
 MODULE_MARKERS = {
-    "test_fmus": ("fmu", "osp"),
-    "test_fmu_hosts": ("fmu", "chost", "osp", "ssp"),
-    "test_fmu_portability": ("fmu", "chost"),
-    "test_ridge_fmu": ("fmu", "chost"),
-    "test_ship_cosim": ("fmu", "osp"),
-    "test_ssp_hosts": ("fmu", "ssp"),
-    "test_scene_hydrostatics": ("fmu", "osp"),
-    "test_part_loads": ("fmu",),
-    "test_hostile_input": ("fmu", "chost", "osp"),
-    "test_limits": ("fmu", "osp"),
-    "test_sweep": ("dask",),
+    "fmu_ridge/test_ridge_fmu.py": ("fmu", "chost"),
+    "models/test_fmu_hosts.py": ("fmu", "chost", "osp", "ssp"),
+    "models/test_fmu_portability.py": ("fmu", "chost"),
+    "models/test_fmus.py": ("fmu", "osp"),
+    "models/test_scene_hydrostatics.py": ("fmu", "osp"),
+    "ridge_cli/test_hostile_input.py": ("fmu", "chost", "osp"),
+    "ridge_cli/test_limits.py": ("fmu", "osp"),
+    "ridge_cosim/test_part_loads.py": ("fmu",),
+    "ridge_cosim/test_ship_cosim.py": ("fmu", "osp"),
+    "ridge_cosim/test_ssp_hosts.py": ("fmu", "ssp"),
+    "ridge_studies/test_sweep.py": ("dask",),
 }
 
-#: module::test function (all its parameter cases) -> slow
+#: module path::test function (all its parameter cases) -> slow
 SLOW_TESTS = (
-    "test_benchmark_scenes::test_dry_pack_drops_without_crushing_pieces",
-    "test_hostile_input::test_far_body_is_refused_and_no_kernel_writes_out_of_bounds",
-    "test_ridge_builder::test_friction_floor_bounds_the_easing_and_one_switches_it_off",
-    "test_cli_build_punch::test_punch_frac_and_sleep_speed_options",
-    "test_ridge_builder::test_mould_reaches_the_table10_slice_profile",
-    "test_ridge_builder::test_interrupted_creation_continues_from_its_checkpoint_bit_for_bit",
-    "test_study::test_study_of_the_step_knob_converges_resumes_and_recommends",
-    "test_study::test_ridge_knobs_build_once_share_runs_and_resume",
-    "test_cli_rubble::test_demo_runs_monolithic_and_cosimulated_and_compares",
-    "test_ssp_hosts::test_ridge_ship_writes_the_ssp_for_a_jacobi_master_unless_told",
+    "dem_core/engine/test_benchmark_scenes.py::test_dry_pack_drops_without_crushing_pieces",
+    "dem_core/ridge/test_ridge_builder.py::test_friction_floor_bounds_the_easing_and_one_switches_it_off",
+    "dem_core/ridge/test_ridge_builder.py::test_interrupted_creation_continues_from_its_checkpoint_bit_for_bit",
+    "dem_core/ridge/test_ridge_builder.py::test_mould_reaches_the_table10_slice_profile",
+    "ridge_cli/test_cli_build_punch.py::test_punch_frac_and_sleep_speed_options",
+    "ridge_cli/test_cli_rubble.py::test_demo_runs_monolithic_and_cosimulated_and_compares",
+    "ridge_cli/test_hostile_input.py::test_far_body_is_refused_and_no_kernel_writes_out_of_bounds",
+    "ridge_cosim/test_ssp_hosts.py::test_ridge_ship_writes_the_ssp_for_a_jacobi_master_unless_told",
+    "ridge_studies/test_study.py::test_ridge_knobs_build_once_share_runs_and_resume",
+    "ridge_studies/test_study.py::test_study_of_the_step_knob_converges_resumes_and_recommends",
 )
 
 
@@ -64,7 +69,7 @@ def pytest_configure(config):
 def pytest_collection_modifyitems(config, items):
     slow = set(SLOW_TESTS)
     for item in items:
-        module = item.module.__name__.rsplit(".", 1)[-1]
+        module = item.path.resolve().relative_to(TESTS_DIR).as_posix()
         for name in MODULE_MARKERS.get(module, ()):
             item.add_marker(getattr(pytest.mark, name))
         if f"{module}::{item.originalname}" in slow:
