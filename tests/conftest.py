@@ -1,9 +1,18 @@
-"""Test-session settings: caches go to a temporary folder (removed afterwards), never the home;
-the suite's markers, given by module in one table (``MODULE_MARKERS``, keyed by the module's path
-under tests/) and by test for the slow ones (``SLOW_TESTS``, the tests over 10 s in the CI
-durations report, keyed ``path::function``), so that e.g. ``python -m pytest -m "not slow and
-not chost"`` runs the quick part. tests/project/test_markers.py checks that every name in the
-tables exists."""
+"""Test-session settings and the fixtures the test folders share.
+
+Caches go to a temporary folder (removed afterwards), never the home. The suite's markers are
+given by module in one table (``MODULE_MARKERS``, keyed by the module's path under tests/) and by
+test for the slow ones (``SLOW_TESTS``, the tests over 10 s in the CI durations report, keyed
+``path::function``), so that e.g. ``python -m pytest -m "not slow and not chost"`` runs the
+quick part; tests/project/test_markers.py checks that every name in the tables exists.
+
+Session fixtures, each built once for the whole run and only read by the tests that take them
+(a test that edits, damages or deletes its file builds its own): the tiny punch scene's file and
+its ridge (``tiny_punch_scene_file``, ``tiny_punch_ridge_file``), the shipped ship_small
+scene's co-simulation FMUs (``ship_small_fmus``) and the ship components' plain FMUs
+(``ship_component_fmus``). The files built are made read-only, so a test that tried to
+write one fails instead of changing it for the tests after it. Paths of the shipped scenes
+and ridges, needed at import time, are in tests/support/shipped.py."""
 import os
 import shutil
 import tempfile
@@ -12,6 +21,8 @@ from pathlib import Path
 import pytest
 
 import models.ship_scene  # noqa: F401 (the [ship] sections, registered with dem_core.config.scene)
+from tests.support.scene_blocks import CLI_TINY_SCENE
+from tests.support.shipped import SHIP_SMALL_RIDGE, SHIP_SMALL_SCENE
 
 _CACHE_DIR = None
 if "RIDGE_CACHE_DIR" not in os.environ:
@@ -74,6 +85,60 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(getattr(pytest.mark, name))
         if f"{module}::{item.originalname}" in slow:
             item.add_marker(pytest.mark.slow)
+
+
+def _read_only(paths):
+    for path in paths:
+        path.chmod(0o444)
+    return paths
+
+
+@pytest.fixture(scope="session")
+def tiny_punch_scene_file(tmp_path_factory) -> Path:
+    """The tiny punch scene (tests.support.scene_blocks.CLI_TINY_SCENE: ~15 box pieces, a 0.6 s
+    creation, a fast 6 cm punch) as a file, ``tiny.toml`` in a folder of its own."""
+    path = tmp_path_factory.mktemp("tiny_punch") / "tiny.toml"
+    path.write_text(CLI_TINY_SCENE)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_punch_ridge_file(tiny_punch_scene_file, tmp_path_factory) -> Path:
+    """The tiny punch scene's ridge, built once by ``ridge build`` (the creation stops at its
+    max_time, short of the target profile: --allow-short), ``ridge.npz`` alone in its folder."""
+    from ridge_cli import main as cli
+    out = tmp_path_factory.mktemp("tiny_punch_ridge") / "ridge.npz"
+    assert cli.main(["build", str(tiny_punch_scene_file), "-o", str(out), "-q",
+                     "--allow-short"]) == 0
+    _read_only([out])
+    return out
+
+
+@pytest.fixture(scope="session")
+def ship_small_fmus(tmp_path_factory) -> dict:
+    """scenes/ship_small.toml's co-simulation FMUs with its shipped ridge, for the default
+    Gauss-Seidel coupling: {instance: FMU path} (ridge_cosim.ship_run.build_ship_fmus, ~7 s a
+    build). The ridge FMU is the one ``build_ridge_fmu(ship_small.toml, ship_small.npz)``
+    writes (motion hermite; the same files, the build time in modelDescription.xml aside)."""
+    from dem_core.config.scene import load_scene
+    from ridge_cosim.ship_run import build_ship_fmus
+    paths = build_ship_fmus(load_scene(SHIP_SMALL_SCENE), SHIP_SMALL_RIDGE,
+                            tmp_path_factory.mktemp("ship_small_fmus"))
+    _read_only(paths.values())
+    return paths
+
+
+@pytest.fixture(scope="session")
+def ship_component_fmus(tmp_path_factory) -> dict:
+    """The ship components' FMUs (models.fmu_catalog.SHIP_COMPONENTS) as the plain build
+    writes them, no scene's start values (~10 s for the seven): {model identifier: FMU path},
+    all in one folder."""
+    from models.fmu_adapter import build_fmu, fmu_names
+    from models.fmu_catalog import SHIP_COMPONENTS
+    out = tmp_path_factory.mktemp("ship_component_fmus")
+    paths = {fmu_names(path).model_identifier: build_fmu(path, out) for path in SHIP_COMPONENTS}
+    _read_only(paths.values())
+    return paths
 
 
 def pytest_sessionfinish(session, exitstatus):

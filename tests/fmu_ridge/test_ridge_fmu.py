@@ -12,7 +12,6 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from fmu_ridge.build import build_ridge_fmu
 from fmu_ridge.ridge_element import RidgeForceElement
 from ridge_cli.main import main
 
@@ -24,8 +23,10 @@ RIDGE = SHIP_SMALL_RIDGE
 
 
 @pytest.fixture(scope="module")
-def ridge_fmu(tmp_path_factory):
-    return build_ridge_fmu(SCENE, RIDGE, tmp_path_factory.mktemp("ridge_fmu") / "Ridge.fmu")
+def ridge_fmu(ship_small_fmus):
+    """ship_small's ridge FMU, the one build_ridge_fmu(SCENE, RIDGE) writes: the session's
+    (tests/conftest.py), read only."""
+    return ship_small_fmus["ridge"]
 
 
 def hull_x(k):

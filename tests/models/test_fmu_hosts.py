@@ -20,16 +20,10 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from models.fmu_adapter import ENVIRONMENT_VARIABLE, NATIVE_HELPER, build_fmu, fmu_names, load_component
+from models.fmu_adapter import ENVIRONMENT_VARIABLE, NATIVE_HELPER, fmu_names, load_component
 from models.fmu_catalog import SHIP_COMPONENTS
 
 from tests.support.fmu_hosts import CLEAN_ENVIRONMENT, run_c_host, run_fmpy
-
-
-@pytest.fixture(scope="module")
-def host_fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("host_fmus")
-    return {fmu_names(path).model_identifier: build_fmu(path, out) for path in SHIP_COMPONENTS}
 
 
 #: Inputs that move every output (a ship going ahead, heaving and pitching; forces on the body).
@@ -47,9 +41,9 @@ def _host_inputs(cls, steps):
 
 @pytest.mark.parametrize("component_path", SHIP_COMPONENTS,
                          ids=[fmu_names(p).model_identifier for p in SHIP_COMPONENTS])
-def test_every_fmu_runs_in_a_c_host_with_a_clean_environment(host_fmus, component_path):
+def test_every_fmu_runs_in_a_c_host_with_a_clean_environment(ship_component_fmus, component_path):
     cls = load_component(component_path)
-    path = host_fmus[cls.__name__]
+    path = ship_component_fmus[cls.__name__]
     steps, h = 6, 0.05
     inputs = _host_inputs(cls, steps)
     parameters = {"LinearSpringDamper": {"stiffness_x": 2.0e4, "stiffness_z": 3.0e4, "damping_wy": 1e3},
@@ -62,7 +56,8 @@ def test_every_fmu_runs_in_a_c_host_with_a_clean_environment(host_fmus, componen
 
 
 @pytest.mark.parametrize("name", ["Hydrostatics", "Propeller"])
-def test_the_interpreter_is_finalised_at_exit_when_the_host_deleted_the_fmu(host_fmus, name):
+def test_the_interpreter_is_finalised_at_exit_when_the_host_deleted_the_fmu(ship_component_fmus,
+                                                                            name):
     """ecos and OMSimulator delete their unzipped copy of the FMU before they unload it, and
     ecos writes the resource URI as file:////tmp/...: the exit handler must still finalise the
     interpreter before the exit-time destructors of the libraries loaded after the FMU (numba's
@@ -72,20 +67,21 @@ def test_the_interpreter_is_finalised_at_exit_when_the_host_deleted_the_fmu(host
     benchmarks/c_host_exit.py counts exit codes over many runs, ecos included."""
     cls = load_component(next(p for p in SHIP_COMPONENTS if p.endswith(f":{name}")))
     errors: list[str] = []
-    out = run_c_host(host_fmus[name], {}, _host_inputs(cls, 3), 3, 0.05, delete_before_free=True,
-                     uri_extra_slash=True, env={**CLEAN_ENVIRONMENT, "RIDGE_FMU_DEBUG_EXIT": "1"},
+    out = run_c_host(ship_component_fmus[name], {}, _host_inputs(cls, 3), 3, 0.05,
+                     delete_before_free=True, uri_extra_slash=True, env={**CLEAN_ENVIRONMENT, "RIDGE_FMU_DEBUG_EXIT": "1"},
                      stderr=errors)
     assert len(out["time"]) == 4
     assert "ridge_fmu: exit handler ran 1 pythonfmu finaliser(s)" in errors[0]
 
 
-def test_the_binary_declares_libpython_through_the_helper(host_fmus):
+def test_the_binary_declares_libpython_through_the_helper(ship_component_fmus):
     import sysconfig
     import zipfile
 
     patchelf = shutil.which("patchelf", path=os.pathsep.join(
         [sysconfig.get_path("scripts"), os.environ.get("PATH", "")]))
-    with tempfile.TemporaryDirectory() as work, zipfile.ZipFile(host_fmus["Propeller"]) as fmu:
+    with (tempfile.TemporaryDirectory() as work,
+          zipfile.ZipFile(ship_component_fmus["Propeller"]) as fmu):
         fmu.extractall(work)
         binaries = Path(work) / "binaries" / "linux64"
         needed = subprocess.run([patchelf, "--print-needed", str(binaries / "Propeller.so")],
@@ -99,18 +95,18 @@ def test_the_binary_declares_libpython_through_the_helper(host_fmus):
     assert sysconfig.get_config_var("INSTSONAME") in helper_needs
 
 
-def test_environment_variable_replaces_the_recorded_folders(host_fmus):
+def test_environment_variable_replaces_the_recorded_folders(ship_component_fmus):
     """RIDGE_FMU_PYTHONPATH replaces the folders recorded at build time: pointing it at an
     empty folder, the FMU cannot import its package and fmi2Instantiate fails with a message
     naming the variable -- a clean failure (exit status 5), not a crash."""
     with tempfile.TemporaryDirectory() as empty:
         with pytest.raises(AssertionError, match="exited with status 5") as info:
-            run_c_host(host_fmus["FittedIceResistance"], {}, {"hull.vx": 1.0}, 1, 0.1,
+            run_c_host(ship_component_fmus["FittedIceResistance"], {}, {"hull.vx": 1.0}, 1, 0.1,
                        env={**CLEAN_ENVIRONMENT, ENVIRONMENT_VARIABLE: empty})
     assert ENVIRONMENT_VARIABLE in str(info.value)
 
 
-def test_a_percent_sign_in_a_logged_message_reaches_the_host_as_typed(host_fmus, capfd):
+def test_a_percent_sign_in_a_logged_message_reaches_the_host_as_typed(ship_component_fmus, capfd):
     """FMI loggers take the message as a printf format (the C host's and fmpy's do), and
     pythonfmu hands the slave's text over as that format: a file name with '%d-%s-%n' typed
     by the user read garbage in fmpy ('3-') and segfaulted the C host.  Now both show it as
@@ -119,13 +115,14 @@ def test_a_percent_sign_in_a_logged_message_reaches_the_host_as_typed(host_fmus,
     name = "/no/such/%d-%s-%n.csv"
     errors: list[str] = []
     with pytest.raises(AssertionError, match="exited with status 12"):
-        run_c_host(host_fmus["OpenWaterResistance"], {"curve_csv": name}, {"hull.vx": 1.0}, 1,
-                   0.1, stderr=errors)
+        run_c_host(ship_component_fmus["OpenWaterResistance"], {"curve_csv": name},
+                   {"hull.vx": 1.0}, 1, 0.1, stderr=errors)
     logged = [line for line in errors[0].splitlines() if line.startswith("[c_host] status 3")]
     assert logged and f"file '{name}' does not exist" in logged[0]
-    md = read_model_description(str(host_fmus["OpenWaterResistance"]))
+    md = read_model_description(str(ship_component_fmus["OpenWaterResistance"]))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(host_fmus["OpenWaterResistance"])),
+    fmu = FMU2Slave(guid=md.guid,
+                    unzipDirectory=extract(str(ship_component_fmus["OpenWaterResistance"])),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="typed")
     fmu.instantiate(loggingOn=True)  # fmpy's default logger prints "[STATUS] message"
     try:
@@ -140,13 +137,13 @@ def test_a_percent_sign_in_a_logged_message_reaches_the_host_as_typed(host_fmus,
            f"file '{name}' does not exist" in out
 
 
-def test_hydrostatics_fmu_writes_nothing_outside_its_folder(host_fmus, tmp_path):
+def test_hydrostatics_fmu_writes_nothing_outside_its_folder(ship_component_fmus, tmp_path):
     """A fresh process with an empty home and cache folder: the FMU reads its bundled table
     and leaves both empty (before issue 18 it wrote a 364 kB table to ~/.cache)."""
     home, cache = tmp_path / "home", tmp_path / "cache"
     home.mkdir()
     cache.mkdir()
-    out = run_c_host(host_fmus["Hydrostatics"], {}, {"hull.z": -0.12}, 2, 0.1,
+    out = run_c_host(ship_component_fmus["Hydrostatics"], {}, {"hull.z": -0.12}, 2, 0.1,
                      env={**CLEAN_ENVIRONMENT, "HOME": str(home), "RIDGE_CACHE_DIR": str(cache)})
     assert all(math.isfinite(v) and v > 0 for v in out["force.fz"])
     assert list(home.iterdir()) == [] and list(cache.iterdir()) == []
@@ -196,7 +193,7 @@ def run_ship_in_libcosim(fmus: dict[str, Path], h: float, t_end: float, n: float
     return time, vx, z
 
 
-def test_ship_system_in_libcosim_at_h_0_1_is_stable_and_matches_monolithic(host_fmus):
+def test_ship_system_in_libcosim_at_h_0_1_is_stable_and_matches_monolithic(ship_component_fmus):
     """libcosim steps every FMU from the same communication point (Jacobi); the force
     elements' input extrapolation removes the one-step force lag that made heave limit-cycle
     (0.65 m) at h = 0.1 s.  Reference: the monolithic Gauss-Seidel run at h = 0.01 s."""
@@ -207,7 +204,7 @@ def test_ship_system_in_libcosim_at_h_0_1_is_stable_and_matches_monolithic(host_
     system = assemble_ship_system({"hydrostatics", "level_ice", "propeller"}, {"n": n}, h=0.01)
     system.record(["ship.state.vx", "ship.state.z"])
     reference = system.run(30.0)
-    time, vx, z = run_ship_in_libcosim(host_fmus, 0.1, 30.0, n)
+    time, vx, z = run_ship_in_libcosim(ship_component_fmus, 0.1, 30.0, n)
     assert time[-1] == pytest.approx(30.0)
     assert all(math.isfinite(v) for v in vx + z)
     assert vx[-1] == pytest.approx(reference["ship.state.vx"][-1], rel=0.02)

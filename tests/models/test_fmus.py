@@ -57,11 +57,10 @@ def input_sequence(component_cls, n_steps: int) -> list[dict[str, float]]:
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fmus")
-    for path in SHIP_COMPONENTS:
-        build_fmu(path, out)
-    return out
+def fmu_dir(ship_component_fmus):
+    """The folder of the session's component FMUs (tests/conftest.py), read only."""
+    (folder,) = {path.parent for path in ship_component_fmus.values()}
+    return folder
 
 
 class FmuRun:

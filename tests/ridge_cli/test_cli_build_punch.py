@@ -13,34 +13,19 @@ from ridge_cli import main as cli
 from tests.support.scene_blocks import CLI_TINY_SCENE as SCENE
 
 
-@pytest.fixture(scope="module")
-def scene_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("cli") / "tiny.toml"
-    path.write_text(SCENE)
-    return path
-
-
-@pytest.fixture(scope="module")
-def ridge_file(scene_file, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ridge") / "ridge.npz"
-    # the tiny creation stops at max_time, short of its target profile: --allow-short
-    assert cli.main(["build", str(scene_file), "-o", str(out), "-q", "--allow-short"]) == 0
-    return out
-
-
-def test_build_writes_a_valid_ridge_file(ridge_file):
-    ridge = load_ridge(ridge_file)
+def test_build_writes_a_valid_ridge_file(tiny_punch_ridge_file):
+    ridge = load_ridge(tiny_punch_ridge_file)
     assert ridge.metadata["scene"] == "cli_tiny" and ridge.metadata["seed"] == 4
     creation = ridge.metadata["creation"]
     assert creation["terminated_by"] == "max_time"
     assert creation["n_particles"] == ridge.n_bodies > 0
     assert creation["simulated_time"] == pytest.approx(0.6, abs=2 * creation["dt"])
-    assert sorted(p.name for p in ridge_file.parent.iterdir()) == ["ridge.npz"]
+    assert sorted(p.name for p in tiny_punch_ridge_file.parent.iterdir()) == ["ridge.npz"]
 
 
-def test_build_summary_compares_the_top_width_at_the_ice_underside(ridge_file):
+def test_build_summary_compares_the_top_width_at_the_ice_underside(tiny_punch_ridge_file):
     from ridge_cli.cmd_build import summary
-    creation = load_ridge(ridge_file).metadata["creation"]
+    creation = load_ridge(tiny_punch_ridge_file).metadata["creation"]
     # the rubble fills the profile from the ice underside z_u = -rho_i/rho_w h = -4.5 mm down:
     # the profile's width there is 0.50 + (4.5 / 80) (0.35 - 0.50) m, not the 0.50 m at z = 0
     width_underside = 0.50 + 0.0045 / 0.08 * (0.35 - 0.50)
@@ -52,10 +37,11 @@ def test_build_summary_compares_the_top_width_at_the_ice_underside(ridge_file):
     assert "target" not in text and len(text.splitlines()) == 2
 
 
-def test_punch_with_ridge_writes_csv_and_plot(scene_file, ridge_file, tmp_path, capsys):
+def test_punch_with_ridge_writes_csv_and_plot(tiny_punch_scene_file, tiny_punch_ridge_file,
+                                              tmp_path, capsys):
     csv, png = tmp_path / "out.csv", tmp_path / "out.png"
-    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(csv),
-                     "--plot", str(png)]) == 0
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file),
+                     "-o", str(csv), "--plot", str(png)]) == 0
     assert "wrote" in capsys.readouterr().out
     lines = [ln for ln in csv.read_text().splitlines() if not ln.startswith("#")]
     header = lines[0].split(",")
@@ -68,9 +54,10 @@ def test_punch_with_ridge_writes_csv_and_plot(scene_file, ridge_file, tmp_path, 
 
 
 def test_punch_checkpoint_is_removed_after_the_csv_and_bad_options_refused(
-        scene_file, ridge_file, tmp_path, capsys):
+        tiny_punch_scene_file, tiny_punch_ridge_file, tmp_path, capsys):
     csv, ckpt = tmp_path / "c.csv", tmp_path / "state.npz"
-    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(csv),
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file),
+                     "-o", str(csv),
                      "--checkpoint", str(ckpt), "--checkpoint-every", "0.001", "-q"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.csv"]
     for args, word in ((["--checkpoint", str(tmp_path / "s.txt")], ".npz"),
@@ -78,33 +65,34 @@ def test_punch_checkpoint_is_removed_after_the_csv_and_bad_options_refused(
                         "--checkpoint-every"),
                        (["--checkpoint", str(ckpt), "--checkpoint-every", "nan"],
                         "--checkpoint-every")):
-        assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
+        assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge",
+                         str(tiny_punch_ridge_file), "-o",
                          str(tmp_path / "x.csv"), "-q", *args]) == 2
         assert word in capsys.readouterr().err
     ckpt.write_bytes(b"not a checkpoint")
-    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
-                     str(tmp_path / "x.csv"), "-q", "--checkpoint", str(ckpt)]) == 2
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file),
+                     "-o", str(tmp_path / "x.csv"), "-q", "--checkpoint", str(ckpt)]) == 2
     assert "state.npz" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.csv", "state.npz"]
 
 
-def test_build_checkpoint_is_removed_after_the_ridge_file(scene_file, ridge_file, tmp_path,
-                                                          capsys):
+def test_build_checkpoint_is_removed_after_the_ridge_file(tiny_punch_scene_file,
+                                                          tiny_punch_ridge_file, tmp_path, capsys):
     out, ckpt = tmp_path / "r.npz", tmp_path / "b_ckpt.npz"
-    assert cli.main(["build", str(scene_file), "-o", str(out), "--checkpoint", str(ckpt),
+    assert cli.main(["build", str(tiny_punch_scene_file), "-o", str(out), "--checkpoint", str(ckpt),
                      "--checkpoint-every", "0.0001", "-q", "--allow-short"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]
-    a, b = load_ridge(out), load_ridge(ridge_file)
+    a, b = load_ridge(out), load_ridge(tiny_punch_ridge_file)
     for name in b.arrays:
         np.testing.assert_array_equal(a.arrays[name], b.arrays[name], err_msg=name)
-    assert cli.main(["build", str(scene_file), "-o", str(out), "--checkpoint", str(out),
+    assert cli.main(["build", str(tiny_punch_scene_file), "-o", str(out), "--checkpoint", str(out),
                      "-q"]) == 2
     assert "another file" in capsys.readouterr().err
 
 
-def test_punch_without_ridge_builds_first_and_writes_vtk(scene_file, tmp_path):
+def test_punch_without_ridge_builds_first_and_writes_vtk(tiny_punch_scene_file, tmp_path):
     csv, vtk = tmp_path / "o.csv", tmp_path / "vtk"
-    assert cli.main(["punch", str(scene_file), "-o", str(csv), "--vtk", str(vtk),
+    assert cli.main(["punch", str(tiny_punch_scene_file), "-o", str(csv), "--vtk", str(vtk),
                      "--vtk-every", "400", "-q", "--allow-short"]) == 0
     assert csv.is_file()
     names = sorted(p.name for p in vtk.iterdir())
@@ -113,34 +101,35 @@ def test_punch_without_ridge_builds_first_and_writes_vtk(scene_file, tmp_path):
     assert any(n.startswith("cli_tiny_punch_particles_") for n in names)
 
 
-def test_damaged_and_wrong_version_ridge_files_are_refused(scene_file, ridge_file, tmp_path,
-                                                           capsys):
+def test_damaged_and_wrong_version_ridge_files_are_refused(tiny_punch_scene_file,
+                                                           tiny_punch_ridge_file, tmp_path, capsys):
     damaged = tmp_path / "damaged.npz"
-    raw = bytearray(ridge_file.read_bytes())
+    raw = bytearray(tiny_punch_ridge_file.read_bytes())
     # flip bytes inside the stored data of the vertices (a fixed offset such as the file's
     # middle can land in a zip local header's extra field, which readers ignore: no damage)
-    info = zipfile.ZipFile(ridge_file).getinfo("vertices.npy")
+    info = zipfile.ZipFile(tiny_punch_ridge_file).getinfo("vertices.npy")
     name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26:
                                                     info.header_offset + 30])
     mid = info.header_offset + 30 + name_len + extra_len + info.compress_size // 2
     raw[mid:mid + 16] = bytes(b ^ 0xFF for b in raw[mid:mid + 16])
     damaged.write_bytes(bytes(raw))
     out = tmp_path / "x.csv"
-    assert cli.main(["punch", str(scene_file), "--ridge", str(damaged), "-o", str(out),
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(damaged), "-o", str(out),
                      "-q"]) == 2
     err = capsys.readouterr().err
     assert "damaged.npz" in err and ("corrupted" in err or "checksum" in err)
     assert not out.exists()
 
     old = tmp_path / "old.npz"
-    with np.load(ridge_file, allow_pickle=False) as npz:
+    with np.load(tiny_punch_ridge_file, allow_pickle=False) as npz:
         entries = {k: npz[k] for k in npz.files}
     entries["format_version"] = np.array(99, dtype=np.int64)
     with zipfile.ZipFile(old, "w") as zf:   # same layout as np.savez
         for name, arr in entries.items():
             with zf.open(name + ".npy", "w") as fh:
                 np.lib.format.write_array(fh, arr, allow_pickle=False)
-    assert cli.main(["punch", str(scene_file), "--ridge", str(old), "-o", str(out), "-q"]) == 2
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(old), "-o", str(out),
+                     "-q"]) == 2
     err = capsys.readouterr().err
     assert "format_version 99" in err
     assert not out.exists()
@@ -163,13 +152,15 @@ def test_bad_scene_exits_nonzero_naming_the_field_and_writes_nothing(command, ed
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
 
 
-def test_bad_options_refused(scene_file, tmp_path, capsys):
+def test_bad_options_refused(tiny_punch_scene_file, tmp_path, capsys):
     out = tmp_path / "r.npz"
-    assert cli.main(["build", str(scene_file), "-o", str(out), "--seed", "-1", "-q"]) == 2
+    assert cli.main(["build", str(tiny_punch_scene_file), "-o", str(out), "--seed", "-1",
+                     "-q"]) == 2
     assert "--seed" in capsys.readouterr().err
-    assert cli.main(["build", str(scene_file), "-o", str(out), "--vtk-every", "5", "-q"]) == 2
+    assert cli.main(["build", str(tiny_punch_scene_file), "-o", str(out), "--vtk-every", "5",
+                     "-q"]) == 2
     assert "--vtk" in capsys.readouterr().err
-    assert cli.main(["punch", str(scene_file), "-o", str(tmp_path / "o.txt"), "-q"]) == 2
+    assert cli.main(["punch", str(tiny_punch_scene_file), "-o", str(tmp_path / "o.txt"), "-q"]) == 2
     assert ".csv" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
 
@@ -188,7 +179,8 @@ def test_help_is_truthful(command, words, capsys):
         assert word in text
 
 
-def test_punch_frac_and_sleep_speed_options(scene_file, ridge_file, tmp_path, capsys,
+def test_punch_frac_and_sleep_speed_options(tiny_punch_scene_file, tiny_punch_ridge_file, tmp_path,
+                                            capsys,
                                              monkeypatch):
     """--frac scales the DEM step (dt = frac sqrt(m/k)), so the rows, each the mean over
     output.csv_every steps, are spaced in proportion to it; --sleep-speed reaches the engine's
@@ -200,8 +192,8 @@ def test_punch_frac_and_sleep_speed_options(scene_file, ridge_file, tmp_path, ca
         return float(np.median(np.diff(read_punch_csv(csv)["time"])))
 
     plain, coarse = tmp_path / "plain.csv", tmp_path / "coarse.csv"
-    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(plain),
-                     "-q"]) == 0
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file),
+                     "-o", str(plain), "-q"]) == 0
     seen = []
     real = punch_module.run_punch
 
@@ -209,7 +201,8 @@ def test_punch_frac_and_sleep_speed_options(scene_file, ridge_file, tmp_path, ca
         seen.append((scene.ridge.frac, scene.ridge.sleep_speed, scene.ridge.contact_reuse))
         return real(scene, *args, **kwargs)
     monkeypatch.setattr(punch_module, "run_punch", spy)
-    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(coarse),
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file),
+                     "-o", str(coarse),
                      "--frac", "0.3", "--sleep-speed", "0.01", "--contact-reuse", "0.05",
                      "-q"]) == 0
     assert seen == [(0.3, 0.01, 0.05)]
@@ -218,7 +211,8 @@ def test_punch_frac_and_sleep_speed_options(scene_file, ridge_file, tmp_path, ca
     for option, value in (("--frac", "0"), ("--frac", "1.5"), ("--sleep-speed", "-1"),
                           ("--sleep-speed", "nan"), ("--contact-reuse", "2"),
                           ("--contact-reuse", "-0.1")):
-        assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
+        assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge",
+                         str(tiny_punch_ridge_file), "-o",
                          str(tmp_path / "bad.csv"), option, value, "-q"]) == 2
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and option in err

@@ -49,20 +49,6 @@ def listing(folder: Path) -> list[str]:
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
 
 
-@pytest.fixture(scope="module")
-def scene_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("hostile") / "tiny.toml"
-    path.write_text(SCENE)
-    return path
-
-
-@pytest.fixture(scope="module")
-def ridge_file(scene_file, tmp_path_factory):
-    out = tmp_path_factory.mktemp("hostile_ridge") / "ridge.npz"
-    assert cli.main(["build", str(scene_file), "-o", str(out), "-q", "--allow-short"]) == 0
-    return out
-
-
 def edited_ridge(ridge_file, path, edit):
     """A copy of the ridge file with ``edit(arrays)`` applied, saved with a valid checksum."""
     ridge = load_ridge(ridge_file)
@@ -130,14 +116,14 @@ def test_far_body_is_refused_and_no_kernel_writes_out_of_bounds(request):
     (lambda a: a["velocity"].__setitem__(3, (0.0, 0.0, 1e6)), "outside the scene domain"),
     (lambda a: a["position"].__setitem__(3, (0.0, 0.0, 1e17)), "outside the scene domain"),
 ])
-def test_ridge_file_with_a_wild_piece_stops_cleanly(ridge_file, scene_file, tmp_path, edit,
-                                                    cause):
+def test_ridge_file_with_a_wild_piece_stops_cleanly(tiny_punch_ridge_file, tiny_punch_scene_file,
+                                                    tmp_path, edit, cause):
     """A ridge file with a valid checksum and one piece at 1e6 m/s (or 1e17 m away) through
     `ridge punch`: LLVM assertion (rc 134) or segfault (rc 139) before; now one line naming the
     piece, exit 1."""
-    bad = edited_ridge(ridge_file, tmp_path / "wild.npz", edit)
+    bad = edited_ridge(tiny_punch_ridge_file, tmp_path / "wild.npz", edit)
     out = tmp_path / "o.csv"
-    run = run_cli("punch", scene_file, "--ridge", bad, "-o", out, "-q")
+    run = run_cli("punch", tiny_punch_scene_file, "--ridge", bad, "-o", out, "-q")
     assert run.returncode == 1, (run.returncode, run.stderr[-2000:])
     one_line_error(run.stderr, "ridge punch: error: particle 3 at t = ", cause)
     assert listing(tmp_path) == ["wild.npz"]
@@ -214,19 +200,20 @@ def test_explicit_time_step_beyond_the_stability_limit_is_refused():
 
 
 # ------------------------------------------------------------ 3. messages, not tracebacks
-def test_simulation_error_in_the_cli_is_one_line(ridge_file, scene_file, tmp_path, capsys):
+def test_simulation_error_in_the_cli_is_one_line(tiny_punch_ridge_file, tiny_punch_scene_file,
+                                                 tmp_path, capsys):
     """A ridge file with two pieces stacked on one another: deep overlap, one line, exit 1."""
     def stack(a):
         a["position"][5] = a["position"][4]
         a["quaternion"][5] = a["quaternion"][4]
-    bad = edited_ridge(ridge_file, tmp_path / "stacked.npz", stack)
-    assert cli.main(["punch", str(scene_file), "--ridge", str(bad), "-o",
+    bad = edited_ridge(tiny_punch_ridge_file, tmp_path / "stacked.npz", stack)
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(bad), "-o",
                      str(tmp_path / "o.csv"), "-q", "--force"]) == 1
     one_line_error(capsys.readouterr().err, "ridge punch: error: particle ", "deep overlap")
     assert listing(tmp_path) == ["stacked.npz"]
 
 
-def test_arithmetic_error_is_one_line(scene_file, tmp_path, capsys, monkeypatch):
+def test_arithmetic_error_is_one_line(tiny_punch_scene_file, tmp_path, capsys, monkeypatch):
     """Whatever arithmetic a scene still manages to break (ZeroDivisionError at
     ice_density = 1e-300 before the ranges): one line, exit 2."""
     import dem_core.ridge.builder as rb
@@ -234,7 +221,7 @@ def test_arithmetic_error_is_one_line(scene_file, tmp_path, capsys, monkeypatch)
     def divide(*args, **kwargs):
         return 1.0 / 0.0
     monkeypatch.setattr(rb, "build_ridge", divide)
-    assert cli.main(["build", str(scene_file), "-o", str(tmp_path / "r.npz"), "-q"]) == 2
+    assert cli.main(["build", str(tiny_punch_scene_file), "-o", str(tmp_path / "r.npz"), "-q"]) == 2
     one_line_error(capsys.readouterr().err, "ridge build: error: ", "ZeroDivisionError",
                    "magnitudes")
     assert listing(tmp_path) == []
@@ -246,11 +233,11 @@ def test_arithmetic_error_is_one_line(scene_file, tmp_path, capsys, monkeypatch)
     ("/proc/ridge-test/o.csv", "-o/--output"),   # nowhere to write (root included)
     ("plot:/proc/ridge-test.png", "--plot"),
 ])
-def test_bad_output_paths_are_refused_before_the_run(ridge_file, scene_file, tmp_path, capsys,
-                                                     target, option):
+def test_bad_output_paths_are_refused_before_the_run(tiny_punch_ridge_file, tiny_punch_scene_file,
+                                                     tmp_path, capsys, target, option):
     (tmp_path / "a_folder").mkdir()
     (tmp_path / "a_file").write_text("x")
-    args = ["punch", str(scene_file), "--ridge", str(ridge_file), "-q"]
+    args = ["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file), "-q"]
     if target.startswith("plot:"):
         args += ["-o", str(tmp_path / "o.csv"), "--plot", target[5:]]
     else:
@@ -263,14 +250,14 @@ def test_bad_output_paths_are_refused_before_the_run(ridge_file, scene_file, tmp
 
 
 def test_interrupt_saves_the_checkpoint_and_a_copied_scene_continues_it(
-        ridge_file, scene_file, tmp_path, capsys, monkeypatch):
+        tiny_punch_ridge_file, tiny_punch_scene_file, tmp_path, capsys, monkeypatch):
     """Ctrl-C (taken at the next output row): checkpoint saved, one line, exit 130, no CSV.
     Issue 19 §8: a byte-identical copy of the scene elsewhere continues that checkpoint (the
     fingerprint is the content, not the path), bit for bit the uninterrupted run."""
     import dem_core.engine.limits as limits
     reference = tmp_path / "ref" / "o.csv"
-    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o",
-                     str(reference), "-q"]) == 0
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file),
+                     "-o", str(reference), "-q"]) == 0
     calls = {"n": 0}
 
     def after_three_rows():
@@ -280,8 +267,8 @@ def test_interrupt_saves_the_checkpoint_and_a_copied_scene_continues_it(
     work = tmp_path / "run"
     work.mkdir()
     ckpt, out = work / "state.npz", work / "o.csv"
-    args = ["--ridge", str(ridge_file), "-o", str(out), "-q", "--checkpoint", str(ckpt)]
-    assert cli.main(["punch", str(scene_file), *args]) == 130
+    args = ["--ridge", str(tiny_punch_ridge_file), "-o", str(out), "-q", "--checkpoint", str(ckpt)]
+    assert cli.main(["punch", str(tiny_punch_scene_file), *args]) == 130
     err = capsys.readouterr().err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert err.startswith("ridge punch: interrupted at t = ") and str(ckpt) in err
@@ -289,21 +276,22 @@ def test_interrupt_saves_the_checkpoint_and_a_copied_scene_continues_it(
     monkeypatch.setattr(limits, "interrupt_requested", lambda: False)
     copy = tmp_path / "elsewhere" / "copy.toml"
     copy.parent.mkdir()
-    shutil.copyfile(scene_file, copy)
+    shutil.copyfile(tiny_punch_scene_file, copy)
     assert cli.main(["punch", str(copy), *args]) == 0
     assert listing(work) == ["o.csv"]
     assert out.read_text() == reference.read_text()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
-def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(scene_file, tmp_path, sig):
+def test_real_ctrl_c_exits_130_with_one_line_and_the_checkpoint(tiny_punch_scene_file, tmp_path,
+                                                                sig):
     """SIGINT to a running `ridge build --checkpoint`: exit 130, one line saying where the state
     is, no ridge file, no temporary file; SIGTERM (schedulers, `timeout`, `docker stop`) the
     same with exit 143 (before: rc -15, no message, the checkpoint of the last interval).
     SIGKILL: no file but the checkpoint either (the outputs' temporaries are only created when
     they are written, at the end)."""
     slow = tmp_path / "slow.toml"
-    slow.write_text(scene_file.read_text().replace("max_time = 0.6", "max_time = 30.0"))
+    slow.write_text(tiny_punch_scene_file.read_text().replace("max_time = 0.6", "max_time = 30.0"))
     ckpt = tmp_path / "state.npz"
     proc = subprocess.Popen([sys.executable, "-m", "ridge_cli", "build", str(slow), "-o",
                              str(tmp_path / "r.npz"), "-q", "--checkpoint", str(ckpt),
@@ -413,29 +401,31 @@ def test_out_of_range_values_are_refused_naming_the_field(tmp_path, capsys, edit
     assert listing(tmp_path) == ["bad.toml"]
 
 
-def test_short_build_exits_nonzero_and_a_rerun_accepting_it_finishes(scene_file, ridge_file,
+def test_short_build_exits_nonzero_and_a_rerun_accepting_it_finishes(tiny_punch_scene_file,
+                                                                     tiny_punch_ridge_file,
                                                                     tmp_path, capsys):
     out, ckpt = tmp_path / "r.npz", tmp_path / "state.npz"
-    args = ["build", str(scene_file), "-o", str(out), "-q", "--checkpoint", str(ckpt)]
+    args = ["build", str(tiny_punch_scene_file), "-o", str(out), "-q", "--checkpoint", str(ckpt)]
     assert cli.main(args) == 1
     one_line_error(capsys.readouterr().err, "ridge build: error: the creation ended short of "
                    "its target", "creation.max_time", "--allow-short")
     assert listing(tmp_path) == ["state.npz"]          # the final state, nothing else
     assert cli.main(args + ["--allow-short"]) == 0
     assert listing(tmp_path) == ["r.npz"]
-    a, b = load_ridge(out), load_ridge(ridge_file)
+    a, b = load_ridge(out), load_ridge(tiny_punch_ridge_file)
     for name in b.arrays:
         np.testing.assert_array_equal(a.arrays[name], b.arrays[name], err_msg=name)
 
 
-def test_non_finite_ridge_statistics_are_refused(scene_file, tmp_path, capsys, monkeypatch):
+def test_non_finite_ridge_statistics_are_refused(tiny_punch_scene_file, tmp_path, capsys,
+                                                 monkeypatch):
     import dem_core.ridge.creation as rc      # where the creation measures its profile
     real = rc.ridge_profile_statistics
 
     def nan_porosity(*args, **kwargs):
         return dict(real(*args, **kwargs), porosity=float("nan"))
     monkeypatch.setattr(rc, "ridge_profile_statistics", nan_porosity)
-    assert cli.main(["build", str(scene_file), "-o", str(tmp_path / "r.npz"), "-q",
+    assert cli.main(["build", str(tiny_punch_scene_file), "-o", str(tmp_path / "r.npz"), "-q",
                      "--allow-short"]) == 1
     one_line_error(capsys.readouterr().err, "ridge build: error: ", "non-finite ridge "
                    "statistics", "porosity = nan")
@@ -450,23 +440,24 @@ def test_non_finite_ridge_statistics_are_refused(scene_file, tmp_path, capsys, m
     (("facet_count = 12", "facet_count = 12\nposition_x = 40.0"),
      ["is nowhere near the punch of scene 'other'", "punch axis is at x = 40 m", "--force"]),
 ])
-def test_ridge_file_for_another_scene_is_refused_unless_forced(ridge_file, tmp_path, capsys,
-                                                               edit, words):
+def test_ridge_file_for_another_scene_is_refused_unless_forced(tiny_punch_ridge_file, tmp_path,
+                                                               capsys, edit, words):
     other = tmp_path / "other.toml"
     other.write_text(SCENE.replace('name = "cli_tiny"', 'name = "other"').replace(*edit))
     out = tmp_path / "o.csv"
-    assert cli.main(["punch", str(other), "--ridge", str(ridge_file), "-o", str(out),
+    assert cli.main(["punch", str(other), "--ridge", str(tiny_punch_ridge_file), "-o", str(out),
                      "-q"]) == 2
     one_line_error(capsys.readouterr().err, "ridge punch: error: ", *words)
     assert listing(tmp_path) == ["other.toml"]
     if "position_x" not in edit[1]:
-        assert cli.main(["punch", str(other), "--ridge", str(ridge_file), "-o", str(out),
+        assert cli.main(["punch", str(other), "--ridge", str(tiny_punch_ridge_file), "-o", str(out),
                          "-q", "--force"]) == 0
         assert listing(tmp_path) == ["o.csv", "other.toml"]
 
 
 # ------------------------------------------------------------ 7. outputs commit together
-def test_failing_plot_leaves_no_csv_and_keeps_the_old_output(ridge_file, scene_file, tmp_path,
+def test_failing_plot_leaves_no_csv_and_keeps_the_old_output(tiny_punch_ridge_file,
+                                                             tiny_punch_scene_file, tmp_path,
                                                             capsys, monkeypatch):
     import ridge_plots.punch as punch
 
@@ -475,8 +466,8 @@ def test_failing_plot_leaves_no_csv_and_keeps_the_old_output(ridge_file, scene_f
     monkeypatch.setattr(punch, "plot_punch", broken_plot)
     out, png = tmp_path / "o.csv", tmp_path / "o.png"
     out.write_text("old results\n")
-    assert cli.main(["punch", str(scene_file), "--ridge", str(ridge_file), "-o", str(out),
-                     "--plot", str(png), "-q"]) == 1
+    assert cli.main(["punch", str(tiny_punch_scene_file), "--ridge", str(tiny_punch_ridge_file),
+                     "-o", str(out), "--plot", str(png), "-q"]) == 1
     one_line_error(capsys.readouterr().err, "ridge punch: error: ", "No space left on device")
     assert listing(tmp_path) == ["o.csv"] and out.read_text() == "old results\n"
 
@@ -538,8 +529,8 @@ def test_ship_interrupt_saves_the_checkpoint(tmp_path, capsys, monkeypatch):
     assert listing(tmp_path) == ["state.npz"]
 
 
-def test_a_second_ctrl_c_names_the_checkpoint_of_the_last_save(scene_file, tmp_path, capsys,
-                                                               monkeypatch):
+def test_a_second_ctrl_c_names_the_checkpoint_of_the_last_save(tiny_punch_scene_file, tmp_path,
+                                                               capsys, monkeypatch):
     """A second Ctrl-C interrupts at once, without a save: the line names the checkpoint
     that an earlier save left (so the user knows the run can still continue), not "nothing
     written"; without such a file it says nothing was written."""
@@ -549,7 +540,8 @@ def test_a_second_ctrl_c_names_the_checkpoint_of_the_last_save(scene_file, tmp_p
         raise KeyboardInterrupt
     monkeypatch.setattr(cmd_build, "run", interrupted_at_once)
     ckpt = tmp_path / "state.npz"
-    argv = ["build", str(scene_file), "-o", str(tmp_path / "r.npz"), "--checkpoint", str(ckpt)]
+    argv = ["build", str(tiny_punch_scene_file), "-o", str(tmp_path / "r.npz"), "--checkpoint",
+            str(ckpt)]
     assert cli.main(argv) == 130
     one_line_error(capsys.readouterr().err, "ridge build: interrupted; nothing written")
     ckpt.write_bytes(b"saved earlier")

@@ -211,7 +211,7 @@ def _drive_ridge(step_fn, n_steps: int, h: float, x0: float, vx: float) -> None:
         step_fn(k * h, h, x0 + vx * (k + 1) * h)
 
 
-def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
+def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(ship_small_fmus, tmp_path):
     """The ridge FMU's maps_file equals, bit for bit, the maps of an in-process ridge element
     of the FMU's own resources (scene, ridge, hull) driven along the same hull path: the same
     code sampling the same contacts, no second physics."""
@@ -222,11 +222,10 @@ def test_ridge_fmu_maps_are_the_element_s_along_the_same_path(tmp_path):
 
     from models.hull_maps import HullMaps
     from dem_core.config.scene import load_scene
-    from fmu_ridge.build import build_ridge_fmu, scene_input_start
+    from fmu_ridge.build import scene_input_start
     from fmu_ridge.ridge_element import RidgeForceElement
     scene = load_scene(SCENE)
-    fmu = build_ridge_fmu(SCENE, SHIP_SMALL_RIDGE,
-                          tmp_path / "Ridge.fmu")
+    fmu = ship_small_fmus["ridge"]      # the session's (tests/conftest.py), unzipped here
     unzip = tmp_path / "unzipped"
     zipfile.ZipFile(fmu).extractall(unzip)
     res = unzip / "resources"

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ridge_cosim.ship_run import build_ship_fmus, run_ship
+from ridge_cosim.ship_run import run_ship
 from dem_core.config.scene import load_scene
 from tests.support.shipped import SHIP_SMALL_SCENE, SHIP_SMALL_RIDGE
 
@@ -27,11 +27,6 @@ ARRIVAL = 0.37  # m/s, Table 9
 @pytest.fixture(scope="module")
 def scene():
     return load_scene(SCENE)
-
-
-@pytest.fixture(scope="module")
-def fmus(scene, tmp_path_factory):
-    return build_ship_fmus(scene, RIDGE, tmp_path_factory.mktemp("ship_fmus"))
 
 
 @pytest.fixture(scope="module")
@@ -61,11 +56,11 @@ def test_monolithic_reference_is_the_ship_pushing_into_the_ridge(monolithic):
 
 
 @pytest.fixture(scope="module")
-def gauss_seidel(scene, fmus, monolithic):
+def gauss_seidel(scene, ship_small_fmus, monolithic):
     """{H: (RMS vx error vs monolithic, communication steps)} of fixed-step Gauss-Seidel runs."""
     out = {}
     for h in (0.02, 0.01, 0.005):
-        run = run_ship(scene, RIDGE, mode="cosim", step=h, max_time=T_END, fmus=fmus)
+        run = run_ship(scene, RIDGE, mode="cosim", step=h, max_time=T_END, fmus=ship_small_fmus)
         out[h] = (rms_vs(monolithic, run), run.info["accepted_steps"])
     return out
 
@@ -81,11 +76,12 @@ def test_gauss_seidel_converges_to_the_monolithic_run(gauss_seidel):
     assert min(orders) >= 0.8
 
 
-def test_error_controlled_step_meets_its_tolerance_with_fewer_steps(scene, fmus, monolithic,
+def test_error_controlled_step_meets_its_tolerance_with_fewer_steps(scene, ship_small_fmus,
+                                                                    monolithic,
                                                                     gauss_seidel):
     tolerance = 3e-4  # drift rate of vx per second, relative to the arrival speed
     run = run_ship(scene, RIDGE, mode="cosim", step=0.01, tolerance=tolerance, max_time=T_END,
-                   fmus=fmus)
+                   fmus=ship_small_fmus)
     error = rms_vs(monolithic, run)
     # meets its tolerance: the global error stays below tolerance x scale x duration
     assert error <= tolerance * ARRIVAL * T_END
@@ -105,12 +101,13 @@ def test_error_controlled_step_meets_its_tolerance_with_fewer_steps(scene, fmus,
     assert attempts < fixed_steps_needed
 
 
-def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, fmus, monolithic, tmp_path):
+def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, ship_small_fmus, monolithic,
+                                                         tmp_path):
     # with the loads and maps (libcosim sets the ridge FMU's loads_file and maps_file from the
     # same description as the fmpy master: refused in osp before issue 30 part 2)
     fmpy_run = run_ship(scene, RIDGE, mode="cosim", coupling="jacobi", step=0.02,
-                        max_time=T_END, fmus=fmus, loads=True, maps=tmp_path / "fmpy")
-    osp_run = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=T_END, fmus=fmus,
+                        max_time=T_END, fmus=ship_small_fmus, loads=True, maps=tmp_path / "fmpy")
+    osp_run = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=T_END, fmus=ship_small_fmus,
                        loads=True, maps=tmp_path / "osp")
     parts = [name for name in osp_run.columns if name.startswith("ridge_fx_")
              and not name.endswith(("_bottom", "_side"))]
@@ -131,7 +128,8 @@ def test_libcosim_and_fmpy_agree_at_the_same_jacobi_step(scene, fmus, monolithic
     assert rms_vs(monolithic, osp_run) < 0.01 * ARRIVAL
 
 
-def test_ssp_archive_holds_the_same_system_and_validates_against_the_ssp_schema(scene, fmus,
+def test_ssp_archive_holds_the_same_system_and_validates_against_the_ssp_schema(scene,
+                                                                                ship_small_fmus,
                                                                                tmp_path):
     import zipfile
 
@@ -142,7 +140,7 @@ def test_ssp_archive_holds_the_same_system_and_validates_against_the_ssp_schema(
     from ridge_cosim.ship_run import ship_network
     # the coupling the FMUs were built for (build_ship_fmus: their start values, the ridge's
     # string-valued motion among them, which the SSP leaves at the start value)
-    network = ship_network(scene, fmus, coupling="gauss-seidel")
+    network = ship_network(scene, ship_small_fmus, coupling="gauss-seidel")
     path = write_ssp(network, tmp_path / "ship.ssp", name=scene.name, stop_time=6.0,
                      step=0.01, coupling="gauss-seidel")
     ssd = read_ssd(str(path))          # validates SystemStructure.ssd against the SSP 1.0 XSD
@@ -182,16 +180,16 @@ def test_monolithic_checkpoint_continues_bit_for_bit(scene, tmp_path):
         assert np.array_equal(whole[key], continued[key]), key
 
 
-def test_the_dem_knobs_reach_the_ridge_fmu_in_every_mode(scene, fmus):
+def test_the_dem_knobs_reach_the_ridge_fmu_in_every_mode(scene, ship_small_fmus):
     # --frac, --sleep-speed and --contact-reuse set the ridge FMU's parameters in cosim and in
     # osp alike (libcosim once ran its FMUs at the scene's settings whatever was asked)
     t_end = 0.04
     steps = {}
     for mode in ("monolithic", "cosim", "osp"):
-        run = run_ship(scene, RIDGE, mode=mode, step=0.02, max_time=t_end, fmus=fmus,
+        run = run_ship(scene, RIDGE, mode=mode, step=0.02, max_time=t_end, fmus=ship_small_fmus,
                        frac=0.05, contact_reuse=0.05)
         steps[mode] = int(run["dem_steps"][-1])
-    default = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=t_end, fmus=fmus)
+    default = run_ship(scene, RIDGE, mode="osp", step=0.02, max_time=t_end, fmus=ship_small_fmus)
     half = int(default["dem_steps"][-1])
     assert steps["cosim"] == steps["osp"]        # the same FMUs, steps and parameters
     # frac 0.05 against the scene's 0.1: twice the DEM steps (the co-simulations round each
@@ -200,7 +198,7 @@ def test_the_dem_knobs_reach_the_ridge_fmu_in_every_mode(scene, fmus):
         assert steps[mode] == pytest.approx(2 * half, abs=3), mode
 
 
-def test_one_description_wires_every_backend_alike(scene, fmus):
+def test_one_description_wires_every_backend_alike(scene, ship_small_fmus):
     """Issue 30 part 2: the system is described once (ridge_cosim.ship_system.describe_ship_system);
     the fmpy network (also what libcosim and the SSP are written from) and the monolithic
     system hold its connections and parameters, and the coupling's FMU options are the only
@@ -213,7 +211,7 @@ def test_one_description_wires_every_backend_alike(scene, fmus):
     for coupling, extrapolation in (("gauss-seidel", False), ("jacobi", False),
                                     ("jacobi", True)):
         system = describe_ship_system(scene, coupling=coupling, extrapolation=extrapolation)
-        net = system.network(fmus)
+        net = system.network(ship_small_fmus)
         assert list(net.instances) == list(system.components) == [
             "ship", "hydrostatics", "level_ice", "propeller", "ridge"]
         assert net._links == [(*a.split(".", 1), *b.split(".", 1))

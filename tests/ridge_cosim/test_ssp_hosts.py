@@ -128,15 +128,15 @@ def test_the_host_check_finds_what_the_hosts_would_trip_on(jacobi_ssp):
 
 
 def test_a_gauss_seidel_ssp_says_so_and_a_string_off_the_start_value_is_refused(
-        scene, jacobi_fmus, tmp_path):
+        scene, jacobi_fmus, ship_small_fmus, tmp_path):
     # the Jacobi-built ridge FMU starts at motion = constant_velocity: a Gauss-Seidel network
     # asks for hermite, which only an ssv:String could carry
     network = ship_network(scene, jacobi_fmus, coupling="gauss-seidel")
     with pytest.raises(ValueError, match=r"ridge\.motion = 'hermite'.*OMSimulator drops"):
         write_ssp(network, tmp_path / "gs.ssp", coupling="gauss-seidel")
     assert not (tmp_path / "gs.ssp").exists()
-    fmus = build_ship_fmus(scene, RIDGE, tmp_path / "gs_fmus", coupling="gauss-seidel")
-    path = write_ssp(ship_network(scene, fmus, coupling="gauss-seidel"), tmp_path / "gs.ssp",
+    path = write_ssp(ship_network(scene, ship_small_fmus, coupling="gauss-seidel"),
+                     tmp_path / "gs.ssp",
                      step=STEP, coupling="gauss-seidel")
     root = _ssd(path)
     ours = root.find(f"ssd:System/ssd:Annotations/ssc:Annotation[@type='{SSP_MASTER_ANNOTATION}']"
