@@ -4,7 +4,7 @@ so do hosts that delete the unzipped FMU before they unload it, and ecos).
 Builds the ship-component FMUs and the small-scene ridge FMU and runs each FMU ``--runs`` times
 in a clean environment (no PYTHONPATH, no preload), a few steps each, in one of the hosts:
 
-* ``c`` -- ``tests/c_host/fmu_host.c``: dlopen, the steps, fmi2FreeInstance, dlclose, exit;
+* ``c`` -- ``tests/support/c_host/fmu_host.c``: dlopen, the steps, fmi2FreeInstance, dlclose, exit;
 * ``c-delete`` -- the same host deleting the unzipped FMU after fmi2Terminate, before
   fmi2FreeInstance, dlclose and exit, with the resource URI spelled ``file:////<dir>`` as ecos
   0.7.2 spells it (``--delete-before-free --uri-extra-slash``);
@@ -40,9 +40,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
-from test_fmu_hosts import CLEAN_ENVIRONMENT, run_c_host  # noqa: E402  (the tests' host protocol)
+from tests.support.fmu_hosts import CLEAN_ENVIRONMENT, run_c_host  # noqa: E402  (the tests' host)
 
 from models.fmu_adapter import build_fmu, fmu_names, load_component  # noqa: E402
 from models.fmu_catalog import SHIP_COMPONENTS  # noqa: E402

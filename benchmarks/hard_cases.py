@@ -1,4 +1,5 @@
-"""Long variants of the hard cases (issue 15 §2; the fast ones are tests/test_hard_cases.py).
+"""Long variants of the hard cases (issue 15 §2; the fast ones are
+tests/dem_core/engine/test_hard_cases.py).
 
 Each case prints one line: case, outcome (ok / refused: CAUSE / FAIL: WHY) and its key figures.
 Exits 1 if any case FAILs (non-finite state, energy gained beyond the bound, wrong sign, an

@@ -22,7 +22,7 @@ curves with libcosim (``run_ship`` mode osp) and the fmpy Jacobi master (mode co
 ``oms-ma`` from the SSP's annotation) and prints per run: exit status, wall time, the largest
 |vx - libcosim| over the run, and whether the temporary folder was left behind. Exits 1 when a
 run does not exit 0 or differs by more than 1e-6 m/s. Asserts nothing else (hosts live here,
-not in the tests; the suite runs the same SSP in ecos, tests/test_ssp_hosts.py).
+not in the tests; the suite runs the same SSP in ecos, tests/ridge_cosim/test_ssp_hosts.py).
 """
 from __future__ import annotations
 

@@ -48,7 +48,7 @@ INERTIA_YY = MASS * GYRATION_RADIUS_Y**2     # kg m2
 #: Surge added mass: 5 % of the mass, the usual estimate for a slender hull (a11 ≈ 0.03–0.1 m).
 SURGE_ADDED_MASS = 0.05 * MASS
 #: Wetted surface of the default hull at its floating equilibrium, m2: the value of
-#: models.hydrostatics.wetted_surface (checked in tests/test_hydrostatics.py). Mumford's
+#: models.hydrostatics.wetted_surface (checked in tests/models/test_hydrostatics.py). Mumford's
 #: estimate S = 1.7 L T + ∇/T gives 8.15 m2 for comparison.
 WETTED_SURFACE = 7.244
 #: ITTC-1957 form factor (1 + k) = 1.1 for a full icebreaking bow (choice).

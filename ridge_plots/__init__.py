@@ -12,7 +12,7 @@ PNG/PDF/SVG files drawn with matplotlib from what a run returns or wrote, never 
 - :mod:`ridge_plots.hull`: a hull's convex decomposition (``ridge hull``'s parts.png).
 
 Layer: just above the engine, below the ship models (``dem_core -> ridge_plots -> models ->
-fmu_ridge -> cosim -> studies -> ridge_cli``, tests/test_import_contract.py), so that every
+fmu_ridge -> cosim -> studies -> ridge_cli``, tests/project/test_import_contract.py), so that every
 caller, models.hull_mesh's ``ridge hull`` outputs included, imports it downwards. It reads
 only dem_core (atomic writes, the keel outline) and takes the other layers' results by their
 attributes (a run's RunResult, a ProfileMeasurement, a run's columns, a Hull). matplotlib is

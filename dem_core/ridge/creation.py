@@ -117,10 +117,10 @@ open is marked "assumed"):
    its overlap (wall 0.29 + that piece 0.21 of its volume) growing steadily for 1.5 s. The
    20 % rule watched the auxiliary planes only, and a small piece's overlap fraction under a
    given force is largest (F = Y V/Lc, Lc ~ V^(1/3): the fraction grows as V^(-2/3)).
-   Why factor 2 and the floor (tiny test scene of tests/test_ridge_builder.py): with factor 4
-   and no floor (seeds 1-5, the former depth estimator below) the keel read -2..+17 %: the
-   squeeze extruded the middle below the bottom (a rounded V). After the reversal the pack
-   rebounds downward (seed 3, factor 4, with the floor: 1 cm within 0.4 s; the level ice
+   Why factor 2 and the floor (the tiny scene of tests/dem_core/ridge/test_ridge_builder.py):
+   with factor 4 and no floor (seeds 1-5, the former depth estimator below) the keel read
+   -2..+17 %: the squeeze extruded the middle below the bottom (a rounded V). After the reversal
+   the pack rebounds downward (seed 3, factor 4, with the floor: 1 cm within 0.4 s; the level ice
    carried 9.5 N at the reversal against the pack's 1.7 N net buoyancy, 2.9 N 2 s later). The
    floor holds the bottom until the reversal and the halved limit halves the stored push
    (largest plane push 5.5-6.5 N instead of 7.4-12.6 N): seeds 1-10, P95 keel depth
