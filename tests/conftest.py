@@ -80,7 +80,10 @@ def pytest_configure(config):
 def pytest_collection_modifyitems(config, items):
     slow = set(SLOW_TESTS)
     for item in items:
-        module = item.path.resolve().relative_to(TESTS_DIR).as_posix()
+        path = item.path.resolve()
+        if not path.is_relative_to(TESTS_DIR):
+            continue        # a file outside tests/ named on the command line: no table names it
+        module = path.relative_to(TESTS_DIR).as_posix()
         for name in MODULE_MARKERS.get(module, ()):
             item.add_marker(getattr(pytest.mark, name))
         if f"{module}::{item.originalname}" in slow:

@@ -41,13 +41,15 @@ class _Item:
 
 def test_the_hook_marks_the_tests_the_tables_name():
     """The collection hook matches each item's path under tests/ against the tables' keys: a
-    module's markers reach its tests, ``slow`` a named test, neither a test elsewhere."""
+    module's markers reach its tests, ``slow`` a named test, neither a test elsewhere (nor one
+    outside tests/, which the hook passes over)."""
     items = [_Item(TESTS / module, "test_any") for module in conftest.MODULE_MARKERS]
     slow = [_Item(TESTS / entry.split("::")[0], entry.split("::")[1])
             for entry in conftest.SLOW_TESTS]
     other = _Item(TESTS / "project" / "test_markers.py", "test_the_markers_select_tests")
-    conftest.pytest_collection_modifyitems(None, items + slow + [other])
+    outside = _Item(TESTS.parent / "examples" / "test_elsewhere.py", "test_any")
+    conftest.pytest_collection_modifyitems(None, items + slow + [other, outside])
     for item, markers in zip(items, conftest.MODULE_MARKERS.values()):
         assert item.markers == set(markers), item.path
     assert all("slow" in item.markers for item in slow)
-    assert other.markers == set()
+    assert other.markers == set() and outside.markers == set()
