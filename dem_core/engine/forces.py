@@ -68,8 +68,8 @@ StructureLoads = namedtuple("StructureLoads", "part_area region_force region_are
 #: domain_radius m, speed_limit m/s.
 GuardLimits = namedtuple("GuardLimits", "max_overlap_fraction domain_centre domain_radius "
                                         "speed_limit")
-from dem_core.engine.overlap import (_convex_overlap, axis_margin, halfspace_clip_kernel, separating_axis,
-                                     separating_face)
+from dem_core.engine.overlap import (_convex_overlap, axis_margin, body_ranges,
+                                     halfspace_clip_kernel, separating_axis, separating_face)
 
 __all__ = [
     "BodyArrays", "ContactReuse", "GuardLimits", "OverlapScratch", "PairArrays", "PlaneArrays",
@@ -119,23 +119,31 @@ def _point_velocity(body, px, py, pz, position, velocity, quaternion, omega_body
             velocity[body, 2] + wx * ry - wy * rx)
 
 
-# The per-pair helpers keep their arrays loose (listed exceptions of
-# tests/test_function_size.py): the kernels unpack the records once per call, outside the
-# parallel loop; records unpacked per pair inside it cost an atomic reference-count increment
-# and decrement per array and pair (measured 19 % on the overlap kernel, see
-# dem_core.engine.overlap._convex_overlap), and read inside numba's parallel loop they changed the
-# results (touching pairs of a dense pack got zero forces).
+# The per-pair helpers take plain numbers (the overlap, each body's state as tuples of floats)
+# or a few loose arrays, never a record: records unpacked per pair inside the parallel loop
+# cost an atomic reference-count increment and decrement per array and pair (measured 19 % on
+# the overlap kernel at 4383bf7, see dem_core.engine.overlap._convex_overlap), and read inside
+# numba's parallel loop they changed the results (touching pairs of a dense pack got zero
+# forces, 1b91f05). The kernels unpack the records once per call, outside the loop.
+
+#: The overlap of a pair found apart: (volume, centroid (3), normal (3), area), all zero.
+_APART = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+#: The force and torques of a pair apart: (force on b (3), torque on a (3), torque on b (3)),
+#: all zero. (The per-pair tuples are flat: nested ones unpacked inside the parallel loop
+#: failed numba's parfor array analysis, "Dimension mismatch".)
+_NO_WRENCH = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
 @nb.njit(cache=True, inline="always")
-def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity, quaternion,
-                 omega_body, inverse_mass, young, friction, lc_radius, is_rubble, law, dt,
-                 spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, contact):
-    """Pair p's outputs from its overlap (volume m^3, centroid m, unit normal a into b, area
-    m^2): force and torques, eq. 6-13, 17-18, advancing its tangential spring; all zero (the
-    spring reset) when apart. ``contact`` (P, 7) or (0, 7): when it has rows (the structure
-    contact accounting is on, :meth:`dem_core.engine.simulation.Simulation.track_structure_contacts`),
-    row p of a pair with a structure part (inverse mass 0) gets the overlap's area A0 m^2 (0
-    when apart), centroid (3, m, world) and unit normal (3, a into b) -- the contact law's own
-    area and contact point; the rows of the other pairs are not written."""
+def _record_overlap(p, a, b, overlap, inverse_mass, pair_volume, contact):
+    """Writes pair p's overlap volume (m^3) from ``overlap`` (volume m^3, centroid (3) m, unit
+    normal (3) a into b, area m^2) and returns whether the pair touches (volume and area > 0).
+    ``contact`` (P, 7) or (0, 7): when it has rows (the structure contact accounting is on,
+    :meth:`dem_core.engine.simulation.Simulation.track_structure_contacts`), row p of a pair with
+    a structure part (inverse mass 0) gets the overlap's area A0 m^2 (0 when apart), centroid
+    (3, m, world) and unit normal (3, a into b) -- the contact law's own area and contact
+    point; the rows of the other pairs are not written."""
+    volume, cx, cy, cz, nx, ny, nz, area = overlap
     pair_volume[p] = volume
     if contact.shape[0] > 0 and (inverse_mass[a] == 0.0 or inverse_mass[b] == 0.0):
         touching = volume > 0.0 and area > 0.0
@@ -146,62 +154,110 @@ def _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, veloci
         contact[p, 4] = nx
         contact[p, 5] = ny
         contact[p, 6] = nz
-    if volume <= 0.0 or area <= 0.0:
-        for c in range(3):
-            spring[p, c] = 0.0
-            pair_force[p, c] = 0.0
-            pair_torque_a[p, c] = 0.0
-            pair_torque_b[p, c] = 0.0
-        return
-    vax, vay, vaz = _point_velocity(a, cx, cy, cz, position, velocity, quaternion,
-                                    omega_body)
-    vbx, vby, vbz = _point_velocity(b, cx, cy, cz, position, velocity, quaternion,
-                                    omega_body)
-    y_pair = min(young[a], young[b])
-    lc = contact_length(lc_radius[a], lc_radius[b], law.lc_factor, law.lc_fixed)
-    m_red = 1.0 / (inverse_mass[a] + inverse_mass[b])
-    mu = min(friction[a], friction[b])
-    coh = law.coh_modulus if (is_rubble[a] and is_rubble[b]) else 0.0
-    fx, fy, fz = contact_force(volume, area, (nx, ny, nz), (vbx - vax, vby - vay, vbz - vaz),
-                               (y_pair, lc, m_red, mu, coh), law, dt, spring, p)
-    pair_force[p, 0] = fx
-    pair_force[p, 1] = fy
-    pair_force[p, 2] = fz
-    rax = cx - position[a, 0]
-    ray = cy - position[a, 1]
-    raz = cz - position[a, 2]
-    rbx = cx - position[b, 0]
-    rby = cy - position[b, 1]
-    rbz = cz - position[b, 2]
-    pair_torque_a[p, 0] = -(ray * fz - raz * fy)
-    pair_torque_a[p, 1] = -(raz * fx - rax * fz)
-    pair_torque_a[p, 2] = -(rax * fy - ray * fx)
-    pair_torque_b[p, 0] = rby * fz - rbz * fy
-    pair_torque_b[p, 1] = rbz * fx - rbx * fz
-    pair_torque_b[p, 2] = rbx * fy - rby * fx
+    return not (volume <= 0.0 or area <= 0.0)
 
 
 @nb.njit(cache=True, inline="always")
-def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
-                   pair_axis, poly, masks, words, flags):
-    """The exact overlap of pair p (dem_core.engine.overlap), after its box test and, for a pair apart
-    at the previous step (pair_volume[p], read before it is overwritten), its cached separating
-    face or axis; updates those caches."""
+def _contact_body(body, position, velocity, quaternion, omega_body, inverse_mass, young, friction,
+                  lc_radius, is_rubble):
+    """What the contact law reads of ``body``, as plain numbers: (centroid (3) m, centroid
+    velocity (3) m/s, rotation rate (3) rad/s in the world frame, inverse mass 1/kg, Young's
+    modulus Pa, friction coefficient, Lc radius m, is rubble)."""
+    wx, wy, wz = quat_rotate_xyz(quaternion[body, 0], quaternion[body, 1], quaternion[body, 2],
+                                 quaternion[body, 3], omega_body[body, 0], omega_body[body, 1],
+                                 omega_body[body, 2])
+    return (position[body, 0], position[body, 1], position[body, 2],
+            velocity[body, 0], velocity[body, 1], velocity[body, 2], wx, wy, wz,
+            inverse_mass[body], young[body], friction[body], lc_radius[body], is_rubble[body])
+
+
+@nb.njit(cache=True, inline="always")
+def _body_point_velocity(body_state, px, py, pz):
+    """World velocity (m/s) of the material point (px, py, pz) m of a body given as
+    :func:`_contact_body` returns it: v + ω × r, r from its centroid."""
+    rx = px - body_state[0]
+    ry = py - body_state[1]
+    rz = pz - body_state[2]
+    wx = body_state[6]
+    wy = body_state[7]
+    wz = body_state[8]
+    return (body_state[3] + wy * rz - wz * ry,
+            body_state[4] + wz * rx - wx * rz,
+            body_state[5] + wx * ry - wy * rx)
+
+
+@nb.njit(cache=True, inline="always")
+def _pair_wrench(p, overlap, body_a, body_b, law, dt, spring):
+    """(force on b (3) N, torque on a (3) N m, torque on b (3) N m), one flat tuple, of
+    touching pair p from its overlap (as :func:`_record_overlap` takes it) and its bodies
+    (:func:`_contact_body`; [0:3] centroid, [9] inverse mass, [10] Young's modulus, [11]
+    friction, [12] Lc radius, [13] is rubble), eq. 6-13, 17-18, advancing its tangential spring
+    spring[p]."""
+    volume, cx, cy, cz, nx, ny, nz, area = overlap
+    vax, vay, vaz = _body_point_velocity(body_a, cx, cy, cz)
+    vbx, vby, vbz = _body_point_velocity(body_b, cx, cy, cz)
+    y_pair = min(body_a[10], body_b[10])
+    lc = contact_length(body_a[12], body_b[12], law.lc_factor, law.lc_fixed)
+    m_red = 1.0 / (body_a[9] + body_b[9])
+    mu = min(body_a[11], body_b[11])
+    coh = law.coh_modulus if (body_a[13] and body_b[13]) else 0.0
+    fx, fy, fz = contact_force(volume, area, (nx, ny, nz), (vbx - vax, vby - vay, vbz - vaz),
+                               (y_pair, lc, m_red, mu, coh), law, dt, spring, p)
+    rax = cx - body_a[0]
+    ray = cy - body_a[1]
+    raz = cz - body_a[2]
+    rbx = cx - body_b[0]
+    rby = cy - body_b[1]
+    rbz = cz - body_b[2]
+    return (fx, fy, fz,
+            -(ray * fz - raz * fy), -(raz * fx - rax * fz), -(rax * fy - ray * fx),
+            rby * fz - rbz * fy, rbz * fx - rbx * fz, rbx * fy - rby * fx)
+
+
+@nb.njit(cache=True, inline="always")
+def _apart_wrench(p, spring):
+    """The wrench of pair p apart (all zero), its tangential spring reset."""
+    spring[p, 0] = 0.0
+    spring[p, 1] = 0.0
+    spring[p, 2] = 0.0
+    return _NO_WRENCH
+
+
+@nb.njit(cache=True, inline="always")
+def _store_wrench(p, wrench, pair_force, pair_torque_a, pair_torque_b):
+    """Pair p's outputs from its wrench (:func:`_pair_wrench`): force[p] on b N, torque_a/b[p]
+    N m."""
+    pair_force[p, 0] = wrench[0]
+    pair_force[p, 1] = wrench[1]
+    pair_force[p, 2] = wrench[2]
+    pair_torque_a[p, 0] = wrench[3]
+    pair_torque_a[p, 1] = wrench[4]
+    pair_torque_a[p, 2] = wrench[5]
+    pair_torque_b[p, 0] = wrench[6]
+    pair_torque_b[p, 1] = wrench[7]
+    pair_torque_b[p, 2] = wrench[8]
+
+
+@nb.njit(cache=True, inline="always")
+def _settled_apart(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
+                   pair_axis):
+    """Whether pair p is apart without its exact overlap (dem_core.engine.overlap): its boxes
+    are apart, or, for a pair apart at the previous step (pair_volume[p], read before it is
+    overwritten), its cached separating face or axis still separates it; updates those
+    caches (separator -1 for a pair that touched)."""
     vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
-    volume = 0.0
-    cx = cy = cz = nx = ny = nz = area = 0.0
     if not (world_aabb[a, 0] <= world_aabb[b, 3] and world_aabb[b, 0] <= world_aabb[a, 3]
             and world_aabb[a, 1] <= world_aabb[b, 4]
             and world_aabb[b, 1] <= world_aabb[a, 4]
             and world_aabb[a, 2] <= world_aabb[b, 5]
             and world_aabb[b, 2] <= world_aabb[a, 5]):
-        return volume, cx, cy, cz, nx, ny, nz, area
+        return True
     if pair_volume[p] <= 0.0:
         separator = separating_face(a, b, pair_separator[p], vertices, face_normal, face_d,
                                     face_offset, vert_offset)
         pair_separator[p] = separator
         if separator >= 0:
-            return volume, cx, cy, cz, nx, ny, nz, area
+            return True
         # no face plane separates: an edge-edge separation, or touching
         hx = pair_axis[p, 0]
         hy = pair_axis[p, 1]
@@ -216,11 +272,10 @@ def _exact_overlap(p, a, b, polyhedra, world_aabb, position, pair_volume, pair_s
         pair_axis[p, 1] = hy
         pair_axis[p, 2] = hz
         if found:
-            return volume, cx, cy, cz, nx, ny, nz, area
+            return True
     else:
         pair_separator[p] = -1
-    return _convex_overlap(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
-                           loop_vertex, vert_offset, poly, masks, words, flags)
+    return False
 
 
 @nb.njit(cache=True, parallel=True)
@@ -242,6 +297,7 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
     40 % of the pairs with overlapping boxes are apart, and the cached plane settles most of
     them at the cost of one plane test (see :func:`dem_core.engine.overlap.separating_face`).
     """
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
     (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
@@ -259,13 +315,23 @@ def pair_contact_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scratch, 
             p = active[j]
             a = pair_a[p]
             b = pair_b[p]
-            volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
-                p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
-                pair_axis, poly, masks, words, flags)
-            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
-                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
-                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
-                         pair_volume, contact)
+            overlap = _APART
+            if not _settled_apart(p, a, b, polyhedra, world_aabb, position, pair_volume,
+                                  pair_separator, pair_axis):
+                overlap = _convex_overlap(
+                    body_ranges(a, vert_offset, face_offset),
+                    body_ranges(b, vert_offset, face_offset), vertices, face_normal, face_d,
+                    loop_offset, loop_vertex, poly, masks, words, flags)
+            if _record_overlap(p, a, b, overlap, inverse_mass, pair_volume, contact):
+                wrench = _pair_wrench(
+                    p, overlap,
+                    _contact_body(a, position, velocity, quaternion, omega_body, inverse_mass,
+                                  young, friction, lc_radius, is_rubble),
+                    _contact_body(b, position, velocity, quaternion, omega_body, inverse_mass,
+                                  young, friction, lc_radius, is_rubble), law, dt, spring)
+            else:
+                wrench = _apart_wrench(p, spring)
+            _store_wrench(p, wrench, pair_force, pair_torque_a, pair_torque_b)
 
 
 @nb.njit(cache=True, inline="always")
@@ -350,6 +416,7 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
     the epsilon. Per-pair decisions from per-pair data: thread-count independent.
     """
     reuse_geometry, reused, tolerance = reuse
+    vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     poly_c, masks_c, words_c, flags_c = scratch
     position, velocity, quaternion, omega_body, inverse_mass, young, friction, lc_radius = bodies
     (spring, pair_force, pair_torque_a, pair_torque_b, pair_volume, pair_separator, pair_axis,
@@ -371,9 +438,13 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
                 reuse_geometry[p], a, b, position, quaternion, tolerance)
             reused[p] = was_reused
             if not was_reused:
-                volume, cx, cy, cz, nx, ny, nz, area = _exact_overlap(
-                    p, a, b, polyhedra, world_aabb, position, pair_volume, pair_separator,
-                    pair_axis, poly, masks, words, flags)
+                volume, cx, cy, cz, nx, ny, nz, area = _APART
+                if not _settled_apart(p, a, b, polyhedra, world_aabb, position, pair_volume,
+                                      pair_separator, pair_axis):
+                    volume, cx, cy, cz, nx, ny, nz, area = _convex_overlap(
+                        body_ranges(a, vert_offset, face_offset),
+                        body_ranges(b, vert_offset, face_offset), vertices, face_normal,
+                        face_d, loop_offset, loop_vertex, poly, masks, words, flags)
                 g = reuse_geometry[p]
                 g[0] = 0.0                     # no reference (V0 = 0) unless touching
                 if volume > 0.0 and area > 0.0:
@@ -385,10 +456,17 @@ def pair_contact_reuse_kernel(active, pair_a, pair_b, polyhedra, world_aabb, scr
                     g[8], g[9], g[10] = _conj_rotate(quaternion, b, cx - position[b, 0],
                                                      cy - position[b, 1], cz - position[b, 2])
                     g[11], g[12], g[13], g[14] = _relative_quaternion(quaternion, a, b)
-            _pair_result(p, a, b, volume, cx, cy, cz, nx, ny, nz, area, position, velocity,
-                         quaternion, omega_body, inverse_mass, young, friction, lc_radius,
-                         is_rubble, law, dt, spring, pair_force, pair_torque_a, pair_torque_b,
-                         pair_volume, contact)
+            overlap = (volume, cx, cy, cz, nx, ny, nz, area)
+            if _record_overlap(p, a, b, overlap, inverse_mass, pair_volume, contact):
+                wrench = _pair_wrench(
+                    p, overlap,
+                    _contact_body(a, position, velocity, quaternion, omega_body, inverse_mass,
+                                  young, friction, lc_radius, is_rubble),
+                    _contact_body(b, position, velocity, quaternion, omega_body, inverse_mass,
+                                  young, friction, lc_radius, is_rubble), law, dt, spring)
+            else:
+                wrench = _apart_wrench(p, spring)
+            _store_wrench(p, wrench, pair_force, pair_torque_a, pair_torque_b)
 
 
 @nb.njit(cache=True, parallel=True)

@@ -663,26 +663,30 @@ def convex_overlap_kernel(a, b, polyhedra, scratch):
     """
     vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     poly, masks, words, flags = scratch
-    return _convex_overlap(a, b, vertices, face_normal, face_d, face_offset, loop_offset,
-                           loop_vertex, vert_offset, poly, masks, words, flags)
+    return _convex_overlap(body_ranges(a, vert_offset, face_offset),
+                           body_ranges(b, vert_offset, face_offset), vertices, face_normal,
+                           face_d, loop_offset, loop_vertex, poly, masks, words, flags)
 
 
-# The per-pair kernel keeps its arrays loose (13 parameters, a listed exception of
-# tests/test_function_size.py): called once per pair, records unpacked inside it cost an
-# atomic reference-count increment and decrement per array and call, 19 % of the narrow phase
-# (overlap_batch_kernel, measured interleaved in one process).
+@nb.njit(cache=True, inline="always")
+def body_ranges(body, vert_offset, face_offset):
+    """(first vertex, one past its last vertex, first face, one past its last face) of
+    ``body`` in the flat arrays: the per-pair kernels take these integers, not the offsets."""
+    return (vert_offset[body], vert_offset[body + 1], face_offset[body],
+            face_offset[body + 1])
+
+
+# The per-pair kernel takes its arrays loose and the bodies as index ranges (plain integers):
+# called once per pair, records unpacked inside it cost an atomic reference-count increment and
+# decrement per array and call, 19 % of the narrow phase (overlap_batch_kernel, measured
+# interleaved in one process at 4383bf7).
 @nb.njit(cache=True)
-def _convex_overlap(a, b, vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex,
-                    vert_offset, poly, masks, words, flags):
-    """:func:`convex_overlap_kernel` on the loose arrays."""
-    va0 = vert_offset[a]
-    va1 = vert_offset[a + 1]
-    vb0 = vert_offset[b]
-    vb1 = vert_offset[b + 1]
-    fa0 = face_offset[a]
-    fa1 = face_offset[a + 1]
-    fb0 = face_offset[b]
-    fb1 = face_offset[b + 1]
+def _convex_overlap(ranges_a, ranges_b, vertices, face_normal, face_d, loop_offset, loop_vertex,
+                    poly, masks, words, flags):
+    """:func:`convex_overlap_kernel` of the bodies with vertex and face ranges ``ranges_a``
+    and ``ranges_b`` (:func:`body_ranges`) on the loose arrays."""
+    va0, va1, fa0, fa1 = ranges_a
+    vb0, vb1, fb0, fb1 = ranges_b
 
     # AABBs and the pair's length scale
     box_a = _vertex_range_aabb(va0, va1, vertices)
@@ -793,14 +797,15 @@ def _convex_overlap(a, b, vertices, face_normal, face_d, face_offset, loop_offse
 def _overlap_chunk(start, stop, pair_a, pair_b, polyhedra, scratch, out):
     """:func:`overlap_batch_kernel` for pairs start..stop-1, one chunk's scratch (a plain
     function called from the parallel loop: the records are unpacked outside the prange body,
-    see :func:`dem_core.engine.forces._pair_chunk`)."""
+    as in the pair kernels of :mod:`dem_core.engine.forces`)."""
     out_volume, out_centroid, out_normal, out_area = out
     vertices, face_normal, face_d, face_offset, loop_offset, loop_vertex, vert_offset = polyhedra
     poly, masks, words, flags = scratch
     for p in range(start, stop):
         vol, cx, cy, cz, nx, ny, nz, area = _convex_overlap(
-            pair_a[p], pair_b[p], vertices, face_normal, face_d, face_offset, loop_offset,
-            loop_vertex, vert_offset, poly, masks, words, flags)
+            body_ranges(pair_a[p], vert_offset, face_offset),
+            body_ranges(pair_b[p], vert_offset, face_offset), vertices, face_normal, face_d,
+            loop_offset, loop_vertex, poly, masks, words, flags)
         out_volume[p] = vol
         out_centroid[p, 0] = cx
         out_centroid[p, 1] = cy

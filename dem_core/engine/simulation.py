@@ -559,7 +559,7 @@ class Simulation:
     def track_structure_contacts(self, region_x=(), bottom_angle_deg: float = 45.0):
         """Switch on the structure contact accounting: from the next force evaluation on, the
         pair kernels keep each pair's contact area, centroid and normal (the contact law's own,
-        :func:`dem_core.engine.forces._pair_result`), and a serial kernel over the pairs with a
+        :func:`dem_core.engine.forces._record_overlap`), and a serial kernel over the pairs with a
         structure part (:func:`dem_core.engine.forces.structure_contact_kernel`) sums per part the
         contact area (:attr:`part_area`, m^2) and per region the force on the structure and
         the area (:attr:`region_force` (R, 3) N, :attr:`region_area` (R,) m^2). Regions:

@@ -15,16 +15,7 @@ MAX_PARAMETERS = 12
 SKIP_DIRS = {"tests", "build", "dist", "ice_ridge_dem.egg-info"}
 
 #: "path::qualified.name" -> why it still violates (the lead folds these next, issue 30)
-KNOWN_EXCEPTIONS = {
-    # the narrow phase's per-pair helpers: records unpacked once per pair cost an atomic
-    # reference-count increment and decrement per array (19 % of the overlap kernel, measured)
-    "dem_core/engine/forces.py::_pair_result":
-        "per-pair contact result, inlined in the parallel loop: its arrays loose for speed",
-    "dem_core/engine/forces.py::_exact_overlap":
-        "per-pair exact overlap, inlined in the parallel loop: its arrays loose for speed",
-    "dem_core/engine/overlap.py::_convex_overlap":
-        "the per-pair intersection kernel behind convex_overlap_kernel: arrays loose for speed",
-}
+KNOWN_EXCEPTIONS: dict[str, str] = {}
 
 
 def _sources():
