@@ -59,7 +59,8 @@ def build_ridge_fmu(scene_path, ridge_path, output, *, model_identifier: str = "
     from dem_core.config.scene import ENGINE_SETTINGS, Scene, load_scene, scene_toml
     from models.fmu_adapter import build_fmu
     from models.fmu_build import build_folder, single_interrupt
-    from models.hull import scene_hull, write_hull
+    from models.hull import write_hull
+    from models.scene_hull import scene_hull
 
     from .ridge_element import MOTIONS
 

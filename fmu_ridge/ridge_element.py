@@ -310,7 +310,8 @@ class RidgeForceElement(Component):
             raise ValueError(f"scene {scene.name!r} is of kind {scene.kind!r}; the ridge element "
                              f"needs a ship scene ([ship] section)")
         if hull is None:
-            from models.hull import load_hull, scene_hull
+            from models.hull import load_hull
+            from models.scene_hull import scene_hull
             hull = load_hull(self.p["hull_dir"]) if self.p["hull_dir"] else scene_hull(scene.ship)
         return scene, ridge, hull
 

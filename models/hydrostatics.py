@@ -420,16 +420,6 @@ def hull_table(hull: Hull, z, pitch, roll) -> tuple[HydrostaticTable, str]:
     return table, str(path)
 
 
-def scene_table(ship, hull: Hull | None = None) -> tuple[HydrostaticTable, str]:
-    """The hydrostatic table of a ship scene (``ship``: its ``[ship]`` section): the scene's
-    own hull (:func:`models.hull.scene_hull`, a mesh hull clipped as its mesh) on the grid of
-    its ``hydrostatic_*`` fields (:func:`scene_grids`); see :func:`hull_table` for the file."""
-    if hull is None:
-        from models.hull import scene_hull
-        hull = scene_hull(ship)
-    return hull_table(hull, *scene_grids(ship))
-
-
 # --------------------------------------------------------------------------------------------
 # equilibrium and stability
 

@@ -260,7 +260,7 @@ def _plan(scene, ridge, mode, run: RunOptions, coupling: CouplingOptions,
         raise ValueError(f"max_time = {max_time!r} s must be > 0")
     if mode != "monolithic":
         coupling = _checked_coupling(mode, coupling, end_time, run.allow_large)
-    from models.hull import scene_hull
+    from models.scene_hull import scene_hull
     hull = scene_hull(scene.ship)
     end_x = ship_end_x(scene, hull)
     views = output.views
@@ -709,7 +709,7 @@ def fmu_table_key(fmu_path) -> str:
 def check_hydrostatics_fmu(scene, fmu_path) -> None:
     """Refuse a Hydrostatics FMU whose table is not the scene's own (another hull or grid:
     the ship would float on another hull's buoyancy)."""
-    from models.hydrostatics import scene_table
+    from models.scene_hull import scene_table
     want = scene_table(scene.ship)[0].key
     if fmu_table_key(fmu_path) != want:
         raise ValueError(f"the Hydrostatics FMU {str(fmu_path)!r} carries the hydrostatic table of "

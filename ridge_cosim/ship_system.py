@@ -55,9 +55,9 @@ def ship_effects(scene) -> set[str]:
 def scene_table_file(scene) -> str:
     """The hydrostatic table file of a ship scene: the table of the scene's own hull (a mesh
     hull: of its mesh) on the grid of its ``ship.hydrostatic_*`` fields, built once and cached
-    (:func:`models.hydrostatics.scene_table`); ``""`` when that is the Table 9 table (the
+    (:func:`models.scene_hull.scene_table`); ``""`` when that is the Table 9 table (the
     shipped hull on the default grid: what an empty ``table_file`` means)."""
-    from models.hydrostatics import scene_table
+    from models.scene_hull import scene_table
     return scene_table(scene.ship)[1]
 
 

@@ -92,7 +92,7 @@ def test_the_dem_step_without_an_engine_is_the_element_s():
     from dem_core.io.ridgefile import load_ridge
     from dem_core.config.scene import load_scene, with_engine_settings
     from fmu_ridge.ridge_element import dem_time_step, ridge_world
-    from models.hull import scene_hull
+    from models.scene_hull import scene_hull
     base, ridge = load_scene(SCENE), load_ridge(RIDGE)
     hull = scene_hull(base.ship)
     for settings in ({}, {"frac": 0.37, "sleep_speed": 0.003}):

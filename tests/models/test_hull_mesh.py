@@ -13,10 +13,11 @@ import pytest
 import trimesh
 
 from dem_core.config.scene import load_scene, scene_toml
-from models.hull import check_convex_closed, default_hull_dir, load_hull, scene_hull
+from models.hull import check_convex_closed, default_hull_dir, load_hull
 from models.hull_mesh import (MeshError, check_mesh, decompose, mesh_hull, parametric_hull_mesh,
                               read_mesh, self_intersections)
-from models.hydrostatics import HydrostaticTable, default_table, equilibrium, scene_table
+from models.hydrostatics import HydrostaticTable, default_table, equilibrium
+from models.scene_hull import scene_hull, scene_table
 from tests.support.shipped import REPO_ROOT, SHIP_SMALL_SCENE
 
 if sys.version_info >= (3, 11):

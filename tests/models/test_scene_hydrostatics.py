@@ -13,10 +13,11 @@ import pytest
 import trimesh
 
 from dem_core.config.scene import SceneError, load_scene, scene_toml
-from models.hull import Hull, HullPart, scene_hull, write_hull
+from models.hull import Hull, HullPart, write_hull
 from models.hydrostatics import (DEFAULT_PITCH_GRID, DEFAULT_ROLL_GRID, DEFAULT_Z_GRID,
                                  Hydrostatics, HydrostaticTable, default_table, equilibrium,
-                                 scene_grids, scene_table)
+                                 scene_grids)
+from models.scene_hull import scene_hull, scene_table
 from tests.support.shipped import SHIP_SMALL_SCENE
 
 if sys.version_info >= (3, 11):

@@ -1,5 +1,5 @@
 """The import contract: the packages form layers, each importing only the ones below it
-(``ridge_cli -> studies -> cosim -> fmu_ridge -> models -> ridge_plots -> dem_core``; the
+(``ridge_cli -> ridge_studies -> ridge_cosim -> fmu_ridge -> models -> ridge_plots -> dem_core``; the
 figures, ridge_plots, just above the engine, so that every layer draws with them), and no
 modules import each other in a cycle, imports inside functions included (they hide the real graph but are
 edges all the same). Read from the source with ast, nothing imported."""
@@ -14,20 +14,11 @@ LAYERS = ("dem_core", "ridge_plots", "models", "fmu_ridge", "ridge_cosim", "ridg
 #: data packages any layer may read (scene files, their paths)
 #: import name -> folder (pyproject package-dir)
 DATA_PACKAGES = {"ridge_scenes": "scenes"}
-#: the cycles not yet folded (issue 30): each an import inside a function closing a loop;
-#: a new cycle, or a bigger one, fails the test
 #: inside dem_core, lowest first: the engine, files, rubble pieces and keel geometry, scene
 #: configuration, ridge making, the punch test (a structure run over all of them)
 DEM_CORE_LAYERS = ("engine", "io", "rubble", "config", "ridge", "punch")
 #: top-level import names the design card gives; every other one is prefixed
 CARD_NAMES = {"dem_core", "models", "fmu_ridge"}
-KNOWN_CYCLES = {
-    # hull.scene_hull chooses the mesh hull (hull_mesh imports hull); hull_mesh reads the
-    # hydrostatics' clipping and cache folder, which imports hull
-    frozenset({"models.hull", "models.hull_mesh", "models.hydrostatics"}),
-    # run_ship dispatches to the OSP backend, which takes ship_run's network description
-    frozenset({"ridge_cosim.osp", "ridge_cosim.ship_run"}),
-}
 
 
 def _modules() -> dict[str, Path]:
@@ -133,10 +124,9 @@ def test_no_package_imports_a_layer_above_it():
                 if a.split(".")[0] in DATA_PACKAGES and _layer(b) is not None]
 
 
-def test_no_new_import_cycle():
-    cycles = _cycles(import_graph())
-    new = [sorted(c) for c in cycles if c not in KNOWN_CYCLES]
-    assert new == [], f"import cycles: {new}"
+def test_no_import_cycle():
+    cycles = [sorted(c) for c in _cycles(import_graph())]
+    assert cycles == [], f"import cycles: {cycles}"
 
 
 def test_the_checker_finds_an_arrow_up_and_a_cycle():

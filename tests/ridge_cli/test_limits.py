@@ -180,7 +180,7 @@ def test_the_suggested_start_clears_the_rubble():
     from ridge_cosim.ship_run import clearing_retreat, initial_overlap
     from dem_core.io.ridgefile import load_ridge
     from dem_core.config.scene import load_scene
-    from models.hull import scene_hull
+    from models.scene_hull import scene_hull
     scene = load_scene(SHIP_SMALL)
     ridge = load_ridge(SHIP_SMALL_RIDGE)
     hull = scene_hull(scene.ship)
@@ -398,7 +398,8 @@ def test_a_bad_hull_part_is_named_as_a_hull_part_not_as_a_list_index():
     from dem_core.io.ridgefile import load_ridge
     from dem_core.config.scene import load_scene
     from fmu_ridge.ridge_element import RidgeForceElement
-    from models.hull import Hull, HullPart, scene_hull
+    from models.hull import Hull, HullPart
+    from models.scene_hull import scene_hull
     scene = load_scene(SHIP_SMALL)
     ridge = load_ridge(SHIP_SMALL_RIDGE)
     hull = scene_hull(scene.ship)

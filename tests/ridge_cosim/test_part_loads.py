@@ -114,7 +114,7 @@ def ship_runs(tmp_path_factory):
 
 
 def test_ship_part_and_region_forces_sum_to_the_total(ship_runs):
-    from models.hull import scene_hull
+    from models.scene_hull import scene_hull
     from models.hull_loads import part_names, region_names
     from dem_core.config.scene import load_scene
     on, off, _ = ship_runs
@@ -313,7 +313,7 @@ def test_mesh_hull_regions_and_maps_sum_to_the_total(tmp_path, monkeypatch):
     from dem_core.config.scene import load_scene, scene_toml
     from models.hull_mesh import parametric_hull_mesh
     from models.hull_loads import load_columns
-    from models.hull import scene_hull
+    from models.scene_hull import scene_hull
     monkeypatch.setenv("RIDGE_CACHE_DIR", str(tmp_path / "cache"))
     parametric_hull_mesh().export(tmp_path / "table9_hull.stl")
     with open(SCENE, "rb") as fh:
