@@ -157,9 +157,10 @@ def main(argv=None) -> int:
                         help="creation.method of every build (default: the scenes', mould)")
     parser.add_argument("--jobs", type=int, default=1, help="builds at once (processes)")
     parser.add_argument("-o", "--output", default=str(ROOT / "docs" / "ridge_acceptance"))
-    parser.add_argument("--keep-ridges", metavar="DIR", default=None,
+    ridges = parser.add_mutually_exclusive_group()
+    ridges.add_argument("--keep-ridges", metavar="DIR", default=None,
                         help="also write each build's ridge file into DIR as PROFILE_SEED.npz")
-    parser.add_argument("--from-ridges", metavar="DIR", default=None,
+    ridges.add_argument("--from-ridges", metavar="DIR", default=None,
                         help="build nothing: measure the ridge files DIR/PROFILE_SEED.npz of an "
                              "earlier --keep-ridges run again")
     args = parser.parse_args(argv)

@@ -17,6 +17,7 @@ writes the ridge file; it keeps the names other modules import from it.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,8 +74,6 @@ def build_ridge(scene: Scene, *, seed: int | None = None, orientation: str = "al
     check (every few steps) with :class:`dem_core.engine.limits.RunInterrupted`, after saving the
     checkpoint when one is asked for. Non-finite profile statistics raise SimulationError.
     """
-    import time
-
     from dem_core.io.checkpoint import LongRun, fingerprint
 
     wall_start = time.perf_counter()

@@ -403,6 +403,12 @@ class _Envelope:
         """Row indices under the ice underside that have a width."""
         return np.flatnonzero(self.under & np.isfinite(self.left))
 
+    @property
+    def top_row(self) -> int:
+        """Index of the first row under the ice underside (0 when none is)."""
+        under = np.flatnonzero(self.under)
+        return int(under[-1]) if under.size else 0
+
 
 def _envelope(fraction, g: _Grid, z_u: float, tau: float) -> _Envelope:
     nz = len(g.zc)
@@ -418,8 +424,7 @@ def _widths(env: _Envelope, g: _Grid, target_half, H: float, z_u: float,
             rubble_thickness: float) -> dict:
     """The widths at the ice underside (the top layer's middle), at the first row under it and
     at 1/4, 1/2, 3/4 target depth (module docstring)."""
-    first = np.flatnonzero(env.under)
-    k_top = int(first[-1]) if first.size else 0
+    k_top = env.top_row
     z_top_row = float(g.zc[k_top])
     widths = {"width_first_row": _figure(2 * target_half(z_top_row), env.width_rows[k_top],
                                          z=z_top_row)}
@@ -447,9 +452,7 @@ def _built_half_outline(env: _Envelope, g: _Grid) -> np.ndarray:
     """(n, 2) points (half-width m, z m) of the built half-section's staircase: every row from
     the first under the ice underside down to the lowest with a width, each a vertical step of
     its half-width over its height, then the lowest row's lower edge in to the axis."""
-    rows_env = env.rows
-    top = int(np.flatnonzero(env.under)[-1])
-    rows = np.arange(top, int(rows_env[0]) - 1, -1)
+    rows = np.arange(env.top_row, int(env.rows[0]) - 1, -1)
     half = 0.5 * env.width_rows[rows]
     points = np.empty((2 * rows.size + 1, 2))
     points[0:-1:2, 0] = half
