@@ -400,9 +400,6 @@ def test_ship_summary_velocity_band_and_minimum_speed_distribution(tmp_path):
     assert (out / "summary.png").is_file() and (out / "bands.csv").is_file()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("ridge_cosim") is None
-                    or importlib.util.find_spec("ridge_cosim.ship_run") is None,
-                    reason="the ship kind needs ridge_cosim.ship_run")
 def test_ship_sweep_runs_build_and_ship_and_collects_the_minimum_speed(tmp_path):
     """build + ship (monolithic) at two speeds through one shared tiny ridge: fixed overrides
     shrink the small ship scene's ridge and ride (0.3 s)."""
