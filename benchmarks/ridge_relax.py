@@ -3,9 +3,9 @@
     python benchmarks/ridge_relax.py RIDGE.npz SCENE.toml [--time 2.0] [--every 0.5]
         [--length L] [-o OUT.csv]
 
-A ridge file is written at the end of its creation, with the creation's own walls (the mould's
-side walls, withdrawn a quarter rubble thickness, or the source's auxiliary planes) still in
-place. A structure run (`ridge ship`, `ridge punch`) starts from the file's state in a world
+A ridge file is written at the end of its creation, after the pack has settled at rest with
+the creation's own walls off (:mod:`dem_core.ridge.creation`, "Free settling"; a file built
+before that ends with the walls still holding it). A structure run (`ridge ship`, `ridge punch`) starts from the file's state in a world
 with only the level-ice underside (when the scene lists ``level_ice``) and the two end walls
 (:func:`dem_core.config.assembly.ridge_world_builder`), under the scene's DEM effects. This
 runs exactly that world with no structure for ``--time`` s and measures the profile from the
@@ -70,7 +70,8 @@ def _row(t: float, report: dict) -> dict:
         row[key] = report[key]["error_pct"]
     row["rms_shape_error"] = report["rms_shape_error"]["achieved"]
     bands = report["fraction_in_target_by_depth"][-3:]
-    row["lowest_bands"] = " ".join(f"{100 * a:.1f}-{100 * b:.1f}cm:{f:.2f}" for a, b, f in bands)
+    row["lowest_bands"] = " ".join(f"{100 * a:.1f}-{100 * b:.1f}cm:"
+                                   + ("-" if f is None else f"{f:.2f}") for a, b, f in bands)
     return row
 
 

@@ -32,10 +32,27 @@ M3. Phase "grow": _GROW_STAGES = 10 stages of _GROW_STAGE_TIME = 0.1 s each (sta
     the friction, the same slice compacted by 8 % of its depth as soon as the buoyancy came on.
 M4. Phase "settle": the scene's effects for _SETTLE_TIME = 0.1 s inside the walls.
 M5. Reversal (``reversal_cause`` "mould"): the side walls withdraw at reversal_speed, a quarter
-    rubble thickness over reversal_duration (the floor stays), and the run ends
-    reversal_duration later. A full thickness let the flanks follow the walls (slice: 1/4-depth
-    width +6.5 %, 1/2 -2..+3 %); the walls switched off at once let the keel slump (depth
-    -7..-9 % in 2 s).
+    rubble thickness over reversal_duration (the floor stays). A full thickness let the flanks
+    follow the walls (slice: 1/4-depth width +6.5 %, 1/2 -2..+3 %); the walls switched off at
+    once let the keel slump (depth -7..-9 % in 2 s).
+M6. Free settling (both methods, after the reversal_duration): see "Free settling" below.
+
+Free settling (assumed; the source ends at the reversal): the creation's own walls (the
+auxiliary planes or the mould's side walls, and the keel floor) are switched off and the pack
+settles in the world a structure run starts from (level ice, end walls) until it is at rest:
+the P95 piece speed below _REST_SPEED_FRACTION = 2 % of a flat piece's terminal rise speed
+(Table 10: 5.7 mm/s) at every check for _REST_HOLD_TIME = 0.2 s, after _FREE_MIN_TIME = 0.5 s
+and at most _FREE_MAX_TIME = 6 s (stats ``at_rest``, ``free_settle_time``). Why: a pack the
+walls still hold is not in equilibrium; freed, the buoyant pack compacts upward and the keel's
+lowest quarter empties (shipped Table 10 ridge, walls held to the end: 3/4-depth width -13.4 %
+in the file, -23 / -39 % 1 / 2 s later, benchmarks/ridge_relax.py), so a ship or punch met a
+ridge other than the file's report. Ended at rest, the file is what the structure meets (the
+same slice run 2 s more: every figure within 4 points). The porosity this rubble settles to
+under buoyancy at mu = 1 is 0.50-0.52 whatever the placement (Table 10 slice seed 2: flat
+pieces 0.513, random orientations 0.502, layers staggered in y 0.507, buoyancy ramped over 1 s
+0.510, 8 % more ice 0.512; docs/validation.md), against Table 10's 0.55: the prescribed
+triangle at 55 % void is not an equilibrium of this rubble, and what gives is the keel's
+lower half.
 
 The loop is an init_fn / apply_fn pair around a state dataclass (as jax-md's simulate.py):
 :func:`creation_init` gives the fixed :class:`Creation` (scene, rubble, engine, figures) and
@@ -140,9 +157,10 @@ open is marked "assumed"):
    half widened (steep box scene: +20 % at half depth, +37 % at 3/4 depth; the tiny scene:
    keel width +0.05..+0.12 m). The source reverses at the width at once, at its plane speed.
    Fallback (assumed): both planes stalled (speed factor < 0.05) for 1 s also reverse them
-   (``reversal_cause`` = "width" or "stall"). The run ends creation.reversal_duration (2 s)
-   after the reversal, or at creation.max_time (then ``terminated_by = "max_time"``). The
-   profile at the reversal is recorded too (``profile_at_reversal``).
+   (``reversal_cause`` = "width" or "stall"). creation.reversal_duration (2 s) after the
+   reversal the free settling (above) begins; the run ends at rest (``terminated_by`` =
+   "reversal"), or at creation.max_time (then ``terminated_by = "max_time"``). The profile at
+   the reversal is recorded too (``profile_at_reversal``).
 """
 from __future__ import annotations
 
@@ -192,6 +210,12 @@ _GROW_RELAX_TIME = 0.3       # s more at full size before the buoyancy is switch
 _SETTLE_TIME = 0.1           # s with buoyancy inside the mould before the walls withdraw
 _GROW_OFF = ("gravity", "buoyancy")   # effects off while the pieces grow
 _MOULD_REVERSAL_FRACTION = 0.25  # the walls withdraw this many rubble thicknesses
+_REST_SPEED_FRACTION = 0.02  # at rest: the P95 piece speed below this fraction of the terminal
+#                              rise speed of a flat piece (assumed; Table 10: 5.7 mm/s)
+_REST_HOLD_TIME = 0.2        # s: ... at every check for this long
+_FREE_MIN_TIME = 0.5         # s: the free settling lasts at least this long
+_FREE_MAX_TIME = 6.0         # s: ... and at most this long (then ended, not at rest)
+_FREE_TYPICAL_TIME = 4.0     # s: the progress bar's estimate of it (measured 1.9-5.7 s, 5 builds)
 
 
 # --------------------------------------------------------------------------------------------
@@ -226,6 +250,7 @@ class Creation:
     start_scale: np.ndarray | None = None   # mould: each piece's start scale (-)
     stage_scale: float = 1.0         # mould: growth fraction of the world now built (0..1)
     stage_effects: tuple = ()        # the engine's effects now (the mould's growth: fewer)
+    rest_speed: float = 0.0          # m/s, the free settling's rest threshold (P95 speed)
 
     @property
     def left(self) -> int:
@@ -279,7 +304,8 @@ class CreationState:
     Times in s of simulated time; None: not yet."""
 
     phase: str = _saved("str", "float_up")   # planes: "float_up", "compaction", "fill";
-    #                                          mould: "grow", "settle"; both: "reversed"
+    #                                          mould: "grow", "settle"; both: "reversed",
+    #                                          "free"
     speed_factor: np.ndarray = _saved("array", factory=lambda: np.ones(2))  # planes' speeds
     t_stalled: float | None = _saved("optional")     # both planes stalled since
     stall_count: int = _saved("int", 0)
@@ -305,8 +331,11 @@ class CreationState:
     fill_best_depth: float = _saved("float", 0.0)    # m, deepest keel seen in the hold
     grow_stage: int = _saved("int", 0)               # mould: growth stage (0.._GROW_STAGES)
     t_stage_end: float = _saved("float", 0.0)        # mould: the stage or the settling ends
-    #: "reversal" once the run has ended 2 s after the reversal (not saved: a checkpoint is
-    #: never written after that); None while running
+    t_free: float | None = _saved("optional")        # the walls and the floor switched off
+    t_rest_since: float | None = _saved("optional")  # the pieces at rest since
+    rest_p95_speed: float | None = _saved("optional")   # m/s, P95 speed at the last check
+    #: "reversal" once the run has ended, the reversal and the free settling done (not saved:
+    #: a checkpoint is never written after that); None while running
     terminated_by: str | None = None
 
 
@@ -382,7 +411,7 @@ def creation_init(scene: Scene, *, seed: int | None = None, orientation: str = "
     creation = Creation(
         scene=scene, seed=seed, orientation=orientation, n_particles=n_particles, rubble=rubble,
         world=world, sim=sim, planes=planes, grid=grid, dt=dt, max_time=max_time,
-        float_cap=float_cap,
+        float_cap=float_cap, rest_speed=_REST_SPEED_FRACTION * rise_speed,
         force_limit=_plane_force_limit(scene, float(np.sum(rubble.volume))),
         guard_limit=sim.params.max_overlap_fraction,
         body_friction=world.friction.copy(), plane_friction=world.plane_friction.copy(),
@@ -465,11 +494,11 @@ def _mould_stage(creation: Creation, fraction: float, effects: tuple) -> None:
 def mould_planned_end(scene: Scene) -> float:
     """Simulated time (s) at which a mould creation ends."""
     return ((_GROW_STAGES + 1) * _GROW_STAGE_TIME + _GROW_RELAX_TIME + _SETTLE_TIME
-            + scene.creation.reversal_duration)
+            + scene.creation.reversal_duration + _FREE_TYPICAL_TIME)
 
 
 def creation_done(creation: Creation, state: CreationState) -> bool:
-    """True once the run has ended: 2 s after the reversal, or at max_time."""
+    """True once the run has ended: at rest after the reversal, or at max_time."""
     return (state.terminated_by is not None
             or not creation.sim.time < creation.max_time - 0.5 * creation.sim.dt)
 
@@ -497,8 +526,46 @@ def creation_step(creation: Creation, state: CreationState, *, step_cap: int = 0
     elif state.phase == "reversed":
         if creation.sim.time >= (state.t_reverse + creation.scene.creation.reversal_duration
                                  - 0.5 * creation.sim.dt):
-            state.terminated_by = "reversal"
+            _free(creation, state)
+    elif state.phase == "free":
+        _check_free(creation, state)
     return state
+
+
+def _free(creation: Creation, state: CreationState) -> None:
+    """Switch the creation's own walls off (the auxiliary planes or the mould's side walls and
+    the keel floor): from here on the world is the one a structure run starts in."""
+    sim = creation.sim
+    for plane in (creation.left, creation.right, creation.floor):
+        sim.set_plane(plane, velocity=(0.0, 0.0, 0.0), active=False)
+    state.phase, state.t_free, state.t_rest_since = "free", sim.time, None
+    if creation.log:
+        creation.log(f"t = {sim.time:.3f} s: the creation's walls off; settling freely until "
+                     f"at rest (P95 speed < {1e3 * creation.rest_speed:.3g} mm/s, "
+                     f"{_FREE_MAX_TIME:g} s at most)")
+
+
+def _check_free(creation: Creation, state: CreationState) -> None:
+    """End the free settling once the pieces have been at rest for _REST_HOLD_TIME (and it has
+    lasted _FREE_MIN_TIME), or after _FREE_MAX_TIME (module docstring, "Free settling")."""
+    sim = creation.sim
+    speed = np.linalg.norm(creation.world.velocity[creation.world.is_rubble], axis=1)
+    state.rest_p95_speed = float(np.percentile(speed, 95.0)) if speed.size else 0.0
+    if state.rest_p95_speed < creation.rest_speed:
+        if state.t_rest_since is None:
+            state.t_rest_since = sim.time
+    else:
+        state.t_rest_since = None
+    elapsed = sim.time - state.t_free
+    at_rest = (state.t_rest_since is not None
+               and sim.time - state.t_rest_since >= _REST_HOLD_TIME - 0.5 * sim.dt
+               and elapsed >= _FREE_MIN_TIME - 0.5 * sim.dt)
+    if at_rest or elapsed >= _FREE_MAX_TIME - 0.5 * sim.dt:
+        state.terminated_by = "reversal"
+        if creation.log:
+            what = "at rest" if at_rest else "NOT at rest (the free settling's cap)"
+            creation.log(f"t = {sim.time:.3f} s: {what} after {elapsed:.2f} s free, P95 speed "
+                         f"{1e3 * state.rest_p95_speed:.3g} mm/s")
 
 
 def _steps_to_next_check(creation: Creation, state: CreationState) -> int:
@@ -753,6 +820,11 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
         mould_start_solid_fraction=grid.get("start_solid_fraction"), dt=creation.sim.dt,
         simulated_time=sim.time, steps=sim.step_count, float_up_end_time=state.t_float_end,
         reversal_time=state.t_reverse, terminated_by=state.terminated_by or "max_time",
+        free_settle_start=state.t_free,
+        free_settle_time=None if state.t_free is None else sim.time - state.t_free,
+        at_rest=bool(state.t_rest_since is not None
+                     and sim.time - state.t_rest_since >= _REST_HOLD_TIME - 0.5 * sim.dt),
+        rest_speed=creation.rest_speed, final_p95_speed=state.rest_p95_speed,
         plane_stall_count=state.stall_count, reversal_cause=state.reversal_cause,
         plane_force_limit=creation.force_limit, max_plane_reaction=state.max_reaction,
         max_compaction_overlap_fraction=state.max_total_overlap,
@@ -776,16 +848,20 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
 # --------------------------------------------------------------------------------------------
 def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, distance, width,
                          full_closing_speed, closing_seen, t_stalled=None, t_fill=None):
-    """Tell the progress bar when the creation should end: the reversal_duration after the
-    planes reach the width, at the closing speed (m/s) seen so far in this process (the nominal
-    full speed until there is one, a bound: held planes close slower); while both planes are
-    stalled (since t_stalled s) no later than the stall reversal, _STALL_TIME after the stall
-    began; while holding at the width (since t_fill s), the hold's cap; unknown while floating
-    up. Returns the updated closing_seen reference (t s, m)."""
-    if phase == "reversed":
-        progress.expect_end(t_reverse + reversal_duration)
+    """Tell the progress bar when the creation should end: the reversal_duration and a typical
+    free settling (_FREE_TYPICAL_TIME) after the planes reach the width, at the closing speed
+    (m/s) seen so far in this process (the nominal full speed until there is one, a bound: held
+    planes close slower); while both planes are stalled (since t_stalled s) no later than the
+    stall reversal, _STALL_TIME after the stall began; while holding at the width (since t_fill
+    s), the hold's cap; while settling freely, the typical time or a moment ahead of now, never
+    past the settling's cap; unknown while floating up. Returns the updated closing_seen
+    reference (t s, m)."""
+    if phase in ("reversed", "free"):   # the free settling begins reversal_duration later
+        t_free = t_reverse + reversal_duration
+        progress.expect_end(min(max(t_free + _FREE_TYPICAL_TIME, time + _REST_HOLD_TIME),
+                                t_free + _FREE_MAX_TIME))
     elif phase == "fill":         # the hold's cap bounds it (its checks may end it sooner)
-        progress.expect_end(t_fill + _FILL_MAX_TIME + reversal_duration)
+        progress.expect_end(t_fill + _FILL_MAX_TIME + reversal_duration + _FREE_TYPICAL_TIME)
     elif phase == "compaction":
         if closing_seen is None:
             closing_seen = (time, distance)
@@ -793,9 +869,9 @@ def _report_expected_end(progress, phase, time, t_reverse, reversal_duration, di
         speed = (closing_seen[1] - distance) / elapsed if elapsed > 0 else 0.0
         if not speed > 0.0:
             speed = full_closing_speed
-        end = time + max(distance - width, 0.0) / speed + reversal_duration
+        end = time + max(distance - width, 0.0) / speed + reversal_duration + _FREE_TYPICAL_TIME
         if t_stalled is not None:
-            end = min(end, t_stalled + _STALL_TIME + reversal_duration)
+            end = min(end, t_stalled + _STALL_TIME + reversal_duration + _FREE_TYPICAL_TIME)
         progress.expect_end(end)
     return closing_seen
 

@@ -43,7 +43,8 @@ FORMER_RUN_ENTRIES = {
 # added with the fill hold and the crush hold's growth test; a former checkpoint restores
 # them at their defaults
 ADDED_RUN_ENTRIES = {"t_fill", "t_fill_deepened", "fill_best_depth", "worst_overlap", "t_worst",
-                     "crush_growing", "grow_stage", "t_stage_end"}
+                     "crush_growing", "grow_stage", "t_stage_end", "t_free", "t_rest_since",
+                     "rest_p95_speed"}
 
 
 def _creation():
