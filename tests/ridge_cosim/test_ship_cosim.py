@@ -1,7 +1,7 @@
 """Ship–ridge co-simulation against its monolithic reference (ridge_cosim.ship_run, issue 13).
 
-The small ship scene (Table 9 ship, the shipped 163-piece ridge) for the first 0.3 s of bow
-contact: the monolithic run (ship advanced at every DEM step) is the reference; the fmpy
+The small ship scene (Table 9 ship, the shipped 163-piece ridge) for its first 0.4 s (the bow
+in contact from about 0.2 s): the monolithic run (ship advanced at every DEM step) is the reference; the fmpy
 master's Gauss–Seidel co-simulation must converge to it as the communication step shrinks,
 libcosim and the fmpy master must agree at the same Jacobi step, and the error-controlled
 master must meet its tolerance with fewer steps than the fixed step that meets it.
@@ -20,7 +20,7 @@ from tests.support.shipped import SHIP_SMALL_SCENE, SHIP_SMALL_RIDGE
 
 SCENE = SHIP_SMALL_SCENE
 RIDGE = SHIP_SMALL_RIDGE
-T_END = 0.3  # s
+T_END = 0.4  # s: the bow meets the rubble of the shipped ridge at about 0.2 s
 ARRIVAL = 0.37  # m/s, Table 9
 
 
