@@ -207,6 +207,11 @@ def summary(stats) -> str:
     lines = [f"{stats['n_particles']} pieces, {stats['steps']} steps of {stats['dt']:.3g} s, "
              f"{stats['simulated_time']:.3g} s simulated, {stats['wall_time']:.1f} s wall, "
              f"ended by {stats['terminated_by']}"]
+    if stats.get("free_settle_time") is not None:     # absent in files built before it existed
+        rest = "at rest" if stats["at_rest"] else "WARNING: NOT at rest (the settling's cap)"
+        lines.append(f"  settled freely for {stats['free_settle_time']:.2f} s with the creation's "
+                     f"walls off: {rest}, P95 speed {1e3 * stats['final_p95_speed']:.3g} mm/s "
+                     f"(rest below {1e3 * stats['rest_speed']:.3g} mm/s)")
     lines.append(f"  the creation's own figures (the punch starts from this keel depth): keel "
                  f"depth {stats['keel_depth']:.4g} m, width at ice underside "
                  f"{stats['width_ice_underside']:.4g} m, at the bottom {stats['keel_width']:.4g} "

@@ -397,6 +397,8 @@ def test_mould_slice_ends_at_rest_and_holds_without_the_creation_walls(table10_s
     scene, build, path = table10_slice
     assert build.stats["terminated_by"] == "reversal" and build.stats["at_rest"]
     assert build.stats["final_p95_speed"] < build.stats["rest_speed"]
+    from ridge_cli.cmd_build import summary
+    assert "walls off: at rest, P95 speed" in summary(build.stats)
     rows = relax(path, ridge_scenes.scene_path("ship_ridge.toml"), 1.0, 1.0,
                  scene.ridge.length)
     (_, start), (_, later) = rows[0], rows[-1]
