@@ -347,6 +347,11 @@ def _steep_box(method):
     return dataclasses.replace(scene, creation=dataclasses.replace(scene.creation, method=method))
 
 
+@pytest.fixture(scope="module")
+def steep_box_mould_build():
+    return build_ridge(_steep_box("mould"), seed=1)
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "issue 29, open: at rest (the free settling) the planes' keel is 10.3 % shallow; it was "
     "within 5 % while the reversed planes still held it"))
@@ -432,7 +437,8 @@ def test_mould_reaches_the_table10_slice_profile(table10_slice):
 @pytest.mark.xfail(strict=True, reason=(
     "issue 29, open: at rest (the free settling) the mould's keel is 7.4 % shallow; it was "
     "within 1 % while the withdrawn walls still held it"))
-def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_porosity():
+def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_porosity(
+        steep_box_mould_build):
     """The steep box (51 pieces, s = 1.8 > mu) by the mould: keel depth, both porosities and the
     widths at 1/4 and 1/2 depth within 5 %, RMS shape error within 5 % of the keel height,
     centred within 2 cm (seed 1: depth +0.1 %, porosities +4.1 / +4.0 %, RMS 3.0 %). Its depth
@@ -442,7 +448,7 @@ def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_por
     there, one or two plates) and the width at the ice underside (-0.3..-4.3 %)."""
     from dem_core.ridge.measure import measure_ridge
     scene = _steep_box("mould")
-    build = build_ridge(scene, seed=1)
+    build = steep_box_mould_build
     assert build.stats["mould_turned_pieces"] >= 1
     report = measure_ridge(build.arrays, scene).report
     for key in ("keel_depth", "porosity_envelope", "porosity_target", "width_quarter_depth",
@@ -484,14 +490,17 @@ def test_mould_placement_is_inside_the_walls_and_overlap_free():
     assert np.any(world.position[:, 0] < r.center_x) and np.any(world.position[:, 0] > r.center_x)
 
 
-def test_mould_creation_continues_from_its_checkpoint_bit_for_bit(tmp_path):
-    """Stopped while the pieces grow (the world is rebuilt at each growth stage) and continued
+@pytest.mark.parametrize("stop_time", [0.55, 4.0], ids=["growing", "settling_freely"])
+def test_mould_creation_continues_from_its_checkpoint_bit_for_bit(tmp_path, stop_time,
+                                                                   steep_box_mould_build):
+    """Stopped while the pieces grow (the world is rebuilt at each growth stage; 0.55 s: stage 5
+    of 10) or while the pack settles with the creation's walls off (from 3.5 s) and continued
     from the checkpoint, the mould creation gives exactly the ridge of the uninterrupted run."""
     scene = _steep_box("mould")
 
     class Interrupt:
         def update(self, sim_time, steps):
-            if sim_time > 0.55:         # growth stage 5 of 10
+            if sim_time > stop_time:
                 raise KeyboardInterrupt
 
     ckpt = tmp_path / "mould_ckpt.npz"
@@ -499,7 +508,8 @@ def test_mould_creation_continues_from_its_checkpoint_bit_for_bit(tmp_path):
         build_ridge(scene, seed=1, progress=Interrupt(), checkpoint=ckpt, checkpoint_interval=0.0)
     assert ckpt.exists()
     resumed = build_ridge(scene, seed=1, checkpoint=ckpt)
-    full = build_ridge(scene, seed=1)
+    full = steep_box_mould_build
+    assert full.stats["free_settle_start"] < 4.0 < full.stats["simulated_time"]
     for name, arr in full.arrays.items():
         np.testing.assert_array_equal(resumed.arrays[name], arr, err_msg=name)
     assert resumed.stats["steps"] == full.stats["steps"]
