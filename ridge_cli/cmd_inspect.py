@@ -26,7 +26,8 @@ def add_parser(subparsers) -> None:
             "ridge was built for (the scene settings in its metadata; for a file without them "
             "the shipped scenes/<name>.toml), or --scene, which is refused when its ridge "
             "differs from the file's unless --force. Works on any ridge file, also one built "
-            "before this measurement existed. Writes only --plot (atomically)."),
+            "before this measurement existed; a last line says whether the pack was at rest "
+            "when the file was written. Writes only --plot (atomically)."),
     )
     parser.add_argument("ridge", type=Path, metavar="RIDGE.npz", help="ridge file")
     parser.add_argument("--scene", type=Path, default=None, metavar="SCENE.toml",
@@ -87,6 +88,24 @@ def scene_for_ridge(ridge, where, scene_path=None, force=False):
                    f"scene of that name ships; pass --scene SCENE.toml")
 
 
+def rest_note(creation: dict, ridge_path, scene) -> str:
+    """One line on whether the file's pack was at rest when written (the creation's free
+    settling, dem_core.ridge.creation): what a structure run meets is the file's state only
+    then."""
+    if creation.get("at_rest") is None:
+        return ("NOTE: written before creations ended at rest: the file holds the moment the "
+                "creation's walls let go, and its keel relaxes once a ship or punch run starts "
+                f"(`python benchmarks/ridge_relax.py {ridge_path} SCENE.toml` measures how; "
+                f"`ridge build` of scene {scene.name!r} today ends at rest)")
+    speed = f"P95 speed {1e3 * creation['final_p95_speed']:.3g} mm/s"
+    if creation["at_rest"]:
+        return (f"at rest when written: settled {creation['free_settle_time']:.2f} s with the "
+                f"creation's walls off, {speed}")
+    return (f"WARNING: not at rest when written (the free settling's cap, "
+            f"{creation['free_settle_time']:.2f} s; {speed}): the keel moves once a structure "
+            "run starts")
+
+
 def run(args: argparse.Namespace) -> int:
     import math
 
@@ -108,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
     title = (f"{args.ridge}: {ridge.n_bodies} pieces, scene {scene.name!r}, seed "
              f"{ridge.metadata.get('seed', '?')}")
     print(format_profile_report(measured.report, title=title))
+    print(rest_note(ridge.metadata.get("creation", {}), args.ridge, scene))
     if args.plot is not None:
         plot_profile(args.plot, measured, scene.ridge, scene.water.density,
                      title=f"{Path(args.ridge).name} ({scene.name})")

@@ -383,6 +383,9 @@ def test_inspect_a_shipped_ridge_prints_the_report_and_plots(ridge_file, tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.png"]
     if "planes" in ridge_file:
         assert "RMS shape error" in out.split("WARNING:")[1]
+        assert "NOTE: written before creations ended at rest" in out
+    else:
+        assert "at rest when written: settled 5.71 s with the creation's walls off" in out
 
 
 def test_inspect_errors_are_one_line(tmp_path, capsys):
