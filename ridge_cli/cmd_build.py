@@ -199,6 +199,17 @@ def build(scene, args, *, label="build", checkpoint=None, checkpoint_interval=60
     return result
 
 
+def settling_text(stats) -> str | None:
+    """How the creation's free settling ended (creation figures: its time, at rest or not, the
+    last P95 speed against the rest threshold); None for a file built before it existed."""
+    if stats.get("free_settle_time") is None:
+        return None
+    rest = "at rest" if stats["at_rest"] else "WARNING: NOT at rest (the settling's cap)"
+    return (f"settled freely for {stats['free_settle_time']:.2f} s with the creation's walls "
+            f"off: {rest}, P95 speed {1e3 * stats['final_p95_speed']:.3g} mm/s (rest below "
+            f"{1e3 * stats['rest_speed']:.3g} mm/s)")
+
+
 def summary(stats) -> str:
     """The build's run figures and, on one line, the creation's own profile figures (metadata
     ``creation``: the lowest vertices of the central pieces, side lines through bands one
@@ -207,11 +218,9 @@ def summary(stats) -> str:
     lines = [f"{stats['n_particles']} pieces, {stats['steps']} steps of {stats['dt']:.3g} s, "
              f"{stats['simulated_time']:.3g} s simulated, {stats['wall_time']:.1f} s wall, "
              f"ended by {stats['terminated_by']}"]
-    if stats.get("free_settle_time") is not None:     # absent in files built before it existed
-        rest = "at rest" if stats["at_rest"] else "WARNING: NOT at rest (the settling's cap)"
-        lines.append(f"  settled freely for {stats['free_settle_time']:.2f} s with the creation's "
-                     f"walls off: {rest}, P95 speed {1e3 * stats['final_p95_speed']:.3g} mm/s "
-                     f"(rest below {1e3 * stats['rest_speed']:.3g} mm/s)")
+    settling = settling_text(stats)
+    if settling is not None:
+        lines.append(f"  {settling}")
     lines.append(f"  the creation's own figures (the punch starts from this keel depth): keel "
                  f"depth {stats['keel_depth']:.4g} m, width at ice underside "
                  f"{stats['width_ice_underside']:.4g} m, at the bottom {stats['keel_width']:.4g} "

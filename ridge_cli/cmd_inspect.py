@@ -92,18 +92,14 @@ def rest_note(creation: dict, ridge_path, scene) -> str:
     """One line on whether the file's pack was at rest when written (the creation's free
     settling, dem_core.ridge.creation): what a structure run meets is the file's state only
     then."""
-    if creation.get("at_rest") is None:
+    from ridge_cli.cmd_build import settling_text
+    settling = settling_text(creation)
+    if settling is None:
         return ("NOTE: written before creations ended at rest: the file holds the moment the "
                 "creation's walls let go, and its keel relaxes once a ship or punch run starts "
                 f"(`python benchmarks/ridge_relax.py {ridge_path} SCENE.toml` measures how; "
                 f"`ridge build` of scene {scene.name!r} today ends at rest)")
-    speed = f"P95 speed {1e3 * creation['final_p95_speed']:.3g} mm/s"
-    if creation["at_rest"]:
-        return (f"at rest when written: settled {creation['free_settle_time']:.2f} s with the "
-                f"creation's walls off, {speed}")
-    return (f"WARNING: not at rest when written (the free settling's cap, "
-            f"{creation['free_settle_time']:.2f} s; {speed}): the keel moves once a structure "
-            "run starts")
+    return f"when written: {settling}"
 
 
 def run(args: argparse.Namespace) -> int:

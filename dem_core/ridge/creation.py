@@ -545,6 +545,14 @@ def _free(creation: Creation, state: CreationState) -> None:
                      f"{_FREE_MAX_TIME:g} s at most)")
 
 
+def _at_rest(state: CreationState, time: float, dt: float) -> bool:
+    """Whether the free settling has reached rest by ``time`` s: below the rest speed for
+    _REST_HOLD_TIME and settling for _FREE_MIN_TIME (half a step's slack, dt s)."""
+    return (state.t_free is not None and state.t_rest_since is not None
+            and time - state.t_rest_since >= _REST_HOLD_TIME - 0.5 * dt
+            and time - state.t_free >= _FREE_MIN_TIME - 0.5 * dt)
+
+
 def _check_free(creation: Creation, state: CreationState) -> None:
     """End the free settling once the pieces have been at rest for _REST_HOLD_TIME (and it has
     lasted _FREE_MIN_TIME), or after _FREE_MAX_TIME (module docstring, "Free settling")."""
@@ -557,9 +565,7 @@ def _check_free(creation: Creation, state: CreationState) -> None:
     else:
         state.t_rest_since = None
     elapsed = sim.time - state.t_free
-    at_rest = (state.t_rest_since is not None
-               and sim.time - state.t_rest_since >= _REST_HOLD_TIME - 0.5 * sim.dt
-               and elapsed >= _FREE_MIN_TIME - 0.5 * sim.dt)
+    at_rest = _at_rest(state, sim.time, sim.dt)
     if at_rest or elapsed >= _FREE_MAX_TIME - 0.5 * sim.dt:
         state.terminated_by = "reversal"
         if creation.log:
@@ -822,8 +828,7 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
         reversal_time=state.t_reverse, terminated_by=state.terminated_by or "max_time",
         free_settle_start=state.t_free,
         free_settle_time=None if state.t_free is None else sim.time - state.t_free,
-        at_rest=bool(state.t_rest_since is not None
-                     and sim.time - state.t_rest_since >= _REST_HOLD_TIME - 0.5 * sim.dt),
+        at_rest=_at_rest(state, sim.time, sim.dt),
         rest_speed=creation.rest_speed, final_p95_speed=state.rest_p95_speed,
         plane_stall_count=state.stall_count, reversal_cause=state.reversal_cause,
         plane_force_limit=creation.force_limit, max_plane_reaction=state.max_reaction,

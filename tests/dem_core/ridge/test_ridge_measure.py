@@ -385,7 +385,8 @@ def test_inspect_a_shipped_ridge_prints_the_report_and_plots(ridge_file, tmp_pat
         assert "RMS shape error" in out.split("WARNING:")[1]
         assert "NOTE: written before creations ended at rest" in out
     else:
-        assert "at rest when written: settled 5.71 s with the creation's walls off" in out
+        assert ("when written: settled freely for 5.71 s with the creation's walls off: at "
+                "rest, P95 speed") in out
 
 
 def test_inspect_errors_are_one_line(tmp_path, capsys):
