@@ -49,11 +49,11 @@ def _ship_simulation(scene, ridge, advance):
 
 
 def _punch_simulation(scene, ridge, advance):
-    from dem_core.config.assembly import scene_simulation
+    from dem_core.config.assembly import ridge_simulation
     from dem_core.punch import _punch_world, punch_schedule
     schedule = punch_schedule(scene, ridge)
     world, structure, _, _ = _punch_world(scene, ridge, schedule)
-    sim = scene_simulation(scene, world)
+    sim = ridge_simulation(scene, world, ridge)
     pos = world.struct_position[structure].copy()
     pos[2] -= advance
     sim.set_structure_motion(structure, position=pos)

@@ -36,7 +36,7 @@ def relax(ridge_path, scene_path, duration: float, every: float, length: float |
     """[(t s, report)] of the ridge run freely (module docstring) for ``duration`` s, measured at
     t = 0 and every ``every`` s."""
     import models.ship_scene  # noqa: F401 (a ship scene's [ship] sections)
-    from dem_core.config.assembly import ridge_world_builder, scene_simulation
+    from dem_core.config.assembly import ridge_simulation, ridge_world_builder
     from dem_core.config.scene import load_scene
     from dem_core.io.ridgefile import load_ridge
     from dem_core.ridge.measure import measure_profile
@@ -46,7 +46,7 @@ def relax(ridge_path, scene_path, duration: float, every: float, length: float |
     ridge = load_ridge(ridge_path)
     builder, _ = ridge_world_builder(scene, ridge)
     world = builder.build()
-    sim = scene_simulation(scene, world)
+    sim = ridge_simulation(scene, world, ridge)
     g = world.geometry      # the world's body frames (principal axes), not the file's
 
     def measured():

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dem_core.config.assembly import ridge_world_builder, scene_simulation, warn_sliver
+from dem_core.config.assembly import ridge_simulation, ridge_world_builder, warn_sliver
 from dem_core.io.results import RunResult, read_result_csv, write_result_csv
 from dem_core.io.ridgefile import RidgeData
 from dem_core.config.scene import Scene
@@ -246,7 +246,7 @@ def run_punch(scene: Scene, ridge: RidgeData, *, progress=None, vtk_series=None,
     schedule = punch_schedule(scene, ridge)
     end_time = schedule.end_time if max_time is None else min(schedule.end_time, max_time)
     world, s, planes, verts = _punch_world(scene, ridge, schedule)
-    sim = scene_simulation(scene, world)
+    sim = ridge_simulation(scene, world, ridge)
     dt = sim.dt
     check_steps(end_time, dt, "the punch run (travel / punch.speed)", allow_large=allow_large)
     warn_sliver(sim)

@@ -320,14 +320,14 @@ class RidgeForceElement(Component):
         after it :attr:`dem_dt_max` is known."""
         if self.sim is not None:
             return
-        from dem_core.config.assembly import scene_simulation
+        from dem_core.config.assembly import ridge_simulation
 
         scene, ridge, hull = self._load()
         scene = self.engine_scene(scene)
         world, self.structure, self.planes = (self._world if self._world is not None
                                               else ridge_world(scene, ridge, hull))
         self._world = None
-        sim = scene_simulation(scene, world)
+        sim = ridge_simulation(scene, world, ridge)
         self.dem_dt_max = sim.dt if self.p["max_dem_dt"] <= 0 else min(sim.dt, self.p["max_dem_dt"])
         # the hull's farthest point from its CG (the pose point): the fastest-point check
         self.hull_reach = max(float(np.max(np.linalg.norm(part.vertices, axis=1)))

@@ -205,9 +205,14 @@ def settling_text(stats) -> str | None:
     if stats.get("free_settle_time") is None:
         return None
     rest = "at rest" if stats["at_rest"] else "WARNING: NOT at rest (the settling's cap)"
-    return (f"settled freely for {stats['free_settle_time']:.2f} s with the creation's walls "
+    text = (f"settled freely for {stats['free_settle_time']:.2f} s with the creation's walls "
             f"off: {rest}, P95 speed {1e3 * stats['final_p95_speed']:.3g} mm/s (rest below "
             f"{1e3 * stats['rest_speed']:.3g} mm/s)")
+    if stats.get("freeze_bonds_formed") is not None:
+        text += (f"; {stats['freeze_bonds_formed']} freeze bonds formed as the walls went, "
+                 f"{stats['freeze_bonds_intact']} intact at the end (strength "
+                 f"{stats['freeze_bond_strength']:g} Pa)")
+    return text
 
 
 def summary(stats) -> str:

@@ -102,6 +102,21 @@ def rest_note(creation: dict, ridge_path, scene) -> str:
     return f"when written: {settling}"
 
 
+def bonds_note(ridge, scene) -> str:
+    """One line on the file's freeze bonds (its arrays, dem_core.engine.bonds) and whether the
+    scene that runs it simulates them."""
+    if "bond_area" not in ridge.arrays:
+        return ("freeze bonds: none in the file (its keel is held by contact and friction "
+                "alone)")
+    n = int(ridge.arrays["bond_area"].shape[0])
+    per_piece = 2.0 * n / max(ridge.n_bodies, 1)
+    if scene.scene.has("freeze_bonds"):
+        return (f"freeze bonds: {n} in the file ({per_piece:.2f} per piece), simulated by "
+                f"scene {scene.name!r} at strength {scene.ridge.freeze_bond_strength:g} Pa")
+    return (f"freeze bonds: {n} in the file ({per_piece:.2f} per piece); WARNING: scene "
+            f"{scene.name!r} does not list 'freeze_bonds', so a run of it ignores them")
+
+
 def run(args: argparse.Namespace) -> int:
     import math
 
@@ -124,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
              f"{ridge.metadata.get('seed', '?')}")
     print(format_profile_report(measured.report, title=title))
     print(rest_note(ridge.metadata.get("creation", {}), args.ridge, scene))
+    print(bonds_note(ridge, scene))
     if args.plot is not None:
         plot_profile(args.plot, measured, scene.ridge, scene.water.density,
                      title=f"{Path(args.ridge).name} ({scene.name})")

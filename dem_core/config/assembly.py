@@ -10,8 +10,8 @@ from dem_core.io.ridgefile import RidgeData
 from dem_core.config.scene import Scene
 from dem_core.engine.world import WorldBuilder
 
-__all__ = ["TimeStepWarning", "add_static_planes", "cohesion_modulus", "dem_effects",
-           "ridge_world_builder", "rubble_world_builder", "scene_simulation",
+__all__ = ["FreezeBondWarning", "TimeStepWarning", "add_static_planes", "attach_bonds", "cohesion_modulus", "dem_effects",
+           "ridge_simulation", "ridge_world_builder", "rubble_world_builder", "scene_simulation",
            "simulation_parameters", "warn_sliver"]
 
 
@@ -26,7 +26,7 @@ def simulation_parameters(scene: Scene):
         tangential_damping=r.tangential_dissipation_coefficient,
         # Table 8/10 "cohesion coefficient" is dimensionless (team decision): Y_coh = c Y, Pa
         cohesion_modulus=cohesion_modulus(scene), sleep_speed=r.sleep_speed,
-        contact_reuse=r.contact_reuse)
+        contact_reuse=r.contact_reuse, bond_strength=r.freeze_bond_strength)
 
 
 def scene_simulation(scene: Scene, world, *, effects=None, **overrides):
@@ -97,6 +97,38 @@ def ridge_world_builder(scene: Scene, ridge: RidgeData) -> tuple[WorldBuilder, d
                          velocity=a["velocity"][i], angular_velocity=a["angular_velocity"][i])
     planes = add_static_planes(builder, scene, level_ice=scene.scene.has("level_ice"))
     return builder, planes
+
+
+def ridge_simulation(scene: Scene, world, ridge: RidgeData, **overrides):
+    """The engine of a structure run on a ridge file (``world`` from :func:`ridge_world_builder`):
+    :func:`scene_simulation` with the file's freeze bonds (:func:`attach_bonds`)."""
+    sim = scene_simulation(scene, world, **overrides)
+    attach_bonds(sim, scene, ridge)
+    return sim
+
+
+def attach_bonds(sim, scene: Scene, ridge: RidgeData) -> int:
+    """Give ``sim`` (built on :func:`ridge_world_builder`'s world) the ridge file's freeze bonds
+    when the scene lists ``freeze_bonds``; returns the number attached. A file with bonds run
+    by a scene without the effect warns (FreezeBondWarning): its keel is then held by nothing."""
+    if "bond_area" not in ridge.arrays:
+        return 0
+    a = ridge.arrays
+    n = int(a["bond_area"].shape[0])
+    if not scene.scene.has("freeze_bonds"):
+        import warnings
+        warnings.warn(FreezeBondWarning(
+            f"the ridge file holds {n} freeze bonds and the scene does not list the effect "
+            "'freeze_bonds': they are not simulated, and the keel relaxes from the shape they "
+            "held"), stacklevel=2)
+        return 0
+    sim.set_bonds(a["bond_body"][:, 0], a["bond_body"][:, 1], a["bond_point"][:, 0],
+                  a["bond_point"][:, 1], a["bond_area"], a["bond_rotation"])
+    return n
+
+
+class FreezeBondWarning(UserWarning):
+    """A ridge file's freeze bonds are not simulated by the scene that runs it."""
 
 
 def warn_sliver(sim, log=None) -> None:

@@ -163,7 +163,7 @@ _RIDGE_LISTED = (
     "box_width_variation", "box_thickness_variation", "ice_density", "young_modulus",
     "bending_strength", "poisson_ratio", "cohesion_coefficient", "viscous_damping_coefficient",
     "normal_damping_coefficient", "tangential_dissipation_coefficient", "friction_coefficient",
-    "frac", "sleep_speed", "contact_reuse", "level_ice_thickness")
+    "frac", "sleep_speed", "contact_reuse", "level_ice_thickness", "freeze_bond_strength")
 
 
 @section("ridge", listed=_RIDGE_LISTED)
@@ -237,6 +237,11 @@ class RidgeParams:
         "to first order from that one (dem_core.engine.forces.pair_contact_reuse_kernel); 0 = off, "
         "every touching pair intersected exactly at every step",
         low=0.0, high=1.0, added_later=True)
+    freeze_bond_strength: float = real("Pa", 0.0,
+        "freeze bond strength sigma_b (effect freeze_bonds, dem_core.engine.bonds): the "
+        "creation freezes a bond at every contact of the pack before its walls go, and a bond "
+        "breaks when its spring force exceeds sigma_b times its area (not given in Tables 8/10; "
+        "assumed)", **NONNEG, physical=(0.0, 1e7), added_later=True)
 
     @property
     def profile_area(self) -> float:
@@ -548,6 +553,9 @@ def parse_scene(data: dict, base_dir: Path | None = None, source: Path | None = 
     water = WaterParams(**_section_values("water", tables.get("water", {}), base_dir))
     ridge = RidgeParams(**_section_values("ridge", tables["ridge"], base_dir))
     _check_ridge(ridge, water)
+    if "freeze_bonds" in info["effects"] and not ridge.freeze_bond_strength > 0.0:
+        raise _fail(_spec("ridge.freeze_bond_strength"), "must be > 0 Pa when scene.effects "
+                    "lists 'freeze_bonds' (a bond of strength 0 breaks at once)")
     creation = CreationParams(**_section_values("creation", tables.get("creation", {}), base_dir))
     output = OutputParams(**_section_values("output", tables.get("output", {}), base_dir))
     punch = None

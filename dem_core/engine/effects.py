@@ -24,8 +24,9 @@ class Effect:
     name: str
     description: str
     kinds: tuple[str, ...]
-    #: DEM kernels (dem_core.engine.forces) the effect enables; "contact_law" terms are switched in the
-    #: pair and plane kernels' coefficients (damping, cohesion, friction)
+    #: DEM kernels (dem_core.engine.forces; "bonds.": dem_core.engine.bonds) the effect enables;
+    #: "contact_law" terms are switched in the pair and plane kernels' coefficients (damping,
+    #: cohesion, friction)
     dem: tuple[str, ...] = ()
 
 
@@ -44,6 +45,9 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            dem=("contact_law.cohesion",)),
     Effect("friction", "Cundall-Strack tangential force with Coulomb cap, eq. 10-12", _ALL,
            dem=("contact_law.friction",)),
+    Effect("freeze_bonds", "freeze bonds between touching rubble pieces, formed at the end of "
+           "a creation (assumed model, dem_core.engine.bonds; strength freeze_bond_strength)",
+           _ALL, dem=("bonds.bond_kernel",)),
     Effect("ridge_contact", "contact between the structure (punch, hull) and the rubble",
            ("punch", "ship"), dem=("pair_contact_kernel.structure",)),
     Effect("level_ice", "the level-ice sheet: the plane the rubble floats up against; for ship "

@@ -8,7 +8,7 @@ with one force evaluation's :class:`Evaluation`. The engine times each term unde
 (:meth:`dem_core.engine.simulation.Simulation.time_shares`).
 
 The order is fixed, whatever order the effects are listed in: gravity, submersion, buoyancy,
-drag, planes, pair contacts. The body loads add into the same arrays in this order, so the
+drag, planes, pair contacts, freeze bonds. The body loads add into the same arrays in this order, so the
 sums are bit-for-bit those of the engine before the terms.
 
 Contact-law effects (damping, cohesion, friction) build no term: they set the coefficients of
@@ -21,6 +21,7 @@ from collections import namedtuple
 import numpy as np
 
 from dem_core.engine import forces as fk
+from dem_core.engine.bonds import BondTerm
 from dem_core.engine.contact_law import ContactLaw
 
 __all__ = ["Evaluation", "GravityTerm", "Submersion", "BuoyancyTerm", "DragTerm",
@@ -179,9 +180,11 @@ def contact_setup(kernels, params, world):
     return law, np.zeros_like(world.friction), np.zeros_like(world.plane_friction)
 
 
-def build_force_terms(kernels, params, world, gravity, law, planes: PlaneContactTerm) -> tuple:
+def build_force_terms(kernels, params, world, gravity, law, planes: PlaneContactTerm,
+                      sleep) -> tuple:
     """The terms of the enabled ``kernels`` in the engine's fixed order (module docstring);
-    ``planes`` joins them where the world has planes."""
+    ``planes`` joins them where the world has planes; ``sleep`` (the engine's
+    :class:`dem_core.engine.sleep.Sleep`) tells the bonds which bodies are asleep."""
     terms = []
     if "gravity_kernel" in kernels:
         terms.append(GravityTerm(gravity))
@@ -198,4 +201,6 @@ def build_force_terms(kernels, params, world, gravity, law, planes: PlaneContact
         terms.append(ReusedPairContactTerm(law, float(params.contact_reuse)))
     else:
         terms.append(PairContactTerm(law))
+    if "bonds.bond_kernel" in kernels:
+        terms.append(BondTerm(params.bond_strength, law, sleep))
     return tuple(terms)

@@ -48,7 +48,8 @@ from dem_core.engine.force_terms import (Evaluation, PlaneContactTerm, Submersio
 from dem_core.engine.geometry import update_world_geometry
 from dem_core.engine.integrate import (advance_planes_kernel, advance_structures_kernel, kick_drift_kernel,
                                        kick_kernel, stable_time_step)
-from dem_core.engine.overlap import make_batch_scratch
+from dem_core.engine.bonds import BondArrays, BondTerm, bond_world_state, bonds_from_points
+from dem_core.engine.overlap import make_batch_scratch, overlap_batch_kernel
 from dem_core.engine.sleep import Sleep
 from dem_core.engine.threads import thread_tuner
 from dem_core.engine.world import World
@@ -103,6 +104,8 @@ class SimulationParameters:
         steps (:mod:`dem_core.engine.threads`; cores shared with other work), unless NUMBA_NUM_THREADS
         is set or the process lowered numba's count before (then that count). Results do not
         depend on it.
+    bond_strength: Pa, σ_b of the freeze bonds (effect ``freeze_bonds``,
+        :mod:`dem_core.engine.bonds`): a bond breaks when its spring force exceeds σ_b x its area.
     """
 
     frac: float = 0.1
@@ -127,6 +130,7 @@ class SimulationParameters:
     contact_reuse: float = 0.0
     n_chunks: int | None = None
     threads: int | None = None
+    bond_strength: float = 0.0
 
     def validate(self):
         def nonneg(name, low_open=False):
@@ -141,7 +145,8 @@ class SimulationParameters:
         if self.dt is not None:
             nonneg("dt", low_open=True)
         for name in ("water_density", "drag_coefficient", "normal_damping", "tangential_damping",
-                     "tangential_stiffness_ratio", "cohesion_modulus", "lc_fixed"):
+                     "tangential_stiffness_ratio", "cohesion_modulus", "lc_fixed",
+                     "bond_strength"):
             nonneg(name)
         nonneg("lc_factor", low_open=True)
         nonneg("max_overlap_fraction", low_open=True)
@@ -211,14 +216,14 @@ class Simulation:
         self._shapes = Shapes.of(w.geometry, make_batch_scratch(w.geometry, n_chunks))
         self._loads = BodyLoads.zeros(n)
         self._planes = PlaneContactTerm(n, d.size, w.plane_normal.shape[0], plane_friction, law)
+        self._sleep = Sleep(n, self.params.sleep_speed, self.params.sleep_steps)
         self._terms = build_force_terms(kernels, self.params, w, self._gravity, law,
-                                        self._planes)
+                                        self._planes, self._sleep)
         self._structures = StructureLoads(w.struct_position.shape[0], bodies.kinematic.size)
         skin = (self.params.verlet_skin if self.params.verlet_skin is not None
                 else 0.1 * float(np.median(w.lc_radius[d])))
         self._broad = BroadPhase(n, skin, self.params.broadphase,
                                  "pair_contact_kernel.structure" in kernels)
-        self._sleep = Sleep(n, self.params.sleep_speed, self.params.sleep_steps)
         self._active = ActiveSets.all_awake(bodies)
         self._pairs = None
         self._set_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
@@ -459,7 +464,7 @@ class Simulation:
             t0 = self._compute_forces(t0, dt)
             if sleeping_on:
                 if self._sleep.decide(w, self._bodies.dynamic, self._body_arrays(), loads,
-                                      self._pairs, self.dt):
+                                      self._pairs, self.dt, self.bonds):
                     self._update_awake_lists()
                 t0 = self._tick("sleep", t0)
             kick_kernel(self._active.awake, w.quaternion, w.velocity, w.omega_body,
@@ -693,6 +698,94 @@ class Simulation:
         total = sum(self.timers.values())
         return {k: (v / total if total > 0 else 0.0) for k, v in self.timers.items()}
 
+    # ------------------------------------------------------------------ freeze bonds
+    def _bond_term(self):
+        term = next((t for t in self._terms if isinstance(t, BondTerm)), None)
+        if term is None:
+            raise ValueError("freeze bonds: the effect 'freeze_bonds' is not listed")
+        return term
+
+    @property
+    def bonds(self) -> BondArrays | None:
+        """The freeze bonds (:class:`dem_core.engine.bonds.BondArrays`; None without the
+        ``freeze_bonds`` effect)."""
+        term = next((t for t in self._terms if isinstance(t, BondTerm)), None)
+        return None if term is None else term.bonds
+
+    @property
+    def bond_counts(self) -> tuple[int, int]:
+        """(intact, broken so far) freeze bonds; (0, 0) without the effect."""
+        term = next((t for t in self._terms if isinstance(t, BondTerm)), None)
+        return (0, 0) if term is None else (term.intact_count, term.broken)
+
+    def form_bonds(self) -> int:
+        """Freeze a bond (:mod:`dem_core.engine.bonds`) at the contact point of every touching
+        pair of two dynamic rubble pieces now, with that contact's area; replaces any bonds
+        held. Returns the number formed. The forces of the current state stay valid (a new
+        bond pulls nothing)."""
+        term = self._bond_term()
+        if not self._forces_valid:
+            self._compute_forces(_time.perf_counter(), 0.0)
+            self._guard()
+        w, p = self.world, self._pairs
+        keep = (w.is_rubble[p.a] & w.is_rubble[p.b] & ~w.kinematic[p.a] & ~w.kinematic[p.b]
+                & (p.arrays.volume > 0.0))
+        pa, pb = p.a[keep], p.b[keep]
+        volume, area = np.zeros(pa.size), np.zeros(pa.size)
+        centroid, normal = np.zeros((pa.size, 3)), np.zeros((pa.size, 3))
+        overlap_batch_kernel(pa, pb, self._shapes.polyhedra, self._shapes.scratch,
+                             (volume, centroid, normal, area))
+        ok = (volume > 0.0) & (area > 0.0)
+        identity = np.tile([1.0, 0.0, 0.0, 0.0], (int(np.count_nonzero(ok)), 1))
+        term.bonds = bonds_from_points(pa[ok], pb[ok], centroid[ok], centroid[ok], identity,
+                                       area[ok], w.position, w.quaternion)
+        term.broken = 0
+        return int(np.count_nonzero(ok))
+
+    def set_bonds(self, body_a, body_b, point_a, point_b, area, rotation=None):
+        """Hold these intact bonds (a ridge file's): bodies (K,), their anchors' world points
+        (K, 3) m on each body at the current state, areas (K,) m^2, b's rotation relative to a
+        since each formed (K, 4) world frame (None: none). ValueError when a bond
+        names a body out of range, not a dynamic rubble piece, or twice the same body, or
+        when an area is not > 0."""
+        term = self._bond_term()
+        w = self.world
+        body_a, body_b = np.asarray(body_a, np.int64), np.asarray(body_b, np.int64)
+        area = np.asarray(area, dtype=float)
+        n = w.n_bodies
+        if body_a.shape != body_b.shape or body_a.shape != area.shape or body_a.ndim != 1:
+            raise ValueError("bonds: body_a, body_b and area must have one shape (K,)")
+        for name, body in (("body_a", body_a), ("body_b", body_b)):
+            if body.size and (body.min() < 0 or body.max() >= n):
+                raise ValueError(f"bonds: {name} must index the world's {n} bodies")
+            if body.size and not np.all(w.is_rubble[body] & ~w.kinematic[body]):
+                raise ValueError(f"bonds: {name} must name dynamic rubble pieces")
+        if np.any(body_a == body_b):
+            raise ValueError("bonds: a bond joins two different bodies")
+        if not np.all(np.isfinite(area) & (area > 0.0)):
+            raise ValueError("bonds: every area must be finite and > 0 m^2")
+        if rotation is None:
+            rotation = np.tile([1.0, 0.0, 0.0, 0.0], (body_a.size, 1))
+        rotation = np.asarray(rotation, dtype=float)
+        if rotation.shape != (body_a.size, 4) or not np.allclose(
+                np.linalg.norm(rotation, axis=1), 1.0, rtol=0, atol=1e-9):
+            raise ValueError("bonds: rotation must hold one unit quaternion (w, x, y, z) per bond")
+        term.bonds = bonds_from_points(body_a, body_b, point_a, point_b, rotation, area,
+                                       w.position, w.quaternion)
+        term.broken = 0
+        self._forces_valid = False
+
+    def bond_points(self):
+        """The intact bonds as :meth:`set_bonds` takes them back: (body_a, body_b, point_a,
+        point_b, area, rotation), the anchors (K, 3) m and relative rotations (K, 4) in the
+        world now."""
+        b = self._bond_term().bonds
+        keep = b.intact
+        point_a, point_b, rotation = bond_world_state(b, self.world.position,
+                                                      self.world.quaternion)
+        return (b.body_a[keep], b.body_b[keep], point_a[keep], point_b[keep], b.area[keep],
+                rotation[keep])
+
     def save_state(self) -> dict:
         """Everything needed to continue the run bit-for-bit: world state arrays, time, contact
         history (pair keys and tangential springs, plane springs). Plain arrays (np.savez)."""
@@ -708,6 +801,10 @@ class Simulation:
                      forces_valid=np.bool_(self._forces_valid))
         if self.params.contact_reuse > 0.0:
             state.update(reuse_geometry=p.reuse_geometry.copy())
+        bonds = self.bonds
+        if bonds is not None:
+            state.update({f"bond_{k}": np.array(v, copy=True) for k, v in bonds._asdict().items()},
+                         bonds_broken=np.int64(self.bond_counts[1]))
         if sleep.on:
             state.update(sleep.saved(), pair_force=pa.force.copy(),
                          pair_torque_a=pa.torque_a.copy(), pair_torque_b=pa.torque_b.copy(), pair_volume=pa.volume.copy(),
@@ -730,6 +827,11 @@ class Simulation:
         broad.ref_quaternion[...] = state["ref_quaternion"]
         if self.params.contact_reuse > 0.0 and "reuse_geometry" in state:
             p.reuse_geometry[...] = state["reuse_geometry"]
+        if self.bonds is not None and "bond_body_a" in state:
+            term = self._bond_term()
+            term.bonds = BondArrays(*(np.array(state[f"bond_{k}"], copy=True)
+                                      for k in BondArrays._fields))
+            term.broken = int(state["bonds_broken"])
         broad.rebuild_count = max(broad.rebuild_count, 1)
         # the saved forces belong to the saved state: reuse them, so the tangential springs are
         # not advanced twice and the continuation is bit-for-bit

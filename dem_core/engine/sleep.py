@@ -7,8 +7,8 @@ reaches the sleep speed v_s:
     |v| < v_s,   |omega| r < v_s,   |F| / m * T < v_s,   |tau| / J_min * r * T < v_s,
 
 with r its bounding radius and T = sleep_steps * dt the window. A body that has been quiet for
-``sleep_steps`` consecutive steps, and whose every touching contact is with a quiet dynamic body
-(no structure), falls asleep: its velocity is set to zero, it is no longer integrated, its body
+``sleep_steps`` consecutive steps, and whose every touching contact and intact freeze bond is
+with a quiet dynamic body (no structure), falls asleep: its velocity is set to zero, it is no longer integrated, its body
 loads (gravity, buoyancy, drag, static planes) are frozen at their last values, and contacts
 between two sleeping bodies are not narrow-phased (their last forces are kept and still summed,
 so a sleeping body's net load stays known at no cost). Contacts with an awake body are evaluated
@@ -70,12 +70,14 @@ def _is_quiet(i, velocity, omega_body, force, torque, inverse_mass, inertia, bou
 
 @nb.njit(cache=True)
 def sleep_step_kernel(bodies, state, inertia, bounding_radius, net_load, body_load, contacts,
-                      kinematic, criterion, sleep):
+                      links, kinematic, criterion, sleep):
     """One step's sleep and wake decisions for the dynamic ``bodies``, applied; returns how
     many bodies changed state. state: :class:`~dem_core.engine.forces.BodyArrays` (velocity and
     omega_body read and written, inverse_mass read); net_load (force, torque) (B, 3) the
     step's net loads; body_load (ext_force, ext_torque) (B, 3) the body loads; contacts
-    (pair_a, pair_b, pair_volume) the pair list; kinematic (B,) bool; criterion
+    (pair_a, pair_b, pair_volume) the pair list; links (body_a, body_b, intact) the freeze
+    bonds (dem_core.engine.bonds), which count as touching while intact, touching or not;
+    kinematic (B,) bool; criterion
     (:class:`SleepCriterion`); sleep (:class:`SleepState`, updated).
 
     A body is *calm* when it is quiet and every touching contact (pair_volume > 0) is with a
@@ -112,6 +114,13 @@ def sleep_step_kernel(bodies, state, inertia, bounding_radius, net_load, body_lo
             blocked[a] = True
         if kinematic[a] or not quiet[a]:
             blocked[b] = True
+    link_a, link_b, intact = links
+    for k in range(link_a.shape[0]):
+        if intact[k]:
+            if not quiet[link_b[k]]:
+                blocked[link_a[k]] = True
+            if not quiet[link_a[k]]:
+                blocked[link_b[k]] = True
     changed = 0
     for k in range(bodies.shape[0]):
         i = bodies[k]
@@ -149,6 +158,9 @@ def awake_lists(dynamic: np.ndarray, sleeping: np.ndarray, pair_a: np.ndarray,
     return awake, slots, active
 
 
+_NO_LINKS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.bool_))
+
+
 class Sleep:
     """The engine's sleep unit: the sleep state of the B bodies (:attr:`state`, a
     :class:`SleepState`) and, with sleep speed v_s > 0 (m/s, ``on``), the per-step decision
@@ -167,9 +179,10 @@ class Sleep:
     def on(self) -> bool:
         return self.speed > 0.0
 
-    def decide(self, world, dynamic, body_arrays, loads, pairs, dt: float) -> bool:
+    def decide(self, world, dynamic, body_arrays, loads, pairs, dt: float, bonds=None) -> bool:
         """The step's sleep and wake decisions at its forces (before the closing kick);
-        ``loads`` (dem_core.engine.engine_state.BodyLoads), ``pairs`` (PairList). A moving plane
+        ``loads`` (dem_core.engine.engine_state.BodyLoads), ``pairs`` (PairList), ``bonds`` the
+        freeze bonds (:class:`dem_core.engine.bonds.BondArrays` or None). A moving plane
         wakes everything. Returns whether a body changed state (the awake lists are stale)."""
         if any_plane_moving(world.plane_active, world.plane_velocity):
             woke = self.wake_all()
@@ -178,7 +191,9 @@ class Sleep:
         return bool(sleep_step_kernel(
             dynamic, body_arrays, world.inertia, world.geometry.bounding_radius,
             (loads.force, loads.torque), (loads.ext_force, loads.ext_torque),
-            (pairs.a, pairs.b, pairs.arrays.volume), world.kinematic,
+            (pairs.a, pairs.b, pairs.arrays.volume),
+            _NO_LINKS if bonds is None else (bonds.body_a, bonds.body_b, bonds.intact),
+            world.kinematic,
             SleepCriterion(self.speed, self.steps * dt, int(self.steps)), self.state))
 
     def wake_all(self) -> bool:

@@ -31,7 +31,7 @@ import numpy as np
 
 from dem_core.io.atomic import atomic_path
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "OPTIONAL_ARRAYS", "REQUIRED_ARRAYS", "RidgeData",
+__all__ = ["BOND_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION", "OPTIONAL_ARRAYS", "REQUIRED_ARRAYS", "RidgeData",
            "RidgeFileError", "load_ridge", "save_ridge", "RidgeMismatchError",
            "check_ridge_for_scene", "RIDGE_DEFINING_FIELDS"]
 
@@ -59,7 +59,16 @@ OPTIONAL_ARRAYS: dict[str, tuple[str, tuple, str]] = {
     "angular_acceleration": ("f", ("N", 3), "angular acceleration, rad/s^2"),
     "n_edges": ("i", ("N",), "polygon edge count of each rubble piece"),
     "aabb": ("f", ("N", 3), "body-frame AABB size (x width, y length, z thickness), m"),
+    "bond_body": ("i", ("K", 2), "the two rubble pieces of each intact freeze bond"),
+    "bond_point": ("f", ("K", 2, 3), "each freeze bond's anchor on its first and its second "
+                   "piece, world frame, m"),
+    "bond_area": ("f", ("K",), "each freeze bond's area (its contact's A0 when it formed), m^2"),
+    "bond_rotation": ("f", ("K", 4), "each freeze bond's second piece's rotation relative to "
+                      "its first since the bond formed (w, x, y, z), unit, world frame"),
 }
+#: the freeze bonds' arrays (dem_core.engine.bonds): all or none
+BOND_ARRAYS = ("bond_body", "bond_point", "bond_area", "bond_rotation")
+_MAX_BONDS_PER_PIECE = 64   # a convex piece touches far fewer pieces than this
 _HEADER = ("format", "format_version", "metadata", "checksum")
 _POSITIVE = ("mass", "density", "young_modulus")
 
@@ -130,7 +139,13 @@ def _validate_arrays(arrays: Mapping[str, np.ndarray], where: str) -> None:
         raise RidgeFileError(f"{where}: array 'mass' must have shape (N,), got {mass.shape}")
     sizes = {"N": mass.shape[0], "N1": mass.shape[0] + 1,
              "NV": arrays["vertices"].shape[0] if arrays["vertices"].ndim == 2 else -1,
-             "NT": arrays["triangles"].shape[0] if arrays["triangles"].ndim == 2 else -1}
+             "NT": arrays["triangles"].shape[0] if arrays["triangles"].ndim == 2 else -1,
+             "K": arrays["bond_area"].shape[0] if "bond_area" in arrays
+             and arrays["bond_area"].ndim == 1 else -1}
+    present = [n for n in BOND_ARRAYS if n in arrays]
+    if present and len(present) != len(BOND_ARRAYS):
+        raise RidgeFileError(f"{where}: the freeze bonds need all of {', '.join(BOND_ARRAYS)}; "
+                             f"found only {', '.join(present)}")
     for name, arr in arrays.items():
         kind, shape_sym, _ = known[name]
         expected_dtype = np.dtype(np.float64 if kind == "f" else np.int64)
@@ -154,6 +169,18 @@ def _validate_arrays(arrays: Mapping[str, np.ndarray], where: str) -> None:
         worst = int(np.argmax(np.abs(norms - 1.0)))
         raise RidgeFileError(f"{where}: array 'quaternion' must hold unit quaternions; body "
                              f"{worst} has norm {norms[worst]:.12g}")
+    if present:
+        body, area = arrays["bond_body"], arrays["bond_area"]
+        if body.size and (body.min() < 0 or body.max() >= mass.shape[0]):
+            raise RidgeFileError(f"{where}: array 'bond_body' must index the {mass.shape[0]} "
+                                 "bodies")
+        if np.any(body[:, 0] == body[:, 1]):
+            raise RidgeFileError(f"{where}: array 'bond_body': a bond joins two different "
+                                 "bodies")
+        if np.any(area <= 0):
+            raise RidgeFileError(f"{where}: array 'bond_area' must be > 0 for every bond")
+        if np.any(np.abs(np.linalg.norm(arrays["bond_rotation"], axis=1) - 1.0) > 1e-9):
+            raise RidgeFileError(f"{where}: array 'bond_rotation' must hold unit quaternions")
     for off_name, data_name in (("vert_offset", "vertices"), ("tri_offset", "triangles")):
         off = arrays[off_name]
         total = arrays[data_name].shape[0]
@@ -286,6 +313,12 @@ def _check_directory(directory: dict, where: str) -> None:
     nv, nt = directory["vertices"][1], directory["triangles"][1]
     sizes = {"N": n[0], "N1": n[0] + 1, "NV": nv[0] if len(nv) == 2 else -1,
              "NT": nt[0] if len(nt) == 2 else -1}
+    if "bond_area" in directory:
+        k = directory["bond_area"][1]
+        sizes["K"] = k[0] if len(k) == 1 else -1
+        if sizes["K"] > _MAX_BONDS_PER_PIECE * n[0]:
+            raise RidgeFileError(f"{where}: array 'bond_area' holds {sizes['K']:,} bonds, more "
+                                 f"than {_MAX_BONDS_PER_PIECE} per piece")
     for name, (kind, shape_sym, _) in known.items():
         if name not in directory:
             continue

@@ -176,6 +176,11 @@ def ridge_arrays(world: World, sim, rubble=None) -> dict:
         young_modulus=world.young.copy())
     if sim is not None and sim.step_count > 0:   # forces of the last step's state
         arrays["acceleration"] = sim.force[idx] / mass[:, None]
+    if sim is not None and sim.bonds is not None:   # the intact freeze bonds
+        body_a, body_b, point_a, point_b, area, rotation = sim.bond_points()
+        arrays.update(bond_body=np.stack([body_a, body_b], axis=1),
+                      bond_point=np.stack([point_a, point_b], axis=1), bond_area=area,
+                      bond_rotation=rotation)
     if rubble is not None:
         arrays["n_edges"] = np.asarray(rubble.n_edges, dtype=np.int64)
         arrays["aabb"] = np.asarray(rubble.aabb, dtype=float)

@@ -54,6 +54,15 @@ pieces 0.513, random orientations 0.502, layers staggered in y 0.507, buoyancy r
 triangle at 55 % void is not an equilibrium of this rubble, and what gives is the keel's
 lower half.
 
+Freeze bonds (scene effect ``freeze_bonds``; :mod:`dem_core.engine.bonds`): as the walls go
+off, a bond freezes at every contact between two rubble pieces (the source, §4.2.2: the
+bonds form "when the ice blocks come to rest after the ridge formation"), and the free
+settling runs with them. They hold the shape the walls gave (Table 10 slice, seeds 1-3, at
+5 kPa: keel depth -3.0..+1.4 %, porosity in the envelope -1.3..+0.1 %, 8-10 % of the bonds
+broken while settling; without bonds depth -4.4..-6.8 % and porosity -3.8..-4.8 %); the
+intact bonds go into the ridge file and hold the keel in the structure runs whose scenes list
+the effect.
+
 The loop is an init_fn / apply_fn pair around a state dataclass (as jax-md's simulate.py):
 :func:`creation_init` gives the fixed :class:`Creation` (scene, rubble, engine, figures) and
 the initial :class:`CreationState`; :func:`creation_step` runs one check interval (engine
@@ -536,6 +545,10 @@ def _free(creation: Creation, state: CreationState) -> None:
     """Switch the creation's own walls off (the auxiliary planes or the mould's side walls and
     the keel floor): from here on the world is the one a structure run starts in."""
     sim = creation.sim
+    if sim.bonds is not None:
+        formed = sim.form_bonds()
+        if creation.log:
+            creation.log(f"t = {sim.time:.3f} s: {formed} freeze bonds formed")
     for plane in (creation.left, creation.right, creation.floor):
         sim.set_plane(plane, velocity=(0.0, 0.0, 0.0), active=False)
     state.phase, state.t_free, state.t_rest_since = "free", sim.time, None
@@ -830,6 +843,9 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
         free_settle_time=None if state.t_free is None else sim.time - state.t_free,
         at_rest=_at_rest(state, sim.time, sim.dt),
         rest_speed=creation.rest_speed, final_p95_speed=state.rest_p95_speed,
+        freeze_bonds_formed=sum(sim.bond_counts) if sim.bonds is not None else None,
+        freeze_bonds_intact=sim.bond_counts[0] if sim.bonds is not None else None,
+        freeze_bond_strength=r.freeze_bond_strength if sim.bonds is not None else None,
         plane_stall_count=state.stall_count, reversal_cause=state.reversal_cause,
         plane_force_limit=creation.force_limit, max_plane_reaction=state.max_reaction,
         max_compaction_overlap_fraction=state.max_total_overlap,

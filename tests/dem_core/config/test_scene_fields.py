@@ -43,12 +43,13 @@ def test_scene_fields_come_from_the_section_declarations():
         names = {f.name for f in dataclasses.fields(cls)} - {"propeller"}
         assert names == {s.name for s in cls.FIELDS}, cls.__name__
     # the reference lists ridge.sleep_speed and contact_reuse after frac; the dataclass keeps
-    # them last, in the order they came (fingerprints of existing checkpoints)
+    # them after the fields of the start, in the order they came (fingerprints of existing
+    # checkpoints), and freeze_bond_strength after them
     ridge = [s.name for s in scene.RidgeParams.FIELDS]
     assert ridge.index("sleep_speed") == ridge.index("frac") + 1
     assert ridge.index("contact_reuse") == ridge.index("frac") + 2
-    assert [f.name for f in dataclasses.fields(scene.RidgeParams)[-2:]] == ["sleep_speed",
-                                                                           "contact_reuse"]
+    assert [f.name for f in dataclasses.fields(scene.RidgeParams)[-3:]] == [
+        "sleep_speed", "contact_reuse", "freeze_bond_strength"]
 
 
 def test_a_key_added_later_enters_fingerprints_only_off_its_default():

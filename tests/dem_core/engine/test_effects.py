@@ -36,9 +36,12 @@ def test_every_consumer_reads_the_one_registry():
     assert SHIP_EFFECTS == frozenset(SHIP_COMPONENT_EFFECTS)
     # the ship layer's components are keyed by registry effects that apply to ship scenes
     assert all("ship" in EFFECTS[e].kinds for e in EFFECT_COMPONENTS)
+    from dem_core.engine import bonds
     for name, effect in EFFECTS.items():   # kernels the registry names exist in the engine
         for kernel in effect.dem:
-            if not kernel.startswith("contact_law."):
+            if kernel.startswith("bonds."):
+                assert hasattr(bonds, kernel.split(".")[1]), (name, kernel)
+            elif not kernel.startswith("contact_law."):
                 assert hasattr(fk, kernel.split(".")[0]), (name, kernel)
 
 
