@@ -26,8 +26,9 @@ def add_parser(subparsers) -> None:
             "ridge was built for (the scene settings in its metadata; for a file without them "
             "the shipped scenes/<name>.toml), or --scene, which is refused when its ridge "
             "differs from the file's unless --force. Works on any ridge file, also one built "
-            "before this measurement existed; a last line says whether the pack was at rest "
-            "when the file was written. Writes only --plot (atomically)."),
+            "before this measurement existed; two last lines say whether the pack was at rest "
+            "when the file was written and how many freeze bonds the file holds (and whether "
+            "the scene simulates them). Writes only --plot (atomically)."),
     )
     parser.add_argument("ridge", type=Path, metavar="RIDGE.npz", help="ridge file")
     parser.add_argument("--scene", type=Path, default=None, metavar="SCENE.toml",

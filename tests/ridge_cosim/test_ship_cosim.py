@@ -89,12 +89,16 @@ def test_error_controlled_step_meets_its_tolerance_with_fewer_steps(scene, ship_
     steps = np.diff(run["time"])
     assert steps.max() > 4 * steps.min()
     # a fixed step as accurate as this run needs more steps than it took, rejected ones
-    # included: the fixed runs are first order (tested above), error = C / steps, so the
-    # fixed run as accurate takes C / error steps (C from the fixed runs, a spread of 8 %)
+    # included: the fixed runs' errors lie on one power law, error = C steps^-p (p about 1,
+    # tested above; least squares in log-log), so the fixed run as accurate takes
+    # (C / error)^(1/p) steps. A first-order C from each run alone spread by 20 % on the
+    # shipped bonded ridge (orders 1.17, 1.10).
     attempts = run.info["accepted_steps"] + run.info["rejected_steps"]
-    constants = [e * n for e, n in gauss_seidel.values()]
-    assert max(constants) < 1.2 * min(constants)
-    fixed_steps_needed = min(constants) / error
+    log_n = np.log([n for _, n in gauss_seidel.values()])
+    log_e = np.log([e for e, _ in gauss_seidel.values()])
+    slope, intercept = np.polyfit(log_n, log_e, 1)
+    assert np.max(np.abs(log_e - (intercept + slope * log_n))) < math.log(1.05)
+    fixed_steps_needed = math.exp((intercept - math.log(error)) / -slope)
     print(f"error-controlled: RMS {error:.3g} m/s in {run.info['accepted_steps']} steps "
           f"(+{run.info['rejected_steps']} rejected); a fixed step as accurate: "
           f"{fixed_steps_needed:.0f} steps; fixed steps: {gauss_seidel}")

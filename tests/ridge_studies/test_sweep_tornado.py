@@ -133,8 +133,8 @@ def test_shipped_assumption_sweeps_resolve():
     for p in ("ship.stem_angle_deg", "ship.entrance_angle_deg", "ship.propeller.diameter",
               "ship.propeller.pitch_ratio", "ship.propeller.wake_fraction",
               "ship.propeller.thrust_deduction", "ship.propeller.self_propulsion_speed",
-              "ridge.center_x", "ridge.level_ice_thickness", "ship.surge_added_mass_fraction",
-              "ship.friction_coefficient"):
+              "ridge.center_x", "ridge.level_ice_thickness", "ridge.freeze_bond_strength",
+              "ship.surge_added_mass_fraction", "ship.friction_coefficient"):
         assert p in full.varied, p
         values = full.parameters[p]
         assert min(values) < full.base_values[p] < max(values), p

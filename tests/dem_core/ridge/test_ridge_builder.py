@@ -352,27 +352,44 @@ def steep_box_mould_build():
     return build_ridge(_steep_box("mould"), seed=1)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 29, open: at rest (the free settling) the planes' keel is 10.3 % shallow; it was "
-    "within 5 % while the reversed planes still held it"))
-def test_steep_keel_reaches_its_depth_and_porosity_with_the_planes():
+@pytest.fixture(scope="module")
+def steep_box_planes_build():
+    return build_ridge(_steep_box("planes"), seed=1)
+
+
+@pytest.mark.parametrize("method", ["mould", "planes"])
+def test_steep_keel_reaches_its_depth_at_rest(method, steep_box_mould_build,
+                                              steep_box_planes_build):
     """A triangular keel whose side slope exceeds the friction coefficient (s = 1.8 > mu = 1,
-    scenes/acceptance/steep_box.toml; Table 10 has s = 2.17), built by the source's planes
-    (method "planes"): measured from the pieces' vertices (dem_core.ridge.measure), the keel
-    depth and the porosity inside the built envelope and inside the target are within 5 % and
-    the keel is centred within 2 cm. With the former rule (auxiliary planes at the scene's mu,
-    capped by the body's; planes started at the rubble's extremes; reversal at plane_speed) the
-    same seed built a keel of porosity 0.590 in its envelope (+7.3 %) and 0.609 in the target
-    (+10.7 %). Its widths stay outside 5 % (ice underside -10 %, 3/4 depth +8 %, RMS shape
-    7 %)."""
+    scenes/acceptance/steep_box.toml; Table 10 has s = 2.17), by either method, at rest with
+    its freeze bonds (5 kPa): measured from the pieces' vertices (dem_core.ridge.measure), the
+    keel depth is within 5 % and the keel centred within 2 cm (seed 1: mould +3.0 %, planes
+    -2.8 %). Without bonds the free settling took the tip: -7.4 / -10.3 %. With the former
+    rule of the planes (auxiliary planes at the scene's mu, capped by the body's; planes
+    started at the rubble's extremes; reversal at plane_speed) the same seed's planes built a
+    keel of porosity 0.590 in its envelope (+7.3 %)."""
     from dem_core.ridge.measure import measure_ridge
-    scene = _steep_box("planes")
-    build = build_ridge(scene, seed=1)
-    assert build.stats["reversal_cause"] == "width"
-    report = measure_ridge(build.arrays, scene).report
-    for key in ("keel_depth", "porosity_envelope", "porosity_target"):
-        assert abs(report[key]["error_pct"]) <= 5.0, (key, report[key])
+    build = steep_box_mould_build if method == "mould" else steep_box_planes_build
+    assert build.stats["at_rest"] and build.stats["freeze_bonds_intact"] > 0
+    report = measure_ridge(build.arrays, _steep_box(method)).report
+    assert abs(report["keel_depth"]["error_pct"]) <= 5.0, report["keel_depth"]
     assert abs(report["centre_offset_centroid"]["achieved"]) <= 0.02
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 29, open: with freeze bonds (5 kPa) the planes' keel keeps its depth at rest (-2.8 %; "
+    "-10.3 % without), but its porosity is +7.9 % in the envelope and +9.2 % in the target: "
+    "the bonds freeze the planes' loose lower keel as it is"))
+def test_steep_keel_reaches_its_porosity_with_the_planes(steep_box_planes_build):
+    """The steep box by the source's planes (method "planes"): the porosity inside the built
+    envelope and inside the target within 5 % at rest (the planes reverse on the width).
+    Its widths stay outside 5 % (1/2 depth +8.8 %, 3/4 depth +24 %)."""
+    from dem_core.ridge.measure import measure_ridge
+    build = steep_box_planes_build
+    assert build.stats["reversal_cause"] == "width"
+    report = measure_ridge(build.arrays, _steep_box("planes")).report
+    for key in ("porosity_envelope", "porosity_target"):
+        assert abs(report[key]["error_pct"]) <= 5.0, (key, report[key])
 
 
 @pytest.fixture(scope="module")
@@ -391,13 +408,14 @@ def table10_slice(tmp_path_factory):
 
 
 def test_mould_slice_ends_at_rest_and_holds_without_the_creation_walls(table10_slice):
-    """The creation ends with its walls off and the pack at rest (dem_core.ridge.creation,
-    "Free settling"), so the file is what a structure meets: run 1 s more in the structure
-    run's own world (level ice, end walls; benchmarks/ridge_relax.py), measured from the
-    vertices each time, the porosity in the envelope moves by at most 1.5 points, the keel
-    depth by 2 and the RMS shape error by 1 (at rest: 0.7, 0.7 and 0.3). The file of the
-    creation that ended with the walls still holding it moved 3.8, 1.6 and 2.2 points in that
-    second (and 5.1 / 10 points in porosity / 1/2-depth width in 2 s)."""
+    """The creation ends with its walls off and the pack at rest, held by its freeze bonds
+    (dem_core.ridge.creation, "Free settling"), so the file is what a structure meets: run 1 s
+    more in the structure run's own world (level ice, end walls, the file's bonds;
+    benchmarks/ridge_relax.py), measured from the vertices each time, the porosity in the
+    envelope and the keel depth move by at most 0.3 points and the RMS shape error by 0.2
+    (with bonds: 0.0, 0.1 and 0.0). The loose pack at rest, without bonds, moved 0.7, 0.7 and
+    0.3 points in that second; the file of the creation that ended with the walls still
+    holding it 3.8, 1.6 and 2.2 (and 5.1 / 10 points in porosity / 1/2-depth width in 2 s)."""
     from ridge_relax import relax
     scene, build, path = table10_slice
     assert build.stats["terminated_by"] == "reversal" and build.stats["at_rest"]
@@ -407,16 +425,18 @@ def test_mould_slice_ends_at_rest_and_holds_without_the_creation_walls(table10_s
     rows = relax(path, ridge_scenes.scene_path("ship_ridge.toml"), 1.0, 1.0,
                  scene.ridge.length)
     (_, start), (_, later) = rows[0], rows[-1]
-    for key, points in (("porosity_envelope", 1.5), ("keel_depth", 2.0)):
+    assert build.stats["freeze_bonds_intact"] > 0
+    for key, points in (("porosity_envelope", 0.3), ("keel_depth", 0.3)):
         assert abs(later[key]["error_pct"] - start[key]["error_pct"]) <= points, (
             key, start[key], later[key])
     assert abs(later["rms_shape_error"]["achieved"]
-               - start["rms_shape_error"]["achieved"]) <= 1.0
+               - start["rms_shape_error"]["achieved"]) <= 0.2
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 29, open: at rest this rubble settles to porosity 0.50-0.52 against Table 10's "
-    "0.55, and the keel's lower half gives (seed 2: 1/2-depth width -10 %, RMS shape 5.3 %)"))
+    "issue 29, open: with freeze bonds (5 kPa) seed 2 meets every figure at rest but the "
+    "3/4-depth width, +8.2 % (+4.0 % as the bonds formed: the bonded flanks sag a few mm; "
+    "without bonds the 1/2-depth width was -10 %)"))
 def test_mould_reaches_the_table10_slice_profile(table10_slice):
     """The issue's acceptance on the slice, at rest: measured from the vertices, the keel depth,
     the widths under the ice (the top layer's middle) and at 1/4, 1/2 and 3/4 depth, both
@@ -435,8 +455,9 @@ def test_mould_reaches_the_table10_slice_profile(table10_slice):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 29, open: at rest (the free settling) the mould's keel is 7.4 % shallow; it was "
-    "within 1 % while the withdrawn walls still held it"))
+    "issue 29, open: with freeze bonds (5 kPa) the mould's keel keeps its depth at rest "
+    "(+3.0 %; -7.4 % without), but its 1/4- and 1/2-depth widths are +5.8 / +6.9 % and its "
+    "porosity +6.2 %: this seed's mould was +5.3 % wide at 1/2 depth as the bonds formed"))
 def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_porosity(
         steep_box_mould_build):
     """The steep box (51 pieces, s = 1.8 > mu) by the mould: keel depth, both porosities and the

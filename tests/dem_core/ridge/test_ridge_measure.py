@@ -384,9 +384,17 @@ def test_inspect_a_shipped_ridge_prints_the_report_and_plots(ridge_file, tmp_pat
     if "planes" in ridge_file:
         assert "RMS shape error" in out.split("WARNING:")[1]
         assert "NOTE: written before creations ended at rest" in out
+        assert "freeze bonds: none in the file" in out
     else:
-        assert ("when written: settled freely for 5.71 s with the creation's walls off: at "
-                "rest, P95 speed") in out
+        from dem_core.io.ridgefile import load_ridge
+        ridge = load_ridge(ridge_file)
+        settled = ridge.metadata["creation"]["free_settle_time"]
+        assert (f"when written: settled freely for {settled:.2f} s with the creation's walls "
+                "off: at rest, P95 speed") in out
+        n_bonds = ridge.arrays["bond_area"].shape[0]
+        assert n_bonds > ridge.n_bodies / 2      # the creation's bonds, intact ones only
+        assert (f"freeze bonds: {n_bonds} in the file ({2 * n_bonds / ridge.n_bodies:.2f} per "
+                "piece), simulated by scene 'ship_small' at strength 5000 Pa") in out
 
 
 def test_inspect_errors_are_one_line(tmp_path, capsys):
