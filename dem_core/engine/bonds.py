@@ -9,7 +9,7 @@ its walls, the keel's lower half floats up and out (docs/validation.md, "At rest
 ridge keeps its shape because its pieces are frozen together; so does a ridge built here when
 its creation forms these bonds while the pack still holds the profile.
 
-Model (a point bond in parallel with the contact, after Potyondy and Cundall's bonded-particle
+Model (a bond in parallel with the contact, after Potyondy and Cundall's bonded-particle
 model; every choice assumed):
 
 - A bond joins two rubble pieces a, b that touch when it forms, at their contact point c (the
@@ -28,7 +28,7 @@ model; every choice assumed):
   Table 10 slice, seed 2, with point bonds that never broke lost 6 % of its half-depth width;
   with this moment 0.4 %). A rotation spring as stiff as the time step allows (k_r = k i_red
   / m_red, 40 times this) drew the moments the patches cannot carry: 75 % of the bonds broke
-  at 5 kPa, against 6 % with this one.
+  at 5 kPa, against 8-10 % with this one.
 - It breaks, for good, when the stress of its spring force and moment on the patch exceeds
   the bond strength on a circular patch of area A: |k d| / A + |k_r θ| R / I > σ_b,
   R = sqrt(A / π), I = A² / (4 π) (σ_b =
