@@ -10,9 +10,9 @@ from dem_core.io.ridgefile import RidgeData
 from dem_core.config.scene import Scene
 from dem_core.engine.world import WorldBuilder
 
-__all__ = ["FreezeBondWarning", "TimeStepWarning", "add_static_planes", "attach_bonds", "cohesion_modulus", "dem_effects",
-           "ridge_simulation", "ridge_world_builder", "rubble_world_builder", "scene_simulation",
-           "simulation_parameters", "warn_sliver"]
+__all__ = ["FreezeBondWarning", "TimeStepWarning", "add_static_planes", "attach_bonds",
+           "cohesion_modulus", "dem_effects", "ridge_simulation", "ridge_world_builder",
+           "rubble_world_builder", "scene_simulation", "simulation_parameters", "warn_sliver"]
 
 
 def simulation_parameters(scene: Scene):

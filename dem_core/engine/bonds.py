@@ -252,9 +252,10 @@ class BondTerm:
 
     def apply(self, ev):
         if self.bonds.body_a.size:
+            law = self.law
             self.broken += bond_kernel(self.bonds, self.sleep.state.sleeping, ev.bodies,
-                                       ev.world.inertia, self.strength, self.law.gamma_n, self.law.lc_factor,
-                                       self.law.lc_fixed, ev.loads.ext_force,
+                                       ev.world.inertia, self.strength, law.gamma_n,
+                                       law.lc_factor, law.lc_fixed, ev.loads.ext_force,
                                        ev.loads.ext_torque)
 
     @property

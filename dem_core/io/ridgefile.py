@@ -31,8 +31,8 @@ import numpy as np
 
 from dem_core.io.atomic import atomic_path
 
-__all__ = ["BOND_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION", "OPTIONAL_ARRAYS", "REQUIRED_ARRAYS", "RidgeData",
-           "RidgeFileError", "load_ridge", "save_ridge", "RidgeMismatchError",
+__all__ = ["BOND_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION", "OPTIONAL_ARRAYS", "REQUIRED_ARRAYS",
+           "RidgeData", "RidgeFileError", "load_ridge", "save_ridge", "RidgeMismatchError",
            "check_ridge_for_scene", "RIDGE_DEFINING_FIELDS"]
 
 FORMAT_NAME = "ice-ridge-dem ridge"

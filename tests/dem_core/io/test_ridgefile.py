@@ -213,3 +213,37 @@ def test_any_suffix_is_kept(tmp_path):
 def test_required_array_list_is_complete():
     assert {"position", "quaternion", "velocity", "angular_velocity", "mass", "inertia",
             "vert_offset", "vertices", "tri_offset", "triangles"} <= set(REQUIRED_ARRAYS)
+
+
+def _bonded(arrays):
+    """Two freeze bonds (dem_core.engine.bonds) between bodies 0-1 and 2-3."""
+    arrays.update(bond_body=np.array([[0, 1], [2, 3]], dtype=np.int64),
+                  bond_point=np.zeros((2, 2, 3)), bond_area=np.array([1e-4, 2e-4]),
+                  bond_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)))
+    return arrays
+
+
+def test_bonds_round_trip(tmp_path):
+    arrays = _bonded(_bodies()[0])
+    loaded = load_ridge(save_ridge(tmp_path / "ridge.npz", arrays, META))
+    for name in ("bond_body", "bond_point", "bond_area", "bond_rotation"):
+        assert np.array_equal(loaded.arrays[name], arrays[name]), name
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda a: a["bond_body"].__setitem__((1, 1), 6), "'bond_body' must index the 6 bodies"),
+    (lambda a: a["bond_body"].__setitem__((1, 1), 2), "two different bodies"),
+    (lambda a: a["bond_area"].__setitem__(0, 0.0), "'bond_area' must be > 0"),
+    (lambda a: a["bond_rotation"].__setitem__((0, 0), 0.5), "'bond_rotation' must hold unit"),
+    (lambda a: a["bond_point"].__setitem__((0, 0, 0), np.inf), "non-finite"),
+    (lambda a: a.pop("bond_rotation"), "need all of bond_body, bond_point, bond_area, "
+                                       "bond_rotation; found only"),
+    (lambda a: a.update(bond_area=np.ones(3)),
+     "'bond_body' has shape (2, 2), expected (K, 2) = (3, 2)"),
+])
+def test_bad_bonds_are_refused_and_nothing_is_written(tmp_path, change, message):
+    arrays = _bonded(_bodies()[0])
+    change(arrays)
+    with pytest.raises(RidgeFileError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        save_ridge(tmp_path / "ridge.npz", arrays, META)
+    assert list(tmp_path.iterdir()) == []
