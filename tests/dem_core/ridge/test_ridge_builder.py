@@ -255,7 +255,9 @@ def test_built_ridge_reaches_the_target_profile(builds, tiny_scene, seed):
 
 def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_scene):
     """creation.friction_floor: the eased friction never drops below floor x mu; with 1 (the
-    default) the rubble keeps the scene's mu all through the compaction."""
+    default) the rubble keeps the scene's mu all through the compaction, checked up to the
+    time the eased build reversed (it had eased by then; the two runs are the same until the
+    first easing)."""
     mu = tiny_scene.ridge.friction_coefficient
     floor = tiny_scene.creation.friction_floor
     eased = [b.stats["min_compaction_friction"] for b in builds.values()]
@@ -263,7 +265,9 @@ def test_friction_floor_bounds_the_easing_and_one_switches_it_off(builds, tiny_s
     assert load_scene(ridge_scenes.scene_path("punch_small.toml")).creation.friction_floor == 1.0
     no_easing = dataclasses.replace(
         tiny_scene, creation=dataclasses.replace(tiny_scene.creation, friction_floor=1.0))
-    st = build_ridge(no_easing, seed=SEEDS[0]).stats
+    eased_reversal = builds[SEEDS[0]].stats["reversal_time"]
+    st = build_ridge(no_easing, seed=SEEDS[0], max_time=eased_reversal).stats
+    assert st["simulated_time"] == pytest.approx(eased_reversal, abs=st["dt"])
     assert st["min_compaction_friction"] == mu
 
 
