@@ -212,7 +212,10 @@ def settling_text(stats) -> str | None:
             f"off: {rest}, P95 speed {1e3 * stats['final_p95_speed']:.3g} mm/s (rest below "
             f"{1e3 * stats['rest_speed']:.3g} mm/s)")
     if stats.get("freeze_bonds_formed") is not None:
-        text += (f"; {stats['freeze_bonds_formed']} freeze bonds formed as the walls went, "
+        t_bonds = stats.get("freeze_bonds_time")
+        when = ("as the walls went" if t_bonds is None or stats.get("method") != "mould"
+                else f"at t = {t_bonds:.2f} s, the pieces at full size in the mould")
+        text += (f"; {stats['freeze_bonds_formed']} freeze bonds formed {when}, "
                  f"{stats['freeze_bonds_intact']} intact at the end (strength "
                  f"{stats['freeze_bond_strength']:g} Pa)")
     return text

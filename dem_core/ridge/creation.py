@@ -30,6 +30,7 @@ M3. Phase "grow": _GROW_STAGES = 10 stages of _GROW_STAGE_TIME = 0.1 s each (sta
     full size; gravity and buoyancy are off, the scene's friction on, so the pack stays as
     evenly spread as it was placed and jams at the scene's friction. Grown with a tenth of
     the friction, the same slice compacted by 8 % of its depth as soon as the buoyancy came on.
+    With the effect ``freeze_bonds`` the bonds form here (below, "Freeze bonds").
 M4. Phase "settle": the scene's effects for _SETTLE_TIME = 0.1 s inside the walls.
 M5. Reversal (``reversal_cause`` "mould"): the side walls withdraw at reversal_speed, a quarter
     rubble thickness over reversal_duration (the floor stays). A full thickness let the flanks
@@ -54,14 +55,17 @@ pieces 0.513, random orientations 0.502, layers staggered in y 0.507, buoyancy r
 triangle at 55 % void is not an equilibrium of this rubble, and what gives is the keel's
 lower half.
 
-Freeze bonds (scene effect ``freeze_bonds``; :mod:`dem_core.engine.bonds`): as the walls go
-off, a bond freezes at every contact between two rubble pieces (the source, §4.2.2: the
-bonds form "when the ice blocks come to rest after the ridge formation"), and the free
-settling runs with them. They hold the shape the walls gave (Table 10 slice, seeds 1-3, at
-5 kPa: keel depth -3.0..+1.4 %, porosity in the envelope -1.3..+0.1 %, 8-10 % of the bonds
-broken while settling; without bonds depth -4.4..-6.8 % and porosity -3.8..-4.8 %); the
-intact bonds go into the ridge file and hold the keel in the structure runs whose scenes list
-the effect.
+Freeze bonds (scene effect ``freeze_bonds``; :mod:`dem_core.engine.bonds`): a bond freezes
+at every contact between two rubble pieces (the source, §4.2.2: the bonds form "when the ice
+blocks come to rest after the ridge formation"): method mould as the pieces reach full size in
+the mould (the end of M3: the pack at rest, jammed, no load on it yet), method planes as the
+walls go off. The rest of the creation runs with them; the intact bonds go into the ridge file
+and hold the keel in the structure runs whose scenes list the effect. Why in the mould, before
+the buoyancy: loose, the buoyant pack compacts upward inside the standing walls and empties
+the apex (Table 10 cross-section, 1.2 m, seed 2, walls held still for 2 s: 3/4-depth width
+-5.7 -> -30.8 %), and bonds formed after that freeze the emptied keel (the full 3.137 m ridge,
+seed 2, bonded as the walls went: 3/4-depth width -9.6 % at rest; bonded at full size:
++0.8 %, every figure within 5 %; the 1.2 m slice, seeds 1 / 2: -8.9 / -26.6 -> -5.4 / -7.0 %).
 
 The loop is an init_fn / apply_fn pair around a state dataclass (as jax-md's simulate.py):
 :func:`creation_init` gives the fixed :class:`Creation` (scene, rubble, engine, figures) and
@@ -343,6 +347,7 @@ class CreationState:
     t_free: float | None = _saved("optional")        # the walls and the floor switched off
     t_rest_since: float | None = _saved("optional")  # the pieces at rest since
     rest_p95_speed: float | None = _saved("optional")   # m/s, P95 speed at the last check
+    t_bonds: float | None = _saved("optional")       # the freeze bonds formed
     #: "reversal" once the run has ended, the reversal and the free settling done (not saved:
     #: a checkpoint is never written after that); None while running
     terminated_by: str | None = None
@@ -545,10 +550,8 @@ def _free(creation: Creation, state: CreationState) -> None:
     """Switch the creation's own walls off (the auxiliary planes or the mould's side walls and
     the keel floor): from here on the world is the one a structure run starts in."""
     sim = creation.sim
-    if sim.bonds is not None:
-        formed = sim.form_bonds()
-        if creation.log:
-            creation.log(f"t = {sim.time:.3f} s: {formed} freeze bonds formed")
+    if sim.bonds is not None and state.t_bonds is None:
+        _freeze(creation, state)
     for plane in (creation.left, creation.right, creation.floor):
         sim.set_plane(plane, velocity=(0.0, 0.0, 0.0), active=False)
     state.phase, state.t_free, state.t_rest_since = "free", sim.time, None
@@ -556,6 +559,15 @@ def _free(creation: Creation, state: CreationState) -> None:
         creation.log(f"t = {sim.time:.3f} s: the creation's walls off; settling freely until "
                      f"at rest (P95 speed < {1e3 * creation.rest_speed:.3g} mm/s, "
                      f"{_FREE_MAX_TIME:g} s at most)")
+
+
+def _freeze(creation: Creation, state: CreationState) -> None:
+    """Freeze a bond at every rubble-rubble contact now (module docstring, "Freeze bonds")."""
+    sim = creation.sim
+    formed = sim.form_bonds()
+    state.t_bonds = sim.time
+    if creation.log:
+        creation.log(f"t = {sim.time:.3f} s: {formed} freeze bonds formed")
 
 
 def _at_rest(state: CreationState, time: float, dt: float) -> bool:
@@ -621,6 +633,8 @@ def _check_mould(creation: Creation, state: CreationState) -> None:
         state.t_stage_end = sim.time + _GROW_STAGE_TIME + extra
     elif state.phase == "grow":
         _mould_stage(creation, 1.0, dem_effects(creation.scene))
+        if creation.sim.bonds is not None:
+            _freeze(creation, state)
         state.phase, state.t_stage_end = "settle", sim.time + _SETTLE_TIME
         state.profile_at_reversal = None
         if creation.log:
@@ -844,6 +858,7 @@ def creation_stats(creation: Creation, state: CreationState, wall_time: float) -
         at_rest=_at_rest(state, sim.time, sim.dt),
         rest_speed=creation.rest_speed, final_p95_speed=state.rest_p95_speed,
         freeze_bonds_formed=sum(sim.bond_counts) if sim.bonds is not None else None,
+        freeze_bonds_time=state.t_bonds,
         freeze_bonds_intact=sim.bond_counts[0] if sim.bonds is not None else None,
         freeze_bond_strength=r.freeze_bond_strength if sim.bonds is not None else None,
         plane_stall_count=state.stall_count, reversal_cause=state.reversal_cause,

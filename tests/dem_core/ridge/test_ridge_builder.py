@@ -374,14 +374,20 @@ def test_steep_keel_reaches_its_depth_at_rest(method, steep_box_mould_build,
     """A triangular keel whose side slope exceeds the friction coefficient (s = 1.8 > mu = 1,
     scenes/acceptance/steep_box.toml; Table 10 has s = 2.17), by either method, at rest with
     its freeze bonds (5 kPa): measured from the pieces' vertices (dem_core.ridge.measure), the
-    keel depth is within 5 % and the keel centred within 2 cm (seed 1: mould +3.0 %, planes
+    keel depth is within 5 % and the keel centred within 2 cm (seed 1: mould +3.6 %, planes
     -2.8 %). Without bonds the free settling took the tip: -7.4 / -10.3 %. With the former
     rule of the planes (auxiliary planes at the scene's mu, capped by the body's; planes
     started at the rubble's extremes; reversal at plane_speed) the same seed's planes built a
     keel of porosity 0.590 in its envelope (+7.3 %)."""
     from dem_core.ridge.measure import measure_ridge
     build = steep_box_mould_build if method == "mould" else steep_box_planes_build
-    assert build.stats["at_rest"] and build.stats["freeze_bonds_intact"] > 0
+    st = build.stats
+    assert st["at_rest"] and st["freeze_bonds_intact"] > 0
+    # the bonds froze in the mould before its walls moved (mould), or as the walls went (planes)
+    if method == "mould":
+        assert 0.0 < st["freeze_bonds_time"] < st["reversal_time"]
+    else:
+        assert st["freeze_bonds_time"] == st["free_settle_start"]
     report = measure_ridge(build.arrays, _steep_box(method)).report
     assert abs(report["keel_depth"]["error_pct"]) <= 5.0, report["keel_depth"]
     assert abs(report["centre_offset_centroid"]["achieved"]) <= 0.02
@@ -445,9 +451,9 @@ def test_mould_slice_ends_at_rest_and_holds_without_the_creation_walls(table10_s
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 29, open: with freeze bonds (5 kPa) seed 2 meets every figure at rest but the "
-    "3/4-depth width, +8.2 % (+4.0 % as the bonds formed: the bonded flanks sag a few mm; "
-    "without bonds the 1/2-depth width was -10 %)"))
+    "issue 29, open: with the bonds frozen in the mould seed 2 reads 1/2-depth width -6.1 % "
+    "and 3/4 +6.3 % at rest (-1.7 / +4.7 % as the walls went: the bonded flanks settle; "
+    "bonded as the walls went, 3/4 +8.2 %); the full 3.137 m ridge meets every figure"))
 def test_mould_reaches_the_table10_slice_profile(table10_slice):
     """The issue's acceptance on the slice, at rest: measured from the vertices, the keel depth,
     the widths under the ice (the top layer's middle) and at 1/4, 1/2 and 3/4 depth, both
@@ -466,9 +472,9 @@ def test_mould_reaches_the_table10_slice_profile(table10_slice):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 29, open: with freeze bonds (5 kPa) the mould's keel keeps its depth at rest "
-    "(+3.0 %; -7.4 % without), but its 1/4- and 1/2-depth widths are +5.8 / +6.9 % and its "
-    "porosity +6.2 %: this seed's mould was +5.3 % wide at 1/2 depth as the bonds formed"))
+    "issue 29, open: with the bonds frozen in the mould the keel keeps its depth at rest "
+    "(+3.6 %; -7.4 % without bonds), but its 1/4- and 1/2-depth widths are +8.3 / +5.3 % and "
+    "its porosity +5.5 % (+1.5 / +3.4 / +4.2 % as the walls went): 50 pieces settling"))
 def test_mould_on_the_steep_box_reaches_its_depth_and_fills_its_width_at_its_porosity(
         steep_box_mould_build):
     """The steep box (51 pieces, s = 1.8 > mu) by the mould: keel depth, both porosities and the

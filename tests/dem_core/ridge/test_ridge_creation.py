@@ -40,11 +40,11 @@ FORMER_RUN_ENTRIES = {
     "crush_hold_count", "reversal_cause", "t_float_end", "t_reverse", "start_distance",
     "min_friction_fraction", "profile_at_reversal", "last_vtk", "floor_rising",
     "friction_fraction", "t_check", "body_friction", "plane_friction", "wall_time"}
-# added with the fill hold and the crush hold's growth test; a former checkpoint restores
-# them at their defaults
+# added with the fill hold, the crush hold's growth test, the mould, the free settling and the
+# freeze bonds' time; a former checkpoint restores them at their defaults
 ADDED_RUN_ENTRIES = {"t_fill", "t_fill_deepened", "fill_best_depth", "worst_overlap", "t_worst",
                      "crush_growing", "grow_stage", "t_stage_end", "t_free", "t_rest_since",
-                     "rest_p95_speed"}
+                     "rest_p95_speed", "t_bonds"}
 
 
 def _creation():

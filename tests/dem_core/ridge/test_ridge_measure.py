@@ -392,7 +392,9 @@ def test_inspect_a_shipped_ridge_prints_the_report_and_plots(ridge_file, tmp_pat
         assert (f"when written: settled freely for {settled:.2f} s with the creation's walls "
                 "off: at rest, P95 speed") in out
         n_bonds = ridge.arrays["bond_area"].shape[0]
-        assert n_bonds > ridge.n_bodies / 2      # the creation's bonds, intact ones only
+        creation = ridge.metadata["creation"]
+        # the creation's bonds, intact ones only
+        assert 0 < n_bonds == creation["freeze_bonds_intact"] < creation["freeze_bonds_formed"]
         assert (f"freeze bonds: {n_bonds} in the file ({2 * n_bonds / ridge.n_bodies:.2f} per "
                 "piece), simulated by scene 'ship_small' at strength 5000 Pa") in out
 
