@@ -65,7 +65,9 @@ the buoyancy: loose, the buoyant pack compacts upward inside the standing walls 
 the apex (Table 10 cross-section, 1.2 m, seed 2, walls held still for 2 s: 3/4-depth width
 -5.7 -> -30.8 %), and bonds formed after that freeze the emptied keel (the full 3.137 m ridge,
 seed 2, bonded as the walls went: 3/4-depth width -9.6 % at rest; bonded at full size:
-+0.8 %, every figure within 5 %; the 1.2 m slice, seeds 1 / 2: -8.9 / -26.6 -> -5.4 / -7.0 %).
++0.8 %, every figure within 5 %, and seeds 1 / 3 -6.1 / -11.4 %, their other figures within
+5 %; the 1.2 m slice, seeds 1 / 2: -8.9 / -26.6 -> -5.4 / -7.0 %). The tip is still narrow
+more often than not.
 
 The loop is an init_fn / apply_fn pair around a state dataclass (as jax-md's simulate.py):
 :func:`creation_init` gives the fixed :class:`Creation` (scene, rubble, engine, figures) and
